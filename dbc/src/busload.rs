@@ -1,0 +1,90 @@
+//! Bus load from the DBC: cycle time × worst-case frame length / bit rate.
+
+use crate::meta::MessageDef;
+
+/// Bit times of a classical data frame with an 11-bit identifier and `n` data bytes, with
+/// worst-case bit stuffing and the 3-bit interframe space:
+/// `47 + 8n + floor((34 + 8n - 1) / 4)`.
+pub const fn frame_bits_worst_case(n: usize) -> u32 {
+    let n = n as u32;
+    47 + 8 * n + (34 + 8 * n - 1) / 4
+}
+
+/// Bit times of the same frame without any stuff bits.
+pub const fn frame_bits_unstuffed(n: usize) -> u32 {
+    47 + 8 * frame_bytes(n)
+}
+
+const fn frame_bytes(n: usize) -> u32 {
+    n as u32
+}
+
+/// One row of the bus-load table.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoadRow {
+    /// The message.
+    pub message: &'static MessageDef,
+    /// Frames per second.
+    pub frames_per_s: f64,
+    /// Worst-case bit times per frame.
+    pub bits_worst: u32,
+    /// Bit times per frame without stuffing.
+    pub bits_unstuffed: u32,
+    /// Worst-case share of the bus, percent.
+    pub load_worst_pct: f64,
+    /// Share of the bus without stuffing, percent.
+    pub load_unstuffed_pct: f64,
+}
+
+/// The load of every cyclic message at `bitrate`, and the total (worst case, unstuffed).
+pub fn bus_load(messages: &'static [MessageDef], bitrate: u32) -> (Vec<LoadRow>, f64, f64) {
+    let rows: Vec<LoadRow> = messages
+        .iter()
+        .filter_map(|m| {
+            let cycle = m.cycle_time_ms?;
+            let fps = 1000.0 / cycle as f64;
+            let bw = frame_bits_worst_case(m.dlc);
+            let bu = frame_bits_unstuffed(m.dlc);
+            Some(LoadRow {
+                message: m,
+                frames_per_s: fps,
+                bits_worst: bw,
+                bits_unstuffed: bu,
+                load_worst_pct: 100.0 * fps * bw as f64 / bitrate as f64,
+                load_unstuffed_pct: 100.0 * fps * bu as f64 / bitrate as f64,
+            })
+        })
+        .collect();
+    let worst = rows.iter().map(|r| r.load_worst_pct).sum();
+    let unstuffed = rows.iter().map(|r| r.load_unstuffed_pct).sum();
+    (rows, worst, unstuffed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_lengths_match_design_formula() {
+        // DESIGN.md 4: 8 data bytes take 135 bit times worst case.
+        assert_eq!(frame_bits_worst_case(8), 135);
+        assert_eq!(frame_bits_worst_case(6), 115);
+        assert_eq!(frame_bits_worst_case(3), 85);
+        assert_eq!(frame_bits_worst_case(0), 55);
+        assert_eq!(frame_bits_unstuffed(8), 111);
+        // 4 command + 4 feedback frames of 8 bytes: 108 % at 1 Mbit/s (DESIGN.md 4).
+        assert_eq!(8 * 1000 * frame_bits_worst_case(8), 1_080_000);
+    }
+
+    #[test]
+    fn quartet_dbc_worst_case_is_under_70_percent() {
+        let (rows, worst, unstuffed) = bus_load(&crate::MESSAGES, crate::BITRATE);
+        // 1 command (8 B) + 4 feedback (6 B) at 1 kHz, 4 heartbeats (8 B) at 10 Hz.
+        assert_eq!(rows.len(), 9);
+        let expect = (135.0 + 4.0 * 115.0) * 1000.0 / 1e6 * 100.0 + 4.0 * 135.0 * 10.0 / 1e6 * 100.0;
+        assert!((worst - expect).abs() < 1e-9, "{worst} vs {expect}");
+        assert!((worst - 60.04).abs() < 1e-9);
+        assert!(worst <= 70.0);
+        assert!(unstuffed < worst);
+    }
+}

@@ -1,0 +1,43 @@
+//! The quartet wire protocol.
+//!
+//! `quartet.dbc` is the single source of truth; `build.rs` turns it into the typed codec in
+//! this crate ([`CurrentCommand`], [`DriveFeedback`], [`DriveHeartbeat`], [`DriveEmergency`],
+//! [`DriveControl`], [`decode`]) and the metadata table [`MESSAGES`]. Around it: end-to-end
+//! protection ([`e2e`]), bus-load arithmetic ([`busload`]), encoder-count unwrapping
+//! ([`unwrap`]) and the CAN transports ([`transport`]).
+//!
+//! ```
+//! use quartet_dbc::{decode, CurrentCommand, Message};
+//! let mut cmd = CurrentCommand::new();
+//! cmd.set_current_setpoint1_a(1.25)?.set_current_setpoint4_a(-0.5)?;
+//! let frame = cmd.seal(3);
+//! match decode(frame.id() as u16, frame.data())? {
+//!     Message::CurrentCommand(c) => assert_eq!(c.current_setpoint1_a(), 1.25),
+//!     _ => unreachable!(),
+//! }
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+#![deny(missing_docs)]
+
+pub mod busload;
+pub mod e2e;
+mod error;
+mod frame;
+pub mod meta;
+pub mod transport;
+pub mod unwrap;
+
+pub use error::{DecodeError, EncodeError, FrameError};
+pub use frame::CanFrame;
+pub use meta::{message_by_id, message_by_name, MessageDef, SignalDef};
+
+/// The text of quartet.dbc this crate was generated from.
+pub const DBC_TEXT: &str = include_str!("../quartet.dbc");
+
+#[allow(clippy::all, missing_docs)]
+mod generated {
+    use crate::meta::{MessageDef, SignalDef};
+    use crate::{CanFrame, DecodeError, EncodeError};
+    include!(concat!(env!("OUT_DIR"), "/quartet_codec.rs"));
+}
+pub use generated::*;

@@ -1,0 +1,292 @@
+//! SocketCAN transport (`vcan0` in tests, `can0` in the field) on the `socketcan` crate:
+//! classical frames, non-blocking and timeout reads, kernel receive timestamps, receive
+//! filters, error frames reported as [`BusEvent`]s.
+
+use std::ffi::CString;
+use std::io;
+use std::os::fd::AsRawFd;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use socketcan::{
+    errors::ControllerProblem, CanError, CanFilter, CanFrame as SockFrame, CanSocket, EmbeddedFrame, Id,
+    Socket, SocketOptions, StandardId, ExtendedId,
+};
+
+use super::{
+    clock_ns, monotonic_ns, Bus, BusEvent, Filter, Received, RxFrame, Timestamp,
+    TimestampSource, TransportError,
+};
+use crate::frame::CanFrame;
+
+/// Why a SocketCAN interface could not be opened: each says what to do.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    /// The kernel has no AF_CAN.
+    #[error(
+        "this kernel has no SocketCAN support (AF_CAN): socket(AF_CAN) failed with \"{0}\"; \
+         load the modules (modprobe can can_raw vcan) or use a kernel built with CONFIG_CAN \
+         (the test suite runs the vcan tests inside a VM on such machines)"
+    )]
+    NoCanSupport(io::Error),
+    /// No interface of that name.
+    #[error(
+        "interface {iface} does not exist; create it with: \
+         ip link add dev {iface} type vcan && ip link set up {iface} \
+         (for real hardware: ip link set {iface} type can bitrate 1000000 && ip link set up {iface})"
+    )]
+    NoSuchInterface {
+        /// The name asked for.
+        iface: String,
+    },
+    /// The interface exists but is down.
+    #[error("interface {iface} is down; bring it up with: ip link set up {iface}")]
+    InterfaceDown {
+        /// The name asked for.
+        iface: String,
+    },
+    /// Anything else the OS refused.
+    #[error("cannot open CAN interface {iface}: {source}")]
+    Os {
+        /// The name asked for.
+        iface: String,
+        /// The OS error.
+        source: io::Error,
+    },
+}
+
+/// A raw CAN socket bound to one interface.
+pub struct SocketCanBus {
+    sock: CanSocket,
+    iface: String,
+}
+
+/// Is AF_CAN available in this kernel?
+pub fn kernel_has_can() -> Result<(), OpenError> {
+    // SAFETY: plain socket(2) call; the descriptor is closed right away.
+    let fd = unsafe { libc::socket(libc::AF_CAN, libc::SOCK_RAW | libc::SOCK_CLOEXEC, libc::CAN_RAW) };
+    if fd < 0 {
+        return Err(OpenError::NoCanSupport(io::Error::last_os_error()));
+    }
+    // SAFETY: `fd` is a descriptor we own and do not use afterwards.
+    unsafe { libc::close(fd) };
+    Ok(())
+}
+
+fn interface_flags(fd: i32, iface: &str) -> Option<libc::c_short> {
+    let mut req: libc::ifreq = unsafe {
+        // SAFETY: ifreq is plain old data; all-zero is a valid value.
+        std::mem::zeroed()
+    };
+    let name = iface.as_bytes();
+    if name.len() >= req.ifr_name.len() {
+        return None;
+    }
+    for (d, s) in req.ifr_name.iter_mut().zip(name) {
+        *d = *s as libc::c_char;
+    }
+    // SAFETY: `req` is a valid ifreq with a NUL-terminated name; SIOCGIFFLAGS writes only
+    // the flags member of the union.
+    let r = unsafe { libc::ioctl(fd, libc::SIOCGIFFLAGS, &mut req) };
+    // SAFETY: after a successful SIOCGIFFLAGS the union holds ifru_flags.
+    (r == 0).then(|| unsafe { req.ifr_ifru.ifru_flags })
+}
+
+impl SocketCanBus {
+    /// Opens `iface` non-blocking, with kernel receive timestamps and every error class
+    /// reported. Fails with a message that says what to do when the kernel has no
+    /// SocketCAN, the interface is missing or down.
+    pub fn open(iface: &str) -> Result<Self, OpenError> {
+        kernel_has_can()?;
+        let cname = CString::new(iface).map_err(|_| OpenError::NoSuchInterface {
+            iface: iface.to_string(),
+        })?;
+        // SAFETY: `cname` is a valid NUL-terminated string for the call.
+        let index = unsafe { libc::if_nametoindex(cname.as_ptr()) };
+        if index == 0 {
+            return Err(OpenError::NoSuchInterface {
+                iface: iface.to_string(),
+            });
+        }
+        let os = |source| OpenError::Os {
+            iface: iface.to_string(),
+            source,
+        };
+        let sock = CanSocket::open_iface(index).map_err(os)?;
+        if let Some(flags) = interface_flags(sock.as_raw_fd(), iface) {
+            if flags & libc::IFF_UP as libc::c_short == 0 {
+                return Err(OpenError::InterfaceDown {
+                    iface: iface.to_string(),
+                });
+            }
+        }
+        sock.set_nonblocking(true).map_err(os)?;
+        sock.set_recv_timestamp(true).map_err(os)?;
+        sock.set_error_filter_accept_all().map_err(os)?;
+        Ok(SocketCanBus {
+            sock,
+            iface: iface.to_string(),
+        })
+    }
+
+    fn wait_readable(&self, timeout: Duration) -> Result<bool, TransportError> {
+        let mut pfd = libc::pollfd {
+            fd: self.sock.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: timeout.as_secs() as libc::time_t,
+            tv_nsec: timeout.subsec_nanos() as libc::c_long,
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask.
+        let r = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+        if r < 0 {
+            let e = io::Error::last_os_error();
+            if e.kind() == io::ErrorKind::Interrupted {
+                return Ok(false);
+            }
+            return Err(os_error(&e));
+        }
+        Ok(r > 0)
+    }
+}
+
+fn os_error(e: &io::Error) -> TransportError {
+    match e.raw_os_error() {
+        Some(libc::ENOBUFS) | Some(libc::EAGAIN) => TransportError::TxQueueFull,
+        Some(libc::ENETDOWN) => TransportError::InterfaceDown,
+        Some(errno) => TransportError::Os { errno },
+        None => TransportError::Os { errno: libc::EIO },
+    }
+}
+
+/// Kernel stamps are CLOCK_REALTIME; move them onto CLOCK_MONOTONIC with the offset between
+/// the two clocks sampled now.
+fn to_monotonic(t: SystemTime) -> u64 {
+    let real_now = clock_ns(libc::CLOCK_REALTIME);
+    let mono_now = monotonic_ns();
+    let stamp = t.duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(real_now);
+    mono_now.saturating_sub(real_now.saturating_sub(stamp))
+}
+
+fn event_of(err: CanError) -> BusEvent {
+    match err {
+        CanError::TransmitTimeout => BusEvent::TxTimeout,
+        CanError::LostArbitration(_) => BusEvent::LostArbitration,
+        CanError::ControllerProblem(p) => match p {
+            ControllerProblem::ReceiveBufferOverflow | ControllerProblem::TransmitBufferOverflow => {
+                BusEvent::BufferOverflow
+            }
+            ControllerProblem::ReceiveErrorWarning | ControllerProblem::TransmitErrorWarning => {
+                BusEvent::ErrorWarning
+            }
+            ControllerProblem::ReceiveErrorPassive | ControllerProblem::TransmitErrorPassive => {
+                BusEvent::ErrorPassive
+            }
+            ControllerProblem::Active => BusEvent::ErrorActive,
+            _ => BusEvent::Other,
+        },
+        CanError::ProtocolViolation { .. } | CanError::BusError => BusEvent::ProtocolViolation,
+        CanError::TransceiverError => BusEvent::TransceiverError,
+        CanError::NoAck => BusEvent::NoAck,
+        CanError::BusOff => BusEvent::BusOff,
+        CanError::Restarted => BusEvent::Restarted,
+        _ => BusEvent::Other,
+    }
+}
+
+impl Bus for SocketCanBus {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
+        let id: Id = if frame.is_extended() {
+            ExtendedId::new(frame.id()).expect("checked at construction").into()
+        } else {
+            StandardId::new(frame.id() as u16).expect("checked at construction").into()
+        };
+        let f = if frame.is_remote() {
+            SockFrame::new_remote(id, frame.len())
+        } else {
+            SockFrame::new(id, frame.data())
+        }
+        .expect("checked at construction");
+        self.sock.write_frame(&f).map_err(|e| os_error(&e))
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Received>, TransportError> {
+        let deadline = monotonic_ns().saturating_add(timeout.as_nanos() as u64);
+        loop {
+            match self.sock.read_frame_with_timestamp() {
+                Ok((f, t)) => {
+                    let ts = Timestamp {
+                        monotonic_ns: to_monotonic(t),
+                        source: TimestampSource::Kernel,
+                    };
+                    let frame = match f {
+                        SockFrame::Error(e) => return Ok(Some(Received::Event(event_of(e.into_error()), ts))),
+                        SockFrame::Remote(r) => CanFrame::new_remote(
+                            raw_id(r.id()),
+                            r.is_extended(),
+                            r.dlc() as u8,
+                        ),
+                        SockFrame::Data(d) if d.is_extended() => {
+                            CanFrame::new_extended(raw_id(d.id()), d.data())
+                        }
+                        SockFrame::Data(d) => CanFrame::new(raw_id(d.id()), d.data()),
+                    };
+                    match frame {
+                        Ok(frame) => return Ok(Some(Received::Frame(RxFrame { frame, timestamp: ts }))),
+                        Err(_) => continue, // cannot happen for classical frames; skip
+                    }
+                }
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
+                    let now = monotonic_ns();
+                    if now >= deadline {
+                        return Ok(None);
+                    }
+                    if !self.wait_readable(Duration::from_nanos(deadline - now))? {
+                        return Ok(None);
+                    }
+                }
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(os_error(&e)),
+            }
+        }
+    }
+
+    fn set_filters(&mut self, filters: &[Filter]) -> Result<(), TransportError> {
+        let r = if filters.is_empty() {
+            self.sock.set_filter_accept_all()
+        } else {
+            let fs: Vec<CanFilter> = filters.iter().map(|f| CanFilter::new(f.id, f.mask)).collect();
+            self.sock.set_filters(&fs)
+        };
+        r.map_err(|e| os_error(&e))
+    }
+
+    fn name(&self) -> &str {
+        &self.iface
+    }
+}
+
+fn raw_id(id: Id) -> u32 {
+    match id {
+        Id::Standard(s) => s.as_raw() as u32,
+        Id::Extended(e) => e.as_raw(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn missing_interface_or_kernel_support_is_explained() {
+        // On kernels without AF_CAN (our CI hosts) the first message applies, elsewhere the
+        // second: both say what to do, neither is a bare errno.
+        let e = SocketCanBus::open("qtnoexist0").err().expect("no such interface").to_string();
+        if kernel_has_can().is_err() {
+            assert!(e.starts_with("this kernel has no SocketCAN support (AF_CAN)"), "{e}");
+        } else {
+            assert!(e.starts_with("interface qtnoexist0 does not exist; create it with: ip link add dev qtnoexist0 type vcan"), "{e}");
+        }
+    }
+}

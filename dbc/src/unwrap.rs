@@ -1,0 +1,72 @@
+//! Unwrapping of modular counters (the 20-bit encoder counts of `DriveFeedback`).
+
+/// Extends a `bits`-wide wrapping counter to a continuous `i64`, assuming it moved by less
+/// than half its range between two samples.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Unwrapper {
+    bits: u32,
+    last_raw: Option<u64>,
+    value: i64,
+}
+
+impl Unwrapper {
+    /// An unwrapper for a counter of `bits` bits (1..=63).
+    pub const fn new(bits: u32) -> Self {
+        Unwrapper {
+            bits,
+            last_raw: None,
+            value: 0,
+        }
+    }
+
+    /// Feeds a raw sample; returns the unwrapped value. The first sample is taken as it is
+    /// (0 ≤ value < 2^bits). Real-time safe.
+    pub fn update(&mut self, raw: u64) -> i64 {
+        let modulus = 1u64 << self.bits;
+        let raw = raw & (modulus - 1);
+        match self.last_raw {
+            None => self.value = raw as i64,
+            Some(last) => {
+                let mut d = raw.wrapping_sub(last) & (modulus - 1);
+                if d >= modulus / 2 {
+                    d = d.wrapping_sub(modulus);
+                }
+                self.value += d as i64;
+            }
+        }
+        self.last_raw = Some(raw);
+        self.value
+    }
+
+    /// The last unwrapped value.
+    pub const fn value(&self) -> i64 {
+        self.value
+    }
+
+    /// Forgets the history.
+    pub fn reset(&mut self) {
+        self.last_raw = None;
+        self.value = 0;
+    }
+}
+
+/// Wraps a continuous count to `bits` bits, as a sender does.
+pub const fn wrap(count: i64, bits: u32) -> u64 {
+    (count as u64) & ((1u64 << bits) - 1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unwraps_across_the_signal_width_both_ways() {
+        let mut u = Unwrapper::new(20);
+        let mut truth: i64 = (1 << 20) - 3;
+        assert_eq!(u.update(wrap(truth, 20)), truth);
+        for step in [1, 1, 1, 5000, -20000, -300000, 400000, 524287, -524287] {
+            truth += step;
+            assert_eq!(u.update(wrap(truth, 20)), truth, "step {step}");
+        }
+    }
+}
