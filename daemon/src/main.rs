@@ -1,1 +1,49 @@
-fn main(){}
+//! `quartet`: the hardware-in-the-loop bridge for a redundantly actuated planar parallel
+//! robot (four DC drives on CAN).
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod cli;
+
+/// quartet: four drives that cooperate instead of fighting.
+///
+/// A hardware-in-the-loop bridge for a planar parallel robot with 3 degrees of freedom
+/// driven by 4 DC motors over CAN.
+#[derive(Parser)]
+#[command(name = "quartet", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The wire protocol of quartet.dbc: bus load, decode and encode frames.
+    #[command(subcommand)]
+    Dbc(cli::dbc::DbcCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Dbc(cmd) => cli::dbc::run(cmd),
+    };
+    match result {
+        Ok(code) => code,
+        // A closed pipe (`quartet dbc decode - | head`) is the reader's choice, not an error.
+        Err(e)
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) =>
+        {
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
