@@ -19,8 +19,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use can_dbc::{
-    AttributeValue, ByteOrder, Comment, Dbc, MessageId, MultiplexIndicator, NumericValue,
-    ValueType,
+    AttributeValue, ByteOrder, Comment, Dbc, MessageId, MultiplexIndicator, NumericValue, ValueType,
 };
 
 fn main() {
@@ -415,7 +414,11 @@ fn generate(dbc: &Dbc) -> String {
     );
     let _ = writeln!(o, "pub const BITRATE: u32 = {bitrate};");
     let _ = writeln!(o, "/// The database comment of quartet.dbc.");
-    let _ = writeln!(o, "pub const DATABASE_COMMENT: &str = {};", rust_str(&db_comment));
+    let _ = writeln!(
+        o,
+        "pub const DATABASE_COMMENT: &str = {};",
+        rust_str(&db_comment)
+    );
 
     // ---- metadata ----
     for m in &msgs {
@@ -519,7 +522,10 @@ fn generate(dbc: &Dbc) -> String {
         let _ = writeln!(o, "            Message::{0}(m) => m.def(),", f.rust);
     }
     let _ = writeln!(o, "        }}\n    }}");
-    let _ = writeln!(o, "    /// The payload bytes.\n    pub fn data(&self) -> &[u8] {{\n        match self {{");
+    let _ = writeln!(
+        o,
+        "    /// The payload bytes.\n    pub fn data(&self) -> &[u8] {{\n        match self {{"
+    );
     for f in &fams {
         let _ = writeln!(o, "            Message::{0}(m) => m.data(),", f.rust);
     }
@@ -527,7 +533,10 @@ fn generate(dbc: &Dbc) -> String {
     let _ = writeln!(o, "}}\n");
     let _ = writeln!(o, "/// Decodes and validates a frame: known identifier, exact length, CRC, every signal in range.");
     let _ = writeln!(o, "/// Real-time safe: no allocation.");
-    let _ = writeln!(o, "pub fn decode(id: u16, data: &[u8]) -> Result<Message, DecodeError> {{");
+    let _ = writeln!(
+        o,
+        "pub fn decode(id: u16, data: &[u8]) -> Result<Message, DecodeError> {{"
+    );
     let _ = writeln!(o, "    match id {{");
     for f in &fams {
         let ids: Vec<String> = f
@@ -564,7 +573,10 @@ fn gen_enum(o: &mut String, name: &str, s: &Sig) {
         let _ = writeln!(o, "    /// Raw value {k}.\n    {v},");
     }
     if !complete {
-        let _ = writeln!(o, "    /// A raw value in range that the value table does not name.\n    Other({ty}),");
+        let _ = writeln!(
+            o,
+            "    /// A raw value in range that the value table does not name.\n    Other({ty}),"
+        );
     }
     let _ = writeln!(o, "}}\n");
     let _ = writeln!(o, "impl {name} {{");
@@ -610,7 +622,11 @@ fn gen_family(o: &mut String, f: &Family, msgs: &[Msg]) {
     let dlc = m.dlc;
     let sigs = format!("SIGNALS_{}", shouty(&m.name));
     let is_family = f.members[0].0.is_some();
-    let member_names: Vec<&str> = f.members.iter().map(|&(_, i)| msgs[i].name.as_str()).collect();
+    let member_names: Vec<&str> = f
+        .members
+        .iter()
+        .map(|&(_, i)| msgs[i].name.as_str())
+        .collect();
 
     if !m.comment.is_empty() {
         doc(o, "", &m.comment);
@@ -631,16 +647,31 @@ fn gen_family(o: &mut String, f: &Family, msgs: &[Msg]) {
     let _ = writeln!(o, "    data: [u8; {dlc}],\n}}\n");
     let _ = writeln!(o, "impl {name} {{");
     // constants
-    let ids: Vec<String> = f.members.iter().map(|&(_, i)| format!("{:#05x}", msgs[i].id)).collect();
+    let ids: Vec<String> = f
+        .members
+        .iter()
+        .map(|&(_, i)| format!("{:#05x}", msgs[i].id))
+        .collect();
     let def_idx: Vec<usize> = f.members.iter().map(|&(_, i)| i).collect();
     if is_family {
-        let nodes: Vec<String> = f.members.iter().map(|&(n, _)| n.unwrap().to_string()).collect();
+        let nodes: Vec<String> = f
+            .members
+            .iter()
+            .map(|&(n, _)| n.unwrap().to_string())
+            .collect();
         let _ = writeln!(o, "    /// Node numbers of the family members, in identifier order.\n    pub const NODES: [u8; {}] = [{}];", nodes.len(), nodes.join(", "));
         let _ = writeln!(o, "    /// CAN identifiers of the family members, in the order of [`Self::NODES`].\n    pub const IDS: [u16; {}] = [{}];", ids.len(), ids.join(", "));
     } else {
-        let _ = writeln!(o, "    /// CAN identifier.\n    pub const ID: u16 = {};", ids[0]);
+        let _ = writeln!(
+            o,
+            "    /// CAN identifier.\n    pub const ID: u16 = {};",
+            ids[0]
+        );
     }
-    let _ = writeln!(o, "    /// Data length in bytes.\n    pub const DLC: usize = {dlc};");
+    let _ = writeln!(
+        o,
+        "    /// Data length in bytes.\n    pub const DLC: usize = {dlc};"
+    );
     let _ = writeln!(
         o,
         "    /// `GenMsgCycleTime` in ms; `None` for event-driven messages.\n    pub const CYCLE_TIME_MS: Option<u32> = {};",
@@ -651,7 +682,10 @@ fn gen_family(o: &mut String, f: &Family, msgs: &[Msg]) {
     if is_family {
         let _ = writeln!(o, "    /// A message for `node` with every signal raw 0; `None` for a node not in [`Self::NODES`].");
         let _ = writeln!(o, "    pub const fn new(node: u8) -> Option<Self> {{\n        let mut i = 0;\n        while i < Self::NODES.len() {{\n            if Self::NODES[i] == node {{\n                return Some(Self {{ node, data: [0; {dlc}] }});\n            }}\n            i += 1;\n        }}\n        None\n    }}");
-        let _ = writeln!(o, "    /// The node number for a CAN identifier of this family.");
+        let _ = writeln!(
+            o,
+            "    /// The node number for a CAN identifier of this family."
+        );
         let _ = writeln!(o, "    pub const fn node_of(id: u16) -> Option<u8> {{\n        let mut i = 0;\n        while i < Self::IDS.len() {{\n            if Self::IDS[i] == id {{\n                return Some(Self::NODES[i]);\n            }}\n            i += 1;\n        }}\n        None\n    }}");
         let _ = writeln!(o, "    /// The node (drive) number this message belongs to.\n    pub const fn node(&self) -> u8 {{\n        self.node\n    }}");
         let _ = writeln!(o, "    /// The CAN identifier of this message.\n    pub const fn id(&self) -> u16 {{\n        match self.node {{");
@@ -675,13 +709,20 @@ fn gen_family(o: &mut String, f: &Family, msgs: &[Msg]) {
     // decode
     let _ = writeln!(o, "    /// Decodes and validates: identifier of this type, exact length, CRC, every signal in range.");
     let _ = writeln!(o, "    /// Real-time safe: no allocation.");
-    let _ = writeln!(o, "    pub fn decode(id: u16, data: &[u8]) -> Result<Self, DecodeError> {{");
+    let _ = writeln!(
+        o,
+        "    pub fn decode(id: u16, data: &[u8]) -> Result<Self, DecodeError> {{"
+    );
     if is_family {
         let _ = writeln!(o, "        let node = Self::node_of(id).ok_or(DecodeError::UnknownId {{ id: id as u32 }})?;");
     } else {
         let _ = writeln!(o, "        if id != Self::ID {{\n            return Err(DecodeError::UnknownId {{ id: id as u32 }});\n        }}");
     }
-    let _ = writeln!(o, "        let mut msg = Self {{ {}data: [0; {dlc}] }};", if is_family { "node, " } else { "" });
+    let _ = writeln!(
+        o,
+        "        let mut msg = Self {{ {}data: [0; {dlc}] }};",
+        if is_family { "node, " } else { "" }
+    );
     let _ = writeln!(o, "        let def = msg.def();");
     let _ = writeln!(o, "        if data.len() != {dlc} {{\n            return Err(DecodeError::WrongLength {{ message: def.name, id, expected: {dlc}, actual: data.len() }});\n        }}");
     let _ = writeln!(o, "        msg.data.copy_from_slice(data);");
@@ -701,10 +742,27 @@ fn gen_family(o: &mut String, f: &Family, msgs: &[Msg]) {
         } else {
             format!("Range [{}, {}] {}.", s.min, s.max, s.unit)
         };
-        let scale = format!("Bits {}..{} (Intel), raw × {} + {}. {range}", s.start, s.start + s.size, s.factor, s.offset);
+        let scale = format!(
+            "Bits {}..{} (Intel), raw × {} + {}. {range}",
+            s.start,
+            s.start + s.size,
+            s.factor,
+            s.offset
+        );
         if s.name == "Crc" {
-            doc(o, "    ", &format!("The CRC-8/SAE-J1850 carried in byte {}.", m.crc_byte.unwrap()));
-            let _ = writeln!(o, "    pub const fn crc(&self) -> u8 {{\n        self.data[{}]\n    }}", m.crc_byte.unwrap());
+            doc(
+                o,
+                "    ",
+                &format!(
+                    "The CRC-8/SAE-J1850 carried in byte {}.",
+                    m.crc_byte.unwrap()
+                ),
+            );
+            let _ = writeln!(
+                o,
+                "    pub const fn crc(&self) -> u8 {{\n        self.data[{}]\n    }}",
+                m.crc_byte.unwrap()
+            );
             let _ = writeln!(o, "    /// Does the carried CRC match the one computed over identifier and payload?\n    pub fn crc_ok(&self) -> bool {{\n        self.crc() == crate::e2e::frame_crc(self.id(), &self.data, {})\n    }}", m.crc_byte.unwrap());
             continue;
         }
@@ -737,7 +795,10 @@ fn gen_family(o: &mut String, f: &Family, msgs: &[Msg]) {
                     format!("{sn}{}", unit_suffix(&s.unit))
                 };
                 doc(o, "    ", &format!("{d}{scale}"));
-                let _ = writeln!(o, "    pub fn {fname}(&self) -> f64 {{\n        {sref}.phys(&self.data)\n    }}");
+                let _ = writeln!(
+                    o,
+                    "    pub fn {fname}(&self) -> f64 {{\n        {sref}.phys(&self.data)\n    }}"
+                );
                 let _ = writeln!(o, "    /// Raw (integer) value of `{}`.\n    pub fn {sn}_raw(&self) -> i64 {{\n        {sref}.raw(&self.data)\n    }}", s.name);
                 let _ = writeln!(o, "    /// Sets `{}`, rounding to the nearest raw step; a value outside its range is an error and leaves the message unchanged.\n    pub fn set_{fname}(&mut self, value: f64) -> Result<&mut Self, EncodeError> {{\n        {sref}.encode(&mut self.data, value)?;\n        Ok(self)\n    }}", s.name);
             }
@@ -768,8 +829,11 @@ fn gen_indexed(o: &mut String, m: &Msg) {
         let s0 = &m.signals[members[0].1];
         let same = members.iter().all(|&(_, j)| {
             let s = &m.signals[j];
-            (s.size, s.signed, s.factor, s.offset, s.min, s.max, &s.unit, &s.values)
-                == (s0.size, s0.signed, s0.factor, s0.offset, s0.min, s0.max, &s0.unit, &s0.values)
+            (
+                s.size, s.signed, s.factor, s.offset, s.min, s.max, &s.unit, &s.values,
+            ) == (
+                s0.size, s0.signed, s0.factor, s0.offset, s0.min, s0.max, &s0.unit, &s0.values,
+            )
         });
         if members.len() < 2 || !same {
             continue;
@@ -780,7 +844,10 @@ fn gen_indexed(o: &mut String, m: &Msg) {
             Kind::Enum(en) => (
                 en.clone(),
                 sn.clone(),
-                format!("{en}::from_raw(SIG.raw(&self.data) as {}).expect(\"validated\")", int_type(s0)),
+                format!(
+                    "{en}::from_raw(SIG.raw(&self.data) as {}).expect(\"validated\")",
+                    int_type(s0)
+                ),
                 "SIG.write_raw(&mut self.data, value.raw() as i64)".to_string(),
             ),
             Kind::Bool => (
@@ -804,16 +871,30 @@ fn gen_indexed(o: &mut String, m: &Msg) {
         };
         let arm = |body: &str, j: usize| body.replace("SIG", &format!("{sigs}[{j}]"));
         let nodes: Vec<String> = members.iter().map(|(n, _)| n.to_string()).collect();
-        let _ = writeln!(o, "    /// `{base}<node>` for node {}; `None` for another node.", nodes.join(", "));
-        let _ = writeln!(o, "    pub fn {fname}(&self, node: u8) -> Option<{ty}> {{\n        Some(match node {{");
+        let _ = writeln!(
+            o,
+            "    /// `{base}<node>` for node {}; `None` for another node.",
+            nodes.join(", ")
+        );
+        let _ = writeln!(
+            o,
+            "    pub fn {fname}(&self, node: u8) -> Option<{ty}> {{\n        Some(match node {{"
+        );
         for &(n, j) in &members {
             let _ = writeln!(o, "            {n} => {},", arm(&get, j));
         }
         let _ = writeln!(o, "            _ => return None,\n        }})\n    }}");
-        let _ = writeln!(o, "    /// Sets `{base}<node>`; an unknown node or a value out of range is an error.");
+        let _ = writeln!(
+            o,
+            "    /// Sets `{base}<node>`; an unknown node or a value out of range is an error."
+        );
         let _ = writeln!(o, "    pub fn set_{fname}(&mut self, node: u8, value: {ty}) -> Result<&mut Self, EncodeError> {{\n        match node {{");
         for &(n, j) in &members {
-            let _ = writeln!(o, "            {n} => {{\n                {};\n            }}", arm(&set, j));
+            let _ = writeln!(
+                o,
+                "            {n} => {{\n                {};\n            }}",
+                arm(&set, j)
+            );
         }
         let _ = writeln!(o, "            _ => return Err(EncodeError::NoSuchNode {{ signal: {}, node }}),\n        }}\n        Ok(self)\n    }}", rust_str(base));
     }

@@ -81,7 +81,8 @@ mod tests {
         let (rows, worst, unstuffed) = bus_load(&crate::MESSAGES, crate::BITRATE);
         // 1 command (8 B) + 4 feedback (6 B) at 1 kHz, 4 heartbeats (8 B) at 10 Hz.
         assert_eq!(rows.len(), 9);
-        let expect = (135.0 + 4.0 * 115.0) * 1000.0 / 1e6 * 100.0 + 4.0 * 135.0 * 10.0 / 1e6 * 100.0;
+        let expect =
+            (135.0 + 4.0 * 115.0) * 1000.0 / 1e6 * 100.0 + 4.0 * 135.0 * 10.0 / 1e6 * 100.0;
         assert!((worst - expect).abs() < 1e-9, "{worst} vs {expect}");
         assert!((worst - 60.04).abs() < 1e-9);
         assert!(worst <= 70.0);

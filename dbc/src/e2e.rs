@@ -15,7 +15,11 @@ const fn table() -> [u8; 256] {
         let mut c = i as u8;
         let mut b = 0;
         while b < 8 {
-            c = if c & 0x80 != 0 { (c << 1) ^ POLY } else { c << 1 };
+            c = if c & 0x80 != 0 {
+                (c << 1) ^ POLY
+            } else {
+                c << 1
+            };
             b += 1;
         }
         t[i] = c;
@@ -119,7 +123,10 @@ impl CounterStatus {
     pub const fn accepted(self) -> bool {
         matches!(
             self,
-            CounterStatus::First | CounterStatus::Ok | CounterStatus::Lost(_) | CounterStatus::Resynced
+            CounterStatus::First
+                | CounterStatus::Ok
+                | CounterStatus::Lost(_)
+                | CounterStatus::Resynced
         )
     }
 }
@@ -218,7 +225,10 @@ mod tests {
         assert_eq!(crc8_sae_j1850(&[0xF2, 0x01, 0x83]), 0x37);
         assert_eq!(crc8_sae_j1850(&[0x0F, 0xAA, 0x00, 0x55]), 0x79);
         assert_eq!(crc8_sae_j1850(&[0x00, 0xFF, 0x55, 0x11]), 0xB8);
-        assert_eq!(crc8_sae_j1850(&[0x33, 0x22, 0x55, 0xAA, 0xBB, 0xCC, 0xDD, 0xEE, 0xFF]), 0xCB);
+        assert_eq!(
+            crc8_sae_j1850(&[0x33, 0x22, 0x55, 0xAA, 0xBB, 0xCC, 0xDD, 0xEE, 0xFF]),
+            0xCB
+        );
         assert_eq!(crc8_sae_j1850(&[0x92, 0x6B, 0x55]), 0x8C);
         assert_eq!(crc8_sae_j1850(&[0xFF, 0xFF, 0xFF, 0xFF]), 0x74);
         assert_eq!(crc8_sae_j1850(&[]), 0x00);
@@ -234,7 +244,10 @@ mod tests {
         // Another identifier gives another CRC.
         assert_ne!(frame_crc(0x182, &data, 3), expect);
         // CRC in the last byte.
-        assert_eq!(frame_crc(0x100, &[9, 8, 7], 2), crc8_sae_j1850(&[0x00, 0x01, 9, 8]));
+        assert_eq!(
+            frame_crc(0x100, &[9, 8, 7], 2),
+            crc8_sae_j1850(&[0x00, 0x01, 9, 8])
+        );
     }
 
     #[test]
@@ -281,7 +294,11 @@ mod tests {
         for i in 1u8..200 {
             assert!(k.check(i).accepted(), "genuine frame {i} rejected");
             let stale = k.check(i.wrapping_sub(5));
-            assert!(!stale.accepted(), "copy of frame {} accepted", i.wrapping_sub(5));
+            assert!(
+                !stale.accepted(),
+                "copy of frame {} accepted",
+                i.wrapping_sub(5)
+            );
             let repeat = k.check(i);
             assert_eq!(repeat, CounterStatus::Repeated);
             rejected += 2;

@@ -22,7 +22,9 @@ pub enum DecodeError {
         actual: usize,
     },
     /// The CRC byte does not match the CRC computed over identifier and payload.
-    #[error("bad CRC in {message} ({id:#05x}): computed {expected:#04x}, frame carries {actual:#04x}")]
+    #[error(
+        "bad CRC in {message} ({id:#05x}): computed {expected:#04x}, frame carries {actual:#04x}"
+    )]
     BadCrc {
         /// Message name.
         message: &'static str,
@@ -94,7 +96,9 @@ pub enum FrameError {
         bits: u8,
     },
     /// Text that is not candump's `ID#HEX` notation.
-    #[error("malformed frame: {why} (expected candump notation ID#HEX, e.g. 100#0011223344556677)")]
+    #[error(
+        "malformed frame: {why} (expected candump notation ID#HEX, e.g. 100#0011223344556677)"
+    )]
     Malformed {
         /// What is wrong.
         why: &'static str,

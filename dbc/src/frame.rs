@@ -142,16 +142,23 @@ impl FromStr for CanFrame {
     fn from_str(s: &str) -> Result<Self, FrameError> {
         let malformed = |why| FrameError::Malformed { why };
         let s = s.trim();
-        let (id_txt, data_txt) = s.split_once('#').ok_or(malformed("no '#' between ID and data"))?;
+        let (id_txt, data_txt) = s
+            .split_once('#')
+            .ok_or(malformed("no '#' between ID and data"))?;
         if id_txt.is_empty() || !id_txt.bytes().all(|b| b.is_ascii_hexdigit()) {
             return Err(malformed("the ID is not hexadecimal"));
         }
         let extended = match id_txt.len() {
             1..=3 => false,
             8 => true,
-            _ => return Err(malformed("the ID has 3 hex digits (standard) or 8 (extended)")),
+            _ => {
+                return Err(malformed(
+                    "the ID has 3 hex digits (standard) or 8 (extended)",
+                ))
+            }
         };
-        let id = u32::from_str_radix(id_txt, 16).map_err(|_| malformed("the ID is not hexadecimal"))?;
+        let id =
+            u32::from_str_radix(id_txt, 16).map_err(|_| malformed("the ID is not hexadecimal"))?;
         if let Some(rest) = data_txt.strip_prefix(['R', 'r']) {
             let len = match rest {
                 "" => 0,
@@ -172,8 +179,10 @@ impl FromStr for CanFrame {
         }
         let mut data = [0u8; 8];
         for (i, pair) in hex.chunks(2).enumerate() {
-            let txt = std::str::from_utf8(pair).map_err(|_| malformed("the data is not hexadecimal"))?;
-            data[i] = u8::from_str_radix(txt, 16).map_err(|_| malformed("the data is not hexadecimal"))?;
+            let txt =
+                std::str::from_utf8(pair).map_err(|_| malformed("the data is not hexadecimal"))?;
+            data[i] = u8::from_str_radix(txt, 16)
+                .map_err(|_| malformed("the data is not hexadecimal"))?;
         }
         let data = &data[..hex.len() / 2];
         if extended {
@@ -190,7 +199,14 @@ mod tests {
 
     #[test]
     fn candump_notation_round_trips() {
-        for txt in ["100#0011223344556677", "7FF#", "1ABCDEF0#01", "123#R", "123#R4", "010#A1B2C3"] {
+        for txt in [
+            "100#0011223344556677",
+            "7FF#",
+            "1ABCDEF0#01",
+            "123#R",
+            "123#R4",
+            "010#A1B2C3",
+        ] {
             let f: CanFrame = txt.parse().unwrap();
             assert_eq!(f.to_string(), txt);
         }
@@ -219,7 +235,10 @@ mod tests {
         );
         assert_eq!(
             "800#00".parse::<CanFrame>(),
-            Err(FrameError::IdTooLarge { id: 0x800, bits: 11 })
+            Err(FrameError::IdTooLarge {
+                id: 0x800,
+                bits: 11
+            })
         );
     }
 }

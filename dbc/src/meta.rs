@@ -250,7 +250,8 @@ impl MessageDef {
             }
         }
         if let Some(cb) = self.crc_byte {
-            payload[cb] = explicit_crc.unwrap_or_else(|| crate::e2e::frame_crc(self.id, payload, cb));
+            payload[cb] =
+                explicit_crc.unwrap_or_else(|| crate::e2e::frame_crc(self.id, payload, cb));
         }
         Ok(CanFrame::from_std(self.id, payload))
     }

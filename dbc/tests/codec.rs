@@ -17,17 +17,30 @@ fn raw_range(s: &SignalDef) -> (i64, i64) {
     (rmin.max(lo), rmax.min(hi))
 }
 
-fn encode_raws(m: &MessageDef, pick: impl Fn(&SignalDef) -> i64, counter: u8) -> quartet_dbc::CanFrame {
-    m.encode_with(|s| (!s.is_e2e()).then(|| s.raw_to_phys(pick(s))), counter).unwrap()
+fn encode_raws(
+    m: &MessageDef,
+    pick: impl Fn(&SignalDef) -> i64,
+    counter: u8,
+) -> quartet_dbc::CanFrame {
+    m.encode_with(|s| (!s.is_e2e()).then(|| s.raw_to_phys(pick(s))), counter)
+        .unwrap()
 }
 
-fn check_decodes_to(m: &MessageDef, frame: &quartet_dbc::CanFrame, pick: impl Fn(&SignalDef) -> i64, counter: u8) {
+fn check_decodes_to(
+    m: &MessageDef,
+    frame: &quartet_dbc::CanFrame,
+    pick: impl Fn(&SignalDef) -> i64,
+    counter: u8,
+) {
     assert_eq!(frame.id(), m.id as u32);
     assert_eq!(frame.len(), m.dlc);
     for s in m.signals.iter().filter(|s| !s.is_e2e()) {
         assert_eq!(s.raw(frame.data()), pick(s), "{}.{}", m.name, s.name);
     }
-    assert_eq!(m.counter_signal().unwrap().raw(frame.data()), counter as i64);
+    assert_eq!(
+        m.counter_signal().unwrap().raw(frame.data()),
+        counter as i64
+    );
     assert_eq!(m.crc_ok(frame.data()), Some(true));
     let typed = decode(m.id, frame.data()).unwrap_or_else(|e| panic!("{}: {e}", m.name));
     assert_eq!(typed.id(), m.id);
@@ -39,9 +52,15 @@ fn check_decodes_to(m: &MessageDef, frame: &quartet_dbc::CanFrame, pick: impl Fn
 fn every_message_round_trips_at_min_max_and_zero() {
     for m in &MESSAGES {
         for (k, pick) in [
-            ("min", Box::new(|s: &SignalDef| raw_range(s).0) as Box<dyn Fn(&SignalDef) -> i64>),
+            (
+                "min",
+                Box::new(|s: &SignalDef| raw_range(s).0) as Box<dyn Fn(&SignalDef) -> i64>,
+            ),
             ("max", Box::new(|s: &SignalDef| raw_range(s).1)),
-            ("zero", Box::new(|s: &SignalDef| 0i64.clamp(raw_range(s).0, raw_range(s).1))),
+            (
+                "zero",
+                Box::new(|s: &SignalDef| 0i64.clamp(raw_range(s).0, raw_range(s).1)),
+            ),
         ] {
             let counter = (m.id as u8).wrapping_add(k.len() as u8) & 0x0F;
             let f = encode_raws(m, &pick, counter);
@@ -132,7 +151,9 @@ fn typed_messages_encode_what_they_are_told() {
     assert_eq!((word >> 48) & 0xF, 0b0101);
     assert_eq!((word >> 52) & 0xF, 9);
     assert_eq!(data[7], frame_crc(0x100, data, 7));
-    let Message::CurrentCommand(back) = decode(0x100, data).unwrap() else { panic!() };
+    let Message::CurrentCommand(back) = decode(0x100, data).unwrap() else {
+        panic!()
+    };
     assert_eq!(back.current_setpoint1_a(), 1.25);
     assert_eq!(back.current_setpoint_a(2), Some(-10.0));
     assert_eq!(back.current_setpoint_a(4), Some(-0.005));
@@ -154,7 +175,12 @@ fn setters_round_to_nearest_and_reject_out_of_range_without_changing_the_message
     let e = cmd.set_current_setpoint1_a(10.01).unwrap_err();
     assert_eq!(
         e,
-        EncodeError::OutOfRange { signal: "CurrentSetpoint1", value: 10.01, min: -10.0, max: 10.0 }
+        EncodeError::OutOfRange {
+            signal: "CurrentSetpoint1",
+            value: 10.01,
+            min: -10.0,
+            max: 10.0
+        }
     );
     assert!(cmd.set_current_setpoint2_a(f64::NAN).is_err());
     assert!(cmd.set_current_setpoint_a(0, 1.0).is_err());
@@ -171,10 +197,16 @@ fn setters_round_to_nearest_and_reject_out_of_range_without_changing_the_message
 fn families_carry_their_node_and_identifier() {
     for (node, id) in [(1u8, 0x181u16), (2, 0x182), (3, 0x183), (4, 0x184)] {
         let mut fb = DriveFeedback::new(node).unwrap();
-        fb.set_encoder_counts(1000 * node as u32).unwrap().set_motor_current_a(-1.5).unwrap().set_status_enabled(true);
+        fb.set_encoder_counts(1000 * node as u32)
+            .unwrap()
+            .set_motor_current_a(-1.5)
+            .unwrap()
+            .set_status_enabled(true);
         let f = fb.seal(node);
         assert_eq!(f.id(), id as u32);
-        let Message::DriveFeedback(back) = decode(id, f.data()).unwrap() else { panic!() };
+        let Message::DriveFeedback(back) = decode(id, f.data()).unwrap() else {
+            panic!()
+        };
         assert_eq!(back.node(), node);
         assert_eq!(back.def().name, format!("DriveFeedback{node}"));
         assert_eq!(back.encoder_counts(), 1000 * node as u32);
@@ -182,7 +214,10 @@ fn families_carry_their_node_and_identifier() {
         assert!(back.status_enabled() && !back.status_fault() && !back.status_watchdog());
         // The CRC covers the identifier: the same payload under another drive's ID fails.
         let other = DriveFeedback::IDS[(node as usize) % 4];
-        assert!(matches!(decode(other, f.data()), Err(DecodeError::BadCrc { .. })));
+        assert!(matches!(
+            decode(other, f.data()),
+            Err(DecodeError::BadCrc { .. })
+        ));
     }
     let mut hb = DriveHeartbeat::new(3).unwrap();
     hb.set_drive_state(DriveState::Fault)
@@ -192,32 +227,58 @@ fn families_carry_their_node_and_identifier() {
         .set_supply_voltage_v(24.0)
         .unwrap();
     let f = hb.seal(0);
-    let Message::DriveHeartbeat(b) = decode(0x703, f.data()).unwrap() else { panic!() };
-    assert_eq!((b.drive_state(), b.fault_code()), (DriveState::Fault, FaultCode::I2tOvertemperature));
+    let Message::DriveHeartbeat(b) = decode(0x703, f.data()).unwrap() else {
+        panic!()
+    };
+    assert_eq!(
+        (b.drive_state(), b.fault_code()),
+        (DriveState::Fault, FaultCode::I2tOvertemperature)
+    );
     assert_eq!(b.i2t_load_pct(), 100.5);
     assert!((b.supply_voltage_v() - 24.0).abs() < 1e-12);
 
     let mut em = DriveEmergency::new(1).unwrap();
-    em.set_fault_code(FaultCode::Other(0x99)).set_fault_current_a(-12.345).unwrap().set_uptime_ms(123_456).unwrap();
-    let Message::DriveEmergency(e) = decode(0x081, em.seal(1).data()).unwrap() else { panic!() };
+    em.set_fault_code(FaultCode::Other(0x99))
+        .set_fault_current_a(-12.345)
+        .unwrap()
+        .set_uptime_ms(123_456)
+        .unwrap();
+    let Message::DriveEmergency(e) = decode(0x081, em.seal(1).data()).unwrap() else {
+        panic!()
+    };
     assert_eq!(e.fault_code(), FaultCode::Other(0x99));
     assert_eq!(e.fault_code().label(), "Other");
     assert_eq!(e.fault_current_a(), -12.345);
     assert_eq!(e.uptime_ms(), 123_456);
 
     let mut ctl = DriveControl::new();
-    ctl.set_target_node(0).unwrap().set_request(Request::ClearFault);
-    let Message::DriveControl(c) = decode(0x010, ctl.seal(15).data()).unwrap() else { panic!() };
-    assert_eq!((c.target_node(), c.request(), c.alive_counter()), (0, Request::ClearFault, 15));
+    ctl.set_target_node(0)
+        .unwrap()
+        .set_request(Request::ClearFault);
+    let Message::DriveControl(c) = decode(0x010, ctl.seal(15).data()).unwrap() else {
+        panic!()
+    };
+    assert_eq!(
+        (c.target_node(), c.request(), c.alive_counter()),
+        (0, Request::ClearFault, 15)
+    );
     assert!(ctl.set_target_node(5).is_err());
 }
 
 #[test]
 fn decode_errors_name_the_problem() {
-    assert_eq!(decode(0x123, &[0; 8]), Err(DecodeError::UnknownId { id: 0x123 }));
+    assert_eq!(
+        decode(0x123, &[0; 8]),
+        Err(DecodeError::UnknownId { id: 0x123 })
+    );
     assert_eq!(
         decode(0x181, &[0; 5]),
-        Err(DecodeError::WrongLength { message: "DriveFeedback1", id: 0x181, expected: 6, actual: 5 })
+        Err(DecodeError::WrongLength {
+            message: "DriveFeedback1",
+            id: 0x181,
+            expected: 6,
+            actual: 5
+        })
     );
     assert_eq!(
         decode(0x100, &[0; 8]).unwrap_err().to_string(),
@@ -232,7 +293,11 @@ fn decode_errors_name_the_problem() {
     d[7] = frame_crc(0x701, &d, 7);
     assert_eq!(
         decode(0x701, &d),
-        Err(DecodeError::OutOfRange { message: "DriveHeartbeat1", signal: "DriveState", raw: 7 })
+        Err(DecodeError::OutOfRange {
+            message: "DriveHeartbeat1",
+            signal: "DriveState",
+            raw: 7
+        })
     );
     // A current setpoint of raw 2047 (10.235 A) exceeds the command's 10 A.
     let mut d = [0u8; 8];
@@ -241,21 +306,43 @@ fn decode_errors_name_the_problem() {
     d[7] = frame_crc(0x100, &d, 7);
     assert!(matches!(
         decode(0x100, &d),
-        Err(DecodeError::OutOfRange { signal: "CurrentSetpoint1", raw: 2047, .. })
+        Err(DecodeError::OutOfRange {
+            signal: "CurrentSetpoint1",
+            raw: 2047,
+            ..
+        })
     ));
 }
 
 #[test]
 fn metadata_follows_the_dbc() {
     let cmd = quartet_dbc::message_by_name("CurrentCommand").unwrap();
-    assert_eq!((cmd.id, cmd.dlc, cmd.cycle_time_ms, cmd.crc_byte), (0x100, 8, Some(1), Some(7)));
+    assert_eq!(
+        (cmd.id, cmd.dlc, cmd.cycle_time_ms, cmd.crc_byte),
+        (0x100, 8, Some(1), Some(7))
+    );
     let fb = quartet_dbc::message_by_id(0x184).unwrap();
-    assert_eq!((fb.name, fb.dlc, fb.cycle_time_ms, fb.crc_byte), ("DriveFeedback4", 6, Some(1), Some(5)));
+    assert_eq!(
+        (fb.name, fb.dlc, fb.cycle_time_ms, fb.crc_byte),
+        ("DriveFeedback4", 6, Some(1), Some(5))
+    );
     let enc = fb.signal("EncoderCounts").unwrap();
-    assert_eq!((enc.start_bit, enc.size, enc.signed, enc.unit), (0, 20, false, "counts"));
-    assert_eq!(quartet_dbc::message_by_id(0x701).unwrap().cycle_time_ms, Some(100));
-    assert_eq!(quartet_dbc::message_by_id(0x010).unwrap().cycle_time_ms, None);
+    assert_eq!(
+        (enc.start_bit, enc.size, enc.signed, enc.unit),
+        (0, 20, false, "counts")
+    );
+    assert_eq!(
+        quartet_dbc::message_by_id(0x701).unwrap().cycle_time_ms,
+        Some(100)
+    );
+    assert_eq!(
+        quartet_dbc::message_by_id(0x010).unwrap().cycle_time_ms,
+        None
+    );
     assert_eq!(quartet_dbc::BITRATE, 1_000_000);
     assert!(MESSAGES.windows(2).all(|w| w[0].id < w[1].id));
-    assert!(MESSAGES.iter().all(|m| !m.comment.is_empty()), "every message has a CM_ comment");
+    assert!(
+        MESSAGES.iter().all(|m| !m.comment.is_empty()),
+        "every message has a CM_ comment"
+    );
 }

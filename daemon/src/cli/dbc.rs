@@ -50,7 +50,9 @@ pub enum DbcCommand {
 
 pub fn run(cmd: DbcCommand) -> Result<ExitCode> {
     match cmd {
-        DbcCommand::Busload { bitrate, json } => busload(bitrate.unwrap_or(quartet_dbc::BITRATE), json),
+        DbcCommand::Busload { bitrate, json } => {
+            busload(bitrate.unwrap_or(quartet_dbc::BITRATE), json)
+        }
         DbcCommand::Decode { frames } => decode(&frames),
         DbcCommand::Encode { message, signals } => encode(&message, signals.as_deref()),
         DbcCommand::List => list(),
@@ -108,8 +110,16 @@ fn busload(bitrate: u32, as_json: bool) -> Result<()> {
         )?;
     }
     writeln!(out, "{:-<84}", "")?;
-    writeln!(out, "{:<59} {:>9.2} % {:>10.2} %", "Total (cyclic messages)", worst, unstuffed)?;
-    let events: Vec<&str> = MESSAGES.iter().filter(|m| m.cycle_time_ms.is_none()).map(|m| m.name).collect();
+    writeln!(
+        out,
+        "{:<59} {:>9.2} % {:>10.2} %",
+        "Total (cyclic messages)", worst, unstuffed
+    )?;
+    let events: Vec<&str> = MESSAGES
+        .iter()
+        .filter(|m| m.cycle_time_ms.is_none())
+        .map(|m| m.name)
+        .collect();
     writeln!(out, "\nEvent-driven, not counted: {}", events.join(", "))?;
     Ok(())
 }
@@ -141,18 +151,29 @@ fn decode_one(frame: &CanFrame, checkers: &mut HashMap<u32, CounterChecker>) -> 
     out.insert("frame".into(), json!(frame.to_string()));
     out.insert("id".into(), json!(frame.id()));
     let Some(id) = frame.std_id() else {
-        out.insert("error".into(), json!("extended or remote frame: not in quartet.dbc"));
+        out.insert(
+            "error".into(),
+            json!("extended or remote frame: not in quartet.dbc"),
+        );
         return Value::Object(out);
     };
     let Some(m) = message_by_id(id) else {
-        out.insert("error".into(), json!(format!("unknown CAN ID {id:#05x}: not in quartet.dbc")));
+        out.insert(
+            "error".into(),
+            json!(format!("unknown CAN ID {id:#05x}: not in quartet.dbc")),
+        );
         return Value::Object(out);
     };
     out.insert("message".into(), json!(m.name));
     if frame.len() != m.dlc {
         out.insert(
             "error".into(),
-            json!(format!("{} needs {} data bytes, got {}", m.name, m.dlc, frame.len())),
+            json!(format!(
+                "{} needs {} data bytes, got {}",
+                m.name,
+                m.dlc,
+                frame.len()
+            )),
         );
         return Value::Object(out);
     }
@@ -208,7 +229,10 @@ fn frame_of_line(line: &str) -> Result<Option<CanFrame>> {
         return Ok(None);
     }
     let token = line.split_whitespace().last().unwrap_or(line);
-    token.parse::<CanFrame>().map(Some).map_err(|e| anyhow!("{token}: {e}"))
+    token
+        .parse::<CanFrame>()
+        .map(Some)
+        .map_err(|e| anyhow!("\"{line}\": {e}"))
 }
 
 fn decode(args: &[String]) -> Result<()> {
@@ -230,10 +254,18 @@ fn decode(args: &[String]) -> Result<()> {
         .collect::<Result<_>>()?;
     for f in &frames {
         let m = f.std_id().and_then(message_by_id).ok_or_else(|| {
-            anyhow!("{f}: unknown CAN ID {:#05x}: not in quartet.dbc (see quartet dbc list)", f.id())
+            anyhow!(
+                "{f}: unknown CAN ID {:#05x}: not in quartet.dbc (see quartet dbc list)",
+                f.id()
+            )
         })?;
         if f.len() != m.dlc {
-            bail!("{f}: {} needs {} data bytes, got {}", m.name, m.dlc, f.len());
+            bail!(
+                "{f}: {} needs {} data bytes, got {}",
+                m.name,
+                m.dlc,
+                f.len()
+            );
         }
     }
     for f in &frames {
@@ -244,7 +276,9 @@ fn decode(args: &[String]) -> Result<()> {
 
 fn value_of(m: &MessageDef, s: &SignalDef, v: &Value) -> Result<f64> {
     match v {
-        Value::Number(n) => n.as_f64().ok_or_else(|| anyhow!("{}.{}: not a number", m.name, s.name)),
+        Value::Number(n) => n
+            .as_f64()
+            .ok_or_else(|| anyhow!("{}.{}: not a number", m.name, s.name)),
         Value::Bool(b) if s.size == 1 => Ok(*b as u8 as f64),
         Value::String(label) => s
             .values
@@ -256,7 +290,12 @@ fn value_of(m: &MessageDef, s: &SignalDef, v: &Value) -> Result<f64> {
                 if known.is_empty() {
                     anyhow!("{}.{}: expected a number, got \"{label}\"", m.name, s.name)
                 } else {
-                    anyhow!("{}.{}: unknown label \"{label}\" (one of: {})", m.name, s.name, known.join(", "))
+                    anyhow!(
+                        "{}.{}: unknown label \"{label}\" (one of: {})",
+                        m.name,
+                        s.name,
+                        known.join(", ")
+                    )
                 }
             }),
         other => bail!("{}.{}: expected a number, got {other}", m.name, s.name),
@@ -266,16 +305,26 @@ fn value_of(m: &MessageDef, s: &SignalDef, v: &Value) -> Result<f64> {
 fn encode_one(message: &str, signals: &str) -> Result<CanFrame> {
     let m = message_by_name(message).ok_or_else(|| {
         let names: Vec<&str> = MESSAGES.iter().map(|m| m.name).collect();
-        anyhow!("unknown message {message} (quartet.dbc has: {})", names.join(", "))
+        anyhow!(
+            "unknown message {message} (quartet.dbc has: {})",
+            names.join(", ")
+        )
     })?;
     let obj: Map<String, Value> = match serde_json::from_str(signals) {
         Ok(Value::Object(o)) => o,
-        Ok(_) => bail!("signals must be a JSON object such as '{{\"{}\": 0}}'", m.signals[0].name),
+        Ok(_) => bail!(
+            "signals must be a JSON object such as '{{\"{}\": 0}}'",
+            m.signals[0].name
+        ),
         Err(e) => bail!("malformed JSON: {e}"),
     };
     if let Some(unknown) = obj.keys().find(|k| m.signal(k).is_none()) {
         let names: Vec<&str> = m.signals.iter().map(|s| s.name).collect();
-        bail!("{} has no signal {unknown} (signals: {})", m.name, names.join(", "));
+        bail!(
+            "{} has no signal {unknown} (signals: {})",
+            m.name,
+            names.join(", ")
+        );
     }
     let mut values = HashMap::new();
     for s in m.signals {
@@ -296,11 +345,19 @@ fn encode(message: &str, signals: Option<&str>) -> Result<()> {
             if line.trim().is_empty() {
                 continue;
             }
-            let req: Value = serde_json::from_str(&line).with_context(|| format!("line {}: malformed JSON", n + 1))?;
-            let (Some(name), Some(sigs)) = (req.get("message").and_then(Value::as_str), req.get("signals")) else {
-                bail!("line {}: expected {{\"message\": NAME, \"signals\": {{...}}}}", n + 1);
+            let req: Value = serde_json::from_str(&line)
+                .with_context(|| format!("line {}: malformed JSON", n + 1))?;
+            let (Some(name), Some(sigs)) = (
+                req.get("message").and_then(Value::as_str),
+                req.get("signals"),
+            ) else {
+                bail!(
+                    "line {}: expected {{\"message\": NAME, \"signals\": {{...}}}}",
+                    n + 1
+                );
             };
-            let frame = encode_one(name, &sigs.to_string()).with_context(|| format!("line {}", n + 1))?;
+            let frame =
+                encode_one(name, &sigs.to_string()).with_context(|| format!("line {}", n + 1))?;
             writeln!(out, "{frame}")?;
         }
         return Ok(());
@@ -316,8 +373,14 @@ fn encode(message: &str, signals: Option<&str>) -> Result<()> {
 fn list() -> Result<()> {
     let mut out = std::io::stdout().lock();
     for m in &MESSAGES {
-        let cycle = m.cycle_time_ms.map_or("event".to_string(), |c| format!("{c} ms"));
-        writeln!(out, "{:#05x} {} (DLC {}, {}, from {})", m.id, m.name, m.dlc, cycle, m.transmitter)?;
+        let cycle = m
+            .cycle_time_ms
+            .map_or("event".to_string(), |c| format!("{c} ms"));
+        writeln!(
+            out,
+            "{:#05x} {} (DLC {}, {}, from {})",
+            m.id, m.name, m.dlc, cycle, m.transmitter
+        )?;
         for s in m.signals {
             writeln!(
                 out,

@@ -123,7 +123,8 @@ impl EmbeddedNode {
         let slot = &sh.slots[(seq & sh.mask) as usize];
         slot.stamp.store(2 * seq + 1, Ordering::Relaxed);
         fence(Ordering::Release);
-        slot.head.store(head | (self.id as u64) << 48, Ordering::Relaxed);
+        slot.head
+            .store(head | (self.id as u64) << 48, Ordering::Relaxed);
         slot.data.store(data, Ordering::Relaxed);
         slot.time_ns.store(monotonic_ns(), Ordering::Relaxed);
         slot.stamp.store(2 * seq + 2, Ordering::Release);
@@ -134,7 +135,10 @@ impl EmbeddedNode {
     }
 
     fn passes(&self, frame: &CanFrame) -> bool {
-        self.n_filters == 0 || self.filters[..self.n_filters].iter().any(|f| f.matches(frame))
+        self.n_filters == 0
+            || self.filters[..self.n_filters]
+                .iter()
+                .any(|f| f.matches(frame))
     }
 
     /// The next item from the ring, if one is published.
@@ -198,7 +202,6 @@ impl EmbeddedNode {
             }
         }
     }
-
 }
 
 /// Moves a lapped cursor to the oldest frame still in the ring, counting what was lost.
@@ -346,11 +349,17 @@ mod tests {
         b.send(&frame(0x181, 2)).unwrap();
         a.send(&frame(0x100, 3)).unwrap();
         // c sees all three in order; a and b do not see their own.
-        let seen: Vec<u8> = std::iter::from_fn(|| recv_frame(&mut c)).map(|f| f.data()[0]).collect();
+        let seen: Vec<u8> = std::iter::from_fn(|| recv_frame(&mut c))
+            .map(|f| f.data()[0])
+            .collect();
         assert_eq!(seen, [1, 2, 3]);
-        let seen_a: Vec<u32> = std::iter::from_fn(|| recv_frame(&mut a)).map(|f| f.id()).collect();
+        let seen_a: Vec<u32> = std::iter::from_fn(|| recv_frame(&mut a))
+            .map(|f| f.id())
+            .collect();
         assert_eq!(seen_a, [0x181]);
-        let seen_b: Vec<u8> = std::iter::from_fn(|| recv_frame(&mut b)).map(|f| f.data()[0]).collect();
+        let seen_b: Vec<u8> = std::iter::from_fn(|| recv_frame(&mut b))
+            .map(|f| f.data()[0])
+            .collect();
         assert_eq!(seen_b, [1, 3]);
     }
 
@@ -377,7 +386,14 @@ mod tests {
         let bus = EmbeddedBus::new(16);
         let mut a = bus.node("a");
         let mut b = bus.node("b");
-        b.set_filters(&[Filter::exact(0x181), Filter { id: 0x700, mask: 0x780 }]).unwrap();
+        b.set_filters(&[
+            Filter::exact(0x181),
+            Filter {
+                id: 0x700,
+                mask: 0x780,
+            },
+        ])
+        .unwrap();
         for id in [0x100, 0x181, 0x182, 0x701, 0x704] {
             a.send(&frame(id, 0)).unwrap();
         }
@@ -404,7 +420,9 @@ mod tests {
         for i in 0..40u8 {
             a.send(&frame(0x100, i)).unwrap();
         }
-        let seen: Vec<u8> = std::iter::from_fn(|| recv_frame(&mut b)).map(|f| f.data()[0]).collect();
+        let seen: Vec<u8> = std::iter::from_fn(|| recv_frame(&mut b))
+            .map(|f| f.data()[0])
+            .collect();
         assert_eq!(b.lost_frames() as usize + seen.len(), 40);
         assert!(b.lost_frames() >= 24, "lost {}", b.lost_frames());
         // What is left is the newest frames, in order.
@@ -443,7 +461,8 @@ mod tests {
                 std::thread::spawn(move || {
                     for i in 0..5000u32 {
                         let id = 0x100 + k;
-                        n.send(&CanFrame::new(id, &i.to_le_bytes()).unwrap()).unwrap();
+                        n.send(&CanFrame::new(id, &i.to_le_bytes()).unwrap())
+                            .unwrap();
                     }
                 })
             })

@@ -8,13 +8,13 @@ use std::os::fd::AsRawFd;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use socketcan::{
-    errors::ControllerProblem, CanError, CanFilter, CanFrame as SockFrame, CanSocket, EmbeddedFrame, Id,
-    Socket, SocketOptions, StandardId, ExtendedId,
+    errors::ControllerProblem, CanError, CanFilter, CanFrame as SockFrame, CanSocket,
+    EmbeddedFrame, ExtendedId, Id, Socket, SocketOptions, StandardId,
 };
 
 use super::{
-    clock_ns, monotonic_ns, Bus, BusEvent, Filter, Received, RxFrame, Timestamp,
-    TimestampSource, TransportError,
+    clock_ns, monotonic_ns, Bus, BusEvent, Filter, Received, RxFrame, Timestamp, TimestampSource,
+    TransportError,
 };
 use crate::frame::CanFrame;
 
@@ -63,7 +63,13 @@ pub struct SocketCanBus {
 /// Is AF_CAN available in this kernel?
 pub fn kernel_has_can() -> Result<(), OpenError> {
     // SAFETY: plain socket(2) call; the descriptor is closed right away.
-    let fd = unsafe { libc::socket(libc::AF_CAN, libc::SOCK_RAW | libc::SOCK_CLOEXEC, libc::CAN_RAW) };
+    let fd = unsafe {
+        libc::socket(
+            libc::AF_CAN,
+            libc::SOCK_RAW | libc::SOCK_CLOEXEC,
+            libc::CAN_RAW,
+        )
+    };
     if fd < 0 {
         return Err(OpenError::NoCanSupport(io::Error::last_os_error()));
     }
@@ -87,8 +93,11 @@ fn interface_flags(fd: i32, iface: &str) -> Option<libc::c_short> {
     // SAFETY: `req` is a valid ifreq with a NUL-terminated name; SIOCGIFFLAGS writes only
     // the flags member of the union.
     let r = unsafe { libc::ioctl(fd, libc::SIOCGIFFLAGS, &mut req) };
+    if r != 0 {
+        return None;
+    }
     // SAFETY: after a successful SIOCGIFFLAGS the union holds ifru_flags.
-    (r == 0).then(|| unsafe { req.ifr_ifru.ifru_flags })
+    Some(unsafe { req.ifr_ifru.ifru_flags })
 }
 
 impl SocketCanBus {
@@ -165,7 +174,10 @@ fn os_error(e: &io::Error) -> TransportError {
 fn to_monotonic(t: SystemTime) -> u64 {
     let real_now = clock_ns(libc::CLOCK_REALTIME);
     let mono_now = monotonic_ns();
-    let stamp = t.duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(real_now);
+    let stamp = t
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(real_now);
     mono_now.saturating_sub(real_now.saturating_sub(stamp))
 }
 
@@ -173,19 +185,18 @@ fn event_of(err: CanError) -> BusEvent {
     match err {
         CanError::TransmitTimeout => BusEvent::TxTimeout,
         CanError::LostArbitration(_) => BusEvent::LostArbitration,
-        CanError::ControllerProblem(p) => match p {
-            ControllerProblem::ReceiveBufferOverflow | ControllerProblem::TransmitBufferOverflow => {
-                BusEvent::BufferOverflow
+        CanError::ControllerProblem(p) => {
+            match p {
+                ControllerProblem::ReceiveBufferOverflow
+                | ControllerProblem::TransmitBufferOverflow => BusEvent::BufferOverflow,
+                ControllerProblem::ReceiveErrorWarning
+                | ControllerProblem::TransmitErrorWarning => BusEvent::ErrorWarning,
+                ControllerProblem::ReceiveErrorPassive
+                | ControllerProblem::TransmitErrorPassive => BusEvent::ErrorPassive,
+                ControllerProblem::Active => BusEvent::ErrorActive,
+                _ => BusEvent::Other,
             }
-            ControllerProblem::ReceiveErrorWarning | ControllerProblem::TransmitErrorWarning => {
-                BusEvent::ErrorWarning
-            }
-            ControllerProblem::ReceiveErrorPassive | ControllerProblem::TransmitErrorPassive => {
-                BusEvent::ErrorPassive
-            }
-            ControllerProblem::Active => BusEvent::ErrorActive,
-            _ => BusEvent::Other,
-        },
+        }
         CanError::ProtocolViolation { .. } | CanError::BusError => BusEvent::ProtocolViolation,
         CanError::TransceiverError => BusEvent::TransceiverError,
         CanError::NoAck => BusEvent::NoAck,
@@ -198,9 +209,13 @@ fn event_of(err: CanError) -> BusEvent {
 impl Bus for SocketCanBus {
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
         let id: Id = if frame.is_extended() {
-            ExtendedId::new(frame.id()).expect("checked at construction").into()
+            ExtendedId::new(frame.id())
+                .expect("checked at construction")
+                .into()
         } else {
-            StandardId::new(frame.id() as u16).expect("checked at construction").into()
+            StandardId::new(frame.id() as u16)
+                .expect("checked at construction")
+                .into()
         };
         let f = if frame.is_remote() {
             SockFrame::new_remote(id, frame.len())
@@ -221,19 +236,24 @@ impl Bus for SocketCanBus {
                         source: TimestampSource::Kernel,
                     };
                     let frame = match f {
-                        SockFrame::Error(e) => return Ok(Some(Received::Event(event_of(e.into_error()), ts))),
-                        SockFrame::Remote(r) => CanFrame::new_remote(
-                            raw_id(r.id()),
-                            r.is_extended(),
-                            r.dlc() as u8,
-                        ),
+                        SockFrame::Error(e) => {
+                            return Ok(Some(Received::Event(event_of(e.into_error()), ts)))
+                        }
+                        SockFrame::Remote(r) => {
+                            CanFrame::new_remote(raw_id(r.id()), r.is_extended(), r.dlc() as u8)
+                        }
                         SockFrame::Data(d) if d.is_extended() => {
                             CanFrame::new_extended(raw_id(d.id()), d.data())
                         }
                         SockFrame::Data(d) => CanFrame::new(raw_id(d.id()), d.data()),
                     };
                     match frame {
-                        Ok(frame) => return Ok(Some(Received::Frame(RxFrame { frame, timestamp: ts }))),
+                        Ok(frame) => {
+                            return Ok(Some(Received::Frame(RxFrame {
+                                frame,
+                                timestamp: ts,
+                            })))
+                        }
                         Err(_) => continue, // cannot happen for classical frames; skip
                     }
                 }
@@ -256,7 +276,10 @@ impl Bus for SocketCanBus {
         let r = if filters.is_empty() {
             self.sock.set_filter_accept_all()
         } else {
-            let fs: Vec<CanFilter> = filters.iter().map(|f| CanFilter::new(f.id, f.mask)).collect();
+            let fs: Vec<CanFilter> = filters
+                .iter()
+                .map(|f| CanFilter::new(f.id, f.mask))
+                .collect();
             self.sock.set_filters(&fs)
         };
         r.map_err(|e| os_error(&e))
@@ -282,9 +305,15 @@ mod tests {
     fn missing_interface_or_kernel_support_is_explained() {
         // On kernels without AF_CAN (our CI hosts) the first message applies, elsewhere the
         // second: both say what to do, neither is a bare errno.
-        let e = SocketCanBus::open("qtnoexist0").err().expect("no such interface").to_string();
+        let e = SocketCanBus::open("qtnoexist0")
+            .err()
+            .expect("no such interface")
+            .to_string();
         if kernel_has_can().is_err() {
-            assert!(e.starts_with("this kernel has no SocketCAN support (AF_CAN)"), "{e}");
+            assert!(
+                e.starts_with("this kernel has no SocketCAN support (AF_CAN)"),
+                "{e}"
+            );
         } else {
             assert!(e.starts_with("interface qtnoexist0 does not exist; create it with: ip link add dev qtnoexist0 type vcan"), "{e}");
         }

@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# The one test command: everything the project tests, on a fresh machine.
+#   formatting and lints, every cargo test (unit, property, integration, doc),
+#   the cantools cross-check of the DBC codec, and the vcan suite on real SocketCAN
+#   (inside a virtme-ng VM where the host kernel has none).
+# Installs what it needs (Python packages into target/pyenv; as root, the VM's Debian
+# packages). Ends with one line 'N passed, M failed'.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+t_start=$(date +%s)
+log=target/test-logs
+mkdir -p "$log"
+source scripts/python-env.sh
+
+declare -a names results
+passed=0
+failed=0
+step() { # step NAME LOGFILE COMMAND...
+  local name=$1 file=$2
+  shift 2
+  local t0=$(date +%s)
+  echo
+  echo "=== $name"
+  set +e
+  "$@" 2>&1 | tee "$log/$file"
+  local rc=${PIPESTATUS[0]}
+  set -e
+  names+=("$name")
+  results+=("$([ "$rc" = 0 ] && echo ok || echo "FAILED (exit $rc)") in $(( $(date +%s) - t0 )) s")
+  return $rc
+}
+count() { # count LOGFILE REGEX: sums 'N passed' / 'M failed' of matching lines
+  local p f
+  read -r p f < <(grep -Eo "$2" "$log/$1" | grep -Eo '[0-9]+ passed[;,] [0-9]+ failed' \
+    | awk '{p+=$1; f+=$3} END {print p+0, f+0}')
+  passed=$((passed + p))
+  failed=$((failed + f))
+  echo "$p passed, $f failed"
+}
+
+status=0
+step "rustfmt" fmt.log cargo fmt --all -- --check || status=1
+step "clippy" clippy.log cargo clippy -q --workspace --all-targets --features quartet-tests/vcan -- -D warnings || status=1
+step "cargo tests" cargo.log cargo test --workspace || status=1
+cargo_counts=$(count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed')
+cargo build -q -p quartet
+step "cantools cross-check" cantools.log "$QUARTET_PY" tests/python/cantools_crosscheck.py target/debug/quartet || status=1
+cantools_counts=$(count cantools.log 'cantools cross-check: [0-9]+ passed, [0-9]+ failed')
+step "vcan suite" vcan.log bash tests/vcan/run.sh || status=1
+vcan_counts=$(count vcan.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed')
+candump_counts=$(count vcan.log 'candump/cantools check: [0-9]+ frames; [0-9]+ passed, [0-9]+ failed')
+
+echo
+echo "=== summary ($(( $(date +%s) - t_start )) s)"
+for i in "${!names[@]}"; do printf '  %-22s %s\n' "${names[$i]}" "${results[$i]}"; done
+echo "  cargo tests:           $cargo_counts"
+echo "  cantools checks:       $cantools_counts"
+echo "  vcan tests:            $vcan_counts$(grep -q 'vcan: SKIPPED' "$log/vcan.log" && echo '  (SKIPPED: see above)')"
+echo "  candump checks:        $candump_counts"
+[ "$status" = 0 ] || failed=$((failed > 0 ? failed : 1))
+echo "all: $passed passed, $failed failed"
+exit $status

@@ -1,0 +1,153 @@
+//! The SocketCAN transport against real kernel SocketCAN on vcan interfaces.
+//!
+//! Needs `vcan0` and `vcan2` up and `vcan1` created but down; `tests/vcan/run.sh` sets this up
+//! (inside a VM on hosts without SocketCAN) and runs `candump -L vcan0` alongside, whose
+//! capture `tests/python/check_candump.py` then decodes with cantools against the frames
+//! this test records in `$QUARTET_VCAN_OUT/sent.jsonl`.
+#![cfg(feature = "vcan")]
+
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+use quartet_dbc::transport::socketcan::SocketCanBus;
+use quartet_dbc::transport::{monotonic_ns, Bus, Filter, Received, TimestampSource};
+use quartet_dbc::CanFrame;
+use quartet_tests::random_traffic;
+
+fn open(iface: &str) -> SocketCanBus {
+    SocketCanBus::open(iface).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn recv_frame(
+    bus: &mut SocketCanBus,
+    timeout: Duration,
+) -> Option<(CanFrame, u64, TimestampSource)> {
+    loop {
+        match bus.recv(timeout).unwrap()? {
+            Received::Frame(f) => {
+                return Some((f.frame, f.timestamp.monotonic_ns, f.timestamp.source))
+            }
+            Received::Event(..) => continue,
+        }
+    }
+}
+
+#[test]
+fn every_message_crosses_vcan0_unchanged_with_kernel_timestamps() {
+    let out_dir =
+        std::env::var("QUARTET_VCAN_OUT").expect("QUARTET_VCAN_OUT names the output folder");
+    let mut tx = open("vcan0");
+    let mut rx = open("vcan0");
+    let traffic = random_traffic(20, 0x5EED_CAFE);
+    let mut log = std::fs::File::create(format!("{out_dir}/sent.jsonl")).unwrap();
+    let mut last_ts = 0;
+    for (frame, values) in &traffic {
+        let before = monotonic_ns();
+        tx.send(frame).unwrap();
+        let (got, ts, source) =
+            recv_frame(&mut rx, Duration::from_secs(5)).expect("frame arrives on vcan0");
+        assert_eq!(&got, frame);
+        assert_eq!(source, TimestampSource::Kernel);
+        // Kernel stamps, moved onto CLOCK_MONOTONIC, fall between send and now (1 ms slack
+        // for the realtime/monotonic offset sampled at receive time).
+        assert!(
+            ts + 1_000_000 >= before && ts <= monotonic_ns() + 1_000_000,
+            "stamp {ts} outside [{before}, now]"
+        );
+        assert!(ts + 1_000_000 >= last_ts, "stamps go backwards");
+        last_ts = ts;
+        writeln!(log, "{values}").unwrap();
+    }
+    // Nothing else arrived.
+    assert_eq!(recv_frame(&mut rx, Duration::ZERO), None);
+    eprintln!(
+        "vcan0: {} frames of {} messages sent and received",
+        traffic.len(),
+        quartet_dbc::MESSAGES.len()
+    );
+}
+
+#[test]
+fn non_blocking_and_timeout_reads() {
+    let mut rx = open("vcan2");
+    let t0 = Instant::now();
+    assert_eq!(rx.recv(Duration::ZERO).unwrap(), None);
+    let t1 = Instant::now();
+    assert_eq!(rx.recv(Duration::from_millis(50)).unwrap(), None);
+    assert!(
+        t1.elapsed() >= Duration::from_millis(50),
+        "timeout read returned early"
+    );
+    assert!(
+        t1 - t0 < Duration::from_millis(50),
+        "non-blocking read waited"
+    );
+    // A frame sent from another thread while we wait ends the wait.
+    let h = std::thread::spawn(|| {
+        std::thread::sleep(Duration::from_millis(20));
+        open("vcan2")
+            .send(&CanFrame::new(0x7AB, &[1, 2, 3]).unwrap())
+            .unwrap();
+    });
+    let got = recv_frame(&mut rx, Duration::from_secs(10));
+    h.join().unwrap();
+    assert_eq!(
+        got.map(|g| g.0),
+        Some(CanFrame::new(0x7AB, &[1, 2, 3]).unwrap())
+    );
+}
+
+#[test]
+fn receive_filters_and_frame_kinds() {
+    let mut tx = open("vcan2");
+    let mut rx = open("vcan2");
+    let mut all = open("vcan2");
+    rx.set_filters(&[
+        Filter::exact(0x181),
+        Filter {
+            id: 0x1ABC_DEF0,
+            mask: 0x1FFF_FFFF,
+        },
+    ])
+    .unwrap();
+    let frames = [
+        CanFrame::new(0x100, &[0; 8]).unwrap(),
+        CanFrame::new(0x181, &[1, 2, 3, 4, 5, 6]).unwrap(),
+        CanFrame::new_extended(0x1ABC_DEF0, &[9]).unwrap(),
+        CanFrame::new_remote(0x182, false, 6).unwrap(),
+        CanFrame::new(0x181, &[]).unwrap(),
+    ];
+    for f in &frames {
+        tx.send(f).unwrap();
+    }
+    // Every kind of frame crosses the kernel unchanged.
+    for f in &frames {
+        assert_eq!(
+            recv_frame(&mut all, Duration::from_secs(5))
+                .map(|g| g.0)
+                .as_ref(),
+            Some(f)
+        );
+    }
+    // The filtered socket sees only what passes.
+    let mut seen = vec![];
+    while let Some((f, ..)) = recv_frame(&mut rx, Duration::from_millis(200)) {
+        seen.push(f);
+    }
+    assert_eq!(seen, [frames[1], frames[2], frames[4]]);
+}
+
+#[test]
+fn missing_and_down_interfaces_are_explained() {
+    let e = SocketCanBus::open("vcan7").err().unwrap().to_string();
+    assert_eq!(
+        e,
+        "interface vcan7 does not exist; create it with: ip link add dev vcan7 type vcan && ip link set up vcan7 \
+         (for real hardware: ip link set vcan7 type can bitrate 1000000 && ip link set up vcan7)"
+    );
+    let e = SocketCanBus::open("vcan1").err().unwrap().to_string();
+    assert_eq!(
+        e,
+        "interface vcan1 is down; bring it up with: ip link set up vcan1"
+    );
+}
