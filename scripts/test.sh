@@ -29,26 +29,26 @@ step() { # step NAME LOGFILE COMMAND...
   results+=("$([ "$rc" = 0 ] && echo ok || echo "FAILED (exit $rc)") in $(( $(date +%s) - t0 )) s")
   return $rc
 }
-count() { # count LOGFILE REGEX: sums 'N passed' / 'M failed' of matching lines
+count() { # count LOGFILE REGEX: sums 'N passed' / 'M failed' of matching lines into $counted
   local p f
   read -r p f < <(grep -Eo "$2" "$log/$1" | grep -Eo '[0-9]+ passed[;,] [0-9]+ failed' \
     | awk '{p+=$1; f+=$3} END {print p+0, f+0}')
   passed=$((passed + p))
   failed=$((failed + f))
-  echo "$p passed, $f failed"
+  counted="$p passed, $f failed"
 }
 
 status=0
 step "rustfmt" fmt.log cargo fmt --all -- --check || status=1
 step "clippy" clippy.log cargo clippy -q --workspace --all-targets --features quartet-tests/vcan -- -D warnings || status=1
 step "cargo tests" cargo.log cargo test --workspace || status=1
-cargo_counts=$(count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed')
+count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed'; cargo_counts=$counted
 cargo build -q -p quartet
 step "cantools cross-check" cantools.log "$QUARTET_PY" tests/python/cantools_crosscheck.py target/debug/quartet || status=1
-cantools_counts=$(count cantools.log 'cantools cross-check: [0-9]+ passed, [0-9]+ failed')
+count cantools.log 'cantools cross-check: [0-9]+ passed, [0-9]+ failed'; cantools_counts=$counted
 step "vcan suite" vcan.log bash tests/vcan/run.sh || status=1
-vcan_counts=$(count vcan.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed')
-candump_counts=$(count vcan.log 'candump/cantools check: [0-9]+ frames; [0-9]+ passed, [0-9]+ failed')
+count vcan.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed'; vcan_counts=$counted
+count vcan.log 'candump/cantools check: [0-9]+ frames; [0-9]+ passed, [0-9]+ failed'; candump_counts=$counted
 
 echo
 echo "=== summary ($(( $(date +%s) - t_start )) s)"

@@ -4,7 +4,10 @@ use std::io::Write;
 use std::process::{Command, Output, Stdio};
 
 fn quartet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_quartet")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_quartet"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 fn quartet_stdin(args: &[&str], input: &str) -> Output {
@@ -15,7 +18,12 @@ fn quartet_stdin(args: &[&str], input: &str) -> Output {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
     child.wait_with_output().unwrap()
 }
 
@@ -44,11 +52,14 @@ fn busload_reports_60_percent_worst_case() {
     assert!(out.contains("0x100  CurrentCommand"), "{out}");
     let total = out.lines().find(|l| l.starts_with("Total")).unwrap();
     assert!(total.contains("60.04 %"), "{total}");
-    let j: serde_json::Value = serde_json::from_slice(&quartet(&["dbc", "busload", "--json"]).stdout).unwrap();
+    let j: serde_json::Value =
+        serde_json::from_slice(&quartet(&["dbc", "busload", "--json"]).stdout).unwrap();
     assert!((j["total_worst_case_pct"].as_f64().unwrap() - 60.04).abs() < 1e-9);
     // At 500 kbit/s the same traffic would need twice the share.
-    let j: serde_json::Value =
-        serde_json::from_slice(&quartet(&["dbc", "busload", "--json", "--bitrate", "500000"]).stdout).unwrap();
+    let j: serde_json::Value = serde_json::from_slice(
+        &quartet(&["dbc", "busload", "--json", "--bitrate", "500000"]).stdout,
+    )
+    .unwrap();
     assert!((j["total_worst_case_pct"].as_f64().unwrap() - 120.08).abs() < 1e-9);
 }
 
@@ -80,61 +91,133 @@ fn encode_then_decode_gives_back_the_values() {
 #[test]
 fn encode_fills_counter_and_crc_and_takes_labels() {
     // DriveControl: node 0, Enable (1) -> byte 0 = 0x10; counter 0; CRC over 10 00 10 00.
-    let o = quartet(&["dbc", "encode", "DriveControl", r#"{"TargetNode": 0, "Request": "Enable"}"#]);
+    let o = quartet(&[
+        "dbc",
+        "encode",
+        "DriveControl",
+        r#"{"TargetNode": 0, "Request": "Enable"}"#,
+    ]);
     let crc = quartet_dbc::e2e::crc8_sae_j1850(&[0x10, 0x00, 0x10, 0x00]);
     assert_eq!(stdout(&o).trim(), format!("010#1000{crc:02X}"));
 }
 
 #[test]
 fn decode_reports_bad_crc_and_counter_sequence() {
-    let good = quartet_dbc::DriveHeartbeat::new(1).unwrap().seal(4).to_string();
+    let good = quartet_dbc::DriveHeartbeat::new(1)
+        .unwrap()
+        .seal(4)
+        .to_string();
     let mut bad = good.clone();
-    bad.replace_range(bad.len() - 2.., if good.ends_with("00") { "01" } else { "00" });
+    bad.replace_range(
+        bad.len() - 2..,
+        if good.ends_with("00") { "01" } else { "00" },
+    );
     let o = quartet(&["dbc", "decode", &good, &good, &bad]);
     assert!(o.status.success());
-    let lines: Vec<serde_json::Value> = stdout(&o).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let lines: Vec<serde_json::Value> = stdout(&o)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert_eq!(lines.len(), 3);
-    assert_eq!((lines[0]["crc_valid"].as_bool(), lines[0]["counter_status"].as_str()), (Some(true), Some("first")));
-    assert_eq!((lines[1]["counter_valid"].as_bool(), lines[1]["counter_status"].as_str()), (Some(false), Some("repeated")));
+    assert_eq!(
+        (
+            lines[0]["crc_valid"].as_bool(),
+            lines[0]["counter_status"].as_str()
+        ),
+        (Some(true), Some("first"))
+    );
+    assert_eq!(
+        (
+            lines[1]["counter_valid"].as_bool(),
+            lines[1]["counter_status"].as_str()
+        ),
+        (Some(false), Some("repeated"))
+    );
     assert_eq!(lines[2]["crc_valid"], false);
     assert_eq!(lines[0]["labels"]["DriveState"], "Boot");
 }
 
 #[test]
 fn decode_reads_candump_lines_from_stdin() {
-    let f1 = quartet_dbc::DriveFeedback::new(1).unwrap().seal(0).to_string();
-    let f2 = quartet_dbc::DriveFeedback::new(1).unwrap().seal(3).to_string();
+    let f1 = quartet_dbc::DriveFeedback::new(1)
+        .unwrap()
+        .seal(0)
+        .to_string();
+    let f2 = quartet_dbc::DriveFeedback::new(1)
+        .unwrap()
+        .seal(3)
+        .to_string();
     let input = format!("(1765600000.000100) vcan0 {f1}\n\n(1765600000.001100) vcan0 {f2}\n(1765600000.0012) vcan0 7FF#00\n");
     let o = quartet_stdin(&["dbc", "decode", "-"], &input);
     assert!(o.status.success(), "{}", stderr(&o));
-    let lines: Vec<serde_json::Value> = stdout(&o).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let lines: Vec<serde_json::Value> = stdout(&o)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert_eq!(lines.len(), 3);
     assert_eq!(lines[1]["counter_status"], "lost 2");
-    assert_eq!(lines[2]["error"], "unknown CAN ID 0x7ff: not in quartet.dbc");
+    assert_eq!(
+        lines[2]["error"],
+        "unknown CAN ID 0x7ff: not in quartet.dbc"
+    );
 }
 
 #[test]
 fn bad_input_is_one_line_and_exit_2() {
-    assert_one_line_error(&quartet(&["dbc", "encode", "Nope", "{}"]), "unknown message Nope");
+    assert_one_line_error(
+        &quartet(&["dbc", "encode", "Nope", "{}"]),
+        "unknown message Nope",
+    );
     assert_one_line_error(
         &quartet(&["dbc", "encode", "DriveControl", r#"{"TargetNode": 0}"#]),
         "missing signal Request",
     );
     assert_one_line_error(
-        &quartet(&["dbc", "encode", "DriveControl", r#"{"TargetNode": 7, "Request": 1}"#]),
+        &quartet(&[
+            "dbc",
+            "encode",
+            "DriveControl",
+            r#"{"TargetNode": 7, "Request": 1}"#,
+        ]),
         "TargetNode = 7 is out of range [0, 4]",
     );
     assert_one_line_error(
-        &quartet(&["dbc", "encode", "DriveControl", r#"{"TargetNode": 0, "Request": 1, "Speed": 3}"#]),
+        &quartet(&[
+            "dbc",
+            "encode",
+            "DriveControl",
+            r#"{"TargetNode": 0, "Request": 1, "Speed": 3}"#,
+        ]),
         "DriveControl has no signal Speed",
     );
-    assert_one_line_error(&quartet(&["dbc", "encode", "DriveControl", "{oops"]), "malformed JSON");
-    assert_one_line_error(&quartet(&["dbc", "encode", "DriveControl"]), "give the signals");
-    assert_one_line_error(&quartet(&["dbc", "decode", "18G#00"]), "the ID is not hexadecimal");
-    assert_one_line_error(&quartet(&["dbc", "decode", "181#0"]), "odd number of hex digits");
-    assert_one_line_error(&quartet(&["dbc", "decode", "181#00"]), "DriveFeedback1 needs 6 data bytes, got 1");
-    assert_one_line_error(&quartet(&["dbc", "decode", "555#00"]), "unknown CAN ID 0x555");
-    assert_one_line_error(&quartet(&["dbc", "busload", "--bitrate", "0"]), "--bitrate must be positive");
+    assert_one_line_error(
+        &quartet(&["dbc", "encode", "DriveControl", "{oops"]),
+        "malformed JSON",
+    );
+    assert_one_line_error(
+        &quartet(&["dbc", "encode", "DriveControl"]),
+        "give the signals",
+    );
+    assert_one_line_error(
+        &quartet(&["dbc", "decode", "18G#00"]),
+        "the ID is not hexadecimal",
+    );
+    assert_one_line_error(
+        &quartet(&["dbc", "decode", "181#0"]),
+        "odd number of hex digits",
+    );
+    assert_one_line_error(
+        &quartet(&["dbc", "decode", "181#00"]),
+        "DriveFeedback1 needs 6 data bytes, got 1",
+    );
+    assert_one_line_error(
+        &quartet(&["dbc", "decode", "555#00"]),
+        "unknown CAN ID 0x555",
+    );
+    assert_one_line_error(
+        &quartet(&["dbc", "busload", "--bitrate", "0"]),
+        "--bitrate must be positive",
+    );
     // A stream stops at the first malformed line, after what it already decoded.
     let o = quartet_stdin(&["dbc", "decode", "-"], "100#00\nnot a frame\n181#00\n");
     assert_eq!(o.status.code(), Some(2));
@@ -151,5 +234,8 @@ fn help_explains_the_subcommands() {
         assert!(out.contains(sub), "{out}");
     }
     let o = quartet(&["--version"]);
-    assert_eq!(stdout(&o).trim(), format!("quartet {}", env!("CARGO_PKG_VERSION")));
+    assert_eq!(
+        stdout(&o).trim(),
+        format!("quartet {}", env!("CARGO_PKG_VERSION"))
+    );
 }
