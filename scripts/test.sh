@@ -29,34 +29,44 @@ step() { # step NAME LOGFILE COMMAND...
   results+=("$([ "$rc" = 0 ] && echo ok || echo "FAILED (exit $rc)") in $(( $(date +%s) - t0 )) s")
   return $rc
 }
-count() { # count LOGFILE REGEX: sums 'N passed' / 'M failed' of matching lines into $counted
+count() { # count LOGFILE REGEX [tally]: sums 'N passed' / 'M failed' of matching lines into
+  # $counted; with 'tally', adds them to the final line (test cases, not assertions)
   local p f
   read -r p f < <(grep -Eo "$2" "$log/$1" | grep -Eo '[0-9]+ passed[;,] [0-9]+ failed' \
     | awk '{p+=$1; f+=$3} END {print p+0, f+0}')
-  passed=$((passed + p))
-  failed=$((failed + f))
+  if [ "${3:-}" = tally ]; then
+    passed=$((passed + p))
+    failed=$((failed + f))
+  fi
   counted="$p passed, $f failed"
+}
+script_result() { # a Python check script counts as one test on the final line
+  if [ "$1" = 0 ]; then passed=$((passed + 1)); else failed=$((failed + 1)); fi
 }
 
 status=0
 step "rustfmt" fmt.log cargo fmt --all -- --check || status=1
 step "clippy" clippy.log cargo clippy -q --workspace --all-targets --features quartet-tests/vcan -- -D warnings || status=1
 step "cargo tests" cargo.log cargo test --workspace || status=1
-count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed'; cargo_counts=$counted
+count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; cargo_counts=$counted
 cargo build -q -p quartet
-step "cantools cross-check" cantools.log "$QUARTET_PY" tests/python/cantools_crosscheck.py target/debug/quartet || status=1
+rc=0
+step "cantools cross-check" cantools.log "$QUARTET_PY" tests/python/cantools_crosscheck.py target/debug/quartet || rc=1
+script_result $rc; [ $rc = 0 ] || status=1
 count cantools.log 'cantools cross-check: [0-9]+ passed, [0-9]+ failed'; cantools_counts=$counted
 step "vcan suite" vcan.log bash tests/vcan/run.sh || status=1
-count vcan.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed'; vcan_counts=$counted
+count vcan.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; vcan_counts=$counted
 count vcan.log 'candump/cantools check: [0-9]+ frames; [0-9]+ passed, [0-9]+ failed'; candump_counts=$counted
+grep -q 'candump/cantools check:' "$log/vcan.log" && script_result "$(grep -q 'candump/cantools check: .* 0 failed' "$log/vcan.log" && echo 0 || echo 1)"
 
 echo
 echo "=== summary ($(( $(date +%s) - t_start )) s)"
 for i in "${!names[@]}"; do printf '  %-22s %s\n' "${names[$i]}" "${results[$i]}"; done
 echo "  cargo tests:           $cargo_counts"
-echo "  cantools checks:       $cantools_counts"
+echo "  cantools checks:       $cantools_counts (assertions)"
 echo "  vcan tests:            $vcan_counts$(grep -q 'vcan: SKIPPED' "$log/vcan.log" && echo '  (SKIPPED: see above)')"
-echo "  candump checks:        $candump_counts"
+echo "  candump checks:        $candump_counts (assertions)"
 [ "$status" = 0 ] || failed=$((failed > 0 ? failed : 1))
+echo "  (the line below counts test cases; each Python check script counts as one)"
 echo "all: $passed passed, $failed failed"
 exit $status

@@ -302,6 +302,40 @@ mod tests {
     use super::*;
 
     #[test]
+    fn error_frames_map_to_bus_state_events() {
+        assert_eq!(event_of(CanError::BusOff), BusEvent::BusOff);
+        assert_eq!(event_of(CanError::Restarted), BusEvent::Restarted);
+        assert_eq!(event_of(CanError::NoAck), BusEvent::NoAck);
+        assert_eq!(
+            event_of(CanError::LostArbitration(3)),
+            BusEvent::LostArbitration
+        );
+        assert_eq!(
+            event_of(CanError::ControllerProblem(
+                ControllerProblem::TransmitErrorPassive
+            )),
+            BusEvent::ErrorPassive
+        );
+        assert_eq!(
+            event_of(CanError::ControllerProblem(
+                ControllerProblem::ReceiveErrorWarning
+            )),
+            BusEvent::ErrorWarning
+        );
+        assert_eq!(
+            event_of(CanError::ControllerProblem(
+                ControllerProblem::ReceiveBufferOverflow
+            )),
+            BusEvent::BufferOverflow
+        );
+        assert_eq!(
+            event_of(CanError::ControllerProblem(ControllerProblem::Active)),
+            BusEvent::ErrorActive
+        );
+        assert_eq!(event_of(CanError::Unknown(0x1234)), BusEvent::Other);
+    }
+
+    #[test]
     fn missing_interface_or_kernel_support_is_explained() {
         // On kernels without AF_CAN (our CI hosts) the first message applies, elsewhere the
         // second: both say what to do, neither is a bare errno.
