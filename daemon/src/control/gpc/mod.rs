@@ -1,0 +1,116 @@
+//! Centralized square-root Generalized Predictive Control (section 4): the prediction model
+//! (20) from the reduced dynamics linearised at the current state, the root criterion
+//! (32)–(36) solved by QR (dense, paper-faithful) or by the square-root Riccati recursion
+//! (structured, same first move), the first move only, (41) for the incremental form, then
+//! the DEMUX h → u by the minimum-norm pseudo-inverse (eq. 6).
+//!
+//! The incremental form is made offset-free under constant unmodelled forces by the
+//! integrated disturbance of state-space GPC (Ordys & Clarke 1993): a constant generalized
+//! force δ enters the prediction, X(k+1) = A X + B (h + δ) + d, and is estimated from the
+//! one-step prediction error ε(k) = X(k) − X̂(k|k−1) as δ ← δ + (T/τ) B⁺ ε.
+
+pub mod dense;
+pub mod model;
+pub mod riccati;
+
+use nalgebra::Vector3;
+use quartet_model::Robot;
+
+use self::dense::DenseSolver;
+use self::model::{discretise, state, Discrete, Vec6};
+use self::riccati::RiccatiSolver;
+use super::config::{GpcConfig, GpcSolver};
+use super::projection::demux;
+use super::{ControlError, ControlInput, ControlOutput};
+
+/// The GPC controller.
+#[derive(Clone, Debug)]
+pub struct Gpc {
+    cfg: GpcConfig,
+    incremental: bool,
+    period: f64,
+    model: Robot,
+    dense: Option<DenseSolver>,
+    h_prev: Vector3<f64>,
+    disturbance: Vector3<f64>,
+    last: Option<(Vec6, Discrete)>,
+}
+
+impl Gpc {
+    /// A GPC on the nominal robot model for sample time `period` (s).
+    pub fn new(cfg: &GpcConfig, nominal: &Robot, period: f64, incremental: bool) -> Self {
+        let mut model = nominal.clone();
+        model.friction.drive_coulomb = 0.0; // left to feedback and disturbance estimate
+        Gpc {
+            cfg: cfg.clone(),
+            incremental,
+            period,
+            model,
+            dense: (cfg.solver == GpcSolver::Dense).then(|| DenseSolver::new(cfg.horizon)),
+            h_prev: Vector3::zeros(),
+            disturbance: Vector3::zeros(),
+            last: None,
+        }
+    }
+
+    /// The horizon N: how many reference samples `step` needs.
+    pub fn horizon(&self) -> usize {
+        self.cfg.horizon
+    }
+
+    /// The estimated constant disturbance (generalized forces, N and N m).
+    pub fn disturbance(&self) -> Vector3<f64> {
+        self.disturbance
+    }
+
+    fn lambda(&self) -> f64 {
+        if self.incremental {
+            self.cfg.lambda_inc
+        } else {
+            self.cfg.lambda_abs
+        }
+    }
+
+    /// One control step. Real-time safe: no allocation.
+    pub fn step(&mut self, inp: &ControlInput, out: &mut ControlOutput) -> Result<(), ControlError> {
+        let n = self.cfg.horizon;
+        if inp.preview.len() < n {
+            return Err(ControlError::ShortPreview {
+                needed: n,
+                given: inp.preview.len(),
+            });
+        }
+        let x0 = state(&inp.x_est, &inp.xdot_est);
+        let mut m = discretise(&self.model, &inp.x_est, &inp.xdot_est, self.period).map_err(ControlError::Kinematics)?;
+        if self.incremental {
+            if let Some((x_last, m_last)) = &self.last {
+                let pred = m_last.a * x_last + m_last.b * (self.h_prev + self.disturbance) + m_last.d;
+                let eps = x0 - pred;
+                let bt = m_last.b.transpose();
+                if let Some(bb) = (bt * m_last.b).try_inverse() {
+                    let gain = (self.period / self.cfg.disturbance_time_constant_s).min(1.0);
+                    self.disturbance += bb * (bt * eps) * gain;
+                }
+            }
+            self.last = Some((x0, m));
+            m.d += m.b * self.disturbance;
+        }
+        let w = &inp.preview[..n];
+        let h_prev = self.incremental.then_some(&self.h_prev);
+        let lambda = self.lambda();
+        let (first, cost) = match &mut self.dense {
+            Some(d) => d.solve(&m, &x0, w, h_prev, lambda),
+            None => RiccatiSolver.solve(&m, &x0, w, h_prev, lambda),
+        }
+        .ok_or(ControlError::Singular)?;
+        let h = if self.incremental { self.h_prev + first } else { first }; // (41)
+        self.h_prev = h;
+        out.h = h;
+        out.u = demux(&m.input, &h).ok_or(ControlError::Singular)?;
+        out.cost = cost;
+        out.sum = nalgebra::Vector4::zeros();
+        out.unproductive = nalgebra::Vector4::zeros();
+        out.disturbance = self.disturbance;
+        Ok(())
+    }
+}

@@ -1,0 +1,8 @@
+//! quartet: the hardware-in-the-loop bridge for a redundantly actuated planar parallel robot.
+//!
+//! Library part of the daemon: the controllers ([`control`]) and the offline experiments
+//! that reproduce the paper's figures ([`experiment`]).
+#![deny(missing_docs)]
+
+pub mod control;
+pub mod experiment;
