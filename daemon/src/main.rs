@@ -23,12 +23,15 @@ enum Command {
     /// The wire protocol of quartet.dbc: bus load, decode and encode frames.
     #[command(subcommand)]
     Dbc(cli::dbc::DbcCommand),
+    /// Reproduce the paper's experiments offline (Fig. 8, Fig. 9, steady offset).
+    Experiment(cli::experiment::ExperimentArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Dbc(cmd) => cli::dbc::run(cmd),
+        Command::Experiment(args) => cli::experiment::run(args),
     };
     match result {
         Ok(code) => code,

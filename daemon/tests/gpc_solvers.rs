@@ -3,7 +3,7 @@
 
 use nalgebra::Vector3;
 use quartet::control::gpc::dense::DenseSolver;
-use quartet::control::gpc::model::{discretise, state};
+use quartet::control::gpc::model::{discretise, state, Weights};
 use quartet::control::gpc::riccati::RiccatiSolver;
 use quartet_model::kinematics::Pose;
 use quartet_model::rng::SplitMix64;
@@ -29,8 +29,9 @@ fn structured_and_dense_agree_on_random_states() {
             tr.preview(t, 1e-3, &mut w);
             let h_prev = Vector3::new(rng.normal(), rng.normal(), rng.normal() * 0.05);
             for (h, lambda) in [(None, 3e-5), (Some(&h_prev), 3e-6)] {
-                let (ud, cd) = dense.solve(&m, &x0, &w, h, lambda).unwrap();
-                let (us, cs) = RiccatiSolver.solve(&m, &x0, &w, h, lambda).unwrap();
+                let wt = Weights::new(lambda, 0.05);
+                let (ud, cd) = dense.solve(&m, &x0, &w, h, &wt).unwrap();
+                let (us, cs) = RiccatiSolver.solve(&m, &x0, &w, h, &wt).unwrap();
                 let rel = (ud - us).norm() / ud.norm().max(1e-300);
                 assert!(rel <= 1e-9, "N = {n}, incremental = {}: first moves {ud:?} vs {us:?} (relative {rel:e})", h.is_some());
                 assert!((cd - cs).abs() <= 1e-9 * cd.max(1e-30), "criterion {cd:e} vs {cs:e}");

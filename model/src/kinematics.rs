@@ -321,6 +321,8 @@ impl Robot {
                 return Ok(x);
             }
         }
+        // Gauss–Newton converges only linearly when the angles are inconsistent (a
+        // non-zero residual); a nanometre step is far below one encoder count.
         if step < 1e-9 {
             Ok(x)
         } else {

@@ -1,1 +1,2 @@
 pub mod dbc;
+pub mod experiment;

@@ -89,6 +89,11 @@ pub struct GpcConfig {
     pub lambda_abs: f64,
     /// λ for the incremental form.
     pub lambda_inc: f64,
+    /// Length that turns the orientation ψ into a distance for the criterion (m/rad): ψ
+    /// errors are weighed as the displacement they cause at this radius, and the moment
+    /// h_ψ as the force at this radius. The paper's identity weights are 1 m/rad; the
+    /// default is the platform radius, which balances translation and rotation.
+    pub psi_weight_m_per_rad: f64,
     /// Solver.
     pub solver: GpcSolver,
     /// Time constant of the disturbance estimate of the incremental form (s): the integrated
@@ -100,8 +105,9 @@ impl Default for GpcConfig {
     fn default() -> Self {
         GpcConfig {
             horizon: 20,
-            lambda_abs: 3e-5,
-            lambda_inc: 3e-6,
+            lambda_abs: 1e-4,
+            lambda_inc: 1e-5,
+            psi_weight_m_per_rad: 0.05,
             solver: GpcSolver::Structured,
             disturbance_time_constant_s: 0.05,
         }
@@ -174,6 +180,7 @@ impl ControlConfig {
         check((1..=200).contains(&g.horizon), "gpc.horizon", "must be between 1 and 200 samples", g.horizon)?;
         check(pos(g.lambda_abs), "gpc.lambda_abs", "must be positive", g.lambda_abs)?;
         check(pos(g.lambda_inc), "gpc.lambda_inc", "must be positive", g.lambda_inc)?;
+        check(pos(g.psi_weight_m_per_rad), "gpc.psi_weight_m_per_rad", "must be positive", g.psi_weight_m_per_rad)?;
         check(
             pos(g.disturbance_time_constant_s),
             "gpc.disturbance_time_constant_s",

@@ -5,7 +5,7 @@
 use nalgebra::{DMatrix, Matrix3, SMatrix, Vector3};
 use quartet_model::kinematics::Pose;
 
-use super::model::{Discrete, Mat6, Vec6};
+use super::model::{Discrete, Mat6, Vec6, Weights};
 use crate::control::linalg::{back_substitute, householder_in_place};
 
 /// Dense square-root GPC for horizon N.
@@ -43,14 +43,15 @@ impl DenseSolver {
 
     /// Solves for ū over the horizon and returns its first move (h(k) for the absolute form,
     /// Δh(k) for the incremental one) and the criterion value ‖c_z‖². `w` holds the references
-    /// x(k+1)..x(k+N); `h_prev` is h(k−1) (incremental form only). Real-time safe.
+    /// x(k+1)..x(k+N); `h_prev` is h(k−1) (incremental form only); `wt` the criterion's
+    /// weights. Real-time safe.
     pub fn solve(
         &mut self,
         m: &Discrete,
         x0: &Vec6,
         w: &[Pose],
         h_prev: Option<&Vector3<f64>>,
-        lambda: f64,
+        wt: &Weights,
     ) -> Option<(Vector3<f64>, f64)> {
         let n = self.horizon;
         let nn = 3 * n;
@@ -66,9 +67,9 @@ impl DenseSolver {
             xf = m.a * xf + m.d + hold;
             asum += apow;
             let gm: SMatrix<f64, 6, 3> = if h_prev.is_some() { asum * m.b } else { apow * m.b };
-            self.blocks[j] = gm.fixed_rows::<3>(0).into_owned();
+            self.blocks[j] = Matrix3::from_diagonal(&wt.output) * gm.fixed_rows::<3>(0);
             apow = m.a * apow;
-            let e = w[j] - c_vec(&xf);
+            let e = (w[j] - c_vec(&xf)).component_mul(&wt.output);
             for r in 0..3 {
                 self.system[(3 * j + r, rhs)] = e[r];
             }
@@ -85,7 +86,7 @@ impl DenseSolver {
             }
         }
         for i in 0..nn {
-            self.system[(nn + i, i)] = lambda;
+            self.system[(nn + i, i)] = wt.input[i % 3];
         }
         let lda = 2 * nn;
         householder_in_place(self.system.as_mut_slice(), lda, 2 * nn, nn + 1, nn);

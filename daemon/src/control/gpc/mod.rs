@@ -17,7 +17,7 @@ use nalgebra::Vector3;
 use quartet_model::Robot;
 
 use self::dense::DenseSolver;
-use self::model::{discretise, state, Discrete, Vec6};
+use self::model::{discretise, state, Discrete, Vec6, Weights};
 use self::riccati::RiccatiSolver;
 use super::config::{GpcConfig, GpcSolver};
 use super::projection::demux;
@@ -97,10 +97,10 @@ impl Gpc {
         }
         let w = &inp.preview[..n];
         let h_prev = self.incremental.then_some(&self.h_prev);
-        let lambda = self.lambda();
+        let wt = Weights::new(self.lambda(), self.cfg.psi_weight_m_per_rad);
         let (first, cost) = match &mut self.dense {
-            Some(d) => d.solve(&m, &x0, w, h_prev, lambda),
-            None => RiccatiSolver.solve(&m, &x0, w, h_prev, lambda),
+            Some(d) => d.solve(&m, &x0, w, h_prev, &wt),
+            None => RiccatiSolver.solve(&m, &x0, w, h_prev, &wt),
         }
         .ok_or(ControlError::Singular)?;
         let h = if self.incremental { self.h_prev + first } else { first }; // (41)

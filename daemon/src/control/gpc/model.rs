@@ -87,3 +87,24 @@ pub fn discretise(model: &Robot, x: &Pose, xdot: &Vector3<f64>, period: f64) -> 
         input: red.input,
     })
 }
+
+/// Weights of the root criterion: ‖W_y (x̂ − w)‖² + ‖W_u ū‖² with diagonal W_y, W_u (the
+/// paper's (33) has W_y = 1, W_u = λ).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Weights {
+    /// Diagonal of W_y (per output x, y, ψ).
+    pub output: Vector3<f64>,
+    /// Diagonal of W_u (per input h_x, h_y, h_ψ).
+    pub input: Vector3<f64>,
+}
+
+impl Weights {
+    /// λ on every input, identity on the outputs except ψ weighed by `psi_m_per_rad`
+    /// (and h_ψ penalised as a force at that radius).
+    pub fn new(lambda: f64, psi_m_per_rad: f64) -> Self {
+        Weights {
+            output: Vector3::new(1.0, 1.0, psi_m_per_rad),
+            input: Vector3::new(lambda, lambda, lambda / psi_m_per_rad),
+        }
+    }
+}

@@ -4,8 +4,8 @@
 //! ‖R_j X_j − z_j‖²; one small Householder QR per stage eliminates u_j:
 //!
 //! ```text
-//!   [ λI        0      |  0             ]      [ R_uu  R_ux | c_u ]
-//!   [ 0         C      |  w_j           ]  QR  [ 0     R_j  | z_j ]
+//!   [ W_u       0      |  0             ]      [ R_uu  R_ux | c_u ]
+//!   [ 0       W_y C    |  W_y w_j       ]  QR  [ 0     R_j  | z_j ]
 //!   [ R_{j+1}B  R_{j+1}A | z_{j+1} − R_{j+1}d ] → [ 0     0    | ρ   ]
 //! ```
 //!
@@ -15,7 +15,7 @@
 use nalgebra::Vector3;
 use quartet_model::kinematics::Pose;
 
-use super::model::{Discrete, Vec6};
+use super::model::{Discrete, Vec6, Weights};
 use crate::control::linalg::{back_substitute, householder_in_place};
 
 /// Largest state of the recursion: [X (6), h(k−1) (3)].
@@ -71,7 +71,7 @@ impl Lq {
 
 /// Solves the GPC problem by the backward recursion; returns the first move and the
 /// criterion value. Real-time safe.
-fn solve_lq(lq: &Lq, x0: &[f64; MAX_NX], w: &[Pose], lambda: f64) -> Option<(Vector3<f64>, f64)> {
+fn solve_lq(lq: &Lq, x0: &[f64; MAX_NX], w: &[Pose], wt: &Weights) -> Option<(Vector3<f64>, f64)> {
     let nx = lq.nx;
     let n = w.len();
     if n == 0 {
@@ -82,8 +82,8 @@ fn solve_lq(lq: &Lq, x0: &[f64; MAX_NX], w: &[Pose], lambda: f64) -> Option<(Vec
     let mut z = [0.0; MAX_NX];
     let mut nr = 3;
     for i in 0..3 {
-        rf[i][i] = 1.0;
-        z[i] = w[n - 1][i];
+        rf[i][i] = wt.output[i];
+        z[i] = w[n - 1][i] * wt.output[i];
     }
     let mut cost = 0.0;
     let cols = NU + nx + 1;
@@ -95,13 +95,13 @@ fn solve_lq(lq: &Lq, x0: &[f64; MAX_NX], w: &[Pose], lambda: f64) -> Option<(Vec
         st[..lda * cols].fill(0.0);
         let at = |r: usize, c: usize| r + c * lda;
         for i in 0..NU {
-            st[at(i, i)] = lambda;
+            st[at(i, i)] = wt.input[i];
         }
         let mut r0 = NU;
         if j >= 1 {
             for i in 0..3 {
-                st[at(r0 + i, NU + i)] = 1.0;
-                st[at(r0 + i, rhs)] = w[j - 1][i];
+                st[at(r0 + i, NU + i)] = wt.output[i];
+                st[at(r0 + i, rhs)] = w[j - 1][i] * wt.output[i];
             }
             r0 += 3;
         }
@@ -168,19 +168,19 @@ impl RiccatiSolver {
         x0: &Vec6,
         w: &[Pose],
         h_prev: Option<&Vector3<f64>>,
-        lambda: f64,
+        wt: &Weights,
     ) -> Option<(Vector3<f64>, f64)> {
         let mut x = [0.0; MAX_NX];
         for i in 0..6 {
             x[i] = x0[i];
         }
         match h_prev {
-            None => solve_lq(&Lq::absolute(m), &x, w, lambda),
+            None => solve_lq(&Lq::absolute(m), &x, w, wt),
             Some(h) => {
                 for i in 0..3 {
                     x[6 + i] = h[i];
                 }
-                solve_lq(&Lq::incremental(m), &x, w, lambda)
+                solve_lq(&Lq::incremental(m), &x, w, wt)
             }
         }
     }

@@ -1,0 +1,123 @@
+//! `quartet experiment fig8|fig9|offset`: the paper's experiments, offline.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use quartet::control::ControlConfig;
+use quartet::experiment::{self, Experiment};
+use quartet_model::Description;
+use serde_json::Value;
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum Which {
+    /// Wind-up of the PSD sum channels during a hold, compensated by the projection at 15.8 s.
+    Fig8,
+    /// PSD, PSD + projection, GPC and incremental GPC on the Fig. 7 trajectory.
+    Fig9,
+    /// Steady error of absolute vs incremental GPC under a constant unmodelled force.
+    Offset,
+}
+
+#[derive(Args)]
+pub struct ExperimentArgs {
+    /// The experiment.
+    which: Which,
+    /// Print the summary as JSON (stable keys) instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Folder for the time series (CSV, one file per run).
+    #[arg(long, default_value = "experiments")]
+    out: PathBuf,
+    /// Robot description (TOML); default: the built-in robot of model/robots/default.toml.
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Controller settings (TOML with [psd], [gpc], [estimator]); default: built-in.
+    #[arg(long)]
+    control: Option<PathBuf>,
+}
+
+pub fn load_robot(path: Option<&PathBuf>) -> Result<Description> {
+    match path {
+        None => Ok(Description::default_robot()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read robot description {}", p.display()))?;
+            Description::parse(&text).with_context(|| p.display().to_string())
+        }
+    }
+}
+
+pub fn load_control(path: Option<&PathBuf>) -> Result<ControlConfig> {
+    let cfg: ControlConfig = match path {
+        None => ControlConfig::default(),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+            toml::from_str(&text).map_err(|e| {
+                let msg = e.to_string();
+                let first = msg.lines().rev().find(|l| !l.trim().is_empty() && !l.contains('|')).unwrap_or(&msg).trim().to_string();
+                anyhow::anyhow!("{}: {first}", p.display())
+            })?
+        }
+    };
+    cfg.validate().context("controller settings")?;
+    Ok(cfg)
+}
+
+fn print_table(v: &Value) {
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "experiment {}", v["experiment"].as_str().unwrap_or("?"));
+    if let Some(obj) = v.as_object() {
+        for (k, val) in obj {
+            match val {
+                Value::Object(inner) if k != "units" => {
+                    let _ = writeln!(out, "  {k}");
+                    for (ik, iv) in inner {
+                        let _ = writeln!(out, "    {ik:<34} {}", fmt(iv));
+                    }
+                }
+                Value::Number(_) => {
+                    let _ = writeln!(out, "  {k:<36} {}", fmt(val));
+                }
+                _ => {}
+            }
+        }
+    }
+}
+
+fn fmt(v: &Value) -> String {
+    v.as_f64().map_or_else(|| v.to_string(), |f| format!("{f:.6}"))
+}
+
+pub fn run(args: ExperimentArgs) -> Result<ExitCode> {
+    let desc = load_robot(args.robot.as_ref())?;
+    let cfg = load_control(args.control.as_ref())?;
+    let which = match args.which {
+        Which::Fig8 => Experiment::Fig8,
+        Which::Fig9 => Experiment::Fig9,
+        Which::Offset => Experiment::Offset,
+    };
+    let outcome = experiment::run(which, &desc, &cfg).context("simulation")?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let name = outcome.summary["experiment"].as_str().unwrap_or("experiment").to_string();
+    let mut files = Vec::new();
+    for (run, cycles) in &outcome.runs {
+        let file = if run == &name { format!("{name}.csv") } else { format!("{name}-{run}.csv") };
+        let path = args.out.join(file);
+        experiment::write_csv(&path, cycles).with_context(|| format!("cannot write {}", path.display()))?;
+        files.push(path.display().to_string());
+    }
+    if args.json {
+        let mut s = outcome.summary.clone();
+        s["time_series"] = Value::from(files);
+        writeln!(std::io::stdout(), "{s}")?;
+    } else {
+        print_table(&outcome.summary);
+        eprintln!("time series: {}", files.join(", "));
+    }
+    if outcome.runs.is_empty() {
+        bail!("the experiment produced no run");
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,212 @@
+//! The paper's experiments reproduced offline (`quartet experiment fig8|fig9|offset`).
+//!
+//! - **fig8**: PSD without projection along the Fig. 7 trajectory, then a hold at the final
+//!   pose: the drives fight over the imperfect model and the unproductive part of the sum
+//!   channels grows; at 15.8 s the reductive projection switches on and removes it.
+//! - **fig9**: the trajectory with PSD, PSD + projection, GPC absolute and GPC incremental:
+//!   tracking errors and motor load ∫Σuᵢ² dt.
+//! - **offset**: a hold under a constant unmodelled force (the plane tilted by 2°):
+//!   steady observed error of absolute vs incremental GPC.
+//!
+//! Errors are reported side by side as *observed* (reference − pose estimated from the
+//! encoders through the nominal model) and *true* (reference − the plant's pose).
+
+pub mod sim;
+
+use std::io::Write;
+use std::path::Path;
+
+use nalgebra::Vector2;
+use quartet_model::kinematics::Pose;
+use quartet_model::trajectory::Trajectory;
+use quartet_model::{Description, Robot};
+use serde_json::{json, Value};
+
+use self::sim::{at, mean_over, motor_load, position_error, simulate, Cycle, Scenario, SimError};
+use crate::control::{ControlConfig, ControllerKind};
+
+/// Which experiment.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Experiment {
+    /// Wind-up of the sum channels and its compensation.
+    Fig8,
+    /// Controller comparison.
+    Fig9,
+    /// Steady error under a constant unmodelled force.
+    Offset,
+}
+
+/// Time the projection switches on in fig8 (s).
+pub const FIG8_SWITCH_S: f64 = 15.8;
+/// Plane tilt of the offset experiment (deg). 2° rather than the example 0.5°: the
+/// absolute form's offset is then about five encoder counts instead of one (DESIGN.md 6:
+/// show effects of many counts).
+pub const OFFSET_TILT_DEG: f64 = 2.0;
+
+/// Result of an experiment: the JSON summary and the time series per run.
+pub struct Outcome {
+    /// Stable keys, see the module docs.
+    pub summary: Value,
+    /// (run name, cycles).
+    pub runs: Vec<(String, Vec<Cycle>)>,
+}
+
+fn mm(v: f64) -> f64 {
+    v * 1e3
+}
+
+fn scenario(controller: ControllerKind, duration_s: f64, trajectory: Trajectory) -> Scenario {
+    Scenario {
+        controller,
+        duration_s,
+        period_s: 1e-3,
+        substeps: 4,
+        trajectory,
+        projection_on_at_s: None,
+    }
+}
+
+/// Runs an experiment on the robot `desc` with controller settings `cfg`.
+pub fn run(which: Experiment, desc: &Description, cfg: &ControlConfig) -> Result<Outcome, SimError> {
+    let nominal = Robot::nominal(desc);
+    let plant = Robot::as_built(desc);
+    match which {
+        Experiment::Fig8 => fig8(&plant, &nominal, cfg),
+        Experiment::Fig9 => fig9(&plant, &nominal, cfg),
+        Experiment::Offset => offset(&plant, &nominal, cfg),
+    }
+}
+
+fn unproductive_norm(c: &Cycle) -> f64 {
+    c.out.unproductive.norm()
+}
+
+fn torque_norm(c: &Cycle) -> f64 {
+    c.u.norm()
+}
+
+fn fig8(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome, SimError> {
+    let mut sc = scenario(ControllerKind::PsdProjection, 20.0, Trajectory::fig7());
+    sc.projection_on_at_s = Some(FIG8_SWITCH_S);
+    let cycles = simulate(plant, nominal, cfg, &sc)?;
+    let ts = FIG8_SWITCH_S;
+    // Quantities averaged over the 100 ms before each instant (encoder quantisation makes
+    // single samples noisy).
+    let avg = |t: f64, f: &dyn Fn(&Cycle) -> f64| mean_over(&cycles, t - 0.1, t, f);
+    let x_switch = at(&cycles, ts, |c| c.x_true.x);
+    let y_switch = at(&cycles, ts, |c| c.x_true.y);
+    let bump = cycles
+        .iter()
+        .filter(|c| c.t >= ts)
+        .map(|c| (Vector2::new(c.x_true.x, c.x_true.y) - Vector2::new(x_switch, y_switch)).norm())
+        .fold(0.0, f64::max);
+    let summary = json!({
+        "experiment": "fig8",
+        "controller": "psd, projection switched on at 15.8 s",
+        "unproductive_norm_at_10s": avg(10.0, &unproductive_norm),
+        "unproductive_norm_at_15_8s": avg(ts, &unproductive_norm),
+        "unproductive_norm_at_17_8s": avg(17.8, &unproductive_norm),
+        "torque_norm_at_15_8s": avg(ts, &torque_norm),
+        "torque_norm_at_17_8s": avg(17.8, &torque_norm),
+        "max_position_error_after_switch_mm": mm(bump),
+        "units": {"unproductive_norm": "N m", "torque_norm": "N m"},
+    });
+    Ok(Outcome {
+        summary,
+        runs: vec![("fig8".into(), cycles)],
+    })
+}
+
+fn tracking(cycles: &[Cycle], t_end: f64) -> Value {
+    let sel: Vec<&Cycle> = cycles.iter().filter(|c| c.t <= t_end).collect();
+    let obs: Vec<f64> = sel.iter().map(|c| position_error(&c.x_ref, &c.x_est)).collect();
+    let tru: Vec<f64> = sel.iter().map(|c| position_error(&c.x_ref, &c.x_true)).collect();
+    let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt();
+    let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+    let psi_rms = (sel.iter().map(|c| (c.x_ref.z - c.x_est.z).powi(2)).sum::<f64>() / sel.len() as f64).sqrt();
+    json!({
+        "rms_error_mm": mm(rms(&obs)),
+        "max_error_mm": mm(max(&obs)),
+        "true_rms_error_mm": mm(rms(&tru)),
+        "true_max_error_mm": mm(max(&tru)),
+        "psi_rms_error_deg": psi_rms.to_degrees(),
+        "motor_load": motor_load(cycles, 1e-3),
+        "max_torque_nm": cycles.iter().map(|c| c.u.amax()).fold(0.0, f64::max),
+    })
+}
+
+fn fig9(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome, SimError> {
+    let tr = Trajectory::fig7();
+    let duration = tr.end_time() + 1.5;
+    let mut summary = serde_json::Map::new();
+    summary.insert("experiment".into(), json!("fig9"));
+    summary.insert("duration_s".into(), json!(duration));
+    let mut runs = Vec::new();
+    for kind in ControllerKind::ALL {
+        let cycles = simulate(plant, nominal, cfg, &scenario(kind, duration, tr.clone()))?;
+        summary.insert(kind.name().into(), tracking(&cycles, duration));
+        runs.push((kind.name().to_string(), cycles));
+    }
+    summary.insert("units".into(), json!({"motor_load": "N^2 m^2 s"}));
+    Ok(Outcome {
+        summary: Value::Object(summary),
+        runs,
+    })
+}
+
+fn offset(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome, SimError> {
+    let mut tilted = plant.clone();
+    // The plane tilted about the x axis: gravity pulls along −y in the plane.
+    tilted.gravity = Vector2::new(0.0, -9.81 * OFFSET_TILT_DEG.to_radians().sin());
+    let hold = Trajectory::new(vec![(0.0, Trajectory::fig7().sample(1e9).x)]).expect("one waypoint");
+    let duration = 5.0;
+    let mut summary = serde_json::Map::new();
+    summary.insert("experiment".into(), json!("offset"));
+    summary.insert("tilt_deg".into(), json!(OFFSET_TILT_DEG));
+    let mut runs = Vec::new();
+    for kind in [ControllerKind::Gpc, ControllerKind::GpcIncremental] {
+        let cycles = simulate(&tilted, nominal, cfg, &scenario(kind, duration, hold.clone()))?;
+        // The steady error is the offset: the norm of the mean error over the last second
+        // (the mean of the norms would measure the encoder quantisation noise instead).
+        let offset_of = |f: &dyn Fn(&Cycle) -> Pose| {
+            let ex = mean_over(&cycles, duration - 1.0, duration, |c| f(c).x);
+            let ey = mean_over(&cycles, duration - 1.0, duration, |c| f(c).y);
+            Vector2::new(ex, ey).norm()
+        };
+        let steady = offset_of(&|c| c.x_ref - c.x_est);
+        let steady_true = offset_of(&|c| c.x_ref - c.x_true);
+        summary.insert(
+            kind.name().into(),
+            json!({"steady_error_mm": mm(steady), "true_steady_error_mm": mm(steady_true)}),
+        );
+        runs.push((kind.name().to_string(), cycles));
+    }
+    Ok(Outcome {
+        summary: Value::Object(summary),
+        runs,
+    })
+}
+
+/// Writes a run's time series as CSV.
+pub fn write_csv(path: &Path, cycles: &[Cycle]) -> std::io::Result<()> {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(
+        f,
+        "t_s,x_ref_m,y_ref_m,psi_ref_rad,x_m,y_m,psi_rad,x_est_m,y_est_m,psi_est_rad,u1_nm,u2_nm,u3_nm,u4_nm,h_x_n,h_y_n,h_psi_nm,s1_nm,s2_nm,s3_nm,s4_nm,unprod1_nm,unprod2_nm,unprod3_nm,unprod4_nm,gpc_cost,projection"
+    )?;
+    for c in cycles {
+        let mut row = vec![c.t];
+        row.extend(c.x_ref.iter());
+        row.extend(c.x_true.iter());
+        row.extend(c.x_est.iter());
+        row.extend(c.u.iter());
+        row.extend(c.out.h.iter());
+        row.extend(c.out.sum.iter());
+        row.extend(c.out.unproductive.iter());
+        row.push(c.out.cost);
+        row.push(c.projection as u8 as f64);
+        let txt: Vec<String> = row.iter().map(|v| format!("{v}")).collect();
+        writeln!(f, "{}", txt.join(","))?;
+    }
+    f.flush()
+}

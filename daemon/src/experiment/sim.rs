@@ -1,0 +1,171 @@
+//! Closed-loop simulation at the control period: the as-built plant integrated with RK4
+//! sub-steps, ideal torque actuators, drive angles quantised to the encoder resolution (with
+//! the as-built encoder zero errors), the nominal model in estimator and controller.
+
+use nalgebra::Vector4;
+use quartet_model::integrate::{advance, MechState};
+use quartet_model::kinematics::{KinematicsError, Pose};
+use quartet_model::trajectory::Trajectory;
+use quartet_model::Robot;
+
+use crate::control::estimator::Estimator;
+use crate::control::{ControlConfig, ControlError, ControlInput, ControlOutput, Controller, ControllerKind};
+
+/// One closed-loop scenario.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    /// The controller.
+    pub controller: ControllerKind,
+    /// Simulated time (s).
+    pub duration_s: f64,
+    /// Control period (s).
+    pub period_s: f64,
+    /// RK4 sub-steps of the plant per period.
+    pub substeps: usize,
+    /// The reference; the plant starts at rest at its first pose.
+    pub trajectory: Trajectory,
+    /// Switch the PSD projection on at this time (the Fig. 8 experiment).
+    pub projection_on_at_s: Option<f64>,
+}
+
+/// One control cycle of a simulation.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Cycle {
+    /// Time (s).
+    pub t: f64,
+    /// Reference pose.
+    pub x_ref: Pose,
+    /// True pose of the plant.
+    pub x_true: Pose,
+    /// Observed pose: least-squares forward kinematics of the quantised encoders through the
+    /// nominal model (unfiltered).
+    pub x_est: Pose,
+    /// Applied drive torques (N m), saturated.
+    pub u: Vector4<f64>,
+    /// Everything else the controller reported.
+    pub out: ControlOutput,
+    /// PSD projection on in this cycle?
+    pub projection: bool,
+}
+
+/// Why a simulation stopped.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum SimError {
+    /// The plant left its workspace (or the nominal model could not follow).
+    #[error("at t = {t:.3} s: {err}")]
+    Kinematics {
+        /// Time.
+        t: f64,
+        /// What failed.
+        err: KinematicsError,
+    },
+    /// The controller failed.
+    #[error("at t = {t:.3} s: {err}")]
+    Control {
+        /// Time.
+        t: f64,
+        /// What failed.
+        err: ControlError,
+    },
+}
+
+/// The pose at which the as-built plant must stand so that its encoders, read through the
+/// nominal model, say `start`: where a homed robot with calibration errors stands when the
+/// controller believes it is at the start pose. Fixed-point iteration on the estimate.
+pub fn believed_start(plant: &Robot, nominal: &Robot, start: &Pose) -> Result<Pose, KinematicsError> {
+    let mut x = *start;
+    for _ in 0..50 {
+        let q = plant.drive_angles(&x)? + Vector4::from_fn(|i, _| plant.legs[i].encoder_zero_rad);
+        let seen = nominal.forward_kinematics(&q, start)?;
+        let d = start - seen;
+        x += d;
+        if d.norm() < 1e-13 {
+            break;
+        }
+    }
+    Ok(x)
+}
+
+/// Encoder reading of a drive angle: counts = floor(angle / resolution), read back at the
+/// middle of the count.
+pub fn quantise(angle: f64, rad_per_count: f64) -> f64 {
+    ((angle / rad_per_count).floor() + 0.5) * rad_per_count
+}
+
+/// Runs a scenario: `plant` is the as-built robot (with any unmodelled forces), `nominal` the
+/// model the controller believes.
+pub fn simulate(plant: &Robot, nominal: &Robot, cfg: &ControlConfig, sc: &Scenario) -> Result<Vec<Cycle>, SimError> {
+    let t_end = sc.duration_s;
+    let steps = (t_end / sc.period_s).round() as usize;
+    let mut cycles = Vec::with_capacity(steps);
+    let start = sc.trajectory.sample(0.0).x;
+    let mut mech = MechState::at_rest(believed_start(plant, nominal, &start).map_err(|err| SimError::Kinematics { t: 0.0, err })?);
+    let mut ctl = Controller::new(sc.controller, cfg, nominal, sc.period_s);
+    if sc.projection_on_at_s.is_some() {
+        ctl.set_projection(false);
+    }
+    let mut est = Estimator::new(cfg.estimator.alpha, sc.period_s, start);
+    let mut preview = vec![Pose::zeros(); ctl.preview_len()];
+    let res = plant.drive.rad_per_count();
+    let limit = plant.drive.torque_limit();
+    let mut out = ControlOutput::default();
+    let mut u = Vector4::zeros();
+    for k in 0..steps {
+        let t = k as f64 * sc.period_s;
+        let kin = |err| SimError::Kinematics { t, err };
+        let truth = plant.inverse_kinematics(&mech.x).map_err(kin)?;
+        let q1_meas = Vector4::from_fn(|i, _| quantise(truth.legs[i].q1 + plant.legs[i].encoder_zero_rad, res));
+        est.update(nominal, &q1_meas, &u, &out.disturbance).map_err(kin)?;
+        let x_ref = sc.trajectory.sample(t).x;
+        let q1_ref = nominal.drive_angles(&x_ref).map_err(kin)?;
+        let conf = nominal.inverse_kinematics(&est.pose()).map_err(kin)?;
+        let a = nominal.jacobian(&conf).map_err(kin)?.input_matrix();
+        sc.trajectory.preview(t, sc.period_s, &mut preview);
+        let projection = sc.projection_on_at_s.is_some_and(|ts| t >= ts);
+        if sc.projection_on_at_s.is_some() {
+            ctl.set_projection(projection);
+        }
+        let inp = ControlInput {
+            q1_meas,
+            q1_ref,
+            x_est: est.pose(),
+            xdot_est: est.velocity(),
+            a,
+            preview: &preview,
+        };
+        ctl.step(&inp, &mut out).map_err(|err| SimError::Control { t, err })?;
+        u = out.u.map(|v| v.clamp(-limit, limit));
+        cycles.push(Cycle {
+            t,
+            x_ref,
+            x_true: mech.x,
+            x_est: est.raw_pose(),
+            u,
+            out,
+            projection,
+        });
+        mech = advance(plant, &mech, &u, sc.period_s, sc.substeps).map_err(kin)?;
+    }
+    Ok(cycles)
+}
+
+/// Position error norm (m) of the x, y part.
+pub fn position_error(a: &Pose, b: &Pose) -> f64 {
+    (a - b).fixed_rows::<2>(0).norm()
+}
+
+/// Motor load ∫ Σ uᵢ² dt over the cycles (N² m² s).
+pub fn motor_load(cycles: &[Cycle], period: f64) -> f64 {
+    cycles.iter().map(|c| c.u.norm_squared()).sum::<f64>() * period
+}
+
+/// Mean of `f` over the cycles with t in [t0, t1).
+pub fn mean_over(cycles: &[Cycle], t0: f64, t1: f64, f: impl Fn(&Cycle) -> f64) -> f64 {
+    let sel: Vec<f64> = cycles.iter().filter(|c| c.t >= t0 - 1e-9 && c.t < t1 - 1e-9).map(f).collect();
+    sel.iter().sum::<f64>() / sel.len().max(1) as f64
+}
+
+/// The value of `f` at the last cycle before time t.
+pub fn at(cycles: &[Cycle], t: f64, f: impl Fn(&Cycle) -> f64) -> f64 {
+    cycles.iter().rev().find(|c| c.t < t - 1e-9).map(f).unwrap_or(f64::NAN)
+}
