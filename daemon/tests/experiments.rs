@@ -6,7 +6,13 @@ use quartet_model::Description;
 use serde_json::Value;
 
 fn summary(which: Experiment) -> Value {
-    run(which, &Description::default_robot(), &ControlConfig::default()).unwrap().summary
+    run(
+        which,
+        &Description::default_robot(),
+        &ControlConfig::default(),
+    )
+    .unwrap()
+    .summary
 }
 
 fn f(v: &Value, path: &[&str]) -> f64 {
@@ -14,7 +20,8 @@ fn f(v: &Value, path: &[&str]) -> f64 {
     for p in path {
         x = &x[*p];
     }
-    x.as_f64().unwrap_or_else(|| panic!("{path:?} missing in {v}"))
+    x.as_f64()
+        .unwrap_or_else(|| panic!("{path:?} missing in {v}"))
 }
 
 #[test]
@@ -26,9 +33,15 @@ fn fig8_unproductive_sum_grows_then_the_projection_removes_it_without_a_bump() {
         f(&s, &["unproductive_norm_at_15_8s"]),
         f(&s, &["unproductive_norm_at_17_8s"]),
     );
-    assert!(u158 > u10, "the unproductive part grows during the hold: {u10} -> {u158}");
+    assert!(
+        u158 > u10,
+        "the unproductive part grows during the hold: {u10} -> {u158}"
+    );
     assert!(u10 > 0.1, "and it is substantial: {u10} N m at 10 s");
-    assert!(u178 < 0.01 * u158, "the projection removes it: {u158} -> {u178}");
+    assert!(
+        u178 < 0.01 * u158,
+        "the projection removes it: {u158} -> {u178}"
+    );
     assert!(f(&s, &["torque_norm_at_17_8s"]) < f(&s, &["torque_norm_at_15_8s"]));
     assert!(f(&s, &["max_position_error_after_switch_mm"]) < 0.1);
 }
@@ -41,12 +54,18 @@ fn fig9_gpc_loads_the_motors_less_than_psd_and_tracks_as_well() {
     let psd_rms = f(&s, &["psd", "rms_error_mm"]);
     for gpc in ["gpc", "gpc-incremental"] {
         assert!(f(&s, &[gpc, "motor_load"]) < psd_load, "{gpc} motor load");
-        assert!(f(&s, &[gpc, "rms_error_mm"]) <= 1.5 * psd_rms, "{gpc} RMS error");
+        assert!(
+            f(&s, &[gpc, "rms_error_mm"]) <= 1.5 * psd_rms,
+            "{gpc} RMS error"
+        );
     }
     // The projection also removes PSD's fighting during the motion.
     assert!(f(&s, &["psd-projection", "motor_load"]) < psd_load);
     for k in ["psd", "psd-projection", "gpc", "gpc-incremental"] {
-        assert!(f(&s, &[k, "true_rms_error_mm"]) >= f(&s, &[k, "rms_error_mm"]), "{k}: the calibration bias is not observable");
+        assert!(
+            f(&s, &[k, "true_rms_error_mm"]) >= f(&s, &[k, "rms_error_mm"]),
+            "{k}: the calibration bias is not observable"
+        );
     }
 }
 
@@ -57,5 +76,8 @@ fn offset_incremental_gpc_is_offset_free_and_absolute_is_not() {
     let inc = f(&s, &["gpc-incremental", "steady_error_mm"]);
     let abs = f(&s, &["gpc", "steady_error_mm"]);
     assert!(inc <= 0.05, "incremental steady error {inc} mm");
-    assert!(abs > 10.0 * inc, "absolute {abs} mm vs incremental {inc} mm");
+    assert!(
+        abs > 10.0 * inc,
+        "absolute {abs} mm vs incremental {inc} mm"
+    );
 }

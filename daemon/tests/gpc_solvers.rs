@@ -21,7 +21,12 @@ fn structured_and_dense_agree_on_random_states() {
         let mut dense = DenseSolver::new(n);
         for _ in 0..25 {
             let t = rng.uniform() * 5.0;
-            let x = tr.sample(t).x + Vector3::new(rng.normal() * 2e-3, rng.normal() * 2e-3, rng.normal() * 0.02);
+            let x = tr.sample(t).x
+                + Vector3::new(
+                    rng.normal() * 2e-3,
+                    rng.normal() * 2e-3,
+                    rng.normal() * 0.02,
+                );
             let v = Vector3::new(rng.normal() * 0.1, rng.normal() * 0.1, rng.normal() * 0.5);
             let m = discretise(&robot, &x, &v, 1e-3).unwrap();
             let x0 = state(&x, &v);
@@ -33,8 +38,15 @@ fn structured_and_dense_agree_on_random_states() {
                 let (ud, cd) = dense.solve(&m, &x0, &w, h, &wt).unwrap();
                 let (us, cs) = RiccatiSolver.solve(&m, &x0, &w, h, &wt).unwrap();
                 let rel = (ud - us).norm() / ud.norm().max(1e-300);
-                assert!(rel <= 1e-9, "N = {n}, incremental = {}: first moves {ud:?} vs {us:?} (relative {rel:e})", h.is_some());
-                assert!((cd - cs).abs() <= 1e-9 * cd.max(1e-30), "criterion {cd:e} vs {cs:e}");
+                assert!(
+                    rel <= 1e-9,
+                    "N = {n}, incremental = {}: first moves {ud:?} vs {us:?} (relative {rel:e})",
+                    h.is_some()
+                );
+                assert!(
+                    (cd - cs).abs() <= 1e-9 * cd.max(1e-30),
+                    "criterion {cd:e} vs {cs:e}"
+                );
                 assert!(ud.norm() > 0.0);
                 worst = worst.max(rel);
                 cases += 1;

@@ -29,7 +29,13 @@ impl Default for Baumgarte {
 }
 
 /// s̈ and λ of eq. (1) at (s, ṡ) with drive torques u.
-pub fn accelerations(robot: &Robot, s: &SVec, sdot: &SVec, u: &Vector4<f64>, b: Baumgarte) -> (SVec, DVector<f64>) {
+pub fn accelerations(
+    robot: &Robot,
+    s: &SVec,
+    sdot: &SVec,
+    u: &Vector4<f64>,
+    b: Baumgarte,
+) -> (SVec, DVector<f64>) {
     let n = M + CONSTRAINTS;
     let phi_s = robot.constraint_jacobian(s);
     let f = robot.constraints(s);
@@ -50,8 +56,14 @@ pub fn accelerations(robot: &Robot, s: &SVec, sdot: &SVec, u: &Vector4<f64>, b: 
         }
         rhs[M + r] = stab[r];
     }
-    let sol = a.lu().solve(&rhs).expect("augmented system of a regular configuration");
-    (SVec::from_fn(|i, _| sol[i]), sol.rows(M, CONSTRAINTS).into_owned())
+    let sol = a
+        .lu()
+        .solve(&rhs)
+        .expect("augmented system of a regular configuration");
+    (
+        SVec::from_fn(|i, _| sol[i]),
+        sol.rows(M, CONSTRAINTS).into_owned(),
+    )
 }
 
 /// Projects (s, ṡ) back onto the constraint manifold (Gauss–Newton on f, then the velocity).

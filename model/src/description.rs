@@ -202,7 +202,10 @@ impl Description {
                 value: d.gear_efficiency.to_string(),
             });
         }
-        positive("drives.torque_constant_nm_per_a", d.torque_constant_nm_per_a)?;
+        positive(
+            "drives.torque_constant_nm_per_a",
+            d.torque_constant_nm_per_a,
+        )?;
         positive("drives.resistance_ohm", d.resistance_ohm)?;
         positive("drives.inductance_h", d.inductance_h)?;
         positive("drives.rotor_inertia_kg_m2", d.rotor_inertia_kg_m2)?;
@@ -210,9 +213,15 @@ impl Description {
         positive("drives.supply_voltage_v", d.supply_voltage_v)?;
         positive("drives.current_limit_a", d.current_limit_a)?;
         let f = &self.friction;
-        non_negative("friction.drive_viscous_nm_s_per_rad", f.drive_viscous_nm_s_per_rad)?;
+        non_negative(
+            "friction.drive_viscous_nm_s_per_rad",
+            f.drive_viscous_nm_s_per_rad,
+        )?;
         non_negative("friction.drive_coulomb_nm", f.drive_coulomb_nm)?;
-        non_negative("friction.passive_viscous_nm_s_per_rad", f.passive_viscous_nm_s_per_rad)?;
+        non_negative(
+            "friction.passive_viscous_nm_s_per_rad",
+            f.passive_viscous_nm_s_per_rad,
+        )?;
         let a = &self.as_built;
         non_negative("as_built.base_joint_error_m", a.base_joint_error_m)?;
         non_negative("as_built.link_length_error_m", a.link_length_error_m)?;
@@ -224,14 +233,28 @@ impl Description {
 
 /// toml's messages span lines (source excerpt); keep the first line and the key.
 fn one_line(msg: &str) -> String {
-    let lines: Vec<&str> = msg.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    let lines: Vec<&str> = msg
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect();
     // toml: "TOML parse error at line 3, column 1", excerpt lines "|", then the reason.
-    let reason = lines.iter().rev().find(|l| !l.starts_with('|') && !l.chars().next().is_some_and(|c| c.is_ascii_digit())).copied().unwrap_or("");
+    let reason = lines
+        .iter()
+        .rev()
+        .find(|l| !l.starts_with('|') && !l.chars().next().is_some_and(|c| c.is_ascii_digit()))
+        .copied()
+        .unwrap_or("");
     let place = lines.first().copied().unwrap_or("");
     if place == reason {
         reason.to_string()
     } else {
-        format!("{reason} ({})", place.trim_start_matches("TOML parse error ").trim_end_matches(':'))
+        format!(
+            "{reason} ({})",
+            place
+                .trim_start_matches("TOML parse error ")
+                .trim_end_matches(':')
+        )
     }
 }
 
@@ -254,14 +277,23 @@ mod tests {
             "robot description: geometry.proximal_length_m must be positive, got -0.1"
         );
         let bad = DEFAULT_TOML.replace("elbow = [1, 1, 1, 1]", "elbow = [1, 1, 0, 1]");
-        assert!(Description::parse(&bad).unwrap_err().to_string().contains("geometry.elbow[2] must be +1 or -1"));
+        assert!(Description::parse(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("geometry.elbow[2] must be +1 or -1"));
         let bad = DEFAULT_TOML.replace("gear_ratio = 20.0", "gear_ratio = 20.0\ngear_backlash = 1");
         let e = Description::parse(&bad).unwrap_err().to_string();
-        assert!(e.contains("unknown field `gear_backlash`") && e.contains("line"), "{e}");
+        assert!(
+            e.contains("unknown field `gear_backlash`") && e.contains("line"),
+            "{e}"
+        );
         assert!(!e.contains('\n'));
         let bad = DEFAULT_TOML.replace("gear_ratio = 20.0", "gear_ratio = \"twenty\"");
         let e = Description::parse(&bad).unwrap_err().to_string();
-        assert!(e.contains("gear_ratio") || e.contains("invalid type"), "{e}");
+        assert!(
+            e.contains("gear_ratio") || e.contains("invalid type"),
+            "{e}"
+        );
         let bad = DEFAULT_TOML.replace("seed = 2026\n", "");
         let e = Description::parse(&bad).unwrap_err().to_string();
         assert!(e.contains("missing field `seed`"), "{e}");

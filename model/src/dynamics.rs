@@ -40,7 +40,9 @@ impl Reduced {
     /// ẍ from eq. (17) for generalized forces h.
     pub fn acceleration_h(&self, h: &Vector3<f64>) -> Vector3<f64> {
         let rhs = self.force + h - self.bias;
-        self.mass.cholesky().map_or_else(Vector3::zeros, |c| c.solve(&rhs))
+        self.mass
+            .cholesky()
+            .map_or_else(Vector3::zeros, |c| c.solve(&rhs))
     }
 }
 
@@ -136,10 +138,15 @@ impl Robot {
         for (i, l) in self.legs.iter().enumerate() {
             let k = leg_index(i);
             let (q1, phi) = (s[k], s[k + 1]);
-            let rel = Vector2::new(cp * l.attach.x - sp * l.attach.y, sp * l.attach.x + cp * l.attach.y);
+            let rel = Vector2::new(
+                cp * l.attach.x - sp * l.attach.y,
+                sp * l.attach.x + cp * l.attach.y,
+            );
             let b = l.base + l.l1 * Vector2::new(q1.cos(), q1.sin());
-            let closure = b + l.l2 * Vector2::new(phi.cos(), phi.sin()) - Vector2::new(s[0], s[1]) - rel;
-            let com = b + l.c2 * Vector2::new(phi.cos(), phi.sin()) - Vector2::new(s[k + 2], s[k + 3]);
+            let closure =
+                b + l.l2 * Vector2::new(phi.cos(), phi.sin()) - Vector2::new(s[0], s[1]) - rel;
+            let com =
+                b + l.c2 * Vector2::new(phi.cos(), phi.sin()) - Vector2::new(s[k + 2], s[k + 3]);
             f.fixed_rows_mut::<2>(4 * i).copy_from(&closure);
             f.fixed_rows_mut::<2>(4 * i + 2).copy_from(&com);
         }
@@ -153,7 +160,10 @@ impl Robot {
         for (i, l) in self.legs.iter().enumerate() {
             let k = leg_index(i);
             let (q1, phi) = (s[k], s[k + 1]);
-            let rel = Vector2::new(cp * l.attach.x - sp * l.attach.y, sp * l.attach.x + cp * l.attach.y);
+            let rel = Vector2::new(
+                cp * l.attach.x - sp * l.attach.y,
+                sp * l.attach.x + cp * l.attach.y,
+            );
             let r = 4 * i;
             // closure: ∂/∂(x, y) = −I, ∂/∂ψ = −E Rot(ψ) a, ∂/∂q1 = l1 e⊥(q1), ∂/∂φ = l2 e⊥(φ)
             j[(r, 0)] = -1.0;
@@ -183,7 +193,10 @@ impl Robot {
         for (i, l) in self.legs.iter().enumerate() {
             let k = leg_index(i);
             let (q1, phi, q1d, phid) = (s[k], s[k + 1], sdot[k], sdot[k + 1]);
-            let rel = Vector2::new(cp * l.attach.x - sp * l.attach.y, sp * l.attach.x + cp * l.attach.y);
+            let rel = Vector2::new(
+                cp * l.attach.x - sp * l.attach.y,
+                sp * l.attach.x + cp * l.attach.y,
+            );
             let eq = Vector2::new(q1.cos(), q1.sin());
             let ep = Vector2::new(phi.cos(), phi.sin());
             let closure = -l.l1 * eq * q1d * q1d - l.l2 * ep * phid * phid + rel * psid * psid;

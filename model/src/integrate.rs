@@ -26,7 +26,12 @@ impl MechState {
 }
 
 /// One RK4 step of length `dt` with drive torques `u` held. Real-time safe.
-pub fn rk4_step(robot: &Robot, s: &MechState, u: &Vector4<f64>, dt: f64) -> Result<MechState, KinematicsError> {
+pub fn rk4_step(
+    robot: &Robot,
+    s: &MechState,
+    u: &Vector4<f64>,
+    dt: f64,
+) -> Result<MechState, KinematicsError> {
     let f = |x: &Pose, v: &Vector3<f64>| -> Result<Vector3<f64>, KinematicsError> {
         Ok(robot.reduced(x, v)?.acceleration(u))
     };

@@ -8,7 +8,9 @@
 //! where φᵢ is the absolute angle of distal link i and (xdᵢ, ydᵢ) its centre of mass. With
 //! these coordinates every body's mass matrix is constant.
 
-use nalgebra::{Matrix2x3, Matrix3, Matrix3x4, Matrix4x3, SMatrix, SVector, Vector2, Vector3, Vector4};
+use nalgebra::{
+    Matrix2x3, Matrix3, Matrix3x4, Matrix4x3, SMatrix, SVector, Vector2, Vector3, Vector4,
+};
 
 use crate::robot::Robot;
 
@@ -130,11 +132,13 @@ impl Jacobian {
     /// R = ∂s/∂x as one m × n matrix.
     pub fn r(&self) -> RMat {
         let mut r = RMat::zeros();
-        r.fixed_view_mut::<3, 3>(0, 0).copy_from(&Matrix3::identity());
+        r.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&Matrix3::identity());
         for i in 0..4 {
             let k = leg_index(i);
             r.fixed_view_mut::<1, 3>(k, 0).copy_from(&self.dq1.row(i));
-            r.fixed_view_mut::<1, 3>(k + 1, 0).copy_from(&self.dphi.row(i));
+            r.fixed_view_mut::<1, 3>(k + 1, 0)
+                .copy_from(&self.dphi.row(i));
             r.fixed_view_mut::<2, 3>(k + 2, 0).copy_from(&self.dcom[i]);
         }
         r
@@ -194,7 +198,10 @@ impl Robot {
             distal_com: Vector2::zeros(),
         }; 4];
         for (i, leg) in self.legs.iter().enumerate() {
-            let rel = Vector2::new(c * leg.attach.x - s * leg.attach.y, s * leg.attach.x + c * leg.attach.y);
+            let rel = Vector2::new(
+                c * leg.attach.x - s * leg.attach.y,
+                s * leg.attach.x + c * leg.attach.y,
+            );
             let attach = p + rel;
             let d = attach - leg.base;
             let dist = d.norm();
@@ -208,7 +215,8 @@ impl Robot {
                 });
             }
             let theta = d.y.atan2(d.x);
-            let cos_beta = (leg.l1 * leg.l1 + dist * dist - leg.l2 * leg.l2) / (2.0 * leg.l1 * dist);
+            let cos_beta =
+                (leg.l1 * leg.l1 + dist * dist - leg.l2 * leg.l2) / (2.0 * leg.l1 * dist);
             let q1 = theta + leg.elbow * cos_beta.clamp(-1.0, 1.0).acos();
             let elbow = leg.base + leg.l1 * e(q1);
             let bc = attach - elbow;
@@ -297,7 +305,11 @@ impl Robot {
     /// Least-squares forward kinematics: the pose whose drive angles are closest to the four
     /// measured ones (which an imperfect model cannot match exactly), by Gauss–Newton from
     /// `guess`. Real-time safe.
-    pub fn forward_kinematics(&self, q1_meas: &Vector4<f64>, guess: &Pose) -> Result<Pose, KinematicsError> {
+    pub fn forward_kinematics(
+        &self,
+        q1_meas: &Vector4<f64>,
+        guess: &Pose,
+    ) -> Result<Pose, KinematicsError> {
         if !q1_meas.iter().all(|v| v.is_finite()) {
             return Err(KinematicsError::NotFinite);
         }

@@ -134,13 +134,19 @@ mod tests {
     #[test]
     fn velocity_is_continuous_and_acceleration_continuous_at_waypoints() {
         let tr = Trajectory::fig7();
-        assert_eq!(tr.sample(100.0).x, Pose::new(0.25, 0.25, 90f64.to_radians()));
+        assert_eq!(
+            tr.sample(100.0).x,
+            Pose::new(0.25, 0.25, 90f64.to_radians())
+        );
         assert_eq!(tr.end_time(), 4.5);
         let h = 1e-7;
         for &(tw, _) in tr.waypoints() {
             let (a, b) = (tr.sample(tw - h), tr.sample(tw + h));
             assert!((a.xdot - b.xdot).norm() < 1e-5, "velocity jump at {tw}");
-            assert!((a.xddot - b.xddot).norm() < 1e-4, "acceleration jump at {tw}");
+            assert!(
+                (a.xddot - b.xddot).norm() < 1e-4,
+                "acceleration jump at {tw}"
+            );
             assert!(tr.sample(tw).xdot.norm() < 1e-12);
         }
         // Derivatives agree with finite differences inside segments.
@@ -166,7 +172,10 @@ mod tests {
         let p = Pose::zeros();
         assert_eq!(
             Trajectory::new(vec![(0.0, p), (1.0, p), (1.0, p)]),
-            Err(TrajectoryError::NotIncreasing { index: 2, time_s: 1.0 })
+            Err(TrajectoryError::NotIncreasing {
+                index: 2,
+                time_s: 1.0
+            })
         );
     }
 }

@@ -67,7 +67,8 @@ fn acceleration_bias_matches_finite_differences() {
     for x in poses() {
         let c = r.inverse_kinematics(&x).unwrap();
         let bias = r.acceleration_bias(&c, &r.jacobian(&c).unwrap(), &xdot);
-        let fd = (s_of(&r, &(x + xdot * h)) - 2.0 * s_of(&r, &x) + s_of(&r, &(x - xdot * h))) / (h * h);
+        let fd =
+            (s_of(&r, &(x + xdot * h)) - 2.0 * s_of(&r, &x) + s_of(&r, &(x - xdot * h))) / (h * h);
         let err = (fd - bias).amax() / bias.amax().max(1e-3);
         assert!(err < 1e-5, "at {x:?}: relative {err:e}");
     }
@@ -89,24 +90,46 @@ fn forward_kinematics_inverts_inverse_kinematics_and_solves_least_squares() {
         let res = Vector4::from_fn(|i, _| wrap_angle(q[i] - c.legs[i].q1));
         let normal = n.jacobian(&c).unwrap().dq1.transpose() * res;
         assert!(normal.amax() < 1e-12, "{normal:?}");
-        assert!(res.amax() > 1e-5, "the as-built robot's angles are inconsistent for the nominal model");
-        assert!((est - x).fixed_rows::<2>(0).amax() < 5e-3, "estimate within millimetres");
+        assert!(
+            res.amax() > 1e-5,
+            "the as-built robot's angles are inconsistent for the nominal model"
+        );
+        assert!(
+            (est - x).fixed_rows::<2>(0).amax() < 5e-3,
+            "estimate within millimetres"
+        );
     }
 }
 
 #[test]
 fn workspace_and_singularity_errors_are_errors_not_nans() {
     let r = nominal();
-    let far = r.inverse_kinematics(&Pose::new(0.9, 0.25, 0.0)).unwrap_err();
-    assert!(matches!(far, KinematicsError::Unreachable { leg: 1, .. }), "{far}");
-    assert!(far.to_string().starts_with("pose outside the workspace: leg 1"));
-    assert_eq!(r.inverse_kinematics(&Pose::new(f64::NAN, 0.2, 0.0)).unwrap_err(), KinematicsError::NotFinite);
+    let far = r
+        .inverse_kinematics(&Pose::new(0.9, 0.25, 0.0))
+        .unwrap_err();
+    assert!(
+        matches!(far, KinematicsError::Unreachable { leg: 1, .. }),
+        "{far}"
+    );
+    assert!(far
+        .to_string()
+        .starts_with("pose outside the workspace: leg 1"));
+    assert_eq!(
+        r.inverse_kinematics(&Pose::new(f64::NAN, 0.2, 0.0))
+            .unwrap_err(),
+        KinematicsError::NotFinite
+    );
     let x = Pose::new(0.25, 0.25, 90f64.to_radians());
     let cond = r.check_pose(&x, 100.0).unwrap();
     assert!(cond > 1.0 && cond < 100.0);
-    assert!(matches!(r.check_pose(&x, 2.0), Err(KinematicsError::NearSingular { .. })));
+    assert!(matches!(
+        r.check_pose(&x, 2.0),
+        Err(KinematicsError::NearSingular { .. })
+    ));
     // Towards the edge of the workspace the conditioning degrades and is reported.
-    let c = r.inverse_kinematics(&Pose::new(0.25, 0.25, 90f64.to_radians())).unwrap();
+    let c = r
+        .inverse_kinematics(&Pose::new(0.25, 0.25, 90f64.to_radians()))
+        .unwrap();
     assert!((condition_number(&r.jacobian(&c).unwrap().input_matrix()) - cond).abs() < 1e-12);
 }
 
@@ -147,7 +170,10 @@ fn reduced_ode_agrees_with_the_constrained_dae_over_one_second() {
         }
     }
     let moved = (ode.x - x0).fixed_rows::<2>(0).norm();
-    assert!(moved > 0.02, "the test must move the robot (moved {moved} m)");
+    assert!(
+        moved > 0.02,
+        "the test must move the robot (moved {moved} m)"
+    );
     eprintln!("ODE (2) vs DAE (1): max difference {worst:e} over 1 s, moved {moved:.4} m");
     assert!(worst < 1e-6, "ODE (2) and DAE (1) differ by {worst:e}");
 }
@@ -168,7 +194,10 @@ fn kinetic_energy_is_conserved_without_friction_and_input() {
         st = advance(&r, &st, &Vector4::zeros(), 1e-3, 10).unwrap();
         worst = worst.max(((r.kinetic_energy(&st.x, &st.xdot).unwrap() - e0) / e0).abs());
     }
-    assert!((st.x - Pose::new(0.25, 0.25, 90f64.to_radians())).norm() > 0.01, "the robot moved");
+    assert!(
+        (st.x - Pose::new(0.25, 0.25, 90f64.to_radians())).norm() > 0.01,
+        "the robot moved"
+    );
     eprintln!("relative kinetic energy drift over 2 s: {worst:e}");
     assert!(worst < 1e-6, "relative energy drift {worst:e}");
 }

@@ -43,7 +43,8 @@ pub fn load_robot(path: Option<&PathBuf>) -> Result<Description> {
     match path {
         None => Ok(Description::default_robot()),
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read robot description {}", p.display()))?;
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read robot description {}", p.display()))?;
             Description::parse(&text).with_context(|| p.display().to_string())
         }
     }
@@ -53,10 +54,17 @@ pub fn load_control(path: Option<&PathBuf>) -> Result<ControlConfig> {
     let cfg: ControlConfig = match path {
         None => ControlConfig::default(),
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read {}", p.display()))?;
             toml::from_str(&text).map_err(|e| {
                 let msg = e.to_string();
-                let first = msg.lines().rev().find(|l| !l.trim().is_empty() && !l.contains('|')).unwrap_or(&msg).trim().to_string();
+                let first = msg
+                    .lines()
+                    .rev()
+                    .find(|l| !l.trim().is_empty() && !l.contains('|'))
+                    .unwrap_or(&msg)
+                    .trim()
+                    .to_string();
                 anyhow::anyhow!("{}: {first}", p.display())
             })?
         }
@@ -67,7 +75,11 @@ pub fn load_control(path: Option<&PathBuf>) -> Result<ControlConfig> {
 
 fn print_table(v: &Value) {
     let mut out = std::io::stdout().lock();
-    let _ = writeln!(out, "experiment {}", v["experiment"].as_str().unwrap_or("?"));
+    let _ = writeln!(
+        out,
+        "experiment {}",
+        v["experiment"].as_str().unwrap_or("?")
+    );
     if let Some(obj) = v.as_object() {
         for (k, val) in obj {
             match val {
@@ -87,7 +99,8 @@ fn print_table(v: &Value) {
 }
 
 fn fmt(v: &Value) -> String {
-    v.as_f64().map_or_else(|| v.to_string(), |f| format!("{f:.6}"))
+    v.as_f64()
+        .map_or_else(|| v.to_string(), |f| format!("{f:.6}"))
 }
 
 pub fn run(args: ExperimentArgs) -> Result<ExitCode> {
@@ -99,13 +112,22 @@ pub fn run(args: ExperimentArgs) -> Result<ExitCode> {
         Which::Offset => Experiment::Offset,
     };
     let outcome = experiment::run(which, &desc, &cfg).context("simulation")?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let name = outcome.summary["experiment"].as_str().unwrap_or("experiment").to_string();
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let name = outcome.summary["experiment"]
+        .as_str()
+        .unwrap_or("experiment")
+        .to_string();
     let mut files = Vec::new();
     for (run, cycles) in &outcome.runs {
-        let file = if run == &name { format!("{name}.csv") } else { format!("{name}-{run}.csv") };
+        let file = if run == &name {
+            format!("{name}.csv")
+        } else {
+            format!("{name}-{run}.csv")
+        };
         let path = args.out.join(file);
-        experiment::write_csv(&path, cycles).with_context(|| format!("cannot write {}", path.display()))?;
+        experiment::write_csv(&path, cycles)
+            .with_context(|| format!("cannot write {}", path.display()))?;
         files.push(path.display().to_string());
     }
     if args.json {

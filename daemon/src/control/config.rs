@@ -153,7 +153,12 @@ pub struct ConfigError {
     pub value: String,
 }
 
-fn check(ok: bool, key: &'static str, why: &'static str, value: impl ToString) -> Result<(), ConfigError> {
+fn check(
+    ok: bool,
+    key: &'static str,
+    why: &'static str,
+    value: impl ToString,
+) -> Result<(), ConfigError> {
     if ok {
         Ok(())
     } else {
@@ -171,16 +176,61 @@ impl ControlConfig {
         let p = &self.psd;
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;
         let pos = |v: f64| v.is_finite() && v > 0.0;
-        check(pos(p.kp_nm_per_rad), "psd.kp_nm_per_rad", "must be positive", p.kp_nm_per_rad)?;
-        check(nonneg(p.ki_nm_per_rad_s), "psd.ki_nm_per_rad_s", "must be zero or positive", p.ki_nm_per_rad_s)?;
-        check(nonneg(p.kd_nm_s_per_rad), "psd.kd_nm_s_per_rad", "must be zero or positive", p.kd_nm_s_per_rad)?;
-        check(nonneg(p.derivative_filter_s), "psd.derivative_filter_s", "must be zero or positive", p.derivative_filter_s)?;
-        check(pos(p.projection_decay_s), "psd.projection_decay_s", "must be positive", p.projection_decay_s)?;
+        check(
+            pos(p.kp_nm_per_rad),
+            "psd.kp_nm_per_rad",
+            "must be positive",
+            p.kp_nm_per_rad,
+        )?;
+        check(
+            nonneg(p.ki_nm_per_rad_s),
+            "psd.ki_nm_per_rad_s",
+            "must be zero or positive",
+            p.ki_nm_per_rad_s,
+        )?;
+        check(
+            nonneg(p.kd_nm_s_per_rad),
+            "psd.kd_nm_s_per_rad",
+            "must be zero or positive",
+            p.kd_nm_s_per_rad,
+        )?;
+        check(
+            nonneg(p.derivative_filter_s),
+            "psd.derivative_filter_s",
+            "must be zero or positive",
+            p.derivative_filter_s,
+        )?;
+        check(
+            pos(p.projection_decay_s),
+            "psd.projection_decay_s",
+            "must be positive",
+            p.projection_decay_s,
+        )?;
         let g = &self.gpc;
-        check((1..=200).contains(&g.horizon), "gpc.horizon", "must be between 1 and 200 samples", g.horizon)?;
-        check(pos(g.lambda_abs), "gpc.lambda_abs", "must be positive", g.lambda_abs)?;
-        check(pos(g.lambda_inc), "gpc.lambda_inc", "must be positive", g.lambda_inc)?;
-        check(pos(g.psi_weight_m_per_rad), "gpc.psi_weight_m_per_rad", "must be positive", g.psi_weight_m_per_rad)?;
+        check(
+            (1..=200).contains(&g.horizon),
+            "gpc.horizon",
+            "must be between 1 and 200 samples",
+            g.horizon,
+        )?;
+        check(
+            pos(g.lambda_abs),
+            "gpc.lambda_abs",
+            "must be positive",
+            g.lambda_abs,
+        )?;
+        check(
+            pos(g.lambda_inc),
+            "gpc.lambda_inc",
+            "must be positive",
+            g.lambda_inc,
+        )?;
+        check(
+            pos(g.psi_weight_m_per_rad),
+            "gpc.psi_weight_m_per_rad",
+            "must be positive",
+            g.psi_weight_m_per_rad,
+        )?;
         check(
             pos(g.disturbance_time_constant_s),
             "gpc.disturbance_time_constant_s",
@@ -188,7 +238,12 @@ impl ControlConfig {
             g.disturbance_time_constant_s,
         )?;
         let a = self.estimator.alpha;
-        check(a > 0.0 && a <= 1.0, "estimator.alpha", "must be in (0, 1]", a)?;
+        check(
+            a > 0.0 && a <= 1.0,
+            "estimator.alpha",
+            "must be in (0, 1]",
+            a,
+        )?;
         Ok(())
     }
 }

@@ -8,38 +8,70 @@
 /// `cols` columns (right-hand sides included). Afterwards the upper `k × k` block is R₁ and
 /// rows k.. of the remaining columns hold Qᵀb (the residual part c_z below row k).
 pub fn householder_in_place(a: &mut [f64], lda: usize, rows: usize, cols: usize, k: usize) {
-    debug_assert!(a.len() >= lda * cols && lda >= rows && k <= cols);
+    householder_banded(a, lda, rows, cols, k, |_| rows);
+}
+
+/// As [`householder_in_place`], for a matrix known to be zero in column j below row
+/// `rows_of(j)` (and in every column right of it below that row, before the reflection):
+/// the reflector of column j then spans only rows j..rows_of(j). Lets the structured GPC
+/// solver skip rows that the first columns do not touch.
+pub fn householder_banded(
+    a: &mut [f64],
+    lda: usize,
+    rows: usize,
+    cols: usize,
+    k: usize,
+    rows_of: impl Fn(usize) -> usize,
+) {
+    assert!(a.len() >= lda * cols && lda >= rows && k <= cols);
     for j in 0..k.min(rows) {
-        let col = j * lda;
-        let mut norm2 = 0.0;
-        for i in j..rows {
-            norm2 += a[col + i] * a[col + i];
+        let rows = rows_of(j).min(rows);
+        if rows <= j {
+            continue;
         }
+        // Column j (the reflector) and the columns right of it, as disjoint slices.
+        let (left, right) = a.split_at_mut((j + 1) * lda);
+        let v = &mut left[j * lda + j..j * lda + rows];
+        let norm2 = dot(v, v);
         if norm2 == 0.0 {
             continue;
         }
-        let norm = norm2.sqrt();
-        let alpha = if a[col + j] > 0.0 { -norm } else { norm };
-        // v = x − α e₁, stored in place of x; vᵀv = 2(norm² − α x₀).
-        let v0 = a[col + j] - alpha;
-        let vtv = norm2 - a[col + j] * a[col + j] + v0 * v0;
-        a[col + j] = v0;
-        for c in j + 1..cols {
-            let cc = c * lda;
-            let mut dot = 0.0;
-            for i in j..rows {
-                dot += a[col + i] * a[cc + i];
-            }
-            let f = 2.0 * dot / vtv;
-            for i in j..rows {
-                a[cc + i] -= f * a[col + i];
+        let x0 = v[0];
+        let alpha = if x0 > 0.0 {
+            -norm2.sqrt()
+        } else {
+            norm2.sqrt()
+        };
+        // v = x − α e₁ in place of x; vᵀv = norm² − x₀² + (x₀ − α)².
+        v[0] = x0 - alpha;
+        let vtv = norm2 - x0 * x0 + v[0] * v[0];
+        for col in right.chunks_exact_mut(lda).take(cols - j - 1) {
+            let c = &mut col[j..rows];
+            let f = 2.0 * dot(v, c) / vtv;
+            for (ci, vi) in c.iter_mut().zip(v.iter()) {
+                *ci -= f * vi;
             }
         }
-        a[col + j] = alpha;
-        for i in j + 1..rows {
-            a[col + i] = 0.0;
+        v[0] = alpha;
+        v[1..].fill(0.0);
+    }
+}
+
+/// x · y with four partial sums: the additions of one long chain would wait on each other
+/// (floating-point addition is not reassociated by the compiler).
+#[inline]
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len().min(y.len());
+    let (x4, xr) = x[..n].split_at(n - n % 4);
+    let (y4, yr) = y[..n].split_at(n - n % 4);
+    let mut acc = [0.0; 4];
+    for (a, b) in x4.chunks_exact(4).zip(y4.chunks_exact(4)) {
+        for l in 0..4 {
+            acc[l] += a[l] * b[l];
         }
     }
+    let tail: f64 = xr.iter().zip(yr).map(|(a, b)| a * b).sum();
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 /// Solves R₁ x = c by back substitution, R₁ the upper-triangular `n × n` block of `a` and
@@ -68,9 +100,14 @@ mod tests {
     fn least_squares_matches_normal_equations() {
         // 7 × 4 overdetermined system with a known least-squares solution.
         let (m, n) = (7, 4);
-        let a = DMatrix::from_fn(m, n, |i, j| ((i * 7 + j * 3) % 5) as f64 - 1.5 + 0.1 * (i as f64) * (j as f64));
+        let a = DMatrix::from_fn(m, n, |i, j| {
+            ((i * 7 + j * 3) % 5) as f64 - 1.5 + 0.1 * (i as f64) * (j as f64)
+        });
         let b = DVector::from_fn(m, |i, _| (i as f64).sin());
-        let expect = (a.transpose() * &a).cholesky().unwrap().solve(&(a.transpose() * &b));
+        let expect = (a.transpose() * &a)
+            .cholesky()
+            .unwrap()
+            .solve(&(a.transpose() * &b));
         let mut aug = DMatrix::zeros(m, n + 1);
         aug.view_mut((0, 0), (m, n)).copy_from(&a);
         aug.set_column(n, &b);
@@ -78,7 +115,12 @@ mod tests {
         let mut x = [0.0; 4];
         assert!(back_substitute(aug.as_slice(), m, n, n, &mut x));
         for i in 0..n {
-            assert!((x[i] - expect[i]).abs() < 1e-12, "{i}: {} vs {}", x[i], expect[i]);
+            assert!(
+                (x[i] - expect[i]).abs() < 1e-12,
+                "{i}: {} vs {}",
+                x[i],
+                expect[i]
+            );
         }
         // ‖c_z‖² is the least-squares residual (eq. 39).
         let resid: f64 = (n..m).map(|i| aug[(i, n)] * aug[(i, n)]).sum();

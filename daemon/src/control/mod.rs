@@ -84,8 +84,12 @@ impl Controller {
         let limit = nominal.drive.torque_limit();
         match kind {
             ControllerKind::Psd => Controller::Psd(psd::Psd::new(&cfg.psd, period, limit, false)),
-            ControllerKind::PsdProjection => Controller::Psd(psd::Psd::new(&cfg.psd, period, limit, true)),
-            ControllerKind::Gpc => Controller::Gpc(Box::new(gpc::Gpc::new(&cfg.gpc, nominal, period, false))),
+            ControllerKind::PsdProjection => {
+                Controller::Psd(psd::Psd::new(&cfg.psd, period, limit, true))
+            }
+            ControllerKind::Gpc => {
+                Controller::Gpc(Box::new(gpc::Gpc::new(&cfg.gpc, nominal, period, false)))
+            }
             ControllerKind::GpcIncremental => {
                 Controller::Gpc(Box::new(gpc::Gpc::new(&cfg.gpc, nominal, period, true)))
             }
@@ -108,7 +112,11 @@ impl Controller {
     }
 
     /// One control step. Real-time safe: no allocation.
-    pub fn step(&mut self, inp: &ControlInput, out: &mut ControlOutput) -> Result<(), ControlError> {
+    pub fn step(
+        &mut self,
+        inp: &ControlInput,
+        out: &mut ControlOutput,
+    ) -> Result<(), ControlError> {
         match self {
             Controller::Psd(p) => p.step(inp, out),
             Controller::Gpc(g) => g.step(inp, out),

@@ -58,7 +58,11 @@ impl Psd {
     }
 
     /// One control step. Real-time safe: no allocation.
-    pub fn step(&mut self, inp: &ControlInput, out: &mut ControlOutput) -> Result<(), ControlError> {
+    pub fn step(
+        &mut self,
+        inp: &ControlInput,
+        out: &mut ControlOutput,
+    ) -> Result<(), ControlError> {
         let t = self.period;
         let e = Vector4::from_fn(|i, _| wrap_angle(inp.q1_ref[i] - inp.q1_meas[i]));
         let de = self.last_error.map_or(Vector4::zeros(), |l| e - l);
@@ -82,7 +86,9 @@ impl Psd {
             input = p * input - unproductive_before * decay;
         }
         self.sum += input;
-        self.sum = self.sum.map(|s| s.clamp(-self.torque_limit, self.torque_limit));
+        self.sum = self
+            .sum
+            .map(|s| s.clamp(-self.torque_limit, self.torque_limit));
 
         out.u = e * self.cfg.kp_nm_per_rad + self.sum + self.deriv;
         out.h = inp.a * out.u;

@@ -67,7 +67,11 @@ fn scenario(controller: ControllerKind, duration_s: f64, trajectory: Trajectory)
 }
 
 /// Runs an experiment on the robot `desc` with controller settings `cfg`.
-pub fn run(which: Experiment, desc: &Description, cfg: &ControlConfig) -> Result<Outcome, SimError> {
+pub fn run(
+    which: Experiment,
+    desc: &Description,
+    cfg: &ControlConfig,
+) -> Result<Outcome, SimError> {
     let nominal = Robot::nominal(desc);
     let plant = Robot::as_built(desc);
     match which {
@@ -119,11 +123,22 @@ fn fig8(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome, 
 
 fn tracking(cycles: &[Cycle], t_end: f64) -> Value {
     let sel: Vec<&Cycle> = cycles.iter().filter(|c| c.t <= t_end).collect();
-    let obs: Vec<f64> = sel.iter().map(|c| position_error(&c.x_ref, &c.x_est)).collect();
-    let tru: Vec<f64> = sel.iter().map(|c| position_error(&c.x_ref, &c.x_true)).collect();
+    let obs: Vec<f64> = sel
+        .iter()
+        .map(|c| position_error(&c.x_ref, &c.x_est))
+        .collect();
+    let tru: Vec<f64> = sel
+        .iter()
+        .map(|c| position_error(&c.x_ref, &c.x_true))
+        .collect();
     let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt();
     let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
-    let psi_rms = (sel.iter().map(|c| (c.x_ref.z - c.x_est.z).powi(2)).sum::<f64>() / sel.len() as f64).sqrt();
+    let psi_rms = (sel
+        .iter()
+        .map(|c| (c.x_ref.z - c.x_est.z).powi(2))
+        .sum::<f64>()
+        / sel.len() as f64)
+        .sqrt();
     json!({
         "rms_error_mm": mm(rms(&obs)),
         "max_error_mm": mm(max(&obs)),
@@ -158,14 +173,20 @@ fn offset(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome
     let mut tilted = plant.clone();
     // The plane tilted about the x axis: gravity pulls along −y in the plane.
     tilted.gravity = Vector2::new(0.0, -9.81 * OFFSET_TILT_DEG.to_radians().sin());
-    let hold = Trajectory::new(vec![(0.0, Trajectory::fig7().sample(1e9).x)]).expect("one waypoint");
+    let hold =
+        Trajectory::new(vec![(0.0, Trajectory::fig7().sample(1e9).x)]).expect("one waypoint");
     let duration = 5.0;
     let mut summary = serde_json::Map::new();
     summary.insert("experiment".into(), json!("offset"));
     summary.insert("tilt_deg".into(), json!(OFFSET_TILT_DEG));
     let mut runs = Vec::new();
     for kind in [ControllerKind::Gpc, ControllerKind::GpcIncremental] {
-        let cycles = simulate(&tilted, nominal, cfg, &scenario(kind, duration, hold.clone()))?;
+        let cycles = simulate(
+            &tilted,
+            nominal,
+            cfg,
+            &scenario(kind, duration, hold.clone()),
+        )?;
         // The steady error is the offset: the norm of the mean error over the last second
         // (the mean of the norms would measure the encoder quantisation noise instead).
         let offset_of = |f: &dyn Fn(&Cycle) -> Pose| {

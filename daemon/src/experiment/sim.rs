@@ -9,7 +9,9 @@ use quartet_model::trajectory::Trajectory;
 use quartet_model::Robot;
 
 use crate::control::estimator::Estimator;
-use crate::control::{ControlConfig, ControlError, ControlInput, ControlOutput, Controller, ControllerKind};
+use crate::control::{
+    ControlConfig, ControlError, ControlInput, ControlOutput, Controller, ControllerKind,
+};
 
 /// One closed-loop scenario.
 #[derive(Clone, Debug)]
@@ -72,7 +74,11 @@ pub enum SimError {
 /// The pose at which the as-built plant must stand so that its encoders, read through the
 /// nominal model, say `start`: where a homed robot with calibration errors stands when the
 /// controller believes it is at the start pose. Fixed-point iteration on the estimate.
-pub fn believed_start(plant: &Robot, nominal: &Robot, start: &Pose) -> Result<Pose, KinematicsError> {
+pub fn believed_start(
+    plant: &Robot,
+    nominal: &Robot,
+    start: &Pose,
+) -> Result<Pose, KinematicsError> {
     let mut x = *start;
     for _ in 0..50 {
         let q = plant.drive_angles(&x)? + Vector4::from_fn(|i, _| plant.legs[i].encoder_zero_rad);
@@ -94,12 +100,20 @@ pub fn quantise(angle: f64, rad_per_count: f64) -> f64 {
 
 /// Runs a scenario: `plant` is the as-built robot (with any unmodelled forces), `nominal` the
 /// model the controller believes.
-pub fn simulate(plant: &Robot, nominal: &Robot, cfg: &ControlConfig, sc: &Scenario) -> Result<Vec<Cycle>, SimError> {
+pub fn simulate(
+    plant: &Robot,
+    nominal: &Robot,
+    cfg: &ControlConfig,
+    sc: &Scenario,
+) -> Result<Vec<Cycle>, SimError> {
     let t_end = sc.duration_s;
     let steps = (t_end / sc.period_s).round() as usize;
     let mut cycles = Vec::with_capacity(steps);
     let start = sc.trajectory.sample(0.0).x;
-    let mut mech = MechState::at_rest(believed_start(plant, nominal, &start).map_err(|err| SimError::Kinematics { t: 0.0, err })?);
+    let mut mech = MechState::at_rest(
+        believed_start(plant, nominal, &start)
+            .map_err(|err| SimError::Kinematics { t: 0.0, err })?,
+    );
     let mut ctl = Controller::new(sc.controller, cfg, nominal, sc.period_s);
     if sc.projection_on_at_s.is_some() {
         ctl.set_projection(false);
@@ -114,8 +128,11 @@ pub fn simulate(plant: &Robot, nominal: &Robot, cfg: &ControlConfig, sc: &Scenar
         let t = k as f64 * sc.period_s;
         let kin = |err| SimError::Kinematics { t, err };
         let truth = plant.inverse_kinematics(&mech.x).map_err(kin)?;
-        let q1_meas = Vector4::from_fn(|i, _| quantise(truth.legs[i].q1 + plant.legs[i].encoder_zero_rad, res));
-        est.update(nominal, &q1_meas, &u, &out.disturbance).map_err(kin)?;
+        let q1_meas = Vector4::from_fn(|i, _| {
+            quantise(truth.legs[i].q1 + plant.legs[i].encoder_zero_rad, res)
+        });
+        est.update(nominal, &q1_meas, &u, &out.disturbance)
+            .map_err(kin)?;
         let x_ref = sc.trajectory.sample(t).x;
         let q1_ref = nominal.drive_angles(&x_ref).map_err(kin)?;
         let conf = nominal.inverse_kinematics(&est.pose()).map_err(kin)?;
@@ -133,7 +150,8 @@ pub fn simulate(plant: &Robot, nominal: &Robot, cfg: &ControlConfig, sc: &Scenar
             a,
             preview: &preview,
         };
-        ctl.step(&inp, &mut out).map_err(|err| SimError::Control { t, err })?;
+        ctl.step(&inp, &mut out)
+            .map_err(|err| SimError::Control { t, err })?;
         u = out.u.map(|v| v.clamp(-limit, limit));
         cycles.push(Cycle {
             t,
@@ -161,11 +179,20 @@ pub fn motor_load(cycles: &[Cycle], period: f64) -> f64 {
 
 /// Mean of `f` over the cycles with t in [t0, t1).
 pub fn mean_over(cycles: &[Cycle], t0: f64, t1: f64, f: impl Fn(&Cycle) -> f64) -> f64 {
-    let sel: Vec<f64> = cycles.iter().filter(|c| c.t >= t0 - 1e-9 && c.t < t1 - 1e-9).map(f).collect();
+    let sel: Vec<f64> = cycles
+        .iter()
+        .filter(|c| c.t >= t0 - 1e-9 && c.t < t1 - 1e-9)
+        .map(f)
+        .collect();
     sel.iter().sum::<f64>() / sel.len().max(1) as f64
 }
 
 /// The value of `f` at the last cycle before time t.
 pub fn at(cycles: &[Cycle], t: f64, f: impl Fn(&Cycle) -> f64) -> f64 {
-    cycles.iter().rev().find(|c| c.t < t - 1e-9).map(f).unwrap_or(f64::NAN)
+    cycles
+        .iter()
+        .rev()
+        .find(|c| c.t < t - 1e-9)
+        .map(f)
+        .unwrap_or(f64::NAN)
 }

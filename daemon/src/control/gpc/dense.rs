@@ -2,6 +2,8 @@
 //! overdetermined root system (36)–(37), triangularised by Householder QR (38)–(39) and
 //! solved by back substitution (40). Workspaces are sized at construction.
 
+#![allow(clippy::needless_range_loop)] // index loops read like the matrix algebra they implement
+
 use nalgebra::{DMatrix, Matrix3, SMatrix, Vector3};
 use quartet_model::kinematics::Pose;
 
@@ -66,7 +68,11 @@ impl DenseSolver {
         for j in 0..n {
             xf = m.a * xf + m.d + hold;
             asum += apow;
-            let gm: SMatrix<f64, 6, 3> = if h_prev.is_some() { asum * m.b } else { apow * m.b };
+            let gm: SMatrix<f64, 6, 3> = if h_prev.is_some() {
+                asum * m.b
+            } else {
+                apow * m.b
+            };
             self.blocks[j] = Matrix3::from_diagonal(&wt.output) * gm.fixed_rows::<3>(0);
             apow = m.a * apow;
             let e = (w[j] - c_vec(&xf)).component_mul(&wt.output);
@@ -94,6 +100,9 @@ impl DenseSolver {
             return None;
         }
         let cost = (nn..2 * nn).map(|i| self.system[(i, rhs)].powi(2)).sum();
-        Some((Vector3::new(self.solution[0], self.solution[1], self.solution[2]), cost))
+        Some((
+            Vector3::new(self.solution[0], self.solution[1], self.solution[2]),
+            cost,
+        ))
     }
 }

@@ -72,7 +72,11 @@ impl Gpc {
     }
 
     /// One control step. Real-time safe: no allocation.
-    pub fn step(&mut self, inp: &ControlInput, out: &mut ControlOutput) -> Result<(), ControlError> {
+    pub fn step(
+        &mut self,
+        inp: &ControlInput,
+        out: &mut ControlOutput,
+    ) -> Result<(), ControlError> {
         let n = self.cfg.horizon;
         if inp.preview.len() < n {
             return Err(ControlError::ShortPreview {
@@ -81,10 +85,12 @@ impl Gpc {
             });
         }
         let x0 = state(&inp.x_est, &inp.xdot_est);
-        let mut m = discretise(&self.model, &inp.x_est, &inp.xdot_est, self.period).map_err(ControlError::Kinematics)?;
+        let mut m = discretise(&self.model, &inp.x_est, &inp.xdot_est, self.period)
+            .map_err(ControlError::Kinematics)?;
         if self.incremental {
             if let Some((x_last, m_last)) = &self.last {
-                let pred = m_last.a * x_last + m_last.b * (self.h_prev + self.disturbance) + m_last.d;
+                let pred =
+                    m_last.a * x_last + m_last.b * (self.h_prev + self.disturbance) + m_last.d;
                 let eps = x0 - pred;
                 let bt = m_last.b.transpose();
                 if let Some(bb) = (bt * m_last.b).try_inverse() {
@@ -103,7 +109,11 @@ impl Gpc {
             None => RiccatiSolver.solve(&m, &x0, w, h_prev, &wt),
         }
         .ok_or(ControlError::Singular)?;
-        let h = if self.incremental { self.h_prev + first } else { first }; // (41)
+        let h = if self.incremental {
+            self.h_prev + first
+        } else {
+            first
+        }; // (41)
         self.h_prev = h;
         out.h = h;
         out.u = demux(&m.input, &h).ok_or(ControlError::Singular)?;

@@ -43,12 +43,20 @@ pub fn state(x: &Pose, xdot: &Vector3<f64>) -> Vec6 {
 }
 
 /// Linearises (19) at (x, ẋ) and discretises it for sample time `period`. Real-time safe.
-pub fn discretise(model: &Robot, x: &Pose, xdot: &Vector3<f64>, period: f64) -> Result<Discrete, KinematicsError> {
+pub fn discretise(
+    model: &Robot,
+    x: &Pose,
+    xdot: &Vector3<f64>,
+    period: f64,
+) -> Result<Discrete, KinematicsError> {
     let red = model.reduced(x, xdot)?;
-    let minv = red.mass.try_inverse().ok_or(KinematicsError::NearSingular {
-        condition: f64::INFINITY,
-        limit: f64::INFINITY,
-    })?;
+    let minv = red
+        .mass
+        .try_inverse()
+        .ok_or(KinematicsError::NearSingular {
+            condition: f64::INFINITY,
+            limit: f64::INFINITY,
+        })?;
     let r = red.jacobian.r();
     let s = red.config.s();
     let mdiag = model.mass_diagonal();
@@ -65,7 +73,10 @@ pub fn discretise(model: &Robot, x: &Pose, xdot: &Vector3<f64>, period: f64) -> 
     for j in 0..3 {
         let mut ej = Vector3::zeros();
         ej[j] = 1.0;
-        fv.set_column(j, &(r.transpose() * model.applied_forces(&s, &(r * ej)) - g0));
+        fv.set_column(
+            j,
+            &(r.transpose() * model.applied_forces(&s, &(r * ej)) - g0),
+        );
         jb.set_column(j, &((bias(&(xdot + ej)) - bias(&(xdot - ej))) * 0.5));
     }
     let acc0 = minv * (red.force - red.bias); // ẍ at h = 0

@@ -12,11 +12,13 @@
 //! and u_0 = R_uu⁻¹ (c_u − R_ux X_0) at the first stage. O(N) instead of O(N³), no heap.
 //! The incremental form runs the same recursion on the state [X, h(k−1)] with input Δh.
 
+#![allow(clippy::needless_range_loop)] // index loops read like the matrix algebra they implement
+
 use nalgebra::Vector3;
 use quartet_model::kinematics::Pose;
 
 use super::model::{Discrete, Vec6, Weights};
-use crate::control::linalg::{back_substitute, householder_in_place};
+use crate::control::linalg::{back_substitute, householder_banded};
 
 /// Largest state of the recursion: [X (6), h(k−1) (3)].
 const MAX_NX: usize = 9;
@@ -97,26 +99,51 @@ fn solve_lq(lq: &Lq, x0: &[f64; MAX_NX], w: &[Pose], wt: &Weights) -> Option<(Ve
         for i in 0..NU {
             st[at(i, i)] = wt.input[i];
         }
-        let mut r0 = NU;
-        if j >= 1 {
-            for i in 0..3 {
-                st[at(r0 + i, NU + i)] = wt.output[i];
-                st[at(r0 + i, rhs)] = w[j - 1][i] * wt.output[i];
+        // Rows: W_u (NU), then R_{j+1} [B A | z − R d] (nr), then W_y C (3, from j = 1):
+        // the first NU columns are zero in the C rows, so their reflectors skip them.
+        let r0 = NU;
+        for (i, ri) in rf.iter().enumerate().take(nr) {
+            // Row i of R_{j+1} [B A | −d] and z_{j+1}; R_{j+1} is upper trapezoidal
+            // (ri[k] = 0 for k < i), so the sums start at i.
+            let mut rb = [0.0; NU];
+            let mut ra = [0.0; MAX_NX];
+            let mut rd = 0.0;
+            for k in i..nx {
+                let rik = ri[k];
+                if rik == 0.0 {
+                    continue;
+                }
+                for c in 0..NU {
+                    rb[c] += rik * lq.b[k][c];
+                }
+                for c in 0..nx {
+                    ra[c] += rik * lq.a[k][c];
+                }
+                rd += rik * lq.d[k];
             }
-            r0 += 3;
-        }
-        for i in 0..nr {
-            // Row i of R_{j+1} [B A | −d] and z_{j+1}.
-            let ri = &rf[i];
             for c in 0..NU {
-                st[at(r0 + i, c)] = (0..nx).map(|k| ri[k] * lq.b[k][c]).sum();
+                st[at(r0 + i, c)] = rb[c];
             }
             for c in 0..nx {
-                st[at(r0 + i, NU + c)] = (0..nx).map(|k| ri[k] * lq.a[k][c]).sum();
+                st[at(r0 + i, NU + c)] = ra[c];
             }
-            st[at(r0 + i, rhs)] = z[i] - (0..nx).map(|k| ri[k] * lq.d[k]).sum::<f64>();
+            st[at(r0 + i, rhs)] = z[i] - rd;
         }
-        householder_in_place(&mut st, lda, rows, cols, NU + nx);
+        if j >= 1 {
+            let rc = NU + nr;
+            for i in 0..3 {
+                st[at(rc + i, NU + i)] = wt.output[i];
+                st[at(rc + i, rhs)] = w[j - 1][i] * wt.output[i];
+            }
+        }
+        let dense_rows = NU + nr;
+        householder_banded(&mut st, lda, rows, cols, NU + nx, |c| {
+            if c < NU {
+                dense_rows
+            } else {
+                rows
+            }
+        });
         if j == 0 {
             // u_0 = R_uu⁻¹ (c_u − R_ux X_0); the rest of the criterion is ‖R_0 X_0 − z_0‖² + ρ.
             let mut c = [0.0; NU];
@@ -135,7 +162,11 @@ fn solve_lq(lq: &Lq, x0: &[f64; MAX_NX], w: &[Pose], wt: &Weights) -> Option<(Ve
                 return None;
             }
             for r in NU..rows {
-                let xr: f64 = if r < NU + nx { (0..nx).map(|k| st[at(r, NU + k)] * x0[k]).sum() } else { 0.0 };
+                let xr: f64 = if r < NU + nx {
+                    (0..nx).map(|k| st[at(r, NU + k)] * x0[k]).sum()
+                } else {
+                    0.0
+                };
                 cost += (xr - st[at(r, rhs)]).powi(2);
             }
             return Some((Vector3::new(u[0], u[1], u[2]), cost));

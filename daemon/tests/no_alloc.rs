@@ -1,0 +1,111 @@
+//! The real-time path does not allocate: a counting global allocator around many steps of
+//! every controller, the estimator, the GPC solvers and the plant integrator.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use nalgebra::Vector4;
+use quartet::control::config::GpcSolver;
+use quartet::control::estimator::Estimator;
+use quartet::control::{ControlConfig, ControlInput, ControlOutput, Controller, ControllerKind};
+use quartet_model::integrate::{advance, MechState};
+use quartet_model::kinematics::Pose;
+use quartet_model::trajectory::Trajectory;
+use quartet_model::{Description, Robot};
+
+struct Counting;
+
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as ours.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations made by `f` on this thread.
+fn allocations(f: impl FnOnce()) -> usize {
+    let before = ALLOCS.load(Ordering::Relaxed);
+    COUNTING.with(|c| c.set(true));
+    f();
+    COUNTING.with(|c| c.set(false));
+    ALLOCS.load(Ordering::Relaxed) - before
+}
+
+#[test]
+fn the_counter_counts() {
+    assert!(allocations(|| drop(std::hint::black_box(vec![1u8; 64]))) >= 1);
+}
+
+#[test]
+fn controller_steps_estimator_and_plant_do_not_allocate() {
+    let desc = Description::default_robot();
+    let nominal = Robot::nominal(&desc);
+    let plant = Robot::as_built(&desc);
+    let tr = Trajectory::fig7();
+    let period = 1e-3;
+    for solver in [GpcSolver::Structured, GpcSolver::Dense] {
+        let mut cfg = ControlConfig::default();
+        cfg.gpc.solver = solver;
+        for kind in ControllerKind::ALL {
+            // Set-up allocates (workspaces sized once); the loop must not.
+            let mut ctl = Controller::new(kind, &cfg, &nominal, period);
+            let mut est = Estimator::new(cfg.estimator.alpha, period, tr.sample(0.0).x);
+            let mut preview = vec![Pose::zeros(); ctl.preview_len()];
+            let mut out = ControlOutput::default();
+            let mut mech = MechState::at_rest(tr.sample(0.0).x);
+            let mut u = Vector4::zeros();
+            let n = allocations(|| {
+                for k in 0..300 {
+                    let t = 0.4 + k as f64 * period; // through the start of the motion
+                    let q1 = plant.drive_angles(&mech.x).unwrap();
+                    est.update(&nominal, &q1, &u, &out.disturbance).unwrap();
+                    let conf = nominal.inverse_kinematics(&est.pose()).unwrap();
+                    let a = nominal.jacobian(&conf).unwrap().input_matrix();
+                    tr.preview(t, period, &mut preview);
+                    let inp = ControlInput {
+                        q1_meas: q1,
+                        q1_ref: nominal.drive_angles(&tr.sample(t).x).unwrap(),
+                        x_est: est.pose(),
+                        xdot_est: est.velocity(),
+                        a,
+                        preview: &preview,
+                    };
+                    ctl.step(&inp, &mut out).unwrap();
+                    u = out.u;
+                    mech = advance(&plant, &mech, &u, period, 4).unwrap();
+                }
+            });
+            assert_eq!(
+                n,
+                0,
+                "{} ({solver:?}) allocated {n} times in 300 cycles",
+                kind.name()
+            );
+            assert!(out.u.norm() > 0.0 && (mech.x - tr.sample(0.0).x).norm() > 0.0);
+        }
+    }
+}
