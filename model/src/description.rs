@@ -73,8 +73,54 @@ pub struct Drives {
     pub encoder_lines: u32,
     /// Supply voltage (V).
     pub supply_voltage_v: f64,
-    /// Drive current limit (A).
+    /// Drive current limit (A): setpoints are clamped to it.
     pub current_limit_a: f64,
+    /// Current the winding carries continuously; the I²t model trips above it (A).
+    #[serde(default = "defaults::continuous_current_a")]
+    pub continuous_current_a: f64,
+    /// Thermal time constant of the winding for the I²t model (s).
+    #[serde(default = "defaults::thermal_time_constant_s")]
+    pub thermal_time_constant_s: f64,
+    /// Instantaneous overcurrent trip of the drive's protection (A).
+    #[serde(default = "defaults::overcurrent_trip_a")]
+    pub overcurrent_trip_a: f64,
+    /// Bandwidth of the drive's inner PI current loop (Hz).
+    #[serde(default = "defaults::current_loop_bandwidth_hz")]
+    pub current_loop_bandwidth_hz: f64,
+    /// Rate of the current loop and PWM (Hz).
+    #[serde(default = "defaults::current_loop_rate_hz")]
+    pub current_loop_rate_hz: f64,
+    /// Standard deviation of the current sensor's noise (A).
+    #[serde(default = "defaults::current_sensor_noise_a")]
+    pub current_sensor_noise_a: f64,
+    /// Standard deviation of each drive's current sensor offset (A, seeded).
+    #[serde(default = "defaults::current_sensor_offset_a")]
+    pub current_sensor_offset_a: f64,
+}
+
+/// Defaults of the optional `[drives]` keys.
+mod defaults {
+    pub fn continuous_current_a() -> f64 {
+        2.0
+    }
+    pub fn thermal_time_constant_s() -> f64 {
+        10.0
+    }
+    pub fn overcurrent_trip_a() -> f64 {
+        9.0
+    }
+    pub fn current_loop_bandwidth_hz() -> f64 {
+        300.0
+    }
+    pub fn current_loop_rate_hz() -> f64 {
+        20_000.0
+    }
+    pub fn current_sensor_noise_a() -> f64 {
+        0.01
+    }
+    pub fn current_sensor_offset_a() -> f64 {
+        0.005
+    }
 }
 
 /// `[friction]`.
@@ -212,6 +258,23 @@ impl Description {
         positive("drives.encoder_lines", d.encoder_lines as f64)?;
         positive("drives.supply_voltage_v", d.supply_voltage_v)?;
         positive("drives.current_limit_a", d.current_limit_a)?;
+        positive("drives.continuous_current_a", d.continuous_current_a)?;
+        positive("drives.thermal_time_constant_s", d.thermal_time_constant_s)?;
+        positive("drives.overcurrent_trip_a", d.overcurrent_trip_a)?;
+        positive(
+            "drives.current_loop_bandwidth_hz",
+            d.current_loop_bandwidth_hz,
+        )?;
+        positive("drives.current_loop_rate_hz", d.current_loop_rate_hz)?;
+        if d.current_loop_rate_hz < 10_000.0 {
+            return Err(DescriptionError::Invalid {
+                key: "drives.current_loop_rate_hz".into(),
+                why: "must be at least 10000 (the inner loop runs at >= 10 kHz)",
+                value: d.current_loop_rate_hz.to_string(),
+            });
+        }
+        non_negative("drives.current_sensor_noise_a", d.current_sensor_noise_a)?;
+        non_negative("drives.current_sensor_offset_a", d.current_sensor_offset_a)?;
         let f = &self.friction;
         non_negative(
             "friction.drive_viscous_nm_s_per_rad",

@@ -342,3 +342,27 @@ impl Robot {
         }
     }
 }
+
+impl Robot {
+    /// The drive angles this robot's encoders read at pose `x`: true angles plus the
+    /// encoder zero errors (zero in a nominal model).
+    pub fn measured_drive_angles(&self, x: &Pose) -> Result<Vector4<f64>, KinematicsError> {
+        Ok(self.drive_angles(x)? + Vector4::from_fn(|i, _| self.legs[i].encoder_zero_rad))
+    }
+
+    /// The pose at which this (as-built) robot must stand for its encoders, read through the
+    /// `nominal` model, to say `seen`: where a homed robot with calibration errors stands
+    /// when its controller believes it is at `seen`. Fixed-point iteration.
+    pub fn pose_seen_as(&self, nominal: &Robot, seen: &Pose) -> Result<Pose, KinematicsError> {
+        let mut x = *seen;
+        for _ in 0..50 {
+            let est = nominal.forward_kinematics(&self.measured_drive_angles(&x)?, seen)?;
+            let d = seen - est;
+            x += d;
+            if d.norm() < 1e-13 {
+                break;
+            }
+        }
+        Ok(x)
+    }
+}

@@ -71,27 +71,6 @@ pub enum SimError {
     },
 }
 
-/// The pose at which the as-built plant must stand so that its encoders, read through the
-/// nominal model, say `start`: where a homed robot with calibration errors stands when the
-/// controller believes it is at the start pose. Fixed-point iteration on the estimate.
-pub fn believed_start(
-    plant: &Robot,
-    nominal: &Robot,
-    start: &Pose,
-) -> Result<Pose, KinematicsError> {
-    let mut x = *start;
-    for _ in 0..50 {
-        let q = plant.drive_angles(&x)? + Vector4::from_fn(|i, _| plant.legs[i].encoder_zero_rad);
-        let seen = nominal.forward_kinematics(&q, start)?;
-        let d = start - seen;
-        x += d;
-        if d.norm() < 1e-13 {
-            break;
-        }
-    }
-    Ok(x)
-}
-
 /// Encoder reading of a drive angle: counts = floor(angle / resolution), read back at the
 /// middle of the count.
 pub fn quantise(angle: f64, rad_per_count: f64) -> f64 {
@@ -111,7 +90,8 @@ pub fn simulate(
     let mut cycles = Vec::with_capacity(steps);
     let start = sc.trajectory.sample(0.0).x;
     let mut mech = MechState::at_rest(
-        believed_start(plant, nominal, &start)
+        plant
+            .pose_seen_as(nominal, &start)
             .map_err(|err| SimError::Kinematics { t: 0.0, err })?,
     );
     let mut ctl = Controller::new(sc.controller, cfg, nominal, sc.period_s);

@@ -1,0 +1,203 @@
+//! `quartet-plantsim`: four emulated DC motor drives and the as-built robot on a CAN
+//! interface, indistinguishable on the bus from the lab rig but for this program's own log.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, ValueEnum};
+use quartet_dbc::transport::socketcan::SocketCanBus;
+use quartet_model::Description;
+use quartet_plantsim::summary::Summary;
+use quartet_plantsim::{run, FaultPlan, Mode, PlantConfig, PlantCore, Stop, TruthLog};
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ModeArg {
+    /// Advance on the wall clock, free-running like hardware.
+    Realtime,
+    /// Advance exactly one control period per command frame (deterministic).
+    Lockstep,
+}
+
+/// Emulates the four drives of the quartet robot on a CAN interface.
+///
+/// The drives answer each CurrentCommand (SYNC) with their feedback after a processing
+/// delay, run a 20 kHz current loop on a brushed DC motor model coupled to the as-built
+/// mechanism, check CRC and alive counters, trip their command watchdog and report faults.
+/// SIGINT or SIGTERM ends the run and prints a summary of what was seen and injected.
+#[derive(Parser)]
+#[command(name = "quartet-plantsim", version, about)]
+struct Args {
+    /// SocketCAN interface, e.g. vcan0 or can0.
+    #[arg(long)]
+    iface: String,
+    /// Robot description (TOML); default: the built-in robot (model/robots/default.toml).
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// realtime: the plant runs on the wall clock; lockstep: one period per command frame.
+    #[arg(long, value_enum, default_value = "realtime")]
+    mode: ModeArg,
+    /// Fault plan (TOML): drops, latency, duplicates, bad CRCs, stuck encoders, glitches,
+    /// drive faults, bus silence (see the plantsim crate docs).
+    #[arg(long)]
+    faults: Option<PathBuf>,
+    /// Seed of sensor noise, sensor offsets and fault injection.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Ground-truth log (CSV: true pose, angles, currents, setpoints, drive states).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Stop after this much simulated time (s).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Control period that one command frame stands for in lockstep mode (ms).
+    #[arg(long, default_value_t = 1.0)]
+    period_ms: f64,
+    /// Time from a command's arrival to the feedback being ready (µs).
+    #[arg(long, default_value_t = 100.0)]
+    processing_delay_us: f64,
+    /// Command watchdog (ms).
+    #[arg(long, default_value_t = 20.0)]
+    watchdog_ms: f64,
+    /// Probability that a frame to the drives is lost (overrides the plan).
+    #[arg(long)]
+    drop_rx: Option<f64>,
+    /// Probability that a frame from the drives is lost (overrides the plan).
+    #[arg(long)]
+    drop_tx: Option<f64>,
+    /// Probability that a frame from the drives is sent twice (overrides the plan).
+    #[arg(long)]
+    duplicate: Option<f64>,
+    /// Probability that a frame from the drives carries a wrong CRC (overrides the plan).
+    #[arg(long)]
+    corrupt_crc: Option<f64>,
+    /// Extra reply latency (µs, overrides the plan).
+    #[arg(long)]
+    latency_us: Option<f64>,
+    /// Uniform reply jitter (µs, overrides the plan).
+    #[arg(long)]
+    jitter_us: Option<f64>,
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+
+fn install_signal_handlers() {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+        unsafe {
+            libc::signal(sig, on_signal as *const () as libc::sighandler_t);
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match real_main() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn real_main() -> Result<()> {
+    let a = Args::parse();
+    let desc = match &a.robot {
+        None => Description::default_robot(),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read robot description {}", p.display()))?;
+            Description::parse(&text).with_context(|| p.display().to_string())?
+        }
+    };
+    let mut plan = match &a.faults {
+        None => FaultPlan::default(),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read fault plan {}", p.display()))?;
+            FaultPlan::parse(&text).with_context(|| p.display().to_string())?
+        }
+    };
+    for (v, slot) in [
+        (a.drop_rx, &mut plan.drop_rx),
+        (a.drop_tx, &mut plan.drop_tx),
+        (a.duplicate, &mut plan.duplicate),
+        (a.corrupt_crc, &mut plan.corrupt_crc),
+        (a.latency_us, &mut plan.extra_latency_us),
+        (a.jitter_us, &mut plan.jitter_us),
+    ] {
+        if let Some(v) = v {
+            *slot = v;
+        }
+    }
+    plan.validate().context("command-line fault options")?;
+    for (name, v) in [
+        ("--period-ms", a.period_ms),
+        ("--watchdog-ms", a.watchdog_ms),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            bail!("{name} must be positive, got {v}");
+        }
+    }
+    if !(a.processing_delay_us.is_finite() && a.processing_delay_us >= 0.0) {
+        bail!(
+            "--processing-delay-us must be zero or positive, got {}",
+            a.processing_delay_us
+        );
+    }
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d > 0.0) {
+            bail!("--duration must be positive, got {d}");
+        }
+    }
+    let cfg = PlantConfig {
+        period_s: a.period_ms * 1e-3,
+        processing_delay_s: a.processing_delay_us * 1e-6,
+        watchdog_s: a.watchdog_ms * 1e-3,
+        seed: a.seed,
+        ..PlantConfig::default()
+    };
+    let mut bus = SocketCanBus::open(&a.iface)?;
+    let mut log = match &a.record {
+        None => None,
+        Some(p) => {
+            let f = std::fs::File::create(p)
+                .with_context(|| format!("cannot create {}", p.display()))?;
+            Some(TruthLog::csv(Box::new(std::io::BufWriter::new(f)))?)
+        }
+    };
+    let mut core = PlantCore::new(&desc, cfg, plan)?;
+    install_signal_handlers();
+    let mode = match a.mode {
+        ModeArg::Realtime => Mode::Realtime,
+        ModeArg::Lockstep => Mode::Lockstep,
+    };
+    eprintln!(
+        "quartet-plantsim: 4 drives on {} ({} mode), seed {}",
+        a.iface,
+        if mode == Mode::Realtime {
+            "real-time"
+        } else {
+            "lockstep"
+        },
+        a.seed
+    );
+    let result = run(
+        &mut core,
+        &mut bus,
+        mode,
+        Stop {
+            flag: &STOP,
+            after_s: a.duration,
+        },
+        log.as_mut(),
+    );
+    eprint!("{}", Summary(&core));
+    result?;
+    Ok(())
+}

@@ -1,0 +1,644 @@
+//! The four drives and the mechanism as one deterministic state machine in simulated time:
+//! frames in, physics advanced, frames out. The runners ([`crate::runner`]) put it on a
+//! bus in lockstep or real-time mode.
+//!
+//! Each drive behaves like a current-controlled servo drive on a SYNC-style protocol:
+//! - on a valid `CurrentCommand` (CRC good, alive counter new) it latches its encoder and
+//!   current, applies its new setpoint and answers with `DriveFeedback` after its processing
+//!   delay, the four answers serialised on the 1 Mbit/s bus in arbitration (ID) order;
+//! - frames with a bad CRC or a repeated/stale counter are ignored and counted;
+//! - Disabled → Enabled on request; in Enabled, no valid command for the watchdog time →
+//!   zero current, watchdog bit, Fault (cleared by ClearFault, then Enable again);
+//! - faults (watchdog, overcurrent, I²t, injected) send one `DriveEmergency` and show in the
+//!   heartbeat (every 100 ms, and at once on every state change).
+
+use quartet_dbc::busload::frame_bits_exact;
+use quartet_dbc::e2e::{AliveCounter, CounterChecker};
+use quartet_dbc::unwrap::wrap;
+use quartet_dbc::{
+    decode, CanFrame, CurrentEnable, DecodeError, DriveEmergency, DriveFeedback, DriveHeartbeat,
+    DriveState, FaultCode, Message, Request, BITRATE,
+};
+use quartet_model::integrate::{advance, MechState};
+use quartet_model::kinematics::{KinematicsError, Pose};
+use quartet_model::rng::SplitMix64;
+use quartet_model::{Description, Robot};
+
+use crate::drive::{encoder_counts, CurrentLoop, CurrentSensor, MotorParams, Thermal};
+use crate::faults::{fault_code_named, FaultPlan, Injected};
+
+/// Width of the encoder signal in the feedback frame (bits).
+pub const ENCODER_BITS: u32 = 20;
+
+/// Settings of the emulation that are not properties of the robot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlantConfig {
+    /// Simulated time per command frame in lockstep mode (s).
+    pub period_s: f64,
+    /// Time from receiving a command to the feedback being ready to send (s).
+    pub processing_delay_s: f64,
+    /// Command watchdog (s).
+    pub watchdog_s: f64,
+    /// Heartbeat period (s).
+    pub heartbeat_s: f64,
+    /// Longest RK4 step of the mechanism (s); the current loops run at their PWM rate.
+    pub mech_step_s: f64,
+    /// Seed of sensor noise, sensor offsets and fault injection.
+    pub seed: u64,
+    /// The pose the robot's encoders, read through the nominal model, report at start.
+    pub start: Pose,
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        PlantConfig {
+            period_s: 1e-3,
+            processing_delay_s: 100e-6,
+            watchdog_s: 20e-3,
+            heartbeat_s: 0.1,
+            mech_step_s: 0.5e-3,
+            seed: 1,
+            start: quartet_model::trajectory::Trajectory::fig7().sample(0.0).x,
+        }
+    }
+}
+
+/// A frame waiting for its send time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Outgoing {
+    /// The frame.
+    pub frame: CanFrame,
+    /// Simulated time at which it is on the bus (complete).
+    pub due: f64,
+}
+
+/// A fault as it happened.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FaultEvent {
+    /// Simulated time (s).
+    pub t: f64,
+    /// Drive 1..4.
+    pub drive: u8,
+    /// Code.
+    pub code: FaultCode,
+    /// Injected by the fault plan?
+    pub injected: bool,
+}
+
+/// One sample of the ground truth.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TruthSample {
+    /// Simulated time (s).
+    pub t: f64,
+    /// True pose.
+    pub x: Pose,
+    /// True drive angles (rad).
+    pub q1: [f64; 4],
+    /// True motor currents (A).
+    pub current: [f64; 4],
+    /// Current setpoints in force (A).
+    pub setpoint: [f64; 4],
+    /// Drive states.
+    pub state: [DriveState; 4],
+}
+
+struct Drive {
+    node: u8,
+    state: DriveState,
+    fault: FaultCode,
+    watchdog_bit: bool,
+    overcurrent_bit: bool,
+    setpoint: f64,
+    apply: bool,
+    last_valid_cmd: f64,
+    cmd_checker: CounterChecker,
+    ctl_checker: CounterChecker,
+    rx_crc_errors: u64,
+    rx_counter_errors: u64,
+    fb_counter: AliveCounter,
+    hb_counter: AliveCounter,
+    em_counter: AliveCounter,
+    current_loop: CurrentLoop,
+    sensor: CurrentSensor,
+    thermal: Thermal,
+    last_counts: i64,
+}
+
+/// Counters for the exit summary.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Stats {
+    /// Frames received (all).
+    pub frames_rx: u64,
+    /// Frames sent (all, duplicates included).
+    pub frames_tx: u64,
+    /// Valid commands per drive.
+    pub commands: [u64; 4],
+    /// Frames ignored for a bad CRC, per drive.
+    pub crc_rejected: [u64; 4],
+    /// Frames ignored for a repeated or stale counter, per drive.
+    pub counter_rejected: [u64; 4],
+    /// Frames of unknown identifier, wrong length, extended or remote.
+    pub foreign: u64,
+    /// Faults, in order.
+    pub faults: Vec<FaultEvent>,
+}
+
+/// The whole emulated plant.
+pub struct PlantCore {
+    cfg: PlantConfig,
+    robot: Robot,
+    motor: MotorParams,
+    mech: MechState,
+    t: f64,
+    pwm_phase: f64,
+    drives: [Drive; 4],
+    rng: SplitMix64,
+    plan: FaultPlan,
+    plan_faults_done: Vec<bool>,
+    glitches_done: Vec<bool>,
+    injected: Injected,
+    outbox: Vec<Outgoing>,
+    bus_free_at: f64,
+    next_heartbeat: f64,
+    stats: Stats,
+    truth: Vec<TruthSample>,
+    next_truth: f64,
+}
+
+/// Why the plant cannot go on.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum PlantError {
+    /// The mechanism left its workspace.
+    #[error("the mechanism left its workspace at t = {t:.3} s: {err}")]
+    Kinematics {
+        /// Simulated time.
+        t: f64,
+        /// Why.
+        err: KinematicsError,
+    },
+}
+
+impl PlantCore {
+    /// The as-built robot of `desc` at rest where its controller will believe it is at
+    /// `cfg.start`, drives Disabled.
+    pub fn new(desc: &Description, cfg: PlantConfig, plan: FaultPlan) -> Result<Self, PlantError> {
+        let robot = Robot::as_built(desc);
+        let nominal = Robot::nominal(desc);
+        let kin = |err| PlantError::Kinematics { t: 0.0, err };
+        let x0 = robot.pose_seen_as(&nominal, &cfg.start).map_err(kin)?;
+        let motor = MotorParams::from_description(&desc.drives);
+        let mut rng = SplitMix64::new(cfg.seed);
+        let lsb = quartet_dbc::message_by_id(0x181)
+            .and_then(|m| m.signal("MotorCurrent"))
+            .map_or(0.005, |s| s.factor);
+        let drives = std::array::from_fn(|i| Drive {
+            node: i as u8 + 1,
+            state: DriveState::Disabled,
+            fault: FaultCode::NoFault,
+            watchdog_bit: false,
+            overcurrent_bit: false,
+            setpoint: 0.0,
+            apply: false,
+            last_valid_cmd: 0.0,
+            cmd_checker: CounterChecker::new(4),
+            ctl_checker: CounterChecker::new(4),
+            rx_crc_errors: 0,
+            rx_counter_errors: 0,
+            fb_counter: AliveCounter::default(),
+            hb_counter: AliveCounter::default(),
+            em_counter: AliveCounter::default(),
+            current_loop: CurrentLoop::new(motor),
+            sensor: CurrentSensor {
+                lsb,
+                offset: rng.normal() * desc.drives.current_sensor_offset_a,
+                noise: motor.sensor_noise,
+            },
+            thermal: Thermal::default(),
+            last_counts: 0,
+        });
+        let mut core = PlantCore {
+            plan_faults_done: vec![false; plan.drive_fault.len()],
+            glitches_done: vec![false; plan.encoder_glitch.len()],
+            cfg,
+            robot,
+            motor,
+            mech: MechState::at_rest(x0),
+            t: 0.0,
+            pwm_phase: 0.0,
+            drives,
+            rng,
+            plan,
+            injected: Injected::default(),
+            outbox: Vec::with_capacity(64),
+            bus_free_at: 0.0,
+            next_heartbeat: 0.0,
+            stats: Stats::default(),
+            truth: Vec::with_capacity(1024),
+            next_truth: 0.0,
+        };
+        for i in 0..4 {
+            core.drives[i].last_counts = core.true_counts(i).map_err(kin)?;
+        }
+        Ok(core)
+    }
+
+    /// The emulation settings.
+    pub fn config(&self) -> &PlantConfig {
+        &self.cfg
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
+    /// The true mechanical state.
+    pub fn mechanism(&self) -> &MechState {
+        &self.mech
+    }
+
+    /// The as-built robot.
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+
+    /// Drive `node`'s state.
+    pub fn drive_state(&self, node: u8) -> DriveState {
+        self.drives[node as usize - 1].state
+    }
+
+    /// Drive `node`'s true winding current (A).
+    pub fn current(&self, node: u8) -> f64 {
+        self.drives[node as usize - 1].current_loop.current
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> &Stats {
+        &self.stats
+    }
+
+    /// What the fault plan injected so far.
+    pub fn injected(&self) -> &Injected {
+        &self.injected
+    }
+
+    /// Takes the ground-truth samples recorded since the last call (one per period).
+    pub fn drain_truth(&mut self, into: &mut Vec<TruthSample>) {
+        into.append(&mut self.truth);
+    }
+
+    fn true_counts(&self, i: usize) -> Result<i64, KinematicsError> {
+        let q = self.robot.measured_drive_angles(&self.mech.x)?[i];
+        Ok(encoder_counts(
+            q * self.motor.gear,
+            self.motor.counts_per_rev,
+        ))
+    }
+
+    fn enter_fault(&mut self, i: usize, code: FaultCode, injected: bool) {
+        let t = self.t;
+        let d = &mut self.drives[i];
+        if d.state == DriveState::Fault {
+            return;
+        }
+        d.state = DriveState::Fault;
+        d.fault = code;
+        d.setpoint = 0.0;
+        match code {
+            FaultCode::CommandWatchdog => d.watchdog_bit = true,
+            FaultCode::Overcurrent | FaultCode::I2tOvertemperature => d.overcurrent_bit = true,
+            _ => {}
+        }
+        let code_i = d.sensor.sample(d.current_loop.current, &mut self.rng);
+        let mut em = DriveEmergency::new(d.node).expect("nodes 1..4");
+        em.set_fault_code(code).set_drive_state(DriveState::Fault);
+        let _ = em.set_fault_current_a((code_i as f64 * d.sensor.lsb).clamp(-32.768, 32.767));
+        let _ = em.set_uptime_ms(((t * 1000.0) as u64 % (1 << 24)) as u32);
+        let frame = em.seal(d.em_counter.next_value());
+        self.stats.faults.push(FaultEvent {
+            t,
+            drive: i as u8 + 1,
+            code,
+            injected,
+        });
+        self.queue(frame, t);
+        self.queue_heartbeat(i, t);
+    }
+
+    fn queue(&mut self, frame: CanFrame, ready: f64) {
+        // The frame waits for the bus and then takes its bit times on it.
+        let start = ready.max(self.bus_free_at);
+        let due = start + frame_bits_exact(&frame) as f64 / BITRATE as f64;
+        self.bus_free_at = due;
+        self.outbox.push(Outgoing { frame, due });
+    }
+
+    fn queue_heartbeat(&mut self, i: usize, t: f64) {
+        let d = &mut self.drives[i];
+        let mut hb = DriveHeartbeat::new(d.node).expect("nodes 1..4");
+        hb.set_drive_state(d.state).set_fault_code(d.fault);
+        let _ = hb.set_i2t_load_pct((d.thermal.load * 100.0).clamp(0.0, 127.5));
+        let _ = hb.set_supply_voltage_v(self.motor.supply_v.clamp(0.0, 51.0));
+        let _ = hb.set_rx_crc_errors((d.rx_crc_errors % 256) as u8);
+        let _ = hb.set_rx_counter_errors((d.rx_counter_errors % 256) as u8);
+        let frame = hb.seal(d.hb_counter.next_value());
+        self.queue(frame, t);
+    }
+
+    /// Integrates the plant up to simulated time `t_end` and raises the time-driven events
+    /// (watchdog, I²t, overcurrent, planned faults, heartbeats, truth samples).
+    pub fn advance_to(&mut self, t_end: f64) -> Result<(), PlantError> {
+        let pwm = self.motor.loop_period;
+        while self.t < t_end - 1e-12 {
+            let h = (t_end - self.t).min(self.cfg.mech_step_s);
+            let kin = |err| PlantError::Kinematics { t: self.t, err };
+            let conf = self.robot.inverse_kinematics(&self.mech.x).map_err(kin)?;
+            let jac = self.robot.jacobian(&conf).map_err(kin)?;
+            let omega = (jac.dq1 * self.mech.xdot) * self.motor.gear;
+            // Current loops tick at their PWM rate through [t, t + h].
+            let mut sum_i = [0.0; 4];
+            let mut ticks = 0;
+            self.pwm_phase += h;
+            while self.pwm_phase >= pwm - 1e-12 {
+                self.pwm_phase -= pwm;
+                ticks += 1;
+                for i in 0..4 {
+                    let d = &mut self.drives[i];
+                    if d.state == DriveState::Enabled {
+                        let sp = if d.apply { d.setpoint } else { 0.0 };
+                        d.current_loop.step(sp, omega[i]);
+                    } else {
+                        d.current_loop.disable(omega[i]);
+                    }
+                    sum_i[i] += d.current_loop.current;
+                }
+            }
+            let currents: [f64; 4] = std::array::from_fn(|i| {
+                if ticks > 0 {
+                    sum_i[i] / ticks as f64
+                } else {
+                    self.drives[i].current_loop.current
+                }
+            });
+            let u = nalgebra::Vector4::from_fn(|i, _| currents[i] * self.motor.torque_per_amp());
+            self.mech = advance(&self.robot, &self.mech, &u, h, 1).map_err(kin)?;
+            self.t += h;
+            self.time_events(&currents, h);
+        }
+        Ok(())
+    }
+
+    fn time_events(&mut self, currents: &[f64; 4], h: f64) {
+        let t = self.t;
+        for i in 0..4 {
+            let (state, last, trip_i2t, over) = {
+                let d = &mut self.drives[i];
+                let trip = d.thermal.step(currents[i], &self.motor, h);
+                (
+                    d.state,
+                    d.last_valid_cmd,
+                    trip,
+                    d.current_loop.current.abs() > self.motor.overcurrent_trip,
+                )
+            };
+            if state == DriveState::Enabled && t - last > self.cfg.watchdog_s {
+                self.enter_fault(i, FaultCode::CommandWatchdog, false);
+            }
+            if trip_i2t {
+                self.enter_fault(i, FaultCode::I2tOvertemperature, false);
+            }
+            if over {
+                self.enter_fault(i, FaultCode::Overcurrent, false);
+            }
+        }
+        for k in 0..self.plan.drive_fault.len() {
+            if !self.plan_faults_done[k] && t >= self.plan.drive_fault[k].at_s {
+                self.plan_faults_done[k] = true;
+                let f = &self.plan.drive_fault[k];
+                let (i, code) = (
+                    f.drive as usize - 1,
+                    fault_code_named(&f.code).expect("validated"),
+                );
+                self.injected.drive_faults += 1;
+                self.enter_fault(i, code, true);
+            }
+        }
+        for k in 0..self.plan.encoder_glitch.len() {
+            if !self.glitches_done[k] && t >= self.plan.encoder_glitch[k].at_s {
+                self.glitches_done[k] = true;
+                self.injected.glitches += 1;
+            }
+        }
+        while t >= self.next_heartbeat - 1e-12 {
+            let due = self.next_heartbeat;
+            for i in 0..4 {
+                self.queue_heartbeat(i, due);
+            }
+            self.next_heartbeat += self.cfg.heartbeat_s;
+        }
+        if t >= self.next_truth - 1e-12 {
+            self.next_truth += self.cfg.period_s;
+            let q = self.robot.drive_angles(&self.mech.x).unwrap_or_default();
+            self.truth.push(TruthSample {
+                t,
+                x: self.mech.x,
+                q1: std::array::from_fn(|i| q[i]),
+                current: std::array::from_fn(|i| self.drives[i].current_loop.current),
+                setpoint: std::array::from_fn(|i| {
+                    let d = &self.drives[i];
+                    if d.state == DriveState::Enabled && d.apply {
+                        d.setpoint
+                    } else {
+                        0.0
+                    }
+                }),
+                state: std::array::from_fn(|i| self.drives[i].state),
+            });
+        }
+    }
+
+    /// Handles a received frame at the current simulated time. Returns true when it was a
+    /// `CurrentCommand` frame (valid or not): the SYNC that advances lockstep time.
+    pub fn handle(&mut self, frame: &CanFrame) -> Result<bool, PlantError> {
+        let t = self.t;
+        self.stats.frames_rx += 1;
+        if self.plan.silent(t) {
+            self.injected.silenced += 1;
+            return Ok(false);
+        }
+        let Some(id) = frame.std_id() else {
+            self.stats.foreign += 1;
+            return Ok(false);
+        };
+        let is_sync = id == quartet_dbc::CurrentCommand::ID;
+        let msg = match decode(id, frame.data()) {
+            Ok(m) => Ok(m),
+            Err(DecodeError::BadCrc { .. }) => Err(true),
+            Err(_) => Err(false),
+        };
+        let mut latched = [None; 4];
+        for i in 0..4 {
+            if self.rng.uniform() < self.plan.drop_rx_of(i) {
+                self.injected.dropped_rx[i] += 1;
+                continue;
+            }
+            let d = &mut self.drives[i];
+            match &msg {
+                Err(true) if is_sync || id == quartet_dbc::DriveControl::ID => {
+                    d.rx_crc_errors += 1;
+                    self.stats.crc_rejected[i] += 1;
+                }
+                Err(_) => {
+                    if i == 0 {
+                        self.stats.foreign += 1;
+                    }
+                }
+                Ok(Message::CurrentCommand(cmd)) => {
+                    if !d.cmd_checker.check(cmd.alive_counter()).accepted() {
+                        d.rx_counter_errors += 1;
+                        self.stats.counter_rejected[i] += 1;
+                        continue;
+                    }
+                    self.stats.commands[i] += 1;
+                    d.last_valid_cmd = t;
+                    latched[i] = Some((
+                        d.current_loop.current,
+                        cmd.current_setpoint_a(d.node).unwrap_or(0.0),
+                        cmd.current_enable(d.node) == Some(CurrentEnable::ApplySetpoint),
+                    ));
+                }
+                Ok(Message::DriveControl(ctl)) => {
+                    if !d.ctl_checker.check(ctl.alive_counter()).accepted() {
+                        d.rx_counter_errors += 1;
+                        self.stats.counter_rejected[i] += 1;
+                        continue;
+                    }
+                    let target = ctl.target_node();
+                    if target == 0 || target == d.node {
+                        self.request(i, ctl.request());
+                    }
+                }
+                Ok(_) => {} // traffic of the other drives
+            }
+        }
+        // SYNC: latch and answer, then apply the new setpoints.
+        let ready = t + self.cfg.processing_delay_s + self.latency();
+        for i in 0..4 {
+            let Some((current, setpoint, apply)) = latched[i] else {
+                continue;
+            };
+            let counts = if self.plan.stuck(i, t) {
+                self.injected.stuck_samples += 1;
+                self.drives[i].last_counts
+            } else {
+                let c = self
+                    .true_counts(i)
+                    .map_err(|err| PlantError::Kinematics { t, err })?
+                    + self.plan.glitch_offset(i, t);
+                self.drives[i].last_counts = c;
+                c
+            };
+            let d = &mut self.drives[i];
+            let code = d.sensor.sample(current, &mut self.rng);
+            let mut fb = DriveFeedback::new(d.node).expect("nodes 1..4");
+            fb.set_encoder_counts(wrap(counts, ENCODER_BITS) as u32)
+                .expect("20-bit value");
+            fb.set_motor_current_a(code as f64 * d.sensor.lsb)
+                .expect("12-bit code");
+            fb.set_status_enabled(d.state == DriveState::Enabled)
+                .set_status_watchdog(d.watchdog_bit)
+                .set_status_overcurrent(d.overcurrent_bit)
+                .set_status_fault(d.state == DriveState::Fault);
+            let frame = fb.seal(d.fb_counter.next_value());
+            d.setpoint = setpoint;
+            d.apply = apply;
+            self.queue(frame, ready);
+        }
+        Ok(is_sync)
+    }
+
+    fn latency(&mut self) -> f64 {
+        (self.plan.extra_latency_us + self.plan.jitter_us * self.rng.uniform()) * 1e-6
+    }
+
+    fn request(&mut self, i: usize, r: Request) {
+        let t = self.t;
+        let d = &mut self.drives[i];
+        let before = d.state;
+        match (r, d.state) {
+            (Request::Enable, DriveState::Disabled) => {
+                d.state = DriveState::Enabled;
+                d.last_valid_cmd = t;
+                d.setpoint = 0.0;
+                d.apply = false;
+            }
+            (Request::Disable, DriveState::Enabled) => {
+                d.state = DriveState::Disabled;
+                d.setpoint = 0.0;
+            }
+            (Request::ClearFault, DriveState::Fault) => {
+                d.state = DriveState::Disabled;
+                d.fault = FaultCode::NoFault;
+                d.watchdog_bit = false;
+                d.overcurrent_bit = false;
+                d.thermal.load = d.thermal.load.min(0.9);
+            }
+            _ => {}
+        }
+        if d.state != before {
+            self.queue_heartbeat(i, t);
+        }
+    }
+
+    /// Moves the frames due by `t` into `out`, in bus order, with the transmit faults of the
+    /// plan applied (drop, duplicate, corrupt CRC, bus silence).
+    pub fn take_due(&mut self, t: f64, out: &mut Vec<CanFrame>) {
+        self.outbox.sort_by(|a, b| a.due.total_cmp(&b.due));
+        let n = self
+            .outbox
+            .iter()
+            .take_while(|o| o.due <= t + 1e-12)
+            .count();
+        for o in self.outbox.drain(..n).collect::<Vec<_>>() {
+            if self.plan.silent(o.due) {
+                self.injected.silenced += 1;
+                continue;
+            }
+            let drive = o.frame.id() as usize & 0x7;
+            let di = drive.saturating_sub(1).min(3);
+            if self.rng.uniform() < self.plan.drop_tx_of(di) {
+                self.injected.dropped_tx[di] += 1;
+                continue;
+            }
+            let mut f = o.frame;
+            if self.rng.uniform() < self.plan.corrupt_crc {
+                self.injected.corrupted += 1;
+                let mut data = [0u8; 8];
+                let n = f.len();
+                data[..n].copy_from_slice(f.data());
+                if let Some(cb) = quartet_dbc::message_by_id(f.id() as u16).and_then(|m| m.crc_byte)
+                {
+                    data[cb] ^= 0x5A;
+                }
+                f = CanFrame::new(f.id(), &data[..n]).expect("same frame");
+            }
+            out.push(f);
+            self.stats.frames_tx += 1;
+            if self.rng.uniform() < self.plan.duplicate {
+                self.injected.duplicated += 1;
+                out.push(f);
+                self.stats.frames_tx += 1;
+            }
+        }
+    }
+
+    /// The earliest due time of a queued frame, if any.
+    pub fn next_due(&self) -> Option<f64> {
+        self.outbox.iter().map(|o| o.due).min_by(f64::total_cmp)
+    }
+
+    /// The next heartbeat time.
+    pub fn next_heartbeat(&self) -> f64 {
+        self.next_heartbeat
+    }
+}

@@ -1,0 +1,172 @@
+//! Putting the plant on a bus: lockstep (simulated time advances one period per command
+//! frame; deterministic) or real time (the plant advances on the wall clock like hardware,
+//! whatever the daemon does).
+
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use quartet_dbc::transport::{monotonic_ns, Bus, Received, TransportError};
+use quartet_dbc::CanFrame;
+
+use crate::core::{PlantCore, PlantError, TruthSample};
+
+/// How simulated time relates to the wall clock.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Free-running on the wall clock.
+    Realtime,
+    /// One period per command frame.
+    Lockstep,
+}
+
+/// Why a run ended badly.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The plant failed.
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+    /// The bus failed.
+    #[error("bus: {0}")]
+    Bus(#[from] TransportError),
+    /// Writing the ground-truth log failed.
+    #[error("ground-truth log: {0}")]
+    Log(#[from] std::io::Error),
+}
+
+/// Where the ground truth goes (CSV for now; MCAP once the recorder exists).
+pub struct TruthLog {
+    out: Box<dyn Write + Send>,
+    buf: Vec<TruthSample>,
+}
+
+impl TruthLog {
+    /// A CSV log with a header line.
+    pub fn csv(mut out: Box<dyn Write + Send>) -> std::io::Result<Self> {
+        writeln!(
+            out,
+            "t_s,x_m,y_m,psi_rad,q1_1_rad,q1_2_rad,q1_3_rad,q1_4_rad,i1_a,i2_a,i3_a,i4_a,sp1_a,sp2_a,sp3_a,sp4_a,state1,state2,state3,state4"
+        )?;
+        Ok(TruthLog {
+            out,
+            buf: Vec::with_capacity(1024),
+        })
+    }
+
+    fn flush_from(&mut self, core: &mut PlantCore) -> std::io::Result<()> {
+        core.drain_truth(&mut self.buf);
+        for s in self.buf.drain(..) {
+            write!(self.out, "{:.6},{},{},{}", s.t, s.x.x, s.x.y, s.x.z)?;
+            for v in s.q1.iter().chain(&s.current).chain(&s.setpoint) {
+                write!(self.out, ",{v}")?;
+            }
+            for st in &s.state {
+                write!(self.out, ",{}", st.label())?;
+            }
+            writeln!(self.out)?;
+        }
+        Ok(())
+    }
+
+    /// Flushes to the file.
+    pub fn finish(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
+}
+
+/// When to stop.
+pub struct Stop<'a> {
+    /// Set from outside (signal handler, another thread).
+    pub flag: &'a AtomicBool,
+    /// Stop after this much simulated time (s).
+    pub after_s: Option<f64>,
+}
+
+fn send_all(bus: &mut dyn Bus, frames: &mut Vec<CanFrame>) -> Result<(), TransportError> {
+    for f in frames.drain(..) {
+        match bus.send(&f) {
+            // A full transmit queue loses the frame, as a drive's CAN controller would.
+            Ok(()) | Err(TransportError::TxQueueFull) => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(())
+}
+
+/// Runs the plant on `bus` until stopped. Returns when the stop flag is set, the simulated
+/// time limit is reached, or on an error.
+pub fn run(
+    core: &mut PlantCore,
+    bus: &mut dyn Bus,
+    mode: Mode,
+    stop: Stop,
+    mut log: Option<&mut TruthLog>,
+) -> Result<(), RunError> {
+    let mut out = Vec::with_capacity(64);
+    let period = core_period(core);
+    let t0 = monotonic_ns();
+    let now = || (monotonic_ns() - t0) as f64 * 1e-9;
+    // Power-up: the first heartbeats go out at once.
+    core.advance_to(0.0)?;
+    core.take_due(f64::INFINITY, &mut out);
+    send_all(bus, &mut out)?;
+    let mut last_log = 0.0;
+    loop {
+        if stop.flag.load(Ordering::Relaxed)
+            || stop.after_s.is_some_and(|s| core.time() >= s - 1e-12)
+        {
+            break;
+        }
+        match mode {
+            Mode::Lockstep => {
+                // Nothing happens between command frames; wait for the next one.
+                let Some(r) = bus.recv(Duration::from_millis(50))? else {
+                    continue;
+                };
+                let Received::Frame(rx) = r else { continue };
+                let sync = core.handle(&rx.frame)?;
+                core.take_due(f64::INFINITY, &mut out);
+                send_all(bus, &mut out)?;
+                if sync {
+                    core.advance_to(core.time() + period)?;
+                    core.take_due(f64::INFINITY, &mut out);
+                    send_all(bus, &mut out)?;
+                }
+            }
+            Mode::Realtime => {
+                let t = now();
+                let next = core
+                    .next_due()
+                    .unwrap_or(f64::INFINITY)
+                    .min(core.next_heartbeat())
+                    .min(t + 0.5e-3);
+                let wait = Duration::from_secs_f64((next - t).clamp(0.0, 0.05));
+                if let Some(Received::Frame(rx)) = bus.recv(wait)? {
+                    // Latch at the frame's arrival (kernel or transport timestamp).
+                    let t_rx = ((rx.timestamp.monotonic_ns.saturating_sub(t0)) as f64 * 1e-9)
+                        .max(core.time());
+                    core.advance_to(t_rx)?;
+                    core.handle(&rx.frame)?;
+                }
+                core.advance_to(now())?;
+                core.take_due(core.time(), &mut out);
+                send_all(bus, &mut out)?;
+            }
+        }
+        if let Some(l) = log.as_deref_mut() {
+            if core.time() - last_log >= 0.1 {
+                l.flush_from(core)?;
+                last_log = core.time();
+            }
+        }
+    }
+    if let Some(l) = log {
+        l.flush_from(core)?;
+        l.finish()?;
+    }
+    Ok(())
+}
+
+fn core_period(core: &PlantCore) -> f64 {
+    core.config().period_s
+}
