@@ -368,7 +368,7 @@ impl PlantCore {
                         let sp = if d.apply { d.setpoint } else { 0.0 };
                         d.current_loop.step(sp, omega[i]);
                     } else {
-                        d.current_loop.disable(omega[i]);
+                        d.current_loop.disable();
                     }
                     sum_i[i] += d.current_loop.current;
                 }

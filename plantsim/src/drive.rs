@@ -117,14 +117,14 @@ impl CurrentLoop {
         self.current = i_inf + (self.current - i_inf) * self.decay;
     }
 
-    /// Zero current at once (the bridge disabled and the winding shorted through the
-    /// freewheeling path is not modelled: the current decays with L/R and the PI is reset).
-    pub fn disable(&mut self, omega_motor: f64) {
+    /// One PWM period with the bridge off: the winding current decays through the
+    /// freewheeling diodes with L/R and then stays zero (no braking current: the open bridge
+    /// does not close the circuit for the back-EMF). The PI is reset.
+    pub fn disable(&mut self) {
         self.integral = 0.0;
         self.voltage = 0.0;
-        let i_inf = -self.p.kt * omega_motor / self.p.r;
-        self.current = i_inf + (self.current - i_inf) * self.decay;
-        if self.current.abs() < 1e-9 {
+        self.current *= self.decay;
+        if self.current.abs() < 1e-6 {
             self.current = 0.0;
         }
     }
