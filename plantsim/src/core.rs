@@ -12,6 +12,8 @@
 //! - faults (watchdog, overcurrent, I²t, injected) send one `DriveEmergency` and show in the
 //!   heartbeat (every 100 ms, and at once on every state change).
 
+#![allow(clippy::needless_range_loop)] // four drives, indexed like the equations
+
 use quartet_dbc::busload::frame_bits_exact;
 use quartet_dbc::e2e::{AliveCounter, CounterChecker};
 use quartet_dbc::unwrap::wrap;
@@ -343,6 +345,17 @@ impl PlantCore {
         let _ = hb.set_rx_counter_errors((d.rx_counter_errors % 256) as u8);
         let frame = hb.seal(d.hb_counter.next_value());
         self.queue(frame, t);
+    }
+
+    /// Power-up: every drive announces itself with a heartbeat at t = 0 (then every
+    /// heartbeat period). Call once before the first frame.
+    pub fn power_up(&mut self) {
+        if self.next_heartbeat == 0.0 {
+            for i in 0..4 {
+                self.queue_heartbeat(i, 0.0);
+            }
+            self.next_heartbeat = self.cfg.heartbeat_s;
+        }
     }
 
     /// Integrates the plant up to simulated time `t_end` and raises the time-driven events

@@ -214,7 +214,7 @@ impl FaultPlan {
             }
         }
         for b in &self.bus_silence {
-            if !(b.duration_s > 0.0) {
+            if !(b.duration_s.is_finite() && b.duration_s > 0.0) {
                 return Err(FaultError(format!(
                     "bus_silence.duration_s must be positive, got {}",
                     b.duration_s

@@ -107,7 +107,7 @@ pub fn run(
     let t0 = monotonic_ns();
     let now = || (monotonic_ns() - t0) as f64 * 1e-9;
     // Power-up: the first heartbeats go out at once.
-    core.advance_to(0.0)?;
+    core.power_up();
     core.take_due(f64::INFINITY, &mut out);
     send_all(bus, &mut out)?;
     let mut last_log = 0.0;

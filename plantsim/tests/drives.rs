@@ -10,9 +10,10 @@ use quartet_dbc::e2e::AliveCounter;
 use quartet_dbc::transport::embedded::{EmbeddedBus, EmbeddedNode};
 use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{
-    decode, CanFrame, CurrentCommand, CurrentEnable, DriveControl, DriveState, FaultCode, Message, Request,
+    decode, CanFrame, CurrentCommand, CurrentEnable, DriveControl, DriveState, FaultCode, Message,
+    Request,
 };
-use quartet_model::integrate::{advance, MechState};
+use quartet_model::integrate::advance;
 use quartet_model::Description;
 use quartet_plantsim::faults::FaultPlan;
 use quartet_plantsim::{run, Mode, PlantConfig, PlantCore, Stop};
@@ -25,14 +26,20 @@ struct TestNode {
 
 impl TestNode {
     fn new() -> Self {
-        TestNode { cmd: AliveCounter::default(), ctl: AliveCounter::default() }
+        TestNode {
+            cmd: AliveCounter::default(),
+            ctl: AliveCounter::default(),
+        }
     }
 
     fn command(&mut self, currents: [f64; 4]) -> CanFrame {
         let mut c = CurrentCommand::new();
         for (i, a) in currents.iter().enumerate() {
             let n = i as u8 + 1;
-            c.set_current_setpoint_a(n, *a).unwrap().set_current_enable(n, CurrentEnable::ApplySetpoint).unwrap();
+            c.set_current_setpoint_a(n, *a)
+                .unwrap()
+                .set_current_enable(n, CurrentEnable::ApplySetpoint)
+                .unwrap();
         }
         c.seal(self.cmd.next_value())
     }
@@ -73,7 +80,11 @@ fn feedback_of(frames: &[CanFrame]) -> Vec<quartet_dbc::DriveFeedback> {
 /// Counts as the receiver reads them: sign-extended 20-bit value.
 fn signed_counts(raw: u32) -> i64 {
     let r = raw as i64;
-    if r >= 1 << 19 { r - (1 << 20) } else { r }
+    if r >= 1 << 19 {
+        r - (1 << 20)
+    } else {
+        r
+    }
 }
 
 #[test]
@@ -89,11 +100,25 @@ fn enable_handshake_and_feedback_for_every_command() {
             _ => None,
         })
         .collect();
-    assert_eq!(states, [(1, DriveState::Enabled), (2, DriveState::Enabled), (3, DriveState::Enabled), (4, DriveState::Enabled)]);
+    assert_eq!(
+        states,
+        [
+            (1, DriveState::Enabled),
+            (2, DriveState::Enabled),
+            (3, DriveState::Enabled),
+            (4, DriveState::Enabled)
+        ]
+    );
     for k in 0..50 {
         let fb = feedback_of(&exchange(&mut core, &node.command([0.0; 4])));
-        assert_eq!(fb.iter().map(|f| f.node()).collect::<Vec<_>>(), [1, 2, 3, 4], "cycle {k}: one answer per drive, in ID order");
-        assert!(fb.iter().all(|f| f.status_enabled() && !f.status_fault() && f.crc_ok()));
+        assert_eq!(
+            fb.iter().map(|f| f.node()).collect::<Vec<_>>(),
+            [1, 2, 3, 4],
+            "cycle {k}: one answer per drive, in ID order"
+        );
+        assert!(fb
+            .iter()
+            .all(|f| f.status_enabled() && !f.status_fault() && f.crc_ok()));
         assert!(fb.iter().all(|f| f.alive_counter() == (k % 16) as u8));
     }
 }
@@ -108,13 +133,23 @@ fn encoder_counts_are_the_floor_of_the_measured_angle_wrapped_to_20_bits() {
     let cpr = 2000.0;
     for f in &fb {
         let i = f.node() as usize - 1;
-        let expect = (q[i] * robot.drive.gear_ratio * cpr / (2.0 * std::f64::consts::PI)).floor() as i64;
-        assert_eq!(signed_counts(f.encoder_counts()), expect, "drive {}", f.node());
+        let expect =
+            (q[i] * robot.drive.gear_ratio * cpr / (2.0 * std::f64::consts::PI)).floor() as i64;
+        assert_eq!(
+            signed_counts(f.encoder_counts()),
+            expect,
+            "drive {}",
+            f.node()
+        );
     }
     // Leg 3 points below its base (q1 < 0): its count is negative and wraps to the top of
     // the 20-bit range, from which the receiver gets it back.
     let f3 = fb.iter().find(|f| f.node() == 3).unwrap();
-    assert!(f3.encoder_counts() > 1 << 19, "negative count wrapped: {}", f3.encoder_counts());
+    assert!(
+        f3.encoder_counts() > 1 << 19,
+        "negative count wrapped: {}",
+        f3.encoder_counts()
+    );
     let mut u = quartet_dbc::unwrap::Unwrapper::new(20);
     let first = signed_counts(f3.encoder_counts());
     assert!(first < 0);
@@ -130,8 +165,8 @@ fn watchdog_trips_20_ms_after_the_last_valid_command() {
         exchange(&mut core, &node.command([0.5, -0.5, 0.5, -0.5]));
     }
     let t_last = core.time() - 1e-3; // the last valid command arrived one period ago
-    // From now on only corrupted commands: they tick lockstep time but do not feed the
-    // watchdog.
+                                     // From now on only corrupted commands: they tick lockstep time but do not feed the
+                                     // watchdog.
     let mut emergencies = vec![];
     let mut statuses = vec![];
     for _ in 0..40 {
@@ -146,26 +181,48 @@ fn watchdog_trips_20_ms_after_the_last_valid_command() {
         }
         statuses.push(core.drive_state(1));
     }
-    assert_eq!(emergencies, [(1, FaultCode::CommandWatchdog), (2, FaultCode::CommandWatchdog), (3, FaultCode::CommandWatchdog), (4, FaultCode::CommandWatchdog)]);
+    assert_eq!(
+        emergencies,
+        [
+            (1, FaultCode::CommandWatchdog),
+            (2, FaultCode::CommandWatchdog),
+            (3, FaultCode::CommandWatchdog),
+            (4, FaultCode::CommandWatchdog)
+        ]
+    );
     for e in &core.stats().faults {
         let dt = e.t - t_last;
-        assert!((dt - 0.020).abs() <= 0.001, "drive {} tripped {dt} s after the last valid command", e.drive);
+        assert!(
+            (dt - 0.020).abs() <= 0.001,
+            "drive {} tripped {dt} s after the last valid command",
+            e.drive
+        );
         assert_eq!(e.code, FaultCode::CommandWatchdog);
     }
     assert_eq!(core.stats().crc_rejected, [40; 4]);
     assert!(statuses.last() == Some(&DriveState::Fault));
     // Currents decay to zero; stays in Fault until cleared, then can be enabled again.
     for n in 1..=4 {
-        assert!(core.current(n).abs() < 1e-3, "drive {n} current {}", core.current(n));
+        assert!(
+            core.current(n).abs() < 1e-3,
+            "drive {n} current {}",
+            core.current(n)
+        );
     }
     exchange(&mut core, &node.control(0, Request::Enable));
-    assert_eq!(core.drive_state(2), DriveState::Fault, "Enable does not clear a fault");
+    assert_eq!(
+        core.drive_state(2),
+        DriveState::Fault,
+        "Enable does not clear a fault"
+    );
     exchange(&mut core, &node.control(0, Request::ClearFault));
     assert_eq!(core.drive_state(2), DriveState::Disabled);
     exchange(&mut core, &node.control(0, Request::Enable));
     assert_eq!(core.drive_state(2), DriveState::Enabled);
     let fb = feedback_of(&exchange(&mut core, &node.command([0.0; 4])));
-    assert!(fb.iter().all(|f| f.status_enabled() && !f.status_watchdog()));
+    assert!(fb
+        .iter()
+        .all(|f| f.status_enabled() && !f.status_watchdog()));
 }
 
 #[test]
@@ -179,7 +236,11 @@ fn bad_crc_and_stale_counters_are_ignored_and_counted() {
     assert!(feedback_of(&exchange(&mut core, &good)).is_empty());
     // An old counter value: ignored.
     let mut stale = CurrentCommand::new();
-    stale.set_current_setpoint_a(1, 3.0).unwrap().set_current_enable(1, CurrentEnable::ApplySetpoint).unwrap();
+    stale
+        .set_current_setpoint_a(1, 3.0)
+        .unwrap()
+        .set_current_enable(1, CurrentEnable::ApplySetpoint)
+        .unwrap();
     let c = (node.cmd.peek() + 16 - 6) % 16;
     assert!(feedback_of(&exchange(&mut core, &stale.seal(c))).is_empty());
     // A bad CRC: ignored.
@@ -192,7 +253,11 @@ fn bad_crc_and_stale_counters_are_ignored_and_counted() {
     for _ in 0..5 {
         core.advance_to(core.time() + 1e-3).unwrap();
     }
-    assert!((core.current(1) - 1.0).abs() < 0.1, "current {}", core.current(1));
+    assert!(
+        (core.current(1) - 1.0).abs() < 0.1,
+        "current {}",
+        core.current(1)
+    );
     // Frames of unknown identifiers, wrong length, extended IDs: ignored and counted.
     let before = core.stats().foreign;
     for f in [
@@ -216,9 +281,15 @@ fn counts_move_in_the_right_direction_at_the_right_rate() {
     let robot = core.robot().clone();
     let start = core.mechanism().x;
     // Currents for a diagonal push h = (6 N, 6 N, 0), which turns every drive.
-    let kt = desc.drives.torque_constant_nm_per_a * desc.drives.gear_ratio * desc.drives.gear_efficiency;
-    let a = robot.jacobian(&robot.inverse_kinematics(&start).unwrap()).unwrap().input_matrix();
-    let u_push = a.transpose() * (a * a.transpose()).try_inverse().unwrap() * nalgebra::Vector3::new(6.0, 6.0, 0.0);
+    let kt =
+        desc.drives.torque_constant_nm_per_a * desc.drives.gear_ratio * desc.drives.gear_efficiency;
+    let a = robot
+        .jacobian(&robot.inverse_kinematics(&start).unwrap())
+        .unwrap()
+        .input_matrix();
+    let u_push = a.transpose()
+        * (a * a.transpose()).try_inverse().unwrap()
+        * nalgebra::Vector3::new(6.0, 6.0, 0.0);
     let currents: [f64; 4] = std::array::from_fn(|i| u_push[i] / kt);
     let mut ideal = *core.mechanism();
     let u = Vector4::from_fn(|i, _| currents[i] * kt);
@@ -230,16 +301,33 @@ fn counts_move_in_the_right_direction_at_the_right_rate() {
     }
     let last = feedback_of(&exchange(&mut core, &node.command(currents)));
     let per_rad = desc.drives.gear_ratio * 2000.0 / (2.0 * std::f64::consts::PI);
-    let (qs, qi) = (robot.drive_angles(&start).unwrap(), robot.drive_angles(&ideal.x).unwrap());
+    let (qs, qi) = (
+        robot.drive_angles(&start).unwrap(),
+        robot.drive_angles(&ideal.x).unwrap(),
+    );
     for (a, b) in first.iter().zip(&last) {
         let i = a.node() as usize - 1;
         let moved = signed_counts(b.encoder_counts()) - signed_counts(a.encoder_counts());
         let expect = (qi[i] - qs[i]) * per_rad;
-        assert!(expect.abs() > 200.0, "drive {} should move many counts ({expect})", a.node());
-        assert_eq!(moved.signum() as f64, expect.signum(), "drive {} direction", a.node());
+        assert!(
+            expect.abs() > 200.0,
+            "drive {} should move many counts ({expect})",
+            a.node()
+        );
+        assert_eq!(
+            moved.signum() as f64,
+            expect.signum(),
+            "drive {} direction",
+            a.node()
+        );
         // The drive lags the ideal torque by its current loop (τ ≈ 0.5 ms of 100 ms).
         let rel = (moved as f64 - expect).abs() / expect.abs();
-        assert!(rel < 0.05, "drive {}: {moved} counts, ideal torque predicts {expect:.0} ({:.1} %)", a.node(), rel * 100.0);
+        assert!(
+            rel < 0.05,
+            "drive {}: {moved} counts, ideal torque predicts {expect:.0} ({:.1} %)",
+            a.node(),
+            rel * 100.0
+        );
     }
 }
 
@@ -258,13 +346,30 @@ impl OnBus {
         let mut plant_node = bus.node("plant");
         let stop = Arc::new(AtomicBool::new(false));
         let s2 = stop.clone();
-        let cfg = PlantConfig { seed, ..PlantConfig::default() };
+        let cfg = PlantConfig {
+            seed,
+            ..PlantConfig::default()
+        };
         let mut core = PlantCore::new(&Description::default_robot(), cfg, plan).unwrap();
         let handle = std::thread::spawn(move || {
-            run(&mut core, &mut plant_node, mode, Stop { flag: &s2, after_s: None }, None).unwrap();
+            run(
+                &mut core,
+                &mut plant_node,
+                mode,
+                Stop {
+                    flag: &s2,
+                    after_s: None,
+                },
+                None,
+            )
+            .unwrap();
             core
         });
-        OnBus { me, stop, handle: Some(handle) }
+        OnBus {
+            me,
+            stop,
+            handle: Some(handle),
+        }
     }
 
     /// Sends `f`, then collects what arrives until `quiet` passes without a frame.
@@ -290,7 +395,12 @@ impl OnBus {
 }
 
 /// Runs `cycles` commands in lockstep on the bus; returns every frame the test node saw.
-fn lockstep_session(plan: FaultPlan, seed: u64, cycles: usize, currents: [f64; 4]) -> (Vec<CanFrame>, PlantCore) {
+fn lockstep_session(
+    plan: FaultPlan,
+    seed: u64,
+    cycles: usize,
+    currents: [f64; 4],
+) -> (Vec<CanFrame>, PlantCore) {
     let mut bus = OnBus::start(plan, seed, Mode::Lockstep);
     let mut node = TestNode::new();
     let mut seen = bus.collect(Duration::from_millis(50));
@@ -305,7 +415,12 @@ fn lockstep_session(plan: FaultPlan, seed: u64, cycles: usize, currents: [f64; 4
 
 #[test]
 fn lockstep_runs_with_the_same_seed_are_identical_frame_by_frame() {
-    let plan = FaultPlan { drop_tx: 0.05, duplicate: 0.02, corrupt_crc: 0.02, ..FaultPlan::default() };
+    let plan = FaultPlan {
+        drop_tx: 0.05,
+        duplicate: 0.02,
+        corrupt_crc: 0.02,
+        ..FaultPlan::default()
+    };
     let (a, _) = lockstep_session(plan.clone(), 42, 300, [0.3, -0.2, 0.1, 0.0]);
     let (b, _) = lockstep_session(plan.clone(), 42, 300, [0.3, -0.2, 0.1, 0.0]);
     let (c, _) = lockstep_session(plan, 43, 300, [0.3, -0.2, 0.1, 0.0]);
@@ -315,37 +430,68 @@ fn lockstep_runs_with_the_same_seed_are_identical_frame_by_frame() {
 }
 
 fn count_feedback(frames: &[CanFrame], node: u8) -> usize {
-    frames.iter().filter(|f| f.id() == 0x180 + node as u32).count()
+    frames
+        .iter()
+        .filter(|f| f.id() == 0x180 + node as u32)
+        .count()
 }
 
 #[test]
 fn every_injected_fault_is_observed_on_the_bus() {
     let cycles = 400;
     // Drops, duplicates and corrupted CRCs from the drives.
-    let plan = FaultPlan { drop_tx_per_drive: Some([0.0, 0.1, 0.0, 0.0]), duplicate: 0.05, corrupt_crc: 0.05, ..FaultPlan::default() };
+    let plan = FaultPlan {
+        drop_tx_per_drive: Some([0.0, 0.1, 0.0, 0.0]),
+        duplicate: 0.05,
+        corrupt_crc: 0.05,
+        ..FaultPlan::default()
+    };
     let (frames, core) = lockstep_session(plan, 7, cycles, [0.0; 4]);
     let inj = core.injected().clone();
     let fb1 = count_feedback(&frames, 1);
     let fb2 = count_feedback(&frames, 2);
     assert!(inj.dropped_tx[1] > 10 && inj.dropped_tx[0] == 0);
     assert!(fb2 < fb1, "drive 2 loses frames: {fb2} vs {fb1}");
-    let is_bad = |f: &CanFrame| matches!(decode(f.id() as u16, f.data()), Err(quartet_dbc::DecodeError::BadCrc { .. }));
+    let is_bad = |f: &CanFrame| {
+        matches!(
+            decode(f.id() as u16, f.data()),
+            Err(quartet_dbc::DecodeError::BadCrc { .. })
+        )
+    };
     let bad_crc = frames.iter().filter(|f| is_bad(f)).count();
-    let bad_dups = frames.windows(2).filter(|w| w[0] == w[1] && is_bad(&w[0])).count();
-    assert_eq!((bad_crc - bad_dups) as u64, inj.corrupted, "every corrupted frame fails its CRC");
+    let bad_dups = frames
+        .windows(2)
+        .filter(|w| w[0] == w[1] && is_bad(&w[0]))
+        .count();
+    assert_eq!(
+        (bad_crc - bad_dups) as u64,
+        inj.corrupted,
+        "every corrupted frame fails its CRC"
+    );
     assert!(inj.corrupted > 10 && inj.duplicated > 10);
     let dups = frames.windows(2).filter(|w| w[0] == w[1]).count();
-    assert!(dups as u64 >= inj.duplicated, "{dups} back-to-back copies for {} duplicates", inj.duplicated);
+    assert!(
+        dups as u64 >= inj.duplicated,
+        "{dups} back-to-back copies for {} duplicates",
+        inj.duplicated
+    );
 
     // Frames to the drives lost: drive 3 misses commands and does not answer them.
-    let plan = FaultPlan { drop_rx_per_drive: Some([0.0, 0.0, 0.2, 0.0]), ..FaultPlan::default() };
+    let plan = FaultPlan {
+        drop_rx_per_drive: Some([0.0, 0.0, 0.2, 0.0]),
+        ..FaultPlan::default()
+    };
     let (frames, core) = lockstep_session(plan, 8, cycles, [0.0; 4]);
     let dropped = core.injected().dropped_rx[2];
     let enable_dropped = (core.drive_state(3) != DriveState::Enabled) as u64;
     assert!(dropped > 40);
     assert_eq!(count_feedback(&frames, 1), cycles);
     assert_eq!(count_feedback(&frames, 3) as u64, core.stats().commands[2]);
-    assert_eq!(cycles as u64 - core.stats().commands[2] + enable_dropped, dropped, "every lost command is a missing answer");
+    assert_eq!(
+        cycles as u64 - core.stats().commands[2] + enable_dropped,
+        dropped,
+        "every lost command is a missing answer"
+    );
 
     // Stuck encoder, glitch, drive fault, bus silence, in simulated time.
     let plan = FaultPlan::parse(
@@ -372,20 +518,47 @@ fn every_injected_fault_is_observed_on_the_bus() {
             .collect()
     };
     let stuck = counts(1, 0.10, 0.20);
-    assert!(stuck.len() > 90 && stuck.iter().all(|c| *c == stuck[0]), "drive 1 encoder stuck");
+    assert!(
+        stuck.len() > 90 && stuck.iter().all(|c| *c == stuck[0]),
+        "drive 1 encoder stuck"
+    );
     let moving = counts(1, 0.20, 0.25);
-    assert!(moving.first() != moving.last(), "counts again after the window");
+    assert!(
+        moving.first() != moving.last(),
+        "counts again after the window"
+    );
     let d2 = counts(2, 0.24, 0.26);
     let jumps: Vec<i64> = d2.windows(2).map(|w| w[1] - w[0]).collect();
     let typical = jumps.iter().map(|j| j.abs()).min().unwrap();
-    assert!(jumps.iter().any(|j| (j - 77).abs() <= typical + 5), "a jump of 77 counts in {jumps:?}");
-    let fault = core.stats().faults.iter().find(|e| e.drive == 4).copied().unwrap();
+    assert!(
+        jumps.iter().any(|j| (j - 77).abs() <= typical + 5),
+        "a jump of 77 counts in {jumps:?}"
+    );
+    let fault = core
+        .stats()
+        .faults
+        .iter()
+        .find(|e| e.drive == 4)
+        .copied()
+        .unwrap();
     assert_eq!(fault.code, FaultCode::EncoderFault);
     assert!(fault.injected && (fault.t - 0.30).abs() < 1e-3);
-    let em: Vec<_> = log.iter().flat_map(|(t, fs)| fs.iter().map(move |f| (*t, *f))).filter(|(_, f)| f.id() == 0x084).collect();
+    let em: Vec<_> = log
+        .iter()
+        .flat_map(|(t, fs)| fs.iter().map(move |f| (*t, *f)))
+        .filter(|(_, f)| f.id() == 0x084)
+        .collect();
     assert_eq!(em.len(), 1, "one emergency frame from drive 4");
-    let silent: usize = log.iter().filter(|(t, _)| *t >= 0.35 && *t < 0.36).map(|(_, fs)| fs.len()).sum();
-    let before: usize = log.iter().filter(|(t, _)| *t >= 0.34 && *t < 0.35).map(|(_, fs)| fs.len()).sum();
+    let silent: usize = log
+        .iter()
+        .filter(|(t, _)| *t >= 0.35 && *t < 0.36)
+        .map(|(_, fs)| fs.len())
+        .sum();
+    let before: usize = log
+        .iter()
+        .filter(|(t, _)| *t >= 0.34 && *t < 0.35)
+        .map(|(_, fs)| fs.len())
+        .sum();
     assert_eq!(silent, 0, "nothing crosses the bus during the silence");
     assert!(before >= 30);
     assert!(core.injected().silenced >= 10);
@@ -395,7 +568,11 @@ fn every_injected_fault_is_observed_on_the_bus() {
 
 #[test]
 fn realtime_replies_follow_processing_delay_latency_and_arbitration() {
-    let plan = FaultPlan { extra_latency_us: 300.0, jitter_us: 100.0, ..FaultPlan::default() };
+    let plan = FaultPlan {
+        extra_latency_us: 300.0,
+        jitter_us: 100.0,
+        ..FaultPlan::default()
+    };
     let mut bus = OnBus::start(plan, 3, Mode::Realtime);
     let mut node = TestNode::new();
     bus.collect(Duration::from_millis(30));
@@ -404,9 +581,15 @@ fn realtime_replies_follow_processing_delay_latency_and_arbitration() {
     for _ in 0..50 {
         let t_send = quartet_dbc::transport::monotonic_ns();
         let got = bus.send(&node.command([0.0; 4]), Duration::from_millis(3));
-        let fb: Vec<_> = got.iter().filter(|(f, _)| (0x181..=0x184).contains(&f.id())).collect();
+        let fb: Vec<_> = got
+            .iter()
+            .filter(|(f, _)| (0x181..=0x184).contains(&f.id()))
+            .collect();
         if fb.len() == 4 {
-            assert!(fb.windows(2).all(|w| w[0].0.id() < w[1].0.id()), "arbitration order");
+            assert!(
+                fb.windows(2).all(|w| w[0].0.id() < w[1].0.id()),
+                "arbitration order"
+            );
             delays.push((fb[0].1 - t_send) as f64 * 1e-6);
         }
         std::thread::sleep(Duration::from_millis(1));
@@ -417,5 +600,9 @@ fn realtime_replies_follow_processing_delay_latency_and_arbitration() {
     let median = delays[delays.len() / 2];
     // 100 µs processing + 300..400 µs injected latency + one 6-byte frame on the bus.
     assert!(median >= 0.40, "median reply after {median:.3} ms");
-    assert!(delays[0] >= 0.39, "no reply before processing delay and latency: {:.3} ms", delays[0]);
+    assert!(
+        delays[0] >= 0.39,
+        "no reply before processing delay and latency: {:.3} ms",
+        delays[0]
+    );
 }

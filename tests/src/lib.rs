@@ -1,6 +1,11 @@
 //! Shared helpers of the end-to-end and vcan tests.
 
-use quartet_dbc::{CanFrame, MessageDef, MESSAGES};
+use std::path::PathBuf;
+
+use quartet_dbc::e2e::AliveCounter;
+use quartet_dbc::{
+    CanFrame, CurrentCommand, CurrentEnable, DriveControl, MessageDef, Request, MESSAGES,
+};
 use serde_json::{json, Map, Value};
 
 /// A small deterministic generator (xorshift64*), so that test data is reproducible
@@ -69,4 +74,56 @@ pub fn random_traffic(n: usize, seed: u64) -> Vec<(CanFrame, Value)> {
         }
     }
     out
+}
+
+/// A plain controller node: builds command and control frames with their counters and CRCs.
+#[derive(Default)]
+pub struct ControllerNode {
+    cmd: AliveCounter,
+    ctl: AliveCounter,
+}
+
+impl ControllerNode {
+    /// A CurrentCommand with these setpoints (A), every drive applying its setpoint.
+    pub fn command(&mut self, currents: [f64; 4]) -> CanFrame {
+        let mut c = CurrentCommand::new();
+        for (i, a) in currents.iter().enumerate() {
+            let n = i as u8 + 1;
+            c.set_current_setpoint_a(n, *a)
+                .unwrap()
+                .set_current_enable(n, CurrentEnable::ApplySetpoint)
+                .unwrap();
+        }
+        c.seal(self.cmd.next_value())
+    }
+
+    /// A DriveControl request to `node` (0 = all).
+    pub fn control(&mut self, node: u8, r: Request) -> CanFrame {
+        let mut c = DriveControl::new();
+        c.set_target_node(node).unwrap().set_request(r);
+        c.seal(self.ctl.next_value())
+    }
+}
+
+/// Encoder counts as a receiver reads them: the sign-extended 20-bit value.
+pub fn signed_counts(raw: u32) -> i64 {
+    let r = raw as i64;
+    if r >= 1 << 19 {
+        r - (1 << 20)
+    } else {
+        r
+    }
+}
+
+/// Where the workspace's binaries are: `$QUARTET_BIN_DIR`, or the folder above this test
+/// executable (`target/<profile>/` when run by cargo).
+pub fn bin_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("QUARTET_BIN_DIR") {
+        return PathBuf::from(d);
+    }
+    let exe = std::env::current_exe().expect("test executable path");
+    exe.parent()
+        .and_then(|p| p.parent())
+        .expect("target/<profile>/deps/<test>")
+        .to_path_buf()
 }

@@ -11,7 +11,8 @@ modprobe vcan 2>/dev/null || true
 ip link show vcan0 >/dev/null 2>&1 || ip link add dev vcan0 type vcan
 ip link show vcan1 >/dev/null 2>&1 || ip link add dev vcan1 type vcan   # stays down on purpose
 ip link show vcan2 >/dev/null 2>&1 || ip link add dev vcan2 type vcan
-ip link set up vcan0 && ip link set up vcan2 && ip link set down vcan1 || exit 1
+ip link show vcan3 >/dev/null 2>&1 || ip link add dev vcan3 type vcan   # plantsim process tests
+ip link set up vcan0 && ip link set up vcan2 && ip link set up vcan3 && ip link set down vcan1 || exit 1
 
 candump -L vcan0 > "$out/candump.log" &
 dump=$!

@@ -16,7 +16,9 @@ source scripts/python-env.sh
 out="$root/target/vcan"
 rm -rf "$out" && mkdir -p "$out"
 
-echo "== vcan: building the test binaries (--features vcan)"
+echo "== vcan: building the binaries and the test binaries (--features vcan)"
+cargo build -q -p quartet -p quartet-plantsim
+export QUARTET_BIN_DIR="$root/target/debug"
 bins=$(cargo test -q -p quartet-tests --features vcan --no-run --message-format=json 2>/dev/null \
   | "$QUARTET_PY" -c '
 import json, sys
@@ -45,7 +47,7 @@ fi
 
 if host_has_can; then
   skip "the kernel has SocketCAN but vcan0 does not exist and we are not root" \
-       "sudo modprobe vcan && for i in 0 1 2; do sudo ip link add vcan\$i type vcan; done && sudo ip link set up vcan0 && sudo ip link set up vcan2"
+       "sudo modprobe vcan && for i in 0 1 2 3; do sudo ip link add vcan\$i type vcan; done && for i in 0 2 3; do sudo ip link set up vcan\$i; done"
 fi
 
 echo "== vcan: this kernel has no SocketCAN (AF_CAN): running the suite inside a virtme-ng VM"
@@ -77,7 +79,7 @@ echo "== vcan: booting $kernel (software emulation, ~30 s)"
 t0=$(date +%s)
 set +e
 timeout 1200 "$vng" --disable-kvm --run "$kernel" --user root --rwdir "$out" \
-  --exec "bash $root/tests/vcan/inside.sh $out $QUARTET_PY" > "$out/vm.log" 2>&1
+  --exec "QUARTET_BIN_DIR=$QUARTET_BIN_DIR bash $root/tests/vcan/inside.sh $out $QUARTET_PY" > "$out/vm.log" 2>&1
 rc=$?
 set -e
 cat "$out/vm.log"

@@ -1,0 +1,90 @@
+//! `quartet-plantsim` as a user runs it: bad input gives one line and a non-zero exit.
+
+use std::process::{Command, Output};
+
+fn plantsim(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_quartet-plantsim"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn assert_error(o: &Output, needle: &str) {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.starts_with("error: ") && err.contains(needle), "{err}");
+}
+
+fn temp(name: &str, text: &str) -> std::path::PathBuf {
+    let p = std::env::temp_dir().join(format!(
+        "quartet-plantsim-test-{}-{name}",
+        std::process::id()
+    ));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn bad_input_is_one_clear_line() {
+    let robot = temp("robot.toml", "[geometry]\nnonsense = 1\n");
+    let faults = temp("faults.toml", "drop_everything = 1.0\n");
+    let negative = temp("neg.toml", "drop_tx = -0.5\n");
+    assert_error(
+        &plantsim(&["--iface", "vcan0", "--robot", "/no/such/robot.toml"]),
+        "cannot read robot description /no/such/robot.toml",
+    );
+    assert_error(
+        &plantsim(&["--iface", "vcan0", "--robot", robot.to_str().unwrap()]),
+        "robot description",
+    );
+    assert_error(
+        &plantsim(&["--iface", "vcan0", "--faults", faults.to_str().unwrap()]),
+        "unknown field `drop_everything`",
+    );
+    assert_error(
+        &plantsim(&["--iface", "vcan0", "--faults", negative.to_str().unwrap()]),
+        "drop_tx must be a probability in [0, 1], got -0.5",
+    );
+    assert_error(
+        &plantsim(&["--iface", "vcan0", "--drop-rx=1.5"]),
+        "drop_rx must be a probability in [0, 1], got 1.5",
+    );
+    assert_error(
+        &plantsim(&["--iface", "vcan0", "--watchdog-ms=0"]),
+        "--watchdog-ms must be positive",
+    );
+    // Without SocketCAN in the kernel, or without the interface: said so, not an errno.
+    let o = plantsim(&["--iface", "qtnope0"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        err.contains("this kernel has no SocketCAN support (AF_CAN)")
+            || err.contains("interface qtnope0 does not exist"),
+        "{err}"
+    );
+    for p in [robot, faults, negative] {
+        let _ = std::fs::remove_file(p);
+    }
+}
+
+#[test]
+fn help_explains_every_flag() {
+    let o = plantsim(&["--help"]);
+    assert!(o.status.success());
+    let out = String::from_utf8_lossy(&o.stdout);
+    for flag in [
+        "--iface",
+        "--robot",
+        "--mode",
+        "--faults",
+        "--seed",
+        "--record",
+        "--duration",
+        "--drop-rx",
+        "--corrupt-crc",
+        "--watchdog-ms",
+    ] {
+        assert!(out.contains(flag), "--help lacks {flag}");
+    }
+}

@@ -1,0 +1,153 @@
+//! quartet-plantsim as a separate process on real SocketCAN (vcan3): a plain test node
+//! plays the controller, enables the drives, commands currents and sees the encoder counts
+//! move in the right direction at the rate the commanded torque predicts.
+#![cfg(feature = "vcan")]
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use nalgebra::{Vector3, Vector4};
+use quartet_dbc::transport::socketcan::SocketCanBus;
+use quartet_dbc::transport::{Bus, Received};
+use quartet_dbc::{decode, DriveFeedback, DriveState, Message, Request};
+use quartet_model::integrate::{advance, MechState};
+use quartet_model::trajectory::Trajectory;
+use quartet_model::{Description, Robot};
+use quartet_tests::{bin_dir, signed_counts, ControllerNode};
+
+/// Kills the child process if the test fails before it does.
+struct Child(std::process::Child);
+
+impl Drop for Child {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn wait_for<T>(
+    bus: &mut SocketCanBus,
+    timeout: Duration,
+    mut f: impl FnMut(Message) -> Option<T>,
+) -> Vec<T> {
+    let t0 = Instant::now();
+    let mut got = vec![];
+    while t0.elapsed() < timeout {
+        if let Some(Received::Frame(rx)) = bus.recv(Duration::from_millis(50)).unwrap() {
+            if let Ok(m) = decode(rx.frame.id() as u16, rx.frame.data()) {
+                if let Some(v) = f(m) {
+                    got.push(v);
+                }
+            }
+        }
+        if got.len() >= 4 {
+            break;
+        }
+    }
+    got
+}
+
+#[test]
+fn plantsim_process_answers_a_plain_controller_and_moves_as_the_torque_says() {
+    let out = std::env::var("QUARTET_VCAN_OUT").expect("QUARTET_VCAN_OUT");
+    let truth = format!("{out}/plantsim-truth.csv");
+    // Listen before the plant starts: its power-up heartbeats go out at once.
+    let mut bus = SocketCanBus::open("vcan3").unwrap();
+    let mut child = Child(
+        Command::new(bin_dir().join("quartet-plantsim"))
+            .args([
+                "--iface", "vcan3", "--mode", "lockstep", "--seed", "5", "--record", &truth,
+            ])
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("quartet-plantsim runs"),
+    );
+    let mut node = ControllerNode::default();
+    // Power-up heartbeats: four drives, Disabled.
+    let hb = wait_for(&mut bus, Duration::from_secs(20), |m| match m {
+        Message::DriveHeartbeat(h) => Some((h.node(), h.drive_state())),
+        _ => None,
+    });
+    assert_eq!(hb.len(), 4, "heartbeats {hb:?}");
+    assert!(hb.iter().all(|(_, s)| *s == DriveState::Disabled));
+    bus.send(&node.control(0, Request::Enable)).unwrap();
+    let hb = wait_for(&mut bus, Duration::from_secs(10), |m| match m {
+        Message::DriveHeartbeat(h) if h.drive_state() == DriveState::Enabled => Some(h.node()),
+        _ => None,
+    });
+    assert_eq!(hb.len(), 4, "all four enabled: {hb:?}");
+
+    // Currents for a diagonal push h = (6 N, 6 N, 0) on the robot at its start pose.
+    let desc = Description::default_robot();
+    let (plant, nominal) = (Robot::as_built(&desc), Robot::nominal(&desc));
+    let start = plant
+        .pose_seen_as(&nominal, &Trajectory::fig7().sample(0.0).x)
+        .unwrap();
+    let kt =
+        desc.drives.torque_constant_nm_per_a * desc.drives.gear_ratio * desc.drives.gear_efficiency;
+    let a = plant
+        .jacobian(&plant.inverse_kinematics(&start).unwrap())
+        .unwrap()
+        .input_matrix();
+    let u =
+        a.transpose() * (a * a.transpose()).try_inverse().unwrap() * Vector3::new(6.0, 6.0, 0.0);
+    let currents: [f64; 4] = std::array::from_fn(|i| u[i] / kt);
+
+    let cycles = 101;
+    let mut counts: Vec<[i64; 4]> = vec![];
+    for k in 0..cycles {
+        bus.send(&node.command(currents)).unwrap();
+        let fb: Vec<DriveFeedback> = wait_for(&mut bus, Duration::from_secs(5), |m| match m {
+            Message::DriveFeedback(f) => Some(f),
+            _ => None,
+        });
+        assert_eq!(fb.len(), 4, "cycle {k}: four answers");
+        let mut c = [0; 4];
+        for f in &fb {
+            assert!(f.status_enabled() && f.crc_ok());
+            c[f.node() as usize - 1] = signed_counts(f.encoder_counts());
+        }
+        counts.push(c);
+    }
+    // The ideal torque, integrated independently of the drive emulation.
+    let mut ideal = MechState::at_rest(start);
+    for _ in 0..cycles - 1 {
+        ideal = advance(&plant, &ideal, &Vector4::from_fn(|i, _| u[i]), 1e-3, 4).unwrap();
+    }
+    let per_rad = desc.drives.gear_ratio * 2000.0 / (2.0 * std::f64::consts::PI);
+    let (q0, q1) = (
+        plant.drive_angles(&start).unwrap(),
+        plant.drive_angles(&ideal.x).unwrap(),
+    );
+    for i in 0..4 {
+        let moved = counts[cycles - 1][i] - counts[0][i];
+        let expect = (q1[i] - q0[i]) * per_rad;
+        let rel = (moved as f64 - expect).abs() / expect.abs();
+        eprintln!(
+            "drive {}: {moved} counts in 100 ms, ideal torque predicts {expect:.0} ({:.2} %)",
+            i + 1,
+            rel * 100.0
+        );
+        assert!(expect.abs() > 200.0);
+        assert_eq!(
+            moved.signum() as f64,
+            expect.signum(),
+            "drive {} direction",
+            i + 1
+        );
+        assert!(rel < 0.05, "drive {} rate", i + 1);
+    }
+    // SIGTERM: a clean exit with the summary.
+    // SAFETY: plain kill(2) of our child.
+    unsafe { libc::kill(child.0.id() as i32, libc::SIGTERM) };
+    let status = child.0.wait().unwrap();
+    let mut summary = String::new();
+    std::io::Read::read_to_string(&mut child.0.stderr.take().unwrap(), &mut summary).unwrap();
+    assert!(status.success(), "plantsim exit {status}: {summary}");
+    assert!(
+        summary.contains("valid commands") && summary.contains(&format!("{cycles}")),
+        "{summary}"
+    );
+    let rows = std::fs::read_to_string(&truth).unwrap().lines().count();
+    assert!(rows > 100, "ground truth has {rows} lines");
+}
