@@ -19,7 +19,7 @@ dump=$!
 sleep 0.5
 rc=0
 for bin in $(cat "$out/binaries"); do
-  "$bin" --test-threads=2 2>&1 | tee -a "$out/vcan-tests.log"
+  "$bin" --test-threads=2 --nocapture 2>&1 | tee -a "$out/vcan-tests.log"
   r=${PIPESTATUS[0]}
   [ "$r" = 0 ] || rc=$r
 done
