@@ -54,6 +54,16 @@ rc=0
 step "cantools cross-check" cantools.log "$QUARTET_PY" tests/python/cantools_crosscheck.py target/debug/quartet || rc=1
 script_result $rc; [ $rc = 0 ] || status=1
 count cantools.log 'cantools cross-check: [0-9]+ passed, [0-9]+ failed'; cantools_counts=$counted
+cargo build -q --release -p quartet
+mcap_check() {
+  local rec=target/test-logs/demo.mcap
+  ./target/release/quartet demo --lockstep --duration 3 --record "$rec" &&
+    "$QUARTET_PY" tests/python/check_mcap.py "$rec" &&
+    "$(dirname "$QUARTET_PY")/pymcap-cli" doctor "$rec" | tail -n 2
+}
+rc=0
+step "demo recording (mcap)" mcap.log mcap_check || rc=1
+script_result $rc; [ $rc = 0 ] || status=1
 step "vcan suite" vcan.log bash tests/vcan/run.sh || status=1
 count vcan.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; vcan_counts=$counted
 count vcan.log 'candump/cantools check: [0-9]+ frames; [0-9]+ passed, [0-9]+ failed'; candump_counts=$counted
@@ -66,6 +76,7 @@ echo "  cargo tests:           $cargo_counts"
 echo "  cantools checks:       $cantools_counts (assertions)"
 echo "  vcan tests:            $vcan_counts$(grep -q 'vcan: SKIPPED' "$log/vcan.log" && echo '  (SKIPPED: see above)')"
 echo "  candump checks:        $candump_counts (assertions)"
+count mcap.log 'mcap check: [0-9]+ messages; [0-9]+ passed, [0-9]+ failed'; echo "  mcap checks:           $counted (assertions)"
 [ "$status" = 0 ] || failed=$((failed > 0 ? failed : 1))
 echo "  (the line below counts test cases; each Python check script counts as one)"
 echo "all: $passed passed, $failed failed"

@@ -6,3 +6,4 @@
 
 pub mod control;
 pub mod experiment;
+pub mod runtime;

@@ -25,6 +25,13 @@ enum Command {
     Dbc(cli::dbc::DbcCommand),
     /// Reproduce the paper's experiments offline (Fig. 8, Fig. 9, steady offset).
     Experiment(cli::experiment::ExperimentArgs),
+    /// Run the bridge against real or emulated drives on SocketCAN.
+    Run(cli::daemon::RunArgs),
+    /// The daemon and the emulated drives in one process on the embedded bus: the Fig. 7
+    /// trajectory, a progress line, a results table.
+    Demo(cli::daemon::DemoArgs),
+    /// Validate a configuration file and print the effective configuration.
+    CheckConfig(cli::daemon::CheckConfigArgs),
 }
 
 fn main() -> ExitCode {
@@ -32,6 +39,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Dbc(cmd) => cli::dbc::run(cmd),
         Command::Experiment(args) => cli::experiment::run(args),
+        Command::Run(args) => cli::daemon::run(args),
+        Command::Demo(args) => cli::daemon::demo(args),
+        Command::CheckConfig(args) => cli::daemon::check_config(args),
     };
     match result {
         Ok(code) => code,

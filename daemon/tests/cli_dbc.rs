@@ -239,3 +239,75 @@ fn help_explains_the_subcommands() {
         format!("quartet {}", env!("CARGO_PKG_VERSION"))
     );
 }
+
+#[test]
+fn check_config_prints_the_effective_configuration_or_names_the_bad_key() {
+    let dir = std::env::temp_dir();
+    let good = dir.join(format!("quartet-cfg-good-{}.toml", std::process::id()));
+    std::fs::write(
+        &good,
+        "controller = \"psd-projection\"\n[gpc]\nhorizon = 30\n",
+    )
+    .unwrap();
+    let o = quartet(&["check-config", good.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(
+        out.contains("controller = \"psd-projection\"")
+            && out.contains("horizon = 30")
+            && out.contains("period_us = 1000"),
+        "{out}"
+    );
+    for (text, needle) in [
+        (
+            "[gpc]\nhorizon = 0\n",
+            "gpc.horizon must be between 1 and 200 samples, got 0",
+        ),
+        ("[psd]\nkp = 3\n", "unknown field `kp`"),
+        ("[safety]\ncurrent_limit_a = \"lots\"\n", "invalid type"),
+        (
+            "[psd]\nki_nm_per_rad_s = -1\n",
+            "psd.ki_nm_per_rad_s must be zero or positive, got -1",
+        ),
+    ] {
+        std::fs::write(&good, text).unwrap();
+        assert_one_line_error(&quartet(&["check-config", good.to_str().unwrap()]), needle);
+    }
+    assert_one_line_error(
+        &quartet(&["check-config", "/no/such/quartet.toml"]),
+        "cannot read configuration /no/such/quartet.toml",
+    );
+    let _ = std::fs::remove_file(good);
+}
+
+#[test]
+fn lockstep_demo_runs_and_reports() {
+    let rec = std::env::temp_dir().join(format!("quartet-demo-{}.mcap", std::process::id()));
+    let o = quartet(&[
+        "demo",
+        "--lockstep",
+        "--duration",
+        "1",
+        "--controller",
+        "psd-projection",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("controller psd-projection: stopped after 1.000 s running (stop requested)"),
+        "{err}"
+    );
+    assert!(
+        err.contains("deadline (µs)") && err.contains("feedback missing [0, 0, 0, 0]"),
+        "{err}"
+    );
+    let size = std::fs::metadata(&rec).unwrap().len();
+    assert!(size > 10_000, "recording of {size} bytes");
+    let _ = std::fs::remove_file(rec);
+    assert_one_line_error(
+        &quartet(&["demo", "--duration=-1"]),
+        "--duration must be positive, got -1",
+    );
+}

@@ -122,3 +122,62 @@ fn controller_steps_estimator_and_plant_do_not_allocate() {
         }
     }
 }
+
+#[test]
+fn bridge_cycles_do_not_allocate() {
+    use quartet::runtime::bridge::Bridge;
+    use quartet::runtime::config::DaemonConfig;
+    use quartet::runtime::record::Record;
+    use quartet::runtime::spsc;
+    use quartet_dbc::transport::embedded::EmbeddedBus;
+    use quartet_dbc::transport::{Bus, Received};
+    use quartet_plantsim::{FaultPlan, PlantConfig, PlantCore};
+
+    let desc = Description::default_robot();
+    for kind in ControllerKind::ALL {
+        let cfg = DaemonConfig {
+            controller: kind,
+            ..DaemonConfig::default()
+        };
+        let mut bridge = Bridge::new(&cfg, Robot::nominal(&desc), Trajectory::fig7());
+        let bus = EmbeddedBus::new(1 << 14);
+        let (mut daemon, mut drives) = (bus.node("daemon"), bus.node("drives"));
+        let mut plant =
+            PlantCore::new(&desc, PlantConfig::default(), FaultPlan::default()).unwrap();
+        plant.power_up();
+        let (mut producer, mut consumer) = spsc::channel::<Record>(1 << 12);
+        let mut out = Vec::with_capacity(64);
+        let mut in_cycles = 0;
+        for k in 0..1500u64 {
+            in_cycles += allocations(|| {
+                bridge.cycle(1_000_000_000 + k * 1_000_000, &mut daemon, None, &mut |r| {
+                    producer.push(r);
+                });
+            });
+            while consumer.pop().is_some() {}
+            while let Some(Received::Frame(rx)) = drives.recv(std::time::Duration::ZERO).unwrap() {
+                if plant.handle(&rx.frame).unwrap() {
+                    plant.take_due(f64::INFINITY, &mut out);
+                    plant.advance_to(plant.time() + 1e-3).unwrap();
+                }
+                plant.take_due(f64::INFINITY, &mut out);
+            }
+            for f in out.drain(..) {
+                drives.send(&f).unwrap();
+            }
+        }
+        assert_eq!(
+            bridge.state(),
+            quartet::runtime::safety::SafetyState::Running,
+            "{}",
+            kind.name()
+        );
+        assert!(bridge.running_cycles > 1400);
+        assert_eq!(
+            in_cycles,
+            0,
+            "{}: {in_cycles} allocations in 1500 bridge cycles",
+            kind.name()
+        );
+    }
+}

@@ -1,2 +1,3 @@
+pub mod daemon;
 pub mod dbc;
 pub mod experiment;

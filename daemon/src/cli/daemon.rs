@@ -1,0 +1,251 @@
+//! `quartet run`, `quartet demo`, `quartet check-config`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use quartet::control::ControllerKind;
+use quartet::runtime::config::DaemonConfig;
+use quartet::runtime::rt::Pacing;
+use quartet::runtime::session::{run_session, SessionOptions, SessionResult};
+use quartet_dbc::transport::embedded::EmbeddedBus;
+use quartet_dbc::transport::socketcan::SocketCanBus;
+use quartet_model::Description;
+use quartet_plantsim::{FaultPlan, Mode, PlantConfig, PlantCore, Stop};
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+
+fn install_signal_handlers() {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: the handler only stores to an atomic (async-signal-safe).
+        unsafe {
+            libc::signal(sig, on_signal as *const () as libc::sighandler_t);
+        }
+    }
+}
+
+fn load_config(path: Option<&PathBuf>) -> Result<(DaemonConfig, String)> {
+    match path {
+        None => Ok((DaemonConfig::default(), String::new())),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read configuration {}", p.display()))?;
+            let cfg = DaemonConfig::parse(&text).with_context(|| p.display().to_string())?;
+            Ok((cfg, text))
+        }
+    }
+}
+
+fn load_robot(cfg: &DaemonConfig) -> Result<(Description, String)> {
+    match &cfg.robot {
+        None => Ok((
+            Description::default_robot(),
+            quartet_model::description::DEFAULT_TOML.to_string(),
+        )),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read robot description {p}"))?;
+            Ok((Description::parse(&text).with_context(|| p.clone())?, text))
+        }
+    }
+}
+
+fn positive(name: &str, v: Option<f64>) -> Result<()> {
+    if let Some(d) = v {
+        if !(d.is_finite() && d > 0.0) {
+            bail!("{name} must be positive, got {d}");
+        }
+    }
+    Ok(())
+}
+
+fn finish(
+    result: SessionResult,
+    controller: ControllerKind,
+    record: Option<&PathBuf>,
+) -> Result<ExitCode> {
+    eprint!("{}", result.table(controller.name()));
+    if let (Some(p), Some(r)) = (record, &result.recorder) {
+        eprintln!(
+            "  recording {}: {} messages, {} records dropped",
+            p.display(),
+            r.messages,
+            r.dropped
+        );
+    }
+    if result.reason.is_fault() {
+        eprintln!("error: safe-stop: {}", result.reason.describe());
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `quartet run`.
+#[derive(Args)]
+pub struct RunArgs {
+    /// SocketCAN interface of the drives, e.g. can0 or vcan0.
+    #[arg(long)]
+    iface: String,
+    /// Configuration file (TOML, see `quartet check-config`); default: built-in.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Record everything to this MCAP file.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Stop gracefully after this long in Running (s); default: until SIGINT/SIGTERM.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Do not pace on the clock: run each cycle as soon as the drives answered the last
+    /// (for a quartet-plantsim in lockstep mode).
+    #[arg(long)]
+    lockstep: bool,
+}
+
+pub fn run(a: RunArgs) -> Result<ExitCode> {
+    positive("--duration", a.duration)?;
+    let (cfg, text) = load_config(a.config.as_ref())?;
+    let (desc, robot_text) = load_robot(&cfg)?;
+    let bus = SocketCanBus::open(&a.iface)?;
+    install_signal_handlers();
+    let pacing = if a.lockstep {
+        Pacing::Lockstep {
+            wait: Duration::from_millis(500),
+        }
+    } else {
+        Pacing::Realtime
+    };
+    let opts = SessionOptions {
+        pacing,
+        duration_s: a.duration,
+        record: a.record.clone(),
+        progress: false,
+        config_text: text,
+        robot_text,
+    };
+    let result = run_session(&cfg, &desc, Box::new(bus), opts, &STOP)?;
+    finish(result, cfg.controller, a.record.as_ref())
+}
+
+/// `quartet demo`.
+#[derive(Args)]
+pub struct DemoArgs {
+    /// The controller.
+    #[arg(long, value_parser = ["psd", "psd-projection", "gpc", "gpc-incremental"], default_value = "gpc")]
+    controller: String,
+    /// Time in Running (s).
+    #[arg(long, default_value_t = 6.0)]
+    duration: f64,
+    /// Run plant and controller in lockstep, as fast as they go, instead of at 1 kHz on the
+    /// wall clock.
+    #[arg(long)]
+    lockstep: bool,
+    /// Record everything to this MCAP file.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Configuration file (TOML); its controller is overridden by --controller.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Seed of the emulated drives' noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+pub fn demo(a: DemoArgs) -> Result<ExitCode> {
+    positive("--duration", Some(a.duration))?;
+    let (mut cfg, text) = load_config(a.config.as_ref())?;
+    cfg.controller = match a.controller.as_str() {
+        "psd" => ControllerKind::Psd,
+        "psd-projection" => ControllerKind::PsdProjection,
+        "gpc-incremental" => ControllerKind::GpcIncremental,
+        _ => ControllerKind::Gpc,
+    };
+    let (desc, robot_text) = load_robot(&cfg)?;
+    install_signal_handlers();
+    let bus = EmbeddedBus::new(1 << 14);
+    let daemon_node = bus.node("daemon");
+    let mut plant_node = bus.node("drives");
+    let plant_cfg = PlantConfig {
+        seed: a.seed,
+        period_s: cfg.period_s(),
+        ..PlantConfig::default()
+    };
+    let mut core = PlantCore::new(&desc, plant_cfg, FaultPlan::default())?;
+    static PLANT_STOP: AtomicBool = AtomicBool::new(false);
+    let mode = if a.lockstep {
+        Mode::Lockstep
+    } else {
+        Mode::Realtime
+    };
+    let plant = std::thread::Builder::new()
+        .name("quartet-drives".into())
+        .spawn(move || {
+            let r = quartet_plantsim::run(
+                &mut core,
+                &mut plant_node,
+                mode,
+                Stop {
+                    flag: &PLANT_STOP,
+                    after_s: None,
+                },
+                None,
+            );
+            (core, r)
+        })?;
+    eprintln!(
+        "quartet demo: {} on the emulated drives ({}), {:.1} s",
+        cfg.controller.name(),
+        if a.lockstep {
+            "lockstep"
+        } else {
+            "1 kHz real time"
+        },
+        a.duration
+    );
+    let pacing = if a.lockstep {
+        Pacing::Lockstep {
+            wait: Duration::from_millis(500),
+        }
+    } else {
+        Pacing::Realtime
+    };
+    let opts = SessionOptions {
+        pacing,
+        duration_s: Some(a.duration),
+        record: a.record.clone(),
+        progress: true,
+        config_text: text,
+        robot_text,
+    };
+    let t0 = std::time::Instant::now();
+    let result = run_session(&cfg, &desc, Box::new(daemon_node), opts, &STOP);
+    let wall = t0.elapsed().as_secs_f64();
+    PLANT_STOP.store(true, Ordering::Relaxed);
+    let (core, plant_result) = plant
+        .join()
+        .map_err(|_| anyhow::anyhow!("the drives' thread panicked"))?;
+    plant_result.context("emulated drives")?;
+    let result = result?;
+    eprintln!("  wall time {wall:.2} s for {:.2} s of simulated running ({:.1}x real time); the drives saw {} valid commands", result.running_s, result.running_s / wall.max(1e-9), core.stats().commands[0]);
+    finish(result, cfg.controller, a.record.as_ref())
+}
+
+/// `quartet check-config`.
+#[derive(Args)]
+pub struct CheckConfigArgs {
+    /// The configuration file.
+    file: PathBuf,
+}
+
+pub fn check_config(a: CheckConfigArgs) -> Result<ExitCode> {
+    let (cfg, _) = load_config(Some(&a.file))?;
+    load_robot(&cfg)?;
+    print!("{}", cfg.to_toml());
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,102 @@
+//! Fixed-size records the control thread hands to the recorder (through the SPSC ring).
+
+use quartet_dbc::CanFrame;
+
+use super::safety::{Reason, SafetyState};
+
+/// Direction of a frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Dir {
+    /// Received by the daemon.
+    Rx,
+    /// Sent by the daemon.
+    Tx,
+}
+
+/// One CAN frame with its time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameRecord {
+    /// CLOCK_MONOTONIC ns (receive timestamp, or send time).
+    pub t_ns: u64,
+    /// Direction.
+    pub dir: Dir,
+    /// The frame.
+    pub frame: CanFrame,
+}
+
+/// A state transition.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EventRecord {
+    /// CLOCK_MONOTONIC ns.
+    pub t_ns: u64,
+    /// From.
+    pub from: SafetyState,
+    /// To.
+    pub to: SafetyState,
+    /// Why.
+    pub reason: Reason,
+}
+
+/// Everything about one control cycle.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CycleRecord {
+    /// Cycle number.
+    pub k: u64,
+    /// Planned wake-up (ns, CLOCK_MONOTONIC).
+    pub t_ns: u64,
+    /// Time since Running began (s).
+    pub t_run_s: f64,
+    /// State in this cycle.
+    pub state: SafetyState,
+    /// Reference pose.
+    pub x_ref: [f64; 3],
+    /// Estimated pose.
+    pub x_est: [f64; 3],
+    /// Estimated velocity.
+    pub xdot_est: [f64; 3],
+    /// Drive-angle errors q1_ref − q1_meas (rad).
+    pub q1_err: [f64; 4],
+    /// Drive torques (N m), after saturation.
+    pub u: [f64; 4],
+    /// Commanded motor currents (A).
+    pub i_cmd: [f64; 4],
+    /// Generalized forces.
+    pub h: [f64; 3],
+    /// PSD sum channels.
+    pub sum: [f64; 4],
+    /// Their unproductive part.
+    pub unproductive: [f64; 4],
+    /// GPC criterion.
+    pub cost: f64,
+    /// Feedback: raw counts, unwrapped counts, current, status bits, fresh.
+    pub fb_counts_raw: [u32; 4],
+    /// Unwrapped counts.
+    pub fb_counts: [i64; 4],
+    /// Measured currents (A).
+    pub fb_current: [f64; 4],
+    /// Status bits (enabled, watchdog, overcurrent, fault) as 4 bits.
+    pub fb_status: [u8; 4],
+    /// Feedback answered the last command.
+    pub fb_fresh: [bool; 4],
+    /// Feedback age at wake-up (ns): wake − receive time.
+    pub fb_age_ns: [u64; 4],
+    /// Wake-up lateness (ns).
+    pub lateness_ns: i64,
+    /// Wake → command sent (ns).
+    pub compute_ns: u64,
+    /// Overrun in this cycle.
+    pub overrun: bool,
+}
+
+/// What goes through the ring: fixed-size slots, so the cycle record is not boxed (that
+/// would allocate on the real-time path).
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Record {
+    /// A cycle.
+    Cycle(CycleRecord),
+    /// A frame.
+    Frame(FrameRecord),
+    /// A transition.
+    Event(EventRecord),
+}

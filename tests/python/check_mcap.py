@@ -1,0 +1,81 @@
+#!/usr/bin/env python3
+"""Reads a quartet recording with the Python mcap package (not our code) and checks what a
+post-analysis user relies on: the metadata, the topics and their JSON, one record per cycle
+on each per-cycle topic, every transmitted frame valid against dbc/quartet.dbc (cantools)
+with a correct CRC (independent reference), the lifecycle in /events, and that a linear
+(non-seeking) reader sees the same messages.
+
+Usage: check_mcap.py RECORDING.mcap
+Prints 'mcap check: N passed, M failed'."""
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+
+import cantools
+from mcap.reader import NonSeekingReader, make_reader
+
+from e2e_ref import crc_byte_of, frame_crc
+
+DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
+TOPICS = {"/can/rx", "/can/tx", "/drive/feedback", "/control/state", "/loop/timing", "/events"}
+
+
+def main():
+    path = sys.argv[1]
+    db = cantools.database.load_file(str(DBC), strict=True)
+    passed = failed = 0
+
+    def check(cond, what):
+        nonlocal passed, failed
+        if cond:
+            passed += 1
+        else:
+            failed += 1
+            print(f"FAIL: {what}", file=sys.stderr)
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        check("quartet" in meta, "metadata record 'quartet'")
+        for key in ("version", "config", "robot", "dbc", "controller"):
+            check(bool(meta.get("quartet", {}).get(key)), f"metadata has {key}")
+        counts = Counter()
+        states, events, bad_tx = [], [], 0
+        for schema, channel, message in reader.iter_messages():
+            counts[channel.topic] += 1
+            check(schema.encoding == "jsonschema" and channel.message_encoding == "json", f"{channel.topic} JSON schema")
+            data = json.loads(message.data)
+            if channel.topic == "/can/tx":
+                fid, payload = data["id"], bytes.fromhex(data["data"])
+                msg = db.get_message_by_frame_id(fid)
+                msg.decode(payload)
+                cb = crc_byte_of(msg)
+                if payload[cb] != frame_crc(fid, payload, cb):
+                    bad_tx += 1
+            elif channel.topic == "/control/state":
+                states.append(data["state"])
+                for k in ("reference", "estimate", "error", "u_nm", "h", "sum_nm", "unproductive_nm", "gpc_cost"):
+                    if k not in data:
+                        check(False, f"/control/state lacks {k}")
+                        break
+            elif channel.topic == "/events":
+                events.append(data["message"])
+                check(schema.name == "foxglove.Log" and "timestamp" in data and "level" in data, "events are foxglove.Log")
+    check(set(counts) == TOPICS, f"topics {sorted(counts)}")
+    n = counts["/control/state"]
+    check(n > 100 and counts["/loop/timing"] == n and counts["/drive/feedback"] == n, f"one record per cycle: {dict(counts)}")
+    check(counts["/can/tx"] >= n, "a command frame per cycle")
+    check(bad_tx == 0, f"{bad_tx} transmitted frames with a wrong CRC")
+    check(states and states[-1] == "stopped" and "running" in states, f"states end in stopped: {states[-1:]}")
+    lifecycle = [e.split(":")[0] for e in events]
+    check(lifecycle == ["init -> enabling", "enabling -> running", "running -> stopping", "stopping -> stopped"], f"lifecycle {lifecycle}")
+    with open(path, "rb") as f:
+        linear = sum(1 for _ in NonSeekingReader(f).iter_messages())
+    check(linear == sum(counts.values()), f"linear reader saw {linear} of {sum(counts.values())} messages")
+    print(f"mcap check: {sum(counts.values())} messages; {passed} passed, {failed} failed")
+    sys.exit(1 if failed else 0)
+
+
+if __name__ == "__main__":
+    main()
