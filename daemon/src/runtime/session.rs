@@ -88,15 +88,18 @@ pub fn run_session(
         .name("quartet-recorder".into())
         .spawn(move || -> anyhow::Result<Option<RecorderStats>> {
             let mut rec = recorder;
+            let mut warnings = Warnings::default();
             loop {
                 let finished = rec_done.load(Ordering::Acquire);
                 let mut n = 0;
                 while let Some(r) = consumer.pop() {
+                    warnings.observe(&r);
                     if let Some(w) = rec.as_mut() {
                         w.write(&r)?;
                     }
                     n += 1;
                 }
+                warnings.flush(false);
                 if let Some(w) = rec.as_mut() {
                     w.tick()?;
                 }
@@ -107,6 +110,7 @@ pub fn run_session(
                     std::thread::sleep(Duration::from_millis(2));
                 }
             }
+            warnings.flush(true);
             match rec {
                 Some(w) => Ok(Some(w.finish(consumer.dropped())?)),
                 None => Ok(None),
@@ -178,6 +182,69 @@ pub fn run_session(
         warnings,
         recorder,
     })
+}
+
+/// Logging off the control thread: every state transition with its reason, and warnings
+/// about missing feedback and overruns at most once per second, with totals (no spam).
+#[derive(Default)]
+struct Warnings {
+    missing: [u64; 4],
+    missing_reported: [u64; 4],
+    overruns: u64,
+    overruns_reported: u64,
+    last: Option<std::time::Instant>,
+}
+
+impl Warnings {
+    fn observe(&mut self, r: &Record) {
+        match r {
+            Record::Event(e) => eprintln!(
+                "\rquartet: {} -> {}: {}",
+                e.from.name(),
+                e.to.name(),
+                e.reason.describe()
+            ),
+            Record::Cycle(c) => {
+                if c.state == SafetyState::Running {
+                    for i in 0..4 {
+                        self.missing[i] += !c.fb_fresh[i] as u64;
+                    }
+                }
+                self.overruns += c.overrun as u64;
+            }
+            Record::Frame(_) => {}
+        }
+    }
+
+    fn flush(&mut self, force: bool) {
+        if !force
+            && self
+                .last
+                .is_some_and(|t| t.elapsed() < Duration::from_secs(1))
+        {
+            return;
+        }
+        for i in 0..4 {
+            if self.missing[i] > self.missing_reported[i] {
+                eprintln!(
+                    "\rquartet: warning: feedback missing from drive {} in {} more cycles ({} in all)",
+                    i + 1,
+                    self.missing[i] - self.missing_reported[i],
+                    self.missing[i]
+                );
+                self.missing_reported[i] = self.missing[i];
+            }
+        }
+        if self.overruns > self.overruns_reported {
+            eprintln!(
+                "\rquartet: warning: {} more overruns ({} in all)",
+                self.overruns - self.overruns_reported,
+                self.overruns
+            );
+            self.overruns_reported = self.overruns;
+        }
+        self.last = Some(std::time::Instant::now());
+    }
 }
 
 fn us(ns: u64) -> f64 {

@@ -22,6 +22,8 @@ const FLAG_EXTENDED: u64 = 1;
 const FLAG_REMOTE: u64 = 2;
 const FLAG_EVENT: u64 = 4;
 const MAX_FILTERS: usize = 16;
+/// How long a blocking receive spins before it sleeps on the futex (ns).
+const SPIN_NS: u64 = 30_000;
 
 struct Slot {
     /// 2·seq + 1 while being written, 2·seq + 2 once published.
@@ -258,6 +260,15 @@ impl Bus for EmbeddedNode {
             return Ok(None);
         }
         let deadline = monotonic_ns().saturating_add(timeout.as_nanos() as u64);
+        // Spin briefly first: a peer thread usually answers within microseconds, and a
+        // futex sleep and wake costs tens of them (more in a VM).
+        let spin_until = monotonic_ns().saturating_add(SPIN_NS).min(deadline);
+        while monotonic_ns() < spin_until {
+            if let Some(r) = self.poll() {
+                return Ok(Some(r));
+            }
+            std::hint::spin_loop();
+        }
         let sh = self.shared.clone();
         loop {
             let seen = sh.published.load(Ordering::Acquire);

@@ -1,0 +1,125 @@
+//! Signals against a running `quartet demo`: SIGTERM ends it gracefully with exit 0 and a
+//! complete recording; SIGKILL leaves a recording readable up to about the last second.
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use mcap::read::{MessageStream, Options};
+
+fn demo(rec: &std::path::Path) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_quartet"))
+        .args([
+            "demo",
+            "--lockstep",
+            "--duration",
+            "100000",
+            "--controller",
+            "psd-projection",
+            "--record",
+            rec.to_str().unwrap(),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn kill(c: &Child, sig: i32) {
+    // SAFETY: kill(2) of our own child.
+    assert_eq!(unsafe { libc::kill(c.id() as i32, sig) }, 0);
+}
+
+fn wait_for_size(p: &std::path::Path, bytes: u64) {
+    for _ in 0..200 {
+        if std::fs::metadata(p).map(|m| m.len()).unwrap_or(0) >= bytes {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(25));
+    }
+    panic!("the recording did not grow to {bytes} bytes");
+}
+
+fn states(buf: &[u8], opts: enumset::EnumSet<Options>) -> (Vec<String>, u64, bool) {
+    let mut states = vec![];
+    let mut last_time = 0;
+    let mut clean = true;
+    for m in MessageStream::new_with_options(buf, opts).unwrap() {
+        match m {
+            Ok(m) => {
+                last_time = last_time.max(m.log_time);
+                if m.channel.topic == "/control/state" {
+                    let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                    states.push(v["state"].as_str().unwrap().to_string());
+                }
+            }
+            Err(_) => {
+                clean = false;
+                break;
+            }
+        }
+    }
+    (states, last_time, clean)
+}
+
+#[test]
+fn sigterm_stops_gracefully_with_exit_0_and_a_complete_recording() {
+    let rec = std::env::temp_dir().join(format!("quartet-sigterm-{}.mcap", std::process::id()));
+    let mut child = demo(&rec);
+    wait_for_size(&rec, 200_000);
+    kill(&child, libc::SIGTERM);
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("running -> stopping: stop requested") && err.contains("stopping -> stopped"),
+        "{err}"
+    );
+    let buf = std::fs::read(&rec).unwrap();
+    assert!(
+        mcap::Summary::read(&buf).unwrap().is_some(),
+        "a finished file has its summary"
+    );
+    let (st, _, clean) = states(&buf, enumset::EnumSet::empty());
+    assert!(clean, "every message reads");
+    assert_eq!(st.last().map(String::as_str), Some("stopped"));
+    assert!(st.iter().filter(|s| *s == "running").count() > 100);
+    let _ = std::fs::remove_file(rec);
+}
+
+#[test]
+fn sigkill_leaves_a_recording_readable_up_to_the_last_second() {
+    let rec = std::env::temp_dir().join(format!("quartet-sigkill-{}.mcap", std::process::id()));
+    let child = demo(&rec);
+    wait_for_size(&rec, 400_000);
+    std::thread::sleep(Duration::from_millis(500));
+    let killed_at = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64;
+    kill(&child, libc::SIGKILL);
+    let mut child = child;
+    let _ = child.wait();
+    let buf = std::fs::read(&rec).unwrap();
+    assert!(
+        mcap::Summary::read(&buf)
+            .map(|s| s.is_none())
+            .unwrap_or(true),
+        "a killed writer leaves no summary"
+    );
+    let (st, last, _) = states(&buf, Options::IgnoreEndMagic.into());
+    assert!(
+        st.iter().filter(|s| *s == "running").count() > 100,
+        "{} cycles readable",
+        st.len()
+    );
+    let lost_ms = (killed_at as i128 - last as i128) as f64 * 1e-6;
+    eprintln!(
+        "SIGKILL: last readable message {lost_ms:.0} ms before the kill, {} cycles readable",
+        st.len()
+    );
+    assert!(
+        lost_ms < 1000.0,
+        "the last readable message is {lost_ms:.0} ms before the kill"
+    );
+    let _ = std::fs::remove_file(rec);
+}
