@@ -270,3 +270,38 @@ fn the_command_never_exceeds_the_current_limit() {
         "the limit was reached ({max} A): the test exercises it"
     );
 }
+
+#[test]
+fn a_burst_of_crc_errors_means_safe_stop() {
+    // A third of the drives' frames arrive with a wrong CRC: more than 5 errors within 100
+    // cycles from one drive trips the E2E trigger.
+    let plan = FaultPlan {
+        corrupt_crc: 0.3,
+        ..FaultPlan::default()
+    };
+    let mut rig = Rig::new(ControllerKind::Gpc, plan);
+    rig.run_until(200, |r| r.bridge.state() == SafetyState::SafeStop);
+    assert!(
+        matches!(rig.bridge.reason(), Reason::E2eErrors { .. }),
+        "{:?}",
+        rig.bridge.reason()
+    );
+    let errors: u64 = rig.bridge.stats.crc_errors.iter().sum();
+    assert!(errors >= 6, "{errors} CRC errors counted");
+}
+
+#[test]
+fn too_many_overruns_mean_safe_stop() {
+    let mut rig = Rig::new(ControllerKind::Gpc, FaultPlan::default());
+    rig.run_until(50, |r| r.bridge.state() == SafetyState::Running);
+    // The default allows 10 overruns per 1000 cycles; the 11th trips at the next cycle.
+    for _ in 0..10 {
+        rig.bridge.note_overrun();
+        rig.cycle();
+    }
+    assert_eq!(rig.bridge.state(), SafetyState::Running);
+    rig.bridge.note_overrun();
+    rig.cycle();
+    assert_eq!(rig.bridge.state(), SafetyState::SafeStop);
+    assert_eq!(rig.bridge.reason(), Reason::Overruns);
+}
