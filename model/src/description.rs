@@ -197,8 +197,8 @@ fn non_negative(key: &str, v: f64) -> Result<(), DescriptionError> {
 impl Description {
     /// Parses and validates a description.
     pub fn parse(text: &str) -> Result<Self, DescriptionError> {
-        let d: Description =
-            toml::from_str(text).map_err(|e| DescriptionError::Syntax(one_line(&e.to_string())))?;
+        let d: Description = toml::from_str(text)
+            .map_err(|e| DescriptionError::Syntax(toml_error_line(&e.to_string())))?;
         d.validate()?;
         Ok(d)
     }
@@ -294,8 +294,9 @@ impl Description {
     }
 }
 
-/// toml's messages span lines (source excerpt); keep the first line and the key.
-fn one_line(msg: &str) -> String {
+/// One line out of a toml error message (which spans several lines with a source excerpt):
+/// the reason, then where it is.
+pub fn toml_error_line(msg: &str) -> String {
     let lines: Vec<&str> = msg
         .lines()
         .map(str::trim)

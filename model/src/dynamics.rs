@@ -8,7 +8,9 @@
 
 use nalgebra::{Matrix3, Matrix3x4, SMatrix, SVector, Vector2, Vector3, Vector4};
 
-use crate::kinematics::{leg_index, Configuration, Jacobian, KinematicsError, Pose, RMat, SVec, M};
+use crate::kinematics::{
+    leg_index, rotate, Configuration, Jacobian, KinematicsError, Pose, RMat, SVec, M,
+};
 use crate::robot::Robot;
 
 /// Number of constraints m − n.
@@ -138,10 +140,7 @@ impl Robot {
         for (i, l) in self.legs.iter().enumerate() {
             let k = leg_index(i);
             let (q1, phi) = (s[k], s[k + 1]);
-            let rel = Vector2::new(
-                cp * l.attach.x - sp * l.attach.y,
-                sp * l.attach.x + cp * l.attach.y,
-            );
+            let rel = rotate(sp, cp, &l.attach);
             let b = l.base + l.l1 * Vector2::new(q1.cos(), q1.sin());
             let closure =
                 b + l.l2 * Vector2::new(phi.cos(), phi.sin()) - Vector2::new(s[0], s[1]) - rel;
@@ -160,10 +159,7 @@ impl Robot {
         for (i, l) in self.legs.iter().enumerate() {
             let k = leg_index(i);
             let (q1, phi) = (s[k], s[k + 1]);
-            let rel = Vector2::new(
-                cp * l.attach.x - sp * l.attach.y,
-                sp * l.attach.x + cp * l.attach.y,
-            );
+            let rel = rotate(sp, cp, &l.attach);
             let r = 4 * i;
             // closure: ∂/∂(x, y) = −I, ∂/∂ψ = −E Rot(ψ) a, ∂/∂q1 = l1 e⊥(q1), ∂/∂φ = l2 e⊥(φ)
             j[(r, 0)] = -1.0;
@@ -193,10 +189,7 @@ impl Robot {
         for (i, l) in self.legs.iter().enumerate() {
             let k = leg_index(i);
             let (q1, phi, q1d, phid) = (s[k], s[k + 1], sdot[k], sdot[k + 1]);
-            let rel = Vector2::new(
-                cp * l.attach.x - sp * l.attach.y,
-                sp * l.attach.x + cp * l.attach.y,
-            );
+            let rel = rotate(sp, cp, &l.attach);
             let eq = Vector2::new(q1.cos(), q1.sin());
             let ep = Vector2::new(phi.cos(), phi.sin());
             let closure = -l.l1 * eq * q1d * q1d - l.l2 * ep * phid * phid + rel * psid * psid;

@@ -160,6 +160,11 @@ fn e_perp(a: f64) -> Vector2<f64> {
     Vector2::new(-a.sin(), a.cos())
 }
 
+/// Rot(ψ)·v for sin ψ and cos ψ: a platform-frame vector in the world frame.
+pub(crate) fn rotate(sin: f64, cos: f64, v: &Vector2<f64>) -> Vector2<f64> {
+    Vector2::new(cos * v.x - sin * v.y, sin * v.x + cos * v.y)
+}
+
 /// Wraps an angle to (−π, π].
 pub fn wrap_angle(a: f64) -> f64 {
     let w = a.rem_euclid(2.0 * std::f64::consts::PI);
@@ -198,10 +203,7 @@ impl Robot {
             distal_com: Vector2::zeros(),
         }; 4];
         for (i, leg) in self.legs.iter().enumerate() {
-            let rel = Vector2::new(
-                c * leg.attach.x - s * leg.attach.y,
-                s * leg.attach.x + c * leg.attach.y,
-            );
+            let rel = rotate(s, c, &leg.attach);
             let attach = p + rel;
             let d = attach - leg.base;
             let dist = d.norm();

@@ -130,24 +130,8 @@ pub struct FaultError(pub String);
 impl FaultPlan {
     /// Parses and validates a TOML fault plan.
     pub fn parse(text: &str) -> Result<Self, FaultError> {
-        let plan: FaultPlan = toml::from_str(text).map_err(|e| {
-            let m = e.to_string();
-            let reason = m
-                .lines()
-                .rev()
-                .find(|l| !l.trim().is_empty() && !l.contains('|'))
-                .unwrap_or(&m)
-                .trim()
-                .to_string();
-            let place = m
-                .lines()
-                .next()
-                .unwrap_or("")
-                .trim_start_matches("TOML parse error ")
-                .trim_end_matches(':')
-                .to_string();
-            FaultError(format!("{reason} ({place})"))
-        })?;
+        let plan: FaultPlan = toml::from_str(text)
+            .map_err(|e| FaultError(quartet_model::description::toml_error_line(&e.to_string())))?;
         plan.validate()?;
         Ok(plan)
     }

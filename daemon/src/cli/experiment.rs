@@ -57,15 +57,11 @@ pub fn load_control(path: Option<&PathBuf>) -> Result<ControlConfig> {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("cannot read {}", p.display()))?;
             toml::from_str(&text).map_err(|e| {
-                let msg = e.to_string();
-                let first = msg
-                    .lines()
-                    .rev()
-                    .find(|l| !l.trim().is_empty() && !l.contains('|'))
-                    .unwrap_or(&msg)
-                    .trim()
-                    .to_string();
-                anyhow::anyhow!("{}: {first}", p.display())
+                anyhow::anyhow!(
+                    "{}: {}",
+                    p.display(),
+                    quartet_model::description::toml_error_line(&e.to_string())
+                )
             })?
         }
     };

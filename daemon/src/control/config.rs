@@ -153,7 +153,8 @@ pub struct ConfigError {
     pub value: String,
 }
 
-fn check(
+/// `Ok` when `ok`, else the error for `key`.
+pub(crate) fn check(
     ok: bool,
     key: &'static str,
     why: &'static str,

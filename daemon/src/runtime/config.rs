@@ -15,7 +15,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::config::{ConfigError, EstimatorConfig, GpcConfig, PsdConfig};
+use quartet_model::description::toml_error_line;
+
+use crate::control::config::{check, ConfigError, EstimatorConfig, GpcConfig, PsdConfig};
 use crate::control::{ControlConfig, ControllerKind};
 
 /// `[loop]`.
@@ -137,28 +139,11 @@ pub enum DaemonConfigError {
     Invalid(#[from] ConfigError),
 }
 
-fn check(
-    ok: bool,
-    key: &'static str,
-    why: &'static str,
-    v: impl ToString,
-) -> Result<(), ConfigError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(ConfigError {
-            key,
-            why,
-            value: v.to_string(),
-        })
-    }
-}
-
 impl DaemonConfig {
     /// Parses and validates.
     pub fn parse(text: &str) -> Result<Self, DaemonConfigError> {
         let cfg: DaemonConfig = toml::from_str(text)
-            .map_err(|e| DaemonConfigError::Syntax(one_line(&e.to_string())))?;
+            .map_err(|e| DaemonConfigError::Syntax(toml_error_line(&e.to_string())))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -254,31 +239,6 @@ impl DaemonConfig {
     /// The effective configuration as TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string(self).unwrap_or_else(|e| format!("# cannot print: {e}"))
-    }
-}
-
-fn one_line(msg: &str) -> String {
-    let lines: Vec<&str> = msg
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .collect();
-    let reason = lines
-        .iter()
-        .rev()
-        .find(|l| !l.starts_with('|') && !l.chars().next().is_some_and(|c| c.is_ascii_digit()))
-        .copied()
-        .unwrap_or("");
-    let place = lines
-        .first()
-        .copied()
-        .unwrap_or("")
-        .trim_start_matches("TOML parse error ")
-        .trim_end_matches(':');
-    if place == reason {
-        reason.to_string()
-    } else {
-        format!("{reason} ({place})")
     }
 }
 
