@@ -64,7 +64,7 @@ fn states(buf: &[u8], opts: enumset::EnumSet<Options>) -> (Vec<String>, u64, boo
 #[test]
 fn sigterm_stops_gracefully_with_exit_0_and_a_complete_recording() {
     let rec = std::env::temp_dir().join(format!("quartet-sigterm-{}.mcap", std::process::id()));
-    let mut child = demo(&rec);
+    let child = demo(&rec);
     wait_for_size(&rec, 200_000);
     kill(&child, libc::SIGTERM);
     let out = child.wait_with_output().unwrap();
