@@ -1,6 +1,7 @@
 //! The SocketCAN transport against real kernel SocketCAN on vcan interfaces.
 //!
-//! Needs `vcan0` and `vcan2` up and `vcan1` created but down; `tests/vcan/run.sh` sets this up
+//! Needs `vcan0`, `vcan2` and `vcan3` up and `vcan1` created but down (tests running in
+//! parallel each use their own interface); `tests/vcan/run.sh` sets this up
 //! (inside a VM on hosts without SocketCAN) and runs `candump -L vcan0` alongside, whose
 //! capture `tests/python/check_candump.py` then decodes with cantools against the frames
 //! this test records in `$QUARTET_VCAN_OUT/sent.jsonl`.
@@ -99,9 +100,9 @@ fn non_blocking_and_timeout_reads() {
 
 #[test]
 fn receive_filters_and_frame_kinds() {
-    let mut tx = open("vcan2");
-    let mut rx = open("vcan2");
-    let mut all = open("vcan2");
+    let mut tx = open("vcan3");
+    let mut rx = open("vcan3");
+    let mut all = open("vcan3");
     rx.set_filters(&[
         Filter::exact(0x181),
         Filter {

@@ -17,8 +17,8 @@ out="$root/target/vcan"
 rm -rf "$out" && mkdir -p "$out"
 
 echo "== vcan: building the binaries and the test binaries (--features vcan)"
-cargo build -q -p quartet -p quartet-plantsim
-export QUARTET_BIN_DIR="$root/target/debug"
+cargo build -q --release -p quartet -p quartet-plantsim
+export QUARTET_BIN_DIR="$root/target/release"
 bins=$(cargo test -q -p quartet-tests --features vcan --no-run --message-format=json 2>/dev/null \
   | "$QUARTET_PY" -c '
 import json, sys
@@ -28,6 +28,8 @@ for line in sys.stdin:
         print(m["executable"])')
 [ -n "$bins" ] || { echo "vcan: no test binaries were built" >&2; exit 1; }
 printf '%s\n' $bins > "$out/binaries"
+# The offline bounds of the HIL test, computed natively (the VM's CPU is ~10x slower).
+"$QUARTET_BIN_DIR/quartet" experiment fig9 --json --out "$out" > "$out/fig9.json"
 
 host_has_can() {
   "$QUARTET_PY" -c 'import socket; socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()' 2>/dev/null

@@ -478,13 +478,16 @@ impl Bridge {
                 self.transition(SafetyState::Enabling, Reason::Progress, now_ns, sink);
             }
             SafetyState::Enabling => {
+                let waited = (self.k - self.k_state) as f64 * self.period;
                 if self.drives.iter().all(|d| d.fresh && d.status[0]) && all_started && estimate_ok
                 {
                     self.transition(SafetyState::Running, Reason::Progress, now_ns, sink);
-                } else if (self.k - self.k_state) as f64 * self.period
-                    > self.cfg.safety.enable_timeout_s
-                {
+                } else if waited > self.cfg.safety.enable_timeout_s {
                     self.transition(SafetyState::SafeStop, Reason::EnableTimeout, now_ns, sink);
+                } else if (self.k - self.k_state) % 50 == 49 {
+                    // A drive that missed the request (booting late, a lost frame) gets it again.
+                    let f = self.control_frame(Request::Enable);
+                    self.send(bus, &f, now_ns, sink);
                 }
             }
             _ => {}
