@@ -57,6 +57,17 @@ fn load_robot(cfg: &DaemonConfig) -> Result<(Description, String)> {
     }
 }
 
+/// Wall-clock pacing, or lockstep with up to 500 ms for the drives' answers.
+fn pacing_for(lockstep: bool) -> Pacing {
+    if lockstep {
+        Pacing::Lockstep {
+            wait: Duration::from_millis(500),
+        }
+    } else {
+        Pacing::Realtime
+    }
+}
+
 fn positive(name: &str, v: Option<f64>) -> Result<()> {
     if let Some(d) = v {
         if !(d.is_finite() && d > 0.0) {
@@ -114,13 +125,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let (desc, robot_text) = load_robot(&cfg)?;
     let bus = SocketCanBus::open(&a.iface)?;
     install_signal_handlers();
-    let pacing = if a.lockstep {
-        Pacing::Lockstep {
-            wait: Duration::from_millis(500),
-        }
-    } else {
-        Pacing::Realtime
-    };
+    let pacing = pacing_for(a.lockstep);
     let opts = SessionOptions {
         pacing,
         duration_s: a.duration,
@@ -208,13 +213,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         },
         a.duration
     );
-    let pacing = if a.lockstep {
-        Pacing::Lockstep {
-            wait: Duration::from_millis(500),
-        }
-    } else {
-        Pacing::Realtime
-    };
+    let pacing = pacing_for(a.lockstep);
     let opts = SessionOptions {
         pacing,
         duration_s: Some(a.duration),
