@@ -32,6 +32,10 @@ enum Command {
     Demo(cli::daemon::DemoArgs),
     /// Validate a configuration file and print the effective configuration.
     CheckConfig(cli::daemon::CheckConfigArgs),
+    /// Analyse one recording (or compare two): metrics, figures, a report.
+    Analyze(cli::analyze::AnalyzeArgs),
+    /// Replay a recording's feedback through a controller: bit-for-bit check, or a what-if.
+    Replay(cli::analyze::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -42,6 +46,8 @@ fn main() -> ExitCode {
         Command::Run(args) => cli::daemon::run(args),
         Command::Demo(args) => cli::daemon::demo(args),
         Command::CheckConfig(args) => cli::daemon::check_config(args),
+        Command::Analyze(args) => cli::analyze::analyze(args),
+        Command::Replay(args) => cli::analyze::replay(args),
     };
     match result {
         Ok(code) => code,

@@ -31,7 +31,7 @@ fn install_signal_handlers() {
     }
 }
 
-fn load_config(path: Option<&PathBuf>) -> Result<(DaemonConfig, String)> {
+pub(crate) fn load_config(path: Option<&PathBuf>) -> Result<(DaemonConfig, String)> {
     match path {
         None => Ok((DaemonConfig::default(), String::new())),
         Some(p) => {
@@ -165,12 +165,7 @@ pub struct DemoArgs {
 pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     positive("--duration", Some(a.duration))?;
     let (mut cfg, text) = load_config(a.config.as_ref())?;
-    cfg.controller = match a.controller.as_str() {
-        "psd" => ControllerKind::Psd,
-        "psd-projection" => ControllerKind::PsdProjection,
-        "gpc-incremental" => ControllerKind::GpcIncremental,
-        _ => ControllerKind::Gpc,
-    };
+    cfg.controller = ControllerKind::parse(&a.controller).context("--controller")?;
     let (desc, robot_text) = load_robot(&cfg)?;
     install_signal_handlers();
     let bus = EmbeddedBus::new(1 << 14);

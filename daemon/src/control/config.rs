@@ -35,6 +35,11 @@ impl ControllerKind {
             ControllerKind::GpcIncremental => "gpc-incremental",
         }
     }
+
+    /// The kind of a [`name`](Self::name).
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
 }
 
 /// `[psd]`: one PSD controller per drive, acting on drive-angle errors (rad) and giving

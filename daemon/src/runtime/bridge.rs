@@ -206,6 +206,7 @@ impl Bridge {
             return;
         }
         sink(Record::Event(EventRecord {
+            k: self.k,
             t_ns: now_ns,
             from: self.state,
             to,
@@ -230,6 +231,7 @@ impl Bridge {
             self.stats.tx_dropped += 1;
         }
         sink(Record::Frame(FrameRecord {
+            k: self.k,
             t_ns: now_ns,
             dir: Dir::Tx,
             frame: *f,
@@ -250,6 +252,7 @@ impl Bridge {
             }
         };
         sink(Record::Frame(FrameRecord {
+            k: self.k,
             t_ns: rx.timestamp.monotonic_ns,
             dir: Dir::Rx,
             frame: rx.frame,

@@ -16,6 +16,9 @@ pub enum Dir {
 /// One CAN frame with its time.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FrameRecord {
+    /// The control cycle that took (received) or sent it: replay feeds each frame to the
+    /// cycle it was recorded in.
+    pub k: u64,
     /// CLOCK_MONOTONIC ns (receive timestamp, or send time).
     pub t_ns: u64,
     /// Direction.
@@ -27,6 +30,8 @@ pub struct FrameRecord {
 /// A state transition.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EventRecord {
+    /// The cycle in which it happened.
+    pub k: u64,
     /// CLOCK_MONOTONIC ns.
     pub t_ns: u64,
     /// From.
@@ -88,6 +93,27 @@ pub struct CycleRecord {
     pub overrun: bool,
 }
 
+/// The daemon's totals at the end of a run (the last record of a complete recording).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SummaryRecord {
+    /// CLOCK_MONOTONIC ns.
+    pub t_ns: u64,
+    /// Bridge counters.
+    pub bridge: super::bridge::BridgeStats,
+    /// Final state.
+    pub state: SafetyState,
+    /// Why.
+    pub reason: Reason,
+    /// Wake-ups later than the threshold.
+    pub late_wakeups: u64,
+    /// Overruns.
+    pub overruns: u64,
+    /// Periods skipped.
+    pub skipped_periods: u64,
+    /// Records the ring dropped before this one.
+    pub records_dropped: u64,
+}
+
 /// What goes through the ring: fixed-size slots, so the cycle record is not boxed (that
 /// would allocate on the real-time path).
 #[allow(clippy::large_enum_variant)]
@@ -99,4 +125,6 @@ pub enum Record {
     Frame(FrameRecord),
     /// A transition.
     Event(EventRecord),
+    /// The totals, once at the end.
+    Summary(SummaryRecord),
 }

@@ -5,7 +5,8 @@
 //!
 //! Topics: `/can/rx`, `/can/tx` (every frame), `/drive/feedback` (per cycle, four drives),
 //! `/control/state` (reference, estimate, errors, u, h, sum channels, GPC cost),
-//! `/loop/timing` (lateness, compute time, feedback ages), `/events` (`foxglove.Log`).
+//! `/loop/timing` (lateness, compute time, feedback ages), `/events` (`foxglove.Log`),
+//! `/session/summary` (the daemon's totals, once at the end of a complete run).
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -38,6 +39,7 @@ struct Channels {
     state: u16,
     timing: u16,
     events: u16,
+    summary: u16,
 }
 
 /// The writer.
@@ -84,7 +86,7 @@ impl Recorder {
         let frame = w.add_schema(
             "quartet.CanFrame",
             "jsonschema",
-            &schema(json!({"t_ns": num(), "id": num(), "extended": {"type": "boolean"}, "dlc": num(), "data": {"type": "string", "description": "payload, hex"}})),
+            &schema(json!({"k": num(), "t_ns": num(), "id": num(), "extended": {"type": "boolean"}, "dlc": num(), "data": {"type": "string", "description": "payload, hex"}})),
         )?;
         let fb = w.add_schema(
             "quartet.DriveFeedback",
@@ -110,7 +112,16 @@ impl Recorder {
             "foxglove.Log",
             "jsonschema",
             &schema(json!({"timestamp": {"type": "object", "properties": {"sec": num(), "nsec": num()}}, "level": num(),
-                "message": {"type": "string"}, "name": {"type": "string"}, "file": {"type": "string"}, "line": num()})),
+                "message": {"type": "string"}, "name": {"type": "string"}, "file": {"type": "string"}, "line": num(),
+                "k": num(), "from": {"type": "string"}, "to": {"type": "string"}, "fault": {"type": "boolean"}})),
+        )?;
+        let sm = w.add_schema(
+            "quartet.SessionSummary",
+            "jsonschema",
+            &schema(json!({"state": {"type": "string"}, "reason": {"type": "string"}, "fault": {"type": "boolean"},
+                "cycles": num(), "feedback_ok": num(), "feedback_missing": nums(4), "crc_errors": nums(4),
+                "counter_errors": nums(4), "foreign": num(), "bus_events": num(), "tx_dropped": num(),
+                "late_wakeups": num(), "overruns": num(), "skipped_periods": num(), "records_dropped": num()})),
         )?;
         let none = BTreeMap::new();
         let ch = Channels {
@@ -120,6 +131,7 @@ impl Recorder {
             state: w.add_channel(st, "/control/state", "json", &none)?,
             timing: w.add_channel(tm, "/loop/timing", "json", &none)?,
             events: w.add_channel(log, "/events", "json", &none)?,
+            summary: w.add_channel(sm, "/session/summary", "json", &none)?,
         };
         let mut meta = BTreeMap::new();
         meta.insert("version".to_string(), env!("CARGO_PKG_VERSION").to_string());
@@ -132,6 +144,8 @@ impl Recorder {
                 config_text.to_string()
             },
         );
+        // What replay rebuilds the bridge from (the file's text may name another controller).
+        meta.insert("effective_config".to_string(), cfg.to_toml());
         meta.insert("robot".to_string(), robot_text.to_string());
         meta.insert("dbc".to_string(), quartet_dbc::DBC_TEXT.to_string());
         w.write_metadata(&Metadata {
@@ -173,7 +187,7 @@ impl Recorder {
         match r {
             Record::Frame(f) => {
                 let hex: String = f.frame.data().iter().map(|b| format!("{b:02X}")).collect();
-                let v = json!({"t_ns": f.t_ns, "id": f.frame.id(), "extended": f.frame.is_extended(), "dlc": f.frame.len(), "data": hex});
+                let v = json!({"k": f.k, "t_ns": f.t_ns, "id": f.frame.id(), "extended": f.frame.is_extended(), "dlc": f.frame.len(), "data": hex});
                 let ch = if f.dir == Dir::Rx {
                     self.ch.rx
                 } else {
@@ -186,10 +200,20 @@ impl Recorder {
                 let level = if e.to == SafetyState::SafeStop { 4 } else { 2 };
                 let v = json!({"timestamp": {"sec": t / 1_000_000_000, "nsec": t % 1_000_000_000}, "level": level,
                     "message": format!("{} -> {}: {}", e.from.name(), e.to.name(), e.reason.describe()),
-                    "name": "quartet.safety", "file": "", "line": 0});
+                    "name": "quartet.safety", "file": "", "line": 0, "k": e.k, "from": e.from.name(), "to": e.to.name(),
+                    "fault": e.reason.is_fault()});
                 self.put(self.ch.events, e.t_ns, &v)
             }
             Record::Cycle(c) => self.cycle(c),
+            Record::Summary(m) => {
+                let b = &m.bridge;
+                let v = json!({"state": m.state.name(), "reason": m.reason.describe(), "fault": m.reason.is_fault(),
+                    "cycles": b.cycles, "feedback_ok": b.feedback_ok, "feedback_missing": b.feedback_missing,
+                    "crc_errors": b.crc_errors, "counter_errors": b.counter_errors, "foreign": b.foreign,
+                    "bus_events": b.bus_events, "tx_dropped": b.tx_dropped, "late_wakeups": m.late_wakeups,
+                    "overruns": m.overruns, "skipped_periods": m.skipped_periods, "records_dropped": m.records_dropped});
+                self.put(self.ch.summary, m.t_ns, &v)
+            }
         }
     }
 

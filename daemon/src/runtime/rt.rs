@@ -12,7 +12,7 @@ use quartet_dbc::transport::{monotonic_ns, Bus};
 use super::bridge::Bridge;
 use super::config::LoopConfig;
 use super::histogram::Histogram;
-use super::record::Record;
+use super::record::{Record, SummaryRecord};
 use super::safety::SafetyState;
 use super::spsc::Producer;
 
@@ -259,5 +259,15 @@ pub fn run_loop(
         k += 1;
     }
     stats.records_dropped = records.dropped();
+    records.push(Record::Summary(SummaryRecord {
+        t_ns: monotonic_ns(),
+        bridge: bridge.stats,
+        state: bridge.state(),
+        reason: bridge.reason(),
+        late_wakeups: stats.late_wakeups,
+        overruns: stats.overruns,
+        skipped_periods: stats.skipped_periods,
+        records_dropped: stats.records_dropped,
+    }));
     stats.wall_s = (monotonic_ns() - t0) as f64 * 1e-9;
 }

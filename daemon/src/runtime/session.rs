@@ -212,7 +212,7 @@ impl Warnings {
                 }
                 self.overruns += c.overrun as u64;
             }
-            Record::Frame(_) => {}
+            Record::Frame(_) | Record::Summary(_) => {}
         }
     }
 

@@ -1,0 +1,301 @@
+//! The report: the same tables rendered as Markdown or HTML, linking the figures.
+
+use std::fmt::Write;
+use std::path::PathBuf;
+
+use super::metrics::{Metrics, Percentiles};
+
+/// A table.
+struct Table {
+    title: String,
+    head: Vec<String>,
+    rows: Vec<Vec<String>>,
+}
+
+fn t(title: &str, head: &[&str]) -> Table {
+    Table {
+        title: title.into(),
+        head: head.iter().map(|s| s.to_string()).collect(),
+        rows: vec![],
+    }
+}
+
+fn pct_row(name: &str, p: &Percentiles) -> Vec<String> {
+    vec![
+        name.into(),
+        p.n.to_string(),
+        format!("{:.1}", p.p50),
+        format!("{:.1}", p.p99),
+        format!("{:.1}", p.p999),
+        format!("{:.1}", p.max),
+    ]
+}
+
+fn tables(m: &Metrics) -> Vec<Table> {
+    let mut out = Vec::new();
+    let mut run = t("Run", &["", ""]);
+    let f = &m.file;
+    run.rows.extend([
+        vec!["controller".into(), m.run.controller.clone()],
+        vec!["quartet version".into(), m.run.version.clone()],
+        vec![
+            "cycles (running)".into(),
+            format!("{} ({})", m.run.cycles, m.run.running_cycles),
+        ],
+        vec!["running time".into(), format!("{:.3} s", m.run.running_s)],
+        vec!["final state".into(), m.run.final_state.clone()],
+        vec![
+            "file".into(),
+            if f.complete {
+                format!("complete, {} bytes, {} chunks", f.bytes, f.chunks)
+            } else {
+                format!(
+                    "TRUNCATED: recovered {} of {} bytes ({} chunks, {} messages)",
+                    f.bytes_read, f.bytes, f.chunks, f.messages
+                )
+            },
+        ],
+    ]);
+    out.push(run);
+    let mut tr = t("Tracking error (running)", &["axis", "RMS", "max", "final"]);
+    let tk = &m.tracking;
+    for (name, s, unit) in [
+        ("x", tk.x_mm, "mm"),
+        ("y", tk.y_mm, "mm"),
+        ("ψ", tk.psi_mrad, "mrad"),
+        ("‖(x, y)‖", tk.position_mm, "mm"),
+    ] {
+        tr.rows.push(vec![
+            name.into(),
+            format!("{:.4} {unit}", s.rms),
+            format!("{:.4} {unit}", s.max_abs),
+            format!("{:.4} {unit}", s.last),
+        ]);
+    }
+    out.push(tr);
+    let mut dr = t(
+        "Drives (running)",
+        &[
+            "drive",
+            "i_cmd RMS (A)",
+            "i_cmd max (A)",
+            "i_meas RMS (A)",
+            "u RMS (N m)",
+            "u max (N m)",
+            "missing feedback",
+        ],
+    );
+    for d in &m.drives {
+        dr.rows.push(vec![
+            d.node.to_string(),
+            format!("{:.3}", d.current_cmd_a.rms),
+            format!("{:.3}", d.current_cmd_a.max_abs),
+            format!("{:.3}", d.current_meas_a.rms),
+            format!("{:.4}", d.torque_nm.rms),
+            format!("{:.4}", d.torque_nm.max_abs),
+            d.feedback_missing_cycles.to_string(),
+        ]);
+    }
+    out.push(dr);
+    let mut ld = t("Load and redundancy", &["", ""]);
+    ld.rows.extend([
+        vec![
+            "motor load ∫Σuᵢ² dt".into(),
+            format!("{:.4} N² m² s", m.motor_load_n2m2s),
+        ],
+        vec![
+            "‖(I − P)S‖ RMS / max / final".into(),
+            format!(
+                "{:.4} / {:.4} / {:.4} N m",
+                m.unproductive.rms_nm, m.unproductive.max_nm, m.unproductive.final_nm
+            ),
+        ],
+    ]);
+    out.push(ld);
+    let mut tm = t("Deadlines (µs)", &["", "n", "p50", "p99", "p99.9", "max"]);
+    tm.rows
+        .push(pct_row("wake-up lateness", &m.timing.lateness_us));
+    tm.rows.push(pct_row("compute", &m.timing.compute_us));
+    tm.rows
+        .push(pct_row("feedback age", &m.timing.feedback_age_us));
+    tm.rows.push(vec![
+        "overruns".into(),
+        m.timing.overruns.to_string(),
+        String::new(),
+        String::new(),
+        String::new(),
+        String::new(),
+    ]);
+    out.push(tm);
+    let mut bus = t(
+        &format!(
+            "Bus: {:.2} % of {} kbit/s; rx {} frames ({} bad CRC, {} not in the DBC), tx {}",
+            m.bus.load_percent,
+            m.bus.bitrate / 1000,
+            m.bus.rx_frames,
+            m.bus.rx_crc_errors,
+            m.bus.rx_foreign,
+            m.bus.tx_frames
+        ),
+        &[
+            "dir",
+            "id",
+            "message",
+            "frames",
+            "rate (Hz)",
+            "bad CRC",
+            "foreign",
+        ],
+    );
+    for r in &m.bus.ids {
+        bus.rows.push(vec![
+            r.dir.clone(),
+            if r.extended {
+                format!("{:#010X} (ext)", r.id)
+            } else {
+                format!("{:#05X}", r.id)
+            },
+            r.name.clone(),
+            r.frames.to_string(),
+            format!("{:.1}", r.rate_hz),
+            r.crc_errors.to_string(),
+            r.foreign.to_string(),
+        ]);
+    }
+    out.push(bus);
+    if let Some(s) = &m.daemon_summary {
+        let mut d = t("The daemon's counters", &["", ""]);
+        let a = |v: [u64; 4]| format!("{v:?}");
+        d.rows.extend([
+            vec!["final".into(), format!("{}: {}", s.state, s.reason)],
+            vec!["feedback accepted".into(), s.feedback_ok.to_string()],
+            vec!["feedback missing per drive".into(), a(s.feedback_missing)],
+            vec!["CRC errors per drive".into(), a(s.crc_errors)],
+            vec!["counter errors per drive".into(), a(s.counter_errors)],
+            vec!["foreign frames".into(), s.foreign.to_string()],
+            vec!["bus events".into(), s.bus_events.to_string()],
+            vec![
+                "overruns / late wake-ups / skipped periods".into(),
+                format!(
+                    "{} / {} / {}",
+                    s.overruns, s.late_wakeups, s.skipped_periods
+                ),
+            ],
+            vec!["records dropped".into(), s.records_dropped.to_string()],
+        ]);
+        out.push(d);
+    }
+    let mut sf = t("Safety-state timeline", &["k", "t (s)", "transition"]);
+    for e in &m.safety {
+        sf.rows.push(vec![
+            e.k.to_string(),
+            format!("{:.3}", e.t_s),
+            if e.fault {
+                format!("**{}**", e.message)
+            } else {
+                e.message.clone()
+            },
+        ]);
+    }
+    out.push(sf);
+    if let Some(tr) = &m.truth {
+        let mut x = t(
+            &format!(
+                "Ground truth: {} samples over {:.3} s; max |i| per drive {:?} A",
+                tr.samples, tr.duration_s, tr.max_abs_current_a
+            ),
+            &["t (s)", "drive", "from", "to", "current zero after (ms)"],
+        );
+        for d in &tr.transitions {
+            x.rows.push(vec![
+                format!("{:.4}", d.t_s),
+                d.drive.to_string(),
+                d.from.clone(),
+                d.to.clone(),
+                d.current_zero_after_ms
+                    .map_or("—".into(), |v| format!("{v:.2}")),
+            ]);
+        }
+        out.push(x);
+    }
+    out
+}
+
+fn file_name(p: &std::path::Path) -> String {
+    p.file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// Markdown.
+pub fn markdown(m: &Metrics, figures: &[PathBuf]) -> String {
+    let mut s = format!("# quartet analysis: {}\n\n", m.run.controller);
+    for tb in tables(m) {
+        let _ = writeln!(s, "## {}\n", tb.title);
+        let _ = writeln!(s, "| {} |", tb.head.join(" | "));
+        let _ = writeln!(s, "|{}", "---|".repeat(tb.head.len()));
+        for r in &tb.rows {
+            let _ = writeln!(s, "| {} |", r.join(" | "));
+        }
+        s.push('\n');
+    }
+    s += "## Figures\n\n";
+    for f in figures
+        .iter()
+        .filter(|f| f.extension().is_some_and(|e| e == "png"))
+    {
+        let n = file_name(f);
+        let _ = writeln!(s, "![{n}]({n})\n");
+    }
+    s
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace("**", "")
+}
+
+/// HTML (self-contained apart from the figures beside it).
+pub fn html(m: &Metrics, figures: &[PathBuf]) -> String {
+    let mut s = format!(
+        "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>quartet analysis: {0}</title>\
+         <style>body{{font-family:sans-serif;max-width:60em;margin:auto}}table{{border-collapse:collapse}}\
+         td,th{{border:1px solid #999;padding:2px 8px;text-align:right}}</style></head><body>\n<h1>quartet analysis: {0}</h1>\n",
+        esc(&m.run.controller)
+    );
+    for tb in tables(m) {
+        let _ = writeln!(s, "<h2>{}</h2>\n<table>", esc(&tb.title));
+        let _ = writeln!(
+            s,
+            "<tr>{}</tr>",
+            tb.head
+                .iter()
+                .map(|h| format!("<th>{}</th>", esc(h)))
+                .collect::<String>()
+        );
+        for r in &tb.rows {
+            let _ = writeln!(
+                s,
+                "<tr>{}</tr>",
+                r.iter()
+                    .map(|c| format!("<td>{}</td>", esc(c)))
+                    .collect::<String>()
+            );
+        }
+        s += "</table>\n";
+    }
+    s += "<h2>Figures</h2>\n";
+    for f in figures
+        .iter()
+        .filter(|f| f.extension().is_some_and(|e| e == "svg"))
+    {
+        let _ = writeln!(
+            s,
+            "<p><img src=\"{}\" width=\"800\"></p>",
+            esc(&file_name(f))
+        );
+    }
+    s + "</body></html>\n"
+}

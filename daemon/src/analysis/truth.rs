@@ -1,0 +1,162 @@
+//! The plant simulator's ground-truth log (`quartet-plantsim --truth F`, CSV): the drives'
+//! state timeline and, for every drive that left `Enabled`, how long its true current took
+//! to reach zero (|i| < 10 mA) — the fault-injection summary.
+
+use std::path::Path;
+
+use anyhow::{bail, Context};
+use serde::Serialize;
+
+/// A drive changed state.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DriveTransition {
+    /// Simulated time (s).
+    pub t_s: f64,
+    /// Drive 1..4.
+    pub drive: u8,
+    /// From.
+    pub from: String,
+    /// To.
+    pub to: String,
+    /// Until the true current was below 10 mA after leaving `Enabled` (ms); None if it
+    /// never was before the log ended, or the transition did not leave `Enabled`.
+    pub current_zero_after_ms: Option<f64>,
+}
+
+/// What the truth log shows.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct TruthSummary {
+    /// Samples.
+    pub samples: u64,
+    /// Simulated time covered (s).
+    pub duration_s: f64,
+    /// Largest true |current| per drive (A).
+    pub max_abs_current_a: [f64; 4],
+    /// Every state change.
+    pub transitions: Vec<DriveTransition>,
+}
+
+/// Reads and summarises a truth log.
+pub fn summarise(path: &Path) -> anyhow::Result<TruthSummary> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read truth log {}", path.display()))?;
+    summarise_text(&text).with_context(|| format!("truth log {}", path.display()))
+}
+
+/// Summarises CSV text.
+pub fn summarise_text(text: &str) -> anyhow::Result<TruthSummary> {
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().context("empty")?.split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .with_context(|| format!("no column {name}"))
+    };
+    let t_col = col("t_s")?;
+    let i_cols = [col("i1_a")?, col("i2_a")?, col("i3_a")?, col("i4_a")?];
+    let s_cols = [
+        col("state1")?,
+        col("state2")?,
+        col("state3")?,
+        col("state4")?,
+    ];
+    let mut rows: Vec<(f64, [f64; 4], [String; 4])> = Vec::new();
+    for (n, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != header.len() {
+            // A log cut off by a kill ends in a partial line: keep what is whole.
+            if n > 0 && line == text.lines().last().unwrap_or("") {
+                break;
+            }
+            bail!(
+                "line {}: {} fields, expected {}",
+                n + 2,
+                f.len(),
+                header.len()
+            );
+        }
+        let num = |c: usize| {
+            f[c].parse::<f64>()
+                .with_context(|| format!("line {}: {:?} is not a number", n + 2, f[c]))
+        };
+        rows.push((
+            num(t_col)?,
+            [
+                num(i_cols[0])?,
+                num(i_cols[1])?,
+                num(i_cols[2])?,
+                num(i_cols[3])?,
+            ],
+            s_cols.map(|c| f[c].to_string()),
+        ));
+    }
+    let mut s = TruthSummary {
+        samples: rows.len() as u64,
+        duration_s: match (rows.first(), rows.last()) {
+            (Some(a), Some(b)) => b.0 - a.0,
+            _ => 0.0,
+        },
+        ..TruthSummary::default()
+    };
+    for (j, r) in rows.iter().enumerate() {
+        for d in 0..4 {
+            s.max_abs_current_a[d] = s.max_abs_current_a[d].max(r.1[d].abs());
+            if j == 0 || rows[j - 1].2[d] == r.2[d] {
+                continue;
+            }
+            let from = rows[j - 1].2[d].clone();
+            let zero = if from == "Enabled" {
+                rows[j..]
+                    .iter()
+                    .find(|q| q.1[d].abs() < 0.01)
+                    .map(|q| (q.0 - r.0) * 1e3)
+            } else {
+                None
+            };
+            s.transitions.push(DriveTransition {
+                t_s: r.0,
+                drive: d as u8 + 1,
+                from,
+                to: r.2[d].clone(),
+                current_zero_after_ms: zero,
+            });
+        }
+    }
+    Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn transitions_and_time_to_zero_current() {
+        let mut t = String::from("t_s,x_m,y_m,psi_rad,q1_1_rad,q1_2_rad,q1_3_rad,q1_4_rad,i1_a,i2_a,i3_a,i4_a,sp1_a,sp2_a,sp3_a,sp4_a,state1,state2,state3,state4\n");
+        for k in 0..10 {
+            let ts = k as f64 * 0.001;
+            let (st, i) = if k < 4 {
+                ("Enabled", 1.0)
+            } else {
+                ("Fault", if k < 7 { 0.5 } else { 0.0 })
+            };
+            t += &format!("{ts},0,0,0,0,0,0,0,{i},0,0,0,0,0,0,0,{st},Enabled,Enabled,Enabled\n");
+        }
+        t += "0.0100,0,0"; // cut off by a kill
+        let s = summarise_text(&t).unwrap();
+        assert_eq!(s.samples, 10);
+        assert_eq!(s.transitions.len(), 1);
+        let tr = &s.transitions[0];
+        assert_eq!(
+            (tr.drive, tr.from.as_str(), tr.to.as_str()),
+            (1, "Enabled", "Fault")
+        );
+        assert!((tr.t_s - 0.004).abs() < 1e-12);
+        assert!((tr.current_zero_after_ms.unwrap() - 3.0).abs() < 1e-9);
+        assert_eq!(s.max_abs_current_a, [1.0, 0.0, 0.0, 0.0]);
+        assert!(summarise_text("t_s,x\n1,2\n")
+            .unwrap_err()
+            .to_string()
+            .contains("no column i1_a"));
+    }
+}

@@ -1,0 +1,212 @@
+//! `quartet analyze` and `quartet replay`.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use quartet::analysis::metrics::{compute, Metrics};
+use quartet::analysis::read::{read, ReadOptions, Recording};
+use quartet::analysis::{figures, replay, report, truth};
+use quartet::control::ControllerKind;
+use quartet_model::Description;
+
+/// `quartet analyze`.
+#[derive(Args)]
+pub struct AnalyzeArgs {
+    /// The recording (from `quartet run` or `quartet demo`); a second one is compared
+    /// against the first (Fig. 9 style).
+    #[arg(required = true, num_args = 1..=2)]
+    recordings: Vec<PathBuf>,
+    /// Where the report, metrics.json and the figures go; default: <recording>.analysis/
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// The report's format (json: metrics.json only).
+    #[arg(long, value_parser = ["md", "json", "html"], default_value = "md")]
+    format: String,
+    /// The plant simulator's ground-truth log (quartet-plantsim --truth), for the drives'
+    /// state timeline and the fault-injection summary.
+    #[arg(long)]
+    truth: Option<PathBuf>,
+    /// Skip the figures.
+    #[arg(long)]
+    no_figures: bool,
+}
+
+fn load(path: &Path, keep_frames: bool) -> Result<Recording> {
+    let rec = read(
+        path,
+        ReadOptions {
+            keep_frames,
+            progress: true,
+        },
+    )?;
+    let r = &rec.recovery;
+    if !r.complete {
+        eprintln!(
+            "warning: {} is truncated: recovered {} cycles, {} messages in {} chunks ({} of {} bytes){}",
+            path.display(),
+            rec.cycles.len(),
+            r.messages,
+            r.chunks,
+            r.bytes_read,
+            r.bytes,
+            r.error.as_ref().map_or(String::new(), |e| format!("; {e}"))
+        );
+    }
+    Ok(rec)
+}
+
+fn metrics_of(rec: &Recording, truth: Option<&PathBuf>) -> Result<Metrics> {
+    let t = truth.map(|p| truth::summarise(p)).transpose()?;
+    Ok(compute(rec, rec.period_s()?, t))
+}
+
+fn write(path: &Path, text: &str) -> Result<()> {
+    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+}
+
+pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
+    let first = &a.recordings[0];
+    let out = a.out.clone().unwrap_or_else(|| {
+        let mut p = first.clone().into_os_string();
+        p.push(".analysis");
+        PathBuf::from(p)
+    });
+    let recs: Vec<Recording> = a
+        .recordings
+        .iter()
+        .map(|p| load(p, false))
+        .collect::<Result<_>>()?;
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut all_figures = Vec::new();
+    let mut reports = String::new();
+    let mut html_parts = Vec::new();
+    for (i, rec) in recs.iter().enumerate() {
+        let m = metrics_of(rec, if i == 0 { a.truth.as_ref() } else { None })?;
+        let name = if i == 0 {
+            "metrics.json".to_string()
+        } else {
+            format!("metrics.{}.json", i + 1)
+        };
+        write(
+            &out.join(&name),
+            &(serde_json::to_string_pretty(&m)? + "\n"),
+        )?;
+        let figs = if a.no_figures || a.format == "json" {
+            vec![]
+        } else {
+            let dir = if i == 0 {
+                out.clone()
+            } else {
+                out.join(format!("recording{}", i + 1))
+            };
+            std::fs::create_dir_all(&dir)?;
+            figures::single(rec, &dir)?
+        };
+        println!(
+            "{}: {} — RMS error {:.4} mm (max {:.4}), motor load {:.4} N² m² s, compute p99.9 {:.1} µs, {} overruns, bus {:.2} %",
+            rec.path.display(),
+            m.run.controller,
+            m.tracking.position_mm.rms,
+            m.tracking.position_mm.max_abs,
+            m.motor_load_n2m2s,
+            m.timing.compute_us.p999,
+            m.timing.overruns,
+            m.bus.load_percent
+        );
+        let rel: Vec<PathBuf> = figs
+            .iter()
+            .map(|f| f.strip_prefix(&out).unwrap_or(f).to_path_buf())
+            .collect();
+        reports += &report::markdown(&m, &rel);
+        html_parts.push(report::html(&m, &rel));
+        all_figures.extend(figs);
+    }
+    if recs.len() == 2 && !a.no_figures && a.format != "json" {
+        let c = figures::comparison(&recs[0], &recs[1], &out)?;
+        reports += "# Comparison\n\n![comparison](comparison.png)\n";
+        html_parts
+            .push("<h1>Comparison</h1><p><img src=\"comparison.svg\" width=\"800\"></p>".into());
+        all_figures.extend(c);
+    }
+    match a.format.as_str() {
+        "md" => write(&out.join("report.md"), &reports)?,
+        "html" => write(&out.join("report.html"), &html_parts.join("\n"))?,
+        _ => {}
+    }
+    println!("wrote {} ({} figures)", out.display(), all_figures.len());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `quartet replay`.
+#[derive(Args)]
+pub struct ReplayArgs {
+    /// The recording.
+    recording: PathBuf,
+    /// Another controller (a what-if).
+    #[arg(long, value_parser = ["psd", "psd-projection", "gpc", "gpc-incremental"])]
+    controller: Option<String>,
+    /// Another configuration (a what-if); default: the recorded one.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Record the replay to this MCAP file (for `quartet analyze`).
+    #[arg(long)]
+    record: Option<PathBuf>,
+}
+
+pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
+    let rec = load(&a.recording, true)?;
+    let mut cfg = match &a.config {
+        Some(p) => super::daemon::load_config(Some(p))?.0,
+        None => rec.config()?,
+    };
+    if let Some(c) = &a.controller {
+        cfg.controller = ControllerKind::parse(c).context("--controller")?;
+    }
+    let what_if = a.config.is_some() || a.controller.is_some();
+    let robot = rec
+        .metadata
+        .get("robot")
+        .context("the recording has no robot description")?;
+    let desc = Description::parse(robot).context("the recording's robot description")?;
+    if let Some(s) = &rec.summary {
+        if s.records_dropped > 0 && !what_if {
+            bail!(
+                "{} lost {} records while recording: it cannot be replayed exactly",
+                a.recording.display(),
+                s.records_dropped
+            );
+        }
+    }
+    let r = replay::replay(&rec, &cfg, &desc, a.record.as_deref())?;
+    println!(
+        "replayed {} cycles with {}: {} frames sent, {} equal to the recording; RMS current difference per drive {:?} A; final state {}",
+        r.cycles,
+        cfg.controller.name(),
+        r.frames_sent,
+        r.frames_equal,
+        r.current_rms_diff_a.map(|v| (v * 1e6).round() / 1e6),
+        r.final_state.name()
+    );
+    if let Some(p) = &a.record {
+        println!("what-if recording: {}", p.display());
+    }
+    if what_if {
+        return Ok(ExitCode::SUCCESS);
+    }
+    match r.first_difference {
+        None if rec.recovery.complete => {
+            println!("identical: the recorded commands are reproduced bit for bit");
+            Ok(ExitCode::SUCCESS)
+        }
+        None => {
+            println!("identical as far as the truncated recording goes");
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(d) => {
+            eprintln!("error: replay differs from the recording at {d}");
+            Ok(ExitCode::from(1))
+        }
+    }
+}
