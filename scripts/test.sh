@@ -55,14 +55,24 @@ step "cantools cross-check" cantools.log "$QUARTET_PY" tests/python/cantools_cro
 script_result $rc; [ $rc = 0 ] || status=1
 count cantools.log 'cantools cross-check: [0-9]+ passed, [0-9]+ failed'; cantools_counts=$counted
 cargo build -q --release -p quartet
+pandas_example() { # the README's pandas example prints the RMS error analyze computed
+  local line want
+  line=$("$QUARTET_PY" docs/examples/read_recording.py "$1") || return 1
+  want=$("$QUARTET_PY" -c 'import json,sys; print("%.4f" % json.load(open(sys.argv[1]))["tracking"]["position_mm"]["rms"])' "$2")
+  echo "pandas example: $line"
+  [[ "$line" == *"RMS error $want mm"* ]] || { echo "pandas example: expected RMS error $want mm"; return 1; }
+}
 mcap_check() {
-  local rec=target/test-logs/demo.mcap
+  local rec=target/test-logs/demo.mcap out=target/test-logs/demo.analysis
   ./target/release/quartet demo --lockstep --duration 3 --record "$rec" &&
     "$QUARTET_PY" tests/python/check_mcap.py "$rec" &&
-    "$(dirname "$QUARTET_PY")/pymcap-cli" doctor "$rec" | tail -n 2
+    "$(dirname "$QUARTET_PY")/pymcap-cli" doctor "$rec" | tail -n 2 &&
+    ./target/release/quartet analyze "$rec" --out "$out" &&
+    "$QUARTET_PY" tests/python/check_analysis.py "$rec" "$out/metrics.json" &&
+    pandas_example "$rec" "$out/metrics.json"
 }
 rc=0
-step "demo recording (mcap)" mcap.log mcap_check || rc=1
+step "demo recording (mcap, analyze)" mcap.log mcap_check || rc=1
 script_result $rc; [ $rc = 0 ] || status=1
 step "vcan suite" vcan.log bash tests/vcan/run.sh || status=1
 count vcan.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; vcan_counts=$counted
@@ -71,12 +81,13 @@ grep -q 'candump/cantools check:' "$log/vcan.log" && script_result "$(grep -q 'c
 
 echo
 echo "=== summary ($(( $(date +%s) - t_start )) s)"
-for i in "${!names[@]}"; do printf '  %-22s %s\n' "${names[$i]}" "${results[$i]}"; done
+for i in "${!names[@]}"; do printf '  %-32s %s\n' "${names[$i]}" "${results[$i]}"; done
 echo "  cargo tests:           $cargo_counts"
 echo "  cantools checks:       $cantools_counts (assertions)"
 echo "  vcan tests:            $vcan_counts$(grep -q 'vcan: SKIPPED' "$log/vcan.log" && echo '  (SKIPPED: see above)')"
 echo "  candump checks:        $candump_counts (assertions)"
 count mcap.log 'mcap check: [0-9]+ messages; [0-9]+ passed, [0-9]+ failed'; echo "  mcap checks:           $counted (assertions)"
+count mcap.log 'analysis check: .*[0-9]+ passed, [0-9]+ failed'; echo "  analysis checks:       $counted (assertions, Python vs quartet analyze)"
 [ "$status" = 0 ] || failed=$((failed > 0 ? failed : 1))
 echo "  (the line below counts test cases; each Python check script counts as one)"
 echo "all: $passed passed, $failed failed"

@@ -18,7 +18,8 @@ from mcap.reader import NonSeekingReader, make_reader
 from e2e_ref import crc_byte_of, frame_crc
 
 DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
-TOPICS = {"/can/rx", "/can/tx", "/drive/feedback", "/control/state", "/loop/timing", "/events"}
+TOPICS = {"/can/rx", "/can/tx", "/drive/feedback", "/control/state", "/loop/timing", "/events",
+          "/session/summary"}
 
 
 def main():
@@ -41,7 +42,7 @@ def main():
         for key in ("version", "config", "robot", "dbc", "controller"):
             check(bool(meta.get("quartet", {}).get(key)), f"metadata has {key}")
         counts = Counter()
-        states, events, bad_tx = [], [], 0
+        states, events, bad_tx, summary = [], [], 0, {}
         for schema, channel, message in reader.iter_messages():
             counts[channel.topic] += 1
             check(schema.encoding == "jsonschema" and channel.message_encoding == "json", f"{channel.topic} JSON schema")
@@ -59,10 +60,14 @@ def main():
                     if k not in data:
                         check(False, f"/control/state lacks {k}")
                         break
+            elif channel.topic == "/session/summary":
+                summary = data
             elif channel.topic == "/events":
                 events.append(data["message"])
                 check(schema.name == "foxglove.Log" and "timestamp" in data and "level" in data, "events are foxglove.Log")
     check(set(counts) == TOPICS, f"topics {sorted(counts)}")
+    check(counts["/session/summary"] == 1 and summary.get("state") == "stopped"
+          and summary.get("cycles") == counts["/control/state"], f"one session summary: {summary}")
     n = counts["/control/state"]
     check(n > 100 and counts["/loop/timing"] == n and counts["/drive/feedback"] == n, f"one record per cycle: {dict(counts)}")
     check(counts["/can/tx"] >= n, "a command frame per cycle")

@@ -1,0 +1,318 @@
+//! `quartet analyze` and `quartet replay` on lockstep demo recordings: the metrics agree
+//! with what the daemon computed in the loop, the figures are real images, replay
+//! reproduces the recorded commands bit for bit for every controller and names the first
+//! cycle that differs, a truncated recording is analysed with a warning.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use quartet::analysis::read::{read, Dir, ReadOptions};
+use quartet::analysis::replay::replay;
+use quartet_model::Description;
+use serde_json::Value;
+
+fn quartet(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_quartet"))
+        .args(args)
+        .output()
+        .expect("run quartet")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("quartet-analysis-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A lockstep demo recording; returns its path and the daemon's results table.
+fn demo(dir: &Path, controller: &str, seconds: &str) -> (PathBuf, String) {
+    let rec = dir.join(format!("{controller}.mcap"));
+    let o = quartet(&[
+        "demo",
+        "--lockstep",
+        "--controller",
+        controller,
+        "--duration",
+        seconds,
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "demo failed: {err}");
+    (rec, err)
+}
+
+fn metrics(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap()
+}
+
+/// The number after `key` in the daemon's table.
+fn table_value(table: &str, key: &str) -> f64 {
+    let rest = &table[table
+        .find(key)
+        .unwrap_or_else(|| panic!("{key} in {table}"))
+        + key.len()..];
+    rest.split_whitespace().next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn analyze_agrees_with_the_daemon_and_draws_real_figures() {
+    let d = tmp("agree");
+    let (rec, table) = demo(&d, "gpc", "2");
+    let out = d.join("out");
+    let o = quartet(&[
+        "analyze",
+        rec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m = metrics(&out);
+    // The daemon's in-loop figures (printed to 4 decimals) and the offline ones agree.
+    let pos = &m["tracking"]["position_mm"];
+    assert!((pos["rms"].as_f64().unwrap() - table_value(&table, "RMS")).abs() <= 5e-5);
+    assert!((pos["max_abs"].as_f64().unwrap() - table_value(&table, "max")).abs() <= 5e-5);
+    assert!(
+        (m["motor_load_n2m2s"].as_f64().unwrap() - table_value(&table, "motor load")).abs() <= 5e-5
+    );
+    assert_eq!(m["schema"], 1);
+    assert_eq!(m["run"]["controller"], "gpc");
+    assert_eq!(m["run"]["running_cycles"], 2000);
+    assert_eq!(m["run"]["final_state"], "stopped");
+    assert_eq!(m["file"]["complete"], true);
+    let cycles = m["run"]["cycles"].as_u64().unwrap();
+    let states: Vec<&str> = m["safety"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["to"].as_str().unwrap())
+        .collect();
+    assert_eq!(states, ["enabling", "running", "stopping", "stopped"]);
+    // Every cycle but the last (stopped) commands; every command is answered by all four.
+    let ids = m["bus"]["ids"].as_array().unwrap();
+    let frames = |dir: &str, id: u64| {
+        ids.iter()
+            .find(|r| r["dir"] == dir && r["id"] == id)
+            .map_or(0, |r| r["frames"].as_u64().unwrap())
+    };
+    assert_eq!(frames("tx", 0x100), cycles - 1);
+    for id in 0x181..=0x184 {
+        assert_eq!(frames("rx", id), cycles - 1, "feedback {id:#x}");
+    }
+    assert_eq!(m["bus"]["rx_crc_errors"], 0);
+    assert_eq!(m["bus"]["rx_foreign"], 0);
+    let load = m["bus"]["load_percent"].as_f64().unwrap();
+    assert!(
+        (45.0..60.04).contains(&load),
+        "load {load} % vs worst case 60.04 %"
+    );
+    let s = &m["daemon_summary"];
+    assert_eq!(s["cycles"].as_u64().unwrap(), cycles);
+    assert_eq!(s["feedback_ok"].as_u64().unwrap(), 4 * (cycles - 1));
+    for d in m["drives"].as_array().unwrap() {
+        assert_eq!(d["feedback_missing_cycles"], 0);
+        assert!(d["torque_nm"]["max_abs"].as_f64().unwrap() > 0.01);
+    }
+    // Figures: PNG with the right size, SVG with the embedded text.
+    for (name, w, h) in [
+        ("torques", 900, 600),
+        ("unproductive", 900, 600),
+        ("path", 700, 700),
+        ("error", 900, 600),
+        ("timing", 900, 400),
+    ] {
+        let png = std::fs::read(out.join(format!("{name}.png"))).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{name}");
+        let dim = |i: usize| u32::from_be_bytes(png[i..i + 4].try_into().unwrap());
+        assert_eq!((dim(16), dim(20)), (w, h), "{name}.png size");
+        let svg = std::fs::read_to_string(out.join(format!("{name}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg"), "{name}.svg");
+    }
+    let torques = std::fs::read_to_string(out.join("torques.svg")).unwrap();
+    for t in ["drive 4", "drive 3", "drive 1", "drive 2"] {
+        assert!(torques.contains(t), "{t}");
+    }
+    // u4 is drawn top left, u1 bottom left (the paper's layout).
+    assert!(torques.find("drive 4").unwrap() < torques.find("drive 1").unwrap());
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("## Tracking error (running)"));
+    assert!(report.contains("![torques.png](torques.png)"));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn replay_reproduces_every_controller_bit_for_bit_and_what_if_differs() {
+    let d = tmp("replay");
+    for c in ["psd", "psd-projection", "gpc", "gpc-incremental"] {
+        let (rec, _) = demo(&d, c, "1");
+        let o = quartet(&["replay", rec.to_str().unwrap()]);
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            o.status.success(),
+            "{c}: {out} {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(
+            out.contains("identical: the recorded commands are reproduced bit for bit"),
+            "{c}: {out}"
+        );
+        assert!(out.contains(&format!("with {c}:")), "{out}");
+    }
+    // What if PSD+projection had run on the GPC's measurements?
+    let rec = d.join("gpc.mcap");
+    let what_if = d.join("whatif.mcap");
+    let o = quartet(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--controller",
+        "psd-projection",
+        "--record",
+        what_if.to_str().unwrap(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(o.status.success(), "{out}");
+    let nums: Vec<u64> = out
+        .split([' ', ','])
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    let (sent, equal) = (nums[1], nums[2]);
+    assert!(
+        equal < sent / 2,
+        "a different controller commands differently: {out}"
+    );
+    let cmp = d.join("cmp");
+    let o = quartet(&[
+        "analyze",
+        rec.to_str().unwrap(),
+        what_if.to_str().unwrap(),
+        "--out",
+        cmp.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(metrics(&cmp)["run"]["controller"], "gpc");
+    let second: Value =
+        serde_json::from_str(&std::fs::read_to_string(cmp.join("metrics.2.json")).unwrap())
+            .unwrap();
+    assert_eq!(second["run"]["controller"], "psd-projection");
+    assert!(std::fs::metadata(cmp.join("comparison.png")).unwrap().len() > 10_000);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn replay_names_the_first_cycle_that_differs() {
+    let d = tmp("differs");
+    let (path, _) = demo(&d, "gpc", "1");
+    let opts = ReadOptions {
+        keep_frames: true,
+        progress: false,
+    };
+    let rec = read(&path, opts).unwrap();
+    let cfg = rec.config().unwrap();
+    let desc = Description::parse(&rec.metadata["robot"]).unwrap();
+    let clean = replay(&rec, &cfg, &desc, None).unwrap();
+    assert_eq!(clean.first_difference, None);
+    assert_eq!(clean.frames_equal, clean.frames_sent);
+    // A recorded command altered at cycle 500: the check points at exactly that frame.
+    let mut tampered = rec.clone();
+    let i = tampered
+        .frames
+        .iter()
+        .position(|f| f.k == 500 && f.dir == Dir::Tx && f.frame.id() == 0x100)
+        .unwrap();
+    let mut data = tampered.frames[i].frame.data().to_vec();
+    data[0] ^= 1;
+    tampered.frames[i].frame = quartet_dbc::CanFrame::new(0x100, &data).unwrap();
+    let r = replay(&tampered, &cfg, &desc, None).unwrap();
+    let diff = r.first_difference.unwrap();
+    assert_eq!((diff.k, diff.index), (500, 0));
+    assert_eq!(diff.replayed, Some(rec.frames[i].frame));
+    assert_eq!(r.frames_equal, r.frames_sent - 1);
+    // A feedback frame altered at cycle 800 (its CRC no longer matches: rejected, so the
+    // bridge sees drive 2 as missing) changes the commands from then on, not before.
+    let mut fb = rec.clone();
+    let j = fb
+        .frames
+        .iter()
+        .position(|f| f.k == 800 && f.dir == Dir::Rx && f.frame.id() == 0x182)
+        .unwrap();
+    let mut data = fb.frames[j].frame.data().to_vec();
+    data[1] ^= 0x10;
+    fb.frames[j].frame = quartet_dbc::CanFrame::new(0x182, &data).unwrap();
+    let diff = replay(&fb, &cfg, &desc, None)
+        .unwrap()
+        .first_difference
+        .unwrap();
+    assert_eq!(diff.k, 800);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn a_truncated_recording_is_analysed_with_a_warning() {
+    let d = tmp("truncated");
+    let (rec, _) = demo(&d, "psd-projection", "2");
+    let bytes = std::fs::read(&rec).unwrap();
+    let cut = d.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    let out = d.join("out");
+    let o = quartet(&[
+        "analyze",
+        cut.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--format",
+        "json",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("warning:") && err.contains("is truncated: recovered"),
+        "{err}"
+    );
+    let m = metrics(&out);
+    assert_eq!(m["file"]["complete"], false);
+    assert!(m["file"]["error"]
+        .as_str()
+        .unwrap()
+        .contains("ends inside a record"));
+    let cycles = m["run"]["cycles"].as_u64().unwrap();
+    assert!((500..2000).contains(&cycles), "{cycles} cycles recovered");
+    assert!(m["daemon_summary"].is_null());
+    assert!(!out.join("report.md").exists(), "json: metrics only");
+    // Replay checks what is there.
+    let o = quartet(&["replay", cut.to_str().unwrap()]);
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && s.contains("identical as far as the truncated recording goes"),
+        "{s}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn bad_input_is_one_line_and_exit_2() {
+    let d = tmp("bad");
+    let text = d.join("notes.txt");
+    std::fs::write(&text, "not a recording\n").unwrap();
+    for (args, msg) in [
+        (
+            vec!["analyze", "/nonexistent/run.mcap"],
+            "cannot read /nonexistent/run.mcap",
+        ),
+        (
+            vec!["analyze", text.to_str().unwrap()],
+            "is not an MCAP file",
+        ),
+        (
+            vec!["replay", text.to_str().unwrap()],
+            "is not an MCAP file",
+        ),
+    ] {
+        let o = quartet(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(msg), "{err}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
