@@ -77,6 +77,9 @@ script_result $rc; [ $rc = 0 ] || status=1
 step "vcan suite" vcan.log bash tests/vcan/run.sh || status=1
 count vcan.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; vcan_counts=$counted
 count vcan.log 'candump/cantools check: [0-9]+ frames; [0-9]+ passed, [0-9]+ failed'; candump_counts=$counted
+count vcan.log 'hil candump check: [0-9]+ frames, [0-9]+ runs; [0-9]+ passed, [0-9]+ failed'; hil_counts=$counted
+grep -q 'hil candump check:' "$log/vcan.log" && script_result "$(grep -q 'hil candump check: .* 0 failed' "$log/vcan.log" && echo 0 || echo 1)"
+grep -q 'busload check:' "$log/vcan.log" && script_result "$(grep -q 'busload check: .* 0 failed' "$log/vcan.log" && echo 0 || echo 1)"
 grep -q 'candump/cantools check:' "$log/vcan.log" && script_result "$(grep -q 'candump/cantools check: .* 0 failed' "$log/vcan.log" && echo 0 || echo 1)"
 
 echo
@@ -86,6 +89,9 @@ echo "  cargo tests:           $cargo_counts"
 echo "  cantools checks:       $cantools_counts (assertions)"
 echo "  vcan tests:            $vcan_counts$(grep -q 'vcan: SKIPPED' "$log/vcan.log" && echo '  (SKIPPED: see above)')"
 echo "  candump checks:        $candump_counts (assertions)"
+echo "  HIL candump vs MCAP:   $hil_counts (assertions)"
+grep -ho 'busload check: .*' "$log/vcan.log" | sed 's/^/  /' || true
+grep -h '^  drill:' "$log/vcan.log" | sed 's/^  /  /' || true
 count mcap.log 'mcap check: [0-9]+ messages; [0-9]+ passed, [0-9]+ failed'; echo "  mcap checks:           $counted (assertions)"
 count mcap.log 'analysis check: .*[0-9]+ passed, [0-9]+ failed'; echo "  analysis checks:       $counted (assertions, Python vs quartet analyze)"
 [ "$status" = 0 ] || failed=$((failed > 0 ? failed : 1))

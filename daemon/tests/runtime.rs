@@ -217,23 +217,43 @@ fn a_drive_fault_means_safe_stop_with_its_code() {
 }
 
 #[test]
-fn a_watchdog_trip_of_one_drive_stops_everything() {
-    // Drive 2 stops receiving: its watchdog trips after 20 ms; the bridge sees the missing
-    // feedback first (3 cycles) and stops.
+fn a_drive_that_never_answers_is_named_at_the_enable_timeout() {
+    // Drive 2 hears nothing: it stays disabled and silent. While enabling (zero current)
+    // the bridge keeps asking (ClearFault + Enable every 50 cycles) until the enable
+    // timeout (0.5 s), then safe-stops naming drive 2.
     let plan = FaultPlan {
         drop_rx_per_drive: Some([0.0, 1.0, 0.0, 0.0]),
         ..FaultPlan::default()
     };
     let mut rig = Rig::new(ControllerKind::Gpc, plan);
-    rig.run_until(50, |r| r.bridge.state() == SafetyState::SafeStop);
+    rig.run_until(600, |r| r.bridge.state() == SafetyState::SafeStop);
     assert!(
         matches!(
             rig.bridge.reason(),
-            Reason::FeedbackMissing { drive: 2, .. } | Reason::EnableTimeout
+            Reason::FeedbackMissing { drive: 2, .. }
         ),
         "{:?}",
         rig.bridge.reason()
     );
+    let k = rig.events.last().unwrap().0;
+    assert!((500..=502).contains(&k), "safe-stop at cycle {k}");
+    let enables = rig
+        .sent
+        .iter()
+        .flatten()
+        .filter(|f| f.id() == 0x010)
+        .count();
+    assert_eq!(
+        enables,
+        2 + 2 * 10,
+        "ClearFault + Enable at start and every 50 cycles"
+    );
+    assert!(rig
+        .sent
+        .iter()
+        .flatten()
+        .all(|f| command_of(std::slice::from_ref(f))
+            .is_none_or(|c| (1..=4).all(|n| c.current_setpoint_a(n) == Some(0.0)))));
 }
 
 #[test]
@@ -304,4 +324,25 @@ fn too_many_overruns_mean_safe_stop() {
     rig.cycle();
     assert_eq!(rig.bridge.state(), SafetyState::SafeStop);
     assert_eq!(rig.bridge.reason(), Reason::Overruns);
+}
+
+#[test]
+fn drives_left_in_fault_by_a_dead_controller_are_cleared_and_the_run_continues() {
+    // The restart after a safe-stop: the drives were enabled by a controller that died,
+    // their watchdogs tripped (Fault). A new bridge clears them, enables them, runs.
+    let mut rig = Rig::new(ControllerKind::PsdProjection, FaultPlan::default());
+    let mut c = quartet_dbc::DriveControl::new();
+    c.set_request(Request::Enable);
+    c.set_target_node(0).unwrap();
+    rig.plant.handle(&c.seal(0)).unwrap();
+    rig.plant.advance_to(0.05).unwrap();
+    for n in 1..=4 {
+        assert_eq!(rig.plant.drive_state(n), DriveState::Fault, "drive {n}");
+    }
+    rig.run_until(100, |r| r.bridge.state() == SafetyState::Running);
+    rig.run_until(300, |r| r.k > 300);
+    assert_eq!(rig.bridge.state(), SafetyState::Running, "{:?}", rig.events);
+    for n in 1..=4 {
+        assert_eq!(rig.plant.drive_state(n), DriveState::Enabled);
+    }
 }

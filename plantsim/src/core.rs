@@ -102,6 +102,8 @@ pub struct TruthSample {
     pub setpoint: [f64; 4],
     /// Drive states.
     pub state: [DriveState; 4],
+    /// Time of each drive's last valid command (s), what its watchdog measures from.
+    pub last_cmd: [f64; 4],
 }
 
 struct Drive {
@@ -466,6 +468,7 @@ impl PlantCore {
                     }
                 }),
                 state: std::array::from_fn(|i| self.drives[i].state),
+                last_cmd: std::array::from_fn(|i| self.drives[i].last_valid_cmd),
             });
         }
     }
@@ -477,7 +480,9 @@ impl PlantCore {
         self.stats.frames_rx += 1;
         if self.plan.silent(t) {
             self.injected.silenced += 1;
-            return Ok(false);
+            // Nobody hears it, but the controller's clock ticked: lockstep time goes on
+            // through the silence (else it could never end).
+            return Ok(frame.std_id() == Some(quartet_dbc::CurrentCommand::ID));
         }
         let Some(id) = frame.std_id() else {
             self.stats.foreign += 1;

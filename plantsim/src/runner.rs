@@ -18,6 +18,13 @@ pub enum Mode {
     Realtime,
     /// One period per command frame.
     Lockstep,
+    /// One period per command frame, and one period per `tick` of wall-clock time without
+    /// any frame: the drives' clock goes on when the controller falls silent (so that their
+    /// watchdogs can trip), slowly enough never to race a live controller.
+    LockstepIdleTick {
+        /// Wall-clock time without a frame that counts as one period.
+        tick: Duration,
+    },
 }
 
 /// Why a run ended badly.
@@ -45,7 +52,7 @@ impl TruthLog {
     pub fn csv(mut out: Box<dyn Write + Send>) -> std::io::Result<Self> {
         writeln!(
             out,
-            "t_s,x_m,y_m,psi_rad,q1_1_rad,q1_2_rad,q1_3_rad,q1_4_rad,i1_a,i2_a,i3_a,i4_a,sp1_a,sp2_a,sp3_a,sp4_a,state1,state2,state3,state4"
+            "t_s,x_m,y_m,psi_rad,q1_1_rad,q1_2_rad,q1_3_rad,q1_4_rad,i1_a,i2_a,i3_a,i4_a,sp1_a,sp2_a,sp3_a,sp4_a,state1,state2,state3,state4,cmd1_s,cmd2_s,cmd3_s,cmd4_s"
         )?;
         Ok(TruthLog {
             out,
@@ -62,6 +69,9 @@ impl TruthLog {
             }
             for st in &s.state {
                 write!(self.out, ",{}", st.label())?;
+            }
+            for c in &s.last_cmd {
+                write!(self.out, ",{c:.6}")?;
             }
             writeln!(self.out)?;
         }
@@ -118,9 +128,18 @@ pub fn run(
             break;
         }
         match mode {
-            Mode::Lockstep => {
+            Mode::Lockstep | Mode::LockstepIdleTick { .. } => {
                 // Nothing happens between command frames; wait for the next one.
-                let Some(r) = bus.recv(Duration::from_millis(50))? else {
+                let idle = match mode {
+                    Mode::LockstepIdleTick { tick } => tick,
+                    _ => Duration::from_millis(50),
+                };
+                let Some(r) = bus.recv(idle)? else {
+                    if matches!(mode, Mode::LockstepIdleTick { .. }) {
+                        core.advance_to(core.time() + period)?;
+                        core.take_due(f64::INFINITY, &mut out);
+                        send_all(bus, &mut out)?;
+                    }
                     continue;
                 };
                 let Received::Frame(rx) = r else { continue };

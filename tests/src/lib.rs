@@ -1,5 +1,7 @@
 //! Shared helpers of the end-to-end and vcan tests.
 
+pub mod hil;
+
 use std::path::PathBuf;
 
 use quartet_dbc::e2e::AliveCounter;

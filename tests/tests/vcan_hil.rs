@@ -1,22 +1,12 @@
-//! HIL across processes on real SocketCAN (vcan3 in the VM): `quartet-plantsim` and
+//! HIL across processes on real SocketCAN (vcan4 in the VM, recorded by candump): `quartet-plantsim` and
 //! `quartet run` as two processes in lockstep, the Fig. 7 trajectory with each controller;
 //! both exit 0 and the tracking error stays within the offline experiment's bounds.
 #![cfg(feature = "vcan")]
 
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 
-use quartet_dbc::transport::socketcan::SocketCanBus;
-use quartet_dbc::transport::{Bus, Received};
 use quartet_tests::bin_dir;
-
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+use quartet_tests::hil::{quartet, start_plant, stop_plant};
 
 /// RMS observed error (mm) from the results table `quartet run` prints.
 fn rms_mm(table: &str) -> f64 {
@@ -41,42 +31,19 @@ fn closed_loop_across_processes_for_each_controller() {
     for controller in ["psd-projection", "gpc", "gpc-incremental"] {
         let cfg = format!("{out}/hil-{controller}.toml");
         std::fs::write(&cfg, format!("controller = \"{controller}\"\n")).unwrap();
-        // Listen first, start the drives, wait for their power-up heartbeats (the VM is slow
-        // to start a process), then start the daemon.
-        let mut listen = SocketCanBus::open("vcan3").unwrap();
-        let plant = Proc(
-            Command::new(bin_dir().join("quartet-plantsim"))
-                .args(["--iface", "vcan3", "--mode", "lockstep", "--seed", "3"])
-                .stderr(Stdio::piped())
-                .spawn()
-                .unwrap(),
-        );
-        let t0 = std::time::Instant::now();
-        let mut heartbeats = 0;
-        while heartbeats < 4 && t0.elapsed() < std::time::Duration::from_secs(30) {
-            if let Some(Received::Frame(rx)) =
-                listen.recv(std::time::Duration::from_millis(100)).unwrap()
-            {
-                heartbeats += (0x701..=0x704).contains(&rx.frame.id()) as usize;
-            }
-        }
-        assert_eq!(heartbeats, 4, "the drives announce themselves");
-        drop(listen);
-        let run = Command::new(bin_dir().join("quartet"))
-            .args([
-                "run",
-                "--iface",
-                "vcan3",
-                "--lockstep",
-                "--duration",
-                "6",
-                "--config",
-                &cfg,
-                "--record",
-                &format!("{out}/hil-{controller}.mcap"),
-            ])
-            .output()
-            .unwrap();
+        let plant = start_plant("vcan4", &["--mode", "lockstep", "--seed", "3"]);
+        let run = quartet(&[
+            "run",
+            "--iface",
+            "vcan4",
+            "--lockstep",
+            "--duration",
+            "6",
+            "--config",
+            &cfg,
+            "--record",
+            &format!("{out}/hil-{controller}.mcap"),
+        ]);
         let table = String::from_utf8_lossy(&run.stderr).to_string();
         eprintln!("{table}");
         assert!(
@@ -84,11 +51,7 @@ fn closed_loop_across_processes_for_each_controller() {
             "quartet run ({controller}) failed: {table}"
         );
         // SIGTERM ends the plant with its summary and exit 0.
-        // SAFETY: kill(2) of our child.
-        unsafe { libc::kill(plant.0.id() as i32, libc::SIGTERM) };
-        let mut plant = plant;
-        let status = plant.0.wait().unwrap();
-        assert!(status.success(), "quartet-plantsim exit {status}");
+        stop_plant(plant);
         let rms = rms_mm(&table);
         let bound = offline[controller]["rms_error_mm"].as_f64().unwrap();
         eprintln!("{controller}: RMS observed error {rms:.4} mm over the processes, {bound:.4} mm offline");

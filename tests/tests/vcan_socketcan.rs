@@ -140,11 +140,11 @@ fn receive_filters_and_frame_kinds() {
 
 #[test]
 fn missing_and_down_interfaces_are_explained() {
-    let e = SocketCanBus::open("vcan7").err().unwrap().to_string();
+    let e = SocketCanBus::open("vcan42").err().unwrap().to_string();
     assert_eq!(
         e,
-        "interface vcan7 does not exist; create it with: ip link add dev vcan7 type vcan && ip link set up vcan7 \
-         (for real hardware: ip link set vcan7 type can bitrate 1000000 && ip link set up vcan7)"
+        "interface vcan42 does not exist; create it with: ip link add dev vcan42 type vcan && ip link set up vcan42 \
+         (for real hardware: ip link set vcan42 type can bitrate 1000000 && ip link set up vcan42)"
     );
     let e = SocketCanBus::open("vcan1").err().unwrap().to_string();
     assert_eq!(

@@ -124,6 +124,7 @@ fn lines<DB: DrawingBackend>(
         .map_err(err)?;
     chart
         .configure_mesh()
+        .light_line_style(WHITE)
         .x_desc(x_label)
         .y_desc(y_label)
         .label_style(("sans-serif", 13))
@@ -177,6 +178,7 @@ fn histogram<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, v: 
         .map_err(err)?;
     chart
         .configure_mesh()
+        .light_line_style(WHITE)
         .x_desc("µs (to the 99.9th percentile)")
         .y_desc("cycles")
         .label_style(("sans-serif", 12))

@@ -21,6 +21,9 @@ pub struct DriveTransition {
     /// Until the true current was below 10 mA after leaving `Enabled` (ms); None if it
     /// never was before the log ended, or the transition did not leave `Enabled`.
     pub current_zero_after_ms: Option<f64>,
+    /// Since the drive's last valid command (ms), when the log has the `cmdN_s` columns: a
+    /// watchdog trip shows its reaction time here.
+    pub since_last_command_ms: Option<f64>,
 }
 
 /// What the truth log shows.
@@ -34,6 +37,14 @@ pub struct TruthSummary {
     pub max_abs_current_a: [f64; 4],
     /// Every state change.
     pub transitions: Vec<DriveTransition>,
+}
+
+/// One sample: time, true currents, drive states, last valid command times.
+struct Row {
+    t: f64,
+    i: [f64; 4],
+    state: [String; 4],
+    cmd: [f64; 4],
 }
 
 /// Reads and summarises a truth log.
@@ -61,7 +72,8 @@ pub fn summarise_text(text: &str) -> anyhow::Result<TruthSummary> {
         col("state3")?,
         col("state4")?,
     ];
-    let mut rows: Vec<(f64, [f64; 4], [String; 4])> = Vec::new();
+    let c_cols: Vec<Option<usize>> = (1..=4).map(|i| col(&format!("cmd{i}_s")).ok()).collect();
+    let mut rows: Vec<Row> = Vec::new();
     for (n, line) in lines.enumerate() {
         let f: Vec<&str> = line.split(',').collect();
         if f.len() != header.len() {
@@ -80,46 +92,52 @@ pub fn summarise_text(text: &str) -> anyhow::Result<TruthSummary> {
             f[c].parse::<f64>()
                 .with_context(|| format!("line {}: {:?} is not a number", n + 2, f[c]))
         };
-        rows.push((
-            num(t_col)?,
-            [
+        rows.push(Row {
+            t: num(t_col)?,
+            i: [
                 num(i_cols[0])?,
                 num(i_cols[1])?,
                 num(i_cols[2])?,
                 num(i_cols[3])?,
             ],
-            s_cols.map(|c| f[c].to_string()),
-        ));
+            state: s_cols.map(|c| f[c].to_string()),
+            cmd: std::array::from_fn(|d| {
+                c_cols[d]
+                    .and_then(|c| f[c].parse().ok())
+                    .unwrap_or(f64::NAN)
+            }),
+        });
     }
     let mut s = TruthSummary {
         samples: rows.len() as u64,
         duration_s: match (rows.first(), rows.last()) {
-            (Some(a), Some(b)) => b.0 - a.0,
+            (Some(a), Some(b)) => b.t - a.t,
             _ => 0.0,
         },
         ..TruthSummary::default()
     };
     for (j, r) in rows.iter().enumerate() {
         for d in 0..4 {
-            s.max_abs_current_a[d] = s.max_abs_current_a[d].max(r.1[d].abs());
-            if j == 0 || rows[j - 1].2[d] == r.2[d] {
+            s.max_abs_current_a[d] = s.max_abs_current_a[d].max(r.i[d].abs());
+            if j == 0 || rows[j - 1].state[d] == r.state[d] {
                 continue;
             }
-            let from = rows[j - 1].2[d].clone();
+            let from = rows[j - 1].state[d].clone();
             let zero = if from == "Enabled" {
                 rows[j..]
                     .iter()
-                    .find(|q| q.1[d].abs() < 0.01)
-                    .map(|q| (q.0 - r.0) * 1e3)
+                    .find(|q| q.i[d].abs() < 0.01)
+                    .map(|q| (q.t - r.t) * 1e3)
             } else {
                 None
             };
             s.transitions.push(DriveTransition {
-                t_s: r.0,
+                t_s: r.t,
                 drive: d as u8 + 1,
                 from,
-                to: r.2[d].clone(),
+                to: r.state[d].clone(),
                 current_zero_after_ms: zero,
+                since_last_command_ms: Some((r.t - r.cmd[d]) * 1e3).filter(|v| v.is_finite()),
             });
         }
     }
@@ -132,7 +150,7 @@ mod tests {
 
     #[test]
     fn transitions_and_time_to_zero_current() {
-        let mut t = String::from("t_s,x_m,y_m,psi_rad,q1_1_rad,q1_2_rad,q1_3_rad,q1_4_rad,i1_a,i2_a,i3_a,i4_a,sp1_a,sp2_a,sp3_a,sp4_a,state1,state2,state3,state4\n");
+        let mut t = String::from("t_s,x_m,y_m,psi_rad,q1_1_rad,q1_2_rad,q1_3_rad,q1_4_rad,i1_a,i2_a,i3_a,i4_a,sp1_a,sp2_a,sp3_a,sp4_a,state1,state2,state3,state4,cmd1_s,cmd2_s,cmd3_s,cmd4_s\n");
         for k in 0..10 {
             let ts = k as f64 * 0.001;
             let (st, i) = if k < 4 {
@@ -140,7 +158,9 @@ mod tests {
             } else {
                 ("Fault", if k < 7 { 0.5 } else { 0.0 })
             };
-            t += &format!("{ts},0,0,0,0,0,0,0,{i},0,0,0,0,0,0,0,{st},Enabled,Enabled,Enabled\n");
+            t += &format!(
+                "{ts},0,0,0,0,0,0,0,{i},0,0,0,0,0,0,0,{st},Enabled,Enabled,Enabled,0.0005,0,0,0\n"
+            );
         }
         t += "0.0100,0,0"; // cut off by a kill
         let s = summarise_text(&t).unwrap();
@@ -153,6 +173,7 @@ mod tests {
         );
         assert!((tr.t_s - 0.004).abs() < 1e-12);
         assert!((tr.current_zero_after_ms.unwrap() - 3.0).abs() < 1e-9);
+        assert!((tr.since_last_command_ms.unwrap() - 3.5).abs() < 1e-9);
         assert_eq!(s.max_abs_current_a, [1.0, 0.0, 0.0, 0.0]);
         assert!(summarise_text("t_s,x\n1,2\n")
             .unwrap_err()

@@ -57,11 +57,11 @@ fn load_robot(cfg: &DaemonConfig) -> Result<(Description, String)> {
     }
 }
 
-/// Wall-clock pacing, or lockstep with up to 500 ms for the drives' answers.
-fn pacing_for(lockstep: bool) -> Pacing {
+/// Wall-clock pacing, or lockstep waiting up to `wait_ms` for the drives' answers.
+fn pacing_for(lockstep: bool, wait_ms: u64) -> Pacing {
     if lockstep {
         Pacing::Lockstep {
-            wait: Duration::from_millis(500),
+            wait: Duration::from_millis(wait_ms),
         }
     } else {
         Pacing::Realtime
@@ -92,7 +92,16 @@ fn finish(
         );
     }
     if result.reason.is_fault() {
-        eprintln!("error: safe-stop: {}", result.reason.describe());
+        let silent: Vec<String> = (0..4)
+            .filter(|&i| result.silent[i])
+            .map(|i| (i + 1).to_string())
+            .collect();
+        let silent = match silent.len() {
+            0 => String::new(),
+            1 => format!("; drive {} went silent", silent[0]),
+            _ => format!("; drives {} went silent", silent.join(", ")),
+        };
+        eprintln!("error: safe-stop: {}{silent}", result.reason.describe());
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
@@ -117,6 +126,10 @@ pub struct RunArgs {
     /// (for a quartet-plantsim in lockstep mode).
     #[arg(long)]
     lockstep: bool,
+    /// How long a lockstep cycle waits for the drives' answers before it counts them as
+    /// missing (ms).
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..=60_000))]
+    lockstep_wait_ms: u64,
 }
 
 pub fn run(a: RunArgs) -> Result<ExitCode> {
@@ -125,7 +138,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let (desc, robot_text) = load_robot(&cfg)?;
     let bus = SocketCanBus::open(&a.iface)?;
     install_signal_handlers();
-    let pacing = pacing_for(a.lockstep);
+    let pacing = pacing_for(a.lockstep, a.lockstep_wait_ms);
     let opts = SessionOptions {
         pacing,
         duration_s: a.duration,
@@ -208,7 +221,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         },
         a.duration
     );
-    let pacing = pacing_for(a.lockstep);
+    let pacing = pacing_for(a.lockstep, 500);
     let opts = SessionOptions {
         pacing,
         duration_s: Some(a.duration),

@@ -87,6 +87,7 @@ pub struct Bridge {
     reason: Reason,
     k: u64,
     k_state: u64,
+    t_state_ns: u64,
     k_run0: u64,
     out: ControlOutput,
     u: Vector4<f64>,
@@ -149,6 +150,7 @@ impl Bridge {
             reason: Reason::Progress,
             k: 0,
             k_state: 0,
+            t_state_ns: 0,
             k_run0: 0,
             out: ControlOutput::default(),
             u: Vector4::zeros(),
@@ -215,6 +217,7 @@ impl Bridge {
         self.state = to;
         self.reason = why;
         self.k_state = self.k;
+        self.t_state_ns = now_ns;
         if to == SafetyState::Running {
             self.k_run0 = self.k;
         }
@@ -298,14 +301,20 @@ impl Bridge {
                 ];
                 d.rx_ns = rx.timestamp.monotonic_ns;
                 d.fresh = true;
+                if d.status[0] && !d.status[1] && !d.status[3] {
+                    // Enabled without a fault: whatever was reported before is cleared.
+                    d.fault = FaultCode::NoFault;
+                }
                 self.stats.feedback_ok += 1;
             }
             Ok(Message::DriveHeartbeat(hb)) => {
                 let d = &mut self.drives[hb.node() as usize - 1];
                 d.hb_state = hb.drive_state();
-                if hb.drive_state() == DriveState::Fault {
-                    d.fault = hb.fault_code();
-                }
+                d.fault = if hb.drive_state() == DriveState::Fault {
+                    hb.fault_code()
+                } else {
+                    FaultCode::NoFault
+                };
             }
             Ok(Message::DriveEmergency(em)) => {
                 self.drives[em.node() as usize - 1].fault = em.fault_code();
@@ -381,8 +390,12 @@ impl Bridge {
         };
         let limit_a = self.cfg.safety.current_limit_a;
         let max_missing = self.cfg.safety.feedback_missing_cycles;
-        // Freshness and faults of every drive.
+        // Freshness and faults of every drive. While enabling nothing moves (zero current):
+        // silent or faulted drives get ClearFault and Enable again until the enable
+        // timeout, which then names them.
+        let in_motion = matches!(self.state, SafetyState::Running | SafetyState::Stopping);
         let mut trigger = None;
+        let mut enabling_trouble = None;
         for i in 0..4 {
             let d = &mut self.drives[i];
             if d.fresh {
@@ -392,8 +405,9 @@ impl Bridge {
                 self.stats.feedback_missing[i] += 1;
             }
             let drive = i as u8 + 1;
+            let mut why = None;
             if d.missing > max_missing {
-                trigger.get_or_insert(Reason::FeedbackMissing {
+                why = Some(Reason::FeedbackMissing {
                     drive,
                     cycles: d.missing,
                 });
@@ -408,7 +422,14 @@ impl Bridge {
                 } else {
                     FaultCode::NoFault
                 };
-                trigger.get_or_insert(Reason::DriveFault { drive, code });
+                why.get_or_insert(Reason::DriveFault { drive, code });
+            }
+            if let Some(w) = why {
+                if in_motion {
+                    trigger.get_or_insert(w);
+                } else {
+                    enabling_trouble.get_or_insert(w);
+                }
             }
             if d.current_a.abs() > 1.5 * limit_a {
                 trigger.get_or_insert(Reason::Overcurrent { drive });
@@ -481,14 +502,20 @@ impl Bridge {
                 self.transition(SafetyState::Enabling, Reason::Progress, now_ns, sink);
             }
             SafetyState::Enabling => {
-                let waited = (self.k - self.k_state) as f64 * self.period;
+                // On the clock, not in cycles: in lockstep a cycle without answers lasts the
+                // whole wait, and the drives' time stands still.
+                let waited = now_ns.saturating_sub(self.t_state_ns) as f64 * 1e-9;
                 if self.drives.iter().all(|d| d.fresh && d.status[0]) && all_started && estimate_ok
                 {
                     self.transition(SafetyState::Running, Reason::Progress, now_ns, sink);
                 } else if waited > self.cfg.safety.enable_timeout_s {
-                    self.transition(SafetyState::SafeStop, Reason::EnableTimeout, now_ns, sink);
+                    let why = enabling_trouble.unwrap_or(Reason::EnableTimeout);
+                    self.transition(SafetyState::SafeStop, why, now_ns, sink);
                 } else if (self.k - self.k_state) % 50 == 49 {
-                    // A drive that missed the request (booting late, a lost frame) gets it again.
+                    // A drive that missed the requests (booting late, a lost frame, a bus
+                    // that was silent) gets them again: clear its fault, enable it.
+                    let f = self.control_frame(Request::ClearFault);
+                    self.send(bus, &f, now_ns, sink);
                     let f = self.control_frame(Request::Enable);
                     self.send(bus, &f, now_ns, sink);
                 }

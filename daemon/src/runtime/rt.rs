@@ -172,6 +172,9 @@ pub fn state_of(i: u64) -> SafetyState {
     ][(i as usize).min(5)]
 }
 
+/// Free ring slots a lockstep cycle waits for: more than one cycle ever records.
+const LOCKSTEP_RECORD_MARGIN: usize = 1024;
+
 /// Runs cycles until the bridge reaches Stopped. `stop` (a signal) or `duration_s` of
 /// Running ask for a graceful stop. Real-time safe inside the loop.
 #[allow(clippy::too_many_arguments)]
@@ -199,7 +202,14 @@ pub fn run_loop(
                 let w = monotonic_ns();
                 (w, w as i64 - target as i64)
             }
-            Pacing::Lockstep { .. } => (monotonic_ns(), 0),
+            Pacing::Lockstep { .. } => {
+                // Nothing is real-time here: let the recorder catch up rather than drop
+                // records (a long lockstep run must stay replayable).
+                while records.free() < LOCKSTEP_RECORD_MARGIN {
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+                (monotonic_ns(), 0)
+            }
         };
         let mut overrun = false;
         if pacing == Pacing::Realtime && lateness > period as i64 {

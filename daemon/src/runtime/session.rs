@@ -58,6 +58,8 @@ pub struct SessionResult {
     pub warnings: Vec<String>,
     /// Recorder statistics.
     pub recorder: Option<RecorderStats>,
+    /// Drives whose feedback was missing at the end (went silent).
+    pub silent: [bool; 4],
 }
 
 /// Runs the bridge on `bus` until it stops (or `stop` is set: graceful stop).
@@ -181,6 +183,7 @@ pub fn run_session(
         running_s: bridge.running_cycles as f64 * cfg.period_s(),
         warnings,
         recorder,
+        silent: std::array::from_fn(|i| bridge.drives[i].missing > 0),
     })
 }
 

@@ -64,6 +64,16 @@ impl<T: Copy + Send> Producer<T> {
     pub fn dropped(&self) -> u64 {
         self.ring.dropped.load(Ordering::Relaxed)
     }
+
+    /// Free slots now (at least this many pushes will succeed). Real-time safe.
+    pub fn free(&self) -> usize {
+        let r = &*self.ring;
+        let used = r
+            .head
+            .load(Ordering::Relaxed)
+            .wrapping_sub(r.tail.load(Ordering::Acquire));
+        r.slots.len() - used
+    }
 }
 
 impl<T: Copy + Send> Consumer<T> {
@@ -117,13 +127,16 @@ mod tests {
     #[test]
     fn a_full_ring_drops_and_counts() {
         let (mut p, mut c) = channel::<u32>(4);
+        assert_eq!(p.free(), 4);
         for i in 0..6 {
             let _ = p.push(i);
         }
         assert_eq!(p.dropped(), 2);
+        assert_eq!(p.free(), 0);
         assert_eq!(
             std::iter::from_fn(|| c.pop()).collect::<Vec<_>>(),
             [0, 1, 2, 3]
         );
+        assert_eq!(p.free(), 4);
     }
 }

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, ValueEnum};
@@ -54,6 +55,10 @@ struct Args {
     /// Control period that one command frame stands for in lockstep mode (ms).
     #[arg(long, default_value_t = 1.0)]
     period_ms: f64,
+    /// Lockstep: when no frame arrives for this long (ms of wall-clock time), advance one
+    /// period anyway, so that the watchdogs trip after the controller died.
+    #[arg(long)]
+    idle_tick_ms: Option<f64>,
     /// Time from a command's arrival to the feedback being ready (µs).
     #[arg(long, default_value_t = 100.0)]
     processing_delay_us: f64,
@@ -175,8 +180,17 @@ fn real_main() -> Result<()> {
     install_signal_handlers();
     let mode = match a.mode {
         ModeArg::Realtime => Mode::Realtime,
-        ModeArg::Lockstep => Mode::Lockstep,
+        ModeArg::Lockstep => match a.idle_tick_ms {
+            Some(ms) if ms.is_finite() && ms > 0.0 => Mode::LockstepIdleTick {
+                tick: Duration::from_secs_f64(ms * 1e-3),
+            },
+            Some(ms) => bail!("--idle-tick-ms must be positive, got {ms}"),
+            None => Mode::Lockstep,
+        },
     };
+    if a.idle_tick_ms.is_some() && mode == Mode::Realtime {
+        bail!("--idle-tick-ms applies to --mode lockstep only");
+    }
     eprintln!(
         "quartet-plantsim: 4 drives on {} ({} mode), seed {}",
         a.iface,

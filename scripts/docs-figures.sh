@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Regenerates docs/figures/: a 20 s lockstep demo of each controller, analysed by
+# `quartet analyze`; the PNGs are palette-quantised with pngquant when it is installed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build -q --release -p quartet
+work=target/docs-figures
+mkdir -p "$work" docs/figures
+for c in psd psd-projection gpc gpc-incremental; do
+  ./target/release/quartet demo --lockstep --duration 20 --controller "$c" --record "$work/$c.mcap" 2>/dev/null
+  ./target/release/quartet analyze "$work/$c.mcap" --out "$work/$c" >/dev/null
+  mkdir -p "docs/figures/$c"
+  cp "$work/$c"/{torques,unproductive,path,error}.png "docs/figures/$c/"
+  cp "$work/$c/metrics.json" "docs/figures/$c/metrics.json"
+done
+./target/release/quartet analyze "$work/psd-projection.mcap" "$work/gpc.mcap" --out "$work/cmp" >/dev/null
+cp "$work/cmp/comparison.png" docs/figures/comparison-psd-projection-gpc.png
+if command -v pngquant >/dev/null; then
+  find docs/figures -name '*.png' -exec pngquant --force --skip-if-larger --quality 60-90 --ext .png {} \;
+fi
+du -sh docs/figures

@@ -1,0 +1,70 @@
+#!/usr/bin/env python3
+"""Bus load measured by can-utils against `quartet dbc busload`: the frames of a HIL run
+(from its `candump -L` capture; lockstep, so re-timed to the 1 ms cycle they stand for:
+each CurrentCommand opens a cycle, the frames after it keep their order 20 µs apart) are
+played onto an interface by `canplayer` while `canbusload IFACE@1000000` (worst-case
+bit-stuffing, like quartet's figure) measures. The median of its one-second readings must
+agree with quartet's worst case within 5 percentage points.
+
+Usage: busload_check.py CAPTURE IFACE QUARTET_BIN OUT_DIR
+Prints 'busload check: canbusload X %, quartet dbc busload Y %; P passed, F failed'."""
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+CYCLES = 4000
+
+
+def main():
+    capture, iface, quartet, out = sys.argv[1], sys.argv[2], sys.argv[3], Path(sys.argv[4])
+    frames = []
+    for line in Path(capture).read_text().splitlines():
+        parts = line.split()
+        if len(parts) == 3:
+            frames.append((float(parts[0].strip("()")), parts[2]))
+    # The longest stretch of cycles without a pause (one run of the daemon).
+    cycles, cur, last_t = [], [], None
+    best = []
+    for t, f in frames:
+        if last_t is not None and t - last_t > 0.3:
+            best = max(best, cycles, key=len)
+            cycles = []
+        last_t = t
+        if f.startswith("100#"):
+            cur = [f]
+            cycles.append(cur)
+        elif cycles:
+            cur.append(f)
+    best = max(best, cycles, key=len)
+    assert len(best) >= CYCLES + 200, f"only {len(best)} cycles in one run"
+    body = best[100:100 + CYCLES]
+    log = out / "busload-replay.log"
+    with open(log, "w") as f:
+        for k, cyc in enumerate(body):
+            for j, fr in enumerate(cyc):
+                f.write(f"({1000 + k * 1e-3 + j * 20e-6:.6f}) {iface} {fr}\n")
+    load = subprocess.Popen(["canbusload", f"{iface}@1000000"], stdout=subprocess.PIPE, text=True)
+    time.sleep(1.0)
+    subprocess.run(["canplayer", "-I", str(log)], check=True)
+    time.sleep(1.2)
+    load.terminate()
+    text = load.communicate()[0]
+    readings = [int(m.group(1)) for m in re.finditer(rf"{iface}@1000000\s+\d+\s+\d+\s+\d+\s+(\d+)%", text)]
+    busy = [r for r in readings if r > 0]
+    # Whole seconds only: the first and last readings cover part of the replay.
+    whole = sorted(busy[1:-1]) if len(busy) > 2 else sorted(busy)
+    measured = whole[len(whole) // 2] if whole else 0
+    table = subprocess.run([quartet, "dbc", "busload"], capture_output=True, text=True, check=True).stdout
+    total = next(l for l in table.splitlines() if l.startswith("Total"))
+    worst = float(re.search(r"([0-9.]+) %", total).group(1))
+    ok = abs(measured - worst) <= 5.0
+    print(f"canbusload readings (%): {readings}")
+    print(f"busload check: canbusload {measured} % (median of {len(whole)} whole seconds, {CYCLES} cycles replayed at 1 kHz), "
+          f"quartet dbc busload {worst:.2f} %; {int(ok)} passed, {int(not ok)} failed")
+    sys.exit(0 if ok else 1)
+
+
+if __name__ == "__main__":
+    main()

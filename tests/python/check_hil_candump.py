@@ -1,0 +1,116 @@
+#!/usr/bin/env python3
+"""Independent decoding of the HIL runs: `candump -L` recorded the whole interface while
+quartet-plantsim and quartet run talked over it. Every captured frame must decode with
+cantools against dbc/quartet.dbc; CRCs (independent reference) and alive counters (one step
+per frame and identifier, within a run) must check out; and each run's MCAP file (Python
+mcap reader, not our code) must hold exactly the frames the capture shows, in the same
+order, with the decoded currents and encoder counts equal to what the daemon recorded.
+
+Usage: check_hil_candump.py CANDUMP_LOG RUN.mcap...
+Prints 'hil candump check: N frames, R runs; P passed, F failed'."""
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import cantools
+from mcap.reader import make_reader
+
+from e2e_ref import crc_byte_of, frame_crc
+
+DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
+GAP_S = 0.3  # silence that separates two runs (processes restart in between)
+
+
+def main():
+    db = cantools.database.load_file(str(DBC), strict=True)
+    by_id = {m.frame_id: m for m in db.messages}
+    passed = failed = 0
+
+    def check(cond, what):
+        nonlocal passed, failed
+        if cond:
+            passed += 1
+        else:
+            failed += 1
+            if failed <= 20:
+                print(f"FAIL: {what}", file=sys.stderr)
+
+    frames = []  # (t, id, data)
+    for line in Path(sys.argv[1]).read_text().splitlines():
+        parts = line.split()
+        if len(parts) != 3:
+            continue
+        fid, data = parts[2].split("#")
+        frames.append((float(parts[0].strip("()")), int(fid, 16), bytes.fromhex(data)))
+    check(len(frames) > 1000, f"{len(frames)} frames captured")
+    # Decoding, CRC, counters.
+    last = {}
+    prev_t = None
+    for t, fid, data in frames:
+        if prev_t is not None and t - prev_t > GAP_S:
+            last.clear()  # a new run: counters start afresh
+        prev_t = t
+        msg = by_id.get(fid)
+        if msg is None:
+            check(False, f"unknown id {fid:#x}")
+            continue
+        try:
+            sig = msg.decode(data, decode_choices=False)
+            check(True, "")
+        except Exception as e:  # noqa: BLE001
+            check(False, f"{fid:#x} {data.hex()}: {e}")
+            continue
+        cb = crc_byte_of(msg)
+        check(frame_crc(fid, data, cb) == data[cb], f"CRC of {fid:#x} {data.hex()}")
+        c = sig["AliveCounter"]
+        if fid in last:
+            check(c == (last[fid] + 1) % 16, f"counter of {fid:#x}: {last[fid]} -> {c} at {t}")
+        last[fid] = c
+    per_id = defaultdict(list)
+    for _, fid, data in frames:
+        per_id[fid].append(data)
+    # Each recording against the capture.
+    for path in sys.argv[2:]:
+        rec = defaultdict(list)  # id -> [(k, data)]
+        fb, st = {}, {}
+        with open(path, "rb") as f:
+            for _, ch, m in make_reader(f).iter_messages(log_time_order=False):
+                d = json.loads(m.data)
+                if ch.topic in ("/can/rx", "/can/tx"):
+                    rec[d["id"]].append((d["k"], bytes.fromhex(d["data"])))
+                elif ch.topic == "/drive/feedback":
+                    fb[d["k"]] = d["drives"]
+                elif ch.topic == "/control/state":
+                    st[d["k"]] = d
+        name = Path(path).name
+        for fid, seq in rec.items():
+            cap = per_id.get(fid, [])
+            payloads = [p for _, p in seq]
+            starts = [i for i in range(len(cap)) if cap[i] == payloads[0]]
+            ok = any(cap[i:i + len(payloads)] == payloads for i in starts)
+            check(ok, f"{name}: the {len(payloads)} frames of {fid:#x} are a contiguous run of the capture")
+        for n in range(1, 5):
+            for k, data in rec.get(0x180 + n, []):
+                sig = by_id[0x180 + n].decode(data, decode_choices=False)
+                d = fb.get(k, [None] * 4)[n - 1]
+                if d is None:
+                    continue
+                check(abs(sig["MotorCurrent"] - d["current_a"]) < 1e-12,
+                      f"{name} k={k} drive {n}: current {sig['MotorCurrent']} vs recorded {d['current_a']}")
+                check(sig["EncoderCounts"] == d["counts_raw"],
+                      f"{name} k={k} drive {n}: counts {sig['EncoderCounts']} vs recorded {d['counts_raw']}")
+        for k, data in rec.get(0x100, []):
+            s = st.get(k)
+            if s is None:
+                continue
+            sig = by_id[0x100].decode(data, decode_choices=False)
+            for n in range(1, 5):
+                check(abs(sig[f"CurrentSetpoint{n}"] - s["i_cmd_a"][n - 1]) <= 0.0025 + 1e-9,
+                      f"{name} k={k}: setpoint {n} {sig[f'CurrentSetpoint{n}']} vs commanded {s['i_cmd_a'][n - 1]}")
+    print(f"hil candump check: {len(frames)} frames, {len(sys.argv) - 2} runs; {passed} passed, {failed} failed")
+    sys.exit(1 if failed else 0)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,540 @@
+//! Fault drills over real SocketCAN, daemon and drives as separate processes (each drill on
+//! its own interface, vcan5..vcan10; lockstep unless the drill is about wall-clock time).
+//! Every drill prints its measured figure as a `drill:` line, collected by run.sh.
+#![cfg(feature = "vcan")]
+
+use std::time::{Duration, Instant};
+
+use quartet::analysis::read::{read, Dir, ReadOptions, Recording, RUNNING};
+use quartet_dbc::transport::socketcan::SocketCanBus;
+use quartet_dbc::transport::{Bus, Received};
+use quartet_dbc::{decode, CurrentEnable, Message};
+use quartet_tests::hil::{line, python, quartet, spawn_quartet, start_plant, stop_plant};
+
+fn out_dir() -> String {
+    std::env::var("QUARTET_VCAN_OUT").expect("QUARTET_VCAN_OUT")
+}
+
+fn recording(path: &str) -> Recording {
+    read(
+        std::path::Path::new(path),
+        ReadOptions {
+            keep_frames: true,
+            progress: false,
+        },
+    )
+    .unwrap()
+}
+
+/// The current commands a recording sent, as payloads, in order.
+fn commands(rec: &Recording) -> Vec<Vec<u8>> {
+    rec.frames
+        .iter()
+        .filter(|f| f.dir == Dir::Tx && f.frame.id() == 0x100)
+        .map(|f| f.frame.data().to_vec())
+        .collect()
+}
+
+/// Waits until the daemon has sent `n` commands that apply a setpoint.
+fn wait_for_applied_commands(bus: &mut SocketCanBus, n: usize, timeout: Duration) -> usize {
+    let t0 = Instant::now();
+    let mut applied = 0;
+    while applied < n && t0.elapsed() < timeout {
+        if let Ok(Some(Received::Frame(rx))) = bus.recv(Duration::from_millis(100)) {
+            if let Some(Ok(Message::CurrentCommand(c))) =
+                rx.frame.std_id().map(|id| decode(id, rx.frame.data()))
+            {
+                applied += (c.current_enable(1) == Some(CurrentEnable::ApplySetpoint)) as usize;
+            }
+        }
+    }
+    applied
+}
+
+fn run_args<'a>(iface: &'a str, duration: &'a str, record: &'a str) -> Vec<&'a str> {
+    vec![
+        "run",
+        "--iface",
+        iface,
+        "--lockstep",
+        "--duration",
+        duration,
+        "--record",
+        record,
+    ]
+}
+
+/// Corrupted CRCs, replayed frames and frames the DBC does not know, injected by a
+/// python-can node during a run: all rejected and counted exactly, and the motion is the
+/// same bit for bit as a run without them (same seed, lockstep).
+#[test]
+fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
+    let out = out_dir();
+    let iface = "vcan5";
+    let clean = format!("{out}/drill-clean.mcap");
+    let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "5"]);
+    let o = quartet(&run_args(iface, "2", &clean));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    stop_plant(plant);
+    let dirty = format!("{out}/drill-injected.mcap");
+    let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "5"]);
+    let (mut inj, mut inj_out) =
+        python("inject.py", &[iface, "--per-drive", "6", "--foreign", "5"]);
+    assert_eq!(line(&mut inj_out), "ready");
+    let o = quartet(&run_args(iface, "2", &dirty));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let injected: serde_json::Value = serde_json::from_str(&line(&mut inj_out)).unwrap();
+    inj.signal(libc::SIGTERM);
+    inj.wait_for(Duration::from_secs(10));
+    stop_plant(plant);
+    let rec = recording(&dirty);
+    let s = rec.summary.clone().expect("a complete recording");
+    let crc: Vec<u64> = serde_json::from_value(injected["crc"].clone()).unwrap();
+    let replay: Vec<u64> = serde_json::from_value(injected["replay"].clone()).unwrap();
+    let foreign = injected["foreign"].as_u64().unwrap();
+    assert_eq!(
+        crc.iter().sum::<u64>() + replay.iter().sum::<u64>(),
+        24,
+        "{injected}"
+    );
+    assert_eq!(foreign, 20);
+    assert_eq!(
+        s.crc_errors.to_vec(),
+        crc,
+        "every corrupted CRC rejected and counted"
+    );
+    assert_eq!(
+        s.counter_errors.to_vec(),
+        replay,
+        "every replay rejected and counted"
+    );
+    assert_eq!(
+        s.foreign, foreign,
+        "every foreign frame ignored and counted"
+    );
+    assert_eq!(s.reason, "stop requested");
+    let (a, b) = (commands(&recording(&clean)), commands(&rec));
+    assert_eq!(a.len(), b.len());
+    let same = a.iter().zip(&b).filter(|(x, y)| x == y).count();
+    assert_eq!(same, a.len(), "the commands equal those of the clean run");
+    let injection_line = format!(
+        "drill: injection — {} bad CRC + {} replays (lag 5) + {} foreign frames injected; \
+         rejected and counted: {} + {} + {}; {} of {} commands identical to the clean run",
+        crc.iter().sum::<u64>(),
+        replay.iter().sum::<u64>(),
+        foreign,
+        s.crc_errors.iter().sum::<u64>(),
+        s.counter_errors.iter().sum::<u64>(),
+        s.foreign,
+        same,
+        a.len()
+    );
+    println!("{injection_line}");
+    // 5 % of the drives' frames lost: the run completes, every loss is counted as missing
+    // feedback, the tracking error stays within twice the clean run's.
+    let lossy = format!("{out}/drill-loss.mcap");
+    let plant = start_plant(
+        iface,
+        &["--mode", "lockstep", "--seed", "5", "--drop-tx", "0.05"],
+    );
+    let mut args = run_args(iface, "2", &lossy);
+    args.extend(["--lockstep-wait-ms", "50"]);
+    let o = quartet(&args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let summary = stop_plant(plant);
+    let answered = plant_row(&summary, "valid commands");
+    let rec = recording(&lossy);
+    let missing = rec.summary.clone().unwrap().feedback_missing;
+    let mut lost = [0u64; 4];
+    for n in 0..4 {
+        let received = rec
+            .ids
+            .get(&(Dir::Rx, 0x181 + n as u32))
+            .map_or(0, |s| s.count);
+        lost[n] = answered[n] - received;
+        assert!(
+            lost[n].abs_diff(missing[n]) <= 1,
+            "drive {}: {} lost, {} missing",
+            n + 1,
+            lost[n],
+            missing[n]
+        );
+        let share = lost[n] as f64 / answered[n] as f64;
+        assert!(
+            (0.03..0.07).contains(&share),
+            "drive {}: {share} lost",
+            n + 1
+        );
+    }
+    let rms = |r: &Recording| {
+        quartet::analysis::metrics::compute(r, 1e-3, None)
+            .tracking
+            .position_mm
+            .rms
+    };
+    let (nominal, with_loss) = (rms(&recording(&clean)), rms(&rec));
+    assert!(
+        with_loss <= 2.0 * nominal,
+        "RMS {with_loss} mm with loss vs {nominal} mm"
+    );
+    println!(
+        "drill: 5 % loss — feedback lost per drive {lost:?} of {answered:?} answered, counted missing {missing:?}; \
+         RMS error {with_loss:.4} mm vs {nominal:.4} mm without loss ({:.2}x)",
+        with_loss / nominal
+    );
+}
+
+/// A row of four numbers from the plant's exit summary.
+fn plant_row(summary: &str, name: &str) -> [u64; 4] {
+    let l = summary
+        .lines()
+        .find(|l| l.trim_start().starts_with(name))
+        .unwrap_or_else(|| panic!("{name} in {summary}"));
+    let v: Vec<u64> = l[l.find(name).unwrap() + name.len()..]
+        .split_whitespace()
+        .map(|x| x.parse().unwrap())
+        .collect();
+    [v[0], v[1], v[2], v[3]]
+}
+
+/// 50 ms of bus silence while holding at the start: safe-stop on missing feedback; then the
+/// restart procedure (run again: it clears the drives' faults, enables them and continues).
+#[test]
+fn bus_silence_means_safe_stop_and_a_restart_continues() {
+    let out = out_dir();
+    let iface = "vcan9";
+    let plan = format!("{out}/drill-silence.toml");
+    std::fs::write(&plan, "[[bus_silence]]\nfrom_s = 0.3\nduration_s = 0.05\n").unwrap();
+    let plant = start_plant(
+        iface,
+        &["--mode", "lockstep", "--seed", "9", "--faults", &plan],
+    );
+    let first = format!("{out}/drill-silence.mcap");
+    let mut args = run_args(iface, "3", &first);
+    args.extend(["--lockstep-wait-ms", "50"]);
+    let o = quartet(&args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("feedback missing") && err.contains("drives 1, 2, 3, 4 went silent"),
+        "{err}"
+    );
+    let rec = recording(&first);
+    let stop = rec.events.iter().find(|e| e.to == "safe-stop").unwrap();
+    // The first cycle without answers (the silence began at 0.3 s of the drives' clock).
+    let first_missing = rec
+        .cycles
+        .iter()
+        .find(|c| c.state == RUNNING && c.k > 1 && !c.fb_fresh.iter().all(|f| *f))
+        .unwrap()
+        .k;
+    assert!(
+        (295..=305).contains(&first_missing),
+        "silence seen from cycle {first_missing}"
+    );
+    let latency = stop.k - first_missing + 1;
+    assert!(
+        latency <= 4,
+        "safe-stop in the {latency}th cycle of silence"
+    );
+    // The restart procedure: run again (a slow bus may need a longer enable timeout).
+    let cfg = format!("{out}/drill-restart.toml");
+    std::fs::write(&cfg, "[safety]\nenable_timeout_s = 60.0\n").unwrap();
+    let second = format!("{out}/drill-restart.mcap");
+    let mut args = run_args(iface, "1", &second);
+    args.extend(["--lockstep-wait-ms", "50", "--config", &cfg]);
+    let o = quartet(&args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "restart: {err}");
+    assert!(
+        err.contains("stopped after 1.000 s running (stop requested)"),
+        "{err}"
+    );
+    let summary = stop_plant(plant);
+    assert!(
+        summary.contains("CommandWatchdog"),
+        "the silence tripped the watchdogs: {summary}"
+    );
+    let rec = recording(&second);
+    let running = rec.events.iter().find(|e| e.to == "running").unwrap();
+    println!(
+        "drill: bus silence 50 ms — safe-stop in its {latency}th cycle, exit 1 naming drives 1–4; \
+         restart: faults cleared and drives enabled after {} cycles (the rest of the silence), 1 s of trajectory, exit 0",
+        running.k
+    );
+}
+
+/// SIGKILL of the drives mid-trajectory: safe-stop on missing feedback, zero current from
+/// that cycle on, exit 1 naming the silent drives, a complete recording.
+#[test]
+fn killing_the_drives_means_safe_stop_and_a_complete_recording() {
+    let out = out_dir();
+    let iface = "vcan6";
+    let path = format!("{out}/drill-kill-plant.mcap");
+    let mut listen = SocketCanBus::open(iface).unwrap();
+    let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "6"]);
+    let mut daemon = spawn_quartet(&run_args(iface, "6", &path));
+    let applied = wait_for_applied_commands(&mut listen, 300, Duration::from_secs(120));
+    assert_eq!(applied, 300);
+    plant.signal(libc::SIGKILL);
+    drop(plant);
+    let status = daemon
+        .wait_for(Duration::from_secs(60))
+        .expect("the daemon stops");
+    let mut err = String::new();
+    std::io::Read::read_to_string(daemon.0.stderr.as_mut().unwrap(), &mut err).unwrap();
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(err.contains("drives 1, 2, 3, 4 went silent"), "{err}");
+    let rec = recording(&path);
+    assert!(rec.recovery.complete, "{:?}", rec.recovery);
+    let last_answer = rec
+        .cycles
+        .iter()
+        .filter(|c| c.fb_fresh.iter().all(|f| *f))
+        .map(|c| c.k)
+        .max()
+        .unwrap();
+    let stop = rec
+        .events
+        .iter()
+        .find(|e| e.to == "safe-stop")
+        .expect("a safe-stop event");
+    assert!(
+        stop.message.contains("feedback missing"),
+        "{}",
+        stop.message
+    );
+    let cycles = stop.k - last_answer;
+    assert!(
+        cycles <= 4,
+        "safe-stop {cycles} cycles after the last answer"
+    );
+    // From the safe-stop cycle on, every command is zero current.
+    for f in rec
+        .frames
+        .iter()
+        .filter(|f| f.dir == Dir::Tx && f.k >= stop.k)
+    {
+        if let Some(Ok(Message::CurrentCommand(c))) =
+            f.frame.std_id().map(|id| decode(id, f.frame.data()))
+        {
+            for n in 1..=4 {
+                assert_eq!(c.current_setpoint_a(n), Some(0.0));
+                assert_eq!(c.current_enable(n), Some(CurrentEnable::ZeroCurrent));
+            }
+        }
+    }
+    println!(
+        "drill: kill plantsim — safe-stop {cycles} cycles after the last answer ({} missing cycles tolerated), \
+         exit 1 \"{}\", recording complete ({} cycles)",
+        cycles - 1,
+        err.lines().last().unwrap_or(""),
+        rec.cycles.len()
+    );
+}
+
+/// A drive fault injected at t = 1 s: safe-stop with the fault code in the exit message,
+/// the summary and the recording's events.
+#[test]
+fn a_drive_fault_means_safe_stop_with_its_code_everywhere() {
+    let out = out_dir();
+    let iface = "vcan7";
+    let plan = format!("{out}/drill-fault.toml");
+    std::fs::write(
+        &plan,
+        "[[drive_fault]]\ndrive = 3\nat_s = 1.0\ncode = \"Overcurrent\"\n",
+    )
+    .unwrap();
+    let path = format!("{out}/drill-fault.mcap");
+    let plant = start_plant(
+        iface,
+        &["--mode", "lockstep", "--seed", "7", "--faults", &plan],
+    );
+    let o = quartet(&run_args(iface, "3", &path));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("safe-stop: drive 3 reports fault Overcurrent"),
+        "{err}"
+    );
+    stop_plant(plant);
+    let rec = recording(&path);
+    let stop = rec.events.iter().find(|e| e.to == "safe-stop").unwrap();
+    assert!(
+        stop.message.contains("drive 3 reports fault Overcurrent"),
+        "{}",
+        stop.message
+    );
+    assert!(rec.summary.unwrap().reason.contains("Overcurrent"));
+    // The drives' clock: one period per command since power-up; the fault at 1.000 s.
+    let first_run = rec.cycles.iter().find(|c| c.state == RUNNING).unwrap().k;
+    let k_fault = 1000 - 1;
+    let latency = stop.k as i64 - k_fault;
+    assert!(
+        (0..=3).contains(&latency),
+        "safe-stop {latency} cycles after the fault (running from {first_run})"
+    );
+    println!("drill: drive fault — Overcurrent on drive 3 at 1.000 s, safe-stop {latency} cycle(s) later, code in exit message, summary and /events");
+}
+
+/// SIGKILL of the daemon while the drives apply its setpoints: every drive's watchdog
+/// trips 20 ± 2 ms after its last command and its current goes to zero (from the plant's
+/// ground truth; in lockstep the drives' clock ticks on by itself, slowly, once nobody
+/// commands); the recording stays readable up to about the last second (Python mcap
+/// NonSeekingReader, `pymcap-cli recover`).
+#[test]
+fn killing_the_daemon_trips_every_watchdog_in_20_ms() {
+    let out = out_dir();
+    let iface = "vcan8";
+    let truth = format!("{out}/drill-kill-daemon-truth.csv");
+    let path = format!("{out}/drill-kill-daemon.mcap");
+    let mut listen = SocketCanBus::open(iface).unwrap();
+    let plant = start_plant(
+        iface,
+        &[
+            "--mode",
+            "lockstep",
+            "--idle-tick-ms",
+            "50",
+            "--seed",
+            "8",
+            "--record",
+            &truth,
+        ],
+    );
+    let mut daemon = spawn_quartet(&run_args(iface, "6", &path));
+    let applied = wait_for_applied_commands(&mut listen, 300, Duration::from_secs(120));
+    assert_eq!(applied, 300);
+    // Count every command until the kill, on a thread (a socket buffer would overflow).
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let counter = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut n = 0u64;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                if let Ok(Some(Received::Frame(rx))) = listen.recv(Duration::from_millis(50)) {
+                    n += (rx.frame.id() == 0x100) as u64;
+                }
+            }
+            n
+        })
+    };
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(
+        daemon.0.try_wait().unwrap().is_none(),
+        "the daemon is still running"
+    );
+    daemon.signal(libc::SIGKILL);
+    daemon.wait_for(Duration::from_secs(10)).unwrap();
+    // 20 ms of the drives' clock at one period per 50 ms idle tick, and some margin.
+    std::thread::sleep(Duration::from_millis(3000));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let after = counter.join().unwrap();
+    stop_plant(plant);
+    let t = quartet::analysis::truth::summarise(std::path::Path::new(&truth)).unwrap();
+    let trips: Vec<_> = t
+        .transitions
+        .iter()
+        .filter(|tr| tr.from == "Enabled" && tr.to == "Fault")
+        .collect();
+    assert_eq!(trips.len(), 4, "{:?}", t.transitions);
+    let (mut lo, mut hi, mut zero_max) = (f64::INFINITY, 0.0f64, 0.0f64);
+    for tr in &trips {
+        let since = tr.since_last_command_ms.unwrap();
+        let zero = tr.current_zero_after_ms.expect("current reaches zero");
+        assert!(
+            (18.0..=22.0).contains(&since),
+            "drive {}: tripped {since} ms after its last command",
+            tr.drive
+        );
+        assert!(
+            zero <= 5.0,
+            "drive {}: current zero {zero} ms after the trip",
+            tr.drive
+        );
+        (lo, hi, zero_max) = (lo.min(since), hi.max(since), zero_max.max(zero));
+    }
+    // The killed daemon's recording: readable up to about its last second.
+    let rec = recording(&path);
+    assert!(!rec.recovery.complete);
+    let last_k = rec.cycles.last().unwrap().k;
+    let on_bus = 300 + after;
+    assert!(
+        last_k + 1000 >= on_bus,
+        "recording ends at cycle {last_k}, ≥ {on_bus} commands on the bus"
+    );
+    let py = std::env::var("QUARTET_PY").unwrap_or_else(|_| "python3".into());
+    let check = std::process::Command::new(py)
+        .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("python/check_killed_mcap.py"))
+        .arg(&path)
+        .arg(format!("{out}/drill-kill-daemon-recovered.mcap"))
+        .output()
+        .unwrap();
+    let report = String::from_utf8_lossy(&check.stdout);
+    assert!(
+        check.status.success(),
+        "{report} {}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    println!(
+        "drill: kill daemon — 4 watchdogs tripped {lo:.2}–{hi:.2} ms after the last command, currents < 10 mA \
+         within {zero_max:.2} ms; recording readable to cycle {last_k} of ≥ {on_bus} commands on the bus; {}",
+        report.trim()
+    );
+}
+
+/// The wall-clock smoke run: `quartet run` paced at 1 kHz on the emulated CPU (which cannot
+/// keep it), safety triggers relaxed: the loop stays alive for its duration and ends in an
+/// orderly way; its overruns and lateness are reported, not asserted.
+#[test]
+fn wall_clock_smoke_run_stays_alive() {
+    let out = out_dir();
+    let iface = "vcan10";
+    let path = format!("{out}/smoke-realtime.mcap");
+    let cfg = format!("{out}/smoke-relaxed.toml");
+    std::fs::write(
+        &cfg,
+        "controller = \"psd-projection\"\n[safety]\nfeedback_missing_cycles = 100000\noverrun_limit = 63\n\
+         overrun_window_cycles = 1\nmax_tracking_error_mm = 1000.0\nenable_timeout_s = 30.0\n",
+    )
+    .unwrap();
+    let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "10"]);
+    let o = quartet(&[
+        "run",
+        "--iface",
+        iface,
+        "--config",
+        &cfg,
+        "--duration",
+        "1",
+        "--record",
+        &path,
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    stop_plant(plant);
+    assert!(
+        matches!(o.status.code(), Some(0) | Some(1)),
+        "an orderly end: {err}"
+    );
+    let rec = recording(&path);
+    assert!(rec.recovery.complete);
+    let s = rec.summary.clone().unwrap();
+    let m = quartet::analysis::metrics::compute(&rec, 1e-3, None);
+    assert!(m.run.cycles >= 100, "the loop ran: {} cycles", m.run.cycles);
+    println!(
+        "drill: wall-clock smoke run — {} cycles, {} running, ended {} ({}); overruns {}, skipped periods {}, \
+         lateness p50/p99/max {:.0}/{:.0}/{:.0} µs, compute p99 {:.0} µs (emulated CPU: not asserted)",
+        m.run.cycles,
+        m.run.running_cycles,
+        s.state,
+        s.reason,
+        s.overruns,
+        s.skipped_periods,
+        m.timing.lateness_us.p50,
+        m.timing.lateness_us.p99,
+        m.timing.lateness_us.max,
+        m.timing.compute_us.p99
+    );
+}
