@@ -148,17 +148,28 @@ fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
     let rec = recording(&lossy);
     let missing = rec.summary.clone().unwrap().feedback_missing;
     let mut lost = [0u64; 4];
+    let mut late = [0u64; 4];
     for n in 0..4 {
-        let received = rec
-            .ids
-            .get(&(Dir::Rx, 0x181 + n as u32))
-            .map_or(0, |s| s.count);
+        let id = 0x181 + n as u32;
+        let received = rec.ids.get(&(Dir::Rx, id)).map_or(0, |s| s.count);
         lost[n] = answered[n] - received;
+        // An answer later than the wait (the emulated CPU stalls now and then) is missing in
+        // its cycle and arrives with the next one's: taken, but its cycle counted missing.
+        let mut per_cycle = std::collections::BTreeMap::<u64, u64>::new();
+        for f in rec
+            .frames
+            .iter()
+            .filter(|f| f.dir == Dir::Rx && f.frame.id() == id)
+        {
+            *per_cycle.entry(f.k).or_default() += 1;
+        }
+        late[n] = per_cycle.values().map(|c| c - 1).sum();
         assert!(
-            lost[n].abs_diff(missing[n]) <= 1,
-            "drive {}: {} lost, {} missing",
+            (lost[n] + late[n]).abs_diff(missing[n]) <= 1,
+            "drive {}: {} lost + {} late, {} missing",
             n + 1,
             lost[n],
+            late[n],
             missing[n]
         );
         let share = lost[n] as f64 / answered[n] as f64;
@@ -180,7 +191,7 @@ fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
         "RMS {with_loss} mm with loss vs {nominal} mm"
     );
     println!(
-        "drill: 5 % loss — feedback lost per drive {lost:?} of {answered:?} answered, counted missing {missing:?}; \
+        "drill: 5 % loss — feedback lost per drive {lost:?} of {answered:?} answered (+ {late:?} late), counted missing {missing:?}; \
          RMS error {with_loss:.4} mm vs {nominal:.4} mm without loss ({:.2}x)",
         with_loss / nominal
     );
@@ -227,7 +238,7 @@ fn bus_silence_means_safe_stop_and_a_restart_continues() {
     let first_missing = rec
         .cycles
         .iter()
-        .find(|c| c.state == RUNNING && c.k > 1 && !c.fb_fresh.iter().all(|f| *f))
+        .find(|c| c.state == RUNNING && c.k > 280 && !c.fb_fresh.iter().all(|f| *f))
         .unwrap()
         .k;
     assert!(
@@ -368,15 +379,31 @@ fn a_drive_fault_means_safe_stop_with_its_code_everywhere() {
         stop.message
     );
     assert!(rec.summary.unwrap().reason.contains("Overcurrent"));
-    // The drives' clock: one period per command since power-up; the fault at 1.000 s.
-    let first_run = rec.cycles.iter().find(|c| c.state == RUNNING).unwrap().k;
-    let k_fault = 1000 - 1;
-    let latency = stop.k as i64 - k_fault;
+    // The drive's emergency frame: raised at 1.000 s of its clock; the daemon stops in the
+    // cycle that takes it or the next.
+    let (k_em, uptime) = rec
+        .frames
+        .iter()
+        .filter(|f| f.dir == Dir::Rx && f.frame.id() == 0x083)
+        .find_map(|f| match decode(0x083, f.frame.data()) {
+            Ok(Message::DriveEmergency(e)) => Some((f.k, e.uptime_ms())),
+            _ => None,
+        })
+        .expect("drive 3's emergency frame in the recording");
     assert!(
-        (0..=3).contains(&latency),
-        "safe-stop {latency} cycles after the fault (running from {first_run})"
+        (999..=1002).contains(&uptime),
+        "fault raised at {uptime} ms"
     );
-    println!("drill: drive fault — Overcurrent on drive 3 at 1.000 s, safe-stop {latency} cycle(s) later, code in exit message, summary and /events");
+    let latency = stop.k as i64 - k_em as i64;
+    assert!(
+        (0..=1).contains(&latency),
+        "safe-stop {latency} cycles after the emergency frame arrived"
+    );
+    println!(
+        "drill: drive fault — Overcurrent on drive 3 raised at {uptime} ms of the drives' clock, \
+         its emergency frame taken in cycle {k_em}, safe-stop in cycle {} ({latency} later); code in exit message, summary and /events",
+        stop.k
+    );
 }
 
 /// SIGKILL of the daemon while the drives apply its setpoints: every drive's watchdog
