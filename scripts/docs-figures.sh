@@ -7,7 +7,9 @@ cargo build -q --release -p quartet
 work=target/docs-figures
 mkdir -p "$work" docs/figures
 for c in psd psd-projection gpc gpc-incremental; do
-  ./target/release/quartet demo --lockstep --duration 20 --controller "$c" --record "$work/$c.mcap" 2>/dev/null
+  # Plain PSD may end in a safe-stop (the drives fight and heat up): the figures show it.
+  ./target/release/quartet demo --lockstep --duration 20 --controller "$c" --record "$work/$c.mcap" 2>"$work/$c.log" ||
+    echo "$c: $(tail -n 1 "$work/$c.log")"
   ./target/release/quartet analyze "$work/$c.mcap" --out "$work/$c" >/dev/null
   mkdir -p "docs/figures/$c"
   cp "$work/$c"/{torques,unproductive,path,error}.png "docs/figures/$c/"
