@@ -346,3 +346,26 @@ fn drives_left_in_fault_by_a_dead_controller_are_cleared_and_the_run_continues()
         assert_eq!(rig.plant.drive_state(n), DriveState::Enabled);
     }
 }
+
+#[test]
+fn bus_off_means_safe_stop() {
+    // The CAN controller went bus-off: nothing the daemon sends arrives any more. The
+    // bridge stops at once, before the drives' watchdogs would.
+    let mut rig = Rig::new(ControllerKind::Gpc, FaultPlan::default());
+    rig.run_until(200, |r| r.bridge.state() == SafetyState::Running);
+    rig.run_until(200, |r| r.k > 150);
+    rig.drives
+        .send_event(quartet_dbc::transport::BusEvent::BusOff);
+    let k_off = rig.k;
+    rig.run_until(10, |r| r.bridge.state() == SafetyState::SafeStop);
+    let (k, _, why) = *rig.events.last().unwrap();
+    assert_eq!(k, k_off, "safe-stop in the cycle that saw bus-off");
+    assert_eq!(why, Reason::BusOff);
+    assert!(rig
+        .sent
+        .last()
+        .unwrap()
+        .iter()
+        .all(|f| command_of(std::slice::from_ref(f))
+            .is_none_or(|c| (1..=4).all(|n| c.current_setpoint_a(n) == Some(0.0)))));
+}

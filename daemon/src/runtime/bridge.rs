@@ -98,6 +98,7 @@ pub struct Bridge {
     pending_e2e: Option<u8>,
     overruns: BurstDetector,
     pending_overrun: bool,
+    pending_bus_off: bool,
     /// Totals.
     pub stats: BridgeStats,
     /// Σ|observed position error|² over running cycles (m²) and the count, for RMS.
@@ -159,6 +160,7 @@ impl Bridge {
             pending_e2e: None,
             overruns: BurstDetector::new(s.overrun_limit, s.overrun_window_cycles),
             pending_overrun: false,
+            pending_bus_off: false,
             stats: BridgeStats::default(),
             err_sq_sum: 0.0,
             err_max: 0.0,
@@ -247,9 +249,7 @@ impl Bridge {
             Received::Event(e, _) => {
                 self.stats.bus_events += 1;
                 if e == BusEvent::BusOff {
-                    self.drives
-                        .iter_mut()
-                        .for_each(|d| d.fault = FaultCode::InternalFault);
+                    self.pending_bus_off = true;
                 }
                 return;
             }
@@ -450,6 +450,9 @@ impl Bridge {
         }
         if std::mem::take(&mut self.pending_overrun) {
             trigger.get_or_insert(Reason::Overruns);
+        }
+        if std::mem::take(&mut self.pending_bus_off) {
+            trigger.get_or_insert(Reason::BusOff);
         }
         let all_started = self.drives.iter().all(|d| d.started);
         let q1_meas =

@@ -76,6 +76,8 @@ pub enum Reason {
     EnableTimeout,
     /// The controller failed.
     ControllerError,
+    /// The CAN controller went bus-off: nothing sent arrives.
+    BusOff,
     /// SIGINT/SIGTERM or the end of `--duration`.
     StopRequested,
 }
@@ -98,6 +100,7 @@ impl Reason {
             Reason::Overruns => "too many overruns".into(),
             Reason::EnableTimeout => "not every drive enabled in time".into(),
             Reason::ControllerError => "controller failed".into(),
+            Reason::BusOff => "the CAN controller is bus-off".into(),
             Reason::StopRequested => "stop requested".into(),
         }
     }
