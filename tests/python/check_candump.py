@@ -12,6 +12,7 @@ from pathlib import Path
 
 import cantools
 
+from tally import Tally
 from e2e_ref import crc_byte_of, frame_crc
 
 DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
@@ -26,15 +27,7 @@ def main():
             frame_id, data = parts[2].split("#")
             captured.append((int(frame_id, 16), bytes.fromhex(data)))
     sent = [json.loads(l) for l in Path(sys.argv[2]).read_text().splitlines() if l.strip()]
-    passed = failed = 0
-
-    def check(cond, what):
-        nonlocal passed, failed
-        if cond:
-            passed += 1
-        else:
-            failed += 1
-            print(f"FAIL: {what}", file=sys.stderr)
+    check = Tally()
 
     check(len(captured) == len(sent), f"candump captured {len(captured)} frames, the test sent {len(sent)}")
     for (frame_id, data), want in zip(captured, sent):
@@ -47,8 +40,7 @@ def main():
             if sig.name in want["signals"]:
                 check(abs(decoded[sig.name] - want["signals"][sig.name]) <= abs(sig.scale) * 1e-6,
                       f"{msg.name}.{sig.name}: cantools {decoded[sig.name]}, sent {want['signals'][sig.name]}")
-    print(f"candump/cantools check: {len(captured)} frames; {passed} passed, {failed} failed")
-    sys.exit(1 if failed else 0)
+    check.finish(f"candump/cantools check: {len(captured)} frames")
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from pathlib import Path
 import cantools
 from mcap.reader import make_reader
 
+from tally import Tally
 from e2e_ref import crc_byte_of, frame_crc
 
 DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
@@ -25,16 +26,7 @@ GAP_S = 0.3  # silence that separates two runs (processes restart in between)
 def main():
     db = cantools.database.load_file(str(DBC), strict=True)
     by_id = {m.frame_id: m for m in db.messages}
-    passed = failed = 0
-
-    def check(cond, what):
-        nonlocal passed, failed
-        if cond:
-            passed += 1
-        else:
-            failed += 1
-            if failed <= 20:
-                print(f"FAIL: {what}", file=sys.stderr)
+    check = Tally()
 
     frames = []  # (t, id, data)
     for line in Path(sys.argv[1]).read_text().splitlines():
@@ -108,8 +100,7 @@ def main():
             for n in range(1, 5):
                 check(abs(sig[f"CurrentSetpoint{n}"] - s["i_cmd_a"][n - 1]) <= 0.0025 + 1e-9,
                       f"{name} k={k}: setpoint {n} {sig[f'CurrentSetpoint{n}']} vs commanded {s['i_cmd_a'][n - 1]}")
-    print(f"hil candump check: {len(frames)} frames, {len(sys.argv) - 2} runs; {passed} passed, {failed} failed")
-    sys.exit(1 if failed else 0)
+    check.finish(f"hil candump check: {len(frames)} frames, {len(sys.argv) - 2} runs")
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from pathlib import Path
 import cantools
 from mcap.reader import NonSeekingReader, make_reader
 
+from tally import Tally
 from e2e_ref import crc_byte_of, frame_crc
 
 DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
@@ -25,15 +26,7 @@ TOPICS = {"/can/rx", "/can/tx", "/drive/feedback", "/control/state", "/loop/timi
 def main():
     path = sys.argv[1]
     db = cantools.database.load_file(str(DBC), strict=True)
-    passed = failed = 0
-
-    def check(cond, what):
-        nonlocal passed, failed
-        if cond:
-            passed += 1
-        else:
-            failed += 1
-            print(f"FAIL: {what}", file=sys.stderr)
+    check = Tally()
 
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -78,8 +71,7 @@ def main():
     with open(path, "rb") as f:
         linear = sum(1 for _ in NonSeekingReader(f).iter_messages())
     check(linear == sum(counts.values()), f"linear reader saw {linear} of {sum(counts.values())} messages")
-    print(f"mcap check: {sum(counts.values())} messages; {passed} passed, {failed} failed")
-    sys.exit(1 if failed else 0)
+    check.finish(f"mcap check: {sum(counts.values())} messages")
 
 
 if __name__ == "__main__":
