@@ -32,6 +32,12 @@ use crate::faults::{fault_code_named, FaultPlan, Injected};
 /// Width of the encoder signal in the feedback frame (bits).
 pub const ENCODER_BITS: u32 = 20;
 
+/// Identifier base of the sensor frames of an external drive (`SimSensor{n}` = base + n, not
+/// in the DBC: the wire from the emulated motor's encoder and current sensor to a drive
+/// whose electronics are another node). Payload: the 20-bit encoder counts as u32 LE, the
+/// measured current as i16 LE in 5 mA steps (what `MotorCurrent` would carry).
+pub const SIM_SENSOR_BASE: u16 = 0x7F0;
+
 /// Settings of the emulation that are not properties of the robot.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlantConfig {
@@ -49,6 +55,10 @@ pub struct PlantConfig {
     pub seed: u64,
     /// The pose the robot's encoders, read through the nominal model, report at start.
     pub start: Pose,
+    /// A drive (1..4) whose electronics are another node on the bus: its motor and the
+    /// mechanism are still simulated, but instead of its frames the plant sends its sensor
+    /// readings ([`SIM_SENSOR_BASE`]).
+    pub external_drive: Option<u8>,
 }
 
 impl Default for PlantConfig {
@@ -61,6 +71,7 @@ impl Default for PlantConfig {
             mech_step_s: 0.5e-3,
             seed: 1,
             start: quartet_model::trajectory::Trajectory::fig7().sample(0.0).x,
+            external_drive: None,
         }
     }
 }
@@ -558,6 +569,22 @@ impl PlantCore {
             };
             let d = &mut self.drives[i];
             let code = d.sensor.sample(current, &mut self.rng);
+            if self.cfg.external_drive == Some(d.node) {
+                // The reading as the feedback frame would carry it (5 mA steps).
+                let mut fb = DriveFeedback::new(d.node).expect("nodes 1..4");
+                fb.set_motor_current_a(code as f64 * d.sensor.lsb)
+                    .expect("12-bit code");
+                let steps = (fb.motor_current_a() / 0.005).round() as i16;
+                let mut data = [0u8; 6];
+                data[..4].copy_from_slice(&(wrap(counts, ENCODER_BITS) as u32).to_le_bytes());
+                data[4..].copy_from_slice(&steps.to_le_bytes());
+                let frame = CanFrame::new((SIM_SENSOR_BASE + d.node as u16) as u32, &data)
+                    .expect("6 bytes");
+                d.setpoint = setpoint;
+                d.apply = apply;
+                self.queue(frame, ready);
+                continue;
+            }
             let mut fb = DriveFeedback::new(d.node).expect("nodes 1..4");
             fb.set_encoder_counts(wrap(counts, ENCODER_BITS) as u32)
                 .expect("20-bit value");
@@ -640,9 +667,20 @@ impl PlantCore {
                 }
                 f = CanFrame::new(f.id(), &data[..n]).expect("same frame");
             }
+            let duplicate = self.rng.uniform() < self.plan.duplicate;
+            if let Some(n) = self.cfg.external_drive {
+                // The external node speaks for that drive; its frames are dropped only
+                // here, after the fault plan's draws, so that the random stream (and so
+                // everything else) stays the same as with the drive emulated.
+                let id = f.id() as u16;
+                if DriveHeartbeat::node_of(id) == Some(n) || DriveEmergency::node_of(id) == Some(n)
+                {
+                    continue;
+                }
+            }
             out.push(f);
             self.stats.frames_tx += 1;
-            if self.rng.uniform() < self.plan.duplicate {
+            if duplicate {
                 self.injected.duplicated += 1;
                 out.push(f);
                 self.stats.frames_tx += 1;

@@ -606,3 +606,58 @@ fn realtime_replies_follow_processing_delay_latency_and_arbitration() {
         delays[0]
     );
 }
+
+#[test]
+fn an_external_drive_gets_sensor_frames_instead_of_its_own() {
+    // Drive 4's electronics are another node: the plant sends its sensor readings, equal to
+    // what its own feedback would have said, and none of its frames.
+    let ext = PlantConfig {
+        external_drive: Some(4),
+        ..PlantConfig::default()
+    };
+    let desc = Description::default_robot();
+    let mut a = core_with(FaultPlan::default());
+    let mut b = PlantCore::new(&desc, ext, FaultPlan::default()).unwrap();
+    let (mut na, mut nb) = (TestNode::new(), TestNode::new());
+    let mut out = Vec::new();
+    b.power_up();
+    b.take_due(f64::INFINITY, &mut out);
+    assert_eq!(
+        out.iter().map(|f| f.id()).collect::<Vec<_>>(),
+        [0x701, 0x702, 0x703],
+        "no heartbeat of drive 4"
+    );
+    a.power_up();
+    exchange(&mut a, &na.control(0, Request::Enable));
+    exchange(&mut b, &nb.control(0, Request::Enable));
+    for k in 0..50 {
+        let i = 0.2 * (k as f64 * 0.1).sin();
+        let fa = exchange(&mut a, &na.command([i, -i, i, 0.3]));
+        let fb = exchange(&mut b, &nb.command([i, -i, i, 0.3]));
+        assert!(fb
+            .iter()
+            .all(|f| f.id() != 0x184 && f.id() != 0x704 && f.id() != 0x084));
+        let own = feedback_of(&fa)
+            .into_iter()
+            .find(|f| f.node() == 4)
+            .unwrap();
+        let sensor = fb.iter().find(|f| f.id() == 0x7F4).expect("a sensor frame");
+        let d = sensor.data();
+        let counts = u32::from_le_bytes(d[..4].try_into().unwrap());
+        let code = i16::from_le_bytes(d[4..6].try_into().unwrap());
+        assert_eq!(counts, own.encoder_counts(), "cycle {k}");
+        assert!(
+            (code as f64 * 0.005 - own.motor_current_a()).abs() < 1e-12,
+            "cycle {k}: {code} vs {}",
+            own.motor_current_a()
+        );
+        // The other three drives answer exactly as before.
+        let others = |v: &[CanFrame]| {
+            v.iter()
+                .filter(|f| (0x181..=0x183).contains(&f.id()))
+                .copied()
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(others(&fa), others(&fb), "cycle {k}");
+    }
+}

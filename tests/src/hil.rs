@@ -45,6 +45,12 @@ impl Proc {
 /// Starts `quartet-plantsim --iface IFACE ARGS…` and waits for the four power-up
 /// heartbeats (the VM is slow to start a process).
 pub fn start_plant(iface: &str, args: &[&str]) -> Proc {
+    start_plant_with(iface, args, 4)
+}
+
+/// Like [`start_plant`], waiting for `heartbeats` power-up heartbeats (fewer when a drive
+/// is external).
+pub fn start_plant_with(iface: &str, args: &[&str], heartbeats_expected: usize) -> Proc {
     let mut listen = SocketCanBus::open(iface).expect("open the interface");
     let plant = Proc(
         Command::new(bin_dir().join("quartet-plantsim"))
@@ -56,12 +62,15 @@ pub fn start_plant(iface: &str, args: &[&str]) -> Proc {
     );
     let t0 = Instant::now();
     let mut heartbeats = 0;
-    while heartbeats < 4 && t0.elapsed() < Duration::from_secs(30) {
+    while heartbeats < heartbeats_expected && t0.elapsed() < Duration::from_secs(30) {
         if let Some(Received::Frame(rx)) = listen.recv(Duration::from_millis(100)).unwrap() {
             heartbeats += (0x701..=0x704).contains(&rx.frame.id()) as usize;
         }
     }
-    assert_eq!(heartbeats, 4, "the drives announce themselves on {iface}");
+    assert_eq!(
+        heartbeats, heartbeats_expected,
+        "the drives announce themselves on {iface}"
+    );
     plant
 }
 

@@ -1,5 +1,5 @@
 //! Fault drills over real SocketCAN, daemon and drives as separate processes (each drill on
-//! its own interface, vcan5..vcan10; lockstep unless the drill is about wall-clock time).
+//! its own interface, vcan5..vcan11; lockstep unless the drill is about wall-clock time).
 //! Every drill prints its measured figure as a `drill:` line, collected by run.sh.
 #![cfg(feature = "vcan")]
 
@@ -9,7 +9,9 @@ use quartet::analysis::read::{read, Dir, ReadOptions, Recording, RUNNING};
 use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{decode, CurrentEnable, Message};
-use quartet_tests::hil::{line, python, quartet, spawn_quartet, start_plant, stop_plant};
+use quartet_tests::hil::{
+    line, python, quartet, spawn_quartet, start_plant, start_plant_with, stop_plant,
+};
 
 fn out_dir() -> String {
     std::env::var("QUARTET_VCAN_OUT").expect("QUARTET_VCAN_OUT")
@@ -563,5 +565,86 @@ fn wall_clock_smoke_run_stays_alive() {
         m.timing.lateness_us.p99,
         m.timing.lateness_us.max,
         m.timing.compute_us.p99
+    );
+}
+
+/// A third-party drive: tests/python/drive_node.py, written from the DBC alone (cantools),
+/// speaks for drive 4 while quartet-plantsim simulates its motor (`--external-drive 4`)
+/// and the other three drives. The daemon controls it; its commands are bit-identical to a
+/// run in which quartet-plantsim is drive 4 (same seed, lockstep).
+#[test]
+fn a_third_party_drive_node_written_from_the_dbc_is_controlled() {
+    let out = out_dir();
+    let iface = "vcan11";
+    let reference = format!("{out}/third-party-reference.mcap");
+    let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "11"]);
+    let o = quartet(&run_args(iface, "2", &reference));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    stop_plant(plant);
+    let path = format!("{out}/third-party.mcap");
+    let mut listen = SocketCanBus::open(iface).unwrap();
+    let plant = start_plant_with(
+        iface,
+        &[
+            "--mode",
+            "lockstep",
+            "--seed",
+            "11",
+            "--external-drive",
+            "4",
+        ],
+        3,
+    );
+    // The emulated CPU stalls for tens of ms: the node's wall-clock watchdog is relaxed.
+    let (mut node, mut node_out) = python(
+        "drive_node.py",
+        &[iface, "--node", "4", "--watchdog-ms", "5000"],
+    );
+    assert_eq!(line(&mut node_out), "ready");
+    // Three heartbeats from the plant, one from the node.
+    let t0 = Instant::now();
+    let mut seen = std::collections::BTreeSet::new();
+    while seen.len() < 4 && t0.elapsed() < Duration::from_secs(30) {
+        if let Ok(Some(Received::Frame(rx))) = listen.recv(Duration::from_millis(100)) {
+            if (0x701..=0x704).contains(&rx.frame.id()) {
+                seen.insert(rx.frame.id());
+            }
+        }
+    }
+    assert_eq!(seen.len(), 4, "heartbeats from {seen:x?}");
+    drop(listen);
+    let o = quartet(&run_args(iface, "2", &path));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    node.signal(libc::SIGTERM);
+    let stats: serde_json::Value = serde_json::from_str(&line(&mut node_out)).unwrap();
+    node.wait_for(Duration::from_secs(10));
+    stop_plant(plant);
+    let (a, b) = (
+        commands(&recording(&reference)),
+        commands(&recording(&path)),
+    );
+    assert_eq!(a.len(), b.len());
+    let same = a.iter().zip(&b).filter(|(x, y)| x == y).count();
+    assert_eq!(
+        same,
+        a.len(),
+        "the commands equal those of the run with the emulated drive 4"
+    );
+    let rec = recording(&path);
+    let fb4 = rec.ids.get(&(Dir::Rx, 0x184)).map_or(0, |s| s.count);
+    assert_eq!(
+        fb4,
+        rec.cycles.len() as u64 - 1,
+        "drive 4 answered every command"
+    );
+    assert_eq!(stats["rejected_crc"], 0);
+    assert_eq!(stats["rejected_counter"], 0);
+    assert_eq!(stats["commands"].as_u64().unwrap(), a.len() as u64);
+    println!(
+        "drill: third-party drive — drive_node.py (python-can + cantools, from the DBC) as drive 4: {} commands \
+         accepted, {} feedback frames sent, {} heartbeats, 0 rejected; {same} of {} daemon commands identical to the \
+         run with the emulated drive 4",
+        stats["commands"], stats["feedback"], stats["heartbeats"], a.len()
     );
 }

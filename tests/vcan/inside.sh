@@ -11,8 +11,8 @@ export PYTHONDONTWRITEBYTECODE=1 QUARTET_VCAN_OUT="$out"
 modprobe vcan 2>/dev/null || true
 # vcan0: SocketCAN round trip (candump-checked); vcan1: down on purpose; vcan2: timeouts;
 # vcan3: filters and the plantsim process; vcan4: HIL runs (candump-checked against their
-# MCAP files); vcan5..vcan10: fault drills, one interface each (tests of one binary run in parallel).
-for i in 0 1 2 3 4 5 6 7 8 9 10; do
+# MCAP files); vcan5..vcan11: fault drills and the third-party drive, one interface each (tests of one binary run in parallel).
+for i in $(seq 0 11); do
   ip link show vcan$i >/dev/null 2>&1 || ip link add dev vcan$i type vcan
   if [ $i = 1 ]; then ip link set down vcan1; else ip link set up vcan$i; fi || exit 1
 done

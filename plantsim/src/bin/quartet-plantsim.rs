@@ -59,6 +59,11 @@ struct Args {
     /// period anyway, so that the watchdogs trip after the controller died.
     #[arg(long)]
     idle_tick_ms: Option<f64>,
+    /// Drive N (1..4) is another node on the bus (e.g. tests/python/drive_node.py): the plant
+    /// simulates its motor but sends, instead of its frames, its sensor readings as
+    /// SimSensorN (0x7F0 + N: 20-bit encoder counts u32 LE, measured current i16 LE in 5 mA steps).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=4))]
+    external_drive: Option<u8>,
     /// Time from a command's arrival to the feedback being ready (µs).
     #[arg(long, default_value_t = 100.0)]
     processing_delay_us: f64,
@@ -165,6 +170,7 @@ fn real_main() -> Result<()> {
         processing_delay_s: a.processing_delay_us * 1e-6,
         watchdog_s: a.watchdog_ms * 1e-3,
         seed: a.seed,
+        external_drive: a.external_drive,
         ..PlantConfig::default()
     };
     let mut bus = SocketCanBus::open(&a.iface)?;
