@@ -316,3 +316,56 @@ fn bad_input_is_one_line_and_exit_2() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn the_truth_log_adds_the_drives_timeline_and_a_bad_one_is_named() {
+    let d = tmp("truth");
+    let (rec, _) = demo(&d, "gpc", "0.5");
+    let csv = d.join("truth.csv");
+    let mut t = String::from("t_s,x_m,y_m,psi_rad,q1_1_rad,q1_2_rad,q1_3_rad,q1_4_rad,i1_a,i2_a,i3_a,i4_a,sp1_a,sp2_a,sp3_a,sp4_a,state1,state2,state3,state4,cmd1_s,cmd2_s,cmd3_s,cmd4_s\n");
+    for k in 0..40 {
+        let (st, i) = if k < 30 {
+            ("Enabled", 0.4)
+        } else {
+            ("Fault", 0.0)
+        };
+        t += &format!("{},0,0,0,0,0,0,0,0,0,{i},0,0,0,0,0,Enabled,Enabled,{st},Enabled,0.009,0.029,0.009,0.029\n", k as f64 * 1e-3);
+    }
+    std::fs::write(&csv, t).unwrap();
+    let out = d.join("out");
+    let o = quartet(&[
+        "analyze",
+        rec.to_str().unwrap(),
+        "--truth",
+        csv.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--format",
+        "json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m = metrics(&out);
+    let tr = &m["truth"]["transitions"][0];
+    assert_eq!(
+        (tr["drive"].as_u64(), tr["from"].as_str(), tr["to"].as_str()),
+        (Some(3), Some("Enabled"), Some("Fault"))
+    );
+    assert!((tr["since_last_command_ms"].as_f64().unwrap() - 21.0).abs() < 1e-9);
+    assert_eq!(m["truth"]["samples"], 40);
+    std::fs::write(&csv, "t_s,x_m\n0,1\n").unwrap();
+    let o = quartet(&[
+        "analyze",
+        rec.to_str().unwrap(),
+        "--truth",
+        csv.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        err.contains("no column i1_a") && err.lines().count() == 1,
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -24,7 +24,7 @@ pub struct AnalyzeArgs {
     /// The report's format (json: metrics.json only).
     #[arg(long, value_parser = ["md", "json", "html"], default_value = "md")]
     format: String,
-    /// The plant simulator's ground-truth log (quartet-plantsim --truth), for the drives'
+    /// The plant simulator's ground-truth log (quartet-plantsim --record F), for the drives'
     /// state timeline and the fault-injection summary.
     #[arg(long)]
     truth: Option<PathBuf>,
