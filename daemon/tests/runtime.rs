@@ -23,6 +23,10 @@ struct Rig {
     /// Frames the daemon sent, per cycle.
     sent: Vec<Vec<CanFrame>>,
     events: Vec<(u64, SafetyState, Reason)>,
+    /// Frames put on the bus ahead of the drives' next answers.
+    inject: Vec<CanFrame>,
+    /// Every frame the drives sent.
+    answers: Vec<CanFrame>,
 }
 
 impl Rig {
@@ -44,6 +48,8 @@ impl Rig {
             k: 0,
             sent: vec![],
             events: vec![],
+            inject: vec![],
+            answers: vec![],
         }
     }
 
@@ -76,8 +82,12 @@ impl Rig {
                 self.plant.take_due(f64::INFINITY, &mut out);
             }
         }
+        for f in self.inject.drain(..) {
+            self.drives.send(&f).unwrap();
+        }
         for f in out.drain(..) {
             self.drives.send(&f).unwrap();
+            self.answers.push(f);
         }
         self.k += 1;
     }
@@ -368,4 +378,59 @@ fn bus_off_means_safe_stop() {
         .iter()
         .all(|f| command_of(std::slice::from_ref(f))
             .is_none_or(|c| (1..=4).all(|n| c.current_setpoint_a(n) == Some(0.0)))));
+}
+
+#[test]
+fn a_copy_of_an_old_frame_ahead_of_the_genuine_one_is_rejected() {
+    // A copy of drive 1's feedback from 14 frames ago, put on the bus just before the
+    // drive's genuine answer: its counter is 2 ahead of the last accepted one, which alone
+    // would pass as "one frame lost". The genuine, in-sequence frame of the same cycle wins;
+    // the copy is counted; the commands are bit-identical to a run without it.
+    let mut clean = Rig::new(ControllerKind::Gpc, FaultPlan::default());
+    let mut rig = Rig::new(ControllerKind::Gpc, FaultPlan::default());
+    for _ in 0..300 {
+        clean.cycle();
+        rig.cycle();
+    }
+    let fb1: Vec<CanFrame> = rig
+        .answers
+        .iter()
+        .filter(|f| f.id() == 0x181)
+        .copied()
+        .collect();
+    let old = fb1[fb1.len() - 14];
+    rig.inject.push(old);
+    for _ in 0..200 {
+        clean.cycle();
+        rig.cycle();
+    }
+    assert_eq!(rig.bridge.stats.counter_errors, [1, 0, 0, 0]);
+    assert_eq!(clean.bridge.stats.counter_errors, [0, 0, 0, 0]);
+    assert_eq!(rig.bridge.stats.feedback_missing, [0, 0, 0, 0]);
+    assert_eq!(rig.sent, clean.sent, "the motion is unaffected");
+    assert_eq!(rig.bridge.state(), SafetyState::Running);
+}
+
+#[test]
+fn a_genuinely_lost_frame_is_still_bridged_by_the_next() {
+    // Drive 2's answers are lost now and then: the next frame (counter 2 ahead) is held
+    // until the end of the drain and then taken, so a loss costs one cycle, not two.
+    let plan = FaultPlan {
+        drop_tx_per_drive: Some([0.0, 0.05, 0.0, 0.0]),
+        ..FaultPlan::default()
+    };
+    let mut rig = Rig::new(ControllerKind::Gpc, plan);
+    for _ in 0..1500 {
+        rig.cycle();
+    }
+    let lost = rig.plant.injected().dropped_tx[1];
+    assert!(lost > 30, "{lost} frames lost");
+    assert_eq!(rig.bridge.state(), SafetyState::Running);
+    assert_eq!(rig.bridge.stats.counter_errors, [0, 0, 0, 0]);
+    // Each loss is one cycle without feedback (heartbeats lost too are not feedback).
+    let missing = rig.bridge.stats.feedback_missing[1];
+    assert!(
+        missing <= lost && missing + 20 >= lost,
+        "{missing} missing cycles for {lost} lost frames"
+    );
 }

@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """A hostile node on the bus (python-can, written from the DBC, not from our code): while a
 HIL run goes on it injects, per drive, copies of feedback frames with a corrupted CRC byte
-and replays of the frame from LAG frames before (LAG = 5: a 4-bit alive counter rejects any
-lag that is not 13..16 mod 16), spaced so that no drive sees more than 3 per 100 cycles
+and replays of the frame from LAG frames before (LAG = 5; a 4-bit alive counter cannot tell
+a copy that arrives 15 frames late from a fresh frame, so the node injects only while it
+keeps up with the bus), spaced so that no drive sees more than 3 per 100 cycles
 (the daemon's error-burst trigger is 5); and frames no DBC message accepts: unknown IDs,
 wrong lengths, extended IDs, remote frames. Prints 'ready' once listening, and at the end
 (after everything is injected, or on SIGTERM) a JSON line with what it injected.
@@ -12,6 +13,7 @@ import argparse
 import json
 import signal
 import sys
+import time
 from collections import defaultdict, deque
 
 import can
@@ -50,11 +52,12 @@ def main():
             continue
         fid = m.arbitration_id
         d = fid - 0x181
+        behind = time.time() - m.timestamp > 0.02  # this reader lags the bus: skip
         seen[fid] += 1
         history[fid].append(bytes(m.data))
         n = seen[fid]
         # Stagger the drives so that their injections do not coincide.
-        if n > 2 * LAG and (n + 10 * d) % SPACING == 0:
+        if n > 2 * LAG and (n + 10 * d) % SPACING == 0 and not behind:
             i = (n + 10 * d) // SPACING
             total = injected["crc"][d] + injected["replay"][d]
             if total < a.per_drive:

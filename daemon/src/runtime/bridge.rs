@@ -23,6 +23,9 @@ use super::safety::{BurstDetector, Reason, SafetyState};
 use crate::control::estimator::Estimator;
 use crate::control::{ControlInput, ControlOutput, Controller};
 
+/// Largest forward step of a drive's alive counter that is still accepted (as lost frames).
+const MAX_COUNTER_STEP: u8 = 4;
+
 /// What the bridge knows of one drive.
 #[derive(Clone, Copy, Debug)]
 pub struct DriveView {
@@ -99,6 +102,8 @@ pub struct Bridge {
     overruns: BurstDetector,
     pending_overrun: bool,
     pending_bus_off: bool,
+    /// Feedback held back during a drain: (counter step, frame, receive time).
+    deferred: [Option<(u8, quartet_dbc::DriveFeedback, u64)>; 4],
     /// Totals.
     pub stats: BridgeStats,
     /// Σ|observed position error|² over running cycles (m²) and the count, for RMS.
@@ -142,7 +147,7 @@ impl Bridge {
             traj,
             preview,
             unwrap: [Unwrapper::new(20); 4],
-            checker: [CounterChecker::new(4); 4],
+            checker: [CounterChecker::new(MAX_COUNTER_STEP); 4],
             e2e_burst: [BurstDetector::new(s.e2e_error_burst, s.e2e_window_cycles); 4],
             cmd_counter: AliveCounter::default(),
             ctl_counter: AliveCounter::default(),
@@ -161,6 +166,7 @@ impl Bridge {
             overruns: BurstDetector::new(s.overrun_limit, s.overrun_window_cycles),
             pending_overrun: false,
             pending_bus_off: false,
+            deferred: [None; 4],
             stats: BridgeStats::default(),
             err_sq_sum: 0.0,
             err_max: 0.0,
@@ -267,45 +273,33 @@ impl Bridge {
         match decode(id, rx.frame.data()) {
             Ok(Message::DriveFeedback(fb)) => {
                 let i = fb.node() as usize - 1;
-                if !self.checker[i].check(fb.alive_counter()).accepted() {
-                    self.stats.counter_errors[i] += 1;
-                    if self.e2e_burst[i].event(self.k) {
-                        self.pending_e2e = Some(i as u8 + 1);
+                let c = fb.alive_counter();
+                let ahead = self.checker[i]
+                    .last()
+                    .map(|last| c.wrapping_sub(last) & 0x0F);
+                if let Some(step @ 2..=MAX_COUNTER_STEP) = ahead {
+                    // Acceptable only as "frames were lost", and the in-sequence frame may
+                    // still come this cycle (a copy of an old frame can land ahead of the
+                    // genuine one): hold it until the end of the drain.
+                    let t = rx.timestamp.monotonic_ns;
+                    match self.deferred[i] {
+                        Some((held, ..)) if held <= step => self.counter_error(i),
+                        Some(_) => {
+                            self.counter_error(i);
+                            self.deferred[i] = Some((step, fb, t));
+                        }
+                        None => self.deferred[i] = Some((step, fb, t)),
                     }
                     return;
                 }
-                let d = &mut self.drives[i];
-                let raw = fb.encoder_counts();
-                if !d.started {
-                    // The first sample is absolute: sign-extend the 20-bit value.
-                    let first = if raw >= 1 << 19 {
-                        raw as i64 - (1 << 20)
-                    } else {
-                        raw as i64
-                    };
-                    self.unwrap[i].update(raw as u64);
-                    d.counts = first;
-                    d.started = true;
-                } else {
-                    let before = self.unwrap[i].value();
-                    let now = self.unwrap[i].update(raw as u64);
-                    d.counts += now - before;
+                if !self.checker[i].check(c).accepted() {
+                    self.counter_error(i);
+                    return;
                 }
-                d.counts_raw = raw;
-                d.current_a = fb.motor_current_a();
-                d.status = [
-                    fb.status_enabled(),
-                    fb.status_watchdog(),
-                    fb.status_overcurrent(),
-                    fb.status_fault(),
-                ];
-                d.rx_ns = rx.timestamp.monotonic_ns;
-                d.fresh = true;
-                if d.status[0] && !d.status[1] && !d.status[3] {
-                    // Enabled without a fault: whatever was reported before is cleared.
-                    d.fault = FaultCode::NoFault;
+                if self.deferred[i].take().is_some() {
+                    self.counter_error(i); // the in-sequence frame wins
                 }
-                self.stats.feedback_ok += 1;
+                self.apply_feedback(i, &fb, rx.timestamp.monotonic_ns);
             }
             Ok(Message::DriveHeartbeat(hb)) => {
                 let d = &mut self.drives[hb.node() as usize - 1];
@@ -331,6 +325,63 @@ impl Bridge {
             },
             Err(_) => self.stats.foreign += 1,
         }
+    }
+
+    fn counter_error(&mut self, i: usize) {
+        self.stats.counter_errors[i] += 1;
+        if self.e2e_burst[i].event(self.k) {
+            self.pending_e2e = Some(i as u8 + 1);
+        }
+    }
+
+    /// Takes the frames held back in this cycle's drain: used when no in-sequence frame of
+    /// that drive came, rejected when one did.
+    fn resolve_deferred(&mut self) {
+        for i in 0..4 {
+            let Some((_, fb, t)) = self.deferred[i].take() else {
+                continue;
+            };
+            if !self.drives[i].fresh && self.checker[i].check(fb.alive_counter()).accepted() {
+                self.apply_feedback(i, &fb, t);
+            } else {
+                self.counter_error(i);
+            }
+        }
+    }
+
+    fn apply_feedback(&mut self, i: usize, fb: &quartet_dbc::DriveFeedback, rx_ns: u64) {
+        let d = &mut self.drives[i];
+        let raw = fb.encoder_counts();
+        if !d.started {
+            // The first sample is absolute: sign-extend the 20-bit value.
+            let first = if raw >= 1 << 19 {
+                raw as i64 - (1 << 20)
+            } else {
+                raw as i64
+            };
+            self.unwrap[i].update(raw as u64);
+            d.counts = first;
+            d.started = true;
+        } else {
+            let before = self.unwrap[i].value();
+            let now = self.unwrap[i].update(raw as u64);
+            d.counts += now - before;
+        }
+        d.counts_raw = raw;
+        d.current_a = fb.motor_current_a();
+        d.status = [
+            fb.status_enabled(),
+            fb.status_watchdog(),
+            fb.status_overcurrent(),
+            fb.status_fault(),
+        ];
+        d.rx_ns = rx_ns;
+        d.fresh = true;
+        if d.status[0] && !d.status[1] && !d.status[3] {
+            // Enabled without a fault: whatever was reported before is cleared.
+            d.fault = FaultCode::NoFault;
+        }
+        self.stats.feedback_ok += 1;
     }
 }
 
@@ -383,6 +434,7 @@ impl Bridge {
                 }
             }
         }
+        self.resolve_deferred();
         let mut rec = CycleRecord {
             k: self.k,
             t_ns: now_ns,
