@@ -18,9 +18,11 @@ for i in $(seq 0 11); do
 done
 export QUARTET_PY="$py"
 
-candump -L vcan4 > "$out/candump-hil.log" &
+# Big receive buffers: on the emulated CPU candump falls behind the bus now and then.
+sysctl -qw net.core.rmem_max=33554432 2>/dev/null || true
+candump -L -r 16777216 vcan4 > "$out/candump-hil.log" &
 dump_hil=$!
-candump -L vcan0 > "$out/candump.log" &
+candump -L -r 16777216 vcan0 > "$out/candump.log" &
 dump=$!
 sleep 0.5
 rc=0
