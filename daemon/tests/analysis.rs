@@ -369,3 +369,52 @@ fn the_truth_log_adds_the_drives_timeline_and_a_bad_one_is_named() {
     );
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn experiment_recordings_are_analysed_with_the_experiments_own_figures() {
+    let d = tmp("experiment");
+    let o = quartet(&[
+        "experiment",
+        "fig9",
+        "--record",
+        "--json",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: Value = serde_json::from_slice(&o.stdout).unwrap();
+    for c in ["psd", "psd-projection", "gpc", "gpc-incremental"] {
+        let rec = d.join(format!("fig9-{c}.mcap"));
+        let out = d.join(format!("out-{c}"));
+        let o = quartet(&[
+            "analyze",
+            rec.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--format",
+            "json",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let m = metrics(&out);
+        assert_eq!(m["run"]["controller"], c);
+        let close = |a: &Value, b: &Value| {
+            let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
+            (a - b).abs() <= 1e-9 * a.abs().max(b.abs())
+        };
+        let e = &summary[c];
+        assert!(
+            close(&m["tracking"]["position_mm"]["rms"], &e["rms_error_mm"]),
+            "{c}: {m} vs {e}"
+        );
+        assert!(
+            close(&m["tracking"]["position_mm"]["max_abs"], &e["max_error_mm"]),
+            "{c}"
+        );
+        assert!(close(&m["motor_load_n2m2s"], &e["motor_load"]), "{c}");
+        assert_eq!(m["bus"]["rx_frames"], 0, "an experiment has no bus");
+    }
+    let o = quartet(&["replay", d.join("fig9-gpc.mcap").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("has no recorded frames to replay"));
+    let _ = std::fs::remove_dir_all(&d);
+}

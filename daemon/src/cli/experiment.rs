@@ -37,6 +37,9 @@ pub struct ExperimentArgs {
     /// Controller settings (TOML with [psd], [gpc], [estimator]); default: built-in.
     #[arg(long)]
     control: Option<PathBuf>,
+    /// Also write each run as an MCAP recording (next to its CSV) for `quartet analyze`.
+    #[arg(long)]
+    record: bool,
 }
 
 pub fn load_robot(path: Option<&PathBuf>) -> Result<Description> {
@@ -125,6 +128,11 @@ pub fn run(args: ExperimentArgs) -> Result<ExitCode> {
         experiment::write_csv(&path, cycles)
             .with_context(|| format!("cannot write {}", path.display()))?;
         files.push(path.display().to_string());
+        if args.record {
+            let rec = path.with_extension("mcap");
+            record(&rec, run, cycles, &desc, &cfg, args.robot.as_ref())?;
+            files.push(rec.display().to_string());
+        }
     }
     if args.json {
         let mut s = outcome.summary.clone();
@@ -138,4 +146,89 @@ pub fn run(args: ExperimentArgs) -> Result<ExitCode> {
         bail!("the experiment produced no run");
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// One simulated run as a recording of the daemon's layout: a cycle record per control
+/// period (reference, observed pose, torques, currents, sum channels), no bus traffic.
+fn record(
+    path: &std::path::Path,
+    run: &str,
+    cycles: &[quartet::experiment::sim::Cycle],
+    desc: &Description,
+    control: &ControlConfig,
+    robot: Option<&PathBuf>,
+) -> Result<()> {
+    use quartet::control::ControllerKind;
+    use quartet::runtime::config::DaemonConfig;
+    use quartet::runtime::record::{CycleRecord, EventRecord, Record, SummaryRecord};
+    use quartet::runtime::recorder::Recorder;
+    use quartet::runtime::safety::{Reason, SafetyState};
+    let cfg = DaemonConfig {
+        controller: ControllerKind::parse(run).unwrap_or(ControllerKind::Psd),
+        psd: control.psd.clone(),
+        gpc: control.gpc.clone(),
+        estimator: control.estimator.clone(),
+        ..DaemonConfig::default()
+    };
+    let robot_text = match robot {
+        Some(p) => std::fs::read_to_string(p)?,
+        None => quartet_model::description::DEFAULT_TOML.to_string(),
+    };
+    let mut w = Recorder::create(path, &cfg, "", &robot_text)?;
+    let kt = quartet_model::Robot::nominal(desc).drive.torque_per_amp();
+    let t0 = quartet_dbc::transport::monotonic_ns();
+    let t_ns = |t: f64| t0 + (t * 1e9) as u64;
+    let event = |k: u64, t: f64, from, to, reason| {
+        Record::Event(EventRecord {
+            k,
+            t_ns: t_ns(t),
+            from,
+            to,
+            reason,
+        })
+    };
+    w.write(&event(
+        0,
+        0.0,
+        SafetyState::Init,
+        SafetyState::Running,
+        Reason::Progress,
+    ))?;
+    for (k, c) in cycles.iter().enumerate() {
+        let rec = CycleRecord {
+            k: k as u64,
+            t_ns: t_ns(c.t),
+            t_run_s: c.t,
+            state: SafetyState::Running,
+            x_ref: c.x_ref.into(),
+            x_est: c.x_est.into(),
+            u: c.u.into(),
+            i_cmd: (c.u / kt).into(),
+            h: c.out.h.into(),
+            sum: c.out.sum.into(),
+            unproductive: c.out.unproductive.into(),
+            cost: c.out.cost,
+            fb_fresh: [true; 4],
+            ..CycleRecord::default()
+        };
+        w.write(&Record::Cycle(rec))?;
+        w.tick()?;
+    }
+    let n = cycles.len() as u64;
+    let t_end = cycles.last().map_or(0.0, |c| c.t);
+    w.write(&event(
+        n,
+        t_end,
+        SafetyState::Running,
+        SafetyState::Stopped,
+        Reason::StopRequested,
+    ))?;
+    w.write(&Record::Summary(SummaryRecord {
+        t_ns: t_ns(t_end),
+        state: SafetyState::Stopped,
+        reason: Reason::StopRequested,
+        ..SummaryRecord::default()
+    }))?;
+    w.finish(0)?;
+    Ok(())
 }
