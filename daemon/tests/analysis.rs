@@ -47,6 +47,16 @@ fn metrics(dir: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap()
 }
 
+/// `quartet analyze ARGS… --out OUT --format json` must succeed; its metrics.
+fn analyze_json(args: &[&str], out: &Path) -> Value {
+    let mut all = vec!["analyze"];
+    all.extend(args);
+    all.extend(["--out", out.to_str().unwrap(), "--format", "json"]);
+    let o = quartet(&all);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    metrics(out)
+}
+
 /// The number after `key` in the daemon's table.
 fn table_value(table: &str, key: &str) -> f64 {
     let rest = &table[table
@@ -333,18 +343,10 @@ fn the_truth_log_adds_the_drives_timeline_and_a_bad_one_is_named() {
     }
     std::fs::write(&csv, t).unwrap();
     let out = d.join("out");
-    let o = quartet(&[
-        "analyze",
-        rec.to_str().unwrap(),
-        "--truth",
-        csv.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--format",
-        "json",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let m = metrics(&out);
+    let m = analyze_json(
+        &[rec.to_str().unwrap(), "--truth", csv.to_str().unwrap()],
+        &out,
+    );
     let tr = &m["truth"]["transitions"][0];
     assert_eq!(
         (tr["drive"].as_u64(), tr["from"].as_str(), tr["to"].as_str()),
@@ -386,16 +388,7 @@ fn experiment_recordings_are_analysed_with_the_experiments_own_figures() {
     for c in ["psd", "psd-projection", "gpc", "gpc-incremental"] {
         let rec = d.join(format!("fig9-{c}.mcap"));
         let out = d.join(format!("out-{c}"));
-        let o = quartet(&[
-            "analyze",
-            rec.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--format",
-            "json",
-        ]);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let m = metrics(&out);
+        let m = analyze_json(&[rec.to_str().unwrap()], &out);
         assert_eq!(m["run"]["controller"], c);
         let close = |a: &Value, b: &Value| {
             let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
