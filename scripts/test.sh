@@ -77,7 +77,7 @@ script_result $rc; [ $rc = 0 ] || status=1
 step "vcan suite" vcan.log bash tests/vcan/run.sh || status=1
 count vcan.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; vcan_counts=$counted
 count vcan.log 'candump/cantools check: [0-9]+ frames; [0-9]+ passed, [0-9]+ failed'; candump_counts=$counted
-count vcan.log 'hil candump check: [0-9]+ frames, [0-9]+ runs; [0-9]+ passed, [0-9]+ failed'; hil_counts=$counted
+count vcan.log 'hil candump check: .*[0-9]+ passed, [0-9]+ failed'; hil_counts=$counted
 grep -q 'hil candump check:' "$log/vcan.log" && script_result "$(grep -q 'hil candump check: .* 0 failed' "$log/vcan.log" && echo 0 || echo 1)"
 grep -q 'busload check:' "$log/vcan.log" && script_result "$(grep -q 'busload check: .* 0 failed' "$log/vcan.log" && echo 0 || echo 1)"
 grep -q 'candump/cantools check:' "$log/vcan.log" && script_result "$(grep -q 'candump/cantools check: .* 0 failed' "$log/vcan.log" && echo 0 || echo 1)"

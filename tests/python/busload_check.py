@@ -3,8 +3,8 @@
 (from its `candump -L` capture; lockstep, so re-timed to the 1 ms cycle they stand for:
 each CurrentCommand opens a cycle, the frames after it keep their order 20 µs apart) are
 played onto an interface by `canplayer` while `canbusload IFACE@1000000` (worst-case
-bit-stuffing, like quartet's figure) measures. The median of its one-second readings must
-agree with quartet's worst case within 5 percentage points.
+bit-stuffing, like quartet's figure) counts. Its bit count over the replay, per the cycles'
+nominal time, must agree with quartet's worst case within 5 percentage points.
 
 Usage: busload_check.py CAPTURE IFACE QUARTET_BIN OUT_DIR
 Prints 'busload check: canbusload X %, quartet dbc busload Y %; P passed, F failed'."""
@@ -51,17 +51,18 @@ def main():
     time.sleep(1.2)
     load.terminate()
     text = load.communicate()[0]
-    readings = [int(m.group(1)) for m in re.finditer(rf"{iface}@1000000\s+\d+\s+\d+\s+\d+\s+(\d+)%", text)]
-    busy = [r for r in readings if r > 0]
-    # Whole seconds only: the first and last readings cover part of the replay.
-    whole = sorted(busy[1:-1]) if len(busy) > 2 else sorted(busy)
-    measured = whole[len(whole) // 2] if whole else 0
+    rows = [(int(m.group(1)), int(m.group(2))) for m in
+            re.finditer(rf"{iface}@1000000\s+\d+\s+(\d+)\s+\d+\s+(\d+)%", text)]
+    readings = [pct for _, pct in rows]
+    # canbusload's bit count over the whole replay, divided by the 1 ms cycles it stands
+    # for: independent of where its one-second intervals fall and of the player's jitter.
+    measured = sum(bits for bits, _ in rows) / (CYCLES * 1e-3 * 1_000_000) * 100
     table = subprocess.run([quartet, "dbc", "busload"], capture_output=True, text=True, check=True).stdout
     total = next(l for l in table.splitlines() if l.startswith("Total"))
     worst = float(re.search(r"([0-9.]+) %", total).group(1))
     ok = abs(measured - worst) <= 5.0
-    print(f"canbusload readings (%): {readings}")
-    print(f"busload check: canbusload {measured} % (median of {len(whole)} whole seconds, {CYCLES} cycles replayed at 1 kHz), "
+    print(f"canbusload per-second readings (%): {readings}")
+    print(f"busload check: canbusload {measured:.2f} % (its bit count over {CYCLES} cycles replayed at 1 kHz), "
           f"quartet dbc busload {worst:.2f} %; {int(ok)} passed, {int(not ok)} failed")
     sys.exit(0 if ok else 1)
 

@@ -2,7 +2,7 @@
 """Independent decoding of the HIL runs: `candump -L` recorded the whole interface while
 quartet-plantsim and quartet run talked over it. Every captured frame must decode with
 cantools against dbc/quartet.dbc; CRCs (independent reference) and alive counters (one step
-per frame and identifier, within a run) must check out; and each run's MCAP file (Python
+per frame and identifier, within a run) must check out (a sender restarted for the next run begins again at 0); and each run's MCAP file (Python
 mcap reader, not our code) must hold exactly the frames the capture shows, in the same
 order, with the decoded currents and encoder counts equal to what the daemon recorded.
 
@@ -20,7 +20,7 @@ from tally import Tally
 from e2e_ref import crc_byte_of, frame_crc
 
 DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
-GAP_S = 0.3  # silence that separates two runs (processes restart in between)
+RESTART_PAUSE_S = 0.05  # a sender's pause before its counters may start again at 0
 
 
 def main():
@@ -36,13 +36,10 @@ def main():
         fid, data = parts[2].split("#")
         frames.append((float(parts[0].strip("()")), int(fid, 16), bytes.fromhex(data)))
     check(len(frames) > 1000, f"{len(frames)} frames captured")
-    # Decoding, CRC, counters.
-    last = {}
-    prev_t = None
+    # Decoding, CRC, counters. A sender that restarts (a new process: the next run) starts
+    # its counters at 0 after a pause of its traffic; anything else must step by one.
+    last, last_t, restarts = {}, {}, 0
     for t, fid, data in frames:
-        if prev_t is not None and t - prev_t > GAP_S:
-            last.clear()  # a new run: counters start afresh
-        prev_t = t
         msg = by_id.get(fid)
         if msg is None:
             check(False, f"unknown id {fid:#x}")
@@ -56,9 +53,11 @@ def main():
         cb = crc_byte_of(msg)
         check(frame_crc(fid, data, cb) == data[cb], f"CRC of {fid:#x} {data.hex()}")
         c = sig["AliveCounter"]
-        if fid in last:
-            check(c == (last[fid] + 1) % 16, f"counter of {fid:#x}: {last[fid]} -> {c} at {t}")
-        last[fid] = c
+        if fid in last and c != (last[fid] + 1) % 16:
+            restart = c == 0 and t - last_t[fid] > RESTART_PAUSE_S
+            restarts += restart
+            check(restart, f"counter of {fid:#x}: {last[fid]} -> {c} at {t}")
+        last[fid], last_t[fid] = c, t
     per_id = defaultdict(list)
     for _, fid, data in frames:
         per_id[fid].append(data)
@@ -100,7 +99,7 @@ def main():
             for n in range(1, 5):
                 check(abs(sig[f"CurrentSetpoint{n}"] - s["i_cmd_a"][n - 1]) <= 0.0025 + 1e-9,
                       f"{name} k={k}: setpoint {n} {sig[f'CurrentSetpoint{n}']} vs commanded {s['i_cmd_a'][n - 1]}")
-    check.finish(f"hil candump check: {len(frames)} frames, {len(sys.argv) - 2} runs")
+    check.finish(f"hil candump check: {len(frames)} frames, {len(sys.argv) - 2} runs ({restarts} sender restarts)")
 
 
 if __name__ == "__main__":
