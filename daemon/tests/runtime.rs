@@ -103,6 +103,14 @@ impl Rig {
     }
 }
 
+/// Every current command among `frames` sets zero current on all four drives.
+fn commands_are_zero<'a>(frames: impl IntoIterator<Item = &'a CanFrame>) -> bool {
+    frames.into_iter().all(|f| {
+        command_of(std::slice::from_ref(f))
+            .is_none_or(|c| (1..=4).all(|n| c.current_setpoint_a(n) == Some(0.0)))
+    })
+}
+
 fn command_of(frames: &[CanFrame]) -> Option<quartet_dbc::CurrentCommand> {
     frames
         .iter()
@@ -258,12 +266,7 @@ fn a_drive_that_never_answers_is_named_at_the_enable_timeout() {
         2 + 2 * 10,
         "ClearFault + Enable at start and every 50 cycles"
     );
-    assert!(rig
-        .sent
-        .iter()
-        .flatten()
-        .all(|f| command_of(std::slice::from_ref(f))
-            .is_none_or(|c| (1..=4).all(|n| c.current_setpoint_a(n) == Some(0.0)))));
+    assert!(commands_are_zero(rig.sent.iter().flatten()));
 }
 
 #[test]
@@ -371,13 +374,7 @@ fn bus_off_means_safe_stop() {
     let (k, _, why) = *rig.events.last().unwrap();
     assert_eq!(k, k_off, "safe-stop in the cycle that saw bus-off");
     assert_eq!(why, Reason::BusOff);
-    assert!(rig
-        .sent
-        .last()
-        .unwrap()
-        .iter()
-        .all(|f| command_of(std::slice::from_ref(f))
-            .is_none_or(|c| (1..=4).all(|n| c.current_setpoint_a(n) == Some(0.0)))));
+    assert!(commands_are_zero(rig.sent.last().unwrap()));
 }
 
 #[test]

@@ -130,15 +130,13 @@ pub fn run(
         match mode {
             Mode::Lockstep | Mode::LockstepIdleTick { .. } => {
                 // Nothing happens between command frames; wait for the next one.
-                let idle = match mode {
-                    Mode::LockstepIdleTick { tick } => tick,
-                    _ => Duration::from_millis(50),
+                let tick = match mode {
+                    Mode::LockstepIdleTick { tick } => Some(tick),
+                    _ => None,
                 };
-                let Some(r) = bus.recv(idle)? else {
-                    if matches!(mode, Mode::LockstepIdleTick { .. }) {
-                        core.advance_to(core.time() + period)?;
-                        core.take_due(f64::INFINITY, &mut out);
-                        send_all(bus, &mut out)?;
+                let Some(r) = bus.recv(tick.unwrap_or(Duration::from_millis(50)))? else {
+                    if tick.is_some() {
+                        advance_one_period(core, bus, &mut out, period)?;
                     }
                     continue;
                 };
@@ -147,9 +145,7 @@ pub fn run(
                 core.take_due(f64::INFINITY, &mut out);
                 send_all(bus, &mut out)?;
                 if sync {
-                    core.advance_to(core.time() + period)?;
-                    core.take_due(f64::INFINITY, &mut out);
-                    send_all(bus, &mut out)?;
+                    advance_one_period(core, bus, &mut out, period)?;
                 }
             }
             Mode::Realtime => {
@@ -183,6 +179,19 @@ pub fn run(
         l.flush_from(core)?;
         l.finish()?;
     }
+    Ok(())
+}
+
+/// Lockstep: one period passes; what fell due goes out.
+fn advance_one_period(
+    core: &mut PlantCore,
+    bus: &mut dyn Bus,
+    out: &mut Vec<CanFrame>,
+    period: f64,
+) -> Result<(), RunError> {
+    core.advance_to(core.time() + period)?;
+    core.take_due(f64::INFINITY, out);
+    send_all(bus, out)?;
     Ok(())
 }
 

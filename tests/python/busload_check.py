@@ -14,16 +14,14 @@ import sys
 import time
 from pathlib import Path
 
+import candump_log
+
 CYCLES = 4000
 
 
 def main():
     capture, iface, quartet, out = sys.argv[1], sys.argv[2], sys.argv[3], Path(sys.argv[4])
-    frames = []
-    for line in Path(capture).read_text().splitlines():
-        parts = line.split()
-        if len(parts) == 3:
-            frames.append((float(parts[0].strip("()")), parts[2]))
+    frames = candump_log.entries(capture)
     # The longest stretch of cycles without a pause (one run of the daemon).
     cycles, cur, last_t = [], [], None
     best = []

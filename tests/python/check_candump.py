@@ -13,6 +13,7 @@ from pathlib import Path
 import cantools
 
 from tally import Tally
+import candump_log
 from e2e_ref import crc_byte_of, frame_crc
 
 DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
@@ -20,12 +21,7 @@ DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
 
 def main():
     db = cantools.database.load_file(str(DBC), strict=True)
-    captured = []
-    for line in Path(sys.argv[1]).read_text().splitlines():
-        parts = line.split()
-        if len(parts) == 3:
-            frame_id, data = parts[2].split("#")
-            captured.append((int(frame_id, 16), bytes.fromhex(data)))
+    captured = [(fid, data) for _, fid, data in candump_log.frames(sys.argv[1])]
     sent = [json.loads(l) for l in Path(sys.argv[2]).read_text().splitlines() if l.strip()]
     check = Tally()
 

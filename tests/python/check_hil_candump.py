@@ -17,6 +17,7 @@ import cantools
 from mcap.reader import make_reader
 
 from tally import Tally
+import candump_log
 from e2e_ref import crc_byte_of, frame_crc
 
 DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
@@ -28,13 +29,7 @@ def main():
     by_id = {m.frame_id: m for m in db.messages}
     check = Tally()
 
-    frames = []  # (t, id, data)
-    for line in Path(sys.argv[1]).read_text().splitlines():
-        parts = line.split()
-        if len(parts) != 3:
-            continue
-        fid, data = parts[2].split("#")
-        frames.append((float(parts[0].strip("()")), int(fid, 16), bytes.fromhex(data)))
+    frames = candump_log.frames(sys.argv[1])  # (t, id, data)
     check(len(frames) > 1000, f"{len(frames)} frames captured")
     # Decoding, CRC, counters. A sender that restarts (a new process: the next run) starts
     # its counters at 0 after a pause of its traffic; anything else must step by one.

@@ -107,19 +107,28 @@ pub fn spawn_quartet(args: &[&str]) -> Proc {
     )
 }
 
-/// A Python script of tests/python (the interpreter from `$QUARTET_PY`) whose stdout is
-/// read line by line.
-pub fn python(script: &str, args: &[&str]) -> (Proc, BufReader<ChildStdout>) {
+/// `$QUARTET_PY tests/python/SCRIPT ARGS…` (python3 when unset).
+fn python_command(script: &str, args: &[&str]) -> Command {
     let py = std::env::var("QUARTET_PY").unwrap_or_else(|_| "python3".into());
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("python");
-    let mut child = Command::new(py)
-        .arg(dir.join(script))
-        .args(args)
+    let mut c = Command::new(py);
+    c.arg(dir.join(script)).args(args);
+    c
+}
+
+/// A Python script of tests/python whose stdout is read line by line.
+pub fn python(script: &str, args: &[&str]) -> (Proc, BufReader<ChildStdout>) {
+    let mut child = python_command(script, args)
         .stdout(Stdio::piped())
         .spawn()
         .expect("start python");
     let out = BufReader::new(child.stdout.take().unwrap());
     (Proc(child), out)
+}
+
+/// A Python script of tests/python to completion.
+pub fn python_output(script: &str, args: &[&str]) -> Output {
+    python_command(script, args).output().expect("run python")
 }
 
 /// The next line of a child's stdout.

@@ -10,7 +10,7 @@ use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{decode, CurrentEnable, Message};
 use quartet_tests::hil::{
-    line, python, quartet, spawn_quartet, start_plant, start_plant_with, stop_plant,
+    line, python, python_output, quartet, spawn_quartet, start_plant, start_plant_with, stop_plant,
 };
 
 fn out_dir() -> String {
@@ -494,13 +494,8 @@ fn killing_the_daemon_trips_every_watchdog_in_20_ms() {
         last_k + 1000 >= on_bus,
         "recording ends at cycle {last_k}, ≥ {on_bus} commands on the bus"
     );
-    let py = std::env::var("QUARTET_PY").unwrap_or_else(|_| "python3".into());
-    let check = std::process::Command::new(py)
-        .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("python/check_killed_mcap.py"))
-        .arg(&path)
-        .arg(format!("{out}/drill-kill-daemon-recovered.mcap"))
-        .output()
-        .unwrap();
+    let recovered = format!("{out}/drill-kill-daemon-recovered.mcap");
+    let check = python_output("check_killed_mcap.py", &[&path, &recovered]);
     let report = String::from_utf8_lossy(&check.stdout);
     assert!(
         check.status.success(),

@@ -46,32 +46,41 @@ fn decimate(points: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     if stride == 1 {
         return points;
     }
-    // Keep the extremes of each stride so that spikes survive.
+    // Keep the extremes of each stride, in their order along the series, so that spikes
+    // survive and a path stays a path.
     points
         .chunks(stride)
         .flat_map(|c| {
-            let lo = c.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1));
-            let hi = c.iter().copied().max_by(|a, b| a.1.total_cmp(&b.1));
-            match (lo, hi) {
-                (Some(l), Some(h)) if l.0 <= h.0 => [l, h],
-                (Some(l), Some(h)) => [h, l],
-                _ => unreachable!("chunks are never empty"),
-            }
+            let by_y =
+                |a: &(usize, &(f64, f64)), b: &(usize, &(f64, f64))| a.1 .1.total_cmp(&b.1 .1);
+            let lo = c.iter().enumerate().min_by(by_y).map_or(0, |(i, _)| i);
+            let hi = c.iter().enumerate().max_by(by_y).map_or(0, |(i, _)| i);
+            [c[lo.min(hi)], c[lo.max(hi)]]
         })
         .collect()
 }
 
-fn series(rec: &Recording, label: &str, f: impl Fn(&super::read::Cycle) -> f64) -> Series {
+/// The running cycles as points `f(cycle)`, decimated.
+fn series_xy(
+    rec: &Recording,
+    label: &str,
+    f: impl Fn(&super::read::Cycle) -> (f64, f64),
+) -> Series {
     Series {
         label: label.into(),
         points: decimate(
             rec.cycles
                 .iter()
                 .filter(|c| c.state == RUNNING)
-                .map(|c| (c.t_run_s, f(c)))
+                .map(f)
                 .collect(),
         ),
     }
+}
+
+/// A quantity of the running cycles over their time since Running began.
+fn series(rec: &Recording, label: &str, f: impl Fn(&super::read::Cycle) -> f64) -> Series {
+    series_xy(rec, label, |c| (c.t_run_s, f(c)))
 }
 
 fn range(series: &[&Series], axis: usize) -> (f64, f64) {
@@ -247,23 +256,8 @@ pub fn single(rec: &Recording, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
         &[&un],
         false
     )));
-    let running = || rec.cycles.iter().filter(|c| c.state == RUNNING);
-    let reference = Series {
-        label: "reference".into(),
-        points: decimate(
-            running()
-                .map(|c| (c.x_ref[0] * 1e3, c.x_ref[1] * 1e3))
-                .collect(),
-        ),
-    };
-    let actual = Series {
-        label: "estimate".into(),
-        points: decimate(
-            running()
-                .map(|c| (c.x_est[0] * 1e3, c.x_est[1] * 1e3))
-                .collect(),
-        ),
-    };
+    let reference = series_xy(rec, "reference", |c| (c.x_ref[0] * 1e3, c.x_ref[1] * 1e3));
+    let actual = series_xy(rec, "estimate", |c| (c.x_est[0] * 1e3, c.x_est[1] * 1e3));
     out.extend(both!(dir, "path", (700, 700), |root| lines(
         &root,
         "Path in the x–y plane",

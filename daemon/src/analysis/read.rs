@@ -14,6 +14,8 @@ use mcap::records::Record as McapRecord;
 use quartet_dbc::{busload::frame_bits_exact, decode, CanFrame, DecodeError};
 use serde::Deserialize;
 
+pub use crate::runtime::record::Dir;
+
 /// The safety states as recorded (`SafetyState::name`).
 pub const STATES: [&str; 6] = [
     "init",
@@ -64,25 +66,6 @@ pub struct Cycle {
     pub overrun: bool,
     /// Feedback age per drive (µs; NaN before the first feedback).
     pub age_us: [f64; 4],
-}
-
-/// Direction of a recorded frame.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub enum Dir {
-    /// Received by the daemon.
-    Rx,
-    /// Sent by the daemon.
-    Tx,
-}
-
-impl Dir {
-    /// "rx" or "tx".
-    pub fn name(self) -> &'static str {
-        match self {
-            Dir::Rx => "rx",
-            Dir::Tx => "tx",
-        }
-    }
 }
 
 /// A recorded frame, for replay.

@@ -5,12 +5,22 @@ use quartet_dbc::CanFrame;
 use super::safety::{Reason, SafetyState};
 
 /// Direction of a frame.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Dir {
     /// Received by the daemon.
     Rx,
     /// Sent by the daemon.
     Tx,
+}
+
+impl Dir {
+    /// "rx" or "tx".
+    pub fn name(self) -> &'static str {
+        match self {
+            Dir::Rx => "rx",
+            Dir::Tx => "tx",
+        }
+    }
 }
 
 /// One CAN frame with its time.
