@@ -4,9 +4,20 @@
 #   the cantools cross-check of the DBC codec, and the vcan suite on real SocketCAN
 #   (inside a virtme-ng VM where the host kernel has none).
 # Installs what it needs (Python packages into target/pyenv; as root, the VM's Debian
-# packages). Ends with one line 'N passed, M failed'.
+# packages). Ends with one line 'all: N passed, M failed, K not run'.
+#
+# Usage: scripts/test.sh            everything
+#        scripts/test.sh --quick    everything but the vcan suite (for iteration)
+# Every step has a deadline (a hung step fails, it never holds the suite).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+quick=0
+case "${1:-}" in
+  --quick) quick=1 ;;
+  "") ;;
+  -h | --help) sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+  *) echo "error: unknown argument '$1' (try --quick or --help)" >&2; exit 2 ;;
+esac
 t_start=$(date +%s)
 log=target/test-logs
 mkdir -p "$log"
@@ -15,6 +26,8 @@ source scripts/python-env.sh
 declare -a names results
 passed=0
 failed=0
+not_run=0
+step_limit=1800 # s, the most any one step may take
 step() { # step NAME LOGFILE COMMAND...
   local name=$1 file=$2
   shift 2
@@ -22,9 +35,10 @@ step() { # step NAME LOGFILE COMMAND...
   echo
   echo "=== $name"
   set +e
-  "$@" 2>&1 | tee "$log/$file"
+  timeout -k 10 "$step_limit" "$@" 2>&1 | tee "$log/$file"
   local rc=${PIPESTATUS[0]}
   set -e
+  [ "$rc" = 124 ] && echo "!! $name: timed out after $step_limit s" | tee -a "$log/$file"
   names+=("$name")
   results+=("$([ "$rc" = 0 ] && echo ok || echo "FAILED (exit $rc)") in $(( $(date +%s) - t0 )) s")
   return $rc
@@ -43,58 +57,73 @@ count() { # count LOGFILE REGEX [tally]: sums 'N passed' / 'M failed' of matchin
 script_result() { # a Python check script counts as one test on the final line
   if [ "$1" = 0 ]; then passed=$((passed + 1)); else failed=$((failed + 1)); fi
 }
+vcan_checks=""
+check_line() { # check_line LOGFILE PREFIX: one check of the vcan suite, by its result line
+  local l
+  l=$(grep -h "^$2" "$log/$1" | tail -n 1 || true)
+  if [ -z "$l" ] || [[ "$l" == *"not run"* ]]; then
+    not_run=$((not_run + 1))
+    l=${l:-$2 not run}
+  elif [[ "$l" =~ \ 0\ failed ]]; then
+    passed=$((passed + 1))
+  else
+    failed=$((failed + 1))
+  fi
+  vcan_checks+="$l"$'\n'
+}
 
 status=0
 step "rustfmt" fmt.log cargo fmt --all -- --check || status=1
 step "clippy" clippy.log cargo clippy -q --workspace --all-targets --features quartet-tests/vcan -- -D warnings || status=1
 step "cargo tests" cargo.log cargo test --workspace || status=1
 count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; cargo_counts=$counted
-cargo build -q -p quartet
+# The binaries under test are target/debug's (built by the cargo tests; the suite builds
+# no second, release tree).
+timeout 600 cargo build -q --workspace --bins || status=1
 rc=0
 step "cantools cross-check" cantools.log "$QUARTET_PY" tests/python/cantools_crosscheck.py target/debug/quartet || rc=1
 script_result $rc; [ $rc = 0 ] || status=1
 count cantools.log 'cantools cross-check: [0-9]+ passed, [0-9]+ failed'; cantools_counts=$counted
-cargo build -q --release -p quartet
-pandas_example() { # the README's pandas example prints the RMS error analyze computed
-  local line want
-  line=$("$QUARTET_PY" docs/examples/read_recording.py "$1") || return 1
-  want=$("$QUARTET_PY" -c 'import json,sys; print("%.4f" % json.load(open(sys.argv[1]))["tracking"]["position_mm"]["rms"])' "$2")
-  echo "pandas example: $line"
-  [[ "$line" == *"RMS error $want mm"* ]] || { echo "pandas example: expected RMS error $want mm"; return 1; }
-}
-mcap_check() {
-  local rec=target/test-logs/demo.mcap out=target/test-logs/demo.analysis
-  ./target/release/quartet demo --lockstep --duration 3 --record "$rec" &&
-    "$QUARTET_PY" tests/python/check_mcap.py "$rec" &&
-    "$(dirname "$QUARTET_PY")/pymcap-cli" doctor "$rec" | tail -n 2 &&
-    ./target/release/quartet analyze "$rec" --out "$out" &&
-    "$QUARTET_PY" tests/python/check_analysis.py "$rec" "$out/metrics.json" &&
-    pandas_example "$rec" "$out/metrics.json"
-}
 rc=0
-step "demo recording (mcap, analyze)" mcap.log mcap_check || rc=1
+step "demo recording (mcap, analyze)" mcap.log bash scripts/check-demo-recording.sh target/debug/quartet || rc=1
 script_result $rc; [ $rc = 0 ] || status=1
-step "vcan suite" vcan.log bash tests/vcan/run.sh || status=1
-count vcan.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; vcan_counts=$counted
-count vcan.log 'candump/cantools check: [0-9]+ frames; [0-9]+ passed, [0-9]+ failed'; candump_counts=$counted
-count vcan.log 'hil candump check: .*[0-9]+ passed, [0-9]+ failed'; hil_counts=$counted
-grep -q 'hil candump check:' "$log/vcan.log" && script_result "$(grep -q 'hil candump check: .* 0 failed' "$log/vcan.log" && echo 0 || echo 1)"
-grep -q 'busload check:' "$log/vcan.log" && script_result "$(grep -q 'busload check: .* 0 failed' "$log/vcan.log" && echo 0 || echo 1)"
-grep -q 'candump/cantools check:' "$log/vcan.log" && script_result "$(grep -q 'candump/cantools check: .* 0 failed' "$log/vcan.log" && echo 0 || echo 1)"
+if [ $quick = 1 ]; then
+  echo; echo "=== vcan suite: not run (--quick)"
+  vcan_summary="not run (--quick)"
+else
+  step "vcan suite" vcan.log bash tests/vcan/run.sh || status=1
+  vcan_line=$(grep -h '^vcan tests: ' "$log/vcan.log" | tail -n 1 || true)
+  if grep -q 'vcan: SKIPPED' "$log/vcan.log"; then
+    vcan_summary="SKIPPED (see above: what to install, or run as root)"
+    not_run=$((not_run + 1))
+    skipped=1
+  elif [[ "$vcan_line" =~ ([0-9]+)\ passed,\ ([0-9]+)\ failed,\ ([0-9]+)\ not\ run ]]; then
+    passed=$((passed + BASH_REMATCH[1]))
+    failed=$((failed + BASH_REMATCH[2]))
+    not_run=$((not_run + BASH_REMATCH[3]))
+    vcan_summary=${vcan_line#vcan tests: }
+    check_line vcan.log 'candump/cantools check:'
+    check_line vcan.log 'hil candump check:'
+    check_line vcan.log 'busload check:'
+  else
+    vcan_summary="no result line (the suite did not get as far as its report)"
+    not_run=$((not_run + 1))
+  fi
+fi
 
 echo
 echo "=== summary ($(( $(date +%s) - t_start )) s)"
 for i in "${!names[@]}"; do printf '  %-32s %s\n' "${names[$i]}" "${results[$i]}"; done
 echo "  cargo tests:           $cargo_counts"
 echo "  cantools checks:       $cantools_counts (assertions)"
-echo "  vcan tests:            $vcan_counts$(grep -q 'vcan: SKIPPED' "$log/vcan.log" && echo '  (SKIPPED: see above)')"
-echo "  candump checks:        $candump_counts (assertions)"
-echo "  HIL candump vs MCAP:   $hil_counts (assertions)"
-grep -ho 'busload check: .*' "$log/vcan.log" | sed 's/^/  /' || true
-grep -h '^  drill:' "$log/vcan.log" | sed 's/^  /  /' || true
 count mcap.log 'mcap check: [0-9]+ messages; [0-9]+ passed, [0-9]+ failed'; echo "  mcap checks:           $counted (assertions)"
 count mcap.log 'analysis check: .*[0-9]+ passed, [0-9]+ failed'; echo "  analysis checks:       $counted (assertions, Python vs quartet analyze)"
+echo "  vcan tests:            $vcan_summary"
+[ -n "$vcan_checks" ] && printf '%s' "$vcan_checks" | sed 's/^/  /'
+[ $quick = 1 ] || grep -h '^  drill:' "$log/vcan.log" | sed 's/^  /  /' || true
 [ "$status" = 0 ] || failed=$((failed > 0 ? failed : 1))
 echo "  (the line below counts test cases; each Python check script counts as one)"
-echo "all: $passed passed, $failed failed"
+echo "all: $passed passed, $failed failed, $not_run not run"
+# Something that should have run and did not is a failure; an explained skip is not.
+[ "$not_run" = 0 ] || [ $quick = 1 ] || [ "${skipped:-0}" = 1 ] || status=1
 exit $status

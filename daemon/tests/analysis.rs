@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::time::Duration;
 
 use quartet::analysis::read::{read, Dir, ReadOptions};
 use quartet::analysis::replay::replay;
@@ -12,10 +13,13 @@ use quartet_model::Description;
 use serde_json::Value;
 
 fn quartet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_quartet"))
-        .args(args)
-        .output()
-        .expect("run quartet")
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet"));
+    cmd.args(args);
+    quartet_testkit::run(
+        &format!("quartet {}", args[0]),
+        cmd,
+        Duration::from_secs(300),
+    )
 }
 
 fn tmp(name: &str) -> PathBuf {

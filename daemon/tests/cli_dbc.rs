@@ -1,30 +1,22 @@
 //! `quartet dbc …` as a user runs it: outputs, exit codes, one-line errors.
 
-use std::io::Write;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Output};
+use std::time::Duration;
+
+use quartet_testkit::Proc;
+
+const DEADLINE: Duration = Duration::from_secs(60);
 
 fn quartet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_quartet"))
-        .args(args)
-        .output()
-        .unwrap()
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet"));
+    cmd.args(args);
+    quartet_testkit::run("quartet", cmd, DEADLINE)
 }
 
 fn quartet_stdin(args: &[&str], input: &str) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_quartet"))
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(input.as_bytes())
-        .unwrap();
-    child.wait_with_output().unwrap()
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet"));
+    cmd.args(args);
+    Proc::spawn_with_stdin("quartet", cmd, Some(input.as_bytes().to_vec())).finish("exit", DEADLINE)
 }
 
 fn stdout(o: &Output) -> String {

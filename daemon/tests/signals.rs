@@ -1,42 +1,33 @@
 //! Signals against a running `quartet demo`: SIGTERM ends it gracefully with exit 0 and a
 //! complete recording; SIGKILL leaves a recording readable up to about the last second.
 
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use mcap::read::{MessageStream, Options};
+use quartet_testkit::{wait_until, Proc};
 
-fn demo(rec: &std::path::Path) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_quartet"))
-        .args([
-            "demo",
-            "--lockstep",
-            "--duration",
-            "100000",
-            "--controller",
-            "psd-projection",
-            "--record",
-            rec.to_str().unwrap(),
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
-}
-
-fn kill(c: &Child, sig: i32) {
-    // SAFETY: kill(2) of our own child.
-    assert_eq!(unsafe { libc::kill(c.id() as i32, sig) }, 0);
+fn demo(rec: &std::path::Path) -> Proc {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet"));
+    cmd.args([
+        "demo",
+        "--lockstep",
+        "--duration",
+        "100000",
+        "--controller",
+        "psd-projection",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    Proc::spawn("quartet demo", cmd)
 }
 
 fn wait_for_size(p: &std::path::Path, bytes: u64) {
-    for _ in 0..200 {
-        if std::fs::metadata(p).map(|m| m.len()).unwrap_or(0) >= bytes {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(25));
-    }
-    panic!("the recording did not grow to {bytes} bytes");
+    wait_until(
+        &format!("the recording grows to {bytes} bytes"),
+        Duration::from_secs(30),
+        || std::fs::metadata(p).map(|m| m.len()).unwrap_or(0) >= bytes,
+    );
 }
 
 fn states(buf: &[u8], opts: enumset::EnumSet<Options>) -> (Vec<String>, u64, bool) {
@@ -64,10 +55,10 @@ fn states(buf: &[u8], opts: enumset::EnumSet<Options>) -> (Vec<String>, u64, boo
 #[test]
 fn sigterm_stops_gracefully_with_exit_0_and_a_complete_recording() {
     let rec = std::env::temp_dir().join(format!("quartet-sigterm-{}.mcap", std::process::id()));
-    let child = demo(&rec);
+    let mut child = demo(&rec);
     wait_for_size(&rec, 200_000);
-    kill(&child, libc::SIGTERM);
-    let out = child.wait_with_output().unwrap();
+    child.signal(libc::SIGTERM);
+    let out = child.finish("a graceful exit after SIGTERM", Duration::from_secs(30));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     assert!(
@@ -89,16 +80,15 @@ fn sigterm_stops_gracefully_with_exit_0_and_a_complete_recording() {
 #[test]
 fn sigkill_leaves_a_recording_readable_up_to_the_last_second() {
     let rec = std::env::temp_dir().join(format!("quartet-sigkill-{}.mcap", std::process::id()));
-    let child = demo(&rec);
+    let mut child = demo(&rec);
     wait_for_size(&rec, 400_000);
     std::thread::sleep(Duration::from_millis(500));
     let killed_at = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .unwrap()
         .as_nanos() as u64;
-    kill(&child, libc::SIGKILL);
-    let mut child = child;
-    let _ = child.wait();
+    child.signal(libc::SIGKILL);
+    child.wait("exit after SIGKILL", Duration::from_secs(10));
     let buf = std::fs::read(&rec).unwrap();
     assert!(
         mcap::Summary::read(&buf)

@@ -1,12 +1,12 @@
 //! `quartet-plantsim` as a user runs it: bad input gives one line and a non-zero exit.
 
 use std::process::{Command, Output};
+use std::time::Duration;
 
 fn plantsim(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_quartet-plantsim"))
-        .args(args)
-        .output()
-        .unwrap()
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet-plantsim"));
+    cmd.args(args);
+    quartet_testkit::run("quartet-plantsim", cmd, Duration::from_secs(60))
 }
 
 fn assert_error(o: &Output, needle: &str) {

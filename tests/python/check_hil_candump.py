@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
-"""Independent decoding of the HIL runs: `candump -L` recorded the whole interface while
-quartet-plantsim and quartet run talked over it. Every captured frame must decode with
+"""Independent decoding of the HIL runs: `candump -L` recorded each run's whole interface
+while quartet-plantsim and quartet run talked over it. Every captured frame must decode with
 cantools against dbc/quartet.dbc; CRCs (independent reference) and alive counters (one step
 per frame and identifier, within a run) must check out (a sender restarted for the next run begins again at 0); and each run's MCAP file (Python
 mcap reader, not our code) must hold exactly the frames the capture shows, in the same
 order, with the decoded currents and encoder counts equal to what the daemon recorded.
 
-Usage: check_hil_candump.py CANDUMP_LOG RUN.mcap...
+Usage: check_hil_candump.py CANDUMP_LOG:RUN.mcap...   (the capture of each run's interface)
 Prints 'hil candump check: N frames, R runs; P passed, F failed'."""
 import json
 import sys
@@ -24,13 +24,11 @@ DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
 RESTART_PAUSE_S = 0.05  # a sender's pause before its counters may start again at 0
 
 
-def main():
-    db = cantools.database.load_file(str(DBC), strict=True)
-    by_id = {m.frame_id: m for m in db.messages}
-    check = Tally()
-
-    frames = candump_log.frames(sys.argv[1])  # (t, id, data)
-    check(len(frames) > 1000, f"{len(frames)} frames captured")
+def check_run(check, by_id, capture, path):
+    """One run: its capture decoded and checked, its recording against the capture.
+    Returns (frames captured, sender restarts)."""
+    frames = candump_log.frames(capture)  # (t, id, data)
+    check(len(frames) > 1000, f"{capture}: {len(frames)} frames captured")
     # Decoding, CRC, counters. A sender that restarts (a new process: the next run) starts
     # its counters at 0 after a pause of its traffic; anything else must step by one.
     last, last_t, restarts = {}, {}, 0
@@ -51,50 +49,64 @@ def main():
         if fid in last and c != (last[fid] + 1) % 16:
             restart = c == 0 and t - last_t[fid] > RESTART_PAUSE_S
             restarts += restart
-            check(restart, f"counter of {fid:#x}: {last[fid]} -> {c} at {t}")
+            check(restart, f"{capture}: counter of {fid:#x}: {last[fid]} -> {c} at {t}")
         last[fid], last_t[fid] = c, t
     per_id = defaultdict(list)
     for _, fid, data in frames:
         per_id[fid].append(data)
-    # Each recording against the capture.
-    for path in sys.argv[2:]:
-        rec = defaultdict(list)  # id -> [(k, data)]
-        fb, st = {}, {}
-        with open(path, "rb") as f:
-            for _, ch, m in make_reader(f).iter_messages(log_time_order=False):
-                d = json.loads(m.data)
-                if ch.topic in ("/can/rx", "/can/tx"):
-                    rec[d["id"]].append((d["k"], bytes.fromhex(d["data"])))
-                elif ch.topic == "/drive/feedback":
-                    fb[d["k"]] = d["drives"]
-                elif ch.topic == "/control/state":
-                    st[d["k"]] = d
-        name = Path(path).name
-        for fid, seq in rec.items():
-            cap = per_id.get(fid, [])
-            payloads = [p for _, p in seq]
-            starts = [i for i in range(len(cap)) if cap[i] == payloads[0]]
-            ok = any(cap[i:i + len(payloads)] == payloads for i in starts)
-            check(ok, f"{name}: the {len(payloads)} frames of {fid:#x} are a contiguous run of the capture")
-        for n in range(1, 5):
-            for k, data in rec.get(0x180 + n, []):
-                sig = by_id[0x180 + n].decode(data, decode_choices=False)
-                d = fb.get(k, [None] * 4)[n - 1]
-                if d is None:
-                    continue
-                check(abs(sig["MotorCurrent"] - d["current_a"]) < 1e-12,
-                      f"{name} k={k} drive {n}: current {sig['MotorCurrent']} vs recorded {d['current_a']}")
-                check(sig["EncoderCounts"] == d["counts_raw"],
-                      f"{name} k={k} drive {n}: counts {sig['EncoderCounts']} vs recorded {d['counts_raw']}")
-        for k, data in rec.get(0x100, []):
-            s = st.get(k)
-            if s is None:
+    # The recording against the capture.
+    rec = defaultdict(list)  # id -> [(k, data)]
+    fb, st = {}, {}
+    with open(path, "rb") as f:
+        for _, ch, m in make_reader(f).iter_messages(log_time_order=False):
+            d = json.loads(m.data)
+            if ch.topic in ("/can/rx", "/can/tx"):
+                rec[d["id"]].append((d["k"], bytes.fromhex(d["data"])))
+            elif ch.topic == "/drive/feedback":
+                fb[d["k"]] = d["drives"]
+            elif ch.topic == "/control/state":
+                st[d["k"]] = d
+    name = Path(path).name
+    for fid, seq in rec.items():
+        cap = per_id.get(fid, [])
+        payloads = [p for _, p in seq]
+        starts = [i for i in range(len(cap)) if cap[i] == payloads[0]]
+        ok = any(cap[i:i + len(payloads)] == payloads for i in starts)
+        check(ok, f"{name}: the {len(payloads)} frames of {fid:#x} are a contiguous run of the capture")
+    for n in range(1, 5):
+        for k, data in rec.get(0x180 + n, []):
+            sig = by_id[0x180 + n].decode(data, decode_choices=False)
+            d = fb.get(k, [None] * 4)[n - 1]
+            if d is None:
                 continue
-            sig = by_id[0x100].decode(data, decode_choices=False)
-            for n in range(1, 5):
-                check(abs(sig[f"CurrentSetpoint{n}"] - s["i_cmd_a"][n - 1]) <= 0.0025 + 1e-9,
-                      f"{name} k={k}: setpoint {n} {sig[f'CurrentSetpoint{n}']} vs commanded {s['i_cmd_a'][n - 1]}")
-    check.finish(f"hil candump check: {len(frames)} frames, {len(sys.argv) - 2} runs ({restarts} sender restarts)")
+            check(abs(sig["MotorCurrent"] - d["current_a"]) < 1e-12,
+                  f"{name} k={k} drive {n}: current {sig['MotorCurrent']} vs recorded {d['current_a']}")
+            check(sig["EncoderCounts"] == d["counts_raw"],
+                  f"{name} k={k} drive {n}: counts {sig['EncoderCounts']} vs recorded {d['counts_raw']}")
+    for k, data in rec.get(0x100, []):
+        s = st.get(k)
+        if s is None:
+            continue
+        sig = by_id[0x100].decode(data, decode_choices=False)
+        for n in range(1, 5):
+            check(abs(sig[f"CurrentSetpoint{n}"] - s["i_cmd_a"][n - 1]) <= 0.0025 + 1e-9,
+                  f"{name} k={k}: setpoint {n} {sig[f'CurrentSetpoint{n}']} vs commanded {s['i_cmd_a'][n - 1]}")
+    return len(frames), restarts
+
+
+def main():
+    db = cantools.database.load_file(str(DBC), strict=True)
+    by_id = {m.frame_id: m for m in db.messages}
+    check = Tally()
+
+    total, restarts = 0, 0
+    pairs = sys.argv[1:]
+    check(len(pairs) > 0 and all(":" in p for p in pairs), f"CAPTURE:RUN.mcap pairs: {pairs}")
+    for pair in pairs:
+        capture, path = pair.split(":", 1)
+        n, r = check_run(check, by_id, capture, path)
+        total, restarts = total + n, restarts + r
+    check.finish(f"hil candump check: {total} frames, {len(pairs)} runs ({restarts} sender restarts)")
 
 
 if __name__ == "__main__":

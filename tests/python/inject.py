@@ -5,10 +5,13 @@ and replays of the frame from LAG frames before (LAG = 5; a 4-bit alive counter 
 a copy that arrives 15 frames late from a fresh frame, so the node injects only while it
 keeps up with the bus), spaced so that no drive sees more than 3 per 100 cycles
 (the daemon's error-burst trigger is 5); and frames no DBC message accepts: unknown IDs,
-wrong lengths, extended IDs, remote frames. Prints 'ready' once listening, and at the end
-(after everything is injected, or on SIGTERM) a JSON line with what it injected.
+wrong lengths, extended IDs, remote frames. It injects only into the first WINDOW feedback
+frames of each drive, so that every injection reaches the daemon before its run ends.
+Prints 'ready' once listening and, when told to stop (SIGTERM) or at its deadline, one JSON
+line with what it did inject: a slow run injects fewer frames, and the test checks every
+one of those.
 
-Usage: inject.py IFACE [--per-drive N] [--foreign N]"""
+Usage: inject.py IFACE [--per-drive N] [--foreign N] [--window FRAMES] [--deadline-s S]"""
 import argparse
 import json
 import signal
@@ -28,6 +31,8 @@ def main():
     ap.add_argument("iface")
     ap.add_argument("--per-drive", type=int, default=6, help="CRC + replay injections per drive")
     ap.add_argument("--foreign", type=int, default=5, help="frames of each foreign kind")
+    ap.add_argument("--window", type=int, default=1500, help="inject among a drive's first FRAMES feedback frames")
+    ap.add_argument("--deadline-s", type=float, default=600.0, help="report and exit after S seconds at the latest")
     a = ap.parse_args()
     bus = can.interface.Bus(channel=a.iface, interface="socketcan", receive_own_messages=False)
     done = {"stop": False}
@@ -37,6 +42,7 @@ def main():
     injected = {"crc": [0, 0, 0, 0], "replay": [0, 0, 0, 0], "foreign": 0}
     kinds = ["unknown", "dlc", "extended", "remote"]
     foreign_left = {k: a.foreign for k in kinds}
+    deadline = time.monotonic() + a.deadline_s
     print("ready", flush=True)
 
     def send(msg):
@@ -46,7 +52,7 @@ def main():
         except can.CanError:
             return False
 
-    while not done["stop"]:
+    while not done["stop"] and time.monotonic() < deadline:
         m = bus.recv(0.2)
         if m is None or m.is_extended_id or m.arbitration_id not in FEEDBACK or m.is_remote_frame:
             continue
@@ -56,6 +62,8 @@ def main():
         seen[fid] += 1
         history[fid].append(bytes(m.data))
         n = seen[fid]
+        if n > a.window:
+            continue
         # Stagger the drives so that their injections do not coincide.
         if n > 2 * LAG and (n + 10 * d) % SPACING == 0 and not behind:
             i = (n + 10 * d) // SPACING
@@ -84,13 +92,7 @@ def main():
                         foreign_left[k] -= 1
                         injected["foreign"] += 1
                     break
-        if all(c + r >= a.per_drive for c, r in zip(injected["crc"], injected["replay"])) \
-                and not any(foreign_left.values()):
-            break
     print(json.dumps(injected), flush=True)
-    # Stay quiet on the bus until told to go (the test collects the line first).
-    while not done["stop"]:
-        signal.pause()
     bus.shutdown()
 
 

@@ -10,7 +10,8 @@ use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{decode, CurrentEnable, Message};
 use quartet_tests::hil::{
-    line, python, python_output, quartet, spawn_quartet, start_plant, start_plant_with, stop_plant,
+    python, python_output, quartet, spawn_quartet, start_plant, start_plant_with, stop_plant,
+    STOP_DEADLINE,
 };
 
 fn out_dir() -> String {
@@ -68,7 +69,9 @@ fn run_args<'a>(iface: &'a str, duration: &'a str, record: &'a str) -> Vec<&'a s
 
 /// Corrupted CRCs, replayed frames and frames the DBC does not know, injected by a
 /// python-can node during a run: all rejected and counted exactly, and the motion is the
-/// same bit for bit as a run without them (same seed, lockstep).
+/// same bit for bit as a run without them (same seed, lockstep). The node injects only
+/// while it keeps up with the bus (a replay that arrives late could pass as fresh): on a
+/// slow machine it injects fewer frames, and every one it reports is checked.
 #[test]
 fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
     let out = out_dir();
@@ -80,27 +83,32 @@ fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
     stop_plant(plant);
     let dirty = format!("{out}/drill-injected.mcap");
     let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "5"]);
-    let (mut inj, mut inj_out) =
-        python("inject.py", &[iface, "--per-drive", "6", "--foreign", "5"]);
-    assert_eq!(line(&mut inj_out), "ready");
+    let mut inj = python("inject.py", &[iface, "--per-drive", "6", "--foreign", "5"]);
+    assert_eq!(inj.line("its ready line", Duration::from_secs(60)), "ready");
     let o = quartet(&run_args(iface, "2", &dirty));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
-    let injected: serde_json::Value = serde_json::from_str(&line(&mut inj_out)).unwrap();
     inj.signal(libc::SIGTERM);
-    inj.wait_for(Duration::from_secs(10));
+    let injected: serde_json::Value =
+        serde_json::from_str(&inj.line("what it injected, after SIGTERM", STOP_DEADLINE)).unwrap();
+    assert!(inj.wait("exit after its report", STOP_DEADLINE).success());
     stop_plant(plant);
     let rec = recording(&dirty);
     let s = rec.summary.clone().expect("a complete recording");
     let crc: Vec<u64> = serde_json::from_value(injected["crc"].clone()).unwrap();
     let replay: Vec<u64> = serde_json::from_value(injected["replay"].clone()).unwrap();
     let foreign = injected["foreign"].as_u64().unwrap();
-    assert_eq!(
-        crc.iter().sum::<u64>() + replay.iter().sum::<u64>(),
-        24,
-        "{injected}"
+    // At most the plan (6 per drive, 5 of each of 4 foreign kinds); at least one of each
+    // kind, or the drill tested nothing.
+    let (n_crc, n_replay) = (crc.iter().sum::<u64>(), replay.iter().sum::<u64>());
+    assert!(
+        n_crc + n_replay <= 24 && foreign <= 20,
+        "more than planned: {injected}"
     );
-    assert_eq!(foreign, 20);
+    assert!(
+        n_crc >= 1 && n_replay >= 1 && foreign >= 1,
+        "the injector kept up with the bus too rarely to inject each kind: {injected}"
+    );
     assert_eq!(
         s.crc_errors.to_vec(),
         crc,
@@ -287,18 +295,18 @@ fn killing_the_drives_means_safe_stop_and_a_complete_recording() {
     let iface = "vcan6";
     let path = format!("{out}/drill-kill-plant.mcap");
     let mut listen = SocketCanBus::open(iface).unwrap();
-    let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "6"]);
-    let mut daemon = spawn_quartet(&run_args(iface, "6", &path));
+    let mut plant = start_plant(iface, &["--mode", "lockstep", "--seed", "6"]);
+    let daemon = spawn_quartet(&run_args(iface, "6", &path));
     let applied = wait_for_applied_commands(&mut listen, 300, Duration::from_secs(120));
     assert_eq!(applied, 300);
     plant.signal(libc::SIGKILL);
     drop(plant);
-    let status = daemon
-        .wait_for(Duration::from_secs(60))
-        .expect("the daemon stops");
-    let mut err = String::new();
-    std::io::Read::read_to_string(daemon.0.stderr.as_mut().unwrap(), &mut err).unwrap();
-    assert_eq!(status.code(), Some(1), "{err}");
+    let o = daemon.finish(
+        "its safe-stop after the drives died",
+        Duration::from_secs(60),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("drives 1, 2, 3, 4 went silent"), "{err}");
     let rec = recording(&path);
     assert!(rec.recovery.complete, "{:?}", rec.recovery);
@@ -451,12 +459,9 @@ fn killing_the_daemon_trips_every_watchdog_in_20_ms() {
         })
     };
     std::thread::sleep(Duration::from_millis(1500));
-    assert!(
-        daemon.0.try_wait().unwrap().is_none(),
-        "the daemon is still running"
-    );
+    assert!(daemon.is_running(), "the daemon is still running");
     daemon.signal(libc::SIGKILL);
-    daemon.wait_for(Duration::from_secs(10)).unwrap();
+    daemon.wait("exit after SIGKILL", STOP_DEADLINE);
     // 20 ms of the drives' clock at one period per 50 ms idle tick, and some margin.
     std::thread::sleep(Duration::from_millis(3000));
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -591,11 +596,14 @@ fn a_third_party_drive_node_written_from_the_dbc_is_controlled() {
         3,
     );
     // The emulated CPU stalls for tens of ms: the node's wall-clock watchdog is relaxed.
-    let (mut node, mut node_out) = python(
+    let mut node = python(
         "drive_node.py",
         &[iface, "--node", "4", "--watchdog-ms", "5000"],
     );
-    assert_eq!(line(&mut node_out), "ready");
+    assert_eq!(
+        node.line("its ready line", Duration::from_secs(60)),
+        "ready"
+    );
     // Three heartbeats from the plant, one from the node.
     let t0 = Instant::now();
     let mut seen = std::collections::BTreeSet::new();
@@ -612,8 +620,11 @@ fn a_third_party_drive_node_written_from_the_dbc_is_controlled() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     node.signal(libc::SIGTERM);
-    let stats: serde_json::Value = serde_json::from_str(&line(&mut node_out)).unwrap();
-    node.wait_for(Duration::from_secs(10));
+    let stats: serde_json::Value =
+        serde_json::from_str(&node.line("its statistics after SIGTERM", STOP_DEADLINE)).unwrap();
+    assert!(node
+        .wait("exit after its statistics", STOP_DEADLINE)
+        .success());
     stop_plant(plant);
     let (a, b) = (
         commands(&recording(&reference)),

@@ -3,7 +3,7 @@
 //! move in the right direction at the rate the commanded torque predicts.
 #![cfg(feature = "vcan")]
 
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use nalgebra::{Vector3, Vector4};
@@ -13,17 +13,8 @@ use quartet_dbc::{decode, DriveFeedback, DriveState, Message, Request};
 use quartet_model::integrate::{advance, MechState};
 use quartet_model::trajectory::Trajectory;
 use quartet_model::{Description, Robot};
+use quartet_tests::hil::{Proc, STOP_DEADLINE};
 use quartet_tests::{bin_dir, signed_counts, ControllerNode};
-
-/// Kills the child process if the test fails before it does.
-struct Child(std::process::Child);
-
-impl Drop for Child {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 fn wait_for<T>(
     bus: &mut SocketCanBus,
@@ -53,15 +44,11 @@ fn plantsim_process_answers_a_plain_controller_and_moves_as_the_torque_says() {
     let truth = format!("{out}/plantsim-truth.csv");
     // Listen before the plant starts: its power-up heartbeats go out at once.
     let mut bus = SocketCanBus::open("vcan3").unwrap();
-    let mut child = Child(
-        Command::new(bin_dir().join("quartet-plantsim"))
-            .args([
-                "--iface", "vcan3", "--mode", "lockstep", "--seed", "5", "--record", &truth,
-            ])
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("quartet-plantsim runs"),
-    );
+    let mut cmd = Command::new(bin_dir().join("quartet-plantsim"));
+    cmd.args([
+        "--iface", "vcan3", "--mode", "lockstep", "--seed", "5", "--record", &truth,
+    ]);
+    let mut child = Proc::spawn("quartet-plantsim", cmd);
     let mut node = ControllerNode::default();
     // Power-up heartbeats: four drives, Disabled.
     let hb = wait_for(&mut bus, Duration::from_secs(20), |m| match m {
@@ -138,12 +125,10 @@ fn plantsim_process_answers_a_plain_controller_and_moves_as_the_torque_says() {
         assert!(rel < 0.05, "drive {} rate", i + 1);
     }
     // SIGTERM: a clean exit with the summary.
-    // SAFETY: plain kill(2) of our child.
-    unsafe { libc::kill(child.0.id() as i32, libc::SIGTERM) };
-    let status = child.0.wait().unwrap();
-    let mut summary = String::new();
-    std::io::Read::read_to_string(&mut child.0.stderr.take().unwrap(), &mut summary).unwrap();
-    assert!(status.success(), "plantsim exit {status}: {summary}");
+    child.signal(libc::SIGTERM);
+    let o = child.finish("exit after SIGTERM", STOP_DEADLINE);
+    let summary = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "plantsim exit {}: {summary}", o.status);
     assert!(
         summary.contains("valid commands") && summary.contains(&format!("{cycles}")),
         "{summary}"

@@ -1,51 +1,115 @@
 #!/usr/bin/env bash
-# Runs inside the VM (or directly on a host with vcan): sets up the interfaces, records
-# vcan0 and vcan4 with candump, runs the vcan test binaries, checks the captures with
-# cantools (and vcan4's against the HIL runs' MCAP files), prints the drills' figures.
+# Runs inside the VM (or directly on a host with vcan): sets up the interfaces, records the
+# candump-checked ones, runs every vcan test as a process of its own with a deadline, JOBS
+# at a time (each test has its own interface), then the bus-load replay, which needs vcan.
+# The checks of the captures that need only the files run afterwards (run.sh, check.sh).
+#
+# Progress, for whoever watches from outside (run.sh reads it if the VM's limit hits):
+#   $out/plan.tsv      every test to run: binary, name
+#   $out/results.tsv   one line per finished test: name, ok|FAILED|TIMEOUT, seconds
+#   $out/running/NAME  one file per running test, holding its start time (epoch s)
+#   $out/tests/NAME.log its output
 # Usage: inside.sh OUT_DIR PYTHON
+# Environment: QUARTET_VCAN_JOBS (default 2), QUARTET_VCAN_TEST_TIMEOUT_S (default 420),
+#              QUARTET_VCAN_ONLY (a regex: run only the tests whose names match).
 set -uo pipefail
 out=$1
 py=$2
 root=$(cd "$(dirname "$0")/../.." && pwd)
-export PYTHONDONTWRITEBYTECODE=1 QUARTET_VCAN_OUT="$out"
+jobs=${QUARTET_VCAN_JOBS:-2}
+deadline=${QUARTET_VCAN_TEST_TIMEOUT_S:-420}
+only=${QUARTET_VCAN_ONLY:-}
+export PYTHONDONTWRITEBYTECODE=1 QUARTET_VCAN_OUT="$out" QUARTET_PY="$py"
 modprobe vcan 2>/dev/null || true
-# vcan0: SocketCAN round trip (candump-checked); vcan1: down on purpose; vcan2: timeouts;
-# vcan3: filters and the plantsim process; vcan4: HIL runs (candump-checked against their
-# MCAP files); vcan5..vcan11: fault drills and the third-party drive, one interface each (tests of one binary run in parallel).
-for i in $(seq 0 11); do
+# vcan0: SocketCAN round trip (candump-checked), later the bus-load replay; vcan1: down on
+# purpose; vcan2: timeouts; vcan3: filters and the plantsim process; vcan4, vcan12, vcan13:
+# the HIL runs (candump-checked against their MCAP files); vcan5..vcan11: fault drills and
+# the third-party drive.
+for i in $(seq 0 13); do
   ip link show vcan$i >/dev/null 2>&1 || ip link add dev vcan$i type vcan
   if [ $i = 1 ]; then ip link set down vcan1; else ip link set up vcan$i; fi || exit 1
 done
-export QUARTET_PY="$py"
 
 # Big receive buffers: on the emulated CPU candump falls behind the bus now and then.
 sysctl -qw net.core.rmem_max=33554432 2>/dev/null || true
-candump -L -r 16777216 vcan4 > "$out/candump-hil.log" &
-dump_hil=$!
-candump -L -r 16777216 vcan0 > "$out/candump.log" &
-dump=$!
+dumps=()
+capture() { # capture IFACE FILE
+  candump -L -r 16777216 "$1" > "$out/$2" &
+  dumps+=($!)
+}
+capture vcan0 candump.log
+capture vcan4 candump-hil-psd-projection.log
+capture vcan12 candump-hil-gpc.log
+capture vcan13 candump-hil-gpc-incremental.log
 sleep 0.5
-rc=0
-for bin in $(cat "$out/binaries"); do
-  "$bin" --test-threads=2 --nocapture 2>&1 | tee -a "$out/vcan-tests.log"
-  r=${PIPESTATUS[0]}
-  [ "$r" = 0 ] || rc=$r
+
+# The plan: every test of every binary, the slowest first (so that two slots finish
+# together), each test once.
+all=$(for bin in $(cat "$out/binaries"); do
+  "$bin" --list --format terse 2>/dev/null | sed -n 's/: test$//p' | sed "s|^|$bin\t|"
+done)
+slowest_first='injected closed_loop_across_processes_gpc_incremental closed_loop_across_processes_gpc closed_loop third_party killing_the_daemon bus_silence drive_fault killing_the_drives wall_clock'
+: > "$out/plan.tsv"
+for pat in $slowest_first ''; do
+  printf '%s\n' "$all" | while IFS=$'\t' read -r bin name; do
+    [ -n "$name" ] || continue
+    cut -f2 "$out/plan.tsv" | grep -qxF "$name" && continue
+    [[ -z "$pat" || "$name" == *"$pat"* ]] || continue
+    [[ -z "$only" || "$name" =~ $only ]] || continue
+    printf '%s\t%s\n' "$bin" "$name" >> "$out/plan.tsv"
+  done
 done
+: > "$out/results.tsv"
+mkdir -p "$out/running" "$out/tests"
+echo "== vcan: $(wc -l < "$out/plan.tsv") tests, $jobs at a time, each within $deadline s"
+
+run_test() { # run_test BINARY NAME
+  local bin=$1 name=$2 t0 r status
+  t0=$(date +%s)
+  echo "$t0" > "$out/running/$name"
+  echo "-- $name: started"
+  timeout -k 10 "$deadline" "$bin" --exact "$name" --nocapture --test-threads=1 \
+    > "$out/tests/$name.log" 2>&1
+  r=$?
+  case $r in
+    0) status=ok ;;
+    124 | 137) status=TIMEOUT; echo "!! $name: killed at its deadline of $deadline s" >> "$out/tests/$name.log" ;;
+    *) status=FAILED ;;
+  esac
+  printf '%s\t%s\t%s\n' "$name" "$status" $(( $(date +%s) - t0 )) >> "$out/results.tsv"
+  rm -f "$out/running/$name"
+  echo "-- $name: $status in $(( $(date +%s) - t0 )) s"
+}
+
+pids=() # the running tests (not the captures)
+while IFS=$'\t' read -r bin name; do
+  while :; do
+    alive=()
+    for p in "${pids[@]}"; do kill -0 "$p" 2>/dev/null && alive+=("$p"); done
+    pids=("${alive[@]}")
+    [ ${#pids[@]} -lt "$jobs" ] && break
+    wait -n "${pids[@]}" 2>/dev/null || true
+  done
+  run_test "$bin" "$name" < /dev/null &
+  pids+=($!)
+done < "$out/plan.tsv"
+[ ${#pids[@]} = 0 ] || wait "${pids[@]}"
 sleep 0.2
-kill $dump $dump_hil 2>/dev/null
-wait $dump $dump_hil 2>/dev/null
-"$py" "$root/tests/python/check_candump.py" "$out/candump.log" "$out/sent.jsonl" 2>&1 | tee "$out/candump-check.log"
-r=${PIPESTATUS[0]}
-[ "$r" = 0 ] || rc=$r
-"$py" "$root/tests/python/check_hil_candump.py" "$out/candump-hil.log" "$out"/hil-*.mcap 2>&1 | tee "$out/hil-candump-check.log"
-r=${PIPESTATUS[0]}
-[ "$r" = 0 ] || rc=$r
+kill "${dumps[@]}" 2>/dev/null
+wait "${dumps[@]}" 2>/dev/null
+
+# Every test's output, in the plan's order.
+while IFS=$'\t' read -r bin name; do
+  echo "=== $name"
+  cat "$out/tests/$name.log" 2>/dev/null
+done < "$out/plan.tsv"
+
 # Bus load: the gpc HIL run's frames replayed at 1 kHz onto vcan0 (free now) under canbusload.
-"$py" "$root/tests/python/busload_check.py" "$out/candump-hil.log" vcan0 "$QUARTET_BIN_DIR/quartet" "$out" 2>&1 | tee "$out/busload-check.log"
-r=${PIPESTATUS[0]}
-[ "$r" = 0 ] || rc=$r
-echo "== drills (measured figures)"
-grep -h '^drill:' "$out/vcan-tests.log" | sed 's/^/  /'
-ran=$(grep -Eo 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' "$out/vcan-tests.log" | awk '{p+=$4; f+=$6} END {print p+0, f+0}')
-echo "vcan: $(echo $ran | cut -d' ' -f1) tests passed, $(echo $ran | cut -d' ' -f2) failed (kernel $(uname -r))"
-exit $rc
+if [ -s "$out/candump-hil-gpc.log" ]; then
+  timeout -k 5 120 "$py" "$root/tests/python/busload_check.py" "$out/candump-hil-gpc.log" vcan0 \
+    "$QUARTET_BIN_DIR/quartet" "$out" 2>&1 | tee "$out/busload-check.log"
+else
+  echo "busload check: not run (no capture of the gpc HIL run)" | tee "$out/busload-check.log"
+fi
+echo "vcan: kernel $(uname -r)"
+exit 0

@@ -1,12 +1,18 @@
 #!/usr/bin/env bash
 # The vcan suite: the test binaries of tests/ built with --features vcan, run against real
-# kernel SocketCAN while candump records vcan0, then the capture checked with cantools.
+# kernel SocketCAN while candump records the checked interfaces (inside.sh), then the
+# captures checked with cantools and against the HIL recordings (report.sh).
 #
 # Where the host kernel has vcan (and we are root, or vcan0/vcan1/vcan2 exist), it runs
 # directly. Where the kernel has no SocketCAN at all, it boots a stock Debian kernel under
 # qemu with virtme-ng and runs the same binaries inside (about 30 s to boot). Missing tools
 # are installed when running as root; otherwise it says what to install and reports the
 # suite as SKIPPED.
+#
+# Every test runs as a process of its own with a deadline (QUARTET_VCAN_TEST_TIMEOUT_S,
+# default 420 s), two at a time (QUARTET_VCAN_JOBS); the VM as a whole has
+# QUARTET_VCAN_VM_LIMIT_S (default 1200 s): if it hits, the results so far are kept and
+# the test that was running is named. QUARTET_VCAN_ONLY=REGEX runs only matching tests.
 #
 # Usage: tests/vcan/run.sh            (results and logs in target/vcan/)
 set -euo pipefail
@@ -16,17 +22,18 @@ source scripts/python-env.sh
 out="$root/target/vcan"
 rm -rf "$out" && mkdir -p "$out"
 
-echo "== vcan: building the binaries and the test binaries (--features vcan)"
-cargo build -q --release -p quartet -p quartet-plantsim
-export QUARTET_BIN_DIR="$root/target/release"
-bins=$(cargo test -q -p quartet-tests --features vcan --no-run --message-format=json 2>/dev/null \
+echo "== vcan: building the test binaries (--features vcan) and the binaries (debug profile)"
+# The workspace's feature set (as clippy and cargo test build it), so that nothing but
+# quartet-tests is compiled again; the binaries of target/debug are the ones under test.
+bins=$(cargo test -q --workspace --features quartet-tests/vcan --no-run --message-format=json 2>"$out/build.log" \
   | "$QUARTET_PY" -c '
 import json, sys
 for line in sys.stdin:
     m = json.loads(line)
     if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["name"].startswith("vcan"):
         print(m["executable"])')
-[ -n "$bins" ] || { echo "vcan: no test binaries were built" >&2; exit 1; }
+export QUARTET_BIN_DIR="$root/target/debug"
+[ -n "$bins" ] || { cat "$out/build.log" >&2; echo "vcan: no test binaries were built" >&2; exit 1; }
 printf '%s\n' $bins > "$out/binaries"
 # The offline bounds of the HIL test, computed natively (the VM's CPU is ~10x slower).
 "$QUARTET_BIN_DIR/quartet" experiment fig9 --json --out "$out" > "$out/fig9.json"
@@ -44,7 +51,8 @@ skip() {
 
 if host_has_can && { [ "$(id -u)" = 0 ] || ip link show vcan0 >/dev/null 2>&1; }; then
   echo "== vcan: the host kernel has SocketCAN: running directly"
-  exec bash tests/vcan/inside.sh "$out" "$QUARTET_PY"
+  bash tests/vcan/inside.sh "$out" "$QUARTET_PY"
+  exec bash tests/vcan/report.sh "$out" "$QUARTET_PY"
 fi
 
 if host_has_can; then
@@ -58,12 +66,13 @@ command -v qemu-system-x86_64 >/dev/null || need_apt+=(qemu-system-x86)
 command -v candump >/dev/null || need_apt+=(can-utils)
 [ -e /bin/busybox ] && file -L /bin/busybox 2>/dev/null | grep -q static || dpkg -s busybox-static >/dev/null 2>&1 || need_apt+=(busybox-static)
 ls /boot/vmlinuz-* >/dev/null 2>&1 || need_apt+=(linux-image-amd64)
+virtme_ng_version=1.42 # the version this suite is tested with
 vng="$root/target/pyenv/bin/vng"
 [ -x "$vng" ] || vng=$(command -v vng || true)
 if [ ${#need_apt[@]} -gt 0 ] || [ -z "$vng" ]; then
   if [ "$(id -u)" != 0 ]; then
     skip "missing ${need_apt[*]} ${vng:+}${vng:-virtme-ng}" \
-         "sudo apt-get install qemu-system-x86 linux-image-amd64 can-utils busybox-static && pip install virtme-ng"
+         "sudo apt-get install qemu-system-x86 linux-image-amd64 can-utils busybox-static && pip install virtme-ng==$virtme_ng_version"
   fi
   if [ ${#need_apt[@]} -gt 0 ]; then
     echo "== vcan: installing ${need_apt[*]}"
@@ -72,18 +81,40 @@ if [ ${#need_apt[@]} -gt 0 ] || [ -z "$vng" ]; then
   fi
   if [ -z "$vng" ]; then
     echo "== vcan: installing virtme-ng"
-    "$QUARTET_PY" -m pip install -q --disable-pip-version-check virtme-ng
+    "$QUARTET_PY" -m pip install -q --disable-pip-version-check "virtme-ng==$virtme_ng_version"
     vng="$root/target/pyenv/bin/vng"
   fi
 fi
 kernel=$(ls /boot/vmlinuz-* | sort -V | tail -n 1)
-echo "== vcan: booting $kernel (software emulation, ~30 s)"
+limit=${QUARTET_VCAN_VM_LIMIT_S:-1200}
+echo "== vcan: booting $kernel (software emulation, ~30 s; limit $limit s)"
 t0=$(date +%s)
+pass_env="QUARTET_BIN_DIR=$QUARTET_BIN_DIR"
+for v in QUARTET_VCAN_JOBS QUARTET_VCAN_TEST_TIMEOUT_S QUARTET_VCAN_ONLY; do
+  [ -n "${!v:-}" ] && pass_env+=" $v='${!v}'"
+done
+# vng starts virtme-run, which pip put beside it.
+export PATH="$(dirname "$vng"):$PATH"
 set +e
-timeout 1200 "$vng" --disable-kvm --run "$kernel" --user root --rwdir "$out" \
-  --exec "QUARTET_BIN_DIR=$QUARTET_BIN_DIR bash $root/tests/vcan/inside.sh $out $QUARTET_PY" > "$out/vm.log" 2>&1
+# The VM's console streams into vm.log and, line by line, here.
+timeout -k 10 "$limit" "$vng" --disable-kvm --run "$kernel" --user root --rwdir "$out" \
+  --exec "$pass_env bash $root/tests/vcan/inside.sh $out $QUARTET_PY" > "$out/vm.log" 2>&1 &
+vm=$!
+tail -n +1 -f "$out/vm.log" --pid=$vm &
+tailer=$!
+wait $vm
 rc=$?
+wait $tailer
 set -e
-cat "$out/vm.log"
+if [ $rc = 124 ] || [ $rc = 137 ]; then
+  echo "!! vcan: the VM hit its limit of $limit s and was stopped; running then:"
+  for f in "$out"/running/*; do
+    [ -e "$f" ] && echo "!!   $(basename "$f") (for $(( $(date +%s) - $(cat "$f") )) s)"
+  done
+fi
 echo "== vcan: VM finished in $(( $(date +%s) - t0 )) s with exit code $rc"
-exit $rc
+set +e
+bash tests/vcan/report.sh "$out" "$QUARTET_PY"
+r=$?
+[ $rc = 0 ] || r=1
+exit $r

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# A 3 s lockstep demo recording, checked by tools nobody here wrote: the Python mcap reader
+# (check_mcap.py), pymcap-cli doctor; then `quartet analyze` of it, every metric recomputed
+# in Python (check_analysis.py), and the README's pandas example against analyze's RMS.
+# Usage: scripts/check-demo-recording.sh QUARTET_BINARY   (files in target/test-logs/)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/python-env.sh
+quartet=$1
+rec=target/test-logs/demo.mcap
+out=target/test-logs/demo.analysis
+mkdir -p target/test-logs
+rm -f "$rec"
+"$quartet" demo --lockstep --duration 3 --record "$rec"
+"$QUARTET_PY" tests/python/check_mcap.py "$rec"
+"$(dirname "$QUARTET_PY")/pymcap-cli" doctor "$rec" | tail -n 2
+"$quartet" analyze "$rec" --out "$out"
+"$QUARTET_PY" tests/python/check_analysis.py "$rec" "$out/metrics.json"
+# The README's pandas example prints the RMS error analyze computed.
+line=$("$QUARTET_PY" docs/examples/read_recording.py "$rec")
+want=$("$QUARTET_PY" -c 'import json,sys; print("%.4f" % json.load(open(sys.argv[1]))["tracking"]["position_mm"]["rms"])' "$out/metrics.json")
+echo "pandas example: $line"
+[[ "$line" == *"RMS error $want mm"* ]] || { echo "pandas example: expected RMS error $want mm"; exit 1; }
