@@ -45,17 +45,18 @@ def main():
                 f.write(f"({1000 + k * 1e-3 + j * 20e-6:.6f}) {iface} {fr}\n")
     load = subprocess.Popen(["canbusload", f"{iface}@1000000"], stdout=subprocess.PIPE, text=True)
     time.sleep(1.0)
-    subprocess.run(["canplayer", "-I", str(log)], check=True)
+    subprocess.run(["canplayer", "-I", str(log)], check=True, timeout=60)
     time.sleep(1.2)
     load.terminate()
-    text = load.communicate()[0]
+    text = load.communicate(timeout=10)[0]
     rows = [(int(m.group(1)), int(m.group(2))) for m in
             re.finditer(rf"{iface}@1000000\s+\d+\s+(\d+)\s+\d+\s+(\d+)%", text)]
     readings = [pct for _, pct in rows]
     # canbusload's bit count over the whole replay, divided by the 1 ms cycles it stands
     # for: independent of where its one-second intervals fall and of the player's jitter.
     measured = sum(bits for bits, _ in rows) / (CYCLES * 1e-3 * 1_000_000) * 100
-    table = subprocess.run([quartet, "dbc", "busload"], capture_output=True, text=True, check=True).stdout
+    table = subprocess.run([quartet, "dbc", "busload"], capture_output=True, text=True, check=True,
+                           timeout=60).stdout
     total = next(l for l in table.splitlines() if l.startswith("Total"))
     worst = float(re.search(r"([0-9.]+) %", total).group(1))
     ok = abs(measured - worst) <= 5.0
@@ -66,4 +67,8 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except (AssertionError, subprocess.SubprocessError) as e:
+        print(f"busload check: {type(e).__name__}: {e}; 0 passed, 1 failed")
+        sys.exit(1)

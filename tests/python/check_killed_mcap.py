@@ -32,7 +32,7 @@ def main():
         ks, n, err = cycles(NonSeekingReader(f))
     assert ks, "the linear reader recovers cycles"
     cli = Path(sys.executable).parent / "pymcap-cli"
-    r = subprocess.run([str(cli), "recover", killed, recovered], capture_output=True, text=True)
+    r = subprocess.run([str(cli), "recover", killed, recovered], capture_output=True, text=True, timeout=120)
     assert r.returncode in (0, 3), r.stderr + r.stdout  # 3: input truncated, output written
     with open(recovered, "rb") as f:
         reader = make_reader(f)

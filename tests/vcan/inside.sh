@@ -7,7 +7,7 @@
 # Progress, for whoever watches from outside (run.sh reads it if the VM's limit hits):
 #   $out/plan.tsv      every test to run: binary, name
 #   $out/results.tsv   one line per finished test: name, ok|FAILED|TIMEOUT, seconds
-#   $out/running/NAME  one file per running test, holding its start time (epoch s)
+#   $out/running/NAME  one file per running test (its mtime, set by the host, is the start)
 #   $out/tests/NAME.log its output
 # Usage: inside.sh OUT_DIR PYTHON
 # Environment: QUARTET_VCAN_JOBS (default 2), QUARTET_VCAN_TEST_TIMEOUT_S (default 420),

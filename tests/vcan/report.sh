@@ -24,7 +24,7 @@ if [ -s "$out/plan.tsv" ]; then
       if [ "$status" = ok ]; then passed=$((passed + 1)); else failed=$((failed + 1)); fi
     elif [ -e "$out/running/$name" ]; then
       printf '  %-66s RUNNING when the VM stopped (started %s s before)\n' "$name" \
-        $(( $(date +%s) - $(cat "$out/running/$name") ))
+        $(( $(date +%s) - $(stat -c %Y "$out/running/$name") ))
       failed=$((failed + 1))
     else
       printf '  %-66s not run\n' "$name"

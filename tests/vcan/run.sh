@@ -109,7 +109,7 @@ set -e
 if [ $rc = 124 ] || [ $rc = 137 ]; then
   echo "!! vcan: the VM hit its limit of $limit s and was stopped; running then:"
   for f in "$out"/running/*; do
-    [ -e "$f" ] && echo "!!   $(basename "$f") (for $(( $(date +%s) - $(cat "$f") )) s)"
+    [ -e "$f" ] && echo "!!   $(basename "$f") (for $(( $(date +%s) - $(stat -c %Y "$f") )) s)"
   done
 fi
 echo "== vcan: VM finished in $(( $(date +%s) - t0 )) s with exit code $rc"

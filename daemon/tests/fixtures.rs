@@ -1,0 +1,65 @@
+//! Behaviour kept across refactorings, against recordings and results of an earlier main
+//! (tests/fixtures/f082af7/): `quartet replay` reproduces every recorded command of each
+//! controller's recording bit for bit, and `quartet experiment fig8|fig9|offset --json`
+//! prints exactly what it printed then.
+
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Duration;
+
+fn fixtures() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/f082af7")
+}
+
+fn quartet(args: &[&str]) -> std::process::Output {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet"));
+    cmd.args(args);
+    quartet_testkit::run(
+        &format!("quartet {}", args[0]),
+        cmd,
+        Duration::from_secs(300),
+    )
+}
+
+#[test]
+fn replay_of_the_earlier_recordings_is_bit_for_bit() {
+    for c in ["psd", "psd-projection", "gpc", "gpc-incremental"] {
+        let rec = fixtures().join(format!("demo-{c}.mcap"));
+        let o = quartet(&["replay", rec.to_str().unwrap()]);
+        let out = String::from_utf8_lossy(&o.stdout);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{c}: {out}{err}");
+        assert!(
+            out.contains("identical: the recorded commands are reproduced bit for bit"),
+            "{c}: {out}{err}"
+        );
+        // "replayed K cycles with C: N frames sent, N equal to the recording; …"
+        let (sent, equal) = out
+            .lines()
+            .find_map(|l| {
+                let (_, rest) = l.split_once(": ")?;
+                let (sent, rest) = rest.split_once(" frames sent, ")?;
+                let (equal, _) = rest.split_once(" equal to the recording")?;
+                Some((sent.parse::<u64>().ok()?, equal.parse::<u64>().ok()?))
+            })
+            .unwrap_or_else(|| panic!("{c}: no counts in {out}"));
+        assert!(sent == equal && sent > 1000, "{c}: {out}");
+    }
+}
+
+#[test]
+fn experiments_print_what_they_printed_then() {
+    // The folder is part of the output (the CSV paths): the one the fixtures were made with.
+    let out = PathBuf::from("/tmp/quartet-experiment-fixture");
+    for e in ["fig8", "fig9", "offset"] {
+        let o = quartet(&["experiment", e, "--json", "--out", out.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let then = std::fs::read(fixtures().join(format!("{e}.json"))).unwrap();
+        assert_eq!(
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&then),
+            "quartet experiment {e} --json"
+        );
+    }
+    let _ = std::fs::remove_dir_all(out);
+}
