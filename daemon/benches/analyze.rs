@@ -9,8 +9,8 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;
 
-use quartet::analysis::read::{read, ReadOptions};
-use quartet::analysis::{figures, metrics};
+use quartet_analysis::{figures, metrics};
+use quartet_record::read::{read, ReadOptions};
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -58,7 +58,13 @@ fn main() {
         t_read.push(t.elapsed().as_secs_f64());
         cycles = r.cycles.len();
         let t = Instant::now();
-        let m = metrics::compute(&r, r.period_s().unwrap(), None);
+        let m = metrics::compute(
+            &r,
+            quartet_runtime::config::recorded_config(&r)
+                .unwrap()
+                .period_s(),
+            None,
+        );
         t_metrics.push(t.elapsed().as_secs_f64());
         assert!(m.run.running_cycles > 0);
         let t = Instant::now();

@@ -1,11 +1,9 @@
 //! quartet: the hardware-in-the-loop bridge for a redundantly actuated planar parallel robot.
 //!
-//! Library part of the daemon: the controllers ([`control`]) and the offline experiments
-//! that reproduce the paper's figures ([`experiment`]), the runtime ([`runtime`]) and the
-//! post-analysis of its recordings ([`analysis`]).
+//! The binary crate's library: the offline experiments that reproduce the paper's figures
+//! ([`experiment`]). The layers it wires together are crates of their own:
+//! quartet-model, quartet-dbc, quartet-control, quartet-record, quartet-analysis,
+//! quartet-runtime and quartet-plantsim.
 #![deny(missing_docs)]
 
-pub mod analysis;
-pub mod control;
 pub mod experiment;
-pub mod runtime;

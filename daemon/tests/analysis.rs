@@ -7,9 +7,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::Duration;
 
-use quartet::analysis::read::{read, Dir, ReadOptions};
-use quartet::analysis::replay::replay;
 use quartet_model::Description;
+use quartet_record::read::{read, Dir, ReadOptions};
+use quartet_runtime::replay::replay;
 use serde_json::Value;
 
 fn quartet(args: &[&str]) -> Output {
@@ -222,7 +222,7 @@ fn replay_names_the_first_cycle_that_differs() {
         progress: false,
     };
     let rec = read(&path, opts).unwrap();
-    let cfg = rec.config().unwrap();
+    let cfg = quartet_runtime::config::recorded_config(&rec).unwrap();
     let desc = Description::parse(&rec.metadata["robot"]).unwrap();
     let clean = replay(&rec, &cfg, &desc, None).unwrap();
     assert_eq!(clean.first_difference, None);

@@ -1,7 +1,7 @@
 //! The paper's experiments reproduced offline: the acceptance conditions of each.
 
-use quartet::control::ControlConfig;
 use quartet::experiment::{run, Experiment};
+use quartet_control::ControlConfig;
 use quartet_model::Description;
 use serde_json::Value;
 

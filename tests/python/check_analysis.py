@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Recomputes the metrics of `quartet analyze` from the same recording with the Python mcap
 package and the DBC (cantools), not our code, following the definitions in
-daemon/src/analysis/metrics.rs, and compares every figure: integers exactly, reals within
+analysis/src/metrics.rs, and compares every figure: integers exactly, reals within
 1e-9 relative.
 
 Usage: check_analysis.py RECORDING.mcap METRICS.json

@@ -5,10 +5,10 @@
 
 use std::time::{Duration, Instant};
 
-use quartet::analysis::read::{read, Dir, ReadOptions, Recording, RUNNING};
 use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{decode, CurrentEnable, Message};
+use quartet_record::read::{read, Dir, ReadOptions, Recording, RUNNING};
 use quartet_tests::hil::{
     python, python_output, quartet, spawn_quartet, start_plant, start_plant_with, stop_plant,
     STOP_DEADLINE,
@@ -190,7 +190,7 @@ fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
         );
     }
     let rms = |r: &Recording| {
-        quartet::analysis::metrics::compute(r, 1e-3, None)
+        quartet_analysis::metrics::compute(r, 1e-3, None)
             .tracking
             .position_mm
             .rms
@@ -467,7 +467,7 @@ fn killing_the_daemon_trips_every_watchdog_in_20_ms() {
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let after = counter.join().unwrap();
     stop_plant(plant);
-    let t = quartet::analysis::truth::summarise(std::path::Path::new(&truth)).unwrap();
+    let t = quartet_analysis::truth::summarise(std::path::Path::new(&truth)).unwrap();
     let trips: Vec<_> = t
         .transitions
         .iter()
@@ -550,7 +550,7 @@ fn wall_clock_smoke_run_stays_alive() {
     let rec = recording(&path);
     assert!(rec.recovery.complete);
     let s = rec.summary.clone().unwrap();
-    let m = quartet::analysis::metrics::compute(&rec, 1e-3, None);
+    let m = quartet_analysis::metrics::compute(&rec, 1e-3, None);
     assert!(m.run.cycles >= 100, "the loop ran: {} cycles", m.run.cycles);
     println!(
         "drill: wall-clock smoke run — {} cycles, {} running, ended {} ({}); overruns {}, skipped periods {}, \

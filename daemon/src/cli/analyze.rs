@@ -5,11 +5,13 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use quartet::analysis::metrics::{compute, Metrics};
-use quartet::analysis::read::{read, ReadOptions, Recording};
-use quartet::analysis::{figures, replay, report, truth};
-use quartet::control::ControllerKind;
+use quartet_analysis::metrics::{compute, Metrics};
+use quartet_analysis::{figures, report, truth};
+use quartet_control::ControllerKind;
 use quartet_model::Description;
+use quartet_record::read::{read, ReadOptions, Recording};
+use quartet_runtime::config::recorded_config;
+use quartet_runtime::replay;
 
 /// `quartet analyze`.
 #[derive(Args)]
@@ -59,7 +61,7 @@ fn load(path: &Path, keep_frames: bool) -> Result<Recording> {
 
 fn metrics_of(rec: &Recording, truth: Option<&PathBuf>) -> Result<Metrics> {
     let t = truth.map(|p| truth::summarise(p)).transpose()?;
-    Ok(compute(rec, rec.period_s()?, t))
+    Ok(compute(rec, recorded_config(rec)?.period_s(), t))
 }
 
 fn write(path: &Path, text: &str) -> Result<()> {
@@ -159,7 +161,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     let rec = load(&a.recording, true)?;
     let mut cfg = match &a.config {
         Some(p) => super::daemon::load_config(Some(p))?.0,
-        None => rec.config()?,
+        None => recorded_config(&rec)?,
     };
     if let Some(c) = &a.controller {
         cfg.controller = ControllerKind::parse(c).context("--controller")?;

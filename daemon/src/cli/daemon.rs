@@ -7,14 +7,14 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use quartet::control::ControllerKind;
-use quartet::runtime::config::DaemonConfig;
-use quartet::runtime::rt::Pacing;
-use quartet::runtime::session::{run_session, SessionOptions, SessionResult};
+use quartet_control::ControllerKind;
 use quartet_dbc::transport::embedded::EmbeddedBus;
 use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_model::Description;
 use quartet_plantsim::{FaultPlan, Mode, PlantConfig, PlantCore, Stop};
+use quartet_runtime::config::DaemonConfig;
+use quartet_runtime::rt::Pacing;
+use quartet_runtime::session::{run_session, SessionOptions, SessionResult};
 
 static STOP: AtomicBool = AtomicBool::new(false);
 

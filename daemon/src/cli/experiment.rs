@@ -6,8 +6,8 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use quartet::control::ControlConfig;
 use quartet::experiment::{self, Experiment};
+use quartet_control::ControlConfig;
 use quartet_model::Description;
 use serde_json::Value;
 
@@ -158,11 +158,10 @@ fn record(
     control: &ControlConfig,
     robot: Option<&PathBuf>,
 ) -> Result<()> {
-    use quartet::control::ControllerKind;
-    use quartet::runtime::config::DaemonConfig;
-    use quartet::runtime::record::{CycleRecord, EventRecord, Record, SummaryRecord};
-    use quartet::runtime::recorder::Recorder;
-    use quartet::runtime::safety::{Reason, SafetyState};
+    use quartet_control::ControllerKind;
+    use quartet_record::{CycleRecord, EventRecord, Reason, Record, Recorder, RunInfo};
+    use quartet_record::{SafetyState, SummaryRecord};
+    use quartet_runtime::config::DaemonConfig;
     let cfg = DaemonConfig {
         controller: ControllerKind::parse(run).unwrap_or(ControllerKind::Psd),
         psd: control.psd.clone(),
@@ -174,7 +173,15 @@ fn record(
         Some(p) => std::fs::read_to_string(p)?,
         None => quartet_model::description::DEFAULT_TOML.to_string(),
     };
-    let mut w = Recorder::create(path, &cfg, "", &robot_text)?;
+    let mut w = Recorder::create(
+        path,
+        &RunInfo {
+            controller: cfg.controller.name(),
+            config_text: "",
+            effective_config: &cfg.to_toml(),
+            robot_text: &robot_text,
+        },
+    )?;
     let kt = quartet_model::Robot::nominal(desc).drive.torque_per_amp();
     let t0 = quartet_dbc::transport::monotonic_ns();
     let t_ns = |t: f64| t0 + (t * 1e9) as u64;

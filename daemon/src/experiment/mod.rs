@@ -23,7 +23,7 @@ use quartet_model::{Description, Robot};
 use serde_json::{json, Value};
 
 use self::sim::{at, mean_over, motor_load, position_error, simulate, Cycle, Scenario, SimError};
-use crate::control::{ControlConfig, ControllerKind};
+use quartet_control::{ControlConfig, ControllerKind};
 
 /// Which experiment.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

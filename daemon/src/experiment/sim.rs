@@ -8,8 +8,8 @@ use quartet_model::kinematics::{KinematicsError, Pose};
 use quartet_model::trajectory::Trajectory;
 use quartet_model::Robot;
 
-use crate::control::estimator::Estimator;
-use crate::control::{
+use quartet_control::estimator::Estimator;
+use quartet_control::{
     ControlConfig, ControlError, ControlInput, ControlOutput, Controller, ControllerKind,
 };
 

@@ -1,0 +1,255 @@
+//! Controller configuration: typed, with defaults, validated, read-only at run time.
+
+use serde::{Deserialize, Serialize};
+
+/// Which controller runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    /// Decentralized PSD per drive, no projection.
+    Psd,
+    /// PSD with the reductive projection in the sum channels (Fig. 4).
+    #[default]
+    PsdProjection,
+    /// Square-root GPC, absolute form (21)–(24).
+    Gpc,
+    /// Square-root GPC, incremental form (25)–(30), (41), with disturbance estimation.
+    GpcIncremental,
+}
+
+impl ControllerKind {
+    /// Every kind, in the order of the paper.
+    pub const ALL: [ControllerKind; 4] = [
+        ControllerKind::Psd,
+        ControllerKind::PsdProjection,
+        ControllerKind::Gpc,
+        ControllerKind::GpcIncremental,
+    ];
+
+    /// The name used in configuration and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::Psd => "psd",
+            ControllerKind::PsdProjection => "psd-projection",
+            ControllerKind::Gpc => "gpc",
+            ControllerKind::GpcIncremental => "gpc-incremental",
+        }
+    }
+
+    /// The kind of a [`name`](Self::name).
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+}
+
+/// `[psd]`: one PSD controller per drive, acting on drive-angle errors (rad) and giving
+/// drive-joint torques (N m).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PsdConfig {
+    /// Proportional gain (N m/rad).
+    pub kp_nm_per_rad: f64,
+    /// Integral (sum channel) gain (N m/(rad s)).
+    pub ki_nm_per_rad_s: f64,
+    /// Derivative gain (N m s/rad).
+    pub kd_nm_s_per_rad: f64,
+    /// Time constant of the derivative filter (s).
+    pub derivative_filter_s: f64,
+    /// Time constant with which the projection removes the unproductive part of the sum
+    /// channels once switched on (s): a smooth decay instead of a jump (Fig. 4).
+    pub projection_decay_s: f64,
+}
+
+impl Default for PsdConfig {
+    fn default() -> Self {
+        PsdConfig {
+            kp_nm_per_rad: 40.0,
+            ki_nm_per_rad_s: 60.0,
+            kd_nm_s_per_rad: 0.8,
+            derivative_filter_s: 0.002,
+            projection_decay_s: 0.2,
+        }
+    }
+}
+
+/// How the GPC solves its least-squares problem.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum GpcSolver {
+    /// Square-root Riccati recursion over the horizon: O(N).
+    #[default]
+    Structured,
+    /// The paper's dense form: stacked (36)–(37), Householder QR, back substitution: O(N³).
+    Dense,
+}
+
+/// `[gpc]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GpcConfig {
+    /// Prediction horizon N (samples).
+    pub horizon: usize,
+    /// Penalisation λ of the root criterion (34) on h (absolute) or Δh (incremental), in
+    /// m per N: the criterion weighs ‖x̂ − w‖² + λ²‖ū‖².
+    pub lambda_abs: f64,
+    /// λ for the incremental form.
+    pub lambda_inc: f64,
+    /// Length that turns the orientation ψ into a distance for the criterion (m/rad): ψ
+    /// errors are weighed as the displacement they cause at this radius, and the moment
+    /// h_ψ as the force at this radius. The paper's identity weights are 1 m/rad; the
+    /// default is the platform radius, which balances translation and rotation.
+    pub psi_weight_m_per_rad: f64,
+    /// Solver.
+    pub solver: GpcSolver,
+    /// Time constant of the disturbance estimate of the incremental form (s): the integrated
+    /// disturbance of state-space GPC, estimated from the one-step prediction error.
+    pub disturbance_time_constant_s: f64,
+}
+
+impl Default for GpcConfig {
+    fn default() -> Self {
+        GpcConfig {
+            horizon: 20,
+            lambda_abs: 1e-4,
+            lambda_inc: 1e-5,
+            psi_weight_m_per_rad: 0.05,
+            solver: GpcSolver::Structured,
+            disturbance_time_constant_s: 0.05,
+        }
+    }
+}
+
+/// `[estimator]`: pose from the encoders by least-squares forward kinematics, velocity by an
+/// α-β tracking filter.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorConfig {
+    /// α of the α-β filter (0, 1]; β = α² / (2 − α) (critically damped).
+    pub alpha: f64,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig { alpha: 0.25 }
+    }
+}
+
+/// Everything the controllers need.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlConfig {
+    /// PSD gains.
+    pub psd: PsdConfig,
+    /// GPC settings.
+    pub gpc: GpcConfig,
+    /// State estimation.
+    pub estimator: EstimatorConfig,
+}
+
+/// A configuration value that cannot work.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{key} {why}, got {value}")]
+pub struct ConfigError {
+    /// Dotted key, e.g. `gpc.horizon`.
+    pub key: &'static str,
+    /// What is required.
+    pub why: &'static str,
+    /// What was given.
+    pub value: String,
+}
+
+/// `Ok` when `ok`, else the error for `key`.
+pub fn check(
+    ok: bool,
+    key: &'static str,
+    why: &'static str,
+    value: impl ToString,
+) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError {
+            key,
+            why,
+            value: value.to_string(),
+        })
+    }
+}
+
+impl ControlConfig {
+    /// Rejects values no controller can work with, naming the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let p = &self.psd;
+        let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        check(
+            pos(p.kp_nm_per_rad),
+            "psd.kp_nm_per_rad",
+            "must be positive",
+            p.kp_nm_per_rad,
+        )?;
+        check(
+            nonneg(p.ki_nm_per_rad_s),
+            "psd.ki_nm_per_rad_s",
+            "must be zero or positive",
+            p.ki_nm_per_rad_s,
+        )?;
+        check(
+            nonneg(p.kd_nm_s_per_rad),
+            "psd.kd_nm_s_per_rad",
+            "must be zero or positive",
+            p.kd_nm_s_per_rad,
+        )?;
+        check(
+            nonneg(p.derivative_filter_s),
+            "psd.derivative_filter_s",
+            "must be zero or positive",
+            p.derivative_filter_s,
+        )?;
+        check(
+            pos(p.projection_decay_s),
+            "psd.projection_decay_s",
+            "must be positive",
+            p.projection_decay_s,
+        )?;
+        let g = &self.gpc;
+        check(
+            (1..=200).contains(&g.horizon),
+            "gpc.horizon",
+            "must be between 1 and 200 samples",
+            g.horizon,
+        )?;
+        check(
+            pos(g.lambda_abs),
+            "gpc.lambda_abs",
+            "must be positive",
+            g.lambda_abs,
+        )?;
+        check(
+            pos(g.lambda_inc),
+            "gpc.lambda_inc",
+            "must be positive",
+            g.lambda_inc,
+        )?;
+        check(
+            pos(g.psi_weight_m_per_rad),
+            "gpc.psi_weight_m_per_rad",
+            "must be positive",
+            g.psi_weight_m_per_rad,
+        )?;
+        check(
+            pos(g.disturbance_time_constant_s),
+            "gpc.disturbance_time_constant_s",
+            "must be positive",
+            g.disturbance_time_constant_s,
+        )?;
+        let a = self.estimator.alpha;
+        check(
+            a > 0.0 && a <= 1.0,
+            "estimator.alpha",
+            "must be in (0, 1]",
+            a,
+        )?;
+        Ok(())
+    }
+}

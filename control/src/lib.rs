@@ -1,0 +1,130 @@
+//! The controllers of the paper, as plain structs with preallocated state and a `step` that
+//! knows nothing of CAN, clocks or files: decentralized PSD with the reductive projection
+//! ([`psd`], [`projection`]) and centralized square-root GPC in absolute and incremental
+//! form ([`gpc`]), plus the state estimator they share ([`estimator`]).
+//!
+//! This crate knows no CAN, clock, thread or file: the runtime (quartet-runtime) hosts the
+//! controllers, the offline experiments run them against the simulated plant.
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+
+pub mod config;
+pub mod estimator;
+pub mod gpc;
+pub mod linalg;
+pub mod projection;
+pub mod psd;
+
+use nalgebra::{Matrix3x4, Vector3, Vector4};
+use quartet_model::kinematics::{KinematicsError, Pose};
+use quartet_model::Robot;
+
+pub use config::{ControlConfig, ControllerKind};
+
+/// What a controller sees each cycle.
+#[derive(Clone, Copy, Debug)]
+pub struct ControlInput<'a> {
+    /// Measured drive angles q1 (rad).
+    pub q1_meas: Vector4<f64>,
+    /// Reference drive angles: nominal inverse kinematics of the reference pose (rad).
+    pub q1_ref: Vector4<f64>,
+    /// Estimated pose.
+    pub x_est: Pose,
+    /// Estimated velocity.
+    pub xdot_est: Vector3<f64>,
+    /// Input matrix A = Rᵀ T of the nominal model at the estimate.
+    pub a: Matrix3x4<f64>,
+    /// Reference poses x(k+1), …, x(k+N).
+    pub preview: &'a [Pose],
+}
+
+/// What a controller computes each cycle.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ControlOutput {
+    /// Drive-joint torques u (N m), before saturation.
+    pub u: Vector4<f64>,
+    /// Generalized forces h = A u (N, N, N m).
+    pub h: Vector3<f64>,
+    /// PSD sum channels S (N m); zero for GPC.
+    pub sum: Vector4<f64>,
+    /// Their unproductive part (I − P) S (N m).
+    pub unproductive: Vector4<f64>,
+    /// GPC criterion value ‖c_z‖²; zero for PSD.
+    pub cost: f64,
+    /// GPC disturbance estimate (incremental form).
+    pub disturbance: Vector3<f64>,
+}
+
+/// Why a step failed: `Copy`, no allocation.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum ControlError {
+    /// The pose is singular: A has lost rank.
+    #[error("singular configuration: the input matrix A lost rank")]
+    Singular,
+    /// The nominal kinematics failed at the estimate.
+    #[error("kinematics: {0}")]
+    Kinematics(KinematicsError),
+    /// Fewer reference samples than the horizon.
+    #[error("the reference preview has {given} samples, the horizon needs {needed}")]
+    ShortPreview {
+        /// Horizon.
+        needed: usize,
+        /// Given.
+        given: usize,
+    },
+}
+
+/// One of the four controllers.
+#[derive(Clone, Debug)]
+pub enum Controller {
+    /// PSD, with or without projection.
+    Psd(psd::Psd),
+    /// GPC, absolute or incremental.
+    Gpc(Box<gpc::Gpc>),
+}
+
+impl Controller {
+    /// The controller `kind` for the nominal robot and sample time `period` (s).
+    pub fn new(kind: ControllerKind, cfg: &ControlConfig, nominal: &Robot, period: f64) -> Self {
+        let limit = nominal.drive.torque_limit();
+        match kind {
+            ControllerKind::Psd => Controller::Psd(psd::Psd::new(&cfg.psd, period, limit, false)),
+            ControllerKind::PsdProjection => {
+                Controller::Psd(psd::Psd::new(&cfg.psd, period, limit, true))
+            }
+            ControllerKind::Gpc => {
+                Controller::Gpc(Box::new(gpc::Gpc::new(&cfg.gpc, nominal, period, false)))
+            }
+            ControllerKind::GpcIncremental => {
+                Controller::Gpc(Box::new(gpc::Gpc::new(&cfg.gpc, nominal, period, true)))
+            }
+        }
+    }
+
+    /// Reference samples needed per step (0 for PSD).
+    pub fn preview_len(&self) -> usize {
+        match self {
+            Controller::Psd(_) => 0,
+            Controller::Gpc(g) => g.horizon(),
+        }
+    }
+
+    /// Switches the PSD projection (no effect on GPC).
+    pub fn set_projection(&mut self, on: bool) {
+        if let Controller::Psd(p) = self {
+            p.set_projection(on);
+        }
+    }
+
+    /// One control step. Real-time safe: no allocation.
+    pub fn step(
+        &mut self,
+        inp: &ControlInput,
+        out: &mut ControlOutput,
+    ) -> Result<(), ControlError> {
+        match self {
+            Controller::Psd(p) => p.step(inp, out),
+            Controller::Gpc(g) => g.step(inp, out),
+        }
+    }
+}

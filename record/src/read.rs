@@ -1,0 +1,685 @@
+//! Reading a recording of `quartet run`/`demo`: one linear pass that tolerates a truncated
+//! tail (a crash or SIGKILL loses the open chunk, not the file), chunks decompressed and
+//! parsed on all cores, the three per-cycle messages joined by cycle number.
+
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::time::Duration;
+
+use anyhow::{bail, Context};
+use mcap::read::{parse_record, ChunkReader};
+use mcap::records::Record as McapRecord;
+use quartet_dbc::{busload::frame_bits_exact, decode, CanFrame, DecodeError};
+use serde::Deserialize;
+
+use crate::state::SafetyState;
+pub use crate::types::Dir;
+
+/// The safety states as recorded ([`SafetyState::name`]), in lifecycle order.
+pub const STATES: [&str; 6] = {
+    let mut names = [""; 6];
+    let mut i = 0;
+    while i < 6 {
+        names[i] = SafetyState::ALL[i].name();
+        i += 1;
+    }
+    names
+};
+
+/// Index of the recorded state "running".
+pub const RUNNING: u8 = SafetyState::Running as u8;
+/// Index of "stopped".
+pub const STOPPED: u8 = SafetyState::Stopped as u8;
+
+/// One control cycle, joined from `/control/state`, `/drive/feedback` and `/loop/timing`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Cycle {
+    /// Cycle number.
+    pub k: u64,
+    /// Log time of the state message (ns since the epoch).
+    pub log_time_ns: u64,
+    /// Time since Running began (s).
+    pub t_run_s: f64,
+    /// Index into [`STATES`] (255: unknown).
+    pub state: u8,
+    /// Reference pose (m, m, rad).
+    pub x_ref: [f64; 3],
+    /// Estimated pose.
+    pub x_est: [f64; 3],
+    /// Drive torques (N m).
+    pub u: [f64; 4],
+    /// Commanded currents (A).
+    pub i_cmd: [f64; 4],
+    /// ‖unproductive part of the sum channels‖ (N m).
+    pub unproductive_norm: f64,
+    /// GPC criterion.
+    pub cost: f64,
+    /// Measured currents (A).
+    pub fb_current: [f64; 4],
+    /// Feedback answered the last command.
+    pub fb_fresh: [bool; 4],
+    /// Wake-up lateness (µs).
+    pub lateness_us: f64,
+    /// Wake → command sent (µs).
+    pub compute_us: f64,
+    /// Overrun.
+    pub overrun: bool,
+    /// Feedback age per drive (µs; NaN before the first feedback).
+    pub age_us: [f64; 4],
+}
+
+/// A recorded frame, for replay.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameRow {
+    /// Cycle that took or sent it.
+    pub k: u64,
+    /// CLOCK_MONOTONIC ns.
+    pub t_ns: u64,
+    /// Direction.
+    pub dir: Dir,
+    /// The frame.
+    pub frame: CanFrame,
+}
+
+/// Per identifier and direction.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct IdStats {
+    /// Frames.
+    pub count: u64,
+    /// Bit times on the bus, stuff bits counted from the content.
+    pub bits: u64,
+    /// Frames whose CRC byte is wrong.
+    pub crc_errors: u64,
+    /// Frames no message of the DBC accepts (unknown ID, wrong length, extended, remote).
+    pub foreign: u64,
+}
+
+/// A state transition from `/events`.
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+pub struct Event {
+    /// Cycle.
+    #[serde(default)]
+    pub k: u64,
+    /// From.
+    #[serde(default)]
+    pub from: String,
+    /// To.
+    #[serde(default)]
+    pub to: String,
+    /// "from -> to: reason".
+    pub message: String,
+    /// A fault (safe-stop).
+    #[serde(default)]
+    pub fault: bool,
+}
+
+/// The daemon's totals (`/session/summary`), present in complete recordings.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, serde::Serialize)]
+pub struct SessionSummary {
+    /// Final state.
+    pub state: String,
+    /// Why.
+    pub reason: String,
+    /// The reason is a fault.
+    pub fault: bool,
+    /// Cycles.
+    pub cycles: u64,
+    /// Feedback frames accepted.
+    pub feedback_ok: u64,
+    /// Per drive.
+    pub feedback_missing: [u64; 4],
+    /// Per drive.
+    pub crc_errors: [u64; 4],
+    /// Per drive.
+    pub counter_errors: [u64; 4],
+    /// Unknown/malformed frames.
+    pub foreign: u64,
+    /// Bus-state events.
+    pub bus_events: u64,
+    /// Transmit-queue drops.
+    pub tx_dropped: u64,
+    /// Late wake-ups.
+    pub late_wakeups: u64,
+    /// Overruns.
+    pub overruns: u64,
+    /// Skipped periods.
+    pub skipped_periods: u64,
+    /// Records dropped by the ring.
+    pub records_dropped: u64,
+}
+
+/// How much of the file could be read.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Recovery {
+    /// File size.
+    pub bytes: u64,
+    /// Up to where records were read intact.
+    pub bytes_read: u64,
+    /// The file ends with its footer and magic.
+    pub complete: bool,
+    /// Chunks read.
+    pub chunks: u64,
+    /// Messages read.
+    pub messages: u64,
+    /// Why reading stopped early, if it did.
+    pub error: Option<String>,
+}
+
+/// A whole recording.
+#[derive(Clone, Debug, Default)]
+pub struct Recording {
+    /// Where it came from.
+    pub path: PathBuf,
+    /// The `quartet` metadata record.
+    pub metadata: BTreeMap<String, String>,
+    /// Control cycles in order.
+    pub cycles: Vec<Cycle>,
+    /// Frame statistics per direction and identifier (extended IDs with bit 31 set).
+    pub ids: BTreeMap<(Dir, u32), IdStats>,
+    /// Every frame, when asked for.
+    pub frames: Vec<FrameRow>,
+    /// State transitions.
+    pub events: Vec<Event>,
+    /// The daemon's totals.
+    pub summary: Option<SessionSummary>,
+    /// What was recovered.
+    pub recovery: Recovery,
+}
+
+/// Reading options.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ReadOptions {
+    /// Keep every frame (replay needs them).
+    pub keep_frames: bool,
+    /// Draw a progress bar on stderr when it is a terminal.
+    pub progress: bool,
+}
+
+#[derive(Clone, Copy)]
+enum Topic {
+    Rx,
+    Tx,
+    Feedback,
+    State,
+    Timing,
+    Events,
+    Summary,
+    Other,
+}
+
+fn topic_of(name: &str) -> Topic {
+    match name {
+        "/can/rx" => Topic::Rx,
+        "/can/tx" => Topic::Tx,
+        "/drive/feedback" => Topic::Feedback,
+        "/control/state" => Topic::State,
+        "/loop/timing" => Topic::Timing,
+        "/events" => Topic::Events,
+        "/session/summary" => Topic::Summary,
+        _ => Topic::Other,
+    }
+}
+
+#[derive(Deserialize)]
+struct P {
+    x: f64,
+    y: f64,
+    psi: f64,
+}
+
+impl P {
+    fn arr(&self) -> [f64; 3] {
+        [self.x, self.y, self.psi]
+    }
+}
+
+#[derive(Deserialize)]
+struct StateMsg<'a> {
+    k: u64,
+    t_run_s: f64,
+    #[serde(borrow)]
+    state: &'a str,
+    reference: P,
+    estimate: P,
+    u_nm: [f64; 4],
+    i_cmd_a: [f64; 4],
+    unproductive_norm_nm: f64,
+    gpc_cost: f64,
+}
+
+#[derive(Deserialize)]
+struct DriveMsg {
+    current_a: f64,
+    fresh: bool,
+}
+
+#[derive(Deserialize)]
+struct FeedbackMsg {
+    k: u64,
+    drives: [DriveMsg; 4],
+}
+
+#[derive(Deserialize)]
+struct TimingMsg {
+    k: u64,
+    lateness_us: f64,
+    compute_us: f64,
+    overrun: bool,
+    feedback_age_us: [Option<f64>; 4],
+}
+
+#[derive(Deserialize)]
+struct FrameMsg<'a> {
+    #[serde(default)]
+    k: u64,
+    t_ns: u64,
+    id: u32,
+    extended: bool,
+    #[serde(borrow)]
+    data: &'a str,
+}
+
+/// What one chunk yields.
+#[derive(Default)]
+struct Partial {
+    state: Vec<(u64, u64, Cycle)>,
+    feedback: Vec<(u64, [f64; 4], [bool; 4])>,
+    timing: Vec<(u64, f64, f64, bool, [f64; 4])>,
+    ids: BTreeMap<(Dir, u32), IdStats>,
+    frames: Vec<FrameRow>,
+    events: Vec<Event>,
+    summary: Option<SessionSummary>,
+    messages: u64,
+    channels: Vec<(u16, String)>,
+    error: Option<String>,
+}
+
+fn hex_bytes(s: &str, out: &mut [u8; 8]) -> Option<usize> {
+    let b = s.as_bytes();
+    if b.len() % 2 != 0 || b.len() > 16 {
+        return None;
+    }
+    let nib = |c: u8| (c as char).to_digit(16).map(|v| v as u8);
+    for (i, pair) in b.chunks(2).enumerate() {
+        out[i] = nib(pair[0])? << 4 | nib(pair[1])?;
+    }
+    Some(b.len() / 2)
+}
+
+impl Partial {
+    fn message(
+        &mut self,
+        topics: &BTreeMap<u16, Topic>,
+        channel: u16,
+        log_time: u64,
+        data: &[u8],
+        keep_frames: bool,
+    ) -> anyhow::Result<()> {
+        self.messages += 1;
+        let topic = topics.get(&channel).copied().unwrap_or(Topic::Other);
+        match topic {
+            Topic::State => {
+                let m: StateMsg = serde_json::from_slice(data)?;
+                let state = STATES
+                    .iter()
+                    .position(|s| *s == m.state)
+                    .map_or(255, |i| i as u8);
+                let c = Cycle {
+                    k: m.k,
+                    log_time_ns: log_time,
+                    t_run_s: m.t_run_s,
+                    state,
+                    x_ref: m.reference.arr(),
+                    x_est: m.estimate.arr(),
+                    u: m.u_nm,
+                    i_cmd: m.i_cmd_a,
+                    unproductive_norm: m.unproductive_norm_nm,
+                    cost: m.gpc_cost,
+                    ..Cycle::default()
+                };
+                self.state.push((m.k, log_time, c));
+            }
+            Topic::Feedback => {
+                let m: FeedbackMsg = serde_json::from_slice(data)?;
+                self.feedback.push((
+                    m.k,
+                    m.drives.each_ref().map(|d| d.current_a),
+                    m.drives.each_ref().map(|d| d.fresh),
+                ));
+            }
+            Topic::Timing => {
+                let m: TimingMsg = serde_json::from_slice(data)?;
+                self.timing.push((
+                    m.k,
+                    m.lateness_us,
+                    m.compute_us,
+                    m.overrun,
+                    m.feedback_age_us.map(|a| a.unwrap_or(f64::NAN)),
+                ));
+            }
+            Topic::Rx | Topic::Tx => {
+                let m: FrameMsg = serde_json::from_slice(data)?;
+                let dir = if matches!(topic, Topic::Rx) {
+                    Dir::Rx
+                } else {
+                    Dir::Tx
+                };
+                let mut bytes = [0u8; 8];
+                let n = hex_bytes(m.data, &mut bytes)
+                    .with_context(|| format!("frame payload {:?} is not hex", m.data))?;
+                let frame = if m.extended {
+                    CanFrame::new_extended(m.id, &bytes[..n])
+                } else {
+                    CanFrame::new(m.id, &bytes[..n])
+                }
+                .map_err(|e| anyhow::anyhow!("recorded frame {:#X}: {e}", m.id))?;
+                let key = (dir, m.id | (m.extended as u32) << 31);
+                let s = self.ids.entry(key).or_default();
+                s.count += 1;
+                s.bits += frame_bits_exact(&frame) as u64;
+                match frame.std_id().map(|id| decode(id, frame.data())) {
+                    Some(Ok(_)) => {}
+                    Some(Err(DecodeError::BadCrc { .. })) => s.crc_errors += 1,
+                    _ => s.foreign += 1,
+                }
+                if keep_frames {
+                    self.frames.push(FrameRow {
+                        k: m.k,
+                        t_ns: m.t_ns,
+                        dir,
+                        frame,
+                    });
+                }
+            }
+            Topic::Events => self.events.push(serde_json::from_slice(data)?),
+            Topic::Summary => self.summary = Some(serde_json::from_slice(data)?),
+            Topic::Other => {}
+        }
+        Ok(())
+    }
+
+    fn record(
+        &mut self,
+        r: McapRecord,
+        topics: &BTreeMap<u16, Topic>,
+        keep_frames: bool,
+    ) -> anyhow::Result<()> {
+        match r {
+            McapRecord::Channel(c) => self.channels.push((c.id, c.topic)),
+            McapRecord::Message { header, data } => self.message(
+                topics,
+                header.channel_id,
+                header.log_time,
+                &data,
+                keep_frames,
+            )?,
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn chunk(
+        &mut self,
+        header: mcap::records::ChunkHeader,
+        data: &[u8],
+        topics: &BTreeMap<u16, Topic>,
+        keep_frames: bool,
+    ) {
+        let reader = match ChunkReader::new(header, data) {
+            Ok(r) => r,
+            Err(e) => {
+                self.error = Some(format!("chunk: {e}"));
+                return;
+            }
+        };
+        for r in reader {
+            let res = r
+                .map_err(anyhow::Error::from)
+                .and_then(|r| self.record(r, topics, keep_frames));
+            if let Err(e) = res {
+                self.error = Some(format!("{e:#}"));
+                return;
+            }
+        }
+    }
+}
+
+/// Reads a recording.
+pub fn read(path: &Path, opts: ReadOptions) -> anyhow::Result<Recording> {
+    let buf = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    read_bytes(path, &buf, opts)
+}
+
+/// Reads a recording from memory.
+pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<Recording> {
+    if buf.len() < 8 || &buf[..8] != b"\x89MCAP0\r\n" {
+        bail!("{} is not an MCAP file (no MCAP magic)", path.display());
+    }
+    let mut rec = Recording {
+        path: path.to_path_buf(),
+        ..Recording::default()
+    };
+    rec.recovery.bytes = buf.len() as u64;
+    let complete = buf.len() >= 16 && &buf[buf.len() - 8..] == b"\x89MCAP0\r\n";
+    // Pass 1: the top-level records; chunks stay compressed (borrowed slices).
+    let mut chunks: Vec<(mcap::records::ChunkHeader, &[u8])> = Vec::new();
+    let mut head = Partial::default();
+    let mut error = None;
+    let mut read_to = 8u64;
+    for r in (TopLevel { buf, pos: 8 }) {
+        match r {
+            Ok((McapRecord::Chunk { header, data }, end)) => {
+                read_to = end;
+                match data {
+                    std::borrow::Cow::Borrowed(d) => chunks.push((header, d)),
+                    std::borrow::Cow::Owned(_) => bail!("unexpected owned chunk data"),
+                }
+            }
+            Ok((McapRecord::Metadata(m), end)) => {
+                read_to = end;
+                if m.name == "quartet" {
+                    rec.metadata = m.metadata;
+                }
+            }
+            Ok((r, end)) => {
+                read_to = end;
+                let topics = BTreeMap::new();
+                head.record(r, &topics, false)?;
+            }
+            Err(e) => {
+                error = Some(e);
+                break;
+            }
+        }
+    }
+    rec.recovery.chunks = chunks.len() as u64;
+    // Channels are registered first: they are top-level records or in the first chunk.
+    let mut topics: BTreeMap<u16, Topic> = head
+        .channels
+        .iter()
+        .map(|(id, t)| (*id, topic_of(t)))
+        .collect();
+    let mut first = Partial::default();
+    if let Some((h, d)) = chunks.first() {
+        first.chunk(h.clone(), d, &topics, opts.keep_frames);
+        for (id, t) in &first.channels {
+            topics.insert(*id, topic_of(t));
+        }
+        if !first.channels.is_empty() {
+            // Parse the first chunk again now that its own channels are known.
+            first = Partial::default();
+            first.chunk(h.clone(), d, &topics, opts.keep_frames);
+        }
+    }
+    let total: u64 = chunks.iter().map(|(_, d)| d.len() as u64).sum();
+    let done_bytes = AtomicU64::new(chunks.first().map_or(0, |c| c.1.len() as u64));
+    let next = AtomicUsize::new(1);
+    let workers = std::thread::available_parallelism()
+        .map_or(2, |n| n.get())
+        .min(8);
+    let show = opts.progress && std::io::stderr().is_terminal() && total > 32 << 20;
+    let mut parts: Vec<(usize, Partial)> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..workers)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut out = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        let Some((h, d)) = chunks.get(i) else { break };
+                        let mut p = Partial::default();
+                        p.chunk(h.clone(), d, &topics, opts.keep_frames);
+                        done_bytes.fetch_add(d.len() as u64, Ordering::Relaxed);
+                        out.push((i, p));
+                    }
+                    out
+                })
+            })
+            .collect();
+        while show && !handles.iter().all(|h| h.is_finished()) {
+            progress_bar(done_bytes.load(Ordering::Relaxed), total);
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("reader thread"))
+            .collect()
+    });
+    if show {
+        progress_bar(total, total);
+        eprintln!();
+    }
+    parts.push((0, first));
+    parts.sort_by_key(|(i, _)| *i);
+    // Merge in file order; a chunk that fails to parse ends the recovered part.
+    let (mut st, mut fb, mut tm) = (Vec::new(), Vec::new(), Vec::new());
+    let mut damaged = false;
+    for (i, p) in parts {
+        if damaged {
+            break;
+        }
+        rec.recovery.messages += p.messages;
+        st.extend(p.state);
+        fb.extend(p.feedback);
+        tm.extend(p.timing);
+        for (key, s) in p.ids {
+            let e = rec.ids.entry(key).or_default();
+            e.count += s.count;
+            e.bits += s.bits;
+            e.crc_errors += s.crc_errors;
+            e.foreign += s.foreign;
+        }
+        rec.frames.extend(p.frames);
+        rec.events.extend(p.events);
+        if p.summary.is_some() {
+            rec.summary = p.summary;
+        }
+        if let Some(e) = p.error {
+            // Messages before the damage in that chunk were kept; nothing after it.
+            error = Some(format!("chunk {i}: {e}"));
+            damaged = true;
+        }
+    }
+    rec.cycles = join(st, fb, tm);
+    rec.recovery.bytes_read = read_to.min(buf.len() as u64);
+    rec.recovery.complete = complete && error.is_none();
+    rec.recovery.error = error;
+    if rec.metadata.is_empty() {
+        bail!(
+            "{} has no quartet metadata record: not a recording of quartet run/demo",
+            path.display()
+        );
+    }
+    Ok(rec)
+}
+
+/// The top-level records of the file with the offset after each, borrowing from it; a
+/// record cut off by the end of the file ends the iteration with an error.
+struct TopLevel<'a> {
+    buf: &'a [u8],
+    pos: usize,
+}
+
+impl<'a> Iterator for TopLevel<'a> {
+    type Item = Result<(McapRecord<'a>, u64), String>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let rest = &self.buf[self.pos..];
+        if rest.is_empty() || rest == b"\x89MCAP0\r\n" {
+            return None;
+        }
+        if rest.len() < 9 {
+            self.pos = self.buf.len();
+            return Some(Err(format!(
+                "the file ends inside a record header at byte {}",
+                self.buf.len()
+            )));
+        }
+        let op = rest[0];
+        let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes")) as usize;
+        if rest.len() - 9 < len {
+            let at = self.pos;
+            self.pos = self.buf.len();
+            return Some(Err(format!(
+                "the file ends inside a record (opcode {op:#04x} at byte {at}, {len} bytes long, {} present)",
+                rest.len() - 9
+            )));
+        }
+        let body = &rest[9..9 + len];
+        self.pos += 9 + len;
+        Some(
+            parse_record(op, body)
+                .map(|r| (r, self.pos as u64))
+                .map_err(|e| format!("bad record at byte {}: {e}", self.pos - 9 - len)),
+        )
+    }
+}
+
+/// Joins the three per-cycle streams by cycle number; a cycle missing a part (the tail of
+/// a truncated file) is dropped.
+fn join(
+    st: Vec<(u64, u64, Cycle)>,
+    fb: Vec<(u64, [f64; 4], [bool; 4])>,
+    tm: Vec<(u64, f64, f64, bool, [f64; 4])>,
+) -> Vec<Cycle> {
+    let mut out = Vec::with_capacity(st.len());
+    let (mut j, mut l) = (0, 0);
+    for (k, _, mut c) in st {
+        while j < fb.len() && fb[j].0 < k {
+            j += 1;
+        }
+        while l < tm.len() && tm[l].0 < k {
+            l += 1;
+        }
+        if j < fb.len() && fb[j].0 == k && l < tm.len() && tm[l].0 == k {
+            c.fb_current = fb[j].1;
+            c.fb_fresh = fb[j].2;
+            let t = tm[l];
+            c.lateness_us = t.1;
+            c.compute_us = t.2;
+            c.overrun = t.3;
+            c.age_us = t.4;
+            out.push(c);
+        }
+    }
+    out
+}
+
+fn progress_bar(done: u64, total: u64) {
+    let f = if total == 0 {
+        1.0
+    } else {
+        done as f64 / total as f64
+    };
+    let w = 40;
+    let n = (f * w as f64).round() as usize;
+    eprint!(
+        "\rreading [{}{}] {:5.1} %  {:.0} of {:.0} MB",
+        "#".repeat(n.min(w)),
+        " ".repeat(w - n.min(w)),
+        f * 100.0,
+        done as f64 / 1e6,
+        total as f64 / 1e6
+    );
+}

@@ -1,0 +1,129 @@
+//! The daemon's lifecycle as recorded: Init → Enabling (handshake with every drive) →
+//! Running → Stopping (graceful ramp-down) or SafeStop (zero current at once) → Stopped,
+//! and the reason of every transition. Only Running and Stopping command currents. The
+//! runtime's supervisor moves through these states; recordings name them by
+//! [`SafetyState::name`].
+
+use quartet_dbc::FaultCode;
+
+/// Lifecycle state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum SafetyState {
+    /// Before the first cycle: clear old faults.
+    #[default]
+    Init,
+    /// Enable requested, waiting for every drive to report Enabled.
+    Enabling,
+    /// Controller in the loop.
+    Running,
+    /// Graceful stop: currents ramp to zero, then the drives are disabled.
+    Stopping,
+    /// A trigger fired: zero current at once, then disable.
+    SafeStop,
+    /// Drives disabled; the loop ends.
+    Stopped,
+}
+
+impl SafetyState {
+    /// Every state, in lifecycle order (the index a reader keeps).
+    pub const ALL: [SafetyState; 6] = [
+        SafetyState::Init,
+        SafetyState::Enabling,
+        SafetyState::Running,
+        SafetyState::Stopping,
+        SafetyState::SafeStop,
+        SafetyState::Stopped,
+    ];
+
+    /// The state of a recorded name.
+    pub fn from_name(name: &str) -> Option<SafetyState> {
+        SafetyState::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// Name for logs and recordings.
+    pub const fn name(self) -> &'static str {
+        match self {
+            SafetyState::Init => "init",
+            SafetyState::Enabling => "enabling",
+            SafetyState::Running => "running",
+            SafetyState::Stopping => "stopping",
+            SafetyState::SafeStop => "safe-stop",
+            SafetyState::Stopped => "stopped",
+        }
+    }
+}
+
+/// Why the state changed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Reason {
+    /// Normal progress.
+    #[default]
+    Progress,
+    /// No feedback from a drive for more than the allowed cycles.
+    FeedbackMissing {
+        /// Drive 1..4.
+        drive: u8,
+        /// Consecutive cycles without feedback.
+        cycles: u32,
+    },
+    /// Too many CRC or counter errors from a drive.
+    E2eErrors {
+        /// Drive 1..4.
+        drive: u8,
+    },
+    /// A drive reported a fault (feedback bit, heartbeat or emergency).
+    DriveFault {
+        /// Drive 1..4.
+        drive: u8,
+        /// Its code (NoFault when only the fault bit was seen).
+        code: FaultCode,
+    },
+    /// A drive's measured current exceeded the limit.
+    Overcurrent {
+        /// Drive 1..4.
+        drive: u8,
+    },
+    /// The pose estimate is too far from the reference.
+    TrackingError,
+    /// The pose left the workspace or approached a singularity.
+    Workspace,
+    /// Too many overruns in the window.
+    Overruns,
+    /// Not every drive reported Enabled in time.
+    EnableTimeout,
+    /// The controller failed.
+    ControllerError,
+    /// The CAN controller went bus-off: nothing sent arrives.
+    BusOff,
+    /// SIGINT/SIGTERM or the end of `--duration`.
+    StopRequested,
+}
+
+impl Reason {
+    /// One line for logs.
+    pub fn describe(self) -> String {
+        match self {
+            Reason::Progress => "progress".into(),
+            Reason::FeedbackMissing { drive, cycles } => {
+                format!("feedback missing from drive {drive} for {cycles} cycles")
+            }
+            Reason::E2eErrors { drive } => format!("CRC/counter error burst from drive {drive}"),
+            Reason::DriveFault { drive, code } => {
+                format!("drive {drive} reports fault {}", code.label())
+            }
+            Reason::Overcurrent { drive } => format!("drive {drive} current beyond the limit"),
+            Reason::TrackingError => "tracking error beyond the limit".into(),
+            Reason::Workspace => "pose outside the workspace or near a singularity".into(),
+            Reason::Overruns => "too many overruns".into(),
+            Reason::EnableTimeout => "not every drive enabled in time".into(),
+            Reason::ControllerError => "controller failed".into(),
+            Reason::BusOff => "the CAN controller is bus-off".into(),
+            Reason::StopRequested => "stop requested".into(),
+        }
+    }
+
+    /// Is this a fault (non-zero exit), as opposed to a requested stop?
+    pub fn is_fault(self) -> bool {
+        !matches!(self, Reason::Progress | Reason::StopRequested)
+    }
+}

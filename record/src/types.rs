@@ -1,0 +1,161 @@
+//! Fixed-size records the control thread hands to the recorder (through the SPSC ring).
+
+use quartet_dbc::CanFrame;
+
+use crate::state::{Reason, SafetyState};
+
+/// Direction of a frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Dir {
+    /// Received by the daemon.
+    Rx,
+    /// Sent by the daemon.
+    Tx,
+}
+
+impl Dir {
+    /// "rx" or "tx".
+    pub fn name(self) -> &'static str {
+        match self {
+            Dir::Rx => "rx",
+            Dir::Tx => "tx",
+        }
+    }
+}
+
+/// One CAN frame with its time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameRecord {
+    /// The control cycle that took (received) or sent it: replay feeds each frame to the
+    /// cycle it was recorded in.
+    pub k: u64,
+    /// CLOCK_MONOTONIC ns (receive timestamp, or send time).
+    pub t_ns: u64,
+    /// Direction.
+    pub dir: Dir,
+    /// The frame.
+    pub frame: CanFrame,
+}
+
+/// A state transition.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EventRecord {
+    /// The cycle in which it happened.
+    pub k: u64,
+    /// CLOCK_MONOTONIC ns.
+    pub t_ns: u64,
+    /// From.
+    pub from: SafetyState,
+    /// To.
+    pub to: SafetyState,
+    /// Why.
+    pub reason: Reason,
+}
+
+/// Everything about one control cycle.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CycleRecord {
+    /// Cycle number.
+    pub k: u64,
+    /// Planned wake-up (ns, CLOCK_MONOTONIC).
+    pub t_ns: u64,
+    /// Time since Running began (s).
+    pub t_run_s: f64,
+    /// State in this cycle.
+    pub state: SafetyState,
+    /// Reference pose.
+    pub x_ref: [f64; 3],
+    /// Estimated pose.
+    pub x_est: [f64; 3],
+    /// Estimated velocity.
+    pub xdot_est: [f64; 3],
+    /// Drive-angle errors q1_ref − q1_meas (rad).
+    pub q1_err: [f64; 4],
+    /// Drive torques (N m), after saturation.
+    pub u: [f64; 4],
+    /// Commanded motor currents (A).
+    pub i_cmd: [f64; 4],
+    /// Generalized forces.
+    pub h: [f64; 3],
+    /// PSD sum channels.
+    pub sum: [f64; 4],
+    /// Their unproductive part.
+    pub unproductive: [f64; 4],
+    /// GPC criterion.
+    pub cost: f64,
+    /// Feedback: raw counts, unwrapped counts, current, status bits, fresh.
+    pub fb_counts_raw: [u32; 4],
+    /// Unwrapped counts.
+    pub fb_counts: [i64; 4],
+    /// Measured currents (A).
+    pub fb_current: [f64; 4],
+    /// Status bits (enabled, watchdog, overcurrent, fault) as 4 bits.
+    pub fb_status: [u8; 4],
+    /// Feedback answered the last command.
+    pub fb_fresh: [bool; 4],
+    /// Feedback age at wake-up (ns): wake − receive time.
+    pub fb_age_ns: [u64; 4],
+    /// Wake-up lateness (ns).
+    pub lateness_ns: i64,
+    /// Wake → command sent (ns).
+    pub compute_ns: u64,
+    /// Overrun in this cycle.
+    pub overrun: bool,
+}
+
+/// The daemon's totals at the end of a run (the last record of a complete recording).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SummaryRecord {
+    /// CLOCK_MONOTONIC ns.
+    pub t_ns: u64,
+    /// Bridge counters.
+    pub bridge: BridgeStats,
+    /// Final state.
+    pub state: SafetyState,
+    /// Why.
+    pub reason: Reason,
+    /// Wake-ups later than the threshold.
+    pub late_wakeups: u64,
+    /// Overruns.
+    pub overruns: u64,
+    /// Periods skipped.
+    pub skipped_periods: u64,
+    /// Records the ring dropped before this one.
+    pub records_dropped: u64,
+}
+
+/// What goes through the ring: fixed-size slots, so the cycle record is not boxed (that
+/// would allocate on the real-time path).
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Record {
+    /// A cycle.
+    Cycle(CycleRecord),
+    /// A frame.
+    Frame(FrameRecord),
+    /// A transition.
+    Event(EventRecord),
+    /// The totals, once at the end.
+    Summary(SummaryRecord),
+}
+
+/// Totals for the summary.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BridgeStats {
+    /// Cycles run.
+    pub cycles: u64,
+    /// Feedback frames accepted.
+    pub feedback_ok: u64,
+    /// Cycles in which a drive's feedback was missing (summed over drives).
+    pub feedback_missing: [u64; 4],
+    /// Frames rejected for a bad CRC, per drive.
+    pub crc_errors: [u64; 4],
+    /// Frames rejected for a repeated/stale counter, per drive.
+    pub counter_errors: [u64; 4],
+    /// Frames with unknown ID, wrong length, extended or remote.
+    pub foreign: u64,
+    /// Bus-state events (error frames).
+    pub bus_events: u64,
+    /// Frames the transmit queue refused.
+    pub tx_dropped: u64,
+}

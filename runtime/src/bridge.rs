@@ -1,0 +1,695 @@
+//! One control cycle of the bridge (DESIGN.md 3), as a plain struct the runtime calls each
+//! period: drain feedback → check CRC, counter, age → unwrap counts → estimate → controller
+//! → DEMUX and saturate → command frame → send; the safety state machine around it.
+//! Allocation-free after construction; knows nothing of threads or files.
+
+use std::time::Duration;
+
+use nalgebra::Vector4;
+use quartet_dbc::e2e::{AliveCounter, CounterChecker};
+use quartet_dbc::transport::{Bus, BusEvent, Received};
+use quartet_dbc::unwrap::Unwrapper;
+use quartet_dbc::{
+    decode, CanFrame, CurrentCommand, CurrentEnable, DecodeError, DriveControl, DriveState,
+    FaultCode, Message, Request,
+};
+use quartet_model::kinematics::{condition_number, Pose};
+use quartet_model::trajectory::Trajectory;
+use quartet_model::Robot;
+
+use super::config::DaemonConfig;
+use super::safety::{BurstDetector, Reason, SafetyState};
+use super::supervisor::{self, Action, Decision, Inputs, Outcome};
+use quartet_control::estimator::Estimator;
+use quartet_control::{ControlInput, ControlOutput, Controller};
+pub use quartet_record::BridgeStats;
+use quartet_record::{CycleRecord, Dir, EventRecord, FrameRecord, Record};
+
+/// Largest forward step of a drive's alive counter that is still accepted (as lost frames).
+const MAX_COUNTER_STEP: u8 = 4;
+
+/// What the bridge knows of one drive.
+#[derive(Clone, Copy, Debug)]
+pub struct DriveView {
+    /// Feedback answering the last command arrived.
+    pub fresh: bool,
+    /// Consecutive cycles without it.
+    pub missing: u32,
+    /// Unwrapped encoder counts.
+    pub counts: i64,
+    /// Raw 20-bit counts of the last feedback.
+    pub counts_raw: u32,
+    /// Measured current (A).
+    pub current_a: f64,
+    /// Status bits: enabled, watchdog, overcurrent, fault.
+    pub status: [bool; 4],
+    /// Receive time of the last feedback (ns, CLOCK_MONOTONIC).
+    pub rx_ns: u64,
+    /// State from the last heartbeat.
+    pub hb_state: DriveState,
+    /// Fault code from the last heartbeat or emergency.
+    pub fault: FaultCode,
+    started: bool,
+}
+
+/// The bridge.
+pub struct Bridge {
+    cfg: DaemonConfig,
+    nominal: Robot,
+    ctl: Controller,
+    est: Estimator,
+    traj: Trajectory,
+    preview: Vec<Pose>,
+    unwrap: [Unwrapper; 4],
+    checker: [CounterChecker; 4],
+    e2e_burst: [BurstDetector; 4],
+    cmd_counter: AliveCounter,
+    ctl_counter: AliveCounter,
+    /// Drive views.
+    pub drives: [DriveView; 4],
+    state: SafetyState,
+    reason: Reason,
+    k: u64,
+    k_state: u64,
+    t_state_ns: u64,
+    k_run0: u64,
+    out: ControlOutput,
+    u: Vector4<f64>,
+    period: f64,
+    torque_per_amp: f64,
+    rad_per_count: f64,
+    stop_requested: bool,
+    pending_e2e: Option<u8>,
+    overruns: BurstDetector,
+    pending_overrun: bool,
+    pending_bus_off: bool,
+    /// Feedback held back during a drain: (counter step, frame, receive time).
+    deferred: [Option<(u8, quartet_dbc::DriveFeedback, u64)>; 4],
+    /// Totals.
+    pub stats: BridgeStats,
+    /// Σ|observed position error|² over running cycles (m²) and the count, for RMS.
+    pub err_sq_sum: f64,
+    /// Largest observed position error while running (m).
+    pub err_max: f64,
+    /// Running cycles.
+    pub running_cycles: u64,
+    /// ∫ Σ uᵢ² dt while running (N² m² s).
+    pub motor_load: f64,
+    last_record: CycleRecord,
+}
+
+impl Bridge {
+    /// A bridge for the nominal robot and a reference trajectory (time 0 = entering Running).
+    pub fn new(cfg: &DaemonConfig, nominal: Robot, traj: Trajectory) -> Self {
+        let period = cfg.period_s();
+        let ctl = Controller::new(cfg.controller, &cfg.control(), &nominal, period);
+        let preview = vec![Pose::zeros(); ctl.preview_len()];
+        let start = traj.sample(0.0).x;
+        let view = DriveView {
+            fresh: false,
+            missing: 0,
+            counts: 0,
+            counts_raw: 0,
+            current_a: 0.0,
+            status: [false; 4],
+            rx_ns: 0,
+            hb_state: DriveState::Boot,
+            fault: FaultCode::NoFault,
+            started: false,
+        };
+        let s = &cfg.safety;
+        Bridge {
+            est: Estimator::new(cfg.estimator.alpha, period, start),
+            torque_per_amp: nominal.drive.torque_per_amp(),
+            rad_per_count: nominal.drive.rad_per_count(),
+            cfg: cfg.clone(),
+            nominal,
+            ctl,
+            traj,
+            preview,
+            unwrap: [Unwrapper::new(20); 4],
+            checker: [CounterChecker::new(MAX_COUNTER_STEP); 4],
+            e2e_burst: [BurstDetector::new(s.e2e_error_burst, s.e2e_window_cycles); 4],
+            cmd_counter: AliveCounter::default(),
+            ctl_counter: AliveCounter::default(),
+            drives: [view; 4],
+            state: SafetyState::Init,
+            reason: Reason::Progress,
+            k: 0,
+            k_state: 0,
+            t_state_ns: 0,
+            k_run0: 0,
+            out: ControlOutput::default(),
+            u: Vector4::zeros(),
+            period,
+            stop_requested: false,
+            pending_e2e: None,
+            overruns: BurstDetector::new(s.overrun_limit, s.overrun_window_cycles),
+            pending_overrun: false,
+            pending_bus_off: false,
+            deferred: [None; 4],
+            stats: BridgeStats::default(),
+            err_sq_sum: 0.0,
+            err_max: 0.0,
+            running_cycles: 0,
+            motor_load: 0.0,
+            last_record: CycleRecord::default(),
+        }
+    }
+
+    /// Current state.
+    pub fn state(&self) -> SafetyState {
+        self.state
+    }
+
+    /// Why the last transition happened.
+    pub fn reason(&self) -> Reason {
+        self.reason
+    }
+
+    /// Asks for a graceful stop (ramp down, disable). Real-time safe.
+    pub fn request_stop(&mut self) {
+        self.stop_requested = true;
+    }
+
+    /// Time since entering Running (s).
+    pub fn run_time(&self) -> f64 {
+        if matches!(self.state, SafetyState::Running | SafetyState::Stopping) {
+            (self.k - self.k_run0) as f64 * self.period
+        } else {
+            0.0
+        }
+    }
+
+    /// The last cycle's record.
+    pub fn last(&self) -> &CycleRecord {
+        &self.last_record
+    }
+
+    fn transition(
+        &mut self,
+        to: SafetyState,
+        why: Reason,
+        now_ns: u64,
+        sink: &mut impl FnMut(Record),
+    ) {
+        if self.state == to {
+            return;
+        }
+        sink(Record::Event(EventRecord {
+            k: self.k,
+            t_ns: now_ns,
+            from: self.state,
+            to,
+            reason: why,
+        }));
+        self.state = to;
+        self.reason = why;
+        self.k_state = self.k;
+        self.t_state_ns = now_ns;
+        if to == SafetyState::Running {
+            self.k_run0 = self.k;
+        }
+    }
+
+    /// Carries out a decision of the supervisor: the request to the drives, then the
+    /// transitions (each recorded as an event).
+    fn carry_out(
+        &mut self,
+        d: &Decision,
+        bus: &mut dyn Bus,
+        now_ns: u64,
+        sink: &mut impl FnMut(Record),
+    ) {
+        match d.action {
+            Action::None => {}
+            Action::ClearFaultAndEnable => {
+                let f = self.control_frame(Request::ClearFault);
+                self.send(bus, &f, now_ns, sink);
+                let f = self.control_frame(Request::Enable);
+                self.send(bus, &f, now_ns, sink);
+            }
+            Action::Disable => {
+                let f = self.control_frame(Request::Disable);
+                self.send(bus, &f, now_ns, sink);
+            }
+        }
+        for (to, why) in d.transitions.into_iter().flatten() {
+            self.transition(to, why, now_ns, sink);
+        }
+    }
+
+    fn send(
+        &mut self,
+        bus: &mut dyn Bus,
+        f: &CanFrame,
+        now_ns: u64,
+        sink: &mut impl FnMut(Record),
+    ) {
+        if bus.send(f).is_err() {
+            self.stats.tx_dropped += 1;
+        }
+        sink(Record::Frame(FrameRecord {
+            k: self.k,
+            t_ns: now_ns,
+            dir: Dir::Tx,
+            frame: *f,
+        }));
+    }
+
+    fn take(&mut self, r: Received, sink: &mut impl FnMut(Record)) {
+        let rx = match r {
+            Received::Frame(rx) => rx,
+            Received::Event(e, _) => {
+                self.stats.bus_events += 1;
+                if e == BusEvent::BusOff {
+                    self.pending_bus_off = true;
+                }
+                return;
+            }
+        };
+        sink(Record::Frame(FrameRecord {
+            k: self.k,
+            t_ns: rx.timestamp.monotonic_ns,
+            dir: Dir::Rx,
+            frame: rx.frame,
+        }));
+        let Some(id) = rx.frame.std_id() else {
+            self.stats.foreign += 1;
+            return;
+        };
+        match decode(id, rx.frame.data()) {
+            Ok(Message::DriveFeedback(fb)) => {
+                let i = fb.node() as usize - 1;
+                let c = fb.alive_counter();
+                let ahead = self.checker[i]
+                    .last()
+                    .map(|last| c.wrapping_sub(last) & 0x0F);
+                if let Some(step @ 2..=MAX_COUNTER_STEP) = ahead {
+                    // Acceptable only as "frames were lost", and the in-sequence frame may
+                    // still come this cycle (a copy of an old frame can land ahead of the
+                    // genuine one): hold it until the end of the drain.
+                    let t = rx.timestamp.monotonic_ns;
+                    match self.deferred[i] {
+                        Some((held, ..)) if held <= step => self.counter_error(i),
+                        Some(_) => {
+                            self.counter_error(i);
+                            self.deferred[i] = Some((step, fb, t));
+                        }
+                        None => self.deferred[i] = Some((step, fb, t)),
+                    }
+                    return;
+                }
+                if !self.checker[i].check(c).accepted() {
+                    self.counter_error(i);
+                    return;
+                }
+                if self.deferred[i].take().is_some() {
+                    self.counter_error(i); // the in-sequence frame wins
+                }
+                self.apply_feedback(i, &fb, rx.timestamp.monotonic_ns);
+            }
+            Ok(Message::DriveHeartbeat(hb)) => {
+                let d = &mut self.drives[hb.node() as usize - 1];
+                d.hb_state = hb.drive_state();
+                d.fault = if hb.drive_state() == DriveState::Fault {
+                    hb.fault_code()
+                } else {
+                    FaultCode::NoFault
+                };
+            }
+            Ok(Message::DriveEmergency(em)) => {
+                self.drives[em.node() as usize - 1].fault = em.fault_code();
+            }
+            Ok(_) => {}
+            Err(DecodeError::BadCrc { id, .. }) => match quartet_dbc::DriveFeedback::node_of(id) {
+                Some(n) => {
+                    self.stats.crc_errors[n as usize - 1] += 1;
+                    if self.e2e_burst[n as usize - 1].event(self.k) {
+                        self.pending_e2e = Some(n);
+                    }
+                }
+                None => self.stats.foreign += 1,
+            },
+            Err(_) => self.stats.foreign += 1,
+        }
+    }
+
+    fn counter_error(&mut self, i: usize) {
+        self.stats.counter_errors[i] += 1;
+        if self.e2e_burst[i].event(self.k) {
+            self.pending_e2e = Some(i as u8 + 1);
+        }
+    }
+
+    /// Takes the frames held back in this cycle's drain: used when no in-sequence frame of
+    /// that drive came, rejected when one did.
+    fn resolve_deferred(&mut self) {
+        for i in 0..4 {
+            let Some((_, fb, t)) = self.deferred[i].take() else {
+                continue;
+            };
+            if !self.drives[i].fresh && self.checker[i].check(fb.alive_counter()).accepted() {
+                self.apply_feedback(i, &fb, t);
+            } else {
+                self.counter_error(i);
+            }
+        }
+    }
+
+    fn apply_feedback(&mut self, i: usize, fb: &quartet_dbc::DriveFeedback, rx_ns: u64) {
+        let d = &mut self.drives[i];
+        let raw = fb.encoder_counts();
+        if !d.started {
+            // The first sample is absolute: sign-extend the 20-bit value.
+            let first = if raw >= 1 << 19 {
+                raw as i64 - (1 << 20)
+            } else {
+                raw as i64
+            };
+            self.unwrap[i].update(raw as u64);
+            d.counts = first;
+            d.started = true;
+        } else {
+            let before = self.unwrap[i].value();
+            let now = self.unwrap[i].update(raw as u64);
+            d.counts += now - before;
+        }
+        d.counts_raw = raw;
+        d.current_a = fb.motor_current_a();
+        d.status = [
+            fb.status_enabled(),
+            fb.status_watchdog(),
+            fb.status_overcurrent(),
+            fb.status_fault(),
+        ];
+        d.rx_ns = rx_ns;
+        d.fresh = true;
+        if d.status[0] && !d.status[1] && !d.status[3] {
+            // Enabled without a fault: whatever was reported before is cleared.
+            d.fault = FaultCode::NoFault;
+        }
+        self.stats.feedback_ok += 1;
+    }
+}
+
+fn bits(s: [bool; 4]) -> u8 {
+    s.iter().enumerate().map(|(i, b)| (*b as u8) << i).sum()
+}
+
+impl Bridge {
+    /// The runtime reports an overrun in cycle `k`. Real-time safe.
+    pub fn note_overrun(&mut self) {
+        if self.overruns.event(self.k) {
+            self.pending_overrun = true;
+        }
+    }
+
+    /// One control cycle at `now_ns` (CLOCK_MONOTONIC). With `wait` (lockstep) it first
+    /// waits up to that long for the answers to the last command; otherwise it drains
+    /// what has arrived. `sink` receives frame and event records. Real-time safe.
+    pub fn cycle(
+        &mut self,
+        now_ns: u64,
+        bus: &mut dyn Bus,
+        wait: Option<Duration>,
+        sink: &mut impl FnMut(Record),
+    ) -> CycleRecord {
+        for d in &mut self.drives {
+            d.fresh = false;
+        }
+        match wait {
+            Some(w) if self.k > 0 => {
+                let deadline = quartet_dbc::transport::monotonic_ns() + w.as_nanos() as u64;
+                while !self.drives.iter().all(|d| d.fresh) {
+                    let now = quartet_dbc::transport::monotonic_ns();
+                    if now >= deadline {
+                        break;
+                    }
+                    match bus.recv(Duration::from_nanos(deadline - now)) {
+                        Ok(Some(r)) => self.take(r, sink),
+                        Ok(None) => break,
+                        Err(_) => break,
+                    }
+                }
+                while let Ok(Some(r)) = bus.recv(Duration::ZERO) {
+                    self.take(r, sink);
+                }
+            }
+            _ => {
+                while let Ok(Some(r)) = bus.recv(Duration::ZERO) {
+                    self.take(r, sink);
+                }
+            }
+        }
+        self.resolve_deferred();
+        let mut rec = CycleRecord {
+            k: self.k,
+            t_ns: now_ns,
+            ..CycleRecord::default()
+        };
+        let limit_a = self.cfg.safety.current_limit_a;
+        let max_missing = self.cfg.safety.feedback_missing_cycles;
+        // Freshness and faults of every drive. While enabling nothing moves (zero current):
+        // silent or faulted drives get ClearFault and Enable again until the enable
+        // timeout, which then names them.
+        let in_motion = matches!(self.state, SafetyState::Running | SafetyState::Stopping);
+        let mut trigger = None;
+        let mut enabling_trouble = None;
+        for i in 0..4 {
+            let d = &mut self.drives[i];
+            if d.fresh {
+                d.missing = 0;
+            } else if self.k > 0 && self.state != SafetyState::Stopped {
+                d.missing += 1;
+                self.stats.feedback_missing[i] += 1;
+            }
+            let drive = i as u8 + 1;
+            let mut why = None;
+            if d.missing > max_missing {
+                why = Some(Reason::FeedbackMissing {
+                    drive,
+                    cycles: d.missing,
+                });
+            }
+            if self.state != SafetyState::Init
+                && (d.status[1] || d.status[3] || d.fault != FaultCode::NoFault)
+            {
+                let code = if d.fault != FaultCode::NoFault {
+                    d.fault
+                } else if d.status[1] {
+                    FaultCode::CommandWatchdog
+                } else {
+                    FaultCode::NoFault
+                };
+                why.get_or_insert(Reason::DriveFault { drive, code });
+            }
+            if let Some(w) = why {
+                if in_motion {
+                    trigger.get_or_insert(w);
+                } else {
+                    enabling_trouble.get_or_insert(w);
+                }
+            }
+            if d.current_a.abs() > 1.5 * limit_a {
+                trigger.get_or_insert(Reason::Overcurrent { drive });
+            }
+            rec.fb_counts_raw[i] = d.counts_raw;
+            rec.fb_counts[i] = d.counts;
+            rec.fb_current[i] = d.current_a;
+            rec.fb_status[i] = bits(d.status);
+            rec.fb_fresh[i] = d.fresh;
+            rec.fb_age_ns[i] = if d.rx_ns > 0 {
+                now_ns.saturating_sub(d.rx_ns)
+            } else {
+                u64::MAX
+            };
+        }
+        if let Some(drive) = self.pending_e2e.take() {
+            trigger.get_or_insert(Reason::E2eErrors { drive });
+        }
+        if std::mem::take(&mut self.pending_overrun) {
+            trigger.get_or_insert(Reason::Overruns);
+        }
+        if std::mem::take(&mut self.pending_bus_off) {
+            trigger.get_or_insert(Reason::BusOff);
+        }
+        let all_started = self.drives.iter().all(|d| d.started);
+        let q1_meas =
+            Vector4::from_fn(|i, _| (self.drives[i].counts as f64 + 0.5) * self.rad_per_count);
+        let mut estimate_ok = false;
+        if all_started {
+            estimate_ok = self
+                .est
+                .update(&self.nominal, &q1_meas, &self.u, &self.out.disturbance)
+                .is_ok();
+            if !estimate_ok {
+                trigger.get_or_insert(Reason::Workspace);
+            }
+        }
+        let t_run = (self.k.saturating_sub(self.k_run0)) as f64 * self.period;
+        let x_ref = self
+            .traj
+            .sample(
+                if matches!(self.state, SafetyState::Running | SafetyState::Stopping) {
+                    t_run
+                } else {
+                    0.0
+                },
+            )
+            .x;
+        rec.t_run_s = if self.state == SafetyState::Running {
+            t_run
+        } else {
+            0.0
+        };
+        rec.x_ref = x_ref.into();
+        rec.x_est = self.est.pose().into();
+        rec.xdot_est = self.est.velocity().into();
+        // The supervisor's decision before the controller runs.
+        let inputs = Inputs {
+            trigger,
+            enabling_trouble,
+            drives_ready: self.drives.iter().all(|d| d.fresh && d.status[0])
+                && all_started
+                && estimate_ok,
+            stop_requested: self.stop_requested,
+            state_age_s: now_ns.saturating_sub(self.t_state_ns) as f64 * 1e-9,
+            state_cycles: self.k - self.k_state,
+        };
+        let d = supervisor::before_control(
+            self.state,
+            self.reason,
+            &inputs,
+            self.cfg.safety.enable_timeout_s,
+        );
+        self.carry_out(&d, bus, now_ns, sink);
+        let mut currents = Vector4::zeros();
+        let mut apply = false;
+        if matches!(self.state, SafetyState::Running | SafetyState::Stopping) {
+            let t_run = (self.k - self.k_run0) as f64 * self.period;
+            let x_ref = self.traj.sample(t_run).x;
+            rec.x_ref = x_ref.into();
+            rec.t_run_s = t_run;
+            let outcome = match self.control_step(t_run, &q1_meas, &mut rec) {
+                Ok(()) => {
+                    let scale = if self.state == SafetyState::Stopping {
+                        let r = self.cfg.safety.ramp_down_s;
+                        if r > 0.0 {
+                            (1.0 - (self.k - self.k_state) as f64 * self.period / r).max(0.0)
+                        } else {
+                            0.0
+                        }
+                    } else {
+                        1.0
+                    };
+                    currents = (self.out.u / self.torque_per_amp * scale)
+                        .map(|i| i.clamp(-limit_a, limit_a));
+                    apply = true;
+                    let e = (x_ref - self.est.pose()).fixed_rows::<2>(0).norm();
+                    if e > self.cfg.safety.max_tracking_error_mm * 1e-3 {
+                        currents = Vector4::zeros();
+                        apply = false;
+                        Outcome::TrackingError
+                    } else {
+                        if self.state == SafetyState::Running {
+                            self.running_cycles += 1;
+                            self.err_sq_sum += e * e;
+                            self.err_max = self.err_max.max(e);
+                            self.motor_load +=
+                                (currents * self.torque_per_amp).norm_squared() * self.period;
+                        }
+                        let ramped_down = self.state == SafetyState::Stopping && scale == 0.0;
+                        apply &= !ramped_down;
+                        Outcome::Applied { ramped_down }
+                    }
+                }
+                Err(why) => Outcome::Failed(why),
+            };
+            let d = supervisor::after_control(self.state, outcome);
+            self.carry_out(&d, bus, now_ns, sink);
+        }
+        // The command frame: never beyond the current limit, zero unless applying.
+        self.u = if apply {
+            currents * self.torque_per_amp
+        } else {
+            Vector4::zeros()
+        };
+        if self.state != SafetyState::Stopped {
+            let mut cmd = CurrentCommand::new();
+            for n in 1..=4u8 {
+                let i = if apply { currents[n as usize - 1] } else { 0.0 };
+                let _ = cmd.set_current_setpoint_a(n, i.clamp(-limit_a, limit_a));
+                let _ = cmd.set_current_enable(
+                    n,
+                    if apply {
+                        CurrentEnable::ApplySetpoint
+                    } else {
+                        CurrentEnable::ZeroCurrent
+                    },
+                );
+            }
+            let f = cmd.seal(self.cmd_counter.next_value());
+            self.send(bus, &f, now_ns, sink);
+        }
+        rec.state = self.state;
+        rec.u = self.u.into();
+        rec.i_cmd = if apply { currents.into() } else { [0.0; 4] };
+        rec.h = self.out.h.into();
+        rec.sum = self.out.sum.into();
+        rec.unproductive = self.out.unproductive.into();
+        rec.cost = self.out.cost;
+        self.stats.cycles += 1;
+        self.k += 1;
+        self.last_record = rec;
+        rec
+    }
+
+    fn control_frame(&mut self, r: Request) -> CanFrame {
+        let mut c = DriveControl::new();
+        c.set_request(r);
+        let _ = c.set_target_node(0);
+        c.seal(self.ctl_counter.next_value())
+    }
+
+    fn control_step(
+        &mut self,
+        t_run: f64,
+        q1_meas: &Vector4<f64>,
+        rec: &mut CycleRecord,
+    ) -> Result<(), Reason> {
+        let x_est = self.est.pose();
+        let conf = self
+            .nominal
+            .inverse_kinematics(&x_est)
+            .map_err(|_| Reason::Workspace)?;
+        let a = self
+            .nominal
+            .jacobian(&conf)
+            .map_err(|_| Reason::Workspace)?
+            .input_matrix();
+        if condition_number(&a) > self.cfg.safety.max_condition {
+            return Err(Reason::Workspace);
+        }
+        let x_ref = self.traj.sample(t_run).x;
+        let q1_ref = self
+            .nominal
+            .drive_angles(&x_ref)
+            .map_err(|_| Reason::Workspace)?;
+        self.traj.preview(t_run, self.period, &mut self.preview);
+        let inp = ControlInput {
+            q1_meas: *q1_meas,
+            q1_ref,
+            x_est,
+            xdot_est: self.est.velocity(),
+            a,
+            preview: &self.preview,
+        };
+        self.ctl
+            .step(&inp, &mut self.out)
+            .map_err(|_| Reason::ControllerError)?;
+        let err = q1_ref - q1_meas;
+        rec.q1_err = err.into();
+        Ok(())
+    }
+}

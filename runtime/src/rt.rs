@@ -1,0 +1,283 @@
+//! The real-time loop: a dedicated thread paced by absolute-time sleeps on CLOCK_MONOTONIC
+//! (`clock_nanosleep` TIMER_ABSTIME), SCHED_FIFO and `mlockall` when permitted, optional CPU
+//! pinning; deadline monitoring per cycle (wake-up lateness, compute time, feedback age)
+//! into histograms; overruns skip the missed periods instead of bursting to catch up. No
+//! allocation, locks, logging or blocking I/O inside the loop.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use quartet_dbc::transport::{monotonic_ns, Bus};
+
+use super::bridge::Bridge;
+use super::config::LoopConfig;
+use super::histogram::Histogram;
+use super::safety::SafetyState;
+use super::spsc::Producer;
+use quartet_record::{Record, SummaryRecord};
+
+/// How cycles are paced.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Pacing {
+    /// On the wall clock, one cycle per period.
+    Realtime,
+    /// As fast as the drives answer: each cycle waits up to `wait` for the answers to the
+    /// last command (against a lockstep plant).
+    Lockstep {
+        /// Longest wait for the four answers.
+        wait: Duration,
+    },
+}
+
+/// Deadline statistics of a run.
+pub struct LoopStats {
+    /// Wake-up lateness (ns).
+    pub lateness: Histogram,
+    /// Wake-up to command sent (ns).
+    pub compute: Histogram,
+    /// Feedback age at wake-up, all drives (ns).
+    pub feedback_age: Histogram,
+    /// Wake-ups later than the configured threshold.
+    pub late_wakeups: u64,
+    /// Cycles that missed their deadline (late wake-up beyond a period or compute beyond
+    /// the period).
+    pub overruns: u64,
+    /// Periods skipped after overruns.
+    pub skipped_periods: u64,
+    /// Records the recorder ring dropped.
+    pub records_dropped: u64,
+    /// Wall time of the run (s).
+    pub wall_s: f64,
+}
+
+impl LoopStats {
+    /// Empty statistics (allocates the histograms once).
+    pub fn new() -> Self {
+        LoopStats {
+            lateness: Histogram::new(),
+            compute: Histogram::new(),
+            feedback_age: Histogram::new(),
+            late_wakeups: 0,
+            overruns: 0,
+            skipped_periods: 0,
+            records_dropped: 0,
+            wall_s: 0.0,
+        }
+    }
+}
+
+impl Default for LoopStats {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// What the loop shares with the outside while it runs (for a progress line).
+#[derive(Default)]
+pub struct Progress {
+    /// Cycles done.
+    pub cycles: AtomicU64,
+    /// Safety state as its index.
+    pub state: AtomicU64,
+    /// Time in Running (µs).
+    pub run_time_us: AtomicU64,
+    /// Last observed position error (µm).
+    pub error_um: AtomicU64,
+    /// Overruns so far.
+    pub overruns: AtomicU64,
+}
+
+/// Tries to get real-time scheduling for the calling thread; returns warnings for what was
+/// not permitted (the loop then runs with normal scheduling).
+pub fn make_realtime(cfg: &LoopConfig) -> Vec<String> {
+    let mut warn = vec![];
+    if cfg.lock_memory {
+        // SAFETY: mlockall takes flags only.
+        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+            warn.push(format!(
+                "mlockall not permitted ({}): memory may page; grant CAP_IPC_LOCK / LimitMEMLOCK",
+                std::io::Error::last_os_error()
+            ));
+        }
+    }
+    let param = libc::sched_param {
+        sched_priority: cfg.rt_priority,
+    };
+    // SAFETY: valid sched_param for the calling thread (pid 0).
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        warn.push(format!(
+            "SCHED_FIFO priority {} not permitted ({}): running with normal scheduling; grant CAP_SYS_NICE / LimitRTPRIO",
+            cfg.rt_priority,
+            std::io::Error::last_os_error()
+        ));
+    }
+    if let Some(cpu) = cfg.cpu {
+        // SAFETY: a zeroed cpu_set_t is empty; CPU_SET writes within it; the call reads it.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                warn.push(format!(
+                    "cannot pin to CPU {cpu}: {}",
+                    std::io::Error::last_os_error()
+                ));
+            }
+        }
+    }
+    warn
+}
+
+/// Sleeps until `t_ns` on CLOCK_MONOTONIC (absolute). Real-time safe.
+pub fn sleep_until(t_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (t_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (t_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: valid timespec; absolute sleep on CLOCK_MONOTONIC; no remainder needed.
+        let r = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
+        if r != libc::EINTR {
+            break;
+        }
+    }
+}
+
+fn state_index(s: SafetyState) -> u64 {
+    match s {
+        SafetyState::Init => 0,
+        SafetyState::Enabling => 1,
+        SafetyState::Running => 2,
+        SafetyState::Stopping => 3,
+        SafetyState::SafeStop => 4,
+        SafetyState::Stopped => 5,
+    }
+}
+
+/// The state for a progress index.
+pub fn state_of(i: u64) -> SafetyState {
+    [
+        SafetyState::Init,
+        SafetyState::Enabling,
+        SafetyState::Running,
+        SafetyState::Stopping,
+        SafetyState::SafeStop,
+        SafetyState::Stopped,
+    ][(i as usize).min(5)]
+}
+
+/// Free ring slots a lockstep cycle waits for: more than one cycle ever records.
+const LOCKSTEP_RECORD_MARGIN: usize = 1024;
+
+/// Runs cycles until the bridge reaches Stopped. `stop` (a signal) or `duration_s` of
+/// Running ask for a graceful stop. Real-time safe inside the loop.
+#[allow(clippy::too_many_arguments)]
+pub fn run_loop(
+    bridge: &mut Bridge,
+    bus: &mut dyn Bus,
+    pacing: Pacing,
+    cfg: &LoopConfig,
+    stop: &AtomicBool,
+    duration_s: Option<f64>,
+    records: &mut Producer<Record>,
+    stats: &mut LoopStats,
+    progress: &Progress,
+) {
+    let period = cfg.period_us * 1000;
+    let late = cfg.late_wakeup_us * 1000;
+    let t0 = monotonic_ns();
+    let start = t0 + period;
+    let mut k: u64 = 0;
+    loop {
+        let target = start + k * period;
+        let (wake, lateness) = match pacing {
+            Pacing::Realtime => {
+                sleep_until(target);
+                let w = monotonic_ns();
+                (w, w as i64 - target as i64)
+            }
+            Pacing::Lockstep { .. } => {
+                // Nothing is real-time here: let the recorder catch up rather than drop
+                // records (a long lockstep run must stay replayable).
+                while records.free() < LOCKSTEP_RECORD_MARGIN {
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+                (monotonic_ns(), 0)
+            }
+        };
+        let mut overrun = false;
+        if pacing == Pacing::Realtime && lateness > period as i64 {
+            // Missed whole periods: skip them, never burst to catch up.
+            let now_k = (wake - start) / period;
+            stats.skipped_periods += now_k - k;
+            k = now_k;
+            overrun = true;
+        }
+        if lateness > late as i64 {
+            stats.late_wakeups += 1;
+        }
+        let wait = match pacing {
+            Pacing::Lockstep { wait } => Some(wait),
+            Pacing::Realtime => None,
+        };
+        if stop.load(Ordering::Relaxed) || duration_s.is_some_and(|d| bridge.run_time() >= d) {
+            bridge.request_stop();
+        }
+        let mut rec = bridge.cycle(wake, bus, wait, &mut |r| {
+            records.push(r);
+        });
+        let done = monotonic_ns();
+        let compute = done - wake;
+        if pacing == Pacing::Realtime && compute > period {
+            overrun = true;
+        }
+        if overrun {
+            stats.overruns += 1;
+            bridge.note_overrun();
+        }
+        rec.lateness_ns = lateness;
+        rec.compute_ns = compute;
+        rec.overrun = overrun;
+        stats.lateness.record(lateness.max(0) as u64);
+        stats.compute.record(compute);
+        for (age, fresh) in rec.fb_age_ns.iter().zip(&rec.fb_fresh) {
+            if *fresh {
+                stats.feedback_age.record(*age);
+            }
+        }
+        records.push(Record::Cycle(rec));
+        progress.cycles.store(k + 1, Ordering::Relaxed);
+        progress
+            .state
+            .store(state_index(bridge.state()), Ordering::Relaxed);
+        progress
+            .run_time_us
+            .store((bridge.run_time() * 1e6) as u64, Ordering::Relaxed);
+        let e =
+            ((rec.x_ref[0] - rec.x_est[0]).powi(2) + (rec.x_ref[1] - rec.x_est[1]).powi(2)).sqrt();
+        progress.error_um.store((e * 1e6) as u64, Ordering::Relaxed);
+        progress.overruns.store(stats.overruns, Ordering::Relaxed);
+        if bridge.state() == SafetyState::Stopped {
+            break;
+        }
+        k += 1;
+    }
+    stats.records_dropped = records.dropped();
+    records.push(Record::Summary(SummaryRecord {
+        t_ns: monotonic_ns(),
+        bridge: bridge.stats,
+        state: bridge.state(),
+        reason: bridge.reason(),
+        late_wakeups: stats.late_wakeups,
+        overruns: stats.overruns,
+        skipped_periods: stats.skipped_periods,
+        records_dropped: stats.records_dropped,
+    }));
+    stats.wall_s = (monotonic_ns() - t0) as f64 * 1e-9;
+}

@@ -1,0 +1,309 @@
+//! A whole run: the control thread (bridge + real-time loop), the recorder thread fed by
+//! the lock-free ring, and a progress line on the calling thread. `quartet run` gives it a
+//! SocketCAN bus; `quartet demo` the embedded bus with the emulated drives in-process.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use quartet_dbc::transport::Bus;
+use quartet_model::trajectory::Trajectory;
+use quartet_model::{Description, Robot};
+
+use super::bridge::{Bridge, BridgeStats};
+use super::config::DaemonConfig;
+use super::rt::{make_realtime, run_loop, state_of, LoopStats, Pacing, Progress};
+use super::safety::{Reason, SafetyState};
+use super::spsc;
+use quartet_record::Record;
+use quartet_record::{Recorder, RecorderStats, RunInfo};
+
+/// How to run.
+pub struct SessionOptions {
+    /// Pacing of the loop.
+    pub pacing: Pacing,
+    /// Stop gracefully after this long in Running (s).
+    pub duration_s: Option<f64>,
+    /// MCAP recording.
+    pub record: Option<PathBuf>,
+    /// Print a progress line to stderr.
+    pub progress: bool,
+    /// Text of the configuration file, for the recording's metadata.
+    pub config_text: String,
+    /// Text of the robot description, for the recording's metadata.
+    pub robot_text: String,
+}
+
+/// What a run produced.
+pub struct SessionResult {
+    /// Deadline statistics.
+    pub loop_stats: LoopStats,
+    /// Bridge counters.
+    pub bridge: BridgeStats,
+    /// Final state and its reason.
+    pub state: SafetyState,
+    /// Why it stopped.
+    pub reason: Reason,
+    /// RMS of the observed position error while running (m).
+    pub rms_error_m: f64,
+    /// Largest observed position error while running (m).
+    pub max_error_m: f64,
+    /// ∫Σu² dt (N² m² s).
+    pub motor_load: f64,
+    /// Time in Running (s).
+    pub running_s: f64,
+    /// Real-time scheduling warnings.
+    pub warnings: Vec<String>,
+    /// Recorder statistics.
+    pub recorder: Option<RecorderStats>,
+    /// Drives whose feedback was missing at the end (went silent).
+    pub silent: [bool; 4],
+}
+
+/// Runs the bridge on `bus` until it stops (or `stop` is set: graceful stop).
+pub fn run_session(
+    cfg: &DaemonConfig,
+    desc: &Description,
+    mut bus: Box<dyn Bus>,
+    opts: SessionOptions,
+    stop: &'static AtomicBool,
+) -> anyhow::Result<SessionResult> {
+    let nominal = Robot::nominal(desc);
+    let mut bridge = Bridge::new(cfg, nominal, Trajectory::fig7());
+    let (mut producer, mut consumer) = spsc::channel::<Record>(1 << 15);
+    let progress = Arc::new(Progress::default());
+    let recorder = match &opts.record {
+        Some(p) => Some(Recorder::create(
+            p,
+            &RunInfo {
+                controller: cfg.controller.name(),
+                config_text: &opts.config_text,
+                effective_config: &cfg.to_toml(),
+                robot_text: &opts.robot_text,
+            },
+        )?),
+        None => None,
+    };
+    let done = Arc::new(AtomicBool::new(false));
+    // The recorder thread: pops records, writes MCAP; never blocks the control thread.
+    let rec_done = done.clone();
+    let rec_thread = std::thread::Builder::new()
+        .name("quartet-recorder".into())
+        .spawn(move || -> anyhow::Result<Option<RecorderStats>> {
+            let mut rec = recorder;
+            let mut warnings = Warnings::default();
+            loop {
+                let finished = rec_done.load(Ordering::Acquire);
+                let mut n = 0;
+                while let Some(r) = consumer.pop() {
+                    warnings.observe(&r);
+                    if let Some(w) = rec.as_mut() {
+                        w.write(&r)?;
+                    }
+                    n += 1;
+                }
+                warnings.flush(false);
+                if let Some(w) = rec.as_mut() {
+                    w.tick()?;
+                }
+                if finished && n == 0 {
+                    break;
+                }
+                if n == 0 {
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+            }
+            warnings.flush(true);
+            match rec {
+                Some(w) => Ok(Some(w.finish(consumer.dropped())?)),
+                None => Ok(None),
+            }
+        })?;
+    // The control thread.
+    let loop_cfg = cfg.loop_.clone();
+    let prog = progress.clone();
+    let pacing = opts.pacing;
+    let duration = opts.duration_s;
+    let ctl_thread = std::thread::Builder::new()
+        .name("quartet-control".into())
+        .spawn(move || {
+            let warnings = if pacing == Pacing::Realtime {
+                make_realtime(&loop_cfg)
+            } else {
+                vec![]
+            };
+            let mut stats = LoopStats::new();
+            run_loop(
+                &mut bridge,
+                bus.as_mut(),
+                pacing,
+                &loop_cfg,
+                stop,
+                duration,
+                &mut producer,
+                &mut stats,
+                &prog,
+            );
+            (bridge, stats, warnings)
+        })?;
+    let mut last_print = std::time::Instant::now();
+    while !ctl_thread.is_finished() {
+        std::thread::sleep(Duration::from_millis(50));
+        if opts.progress && last_print.elapsed() >= Duration::from_millis(500) {
+            last_print = std::time::Instant::now();
+            let _ = write!(
+                std::io::stderr(),
+                "\r{:<9} t = {:6.2} s  cycles {:>7}  error {:7.3} mm  overruns {}   ",
+                state_of(progress.state.load(Ordering::Relaxed)).name(),
+                progress.run_time_us.load(Ordering::Relaxed) as f64 * 1e-6,
+                progress.cycles.load(Ordering::Relaxed),
+                progress.error_um.load(Ordering::Relaxed) as f64 * 1e-3,
+                progress.overruns.load(Ordering::Relaxed),
+            );
+        }
+    }
+    if opts.progress {
+        let _ = writeln!(std::io::stderr());
+    }
+    let (bridge, loop_stats, warnings) = ctl_thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("the control thread panicked"))?;
+    done.store(true, Ordering::Release);
+    let recorder = rec_thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("the recorder thread panicked"))??;
+    let n = bridge.running_cycles.max(1) as f64;
+    Ok(SessionResult {
+        loop_stats,
+        bridge: bridge.stats,
+        state: bridge.state(),
+        reason: bridge.reason(),
+        rms_error_m: (bridge.err_sq_sum / n).sqrt(),
+        max_error_m: bridge.err_max,
+        motor_load: bridge.motor_load,
+        running_s: bridge.running_cycles as f64 * cfg.period_s(),
+        warnings,
+        recorder,
+        silent: std::array::from_fn(|i| bridge.drives[i].missing > 0),
+    })
+}
+
+/// Logging off the control thread: every state transition with its reason, and warnings
+/// about missing feedback and overruns at most once per second, with totals (no spam).
+#[derive(Default)]
+struct Warnings {
+    missing: [u64; 4],
+    missing_reported: [u64; 4],
+    overruns: u64,
+    overruns_reported: u64,
+    last: Option<std::time::Instant>,
+}
+
+impl Warnings {
+    fn observe(&mut self, r: &Record) {
+        match r {
+            Record::Event(e) => eprintln!(
+                "\rquartet: {} -> {}: {}",
+                e.from.name(),
+                e.to.name(),
+                e.reason.describe()
+            ),
+            Record::Cycle(c) => {
+                if c.state == SafetyState::Running {
+                    for i in 0..4 {
+                        self.missing[i] += !c.fb_fresh[i] as u64;
+                    }
+                }
+                self.overruns += c.overrun as u64;
+            }
+            Record::Frame(_) | Record::Summary(_) => {}
+        }
+    }
+
+    fn flush(&mut self, force: bool) {
+        if !force
+            && self
+                .last
+                .is_some_and(|t| t.elapsed() < Duration::from_secs(1))
+        {
+            return;
+        }
+        for i in 0..4 {
+            if self.missing[i] > self.missing_reported[i] {
+                eprintln!(
+                    "\rquartet: warning: feedback missing from drive {} in {} more cycles ({} in all)",
+                    i + 1,
+                    self.missing[i] - self.missing_reported[i],
+                    self.missing[i]
+                );
+                self.missing_reported[i] = self.missing[i];
+            }
+        }
+        if self.overruns > self.overruns_reported {
+            eprintln!(
+                "\rquartet: warning: {} more overruns ({} in all)",
+                self.overruns - self.overruns_reported,
+                self.overruns
+            );
+            self.overruns_reported = self.overruns;
+        }
+        self.last = Some(std::time::Instant::now());
+    }
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 * 1e-3
+}
+
+impl SessionResult {
+    /// The results table printed at exit.
+    pub fn table(&self, controller: &str) -> String {
+        let mut s = String::new();
+        let l = &self.loop_stats;
+        let b = &self.bridge;
+        s += &format!(
+            "controller {controller}: {} after {:.3} s running ({})\n",
+            self.state.name(),
+            self.running_s,
+            self.reason.describe()
+        );
+        s += &format!(
+            "  tracking (observed)   RMS {:.4} mm   max {:.4} mm   motor load {:.4} N^2 m^2 s\n",
+            self.rms_error_m * 1e3,
+            self.max_error_m * 1e3,
+            self.motor_load
+        );
+        s += &format!(
+            "  {:<22} {:>10} {:>10} {:>10} {:>10}\n",
+            "deadline (µs)", "p50", "p99", "p99.9", "max"
+        );
+        for (name, h) in [
+            ("wake-up lateness", &l.lateness),
+            ("compute (wake→send)", &l.compute),
+            ("feedback age", &l.feedback_age),
+        ] {
+            s += &format!(
+                "  {:<22} {:>10.1} {:>10.1} {:>10.1} {:>10.1}\n",
+                name,
+                us(h.quantile(0.5)),
+                us(h.quantile(0.99)),
+                us(h.quantile(0.999)),
+                us(h.max())
+            );
+        }
+        s += &format!(
+            "  cycles {}  late wake-ups {}  overruns {}  skipped periods {}  wall {:.2} s\n",
+            b.cycles, l.late_wakeups, l.overruns, l.skipped_periods, l.wall_s
+        );
+        s += &format!(
+            "  feedback missing {:?}  CRC errors {:?}  counter errors {:?}  foreign frames {}  tx dropped {}  records dropped {}\n",
+            b.feedback_missing, b.crc_errors, b.counter_errors, b.foreign, b.tx_dropped, l.records_dropped
+        );
+        for w in &self.warnings {
+            s += &format!("  warning: {w}\n");
+        }
+        s
+    }
+}

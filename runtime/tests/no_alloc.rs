@@ -1,0 +1,183 @@
+//! The real-time path does not allocate: a counting global allocator around many steps of
+//! every controller, the estimator, the GPC solvers and the plant integrator.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use nalgebra::Vector4;
+use quartet_control::config::GpcSolver;
+use quartet_control::estimator::Estimator;
+use quartet_control::{ControlConfig, ControlInput, ControlOutput, Controller, ControllerKind};
+use quartet_model::integrate::{advance, MechState};
+use quartet_model::kinematics::Pose;
+use quartet_model::trajectory::Trajectory;
+use quartet_model::{Description, Robot};
+
+struct Counting;
+
+thread_local! {
+    // Per thread: the test harness runs tests (and allocates) on other threads.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count_one() {
+    ALLOCS.with(|a| a.set(a.get() + 1));
+}
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            count_one();
+            COUNTING.with(|c| c.set(false));
+            if std::env::var_os("QUARTET_ALLOC_TRACE").is_some() {
+                eprintln!(
+                    "allocation of {} bytes:\n{}",
+                    layout.size(),
+                    std::backtrace::Backtrace::force_capture()
+                );
+            }
+            COUNTING.with(|c| c.set(true));
+        }
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as ours.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            count_one();
+        }
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations made by `f` on this thread.
+fn allocations(f: impl FnOnce()) -> usize {
+    let before = ALLOCS.with(Cell::get);
+    COUNTING.with(|c| c.set(true));
+    f();
+    COUNTING.with(|c| c.set(false));
+    ALLOCS.with(Cell::get) - before
+}
+
+#[test]
+fn the_counter_counts() {
+    assert!(allocations(|| drop(std::hint::black_box(vec![1u8; 64]))) >= 1);
+}
+
+#[test]
+fn controller_steps_estimator_and_plant_do_not_allocate() {
+    let desc = Description::default_robot();
+    let nominal = Robot::nominal(&desc);
+    let plant = Robot::as_built(&desc);
+    let tr = Trajectory::fig7();
+    let period = 1e-3;
+    for solver in [GpcSolver::Structured, GpcSolver::Dense] {
+        let mut cfg = ControlConfig::default();
+        cfg.gpc.solver = solver;
+        for kind in ControllerKind::ALL {
+            // Set-up allocates (workspaces sized once); the loop must not.
+            let mut ctl = Controller::new(kind, &cfg, &nominal, period);
+            let mut est = Estimator::new(cfg.estimator.alpha, period, tr.sample(0.0).x);
+            let mut preview = vec![Pose::zeros(); ctl.preview_len()];
+            let mut out = ControlOutput::default();
+            let mut mech = MechState::at_rest(tr.sample(0.0).x);
+            let mut u = Vector4::zeros();
+            let n = allocations(|| {
+                for k in 0..300 {
+                    let t = 0.4 + k as f64 * period; // through the start of the motion
+                    let q1 = plant.drive_angles(&mech.x).unwrap();
+                    est.update(&nominal, &q1, &u, &out.disturbance).unwrap();
+                    let conf = nominal.inverse_kinematics(&est.pose()).unwrap();
+                    let a = nominal.jacobian(&conf).unwrap().input_matrix();
+                    tr.preview(t, period, &mut preview);
+                    let inp = ControlInput {
+                        q1_meas: q1,
+                        q1_ref: nominal.drive_angles(&tr.sample(t).x).unwrap(),
+                        x_est: est.pose(),
+                        xdot_est: est.velocity(),
+                        a,
+                        preview: &preview,
+                    };
+                    ctl.step(&inp, &mut out).unwrap();
+                    u = out.u;
+                    mech = advance(&plant, &mech, &u, period, 4).unwrap();
+                }
+            });
+            assert_eq!(
+                n,
+                0,
+                "{} ({solver:?}) allocated {n} times in 300 cycles",
+                kind.name()
+            );
+            assert!(out.u.norm() > 0.0 && (mech.x - tr.sample(0.0).x).norm() > 0.0);
+        }
+    }
+}
+
+#[test]
+fn bridge_cycles_do_not_allocate() {
+    use quartet_dbc::transport::embedded::EmbeddedBus;
+    use quartet_dbc::transport::{Bus, Received};
+    use quartet_plantsim::{FaultPlan, PlantConfig, PlantCore};
+    use quartet_record::Record;
+    use quartet_runtime::bridge::Bridge;
+    use quartet_runtime::config::DaemonConfig;
+    use quartet_runtime::spsc;
+
+    let desc = Description::default_robot();
+    for kind in ControllerKind::ALL {
+        let cfg = DaemonConfig {
+            controller: kind,
+            ..DaemonConfig::default()
+        };
+        let mut bridge = Bridge::new(&cfg, Robot::nominal(&desc), Trajectory::fig7());
+        let bus = EmbeddedBus::new(1 << 14);
+        let (mut daemon, mut drives) = (bus.node("daemon"), bus.node("drives"));
+        let mut plant =
+            PlantCore::new(&desc, PlantConfig::default(), FaultPlan::default()).unwrap();
+        plant.power_up();
+        let (mut producer, mut consumer) = spsc::channel::<Record>(1 << 12);
+        let mut out = Vec::with_capacity(64);
+        let mut in_cycles = 0;
+        for k in 0..1500u64 {
+            in_cycles += allocations(|| {
+                bridge.cycle(1_000_000_000 + k * 1_000_000, &mut daemon, None, &mut |r| {
+                    producer.push(r);
+                });
+            });
+            while consumer.pop().is_some() {}
+            while let Some(Received::Frame(rx)) = drives.recv(std::time::Duration::ZERO).unwrap() {
+                if plant.handle(&rx.frame).unwrap() {
+                    plant.take_due(f64::INFINITY, &mut out);
+                    plant.advance_to(plant.time() + 1e-3).unwrap();
+                }
+                plant.take_due(f64::INFINITY, &mut out);
+            }
+            for f in out.drain(..) {
+                drives.send(&f).unwrap();
+            }
+        }
+        assert_eq!(
+            bridge.state(),
+            quartet_runtime::safety::SafetyState::Running,
+            "{}",
+            kind.name()
+        );
+        assert!(bridge.running_cycles > 1400);
+        assert_eq!(
+            in_cycles,
+            0,
+            "{}: {in_cycles} allocations in 1500 bridge cycles",
+            kind.name()
+        );
+    }
+}

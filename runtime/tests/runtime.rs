@@ -1,0 +1,431 @@
+//! The bridge's cycle and safety state machine against the emulated drives, in lockstep in
+//! one thread (deterministic): tracking, graceful stop, and the safe-stop triggers.
+
+use quartet_control::ControllerKind;
+use quartet_dbc::transport::embedded::{EmbeddedBus, EmbeddedNode};
+use quartet_dbc::transport::{Bus, Received};
+use quartet_dbc::{decode, CanFrame, CurrentEnable, DriveState, FaultCode, Message, Request};
+use quartet_model::trajectory::Trajectory;
+use quartet_model::{Description, Robot};
+use quartet_plantsim::{FaultPlan, PlantConfig, PlantCore};
+use quartet_record::Record;
+use quartet_runtime::bridge::Bridge;
+use quartet_runtime::config::DaemonConfig;
+use quartet_runtime::safety::{Reason, SafetyState};
+
+struct Rig {
+    bridge: Bridge,
+    daemon: EmbeddedNode,
+    drives: EmbeddedNode,
+    plant: PlantCore,
+    plant_alive: bool,
+    k: u64,
+    /// Frames the daemon sent, per cycle.
+    sent: Vec<Vec<CanFrame>>,
+    events: Vec<(u64, SafetyState, Reason)>,
+    /// Frames put on the bus ahead of the drives' next answers.
+    inject: Vec<CanFrame>,
+    /// Every frame the drives sent.
+    answers: Vec<CanFrame>,
+}
+
+impl Rig {
+    fn new(kind: ControllerKind, plan: FaultPlan) -> Self {
+        let desc = Description::default_robot();
+        let cfg = DaemonConfig {
+            controller: kind,
+            ..DaemonConfig::default()
+        };
+        let bus = EmbeddedBus::new(1 << 14);
+        let mut plant = PlantCore::new(&desc, PlantConfig::default(), plan).unwrap();
+        plant.power_up();
+        Rig {
+            bridge: Bridge::new(&cfg, Robot::nominal(&desc), Trajectory::fig7()),
+            daemon: bus.node("daemon"),
+            drives: bus.node("drives"),
+            plant,
+            plant_alive: true,
+            k: 0,
+            sent: vec![],
+            events: vec![],
+            inject: vec![],
+            answers: vec![],
+        }
+    }
+
+    /// One cycle: the bridge drains and commands; the drives answer (lockstep).
+    fn cycle(&mut self) {
+        let now = 1_000_000_000 + self.k * 1_000_000;
+        let mut sent = vec![];
+        let mut events = vec![];
+        self.bridge
+            .cycle(now, &mut self.daemon, None, &mut |r| match r {
+                Record::Frame(f) if f.dir == quartet_record::Dir::Tx => sent.push(f.frame),
+                Record::Event(e) => events.push((e.to, e.reason)),
+                _ => {}
+            });
+        for (to, why) in events {
+            self.events.push((self.k, to, why));
+        }
+        self.sent.push(sent);
+        let mut out = vec![];
+        while let Some(Received::Frame(rx)) = self.drives.recv(std::time::Duration::ZERO).unwrap() {
+            if !self.plant_alive {
+                continue;
+            }
+            let sync = self.plant.handle(&rx.frame).unwrap();
+            self.plant.take_due(f64::INFINITY, &mut out);
+            if sync {
+                self.plant.advance_to(self.plant.time() + 1e-3).unwrap();
+                self.plant.take_due(f64::INFINITY, &mut out);
+            }
+        }
+        for f in self.inject.drain(..) {
+            self.drives.send(&f).unwrap();
+        }
+        for f in out.drain(..) {
+            self.drives.send(&f).unwrap();
+            self.answers.push(f);
+        }
+        self.k += 1;
+    }
+
+    fn run_until(&mut self, max: u64, done: impl Fn(&Rig) -> bool) {
+        for _ in 0..max {
+            self.cycle();
+            if done(self) {
+                return;
+            }
+        }
+        panic!("not done after {max} cycles; events {:?}", self.events);
+    }
+}
+
+/// Every current command among `frames` sets zero current on all four drives.
+fn commands_are_zero<'a>(frames: impl IntoIterator<Item = &'a CanFrame>) -> bool {
+    frames.into_iter().all(|f| {
+        command_of(std::slice::from_ref(f))
+            .is_none_or(|c| (1..=4).all(|n| c.current_setpoint_a(n) == Some(0.0)))
+    })
+}
+
+fn command_of(frames: &[CanFrame]) -> Option<quartet_dbc::CurrentCommand> {
+    frames
+        .iter()
+        .find_map(|f| match decode(f.id() as u16, f.data()) {
+            Ok(Message::CurrentCommand(c)) => Some(c),
+            _ => None,
+        })
+}
+
+fn requests_of(frames: &[CanFrame]) -> Vec<Request> {
+    frames
+        .iter()
+        .filter_map(|f| match decode(f.id() as u16, f.data()) {
+            Ok(Message::DriveControl(c)) => Some(c.request()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn enables_tracks_the_trajectory_and_stops_gracefully() {
+    let mut rig = Rig::new(ControllerKind::Gpc, FaultPlan::default());
+    rig.run_until(50, |r| r.bridge.state() == SafetyState::Running);
+    assert_eq!(
+        requests_of(&rig.sent[0]),
+        [Request::ClearFault, Request::Enable]
+    );
+    let enabled_at = rig.k;
+    assert!(enabled_at <= 5, "enabled after {enabled_at} cycles");
+    rig.run_until(6000, |r| r.bridge.run_time() >= 5.5);
+    assert!(
+        rig.bridge.err_max < 0.2e-3,
+        "max observed error {} m",
+        rig.bridge.err_max
+    );
+    let rms = (rig.bridge.err_sq_sum / rig.bridge.running_cycles as f64).sqrt();
+    assert!(rms < 0.06e-3, "RMS {rms} m");
+    assert_eq!(rig.bridge.stats.feedback_missing, [0; 4]);
+    rig.bridge.request_stop();
+    let k_stop = rig.k;
+    rig.run_until(500, |r| r.bridge.state() == SafetyState::Stopped);
+    // Ramp-down over 0.1 s, then Disable; the drives end Disabled.
+    let took = rig.k - k_stop;
+    assert!((95..=110).contains(&took), "ramp-down took {took} cycles");
+    assert_eq!(requests_of(rig.sent.last().unwrap()), [Request::Disable]);
+    rig.cycle();
+    assert!((1..=4).all(|n| rig.plant.drive_state(n) == DriveState::Disabled));
+    assert_eq!(rig.bridge.reason(), Reason::StopRequested);
+    let states: Vec<SafetyState> = rig.events.iter().map(|e| e.1).collect();
+    assert_eq!(
+        states,
+        [
+            SafetyState::Enabling,
+            SafetyState::Running,
+            SafetyState::Stopping,
+            SafetyState::Stopped
+        ]
+    );
+}
+
+#[test]
+fn lost_feedback_zeroes_the_currents_within_3_cycles() {
+    let mut rig = Rig::new(ControllerKind::PsdProjection, FaultPlan::default());
+    rig.run_until(50, |r| r.bridge.state() == SafetyState::Running);
+    rig.run_until(2000, |r| r.bridge.run_time() >= 1.0);
+    // The drives fall silent (the plant process dies).
+    rig.plant_alive = false;
+    let k_dead = rig.k;
+    rig.run_until(20, |r| r.bridge.state() == SafetyState::SafeStop);
+    let k_safe = rig.k - 1; // the cycle that entered SafeStop
+                            // Cycle k_dead drained the last answers; k_dead+1.. miss them; the 4th miss trips.
+    assert!(
+        k_safe - k_dead <= 4,
+        "safe-stop {} cycles after the drives went silent",
+        k_safe - k_dead
+    );
+    assert!(
+        matches!(
+            rig.bridge.reason(),
+            Reason::FeedbackMissing { cycles: 4, .. }
+        ),
+        "{:?}",
+        rig.bridge.reason()
+    );
+    let cmd = command_of(&rig.sent[k_safe as usize]).unwrap();
+    for n in 1..=4 {
+        assert_eq!(cmd.current_setpoint_a(n), Some(0.0));
+        assert_eq!(cmd.current_enable(n), Some(CurrentEnable::ZeroCurrent));
+    }
+    // Before it, currents were being commanded.
+    let before = command_of(&rig.sent[k_dead as usize - 1]).unwrap();
+    assert!((1..=4).any(|n| before.current_setpoint_a(n).unwrap().abs() > 0.0));
+    rig.run_until(10, |r| r.bridge.state() == SafetyState::Stopped);
+    assert!(rig
+        .sent
+        .iter()
+        .flatten()
+        .any(|f| requests_of(std::slice::from_ref(f)) == [Request::Disable]));
+}
+
+#[test]
+fn a_drive_fault_means_safe_stop_with_its_code() {
+    let plan =
+        FaultPlan::parse("[[drive_fault]]\ndrive = 3\nat_s = 0.5\ncode = \"EncoderFault\"\n")
+            .unwrap();
+    let mut rig = Rig::new(ControllerKind::Gpc, plan);
+    rig.run_until(1000, |r| r.bridge.state() == SafetyState::SafeStop);
+    assert_eq!(
+        rig.bridge.reason(),
+        Reason::DriveFault {
+            drive: 3,
+            code: FaultCode::EncoderFault
+        }
+    );
+    let t_fault = rig.plant.stats().faults[0].t;
+    // The fault shows in the next feedback (fault bit) and the emergency frame: one cycle.
+    assert!(
+        (rig.k as f64 - 1.0) * 1e-3 - t_fault <= 2.5e-3,
+        "detected at cycle {} for a fault at {t_fault} s",
+        rig.k
+    );
+}
+
+#[test]
+fn a_drive_that_never_answers_is_named_at_the_enable_timeout() {
+    // Drive 2 hears nothing: it stays disabled and silent. While enabling (zero current)
+    // the bridge keeps asking (ClearFault + Enable every 50 cycles) until the enable
+    // timeout (0.5 s), then safe-stops naming drive 2.
+    let plan = FaultPlan {
+        drop_rx_per_drive: Some([0.0, 1.0, 0.0, 0.0]),
+        ..FaultPlan::default()
+    };
+    let mut rig = Rig::new(ControllerKind::Gpc, plan);
+    rig.run_until(600, |r| r.bridge.state() == SafetyState::SafeStop);
+    assert!(
+        matches!(
+            rig.bridge.reason(),
+            Reason::FeedbackMissing { drive: 2, .. }
+        ),
+        "{:?}",
+        rig.bridge.reason()
+    );
+    let k = rig.events.last().unwrap().0;
+    assert!((500..=502).contains(&k), "safe-stop at cycle {k}");
+    let enables = rig
+        .sent
+        .iter()
+        .flatten()
+        .filter(|f| f.id() == 0x010)
+        .count();
+    assert_eq!(
+        enables,
+        2 + 2 * 10,
+        "ClearFault + Enable at start and every 50 cycles"
+    );
+    assert!(commands_are_zero(rig.sent.iter().flatten()));
+}
+
+#[test]
+fn the_command_never_exceeds_the_current_limit() {
+    let desc = Description::default_robot();
+    let mut cfg = DaemonConfig {
+        controller: ControllerKind::Psd,
+        ..DaemonConfig::default()
+    };
+    cfg.safety.current_limit_a = 0.5;
+    cfg.psd.kp_nm_per_rad = 5000.0; // absurd gains: the controller asks for far too much
+    let bus = EmbeddedBus::new(1 << 14);
+    let mut rig = Rig::new(ControllerKind::Psd, FaultPlan::default());
+    rig.bridge = Bridge::new(&cfg, Robot::nominal(&desc), Trajectory::fig7());
+    rig.daemon = bus.node("daemon");
+    rig.drives = bus.node("drives");
+    for _ in 0..1500 {
+        rig.cycle();
+        if rig.bridge.state() == SafetyState::Stopped {
+            break;
+        }
+    }
+    let mut max: f64 = 0.0;
+    for frames in &rig.sent {
+        if let Some(c) = command_of(frames) {
+            for n in 1..=4 {
+                max = max.max(c.current_setpoint_a(n).unwrap().abs());
+            }
+        }
+    }
+    assert!(max <= 0.5 + 1e-9, "largest setpoint {max} A");
+    assert!(
+        max >= 0.5 - 0.005,
+        "the limit was reached ({max} A): the test exercises it"
+    );
+}
+
+#[test]
+fn a_burst_of_crc_errors_means_safe_stop() {
+    // A third of the drives' frames arrive with a wrong CRC: more than 5 errors within 100
+    // cycles from one drive trips the E2E trigger.
+    let plan = FaultPlan {
+        corrupt_crc: 0.3,
+        ..FaultPlan::default()
+    };
+    let mut rig = Rig::new(ControllerKind::Gpc, plan);
+    rig.run_until(200, |r| r.bridge.state() == SafetyState::SafeStop);
+    assert!(
+        matches!(rig.bridge.reason(), Reason::E2eErrors { .. }),
+        "{:?}",
+        rig.bridge.reason()
+    );
+    let errors: u64 = rig.bridge.stats.crc_errors.iter().sum();
+    assert!(errors >= 6, "{errors} CRC errors counted");
+}
+
+#[test]
+fn too_many_overruns_mean_safe_stop() {
+    let mut rig = Rig::new(ControllerKind::Gpc, FaultPlan::default());
+    rig.run_until(50, |r| r.bridge.state() == SafetyState::Running);
+    // The default allows 10 overruns per 1000 cycles; the 11th trips at the next cycle.
+    for _ in 0..10 {
+        rig.bridge.note_overrun();
+        rig.cycle();
+    }
+    assert_eq!(rig.bridge.state(), SafetyState::Running);
+    rig.bridge.note_overrun();
+    rig.cycle();
+    assert_eq!(rig.bridge.state(), SafetyState::SafeStop);
+    assert_eq!(rig.bridge.reason(), Reason::Overruns);
+}
+
+#[test]
+fn drives_left_in_fault_by_a_dead_controller_are_cleared_and_the_run_continues() {
+    // The restart after a safe-stop: the drives were enabled by a controller that died,
+    // their watchdogs tripped (Fault). A new bridge clears them, enables them, runs.
+    let mut rig = Rig::new(ControllerKind::PsdProjection, FaultPlan::default());
+    let mut c = quartet_dbc::DriveControl::new();
+    c.set_request(Request::Enable);
+    c.set_target_node(0).unwrap();
+    rig.plant.handle(&c.seal(0)).unwrap();
+    rig.plant.advance_to(0.05).unwrap();
+    for n in 1..=4 {
+        assert_eq!(rig.plant.drive_state(n), DriveState::Fault, "drive {n}");
+    }
+    rig.run_until(100, |r| r.bridge.state() == SafetyState::Running);
+    rig.run_until(300, |r| r.k > 300);
+    assert_eq!(rig.bridge.state(), SafetyState::Running, "{:?}", rig.events);
+    for n in 1..=4 {
+        assert_eq!(rig.plant.drive_state(n), DriveState::Enabled);
+    }
+}
+
+#[test]
+fn bus_off_means_safe_stop() {
+    // The CAN controller went bus-off: nothing the daemon sends arrives any more. The
+    // bridge stops at once, before the drives' watchdogs would.
+    let mut rig = Rig::new(ControllerKind::Gpc, FaultPlan::default());
+    rig.run_until(200, |r| r.bridge.state() == SafetyState::Running);
+    rig.run_until(200, |r| r.k > 150);
+    rig.drives
+        .send_event(quartet_dbc::transport::BusEvent::BusOff);
+    let k_off = rig.k;
+    rig.run_until(10, |r| r.bridge.state() == SafetyState::SafeStop);
+    let (k, _, why) = *rig.events.last().unwrap();
+    assert_eq!(k, k_off, "safe-stop in the cycle that saw bus-off");
+    assert_eq!(why, Reason::BusOff);
+    assert!(commands_are_zero(rig.sent.last().unwrap()));
+}
+
+#[test]
+fn a_copy_of_an_old_frame_ahead_of_the_genuine_one_is_rejected() {
+    // A copy of drive 1's feedback from 14 frames ago, put on the bus just before the
+    // drive's genuine answer: its counter is 2 ahead of the last accepted one, which alone
+    // would pass as "one frame lost". The genuine, in-sequence frame of the same cycle wins;
+    // the copy is counted; the commands are bit-identical to a run without it.
+    let mut clean = Rig::new(ControllerKind::Gpc, FaultPlan::default());
+    let mut rig = Rig::new(ControllerKind::Gpc, FaultPlan::default());
+    for _ in 0..300 {
+        clean.cycle();
+        rig.cycle();
+    }
+    let fb1: Vec<CanFrame> = rig
+        .answers
+        .iter()
+        .filter(|f| f.id() == 0x181)
+        .copied()
+        .collect();
+    let old = fb1[fb1.len() - 14];
+    rig.inject.push(old);
+    for _ in 0..200 {
+        clean.cycle();
+        rig.cycle();
+    }
+    assert_eq!(rig.bridge.stats.counter_errors, [1, 0, 0, 0]);
+    assert_eq!(clean.bridge.stats.counter_errors, [0, 0, 0, 0]);
+    assert_eq!(rig.bridge.stats.feedback_missing, [0, 0, 0, 0]);
+    assert_eq!(rig.sent, clean.sent, "the motion is unaffected");
+    assert_eq!(rig.bridge.state(), SafetyState::Running);
+}
+
+#[test]
+fn a_genuinely_lost_frame_is_still_bridged_by_the_next() {
+    // Drive 2's answers are lost now and then: the next frame (counter 2 ahead) is held
+    // until the end of the drain and then taken, so a loss costs one cycle, not two.
+    let plan = FaultPlan {
+        drop_tx_per_drive: Some([0.0, 0.05, 0.0, 0.0]),
+        ..FaultPlan::default()
+    };
+    let mut rig = Rig::new(ControllerKind::Gpc, plan);
+    for _ in 0..1500 {
+        rig.cycle();
+    }
+    let lost = rig.plant.injected().dropped_tx[1];
+    assert!(lost > 30, "{lost} frames lost");
+    assert_eq!(rig.bridge.state(), SafetyState::Running);
+    assert_eq!(rig.bridge.stats.counter_errors, [0, 0, 0, 0]);
+    // Each loss is one cycle without feedback (heartbeats lost too are not feedback).
+    let missing = rig.bridge.stats.feedback_missing[1];
+    assert!(
+        missing <= lost && missing + 20 >= lost,
+        "{missing} missing cycles for {lost} lost frames"
+    );
+}
