@@ -61,11 +61,13 @@ else
   echo "hil candump check: not run (${#hil_pairs[@]} of 3 HIL runs have a capture and a recording)"; rc=1
 fi
 if [ -s "$out/busload-check.log" ]; then
-  grep -q 'busload check: .* 0 failed' "$out/busload-check.log" || rc=1
+  grep '^busload check:' "$out/busload-check.log" || echo "busload check: no result line; 0 passed, 1 failed"
+  grep -q '^busload check: .* 0 failed' "$out/busload-check.log" || rc=1
 else
   echo "busload check: not run (the VM did not get to it)"; rc=1
 fi
 echo "== drills (measured figures)"
-grep -h '^drill:' "$out"/tests/*.log 2>/dev/null | sed 's/^/  /'
+# (a drill's first line follows the harness's "test NAME ... " on the same line)
+grep -ho 'drill: .*' "$out"/tests/*.log 2>/dev/null | sed 's/^/  /'
 echo "vcan tests: $passed passed, $failed failed, $notrun not run (of $planned)"
 exit $rc

@@ -97,6 +97,7 @@ done
 export PATH="$(dirname "$vng"):$PATH"
 set +e
 # The VM's console streams into vm.log and, line by line, here.
+: > "$out/vm.log"
 timeout -k 10 "$limit" "$vng" --disable-kvm --run "$kernel" --user root --rwdir "$out" \
   --exec "$pass_env bash $root/tests/vcan/inside.sh $out $QUARTET_PY" > "$out/vm.log" 2>&1 &
 vm=$!
