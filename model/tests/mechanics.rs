@@ -213,3 +213,27 @@ fn generalized_forces_are_a_times_u() {
     let h = j.r().transpose() * Robot::input_forces(&u);
     assert!((h - j.input_matrix() * u).amax() < 1e-15);
 }
+
+#[test]
+fn the_model_with_generalized_forces_gives_the_dae_acceleration() {
+    // Eq. (17): the reduced model driven by h = A u (eq. 6) has the platform acceleration
+    // the constrained DAE of eq. (1) gives for the torques u (computed independently, with
+    // the Lagrange multipliers; no Baumgarte terms on the manifold).
+    let r = as_built();
+    let xdot = Vector3::new(0.05, -0.02, 0.3);
+    let u = Vector4::new(0.3, -0.1, 0.2, 0.05);
+    for x in poses() {
+        let c = r.inverse_kinematics(&x).unwrap();
+        let j = r.jacobian(&c).unwrap();
+        let by_h = r
+            .reduced(&x, &xdot)
+            .unwrap()
+            .acceleration_h(&(j.input_matrix() * u));
+        let (sddot, _) = dae::accelerations(&r, &c.s(), &(j.r() * xdot), &u, Baumgarte::default());
+        let by_dae = sddot.fixed_rows::<3>(0).into_owned();
+        assert!(
+            (by_h - by_dae).amax() < 1e-6 * by_dae.amax().max(1.0),
+            "{x:?}: eq. (17) {by_h} vs DAE {by_dae}"
+        );
+    }
+}
