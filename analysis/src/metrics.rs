@@ -228,13 +228,13 @@ pub struct BusMetrics {
 /// One transition.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Transition {
-    /// Cycle.
+    /// The control cycle of the transition.
     pub k: u64,
     /// k · T (s).
     pub t_s: f64,
-    /// From.
+    /// The safety state left.
     pub from: String,
-    /// To.
+    /// The safety state entered.
     pub to: String,
     /// The logged message.
     pub message: String,

@@ -14,9 +14,9 @@ pub struct DriveTransition {
     pub t_s: f64,
     /// Drive 1..4.
     pub drive: u8,
-    /// From.
+    /// The drive state left (`Disabled`, `Enabled`, `Fault`).
     pub from: String,
-    /// To.
+    /// The drive state entered.
     pub to: String,
     /// Until the true current was below 10 mA after leaving `Enabled` (ms); None if it
     /// never was before the log ended, or the transition did not leave `Enabled`.

@@ -139,13 +139,15 @@ mod tests {
 
     #[test]
     fn frame_lengths_match_design_formula() {
-        // DESIGN.md 4: 8 data bytes take 135 bit times worst case.
+        // 47 + 8n + ⌊(34 + 8n − 1)/4⌋ bit times with the 3-bit interframe space: 8 data
+        // bytes take 135 worst case.
         assert_eq!(frame_bits_worst_case(8), 135);
         assert_eq!(frame_bits_worst_case(6), 115);
         assert_eq!(frame_bits_worst_case(3), 85);
         assert_eq!(frame_bits_worst_case(0), 55);
         assert_eq!(frame_bits_unstuffed(8), 111);
-        // 4 command + 4 feedback frames of 8 bytes: 108 % at 1 Mbit/s (DESIGN.md 4).
+        // 4 command + 4 feedback frames of 8 bytes would need 108 % of 1 Mbit/s: why the
+        // protocol packs the four setpoints into one frame.
         assert_eq!(8 * 1000 * frame_bits_worst_case(8), 1_080_000);
     }
 

@@ -167,7 +167,8 @@ pub struct Description {
     pub as_built: AsBuiltSpec,
 }
 
-/// The default robot of DESIGN.md 5, as shipped in `model/robots/default.toml`.
+/// The default robot (our assumption: the lab robot's numbers are not published), as
+/// shipped in `model/robots/default.toml`.
 pub const DEFAULT_TOML: &str = include_str!("../robots/default.toml");
 
 fn positive(key: &str, v: f64) -> Result<(), DescriptionError> {

@@ -79,7 +79,7 @@ impl Default for PlantConfig {
 /// A frame waiting for its send time.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Outgoing {
-    /// The frame.
+    /// What a drive sends (feedback, heartbeat, emergency).
     pub frame: CanFrame,
     /// Simulated time at which it is on the bus (complete).
     pub due: f64,
@@ -186,9 +186,9 @@ pub enum PlantError {
     /// The mechanism left its workspace.
     #[error("the mechanism left its workspace at t = {t:.3} s: {err}")]
     Kinematics {
-        /// Simulated time.
+        /// Simulated time (s).
         t: f64,
-        /// Why.
+        /// What the kinematics found (out of reach, singular).
         err: KinematicsError,
     },
 }

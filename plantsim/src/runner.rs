@@ -41,7 +41,7 @@ pub enum RunError {
     Log(#[from] std::io::Error),
 }
 
-/// Where the ground truth goes (CSV for now; MCAP once the recorder exists).
+/// Where the ground truth goes: a CSV file (`--record`), one row per drive and period.
 pub struct TruthLog {
     out: Box<dyn Write + Send>,
     buf: Vec<TruthSample>,

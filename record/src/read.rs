@@ -77,9 +77,9 @@ pub struct FrameRow {
     pub k: u64,
     /// CLOCK_MONOTONIC ns.
     pub t_ns: u64,
-    /// Direction.
+    /// Received (`/can/rx`) or sent (`/can/tx`).
     pub dir: Dir,
-    /// The frame.
+    /// Identifier and payload as on the bus.
     pub frame: CanFrame,
 }
 
@@ -99,13 +99,13 @@ pub struct IdStats {
 /// A state transition from `/events`.
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 pub struct Event {
-    /// Cycle.
+    /// The control cycle of the transition.
     #[serde(default)]
     pub k: u64,
-    /// From.
+    /// The state left (`SafetyState::name`).
     #[serde(default)]
     pub from: String,
-    /// To.
+    /// The state entered.
     #[serde(default)]
     pub to: String,
     /// "from -> to: reason".
@@ -118,9 +118,9 @@ pub struct Event {
 /// The daemon's totals (`/session/summary`), present in complete recordings.
 #[derive(Clone, Debug, Default, PartialEq, Deserialize, serde::Serialize)]
 pub struct SessionSummary {
-    /// Final state.
+    /// The state the run ended in (`stopped`, or `safe-stop` if cut short).
     pub state: String,
-    /// Why.
+    /// Why it ended (`Reason::describe`).
     pub reason: String,
     /// The reason is a fault.
     pub fault: bool,

@@ -31,9 +31,9 @@ pub struct FrameRecord {
     pub k: u64,
     /// CLOCK_MONOTONIC ns (receive timestamp, or send time).
     pub t_ns: u64,
-    /// Direction.
+    /// Received or sent by the daemon.
     pub dir: Dir,
-    /// The frame.
+    /// Identifier and payload as on the bus.
     pub frame: CanFrame,
 }
 
@@ -44,11 +44,11 @@ pub struct EventRecord {
     pub k: u64,
     /// CLOCK_MONOTONIC ns.
     pub t_ns: u64,
-    /// From.
+    /// The state left.
     pub from: SafetyState,
-    /// To.
+    /// The state entered.
     pub to: SafetyState,
-    /// Why.
+    /// What caused the transition (the trigger of a safe-stop).
     pub reason: Reason,
 }
 
@@ -61,7 +61,7 @@ pub struct CycleRecord {
     pub t_ns: u64,
     /// Time since Running began (s).
     pub t_run_s: f64,
-    /// State in this cycle.
+    /// The lifecycle state at the end of this cycle.
     pub state: SafetyState,
     /// Reference pose.
     pub x_ref: [f64; 3],
@@ -112,7 +112,7 @@ pub struct SummaryRecord {
     pub bridge: BridgeStats,
     /// Final state.
     pub state: SafetyState,
-    /// Why.
+    /// Why the run ended.
     pub reason: Reason,
     /// Wake-ups later than the threshold.
     pub late_wakeups: u64,
@@ -129,9 +129,9 @@ pub struct SummaryRecord {
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Record {
-    /// A cycle.
+    /// One control cycle's numbers (`/drive/feedback`, `/control/state`, `/loop/timing`).
     Cycle(CycleRecord),
-    /// A frame.
+    /// One CAN frame received or sent (`/can/rx`, `/can/tx`).
     Frame(FrameRecord),
     /// A transition.
     Event(EventRecord),

@@ -278,7 +278,8 @@ impl Recorder {
         Ok(())
     }
 
-    /// Writes the summary and closes the file.
+    /// Closes the file: the last chunk, the MCAP summary section (indexes, statistics) and
+    /// the footer. `dropped` (records the ring dropped) is passed through to the stats.
     pub fn finish(mut self, dropped: u64) -> anyhow::Result<RecorderStats> {
         self.w.finish()?;
         Ok(RecorderStats {

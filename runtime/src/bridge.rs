@@ -1,4 +1,4 @@
-//! One control cycle of the bridge (DESIGN.md 3), as a plain struct the runtime calls each
+//! One 1 ms control cycle of the bridge, as a plain struct the runtime calls each
 //! period: drain feedback → check CRC, counter, age → unwrap counts → estimate → controller
 //! → DEMUX and saturate → command frame → send; the safety state machine around it.
 //! Allocation-free after construction; knows nothing of threads or files.

@@ -39,8 +39,8 @@ pub enum Experiment {
 /// Time the projection switches on in fig8 (s).
 pub const FIG8_SWITCH_S: f64 = 15.8;
 /// Plane tilt of the offset experiment (deg). 2° rather than the example 0.5°: the
-/// absolute form's offset is then about five encoder counts instead of one (DESIGN.md 6:
-/// show effects of many counts).
+/// absolute form's offset is then about five encoder counts instead of one: an effect to be
+/// shown must be many counts, not one (one count is about 40 µm at the end of a link).
 pub const OFFSET_TILT_DEG: f64 = 2.0;
 
 /// Result of an experiment: the JSON summary and the time series per run.

@@ -31,7 +31,7 @@ pub struct Timestamp {
 /// A received frame with its timestamp.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct RxFrame {
-    /// The frame.
+    /// The frame as it came off the bus.
     pub frame: CanFrame,
     /// When it arrived.
     pub timestamp: Timestamp,
