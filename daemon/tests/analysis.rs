@@ -308,7 +308,17 @@ fn bad_input_is_one_line_and_exit_2() {
     let d = tmp("bad");
     let text = d.join("notes.txt");
     std::fs::write(&text, "not a recording\n").unwrap();
+    let empty = d.join("empty.mcap");
+    std::fs::write(&empty, "").unwrap();
     for (args, msg) in [
+        (
+            vec!["analyze", d.to_str().unwrap()],
+            "is a directory, not a recording",
+        ),
+        (
+            vec!["analyze", empty.to_str().unwrap()],
+            "is not an MCAP file",
+        ),
         (
             vec!["analyze", "/nonexistent/run.mcap"],
             "cannot read /nonexistent/run.mcap",

@@ -446,10 +446,31 @@ impl Partial {
     }
 }
 
-/// Reads a recording.
+/// Reads a recording, memory-mapped: the file's pages stay in the page cache instead of a
+/// copy on the heap (an hour at 1 kHz is 2.3 GB).
 pub fn read(path: &Path, opts: ReadOptions) -> anyhow::Result<Recording> {
-    let buf = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    read_bytes(path, &buf, opts)
+    let file =
+        std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let meta = file
+        .metadata()
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    if meta.is_dir() {
+        bail!("{} is a directory, not a recording", path.display());
+    }
+    if !meta.is_file() || meta.len() == 0 {
+        // A pipe or device cannot be mapped, nor can an empty file (read_bytes says what is
+        // wrong with it).
+        let buf = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+        return read_bytes(path, &buf, opts);
+    }
+    // SAFETY: the map is read-only and lives for this call. Recordings are never modified
+    // in place (the recorder only appends, replay and analyze write new files); a file
+    // still being appended to is read up to the length it had when mapped. Truncating it
+    // from another process while it is read would fault this process (SIGBUS), which no
+    // quartet tool does.
+    let map = unsafe { memmap2::Mmap::map(&file) }
+        .with_context(|| format!("cannot map {}", path.display()))?;
+    read_bytes(path, &map, opts)
 }
 
 /// Reads a recording from memory.
