@@ -8,6 +8,10 @@ use mcap::read::{MessageStream, Options};
 use quartet_testkit::{wait_until, Proc};
 
 fn demo(rec: &std::path::Path) -> Proc {
+    demo_with(rec, &[])
+}
+
+fn demo_with(rec: &std::path::Path, extra: &[&str]) -> Proc {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet"));
     cmd.args([
         "demo",
@@ -18,7 +22,8 @@ fn demo(rec: &std::path::Path) -> Proc {
         "psd-projection",
         "--record",
         rec.to_str().unwrap(),
-    ]);
+    ])
+    .args(extra);
     Proc::spawn("quartet demo", cmd)
 }
 
@@ -112,4 +117,31 @@ fn sigkill_leaves_a_recording_readable_up_to_the_last_second() {
         "the last readable message is {lost_ms:.0} ms before the kill"
     );
     let _ = std::fs::remove_file(rec);
+}
+
+#[test]
+fn a_second_sigterm_ends_a_stop_that_takes_too_long_at_once() {
+    // A ramp-down of a day: the first SIGTERM starts it, the second ends the process.
+    let dir = std::env::temp_dir();
+    let cfg = dir.join(format!("quartet-slow-stop-{}.toml", std::process::id()));
+    std::fs::write(&cfg, "[safety]\nramp_down_s = 86400.0\n").unwrap();
+    let rec = dir.join(format!(
+        "quartet-second-sigterm-{}.mcap",
+        std::process::id()
+    ));
+    let mut child = demo_with(&rec, &["--config", cfg.to_str().unwrap()]);
+    wait_for_size(&rec, 200_000);
+    child.signal(libc::SIGTERM);
+    assert!(
+        child.wait_for(Duration::from_millis(1500)).is_none(),
+        "still ramping down after the first SIGTERM"
+    );
+    child.signal(libc::SIGTERM);
+    let status = child.wait("exit after the second SIGTERM", Duration::from_secs(5));
+    assert_eq!(status.code(), Some(1));
+    let buf = std::fs::read(&rec).unwrap();
+    let (st, _, _) = states(&buf, Options::IgnoreEndMagic.into());
+    assert!(st.iter().any(|s| s == "stopping"), "the stop had begun");
+    let _ = std::fs::remove_file(rec);
+    let _ = std::fs::remove_file(cfg);
 }

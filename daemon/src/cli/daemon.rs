@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
@@ -16,19 +17,18 @@ use quartet_runtime::config::DaemonConfig;
 use quartet_runtime::rt::Pacing;
 use quartet_runtime::session::{run_session, SessionOptions, SessionResult};
 
-static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    STOP.store(true, Ordering::Relaxed);
-}
-
-fn install_signal_handlers() {
+/// SIGINT/SIGTERM ask for a graceful stop (this flag); a second one while the first is
+/// being honoured ends the process at once with exit 1 (the recording keeps every closed
+/// chunk), so that a stop never holds the terminal.
+fn stop_on_signals() -> Result<&'static AtomicBool> {
+    static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    let flag = STOP.get_or_init(Arc::default);
     for sig in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: the handler only stores to an atomic (async-signal-safe).
-        unsafe {
-            libc::signal(sig, on_signal as *const () as libc::sighandler_t);
-        }
+        // The conditional exit first: it sees the flag as the previous signal left it.
+        signal_hook::flag::register_conditional_shutdown(sig, 1, flag.clone())?;
+        signal_hook::flag::register(sig, flag.clone())?;
     }
+    Ok(flag)
 }
 
 pub(crate) fn load_config(path: Option<&PathBuf>) -> Result<(DaemonConfig, String)> {
@@ -137,7 +137,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let (cfg, text) = load_config(a.config.as_ref())?;
     let (desc, robot_text) = load_robot(&cfg)?;
     let bus = SocketCanBus::open(&a.iface)?;
-    install_signal_handlers();
+    let stop = stop_on_signals()?;
     let pacing = pacing_for(a.lockstep, a.lockstep_wait_ms);
     let opts = SessionOptions {
         pacing,
@@ -147,7 +147,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         config_text: text,
         robot_text,
     };
-    let result = run_session(&cfg, &desc, Box::new(bus), opts, &STOP)?;
+    let result = run_session(&cfg, &desc, Box::new(bus), opts, stop)?;
     finish(result, cfg.controller, a.record.as_ref())
 }
 
@@ -180,7 +180,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     let (mut cfg, text) = load_config(a.config.as_ref())?;
     cfg.controller = ControllerKind::parse(&a.controller).context("--controller")?;
     let (desc, robot_text) = load_robot(&cfg)?;
-    install_signal_handlers();
+    let stop = stop_on_signals()?;
     let bus = EmbeddedBus::new(1 << 14);
     let daemon_node = bus.node("daemon");
     let mut plant_node = bus.node("drives");
@@ -231,7 +231,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         robot_text,
     };
     let t0 = std::time::Instant::now();
-    let result = run_session(&cfg, &desc, Box::new(daemon_node), opts, &STOP);
+    let result = run_session(&cfg, &desc, Box::new(daemon_node), opts, stop);
     let wall = t0.elapsed().as_secs_f64();
     PLANT_STOP.store(true, Ordering::Relaxed);
     let (core, plant_result) = plant

@@ -3,7 +3,8 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
@@ -90,19 +91,17 @@ struct Args {
     jitter_us: Option<f64>,
 }
 
-static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    STOP.store(true, Ordering::Relaxed);
-}
-
-fn install_signal_handlers() {
+/// SIGINT/SIGTERM end the emulation with its summary (this flag); a second one while the
+/// first is being honoured ends the process at once with exit 1.
+fn stop_on_signals() -> anyhow::Result<&'static AtomicBool> {
+    static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    let flag = STOP.get_or_init(Arc::default);
     for sig in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-        unsafe {
-            libc::signal(sig, on_signal as *const () as libc::sighandler_t);
-        }
+        // The conditional exit first: it sees the flag as the previous signal left it.
+        signal_hook::flag::register_conditional_shutdown(sig, 1, flag.clone())?;
+        signal_hook::flag::register(sig, flag.clone())?;
     }
+    Ok(flag)
 }
 
 fn main() -> ExitCode {
@@ -183,7 +182,7 @@ fn real_main() -> Result<()> {
         }
     };
     let mut core = PlantCore::new(&desc, cfg, plan)?;
-    install_signal_handlers();
+    let stop = stop_on_signals()?;
     let mode = match a.mode {
         ModeArg::Realtime => Mode::Realtime,
         ModeArg::Lockstep => match a.idle_tick_ms {
@@ -212,7 +211,7 @@ fn real_main() -> Result<()> {
         &mut bus,
         mode,
         Stop {
-            flag: &STOP,
+            flag: stop,
             after_s: a.duration,
         },
         log.as_mut(),
