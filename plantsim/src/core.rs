@@ -98,6 +98,10 @@ pub struct FaultEvent {
     pub injected: bool,
 }
 
+/// The most ground-truth samples kept until drained (about 11 MB; a truth log drains them
+/// every 100 ms of simulated time).
+pub const TRUTH_LIMIT: usize = 1 << 16;
+
 /// One sample of the ground truth.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TruthSample {
@@ -177,6 +181,8 @@ pub struct PlantCore {
     next_heartbeat: f64,
     stats: Stats,
     truth: Vec<TruthSample>,
+    keep_truth: bool,
+    truth_dropped: u64,
     next_truth: f64,
 }
 
@@ -249,6 +255,8 @@ impl PlantCore {
             next_heartbeat: 0.0,
             stats: Stats::default(),
             truth: Vec::with_capacity(1024),
+            keep_truth: false,
+            truth_dropped: 0,
             next_truth: 0.0,
         };
         for i in 0..4 {
@@ -295,6 +303,20 @@ impl PlantCore {
     /// What the fault plan injected so far.
     pub fn injected(&self) -> &Injected {
         &self.injected
+    }
+
+    /// Keeps a ground-truth sample every period from now on (for a truth log that drains
+    /// them), or none (the default: nobody reads them, and an hour would be 600 MB).
+    pub fn keep_truth(&mut self, on: bool) {
+        self.keep_truth = on;
+        if !on {
+            self.truth.clear();
+        }
+    }
+
+    /// Samples not kept because [`TRUTH_LIMIT`] were waiting to be drained.
+    pub fn truth_dropped(&self) -> u64 {
+        self.truth_dropped
     }
 
     /// Takes the ground-truth samples recorded since the last call (one per period).
@@ -462,8 +484,13 @@ impl PlantCore {
             }
             self.next_heartbeat += self.cfg.heartbeat_s;
         }
-        if t >= self.next_truth - 1e-12 {
+        let sample = t >= self.next_truth - 1e-12;
+        if sample {
             self.next_truth += self.cfg.period_s;
+        }
+        if sample && self.keep_truth && self.truth.len() >= TRUTH_LIMIT {
+            self.truth_dropped += 1;
+        } else if sample && self.keep_truth {
             let q = self.robot.drive_angles(&self.mech.x).unwrap_or_default();
             self.truth.push(TruthSample {
                 t,

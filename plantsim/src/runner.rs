@@ -113,6 +113,7 @@ pub fn run(
     mut log: Option<&mut TruthLog>,
 ) -> Result<(), RunError> {
     let mut out = Vec::with_capacity(64);
+    core.keep_truth(log.is_some());
     let period = core_period(core);
     let t0 = monotonic_ns();
     let now = || (monotonic_ns() - t0) as f64 * 1e-9;

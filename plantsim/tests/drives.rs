@@ -661,3 +661,34 @@ fn an_external_drive_gets_sensor_frames_instead_of_its_own() {
         assert_eq!(others(&fa), others(&fb), "cycle {k}");
     }
 }
+
+#[test]
+fn ground_truth_is_kept_only_for_a_log_and_bounded() {
+    // Without a truth log nothing accumulates (an hour would be 600 MB); with one, a sample
+    // per period until drained, at most TRUTH_LIMIT.
+    let mut core = core_with(FaultPlan::default());
+    core.power_up();
+    core.advance_to(0.5).unwrap();
+    let mut got = Vec::new();
+    core.drain_truth(&mut got);
+    assert!(got.is_empty(), "{} samples kept for nobody", got.len());
+    core.keep_truth(true);
+    core.advance_to(1.0).unwrap();
+    core.drain_truth(&mut got);
+    assert!(
+        (499..=501).contains(&got.len()),
+        "{} samples in 0.5 s",
+        got.len()
+    );
+    got.clear();
+    let limit = quartet_plantsim::core::TRUTH_LIMIT;
+    core.advance_to(1.0 + (limit as f64 + 100.0) * 1e-3)
+        .unwrap();
+    core.drain_truth(&mut got);
+    assert_eq!(got.len(), limit);
+    assert!(
+        (99..=101).contains(&core.truth_dropped()),
+        "{}",
+        core.truth_dropped()
+    );
+}
