@@ -2,6 +2,10 @@
 //! substitution (eq. 40), on column-major storage with a leading dimension, so that the
 //! dense GPC (a preallocated `DMatrix`) and the structured solver (small stack arrays) share
 //! one implementation. No allocation.
+//!
+//! Why our own QR: nalgebra's QR allocates its result and has no banded variant; the
+//! Riccati solver needs an in-place, banded, allocation-free one (tests below and the
+//! counting-allocator test in quartet-runtime).
 
 /// Triangularises the first `k` columns of the `rows × cols` column-major matrix `a`
 /// (element (i, j) at `a[i + j * lda]`) by Householder reflections, applying them to all

@@ -4,6 +4,10 @@
 //! identifier as two bytes, little-endian (`id & 0xFF`, `id >> 8`), followed by every payload
 //! byte in order except the CRC byte itself; the CRC occupies one whole byte of the payload.
 //! The alive counter increments by one (mod 16) per frame of an identifier.
+//!
+//! Why our own CRC: 20 lines for one fixed polynomial, table-free and allocation-free, checked
+//! against an independent Python implementation (tests/python/e2e_ref.py) and the CRC
+//! catalogue's check value; a CRC crate would add a dependency for less.
 
 /// CRC-8/SAE-J1850: poly 0x1D, init 0xFF, xorout 0xFF, not reflected.
 const POLY: u8 = 0x1D;

@@ -1,5 +1,9 @@
 //! A fixed-size log-linear latency histogram (HDR style: every value is kept to within
 //! 1/64 of itself, from 1 ns to about 68 s), allocation-free after construction.
+//!
+//! Why our own and not `hdrhistogram`: this one is a fixed array with no heap at all, not
+//! even at construction, so the loop's statistics need no allocation to guard; it is small
+//! and tested below.
 
 /// Sub-buckets per power of two.
 const SUB: usize = 64;
