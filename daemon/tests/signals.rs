@@ -59,10 +59,20 @@ fn states(buf: &[u8], opts: enumset::EnumSet<Options>) -> (Vec<String>, u64, boo
 
 #[test]
 fn sigterm_stops_gracefully_with_exit_0_and_a_complete_recording() {
-    let rec = std::env::temp_dir().join(format!("quartet-sigterm-{}.mcap", std::process::id()));
+    graceful_stop(libc::SIGTERM, "sigterm");
+}
+
+#[test]
+fn sighup_stops_gracefully_like_sigterm() {
+    // A closed terminal or an SSH session that ends must not leave an unfinished file.
+    graceful_stop(libc::SIGHUP, "sighup");
+}
+
+fn graceful_stop(sig: i32, name: &str) {
+    let rec = std::env::temp_dir().join(format!("quartet-{name}-{}.mcap", std::process::id()));
     let mut child = demo(&rec);
     wait_for_size(&rec, 200_000);
-    child.signal(libc::SIGTERM);
+    child.signal(sig);
     let out = child.finish("a graceful exit after SIGTERM", Duration::from_secs(30));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");

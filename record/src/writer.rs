@@ -23,12 +23,15 @@ use crate::state::SafetyState;
 use crate::types::{CycleRecord, Dir, Record};
 
 /// How much was written.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct RecorderStats {
     /// Messages written.
     pub messages: u64,
     /// Records the ring dropped before they reached the recorder.
     pub dropped: u64,
+    /// Why the recording stopped before the run did (the file, the last cycle recorded, the
+    /// cause); `None` when it is complete.
+    pub failure: Option<String>,
 }
 
 struct Channels {
@@ -58,6 +61,9 @@ pub struct RunInfo<'a> {
 /// The writer.
 pub struct Recorder {
     w: Writer<BufWriter<File>>,
+    /// Replacing an existing file: written to `.partial` beside it, renamed over it when
+    /// complete, so that the old recording lives until the new one is whole.
+    replace: Option<(std::path::PathBuf, std::path::PathBuf)>,
     ch: Channels,
     seq: u32,
     epoch_offset_ns: i128,
@@ -82,10 +88,20 @@ fn pose() -> Value {
 }
 
 impl Recorder {
-    /// Creates the file and registers schemas, channels and the metadata record.
+    /// Creates the file and registers schemas, channels and the metadata record. An existing
+    /// file at `path` (the caller's choice to replace it) stays untouched until the new
+    /// recording is finished: it is written to `path.partial` and renamed at [`finish`].
+    ///
+    /// [`finish`]: Recorder::finish
     pub fn create(path: &Path, run: &RunInfo) -> anyhow::Result<Self> {
-        let f = File::create(path)
-            .with_context(|| format!("cannot create recording {}", path.display()))?;
+        let replace = path.exists().then(|| {
+            let mut part = path.as_os_str().to_owned();
+            part.push(".partial");
+            (std::path::PathBuf::from(part), path.to_path_buf())
+        });
+        let target = replace.as_ref().map_or(path, |(part, _)| part.as_path());
+        let f = File::create(target)
+            .with_context(|| format!("cannot create recording {}", target.display()))?;
         let opts = WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(Some(256 * 1024))
@@ -167,6 +183,7 @@ impl Recorder {
         let mono = quartet_dbc::transport::monotonic_ns() as i128;
         Ok(Recorder {
             w,
+            replace,
             ch,
             seq: 0,
             epoch_offset_ns: real - mono,
@@ -278,13 +295,24 @@ impl Recorder {
         Ok(())
     }
 
+    /// Messages written so far.
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
     /// Closes the file: the last chunk, the MCAP summary section (indexes, statistics) and
     /// the footer. `dropped` (records the ring dropped) is passed through to the stats.
     pub fn finish(mut self, dropped: u64) -> anyhow::Result<RecorderStats> {
         self.w.finish()?;
+        if let Some((part, path)) = &self.replace {
+            std::fs::rename(part, path).with_context(|| {
+                format!("cannot move {} over {}", part.display(), path.display())
+            })?;
+        }
         Ok(RecorderStats {
             messages: self.messages,
             dropped,
+            failure: None,
         })
     }
 }

@@ -175,6 +175,9 @@ pub fn state_of(i: u64) -> SafetyState {
 /// Free ring slots a lockstep cycle waits for: more than one cycle ever records.
 const LOCKSTEP_RECORD_MARGIN: usize = 1024;
 
+/// How long a lockstep loop waits for a recorder that makes no progress.
+pub const RECORDER_STALL: Duration = Duration::from_secs(5);
+
 /// Runs cycles until the bridge reaches Stopped. `stop` (a signal) or `duration_s` of
 /// Running ask for a graceful stop. Real-time safe inside the loop.
 #[allow(clippy::too_many_arguments)]
@@ -204,9 +207,20 @@ pub fn run_loop(
             }
             Pacing::Lockstep { .. } => {
                 // Nothing is real-time here: let the recorder catch up rather than drop
-                // records (a long lockstep run must stay replayable).
-                while records.free() < LOCKSTEP_RECORD_MARGIN {
+                // records (a long lockstep run must stay replayable), but never wait on a
+                // recorder that is gone or makes no progress for RECORDER_STALL: then the
+                // records drop, counted.
+                let mut free = records.free();
+                let mut since = std::time::Instant::now();
+                while free < LOCKSTEP_RECORD_MARGIN
+                    && !records.is_abandoned()
+                    && since.elapsed() < RECORDER_STALL
+                {
                     std::thread::sleep(Duration::from_micros(200));
+                    let now_free = records.free();
+                    if now_free != free {
+                        (free, since) = (now_free, std::time::Instant::now());
+                    }
                 }
                 (monotonic_ns(), 0)
             }

@@ -89,24 +89,57 @@ pub fn run_session(
     let done = Arc::new(AtomicBool::new(false));
     // The recorder thread: pops records, writes MCAP; never blocks the control thread.
     let rec_done = done.clone();
+    let rec_path = opts.record.clone();
     let rec_thread = std::thread::Builder::new()
         .name("quartet-recorder".into())
-        .spawn(move || -> anyhow::Result<Option<RecorderStats>> {
+        .spawn(move || -> Option<RecorderStats> {
             let mut rec = recorder;
             let mut warnings = Warnings::default();
+            let mut written_to = None; // the last cycle written
+            let mut failure = None;
+            let mut rec_failed: Option<String> = None;
+            let mut messages = 0;
             loop {
                 let finished = rec_done.load(Ordering::Acquire);
                 let mut n = 0;
                 while let Some(r) = consumer.pop() {
                     warnings.observe(&r);
                     if let Some(w) = rec.as_mut() {
-                        w.write(&r)?;
+                        match w.write(&r) {
+                            Ok(()) => {
+                                if let Record::Cycle(c) = r {
+                                    written_to = Some(c.k);
+                                }
+                            }
+                            Err(e) => {
+                                messages = w.messages();
+                                failure = Some(e);
+                                rec = None;
+                            }
+                        }
                     }
                     n += 1;
                 }
                 warnings.flush(false);
                 if let Some(w) = rec.as_mut() {
-                    w.tick()?;
+                    if let Err(e) = w.tick() {
+                        messages = w.messages();
+                        failure = Some(e);
+                        rec = None;
+                    }
+                }
+                // A failing recording (disk full, I/O error) is an event with its cause, the
+                // file and the last cycle recorded; the ring is drained on, unrecorded.
+                if let Some(e) = failure.take() {
+                    let msg = format!(
+                        "recording {} failed after cycle {}: {e:#}; the run goes on unrecorded",
+                        rec_path
+                            .as_ref()
+                            .map_or(String::new(), |p| p.display().to_string()),
+                        written_to.map_or("(none)".to_string(), |k: u64| k.to_string()),
+                    );
+                    say!("\rquartet: error: {msg}");
+                    rec_failed = Some(msg);
                 }
                 if finished && n == 0 {
                     break;
@@ -116,9 +149,35 @@ pub fn run_session(
                 }
             }
             warnings.flush(true);
-            match rec {
-                Some(w) => Ok(Some(w.finish(consumer.dropped())?)),
-                None => Ok(None),
+            let dropped = consumer.dropped();
+            let stats = match rec {
+                Some(w) => match w.finish(dropped) {
+                    Ok(s) => Some(s),
+                    Err(e) => {
+                        let msg = format!(
+                            "recording {} could not be closed: {e:#}",
+                            rec_path
+                                .as_ref()
+                                .map_or(String::new(), |p| p.display().to_string())
+                        );
+                        say!("\rquartet: error: {msg}");
+                        rec_failed = Some(msg);
+                        None
+                    }
+                },
+                None => None,
+            };
+            if rec_failed.is_some() || stats.is_some() {
+                Some(RecorderStats {
+                    failure: rec_failed,
+                    ..stats.unwrap_or(RecorderStats {
+                        dropped,
+                        messages,
+                        ..RecorderStats::default()
+                    })
+                })
+            } else {
+                None
             }
         })?;
     // The control thread.
@@ -173,7 +232,7 @@ pub fn run_session(
     done.store(true, Ordering::Release);
     let recorder = rec_thread
         .join()
-        .map_err(|_| anyhow::anyhow!("the recorder thread panicked"))??;
+        .map_err(|_| anyhow::anyhow!("the recorder thread panicked"))?;
     let n = bridge.running_cycles.max(1) as f64;
     Ok(SessionResult {
         loop_stats,
@@ -204,7 +263,7 @@ struct Warnings {
 impl Warnings {
     fn observe(&mut self, r: &Record) {
         match r {
-            Record::Event(e) => eprintln!(
+            Record::Event(e) => say!(
                 "\rquartet: {} -> {}: {}",
                 e.from.name(),
                 e.to.name(),
@@ -232,7 +291,7 @@ impl Warnings {
         }
         for i in 0..4 {
             if self.missing[i] > self.missing_reported[i] {
-                eprintln!(
+                say!(
                     "\rquartet: warning: feedback missing from drive {} in {} more cycles ({} in all)",
                     i + 1,
                     self.missing[i] - self.missing_reported[i],
@@ -242,7 +301,7 @@ impl Warnings {
             }
         }
         if self.overruns > self.overruns_reported {
-            eprintln!(
+            say!(
                 "\rquartet: warning: {} more overruns ({} in all)",
                 self.overruns - self.overruns_reported,
                 self.overruns
@@ -252,6 +311,15 @@ impl Warnings {
         self.last = Some(std::time::Instant::now());
     }
 }
+
+/// One line on stderr, never a panic: a closed stderr (`quartet demo 2>&1 | head -1`) must not
+/// take the recorder thread, and with it the recording, down.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+pub(crate) use say;
 
 fn us(ns: u64) -> f64 {
     ns as f64 * 1e-3

@@ -52,6 +52,11 @@ impl<T: Copy + Send> Producer<T> {
     pub fn free(&self) -> usize {
         self.ring.slots()
     }
+
+    /// The consumer is gone (the recorder thread ended). Real-time safe.
+    pub fn is_abandoned(&self) -> bool {
+        self.ring.is_abandoned()
+    }
 }
 
 impl<T: Copy + Send> Consumer<T> {

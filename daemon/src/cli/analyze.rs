@@ -152,12 +152,17 @@ pub struct ReplayArgs {
     /// Another configuration (a what-if); default: the recorded one.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Record the replay to this MCAP file (for `quartet analyze`).
+    /// Record the replay to this MCAP file (for `quartet analyze`; a new one: an existing
+    /// file is refused, and the recording being replayed always).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Replace an existing file at --record (never the recording being replayed).
+    #[arg(long, requires = "record")]
+    force: bool,
 }
 
 pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
+    super::daemon::check_record_path(a.record.as_deref(), a.force, &[&a.recording])?;
     let rec = load(&a.recording, true)?;
     let mut cfg = match &a.config {
         Some(p) => super::daemon::load_config(Some(p))?.0,

@@ -1,5 +1,6 @@
 //! `quartet run`, `quartet demo`, `quartet check-config`.
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -17,18 +18,53 @@ use quartet_runtime::config::DaemonConfig;
 use quartet_runtime::rt::Pacing;
 use quartet_runtime::session::{run_session, SessionOptions, SessionResult};
 
-/// SIGINT/SIGTERM ask for a graceful stop (this flag); a second one while the first is
+/// SIGINT/SIGTERM/SIGHUP ask for a graceful stop (this flag); a second one while the first is
 /// being honoured ends the process at once with exit 1 (the recording keeps every closed
 /// chunk), so that a stop never holds the terminal.
 fn stop_on_signals() -> Result<&'static AtomicBool> {
     static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
     let flag = STOP.get_or_init(Arc::default);
-    for sig in [libc::SIGINT, libc::SIGTERM] {
+    for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
         // The conditional exit first: it sees the flag as the previous signal left it.
         signal_hook::flag::register_conditional_shutdown(sig, 1, flag.clone())?;
         signal_hook::flag::register(sig, flag.clone())?;
     }
     Ok(flag)
+}
+
+/// Recordings are never overwritten in place and never replace an input: `path` must not
+/// exist (unless `force`, and then it must be a regular file that is none of `inputs`).
+pub(crate) fn check_record_path(
+    path: Option<&std::path::Path>,
+    force: bool,
+    inputs: &[&std::path::Path],
+) -> Result<()> {
+    use std::os::unix::fs::MetadataExt;
+    let Some(path) = path else { return Ok(()) };
+    let Ok(meta) = std::fs::metadata(path) else {
+        return Ok(());
+    };
+    for input in inputs {
+        if let Ok(m) = std::fs::metadata(input) {
+            if (m.dev(), m.ino()) == (meta.dev(), meta.ino()) {
+                bail!(
+                    "--record {} is the recording being read ({}): it is never replaced",
+                    path.display(),
+                    input.display()
+                );
+            }
+        }
+    }
+    if !meta.is_file() {
+        bail!("--record {}: not a regular file", path.display());
+    }
+    if !force {
+        bail!(
+            "--record {} exists: a recording is never overwritten; choose another name, or --force to replace it",
+            path.display()
+        );
+    }
+    Ok(())
 }
 
 pub(crate) fn load_config(path: Option<&PathBuf>) -> Result<(DaemonConfig, String)> {
@@ -82,9 +118,12 @@ fn finish(
     controller: ControllerKind,
     record: Option<&PathBuf>,
 ) -> Result<ExitCode> {
-    eprint!("{}", result.table(controller.name()));
+    // Never a panic on a closed stderr (`| head`): the run is over, its exit code stands.
+    let mut err = std::io::stderr();
+    let _ = write!(err, "{}", result.table(controller.name()));
     if let (Some(p), Some(r)) = (record, &result.recorder) {
-        eprintln!(
+        let _ = writeln!(
+            err,
             "  recording {}: {} messages, {} records dropped",
             p.display(),
             r.messages,
@@ -101,7 +140,15 @@ fn finish(
             1 => format!("; drive {} went silent", silent[0]),
             _ => format!("; drives {} went silent", silent.join(", ")),
         };
-        eprintln!("error: safe-stop: {}{silent}", result.reason.describe());
+        let _ = writeln!(
+            err,
+            "error: safe-stop: {}{silent}",
+            result.reason.describe()
+        );
+        return Ok(ExitCode::from(1));
+    }
+    if let Some(why) = result.recorder.as_ref().and_then(|r| r.failure.as_ref()) {
+        let _ = writeln!(err, "error: {why}");
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
@@ -116,9 +163,12 @@ pub struct RunArgs {
     /// Configuration file (TOML, see `quartet check-config`); default: built-in.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Record everything to this MCAP file.
+    /// Record everything to this MCAP file (a new one: an existing file is refused).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Replace an existing file at --record.
+    #[arg(long, requires = "record")]
+    force: bool,
     /// Stop gracefully after this long in Running (s); default: until SIGINT/SIGTERM.
     #[arg(long)]
     duration: Option<f64>,
@@ -134,6 +184,7 @@ pub struct RunArgs {
 
 pub fn run(a: RunArgs) -> Result<ExitCode> {
     positive("--duration", a.duration)?;
+    check_record_path(a.record.as_deref(), a.force, &[])?;
     let (cfg, text) = load_config(a.config.as_ref())?;
     let (desc, robot_text) = load_robot(&cfg)?;
     let bus = SocketCanBus::open(&a.iface)?;
@@ -164,9 +215,12 @@ pub struct DemoArgs {
     /// wall clock.
     #[arg(long)]
     lockstep: bool,
-    /// Record everything to this MCAP file.
+    /// Record everything to this MCAP file (a new one: an existing file is refused).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Replace an existing file at --record.
+    #[arg(long, requires = "record")]
+    force: bool,
     /// Configuration file (TOML); its controller is overridden by --controller.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -177,6 +231,7 @@ pub struct DemoArgs {
 
 pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     positive("--duration", Some(a.duration))?;
+    check_record_path(a.record.as_deref(), a.force, &[])?;
     let (mut cfg, text) = load_config(a.config.as_ref())?;
     cfg.controller = ControllerKind::parse(&a.controller).context("--controller")?;
     let (desc, robot_text) = load_robot(&cfg)?;
@@ -211,7 +266,8 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
             );
             (core, r)
         })?;
-    eprintln!(
+    let _ = writeln!(
+        std::io::stderr(),
         "quartet demo: {} on the emulated drives ({}), {:.1} s",
         cfg.controller.name(),
         if a.lockstep {
@@ -239,7 +295,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         .map_err(|_| anyhow::anyhow!("the drives' thread panicked"))?;
     plant_result.context("emulated drives")?;
     let result = result?;
-    eprintln!("  wall time {wall:.2} s for {:.2} s of simulated running ({:.1}x real time); the drives saw {} valid commands", result.running_s, result.running_s / wall.max(1e-9), core.stats().commands[0]);
+    let _ = writeln!(std::io::stderr(), "  wall time {wall:.2} s for {:.2} s of simulated running ({:.1}x real time); the drives saw {} valid commands", result.running_s, result.running_s / wall.max(1e-9), core.stats().commands[0]);
     finish(result, cfg.controller, a.record.as_ref())
 }
 

@@ -91,12 +91,12 @@ struct Args {
     jitter_us: Option<f64>,
 }
 
-/// SIGINT/SIGTERM end the emulation with its summary (this flag); a second one while the
+/// SIGINT/SIGTERM/SIGHUP end the emulation with its summary (this flag); a second one while the
 /// first is being honoured ends the process at once with exit 1.
 fn stop_on_signals() -> anyhow::Result<&'static AtomicBool> {
     static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
     let flag = STOP.get_or_init(Arc::default);
-    for sig in [libc::SIGINT, libc::SIGTERM] {
+    for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
         // The conditional exit first: it sees the flag as the previous signal left it.
         signal_hook::flag::register_conditional_shutdown(sig, 1, flag.clone())?;
         signal_hook::flag::register(sig, flag.clone())?;
