@@ -8,10 +8,6 @@ use mcap::read::{MessageStream, Options};
 use quartet_testkit::{wait_until, Proc};
 
 fn demo(rec: &std::path::Path) -> Proc {
-    demo_with(rec, &[])
-}
-
-fn demo_with(rec: &std::path::Path, extra: &[&str]) -> Proc {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet"));
     cmd.args([
         "demo",
@@ -22,8 +18,7 @@ fn demo_with(rec: &std::path::Path, extra: &[&str]) -> Proc {
         "psd-projection",
         "--record",
         rec.to_str().unwrap(),
-    ])
-    .args(extra);
+    ]);
     Proc::spawn("quartet demo", cmd)
 }
 
@@ -131,15 +126,32 @@ fn sigkill_leaves_a_recording_readable_up_to_the_last_second() {
 
 #[test]
 fn a_second_sigterm_ends_a_stop_that_takes_too_long_at_once() {
-    // A ramp-down of a day: the first SIGTERM starts it, the second ends the process.
+    // The longest ramp-down allowed, 10 s on the wall clock (this machine may be late now
+    // and then: the other triggers are relaxed): the first SIGTERM starts it, the second
+    // ends the process at once.
     let dir = std::env::temp_dir();
     let cfg = dir.join(format!("quartet-slow-stop-{}.toml", std::process::id()));
-    std::fs::write(&cfg, "[safety]\nramp_down_s = 86400.0\n").unwrap();
+    std::fs::write(
+        &cfg,
+        "[safety]\nramp_down_s = 10.0\nfeedback_missing_cycles = 1000\noverrun_limit = 63\n\
+         overrun_window_cycles = 1\nmax_tracking_error_mm = 1000.0\nenable_timeout_s = 30.0\n",
+    )
+    .unwrap();
     let rec = dir.join(format!(
         "quartet-second-sigterm-{}.mcap",
         std::process::id()
     ));
-    let mut child = demo_with(&rec, &["--config", cfg.to_str().unwrap()]);
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet"));
+    cmd.args([
+        "demo",
+        "--duration",
+        "100000",
+        "--config",
+        cfg.to_str().unwrap(),
+    ])
+    .arg("--record")
+    .arg(&rec);
+    let mut child = Proc::spawn("quartet demo (wall clock)", cmd);
     wait_for_size(&rec, 200_000);
     child.signal(libc::SIGTERM);
     assert!(

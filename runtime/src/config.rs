@@ -24,7 +24,8 @@ use quartet_control::{ControlConfig, ControllerKind};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LoopConfig {
-    /// Control period (µs).
+    /// Control period (µs), 700..=10000: one cycle's frames take 0.60 ms of the 1 Mbit/s
+    /// bus (worst case), and the drives' command watchdog (20 ms) must see two commands.
     pub period_us: u64,
     /// SCHED_FIFO priority of the control thread (1..99) when the process may use it.
     pub rt_priority: i32,
@@ -32,7 +33,7 @@ pub struct LoopConfig {
     pub cpu: Option<usize>,
     /// Lock all memory (mlockall) when permitted.
     pub lock_memory: bool,
-    /// A wake-up later than this counts as late (µs).
+    /// A wake-up later than this counts as late (µs), at most one period.
     pub late_wakeup_us: u64,
 }
 
@@ -53,26 +54,30 @@ impl Default for LoopConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct SafetyConfig {
     /// Safe-stop when a drive's feedback is missing for more than this many consecutive
-    /// cycles.
+    /// cycles, 1..=1000 (more would turn the check off: a drive silent for a second is gone).
     pub feedback_missing_cycles: u32,
-    /// Safe-stop after this many CRC or counter errors from one drive …
+    /// Safe-stop after this many CRC or counter errors from one drive (1..=63, what the burst
+    /// detector holds) …
     pub e2e_error_burst: u32,
     /// … within this many cycles.
     pub e2e_window_cycles: u32,
-    /// Safe-stop after more than this many overruns …
+    /// Safe-stop after more than this many overruns (0..=63, what the burst detector
+    /// holds) …
     pub overrun_limit: u32,
     /// … within this many cycles.
     pub overrun_window_cycles: u32,
     /// Largest motor current ever commanded (A); setpoints are clamped to it, and a
     /// measured current beyond 1.5 × this is a fault.
     pub current_limit_a: f64,
-    /// Safe-stop when the estimated pose is further than this from the reference (mm).
+    /// Safe-stop when the estimated pose is further than this from the reference (mm),
+    /// (0, 1000]: the workspace is half a metre across.
     pub max_tracking_error_mm: f64,
-    /// Safe-stop when cond(A) of the estimated pose exceeds this (singularity).
+    /// Safe-stop when cond(A) of the estimated pose exceeds this (singularity), (1, 1e6].
     pub max_condition: f64,
-    /// Time to get all drives Enabled (s).
+    /// Time to get all drives Enabled (s), (0, 600].
     pub enable_timeout_s: f64,
-    /// Graceful stop: currents ramp to zero over this time (s).
+    /// Graceful stop: currents ramp to zero over this time (s), [0, 10]: every stop ends
+    /// within a bound.
     pub ramp_down_s: f64,
 }
 
@@ -166,10 +171,16 @@ impl DaemonConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let l = &self.loop_;
         check(
-            (100..=100_000).contains(&l.period_us),
+            (700..=10_000).contains(&l.period_us),
             "loop.period_us",
-            "must be between 100 and 100000",
+            "must be 700..=10000 (a cycle's frames take 0.60 ms of the 1 Mbit/s bus; the drives' 20 ms watchdog must see two commands)",
             l.period_us,
+        )?;
+        check(
+            l.late_wakeup_us <= l.period_us,
+            "loop.late_wakeup_us",
+            "must be at most loop.period_us",
+            l.late_wakeup_us,
         )?;
         check(
             (1..=99).contains(&l.rt_priority),
@@ -179,16 +190,22 @@ impl DaemonConfig {
         )?;
         let s = &self.safety;
         check(
-            s.feedback_missing_cycles >= 1,
+            (1..=1000).contains(&s.feedback_missing_cycles),
             "safety.feedback_missing_cycles",
-            "must be at least 1",
+            "must be 1..=1000 (more would turn the check off)",
             s.feedback_missing_cycles,
         )?;
         check(
-            s.e2e_error_burst >= 1,
+            (1..=63).contains(&s.e2e_error_burst),
             "safety.e2e_error_burst",
-            "must be at least 1",
+            "must be 1..=63 (what the burst detector holds)",
             s.e2e_error_burst,
+        )?;
+        check(
+            s.overrun_limit <= 63,
+            "safety.overrun_limit",
+            "must be 0..=63 (what the burst detector holds)",
+            s.overrun_limit,
         )?;
         check(
             s.e2e_window_cycles >= s.e2e_error_burst,
@@ -210,27 +227,27 @@ impl DaemonConfig {
             s.current_limit_a,
         )?;
         check(
-            pos(s.max_tracking_error_mm),
+            pos(s.max_tracking_error_mm) && s.max_tracking_error_mm <= 1000.0,
             "safety.max_tracking_error_mm",
-            "must be positive",
+            "must be in (0, 1000] mm",
             s.max_tracking_error_mm,
         )?;
         check(
-            s.max_condition.is_finite() && s.max_condition > 1.0,
+            s.max_condition > 1.0 && s.max_condition <= 1e6,
             "safety.max_condition",
-            "must be above 1",
+            "must be in (1, 1e6]",
             s.max_condition,
         )?;
         check(
-            pos(s.enable_timeout_s),
+            pos(s.enable_timeout_s) && s.enable_timeout_s <= 600.0,
             "safety.enable_timeout_s",
-            "must be positive",
+            "must be in (0, 600] s",
             s.enable_timeout_s,
         )?;
         check(
-            s.ramp_down_s.is_finite() && s.ramp_down_s >= 0.0,
+            (0.0..=10.0).contains(&s.ramp_down_s),
             "safety.ramp_down_s",
-            "must be zero or positive",
+            "must be in [0, 10] s (every stop ends within a bound)",
             s.ramp_down_s,
         )?;
         self.control().validate()
@@ -278,8 +295,47 @@ mod tests {
         );
         assert_eq!(
             e("[loop]\nperiod_us = 5"),
-            "loop.period_us must be between 100 and 100000, got 5"
+            "loop.period_us must be 700..=10000 (a cycle's frames take 0.60 ms of the 1 Mbit/s bus; the drives' 20 ms watchdog must see two commands), got 5"
         );
+        // Values that pass the type check but cannot work (issue: "nonsense accepted").
+        for (text, key) in [
+            ("[loop]\nperiod_us = 100000", "loop.period_us"),
+            ("[loop]\nperiod_us = 200", "loop.period_us"),
+            (
+                "[loop]\nlate_wakeup_us = 18446744073709551615",
+                "loop.late_wakeup_us",
+            ),
+            (
+                "[safety]\nfeedback_missing_cycles = 4294967295",
+                "safety.feedback_missing_cycles",
+            ),
+            ("[safety]\ne2e_error_burst = 64", "safety.e2e_error_burst"),
+            ("[safety]\noverrun_limit = 64", "safety.overrun_limit"),
+            ("[safety]\nramp_down_s = 1e9", "safety.ramp_down_s"),
+            ("[safety]\nramp_down_s = 1e300", "safety.ramp_down_s"),
+            ("[safety]\nramp_down_s = nan", "safety.ramp_down_s"),
+            (
+                "[safety]\nenable_timeout_s = 1e9",
+                "safety.enable_timeout_s",
+            ),
+            (
+                "[safety]\nmax_tracking_error_mm = 1e9",
+                "safety.max_tracking_error_mm",
+            ),
+            ("[safety]\nmax_condition = inf", "safety.max_condition"),
+        ] {
+            assert!(e(text).starts_with(key), "{text}: {}", e(text));
+        }
+        // The edges of the ranges are accepted.
+        for ok in [
+            "[loop]\nperiod_us = 700",
+            "[loop]\nperiod_us = 10000",
+            "[safety]\nramp_down_s = 10.0",
+            "[safety]\nfeedback_missing_cycles = 1000",
+            "[safety]\noverrun_limit = 63",
+        ] {
+            DaemonConfig::parse(ok).unwrap_or_else(|err| panic!("{ok}: {err}"));
+        }
         assert!(e("[safety]\nfeedback_missing = 3").contains("unknown field `feedback_missing`"));
         assert!(e("controller = \"lqr\"").contains("unknown variant `lqr`"));
         assert!(e("[gpc]\nhorizon = \"twenty\"").contains("invalid type"));

@@ -525,7 +525,7 @@ fn wall_clock_smoke_run_stays_alive() {
     let cfg = format!("{out}/smoke-relaxed.toml");
     std::fs::write(
         &cfg,
-        "controller = \"psd-projection\"\n[safety]\nfeedback_missing_cycles = 100000\noverrun_limit = 63\n\
+        "controller = \"psd-projection\"\n[safety]\nfeedback_missing_cycles = 1000\noverrun_limit = 63\n\
          overrun_window_cycles = 1\nmax_tracking_error_mm = 1000.0\nenable_timeout_s = 30.0\n",
     )
     .unwrap();
