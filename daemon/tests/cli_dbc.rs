@@ -303,3 +303,36 @@ fn lockstep_demo_runs_and_reports() {
         "--duration must be positive, got -1",
     );
 }
+
+#[test]
+fn endless_or_binary_input_is_a_bounded_one_line_error() {
+    // A line of 10 kB of NULs (what `< /dev/zero` gives): refused by its number, not echoed.
+    let zeros = "\0".repeat(10_000);
+    let o = quartet_stdin(&["dbc", "decode", "-"], &zeros);
+    assert_one_line_error(&o, "line 1: longer than 4096 bytes");
+    assert!(o.stderr.len() < 200, "{} bytes of error", o.stderr.len());
+    let o = quartet_stdin(
+        &["dbc", "encode", "-"],
+        &format!("{{\"message\": \"{}\"}}\n", "x".repeat(5000)),
+    );
+    assert_one_line_error(&o, "line 1: longer than 4096 bytes");
+    // Invalid UTF-8 names its line; the good line before it is decoded.
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_quartet"));
+    cmd.args(["dbc", "decode", "-"]);
+    let o = Proc::spawn_with_stdin(
+        "quartet",
+        cmd,
+        Some(b"181#40E2C1F911E8\n\xff\xfe\n".to_vec()),
+    )
+    .finish("exit", DEADLINE);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(stdout(&o).lines().count(), 1, "the first line decoded");
+    assert_eq!(stderr(&o).trim(), "error: line 2: not UTF-8");
+    // Configuration files are read up to 1 MiB.
+    let o = quartet(&["check-config", "/dev/zero"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        stderr(&o).trim(),
+        "error: cannot read configuration /dev/zero: larger than 1024 KiB: not a text file of this kind"
+    );
+}

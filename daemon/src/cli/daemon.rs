@@ -71,7 +71,7 @@ pub(crate) fn load_config(path: Option<&PathBuf>) -> Result<(DaemonConfig, Strin
     match path {
         None => Ok((DaemonConfig::default(), String::new())),
         Some(p) => {
-            let text = std::fs::read_to_string(p)
+            let text = quartet_model::description::read_text(p.as_ref())
                 .with_context(|| format!("cannot read configuration {}", p.display()))?;
             let cfg = DaemonConfig::parse(&text).with_context(|| p.display().to_string())?;
             Ok((cfg, text))
@@ -86,7 +86,7 @@ fn load_robot(cfg: &DaemonConfig) -> Result<(Description, String)> {
             quartet_model::description::DEFAULT_TOML.to_string(),
         )),
         Some(p) => {
-            let text = std::fs::read_to_string(p)
+            let text = quartet_model::description::read_text(p.as_ref())
                 .with_context(|| format!("cannot read robot description {p}"))?;
             Ok((Description::parse(&text).with_context(|| p.clone())?, text))
         }

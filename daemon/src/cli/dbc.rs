@@ -222,6 +222,34 @@ fn counter_word(s: CounterStatus) -> String {
     }
 }
 
+/// The longest line `dbc decode -` and `dbc encode -` take (bytes): a candump line is under
+/// 100, a JSON request under 1000.
+const MAX_LINE: usize = 4096;
+
+/// The lines of `r`, numbered from 1, each at most [`MAX_LINE`] bytes of UTF-8; a longer or
+/// undecodable line is an error naming its number (and echoing none of it).
+fn bounded_lines(r: impl BufRead) -> impl Iterator<Item = Result<(usize, String)>> {
+    let mut r = r.take(0);
+    let mut n = 0;
+    std::iter::from_fn(move || {
+        n += 1;
+        let mut buf = Vec::new();
+        r.set_limit(MAX_LINE as u64 + 1);
+        match r.read_until(b'\n', &mut buf) {
+            Ok(0) => None,
+            Err(e) => Some(Err(anyhow!("line {n}: reading standard input: {e}"))),
+            Ok(_) if buf.len() > MAX_LINE && buf.last() != Some(&b'\n') => {
+                Some(Err(anyhow!("line {n}: longer than {MAX_LINE} bytes")))
+            }
+            Ok(_) => Some(
+                String::from_utf8(buf)
+                    .map(|l| (n, l.trim_end_matches(['\n', '\r']).to_string()))
+                    .map_err(|_| anyhow!("line {n}: not UTF-8")),
+            ),
+        }
+    })
+}
+
 /// The frame in a line: `ID#HEX`, or a `candump -L` line `(time) iface ID#HEX`.
 fn frame_of_line(line: &str) -> Result<Option<CanFrame>> {
     let line = line.trim();
@@ -239,9 +267,9 @@ fn decode(args: &[String]) -> Result<()> {
     let mut checkers = HashMap::new();
     let mut out = std::io::stdout().lock();
     if args.len() == 1 && args[0] == "-" {
-        for (n, line) in std::io::stdin().lock().lines().enumerate() {
-            let line = line.context("reading standard input")?;
-            if let Some(f) = frame_of_line(&line).with_context(|| format!("line {}", n + 1))? {
+        for item in bounded_lines(std::io::stdin().lock()) {
+            let (n, line) = item?;
+            if let Some(f) = frame_of_line(&line).with_context(|| format!("line {n}"))? {
                 writeln!(out, "{}", decode_one(&f, &mut checkers))?;
             }
         }
@@ -340,24 +368,20 @@ fn encode(message: &str, signals: Option<&str>) -> Result<()> {
     let mut out = std::io::stdout().lock();
     if message == "-" {
         // JSON lines: {"message": "CurrentCommand", "signals": {...}}
-        for (n, line) in std::io::stdin().lock().lines().enumerate() {
-            let line = line.context("reading standard input")?;
+        for item in bounded_lines(std::io::stdin().lock()) {
+            let (n, line) = item?;
             if line.trim().is_empty() {
                 continue;
             }
-            let req: Value = serde_json::from_str(&line)
-                .with_context(|| format!("line {}: malformed JSON", n + 1))?;
+            let req: Value =
+                serde_json::from_str(&line).with_context(|| format!("line {n}: malformed JSON"))?;
             let (Some(name), Some(sigs)) = (
                 req.get("message").and_then(Value::as_str),
                 req.get("signals"),
             ) else {
-                bail!(
-                    "line {}: expected {{\"message\": NAME, \"signals\": {{...}}}}",
-                    n + 1
-                );
+                bail!("line {n}: expected {{\"message\": NAME, \"signals\": {{...}}}}");
             };
-            let frame =
-                encode_one(name, &sigs.to_string()).with_context(|| format!("line {}", n + 1))?;
+            let frame = encode_one(name, &sigs.to_string()).with_context(|| format!("line {n}"))?;
             writeln!(out, "{frame}")?;
         }
         return Ok(());

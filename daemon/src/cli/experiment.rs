@@ -46,7 +46,7 @@ pub fn load_robot(path: Option<&PathBuf>) -> Result<Description> {
     match path {
         None => Ok(Description::default_robot()),
         Some(p) => {
-            let text = std::fs::read_to_string(p)
+            let text = quartet_model::description::read_text(p.as_ref())
                 .with_context(|| format!("cannot read robot description {}", p.display()))?;
             Description::parse(&text).with_context(|| p.display().to_string())
         }
@@ -57,7 +57,7 @@ pub fn load_control(path: Option<&PathBuf>) -> Result<ControlConfig> {
     let cfg: ControlConfig = match path {
         None => ControlConfig::default(),
         Some(p) => {
-            let text = std::fs::read_to_string(p)
+            let text = quartet_model::description::read_text(p.as_ref())
                 .with_context(|| format!("cannot read {}", p.display()))?;
             toml::from_str(&text).map_err(|e| {
                 anyhow::anyhow!(
@@ -170,7 +170,7 @@ fn record(
         ..DaemonConfig::default()
     };
     let robot_text = match robot {
-        Some(p) => std::fs::read_to_string(p)?,
+        Some(p) => quartet_model::description::read_text(p.as_ref())?,
         None => quartet_model::description::DEFAULT_TOML.to_string(),
     };
     let mut w = Recorder::create(

@@ -119,7 +119,7 @@ fn real_main() -> Result<()> {
     let desc = match &a.robot {
         None => Description::default_robot(),
         Some(p) => {
-            let text = std::fs::read_to_string(p)
+            let text = quartet_model::description::read_text(p.as_ref())
                 .with_context(|| format!("cannot read robot description {}", p.display()))?;
             Description::parse(&text).with_context(|| p.display().to_string())?
         }
@@ -127,7 +127,7 @@ fn real_main() -> Result<()> {
     let mut plan = match &a.faults {
         None => FaultPlan::default(),
         Some(p) => {
-            let text = std::fs::read_to_string(p)
+            let text = quartet_model::description::read_text(p.as_ref())
                 .with_context(|| format!("cannot read fault plan {}", p.display()))?;
             FaultPlan::parse(&text).with_context(|| p.display().to_string())?
         }
