@@ -336,3 +336,106 @@ fn endless_or_binary_input_is_a_bounded_one_line_error() {
         "error: cannot read configuration /dev/zero: larger than 1024 KiB: not a text file of this kind"
     );
 }
+
+#[test]
+fn extended_remote_and_fractional_input_is_named_for_what_it_is() {
+    assert_one_line_error(
+        &quartet(&["dbc", "decode", "00000181#40E2C1F911E8"]),
+        "an extended frame: quartet.dbc has data frames with 11-bit identifiers only",
+    );
+    assert_one_line_error(
+        &quartet(&["dbc", "decode", "181#R"]),
+        "a remote frame: quartet.dbc has data frames with 11-bit identifiers only",
+    );
+    assert_one_line_error(
+        &quartet(&[
+            "dbc",
+            "encode",
+            "DriveControl",
+            r#"{"TargetNode": 0, "Request": 0.5}"#,
+        ]),
+        "DriveControl.Request: takes whole numbers or a label (NoOp, Enable, Disable, ClearFault), got 0.5",
+    );
+    assert_one_line_error(
+        &quartet(&[
+            "dbc",
+            "encode",
+            "DriveControl",
+            r#"{"TargetNode": 0, "Request": 1, "AliveCounter": 3.7}"#,
+        ]),
+        "DriveControl.AliveCounter: takes whole numbers, got 3.7",
+    );
+    // Scaled signals still round to their nearest step.
+    let o = quartet(&[
+        "dbc",
+        "encode",
+        "DriveControl",
+        r#"{"TargetNode": 0, "Request": "Enable"}"#,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn a_config_names_its_robot_beside_itself_and_demo_runs_its_controller() {
+    let d = std::env::temp_dir().join(format!("quartet-cfgdir-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    std::fs::write(
+        d.join("robot.toml"),
+        quartet_model::description::DEFAULT_TOML,
+    )
+    .unwrap();
+    let cfg = d.join("rig.toml");
+    std::fs::write(
+        &cfg,
+        "controller = \"gpc-incremental\"\nrobot = \"robot.toml\"\n",
+    )
+    .unwrap();
+    // From another working directory: the robot is the one beside the configuration.
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_quartet"));
+    cmd.current_dir("/")
+        .args(["check-config", cfg.to_str().unwrap()]);
+    let o = quartet_testkit::run("quartet check-config", cmd, DEADLINE);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // demo without --controller runs the file's controller; --controller overrides it.
+    let o = quartet(&[
+        "demo",
+        "--lockstep",
+        "--duration",
+        "0.2",
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).starts_with("quartet demo: gpc-incremental"),
+        "{}",
+        stderr(&o)
+    );
+    let o = quartet(&[
+        "demo",
+        "--lockstep",
+        "--duration",
+        "0.2",
+        "--controller",
+        "psd",
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    assert!(
+        stderr(&o).starts_with("quartet demo: psd "),
+        "{}",
+        stderr(&o)
+    );
+    // A stdout that cannot be written is an error, not a panic.
+    let mut cmd = std::process::Command::new("sh");
+    cmd.args(["-c", r#"exec "$0" check-config "$1" > /dev/full"#])
+        .arg(env!("CARGO_BIN_EXE_quartet"))
+        .arg(&cfg);
+    let o = quartet_testkit::run("quartet check-config > /dev/full", cmd, DEADLINE);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).trim(),
+        "error: writing standard output: No space left on device (os error 28)"
+    );
+    let _ = std::fs::remove_dir_all(d);
+}

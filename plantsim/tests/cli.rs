@@ -30,6 +30,15 @@ fn bad_input_is_one_clear_line() {
     let robot = temp("robot.toml", "[geometry]\nnonsense = 1\n");
     let faults = temp("faults.toml", "drop_everything = 1.0\n");
     let negative = temp("neg.toml", "drop_tx = -0.5\n");
+    // A negative value is a value (not an unknown flag), refused for its range.
+    assert_error(
+        &plantsim(&["--iface", "vcan0", "--drop-rx", "-0.5"]),
+        "drop_rx must be a probability in [0, 1], got -0.5",
+    );
+    assert_error(
+        &plantsim(&["--iface", "vcan0", "--faults", "/dev/zero"]),
+        "cannot read fault plan /dev/zero: larger than 1024 KiB",
+    );
     assert_error(
         &plantsim(&["--iface", "vcan0", "--robot", "/no/such/robot.toml"]),
         "cannot read robot description /no/such/robot.toml",

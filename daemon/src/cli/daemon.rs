@@ -73,7 +73,14 @@ pub(crate) fn load_config(path: Option<&PathBuf>) -> Result<(DaemonConfig, Strin
         Some(p) => {
             let text = quartet_model::description::read_text(p.as_ref())
                 .with_context(|| format!("cannot read configuration {}", p.display()))?;
-            let cfg = DaemonConfig::parse(&text).with_context(|| p.display().to_string())?;
+            let mut cfg = DaemonConfig::parse(&text).with_context(|| p.display().to_string())?;
+            // `robot = "robot.toml"` is the file beside the configuration, wherever quartet
+            // was started.
+            if let (Some(r), Some(dir)) = (&cfg.robot, p.parent()) {
+                if std::path::Path::new(r).is_relative() {
+                    cfg.robot = Some(dir.join(r).display().to_string());
+                }
+            }
             Ok((cfg, text))
         }
     }
@@ -205,9 +212,9 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
 /// `quartet demo`.
 #[derive(Args)]
 pub struct DemoArgs {
-    /// The controller.
-    #[arg(long, value_parser = ["psd", "psd-projection", "gpc", "gpc-incremental"], default_value = "gpc")]
-    controller: String,
+    /// The controller [default: the configuration file's, else gpc].
+    #[arg(long, value_parser = ["psd", "psd-projection", "gpc", "gpc-incremental"])]
+    controller: Option<String>,
     /// Time in Running (s).
     #[arg(long, default_value_t = 6.0)]
     duration: f64,
@@ -221,7 +228,7 @@ pub struct DemoArgs {
     /// Replace an existing file at --record.
     #[arg(long, requires = "record")]
     force: bool,
-    /// Configuration file (TOML); its controller is overridden by --controller.
+    /// Configuration file (TOML); an explicit --controller overrides its controller.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Seed of the emulated drives' noise.
@@ -233,7 +240,9 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     positive("--duration", Some(a.duration))?;
     check_record_path(a.record.as_deref(), a.force, &[])?;
     let (mut cfg, text) = load_config(a.config.as_ref())?;
-    cfg.controller = ControllerKind::parse(&a.controller).context("--controller")?;
+    if let Some(c) = &a.controller {
+        cfg.controller = ControllerKind::parse(c).context("--controller")?;
+    }
     let (desc, robot_text) = load_robot(&cfg)?;
     let stop = stop_on_signals()?;
     let bus = EmbeddedBus::new(1 << 14);
@@ -309,6 +318,9 @@ pub struct CheckConfigArgs {
 pub fn check_config(a: CheckConfigArgs) -> Result<ExitCode> {
     let (cfg, _) = load_config(Some(&a.file))?;
     load_robot(&cfg)?;
-    print!("{}", cfg.to_toml());
+    // A failing stdout (`> /dev/full`) is an error with its cause, not a panic.
+    write!(std::io::stdout(), "{}", cfg.to_toml())
+        .and_then(|()| std::io::stdout().flush())
+        .context("writing standard output")?;
     Ok(ExitCode::SUCCESS)
 }

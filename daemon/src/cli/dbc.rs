@@ -281,6 +281,16 @@ fn decode(args: &[String]) -> Result<()> {
         .map(|a| a.parse::<CanFrame>().map_err(|e| anyhow!("{a}: {e}")))
         .collect::<Result<_>>()?;
     for f in &frames {
+        if f.is_extended() || f.is_remote() {
+            bail!(
+                "{f}: {} frame: quartet.dbc has data frames with 11-bit identifiers only",
+                if f.is_remote() {
+                    "a remote"
+                } else {
+                    "an extended"
+                }
+            );
+        }
         let m = f.std_id().and_then(message_by_id).ok_or_else(|| {
             anyhow!(
                 "{f}: unknown CAN ID {:#05x}: not in quartet.dbc (see quartet dbc list)",
@@ -304,9 +314,27 @@ fn decode(args: &[String]) -> Result<()> {
 
 fn value_of(m: &MessageDef, s: &SignalDef, v: &Value) -> Result<f64> {
     match v {
-        Value::Number(n) => n
-            .as_f64()
-            .ok_or_else(|| anyhow!("{}.{}: not a number", m.name, s.name)),
+        Value::Number(n) => {
+            let v = n
+                .as_f64()
+                .ok_or_else(|| anyhow!("{}.{}: not a number", m.name, s.name))?;
+            // A signal whose raw value is its physical value (factor 1, offset 0: counters,
+            // states, enumerations) takes whole numbers only: 0.5 is not "half enabled".
+            if s.factor == 1.0 && s.offset == 0.0 && v.fract() != 0.0 {
+                bail!(
+                    "{}.{}: takes whole numbers{}, got {v}",
+                    m.name,
+                    s.name,
+                    if s.values.is_empty() {
+                        String::new()
+                    } else {
+                        let labels: Vec<&str> = s.values.iter().map(|(_, l)| *l).collect();
+                        format!(" or a label ({})", labels.join(", "))
+                    }
+                );
+            }
+            Ok(v)
+        }
         Value::Bool(b) if s.size == 1 => Ok(*b as u8 as f64),
         Value::String(label) => s
             .values

@@ -72,22 +72,22 @@ struct Args {
     #[arg(long, default_value_t = 20.0)]
     watchdog_ms: f64,
     /// Probability that a frame to the drives is lost (overrides the plan).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     drop_rx: Option<f64>,
     /// Probability that a frame from the drives is lost (overrides the plan).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     drop_tx: Option<f64>,
     /// Probability that a frame from the drives is sent twice (overrides the plan).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     duplicate: Option<f64>,
     /// Probability that a frame from the drives carries a wrong CRC (overrides the plan).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     corrupt_crc: Option<f64>,
     /// Extra reply latency (µs, overrides the plan).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     latency_us: Option<f64>,
     /// Uniform reply jitter (µs, overrides the plan).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     jitter_us: Option<f64>,
 }
 
