@@ -243,6 +243,27 @@ impl Description {
                 }
             }
         }
+        for i in 0..4 {
+            for j in 0..i {
+                let (a, b) = (g.base_joints_m[i], g.base_joints_m[j]);
+                if (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-3 {
+                    return Err(DescriptionError::Invalid {
+                        key: format!("geometry.base_joints_m[{i}]"),
+                        why: "must be at least 1 mm from every other base joint",
+                        value: format!("{a:?} (base joint {j}: {b:?})"),
+                    });
+                }
+            }
+        }
+        for (i, a) in g.attachment_angles_deg.iter().enumerate() {
+            if !a.is_finite() {
+                return Err(DescriptionError::Invalid {
+                    key: format!("geometry.attachment_angles_deg[{i}]"),
+                    why: "must be finite",
+                    value: a.to_string(),
+                });
+            }
+        }
         positive("geometry.proximal_length_m", g.proximal_length_m)?;
         positive("geometry.distal_length_m", g.distal_length_m)?;
         positive("geometry.platform_radius_m", g.platform_radius_m)?;
@@ -262,6 +283,13 @@ impl Description {
         positive("inertia.platform_inertia_kg_m2", i.platform_inertia_kg_m2)?;
         let d = &self.drives;
         positive("drives.gear_ratio", d.gear_ratio)?;
+        if d.gear_ratio > 1000.0 {
+            return Err(DescriptionError::Invalid {
+                key: "drives.gear_ratio".into(),
+                why: "must be at most 1000 (a gearhead, not a typo)",
+                value: d.gear_ratio.to_string(),
+            });
+        }
         positive("drives.gear_efficiency", d.gear_efficiency)?;
         if d.gear_efficiency > 1.0 {
             return Err(DescriptionError::Invalid {
@@ -278,6 +306,14 @@ impl Description {
         positive("drives.inductance_h", d.inductance_h)?;
         positive("drives.rotor_inertia_kg_m2", d.rotor_inertia_kg_m2)?;
         positive("drives.encoder_lines", d.encoder_lines as f64)?;
+        // Counts are 4 per line (quadrature) in u32 arithmetic downstream.
+        if d.encoder_lines > 1 << 24 {
+            return Err(DescriptionError::Invalid {
+                key: "drives.encoder_lines".into(),
+                why: "must be at most 16777216",
+                value: d.encoder_lines.to_string(),
+            });
+        }
         positive("drives.supply_voltage_v", d.supply_voltage_v)?;
         positive("drives.current_limit_a", d.current_limit_a)?;
         positive("drives.continuous_current_a", d.continuous_current_a)?;
@@ -383,5 +419,38 @@ mod tests {
         let bad = DEFAULT_TOML.replace("seed = 2026\n", "");
         let e = Description::parse(&bad).unwrap_err().to_string();
         assert!(e.contains("missing field `seed`"), "{e}");
+        // Values of the right type that no robot has.
+        for (from, to, want) in [
+            (
+                "gear_ratio = 20.0",
+                "gear_ratio = 1e300",
+                "drives.gear_ratio must be at most 1000",
+            ),
+            (
+                "encoder_lines = 500",
+                "encoder_lines = 1073741825",
+                "drives.encoder_lines must be at most 16777216",
+            ),
+            (
+                "[0.5, 0.0]",
+                "[0.0, 0.0]",
+                "geometry.base_joints_m[1] must be at least 1 mm from every other base joint",
+            ),
+        ] {
+            let bad = DEFAULT_TOML.replacen(from, to, 1);
+            assert_ne!(bad, DEFAULT_TOML, "{from}");
+            let e = Description::parse(&bad).unwrap_err().to_string();
+            assert!(e.contains(want), "{to}: {e}");
+        }
+        let angles = DEFAULT_TOML
+            .lines()
+            .find(|l| l.starts_with("attachment_angles_deg"))
+            .unwrap();
+        let bad = DEFAULT_TOML.replace(angles, "attachment_angles_deg = [nan, 135.0, 45.0, -45.0]");
+        let e = Description::parse(&bad).unwrap_err().to_string();
+        assert!(
+            e.contains("geometry.attachment_angles_deg[0] must be finite"),
+            "{e}"
+        );
     }
 }

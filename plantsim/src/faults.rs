@@ -169,6 +169,16 @@ impl FaultPlan {
                 return Err(FaultError(format!("{k} must be zero or positive, got {v}")));
             }
         }
+        // An event at NaN, at infinity or before the start would never fire.
+        let time = |k: &str, t: f64| {
+            if t.is_finite() && t >= 0.0 {
+                Ok(())
+            } else {
+                Err(FaultError(format!(
+                    "{k} must be a time from the start on (s, finite, not negative), got {t}"
+                )))
+            }
+        };
         let drive = |k: &str, d: u8| {
             if (1..=4).contains(&d) {
                 Ok(())
@@ -178,6 +188,8 @@ impl FaultPlan {
         };
         for s in &self.stuck_encoder {
             drive("stuck_encoder", s.drive)?;
+            time("stuck_encoder.from_s", s.from_s)?;
+            time("stuck_encoder.to_s", s.to_s)?;
             if s.to_s <= s.from_s {
                 return Err(FaultError(format!(
                     "stuck_encoder: to_s ({}) must be after from_s ({})",
@@ -187,9 +199,11 @@ impl FaultPlan {
         }
         for g in &self.encoder_glitch {
             drive("encoder_glitch", g.drive)?;
+            time("encoder_glitch.at_s", g.at_s)?;
         }
         for f in &self.drive_fault {
             drive("drive_fault", f.drive)?;
+            time("drive_fault.at_s", f.at_s)?;
             if fault_code_named(&f.code).is_none() {
                 return Err(FaultError(format!(
                     "drive_fault.code \"{}\" is not a fault code of quartet.dbc (e.g. Overcurrent, EncoderFault, InternalFault)",
@@ -198,6 +212,7 @@ impl FaultPlan {
             }
         }
         for b in &self.bus_silence {
+            time("bus_silence.from_s", b.from_s)?;
             if !(b.duration_s.is_finite() && b.duration_s > 0.0) {
                 return Err(FaultError(format!(
                     "bus_silence.duration_s must be positive, got {}",
@@ -295,6 +310,33 @@ mod tests {
                 .to_string()
                 .contains("not a fault code")
         );
+        // Events that would never fire.
+        for (plan, key) in [
+            (
+                "[[drive_fault]]\ndrive = 1\nat_s = nan\ncode = \"Overcurrent\"",
+                "drive_fault.at_s",
+            ),
+            (
+                "[[encoder_glitch]]\ndrive = 1\nat_s = -1.0\ncounts = 5",
+                "encoder_glitch.at_s",
+            ),
+            (
+                "[[stuck_encoder]]\ndrive = 1\nfrom_s = 0.5\nto_s = inf",
+                "stuck_encoder.to_s",
+            ),
+            (
+                "[[bus_silence]]\nfrom_s = -2.0\nduration_s = 1.0",
+                "bus_silence.from_s",
+            ),
+        ] {
+            let e = FaultPlan::parse(plan).unwrap_err().to_string();
+            assert!(
+                e.starts_with(&format!(
+                    "fault plan: {key} must be a time from the start on"
+                )),
+                "{plan}: {e}"
+            );
+        }
         let s = FaultPlan::parse("[[bus_silence]]\nfrom_s = 1.0\nduration_s = 0.05").unwrap();
         assert!(s.silent(1.0) && s.silent(1.049) && !s.silent(1.05) && !s.silent(0.99));
     }

@@ -259,6 +259,27 @@ impl DaemonConfig {
     }
 }
 
+/// Whether the wire can carry this robot's encoders: the drives send their counts in the
+/// `EncoderCounts` signal of quartet.dbc (20 bits, wrapping), and the receiver sign-extends
+/// the first sample, so one drive-joint revolution (4 counts per line × gear) must fit in
+/// its range, or the first pose read is wrong by a revolution.
+pub fn check_robot_fits_wire(desc: &quartet_model::Description) -> Result<(), ConfigError> {
+    let bits = quartet_dbc::message_by_name("DriveFeedback1")
+        .and_then(|m| m.signal("EncoderCounts"))
+        .map_or(20, |s| s.size);
+    let per_rev = 4.0 * desc.drives.encoder_lines as f64 * desc.drives.gear_ratio;
+    let range = (1u64 << bits) as f64;
+    check(
+        per_rev < range,
+        "drives.encoder_lines",
+        "× 4 × drives.gear_ratio must fit in the EncoderCounts signal of quartet.dbc (the counts of one drive-joint revolution)",
+        format!(
+            "{} ({per_rev:.0} counts per revolution; the {bits}-bit signal holds {range:.0})",
+            desc.drives.encoder_lines
+        ),
+    )
+}
+
 /// The configuration a recording was made with: its effective configuration (older
 /// recordings: the configuration text with the recorded controller).
 pub fn recorded_config(
@@ -326,6 +347,16 @@ mod tests {
         ] {
             assert!(e(text).starts_with(key), "{text}: {}", e(text));
         }
+        // The robot's encoders must fit the wire (20-bit EncoderCounts).
+        let mut desc = quartet_model::Description::default_robot();
+        check_robot_fits_wire(&desc).unwrap();
+        desc.drives.encoder_lines = 16_000;
+        let wire = check_robot_fits_wire(&desc).unwrap_err().to_string();
+        assert!(
+            wire.starts_with("drives.encoder_lines × 4 × drives.gear_ratio must fit")
+                && wire.contains("1280000 counts per revolution; the 20-bit signal holds 1048576"),
+            "{wire}"
+        );
         // The edges of the ranges are accepted.
         for ok in [
             "[loop]\nperiod_us = 700",

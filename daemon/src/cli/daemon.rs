@@ -95,7 +95,9 @@ fn load_robot(cfg: &DaemonConfig) -> Result<(Description, String)> {
         Some(p) => {
             let text = quartet_model::description::read_text(p.as_ref())
                 .with_context(|| format!("cannot read robot description {p}"))?;
-            Ok((Description::parse(&text).with_context(|| p.clone())?, text))
+            let desc = Description::parse(&text).with_context(|| p.clone())?;
+            quartet_runtime::config::check_robot_fits_wire(&desc).with_context(|| p.clone())?;
+            Ok((desc, text))
         }
     }
 }
