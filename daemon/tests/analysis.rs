@@ -425,3 +425,64 @@ fn experiment_recordings_are_analysed_with_the_experiments_own_figures() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("has no recorded frames to replay"));
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// The recording with one byte flipped in the middle of its `n`-th chunk record.
+fn flipped(src: &Path, n: usize, dst: &Path) {
+    let mut b = std::fs::read(src).unwrap();
+    let (mut pos, mut seen) = (8, 0);
+    while pos + 9 <= b.len() {
+        let len = u64::from_le_bytes(b[pos + 1..pos + 9].try_into().unwrap()) as usize;
+        if b[pos] == 0x06 {
+            if seen == n {
+                b[pos + 9 + len / 2] ^= 0xFF;
+                std::fs::write(dst, b).unwrap();
+                return;
+            }
+            seen += 1;
+        }
+        pos += 9 + len;
+    }
+    panic!("{} has no chunk {n}", src.display());
+}
+
+#[test]
+fn a_damaged_chunk_is_skipped_counted_and_the_rest_analysed() {
+    // One flipped byte in one chunk of eleven (a 1 s recording of main at f082af7): the
+    // other chunks are read on; analyze writes its report, says what was damaged and exits
+    // 1; replay refuses (the cycles around the damage cannot be replayed).
+    let d = tmp("damaged");
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/f082af7/demo-gpc.mcap");
+    for (chunk, at_least) in [(0, 1100), (1, 1000)] {
+        let bad = d.join(format!("flip{chunk}.mcap"));
+        flipped(&src, chunk, &bad);
+        let out = d.join(format!("flip{chunk}.analysis"));
+        let o = quartet(&[
+            "analyze",
+            bad.to_str().unwrap(),
+            "--format",
+            "json",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "chunk {chunk}: {err}");
+        assert!(
+            err.contains("is damaged: 1 of 11 chunks could not be read to their end"),
+            "{err}"
+        );
+        assert!(
+            !err.contains("Backtrace") && !err.contains('\u{1b}'),
+            "no decorated backtrace: {err}"
+        );
+        let m = metrics(&out);
+        let cycles = m["run"]["cycles"].as_u64().unwrap();
+        assert!(
+            cycles >= at_least,
+            "chunk {chunk}: {cycles} cycles analysed"
+        );
+        let o = quartet(&["replay", bad.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&o.stderr).contains("is damaged"));
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

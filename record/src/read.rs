@@ -163,8 +163,56 @@ pub struct Recovery {
     pub chunks: u64,
     /// Messages read.
     pub messages: u64,
-    /// Why reading stopped early, if it did.
+    /// Why reading stopped early or what was damaged (the first such cause), if anything.
     pub error: Option<String>,
+    /// Chunks that could not be read to their end (the messages before the damage kept,
+    /// the chunks after it read on).
+    pub damaged_chunks: u64,
+    /// Messages skipped because their content was malformed (the rest of their chunk read
+    /// on).
+    pub skipped_messages: u64,
+}
+
+impl Recovery {
+    /// Something the file holds could not be read (a damaged chunk, a malformed message),
+    /// as opposed to a file that merely ends early (a crash or SIGKILL).
+    pub fn damaged(&self) -> bool {
+        self.damaged_chunks > 0 || self.skipped_messages > 0
+    }
+}
+
+/// An error of the MCAP library in one line (its parse errors come with a decorated
+/// backtrace): the first line, plus the innermost `Error:` line if the first ends in ':'.
+fn one_line(e: &impl std::fmt::Display) -> String {
+    let text = e.to_string();
+    let clean: String = {
+        // Drop ANSI escape sequences (ESC [ ... letter).
+        let mut out = String::new();
+        let mut it = text.chars().peekable();
+        while let Some(c) = it.next() {
+            if c == '\u{1b}' {
+                for d in it.by_ref() {
+                    if d.is_ascii_alphabetic() {
+                        break;
+                    }
+                }
+            } else {
+                out.push(c);
+            }
+        }
+        out
+    };
+    let mut lines = clean.lines().map(str::trim).filter(|l| !l.is_empty());
+    let first = lines.next().unwrap_or("").to_string();
+    if first.ends_with(':') {
+        if let Some(inner) = clean
+            .lines()
+            .find_map(|l| l.split_once("Error: ").map(|x| x.1))
+        {
+            return format!("{first} {}", inner.trim());
+        }
+    }
+    first
 }
 
 /// A whole recording.
@@ -294,6 +342,8 @@ struct Partial {
     messages: u64,
     channels: Vec<(u16, String)>,
     error: Option<String>,
+    skipped: u64,
+    skip_error: Option<String>,
 }
 
 fn hex_bytes(s: &str, out: &mut [u8; 8]) -> Option<usize> {
@@ -430,17 +480,24 @@ impl Partial {
         let reader = match ChunkReader::new(header, data) {
             Ok(r) => r,
             Err(e) => {
-                self.error = Some(format!("chunk: {e}"));
+                self.error = Some(format!("chunk: {}", one_line(&e)));
                 return;
             }
         };
         for r in reader {
-            let res = r
-                .map_err(anyhow::Error::from)
-                .and_then(|r| self.record(r, topics, keep_frames));
-            if let Err(e) = res {
-                self.error = Some(format!("{e:#}"));
-                return;
+            match r {
+                // The records' framing is lost: nothing after this point of the chunk reads.
+                Err(e) => {
+                    self.error = Some(one_line(&e));
+                    return;
+                }
+                // A malformed message: skipped and counted, the chunk reads on.
+                Ok(r) => {
+                    if let Err(e) = self.record(r, topics, keep_frames) {
+                        self.skipped += 1;
+                        self.skip_error.get_or_insert_with(|| format!("{e:#}"));
+                    }
+                }
             }
         }
     }
@@ -573,14 +630,16 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<
     }
     parts.push((0, first));
     parts.sort_by_key(|(i, _)| *i);
-    // Merge in file order; a chunk that fails to parse ends the recovered part.
+    // Merge in file order; a damaged chunk keeps what it held before the damage, and the
+    // chunks after it are read on.
     let (mut st, mut fb, mut tm) = (Vec::new(), Vec::new(), Vec::new());
-    let mut damaged = false;
+    let mut damage = None;
     for (i, p) in parts {
-        if damaged {
-            break;
-        }
         rec.recovery.messages += p.messages;
+        rec.recovery.skipped_messages += p.skipped;
+        if let Some(e) = &p.skip_error {
+            damage.get_or_insert_with(|| format!("chunk {i}: a malformed message skipped: {e}"));
+        }
         st.extend(p.state);
         fb.extend(p.feedback);
         tm.extend(p.timing);
@@ -597,11 +656,12 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<
             rec.summary = p.summary;
         }
         if let Some(e) = p.error {
-            // Messages before the damage in that chunk were kept; nothing after it.
-            error = Some(format!("chunk {i}: {e}"));
-            damaged = true;
+            rec.recovery.damaged_chunks += 1;
+            damage.get_or_insert_with(|| format!("chunk {i}: {e}"));
         }
     }
+    // The file's own end comes first: a truncated tail is the usual story (a crash).
+    let error = error.map(|e| one_line(&e)).or(damage);
     rec.cycles = join(st, fb, tm);
     rec.recovery.bytes_read = read_to.min(buf.len() as u64);
     rec.recovery.complete = complete && error.is_none();

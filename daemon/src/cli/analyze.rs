@@ -1,5 +1,6 @@
 //! `quartet analyze` and `quartet replay`.
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -44,8 +45,21 @@ fn load(path: &Path, keep_frames: bool) -> Result<Recording> {
         },
     )?;
     let r = &rec.recovery;
-    if !r.complete {
-        eprintln!(
+    if r.damaged() {
+        let _ = writeln!(
+            std::io::stderr(),
+            "warning: {} is damaged: {} of {} chunks could not be read to their end, {} malformed messages skipped; recovered {} cycles, {} messages{}",
+            path.display(),
+            r.damaged_chunks,
+            r.chunks,
+            r.skipped_messages,
+            rec.cycles.len(),
+            r.messages,
+            r.error.as_ref().map_or(String::new(), |e| format!("; {e}"))
+        );
+    } else if !r.complete {
+        let _ = writeln!(
+            std::io::stderr(),
             "warning: {} is truncated: recovered {} cycles, {} messages in {} chunks ({} of {} bytes){}",
             path.display(),
             rec.cycles.len(),
@@ -138,6 +152,15 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
         _ => {}
     }
     println!("wrote {} ({} figures)", out.display(), all_figures.len());
+    // What was analysed is not all the file holds: the report stands, the exit says so.
+    if let Some(r) = recs.iter().find(|r| r.recovery.damaged()) {
+        let _ = writeln!(
+            std::io::stderr(),
+            "error: {} is damaged: the analysis covers what could be read (see the warning above)",
+            r.path.display()
+        );
+        return Ok(ExitCode::from(1));
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -164,6 +187,14 @@ pub struct ReplayArgs {
 pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     super::daemon::check_record_path(a.record.as_deref(), a.force, &[&a.recording])?;
     let rec = load(&a.recording, true)?;
+    if rec.recovery.damaged() {
+        bail!(
+            "{} is damaged ({} chunks, {} messages unreadable): the cycles around the damage cannot be replayed",
+            a.recording.display(),
+            rec.recovery.damaged_chunks,
+            rec.recovery.skipped_messages
+        );
+    }
     let mut cfg = match &a.config {
         Some(p) => super::daemon::load_config(Some(p))?.0,
         None => recorded_config(&rec)?,
