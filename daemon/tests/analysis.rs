@@ -4,7 +4,7 @@
 //! cycle that differs, a truncated recording is analysed with a warning.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::time::Duration;
 
 use quartet_model::Description;
@@ -13,11 +13,9 @@ use quartet_runtime::replay::replay;
 use serde_json::Value;
 
 fn quartet(args: &[&str]) -> Output {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet"));
-    cmd.args(args);
-    quartet_testkit::run(
-        &format!("quartet {}", args[0]),
-        cmd,
+    quartet_testkit::run_program(
+        env!("CARGO_BIN_EXE_quartet"),
+        args,
         Duration::from_secs(300),
     )
 }

@@ -4,7 +4,6 @@
 //! prints exactly what it printed then.
 
 use std::path::PathBuf;
-use std::process::Command;
 use std::time::Duration;
 
 fn fixtures() -> PathBuf {
@@ -12,11 +11,9 @@ fn fixtures() -> PathBuf {
 }
 
 fn quartet(args: &[&str]) -> std::process::Output {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet"));
-    cmd.args(args);
-    quartet_testkit::run(
-        &format!("quartet {}", args[0]),
-        cmd,
+    quartet_testkit::run_program(
+        env!("CARGO_BIN_EXE_quartet"),
+        args,
         Duration::from_secs(300),
     )
 }

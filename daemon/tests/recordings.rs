@@ -17,11 +17,9 @@ fn dir(name: &str) -> PathBuf {
 }
 
 fn quartet(args: &[&str]) -> std::process::Output {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet"));
-    cmd.args(args);
-    quartet_testkit::run(
-        &format!("quartet {}", args[0]),
-        cmd,
+    quartet_testkit::run_program(
+        env!("CARGO_BIN_EXE_quartet"),
+        args,
         Duration::from_secs(120),
     )
 }

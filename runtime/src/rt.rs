@@ -150,26 +150,12 @@ pub fn sleep_until(t_ns: u64) {
 }
 
 fn state_index(s: SafetyState) -> u64 {
-    match s {
-        SafetyState::Init => 0,
-        SafetyState::Enabling => 1,
-        SafetyState::Running => 2,
-        SafetyState::Stopping => 3,
-        SafetyState::SafeStop => 4,
-        SafetyState::Stopped => 5,
-    }
+    s as u64 // the index of SafetyState::ALL
 }
 
 /// The state for a progress index.
 pub fn state_of(i: u64) -> SafetyState {
-    [
-        SafetyState::Init,
-        SafetyState::Enabling,
-        SafetyState::Running,
-        SafetyState::Stopping,
-        SafetyState::SafeStop,
-        SafetyState::Stopped,
-    ][(i as usize).min(5)]
+    SafetyState::ALL[(i as usize).min(SafetyState::ALL.len() - 1)]
 }
 
 /// Free ring slots a lockstep cycle waits for: more than one cycle ever records.

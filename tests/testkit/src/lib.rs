@@ -261,6 +261,18 @@ pub fn run(name: &str, cmd: Command, timeout: Duration) -> Output {
     Proc::spawn(name, cmd).finish("exit", timeout)
 }
 
+/// Runs `program ARGS…` to completion within `timeout`, named after the program's file name
+/// and its first argument in failure messages.
+pub fn run_program(program: &str, args: &[&str], timeout: Duration) -> Output {
+    let mut cmd = Command::new(program);
+    cmd.args(args);
+    let base = std::path::Path::new(program)
+        .file_name()
+        .map_or(program.into(), |f| f.to_string_lossy());
+    let name = format!("{base} {}", args.first().copied().unwrap_or(""));
+    run(&name, cmd, timeout)
+}
+
 /// Polls `ready` every 10 ms until it holds, failing the test with `what` after `timeout`.
 pub fn wait_until(what: &str, timeout: Duration, mut ready: impl FnMut() -> bool) {
     let t0 = Instant::now();
