@@ -15,7 +15,8 @@ use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_model::Description;
 use quartet_plantsim::{FaultPlan, Mode, PlantConfig, PlantCore, Stop};
 use quartet_runtime::config::DaemonConfig;
-use quartet_runtime::rt::Pacing;
+use quartet_runtime::config::LoopConfig;
+use quartet_runtime::rt::{make_realtime, Pacing};
 use quartet_runtime::session::{run_session, SessionOptions, SessionResult};
 
 /// SIGINT/SIGTERM/SIGHUP ask for a graceful stop (this flag); a second one while the first is
@@ -262,9 +263,36 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     } else {
         Mode::Realtime
     };
+    // On the wall clock the emulated drives stand for hardware that never sleeps: their
+    // thread is real-time above the loop's priority, on another CPU than the loop's where
+    // there are two (the scheduler starved them first: 4 answers missing in a row).
+    let drives_rt = if a.lockstep {
+        None
+    } else {
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let drives_cpu = match (cfg.loop_.cpu, cpus) {
+            (_, 1) => None,
+            (Some(c), n) => Some((c + 1) % n),
+            (None, n) => {
+                cfg.loop_.cpu = Some(n - 1);
+                Some(n - 2)
+            }
+        };
+        Some(LoopConfig {
+            rt_priority: (cfg.loop_.rt_priority + 1).min(99),
+            cpu: drives_cpu,
+            lock_memory: false,
+            ..cfg.loop_.clone()
+        })
+    };
+    let (warn_tx, warn_rx) = std::sync::mpsc::channel();
     let plant = std::thread::Builder::new()
         .name("quartet-drives".into())
         .spawn(move || {
+            if let Some(rt) = &drives_rt {
+                let _ = warn_tx.send(make_realtime(rt));
+            }
+            drop(warn_tx);
             let r = quartet_plantsim::run(
                 &mut core,
                 &mut plant_node,
@@ -277,6 +305,12 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
             );
             (core, r)
         })?;
+    for w in warn_rx
+        .recv_timeout(Duration::from_secs(5))
+        .unwrap_or_default()
+    {
+        let _ = writeln!(std::io::stderr(), "quartet: warning: emulated drives: {w}");
+    }
     let _ = writeln!(
         std::io::stderr(),
         "quartet demo: {} on the emulated drives ({}), {:.1} s",
