@@ -578,7 +578,11 @@ fn a_third_party_drive_node_written_from_the_dbc_is_controlled() {
     let iface = "vcan11";
     let reference = format!("{out}/third-party-reference.mcap");
     let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "11"]);
-    let o = quartet(&run_args(iface, "2", &reference));
+    // The node is Python on an emulated CPU: the daemon waits for late answers (5 s) rather
+    // than count them missing, so the commands depend on the node's content, not its speed.
+    let mut args = run_args(iface, "2", &reference);
+    args.extend(["--lockstep-wait-ms", "5000"]);
+    let o = quartet(&args);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     stop_plant(plant);
     let path = format!("{out}/third-party.mcap");
@@ -616,7 +620,9 @@ fn a_third_party_drive_node_written_from_the_dbc_is_controlled() {
     }
     assert_eq!(seen.len(), 4, "heartbeats from {seen:x?}");
     drop(listen);
-    let o = quartet(&run_args(iface, "2", &path));
+    let mut args = run_args(iface, "2", &path);
+    args.extend(["--lockstep-wait-ms", "5000"]);
+    let o = quartet(&args);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     node.signal(libc::SIGTERM);
