@@ -95,51 +95,42 @@ pub fn run_session(
         .spawn(move || -> Option<RecorderStats> {
             let mut rec = recorder;
             let mut warnings = Warnings::default();
+            let path = rec_path.map_or(String::new(), |p| p.display().to_string());
             let mut written_to = None; // the last cycle written
-            let mut failure = None;
-            let mut rec_failed: Option<String> = None;
-            let mut messages = 0;
+            let mut messages = 0; // written before a failure
+            let mut failure: Option<String> = None;
             loop {
                 let finished = rec_done.load(Ordering::Acquire);
                 let mut n = 0;
+                let mut error = None;
                 while let Some(r) = consumer.pop() {
                     warnings.observe(&r);
-                    if let Some(w) = rec.as_mut() {
+                    n += 1;
+                    if let (Some(w), None) = (rec.as_mut(), &error) {
                         match w.write(&r) {
                             Ok(()) => {
                                 if let Record::Cycle(c) = r {
                                     written_to = Some(c.k);
                                 }
                             }
-                            Err(e) => {
-                                messages = w.messages();
-                                failure = Some(e);
-                                rec = None;
-                            }
+                            Err(e) => error = Some(e),
                         }
                     }
-                    n += 1;
                 }
                 warnings.flush(false);
-                if let Some(w) = rec.as_mut() {
-                    if let Err(e) = w.tick() {
-                        messages = w.messages();
-                        failure = Some(e);
-                        rec = None;
-                    }
+                if let (Some(w), None) = (rec.as_mut(), &error) {
+                    error = w.tick().err();
                 }
                 // A failing recording (disk full, I/O error) is an event with its cause, the
                 // file and the last cycle recorded; the ring is drained on, unrecorded.
-                if let Some(e) = failure.take() {
+                if let Some(e) = error {
+                    messages = rec.take().map_or(0, |w| w.messages());
                     let msg = format!(
-                        "recording {} failed after cycle {}: {e:#}; the run goes on unrecorded",
-                        rec_path
-                            .as_ref()
-                            .map_or(String::new(), |p| p.display().to_string()),
+                        "recording {path} failed after cycle {}: {e:#}; the run goes on unrecorded",
                         written_to.map_or("(none)".to_string(), |k: u64| k.to_string()),
                     );
                     say!("\rquartet: error: {msg}");
-                    rec_failed = Some(msg);
+                    failure = Some(msg);
                 }
                 if finished && n == 0 {
                     break;
@@ -150,35 +141,21 @@ pub fn run_session(
             }
             warnings.flush(true);
             let dropped = consumer.dropped();
-            let stats = match rec {
-                Some(w) => match w.finish(dropped) {
-                    Ok(s) => Some(s),
-                    Err(e) => {
-                        let msg = format!(
-                            "recording {} could not be closed: {e:#}",
-                            rec_path
-                                .as_ref()
-                                .map_or(String::new(), |p| p.display().to_string())
-                        );
-                        say!("\rquartet: error: {msg}");
-                        rec_failed = Some(msg);
-                        None
-                    }
-                },
-                None => None,
-            };
-            if rec_failed.is_some() || stats.is_some() {
-                Some(RecorderStats {
-                    failure: rec_failed,
-                    ..stats.unwrap_or(RecorderStats {
-                        dropped,
-                        messages,
-                        ..RecorderStats::default()
-                    })
-                })
-            } else {
-                None
+            match rec.map(|w| w.finish(dropped)) {
+                Some(Ok(s)) => messages = s.messages,
+                Some(Err(e)) => {
+                    let msg = format!("recording {path} could not be closed: {e:#}");
+                    say!("\rquartet: error: {msg}");
+                    failure = Some(msg);
+                }
+                None if failure.is_none() => return None, // nothing was to be recorded
+                None => {}
             }
+            Some(RecorderStats {
+                messages,
+                dropped,
+                failure,
+            })
         })?;
     // The control thread.
     let loop_cfg = cfg.loop_.clone();
