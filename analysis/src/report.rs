@@ -170,6 +170,10 @@ fn tables(m: &Metrics) -> Vec<Table> {
             vec!["final".into(), format!("{}: {}", s.state, s.reason)],
             vec!["feedback accepted".into(), s.feedback_ok.to_string()],
             vec!["feedback missing per drive".into(), a(s.feedback_missing)],
+            vec![
+                "… of which after a late loop (no time to answer)".into(),
+                a(s.feedback_missing_after_stall),
+            ],
             vec!["CRC errors per drive".into(), a(s.crc_errors)],
             vec!["counter errors per drive".into(), a(s.counter_errors)],
             vec!["foreign frames".into(), s.foreign.to_string()],

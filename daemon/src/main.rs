@@ -33,6 +33,9 @@ enum Command {
     Demo(cli::daemon::DemoArgs),
     /// Validate a configuration file and print the effective configuration.
     CheckConfig(cli::daemon::CheckConfigArgs),
+    /// Check this host (and a CAN interface) before a run: kernel, isolation, scheduling,
+    /// a cyclictest-style timer measurement at the configured period; ends with a verdict.
+    Doctor(cli::doctor::DoctorArgs),
     /// Analyse one recording (or compare two): metrics, figures, a report.
     Analyze(cli::analyze::AnalyzeArgs),
     /// Replay a recording's feedback through a controller: bit-for-bit check, or a what-if.
@@ -47,6 +50,7 @@ fn main() -> ExitCode {
         Command::Run(args) => cli::daemon::run(args),
         Command::Demo(args) => cli::daemon::demo(args),
         Command::CheckConfig(args) => cli::daemon::check_config(args),
+        Command::Doctor(args) => cli::doctor::doctor(args),
         Command::Analyze(args) => cli::analyze::analyze(args),
         Command::Replay(args) => cli::analyze::replay(args),
     };

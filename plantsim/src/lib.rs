@@ -17,4 +17,4 @@ pub mod summary;
 
 pub use crate::core::{PlantConfig, PlantCore, PlantError};
 pub use faults::FaultPlan;
-pub use runner::{run, Mode, RunError, Stop, TruthLog};
+pub use runner::{run, Mode, RunError, Stop, Timing, TruthLog};

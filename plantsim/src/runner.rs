@@ -9,13 +9,20 @@ use std::time::Duration;
 use quartet_dbc::transport::{monotonic_ns, Bus, Received, TransportError};
 use quartet_dbc::CanFrame;
 
+use quartet_rt::Histogram;
+
 use crate::core::{PlantCore, PlantError, TruthSample};
 
 /// How simulated time relates to the wall clock.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
     /// Free-running on the wall clock.
-    Realtime,
+    Realtime {
+        /// Busy-poll the bus instead of sleeping when the next frame falls due within this
+        /// long: a sleeping CPU takes tens to hundreds of microseconds to wake (more in a VM),
+        /// a drive's processor is never asleep. Only for a thread with a CPU of its own.
+        spin: Duration,
+    },
     /// One period per command frame.
     Lockstep,
     /// One period per command frame, and one period per `tick` of wall-clock time without
@@ -84,6 +91,33 @@ impl TruthLog {
     }
 }
 
+/// How punctual the drives were on the wall clock ([`Mode::Realtime`]; empty in lockstep,
+/// where time is simulated). Hardware answers on time; an emulator that does not is the
+/// first suspect for answers the daemon misses.
+pub struct Timing {
+    /// From the first frame of a batch falling due (a feedback after its processing delay)
+    /// to the batch having been sent (ns).
+    pub emit_lateness: Histogram,
+    /// Batches sent more than one control period after falling due.
+    pub late_batches: u64,
+}
+
+impl Timing {
+    /// Nothing measured yet (allocates the histogram once).
+    pub fn new() -> Self {
+        Timing {
+            emit_lateness: Histogram::new(),
+            late_batches: 0,
+        }
+    }
+}
+
+impl Default for Timing {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// When to stop.
 pub struct Stop<'a> {
     /// Set from outside (signal handler, another thread).
@@ -111,6 +145,7 @@ pub fn run(
     mode: Mode,
     stop: Stop,
     mut log: Option<&mut TruthLog>,
+    timing: &mut Timing,
 ) -> Result<(), RunError> {
     let mut out = Vec::with_capacity(64);
     core.keep_truth(log.is_some());
@@ -149,15 +184,21 @@ pub fn run(
                     advance_one_period(core, bus, &mut out, period)?;
                 }
             }
-            Mode::Realtime => {
+            Mode::Realtime { spin } => {
                 let t = now();
                 let next = core
                     .next_due()
                     .unwrap_or(f64::INFINITY)
                     .min(core.next_heartbeat())
                     .min(t + 0.5e-3);
-                let wait = Duration::from_secs_f64((next - t).clamp(0.0, 0.05));
-                if let Some(Received::Frame(rx)) = bus.recv(wait)? {
+                let until = next - t;
+                let received = if until <= spin.as_secs_f64() {
+                    spin_recv(bus, || now() >= next)?
+                } else {
+                    let wait = until - spin.as_secs_f64();
+                    bus.recv(Duration::from_secs_f64(wait.clamp(0.0, 0.05)))?
+                };
+                if let Some(Received::Frame(rx)) = received {
                     // Latch at the frame's arrival (kernel or transport timestamp).
                     let t_rx = ((rx.timestamp.monotonic_ns.saturating_sub(t0)) as f64 * 1e-9)
                         .max(core.time());
@@ -165,8 +206,16 @@ pub fn run(
                     core.handle(&rx.frame)?;
                 }
                 core.advance_to(now())?;
+                let due = core.next_due().filter(|d| *d <= core.time());
                 core.take_due(core.time(), &mut out);
                 send_all(bus, &mut out)?;
+                if let Some(due) = due {
+                    let late = ((now() - due) * 1e9).max(0.0) as u64;
+                    timing.emit_lateness.record(late);
+                    if late as f64 > period * 1e9 {
+                        timing.late_batches += 1;
+                    }
+                }
             }
         }
         if let Some(l) = log.as_deref_mut() {
@@ -181,6 +230,22 @@ pub fn run(
         l.finish()?;
     }
     Ok(())
+}
+
+/// Busy-polls `bus` until a frame arrives or `done()`.
+fn spin_recv(
+    bus: &mut dyn Bus,
+    done: impl Fn() -> bool,
+) -> Result<Option<Received>, TransportError> {
+    loop {
+        if let Some(r) = bus.recv(Duration::ZERO)? {
+            return Ok(Some(r));
+        }
+        if done() {
+            return Ok(None);
+        }
+        std::hint::spin_loop();
+    }
 }
 
 /// Lockstep: one period passes; what fell due goes out.

@@ -4,9 +4,11 @@
 use std::fmt;
 
 use crate::core::PlantCore;
+use crate::runner::Timing;
 
-/// A printable summary of a run.
-pub struct Summary<'a>(pub &'a PlantCore);
+/// A printable summary of a run: what the drives saw and, on the wall clock, how punctual
+/// they were.
+pub struct Summary<'a>(pub &'a PlantCore, pub Option<&'a Timing>);
 
 impl fmt::Display for Summary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -45,6 +47,15 @@ impl fmt::Display for Summary<'_> {
             "  injected: duplicated {}, corrupted CRC {}, silenced {}, stuck-encoder samples {}, glitches {}, drive faults {}",
             inj.duplicated, inj.corrupted, inj.silenced, inj.stuck_samples, inj.glitches, inj.drive_faults
         )?;
+        if let Some(t) = self.1.filter(|t| !t.emit_lateness.is_empty()) {
+            writeln!(
+                f,
+                "  answer lateness (due → sent, µs): {}  ({} batches, {} later than a period)",
+                t.emit_lateness.quantiles_us(),
+                t.emit_lateness.len(),
+                t.late_batches
+            )?;
+        }
         if s.faults.is_empty() {
             writeln!(f, "  faults: none")?;
         }

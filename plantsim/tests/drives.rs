@@ -16,7 +16,7 @@ use quartet_dbc::{
 use quartet_model::integrate::advance;
 use quartet_model::Description;
 use quartet_plantsim::faults::FaultPlan;
-use quartet_plantsim::{run, Mode, PlantConfig, PlantCore, Stop};
+use quartet_plantsim::{run, Mode, PlantConfig, PlantCore, Stop, Timing};
 
 /// A minimal controller: builds command and control frames with proper counters and CRCs.
 struct TestNode {
@@ -336,7 +336,7 @@ fn counts_move_in_the_right_direction_at_the_right_rate() {
 struct OnBus {
     me: EmbeddedNode,
     stop: Arc<AtomicBool>,
-    handle: Option<std::thread::JoinHandle<PlantCore>>,
+    handle: Option<std::thread::JoinHandle<(PlantCore, Timing)>>,
 }
 
 impl OnBus {
@@ -352,6 +352,7 @@ impl OnBus {
         };
         let mut core = PlantCore::new(&Description::default_robot(), cfg, plan).unwrap();
         let handle = std::thread::spawn(move || {
+            let mut timing = Timing::new();
             run(
                 &mut core,
                 &mut plant_node,
@@ -361,9 +362,10 @@ impl OnBus {
                     after_s: None,
                 },
                 None,
+                &mut timing,
             )
             .unwrap();
-            core
+            (core, timing)
         });
         OnBus {
             me,
@@ -388,7 +390,7 @@ impl OnBus {
         got
     }
 
-    fn finish(mut self) -> PlantCore {
+    fn finish(mut self) -> (PlantCore, Timing) {
         self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
         self.handle.take().unwrap().join().unwrap()
     }
@@ -410,7 +412,12 @@ fn lockstep_session(
     }
     seen.extend(bus.collect(Duration::from_millis(50)));
     let frames = seen.into_iter().map(|(f, _)| f).collect();
-    (frames, bus.finish())
+    let (core, timing) = bus.finish();
+    assert!(
+        timing.emit_lateness.is_empty(),
+        "lockstep time is simulated: nothing is late"
+    );
+    (frames, core)
 }
 
 #[test]
@@ -568,12 +575,23 @@ fn every_injected_fault_is_observed_on_the_bus() {
 
 #[test]
 fn realtime_replies_follow_processing_delay_latency_and_arbitration() {
+    realtime_replies(Duration::ZERO);
+}
+
+#[test]
+fn realtime_replies_when_polling_are_never_early() {
+    // Polling the last 300 µs before a frame falls due changes when the drives wake, never
+    // when they answer.
+    realtime_replies(Duration::from_micros(300));
+}
+
+fn realtime_replies(spin: Duration) {
     let plan = FaultPlan {
         extra_latency_us: 300.0,
         jitter_us: 100.0,
         ..FaultPlan::default()
     };
-    let mut bus = OnBus::start(plan, 3, Mode::Realtime);
+    let mut bus = OnBus::start(plan, 3, Mode::Realtime { spin });
     let mut node = TestNode::new();
     bus.collect(Duration::from_millis(30));
     bus.send(&node.control(0, Request::Enable), Duration::from_millis(5));
@@ -594,7 +612,14 @@ fn realtime_replies_follow_processing_delay_latency_and_arbitration() {
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    bus.finish();
+    let (core, timing) = bus.finish();
+    // One lateness sample per batch the drives sent on the wall clock.
+    let batches = timing.emit_lateness.len();
+    assert!(
+        batches >= 4 * 40 && batches <= core.stats().frames_tx,
+        "{batches} batches for {} frames",
+        core.stats().frames_tx
+    );
     assert!(delays.len() >= 40, "{} complete answers", delays.len());
     delays.sort_by(f64::total_cmp);
     let median = delays[delays.len() / 2];

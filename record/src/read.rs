@@ -130,6 +130,9 @@ pub struct SessionSummary {
     pub feedback_ok: u64,
     /// Per drive.
     pub feedback_missing: [u64; 4],
+    /// Per drive: of those, after the loop's own lateness (absent before 2026-12).
+    #[serde(default)]
+    pub feedback_missing_after_stall: [u64; 4],
     /// Per drive.
     pub crc_errors: [u64; 4],
     /// Per drive.

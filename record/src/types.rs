@@ -148,6 +148,9 @@ pub struct BridgeStats {
     pub feedback_ok: u64,
     /// Cycles in which a drive's feedback was missing (summed over drives).
     pub feedback_missing: [u64; 4],
+    /// Of those, cycles that began less than half a period after the previous command
+    /// left: the loop's own lateness (a stall of the host) left the drive no time to answer.
+    pub feedback_missing_after_stall: [u64; 4],
     /// Frames rejected for a bad CRC, per drive.
     pub crc_errors: [u64; 4],
     /// Frames rejected for a repeated/stale counter, per drive.

@@ -143,7 +143,8 @@ impl Recorder {
             "quartet.SessionSummary",
             "jsonschema",
             &schema(json!({"state": {"type": "string"}, "reason": {"type": "string"}, "fault": {"type": "boolean"},
-                "cycles": num(), "feedback_ok": num(), "feedback_missing": nums(4), "crc_errors": nums(4),
+                "cycles": num(), "feedback_ok": num(), "feedback_missing": nums(4),
+                "feedback_missing_after_stall": nums(4), "crc_errors": nums(4),
                 "counter_errors": nums(4), "foreign": num(), "bus_events": num(), "tx_dropped": num(),
                 "late_wakeups": num(), "overruns": num(), "skipped_periods": num(), "records_dropped": num()})),
         )?;
@@ -236,6 +237,7 @@ impl Recorder {
                 let b = &m.bridge;
                 let v = json!({"state": m.state.name(), "reason": m.reason.describe(), "fault": m.reason.is_fault(),
                     "cycles": b.cycles, "feedback_ok": b.feedback_ok, "feedback_missing": b.feedback_missing,
+                    "feedback_missing_after_stall": b.feedback_missing_after_stall,
                     "crc_errors": b.crc_errors, "counter_errors": b.counter_errors, "foreign": b.foreign,
                     "bus_events": b.bus_events, "tx_dropped": b.tx_dropped, "late_wakeups": m.late_wakeups,
                     "overruns": m.overruns, "skipped_periods": m.skipped_periods, "records_dropped": m.records_dropped});

@@ -83,6 +83,8 @@ pub struct Bridge {
     overruns: BurstDetector,
     pending_overrun: bool,
     pending_bus_off: bool,
+    /// When the last command left (CLOCK_MONOTONIC ns, from the loop; 0: not told).
+    cmd_sent_ns: u64,
     /// Feedback held back during a drain: (counter step, frame, receive time).
     deferred: [Option<(u8, quartet_dbc::DriveFeedback, u64)>; 4],
     /// Totals.
@@ -147,6 +149,7 @@ impl Bridge {
             overruns: BurstDetector::new(s.overrun_limit, s.overrun_window_cycles),
             pending_overrun: false,
             pending_bus_off: false,
+            cmd_sent_ns: 0,
             deferred: [None; 4],
             stats: BridgeStats::default(),
             err_sq_sum: 0.0,
@@ -405,6 +408,13 @@ impl Bridge {
         }
     }
 
+    /// The runtime reports when this cycle's command left (CLOCK_MONOTONIC ns), so that the
+    /// next cycle can tell a drive that did not answer from a loop that left it no time to.
+    /// Real-time safe.
+    pub fn note_sent(&mut self, t_ns: u64) {
+        self.cmd_sent_ns = t_ns;
+    }
+
     /// One control cycle at `now_ns` (CLOCK_MONOTONIC). With `wait` (lockstep) it first
     /// waits up to that long for the answers to the last command; otherwise it drains
     /// what has arrived. `sink` receives frame and event records. Real-time safe.
@@ -454,6 +464,12 @@ impl Bridge {
         // silent or faulted drives get ClearFault and Enable again until the enable
         // timeout, which then names them.
         let in_motion = matches!(self.state, SafetyState::Running | SafetyState::Stopping);
+        // An answer missing after less than half a period since the command left is the
+        // loop's own lateness (a stall of the host), not the drive's silence: counted apart.
+        // The safety rule below counts every missing answer all the same.
+        let no_time_to_answer = wait.is_none()
+            && self.cmd_sent_ns > 0
+            && (now_ns.saturating_sub(self.cmd_sent_ns) as f64) < 0.5 * self.period * 1e9;
         let mut trigger = None;
         let mut enabling_trouble = None;
         for i in 0..4 {
@@ -463,6 +479,9 @@ impl Bridge {
             } else if self.k > 0 && self.state != SafetyState::Stopped {
                 d.missing += 1;
                 self.stats.feedback_missing[i] += 1;
+                if no_time_to_answer {
+                    self.stats.feedback_missing_after_stall[i] += 1;
+                }
             }
             let drive = i as u8 + 1;
             let mut why = None;

@@ -49,6 +49,17 @@ impl Default for LoopConfig {
     }
 }
 
+impl LoopConfig {
+    /// The control thread's request to the kernel.
+    pub fn rt_request(&self) -> quartet_rt::RtRequest {
+        quartet_rt::RtRequest {
+            priority: self.rt_priority,
+            cpu: self.cpu,
+            lock_memory: self.lock_memory,
+        }
+    }
+}
+
 /// `[safety]`: the triggers of safe-stop.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

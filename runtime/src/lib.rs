@@ -8,7 +8,6 @@
 
 pub mod bridge;
 pub mod config;
-pub mod histogram;
 pub mod replay;
 pub mod rt;
 pub mod safety;

@@ -8,10 +8,10 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use quartet_dbc::transport::{monotonic_ns, Bus};
+use quartet_rt::{sleep_until, Histogram};
 
 use super::bridge::Bridge;
 use super::config::LoopConfig;
-use super::histogram::Histogram;
 use super::safety::SafetyState;
 use super::spsc::Producer;
 use quartet_record::{Record, SummaryRecord};
@@ -85,68 +85,6 @@ pub struct Progress {
     pub error_um: AtomicU64,
     /// Overruns so far.
     pub overruns: AtomicU64,
-}
-
-/// Tries to get real-time scheduling for the calling thread; returns warnings for what was
-/// not permitted (the loop then runs with normal scheduling).
-pub fn make_realtime(cfg: &LoopConfig) -> Vec<String> {
-    let mut warn = vec![];
-    if cfg.lock_memory {
-        // SAFETY: mlockall takes flags only.
-        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
-            warn.push(format!(
-                "mlockall not permitted ({}): memory may page; grant CAP_IPC_LOCK / LimitMEMLOCK",
-                std::io::Error::last_os_error()
-            ));
-        }
-    }
-    let param = libc::sched_param {
-        sched_priority: cfg.rt_priority,
-    };
-    // SAFETY: valid sched_param for the calling thread (pid 0).
-    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-        warn.push(format!(
-            "SCHED_FIFO priority {} not permitted ({}): running with normal scheduling; grant CAP_SYS_NICE / LimitRTPRIO",
-            cfg.rt_priority,
-            std::io::Error::last_os_error()
-        ));
-    }
-    if let Some(cpu) = cfg.cpu {
-        // SAFETY: a zeroed cpu_set_t is empty; CPU_SET writes within it; the call reads it.
-        unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut set);
-            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-                warn.push(format!(
-                    "cannot pin to CPU {cpu}: {}",
-                    std::io::Error::last_os_error()
-                ));
-            }
-        }
-    }
-    warn
-}
-
-/// Sleeps until `t_ns` on CLOCK_MONOTONIC (absolute). Real-time safe.
-pub fn sleep_until(t_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (t_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (t_ns % 1_000_000_000) as libc::c_long,
-    };
-    loop {
-        // SAFETY: valid timespec; absolute sleep on CLOCK_MONOTONIC; no remainder needed.
-        let r = unsafe {
-            libc::clock_nanosleep(
-                libc::CLOCK_MONOTONIC,
-                libc::TIMER_ABSTIME,
-                &ts,
-                std::ptr::null_mut(),
-            )
-        };
-        if r != libc::EINTR {
-            break;
-        }
-    }
 }
 
 fn state_index(s: SafetyState) -> u64 {
@@ -233,6 +171,7 @@ pub fn run_loop(
             records.push(r);
         });
         let done = monotonic_ns();
+        bridge.note_sent(done);
         let compute = done - wake;
         if pacing == Pacing::Realtime && compute > period {
             overrun = true;

@@ -14,11 +14,12 @@ use quartet_model::{Description, Robot};
 
 use super::bridge::{Bridge, BridgeStats};
 use super::config::DaemonConfig;
-use super::rt::{make_realtime, run_loop, state_of, LoopStats, Pacing, Progress};
+use super::rt::{run_loop, state_of, LoopStats, Pacing, Progress};
 use super::safety::{Reason, SafetyState};
 use super::spsc;
 use quartet_record::Record;
 use quartet_record::{Recorder, RecorderStats, RunInfo};
+use quartet_rt::make_realtime;
 
 /// How to run.
 pub struct SessionOptions {
@@ -166,7 +167,7 @@ pub fn run_session(
         .name("quartet-control".into())
         .spawn(move || {
             let warnings = if pacing == Pacing::Realtime {
-                make_realtime(&loop_cfg)
+                make_realtime(&loop_cfg.rt_request())
             } else {
                 vec![]
             };
@@ -343,8 +344,8 @@ impl SessionResult {
             b.cycles, l.late_wakeups, l.overruns, l.skipped_periods, l.wall_s
         );
         s += &format!(
-            "  feedback missing {:?}  CRC errors {:?}  counter errors {:?}  foreign frames {}  tx dropped {}  records dropped {}\n",
-            b.feedback_missing, b.crc_errors, b.counter_errors, b.foreign, b.tx_dropped, l.records_dropped
+            "  feedback missing {:?} (after a late loop {:?})  CRC errors {:?}  counter errors {:?}  foreign frames {}  tx dropped {}  records dropped {}\n",
+            b.feedback_missing, b.feedback_missing_after_stall, b.crc_errors, b.counter_errors, b.foreign, b.tx_dropped, l.records_dropped
         );
         for w in &self.warnings {
             s += &format!("  warning: {w}\n");

@@ -169,6 +169,78 @@ fn enables_tracks_the_trajectory_and_stops_gracefully() {
     );
 }
 
+/// The rig's clock at cycle `k`.
+fn now_of(k: u64) -> u64 {
+    1_000_000_000 + k * 1_000_000
+}
+
+#[test]
+fn answers_missing_after_a_late_loop_are_told_apart_but_still_count_for_safety() {
+    let mut rig = Rig::new(ControllerKind::Gpc, FaultPlan::default());
+    rig.run_until(50, |r| r.bridge.state() == SafetyState::Running);
+    rig.run_until(500, |r| r.bridge.run_time() >= 0.2);
+    let base = rig.bridge.stats;
+    // The loop's command left 800 µs into its period (a stall of the host): the next wake
+    // leaves the drives 200 µs, less than half a period; their answers miss that cycle.
+    rig.bridge.note_sent(now_of(rig.k - 1) + 800_000);
+    rig.plant_alive = false;
+    rig.cycle(); // the drives never see this command: nothing comes back for the next cycle
+    rig.plant_alive = true;
+    rig.bridge.note_sent(now_of(rig.k - 1) + 800_000);
+    rig.cycle();
+    let s = rig.bridge.stats;
+    let d = |a: [u64; 4], b: [u64; 4]| std::array::from_fn::<u64, 4, _>(|i| a[i] - b[i]);
+    assert_eq!(d(s.feedback_missing, base.feedback_missing), [1; 4]);
+    assert_eq!(
+        d(
+            s.feedback_missing_after_stall,
+            base.feedback_missing_after_stall
+        ),
+        [1; 4]
+    );
+    // The same silence after a punctual command (sent 100 µs into the period, 900 µs to
+    // answer) is the drives' own.
+    rig.run_until(10, |r| r.bridge.stats.feedback_ok > s.feedback_ok + 20);
+    let base = rig.bridge.stats;
+    rig.bridge.note_sent(now_of(rig.k - 1) + 100_000);
+    rig.plant_alive = false;
+    rig.cycle();
+    rig.plant_alive = true;
+    rig.bridge.note_sent(now_of(rig.k - 1) + 100_000);
+    rig.cycle();
+    let s = rig.bridge.stats;
+    assert_eq!(d(s.feedback_missing, base.feedback_missing), [1; 4]);
+    assert_eq!(
+        d(
+            s.feedback_missing_after_stall,
+            base.feedback_missing_after_stall
+        ),
+        [0; 4]
+    );
+    assert_eq!(
+        rig.bridge.state(),
+        SafetyState::Running,
+        "single misses ride through"
+    );
+    // Drives that stay silent safe-stop at the 4th missing answer, late loop or not (the
+    // first silent cycle still drains the answers to the command before).
+    rig.run_until(10, |r| r.bridge.stats.feedback_ok > s.feedback_ok + 20);
+    rig.plant_alive = false;
+    for _ in 0..5 {
+        rig.bridge.note_sent(now_of(rig.k - 1) + 800_000);
+        rig.cycle();
+    }
+    assert_eq!(rig.bridge.state(), SafetyState::SafeStop);
+    assert!(
+        matches!(
+            rig.bridge.reason(),
+            Reason::FeedbackMissing { cycles: 4, .. }
+        ),
+        "{:?}",
+        rig.bridge.reason()
+    );
+}
+
 #[test]
 fn lost_feedback_zeroes_the_currents_within_3_cycles() {
     let mut rig = Rig::new(ControllerKind::PsdProjection, FaultPlan::default());

@@ -152,3 +152,58 @@ fn missing_and_down_interfaces_are_explained() {
         "interface vcan1 is down; bring it up with: ip link set up vcan1"
     );
 }
+
+/// `quartet doctor --iface`: what the kernel says of an interface, with a verdict.
+fn doctor(iface: &str) -> (Option<i32>, serde_json::Value) {
+    let q = quartet_tests::bin_dir().join("quartet");
+    let out = quartet_testkit::run_program(
+        q.to_str().unwrap(),
+        &["doctor", "--iface", iface, "--seconds", "0.2", "--json"],
+        Duration::from_secs(60),
+    );
+    let j = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "doctor --iface {iface}: {e}; stderr {}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    (out.status.code(), j)
+}
+
+fn line<'a>(j: &'a serde_json::Value, check: &str) -> &'a serde_json::Value {
+    j["findings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["check"] == check)
+        .unwrap_or_else(|| panic!("no {check} line in {j}"))
+}
+
+#[test]
+fn doctor_reports_the_interface() {
+    let (_, up) = doctor("vcan0");
+    let link = line(&up, "CAN link");
+    assert_eq!(link["seen"], "vcan0 up, mtu 16 (virtual: no bit timing)");
+    assert_eq!(link["verdict"], "ok");
+    assert_eq!(line(&up, "transmit queue")["verdict"], "note");
+    // A down interface: the run could not start, and the verdict says so (exit 1).
+    let (code, down) = doctor("vcan1");
+    assert_eq!(line(&down, "CAN link")["seen"], "vcan1 down");
+    assert_eq!(line(&down, "CAN link")["verdict"], "fail");
+    assert_eq!(
+        (code, &down["can_hold"]),
+        (Some(1), &serde_json::json!(false))
+    );
+    assert!(
+        down["verdict"].as_str().unwrap().contains("CAN link"),
+        "{}",
+        down["verdict"]
+    );
+    let (code, none) = doctor("vcan42");
+    assert_eq!(code, Some(1));
+    let seen = line(&none, "CAN link")["seen"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    assert!(seen.starts_with("interface vcan42: "), "{seen}");
+}

@@ -13,10 +13,10 @@ use quartet_control::ControllerKind;
 use quartet_dbc::transport::embedded::EmbeddedBus;
 use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_model::Description;
-use quartet_plantsim::{FaultPlan, Mode, PlantConfig, PlantCore, Stop};
+use quartet_plantsim::{FaultPlan, Mode, PlantConfig, PlantCore, Stop, Timing};
+use quartet_rt::{make_realtime, RtRequest};
 use quartet_runtime::config::DaemonConfig;
-use quartet_runtime::config::LoopConfig;
-use quartet_runtime::rt::{make_realtime, Pacing};
+use quartet_runtime::rt::Pacing;
 use quartet_runtime::session::{run_session, SessionOptions, SessionResult};
 
 /// SIGINT/SIGTERM/SIGHUP ask for a graceful stop (this flag); a second one while the first is
@@ -239,6 +239,9 @@ pub struct DemoArgs {
     seed: u64,
 }
 
+/// How long before a frame falls due the demo's emulated drives stop sleeping and poll.
+const DRIVES_SPIN: Duration = Duration::from_micros(300);
+
 pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     positive("--duration", Some(a.duration))?;
     check_record_path(a.record.as_deref(), a.force, &[])?;
@@ -258,14 +261,12 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     };
     let mut core = PlantCore::new(&desc, plant_cfg, FaultPlan::default())?;
     static PLANT_STOP: AtomicBool = AtomicBool::new(false);
-    let mode = if a.lockstep {
-        Mode::Lockstep
-    } else {
-        Mode::Realtime
-    };
     // On the wall clock the emulated drives stand for hardware that never sleeps: their
     // thread is real-time above the loop's priority, on another CPU than the loop's where
-    // there are two (the scheduler starved them first: 4 answers missing in a row).
+    // there are two (the scheduler starved them first: 4 answers missing in a row), and
+    // there it busy-polls for the last DRIVES_SPIN before a frame falls due (a sleeping
+    // vCPU took up to 1.4 ms to wake: answers missed by drive 4, whose frame is the last
+    // of the cycle's, 425 µs before the next wake-up).
     let drives_rt = if a.lockstep {
         None
     } else {
@@ -278,12 +279,21 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
                 Some(n - 2)
             }
         };
-        Some(LoopConfig {
-            rt_priority: (cfg.loop_.rt_priority + 1).min(99),
+        Some(RtRequest {
+            priority: (cfg.loop_.rt_priority + 1).min(99),
             cpu: drives_cpu,
             lock_memory: false,
-            ..cfg.loop_.clone()
         })
+    };
+    let mode = match &drives_rt {
+        None => Mode::Lockstep,
+        Some(rt) => Mode::Realtime {
+            spin: if rt.cpu.is_some() {
+                DRIVES_SPIN
+            } else {
+                Duration::ZERO // sharing the loop's CPU: never spin
+            },
+        },
     };
     let (warn_tx, warn_rx) = std::sync::mpsc::channel();
     let plant = std::thread::Builder::new()
@@ -293,6 +303,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
                 let _ = warn_tx.send(make_realtime(rt));
             }
             drop(warn_tx);
+            let mut timing = Timing::new();
             let r = quartet_plantsim::run(
                 &mut core,
                 &mut plant_node,
@@ -302,8 +313,9 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
                     after_s: None,
                 },
                 None,
+                &mut timing,
             );
-            (core, r)
+            (core, timing, r)
         })?;
     for w in warn_rx
         .recv_timeout(Duration::from_secs(5))
@@ -335,12 +347,20 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     let result = run_session(&cfg, &desc, Box::new(daemon_node), opts, stop);
     let wall = t0.elapsed().as_secs_f64();
     PLANT_STOP.store(true, Ordering::Relaxed);
-    let (core, plant_result) = plant
+    let (core, timing, plant_result) = plant
         .join()
         .map_err(|_| anyhow::anyhow!("the drives' thread panicked"))?;
     plant_result.context("emulated drives")?;
     let result = result?;
     let _ = writeln!(std::io::stderr(), "  wall time {wall:.2} s for {:.2} s of simulated running ({:.1}x real time); the drives saw {} valid commands", result.running_s, result.running_s / wall.max(1e-9), core.stats().commands[0]);
+    if !a.lockstep {
+        let _ = writeln!(
+            std::io::stderr(),
+            "  drives' answer lateness (µs): {}  ({} later than a period)",
+            timing.emit_lateness.quantiles_us(),
+            timing.late_batches
+        );
+    }
     finish(result, cfg.controller, a.record.as_ref())
 }
 

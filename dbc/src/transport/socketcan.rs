@@ -100,6 +100,62 @@ fn interface_flags(fd: i32, iface: &str) -> Option<libc::c_short> {
     Some(unsafe { req.ifr_ifru.ifru_flags })
 }
 
+/// What a field engineer checks of a CAN interface before a run (`quartet doctor
+/// --iface`), read over rtnetlink like `ip -details -statistics link show`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct InterfaceFacts {
+    /// Administratively up.
+    pub up: bool,
+    /// The MTU (16: classical CAN, 72: CAN FD).
+    pub mtu: Option<u32>,
+    /// Controller state (`error-active`, `error-warning`, `error-passive`, `bus-off`,
+    /// `stopped`, `sleeping`); none for a virtual interface.
+    pub state: Option<&'static str>,
+    /// Nominal bit rate (bit/s); none for a virtual interface.
+    pub bitrate: Option<u32>,
+    /// Automatic restart after bus-off (ms; 0 = off).
+    pub restart_ms: Option<u32>,
+    /// Transmit and receive error counters.
+    pub error_counters: Option<(u16, u16)>,
+    /// The transmit queue length (frames).
+    pub txqueuelen: Option<u32>,
+}
+
+/// Reads what the kernel knows of `iface`. Fails, naming it, when there is no such
+/// interface.
+pub fn interface_facts(iface: &str) -> Result<InterfaceFacts, String> {
+    use socketcan::nl::CanState;
+    let ifc = socketcan::CanInterface::open(iface)
+        .map_err(|e| format!("interface {iface}: {e} (ip link show {iface})"))?;
+    let d = ifc
+        .details()
+        .map_err(|e| format!("interface {iface}: cannot read its details: {e}"))?;
+    let state = ifc.state().ok().flatten().map(|s| match s {
+        CanState::ErrorActive => "error-active",
+        CanState::ErrorWarning => "error-warning",
+        CanState::ErrorPassive => "error-passive",
+        CanState::BusOff => "bus-off",
+        CanState::Stopped => "stopped",
+        CanState::Sleeping => "sleeping",
+    });
+    let txqueuelen = std::fs::read_to_string(format!("/sys/class/net/{iface}/tx_queue_len"))
+        .ok()
+        .and_then(|t| t.trim().parse().ok());
+    Ok(InterfaceFacts {
+        up: d.is_up,
+        mtu: d.mtu.map(|m| m as u32),
+        state,
+        bitrate: ifc.bit_rate().ok().flatten(),
+        restart_ms: ifc.restart_ms().ok().flatten(),
+        error_counters: ifc
+            .berr_counter()
+            .ok()
+            .flatten()
+            .map(|c| (c.txerr, c.rxerr)),
+        txqueuelen,
+    })
+}
+
 impl SocketCanBus {
     /// Opens `iface` non-blocking, with kernel receive timestamps and every error class
     /// reported. Fails with a message that says what to do when the kernel has no

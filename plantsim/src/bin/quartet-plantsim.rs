@@ -12,7 +12,8 @@ use clap::{Parser, ValueEnum};
 use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_model::Description;
 use quartet_plantsim::summary::Summary;
-use quartet_plantsim::{run, FaultPlan, Mode, PlantConfig, PlantCore, Stop, TruthLog};
+use quartet_plantsim::{run, FaultPlan, Mode, PlantConfig, PlantCore, Stop, Timing, TruthLog};
+use quartet_rt::{make_realtime, RtRequest};
 
 #[derive(Clone, Copy, ValueEnum)]
 enum ModeArg {
@@ -83,6 +84,18 @@ struct Args {
     /// Probability that a frame from the drives carries a wrong CRC (overrides the plan).
     #[arg(long, allow_negative_numbers = true)]
     corrupt_crc: Option<f64>,
+    /// Real time: SCHED_FIFO priority of the drives (1..=99; default one above the daemon's
+    /// 80, as hardware never yields to the controller it answers).
+    #[arg(long, default_value_t = 81, value_parser = clap::value_parser!(i32).range(1..=99))]
+    rt_priority: i32,
+    /// Real time: pin the drives to this CPU (another than the daemon's control thread).
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Real time: busy-poll the bus for this long before a frame falls due instead of
+    /// sleeping (µs; a woken CPU is late, a drive's processor never sleeps). Use only with
+    /// --cpu on a CPU the daemon does not use: the poll takes that CPU.
+    #[arg(long, default_value_t = 0.0)]
+    spin_us: f64,
     /// Extra reply latency (µs, overrides the plan).
     #[arg(long, allow_negative_numbers = true)]
     latency_us: Option<f64>,
@@ -184,7 +197,9 @@ fn real_main() -> Result<()> {
     let mut core = PlantCore::new(&desc, cfg, plan)?;
     let stop = stop_on_signals()?;
     let mode = match a.mode {
-        ModeArg::Realtime => Mode::Realtime,
+        ModeArg::Realtime => Mode::Realtime {
+            spin: Duration::from_secs_f64(a.spin_us * 1e-6),
+        },
         ModeArg::Lockstep => match a.idle_tick_ms {
             Some(ms) if ms.is_finite() && ms > 0.0 => Mode::LockstepIdleTick {
                 tick: Duration::from_secs_f64(ms * 1e-3),
@@ -193,19 +208,39 @@ fn real_main() -> Result<()> {
             None => Mode::Lockstep,
         },
     };
-    if a.idle_tick_ms.is_some() && mode == Mode::Realtime {
+    if a.idle_tick_ms.is_some() && matches!(mode, Mode::Realtime { .. }) {
         bail!("--idle-tick-ms applies to --mode lockstep only");
     }
     eprintln!(
         "quartet-plantsim: 4 drives on {} ({} mode), seed {}",
         a.iface,
-        if mode == Mode::Realtime {
+        if matches!(mode, Mode::Realtime { .. }) {
             "real-time"
         } else {
             "lockstep"
         },
         a.seed
     );
+    if !(a.spin_us.is_finite() && (0.0..=1000.0).contains(&a.spin_us)) {
+        bail!("--spin-us must be in 0..=1000, got {}", a.spin_us);
+    }
+    if a.spin_us > 0.0 && a.cpu.is_none() {
+        bail!("--spin-us needs --cpu: a polling thread must have a CPU of its own");
+    }
+    if a.cpu.is_some() && !matches!(mode, Mode::Realtime { .. }) {
+        bail!("--cpu applies to --mode realtime only");
+    }
+    if matches!(mode, Mode::Realtime { .. }) {
+        // Hardware keeps time whatever the host does: the emulation asks for real time too.
+        for w in make_realtime(&RtRequest {
+            priority: a.rt_priority,
+            cpu: a.cpu,
+            lock_memory: true,
+        }) {
+            eprintln!("quartet-plantsim: warning: {w}; the drives' answers may come late");
+        }
+    }
+    let mut timing = Timing::new();
     let result = run(
         &mut core,
         &mut bus,
@@ -215,8 +250,9 @@ fn real_main() -> Result<()> {
             after_s: a.duration,
         },
         log.as_mut(),
+        &mut timing,
     );
-    eprint!("{}", Summary(&core));
+    eprint!("{}", Summary(&core, Some(&timing)));
     result?;
     Ok(())
 }

@@ -1,9 +1,9 @@
 //! A fixed-size log-linear latency histogram (HDR style: every value is kept to within
 //! 1/64 of itself, from 1 ns to about 68 s), allocation-free after construction.
 //!
-//! Why our own and not `hdrhistogram`: this one is a fixed array with no heap at all, not
-//! even at construction, so the loop's statistics need no allocation to guard; it is small
-//! and tested below.
+//! Why our own and not `hdrhistogram`: this one allocates its fixed bucket array once, at
+//! construction, and never again (no resizing, no auto-ranging), so the loop's statistics
+//! need no allocation to guard; it is small and tested below.
 
 /// Sub-buckets per power of two.
 const SUB: usize = 64;
@@ -112,6 +112,42 @@ impl Histogram {
     }
 }
 
+/// The figures a deadline report quotes, in µs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Quantiles {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th percentile.
+    pub p999: f64,
+    /// Largest value.
+    pub max: f64,
+}
+
+impl Histogram {
+    /// p50, p99, p99.9 and max in µs.
+    pub fn quantiles_us(&self) -> Quantiles {
+        let us = |ns: u64| ns as f64 * 1e-3;
+        Quantiles {
+            p50: us(self.quantile(0.5)),
+            p99: us(self.quantile(0.99)),
+            p999: us(self.quantile(0.999)),
+            max: us(self.max()),
+        }
+    }
+}
+
+impl std::fmt::Display for Quantiles {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "p50 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}",
+            self.p50, self.p99, self.p999, self.max
+        )
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -140,6 +176,16 @@ mod tests {
         }
         assert_eq!((small.quantile(0.5), small.quantile(1.0)), (3, 7));
         assert_eq!(Histogram::new().quantile(0.5), 0);
+        assert_eq!(
+            small.quantiles_us().to_string(),
+            "p50 0.0  p99 0.0  p99.9 0.0  max 0.0"
+        );
+        let mut ms = Histogram::new();
+        ms.record(1_500_000);
+        assert_eq!(
+            ms.quantiles_us().to_string(),
+            "p50 1500.0  p99 1500.0  p99.9 1500.0  max 1500.0"
+        );
     }
 
     #[test]

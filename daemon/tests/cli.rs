@@ -1,4 +1,5 @@
-//! `quartet dbc …` as a user runs it: outputs, exit codes, one-line errors.
+//! `quartet dbc …` and `quartet doctor` as a user runs them: outputs, exit codes, one-line
+//! errors.
 
 use std::process::{Command, Output};
 use std::time::Duration;
@@ -438,4 +439,65 @@ fn a_config_names_its_robot_beside_itself_and_demo_runs_its_controller() {
         "error: writing standard output: No space left on device (os error 28)"
     );
     let _ = std::fs::remove_dir_all(d);
+}
+
+#[test]
+fn doctor_names_what_it_sees_and_ends_with_a_verdict() {
+    let o = quartet(&["doctor", "--seconds", "0.3"]);
+    let out = stdout(&o);
+    let checks: Vec<&str> = out
+        .lines()
+        .filter(|l| !l.starts_with(' ') && !l.starts_with("verdict"))
+        .map(|l| l[6..].split("  ").next().unwrap())
+        .collect();
+    assert_eq!(
+        checks,
+        [
+            "kernel",
+            "CPU isolation",
+            "frequency governor",
+            "RT throttling",
+            "SCHED_FIFO",
+            "mlockall",
+            "timer at the period"
+        ],
+        "{out}"
+    );
+    let verdict = out.lines().last().unwrap();
+    let holds = verdict.starts_with("verdict: this host can hold 1000 µs: wake-up lateness p99.9 ");
+    let cannot = verdict.starts_with("verdict: this host cannot hold 1000 µs as configured: ");
+    assert!(holds || cannot, "{verdict}");
+    assert_eq!(
+        o.status.code(),
+        Some(if holds { 0 } else { 1 }),
+        "{verdict}"
+    );
+    // The JSON form carries the timer's figures: 300 periods, each measured or skipped.
+    let o = quartet(&["doctor", "--seconds", "0.3", "--json"]);
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let t = &j["timer"];
+    assert_eq!(
+        t["wakeups"].as_u64().unwrap() + t["skipped_periods"].as_u64().unwrap(),
+        300,
+        "{t}"
+    );
+    assert_eq!(t["period_us"], 1000.0);
+    assert!(t["p50_us"].as_f64().unwrap() <= t["max_us"].as_f64().unwrap());
+    assert_eq!(j["can_hold"], serde_json::json!(o.status.code() == Some(0)));
+}
+
+#[test]
+fn doctor_refuses_nonsense() {
+    assert_one_line_error(
+        &quartet(&["doctor", "--seconds", "0"]),
+        "--seconds must be in (0, 3600], got 0",
+    );
+    assert_one_line_error(
+        &quartet(&["doctor", "--cpu", "4096"]),
+        "--cpu 4096: this host has CPUs 0..",
+    );
+    assert_one_line_error(
+        &quartet(&["doctor", "--config", "/nonexistent.toml"]),
+        "cannot read configuration /nonexistent.toml",
+    );
 }
