@@ -2,11 +2,13 @@
 # The timing benchmark of issue 13: in one invocation, the host's floor (a bare SCHED_FIFO
 # clock_nanosleep loop at the daemon's period and priority, on the CPU the demo's loop uses:
 # `quartet doctor`) and `quartet demo` on the wall clock, each for the same time, then both
-# tables side by side with their ratios. A benchmark, not a test: run it on a quiet machine.
+# tables side by side with their ratios. The bare loop brackets the demo (half before, half
+# after), because a VM's timing drifts over minutes. A benchmark, not a test: run it on a
+# quiet machine.
 #
 #   scripts/bench-realtime.sh [--seconds 60] [--controller gpc] [--out DIR]
 #
-# Leaves in DIR (default target/bench-realtime/<time>/): bare.json (doctor), demo.mcap,
+# Leaves in DIR (default target/bench-realtime/<time>/): bare-{before,after}.json, demo.mcap,
 # demo.log (the demo's stderr), analysis/metrics.json, table.txt (what is printed).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -40,30 +42,35 @@ cpus=$(nproc)
 # floor where the loop runs.
 loop_cpu=$((cpus - 1))
 
-echo "bench-realtime: 1/3 bare loop on CPU $loop_cpu for ${seconds} s (quartet doctor)" >&2
-set +e
-$q doctor --seconds "$seconds" --cpu "$loop_cpu" --json >"$out/bare.json"
-rc=$?
-set -e
-if [ $rc -gt 1 ]; then
-    echo "bench-realtime: quartet doctor failed (exit $rc)" >&2
-    exit 1
-fi
-
-echo "bench-realtime: 2/3 quartet demo --controller $controller for ${seconds} s on the wall clock" >&2
+half=$(( (seconds + 1) / 2 ))
+bare() {
+    echo "bench-realtime: bare loop on CPU $loop_cpu for ${half} s ($1; quartet doctor)" >&2
+    set +e
+    $q doctor --seconds "$half" --cpu "$loop_cpu" --json >"$out/bare-$1.json"
+    local rc=$?
+    set -e
+    if [ $rc -gt 1 ]; then
+        echo "bench-realtime: quartet doctor failed (exit $rc)" >&2
+        exit 1
+    fi
+}
+bare before
+echo "bench-realtime: quartet demo --controller $controller for ${seconds} s on the wall clock" >&2
 set +e
 $q demo --controller "$controller" --duration "$seconds" --record "$out/demo.mcap" 2>"$out/demo.log"
 demo_rc=$?
 set -e
+bare after
 
-echo "bench-realtime: 3/3 analysing the recording" >&2
+echo "bench-realtime: analysing the recording" >&2
 $q analyze "$out/demo.mcap" --format json --no-figures --out "$out/analysis" >/dev/null
 
 python3 - "$out" "$demo_rc" "$controller" <<'EOF' | tee "$out/table.txt"
 import json, re, sys
 out, demo_rc, controller = sys.argv[1], int(sys.argv[2]), sys.argv[3]
-bare = json.load(open(f"{out}/bare.json"))
-t = bare["timer"]
+before = json.load(open(f"{out}/bare-before.json"))["timer"]
+after = json.load(open(f"{out}/bare-after.json"))["timer"]
+t = before
 m = json.load(open(f"{out}/analysis/metrics.json"))
 timing = m["timing"]
 log = open(f"{out}/demo.log", encoding="utf-8", errors="replace").read()
@@ -72,37 +79,44 @@ summ = m.get("daemon_summary") or {}
 def ratio(a, b):
     return f"{a / b:.2f}" if b > 0 else "-"
 
-print(f"timing benchmark: {t['seconds']:.0f} s each, period {t['period_us']:.0f} µs, "
-      f"SCHED_FIFO {t['priority']}, loop CPU {t['cpu']}")
-print(f"{'µs':<28}{'p50':>9}{'p99':>9}{'p99.9':>9}{'max':>9}")
-rows = [("bare loop: wake-up lateness", [t["p50_us"], t["p99_us"], t["p999_us"], t["max_us"]])]
+keys = ["p50_us", "p99_us", "p999_us", "max_us"]
+print(f"timing benchmark: demo {t['seconds'] * 2:.0f} s between two bare loops of {t['seconds']:.0f} s, "
+      f"period {t['period_us']:.0f} µs, SCHED_FIFO {t['priority']}, loop CPU {t['cpu']}")
+print(f"{'µs':<30}{'p50':>9}{'p99':>9}{'p99.9':>9}{'max':>9}")
+floor = [(before[k] + after[k]) / 2 for k in keys]
+rows = [("bare loop before", [before[k] for k in keys]),
+        ("bare loop after", [after[k] for k in keys]),
+        ("bare loop (mean of the two)", floor)]
 late = timing["lateness_us"]
-rows.append(("demo loop: wake-up lateness", [late["p50"], late["p99"], late["p999"], late["max"]]))
+demo = [late["p50"], late["p99"], late["p999"], late["max"]]
+rows.append(("demo loop", demo))
+print("wake-up lateness")
 for name, v in rows:
-    print(f"{name:<28}" + "".join(f"{x:>9.1f}" for x in v))
-print(f"{'ratio demo / bare':<28}" + "".join(
-    f"{ratio(a, b):>9}" for a, b in zip(rows[1][1], rows[0][1])))
+    print(f"  {name:<28}" + "".join(f"{x:>9.1f}" for x in v))
+print(f"  {'ratio demo / bare':<28}" + "".join(f"{ratio(a, b):>9}" for a, b in zip(demo, floor)))
 c = timing["compute_us"]
-print(f"{'demo: compute (wake→send)':<28}" + "".join(f"{x:>9.1f}" for x in [c['p50'], c['p99'], c['p999'], c['max']]))
+print(f"{'demo: compute (wake→send)':<30}" + "".join(f"{x:>9.1f}" for x in [c['p50'], c['p99'], c['p999'], c['max']]))
 d = re.search(r"drives' answer lateness \(µs\): p50 ([\d.]+)  p99 ([\d.]+)  p99.9 ([\d.]+)  max ([\d.]+)  \((\d+) later", log)
 if d:
-    print(f"{'drives: answer lateness':<28}" + "".join(f"{float(x):>9.1f}" for x in d.groups()[:4]))
+    print(f"{'drives: answer lateness':<30}" + "".join(f"{float(x):>9.1f}" for x in d.groups()[:4]))
 print()
-stalls = t["stall_seconds"]
-print(f"bare loop: {t['late_periods']} wake-ups later than a period in {t['wakeups']} "
-      f"(seconds {stalls if stalls else 'none'})")
+for name, b in [("before", before), ("after", after)]:
+    print(f"bare loop {name}: {b['late_periods']} wake-ups later than a period in {b['wakeups']} "
+          f"(in {len(b['stall_seconds'])} of its {b['seconds']:.0f} seconds)")
 missing = summ.get("feedback_missing", [0, 0, 0, 0])
 after = summ.get("feedback_missing_after_stall", [0, 0, 0, 0])
 other = [a - b for a, b in zip(missing, after)]
 print(f"demo: {summ.get('cycles', 0)} cycles, {timing['overruns']} overruns; answers missing per drive "
       f"{missing}, of which after a late loop {after}, otherwise {other}")
+print(f"demo: {summ.get('stalls', 0)} stalls of the host longer than a period "
+      f"(longest {summ.get('longest_stall_us', 0) / 1000:.1f} ms)")
 end = f"{summ.get('state', '?')}: {summ.get('reason', '?')}"
 print(f"demo: ended {end} (exit {demo_rc})")
 print()
 verdicts = [
     ("demo completed without safe-stop", demo_rc == 0 and summ.get("state") == "stopped"),
-    ("loop lateness p99 within 1.2x of the bare loop's", late["p99"] <= 1.2 * t["p99_us"]),
-    ("loop lateness p99.9 within 1.2x of the bare loop's", late["p999"] <= 1.2 * t["p999_us"]),
+    ("loop lateness p99 within 1.2x of the bare loop's", late["p99"] <= 1.2 * floor[1]),
+    ("loop lateness p99.9 within 1.2x of the bare loop's", late["p999"] <= 1.2 * floor[2]),
     ("no answer missing but after a late loop", sum(other) == 0),
 ]
 if controller.startswith("gpc"):

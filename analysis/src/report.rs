@@ -185,6 +185,10 @@ fn tables(m: &Metrics) -> Vec<Table> {
                     s.overruns, s.late_wakeups, s.skipped_periods
                 ),
             ],
+            vec![
+                "stalls of the host (longest)".into(),
+                format!("{} ({} µs)", s.stalls, s.longest_stall_us),
+            ],
             vec!["records dropped".into(), s.records_dropped.to_string()],
         ]);
         out.push(d);

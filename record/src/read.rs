@@ -143,6 +143,12 @@ pub struct SessionSummary {
     pub bus_events: u64,
     /// Transmit-queue drops.
     pub tx_dropped: u64,
+    /// Wake-ups later than a period (absent before 2026-12).
+    #[serde(default)]
+    pub stalls: u64,
+    /// The longest (µs; absent before 2026-12).
+    #[serde(default)]
+    pub longest_stall_us: u64,
     /// Late wake-ups.
     pub late_wakeups: u64,
     /// Overruns.

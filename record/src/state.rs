@@ -87,8 +87,13 @@ pub enum Reason {
     TrackingError,
     /// The pose left the workspace or approached a singularity.
     Workspace,
-    /// Too many overruns in the window.
+    /// Too many overruns in the window (cycles whose computation outlasted the period).
     Overruns,
+    /// The host stalled the loop for longer than `safety.stall_limit_ms`.
+    Stall {
+        /// How long the wake-up came late (ms, rounded down).
+        ms: u32,
+    },
     /// Not every drive reported Enabled in time.
     EnableTimeout,
     /// The controller failed.
@@ -115,6 +120,7 @@ impl Reason {
             Reason::TrackingError => "tracking error beyond the limit".into(),
             Reason::Workspace => "pose outside the workspace or near a singularity".into(),
             Reason::Overruns => "too many overruns".into(),
+            Reason::Stall { ms } => format!("the host stalled the loop for {ms} ms"),
             Reason::EnableTimeout => "not every drive enabled in time".into(),
             Reason::ControllerError => "controller failed".into(),
             Reason::BusOff => "the CAN controller is bus-off".into(),

@@ -161,4 +161,9 @@ pub struct BridgeStats {
     pub bus_events: u64,
     /// Frames the transmit queue refused.
     pub tx_dropped: u64,
+    /// Wake-ups later than a whole period: stalls of the host, ridden out up to
+    /// `safety.stall_limit_ms`.
+    pub stalls: u64,
+    /// The longest of them (µs).
+    pub longest_stall_us: u64,
 }

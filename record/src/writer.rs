@@ -146,6 +146,7 @@ impl Recorder {
                 "cycles": num(), "feedback_ok": num(), "feedback_missing": nums(4),
                 "feedback_missing_after_stall": nums(4), "crc_errors": nums(4),
                 "counter_errors": nums(4), "foreign": num(), "bus_events": num(), "tx_dropped": num(),
+                "stalls": num(), "longest_stall_us": num(),
                 "late_wakeups": num(), "overruns": num(), "skipped_periods": num(), "records_dropped": num()})),
         )?;
         let none = BTreeMap::new();
@@ -239,7 +240,8 @@ impl Recorder {
                     "cycles": b.cycles, "feedback_ok": b.feedback_ok, "feedback_missing": b.feedback_missing,
                     "feedback_missing_after_stall": b.feedback_missing_after_stall,
                     "crc_errors": b.crc_errors, "counter_errors": b.counter_errors, "foreign": b.foreign,
-                    "bus_events": b.bus_events, "tx_dropped": b.tx_dropped, "late_wakeups": m.late_wakeups,
+                    "bus_events": b.bus_events, "tx_dropped": b.tx_dropped,
+                    "stalls": b.stalls, "longest_stall_us": b.longest_stall_us, "late_wakeups": m.late_wakeups,
                     "overruns": m.overruns, "skipped_periods": m.skipped_periods, "records_dropped": m.records_dropped});
                 self.put(self.ch.summary, m.t_ns, &v)
             }

@@ -82,6 +82,7 @@ pub struct Bridge {
     pending_e2e: Option<u8>,
     overruns: BurstDetector,
     pending_overrun: bool,
+    pending_stall: Option<u32>,
     pending_bus_off: bool,
     /// When the last command left (CLOCK_MONOTONIC ns, from the loop; 0: not told).
     cmd_sent_ns: u64,
@@ -148,6 +149,7 @@ impl Bridge {
             pending_e2e: None,
             overruns: BurstDetector::new(s.overrun_limit, s.overrun_window_cycles),
             pending_overrun: false,
+            pending_stall: None,
             pending_bus_off: false,
             cmd_sent_ns: 0,
             deferred: [None; 4],
@@ -401,7 +403,19 @@ fn bits(s: [bool; 4]) -> u8 {
 }
 
 impl Bridge {
-    /// The runtime reports an overrun in cycle `k`. Real-time safe.
+    /// The runtime reports that this cycle woke `late_ns` late, more than a whole period: a
+    /// stall of the host, not of the daemon. Counted; beyond `safety.stall_limit_ms` it
+    /// safe-stops this cycle. Real-time safe.
+    pub fn note_stall(&mut self, late_ns: u64) {
+        self.stats.stalls += 1;
+        self.stats.longest_stall_us = self.stats.longest_stall_us.max(late_ns / 1000);
+        if late_ns as f64 > self.cfg.safety.stall_limit_ms * 1e6 {
+            self.pending_stall = Some((late_ns / 1_000_000) as u32);
+        }
+    }
+
+    /// The runtime reports an overrun (computation beyond the period) in cycle `k`.
+    /// Real-time safe.
     pub fn note_overrun(&mut self) {
         if self.overruns.event(self.k) {
             self.pending_overrun = true;
@@ -529,6 +543,9 @@ impl Bridge {
         }
         if std::mem::take(&mut self.pending_overrun) {
             trigger.get_or_insert(Reason::Overruns);
+        }
+        if let Some(ms) = self.pending_stall.take() {
+            trigger.get_or_insert(Reason::Stall { ms });
         }
         if std::mem::take(&mut self.pending_bus_off) {
             trigger.get_or_insert(Reason::BusOff);

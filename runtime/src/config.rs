@@ -77,6 +77,11 @@ pub struct SafetyConfig {
     pub overrun_limit: u32,
     /// … within this many cycles.
     pub overrun_window_cycles: u32,
+    /// Safe-stop when the host stalls the loop (a wake-up late by more than a period) for
+    /// longer than this (ms), (0, 100]. Shorter stalls are counted and ridden out: the
+    /// drives hold the last setpoint meanwhile, and their command watchdog (20 ms) must not
+    /// be the first to notice.
+    pub stall_limit_ms: f64,
     /// Largest motor current ever commanded (A); setpoints are clamped to it, and a
     /// measured current beyond 1.5 × this is a fault.
     pub current_limit_a: f64,
@@ -100,6 +105,7 @@ impl Default for SafetyConfig {
             e2e_window_cycles: 100,
             overrun_limit: 10,
             overrun_window_cycles: 1000,
+            stall_limit_ms: 10.0,
             current_limit_a: 6.0,
             max_tracking_error_mm: 10.0,
             max_condition: 200.0,
@@ -232,6 +238,12 @@ impl DaemonConfig {
         )?;
         let pos = |v: f64| v.is_finite() && v > 0.0;
         check(
+            pos(s.stall_limit_ms) && s.stall_limit_ms <= 100.0,
+            "safety.stall_limit_ms",
+            "must be in (0, 100] ms (the drives' command watchdog trips at 20 ms)",
+            s.stall_limit_ms,
+        )?;
+        check(
             pos(s.current_limit_a) && s.current_limit_a <= 10.0,
             "safety.current_limit_a",
             "must be in (0, 10] A (the command frame's range)",
@@ -343,6 +355,8 @@ mod tests {
             ),
             ("[safety]\ne2e_error_burst = 64", "safety.e2e_error_burst"),
             ("[safety]\noverrun_limit = 64", "safety.overrun_limit"),
+            ("[safety]\nstall_limit_ms = 0", "safety.stall_limit_ms"),
+            ("[safety]\nstall_limit_ms = 500", "safety.stall_limit_ms"),
             ("[safety]\nramp_down_s = 1e9", "safety.ramp_down_s"),
             ("[safety]\nramp_down_s = 1e300", "safety.ramp_down_s"),
             ("[safety]\nramp_down_s = nan", "safety.ramp_down_s"),

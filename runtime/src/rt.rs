@@ -40,7 +40,7 @@ pub struct LoopStats {
     /// Wake-ups later than the configured threshold.
     pub late_wakeups: u64,
     /// Cycles that missed their deadline (late wake-up beyond a period or compute beyond
-    /// the period).
+    /// the period); only the latter count towards `safety.overrun_limit`.
     pub overruns: u64,
     /// Periods skipped after overruns.
     pub skipped_periods: u64,
@@ -151,11 +151,14 @@ pub fn run_loop(
         };
         let mut overrun = false;
         if pacing == Pacing::Realtime && lateness > period as i64 {
-            // Missed whole periods: skip them, never burst to catch up.
+            // Missed whole periods: skip them, never burst to catch up. A stall of the host
+            // (the bare loop sees them too): counted and bounded by stall_limit_ms, not
+            // charged to the overrun budget, which is the daemon's own computation's.
             let now_k = (wake - start) / period;
             stats.skipped_periods += now_k - k;
             k = now_k;
             overrun = true;
+            bridge.note_stall(lateness as u64);
         }
         if lateness > late as i64 {
             stats.late_wakeups += 1;
@@ -175,10 +178,10 @@ pub fn run_loop(
         let compute = done - wake;
         if pacing == Pacing::Realtime && compute > period {
             overrun = true;
+            bridge.note_overrun();
         }
         if overrun {
             stats.overruns += 1;
-            bridge.note_overrun();
         }
         rec.lateness_ns = lateness;
         rec.compute_ns = compute;

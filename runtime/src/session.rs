@@ -340,8 +340,8 @@ impl SessionResult {
             );
         }
         s += &format!(
-            "  cycles {}  late wake-ups {}  overruns {}  skipped periods {}  wall {:.2} s\n",
-            b.cycles, l.late_wakeups, l.overruns, l.skipped_periods, l.wall_s
+            "  cycles {}  late wake-ups {}  overruns {}  skipped periods {}  stalls {} (longest {:.1} ms)  wall {:.2} s\n",
+            b.cycles, l.late_wakeups, l.overruns, l.skipped_periods, b.stalls, b.longest_stall_us as f64 * 1e-3, l.wall_s
         );
         s += &format!(
             "  feedback missing {:?} (after a late loop {:?})  CRC errors {:?}  counter errors {:?}  foreign frames {}  tx dropped {}  records dropped {}\n",

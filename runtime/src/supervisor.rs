@@ -38,8 +38,8 @@ pub enum Action {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Inputs {
     /// The first safe-stop trigger of this cycle: feedback missing or a drive fault while
-    /// in motion, a drive beyond the current limit, an E2E error burst, overruns, bus-off,
-    /// a pose estimate that failed.
+    /// in motion, a drive beyond the current limit, an E2E error burst, overruns, a stall of
+    /// the host beyond its limit, bus-off, a pose estimate that failed.
     pub trigger: Option<Reason>,
     /// While enabling: why a drive is not ready (silent or faulted); named if the enable
     /// timeout passes.
@@ -175,7 +175,7 @@ mod tests {
     const TIMEOUT_S: f64 = 5.0;
 
     /// Every trigger the bridge raises before the controller runs.
-    fn triggers() -> [Reason; 8] {
+    fn triggers() -> [Reason; 9] {
         [
             Reason::FeedbackMissing {
                 drive: 2,
@@ -189,6 +189,7 @@ mod tests {
             Reason::Overcurrent { drive: 4 },
             Reason::Workspace,
             Reason::Overruns,
+            Reason::Stall { ms: 12 },
             Reason::BusOff,
             Reason::ControllerError,
         ]

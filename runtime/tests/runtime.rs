@@ -242,6 +242,40 @@ fn answers_missing_after_a_late_loop_are_told_apart_but_still_count_for_safety()
 }
 
 #[test]
+fn stalls_of_the_host_are_ridden_out_up_to_their_limit() {
+    let mut rig = Rig::new(ControllerKind::Gpc, FaultPlan::default());
+    rig.run_until(50, |r| r.bridge.state() == SafetyState::Running);
+    rig.run_until(500, |r| r.bridge.run_time() >= 0.2);
+    // 5 ms late (five periods skipped): counted, the run goes on.
+    rig.bridge.note_stall(5_300_000);
+    rig.cycle();
+    rig.cycle();
+    assert_eq!(rig.bridge.state(), SafetyState::Running);
+    assert_eq!(
+        (rig.bridge.stats.stalls, rig.bridge.stats.longest_stall_us),
+        (1, 5_300)
+    );
+    // Stalls never draw on the overrun budget (10 in 1000 cycles): 30 of them in a row ride
+    // through where 11 overruns would not.
+    for _ in 0..30 {
+        rig.bridge.note_stall(2_000_000);
+        rig.cycle();
+    }
+    assert_eq!(rig.bridge.state(), SafetyState::Running);
+    assert_eq!(rig.bridge.stats.stalls, 31);
+    // Beyond safety.stall_limit_ms (10 ms): safe-stop in that very cycle, named.
+    rig.bridge.note_stall(12_500_000);
+    rig.cycle();
+    assert_eq!(rig.bridge.state(), SafetyState::SafeStop);
+    assert_eq!(rig.bridge.reason(), Reason::Stall { ms: 12 });
+    assert_eq!(
+        rig.bridge.reason().describe(),
+        "the host stalled the loop for 12 ms"
+    );
+    assert!(commands_are_zero(rig.sent.last().unwrap()));
+}
+
+#[test]
 fn lost_feedback_zeroes_the_currents_within_3_cycles() {
     let mut rig = Rig::new(ControllerKind::PsdProjection, FaultPlan::default());
     rig.run_until(50, |r| r.bridge.state() == SafetyState::Running);

@@ -237,13 +237,20 @@ pub struct DemoArgs {
     /// Seed of the emulated drives' noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// On the wall clock, with a CPU of their own: how long before a frame falls due the
+    /// emulated drives stop sleeping and poll the bus (µs, 0..=1000; 0: they always sleep).
+    #[arg(long, default_value_t = 300.0)]
+    drives_spin_us: f64,
 }
-
-/// How long before a frame falls due the demo's emulated drives stop sleeping and poll.
-const DRIVES_SPIN: Duration = Duration::from_micros(300);
 
 pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     positive("--duration", Some(a.duration))?;
+    if !(a.drives_spin_us.is_finite() && (0.0..=1000.0).contains(&a.drives_spin_us)) {
+        bail!(
+            "--drives-spin-us must be in 0..=1000, got {}",
+            a.drives_spin_us
+        );
+    }
     check_record_path(a.record.as_deref(), a.force, &[])?;
     let (mut cfg, text) = load_config(a.config.as_ref())?;
     if let Some(c) = &a.controller {
@@ -264,7 +271,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     // On the wall clock the emulated drives stand for hardware that never sleeps: their
     // thread is real-time above the loop's priority, on another CPU than the loop's where
     // there are two (the scheduler starved them first: 4 answers missing in a row), and
-    // there it busy-polls for the last DRIVES_SPIN before a frame falls due (a sleeping
+    // there it busy-polls for the last --drives-spin-us before a frame falls due (a sleeping
     // vCPU took up to 1.4 ms to wake: answers missed by drive 4, whose frame is the last
     // of the cycle's, 425 µs before the next wake-up).
     let drives_rt = if a.lockstep {
@@ -289,7 +296,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         None => Mode::Lockstep,
         Some(rt) => Mode::Realtime {
             spin: if rt.cpu.is_some() {
-                DRIVES_SPIN
+                Duration::from_secs_f64(a.drives_spin_us * 1e-6)
             } else {
                 Duration::ZERO // sharing the loop's CPU: never spin
             },
