@@ -183,7 +183,11 @@ fn line<'a>(j: &'a serde_json::Value, check: &str) -> &'a serde_json::Value {
 fn doctor_reports_the_interface() {
     let (_, up) = doctor("vcan0");
     let link = line(&up, "CAN link");
-    assert_eq!(link["seen"], "vcan0 up, mtu 16 (virtual: no bit timing)");
+    // A vcan interface is created with the CAN FD MTU.
+    assert_eq!(
+        link["seen"],
+        "vcan0 up, CAN FD capable (mtu 72; quartet sends classical frames), virtual: no bit timing"
+    );
     assert_eq!(link["verdict"], "ok");
     assert_eq!(line(&up, "transmit queue")["verdict"], "note");
     // A down interface: the run could not start, and the verdict says so (exit 1).

@@ -341,13 +341,14 @@ pub fn can_interface(
         finding(
             "CAN link",
             format!(
-                "{iface} up, mtu {}{}",
-                f.mtu.map_or("?".into(), |m| m.to_string()),
-                if virt {
-                    " (virtual: no bit timing)"
-                } else {
-                    ""
-                }
+                "{iface} up, {}{}",
+                match f.mtu {
+                    Some(16) => "classical CAN (mtu 16)".to_string(),
+                    Some(72) => "CAN FD capable (mtu 72; quartet sends classical frames)".into(),
+                    Some(m) => format!("mtu {m}"),
+                    None => "mtu unknown".into(),
+                },
+                if virt { ", virtual: no bit timing" } else { "" }
             ),
             Verdict::Ok,
             "",
@@ -738,7 +739,7 @@ mod tests {
             [
                 (
                     "CAN link",
-                    "vcan0 up, mtu 16 (virtual: no bit timing)",
+                    "vcan0 up, classical CAN (mtu 16), virtual: no bit timing",
                     Verdict::Ok
                 ),
                 ("transmit queue", "txqueuelen 1000", Verdict::Note),
