@@ -110,6 +110,9 @@ print(f"demo: {summ.get('cycles', 0)} cycles, {timing['overruns']} overruns; ans
       f"{missing}, of which after a late loop {after}, otherwise {other}")
 print(f"demo: {summ.get('stalls', 0)} stalls of the host longer than a period "
       f"(longest {summ.get('longest_stall_us', 0) / 1000:.1f} ms)")
+if d:
+    print(f"drives: {d.group(5)} answers sent later than a period after falling due "
+          "(a stall of the drives' CPU: their cycle's answers miss with the loop on time)")
 end = f"{summ.get('state', '?')}: {summ.get('reason', '?')}"
 print(f"demo: ended {end} (exit {demo_rc})")
 print()

@@ -60,6 +60,47 @@ fn pin_to(cpu: usize) -> std::io::Result<()> {
     Ok(())
 }
 
+/// Keeps the calling thread (and the threads it spawns after this) off `cpu`, the real-time
+/// loop's: housekeeping threads in a system call are not preempted at once by a kernel
+/// without PREEMPT_RT, and their writes then delay the loop's wake-up. Does nothing when
+/// `cpu` is the only CPU the thread may use.
+pub fn keep_off(cpu: usize) -> std::io::Result<()> {
+    if cpu >= libc::CPU_SETSIZE as usize {
+        return Err(std::io::Error::from_raw_os_error(libc::EINVAL));
+    }
+    // SAFETY: a zeroed cpu_set_t is a valid (empty) set; sched_getaffinity writes at most
+    // its size; CPU_CLR/CPU_COUNT stay within it (cpu < CPU_SETSIZE).
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        let size = std::mem::size_of::<libc::cpu_set_t>();
+        if libc::sched_getaffinity(0, size, &mut set) != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        libc::CPU_CLR(cpu, &mut set);
+        if libc::CPU_COUNT(&set) == 0 {
+            return Ok(());
+        }
+        if libc::sched_setaffinity(0, size, &set) != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
+
+/// The CPUs the calling thread may run on.
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: as in keep_off; CPU_ISSET reads within the set.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return vec![];
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|c| libc::CPU_ISSET(*c, &set))
+            .collect()
+    }
+}
+
 /// The calling thread's scheduling policy and priority, e.g. `(libc::SCHED_FIFO, 80)`.
 pub fn current_policy() -> (i32, i32) {
     let mut param = libc::sched_param { sched_priority: 0 };
@@ -106,6 +147,26 @@ mod tests {
             assert!(monotonic_ns() >= target, "woke before the target ({d} ns)");
         }
         sleep_until(0); // the past: returns at once
+    }
+
+    #[test]
+    fn keep_off_leaves_the_loops_cpu_to_the_loop() {
+        std::thread::spawn(|| {
+            let all = allowed_cpus();
+            assert!(!all.is_empty());
+            keep_off(all[0]).unwrap();
+            let now = allowed_cpus();
+            if all.len() == 1 {
+                assert_eq!(now, all, "the only CPU is kept");
+            } else {
+                assert_eq!(now, all[1..], "all but the loop's");
+                // A thread spawned now inherits it.
+                let child = std::thread::spawn(allowed_cpus).join().unwrap();
+                assert_eq!(child, all[1..]);
+            }
+        })
+        .join()
+        .unwrap();
     }
 
     #[test]

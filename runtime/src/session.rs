@@ -71,6 +71,14 @@ pub fn run_session(
     opts: SessionOptions,
     stop: &'static AtomicBool,
 ) -> anyhow::Result<SessionResult> {
+    if let (Pacing::Realtime, Some(cpu)) = (opts.pacing, cfg.loop_.cpu) {
+        // This thread and the recorder (spawned below, inheriting it) stay off the loop's
+        // CPU: a write in progress there delayed the loop's wake-ups (demo p99 157 µs
+        // against the bare loop's 88 µs).
+        if let Err(e) = quartet_rt::sched::keep_off(cpu) {
+            say!("quartet: warning: cannot keep the recorder off CPU {cpu}: {e}");
+        }
+    }
     let nominal = Robot::nominal(desc);
     let mut bridge = Bridge::new(cfg, nominal, Trajectory::fig7());
     let (mut producer, mut consumer) = spsc::channel::<Record>(1 << 15);
