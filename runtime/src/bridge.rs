@@ -6,51 +6,21 @@
 use std::time::Duration;
 
 use nalgebra::Vector4;
-use quartet_dbc::e2e::{AliveCounter, CounterChecker};
 use quartet_dbc::transport::{Bus, BusEvent, Received};
-use quartet_dbc::unwrap::Unwrapper;
-use quartet_dbc::{
-    decode, CanFrame, CurrentCommand, CurrentEnable, DecodeError, DriveControl, DriveState,
-    FaultCode, Message, Request,
-};
+use quartet_dbc::{CanFrame, FaultCode};
 use quartet_model::kinematics::{condition_number, Pose};
 use quartet_model::trajectory::Trajectory;
 use quartet_model::Robot;
 
 use super::config::DaemonConfig;
+pub use super::drive::DriveView;
+use super::drive::{native::Native, DriveProfile, Frames, Wire};
 use super::safety::{BurstDetector, Reason, SafetyState};
 use super::supervisor::{self, Action, Decision, Inputs, Outcome};
 use quartet_control::estimator::Estimator;
 use quartet_control::{ControlInput, ControlOutput, Controller};
 pub use quartet_record::BridgeStats;
 use quartet_record::{CycleRecord, Dir, EventRecord, FrameRecord, Record};
-
-/// Largest forward step of a drive's alive counter that is still accepted (as lost frames).
-const MAX_COUNTER_STEP: u8 = 4;
-
-/// What the bridge knows of one drive.
-#[derive(Clone, Copy, Debug)]
-pub struct DriveView {
-    /// Feedback answering the last command arrived.
-    pub fresh: bool,
-    /// Consecutive cycles without it.
-    pub missing: u32,
-    /// Unwrapped encoder counts.
-    pub counts: i64,
-    /// Raw 20-bit counts of the last feedback.
-    pub counts_raw: u32,
-    /// Measured current (A).
-    pub current_a: f64,
-    /// Status bits: enabled, watchdog, overcurrent, fault.
-    pub status: [bool; 4],
-    /// Receive time of the last feedback (ns, CLOCK_MONOTONIC).
-    pub rx_ns: u64,
-    /// State from the last heartbeat.
-    pub hb_state: DriveState,
-    /// Fault code from the last heartbeat or emergency.
-    pub fault: FaultCode,
-    started: bool,
-}
 
 /// The bridge.
 pub struct Bridge {
@@ -60,11 +30,8 @@ pub struct Bridge {
     est: Estimator,
     traj: Trajectory,
     preview: Vec<Pose>,
-    unwrap: [Unwrapper; 4],
-    checker: [CounterChecker; 4],
-    e2e_burst: [BurstDetector; 4],
-    cmd_counter: AliveCounter,
-    ctl_counter: AliveCounter,
+    /// The drives' wire protocol.
+    profile: Box<dyn DriveProfile>,
     /// Drive views.
     pub drives: [DriveView; 4],
     state: SafetyState,
@@ -86,8 +53,6 @@ pub struct Bridge {
     pending_bus_off: bool,
     /// When the last command left (CLOCK_MONOTONIC ns, from the loop; 0: not told).
     cmd_sent_ns: u64,
-    /// Feedback held back during a drain: (counter step, frame, receive time).
-    deferred: [Option<(u8, quartet_dbc::DriveFeedback, u64)>; 4],
     /// Totals.
     pub stats: BridgeStats,
     /// Σ|observed position error|² over running cycles (m²) and the count, for RMS.
@@ -108,18 +73,7 @@ impl Bridge {
         let ctl = Controller::new(cfg.controller, &cfg.control(), &nominal, period);
         let preview = vec![Pose::zeros(); ctl.preview_len()];
         let start = traj.sample(0.0).x;
-        let view = DriveView {
-            fresh: false,
-            missing: 0,
-            counts: 0,
-            counts_raw: 0,
-            current_a: 0.0,
-            status: [false; 4],
-            rx_ns: 0,
-            hb_state: DriveState::Boot,
-            fault: FaultCode::NoFault,
-            started: false,
-        };
+        let view = DriveView::default();
         let s = &cfg.safety;
         Bridge {
             est: Estimator::new(cfg.estimator.alpha, period, start),
@@ -130,11 +84,7 @@ impl Bridge {
             ctl,
             traj,
             preview,
-            unwrap: [Unwrapper::new(20); 4],
-            checker: [CounterChecker::new(MAX_COUNTER_STEP); 4],
-            e2e_burst: [BurstDetector::new(s.e2e_error_burst, s.e2e_window_cycles); 4],
-            cmd_counter: AliveCounter::default(),
-            ctl_counter: AliveCounter::default(),
+            profile: Box::new(Native::new(s.e2e_error_burst, s.e2e_window_cycles)),
             drives: [view; 4],
             state: SafetyState::Init,
             reason: Reason::Progress,
@@ -152,7 +102,6 @@ impl Bridge {
             pending_stall: None,
             pending_bus_off: false,
             cmd_sent_ns: 0,
-            deferred: [None; 4],
             stats: BridgeStats::default(),
             err_sq_sum: 0.0,
             err_max: 0.0,
@@ -226,18 +175,9 @@ impl Bridge {
         now_ns: u64,
         sink: &mut impl FnMut(Record),
     ) {
-        match d.action {
-            Action::None => {}
-            Action::ClearFaultAndEnable => {
-                let f = self.control_frame(Request::ClearFault);
-                self.send(bus, &f, now_ns, sink);
-                let f = self.control_frame(Request::Enable);
-                self.send(bus, &f, now_ns, sink);
-            }
-            Action::Disable => {
-                let f = self.control_frame(Request::Disable);
-                self.send(bus, &f, now_ns, sink);
-            }
+        if d.action != Action::None {
+            let frames = self.profile.request(d.action);
+            self.send_all(bus, &frames, now_ns, sink);
         }
         for (to, why) in d.transitions.into_iter().flatten() {
             self.transition(to, why, now_ns, sink);
@@ -262,6 +202,18 @@ impl Bridge {
         }));
     }
 
+    fn send_all(
+        &mut self,
+        bus: &mut dyn Bus,
+        frames: &Frames,
+        now_ns: u64,
+        sink: &mut impl FnMut(Record),
+    ) {
+        for f in frames.as_slice() {
+            self.send(bus, f, now_ns, sink);
+        }
+    }
+
     fn take(&mut self, r: Received, sink: &mut impl FnMut(Record)) {
         let rx = match r {
             Received::Frame(rx) => rx,
@@ -279,122 +231,16 @@ impl Bridge {
             dir: Dir::Rx,
             frame: rx.frame,
         }));
-        let Some(id) = rx.frame.std_id() else {
-            self.stats.foreign += 1;
-            return;
-        };
-        match decode(id, rx.frame.data()) {
-            Ok(Message::DriveFeedback(fb)) => {
-                let i = fb.node() as usize - 1;
-                let c = fb.alive_counter();
-                let ahead = self.checker[i]
-                    .last()
-                    .map(|last| c.wrapping_sub(last) & 0x0F);
-                if let Some(step @ 2..=MAX_COUNTER_STEP) = ahead {
-                    // Acceptable only as "frames were lost", and the in-sequence frame may
-                    // still come this cycle (a copy of an old frame can land ahead of the
-                    // genuine one): hold it until the end of the drain.
-                    let t = rx.timestamp.monotonic_ns;
-                    match self.deferred[i] {
-                        Some((held, ..)) if held <= step => self.counter_error(i),
-                        Some(_) => {
-                            self.counter_error(i);
-                            self.deferred[i] = Some((step, fb, t));
-                        }
-                        None => self.deferred[i] = Some((step, fb, t)),
-                    }
-                    return;
-                }
-                if !self.checker[i].check(c).accepted() {
-                    self.counter_error(i);
-                    return;
-                }
-                if self.deferred[i].take().is_some() {
-                    self.counter_error(i); // the in-sequence frame wins
-                }
-                self.apply_feedback(i, &fb, rx.timestamp.monotonic_ns);
-            }
-            Ok(Message::DriveHeartbeat(hb)) => {
-                let d = &mut self.drives[hb.node() as usize - 1];
-                d.hb_state = hb.drive_state();
-                d.fault = if hb.drive_state() == DriveState::Fault {
-                    hb.fault_code()
-                } else {
-                    FaultCode::NoFault
-                };
-            }
-            Ok(Message::DriveEmergency(em)) => {
-                self.drives[em.node() as usize - 1].fault = em.fault_code();
-            }
-            Ok(_) => {}
-            Err(DecodeError::BadCrc { id, .. }) => match quartet_dbc::DriveFeedback::node_of(id) {
-                Some(n) => {
-                    self.stats.crc_errors[n as usize - 1] += 1;
-                    if self.e2e_burst[n as usize - 1].event(self.k) {
-                        self.pending_e2e = Some(n);
-                    }
-                }
-                None => self.stats.foreign += 1,
+        self.profile.take(
+            &rx.frame,
+            rx.timestamp.monotonic_ns,
+            &mut self.drives,
+            Wire {
+                k: self.k,
+                stats: &mut self.stats,
+                e2e_burst: &mut self.pending_e2e,
             },
-            Err(_) => self.stats.foreign += 1,
-        }
-    }
-
-    fn counter_error(&mut self, i: usize) {
-        self.stats.counter_errors[i] += 1;
-        if self.e2e_burst[i].event(self.k) {
-            self.pending_e2e = Some(i as u8 + 1);
-        }
-    }
-
-    /// Takes the frames held back in this cycle's drain: used when no in-sequence frame of
-    /// that drive came, rejected when one did.
-    fn resolve_deferred(&mut self) {
-        for i in 0..4 {
-            let Some((_, fb, t)) = self.deferred[i].take() else {
-                continue;
-            };
-            if !self.drives[i].fresh && self.checker[i].check(fb.alive_counter()).accepted() {
-                self.apply_feedback(i, &fb, t);
-            } else {
-                self.counter_error(i);
-            }
-        }
-    }
-
-    fn apply_feedback(&mut self, i: usize, fb: &quartet_dbc::DriveFeedback, rx_ns: u64) {
-        let d = &mut self.drives[i];
-        let raw = fb.encoder_counts();
-        if !d.started {
-            // The first sample is absolute: sign-extend the 20-bit value.
-            let first = if raw >= 1 << 19 {
-                raw as i64 - (1 << 20)
-            } else {
-                raw as i64
-            };
-            self.unwrap[i].update(raw as u64);
-            d.counts = first;
-            d.started = true;
-        } else {
-            let before = self.unwrap[i].value();
-            let now = self.unwrap[i].update(raw as u64);
-            d.counts += now - before;
-        }
-        d.counts_raw = raw;
-        d.current_a = fb.motor_current_a();
-        d.status = [
-            fb.status_enabled(),
-            fb.status_watchdog(),
-            fb.status_overcurrent(),
-            fb.status_fault(),
-        ];
-        d.rx_ns = rx_ns;
-        d.fresh = true;
-        if d.status[0] && !d.status[1] && !d.status[3] {
-            // Enabled without a fault: whatever was reported before is cleared.
-            d.fault = FaultCode::NoFault;
-        }
-        self.stats.feedback_ok += 1;
+        );
     }
 }
 
@@ -466,7 +312,14 @@ impl Bridge {
                 }
             }
         }
-        self.resolve_deferred();
+        self.profile.end_drain(
+            &mut self.drives,
+            Wire {
+                k: self.k,
+                stats: &mut self.stats,
+                e2e_burst: &mut self.pending_e2e,
+            },
+        );
         let mut rec = CycleRecord {
             k: self.k,
             t_ns: now_ns,
@@ -652,21 +505,9 @@ impl Bridge {
             Vector4::zeros()
         };
         if self.state != SafetyState::Stopped {
-            let mut cmd = CurrentCommand::new();
-            for n in 1..=4u8 {
-                let i = if apply { currents[n as usize - 1] } else { 0.0 };
-                let _ = cmd.set_current_setpoint_a(n, i.clamp(-limit_a, limit_a));
-                let _ = cmd.set_current_enable(
-                    n,
-                    if apply {
-                        CurrentEnable::ApplySetpoint
-                    } else {
-                        CurrentEnable::ZeroCurrent
-                    },
-                );
-            }
-            let f = cmd.seal(self.cmd_counter.next_value());
-            self.send(bus, &f, now_ns, sink);
+            let i_a = std::array::from_fn(|i| currents[i].clamp(-limit_a, limit_a));
+            let frames = self.profile.command(i_a, apply);
+            self.send_all(bus, &frames, now_ns, sink);
         }
         rec.state = self.state;
         rec.u = self.u.into();
@@ -679,13 +520,6 @@ impl Bridge {
         self.k += 1;
         self.last_record = rec;
         rec
-    }
-
-    fn control_frame(&mut self, r: Request) -> CanFrame {
-        let mut c = DriveControl::new();
-        c.set_request(r);
-        let _ = c.set_target_node(0);
-        c.seal(self.ctl_counter.next_value())
     }
 
     fn control_step(

@@ -8,6 +8,7 @@
 
 pub mod bridge;
 pub mod config;
+pub mod drive;
 pub mod replay;
 pub mod rt;
 pub mod safety;

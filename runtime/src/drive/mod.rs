@@ -1,0 +1,111 @@
+//! The drive interface: what the bridge knows of each of the four drives ([`DriveView`]),
+//! and a profile ([`DriveProfile`]) that turns received frames into those views and the
+//! supervisor's requests and the controller's currents into frames. The bridge above it
+//! (freshness, safety, control) is the same whatever the drives speak; a profile knows one
+//! wire protocol and nothing else. Today's profile: [`native::Native`] (quartet.dbc).
+
+pub mod native;
+
+use quartet_dbc::{CanFrame, FaultCode};
+use quartet_record::BridgeStats;
+
+use crate::supervisor::Action;
+
+/// What the bridge knows of one drive.
+#[derive(Clone, Copy, Debug)]
+pub struct DriveView {
+    /// Feedback answering the last command arrived.
+    pub fresh: bool,
+    /// Consecutive cycles without it.
+    pub missing: u32,
+    /// Unwrapped encoder counts.
+    pub counts: i64,
+    /// Raw encoder counts of the last feedback, as on the wire.
+    pub counts_raw: u32,
+    /// Measured current (A).
+    pub current_a: f64,
+    /// Status bits: enabled, watchdog, overcurrent, fault.
+    pub status: [bool; 4],
+    /// Receive time of the last feedback (ns, CLOCK_MONOTONIC).
+    pub rx_ns: u64,
+    /// Fault code from the last heartbeat or emergency.
+    pub fault: FaultCode,
+    /// A first (absolute) position has arrived.
+    pub started: bool,
+}
+
+impl Default for DriveView {
+    fn default() -> Self {
+        DriveView {
+            fresh: false,
+            missing: 0,
+            counts: 0,
+            counts_raw: 0,
+            current_a: 0.0,
+            status: [false; 4],
+            rx_ns: 0,
+            fault: FaultCode::NoFault,
+            started: false,
+        }
+    }
+}
+
+/// Frames a profile asks the bridge to send, in order (at most [`Frames::CAPACITY`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Frames {
+    buf: [CanFrame; Frames::CAPACITY],
+    n: usize,
+}
+
+impl Frames {
+    /// The most frames one request or command takes.
+    pub const CAPACITY: usize = 8;
+
+    /// None yet.
+    pub fn new() -> Self {
+        Frames {
+            buf: [CanFrame::default(); Frames::CAPACITY],
+            n: 0,
+        }
+    }
+
+    /// Appends `f`. Panics beyond the capacity: a profile's requests are fixed sequences.
+    pub fn push(&mut self, f: CanFrame) {
+        self.buf[self.n] = f;
+        self.n += 1;
+    }
+
+    /// The frames, in order.
+    pub fn as_slice(&self) -> &[CanFrame] {
+        &self.buf[..self.n]
+    }
+}
+
+impl Default for Frames {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Where a profile counts what it rejected, and how it raises an E2E burst.
+pub struct Wire<'a> {
+    /// The cycle (for burst windows).
+    pub k: u64,
+    /// The bridge's counters (CRC and counter errors, foreign frames, feedback accepted).
+    pub stats: &'a mut BridgeStats,
+    /// Set to the drive (1..4) whose errors exceeded the burst limit.
+    pub e2e_burst: &'a mut Option<u8>,
+}
+
+/// One wire protocol of the drives. Real-time safe: no allocation, no blocking.
+pub trait DriveProfile: Send {
+    /// A received frame (already recorded): updates the views, counts what it rejects.
+    fn take(&mut self, frame: &CanFrame, rx_ns: u64, drives: &mut [DriveView; 4], wire: Wire);
+    /// The end of a cycle's drain: frames held back until then are decided.
+    fn end_drain(&mut self, drives: &mut [DriveView; 4], wire: Wire);
+    /// The frames that carry out a supervisor's request to every drive.
+    fn request(&mut self, action: Action) -> Frames;
+    /// The cyclic command: `currents_a` applied (already saturated) or, without `apply`,
+    /// zero current on every drive.
+    fn command(&mut self, currents_a: [f64; 4], apply: bool) -> Frames;
+}
