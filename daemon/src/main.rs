@@ -21,9 +21,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// The wire protocol of quartet.dbc: bus load, decode and encode frames.
-    #[command(subcommand)]
-    Dbc(cli::dbc::DbcCommand),
+    /// The wire protocols (quartet.dbc, cia402.dbc): bus load, decode and encode frames.
+    Dbc(cli::dbc::DbcArgs),
     /// Reproduce the paper's experiments offline (Fig. 8, Fig. 9, steady offset).
     Experiment(cli::experiment::ExperimentArgs),
     /// Run the bridge against real or emulated drives on SocketCAN.

@@ -4,7 +4,9 @@
 //! this crate ([`CurrentCommand`], [`DriveFeedback`], [`DriveHeartbeat`], [`DriveEmergency`],
 //! [`DriveControl`], [`decode`]) and the metadata table [`MESSAGES`]. Around it: end-to-end
 //! protection ([`e2e`]), bus-load arithmetic ([`busload`]), encoder-count unwrapping
-//! ([`unwrap`]) and the CAN transports ([`transport`]).
+//! ([`unwrap`]) and the CAN transports ([`transport`]). The CiA 402 profile's frames are
+//! generated from `cia402.dbc` into [`cia402`]; CANopen's SDO ([`sdo`]) and drive state
+//! machine ([`ds402`]) are written by hand.
 //!
 //! ```
 //! use quartet_dbc::{decode, CurrentCommand, Message};
@@ -20,16 +22,25 @@
 #![deny(missing_docs)]
 
 pub mod busload;
+pub mod ds402;
 pub mod e2e;
 mod error;
 mod frame;
 pub mod meta;
+pub mod sdo;
 pub mod transport;
 pub mod unwrap;
 
 pub use error::{DecodeError, EncodeError, FrameError};
 pub use frame::CanFrame;
-pub use meta::{message_by_id, message_by_name, MessageDef, SignalDef};
+pub use meta::{message_by_id, message_by_name, MessageDef, Protocol, SignalDef};
+
+/// The native protocol, quartet.dbc.
+pub const QUARTET: Protocol = Protocol {
+    dbc: "quartet.dbc",
+    messages: &MESSAGES,
+    bitrate: BITRATE,
+};
 
 /// The text of quartet.dbc this crate was generated from.
 pub const DBC_TEXT: &str = include_str!("../quartet.dbc");
@@ -41,3 +52,27 @@ mod generated {
     include!(concat!(env!("OUT_DIR"), "/quartet_codec.rs"));
 }
 pub use generated::*;
+
+/// The CiA 402 profile's frames, generated from `cia402.dbc` (NMT, SYNC, the shared RPDO
+/// `TargetTorques`, per drive its TPDO, EMCY, heartbeat and expedited SDO frames), beside
+/// the CANopen pieces written by hand: [`crate::sdo`] and the drive state machine
+/// [`crate::ds402`].
+pub mod cia402 {
+    /// The text of cia402.dbc this module was generated from.
+    pub const DBC_TEXT: &str = include_str!("../cia402.dbc");
+
+    #[allow(clippy::all, missing_docs)]
+    mod generated {
+        use crate::meta::{MessageDef, SignalDef};
+        use crate::{CanFrame, DecodeError, EncodeError};
+        include!(concat!(env!("OUT_DIR"), "/cia402_codec.rs"));
+    }
+    pub use generated::*;
+
+    /// The CiA 402 profile, cia402.dbc.
+    pub const PROTOCOL: crate::Protocol = crate::Protocol {
+        dbc: "cia402.dbc",
+        messages: &MESSAGES,
+        bitrate: BITRATE,
+    };
+}

@@ -257,6 +257,29 @@ impl MessageDef {
     }
 }
 
+/// A wire protocol as its DBC describes it.
+#[derive(Clone, Copy, Debug)]
+pub struct Protocol {
+    /// The DBC's file name (`quartet.dbc`, `cia402.dbc`).
+    pub dbc: &'static str,
+    /// Every message of the DBC.
+    pub messages: &'static [MessageDef],
+    /// The DBC's Baudrate attribute (bit/s).
+    pub bitrate: u32,
+}
+
+impl Protocol {
+    /// The message with identifier `id`.
+    pub fn by_id(&self, id: u16) -> Option<&'static MessageDef> {
+        self.messages.iter().find(|m| m.id == id)
+    }
+
+    /// The message called `name` (exact DBC name).
+    pub fn by_name(&self, name: &str) -> Option<&'static MessageDef> {
+        self.messages.iter().find(|m| m.name == name)
+    }
+}
+
 /// The message with identifier `id`.
 pub fn message_by_id(id: u16) -> Option<&'static MessageDef> {
     crate::MESSAGES.iter().find(|m| m.id == id)

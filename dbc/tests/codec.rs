@@ -346,3 +346,40 @@ fn metadata_follows_the_dbc() {
         "every message has a CM_ comment"
     );
 }
+
+#[test]
+fn the_cia402_profile_fits_66_percent_and_decodes_its_frames() {
+    use quartet_dbc::cia402::{self, DriveTpdo, Message as M, TargetTorques};
+    let (_, worst, _) = quartet_dbc::busload::bus_load(&cia402::MESSAGES, cia402::BITRATE);
+    assert!((worst - 65.26).abs() < 0.005, "worst case {worst:.2} %");
+    // The shared RPDO: drive n's int16 slot at bytes 2(n-1).
+    let mut t = TargetTorques::new();
+    for (n, v) in [(1, -1000i16), (2, 5), (3, 0), (4, 250)] {
+        t.set_target_torque(n, v).unwrap();
+    }
+    let f = t.to_frame();
+    assert_eq!(
+        (f.id(), f.data()),
+        (0x200, &[0x18, 0xFC, 5, 0, 0, 0, 0xFA, 0][..])
+    );
+    assert!(
+        t.set_target_torque(1, 5001).is_err(),
+        "beyond the DBC's range"
+    );
+    // A TPDO of drive 3: statusword 0x0637 (operation enabled), position -5 increments.
+    match cia402::decode(0x183, &[0x37, 0x06, 0xFB, 0xFF, 0xFF, 0xFF]).unwrap() {
+        M::DriveTpdo(p) => {
+            assert_eq!(
+                (p.node(), p.statusword(), p.position_actual()),
+                (3, 0x0637, -5)
+            );
+            assert_eq!(DriveTpdo::node_of(0x184), Some(4));
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(matches!(cia402::decode(0x080, &[]), Ok(M::Sync(_))));
+    assert!(
+        cia402::decode(0x183, &[0; 8]).is_err(),
+        "a TPDO has 6 bytes"
+    );
+}

@@ -115,6 +115,25 @@ impl Default for SafetyConfig {
     }
 }
 
+/// The drives' wire protocol.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Profile {
+    /// quartet.dbc: drives with quartet's own firmware.
+    #[default]
+    Quartet,
+    /// CANopen CiA 402 servo drives in CST (cia402.dbc). Not implemented in the daemon yet.
+    Cia402,
+}
+
+/// `[drives]`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DrivesConfig {
+    /// `profile = "quartet" | "cia402"`.
+    pub profile: Profile,
+}
+
 /// The whole file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -134,6 +153,8 @@ pub struct DaemonConfig {
     pub gpc: GpcConfig,
     /// `[estimator]`
     pub estimator: EstimatorConfig,
+    /// `[drives]`
+    pub drives: DrivesConfig,
 }
 
 impl Default for DaemonConfig {
@@ -146,6 +167,7 @@ impl Default for DaemonConfig {
             psd: PsdConfig::default(),
             gpc: GpcConfig::default(),
             estimator: EstimatorConfig::default(),
+            drives: DrivesConfig::default(),
         }
     }
 }
@@ -186,6 +208,12 @@ impl DaemonConfig {
 
     /// Checks every value, naming the key of the first that cannot work.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        check(
+            self.drives.profile == Profile::Quartet,
+            "drives.profile",
+            "is not implemented yet for \"cia402\": the daemon and the emulator speak quartet.dbc only (cia402.dbc, SDO and the CiA 402 state machine exist as the wire so far)",
+            "\"cia402\"",
+        )?;
         let l = &self.loop_;
         check(
             (700..=10_000).contains(&l.period_us),
@@ -356,6 +384,7 @@ mod tests {
             ("[safety]\ne2e_error_burst = 64", "safety.e2e_error_burst"),
             ("[safety]\noverrun_limit = 64", "safety.overrun_limit"),
             ("[safety]\nstall_limit_ms = 0", "safety.stall_limit_ms"),
+            ("[drives]\nprofile = \"cia402\"", "drives.profile"),
             ("[safety]\nstall_limit_ms = 500", "safety.stall_limit_ms"),
             ("[safety]\nramp_down_s = 1e9", "safety.ramp_down_s"),
             ("[safety]\nramp_down_s = 1e300", "safety.ramp_down_s"),

@@ -7,6 +7,9 @@
    with cantools to the nearest raw step, byte-identical to cantools' own encoding.
 3. Bus load: `quartet dbc busload --json` equals the load computed from the DBC by cantools.
 
+Both wire protocols: quartet.dbc (E2E-protected) and cia402.dbc (`--profile cia402`, CANopen:
+no CRC, worst-case load at most 66 %).
+
 Usage: cantools_crosscheck.py QUARTET_BINARY [N_PER_MESSAGE]
 Prints 'N passed, M failed' and exits non-zero on any failure.
 """
@@ -22,7 +25,8 @@ import cantools
 from e2e_ref import crc_byte_of, frame_crc
 
 ROOT = Path(__file__).resolve().parents[2]
-DBC = ROOT / "dbc" / "quartet.dbc"
+# (DBC file, --profile, worst-case bus load limit in %)
+PROFILES = [("quartet.dbc", "quartet", 70.0), ("cia402.dbc", "cia402", 66.0)]
 
 passed = 0
 failed = 0
@@ -49,8 +53,15 @@ def raw_limits(sig):
     return lo, hi
 
 
+def has_crc(db_msg):
+    return any(s.name == "Crc" for s in db_msg.signals)
+
+
 def seal(db_msg, values):
-    """cantools encodes; the CRC is computed by the independent reference and filled in."""
+    """cantools encodes; the CRC (if the message has one) is computed by the independent
+    reference and filled in."""
+    if not has_crc(db_msg):
+        return bytes(db_msg.encode(values, scaling=True, strict=True))
     values = dict(values, Crc=0)
     data = bytearray(db_msg.encode(values, scaling=True, strict=True))
     cb = crc_byte_of(db_msg)
@@ -62,7 +73,7 @@ def close(a, b, scale):
     return abs(a - b) <= abs(scale) * 1e-6
 
 
-def cantools_to_rust(db, quartet, rng, n):
+def cantools_to_rust(db, quartet, profile, rng, n):
     frames, expected = [], []
     for msg in db.messages:
         for k in range(n):
@@ -76,14 +87,16 @@ def cantools_to_rust(db, quartet, rng, n):
             data = seal(msg, values)
             frames.append(f"{msg.frame_id:03X}#{data.hex().upper()}")
             expected.append((msg, data))
-    out = subprocess.run([quartet, "dbc", "decode", "-"], input="\n".join(frames), capture_output=True,
+    out = subprocess.run([quartet, "dbc", "--profile", profile, "decode", "-"], input="\n".join(frames),
+                         capture_output=True, timeout=300,
                          text=True, check=True).stdout.splitlines()
     check(len(out) == len(frames), f"decode printed {len(out)} lines for {len(frames)} frames")
     for line, (msg, data) in zip(out, expected):
         got = json.loads(line)
         ref = msg.decode(data, decode_choices=False, scaling=True)
         check(got["message"] == msg.name, f"{msg.name}: decoded as {got.get('message')}")
-        check(got["crc_valid"] is True, f"{msg.name} {data.hex()}: Rust says CRC invalid")
+        want_crc = True if has_crc(msg) else None
+        check(got.get("crc_valid") == want_crc, f"{msg.name} {data.hex()}: Rust says CRC {got.get('crc_valid')}")
         check(got["out_of_range"] == [], f"{msg.name}: out of range {got['out_of_range']}")
         for sig in msg.signals:
             check(close(got["signals"][sig.name], ref[sig.name], sig.scale),
@@ -93,7 +106,7 @@ def cantools_to_rust(db, quartet, rng, n):
                       f"{msg.name}.{sig.name}: label {got['labels'].get(sig.name)}")
 
 
-def rust_to_cantools(db, quartet, rng, n):
+def rust_to_cantools(db, quartet, profile, rng, n):
     requests, expected = [], []
     for msg in db.messages:
         for _ in range(n):
@@ -111,7 +124,8 @@ def rust_to_cantools(db, quartet, rng, n):
                 values[sig.name] = round(values[sig.name], 12)
             requests.append(json.dumps({"message": msg.name, "signals": values}))
             expected.append((msg, values))
-    out = subprocess.run([quartet, "dbc", "encode", "-"], input="\n".join(requests), capture_output=True,
+    out = subprocess.run([quartet, "dbc", "--profile", profile, "encode", "-"], input="\n".join(requests),
+                         capture_output=True, timeout=300,
                          text=True, check=True).stdout.splitlines()
     check(len(out) == len(requests), f"encode printed {len(out)} lines for {len(requests)} requests")
     for line, (msg, values) in zip(out, expected):
@@ -119,8 +133,9 @@ def rust_to_cantools(db, quartet, rng, n):
         data = bytes.fromhex(hex_txt)
         check(int(id_txt, 16) == msg.frame_id, f"{msg.name}: id {id_txt}")
         check(len(data) == msg.length, f"{msg.name}: {len(data)} bytes")
-        cb = crc_byte_of(msg)
-        check(data[cb] == frame_crc(msg.frame_id, data, cb), f"{msg.name} {line}: CRC differs from the reference")
+        if has_crc(msg):
+            cb = crc_byte_of(msg)
+            check(data[cb] == frame_crc(msg.frame_id, data, cb), f"{msg.name} {line}: CRC differs from the reference")
         raw = msg.decode(data, decode_choices=False, scaling=False)
         for sig in msg.signals:
             if sig.name == "Crc":
@@ -135,28 +150,29 @@ def frame_bits_worst_case(n):
     return 47 + 8 * n + (34 + 8 * n - 1) // 4
 
 
-def busload(db, quartet):
+def busload(db, quartet, profile, limit):
     bitrate = db.dbc.attributes["Baudrate"].value
     total = sum(frame_bits_worst_case(m.length) * 1000.0 / m.cycle_time / bitrate * 100.0
                 for m in db.messages if m.cycle_time)
-    got = json.loads(subprocess.run([quartet, "dbc", "busload", "--json"], capture_output=True, text=True,
-                                    check=True).stdout)
+    got = json.loads(subprocess.run([quartet, "dbc", "--profile", profile, "busload", "--json"],
+                                    capture_output=True, text=True, check=True, timeout=60).stdout)
     check(abs(got["total_worst_case_pct"] - total) < 1e-9,
           f"bus load: quartet {got['total_worst_case_pct']} %, cantools {total} %")
-    check(total <= 70.0, f"worst-case bus load {total:.2f} % exceeds 70 %")
+    check(total <= limit, f"{profile}: worst-case bus load {total:.2f} % exceeds {limit} %")
     n_cyclic = sum(1 for m in db.messages if m.cycle_time)
     check(len(got["messages"]) == n_cyclic, "every cyclic message is in the table")
-    print(f"bus load (cantools): {total:.2f} % worst case at {bitrate / 1e6:g} Mbit/s")
+    print(f"bus load of {profile} (cantools): {total:.2f} % worst case at {bitrate / 1e6:g} Mbit/s")
 
 
 def main():
     quartet = sys.argv[1]
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 200
-    db = cantools.database.load_file(str(DBC), strict=True)
-    rng = random.Random(20261213)
-    cantools_to_rust(db, quartet, rng, n)
-    rust_to_cantools(db, quartet, rng, n)
-    busload(db, quartet)
+    for dbc, profile, limit in PROFILES:
+        db = cantools.database.load_file(str(ROOT / "dbc" / dbc), strict=True)
+        rng = random.Random(20261213)
+        cantools_to_rust(db, quartet, profile, rng, n)
+        rust_to_cantools(db, quartet, profile, rng, n)
+        busload(db, quartet, profile, limit)
     print(f"cantools cross-check: {passed} passed, {failed} failed")
     sys.exit(1 if failed else 0)
 

@@ -1,4 +1,5 @@
-//! `quartet dbc …`: bus load, decoding and encoding of frames from quartet.dbc.
+//! `quartet dbc …`: bus load, decoding and encoding of frames, from quartet.dbc or, with
+//! `--profile cia402`, cia402.dbc.
 
 use std::collections::HashMap;
 use std::io::{BufRead, Write};
@@ -8,7 +9,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use clap::Subcommand;
 use quartet_dbc::busload::bus_load;
 use quartet_dbc::e2e::{CounterChecker, CounterStatus};
-use quartet_dbc::{message_by_id, message_by_name, CanFrame, MessageDef, SignalDef, MESSAGES};
+use quartet_dbc::{CanFrame, MessageDef, Protocol, SignalDef};
 use serde_json::{json, Map, Value};
 
 #[derive(Subcommand)]
@@ -48,23 +49,36 @@ pub enum DbcCommand {
     List,
 }
 
-pub fn run(cmd: DbcCommand) -> Result<ExitCode> {
-    match cmd {
-        DbcCommand::Busload { bitrate, json } => {
-            busload(bitrate.unwrap_or(quartet_dbc::BITRATE), json)
-        }
-        DbcCommand::Decode { frames } => decode(&frames),
-        DbcCommand::Encode { message, signals } => encode(&message, signals.as_deref()),
-        DbcCommand::List => list(),
+/// `quartet dbc [--profile P] …`.
+#[derive(clap::Args)]
+pub struct DbcArgs {
+    /// The drives' protocol: quartet (quartet.dbc) or cia402 (cia402.dbc, CANopen).
+    #[arg(long, global = true, value_parser = ["quartet", "cia402"], default_value = "quartet")]
+    profile: String,
+    #[command(subcommand)]
+    cmd: DbcCommand,
+}
+
+pub fn run(a: DbcArgs) -> Result<ExitCode> {
+    let p = if a.profile == "cia402" {
+        &quartet_dbc::cia402::PROTOCOL
+    } else {
+        &quartet_dbc::QUARTET
+    };
+    match a.cmd {
+        DbcCommand::Busload { bitrate, json } => busload(p, bitrate.unwrap_or(p.bitrate), json),
+        DbcCommand::Decode { frames } => decode(p, &frames),
+        DbcCommand::Encode { message, signals } => encode(p, &message, signals.as_deref()),
+        DbcCommand::List => list(p),
     }?;
     Ok(ExitCode::SUCCESS)
 }
 
-fn busload(bitrate: u32, as_json: bool) -> Result<()> {
+fn busload(p: &Protocol, bitrate: u32, as_json: bool) -> Result<()> {
     if bitrate == 0 {
         bail!("--bitrate must be positive");
     }
-    let (rows, worst, unstuffed) = bus_load(&MESSAGES, bitrate);
+    let (rows, worst, unstuffed) = bus_load(p.messages, bitrate);
     if as_json {
         let msgs: Vec<Value> = rows
             .iter()
@@ -87,7 +101,8 @@ fn busload(bitrate: u32, as_json: bool) -> Result<()> {
     let mut out = std::io::stdout().lock();
     writeln!(
         out,
-        "Bus load of quartet.dbc at {} kbit/s (classical CAN, 11-bit IDs, worst-case bit stuffing, 3-bit IFS)\n",
+        "Bus load of {} at {} kbit/s (classical CAN, 11-bit IDs, worst-case bit stuffing, 3-bit IFS)\n",
+        p.dbc,
         bitrate / 1000
     )?;
     writeln!(
@@ -115,7 +130,8 @@ fn busload(bitrate: u32, as_json: bool) -> Result<()> {
         "{:<59} {:>9.2} % {:>10.2} %",
         "Total (cyclic messages)", worst, unstuffed
     )?;
-    let events: Vec<&str> = MESSAGES
+    let events: Vec<&str> = p
+        .messages
         .iter()
         .filter(|m| m.cycle_time_ms.is_none())
         .map(|m| m.name)
@@ -146,21 +162,25 @@ fn phys_json(s: &SignalDef, raw: i64) -> Value {
     }
 }
 
-fn decode_one(frame: &CanFrame, checkers: &mut HashMap<u32, CounterChecker>) -> Value {
+fn decode_one(
+    p: &Protocol,
+    frame: &CanFrame,
+    checkers: &mut HashMap<u32, CounterChecker>,
+) -> Value {
     let mut out = Map::new();
     out.insert("frame".into(), json!(frame.to_string()));
     out.insert("id".into(), json!(frame.id()));
     let Some(id) = frame.std_id() else {
         out.insert(
             "error".into(),
-            json!("extended or remote frame: not in quartet.dbc"),
+            json!(format!("extended or remote frame: not in {}", p.dbc)),
         );
         return Value::Object(out);
     };
-    let Some(m) = message_by_id(id) else {
+    let Some(m) = p.by_id(id) else {
         out.insert(
             "error".into(),
-            json!(format!("unknown CAN ID {id:#05x}: not in quartet.dbc")),
+            json!(format!("unknown CAN ID {id:#05x}: not in {}", p.dbc)),
         );
         return Value::Object(out);
     };
@@ -263,14 +283,14 @@ fn frame_of_line(line: &str) -> Result<Option<CanFrame>> {
         .map_err(|e| anyhow!("\"{line}\": {e}"))
 }
 
-fn decode(args: &[String]) -> Result<()> {
+fn decode(p: &Protocol, args: &[String]) -> Result<()> {
     let mut checkers = HashMap::new();
     let mut out = std::io::stdout().lock();
     if args.len() == 1 && args[0] == "-" {
         for item in bounded_lines(std::io::stdin().lock()) {
             let (n, line) = item?;
             if let Some(f) = frame_of_line(&line).with_context(|| format!("line {n}"))? {
-                writeln!(out, "{}", decode_one(&f, &mut checkers))?;
+                writeln!(out, "{}", decode_one(p, &f, &mut checkers))?;
             }
         }
         return Ok(());
@@ -283,18 +303,20 @@ fn decode(args: &[String]) -> Result<()> {
     for f in &frames {
         if f.is_extended() || f.is_remote() {
             bail!(
-                "{f}: {} frame: quartet.dbc has data frames with 11-bit identifiers only",
+                "{f}: {} frame: {} has data frames with 11-bit identifiers only",
                 if f.is_remote() {
                     "a remote"
                 } else {
                     "an extended"
-                }
+                },
+                p.dbc
             );
         }
-        let m = f.std_id().and_then(message_by_id).ok_or_else(|| {
+        let m = f.std_id().and_then(|id| p.by_id(id)).ok_or_else(|| {
             anyhow!(
-                "{f}: unknown CAN ID {:#05x}: not in quartet.dbc (see quartet dbc list)",
-                f.id()
+                "{f}: unknown CAN ID {:#05x}: not in {} (see quartet dbc list)",
+                f.id(),
+                p.dbc
             )
         })?;
         if f.len() != m.dlc {
@@ -307,7 +329,7 @@ fn decode(args: &[String]) -> Result<()> {
         }
     }
     for f in &frames {
-        writeln!(out, "{}", decode_one(f, &mut checkers))?;
+        writeln!(out, "{}", decode_one(p, f, &mut checkers))?;
     }
     Ok(())
 }
@@ -358,11 +380,12 @@ fn value_of(m: &MessageDef, s: &SignalDef, v: &Value) -> Result<f64> {
     }
 }
 
-fn encode_one(message: &str, signals: &str) -> Result<CanFrame> {
-    let m = message_by_name(message).ok_or_else(|| {
-        let names: Vec<&str> = MESSAGES.iter().map(|m| m.name).collect();
+fn encode_one(p: &Protocol, message: &str, signals: &str) -> Result<CanFrame> {
+    let m = p.by_name(message).ok_or_else(|| {
+        let names: Vec<&str> = p.messages.iter().map(|m| m.name).collect();
         anyhow!(
-            "unknown message {message} (quartet.dbc has: {})",
+            "unknown message {message} ({} has: {})",
+            p.dbc,
             names.join(", ")
         )
     })?;
@@ -392,7 +415,7 @@ fn encode_one(message: &str, signals: &str) -> Result<CanFrame> {
         .map_err(|e| anyhow!("{}: {e}", m.name))
 }
 
-fn encode(message: &str, signals: Option<&str>) -> Result<()> {
+fn encode(p: &Protocol, message: &str, signals: Option<&str>) -> Result<()> {
     let mut out = std::io::stdout().lock();
     if message == "-" {
         // JSON lines: {"message": "CurrentCommand", "signals": {...}}
@@ -409,7 +432,8 @@ fn encode(message: &str, signals: Option<&str>) -> Result<()> {
             ) else {
                 bail!("line {n}: expected {{\"message\": NAME, \"signals\": {{...}}}}");
             };
-            let frame = encode_one(name, &sigs.to_string()).with_context(|| format!("line {n}"))?;
+            let frame =
+                encode_one(p, name, &sigs.to_string()).with_context(|| format!("line {n}"))?;
             writeln!(out, "{frame}")?;
         }
         return Ok(());
@@ -417,14 +441,14 @@ fn encode(message: &str, signals: Option<&str>) -> Result<()> {
     let signals = signals.ok_or_else(|| {
         anyhow!("give the signals of {message} as a JSON object, e.g. quartet dbc encode {message} '{{\"Signal\": 1.0}}'")
     })?;
-    let frame = encode_one(message, signals)?;
+    let frame = encode_one(p, message, signals)?;
     writeln!(out, "{frame}")?;
     Ok(())
 }
 
-fn list() -> Result<()> {
+fn list(p: &Protocol) -> Result<()> {
     let mut out = std::io::stdout().lock();
-    for m in &MESSAGES {
+    for m in p.messages {
         let cycle = m
             .cycle_time_ms
             .map_or("event".to_string(), |c| format!("{c} ms"));

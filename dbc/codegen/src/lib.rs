@@ -41,10 +41,24 @@ macro_rules! fail {
 }
 
 /// The codec for a DBC's text (what `quartet-dbc`'s build script writes to
-/// `$OUT_DIR/quartet_codec.rs`), or why the DBC is refused.
+/// `$OUT_DIR/quartet_codec.rs`), or why the DBC is refused. Every cyclic message must carry
+/// E2E protection (quartet.dbc's rule).
 pub fn generate(dbc_text: &str) -> Result<String, CodegenError> {
+    generate_with(dbc_text, &Options { require_e2e: true })
+}
+
+/// What a protocol demands of its DBC beyond what the generator supports.
+#[derive(Clone, Copy, Debug)]
+pub struct Options {
+    /// Every cyclic message needs `AliveCounter` and `Crc` signals (quartet.dbc); CANopen
+    /// (cia402.dbc) has neither and relies on the CAN CRC, deadlines and heartbeats.
+    pub require_e2e: bool,
+}
+
+/// As [`generate`], with the protocol's own rules.
+pub fn generate_with(dbc_text: &str, opts: &Options) -> Result<String, CodegenError> {
     let dbc = Dbc::try_from(dbc_text).map_err(|e| CodegenError(format!("cannot parse: {e:?}")))?;
-    generate_from(&dbc)
+    generate_checked(&dbc, opts)
 }
 
 /// A signal as the generator needs it.
@@ -96,7 +110,7 @@ fn num(v: &NumericValue) -> f64 {
     }
 }
 
-fn collect(dbc: &Dbc) -> Result<Vec<Msg>, CodegenError> {
+fn collect(dbc: &Dbc, opts: &Options) -> Result<Vec<Msg>, CodegenError> {
     let mut out = Vec::new();
     for m in &dbc.messages {
         let id = match m.id {
@@ -146,6 +160,16 @@ fn collect(dbc: &Dbc) -> Result<Vec<Msg>, CodegenError> {
             if s.factor == 0.0 {
                 fail!("{ctx}: factor must not be zero");
             }
+            // The accessor `snake(name)` must not shadow a method every message has.
+            const RESERVED: [&str; 9] = [
+                "new", "node", "id", "def", "data", "to_frame", "decode", "seal", "crc_ok",
+            ];
+            if RESERVED.contains(&snake(&s.name).as_str()) {
+                fail!(
+                    "{ctx}: the name is taken by a method every message has ({}); rename the signal",
+                    RESERVED.join(", ")
+                );
+            }
             let comment = dbc.signal_comment(m.id, &s.name).unwrap_or("").to_string();
             let mut values: Vec<(i64, String)> = dbc
                 .value_descriptions_for_signal(m.id, &s.name)
@@ -192,7 +216,7 @@ fn collect(dbc: &Dbc) -> Result<Vec<Msg>, CodegenError> {
                 );
             }
         }
-        if cycle_ms.is_some() && (crc.is_none() || counter.is_none()) {
+        if opts.require_e2e && cycle_ms.is_some() && (crc.is_none() || counter.is_none()) {
             fail!(
                 "message {}: every cyclic message needs AliveCounter and Crc signals",
                 m.name
@@ -388,7 +412,11 @@ fn doc(out: &mut String, indent: &str, text: &str) {
 
 /// The codec for a parsed DBC, or why it is refused.
 pub fn generate_from(dbc: &Dbc) -> Result<String, CodegenError> {
-    let msgs = collect(dbc)?;
+    generate_checked(dbc, &Options { require_e2e: true })
+}
+
+fn generate_checked(dbc: &Dbc, opts: &Options) -> Result<String, CodegenError> {
+    let msgs = collect(dbc, opts)?;
     let fams = families(&msgs);
     let mut o = String::new();
     let _ = writeln!(

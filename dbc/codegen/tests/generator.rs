@@ -4,7 +4,7 @@
 //! after an intended change of the generator or the DBC, regenerate it with
 //! `UPDATE_SNAPSHOTS=1 cargo test -p quartet-dbc-codegen` and review the diff).
 
-use quartet_dbc_codegen::generate;
+use quartet_dbc_codegen::{generate, generate_with, Options};
 
 /// A cyclic message (E2E-protected) and an event message; `{cmd}` and `{attrs}` are
 /// replaced by the tests.
@@ -74,7 +74,7 @@ fn a_valid_fixture_generates_typed_messages() {
 
 #[test]
 fn every_unsupported_layout_is_refused_naming_the_signal() {
-    let cases: [(&str, &str, &str); 9] = [
+    let cases: [(&str, &str, &str); 10] = [
         (
             "extended identifier",
             "BO_ 2147483904 Command: 8 Controller\n SG_ AliveCounter : 48|4@1+ (1,0) [0|15] \"\" Drive1\n SG_ Crc : 56|8@1+ (1,0) [0|255] \"\" Drive1",
@@ -120,6 +120,11 @@ fn every_unsupported_layout_is_refused_naming_the_signal() {
             "BO_ 256 Command: 8 Controller\n SG_ Setpoint : 0|12@1- (0.005,0) [-10|10] \"A\" Drive1\n SG_ AliveCounter : 48|4@1+ (1,0) [0|15] \"\" Drive1",
             "message Command: every cyclic message needs AliveCounter and Crc signals",
         ),
+        (
+            "a signal named like a method",
+            &CMD.replace("SG_ Setpoint :", "SG_ Data :"),
+            "signal Command.Data: the name is taken by a method every message has (new, node, id, def, data, to_frame, decode, seal, crc_ok); rename the signal",
+        ),
     ];
     for (what, cmd, want) in cases {
         assert_eq!(refused(cmd, BAUD), want, "{what}");
@@ -153,4 +158,25 @@ fn the_codec_of_quartet_dbc_is_the_snapshot() {
         code.len(),
         want.len()
     );
+}
+
+#[test]
+fn a_protocol_without_e2e_generates_when_its_options_say_so() {
+    // CANopen (cia402.dbc): cyclic frames without AliveCounter or Crc.
+    let plain =
+        "BO_ 256 Command: 8 Controller\n SG_ Setpoint : 0|12@1- (0.005,0) [-10|10] \"A\" Drive1";
+    let text = dbc(plain, BAUD);
+    assert!(
+        generate(&text).is_err(),
+        "quartet.dbc's rule holds by default"
+    );
+    let code = generate_with(&text, &Options { require_e2e: false }).unwrap();
+    assert!(code.contains("pub struct Command"), "{code}");
+    let command = &code[code.find("impl Command {").unwrap()..];
+    let command = &command[..command[1..].find("\nimpl ").unwrap()];
+    assert!(
+        !command.contains("pub fn seal"),
+        "no E2E: nothing to seal:\n{command}"
+    );
+    assert!(command.contains("pub fn set_setpoint_a"), "{command}");
 }
