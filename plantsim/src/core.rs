@@ -295,6 +295,22 @@ impl PlantCore {
         self.drives[node as usize - 1].current_loop.current
     }
 
+    /// Drive `node`'s fault code (NoFault unless in Fault).
+    pub fn fault_code(&self, node: u8) -> FaultCode {
+        self.drives[node as usize - 1].fault
+    }
+
+    /// The motor and drive parameters.
+    pub fn motor(&self) -> &MotorParams {
+        &self.motor
+    }
+
+    /// Sets the command watchdog of every drive (s): a CiA 402 front-end maps the RPDO
+    /// event timer onto it.
+    pub fn set_watchdog_s(&mut self, s: f64) {
+        self.cfg.watchdog_s = s;
+    }
+
     /// Counters so far.
     pub fn stats(&self) -> &Stats {
         &self.stats

@@ -9,6 +9,7 @@
 //!   so that the daemon's demo can run the plant in-process on the embedded bus.
 #![deny(missing_docs)]
 
+pub mod cia402;
 pub mod core;
 pub mod drive;
 pub mod faults;

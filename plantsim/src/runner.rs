@@ -11,7 +11,71 @@ use quartet_dbc::CanFrame;
 
 use quartet_rt::Histogram;
 
-use crate::core::{PlantCore, PlantError, TruthSample};
+use crate::core::{PlantConfig, PlantCore, PlantError, TruthSample};
+
+/// What a runner puts on the bus: the plant behind one drive profile's protocol (the
+/// native [`PlantCore`], or [`crate::cia402::Cia402Plant`] in front of it).
+pub trait Emulation: Send {
+    /// For the exit summary: the concrete plant.
+    fn as_any(&self) -> &dyn std::any::Any;
+    /// The emulation settings.
+    fn config(&self) -> &PlantConfig;
+    /// Simulated time (s).
+    fn time(&self) -> f64;
+    /// Power-up: the first frames (heartbeats, boot-up) become due. Call once.
+    fn power_up(&mut self);
+    /// A received frame at the current simulated time; true when it was the SYNC that
+    /// advances lockstep time by one period.
+    fn handle(&mut self, frame: &CanFrame) -> Result<bool, PlantError>;
+    /// Integrates up to `t_end` (s) and raises the time-driven events.
+    fn advance_to(&mut self, t_end: f64) -> Result<(), PlantError>;
+    /// Moves the frames due by `t` into `out`, in bus order.
+    fn take_due(&mut self, t: f64, out: &mut Vec<CanFrame>);
+    /// The earliest due time of a queued frame.
+    fn next_due(&self) -> Option<f64>;
+    /// The next time-driven frame (heartbeat).
+    fn next_heartbeat(&self) -> f64;
+    /// Keep ground-truth samples for a log.
+    fn keep_truth(&mut self, on: bool);
+    /// Moves the kept ground-truth samples into `into`.
+    fn drain_truth(&mut self, into: &mut Vec<TruthSample>);
+}
+
+impl Emulation for PlantCore {
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+    fn config(&self) -> &PlantConfig {
+        PlantCore::config(self)
+    }
+    fn time(&self) -> f64 {
+        PlantCore::time(self)
+    }
+    fn power_up(&mut self) {
+        PlantCore::power_up(self)
+    }
+    fn handle(&mut self, frame: &CanFrame) -> Result<bool, PlantError> {
+        PlantCore::handle(self, frame)
+    }
+    fn advance_to(&mut self, t_end: f64) -> Result<(), PlantError> {
+        PlantCore::advance_to(self, t_end)
+    }
+    fn take_due(&mut self, t: f64, out: &mut Vec<CanFrame>) {
+        PlantCore::take_due(self, t, out)
+    }
+    fn next_due(&self) -> Option<f64> {
+        PlantCore::next_due(self)
+    }
+    fn next_heartbeat(&self) -> f64 {
+        PlantCore::next_heartbeat(self)
+    }
+    fn keep_truth(&mut self, on: bool) {
+        PlantCore::keep_truth(self, on)
+    }
+    fn drain_truth(&mut self, into: &mut Vec<TruthSample>) {
+        PlantCore::drain_truth(self, into)
+    }
+}
 
 /// How simulated time relates to the wall clock.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -67,7 +131,7 @@ impl TruthLog {
         })
     }
 
-    fn flush_from(&mut self, core: &mut PlantCore) -> std::io::Result<()> {
+    fn flush_from(&mut self, core: &mut dyn Emulation) -> std::io::Result<()> {
         core.drain_truth(&mut self.buf);
         for s in self.buf.drain(..) {
             write!(self.out, "{:.6},{},{},{}", s.t, s.x.x, s.x.y, s.x.z)?;
@@ -140,7 +204,7 @@ fn send_all(bus: &mut dyn Bus, frames: &mut Vec<CanFrame>) -> Result<(), Transpo
 /// Runs the plant on `bus` until stopped. Returns when the stop flag is set, the simulated
 /// time limit is reached, or on an error.
 pub fn run(
-    core: &mut PlantCore,
+    core: &mut dyn Emulation,
     bus: &mut dyn Bus,
     mode: Mode,
     stop: Stop,
@@ -250,7 +314,7 @@ fn spin_recv(
 
 /// Lockstep: one period passes; what fell due goes out.
 fn advance_one_period(
-    core: &mut PlantCore,
+    core: &mut dyn Emulation,
     bus: &mut dyn Bus,
     out: &mut Vec<CanFrame>,
     period: f64,
@@ -261,6 +325,6 @@ fn advance_one_period(
     Ok(())
 }
 
-fn core_period(core: &PlantCore) -> f64 {
+fn core_period(core: &dyn Emulation) -> f64 {
     core.config().period_s
 }

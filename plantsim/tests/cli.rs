@@ -63,6 +63,39 @@ fn bad_input_is_one_clear_line() {
         &plantsim(&["--iface", "vcan0", "--watchdog-ms=0"]),
         "--watchdog-ms must be positive",
     );
+    assert_error(
+        &plantsim(&[
+            "--iface",
+            "vcan0",
+            "--profile",
+            "cia402",
+            "--node-ids",
+            "1,2,2,4",
+        ]),
+        "--node-ids: node id 2 given twice",
+    );
+    assert_error(
+        &plantsim(&[
+            "--iface",
+            "vcan0",
+            "--profile",
+            "cia402",
+            "--node-ids",
+            "1,2,3,200",
+        ]),
+        "--node-ids: node id 200 of drive 4: must be 1..=127",
+    );
+    assert_error(
+        &plantsim(&[
+            "--iface",
+            "vcan0",
+            "--profile",
+            "cia402",
+            "--external-drive",
+            "2",
+        ]),
+        "--external-drive is for --profile quartet only",
+    );
     // Without SocketCAN in the kernel, or without the interface: said so, not an errno.
     let o = plantsim(&["--iface", "qtnope0"]);
     let err = String::from_utf8_lossy(&o.stderr);

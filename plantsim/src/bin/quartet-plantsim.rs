@@ -11,6 +11,8 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, ValueEnum};
 use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_model::Description;
+use quartet_plantsim::cia402::Cia402Plant;
+use quartet_plantsim::runner::Emulation;
 use quartet_plantsim::summary::Summary;
 use quartet_plantsim::{run, FaultPlan, Mode, PlantConfig, PlantCore, Stop, Timing, TruthLog};
 use quartet_rt::{make_realtime, RtRequest};
@@ -84,6 +86,13 @@ struct Args {
     /// Probability that a frame from the drives carries a wrong CRC (overrides the plan).
     #[arg(long, allow_negative_numbers = true)]
     corrupt_crc: Option<f64>,
+    /// The drives' protocol: quartet (quartet.dbc) or cia402 (CANopen CiA 402 nodes in
+    /// cyclic synchronous torque mode, object dictionary as in plantsim/cia402.eds).
+    #[arg(long, value_parser = ["quartet", "cia402"], default_value = "quartet")]
+    profile: String,
+    /// CiA 402: the node ids of drives u1..u4 (1..=127).
+    #[arg(long, value_delimiter = ',', default_values_t = [1u8, 2, 3, 4])]
+    node_ids: Vec<u8>,
     /// Real time: SCHED_FIFO priority of the drives (1..=99; default one above the daemon's
     /// 80, as hardware never yields to the controller it answers).
     #[arg(long, default_value_t = 81, value_parser = clap::value_parser!(i32).range(1..=99))]
@@ -185,6 +194,13 @@ fn real_main() -> Result<()> {
         external_drive: a.external_drive,
         ..PlantConfig::default()
     };
+    if a.profile == "cia402" {
+        if a.external_drive.is_some() {
+            bail!("--external-drive is for --profile quartet only");
+        }
+        quartet_plantsim::cia402::check_node_ids(&a.node_ids)
+            .map_err(|e| anyhow::anyhow!("--node-ids: {e}"))?;
+    }
     let mut bus = SocketCanBus::open(&a.iface)?;
     let mut log = match &a.record {
         None => None,
@@ -194,7 +210,15 @@ fn real_main() -> Result<()> {
             Some(TruthLog::csv(Box::new(std::io::BufWriter::new(f)))?)
         }
     };
-    let mut core = PlantCore::new(&desc, cfg, plan)?;
+    let core = PlantCore::new(&desc, cfg, plan)?;
+    let mut plant: Box<dyn Emulation> = if a.profile == "cia402" {
+        let ids: [u8; 4] = a.node_ids[..]
+            .try_into()
+            .context("--node-ids takes four ids")?;
+        Box::new(Cia402Plant::new(core, ids).map_err(|e| anyhow::anyhow!("--node-ids: {e}"))?)
+    } else {
+        Box::new(core)
+    };
     let stop = stop_on_signals()?;
     let mode = match a.mode {
         ModeArg::Realtime => Mode::Realtime {
@@ -242,7 +266,7 @@ fn real_main() -> Result<()> {
     }
     let mut timing = Timing::new();
     let result = run(
-        &mut core,
+        plant.as_mut(),
         &mut bus,
         mode,
         Stop {
@@ -252,7 +276,23 @@ fn real_main() -> Result<()> {
         log.as_mut(),
         &mut timing,
     );
-    eprint!("{}", Summary(&core, Some(&timing)));
+    match plant.as_any().downcast_ref::<Cia402Plant>() {
+        Some(c) => {
+            eprint!("{}", Summary(c.core(), Some(&timing)));
+            let s = c.stats();
+            eprintln!(
+                "  CANopen: SYNC {}, RPDOs {}, SDO requests {} ({} aborted), NMT commands {}, EMCY {}",
+                s.syncs, s.rpdos, s.sdo_requests, s.sdo_aborts, s.nmt_commands, s.emcys
+            );
+        }
+        None => {
+            let core = plant
+                .as_any()
+                .downcast_ref::<PlantCore>()
+                .expect("one of the two");
+            eprint!("{}", Summary(core, Some(&timing)));
+        }
+    }
     result?;
     Ok(())
 }

@@ -1,0 +1,504 @@
+//! The emulated drives as CiA 402 nodes: a CANopen front-end in front of the same plant
+//! ([`PlantCore`]: motors, current loops, sensors, I²t, mechanism, fault plan, lockstep).
+//! Each node has an object dictionary ([`od`], described for CANopen tools by
+//! `plantsim/cia402.eds`), an expedited SDO server with CiA 301's abort codes, an NMT slave
+//! with boot-up and heartbeat producer, EMCY, PDO mapping changeable over SDO, and the CiA
+//! 402 state machine; cyclic synchronous torque (mode 10) is the only mode.
+//!
+//! Inside, the front-end speaks quartet.dbc to the plant: a SYNC becomes the native
+//! `CurrentCommand` (target torque ‰ × rated torque → current), the native feedback becomes
+//! each node's TPDO, state changes of the state machine become `DriveControl` requests, and
+//! the plant's faults become EMCY frames and the Fault state. The RPDO event timer is the
+//! plant's command watchdog.
+
+pub mod od;
+
+use quartet_dbc::busload::frame_bits_exact;
+use quartet_dbc::ds402::{self, Command, State};
+use quartet_dbc::e2e::AliveCounter;
+use quartet_dbc::sdo::{self, AbortCode, Request, Response};
+use quartet_dbc::unwrap::Unwrapper;
+use quartet_dbc::{
+    decode, CanFrame, CurrentCommand, CurrentEnable, DriveControl, DriveState, FaultCode, Message,
+    BITRATE,
+};
+
+use crate::core::{Outgoing, PlantConfig, PlantCore, PlantError, TruthSample};
+use crate::runner::Emulation;
+use od::Node;
+
+/// NMT states as the heartbeat reports them (CiA 301 table 41).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Nmt {
+    /// Boot-up (only in the boot-up message).
+    BootUp = 0,
+    /// Stopped: only NMT and heartbeat.
+    Stopped = 4,
+    /// Operational: PDOs run.
+    Operational = 5,
+    /// Pre-operational: SDO, no PDOs.
+    PreOperational = 127,
+}
+
+/// Counters of the CANopen side for the exit summary.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Cia402Stats {
+    /// SDO requests answered (all nodes).
+    pub sdo_requests: u64,
+    /// Of those, aborted.
+    pub sdo_aborts: u64,
+    /// NMT commands obeyed (per node).
+    pub nmt_commands: u64,
+    /// SYNC frames.
+    pub syncs: u64,
+    /// RPDOs taken.
+    pub rpdos: u64,
+    /// EMCY frames sent.
+    pub emcys: u64,
+}
+
+/// The four drives as CiA 402 nodes in front of the plant.
+pub struct Cia402Plant {
+    core: PlantCore,
+    nodes: [Node; 4],
+    own: Vec<Outgoing>,
+    native: Vec<CanFrame>,
+    cmd_counter: AliveCounter,
+    ctl_counter: AliveCounter,
+    unwrap: [Unwrapper; 4],
+    counts: [i64; 4],
+    started: [bool; 4],
+    stats: Cia402Stats,
+    bus_free_at: f64,
+}
+
+/// The EMCY error code (CiA 301 table 21, CiA 402 device codes) of a plant fault.
+pub fn emcy_code(f: FaultCode) -> u16 {
+    match f {
+        FaultCode::NoFault => 0x0000,
+        FaultCode::CommandWatchdog => 0x8250,    // RPDO timeout
+        FaultCode::Overcurrent => 0x2310,        // continuous overcurrent
+        FaultCode::I2tOvertemperature => 0x4310, // drive temperature
+        FaultCode::SupplyUndervoltage => 0x3220,
+        FaultCode::SupplyOvervoltage => 0x3210,
+        FaultCode::EncoderFault => 0x7305, // incremental sensor 1
+        FaultCode::CurrentSensorFault => 0x5210, // measurement circuit
+        FaultCode::InternalFault => 0x6100,
+        FaultCode::Other(_) => 0xFF00, // device specific
+    }
+}
+
+/// Four node ids (drives u1..u4), each 1..=127, all different; or what is wrong with them.
+pub fn check_node_ids(ids: &[u8]) -> Result<[u8; 4], String> {
+    let ids: [u8; 4] = ids
+        .try_into()
+        .map_err(|_| format!("four node ids (drives u1..u4), got {}", ids.len()))?;
+    for (i, id) in ids.iter().enumerate() {
+        if !(1..=127).contains(id) {
+            return Err(format!("node id {id} of drive {}: must be 1..=127", i + 1));
+        }
+        if ids[..i].contains(id) {
+            return Err(format!("node id {id} given twice"));
+        }
+    }
+    Ok(ids)
+}
+
+impl Cia402Plant {
+    /// Nodes `node_ids` (drive u1..u4, each 1..=127, distinct) in front of `core`.
+    pub fn new(core: PlantCore, node_ids: [u8; 4]) -> Result<Self, String> {
+        check_node_ids(&node_ids)?;
+        let m = *core.motor();
+        Ok(Cia402Plant {
+            nodes: std::array::from_fn(|i| Node::new(node_ids[i], i, &m)),
+            core,
+            own: Vec::with_capacity(64),
+            native: Vec::with_capacity(64),
+            cmd_counter: AliveCounter::default(),
+            ctl_counter: AliveCounter::default(),
+            unwrap: [Unwrapper::new(crate::core::ENCODER_BITS); 4],
+            counts: [0; 4],
+            started: [false; 4],
+            stats: Cia402Stats::default(),
+            bus_free_at: 0.0,
+        })
+    }
+
+    /// The plant behind the nodes.
+    pub fn core(&self) -> &PlantCore {
+        &self.core
+    }
+
+    /// The CANopen counters.
+    pub fn stats(&self) -> &Cia402Stats {
+        &self.stats
+    }
+
+    /// Node `i` (drive u(i+1)).
+    pub fn node(&self, i: usize) -> &Node {
+        &self.nodes[i]
+    }
+
+    fn queue(&mut self, frame: CanFrame, ready: f64) {
+        // The nodes' own frames wait for each other on the bus, then take their bit times.
+        let start = ready.max(self.bus_free_at);
+        let due = start + frame_bits_exact(&frame) as f64 / BITRATE as f64;
+        self.bus_free_at = due;
+        self.own.push(Outgoing { frame, due });
+    }
+
+    fn native_control(&mut self, i: usize, r: quartet_dbc::Request) -> Result<(), PlantError> {
+        let mut c = DriveControl::new();
+        c.set_request(r);
+        let _ = c.set_target_node(i as u8 + 1);
+        let f = c.seal(self.ctl_counter.next_value());
+        self.core.handle(&f)?;
+        self.native.clear();
+        Ok(())
+    }
+
+    /// The state machine of node `i` takes `cmd`; the plant follows (enable, disable, clear).
+    fn fsa(&mut self, i: usize, cmd: Option<Command>) -> Result<(), PlantError> {
+        let before = self.nodes[i].state;
+        let after = ds402::drive_transition(before, cmd, true);
+        let after = if after == State::QuickStopActive {
+            // The quick stop of a torque drive is immediate: zero torque, then disabled.
+            State::SwitchOnDisabled
+        } else {
+            after
+        };
+        self.nodes[i].state = after;
+        use quartet_dbc::Request as R;
+        match (
+            before == State::OperationEnabled,
+            after == State::OperationEnabled,
+        ) {
+            (false, true) => self.native_control(i, R::Enable)?,
+            (true, false) => self.native_control(i, R::Disable)?,
+            _ => {}
+        }
+        if before == State::Fault && after == State::SwitchOnDisabled {
+            self.native_control(i, R::ClearFault)?;
+            self.nodes[i].error_register = 0;
+            self.emcy(i, 0x0000); // error reset
+        }
+        Ok(())
+    }
+
+    fn emcy(&mut self, i: usize, code: u16) {
+        let n = &self.nodes[i];
+        let c = code.to_le_bytes();
+        let data = [c[0], c[1], n.error_register, 0, 0, 0, 0, 0];
+        let f = CanFrame::new(0x80 + n.id as u32, &data).expect("8 bytes");
+        let t = self.core.time();
+        self.queue(f, t);
+        self.stats.emcys += 1;
+    }
+
+    /// A plant fault puts the node in Fault with an EMCY.
+    fn follow_plant_faults(&mut self) {
+        for i in 0..4 {
+            let native = self.core.drive_state(i as u8 + 1);
+            if native == DriveState::Fault
+                && !matches!(
+                    self.nodes[i].state,
+                    State::Fault | State::FaultReactionActive
+                )
+            {
+                self.nodes[i].state = State::Fault;
+                let code = emcy_code(self.core.fault_code(i as u8 + 1));
+                self.nodes[i].error_register |= 0x01 | if code >> 12 == 2 { 0x02 } else { 0 };
+                self.nodes[i].last_error = code;
+                self.emcy(i, code);
+            }
+        }
+    }
+
+    fn nmt(&mut self, i: usize, cs: u8) -> Result<(), PlantError> {
+        self.stats.nmt_commands += 1;
+        let t = self.core.time();
+        let was_operational = self.nodes[i].nmt == Nmt::Operational;
+        match cs {
+            1 => self.nodes[i].nmt = Nmt::Operational,
+            2 => self.nodes[i].nmt = Nmt::Stopped,
+            128 => self.nodes[i].nmt = Nmt::PreOperational,
+            129 | 130 => {
+                // Reset node / communication: back to defaults (node: the whole dictionary),
+                // boot-up, pre-operational; the drive is disabled.
+                if self.nodes[i].state == State::OperationEnabled {
+                    self.fsa(i, Some(Command::DisableVoltage))?;
+                }
+                let m = *self.core.motor();
+                let keep_app = cs == 130;
+                self.nodes[i].reset(&m, keep_app);
+                self.boot_up(i, t);
+                self.core.set_watchdog_s(self.nodes[i].watchdog_s());
+                return Ok(());
+            }
+            _ => return Ok(()),
+        }
+        if was_operational
+            && self.nodes[i].nmt != Nmt::Operational
+            && self.nodes[i].state == State::OperationEnabled
+        {
+            // Leaving Operational ends the PDOs: the drive must not keep the last torque.
+            self.fsa(i, Some(Command::DisableVoltage))?;
+        }
+        Ok(())
+    }
+
+    fn boot_up(&mut self, i: usize, t: f64) {
+        let id = self.nodes[i].id;
+        self.queue(CanFrame::new(0x700 + id as u32, &[0]).expect("1 byte"), t);
+        self.nodes[i].nmt = Nmt::PreOperational;
+        self.nodes[i].next_hb = t + self.nodes[i].heartbeat_ms as f64 * 1e-3;
+    }
+
+    fn sdo(&mut self, i: usize, data: &[u8]) -> Result<(), PlantError> {
+        let t = self.core.time();
+        if self.nodes[i].nmt == Nmt::Stopped {
+            return Ok(()); // no SDO in Stopped
+        }
+        self.stats.sdo_requests += 1;
+        let resp = match Request::decode(data) {
+            Ok(Request::Upload { at }) => match self.nodes[i].read(at, &self.core, &self.counts) {
+                Ok(value) => Response::Uploaded { at, value },
+                Err(code) => Response::Abort { at, code },
+            },
+            Ok(Request::Download { at, value }) => {
+                let m = *self.core.motor();
+                match self.nodes[i].write(at, value, &m) {
+                    Ok(effect) => {
+                        if let Some(cw) = effect.controlword {
+                            let prev = self.nodes[i].controlword_prev;
+                            self.nodes[i].controlword_prev = cw;
+                            self.fsa(i, Command::from_controlword(cw, prev))?;
+                        }
+                        if effect.watchdog {
+                            self.core.set_watchdog_s(self.nodes[i].watchdog_s());
+                        }
+                        if at.index == 0x1017 {
+                            // A new heartbeat time counts from now.
+                            let n = &mut self.nodes[i];
+                            n.next_hb = t + n.heartbeat_ms as f64 * 1e-3;
+                        }
+                        Response::Downloaded { at }
+                    }
+                    Err(code) => Response::Abort { at, code },
+                }
+            }
+            Ok(Request::Abort { .. }) => return Ok(()),
+            Err(_) => Response::Abort {
+                at: sdo::Address {
+                    index: u16::from_le_bytes([
+                        data.get(1).copied().unwrap_or(0),
+                        data.get(2).copied().unwrap_or(0),
+                    ]),
+                    sub: data.get(3).copied().unwrap_or(0),
+                },
+                code: AbortCode::COMMAND,
+            },
+        };
+        if matches!(resp, Response::Abort { .. }) {
+            self.stats.sdo_aborts += 1;
+        }
+        let id = self.nodes[i].id;
+        let f =
+            CanFrame::new(sdo::RESPONSE_BASE as u32 + id as u32, &resp.encode()).expect("8 bytes");
+        let ready = t + self.core.config().processing_delay_s;
+        self.queue(f, ready);
+        Ok(())
+    }
+
+    /// SYNC: the RPDOs received since the last SYNC are applied (one native command for the
+    /// four drives), the TPDOs answer with the inputs latched now.
+    fn sync(&mut self) -> Result<bool, PlantError> {
+        self.stats.syncs += 1;
+        let mut cmd = CurrentCommand::new();
+        let cont = self.core.motor().continuous_current;
+        for i in 0..4 {
+            let n = &self.nodes[i];
+            let apply =
+                n.nmt == Nmt::Operational && n.state == State::OperationEnabled && n.mode == 10;
+            let permille = n
+                .target_torque
+                .clamp(-(n.max_torque as i16), n.max_torque as i16);
+            let amps = if apply {
+                permille as f64 * cont / 1000.0
+            } else {
+                0.0
+            };
+            let _ = cmd.set_current_setpoint_a(i as u8 + 1, amps.clamp(-10.0, 10.0));
+            let _ = cmd.set_current_enable(
+                i as u8 + 1,
+                if apply {
+                    CurrentEnable::ApplySetpoint
+                } else {
+                    CurrentEnable::ZeroCurrent
+                },
+            );
+        }
+        let f = cmd.seal(self.cmd_counter.next_value());
+        self.core.handle(&f)
+    }
+
+    fn rpdo(&mut self, id: u16, data: &[u8]) {
+        for n in &mut self.nodes {
+            if n.nmt == Nmt::Operational
+                && n.rpdo_valid()
+                && n.rpdo_cob() == id
+                && n.take_rpdo(data)
+            {
+                self.stats.rpdos += 1;
+            }
+        }
+    }
+
+    /// A native frame from the plant, as the node's TPDO (feedback) or nothing.
+    fn convert(&mut self, f: &CanFrame, out: &mut Vec<CanFrame>) {
+        let Some(id) = f.std_id() else { return };
+        let Ok(Message::DriveFeedback(fb)) = decode(id, f.data()) else {
+            return; // native heartbeats and emergencies: the nodes send their own
+        };
+        let i = fb.node() as usize - 1;
+        let raw = fb.encoder_counts() as u64;
+        if !self.started[i] {
+            self.started[i] = true;
+            self.unwrap[i].update(raw);
+            self.counts[i] = if raw >= 1 << 19 {
+                raw as i64 - (1 << 20)
+            } else {
+                raw as i64
+            };
+        } else {
+            let before = self.unwrap[i].value();
+            self.counts[i] += self.unwrap[i].update(raw) - before;
+        }
+        let n = &mut self.nodes[i];
+        if n.nmt != Nmt::Operational || !n.tpdo_valid() || !n.tpdo_due() {
+            return;
+        }
+        if let Some(frame) = n.tpdo(self.counts[i], &self.core) {
+            out.push(frame);
+        }
+    }
+}
+
+impl Emulation for Cia402Plant {
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+
+    fn config(&self) -> &PlantConfig {
+        self.core.config()
+    }
+
+    fn time(&self) -> f64 {
+        self.core.time()
+    }
+
+    fn power_up(&mut self) {
+        self.core.power_up();
+        self.core.take_due(f64::INFINITY, &mut self.native); // the native heartbeats: not ours
+        self.native.clear();
+        for i in 0..4 {
+            self.boot_up(i, 0.0);
+        }
+    }
+
+    fn handle(&mut self, frame: &CanFrame) -> Result<bool, PlantError> {
+        let Some(id) = frame.std_id() else {
+            return Ok(false);
+        };
+        let d = frame.data();
+        let sync = match id {
+            0x000 if d.len() == 2 => {
+                for i in 0..4 {
+                    if d[1] == 0 || d[1] == self.nodes[i].id {
+                        self.nmt(i, d[0])?;
+                    }
+                }
+                false
+            }
+            0x080 => self.sync()?,
+            _ if (sdo::REQUEST_BASE + 1..=sdo::REQUEST_BASE + 127).contains(&id) => {
+                if let Some(i) = self
+                    .nodes
+                    .iter()
+                    .position(|n| n.id as u16 == id - sdo::REQUEST_BASE)
+                {
+                    self.sdo(i, d)?;
+                }
+                false
+            }
+            _ => {
+                self.rpdo(id, d);
+                false
+            }
+        };
+        self.follow_plant_faults();
+        Ok(sync)
+    }
+
+    fn advance_to(&mut self, t_end: f64) -> Result<(), PlantError> {
+        self.core.advance_to(t_end)?;
+        self.follow_plant_faults();
+        for i in 0..4 {
+            while self.nodes[i].heartbeat_ms > 0 && self.nodes[i].next_hb <= t_end + 1e-12 {
+                let n = &mut self.nodes[i];
+                let (id, state, due) = (n.id, n.nmt as u8, n.next_hb);
+                n.next_hb += n.heartbeat_ms as f64 * 1e-3;
+                self.queue(
+                    CanFrame::new(0x700 + id as u32, &[state]).expect("1 byte"),
+                    due,
+                );
+            }
+        }
+        Ok(())
+    }
+
+    fn take_due(&mut self, t: f64, out: &mut Vec<CanFrame>) {
+        let mut native = std::mem::take(&mut self.native);
+        native.clear();
+        self.core.take_due(t, &mut native);
+        for f in &native {
+            self.convert(f, out);
+        }
+        self.native = native;
+        // Frames ready together go out in arbitration order (lower identifier first).
+        self.own.sort_by(|a, b| {
+            a.due
+                .total_cmp(&b.due)
+                .then(a.frame.id().cmp(&b.frame.id()))
+        });
+        let n = self.own.iter().take_while(|o| o.due <= t + 1e-12).count();
+        out.extend(self.own.drain(..n).map(|o| o.frame));
+    }
+
+    fn next_due(&self) -> Option<f64> {
+        let own = self.own.iter().map(|o| o.due).min_by(f64::total_cmp);
+        match (self.core.next_due(), own) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    fn next_heartbeat(&self) -> f64 {
+        self.nodes
+            .iter()
+            .filter(|n| n.heartbeat_ms > 0)
+            .map(|n| n.next_hb)
+            .fold(self.core.next_heartbeat(), f64::min)
+    }
+
+    fn keep_truth(&mut self, on: bool) {
+        self.core.keep_truth(on)
+    }
+
+    fn drain_truth(&mut self, into: &mut Vec<TruthSample>) {
+        self.core.drain_truth(into)
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,397 @@
+//! The CiA 402 nodes driven frame by frame as a master would (lockstep: one period per
+//! SYNC), without a bus.
+
+use quartet_dbc::sdo::{AbortCode, Address, Request, Response, Value};
+use quartet_dbc::CanFrame;
+use quartet_model::Description;
+
+use super::od::{self, Access, OBJECTS};
+use super::*;
+use crate::faults::FaultPlan;
+
+fn plant(ids: [u8; 4]) -> (Cia402Plant, Vec<CanFrame>) {
+    let core = PlantCore::new(
+        &Description::default_robot(),
+        PlantConfig::default(),
+        FaultPlan::default(),
+    )
+    .unwrap();
+    let mut p = Cia402Plant::new(core, ids).unwrap();
+    p.power_up();
+    let mut out = vec![];
+    p.take_due(f64::INFINITY, &mut out);
+    (p, out)
+}
+
+/// What a lockstep runner does with one frame.
+fn send(p: &mut Cia402Plant, f: &CanFrame) -> Vec<CanFrame> {
+    let mut out = vec![];
+    let sync = p.handle(f).unwrap();
+    p.take_due(f64::INFINITY, &mut out);
+    if sync {
+        let t = p.time() + p.config().period_s;
+        p.advance_to(t).unwrap();
+        p.take_due(f64::INFINITY, &mut out);
+    }
+    out
+}
+
+fn sdo(p: &mut Cia402Plant, node: u8, r: Request) -> Response {
+    let f = CanFrame::new(0x600 + node as u32, &r.encode()).unwrap();
+    let out = send(p, &f);
+    let resp: Vec<&CanFrame> = out
+        .iter()
+        .filter(|f| f.id() == 0x580 + node as u32)
+        .collect();
+    assert_eq!(resp.len(), 1, "one answer to {r:?}: {out:?}");
+    Response::decode(resp[0].data()).unwrap()
+}
+
+fn at(index: u16, sub: u8) -> Address {
+    Address { index, sub }
+}
+
+fn write(
+    p: &mut Cia402Plant,
+    node: u8,
+    index: u16,
+    sub: u8,
+    value: Value,
+) -> Result<(), AbortCode> {
+    match sdo(
+        p,
+        node,
+        Request::Download {
+            at: at(index, sub),
+            value,
+        },
+    ) {
+        Response::Downloaded { at: a } if a == at(index, sub) => Ok(()),
+        Response::Abort { code, .. } => Err(code),
+        other => panic!("{other:?}"),
+    }
+}
+
+fn read(p: &mut Cia402Plant, node: u8, index: u16, sub: u8) -> Result<Value, AbortCode> {
+    match sdo(p, node, Request::Upload { at: at(index, sub) }) {
+        Response::Uploaded { value, .. } => Ok(value),
+        Response::Abort { code, .. } => Err(code),
+        other => panic!("{other:?}"),
+    }
+}
+
+fn nmt(p: &mut Cia402Plant, cs: u8, node: u8) -> Vec<CanFrame> {
+    send(p, &CanFrame::new(0, &[cs, node]).unwrap())
+}
+
+/// The start-up the daemon will do: the shared RPDO (slot i for drive i), TPDO on every
+/// SYNC, event timer 20 ms, CST, operational, enabled.
+fn start(p: &mut Cia402Plant, ids: [u8; 4]) {
+    for (slot, &id) in ids.iter().enumerate() {
+        write(
+            p,
+            id,
+            0x1400,
+            1,
+            Value::u32(0x8000_0000 | (0x200 + id as u32)),
+        )
+        .unwrap();
+        write(p, id, 0x1600, 0, Value::u8(0)).unwrap();
+        for k in 0..4 {
+            let e = if k == slot { 0x6071_0010 } else { 0x0003_0010 };
+            write(p, id, 0x1600, k as u8 + 1, Value::u32(e)).unwrap();
+        }
+        write(p, id, 0x1600, 0, Value::u8(4)).unwrap();
+        write(p, id, 0x1400, 1, Value::u32(0x200)).unwrap();
+        write(p, id, 0x1400, 2, Value::u8(1)).unwrap();
+        write(p, id, 0x1400, 5, Value::u16(20)).unwrap();
+        write(p, id, 0x6060, 0, Value::i8(10)).unwrap();
+    }
+    nmt(p, 1, 0);
+    for &id in &ids {
+        for cw in [0x06, 0x07, 0x0F] {
+            write(p, id, 0x6040, 0, Value::u16(cw)).unwrap();
+        }
+    }
+}
+
+fn torques(t: [i16; 4]) -> CanFrame {
+    let mut d = [0u8; 8];
+    for (i, v) in t.iter().enumerate() {
+        d[2 * i..2 * i + 2].copy_from_slice(&v.to_le_bytes());
+    }
+    CanFrame::new(0x200, &d).unwrap()
+}
+
+#[test]
+fn nodes_boot_and_beat_at_their_heartbeat_time() {
+    let ids = [5, 9, 17, 127];
+    let (mut p, boot) = plant(ids);
+    let seen: Vec<(u32, Vec<u8>)> = boot.iter().map(|f| (f.id(), f.data().to_vec())).collect();
+    assert_eq!(
+        seen,
+        ids.map(|id| (0x700 + id as u32, vec![0u8])).to_vec(),
+        "one boot-up message per node"
+    );
+    for id in ids {
+        write(&mut p, id, 0x1017, 0, Value::u16(100)).unwrap();
+    }
+    p.advance_to(0.35).unwrap();
+    let mut out = vec![];
+    p.take_due(f64::INFINITY, &mut out);
+    let hb: Vec<&CanFrame> = out.iter().filter(|f| f.id() == 0x705).collect();
+    assert_eq!(hb.len(), 3, "{out:?}");
+    assert!(hb.iter().all(|f| f.data() == [127]), "pre-operational");
+}
+
+#[test]
+fn the_sdo_server_serves_every_object_and_aborts_as_cia_301_says() {
+    let (mut p, _) = plant([1, 2, 3, 4]);
+    for e in OBJECTS {
+        let v = read(&mut p, 2, e.index, e.sub)
+            .unwrap_or_else(|c| panic!("{:04X}:{}: {c}", e.index, e.sub));
+        assert_eq!(v.len(), e.ty.size(), "{:04X}:{}", e.index, e.sub);
+        if e.access != Access::Rw {
+            assert_eq!(
+                write(&mut p, 2, e.index, e.sub, v),
+                Err(AbortCode::READ_ONLY)
+            );
+        }
+    }
+    assert_eq!(read(&mut p, 2, 0x1000, 0).unwrap().as_u32(), 0x0002_0192);
+    assert_eq!(
+        read(&mut p, 2, 0x1018, 4).unwrap().as_u32(),
+        2,
+        "serial = node id"
+    );
+    assert_eq!(read(&mut p, 2, 0x1400, 1).unwrap().as_u32(), 0x202);
+    assert_eq!(
+        read(&mut p, 2, 0x6076, 0).unwrap().as_u32(),
+        47,
+        "Kt 0.0234 N m/A × 2 A"
+    );
+    assert_eq!(read(&mut p, 2, 0x2000, 0), Err(AbortCode::NO_OBJECT));
+    assert_eq!(read(&mut p, 2, 0x1018, 9), Err(AbortCode::NO_SUB));
+    assert_eq!(
+        write(&mut p, 2, 0x6060, 0, Value::i8(9)),
+        Err(AbortCode::INVALID_VALUE),
+        "CSV refused"
+    );
+    assert_eq!(
+        write(&mut p, 2, 0x6060, 0, Value::u16(10)),
+        Err(AbortCode::LENGTH)
+    );
+    assert_eq!(write(&mut p, 2, 0x6060, 0, Value::i8(10)), Ok(()));
+    assert_eq!(read(&mut p, 2, 0x6060, 0).unwrap().as_i32(), 10);
+    assert_eq!(
+        p.stats().sdo_aborts,
+        OBJECTS.iter().filter(|e| e.access != Access::Rw).count() as u64 + 4
+    );
+}
+
+#[test]
+fn pdo_mapping_follows_the_procedure_of_cia_301() {
+    let (mut p, _) = plant([1, 2, 3, 4]);
+    // The COB-ID of a valid PDO may not change; entries only with the count at 0.
+    assert_eq!(
+        write(&mut p, 1, 0x1400, 1, Value::u32(0x200)),
+        Err(AbortCode::INVALID_VALUE)
+    );
+    assert_eq!(
+        write(&mut p, 1, 0x1600, 1, Value::u32(0x6071_0010)),
+        Err(AbortCode::DEVICE_STATE)
+    );
+    write(&mut p, 1, 0x1600, 0, Value::u8(0)).unwrap();
+    assert_eq!(
+        write(&mut p, 1, 0x1600, 1, Value::u32(0x6041_0010)),
+        Err(AbortCode::NOT_MAPPABLE),
+        "a TPDO object"
+    );
+    assert_eq!(
+        write(&mut p, 1, 0x1600, 1, Value::u32(0x6071_0020)),
+        Err(AbortCode::NOT_MAPPABLE),
+        "wrong length"
+    );
+    assert_eq!(
+        write(&mut p, 1, 0x1600, 1, Value::u32(0x0003_0020)),
+        Err(AbortCode::NOT_MAPPABLE),
+        "dummy of the wrong size"
+    );
+    write(&mut p, 1, 0x1A00, 0, Value::u8(0)).unwrap();
+    for k in 1..=3 {
+        write(&mut p, 1, 0x1A00, k, Value::u32(0x6064_0020)).unwrap();
+    }
+    assert_eq!(
+        write(&mut p, 1, 0x1A00, 0, Value::u8(3)),
+        Err(AbortCode::PDO_TOO_LONG),
+        "96 bits"
+    );
+    assert_eq!(
+        write(&mut p, 1, 0x1A00, 0, Value::u8(4)),
+        Err(AbortCode::INCOMPATIBLE),
+        "entry 4 empty"
+    );
+    assert_eq!(
+        write(&mut p, 1, 0x1800, 2, Value::u8(255)),
+        Err(AbortCode::INVALID_VALUE),
+        "event-driven TPDO"
+    );
+}
+
+#[test]
+fn started_drives_follow_the_shared_rpdo_and_answer_every_sync() {
+    let ids = [1, 2, 3, 4];
+    let (mut p, _) = plant(ids);
+    start(&mut p, ids);
+    for id in ids {
+        assert_eq!(
+            read(&mut p, id, 0x6041, 0).unwrap().as_u32(),
+            0x0237,
+            "operation enabled, remote"
+        );
+    }
+    let mut last = vec![];
+    for _ in 0..200 {
+        send(&mut p, &torques([500, -250, 0, 1000]));
+        last = send(&mut p, &CanFrame::new(0x80, &[]).unwrap());
+    }
+    let tpdo: Vec<&CanFrame> = last
+        .iter()
+        .filter(|f| (0x181..=0x184).contains(&f.id()))
+        .collect();
+    assert_eq!(tpdo.len(), 4, "{last:?}");
+    for f in &tpdo {
+        assert_eq!(f.len(), 6);
+        assert_eq!(u16::from_le_bytes([f.data()[0], f.data()[1]]), 0x0237);
+    }
+    // 500 ‰ of the rated torque is half the continuous current (2 A): 1 A in the winding.
+    let core = p.core();
+    for (n, want) in [(1, 1.0), (2, -0.5), (3, 0.0), (4, 2.0)] {
+        let i = core.current(n);
+        assert!((i - want).abs() < 0.15, "drive {n}: {i:.3} A for {want} A");
+    }
+    // The TPDO's position is what 0x6064 reads.
+    let pos = i32::from_le_bytes(tpdo[0].data()[2..6].try_into().unwrap());
+    assert_eq!(read(&mut p, 1, 0x6064, 0).unwrap().as_i32(), pos);
+}
+
+#[test]
+fn a_silent_master_trips_the_event_timer_and_a_fault_reset_clears_it() {
+    let ids = [1, 2, 3, 4];
+    let (mut p, _) = plant(ids);
+    start(&mut p, ids);
+    for _ in 0..10 {
+        send(&mut p, &torques([100; 4]));
+        send(&mut p, &CanFrame::new(0x80, &[]).unwrap());
+    }
+    // No RPDO, no SYNC for 30 ms: the 20 ms event timer trips every drive.
+    let t = p.time() + 0.030;
+    p.advance_to(t).unwrap();
+    let mut out = vec![];
+    p.take_due(f64::INFINITY, &mut out);
+    let emcy: Vec<(u32, u16, u8)> = out
+        .iter()
+        .filter(|f| (0x81..=0x84).contains(&f.id()))
+        .map(|f| {
+            (
+                f.id(),
+                u16::from_le_bytes([f.data()[0], f.data()[1]]),
+                f.data()[2],
+            )
+        })
+        .collect();
+    assert_eq!(
+        emcy,
+        (1..=4)
+            .map(|n| (0x80 + n, 0x8250, 0x01))
+            .collect::<Vec<_>>(),
+        "RPDO timeout, generic error"
+    );
+    assert_eq!(
+        read(&mut p, 3, 0x6041, 0).unwrap().as_u32(),
+        0x0208,
+        "fault"
+    );
+    assert_eq!(read(&mut p, 3, 0x1001, 0).unwrap().as_u32(), 0x01);
+    // Fault reset (rising edge of bit 7): switch on disabled, an EMCY "error reset".
+    write(&mut p, 3, 0x6040, 0, Value::u16(0x0000)).unwrap();
+    let f = CanFrame::new(
+        0x603,
+        &Request::Download {
+            at: at(0x6040, 0),
+            value: Value::u16(0x0080),
+        }
+        .encode(),
+    )
+    .unwrap();
+    let out = send(&mut p, &f);
+    assert!(
+        out.iter()
+            .any(|f| f.id() == 0x83 && f.data()[..3] == [0, 0, 0]),
+        "{out:?}"
+    );
+    assert_eq!(read(&mut p, 3, 0x6041, 0).unwrap().as_u32(), 0x0240);
+}
+
+#[test]
+fn nmt_commands_govern_pdos_and_resets_restore_the_defaults() {
+    let ids = [1, 2, 3, 4];
+    let (mut p, _) = plant(ids);
+    start(&mut p, ids);
+    // Pre-operational: no TPDOs, and an enabled drive is disabled (no stale torque).
+    nmt(&mut p, 128, 2);
+    send(&mut p, &torques([100; 4]));
+    let out = send(&mut p, &CanFrame::new(0x80, &[]).unwrap());
+    let ids_seen: Vec<u32> = out.iter().map(|f| f.id()).collect();
+    assert!(
+        !ids_seen.contains(&0x182) && ids_seen.contains(&0x181),
+        "{ids_seen:x?}"
+    );
+    assert_eq!(p.node(1).state, State::SwitchOnDisabled);
+    // Reset node: boot-up again, dictionary at its defaults.
+    let out = nmt(&mut p, 129, 2);
+    assert!(
+        out.iter().any(|f| f.id() == 0x702 && f.data() == [0]),
+        "{out:?}"
+    );
+    assert_eq!(read(&mut p, 2, 0x6060, 0).unwrap().as_i32(), 0);
+    assert_eq!(read(&mut p, 2, 0x1400, 1).unwrap().as_u32(), 0x202);
+    // Stopped: the node answers no SDO.
+    nmt(&mut p, 2, 2);
+    let f = CanFrame::new(0x602, &Request::Upload { at: at(0x1000, 0) }.encode()).unwrap();
+    assert!(send(&mut p, &f).iter().all(|f| f.id() != 0x582));
+}
+
+#[test]
+fn the_eds_in_the_repository_is_the_dictionary() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("cia402.eds");
+    let want = od::eds();
+    if std::env::var_os("UPDATE_SNAPSHOTS").is_some() {
+        std::fs::write(&path, &want).unwrap();
+    }
+    let have = std::fs::read_to_string(&path).unwrap_or_default();
+    assert!(
+        have == want,
+        "plantsim/cia402.eds differs from the dictionary: UPDATE_SNAPSHOTS=1 cargo test -p quartet-plantsim cia402 and review"
+    );
+}
+
+#[test]
+fn node_ids_are_checked() {
+    let core = || {
+        PlantCore::new(
+            &Description::default_robot(),
+            PlantConfig::default(),
+            FaultPlan::default(),
+        )
+        .unwrap()
+    };
+    assert_eq!(
+        Cia402Plant::new(core(), [1, 2, 2, 4]).err().unwrap(),
+        "node id 2 given twice"
+    );
+    assert_eq!(
+        Cia402Plant::new(core(), [1, 2, 3, 128]).err().unwrap(),
+        "node id 128 of drive 4: must be 1..=127"
+    );
+}
