@@ -484,3 +484,79 @@ fn a_damaged_chunk_is_skipped_counted_and_the_rest_analysed() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn on_cia402_drives_every_controller_tracks_as_on_the_native_ones_and_replays_bit_for_bit() {
+    let d = tmp("cia402");
+    for c in ["psd-projection", "gpc", "gpc-incremental"] {
+        let native = d.join(format!("{c}-native.mcap"));
+        let canopen = d.join(format!("{c}-cia402.mcap"));
+        let mut rms = vec![];
+        for (profile, rec) in [("quartet", &native), ("cia402", &canopen)] {
+            let o = quartet(&[
+                "demo",
+                "--lockstep",
+                "--profile",
+                profile,
+                "--controller",
+                c,
+                "--duration",
+                "3",
+                "--record",
+                rec.to_str().unwrap(),
+            ]);
+            let err = String::from_utf8_lossy(&o.stderr).into_owned();
+            assert!(o.status.success(), "{c} {profile}: {err}");
+            assert!(
+                err.contains("stopped after 3.000 s running (stop requested)"),
+                "{err}"
+            );
+            assert!(
+                err.contains("feedback missing [0, 0, 0, 0]"),
+                "{c} {profile}: {err}"
+            );
+            rms.push(table_value(&err, "RMS"));
+        }
+        // The same trajectory through the same plant: target torques in ‰ of a rated
+        // torque in whole mN m and 2 mA steps instead of 5 mA change the tracking by little.
+        let ratio = rms[1] / rms[0];
+        assert!(
+            (0.9..=1.1).contains(&ratio),
+            "{c}: RMS {:.4} mm on CiA 402, {:.4} mm native",
+            rms[1],
+            rms[0]
+        );
+        let o = quartet(&["replay", canopen.to_str().unwrap()]);
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            out.contains("identical: the recorded commands are reproduced bit for bit"),
+            "{c}: {out}"
+        );
+        // What the drives reported at start-up is in the recording.
+        let rec = read(
+            &canopen,
+            ReadOptions {
+                keep_frames: true,
+                progress: false,
+            },
+        )
+        .unwrap();
+        let drives = &rec.metadata["drives"];
+        assert_eq!(
+            drives.matches("rated_torque_mnm = 47").count(),
+            4,
+            "{drives}"
+        );
+        assert!(
+            rec.metadata["dbc"].contains("TargetTorques"),
+            "the CiA 402 DBC is recorded"
+        );
+        let tx = rec.frames.iter().filter(|f| f.dir == Dir::Tx);
+        let ids: std::collections::BTreeSet<u32> = tx.map(|f| f.frame.id()).collect();
+        assert!(
+            ids.contains(&0x200) && ids.contains(&0x080),
+            "RPDO and SYNC sent: {ids:x?}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -193,6 +193,76 @@ pub fn towards_enabled(state: State) -> Option<Command> {
     }
 }
 
+/// The EMCY error code (CiA 301 table 21, CiA 402 device codes) that reports a quartet
+/// fault code.
+pub fn emcy_code(f: crate::FaultCode) -> u16 {
+    use crate::FaultCode::*;
+    match f {
+        NoFault => 0x0000,
+        CommandWatchdog => 0x8250,    // RPDO timeout
+        Overcurrent => 0x2310,        // continuous overcurrent
+        I2tOvertemperature => 0x4310, // drive temperature
+        SupplyUndervoltage => 0x3220,
+        SupplyOvervoltage => 0x3210,
+        EncoderFault => 0x7305,       // incremental sensor 1
+        CurrentSensorFault => 0x5210, // measurement circuit
+        InternalFault => 0x6100,
+        Other(_) => 0xFF00, // device specific
+    }
+}
+
+/// The quartet fault code closest to an EMCY error code: the class (first digit) decides
+/// where the code itself is not one [`emcy_code`] sends.
+pub fn fault_of_emcy(code: u16) -> crate::FaultCode {
+    use crate::FaultCode::*;
+    match code {
+        0x0000 => NoFault,
+        0x8250..=0x8254 => CommandWatchdog,
+        0x3220 => SupplyUndervoltage,
+        0x3210 => SupplyOvervoltage,
+        0x7305 => EncoderFault,
+        0x5210 => CurrentSensorFault,
+        _ => match code >> 12 {
+            0x2 => Overcurrent,
+            0x4 => I2tOvertemperature,
+            0x3 => SupplyUndervoltage,
+            0x7 => EncoderFault,
+            _ => InternalFault,
+        },
+    }
+}
+
+/// What an EMCY error code means (CiA 301 table 21 classes, the codes quartet's emulated
+/// drives send by name).
+pub fn emcy_meaning(code: u16) -> &'static str {
+    match code {
+        0x0000 => "error reset or no error",
+        0x2310 => "continuous overcurrent",
+        0x3210 => "DC link overvoltage",
+        0x3220 => "DC link undervoltage",
+        0x4310 => "drive temperature",
+        0x5210 => "measurement circuit",
+        0x6100 => "internal software",
+        0x7305 => "incremental sensor 1 fault",
+        0x8130 => "life guard or heartbeat error",
+        0x8250..=0x8254 => "RPDO timeout",
+        0x8611 => "following error",
+        _ => match code >> 12 {
+            0x1 => "generic error",
+            0x2 => "current",
+            0x3 => "voltage",
+            0x4 => "temperature",
+            0x5 => "device hardware",
+            0x6 => "device software",
+            0x7 => "additional modules",
+            0x8 => "monitoring",
+            0x9 => "external error",
+            0xF => "additional functions",
+            _ => "device specific",
+        },
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -271,6 +341,29 @@ mod tests {
             }
             assert_eq!(s, OperationEnabled, "from {}", start.name());
         }
+    }
+
+    #[test]
+    fn emcy_codes_map_back_to_the_fault() {
+        use crate::FaultCode::*;
+        for f in [
+            NoFault,
+            CommandWatchdog,
+            Overcurrent,
+            I2tOvertemperature,
+            SupplyUndervoltage,
+            SupplyOvervoltage,
+            EncoderFault,
+            CurrentSensorFault,
+            InternalFault,
+        ] {
+            assert_eq!(fault_of_emcy(emcy_code(f)), f, "{f:?}");
+        }
+        // A drive's own codes: by class.
+        assert_eq!(fault_of_emcy(0x2320), Overcurrent, "short circuit");
+        assert_eq!(fault_of_emcy(0x8611), InternalFault, "following error");
+        assert_eq!(emcy_meaning(0x8250), "RPDO timeout");
+        assert_eq!(emcy_meaning(0x4210), "temperature");
     }
 
     #[test]

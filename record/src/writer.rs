@@ -56,6 +56,9 @@ pub struct RunInfo<'a> {
     pub effective_config: &'a str,
     /// The robot description's text.
     pub robot_text: &'a str,
+    /// What the drives reported at start-up (CiA 402: device type, identity, rated torque
+    /// per drive, as TOML); empty for the native profile, which reports nothing.
+    pub drives: &'a str,
 }
 
 /// The writer.
@@ -175,7 +178,20 @@ impl Recorder {
             run.effective_config.to_string(),
         );
         meta.insert("robot".to_string(), run.robot_text.to_string());
-        meta.insert("dbc".to_string(), quartet_dbc::DBC_TEXT.to_string());
+        // The wire as this run spoke it.
+        let cia402 = !run.drives.is_empty();
+        meta.insert(
+            "dbc".to_string(),
+            if cia402 {
+                quartet_dbc::cia402::DBC_TEXT
+            } else {
+                quartet_dbc::DBC_TEXT
+            }
+            .to_string(),
+        );
+        if cia402 {
+            meta.insert("drives".to_string(), run.drives.to_string());
+        }
         w.write_metadata(&Metadata {
             name: "quartet".into(),
             metadata: meta,

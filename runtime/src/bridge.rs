@@ -69,6 +69,18 @@ pub struct Bridge {
 impl Bridge {
     /// A bridge for the nominal robot and a reference trajectory (time 0 = entering Running).
     pub fn new(cfg: &DaemonConfig, nominal: Robot, traj: Trajectory) -> Self {
+        let s = &cfg.safety;
+        let native = Box::new(Native::new(s.e2e_error_burst, s.e2e_window_cycles));
+        Self::with_profile(cfg, nominal, traj, native)
+    }
+
+    /// A bridge whose drives speak `profile`.
+    pub fn with_profile(
+        cfg: &DaemonConfig,
+        nominal: Robot,
+        traj: Trajectory,
+        profile: Box<dyn DriveProfile>,
+    ) -> Self {
         let period = cfg.period_s();
         let ctl = Controller::new(cfg.controller, &cfg.control(), &nominal, period);
         let preview = vec![Pose::zeros(); ctl.preview_len()];
@@ -84,7 +96,7 @@ impl Bridge {
             ctl,
             traj,
             preview,
-            profile: Box::new(Native::new(s.e2e_error_burst, s.e2e_window_cycles)),
+            profile,
             drives: [view; 4],
             state: SafetyState::Init,
             reason: Reason::Progress,

@@ -122,16 +122,49 @@ pub enum Profile {
     /// quartet.dbc: drives with quartet's own firmware.
     #[default]
     Quartet,
-    /// CANopen CiA 402 servo drives in CST (cia402.dbc). Not implemented in the daemon yet.
+    /// CANopen CiA 402 servo drives in cyclic synchronous torque mode (cia402.dbc).
     Cia402,
 }
 
+impl Profile {
+    /// As the configuration writes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Profile::Quartet => "quartet",
+            Profile::Cia402 => "cia402",
+        }
+    }
+}
+
 /// `[drives]`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DrivesConfig {
     /// `profile = "quartet" | "cia402"`.
     pub profile: Profile,
+    /// CiA 402: node ids of drives u1..u4 (1..=127, distinct).
+    pub node_ids: [u8; 4],
+    /// CiA 402: RPDO event timer, the drives' command watchdog (ms), 2..=1000.
+    pub event_timer_ms: u16,
+    /// CiA 402: producer heartbeat of each drive (ms), 10..=10000.
+    pub heartbeat_ms: u16,
+    /// CiA 402: longest wait for one SDO answer at start-up (ms), 1..=10000.
+    pub sdo_timeout_ms: u64,
+    /// CiA 402: longest wait for the boot-up messages after NMT reset (ms), 1..=60000.
+    pub boot_timeout_ms: u64,
+}
+
+impl Default for DrivesConfig {
+    fn default() -> Self {
+        DrivesConfig {
+            profile: Profile::Quartet,
+            node_ids: [1, 2, 3, 4],
+            event_timer_ms: 20,
+            heartbeat_ms: 100,
+            sdo_timeout_ms: 500,
+            boot_timeout_ms: 3000,
+        }
+    }
 }
 
 /// The whole file.
@@ -208,11 +241,36 @@ impl DaemonConfig {
 
     /// Checks every value, naming the key of the first that cannot work.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        let d = &self.drives;
         check(
-            self.drives.profile == Profile::Quartet,
-            "drives.profile",
-            "is not implemented yet for \"cia402\": the daemon and the emulator speak quartet.dbc only (cia402.dbc, SDO and the CiA 402 state machine exist as the wire so far)",
-            "\"cia402\"",
+            quartet_dbc::cia402::check_node_ids(&d.node_ids).is_ok(),
+            "drives.node_ids",
+            "must be four different node ids 1..=127",
+            format!("{:?}", d.node_ids),
+        )?;
+        check(
+            (2..=1000).contains(&d.event_timer_ms),
+            "drives.event_timer_ms",
+            "must be 2..=1000 (two periods at least; a second without commands is a dead master)",
+            d.event_timer_ms,
+        )?;
+        check(
+            (10..=10_000).contains(&d.heartbeat_ms),
+            "drives.heartbeat_ms",
+            "must be 10..=10000",
+            d.heartbeat_ms,
+        )?;
+        check(
+            (1..=10_000).contains(&d.sdo_timeout_ms),
+            "drives.sdo_timeout_ms",
+            "must be 1..=10000",
+            d.sdo_timeout_ms,
+        )?;
+        check(
+            (1..=60_000).contains(&d.boot_timeout_ms),
+            "drives.boot_timeout_ms",
+            "must be 1..=60000",
+            d.boot_timeout_ms,
         )?;
         let l = &self.loop_;
         check(
@@ -384,7 +442,9 @@ mod tests {
             ("[safety]\ne2e_error_burst = 64", "safety.e2e_error_burst"),
             ("[safety]\noverrun_limit = 64", "safety.overrun_limit"),
             ("[safety]\nstall_limit_ms = 0", "safety.stall_limit_ms"),
-            ("[drives]\nprofile = \"cia402\"", "drives.profile"),
+            ("[drives]\nnode_ids = [1, 2, 2, 4]", "drives.node_ids"),
+            ("[drives]\nnode_ids = [1, 2, 3, 128]", "drives.node_ids"),
+            ("[drives]\nevent_timer_ms = 1", "drives.event_timer_ms"),
             ("[safety]\nstall_limit_ms = 500", "safety.stall_limit_ms"),
             ("[safety]\nramp_down_s = 1e9", "safety.ramp_down_s"),
             ("[safety]\nramp_down_s = 1e300", "safety.ramp_down_s"),

@@ -118,6 +118,23 @@ pub fn replay(
     if rec.frames.iter().all(|f| f.k == 0) && rec.cycles.len() > 1 {
         bail!("{}: the frames carry no cycle numbers (recorded by a quartet before 0.1 replay support)", rec.path.display());
     }
+    let drives_text = rec.metadata.get("drives").map_or("", |s| s.as_str());
+    let profile: Option<Box<dyn crate::drive::DriveProfile>> = match cfg.drives.profile {
+        crate::config::Profile::Quartet => None,
+        crate::config::Profile::Cia402 => {
+            let info = crate::drive::cia402::parse_drive_info(drives_text).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: a CiA 402 recording needs what the drives reported at start-up (metadata \"drives\"): {e}",
+                    rec.path.display()
+                )
+            })?;
+            Some(Box::new(crate::drive::cia402::Cia402::new(
+                cfg.drives.node_ids,
+                &info,
+                Robot::nominal(desc).drive.torque_constant,
+            )))
+        }
+    };
     let mut recorder = match out {
         Some(p) => Some(Recorder::create(
             p,
@@ -126,11 +143,15 @@ pub fn replay(
                 config_text: "",
                 effective_config: &cfg.to_toml(),
                 robot_text: rec.metadata.get("robot").map_or("", |s| s.as_str()),
+                drives: drives_text,
             },
         )?),
         None => None,
     };
-    let mut bridge = Bridge::new(cfg, Robot::nominal(desc), Trajectory::fig7());
+    let mut bridge = match profile {
+        Some(p) => Bridge::with_profile(cfg, Robot::nominal(desc), Trajectory::fig7(), p),
+        None => Bridge::new(cfg, Robot::nominal(desc), Trajectory::fig7()),
+    };
     let mut bus = ReplayBus {
         rx: Vec::with_capacity(64),
         pos: 0,

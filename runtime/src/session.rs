@@ -35,6 +35,10 @@ pub struct SessionOptions {
     pub config_text: String,
     /// Text of the robot description, for the recording's metadata.
     pub robot_text: String,
+    /// The drives' wire protocol; `None`: the native profile.
+    pub profile: Option<Box<dyn crate::drive::DriveProfile>>,
+    /// What the drives reported at start-up (TOML), for the recording's metadata.
+    pub drives_info: String,
 }
 
 /// What a run produced.
@@ -80,7 +84,10 @@ pub fn run_session(
         }
     }
     let nominal = Robot::nominal(desc);
-    let mut bridge = Bridge::new(cfg, nominal, Trajectory::fig7());
+    let mut bridge = match opts.profile {
+        Some(p) => Bridge::with_profile(cfg, nominal, Trajectory::fig7(), p),
+        None => Bridge::new(cfg, nominal, Trajectory::fig7()),
+    };
     let (mut producer, mut consumer) = spsc::channel::<Record>(1 << 15);
     let progress = Arc::new(Progress::default());
     let recorder = match &opts.record {
@@ -91,6 +98,7 @@ pub fn run_session(
                 config_text: &opts.config_text,
                 effective_config: &cfg.to_toml(),
                 robot_text: &opts.robot_text,
+                drives: &opts.drives_info,
             },
         )?),
         None => None,

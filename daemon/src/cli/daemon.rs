@@ -12,10 +12,15 @@ use clap::Args;
 use quartet_control::ControllerKind;
 use quartet_dbc::transport::embedded::EmbeddedBus;
 use quartet_dbc::transport::socketcan::SocketCanBus;
+use quartet_dbc::transport::Bus;
 use quartet_model::Description;
+use quartet_plantsim::cia402::Cia402Plant;
+use quartet_plantsim::runner::Emulation;
 use quartet_plantsim::{FaultPlan, Mode, PlantConfig, PlantCore, Stop, Timing};
 use quartet_rt::{make_realtime, RtRequest};
-use quartet_runtime::config::DaemonConfig;
+use quartet_runtime::config::{DaemonConfig, Profile};
+use quartet_runtime::drive::cia402::{format_drive_info, startup, StartupConfig};
+use quartet_runtime::drive::DriveProfile;
 use quartet_runtime::rt::Pacing;
 use quartet_runtime::session::{run_session, SessionOptions, SessionResult};
 
@@ -164,6 +169,48 @@ fn finish(
     Ok(ExitCode::SUCCESS)
 }
 
+/// The drives' profile for the session: the native one, or CiA 402 once its start-up on
+/// `bus` (NMT, SDO configuration, read-back) succeeded. `Err(code)`: the start-up failed and
+/// said why on stderr (exit 1: the drives, not the input, are at fault).
+fn drive_profile(
+    cfg: &DaemonConfig,
+    desc: &Description,
+    bus: &mut dyn Bus,
+) -> std::result::Result<(Option<Box<dyn DriveProfile>>, String), ExitCode> {
+    if cfg.drives.profile == Profile::Quartet {
+        return Ok((None, String::new()));
+    }
+    let d = &cfg.drives;
+    let sc = StartupConfig {
+        node_ids: d.node_ids,
+        event_timer_ms: d.event_timer_ms,
+        heartbeat_ms: d.heartbeat_ms,
+        sdo_timeout: Duration::from_millis(d.sdo_timeout_ms),
+        boot_timeout: Duration::from_millis(d.boot_timeout_ms),
+        kt: quartet_model::Robot::nominal(desc).drive.torque_constant,
+    };
+    let _ = writeln!(
+        std::io::stderr(),
+        "quartet: CiA 402 start-up of nodes {:?} (NMT reset, SDO configuration, NMT start)",
+        d.node_ids
+    );
+    match startup(bus, &sc) {
+        Ok((profile, info)) => {
+            let text = format_drive_info(&d.node_ids, &info);
+            let rated: Vec<u32> = info.iter().map(|i| i.rated_torque_mnm).collect();
+            let _ = writeln!(
+                std::io::stderr(),
+                "quartet: CiA 402 drives operational; motor rated torque {rated:?} mN m"
+            );
+            Ok((Some(Box::new(profile)), text))
+        }
+        Err(e) => {
+            let _ = writeln!(std::io::stderr(), "error: CiA 402 start-up: {e}");
+            Err(ExitCode::from(1))
+        }
+    }
+}
+
 /// `quartet run`.
 #[derive(Args)]
 pub struct RunArgs {
@@ -197,9 +244,13 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     check_record_path(a.record.as_deref(), a.force, &[])?;
     let (cfg, text) = load_config(a.config.as_ref())?;
     let (desc, robot_text) = load_robot(&cfg)?;
-    let bus = SocketCanBus::open(&a.iface)?;
+    let mut bus = SocketCanBus::open(&a.iface)?;
     let stop = stop_on_signals()?;
     let pacing = pacing_for(a.lockstep, a.lockstep_wait_ms);
+    let (profile, drives_info) = match drive_profile(&cfg, &desc, &mut bus) {
+        Ok(p) => p,
+        Err(code) => return Ok(code),
+    };
     let opts = SessionOptions {
         pacing,
         duration_s: a.duration,
@@ -207,6 +258,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         progress: false,
         config_text: text,
         robot_text,
+        profile,
+        drives_info,
     };
     let result = run_session(&cfg, &desc, Box::new(bus), opts, stop)?;
     finish(result, cfg.controller, a.record.as_ref())
@@ -237,6 +290,10 @@ pub struct DemoArgs {
     /// Seed of the emulated drives' noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// The drives' protocol [default: the configuration's [drives] profile, else quartet]:
+    /// cia402 makes the emulated drives CANopen CiA 402 nodes and the daemon their master.
+    #[arg(long, value_parser = ["quartet", "cia402"])]
+    profile: Option<String>,
     /// On the wall clock, with a CPU of their own: how long before a frame falls due the
     /// emulated drives stop sleeping and poll the bus (µs, 0..=1000; 0: they always sleep).
     #[arg(long, default_value_t = 300.0)]
@@ -256,17 +313,30 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     if let Some(c) = &a.controller {
         cfg.controller = ControllerKind::parse(c).context("--controller")?;
     }
+    if let Some(p) = &a.profile {
+        cfg.drives.profile = if p == "cia402" {
+            Profile::Cia402
+        } else {
+            Profile::Quartet
+        };
+    }
     let (desc, robot_text) = load_robot(&cfg)?;
     let stop = stop_on_signals()?;
     let bus = EmbeddedBus::new(1 << 14);
-    let daemon_node = bus.node("daemon");
+    let mut daemon_node = bus.node("daemon");
     let mut plant_node = bus.node("drives");
     let plant_cfg = PlantConfig {
         seed: a.seed,
         period_s: cfg.period_s(),
         ..PlantConfig::default()
     };
-    let mut core = PlantCore::new(&desc, plant_cfg, FaultPlan::default())?;
+    let core = PlantCore::new(&desc, plant_cfg, FaultPlan::default())?;
+    let mut plant: Box<dyn Emulation> = match cfg.drives.profile {
+        Profile::Quartet => Box::new(core),
+        Profile::Cia402 => {
+            Box::new(Cia402Plant::new(core, cfg.drives.node_ids).map_err(|e| anyhow::anyhow!(e))?)
+        }
+    };
     static PLANT_STOP: AtomicBool = AtomicBool::new(false);
     // On the wall clock the emulated drives stand for hardware that never sleeps: their
     // thread is real-time above the loop's priority, on another CPU than the loop's where
@@ -312,7 +382,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
             drop(warn_tx);
             let mut timing = Timing::new();
             let r = quartet_plantsim::run(
-                &mut core,
+                plant.as_mut(),
                 &mut plant_node,
                 mode,
                 Stop {
@@ -322,7 +392,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
                 None,
                 &mut timing,
             );
-            (core, timing, r)
+            (plant, timing, r)
         })?;
     for w in warn_rx
         .recv_timeout(Duration::from_secs(5))
@@ -342,6 +412,14 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         a.duration
     );
     let pacing = pacing_for(a.lockstep, 500);
+    let (profile, drives_info) = match drive_profile(&cfg, &desc, &mut daemon_node) {
+        Ok(p) => p,
+        Err(code) => {
+            PLANT_STOP.store(true, Ordering::Relaxed);
+            let _ = plant.join();
+            return Ok(code);
+        }
+    };
     let opts = SessionOptions {
         pacing,
         duration_s: Some(a.duration),
@@ -349,17 +427,19 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         progress: true,
         config_text: text,
         robot_text,
+        profile,
+        drives_info,
     };
     let t0 = std::time::Instant::now();
     let result = run_session(&cfg, &desc, Box::new(daemon_node), opts, stop);
     let wall = t0.elapsed().as_secs_f64();
     PLANT_STOP.store(true, Ordering::Relaxed);
-    let (core, timing, plant_result) = plant
+    let (plant, timing, plant_result) = plant
         .join()
         .map_err(|_| anyhow::anyhow!("the drives' thread panicked"))?;
     plant_result.context("emulated drives")?;
     let result = result?;
-    let _ = writeln!(std::io::stderr(), "  wall time {wall:.2} s for {:.2} s of simulated running ({:.1}x real time); the drives saw {} valid commands", result.running_s, result.running_s / wall.max(1e-9), core.stats().commands[0]);
+    let _ = writeln!(std::io::stderr(), "  wall time {wall:.2} s for {:.2} s of simulated running ({:.1}x real time); the drives saw {} valid commands", result.running_s, result.running_s / wall.max(1e-9), plant_core(plant.as_ref()).stats().commands[0]);
     if !a.lockstep {
         let _ = writeln!(
             std::io::stderr(),
@@ -369,6 +449,14 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         );
     }
     finish(result, cfg.controller, a.record.as_ref())
+}
+
+/// The plant behind whichever profile the emulated drives speak.
+fn plant_core(p: &dyn Emulation) -> &PlantCore {
+    match p.as_any().downcast_ref::<Cia402Plant>() {
+        Some(c) => c.core(),
+        None => p.as_any().downcast_ref::<PlantCore>().expect("a PlantCore"),
+    }
 }
 
 /// `quartet check-config`.

@@ -180,6 +180,7 @@ fn record(
             config_text: "",
             effective_config: &cfg.to_toml(),
             robot_text: &robot_text,
+            drives: "",
         },
     )?;
     let kt = quartet_model::Robot::nominal(desc).drive.torque_per_amp();

@@ -14,13 +14,12 @@
 pub mod od;
 
 use quartet_dbc::busload::frame_bits_exact;
-use quartet_dbc::ds402::{self, Command, State};
+use quartet_dbc::ds402::{self, emcy_code, Command, State};
 use quartet_dbc::e2e::AliveCounter;
 use quartet_dbc::sdo::{self, AbortCode, Request, Response};
 use quartet_dbc::unwrap::Unwrapper;
 use quartet_dbc::{
-    decode, CanFrame, CurrentCommand, CurrentEnable, DriveControl, DriveState, FaultCode, Message,
-    BITRATE,
+    decode, CanFrame, CurrentCommand, CurrentEnable, DriveControl, DriveState, Message, BITRATE,
 };
 
 use crate::core::{Outgoing, PlantConfig, PlantCore, PlantError, TruthSample};
@@ -72,37 +71,7 @@ pub struct Cia402Plant {
     bus_free_at: f64,
 }
 
-/// The EMCY error code (CiA 301 table 21, CiA 402 device codes) of a plant fault.
-pub fn emcy_code(f: FaultCode) -> u16 {
-    match f {
-        FaultCode::NoFault => 0x0000,
-        FaultCode::CommandWatchdog => 0x8250,    // RPDO timeout
-        FaultCode::Overcurrent => 0x2310,        // continuous overcurrent
-        FaultCode::I2tOvertemperature => 0x4310, // drive temperature
-        FaultCode::SupplyUndervoltage => 0x3220,
-        FaultCode::SupplyOvervoltage => 0x3210,
-        FaultCode::EncoderFault => 0x7305, // incremental sensor 1
-        FaultCode::CurrentSensorFault => 0x5210, // measurement circuit
-        FaultCode::InternalFault => 0x6100,
-        FaultCode::Other(_) => 0xFF00, // device specific
-    }
-}
-
-/// Four node ids (drives u1..u4), each 1..=127, all different; or what is wrong with them.
-pub fn check_node_ids(ids: &[u8]) -> Result<[u8; 4], String> {
-    let ids: [u8; 4] = ids
-        .try_into()
-        .map_err(|_| format!("four node ids (drives u1..u4), got {}", ids.len()))?;
-    for (i, id) in ids.iter().enumerate() {
-        if !(1..=127).contains(id) {
-            return Err(format!("node id {id} of drive {}: must be 1..=127", i + 1));
-        }
-        if ids[..i].contains(id) {
-            return Err(format!("node id {id} given twice"));
-        }
-    }
-    Ok(ids)
-}
+pub use quartet_dbc::cia402::check_node_ids;
 
 impl Cia402Plant {
     /// Nodes `node_ids` (drive u1..u4, each 1..=127, distinct) in front of `core`.
@@ -315,7 +284,7 @@ impl Cia402Plant {
     fn sync(&mut self) -> Result<bool, PlantError> {
         self.stats.syncs += 1;
         let mut cmd = CurrentCommand::new();
-        let cont = self.core.motor().continuous_current;
+        let kt = self.core.motor().kt;
         for i in 0..4 {
             let n = &self.nodes[i];
             let apply =
@@ -323,11 +292,9 @@ impl Cia402Plant {
             let permille = n
                 .target_torque
                 .clamp(-(n.max_torque as i16), n.max_torque as i16);
-            let amps = if apply {
-                permille as f64 * cont / 1000.0
-            } else {
-                0.0
-            };
+            // ‰ of the rated torque 0x6076 (as the drive reports it, in whole mN m) → current.
+            let torque_nm = permille as f64 * 1e-3 * n.rated_torque_mnm as f64 * 1e-3;
+            let amps = if apply { torque_nm / kt } else { 0.0 };
             let _ = cmd.set_current_setpoint_a(i as u8 + 1, amps.clamp(-10.0, 10.0));
             let _ = cmd.set_current_enable(
                 i as u8 + 1,

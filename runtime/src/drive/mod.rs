@@ -4,6 +4,7 @@
 //! (freshness, safety, control) is the same whatever the drives speak; a profile knows one
 //! wire protocol and nothing else. Today's profile: [`native::Native`] (quartet.dbc).
 
+pub mod cia402;
 pub mod native;
 
 use quartet_dbc::{CanFrame, FaultCode};

@@ -1,0 +1,766 @@
+//! The CiA 402 profile: standard CANopen servo drives in cyclic synchronous torque mode.
+//!
+//! Start-up ([`startup`], before the 1 kHz loop, every step with a timeout): NMT reset
+//! communication, the four boot-up messages, over SDO the mode (0x6060 = 10, CST), the shared
+//! RPDO (0x1400/0x1600: COB-ID 0x200, each drive its own int16 slot of 0x6071, the other
+//! three dummy-mapped; transmission type 1; event timer as the command watchdog), the TPDO
+//! (0x1800/0x1A00: statusword and position actual on every SYNC), the producer heartbeat
+//! 0x1017 and the interpolation period 0x60C2 = 1 ms, each written value read back; the
+//! motor rated torque 0x6076 read; NMT start.
+//!
+//! Cyclic ([`Cia402`] as the bridge's [`DriveProfile`]): per cycle the RPDO with the four
+//! target torques, then SYNC (the drives apply the RPDO at the SYNC and answer with their
+//! TPDOs); the state machine walked to Operation enabled by controlword writes over SDO;
+//! EMCY frames name the fault; a safe-stop's disable writes controlword 0 and sends the
+//! drives to NMT pre-operational.
+
+use std::time::{Duration, Instant};
+
+use quartet_dbc::ds402::{self, Command, State};
+use quartet_dbc::sdo::{self, AbortCode, Address, Request, Response, Value};
+use quartet_dbc::transport::{Bus, Received};
+use quartet_dbc::{CanFrame, FaultCode};
+
+use super::{DriveProfile, DriveView, Frames, Wire};
+use crate::supervisor::Action;
+
+/// COB-ID of the RPDO all four drives share.
+pub const SHARED_RPDO: u16 = 0x200;
+/// COB-ID of SYNC.
+pub const SYNC: u16 = 0x080;
+
+/// What the start-up needs to know.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StartupConfig {
+    /// Node ids of drives u1..u4.
+    pub node_ids: [u8; 4],
+    /// RPDO event timer: a drive without a new RPDO for this long stops (ms).
+    pub event_timer_ms: u16,
+    /// Producer heartbeat (ms).
+    pub heartbeat_ms: u16,
+    /// Longest wait for one SDO answer.
+    pub sdo_timeout: Duration,
+    /// Longest wait for every boot-up message after the reset.
+    pub boot_timeout: Duration,
+    /// The motors' torque constant (N m/A): converts the controller's currents to motor
+    /// torque, and so to ‰ of the rated torque each drive reports.
+    pub kt: f64,
+}
+
+/// What the drives told at start-up (recorded with the run).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DriveInfo {
+    /// 0x1000 device type.
+    pub device_type: u32,
+    /// 0x1018:01..04 vendor id, product code, revision, serial number.
+    pub identity: [u32; 4],
+    /// 0x6076 motor rated torque (mN m).
+    pub rated_torque_mnm: u32,
+}
+
+/// Why the start-up failed: the one line the operator reads.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum StartupError {
+    /// A drive sent no boot-up message.
+    #[error("drive u{drive} (node {node}) sent no boot-up message within {ms} ms after NMT reset communication: is it powered, on the bus, at 1 Mbit/s, with that node id?")]
+    NoBootUp {
+        /// Drive 1..4.
+        drive: u8,
+        /// Its node id.
+        node: u8,
+        /// The wait (ms).
+        ms: u128,
+    },
+    /// An SDO was aborted.
+    #[error("drive u{drive} (node {node}) aborted the SDO {what} of {at}: {code}")]
+    Abort {
+        /// Drive 1..4.
+        drive: u8,
+        /// Its node id.
+        node: u8,
+        /// "write" or "read".
+        what: &'static str,
+        /// The object.
+        at: Address,
+        /// Why.
+        code: AbortCode,
+    },
+    /// No SDO answer.
+    #[error("drive u{drive} (node {node}) did not answer the SDO {what} of {at} within {ms} ms")]
+    Timeout {
+        /// Drive 1..4.
+        drive: u8,
+        /// Its node id.
+        node: u8,
+        /// "write" or "read".
+        what: &'static str,
+        /// The object.
+        at: Address,
+        /// The wait (ms).
+        ms: u128,
+    },
+    /// A value read back is not the one written.
+    #[error("drive u{drive} (node {node}): {at} reads back {got:#x} after writing {wrote:#x}")]
+    ReadBack {
+        /// Drive 1..4.
+        drive: u8,
+        /// Its node id.
+        node: u8,
+        /// The object.
+        at: Address,
+        /// Written.
+        wrote: u32,
+        /// Read.
+        got: u32,
+    },
+    /// Not a CiA 402 drive, or no CST.
+    #[error("drive u{drive} (node {node}): {why}")]
+    Unsuitable {
+        /// Drive 1..4.
+        drive: u8,
+        /// Its node id.
+        node: u8,
+        /// What is missing.
+        why: String,
+    },
+    /// The bus failed.
+    #[error("the CAN bus: {0}")]
+    Bus(String),
+}
+
+fn send(bus: &mut dyn Bus, id: u16, data: &[u8]) -> Result<(), StartupError> {
+    let f = CanFrame::new(id as u32, data).expect("a classical frame");
+    bus.send(&f).map_err(|e| StartupError::Bus(e.to_string()))
+}
+
+/// One expedited SDO exchange with node `node` (drive `drive`).
+fn sdo_exchange(
+    bus: &mut dyn Bus,
+    drive: u8,
+    node: u8,
+    req: Request,
+    timeout: Duration,
+) -> Result<Response, StartupError> {
+    let (what, at) = match req {
+        Request::Download { at, .. } => ("write", at),
+        Request::Upload { at } | Request::Abort { at, .. } => ("read", at),
+    };
+    send(bus, sdo::REQUEST_BASE + node as u16, &req.encode())?;
+    let t0 = Instant::now();
+    let answer = sdo::RESPONSE_BASE + node as u16;
+    loop {
+        let left = timeout.saturating_sub(t0.elapsed());
+        if left.is_zero() {
+            return Err(StartupError::Timeout {
+                drive,
+                node,
+                what,
+                at,
+                ms: timeout.as_millis(),
+            });
+        }
+        match bus.recv(left) {
+            Ok(Some(Received::Frame(rx))) if rx.frame.std_id() == Some(answer) => {
+                match Response::decode(rx.frame.data()) {
+                    Ok(Response::Abort { code, .. }) => {
+                        return Err(StartupError::Abort {
+                            drive,
+                            node,
+                            what,
+                            at,
+                            code,
+                        })
+                    }
+                    Ok(r) => return Ok(r),
+                    Err(e) => {
+                        return Err(StartupError::Unsuitable {
+                            drive,
+                            node,
+                            why: format!("{e} (answer to {what} of {at})"),
+                        })
+                    }
+                }
+            }
+            Ok(_) => {}
+            Err(e) => return Err(StartupError::Bus(e.to_string())),
+        }
+    }
+}
+
+/// The start-up's SDO client for one drive.
+struct Client<'a> {
+    bus: &'a mut dyn Bus,
+    drive: u8,
+    node: u8,
+    timeout: Duration,
+}
+
+impl Client<'_> {
+    fn read(&mut self, index: u16, sub: u8) -> Result<Value, StartupError> {
+        let at = Address { index, sub };
+        match sdo_exchange(
+            self.bus,
+            self.drive,
+            self.node,
+            Request::Upload { at },
+            self.timeout,
+        )? {
+            Response::Uploaded { value, .. } => Ok(value),
+            other => Err(StartupError::Unsuitable {
+                drive: self.drive,
+                node: self.node,
+                why: format!("answered the read of {at} with {other:?}"),
+            }),
+        }
+    }
+
+    fn write(&mut self, index: u16, sub: u8, value: Value) -> Result<(), StartupError> {
+        let at = Address { index, sub };
+        sdo_exchange(
+            self.bus,
+            self.drive,
+            self.node,
+            Request::Download { at, value },
+            self.timeout,
+        )?;
+        Ok(())
+    }
+
+    /// Writes, then reads back.
+    fn set(&mut self, index: u16, sub: u8, value: Value) -> Result<(), StartupError> {
+        self.write(index, sub, value)?;
+        let got = self.read(index, sub)?;
+        if got.as_u32() != value.as_u32() {
+            return Err(StartupError::ReadBack {
+                drive: self.drive,
+                node: self.node,
+                at: Address { index, sub },
+                wrote: value.as_u32(),
+                got: got.as_u32(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Boots and configures the four drives; on success they are NMT operational in Switch on
+/// disabled, and the returned profile runs them. On failure nothing is left enabled: every
+/// drive is sent to pre-operational.
+pub fn startup(
+    bus: &mut dyn Bus,
+    cfg: &StartupConfig,
+) -> Result<(Cia402, [DriveInfo; 4]), StartupError> {
+    let r = startup_inner(bus, cfg);
+    if r.is_err() {
+        let _ = send(bus, 0x000, &[128, 0]); // everyone to pre-operational
+    }
+    r
+}
+
+fn startup_inner(
+    bus: &mut dyn Bus,
+    cfg: &StartupConfig,
+) -> Result<(Cia402, [DriveInfo; 4]), StartupError> {
+    // NMT reset communication, then every boot-up message.
+    send(bus, 0x000, &[130, 0])?;
+    let t0 = Instant::now();
+    let mut booted = [false; 4];
+    while !booted.iter().all(|b| *b) {
+        let left = cfg.boot_timeout.saturating_sub(t0.elapsed());
+        if left.is_zero() {
+            let i = booted.iter().position(|b| !b).expect("one missing");
+            return Err(StartupError::NoBootUp {
+                drive: i as u8 + 1,
+                node: cfg.node_ids[i],
+                ms: cfg.boot_timeout.as_millis(),
+            });
+        }
+        match bus.recv(left) {
+            Ok(Some(Received::Frame(rx))) => {
+                if let (Some(id), [0]) = (rx.frame.std_id(), rx.frame.data()) {
+                    if let Some(i) = cfg.node_ids.iter().position(|n| 0x700 + *n as u16 == id) {
+                        booted[i] = true;
+                    }
+                }
+            }
+            Ok(_) => {}
+            Err(e) => return Err(StartupError::Bus(e.to_string())),
+        }
+    }
+    let mut info = [DriveInfo {
+        device_type: 0,
+        identity: [0; 4],
+        rated_torque_mnm: 0,
+    }; 4];
+    for (i, &node) in cfg.node_ids.iter().enumerate() {
+        let drive = i as u8 + 1;
+        let mut c = Client {
+            bus: &mut *bus,
+            drive,
+            node,
+            timeout: cfg.sdo_timeout,
+        };
+        let device_type = c.read(0x1000, 0)?.as_u32();
+        if device_type & 0xFFFF != 402 {
+            return Err(StartupError::Unsuitable {
+                drive,
+                node,
+                why: format!("device type 0x1000 = {device_type:#010x} is not a CiA 402 drive"),
+            });
+        }
+        let mut identity = [0; 4];
+        for (k, v) in identity.iter_mut().enumerate() {
+            *v = c.read(0x1018, k as u8 + 1)?.as_u32();
+        }
+        if let Err(e) = c.write(0x6060, 0, Value::i8(10)) {
+            return Err(match e {
+                StartupError::Abort { code, .. } => StartupError::Unsuitable {
+                    drive,
+                    node,
+                    why: format!("refuses cyclic synchronous torque (0x6060 = 10): {code}"),
+                },
+                e => e,
+            });
+        }
+        c.set(0x6060, 0, Value::i8(10))?;
+        // The shared RPDO: disable, unmap, map this drive's slot, enable.
+        c.write(0x1400, 1, Value::u32(0x8000_0000 | SHARED_RPDO as u32))?;
+        c.set(0x1600, 0, Value::u8(0))?;
+        for k in 0..4 {
+            let e = if k == i { 0x6071_0010 } else { 0x0003_0010 };
+            c.set(0x1600, k as u8 + 1, Value::u32(e))?;
+        }
+        c.set(0x1600, 0, Value::u8(4))?;
+        c.set(0x1400, 2, Value::u8(1))?;
+        c.set(0x1400, 5, Value::u16(cfg.event_timer_ms))?;
+        c.set(0x1400, 1, Value::u32(SHARED_RPDO as u32))?;
+        // The TPDO: statusword and position actual on every SYNC.
+        let tpdo = 0x180 + node as u32;
+        c.write(0x1800, 1, Value::u32(0x8000_0000 | tpdo))?;
+        c.set(0x1A00, 0, Value::u8(0))?;
+        c.set(0x1A00, 1, Value::u32(0x6041_0010))?;
+        c.set(0x1A00, 2, Value::u32(0x6064_0020))?;
+        c.set(0x1A00, 0, Value::u8(2))?;
+        c.set(0x1800, 2, Value::u8(1))?;
+        c.set(0x1800, 1, Value::u32(tpdo))?;
+        c.set(0x1017, 0, Value::u16(cfg.heartbeat_ms))?;
+        c.set(0x60C2, 1, Value::u8(1))?;
+        c.set(0x60C2, 2, Value::i8(-3))?;
+        let rated = c.read(0x6076, 0)?.as_u32();
+        if rated == 0 {
+            return Err(StartupError::Unsuitable {
+                drive,
+                node,
+                why: "motor rated torque 0x6076 is 0: target torques would be meaningless".into(),
+            });
+        }
+        info[i] = DriveInfo {
+            device_type,
+            identity,
+            rated_torque_mnm: rated,
+        };
+    }
+    send(bus, 0x000, &[1, 0])?; // NMT start
+    Ok((Cia402::new(cfg.node_ids, &info, cfg.kt), info))
+}
+
+/// The drives' start-up report as a recording keeps it (`[[drive]]` tables with `u`,
+/// `node_id`, `device_type`, `identity`, `rated_torque_mnm`), for replay.
+pub fn parse_drive_info(text: &str) -> Result<[DriveInfo; 4], String> {
+    #[derive(serde::Deserialize)]
+    struct One {
+        u: u8,
+        device_type: u32,
+        identity: [u32; 4],
+        rated_torque_mnm: u32,
+    }
+    #[derive(serde::Deserialize)]
+    struct All {
+        drive: Vec<One>,
+    }
+    let all: All = toml::from_str(text).map_err(|e: toml::de::Error| e.message().to_string())?;
+    let mut out = [None; 4];
+    for d in all.drive {
+        let slot = out
+            .get_mut((d.u as usize).wrapping_sub(1))
+            .ok_or_else(|| format!("drive u{} does not exist", d.u))?;
+        *slot = Some(DriveInfo {
+            device_type: d.device_type,
+            identity: d.identity,
+            rated_torque_mnm: d.rated_torque_mnm,
+        });
+    }
+    let mut info = [DriveInfo {
+        device_type: 0,
+        identity: [0; 4],
+        rated_torque_mnm: 0,
+    }; 4];
+    for (i, o) in out.into_iter().enumerate() {
+        info[i] = o.ok_or_else(|| format!("drive u{} is missing", i + 1))?;
+        if info[i].rated_torque_mnm == 0 {
+            return Err(format!("drive u{}: rated torque 0", i + 1));
+        }
+    }
+    Ok(info)
+}
+
+/// The start-up report as [`parse_drive_info`] reads it.
+pub fn format_drive_info(node_ids: &[u8; 4], info: &[DriveInfo; 4]) -> String {
+    let mut text = String::new();
+    for (i, (node, inf)) in node_ids.iter().zip(info).enumerate() {
+        text += &format!(
+            "[[drive]]\nu = {}\nnode_id = {node}\ndevice_type = {:#010x}\nidentity = [{:#x}, {:#x}, {:#x}, {:#x}]\nrated_torque_mnm = {}\n\n",
+            i + 1,
+            inf.device_type,
+            inf.identity[0],
+            inf.identity[1],
+            inf.identity[2],
+            inf.identity[3],
+            inf.rated_torque_mnm
+        );
+    }
+    text
+}
+
+/// The cyclic side of the profile.
+#[derive(Debug)]
+pub struct Cia402 {
+    node_ids: [u8; 4],
+    /// Target torque (‰ of rated) per ampere of motor current, per drive.
+    permille_per_amp: [f64; 4],
+    states: [Option<State>; 4],
+    controlword: [u16; 4],
+}
+
+impl Cia402 {
+    /// The profile for drives with these node ids and rated torques; 1 A of motor current
+    /// is `kt` N m of motor torque.
+    pub fn new(node_ids: [u8; 4], info: &[DriveInfo; 4], kt: f64) -> Self {
+        Cia402 {
+            node_ids,
+            // ‰ = I · Kt · 1000 mN m/N m / rated (mN m) · 1000 ‰
+            permille_per_amp: std::array::from_fn(|i| kt * 1e6 / info[i].rated_torque_mnm as f64),
+            states: [None; 4],
+            controlword: [0; 4],
+        }
+    }
+
+    fn drive_of(&self, node: u8) -> Option<usize> {
+        self.node_ids.iter().position(|n| *n == node)
+    }
+
+    fn controlword_frame(&mut self, i: usize, cw: u16) -> CanFrame {
+        self.controlword[i] = cw;
+        let r = Request::Download {
+            at: Address {
+                index: 0x6040,
+                sub: 0,
+            },
+            value: Value::u16(cw),
+        };
+        CanFrame::new(
+            (sdo::REQUEST_BASE + self.node_ids[i] as u16) as u32,
+            &r.encode(),
+        )
+        .expect("8 bytes")
+    }
+}
+
+impl DriveProfile for Cia402 {
+    fn take(&mut self, frame: &CanFrame, rx_ns: u64, drives: &mut [DriveView; 4], wire: Wire) {
+        let Some(id) = frame.std_id() else {
+            wire.stats.foreign += 1;
+            return;
+        };
+        let d = frame.data();
+        let node = (id & 0x7F) as u8;
+        match (id & !0x7F, self.drive_of(node)) {
+            (0x180, Some(i)) if d.len() == 6 => {
+                let status = u16::from_le_bytes([d[0], d[1]]);
+                let pos = i32::from_le_bytes([d[2], d[3], d[4], d[5]]);
+                let state = State::from_statusword(status);
+                self.states[i] = state;
+                let v = &mut drives[i];
+                if !v.started {
+                    v.counts = pos as i64;
+                    v.started = true;
+                } else {
+                    // Position actual wraps at 32 bits.
+                    v.counts += (pos.wrapping_sub(v.counts_raw as i32)) as i64;
+                }
+                v.counts_raw = pos as u32;
+                v.current_a = 0.0; // not in the TPDO: the drive guards its own current
+                let fault = matches!(state, Some(State::Fault | State::FaultReactionActive));
+                v.status = [state == Some(State::OperationEnabled), false, false, fault];
+                v.rx_ns = rx_ns;
+                v.fresh = true;
+                if state == Some(State::OperationEnabled) {
+                    v.fault = FaultCode::NoFault;
+                }
+                wire.stats.feedback_ok += 1;
+            }
+            (0x080, Some(i)) if node != 0 && d.len() == 8 => {
+                let code = u16::from_le_bytes([d[0], d[1]]);
+                drives[i].fault = ds402::fault_of_emcy(code);
+            }
+            (0x580 | 0x700, Some(_)) => {} // SDO answers to controlword writes, heartbeats
+            _ => wire.stats.foreign += 1,
+        }
+    }
+
+    fn end_drain(&mut self, _drives: &mut [DriveView; 4], _wire: Wire) {}
+
+    fn request(&mut self, action: Action) -> Frames {
+        let mut out = Frames::new();
+        match action {
+            Action::None => {}
+            Action::ClearFaultAndEnable => {
+                // One step of the state machine per drive and request (the supervisor
+                // repeats it while enabling): an SDO server takes one request at a time.
+                for i in 0..4 {
+                    let step = self.states[i].and_then(ds402::towards_enabled);
+                    let cw = match step {
+                        None => continue,
+                        Some(Command::FaultReset) if self.controlword[i] & 0x80 != 0 => 0,
+                        Some(c) => c.controlword(),
+                    };
+                    out.push(self.controlword_frame(i, cw));
+                }
+            }
+            Action::Disable => {
+                for i in 0..4 {
+                    out.push(self.controlword_frame(i, Command::DisableVoltage.controlword()));
+                }
+                // NMT pre-operational: the PDOs end; whatever a drive's communication error
+                // reaction (0x6007) is, no torque remains.
+                out.push(CanFrame::new(0x000, &[128, 0]).expect("2 bytes"));
+            }
+        }
+        out
+    }
+
+    fn command(&mut self, currents_a: [f64; 4], apply: bool) -> Frames {
+        let mut data = [0u8; 8];
+        for i in 0..4 {
+            let permille = if apply {
+                (currents_a[i] * self.permille_per_amp[i])
+                    .round()
+                    .clamp(-5000.0, 5000.0) as i16
+            } else {
+                0
+            };
+            data[2 * i..2 * i + 2].copy_from_slice(&permille.to_le_bytes());
+        }
+        let mut out = Frames::new();
+        out.push(CanFrame::new(SHARED_RPDO as u32, &data).expect("8 bytes"));
+        out.push(CanFrame::new(SYNC as u32, &[]).expect("0 bytes"));
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use quartet_dbc::transport::embedded::EmbeddedBus;
+    use quartet_model::Description;
+    use quartet_plantsim::cia402::Cia402Plant;
+    use quartet_plantsim::{FaultPlan, Mode, PlantConfig, PlantCore, Stop, Timing};
+    use quartet_record::BridgeStats;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+
+    fn cfg(node_ids: [u8; 4]) -> StartupConfig {
+        StartupConfig {
+            node_ids,
+            event_timer_ms: 20,
+            heartbeat_ms: 100,
+            sdo_timeout: Duration::from_millis(500),
+            boot_timeout: Duration::from_millis(500),
+            kt: 0.0234,
+        }
+    }
+
+    /// Emulated CiA 402 drives with `ids` on a fresh bus, in lockstep on their own thread.
+    fn drives(bus: &EmbeddedBus, ids: [u8; 4]) -> (Arc<AtomicBool>, std::thread::JoinHandle<()>) {
+        let mut node = bus.node("drives");
+        let core = PlantCore::new(
+            &Description::default_robot(),
+            PlantConfig::default(),
+            FaultPlan::default(),
+        )
+        .unwrap();
+        let mut plant = Cia402Plant::new(core, ids).unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let s2 = stop.clone();
+        let h = std::thread::spawn(move || {
+            let stop = Stop {
+                flag: &s2,
+                after_s: None,
+            };
+            quartet_plantsim::run(
+                &mut plant,
+                &mut node,
+                Mode::Lockstep,
+                stop,
+                None,
+                &mut Timing::new(),
+            )
+            .unwrap();
+        });
+        (stop, h)
+    }
+
+    #[test]
+    fn the_start_up_configures_every_drive_and_reads_what_it_reports() {
+        let bus = EmbeddedBus::new(1 << 12);
+        let mut me = bus.node("daemon");
+        let ids = [3, 7, 11, 127];
+        let (stop, h) = drives(&bus, ids);
+        let (mut p, info) = startup(&mut me, &cfg(ids)).unwrap();
+        stop.store(true, Ordering::Relaxed);
+        h.join().unwrap();
+        for (i, inf) in info.iter().enumerate() {
+            assert_eq!(inf.device_type, 0x0002_0192);
+            assert_eq!(inf.identity[3], ids[i] as u32, "serial = node id");
+            assert_eq!(inf.rated_torque_mnm, 47);
+        }
+        // 1 A of a 0.0234 N m/A motor is 23.4 mN m: 498 ‰ of 47 mN m.
+        let cmd = p.command([1.0, -1.0, 0.0, 20.0], true);
+        let f = cmd.as_slice();
+        assert_eq!(
+            (f.len(), f[0].id(), f[1].id(), f[1].len()),
+            (2, 0x200, 0x080, 0),
+            "RPDO, then SYNC"
+        );
+        let t: Vec<i16> = f[0]
+            .data()
+            .chunks(2)
+            .map(|c| i16::from_le_bytes([c[0], c[1]]))
+            .collect();
+        assert_eq!(t, [498, -498, 0, 5000], "saturated at the DBC's ±5000 ‰");
+        let off = p.command([1.0; 4], false);
+        assert_eq!(off.as_slice()[0].data(), [0; 8]);
+        // The recorded report reads back.
+        let text = format_drive_info(&ids, &info);
+        assert_eq!(parse_drive_info(&text).unwrap(), info);
+        assert_eq!(parse_drive_info("").unwrap_err(), "missing field `drive`");
+    }
+
+    #[test]
+    fn drives_that_never_boot_are_named() {
+        let bus = EmbeddedBus::new(1 << 12);
+        let mut me = bus.node("daemon");
+        let (stop, h) = drives(&bus, [1, 2, 3, 4]);
+        // Node 9 is not on the bus.
+        let e = startup(&mut me, &cfg([1, 2, 3, 9])).unwrap_err();
+        stop.store(true, Ordering::Relaxed);
+        h.join().unwrap();
+        assert_eq!(
+            e.to_string(),
+            "drive u4 (node 9) sent no boot-up message within 500 ms after NMT reset communication: is it powered, on the bus, at 1 Mbit/s, with that node id?"
+        );
+        // Nobody at all: the first drive is named.
+        let bus = EmbeddedBus::new(1 << 12);
+        let mut me = bus.node("daemon");
+        let e = startup(&mut me, &cfg([1, 2, 3, 4])).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                StartupError::NoBootUp {
+                    drive: 1,
+                    node: 1,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn tpdos_emcys_and_requests_on_the_wire() {
+        let info = [DriveInfo {
+            device_type: 0x20192,
+            identity: [0; 4],
+            rated_torque_mnm: 47,
+        }; 4];
+        let mut p = Cia402::new([5, 6, 7, 8], &info, 0.0234);
+        let mut drives = [DriveView::default(); 4];
+        let mut stats = BridgeStats::default();
+        let mut burst = None;
+        let mut take = |p: &mut Cia402, f: CanFrame, d: &mut [DriveView; 4]| {
+            p.take(
+                &f,
+                1,
+                d,
+                Wire {
+                    k: 0,
+                    stats: &mut stats,
+                    e2e_burst: &mut burst,
+                },
+            )
+        };
+        // Drive u2 (node 6): switch on disabled at position -5, then enabled at +3.
+        let tpdo = |sw: u16, pos: i32| {
+            let mut d = sw.to_le_bytes().to_vec();
+            d.extend(pos.to_le_bytes());
+            CanFrame::new(0x186, &d).unwrap()
+        };
+        take(&mut p, tpdo(0x0240, -5), &mut drives);
+        assert_eq!(
+            (drives[1].fresh, drives[1].counts, drives[1].status[0]),
+            (true, -5, false)
+        );
+        take(&mut p, tpdo(0x0237, 3), &mut drives);
+        assert_eq!(
+            (drives[1].counts, drives[1].status),
+            (3, [true, false, false, false])
+        );
+        // Across the 32-bit wrap the counts go on.
+        take(&mut p, tpdo(0x0237, i32::MAX), &mut drives);
+        take(&mut p, tpdo(0x0237, i32::MIN), &mut drives);
+        assert_eq!(drives[1].counts, i32::MAX as i64 + 1);
+        // EMCY 0x8250 from node 7 (u3): its watchdog fault.
+        take(
+            &mut p,
+            CanFrame::new(0x87, &[0x50, 0x82, 1, 0, 0, 0, 0, 0]).unwrap(),
+            &mut drives,
+        );
+        assert_eq!(drives[2].fault, FaultCode::CommandWatchdog);
+        take(&mut p, CanFrame::new(0x123, &[0]).unwrap(), &mut drives);
+        // Enabling walks each drive one step per request, as its statusword says.
+        take(&mut p, tpdo(0x0240, 0), &mut drives); // u2 switch on disabled
+        let cw = |f: &Frames| -> Vec<(u32, u16)> {
+            f.as_slice()
+                .iter()
+                .map(|f| (f.id(), u16::from_le_bytes([f.data()[4], f.data()[5]])))
+                .collect()
+        };
+        assert_eq!(
+            cw(&p.request(Action::ClearFaultAndEnable)),
+            [(0x606, 0x0006)],
+            "only u2 has reported"
+        );
+        take(&mut p, tpdo(0x0221, 0), &mut drives); // ready to switch on
+        assert_eq!(
+            cw(&p.request(Action::ClearFaultAndEnable)),
+            [(0x606, 0x0007)]
+        );
+        take(&mut p, tpdo(0x0208, 0), &mut drives); // fault
+        assert_eq!(
+            cw(&p.request(Action::ClearFaultAndEnable)),
+            [(0x606, 0x0080)]
+        );
+        assert_eq!(
+            cw(&p.request(Action::ClearFaultAndEnable)),
+            [(0x606, 0x0000)],
+            "a new edge needs bit 7 low first"
+        );
+        // Disable: controlword 0 to every drive, then NMT pre-operational to all.
+        let d = p.request(Action::Disable);
+        let ids: Vec<u32> = d.as_slice().iter().map(|f| f.id()).collect();
+        assert_eq!(ids, [0x605, 0x606, 0x607, 0x608, 0x000]);
+        assert_eq!(d.as_slice()[4].data(), [128, 0]);
+        assert_eq!(stats.foreign, 1);
+        assert_eq!(stats.feedback_ok, 7);
+    }
+}
