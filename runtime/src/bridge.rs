@@ -465,6 +465,10 @@ impl Bridge {
             self.cfg.safety.enable_timeout_s,
         );
         self.carry_out(&d, bus, now_ns, sink);
+        if self.state == SafetyState::Enabling {
+            let frames = self.profile.enabling();
+            self.send_all(bus, &frames, now_ns, sink);
+        }
         let mut currents = Vector4::zeros();
         let mut apply = false;
         if matches!(self.state, SafetyState::Running | SafetyState::Stopping) {

@@ -6,7 +6,11 @@ played onto an interface by `canplayer` while `canbusload IFACE@1000000` (worst-
 bit-stuffing, like quartet's figure) counts. Its bit count over the replay, per the cycles'
 nominal time, must agree with quartet's worst case within 5 percentage points.
 
-Usage: busload_check.py CAPTURE IFACE QUARTET_BIN OUT_DIR
+With PROFILE cia402 the capture is of a CiA 402 run: its cycles open with the RPDO
+TargetTorques (0x200, then SYNC and the TPDOs), and the figure is `quartet dbc --profile
+cia402 busload`'s.
+
+Usage: busload_check.py CAPTURE IFACE QUARTET_BIN OUT_DIR [PROFILE]
 Prints 'busload check: canbusload X %, quartet dbc busload Y %; P passed, F failed'."""
 import re
 import subprocess
@@ -21,6 +25,8 @@ CYCLES = 4000
 
 def main():
     capture, iface, quartet, out = sys.argv[1], sys.argv[2], sys.argv[3], Path(sys.argv[4])
+    profile = sys.argv[5] if len(sys.argv) > 5 else "quartet"
+    opener = {"quartet": "100#", "cia402": "200#"}[profile]
     frames = candump_log.entries(capture)
     # The longest stretch of cycles without a pause (one run of the daemon).
     cycles, cur, last_t = [], [], None
@@ -30,7 +36,7 @@ def main():
             best = max(best, cycles, key=len)
             cycles = []
         last_t = t
-        if f.startswith("100#"):
+        if f.startswith(opener):
             cur = [f]
             cycles.append(cur)
         elif cycles:
@@ -38,7 +44,7 @@ def main():
     best = max(best, cycles, key=len)
     assert len(best) >= CYCLES + 200, f"only {len(best)} cycles in one run"
     body = best[100:100 + CYCLES]
-    log = out / "busload-replay.log"
+    log = out / f"busload-replay-{profile}.log"
     with open(log, "w") as f:
         for k, cyc in enumerate(body):
             for j, fr in enumerate(cyc):
@@ -55,13 +61,14 @@ def main():
     # canbusload's bit count over the whole replay, divided by the 1 ms cycles it stands
     # for: independent of where its one-second intervals fall and of the player's jitter.
     measured = sum(bits for bits, _ in rows) / (CYCLES * 1e-3 * 1_000_000) * 100
-    table = subprocess.run([quartet, "dbc", "busload"], capture_output=True, text=True, check=True,
-                           timeout=60).stdout
+    table = subprocess.run([quartet, "dbc", "--profile", profile, "busload"], capture_output=True,
+                           text=True, check=True, timeout=60).stdout
     total = next(l for l in table.splitlines() if l.startswith("Total"))
     worst = float(re.search(r"([0-9.]+) %", total).group(1))
     ok = abs(measured - worst) <= 5.0
     print(f"canbusload per-second readings (%): {readings}")
-    print(f"busload check: canbusload {measured:.2f} % (its bit count over {CYCLES} cycles replayed at 1 kHz), "
+    print(f"busload check{'' if profile == 'quartet' else ' ' + profile}: canbusload {measured:.2f} % "
+          f"(its bit count over {CYCLES} cycles replayed at 1 kHz), "
           f"quartet dbc busload {worst:.2f} %; {int(ok)} passed, {int(not ok)} failed")
     sys.exit(0 if ok else 1)
 
@@ -70,5 +77,6 @@ if __name__ == "__main__":
     try:
         main()
     except (AssertionError, subprocess.SubprocessError) as e:
-        print(f"busload check: {type(e).__name__}: {e}; 0 passed, 1 failed")
+        label = "busload check" + ("" if len(sys.argv) <= 5 else f" {sys.argv[5]}")
+        print(f"{label}: {type(e).__name__}: {e}; 0 passed, 1 failed")
         sys.exit(1)

@@ -24,8 +24,8 @@ modprobe vcan 2>/dev/null || true
 # vcan0: SocketCAN round trip (candump-checked), later the bus-load replay; vcan1: down on
 # purpose; vcan2: timeouts; vcan3: filters and the plantsim process; vcan4, vcan12, vcan13:
 # the HIL runs (candump-checked against their MCAP files); vcan5..vcan11: fault drills and
-# the third-party drive.
-for i in $(seq 0 13); do
+# the third-party drive; vcan14: the HIL run on CiA 402 drives.
+for i in $(seq 0 14); do
   ip link show vcan$i >/dev/null 2>&1 || ip link add dev vcan$i type vcan
   if [ $i = 1 ]; then ip link set down vcan1; else ip link set up vcan$i; fi || exit 1
 done
@@ -41,6 +41,7 @@ capture vcan0 candump.log
 capture vcan4 candump-hil-psd-projection.log
 capture vcan12 candump-hil-gpc.log
 capture vcan13 candump-hil-gpc-incremental.log
+capture vcan14 candump-hil-cia402-gpc.log
 sleep 0.5
 
 # The plan: every test of every binary, the slowest first (so that two slots finish
@@ -48,7 +49,7 @@ sleep 0.5
 all=$(for bin in $(cat "$out/binaries"); do
   "$bin" --list --format terse 2>/dev/null | sed -n 's/: test$//p' | sed "s|^|$bin\t|"
 done)
-slowest_first='injected closed_loop_across_processes_gpc_incremental closed_loop_across_processes_gpc closed_loop third_party killing_the_daemon bus_silence drive_fault killing_the_drives wall_clock'
+slowest_first='injected closed_loop_across_processes_gpc_incremental closed_loop_across_processes_gpc closed_loop_across_processes_cia402 closed_loop third_party killing_the_daemon bus_silence drive_fault killing_the_drives wall_clock'
 : > "$out/plan.tsv"
 for pat in $slowest_first ''; do
   printf '%s\n' "$all" | while IFS=$'\t' read -r bin name; do
@@ -110,6 +111,12 @@ if [ -s "$out/candump-hil-gpc.log" ]; then
     "$QUARTET_BIN_DIR/quartet" "$out" 2>&1 | tee "$out/busload-check.log"
 else
   echo "busload check: not run (no capture of the gpc HIL run)" | tee "$out/busload-check.log"
+fi
+if [ -s "$out/candump-hil-cia402-gpc.log" ]; then
+  timeout -k 5 120 "$py" "$root/tests/python/busload_check.py" "$out/candump-hil-cia402-gpc.log" vcan0 \
+    "$QUARTET_BIN_DIR/quartet" "$out" cia402 2>&1 | tee "$out/busload-cia402-check.log"
+else
+  echo "busload check cia402: not run (no capture of the CiA 402 HIL run)" | tee "$out/busload-cia402-check.log"
 fi
 echo "vcan: kernel $(uname -r)"
 exit 0

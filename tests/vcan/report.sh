@@ -60,6 +60,18 @@ if [ ${#hil_pairs[@]} = 3 ]; then
 else
   echo "hil candump check: not run (${#hil_pairs[@]} of 3 HIL runs have a capture and a recording)"; rc=1
 fi
+if [ -s "$out/candump-hil-cia402-gpc.log" ] && [ -s "$out/hil-cia402-gpc.mcap" ]; then
+  check "cia402 candump check" cia402-candump-check.log "$py" "$root/tests/python/check_cia402_candump.py" \
+    "$out/candump-hil-cia402-gpc.log" "$out/hil-cia402-gpc.mcap"
+else
+  echo "cia402 candump check: not run (no capture or no recording of the CiA 402 HIL run)"; rc=1
+fi
+if [ -s "$out/busload-cia402-check.log" ]; then
+  grep '^busload check cia402:' "$out/busload-cia402-check.log" || echo "busload check cia402: no result line; 0 passed, 1 failed"
+  grep -q '^busload check cia402: .* 0 failed' "$out/busload-cia402-check.log" || rc=1
+else
+  echo "busload check cia402: not run (the VM did not get to it)"; rc=1
+fi
 if [ -s "$out/busload-check.log" ]; then
   grep '^busload check:' "$out/busload-check.log" || echo "busload check: no result line; 0 passed, 1 failed"
   grep -q '^busload check: .* 0 failed' "$out/busload-check.log" || rc=1

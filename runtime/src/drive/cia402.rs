@@ -430,7 +430,14 @@ pub struct Cia402 {
     permille_per_amp: [f64; 4],
     states: [Option<State>; 4],
     controlword: [u16; 4],
+    /// While enabling: the state each drive was in when its last step was sent, and the
+    /// cycles since (a step is repeated when the statusword has not moved after
+    /// [`STEP_RETRY_CYCLES`]).
+    step: [Option<(State, u32)>; 4],
 }
+
+/// Cycles a state-machine step waits for the statusword to show it before it is repeated.
+pub const STEP_RETRY_CYCLES: u32 = 10;
 
 impl Cia402 {
     /// The profile for drives with these node ids and rated torques; 1 A of motor current
@@ -442,6 +449,7 @@ impl Cia402 {
             permille_per_amp: std::array::from_fn(|i| kt * 1e6 / info[i].rated_torque_mnm as f64),
             states: [None; 4],
             controlword: [0; 4],
+            step: [None; 4],
         }
     }
 
@@ -515,17 +523,9 @@ impl DriveProfile for Cia402 {
         match action {
             Action::None => {}
             Action::ClearFaultAndEnable => {
-                // One step of the state machine per drive and request (the supervisor
-                // repeats it while enabling): an SDO server takes one request at a time.
-                for i in 0..4 {
-                    let step = self.states[i].and_then(ds402::towards_enabled);
-                    let cw = match step {
-                        None => continue,
-                        Some(Command::FaultReset) if self.controlword[i] & 0x80 != 0 => 0,
-                        Some(c) => c.controlword(),
-                    };
-                    out.push(self.controlword_frame(i, cw));
-                }
+                // (Re)start the walk: `enabling` takes each drive one step per statusword.
+                self.step = [None; 4];
+                return self.enabling();
             }
             Action::Disable => {
                 for i in 0..4 {
@@ -535,6 +535,35 @@ impl DriveProfile for Cia402 {
                 // reaction (0x6007) is, no torque remains.
                 out.push(CanFrame::new(0x000, &[128, 0]).expect("2 bytes"));
             }
+        }
+        out
+    }
+
+    /// One step of the state machine per drive and statusword: the next controlword is
+    /// written once the TPDO shows the previous one took effect (an SDO server takes one
+    /// request at a time).
+    fn enabling(&mut self) -> Frames {
+        let mut out = Frames::new();
+        for i in 0..4 {
+            let Some(state) = self.states[i] else {
+                continue; // no TPDO yet
+            };
+            let Some(cmd) = ds402::towards_enabled(state) else {
+                continue;
+            };
+            match &mut self.step[i] {
+                Some((sent_in, waited)) if *sent_in == state && *waited < STEP_RETRY_CYCLES => {
+                    *waited += 1;
+                    continue;
+                }
+                _ => {}
+            }
+            let cw = match cmd {
+                Command::FaultReset if self.controlword[i] & 0x80 != 0 => 0, // edge: low first
+                c => c.controlword(),
+            };
+            self.step[i] = Some((state, 0));
+            out.push(self.controlword_frame(i, cw));
         }
         out
     }
@@ -740,27 +769,31 @@ mod tests {
             [(0x606, 0x0006)],
             "only u2 has reported"
         );
+        // Until the statusword shows the step, nothing more; after 10 cycles, again.
+        for _ in 0..STEP_RETRY_CYCLES {
+            assert!(p.enabling().as_slice().is_empty());
+        }
+        assert_eq!(cw(&p.enabling()), [(0x606, 0x0006)], "repeated");
         take(&mut p, tpdo(0x0221, 0), &mut drives); // ready to switch on
-        assert_eq!(
-            cw(&p.request(Action::ClearFaultAndEnable)),
-            [(0x606, 0x0007)]
-        );
+        assert_eq!(cw(&p.enabling()), [(0x606, 0x0007)]);
         take(&mut p, tpdo(0x0208, 0), &mut drives); // fault
+        assert_eq!(cw(&p.enabling()), [(0x606, 0x0080)]);
+        for _ in 0..STEP_RETRY_CYCLES {
+            p.enabling();
+        }
         assert_eq!(
-            cw(&p.request(Action::ClearFaultAndEnable)),
-            [(0x606, 0x0080)]
-        );
-        assert_eq!(
-            cw(&p.request(Action::ClearFaultAndEnable)),
+            cw(&p.enabling()),
             [(0x606, 0x0000)],
             "a new edge needs bit 7 low first"
         );
+        take(&mut p, tpdo(0x0237, 0), &mut drives); // enabled
+        assert!(p.enabling().as_slice().is_empty(), "nothing left to do");
         // Disable: controlword 0 to every drive, then NMT pre-operational to all.
         let d = p.request(Action::Disable);
         let ids: Vec<u32> = d.as_slice().iter().map(|f| f.id()).collect();
         assert_eq!(ids, [0x605, 0x606, 0x607, 0x608, 0x000]);
         assert_eq!(d.as_slice()[4].data(), [128, 0]);
         assert_eq!(stats.foreign, 1);
-        assert_eq!(stats.feedback_ok, 7);
+        assert_eq!(stats.feedback_ok, 8);
     }
 }

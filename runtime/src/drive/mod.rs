@@ -106,6 +106,11 @@ pub trait DriveProfile: Send {
     fn end_drain(&mut self, drives: &mut [DriveView; 4], wire: Wire);
     /// The frames that carry out a supervisor's request to every drive.
     fn request(&mut self, action: Action) -> Frames;
+    /// Called every cycle while enabling, after the supervisor's request: frames that take
+    /// the drives further towards enabled (a profile whose drives need several steps).
+    fn enabling(&mut self) -> Frames {
+        Frames::new()
+    }
     /// The cyclic command: `currents_a` applied (already saturated) or, without `apply`,
     /// zero current on every drive.
     fn command(&mut self, currents_a: [f64; 4], apply: bool) -> Frames;
