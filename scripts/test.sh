@@ -105,6 +105,8 @@ else
     check_line vcan.log 'candump/cantools check:'
     check_line vcan.log 'hil candump check:'
     check_line vcan.log 'busload check:'
+    check_line vcan.log 'cia402 candump check:'
+    check_line vcan.log 'busload check cia402:'
   else
     vcan_summary="no result line (the suite did not get as far as its report)"
     not_run=$((not_run + 1))

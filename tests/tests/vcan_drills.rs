@@ -515,8 +515,9 @@ fn killing_the_daemon_trips_every_watchdog_in_20_ms() {
 }
 
 /// The wall-clock smoke run: `quartet run` paced at 1 kHz on the emulated CPU (which cannot
-/// keep it), safety triggers relaxed: the loop stays alive for its duration and ends in an
-/// orderly way; its overruns and lateness are reported, not asserted.
+/// keep it), safety triggers relaxed (the stall limit too: the emulated CPU stalls the loop
+/// for tens of milliseconds): the loop stays alive for its duration and ends in an orderly
+/// way; its overruns and lateness are reported, not asserted.
 #[test]
 fn wall_clock_smoke_run_stays_alive() {
     let out = out_dir();
@@ -526,7 +527,7 @@ fn wall_clock_smoke_run_stays_alive() {
     std::fs::write(
         &cfg,
         "controller = \"psd-projection\"\n[safety]\nfeedback_missing_cycles = 1000\noverrun_limit = 63\n\
-         overrun_window_cycles = 1\nmax_tracking_error_mm = 1000.0\nenable_timeout_s = 30.0\n",
+         overrun_window_cycles = 1\nstall_limit_ms = 100.0\nmax_tracking_error_mm = 1000.0\nenable_timeout_s = 30.0\n",
     )
     .unwrap();
     let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "10"]);
