@@ -136,3 +136,26 @@ fn plantsim_process_answers_a_plain_controller_and_moves_as_the_torque_says() {
     let rows = std::fs::read_to_string(&truth).unwrap().lines().count();
     assert!(rows > 100, "ground truth has {rows} lines");
 }
+
+/// The python `canopen` package as master of the emulated CiA 402 drives on vcan15: every
+/// object of the EDS read over SDO, aborts as CiA 301 says, TPDO1 remapped by canopen's own
+/// procedure, heartbeat, the state machine to Operation enabled, torque through RPDO1 and a
+/// TPDO on every SYNC (tests/python/canopen_master.py).
+#[test]
+fn python_canopen_masters_the_emulated_cia402_drives() {
+    use quartet_tests::hil::{python_output, start_plant, stop_plant};
+    let iface = "vcan15";
+    // The nodes' boot-up messages have the heartbeats' COB-IDs: start_plant's wait holds.
+    let plant = start_plant(iface, &["--profile", "cia402", "--mode", "lockstep"]);
+    let eds = concat!(env!("CARGO_MANIFEST_DIR"), "/../plantsim/cia402.eds");
+    let o = python_output("canopen_master.py", &[iface, eds]);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    let summary = stop_plant(plant);
+    assert!(
+        o.status.success() && out.contains(" 0 failed"),
+        "{out}{}\nplantsim: {summary}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let line = out.lines().last().unwrap_or_default();
+    println!("drill: python canopen as master of the CiA 402 nodes — {line}");
+}

@@ -163,7 +163,7 @@ pub const OBJECTS: &[Entry] = &[
     e(0x6064, 0, "Position actual value", I32, Ro, Tx, "0"),
     e(0x6071, 0, "Target torque", I16, Rw, Rx, "0"),
     e(0x6072, 0, "Max torque", U16, Rw, No, "3000"),
-    e(0x6076, 0, "Motor rated torque", U32, Const, No, "46"),
+    e(0x6076, 0, "Motor rated torque", U32, Const, No, "47"),
     e(0x6077, 0, "Torque actual value", I16, Ro, Tx, "0"),
     e(0x60C2, 0, "Highest sub-index supported", U8, Const, No, "2"),
     e(
