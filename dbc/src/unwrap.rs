@@ -5,6 +5,7 @@
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Unwrapper {
     bits: u32,
+    signed_start: bool,
     last_raw: Option<u64>,
     value: i64,
 }
@@ -14,17 +15,34 @@ impl Unwrapper {
     pub const fn new(bits: u32) -> Self {
         Unwrapper {
             bits,
+            signed_start: false,
+            last_raw: None,
+            value: 0,
+        }
+    }
+
+    /// As [`Self::new`], but the first sample is read as a signed (two's complement)
+    /// `bits`-wide value: an absolute position near zero on either side (the encoder counts
+    /// of a drive that powered up where the robot stands).
+    pub const fn signed(bits: u32) -> Self {
+        Unwrapper {
+            bits,
+            signed_start: true,
             last_raw: None,
             value: 0,
         }
     }
 
     /// Feeds a raw sample; returns the unwrapped value. The first sample is taken as it is
-    /// (0 ≤ value < 2^bits). Real-time safe.
+    /// (0 ≤ value < 2^bits; with [`Self::signed`], −2^(bits−1) ≤ value < 2^(bits−1)).
+    /// Real-time safe.
     pub fn update(&mut self, raw: u64) -> i64 {
         let modulus = 1u64 << self.bits;
         let raw = raw & (modulus - 1);
         match self.last_raw {
+            None if self.signed_start && raw >= modulus / 2 => {
+                self.value = raw as i64 - modulus as i64
+            }
             None => self.value = raw as i64,
             Some(last) => {
                 let mut d = raw.wrapping_sub(last) & (modulus - 1);
@@ -58,6 +76,18 @@ pub const fn wrap(count: i64, bits: u32) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_signed_start_is_sign_extended_then_unwrapped_alike() {
+        let mut u = Unwrapper::signed(20);
+        assert_eq!(u.update((1 << 20) - 6), -6);
+        assert_eq!(u.update(4), 4, "across the wrap");
+        let mut v = Unwrapper::signed(20);
+        assert_eq!(v.update(1000), 1000);
+        assert_eq!(v.update((1 << 20) - 6), -6);
+        let mut plain = Unwrapper::new(20);
+        assert_eq!(plain.update((1 << 20) - 6), (1 << 20) - 6, "unsigned start");
+    }
 
     #[test]
     fn unwraps_across_the_signal_width_both_ways() {

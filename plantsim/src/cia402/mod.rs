@@ -66,7 +66,6 @@ pub struct Cia402Plant {
     ctl_counter: AliveCounter,
     unwrap: [Unwrapper; 4],
     counts: [i64; 4],
-    started: [bool; 4],
     stats: Cia402Stats,
     bus_free_at: f64,
 }
@@ -85,9 +84,8 @@ impl Cia402Plant {
             native: Vec::with_capacity(64),
             cmd_counter: AliveCounter::default(),
             ctl_counter: AliveCounter::default(),
-            unwrap: [Unwrapper::new(crate::core::ENCODER_BITS); 4],
+            unwrap: [Unwrapper::signed(crate::core::ENCODER_BITS); 4],
             counts: [0; 4],
-            started: [false; 4],
             stats: Cia402Stats::default(),
             bus_free_at: 0.0,
         })
@@ -122,7 +120,6 @@ impl Cia402Plant {
         let _ = c.set_target_node(i as u8 + 1);
         let f = c.seal(self.ctl_counter.next_value());
         self.core.handle(&f)?;
-        self.native.clear();
         Ok(())
     }
 
@@ -235,8 +232,7 @@ impl Cia402Plant {
                 Err(code) => Response::Abort { at, code },
             },
             Ok(Request::Download { at, value }) => {
-                let m = *self.core.motor();
-                match self.nodes[i].write(at, value, &m) {
+                match self.nodes[i].write(at, value) {
                     Ok(effect) => {
                         if let Some(cw) = effect.controlword {
                             let prev = self.nodes[i].controlword_prev;
@@ -328,19 +324,7 @@ impl Cia402Plant {
             return; // native heartbeats and emergencies: the nodes send their own
         };
         let i = fb.node() as usize - 1;
-        let raw = fb.encoder_counts() as u64;
-        if !self.started[i] {
-            self.started[i] = true;
-            self.unwrap[i].update(raw);
-            self.counts[i] = if raw >= 1 << 19 {
-                raw as i64 - (1 << 20)
-            } else {
-                raw as i64
-            };
-        } else {
-            let before = self.unwrap[i].value();
-            self.counts[i] += self.unwrap[i].update(raw) - before;
-        }
+        self.counts[i] = self.unwrap[i].update(fb.encoder_counts() as u64);
         let n = &mut self.nodes[i];
         if n.nmt != Nmt::Operational || !n.tpdo_valid() || !n.tpdo_due() {
             return;

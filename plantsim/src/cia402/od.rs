@@ -494,12 +494,7 @@ impl Node {
     }
 
     /// SDO download.
-    pub fn write(
-        &mut self,
-        at: Address,
-        v: Value,
-        _motor: &MotorParams,
-    ) -> Result<Effect, AbortCode> {
+    pub fn write(&mut self, at: Address, v: Value) -> Result<Effect, AbortCode> {
         let e = entry(at)?;
         if e.access != Access::Rw {
             return Err(AbortCode::READ_ONLY);
@@ -517,11 +512,11 @@ impl Node {
                 self.rpdo.event_timer_ms = u as u16;
                 effect.watchdog = true;
             }
-            (0x1600, 0) => self.rpdo.n = check_count(&self.rpdo, u, Map::Rx)?,
+            (0x1600, 0) => self.rpdo.n = check_count(&self.rpdo, u)?,
             (0x1600, s) => self.rpdo.map[s as usize - 1] = check_entry(&self.rpdo, u, Map::Rx)?,
             (0x1800, 1) => self.tpdo.cob = check_cob(self.tpdo.cob, u)?,
             (0x1800, 2) => self.tpdo.ttype = check_ttype(u)?,
-            (0x1A00, 0) => self.tpdo.n = check_count(&self.tpdo, u, Map::Tx)?,
+            (0x1A00, 0) => self.tpdo.n = check_count(&self.tpdo, u)?,
             (0x1A00, s) => self.tpdo.map[s as usize - 1] = check_entry(&self.tpdo, u, Map::Tx)?,
             (0x6040, 0) => effect.controlword = Some(u as u16),
             (0x6060, 0) => {
@@ -591,7 +586,7 @@ fn check_entry(pdo: &Pdo, u: u32, dir: Map) -> Result<u32, AbortCode> {
 }
 
 /// Setting the count validates the entries it covers and the PDO's length (64 bits).
-fn check_count(pdo: &Pdo, u: u32, _dir: Map) -> Result<u8, AbortCode> {
+fn check_count(pdo: &Pdo, u: u32) -> Result<u8, AbortCode> {
     if u as usize > pdo.map.len() {
         return Err(AbortCode::TOO_HIGH);
     }

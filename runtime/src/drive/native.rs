@@ -33,7 +33,7 @@ impl Native {
     /// within `window` cycles.
     pub fn new(burst: u32, window: u32) -> Self {
         Native {
-            unwrap: [Unwrapper::new(20); 4],
+            unwrap: [Unwrapper::signed(20); 4],
             checker: [CounterChecker::new(MAX_COUNTER_STEP); 4],
             e2e_burst: [BurstDetector::new(burst, window); 4],
             cmd_counter: AliveCounter::default(),
@@ -58,21 +58,9 @@ impl Native {
         wire: &mut Wire,
     ) {
         let raw = fb.encoder_counts();
-        if !d.started {
-            // The first sample is absolute: sign-extend the 20-bit value.
-            let first = if raw >= 1 << 19 {
-                raw as i64 - (1 << 20)
-            } else {
-                raw as i64
-            };
-            self.unwrap[i].update(raw as u64);
-            d.counts = first;
-            d.started = true;
-        } else {
-            let before = self.unwrap[i].value();
-            let now = self.unwrap[i].update(raw as u64);
-            d.counts += now - before;
-        }
+        // The first sample is absolute (sign-extended), the rest unwrapped from it.
+        d.counts = self.unwrap[i].update(raw as u64);
+        d.started = true;
         d.counts_raw = raw;
         d.current_a = fb.motor_current_a();
         d.status = [
