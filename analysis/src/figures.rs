@@ -202,15 +202,33 @@ fn histogram<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, v: 
     Ok(())
 }
 
+/// Writes an 8-bit RGB image as PNG (plotters draws into the buffer; the `png` crate
+/// encodes it, without the whole `image` crate behind plotters' own encoder).
+fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> anyhow::Result<()> {
+    let file = std::fs::File::create(path)
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut w = enc.write_header()?;
+    w.write_image_data(rgb)?;
+    w.finish()
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
+}
+
 /// Draws on a PNG and an SVG target with the same code.
 macro_rules! both {
     ($dir:expr, $name:expr, $size:expr, |$area:ident| $body:expr) => {{
         let png = $dir.join(format!("{}.png", $name));
         {
-            let $area = BitMapBackend::new(&png, $size).into_drawing_area();
-            $area.fill(&WHITE).map_err(err)?;
-            $body?;
-            $area.present().map_err(err)?;
+            let mut rgb = vec![0u8; $size.0 as usize * $size.1 as usize * 3];
+            {
+                let $area = BitMapBackend::with_buffer(&mut rgb, $size).into_drawing_area();
+                $area.fill(&WHITE).map_err(err)?;
+                $body?;
+                $area.present().map_err(err)?;
+            }
+            write_png(&png, $size, &rgb)?;
         }
         let svg = $dir.join(format!("{}.svg", $name));
         {
