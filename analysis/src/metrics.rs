@@ -223,6 +223,23 @@ pub struct BusMetrics {
     pub rx_foreign: u64,
     /// Per identifier.
     pub ids: Vec<IdRow>,
+    /// Why the load cannot be right, when it cannot (see [`implausible_load`]).
+    pub implausible: Option<String>,
+}
+
+/// The measured load is bits over the span of the recorded cycles (N cycles × T, T from
+/// the recorded configuration): a bus cannot carry more than its bit rate, so a load over
+/// 100 % says the span is wrong (cycles missing or out of order, or a period the loop did
+/// not run at), never that the bus was that busy.
+pub fn implausible_load(load_percent: f64, cycles: usize, period_s: f64) -> Option<String> {
+    (load_percent > 100.0).then(|| {
+        format!(
+            "a load of {load_percent:.0} % cannot be (a bus carries at most its bit rate): the span it refers to, \
+             {cycles} cycles × {:.0} µs, is not the time the frames took; cycles are missing or \
+             out of order, or the loop did not run at the recorded period",
+            period_s * 1e6
+        )
+    })
 }
 
 /// One transition.
@@ -372,6 +389,7 @@ pub fn compute(rec: &Recording, period_s: f64, truth: Option<TruthSummary>) -> M
     } else {
         0.0
     };
+    bus.implausible = implausible_load(bus.load_percent, rec.cycles.len(), period_s);
     let safety = rec
         .events
         .iter()
@@ -411,5 +429,50 @@ pub fn compute(rec: &Recording, period_s: f64, truth: Option<TruthSummary>) -> M
         safety,
         daemon_summary: rec.summary.clone(),
         truth,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use quartet_record::read::{read, ReadOptions};
+
+    fn fixture() -> Recording {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../tests/fixtures/f082af7/demo-gpc.mcap"
+        );
+        read(std::path::Path::new(path), ReadOptions::default()).unwrap()
+    }
+
+    #[test]
+    fn a_plausible_load_is_not_flagged() {
+        let m = compute(&fixture(), 1e-3, None);
+        assert!(
+            m.bus.load_percent > 30.0 && m.bus.load_percent < 100.0,
+            "{}",
+            m.bus.load_percent
+        );
+        assert_eq!(m.bus.implausible, None);
+    }
+
+    #[test]
+    fn a_load_over_the_bit_rate_is_flagged_in_the_metrics_and_the_report() {
+        // The frames of 1102 cycles over the span of 50: what a file with cycles missing or
+        // out of order gives.
+        let mut rec = fixture();
+        rec.cycles.truncate(50);
+        let m = compute(&rec, 1e-3, None);
+        assert!(m.bus.load_percent > 500.0, "{}", m.bus.load_percent);
+        let w = m.bus.implausible.as_deref().unwrap();
+        assert!(
+            w.starts_with(&format!("a load of {:.0} % cannot be", m.bus.load_percent)),
+            "{w}"
+        );
+        assert!(w.contains("50 cycles × 1000 µs"), "{w}");
+        assert!(crate::report::markdown(&m, &[]).contains(" — IMPLAUSIBLE: a load of"));
+        // Just at the bit rate is possible; just above is not.
+        assert_eq!(implausible_load(100.0, 10, 1e-3), None);
+        assert!(implausible_load(100.01, 10, 1e-3).is_some());
     }
 }

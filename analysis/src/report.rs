@@ -128,7 +128,7 @@ fn tables(m: &Metrics) -> Vec<Table> {
     ]);
     out.push(tm);
     let mut bus = t(
-        &format!(
+        &(format!(
             "Bus: {:.2} % of {} kbit/s; rx {} frames ({} bad CRC, {} not in the DBC), tx {}",
             m.bus.load_percent,
             m.bus.bitrate / 1000,
@@ -136,7 +136,11 @@ fn tables(m: &Metrics) -> Vec<Table> {
             m.bus.rx_crc_errors,
             m.bus.rx_foreign,
             m.bus.tx_frames
-        ),
+        ) + &m
+            .bus
+            .implausible
+            .as_ref()
+            .map_or(String::new(), |w| format!(" — IMPLAUSIBLE: {w}"))),
         &[
             "dir",
             "id",

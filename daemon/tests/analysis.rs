@@ -560,3 +560,62 @@ fn on_cia402_drives_every_controller_tracks_as_on_the_native_ones_and_replays_bi
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn analyze_out_replaces_what_an_earlier_analysis_wrote_and_nothing_else() {
+    let d = tmp("out");
+    let (a, _) = demo(&d, "psd", "0.3");
+    let (b, _) = demo(&d, "gpc", "0.3");
+    let (a, b) = (a.to_str().unwrap(), b.to_str().unwrap());
+    let out = d.join("out");
+    let o = quartet(&["analyze", a, b, "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in [
+        "metrics.2.json",
+        "recording2",
+        "comparison.png",
+        "report.md",
+    ] {
+        assert!(out.join(f).exists(), "{f} after the comparison");
+    }
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    // The second analysis, of one recording: nothing of the comparison is left behind it.
+    let o = quartet(&["analyze", b, "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in [
+        "metrics.2.json",
+        "recording2",
+        "comparison.png",
+        "comparison.svg",
+    ] {
+        assert!(
+            !out.join(f).exists(),
+            "{f} is stale: left by the earlier run"
+        );
+    }
+    assert_eq!(metrics(&out)["run"]["controller"], "gpc");
+    assert!(std::fs::read_to_string(out.join("report.md"))
+        .unwrap()
+        .contains("gpc"));
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    // A folder of someone else's files is refused and left as it was.
+    let other = d.join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("metrics.json"), "theirs").unwrap();
+    let o = quartet(&["analyze", b, "--out", other.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("holds files that no quartet analysis wrote"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(other.join("metrics.json")).unwrap(),
+        "theirs"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}

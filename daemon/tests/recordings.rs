@@ -60,6 +60,26 @@ fn an_existing_recording_is_refused_and_never_replaced_by_its_own_replay() {
         before,
         "the recording is untouched"
     );
+    // A FIFO, a folder or a device is no place for a recording (it was "Illegal seek"
+    // without the file's name): refused by name, with --force too.
+    let fifo = d.join("pipe.mcap");
+    let c = std::ffi::CString::new(s(&fifo)).unwrap();
+    // SAFETY: a valid NUL-terminated path; mkfifo only creates the node.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    for target in [s(&fifo), s(&d), "/dev/null"] {
+        one_line_error(
+            &quartet(&[
+                "demo",
+                "--lockstep",
+                "--duration",
+                "1",
+                "--force",
+                "--record",
+                target,
+            ]),
+            &format!("--record {target}: not a regular file"),
+        );
+    }
     let _ = std::fs::remove_dir_all(d);
 }
 

@@ -42,6 +42,14 @@ pub const QUARTET: Protocol = Protocol {
     bitrate: BITRATE,
 };
 
+/// The width (bits) of the drives' wrapping encoder counter on the native wire: the
+/// `EncoderCounts` signal of `DriveFeedback1..4`.
+pub fn encoder_counts_bits() -> u32 {
+    message_by_name("DriveFeedback1")
+        .and_then(|m| m.signal("EncoderCounts"))
+        .map_or(20, |s| s.size)
+}
+
 /// The text of quartet.dbc this crate was generated from.
 pub const DBC_TEXT: &str = include_str!("../quartet.dbc");
 

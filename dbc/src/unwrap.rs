@@ -1,5 +1,20 @@
 //! Unwrapping of modular counters (the 20-bit encoder counts of `DriveFeedback`).
 
+/// Whether a `bits`-wide wrapping position counter can carry a joint of `counts_per_rev`
+/// counts per revolution: the receiver sign-extends the first sample ([`Unwrapper::signed`]),
+/// so one revolution must fit in the counter's range, or the first pose read is off by a
+/// revolution. `Err` says by how much it does not fit.
+pub fn check_revolution(counts_per_rev: f64, bits: u32) -> Result<(), String> {
+    let range = (1u64 << bits) as f64;
+    if counts_per_rev < range {
+        Ok(())
+    } else {
+        Err(format!(
+            "{counts_per_rev:.0} counts per revolution; the {bits}-bit signal holds {range:.0}"
+        ))
+    }
+}
+
 /// Extends a `bits`-wide wrapping counter to a continuous `i64`, assuming it moved by less
 /// than half its range between two samples.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -216,6 +216,13 @@ fn non_negative(key: &str, v: f64) -> Result<(), DescriptionError> {
     }
 }
 
+impl Drives {
+    /// Encoder counts of one joint revolution: 4 per line (quadrature) × lines × gear.
+    pub fn counts_per_joint_rev(&self) -> f64 {
+        4.0 * self.encoder_lines as f64 * self.gear_ratio
+    }
+}
+
 impl Description {
     /// Parses and validates a description.
     pub fn parse(text: &str) -> Result<Self, DescriptionError> {

@@ -96,6 +96,25 @@ fn bad_input_is_one_clear_line() {
         ]),
         "--external-drive is for --profile quartet only",
     );
+    // A robot whose encoders the native wire cannot carry (16000 lines × 4 × gear 20 =
+    // 1 280 000 counts per joint revolution, the 20-bit EncoderCounts holds 1 048 576) is
+    // refused as check-config refuses it; CiA 402's 32-bit position carries it.
+    let default = include_str!("../../model/robots/default.toml");
+    let fine = with_value(default, "encoder_lines = ", "16000");
+    let wide = temp("wide.toml", &fine);
+    assert_error(
+        &plantsim(&["--iface", "vcan0", "--robot", wide.to_str().unwrap()]),
+        "drives.encoder_lines = 16000 × 4 × drives.gear_ratio does not fit in the EncoderCounts signal of quartet.dbc: 1280000 counts per revolution; the 20-bit signal holds 1048576",
+    );
+    let o = plantsim(&[
+        "--iface",
+        "qtnope0",
+        "--profile",
+        "cia402",
+        "--robot",
+        wide.to_str().unwrap(),
+    ]);
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("EncoderCounts"));
     // Without SocketCAN in the kernel, or without the interface: said so, not an errno.
     let o = plantsim(&["--iface", "qtnope0"]);
     let err = String::from_utf8_lossy(&o.stderr);
@@ -105,7 +124,7 @@ fn bad_input_is_one_clear_line() {
             || err.contains("interface qtnope0 does not exist"),
         "{err}"
     );
-    for p in [robot, faults, negative] {
+    for p in [robot, faults, negative, wide] {
         let _ = std::fs::remove_file(p);
     }
 }
@@ -129,4 +148,14 @@ fn help_explains_every_flag() {
     ] {
         assert!(out.contains(flag), "--help lacks {flag}");
     }
+}
+
+/// `text` with the value after `key` (to the end of its line) replaced by `value`.
+fn with_value(text: &str, key: &str, value: &str) -> String {
+    let i = text
+        .find(key)
+        .unwrap_or_else(|| panic!("{key} in the text"))
+        + key.len();
+    let end = text[i..].find('\n').map_or(text.len(), |e| i + e);
+    format!("{}{value}{}", &text[..i], &text[end..])
 }

@@ -373,19 +373,13 @@ impl DaemonConfig {
 /// the first sample, so one drive-joint revolution (4 counts per line × gear) must fit in
 /// its range, or the first pose read is wrong by a revolution.
 pub fn check_robot_fits_wire(desc: &quartet_model::Description) -> Result<(), ConfigError> {
-    let bits = quartet_dbc::message_by_name("DriveFeedback1")
-        .and_then(|m| m.signal("EncoderCounts"))
-        .map_or(20, |s| s.size);
-    let per_rev = 4.0 * desc.drives.encoder_lines as f64 * desc.drives.gear_ratio;
-    let range = (1u64 << bits) as f64;
+    let bits = quartet_dbc::encoder_counts_bits();
+    let fits = quartet_dbc::unwrap::check_revolution(desc.drives.counts_per_joint_rev(), bits);
     check(
-        per_rev < range,
+        fits.is_ok(),
         "drives.encoder_lines",
         "× 4 × drives.gear_ratio must fit in the EncoderCounts signal of quartet.dbc (the counts of one drive-joint revolution)",
-        format!(
-            "{} ({per_rev:.0} counts per revolution; the {bits}-bit signal holds {range:.0})",
-            desc.drives.encoder_lines
-        ),
+        format!("{} ({})", desc.drives.encoder_lines, fits.err().unwrap_or_default()),
     )
 }
 

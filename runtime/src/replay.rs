@@ -91,6 +91,10 @@ impl std::fmt::Display for Difference {
 pub struct ReplayReport {
     /// Cycles replayed.
     pub cycles: u64,
+    /// Cycles the recording holds.
+    pub recorded_cycles: u64,
+    /// Frames the recorded cycles sent (their commands: what a replay is compared with).
+    pub recorded_tx_frames: u64,
     /// Frames the replay sent.
     pub frames_sent: u64,
     /// Frames equal to the recorded ones at the same place.
@@ -102,6 +106,56 @@ pub struct ReplayReport {
     pub current_rms_diff_a: [f64; 4],
     /// State the replay ended in.
     pub final_state: SafetyState,
+}
+
+impl ReplayReport {
+    /// Whether the replay covered the whole recording and reproduced every recorded
+    /// command: every cycle replayed (or the replay stopped in the cycle the recording
+    /// ends), every recorded frame compared and equal, no frame more.
+    pub fn identical(&self) -> bool {
+        self.first_difference.is_none()
+            && self.cycles == self.recorded_cycles
+            && self.frames_equal == self.recorded_tx_frames
+            && self.frames_sent == self.recorded_tx_frames
+    }
+}
+
+/// A replay follows the recording's cycle numbers: the cycles' must increase, and every
+/// frame's must be a recorded cycle's, in order. Anything else is not a recording of this
+/// daemon's loop (edited, merged, or damaged in a way the reader could not see), and a
+/// replay of it would compare part of it and call that identical.
+fn check_cycle_numbers(rec: &Recording) -> anyhow::Result<()> {
+    let path = rec.path.display();
+    if let Some(w) = rec.cycles.windows(2).find(|w| w[1].k <= w[0].k) {
+        bail!(
+            "{path}: cycle numbers do not increase (cycle {} is followed by cycle {}): it cannot be replayed",
+            w[0].k,
+            w[1].k
+        );
+    }
+    if let Some(w) = rec.frames.windows(2).find(|w| w[1].k < w[0].k) {
+        bail!(
+            "{path}: frame cycle numbers go backwards (a frame of cycle {} follows one of cycle {}): it cannot be replayed",
+            w[1].k,
+            w[0].k
+        );
+    }
+    // Frames after the last cycle are those of a cycle whose record was cut off (the loop
+    // records a cycle after its frames); the replay ends before them.
+    let last = rec.cycles.last().map_or(0, |c| c.k);
+    let mut ci = 0;
+    for f in rec.frames.iter().take_while(|f| f.k <= last) {
+        while ci < rec.cycles.len() && rec.cycles[ci].k < f.k {
+            ci += 1;
+        }
+        if rec.cycles.get(ci).is_none_or(|c| c.k != f.k) {
+            bail!(
+                "{path}: a frame of cycle {} belongs to no recorded cycle: it cannot be replayed",
+                f.k
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Replays `rec` through a bridge built from `cfg` and `desc`; writes a recording of the
@@ -118,6 +172,7 @@ pub fn replay(
     if rec.frames.iter().all(|f| f.k == 0) && rec.cycles.len() > 1 {
         bail!("{}: the frames carry no cycle numbers (recorded by a quartet before 0.1 replay support)", rec.path.display());
     }
+    check_cycle_numbers(rec)?;
     let drives_text = rec.metadata.get("drives").map_or("", |s| s.as_str());
     let profile: Option<Box<dyn crate::drive::DriveProfile>> = match cfg.drives.profile {
         crate::config::Profile::Quartet => None,
@@ -159,6 +214,12 @@ pub fn replay(
     };
     let mut report = ReplayReport {
         cycles: 0,
+        recorded_cycles: rec.cycles.len() as u64,
+        recorded_tx_frames: {
+            let last = rec.cycles.last().map_or(0, |c| c.k);
+            let tx = |f: &&quartet_record::read::FrameRow| f.dir == Dir::Tx && f.k <= last;
+            rec.frames.iter().filter(tx).count() as u64
+        },
         frames_sent: 0,
         frames_equal: 0,
         first_difference: None,
@@ -249,4 +310,103 @@ pub fn replay(
         w.finish(0)?;
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use quartet_record::read::{read, ReadOptions};
+
+    /// A recording of main at f082af7 (tests/fixtures), with what it was made with.
+    fn fixture() -> (Recording, DaemonConfig, Description) {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../tests/fixtures/f082af7/demo-gpc.mcap"
+        );
+        let opts = ReadOptions {
+            keep_frames: true,
+            progress: false,
+        };
+        let rec = read(Path::new(path), opts).unwrap();
+        let cfg = crate::config::recorded_config(&rec).unwrap();
+        let desc = Description::parse(&rec.metadata["robot"]).unwrap();
+        (rec, cfg, desc)
+    }
+
+    #[test]
+    fn a_whole_recording_replays_identical_and_says_what_it_compared() {
+        let (rec, cfg, desc) = fixture();
+        let r = replay(&rec, &cfg, &desc, None).unwrap();
+        assert!(r.identical(), "{r:?}");
+        assert_eq!(r.cycles, rec.cycles.len() as u64);
+        assert_eq!(r.recorded_cycles, r.cycles);
+        let tx = rec.frames.iter().filter(|f| f.dir == Dir::Tx).count() as u64;
+        assert_eq!(
+            (r.recorded_tx_frames, r.frames_equal, r.frames_sent),
+            (tx, tx, tx)
+        );
+    }
+
+    #[test]
+    fn inconsistent_cycle_numbers_are_refused_not_called_identical() {
+        let (rec, cfg, desc) = fixture();
+        // A cycle number repeated (an edited or merged file).
+        let mut dup = rec.clone();
+        dup.cycles[5].k = dup.cycles[4].k;
+        let e = replay(&dup, &cfg, &desc, None).unwrap_err().to_string();
+        assert!(
+            e.contains("cycle numbers do not increase (cycle 4 is followed by cycle 4)"),
+            "{e}"
+        );
+        // Frames out of cycle order.
+        let mut back = rec.clone();
+        let i = back.frames.iter().position(|f| f.k == 10).unwrap();
+        back.frames[i].k = 3;
+        let e = replay(&back, &cfg, &desc, None).unwrap_err().to_string();
+        assert!(
+            e.contains(
+                "frame cycle numbers go backwards (a frame of cycle 3 follows one of cycle 9)"
+            ),
+            "{e}"
+        );
+        // A frame of a cycle that is not in the recording.
+        let mut gap = rec.clone();
+        gap.cycles.retain(|c| c.k != 20);
+        let e = replay(&gap, &cfg, &desc, None).unwrap_err().to_string();
+        assert!(
+            e.contains("a frame of cycle 20 belongs to no recorded cycle"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_missing_command_is_a_difference_and_a_cut_off_cycle_is_not_compared() {
+        let (rec, cfg, desc) = fixture();
+        let mut lost = rec.clone();
+        let i = lost
+            .frames
+            .iter()
+            .position(|f| f.k == 100 && f.dir == Dir::Tx)
+            .unwrap();
+        lost.frames.remove(i);
+        let r = replay(&lost, &cfg, &desc, None).unwrap();
+        assert!(!r.identical());
+        let d = r.first_difference.unwrap();
+        assert_eq!((d.k, d.recorded.is_some()), (100, false), "{d}");
+        // The last cycles' records cut off after their frames: the replay compares every
+        // cycle that was recorded and nothing of those that were not.
+        let mut cut = rec.clone();
+        let gone = cut.cycles.split_off(cut.cycles.len() - 2);
+        let r = replay(&cut, &cfg, &desc, None).unwrap();
+        assert!(r.identical(), "{r:?}");
+        let tx = |k: &dyn Fn(u64) -> bool| {
+            rec.frames
+                .iter()
+                .filter(|f| f.dir == Dir::Tx && k(f.k))
+                .count() as u64
+        };
+        let tx_gone = tx(&|k| k >= gone[0].k);
+        assert!(tx_gone > 0);
+        assert_eq!(r.recorded_tx_frames, tx(&|_| true) - tx_gone);
+    }
 }

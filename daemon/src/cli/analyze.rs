@@ -14,6 +14,8 @@ use quartet_record::read::{read, ReadOptions, Recording};
 use quartet_runtime::config::recorded_config;
 use quartet_runtime::replay;
 
+use super::outdir::OutDir;
+
 /// `quartet analyze`.
 #[derive(Args)]
 pub struct AnalyzeArgs {
@@ -21,7 +23,9 @@ pub struct AnalyzeArgs {
     /// against the first (Fig. 9 style).
     #[arg(required = true, num_args = 1..=2)]
     recordings: Vec<PathBuf>,
-    /// Where the report, metrics.json and the figures go; default: <recording>.analysis/
+    /// Where the report, metrics.json and the figures go; default: <recording>.analysis/.
+    /// A new or empty folder, or one an earlier analysis wrote: what that one listed in its
+    /// manifest (.quartet-analysis) is removed first, nothing else.
     #[arg(long)]
     out: Option<PathBuf>,
     /// The report's format (json: metrics.json only).
@@ -78,10 +82,6 @@ fn metrics_of(rec: &Recording, truth: Option<&PathBuf>) -> Result<Metrics> {
     Ok(compute(rec, recorded_config(rec)?.period_s(), t))
 }
 
-fn write(path: &Path, text: &str) -> Result<()> {
-    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
-}
-
 pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
     let first = &a.recordings[0];
     let out = a.out.clone().unwrap_or_else(|| {
@@ -94,7 +94,7 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
         .iter()
         .map(|p| load(p, false))
         .collect::<Result<_>>()?;
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut dir = OutDir::prepare(&out)?;
     let mut all_figures = Vec::new();
     let mut reports = String::new();
     let mut html_parts = Vec::new();
@@ -105,20 +105,21 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
         } else {
             format!("metrics.{}.json", i + 1)
         };
-        write(
-            &out.join(&name),
-            &(serde_json::to_string_pretty(&m)? + "\n"),
-        )?;
+        dir.write(&name, &(serde_json::to_string_pretty(&m)? + "\n"))?;
         let figs = if a.no_figures || a.format == "json" {
             vec![]
         } else {
-            let dir = if i == 0 {
+            let fig_dir = if i == 0 {
                 out.clone()
             } else {
                 out.join(format!("recording{}", i + 1))
             };
-            std::fs::create_dir_all(&dir)?;
-            figures::single(rec, &dir)?
+            std::fs::create_dir_all(&fig_dir)?;
+            let figs = figures::single(rec, &fig_dir)?;
+            for f in &figs {
+                dir.claim(f)?;
+            }
+            figs
         };
         println!(
             "{}: {} — RMS error {:.4} mm (max {:.4}), motor load {:.4} N² m² s, compute p99.9 {:.1} µs, {} overruns, bus {:.2} %",
@@ -131,6 +132,13 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
             m.timing.overruns,
             m.bus.load_percent
         );
+        if let Some(w) = &m.bus.implausible {
+            let _ = writeln!(
+                std::io::stderr(),
+                "warning: {}: bus load: {w}",
+                rec.path.display()
+            );
+        }
         let rel: Vec<PathBuf> = figs
             .iter()
             .map(|f| f.strip_prefix(&out).unwrap_or(f).to_path_buf())
@@ -141,14 +149,17 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
     }
     if recs.len() == 2 && !a.no_figures && a.format != "json" {
         let c = figures::comparison(&recs[0], &recs[1], &out)?;
+        for f in &c {
+            dir.claim(f)?;
+        }
         reports += "# Comparison\n\n![comparison](comparison.png)\n";
         html_parts
             .push("<h1>Comparison</h1><p><img src=\"comparison.svg\" width=\"800\"></p>".into());
         all_figures.extend(c);
     }
     match a.format.as_str() {
-        "md" => write(&out.join("report.md"), &reports)?,
-        "html" => write(&out.join("report.html"), &html_parts.join("\n"))?,
+        "md" => dir.write("report.md", &reports)?,
+        "html" => dir.write("report.html", &html_parts.join("\n"))?,
         _ => {}
     }
     println!("wrote {} ({} figures)", out.display(), all_figures.len());
@@ -233,14 +244,25 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     if what_if {
         return Ok(ExitCode::SUCCESS);
     }
+    let compared = format!(
+        "{} of {} cycles, {} of {} recorded commands",
+        r.cycles, r.recorded_cycles, r.frames_equal, r.recorded_tx_frames
+    );
     match r.first_difference {
-        None if rec.recovery.complete => {
-            println!("identical: the recorded commands are reproduced bit for bit");
+        None if r.identical() && rec.recovery.complete => {
+            println!("identical: the recorded commands are reproduced bit for bit ({compared})");
+            Ok(ExitCode::SUCCESS)
+        }
+        None if r.identical() => {
+            println!("identical as far as the truncated recording goes ({compared})");
             Ok(ExitCode::SUCCESS)
         }
         None => {
-            println!("identical as far as the truncated recording goes");
-            Ok(ExitCode::SUCCESS)
+            eprintln!(
+                "error: the replay did not cover the recording: it compared {compared}, and sent {} frames",
+                r.frames_sent
+            );
+            Ok(ExitCode::from(1))
         }
         Some(d) => {
             eprintln!("error: replay differs from the recording at {d}");

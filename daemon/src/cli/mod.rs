@@ -3,3 +3,4 @@ pub mod daemon;
 pub mod dbc;
 pub mod doctor;
 pub mod experiment;
+mod outdir;

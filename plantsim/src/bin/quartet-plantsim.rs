@@ -7,7 +7,7 @@ use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use clap::{Parser, ValueEnum};
 use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_model::Description;
@@ -146,6 +146,20 @@ fn real_main() -> Result<()> {
             Description::parse(&text).with_context(|| p.display().to_string())?
         }
     };
+    // The drives send their counts in quartet.dbc's 20-bit EncoderCounts (CiA 402's
+    // position actual value is 32 bits: any robot description fits it).
+    if a.profile == "quartet" {
+        let bits = quartet_dbc::encoder_counts_bits();
+        quartet_dbc::unwrap::check_revolution(desc.drives.counts_per_joint_rev(), bits).map_err(
+            |e| {
+                anyhow!(
+                    "{}: drives.encoder_lines = {} × 4 × drives.gear_ratio does not fit in the EncoderCounts signal of quartet.dbc: {e}",
+                    a.robot.as_deref().map_or("the default robot".into(), |p| p.display().to_string()),
+                    desc.drives.encoder_lines
+                )
+            },
+        )?;
+    }
     let mut plan = match &a.faults {
         None => FaultPlan::default(),
         Some(p) => {
