@@ -7,6 +7,7 @@
 //! `/control/state`, `/loop/timing`, `/events` (`foxglove.Log`), `/session/summary`.
 #![deny(missing_docs)]
 
+mod bounds;
 pub mod read;
 pub mod state;
 pub mod types;

@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::Duration;
 
 use anyhow::{bail, Context};
-use mcap::read::{parse_record, ChunkReader};
+use mcap::read::parse_record;
 use mcap::records::Record as McapRecord;
 use quartet_dbc::{busload::frame_bits_exact, decode, CanFrame, DecodeError};
 use serde::Deserialize;
@@ -486,26 +486,30 @@ impl Partial {
         topics: &BTreeMap<u16, Topic>,
         keep_frames: bool,
     ) {
-        let reader = match ChunkReader::new(header, data) {
-            Ok(r) => r,
-            Err(e) => {
-                self.error = Some(format!("chunk: {}", one_line(&e)));
-                return;
-            }
-        };
-        for r in reader {
+        let (records, damage) = crate::bounds::decompress(&header, data);
+        // What decompressed is read even when the chunk is damaged; the damage is its error.
+        self.error = damage.map(|e| format!("chunk: {e}"));
+        for r in (TopLevel {
+            buf: &records,
+            pos: 0,
+        }) {
             match r {
-                // The records' framing is lost: nothing after this point of the chunk reads.
-                Err(e) => {
-                    self.error = Some(one_line(&e));
-                    return;
-                }
                 // A malformed message: skipped and counted, the chunk reads on.
-                Ok(r) => {
+                Ok((r, _)) => {
                     if let Err(e) = self.record(r, topics, keep_frames) {
                         self.skipped += 1;
                         self.skip_error.get_or_insert_with(|| format!("{e:#}"));
                     }
+                }
+                Err(e) if e.resumable => {
+                    self.skipped += 1;
+                    self.skip_error.get_or_insert(e.why);
+                }
+                // The records' framing is lost: nothing after this point of the chunk reads.
+                Err(e) => {
+                    self.error
+                        .get_or_insert(e.why.replace("the file ends", "the chunk ends"));
+                    return;
                 }
             }
         }
@@ -554,6 +558,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<
     let mut chunks: Vec<(mcap::records::ChunkHeader, &[u8])> = Vec::new();
     let mut head = Partial::default();
     let mut error = None;
+    let mut top_damage: Option<String> = None;
     let mut read_to = 8u64;
     for r in (TopLevel { buf, pos: 8 }) {
         match r {
@@ -575,8 +580,18 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<
                 let topics = BTreeMap::new();
                 head.record(r, &topics, false)?;
             }
+            // A top-level record whose content is bad but whose length is intact: counted,
+            // and the file reads on after it.
+            Err(e) if e.resumable => {
+                if e.op == mcap::records::op::CHUNK {
+                    rec.recovery.damaged_chunks += 1;
+                } else {
+                    rec.recovery.skipped_messages += 1;
+                }
+                top_damage.get_or_insert(e.why);
+            }
             Err(e) => {
-                error = Some(e);
+                error = Some(e.why);
                 break;
             }
         }
@@ -642,7 +657,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<
     // Merge in file order; a damaged chunk keeps what it held before the damage, and the
     // chunks after it are read on.
     let (mut st, mut fb, mut tm) = (Vec::new(), Vec::new(), Vec::new());
-    let mut damage = None;
+    let mut damage = top_damage.clone();
     for (i, p) in parts {
         rec.recovery.messages += p.messages;
         rec.recovery.skipped_messages += p.skipped;
@@ -670,16 +685,22 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<
         }
     }
     // The file's own end comes first: a truncated tail is the usual story (a crash).
-    let error = error.map(|e| one_line(&e)).or(damage);
+    let error = error.or(damage);
     rec.cycles = join(st, fb, tm);
     rec.recovery.bytes_read = read_to.min(buf.len() as u64);
     rec.recovery.complete = complete && error.is_none();
     rec.recovery.error = error;
     if rec.metadata.is_empty() {
-        bail!(
-            "{} has no quartet metadata record: not a recording of quartet run/demo",
-            path.display()
-        );
+        match top_damage.as_ref().or(rec.recovery.error.as_ref()) {
+            Some(e) if rec.recovery.damaged() => bail!(
+                "{} is damaged where its quartet metadata should be: {e}",
+                path.display()
+            ),
+            _ => bail!(
+                "{} has no quartet metadata record: not a recording of quartet run/demo",
+                path.display()
+            ),
+        }
     }
     Ok(rec)
 }
@@ -691,38 +712,63 @@ struct TopLevel<'a> {
     pos: usize,
 }
 
+/// A record that could not be read: where, why, and whether the records after it can be
+/// (its length was intact, only its content was not).
+#[derive(Debug)]
+struct BadRecord {
+    op: u8,
+    why: String,
+    resumable: bool,
+}
+
 impl<'a> Iterator for TopLevel<'a> {
-    type Item = Result<(McapRecord<'a>, u64), String>;
+    type Item = Result<(McapRecord<'a>, u64), BadRecord>;
 
     fn next(&mut self) -> Option<Self::Item> {
         let rest = &self.buf[self.pos..];
         if rest.is_empty() || rest == b"\x89MCAP0\r\n" {
             return None;
         }
+        let cut = |why: String, op| {
+            Some(Err(BadRecord {
+                op,
+                why,
+                resumable: false,
+            }))
+        };
         if rest.len() < 9 {
             self.pos = self.buf.len();
-            return Some(Err(format!(
-                "the file ends inside a record header at byte {}",
-                self.buf.len()
-            )));
+            return cut(
+                format!(
+                    "the file ends inside a record header at byte {}",
+                    self.buf.len()
+                ),
+                0,
+            );
         }
         let op = rest[0];
-        let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes")) as usize;
-        if rest.len() - 9 < len {
+        let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes"));
+        if rest.len() as u64 - 9 < len {
             let at = self.pos;
             self.pos = self.buf.len();
-            return Some(Err(format!(
-                "the file ends inside a record (opcode {op:#04x} at byte {at}, {len} bytes long, {} present)",
-                rest.len() - 9
-            )));
+            return cut(
+                format!(
+                    "the file ends inside a record (opcode {op:#04x} at byte {at}, {len} bytes long, {} present)",
+                    rest.len() - 9
+                ),
+                op,
+            );
         }
-        let body = &rest[9..9 + len];
-        self.pos += 9 + len;
-        Some(
-            parse_record(op, body)
-                .map(|r| (r, self.pos as u64))
-                .map_err(|e| format!("bad record at byte {}: {e}", self.pos - 9 - len)),
-        )
+        let body = &rest[9..9 + len as usize];
+        let at = self.pos;
+        self.pos += 9 + len as usize;
+        let parsed = crate::bounds::check(op, body)
+            .and_then(|()| parse_record(op, body).map_err(|e| one_line(&e)));
+        Some(parsed.map(|r| (r, self.pos as u64)).map_err(|e| BadRecord {
+            op,
+            why: format!("bad record at byte {at}: {e}"),
+            resumable: true,
+        }))
     }
 }
 
