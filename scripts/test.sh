@@ -77,9 +77,12 @@ step "rustfmt" fmt.log cargo fmt --all -- --check || status=1
 step "clippy" clippy.log cargo clippy -q --workspace --all-targets --features quartet-tests/vcan -- -D warnings || status=1
 step "cargo tests" cargo.log cargo test --workspace || status=1
 count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; cargo_counts=$counted
-# The binaries under test are target/debug's (built by the cargo tests; the suite builds
-# no second, release tree).
-timeout 600 cargo build -q --workspace --bins || status=1
+# The binaries under test are target/debug's, as the cargo tests built them for their
+# integration tests (a `cargo build --bins` here would build them again with the features of
+# a build without dev-dependencies: 50-75 s for nothing); the suite builds no release tree.
+for b in quartet quartet-plantsim; do
+  [ -x "target/debug/$b" ] || { echo "!! target/debug/$b was not built by the cargo tests"; status=1; }
+done
 rc=0
 step "cantools cross-check" cantools.log "$QUARTET_PY" tests/python/cantools_crosscheck.py target/debug/quartet || rc=1
 script_result $rc; [ $rc = 0 ] || status=1

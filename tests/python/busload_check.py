@@ -20,7 +20,7 @@ from pathlib import Path
 
 import candump_log
 
-CYCLES = 4000
+CYCLES = 2500  # of a 3 s HIL run's ~3100
 
 
 def main():

@@ -1,8 +1,8 @@
 //! HIL across processes on real SocketCAN: `quartet-plantsim` and `quartet run` as two
 //! processes in lockstep, the Fig. 7 trajectory with each controller on its own interface
 //! (vcan4, vcan12, vcan13 in the VM, each recorded by candump), and GPC once more on CiA
-//! 402 drives (vcan14); both exit 0 and the tracking error stays within the offline
-//! experiment's bounds.
+//! 402 drives (vcan14); both exit 0 and the tracking error is that of the same daemon and
+//! drives in one process (`quartet demo --lockstep`) to the table's last digit.
 #![cfg(feature = "vcan")]
 
 use quartet_tests::hil::{quartet, start_plant, stop_plant};
@@ -17,19 +17,35 @@ fn rms_mm(table: &str) -> f64 {
     after.split_whitespace().next().unwrap().parse().unwrap()
 }
 
-/// The offline bounds (`quartet experiment fig9`, 6 s): what run.sh computed natively
-/// into `$QUARTET_VCAN_OUT/fig9.json` (the VM's CPU is ~10x slower), else computed here.
-fn offline_fig9(out: &str) -> serde_json::Value {
-    let path = format!("{out}/fig9.json");
-    let json = match std::fs::read(&path) {
-        Ok(b) => b,
+/// Seconds of the Fig. 7 trajectory each HIL run tracks: on the VM's emulated CPU a
+/// simulated second across processes costs 10-17 s, so half the trajectory (the transient
+/// and the first turn) rather than all of it.
+const HIL_S: &str = "3";
+
+/// The in-process reference: `quartet demo --lockstep --duration 3 --controller C`, the
+/// same daemon and emulated drives in one process, which run.sh ran natively into
+/// `$QUARTET_VCAN_OUT/demo-C.txt` (the VM's CPU is ~10x slower); else run here.
+fn reference_rms_mm(out: &str, controller: &str) -> f64 {
+    let path = format!("{out}/demo-{controller}.txt");
+    let table = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
         Err(_) => {
-            let fig9 = quartet(&["experiment", "fig9", "--json", "--out", out]);
-            assert!(fig9.status.success());
-            fig9.stdout
+            let args = [
+                "demo",
+                "--lockstep",
+                "--duration",
+                HIL_S,
+                "--controller",
+                controller,
+            ];
+            let demo = quartet(&args);
+            assert!(demo.status.success());
+            String::from_utf8_lossy(&demo.stderr).into_owned()
         }
     };
-    serde_json::from_slice(&json).unwrap_or_else(|e| panic!("{path}: {e}"))
+    let stopped = format!("stopped after {HIL_S}.000 s running (stop requested)");
+    assert!(table.contains(&stopped), "{path}: {table}");
+    rms_mm(&table)
 }
 
 fn closed_loop_across_processes(controller: &str, iface: &str) {
@@ -40,7 +56,7 @@ fn closed_loop_across_processes(controller: &str, iface: &str) {
 /// `hil-{controller}.mcap` (quartet) or `hil-cia402-{controller}.mcap`.
 fn closed_loop_on(controller: &str, iface: &str, profile: &str) {
     let out = std::env::var("QUARTET_VCAN_OUT").expect("QUARTET_VCAN_OUT");
-    let offline = offline_fig9(&out);
+    let reference = reference_rms_mm(&out, controller);
     let name = if profile == "quartet" {
         controller.to_string()
     } else {
@@ -63,7 +79,7 @@ fn closed_loop_on(controller: &str, iface: &str, profile: &str) {
         iface,
         "--lockstep",
         "--duration",
-        "6",
+        HIL_S,
         "--config",
         &cfg,
         "--record",
@@ -82,16 +98,15 @@ fn closed_loop_on(controller: &str, iface: &str, profile: &str) {
         assert!(table.contains("CiA 402 drives operational"), "{table}");
     }
     let rms = rms_mm(&table);
-    let bound = offline[controller]["rms_error_mm"].as_f64().unwrap();
-    eprintln!("{name}: RMS observed error {rms:.4} mm over the processes, {bound:.4} mm offline");
+    eprintln!("{name}: RMS observed error {rms:.4} mm over the processes, {reference:.4} mm in one process");
+    // Lockstep is deterministic: across processes over the kernel's CAN the loop computes
+    // what it computes in one process, to the table's last printed digit.
     assert!(
-        rms <= 1.5 * bound,
-        "{controller}: {rms} mm vs offline {bound} mm"
+        (rms - reference).abs() < 0.5e-4,
+        "{controller}: {rms} mm over the processes vs {reference} mm in one process"
     );
-    assert!(
-        table.contains("stopped after 6.000 s running (stop requested)"),
-        "{table}"
-    );
+    let stopped = format!("stopped after {HIL_S}.000 s running (stop requested)");
+    assert!(table.contains(&stopped), "{table}");
 }
 
 #[test]

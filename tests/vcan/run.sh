@@ -35,8 +35,12 @@ for line in sys.stdin:
 export QUARTET_BIN_DIR="$root/target/debug"
 [ -n "$bins" ] || { cat "$out/build.log" >&2; echo "vcan: no test binaries were built" >&2; exit 1; }
 printf '%s\n' $bins > "$out/binaries"
-# The offline bounds of the HIL test, computed natively (the VM's CPU is ~10x slower).
-"$QUARTET_BIN_DIR/quartet" experiment fig9 --json --out "$out" > "$out/fig9.json"
+# The HIL tests' references, the same runs in one process, computed natively (the VM's
+# CPU is ~10x slower): vcan_hil.rs reads demo-<controller>.txt.
+for c in psd-projection gpc gpc-incremental; do
+  "$QUARTET_BIN_DIR/quartet" demo --lockstep --duration 3 --controller "$c" \
+    > /dev/null 2> "$out/demo-$c.txt" || { cat "$out/demo-$c.txt" >&2; exit 1; }
+done
 
 host_has_can() {
   "$QUARTET_PY" -c 'import socket; socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()' 2>/dev/null
