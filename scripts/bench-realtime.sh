@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The timing benchmark of issue 13: in one invocation, the host's floor (a bare SCHED_FIFO
-# clock_nanosleep loop at the daemon's period and priority, on the CPU the demo's loop uses:
-# `quartet doctor`) and `quartet demo` on the wall clock, each for the same time, then both
+# clock_nanosleep loop at the daemon's period and priority, on the CPU the demo's loop uses,
+# timing one step of the demo's controller after each wake-up: `quartet doctor --compute`)
+# and `quartet demo` on the wall clock, each for the same time, then both
 # tables side by side with their ratios. The bare loop brackets the demo (half before, half
 # after), because a VM's timing drifts over minutes. A benchmark, not a test: run it on a
 # quiet machine.
@@ -43,10 +44,12 @@ cpus=$(nproc)
 loop_cpu=$((cpus - 1))
 
 half=$(( (seconds + 1) / 2 ))
+# One configuration for both: the doctor's compute floor steps the demo's controller.
+printf 'controller = "%s"\n' "$controller" >"$out/bench.toml"
 bare() {
     echo "bench-realtime: bare loop on CPU $loop_cpu for ${half} s ($1; quartet doctor)" >&2
     set +e
-    $q doctor --seconds "$half" --cpu "$loop_cpu" --json >"$out/bare-$1.json"
+    $q doctor --config "$out/bench.toml" --compute --seconds "$half" --cpu "$loop_cpu" --json >"$out/bare-$1.json"
     local rc=$?
     set -e
     if [ $rc -gt 1 ]; then
@@ -57,7 +60,7 @@ bare() {
 bare before
 echo "bench-realtime: quartet demo --controller $controller for ${seconds} s on the wall clock" >&2
 set +e
-$q demo --controller "$controller" --duration "$seconds" --record "$out/demo.mcap" 2>"$out/demo.log"
+$q demo --config "$out/bench.toml" --duration "$seconds" --record "$out/demo.mcap" 2>"$out/demo.log"
 demo_rc=$?
 set -e
 bare after
@@ -95,7 +98,15 @@ for name, v in rows:
     print(f"  {name:<28}" + "".join(f"{x:>9.1f}" for x in v))
 print(f"  {'ratio demo / bare':<28}" + "".join(f"{ratio(a, b):>9}" for a, b in zip(demo, floor)))
 c = timing["compute_us"]
-print(f"{'demo: compute (wake→send)':<30}" + "".join(f"{x:>9.1f}" for x in [c['p50'], c['p99'], c['p999'], c['max']]))
+fb = json.load(open(f"{out}/bare-before.json"))["compute"]
+fa = json.load(open(f"{out}/bare-after.json"))["compute"]
+step = [(fb[k] + fa[k]) / 2 for k in keys]
+dc = [c['p50'], c['p99'], c['p999'], c['max']]
+print(f"compute ({fb['what']} after each wake-up of the bare loop; the demo's wake→send)")
+for name, v in [("bare step before", [fb[k] for k in keys]), ("bare step after", [fa[k] for k in keys]),
+                ("bare step (mean of the two)", step), ("demo loop", dc)]:
+    print(f"  {name:<28}" + "".join(f"{x:>9.1f}" for x in v))
+print(f"  {'ratio demo / bare':<28}" + "".join(f"{ratio(a, b):>9}" for a, b in zip(dc, step)))
 d = re.search(r"drives' answer lateness \(µs\): p50 ([\d.]+)  p99 ([\d.]+)  p99.9 ([\d.]+)  max ([\d.]+)  \((\d+) later", log)
 if d:
     print(f"{'drives: answer lateness':<30}" + "".join(f"{float(x):>9.1f}" for x in d.groups()[:4]))
@@ -122,8 +133,10 @@ verdicts = [
     ("loop lateness p99.9 within 1.2x of the bare loop's", late["p999"] <= 1.2 * floor[2]),
     ("no answer missing but after a late loop", sum(other) == 0),
 ]
+verdicts.append(("compute p99.9 within 1.2x of the bare step's", c["p999"] <= 1.2 * step[2]))
 if controller.startswith("gpc"):
     verdicts.append(("compute p99.9 <= 100 µs", c["p999"] <= 100.0))
+    verdicts.append(("  (the bare step's own p99.9 <= 100 µs on this host)", step[2] <= 100.0))
 for name, ok in verdicts:
     print(f"  {'yes' if ok else 'NO ':<4} {name}")
 EOF

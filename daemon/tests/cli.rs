@@ -484,6 +484,41 @@ fn doctor_names_what_it_sees_and_ends_with_a_verdict() {
     assert_eq!(t["period_us"], 1000.0);
     assert!(t["p50_us"].as_f64().unwrap() <= t["max_us"].as_f64().unwrap());
     assert_eq!(j["can_hold"], serde_json::json!(o.status.code() == Some(0)));
+    assert!(j["compute"].is_null(), "no --compute, no compute floor");
+    // --compute: one step of the configured controller after each wake-up, timed.
+    let dir = std::env::temp_dir().join(format!("quartet-doctor-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("psd.toml");
+    std::fs::write(&cfg, "controller = \"psd-projection\"\n").unwrap();
+    for (config, what) in [
+        (None, "gpc step, N = 20"),
+        (Some(&cfg), "psd-projection step"),
+    ] {
+        let mut args = vec!["doctor", "--seconds", "0.2", "--json", "--compute"];
+        if let Some(c) = config {
+            args.extend(["--config", c.to_str().unwrap()]);
+        }
+        let o = quartet(&args);
+        let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let c = &j["compute"];
+        assert_eq!(c["what"], what, "{j}");
+        assert_eq!(
+            c["steps"], j["timer"]["wakeups"],
+            "one step per wake-up: {j}"
+        );
+        let (p50, max) = (c["p50_us"].as_f64().unwrap(), c["max_us"].as_f64().unwrap());
+        assert!(0.0 < p50 && p50 <= max, "{c}");
+        let line = j["findings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|f| f["check"] == "compute floor");
+        assert!(
+            line.is_some_and(|f| f["seen"].as_str().unwrap().starts_with(what)),
+            "{j}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

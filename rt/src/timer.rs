@@ -40,6 +40,8 @@ pub struct TimerReport {
     pub warnings: Vec<String>,
     /// The scheduling policy and priority the loop ran with.
     pub policy: (i32, i32),
+    /// How long the work of [`measure_with`] took after each wake-up (ns); None without.
+    pub work: Option<Histogram>,
 }
 
 impl TimerReport {
@@ -58,10 +60,21 @@ impl TimerReport {
     }
 }
 
+/// A fixed computation the loop times after each wake-up: the floor of a loop's compute
+/// on this host, as the bare loop is the floor of its wake-ups.
+pub type Work = Box<dyn FnMut() + Send>;
+
 /// Runs the bare loop on a thread of its own (the caller's scheduling is untouched) and
 /// returns what it saw. Takes `duration_ns` (at most [`MAX_SECONDS`]).
 pub fn measure(cfg: &TimerConfig) -> std::io::Result<TimerReport> {
+    measure_with(cfg, None)
+}
+
+/// As [`measure`], and after each wake-up runs `work` and records how long it took. The
+/// work's own allocations, if any, are its business; the loop's are made before it starts.
+pub fn measure_with(cfg: &TimerConfig, work: Option<Work>) -> std::io::Result<TimerReport> {
     let cfg = *cfg;
+    let mut work = work;
     let period = cfg.period_ns.max(1);
     let duration = cfg.duration_ns.min(MAX_SECONDS * 1_000_000_000);
     std::thread::Builder::new()
@@ -70,6 +83,7 @@ pub fn measure(cfg: &TimerConfig) -> std::io::Result<TimerReport> {
             let warnings = make_realtime(&cfg.rt);
             let policy = current_policy();
             let mut lateness = Histogram::new();
+            let mut took = work.as_ref().map(|_| Histogram::new());
             let seconds = duration.div_ceil(1_000_000_000) as usize;
             let mut worst = vec![0u64; seconds.max(1)];
             let (mut late_periods, mut skipped) = (0, 0);
@@ -82,6 +96,10 @@ pub fn measure(cfg: &TimerConfig) -> std::io::Result<TimerReport> {
                 let now = monotonic_ns();
                 let late = now.saturating_sub(target);
                 lateness.record(late);
+                if let (Some(w), Some(h)) = (work.as_mut(), took.as_mut()) {
+                    w();
+                    h.record(monotonic_ns() - now);
+                }
                 let s = (((k * period) / 1_000_000_000) as usize).min(worst.len() - 1);
                 worst[s] = worst[s].max(late);
                 if late > period {
@@ -100,6 +118,7 @@ pub fn measure(cfg: &TimerConfig) -> std::io::Result<TimerReport> {
                 worst_per_second_ns: worst,
                 warnings,
                 policy,
+                work: took,
             }
         })?
         .join()
@@ -134,5 +153,28 @@ mod tests {
         );
         // Whether SCHED_FIFO was granted or not, the report says which, with a warning.
         assert_eq!(r.was_realtime(), r.warnings.is_empty(), "{:?}", r.warnings);
+        assert!(r.work.is_none());
+    }
+
+    #[test]
+    fn the_work_is_timed_once_per_wake_up() {
+        let spin = Box::new(|| {
+            let t = monotonic_ns();
+            while monotonic_ns() - t < 200_000 {}
+        });
+        let cfg = TimerConfig {
+            period_ns: 1_000_000,
+            duration_ns: 100_000_000,
+            rt: RtRequest {
+                priority: 80,
+                cpu: None,
+                lock_memory: false,
+            },
+        };
+        let r = measure_with(&cfg, Some(spin)).unwrap();
+        let w = r.work.expect("timed");
+        assert_eq!(w.len(), r.lateness.len(), "once per wake-up");
+        // 200 µs of spinning takes at least that (and is reported in whole ns).
+        assert!(w.quantile(0.0) >= 200_000, "{}", w.quantile(0.0));
     }
 }

@@ -92,7 +92,7 @@ pub(crate) fn load_config(path: Option<&PathBuf>) -> Result<(DaemonConfig, Strin
     }
 }
 
-fn load_robot(cfg: &DaemonConfig) -> Result<(Description, String)> {
+pub(crate) fn load_robot(cfg: &DaemonConfig) -> Result<(Description, String)> {
     match &cfg.robot {
         None => Ok((
             Description::default_robot(),

@@ -9,7 +9,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use quartet_rt::timer::{measure, TimerConfig, TimerReport};
+use quartet_rt::timer::{measure_with, TimerConfig, TimerReport};
 use quartet_rt::{make_realtime, RtRequest};
 use serde::Serialize;
 
@@ -31,6 +31,11 @@ pub struct DoctorArgs {
     /// Measure the timer on this CPU instead of the configuration's `[loop] cpu`.
     #[arg(long)]
     cpu: Option<usize>,
+    /// Also time one step of the configured controller after each wake-up of the timer
+    /// check (a fixed input, as `cargo bench --bench control` times it): the floor of the
+    /// loop's compute on this host, to read its compute percentiles against.
+    #[arg(long)]
+    compute: bool,
     /// Print the findings as JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -432,9 +437,37 @@ pub fn can_interface(
 }
 
 /// The last line: can this host hold the period, and with how much margin.
+/// The compute floor's line (`--compute`): the fixed step's time after each wake-up. The
+/// period must hold a late wake-up and a long step together.
+pub fn compute(r: &TimerReport, what: &str) -> Option<Finding> {
+    let w = r.work.as_ref()?;
+    let c = w.quantiles_us();
+    let period_us = r.period_ns as f64 * 1e-3;
+    let late = r.lateness.quantiles_us().p999;
+    let seen = format!("{what}: µs {c} ({} steps)", w.len());
+    Some(if late + c.p999 > period_us {
+        finding(
+            "compute floor",
+            seen,
+            Verdict::Fail,
+            "wake-up lateness p99.9 and this step's p99.9 together exceed the period: lengthen [loop] period_us, shorten the horizon, or give the loop a quieter CPU",
+        )
+    } else if c.p999 > 0.5 * period_us {
+        finding(
+            "compute floor",
+            seen,
+            Verdict::Warn,
+            "the step alone takes more than half the period at p99.9",
+        )
+    } else {
+        finding("compute floor", seen, Verdict::Ok, "")
+    })
+}
+
 pub fn verdict(findings: &[Finding], r: &TimerReport) -> (bool, String) {
     let period_us = r.period_ns as f64 * 1e-3;
     let q = r.lateness.quantiles_us();
+    let step = r.work.as_ref().map(|w| w.quantiles_us().p999);
     let fails: Vec<&str> = findings
         .iter()
         .filter(|f| f.verdict == Verdict::Fail)
@@ -449,7 +482,7 @@ pub fn verdict(findings: &[Finding], r: &TimerReport) -> (bool, String) {
             ),
         );
     }
-    let margin = 100.0 * (1.0 - q.p999 / period_us);
+    let margin = 100.0 * (1.0 - (q.p999 + step.unwrap_or(0.0)) / period_us);
     let warns = findings
         .iter()
         .filter(|f| f.verdict == Verdict::Warn)
@@ -457,8 +490,9 @@ pub fn verdict(findings: &[Finding], r: &TimerReport) -> (bool, String) {
     (
         true,
         format!(
-            "this host can hold {period_us:.0} µs: wake-up lateness p99.9 {:.0} µs leaves {margin:.0} % of the period; {} stall(s) longer than a period{}",
+            "this host can hold {period_us:.0} µs: wake-up lateness p99.9 {:.0} µs{} leaves {margin:.0} % of the period; {} stall(s) longer than a period{}",
             q.p999,
+            step.map_or(String::new(), |c| format!(" + the step's p99.9 {c:.0} µs")),
             r.late_periods,
             if warns > 0 {
                 format!("; {warns} warning(s) cost margin")
@@ -485,10 +519,22 @@ struct TimerJson {
     stall_seconds: Vec<usize>,
 }
 
+/// `--compute`: the fixed step's time after each wake-up (µs).
+#[derive(Serialize)]
+struct ComputeJson {
+    what: String,
+    steps: u64,
+    p50_us: f64,
+    p99_us: f64,
+    p999_us: f64,
+    max_us: f64,
+}
+
 #[derive(Serialize)]
 struct Report<'a> {
     findings: &'a [Finding],
     timer: TimerJson,
+    compute: Option<ComputeJson>,
     can_hold: bool,
     verdict: &'a str,
 }
@@ -547,17 +593,28 @@ pub fn doctor(a: DoctorArgs) -> Result<ExitCode> {
             a.seconds
         );
     }
-    let report = measure(&TimerConfig {
-        period_ns: l.period_us * 1000,
-        duration_ns: (a.seconds * 1e9) as u64,
-        rt: RtRequest {
-            priority: l.rt_priority,
-            cpu,
-            lock_memory: false,
+    let work = if a.compute {
+        let (desc, _) = super::daemon::load_robot(&cfg)?;
+        Some(super::floor::controller_step(&cfg, &desc)?)
+    } else {
+        None
+    };
+    let what = work.as_ref().map(|(_, w)| w.clone());
+    let report = measure_with(
+        &TimerConfig {
+            period_ns: l.period_us * 1000,
+            duration_ns: (a.seconds * 1e9) as u64,
+            rt: RtRequest {
+                priority: l.rt_priority,
+                cpu,
+                lock_memory: false,
+            },
         },
-    })
+        work.map(|(w, _)| w),
+    )
     .context("the timer check")?;
     findings.push(timer(&report, a.seconds));
+    findings.extend(what.as_deref().and_then(|w| compute(&report, w)));
     let (ok, line) = verdict(&findings, &report);
     let mut out = std::io::stdout().lock();
     if a.json {
@@ -578,6 +635,17 @@ pub fn doctor(a: DoctorArgs) -> Result<ExitCode> {
                 skipped_periods: report.skipped_periods,
                 stall_seconds: report.stall_seconds(),
             },
+            compute: report.work.as_ref().map(|w| {
+                let c = w.quantiles_us();
+                ComputeJson {
+                    what: what.clone().unwrap_or_default(),
+                    steps: w.len(),
+                    p50_us: c.p50,
+                    p99_us: c.p99,
+                    p999_us: c.p999,
+                    max_us: c.max,
+                }
+            }),
             can_hold: ok,
             verdict: &line,
         };
@@ -681,7 +749,50 @@ mod tests {
                 },
                 80,
             ),
+            work: None,
         }
+    }
+
+    #[test]
+    fn the_compute_floor_must_fit_in_the_period_beside_a_late_wake_up() {
+        let with_step = |step_us: u64| {
+            let late: Vec<u64> = [20; 998].iter().chain(&[300, 300]).copied().collect();
+            let mut r = report(&late, 0, true);
+            let mut w = Histogram::new();
+            for _ in 0..1000 {
+                w.record(step_us * 1000);
+            }
+            r.work = Some(w);
+            r
+        };
+        assert!(
+            compute(&report(&[20], 0, true), "gpc step").is_none(),
+            "no --compute, no line"
+        );
+        let ok = compute(&with_step(50), "gpc step, N = 20").unwrap();
+        assert_eq!(ok.verdict, Verdict::Ok);
+        assert!(
+            ok.seen.starts_with("gpc step, N = 20: µs p50 50.0"),
+            "{}",
+            ok.seen
+        );
+        assert_eq!(
+            compute(&with_step(600), "s").unwrap().verdict,
+            Verdict::Warn
+        );
+        // 300 µs late and 750 µs of work do not fit in 1000 µs.
+        let fail = compute(&with_step(750), "s").unwrap();
+        assert_eq!(fail.verdict, Verdict::Fail);
+        let (can, line) = verdict(&[fail], &with_step(750));
+        assert!(!can && line.contains("compute floor"), "{line}");
+        // The margin counts both.
+        let r = with_step(100);
+        let (can, line) = verdict(&[compute(&r, "s").unwrap()], &r);
+        assert!(can, "{line}");
+        assert!(
+            line.contains("wake-up lateness p99.9 300 µs + the step's p99.9 100 µs leaves 60 %"),
+            "{line}"
+        );
     }
 
     #[test]

@@ -3,4 +3,5 @@ pub mod daemon;
 pub mod dbc;
 pub mod doctor;
 pub mod experiment;
+mod floor;
 mod outdir;

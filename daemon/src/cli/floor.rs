@@ -1,0 +1,69 @@
+//! The compute floor of `quartet doctor --compute`: one step of the configured controller
+//! on a fixed input (the Fig. 7 trajectory at 1.2 s, the estimate a little off it, as
+//! criterion's `controller_step` benchmark times it), run by the bare timer loop after
+//! each wake-up. On a host whose hypervisor takes the CPU away now and then, a fixed
+//! computation's tail is the host's as much as the code's; the daemon's compute percentiles
+//! are read against this floor, measured in the same invocation.
+
+use anyhow::{Context, Result};
+use nalgebra::Vector3;
+use quartet_control::{ControlInput, ControlOutput, Controller};
+use quartet_model::kinematics::Pose;
+use quartet_model::trajectory::Trajectory;
+use quartet_model::{Description, Robot};
+use quartet_rt::timer::Work;
+use quartet_runtime::config::DaemonConfig;
+
+/// The step, ready to run once per wake-up, and what it is (e.g. "gpc step, N = 20").
+pub fn controller_step(cfg: &DaemonConfig, desc: &Description) -> Result<(Work, String)> {
+    let robot = Robot::nominal(desc);
+    let period_s = cfg.period_s();
+    let control = cfg.control();
+    let tr = Trajectory::fig7();
+    let t = 1.2;
+    let s = tr.sample(t);
+    let x_est: Pose = s.x + Vector3::new(1e-4, -5e-5, 1e-3);
+    let conf = robot
+        .inverse_kinematics(&x_est)
+        .context("the compute floor's input pose")?;
+    let q1_meas = conf.q1();
+    let q1_ref = robot
+        .drive_angles(&s.x)
+        .context("the compute floor's reference pose")?;
+    let a = robot
+        .jacobian(&conf)
+        .context("the compute floor's Jacobian")?
+        .input_matrix();
+    let mut ctl = Controller::new(cfg.controller, &control, &robot, period_s);
+    let mut preview = vec![Pose::zeros(); ctl.preview_len()];
+    tr.preview(t, period_s, &mut preview);
+    let what = match ctl.preview_len() {
+        0 => format!("{} step", cfg.controller.name()),
+        n => format!("{} step, N = {n}", cfg.controller.name()),
+    };
+    let mut out = ControlOutput::default();
+    let input = ControlInput {
+        q1_meas,
+        q1_ref,
+        x_est,
+        xdot_est: s.xdot,
+        a,
+        preview: &preview,
+    };
+    ctl.step(&input, &mut out)
+        .map_err(|e| anyhow::anyhow!("the compute floor's {what}: {e:?}"))?;
+    let step = move || {
+        let input = ControlInput {
+            q1_meas,
+            q1_ref,
+            x_est,
+            xdot_est: s.xdot,
+            a,
+            preview: &preview,
+        };
+        // It succeeded on this input above; the same input gives the same result.
+        let _ = ctl.step(std::hint::black_box(&input), &mut out);
+        std::hint::black_box(&out);
+    };
+    Ok((Box::new(step), what))
+}
