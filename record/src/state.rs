@@ -94,6 +94,20 @@ pub enum Reason {
         /// How long the wake-up came late (ms, rounded down).
         ms: u32,
     },
+    /// A drive's heartbeat stopped: nothing from it for longer than its consumer time
+    /// (3 producer periods, CiA 301 heartbeat consumer).
+    HeartbeatLost {
+        /// Drive 1..4.
+        drive: u8,
+        /// How long it has been silent (ms).
+        ms: u32,
+    },
+    /// A drive sent its boot-up message during the run: it reset, and whatever it was
+    /// configured with at start-up is gone.
+    DriveRebooted {
+        /// Drive 1..4.
+        drive: u8,
+    },
     /// Not every drive reported Enabled in time.
     EnableTimeout,
     /// The controller failed.
@@ -121,6 +135,12 @@ impl Reason {
             Reason::Workspace => "pose outside the workspace or near a singularity".into(),
             Reason::Overruns => "too many overruns".into(),
             Reason::Stall { ms } => format!("the host stalled the loop for {ms} ms"),
+            Reason::HeartbeatLost { drive, ms } => {
+                format!("heartbeat of drive {drive} lost: silent for {ms} ms")
+            }
+            Reason::DriveRebooted { drive } => {
+                format!("drive {drive} rebooted during the run (boot-up message)")
+            }
             Reason::EnableTimeout => "not every drive enabled in time".into(),
             Reason::ControllerError => "controller failed".into(),
             Reason::BusOff => "the CAN controller is bus-off".into(),

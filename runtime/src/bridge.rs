@@ -14,7 +14,7 @@ use quartet_model::Robot;
 
 use super::config::DaemonConfig;
 pub use super::drive::DriveView;
-use super::drive::{native::Native, DriveProfile, Frames, Wire};
+use super::drive::{native::Native, Alarm, DriveProfile, Frames, Wire};
 use super::safety::{BurstDetector, Reason, SafetyState};
 use super::supervisor::{self, Action, Decision, Inputs, Outcome};
 use quartet_control::estimator::Estimator;
@@ -381,6 +381,15 @@ impl Bridge {
                     FaultCode::NoFault
                 };
                 why.get_or_insert(Reason::DriveFault { drive, code });
+            }
+            match d.alarm {
+                Some(Alarm::HeartbeatLost { ms }) => {
+                    why.get_or_insert(Reason::HeartbeatLost { drive, ms });
+                }
+                Some(Alarm::Rebooted) => {
+                    why.get_or_insert(Reason::DriveRebooted { drive });
+                }
+                None => {}
             }
             if let Some(w) = why {
                 if in_motion {

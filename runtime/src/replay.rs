@@ -183,11 +183,14 @@ pub fn replay(
                     rec.path.display()
                 )
             })?;
-            Some(Box::new(crate::drive::cia402::Cia402::new(
-                cfg.drives.node_ids,
-                &info,
-                Robot::nominal(desc).drive.torque_constant,
-            )))
+            Some(Box::new(
+                crate::drive::cia402::Cia402::new(
+                    cfg.drives.node_ids,
+                    &info,
+                    Robot::nominal(desc).drive.torque_constant,
+                )
+                .supervise_heartbeat(cfg.drives.heartbeat_ms, cfg.loop_.period_us),
+            ))
         }
     };
     let mut recorder = match out {

@@ -202,6 +202,7 @@ fn drive_profile(
                 std::io::stderr(),
                 "quartet: CiA 402 drives operational; motor rated torque {rated:?} mN m"
             );
+            let profile = profile.supervise_heartbeat(d.heartbeat_ms, cfg.loop_.period_us);
             Ok((Some(Box::new(profile)), text))
         }
         Err(e) => {

@@ -21,7 +21,7 @@ use quartet_dbc::sdo::{self, AbortCode, Address, Request, Response, Value};
 use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{CanFrame, FaultCode};
 
-use super::{DriveProfile, DriveView, Frames, Wire};
+use super::{Alarm, DriveProfile, DriveView, Frames, Wire};
 use crate::supervisor::Action;
 
 /// COB-ID of the RPDO all four drives share.
@@ -434,16 +434,35 @@ pub struct Cia402 {
     /// cycles since (a step is repeated when the statusword has not moved after
     /// [`STEP_RETRY_CYCLES`]).
     step: [Option<(State, u32)>; 4],
+    /// Heartbeat consumer time in cycles (0 = not supervised): counted in the loop's
+    /// cycles, not on the wall clock, so that it means the same in lockstep (where a cycle
+    /// is one simulated period however long it takes) as on the rig.
+    heartbeat_timeout_cycles: u64,
+    /// The cycle each drive's last heartbeat arrived in (None: none yet; the loop's first
+    /// cycle starts the count).
+    last_heartbeat_k: [Option<u64>; 4],
+    /// The loop's period (µs), to report a silence in ms.
+    period_us: u64,
+    /// A boot-up message arrived during the run (latched until the next enable request).
+    rebooted: [bool; 4],
 }
+
+/// Heartbeat periods of silence after which a drive counts as lost (the consumer time).
+pub const HEARTBEAT_PERIODS_LOST: u64 = 3;
 
 /// Cycles a state-machine step waits for the statusword to show it before it is repeated.
 pub const STEP_RETRY_CYCLES: u32 = 10;
 
 impl Cia402 {
     /// The profile for drives with these node ids and rated torques; 1 A of motor current
-    /// is `kt` N m of motor torque.
+    /// is `kt` N m of motor torque. Heartbeats are not supervised until
+    /// [`Self::supervise_heartbeat`].
     pub fn new(node_ids: [u8; 4], info: &[DriveInfo; 4], kt: f64) -> Self {
         Cia402 {
+            heartbeat_timeout_cycles: 0,
+            last_heartbeat_k: [None; 4],
+            period_us: 1000,
+            rebooted: [false; 4],
             node_ids,
             // ‰ = I · Kt · 1000 mN m/N m / rated (mN m) · 1000 ‰
             permille_per_amp: std::array::from_fn(|i| kt * 1e6 / info[i].rated_torque_mnm as f64),
@@ -451,6 +470,17 @@ impl Cia402 {
             controlword: [0; 4],
             step: [None; 4],
         }
+    }
+
+    /// Consumes the drives' heartbeats (CiA 301): produced every `heartbeat_ms`, a drive
+    /// silent for [`HEARTBEAT_PERIODS_LOST`] of them, counted in loop cycles of
+    /// `period_us`, raises [`Alarm::HeartbeatLost`]; a boot-up message, [`Alarm::Rebooted`].
+    pub fn supervise_heartbeat(mut self, heartbeat_ms: u16, period_us: u64) -> Self {
+        let period_us = period_us.max(1);
+        self.period_us = period_us;
+        self.heartbeat_timeout_cycles =
+            (HEARTBEAT_PERIODS_LOST * heartbeat_ms as u64 * 1000).div_ceil(period_us);
+        self
     }
 
     fn drive_of(&self, node: u8) -> Option<usize> {
@@ -511,12 +541,34 @@ impl DriveProfile for Cia402 {
                 let code = u16::from_le_bytes([d[0], d[1]]);
                 drives[i].fault = ds402::fault_of_emcy(code);
             }
-            (0x580 | 0x700, Some(_)) => {} // SDO answers to controlword writes, heartbeats
+            // Heartbeat (CiA 301): the NMT state; 0 is a boot-up message, i.e. the node
+            // reset since start-up.
+            (0x700, Some(i)) if d.len() == 1 => {
+                self.last_heartbeat_k[i] = Some(wire.k);
+                if d[0] == 0 {
+                    self.rebooted[i] = true;
+                }
+            }
+            (0x580, Some(_)) => {} // SDO answers to controlword writes
             _ => wire.stats.foreign += 1,
         }
     }
 
-    fn end_drain(&mut self, _drives: &mut [DriveView; 4], _wire: Wire) {}
+    fn end_drain(&mut self, drives: &mut [DriveView; 4], wire: Wire) {
+        for (i, view) in drives.iter_mut().enumerate() {
+            let last = *self.last_heartbeat_k[i].get_or_insert(wire.k);
+            let silent = wire.k - last;
+            view.alarm = if self.rebooted[i] {
+                Some(Alarm::Rebooted)
+            } else if self.heartbeat_timeout_cycles > 0 && silent > self.heartbeat_timeout_cycles {
+                Some(Alarm::HeartbeatLost {
+                    ms: (silent * self.period_us / 1000) as u32,
+                })
+            } else {
+                None
+            };
+        }
+    }
 
     fn request(&mut self, action: Action) -> Frames {
         let mut out = Frames::new();
@@ -524,6 +576,8 @@ impl DriveProfile for Cia402 {
             Action::None => {}
             Action::ClearFaultAndEnable => {
                 // (Re)start the walk: `enabling` takes each drive one step per statusword.
+                // A drive that rebooted is configured again only by a new start-up
+                // (`quartet run`), which also clears its latch.
                 self.step = [None; 4];
                 return self.enabling();
             }
@@ -703,6 +757,176 @@ mod tests {
             ),
             "{e}"
         );
+    }
+
+    /// The bridge over CiA 402 drives after a real start-up, in lockstep in this thread;
+    /// `keep(frame)` decides which of the drives' frames reach the daemon. Runs until a
+    /// safe-stop (or `max` cycles); returns the reason and the cycle.
+    fn run_until_safe_stop(
+        max: u64,
+        reboot: Option<(u64, u8)>,
+        keep: impl Fn(u64, &CanFrame) -> bool,
+    ) -> (crate::safety::Reason, u64) {
+        use crate::bridge::Bridge;
+        use crate::config::DaemonConfig;
+        use crate::safety::SafetyState;
+        use quartet_model::trajectory::Trajectory;
+        use quartet_model::Robot;
+        use quartet_plantsim::runner::Emulation;
+        let ids = [1, 2, 3, 4];
+        let bus = EmbeddedBus::new(1 << 14);
+        let mut me = bus.node("daemon");
+        let mut node = bus.node("drives");
+        let core = PlantCore::new(
+            &Description::default_robot(),
+            PlantConfig::default(),
+            FaultPlan::default(),
+        )
+        .unwrap();
+        // Start-up with the drives on a thread of their own (it waits for their answers).
+        let stop = Arc::new(AtomicBool::new(false));
+        let s2 = stop.clone();
+        let h = std::thread::spawn(move || {
+            let mut plant = Cia402Plant::new(core, ids).unwrap();
+            let stop = Stop {
+                flag: &s2,
+                after_s: None,
+            };
+            let mode = Mode::Lockstep;
+            quartet_plantsim::run(&mut plant, &mut node, mode, stop, None, &mut Timing::new())
+                .unwrap();
+            (plant, node)
+        });
+        let (profile, _) = startup(&mut me, &cfg(ids)).unwrap();
+        stop.store(true, Ordering::Relaxed);
+        let (mut plant, mut node) = h.join().unwrap();
+        let cfg_d = DaemonConfig {
+            controller: quartet_control::ControllerKind::PsdProjection,
+            ..DaemonConfig::default()
+        };
+        let desc = Description::default_robot();
+        let profile = Box::new(profile.supervise_heartbeat(100, 1000));
+        let mut bridge =
+            Bridge::with_profile(&cfg_d, Robot::nominal(&desc), Trajectory::fig7(), profile);
+        let mut out = Vec::new();
+        for k in 0..max {
+            let now = 1_000_000_000 + k * 1_000_000;
+            bridge.cycle(now, &mut me, None, &mut |_| {});
+            if bridge.state() == SafetyState::SafeStop {
+                return (bridge.reason(), k);
+            }
+            if reboot.is_some_and(|(at, _)| at == k) {
+                // The node resets as after a power glitch: boot-up, pre-operational.
+                let n = reboot.unwrap().1;
+                plant
+                    .handle(&CanFrame::new(0x000, &[129, n]).unwrap())
+                    .unwrap();
+            }
+            while let Some(Received::Frame(rx)) = node.recv(Duration::ZERO).unwrap() {
+                let sync = plant.handle(&rx.frame).unwrap();
+                plant.take_due(f64::INFINITY, &mut out);
+                if sync {
+                    plant.advance_to(plant.time() + 1e-3).unwrap();
+                    plant.take_due(f64::INFINITY, &mut out);
+                }
+            }
+            for f in out.drain(..) {
+                if keep(k, &f) {
+                    node.send(&f).unwrap();
+                }
+            }
+        }
+        panic!("no safe-stop in {max} cycles: {:?}", bridge.state());
+    }
+
+    #[test]
+    fn a_drive_whose_heartbeat_stops_or_that_reboots_means_safe_stop_naming_it() {
+        use crate::safety::Reason;
+        // Drive u2's heartbeats lost from cycle 1000 on, its TPDOs still arriving: its
+        // last heartbeat came at most 100 cycles before; 300 silent cycles are tolerated.
+        let (why, k) = run_until_safe_stop(3000, None, |k, f| !(k >= 1000 && f.id() == 0x702));
+        let Reason::HeartbeatLost { drive: 2, ms } = why else {
+            panic!("{why:?} at cycle {k}")
+        };
+        assert!((301..=302).contains(&ms), "{ms} ms");
+        assert!((1201..=1302).contains(&k), "safe-stop in cycle {k}");
+        assert_eq!(
+            why.describe(),
+            format!("heartbeat of drive 2 lost: silent for {ms} ms")
+        );
+        // Drive u3 resets at cycle 800: its boot-up message stops the run in the cycle it
+        // arrives, before its missing TPDOs would.
+        let (why, k) = run_until_safe_stop(3000, Some((800, 3)), |_, _| true);
+        assert_eq!(why, Reason::DriveRebooted { drive: 3 });
+        assert_eq!(k, 801, "the cycle after the reset");
+        assert_eq!(
+            why.describe(),
+            "drive 3 rebooted during the run (boot-up message)"
+        );
+    }
+
+    #[test]
+    fn a_silent_heartbeat_and_a_boot_up_during_the_run_raise_alarms() {
+        let info = [DriveInfo {
+            device_type: 0x20192,
+            identity: [0; 4],
+            rated_torque_mnm: 47,
+        }; 4];
+        let ids = [5, 6, 7, 8];
+        // 100 ms heartbeats, 1 ms cycles: lost after 300 silent cycles.
+        let mut p = Cia402::new(ids, &info, 0.0234).supervise_heartbeat(100, 1000);
+        let mut d = [DriveView::default(); 4];
+        let mut stats = BridgeStats::default();
+        let mut burst = None;
+        let mut cycle = |p: &mut Cia402, k: u64, frames: &[CanFrame], d: &mut [DriveView; 4]| {
+            for f in frames {
+                let wire = Wire {
+                    k,
+                    stats: &mut stats,
+                    e2e_burst: &mut burst,
+                };
+                p.take(f, 1, d, wire);
+            }
+            let wire = Wire {
+                k,
+                stats: &mut stats,
+                e2e_burst: &mut burst,
+            };
+            p.end_drain(d, wire);
+            d.map(|v| v.alarm)
+        };
+        let hb = |node: u8, state: u8| CanFrame::new(0x700 + node as u32, &[state]).unwrap();
+        let all: Vec<CanFrame> = ids.iter().map(|n| hb(*n, 5)).collect();
+        // The loop's first cycle starts the count; heartbeats in cycle 100 restart it.
+        assert_eq!(cycle(&mut p, 10, &[], &mut d), [None; 4]);
+        assert_eq!(cycle(&mut p, 100, &all, &mut d), [None; 4]);
+        assert_eq!(
+            cycle(&mut p, 400, &[], &mut d),
+            [None; 4],
+            "300 silent cycles: not yet"
+        );
+        // Drive u2 keeps beating, the others fall silent.
+        let lost = Some(Alarm::HeartbeatLost { ms: 301 });
+        assert_eq!(
+            cycle(&mut p, 401, &[hb(6, 5)], &mut d),
+            [lost, None, lost, lost]
+        );
+        // Drive u3 sends a boot-up message: it reset. Latched, whatever follows.
+        let after = [hb(5, 5), hb(6, 5), hb(7, 0), hb(8, 5)];
+        let rebooted = Some(Alarm::Rebooted);
+        assert_eq!(
+            cycle(&mut p, 402, &after, &mut d),
+            [None, None, rebooted, None]
+        );
+        assert_eq!(
+            cycle(&mut p, 403, &all, &mut d),
+            [None, None, rebooted, None]
+        );
+        // Not supervised: silence is no alarm (the TPDOs' freshness still is).
+        let mut q = Cia402::new(ids, &info, 0.0234);
+        assert_eq!(cycle(&mut q, 0, &[], &mut d), [None; 4]);
+        assert_eq!(cycle(&mut q, 100_000, &[], &mut d), [None; 4]);
+        assert_eq!(stats.foreign, 0, "heartbeats are the drives' own frames");
     }
 
     #[test]

@@ -33,6 +33,20 @@ pub struct DriveView {
     pub fault: FaultCode,
     /// A first (absolute) position has arrived.
     pub started: bool,
+    /// What the profile's own supervision of the drive saw (CiA 402: its heartbeat).
+    pub alarm: Option<Alarm>,
+}
+
+/// A drive's trouble that is neither a fault it reports nor missing feedback.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Alarm {
+    /// Its heartbeat has been silent for this long (ms), beyond the consumer time.
+    HeartbeatLost {
+        /// Silent for (ms).
+        ms: u32,
+    },
+    /// It sent a boot-up message after start-up: it reset.
+    Rebooted,
 }
 
 impl Default for DriveView {
@@ -47,6 +61,7 @@ impl Default for DriveView {
             rx_ns: 0,
             fault: FaultCode::NoFault,
             started: false,
+            alarm: None,
         }
     }
 }
