@@ -10,7 +10,7 @@ quartet=$1
 rec=target/test-logs/demo.mcap
 out=target/test-logs/demo.analysis
 mkdir -p target/test-logs
-rm -f "$rec"
+rm -rf "$rec" "$out"
 "$quartet" demo --lockstep --duration 3 --record "$rec"
 "$QUARTET_PY" tests/python/check_mcap.py "$rec"
 "$(dirname "$QUARTET_PY")/pymcap-cli" doctor "$rec" | tail -n 2

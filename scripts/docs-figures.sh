@@ -5,6 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build -q --release -p quartet
 work=target/docs-figures
+rm -rf "$work"  # its recordings and analyses are made anew (recordings are never overwritten)
 mkdir -p "$work" docs/figures
 for c in psd psd-projection gpc gpc-incremental; do
   # Plain PSD may end in a safe-stop (the drives fight and heat up): the figures show it.
