@@ -1,8 +1,9 @@
 //! HIL across processes on real SocketCAN: `quartet-plantsim` and `quartet run` as two
 //! processes in lockstep, the Fig. 7 trajectory with each controller on its own interface
-//! (vcan4, vcan12, vcan13 in the VM, each recorded by candump), and GPC once more on CiA
-//! 402 drives (vcan14); both exit 0 and the tracking error is that of the same daemon and
-//! drives in one process (`quartet demo --lockstep`) to the table's last digit.
+//! (vcan4, vcan12, vcan13 in the VM, each recorded by candump), and each once more on CiA
+//! 402 drives (vcan14 for GPC, recorded by candump; vcan16, vcan17); both exit 0 and the
+//! tracking error is that of the same daemon and drives in one process (`quartet demo
+//! --lockstep [--profile cia402]`) to the table's last digit.
 #![cfg(feature = "vcan")]
 
 use quartet_tests::hil::{quartet, start_plant, stop_plant};
@@ -22,11 +23,12 @@ fn rms_mm(table: &str) -> f64 {
 /// and the first turn) rather than all of it.
 const HIL_S: &str = "3";
 
-/// The in-process reference: `quartet demo --lockstep --duration 3 --controller C`, the
-/// same daemon and emulated drives in one process, which run.sh ran natively into
-/// `$QUARTET_VCAN_OUT/demo-C.txt` (the VM's CPU is ~10x slower); else run here.
-fn reference_rms_mm(out: &str, controller: &str) -> f64 {
-    let path = format!("{out}/demo-{controller}.txt");
+/// The in-process reference: `quartet demo --lockstep --duration 3 --controller C
+/// --profile P`, the same daemon and emulated drives in one process, which run.sh ran
+/// natively into `$QUARTET_VCAN_OUT/demo-P-C.txt` (the VM's CPU is ~10x slower); else run
+/// here.
+fn reference_rms_mm(out: &str, controller: &str, profile: &str) -> f64 {
+    let path = format!("{out}/demo-{profile}-{controller}.txt");
     let table = match std::fs::read_to_string(&path) {
         Ok(t) => t,
         Err(_) => {
@@ -37,6 +39,8 @@ fn reference_rms_mm(out: &str, controller: &str) -> f64 {
                 HIL_S,
                 "--controller",
                 controller,
+                "--profile",
+                profile,
             ];
             let demo = quartet(&args);
             assert!(demo.status.success());
@@ -56,7 +60,7 @@ fn closed_loop_across_processes(controller: &str, iface: &str) {
 /// `hil-{controller}.mcap` (quartet) or `hil-cia402-{controller}.mcap`.
 fn closed_loop_on(controller: &str, iface: &str, profile: &str) {
     let out = std::env::var("QUARTET_VCAN_OUT").expect("QUARTET_VCAN_OUT");
-    let reference = reference_rms_mm(&out, controller);
+    let reference = reference_rms_mm(&out, controller, profile);
     let name = if profile == "quartet" {
         controller.to_string()
     } else {
@@ -129,4 +133,14 @@ fn closed_loop_across_processes_cia402_gpc() {
     // The same loop on CiA 402 drives: the daemon as CANopen master (NMT, SDO start-up, the
     // shared RPDO, SYNC, TPDOs), quartet-plantsim --profile cia402 as the four nodes.
     closed_loop_on("gpc", "vcan14", "cia402");
+}
+
+#[test]
+fn closed_loop_across_processes_cia402_psd_projection() {
+    closed_loop_on("psd-projection", "vcan16", "cia402");
+}
+
+#[test]
+fn closed_loop_across_processes_cia402_gpc_incremental() {
+    closed_loop_on("gpc-incremental", "vcan17", "cia402");
 }

@@ -24,9 +24,9 @@ modprobe vcan 2>/dev/null || true
 # vcan0: SocketCAN round trip (candump-checked), later the bus-load replay; vcan1: down on
 # purpose; vcan2: timeouts; vcan3: filters and the plantsim process; vcan4, vcan12, vcan13:
 # the HIL runs (candump-checked against their MCAP files); vcan5..vcan11: fault drills and
-# the third-party drive; vcan14: the HIL run on CiA 402 drives; vcan15: python canopen as
-# their master.
-for i in $(seq 0 15); do
+# the third-party drive; vcan14, vcan16, vcan17: the HIL runs on CiA 402 drives; vcan15:
+# python canopen as their master.
+for i in $(seq 0 17); do
   ip link show vcan$i >/dev/null 2>&1 || ip link add dev vcan$i type vcan
   if [ $i = 1 ]; then ip link set down vcan1; else ip link set up vcan$i; fi || exit 1
 done

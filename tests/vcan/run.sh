@@ -36,10 +36,12 @@ export QUARTET_BIN_DIR="$root/target/debug"
 [ -n "$bins" ] || { cat "$out/build.log" >&2; echo "vcan: no test binaries were built" >&2; exit 1; }
 printf '%s\n' $bins > "$out/binaries"
 # The HIL tests' references, the same runs in one process, computed natively (the VM's
-# CPU is ~10x slower): vcan_hil.rs reads demo-<controller>.txt.
-for c in psd-projection gpc gpc-incremental; do
-  "$QUARTET_BIN_DIR/quartet" demo --lockstep --duration 3 --controller "$c" \
-    > /dev/null 2> "$out/demo-$c.txt" || { cat "$out/demo-$c.txt" >&2; exit 1; }
+# CPU is ~10x slower): vcan_hil.rs reads demo-<profile>-<controller>.txt.
+for p in quartet cia402; do
+  for c in psd-projection gpc gpc-incremental; do
+    "$QUARTET_BIN_DIR/quartet" demo --lockstep --duration 3 --controller "$c" --profile "$p" \
+      > /dev/null 2> "$out/demo-$p-$c.txt" || { cat "$out/demo-$p-$c.txt" >&2; exit 1; }
+  done
 done
 
 host_has_can() {
