@@ -188,6 +188,7 @@ fn drive_profile(
         sdo_timeout: Duration::from_millis(d.sdo_timeout_ms),
         boot_timeout: Duration::from_millis(d.boot_timeout_ms),
         kt: quartet_model::Robot::nominal(desc).drive.torque_constant,
+        counts_per_motor_rev: desc.drives.encoder_lines.saturating_mul(4),
     };
     let _ = writeln!(
         std::io::stderr(),

@@ -104,12 +104,13 @@ use Map::{No, Rx, Tx};
 use Type::*;
 
 /// Records (objects with sub-indices) and their names.
-pub const RECORDS: [(u16, &str); 6] = [
+pub const RECORDS: [(u16, &str); 7] = [
     (0x1018, "Identity object"),
     (0x1400, "RPDO1 communication parameter"),
     (0x1600, "RPDO1 mapping parameter"),
     (0x1800, "TPDO1 communication parameter"),
     (0x1A00, "TPDO1 mapping parameter"),
+    (0x608F, "Position encoder resolution"),
     (0x60C2, "Interpolation time period"),
 ];
 
@@ -165,6 +166,11 @@ pub const OBJECTS: &[Entry] = &[
     e(0x6072, 0, "Max torque", U16, Rw, No, "3000"),
     e(0x6076, 0, "Motor rated torque", U32, Const, No, "47"),
     e(0x6077, 0, "Torque actual value", I16, Ro, Tx, "0"),
+    // Position encoder resolution: increments of 0x6064 per motor revolution (4 × the
+    // robot description's encoder lines; the default robot's 500 lines here).
+    e(0x608F, 0, "Highest sub-index supported", U8, Const, No, "2"),
+    e(0x608F, 1, "Encoder increments", U32, Ro, No, "2000"),
+    e(0x608F, 2, "Motor revolutions", U32, Ro, No, "1"),
     e(0x60C2, 0, "Highest sub-index supported", U8, Const, No, "2"),
     e(
         0x60C2,
@@ -483,6 +489,7 @@ impl Node {
             (0x6071, 0) => self.target_torque as u16 as u32,
             (0x6072, 0) => self.max_torque as u32,
             (0x6076, 0) => self.rated_torque_mnm,
+            (0x608F, 1) => core.motor().counts_per_rev,
             (0x60C2, 1) => self.interpolation.0 as u32,
             (0x60C2, 2) => self.interpolation.1 as u8 as u32,
             (0x6041 | 0x6061 | 0x6064 | 0x6077, 0) => self

@@ -45,10 +45,14 @@ pub struct StartupConfig {
     /// The motors' torque constant (N m/A): converts the controller's currents to motor
     /// torque, and so to ‰ of the rated torque each drive reports.
     pub kt: f64,
+    /// Encoder counts per motor revolution the robot description says (4 × lines): a drive
+    /// whose position encoder resolution 0x608F says otherwise is refused, since the
+    /// controller would read its position wrongly by their ratio.
+    pub counts_per_motor_rev: u32,
 }
 
 /// What the drives told at start-up (recorded with the run).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct DriveInfo {
     /// 0x1000 device type.
     pub device_type: u32,
@@ -56,6 +60,9 @@ pub struct DriveInfo {
     pub identity: [u32; 4],
     /// 0x6076 motor rated torque (mN m).
     pub rated_torque_mnm: u32,
+    /// 0x608F:01/02 position encoder resolution: encoder increments per motor revolutions
+    /// (0, 0: the drive has no 0x608F, its resolution was not checked).
+    pub encoder_resolution: (u32, u32),
 }
 
 /// Why the start-up failed: the one line the operator reads.
@@ -287,11 +294,7 @@ fn startup_inner(
             Err(e) => return Err(StartupError::Bus(e.to_string())),
         }
     }
-    let mut info = [DriveInfo {
-        device_type: 0,
-        identity: [0; 4],
-        rated_torque_mnm: 0,
-    }; 4];
+    let mut info = [DriveInfo::default(); 4];
     for (i, &node) in cfg.node_ids.iter().enumerate() {
         let drive = i as u8 + 1;
         let mut c = Client {
@@ -354,10 +357,32 @@ fn startup_inner(
                 why: "motor rated torque 0x6076 is 0: target torques would be meaningless".into(),
             });
         }
+        let resolution = match (c.read(0x608F, 1), c.read(0x608F, 2)) {
+            (Ok(inc), Ok(revs)) => (inc.as_u32(), revs.as_u32()),
+            (Err(StartupError::Abort { code, .. }), _)
+            | (_, Err(StartupError::Abort { code, .. }))
+                if code == AbortCode::NO_OBJECT || code == AbortCode::NO_SUB =>
+            {
+                (0, 0)
+            }
+            (Err(e), _) | (_, Err(e)) => return Err(e),
+        };
+        let want = cfg.counts_per_motor_rev as u64;
+        if resolution != (0, 0) && resolution.0 as u64 != want * resolution.1 as u64 {
+            return Err(StartupError::Unsuitable {
+                drive,
+                node,
+                why: format!(
+                    "position encoder resolution 0x608F is {} increments per {} motor revolution(s); the robot description has {want} counts per revolution (4 × drives.encoder_lines)",
+                    resolution.0, resolution.1
+                ),
+            });
+        }
         info[i] = DriveInfo {
             device_type,
             identity,
             rated_torque_mnm: rated,
+            encoder_resolution: resolution,
         };
     }
     send(bus, 0x000, &[1, 0])?; // NMT start
@@ -373,6 +398,9 @@ pub fn parse_drive_info(text: &str) -> Result<[DriveInfo; 4], String> {
         device_type: u32,
         identity: [u32; 4],
         rated_torque_mnm: u32,
+        /// Recordings before 0x608F was read have none.
+        #[serde(default)]
+        encoder_resolution: (u32, u32),
     }
     #[derive(serde::Deserialize)]
     struct All {
@@ -388,13 +416,10 @@ pub fn parse_drive_info(text: &str) -> Result<[DriveInfo; 4], String> {
             device_type: d.device_type,
             identity: d.identity,
             rated_torque_mnm: d.rated_torque_mnm,
+            encoder_resolution: d.encoder_resolution,
         });
     }
-    let mut info = [DriveInfo {
-        device_type: 0,
-        identity: [0; 4],
-        rated_torque_mnm: 0,
-    }; 4];
+    let mut info = [DriveInfo::default(); 4];
     for (i, o) in out.into_iter().enumerate() {
         info[i] = o.ok_or_else(|| format!("drive u{} is missing", i + 1))?;
         if info[i].rated_torque_mnm == 0 {
@@ -409,14 +434,16 @@ pub fn format_drive_info(node_ids: &[u8; 4], info: &[DriveInfo; 4]) -> String {
     let mut text = String::new();
     for (i, (node, inf)) in node_ids.iter().zip(info).enumerate() {
         text += &format!(
-            "[[drive]]\nu = {}\nnode_id = {node}\ndevice_type = {:#010x}\nidentity = [{:#x}, {:#x}, {:#x}, {:#x}]\nrated_torque_mnm = {}\n\n",
+            "[[drive]]\nu = {}\nnode_id = {node}\ndevice_type = {:#010x}\nidentity = [{:#x}, {:#x}, {:#x}, {:#x}]\nrated_torque_mnm = {}\nencoder_resolution = [{}, {}]\n\n",
             i + 1,
             inf.device_type,
             inf.identity[0],
             inf.identity[1],
             inf.identity[2],
             inf.identity[3],
-            inf.rated_torque_mnm
+            inf.rated_torque_mnm,
+            inf.encoder_resolution.0,
+            inf.encoder_resolution.1
         );
     }
     text
@@ -660,6 +687,7 @@ mod tests {
             sdo_timeout: Duration::from_millis(500),
             boot_timeout: Duration::from_millis(500),
             kt: 0.0234,
+            counts_per_motor_rev: 2000,
         }
     }
 
@@ -706,6 +734,11 @@ mod tests {
             assert_eq!(inf.device_type, 0x0002_0192);
             assert_eq!(inf.identity[3], ids[i] as u32, "serial = node id");
             assert_eq!(inf.rated_torque_mnm, 47);
+            assert_eq!(
+                inf.encoder_resolution,
+                (2000, 1),
+                "4 × 500 lines per motor revolution"
+            );
         }
         // 1 A of a 0.0234 N m/A motor is 23.4 mN m: 498 ‰ of 47 mN m.
         let cmd = p.command([1.0, -1.0, 0.0, 20.0], true);
@@ -727,6 +760,31 @@ mod tests {
         let text = format_drive_info(&ids, &info);
         assert_eq!(parse_drive_info(&text).unwrap(), info);
         assert_eq!(parse_drive_info("").unwrap_err(), "missing field `drive`");
+    }
+
+    #[test]
+    fn a_drive_whose_encoder_resolution_is_not_the_robots_is_refused() {
+        let bus = EmbeddedBus::new(1 << 12);
+        let mut me = bus.node("daemon");
+        let (stop, h) = drives(&bus, [1, 2, 3, 4]);
+        let wrong = StartupConfig {
+            counts_per_motor_rev: 4000,
+            ..cfg([1, 2, 3, 4])
+        };
+        let e = startup(&mut me, &wrong).unwrap_err();
+        stop.store(true, Ordering::Relaxed);
+        h.join().unwrap();
+        assert_eq!(
+            e.to_string(),
+            "drive u1 (node 1): position encoder resolution 0x608F is 2000 increments per 1 motor revolution(s); the robot description has 4000 counts per revolution (4 × drives.encoder_lines)"
+        );
+        // A recording made before 0x608F was read has no resolution: read as unchecked.
+        let old = "[[drive]]\nu = 1\nnode_id = 1\ndevice_type = 0x00020192\nidentity = [0x0, 0x0, 0x0, 0x1]\nrated_torque_mnm = 47\n";
+        let all: String = (1..=4)
+            .map(|u| old.replace("u = 1", &format!("u = {u}")))
+            .collect();
+        let info = parse_drive_info(&all).unwrap();
+        assert_eq!(info.map(|i| i.encoder_resolution), [(0, 0); 4]);
     }
 
     #[test]
@@ -871,6 +929,7 @@ mod tests {
             device_type: 0x20192,
             identity: [0; 4],
             rated_torque_mnm: 47,
+            encoder_resolution: (2000, 1),
         }; 4];
         let ids = [5, 6, 7, 8];
         // 100 ms heartbeats, 1 ms cycles: lost after 300 silent cycles.
@@ -935,6 +994,7 @@ mod tests {
             device_type: 0x20192,
             identity: [0; 4],
             rated_torque_mnm: 47,
+            encoder_resolution: (2000, 1),
         }; 4];
         let mut p = Cia402::new([5, 6, 7, 8], &info, 0.0234);
         let mut drives = [DriveView::default(); 4];
