@@ -42,17 +42,7 @@ pub fn controller_step(cfg: &DaemonConfig, desc: &Description) -> Result<(Work, 
         n => format!("{} step, N = {n}", cfg.controller.name()),
     };
     let mut out = ControlOutput::default();
-    let input = ControlInput {
-        q1_meas,
-        q1_ref,
-        x_est,
-        xdot_est: s.xdot,
-        a,
-        preview: &preview,
-    };
-    ctl.step(&input, &mut out)
-        .map_err(|e| anyhow::anyhow!("the compute floor's {what}: {e:?}"))?;
-    let step = move || {
+    let mut step = move || {
         let input = ControlInput {
             q1_meas,
             q1_ref,
@@ -61,9 +51,13 @@ pub fn controller_step(cfg: &DaemonConfig, desc: &Description) -> Result<(Work, 
             a,
             preview: &preview,
         };
-        // It succeeded on this input above; the same input gives the same result.
-        let _ = ctl.step(std::hint::black_box(&input), &mut out);
-        std::hint::black_box(&out);
+        ctl.step(std::hint::black_box(&input), &mut out)
+            .map(|()| std::hint::black_box(out.u))
+    };
+    step().map_err(|e| anyhow::anyhow!("the compute floor's {what}: {e:?}"))?;
+    // It succeeded on this input; the same input gives the same result every time.
+    let step = move || {
+        let _ = step();
     };
     Ok((Box::new(step), what))
 }

@@ -679,6 +679,16 @@ mod tests {
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
 
+    /// What the emulated nodes report at start-up.
+    fn emulated_info() -> [DriveInfo; 4] {
+        [DriveInfo {
+            device_type: 0x20192,
+            identity: [0; 4],
+            rated_torque_mnm: 47,
+            encoder_resolution: (2000, 1),
+        }; 4]
+    }
+
     fn cfg(node_ids: [u8; 4]) -> StartupConfig {
         StartupConfig {
             node_ids,
@@ -925,12 +935,7 @@ mod tests {
 
     #[test]
     fn a_silent_heartbeat_and_a_boot_up_during_the_run_raise_alarms() {
-        let info = [DriveInfo {
-            device_type: 0x20192,
-            identity: [0; 4],
-            rated_torque_mnm: 47,
-            encoder_resolution: (2000, 1),
-        }; 4];
+        let info = emulated_info();
         let ids = [5, 6, 7, 8];
         // 100 ms heartbeats, 1 ms cycles: lost after 300 silent cycles.
         let mut p = Cia402::new(ids, &info, 0.0234).supervise_heartbeat(100, 1000);
@@ -990,12 +995,7 @@ mod tests {
 
     #[test]
     fn tpdos_emcys_and_requests_on_the_wire() {
-        let info = [DriveInfo {
-            device_type: 0x20192,
-            identity: [0; 4],
-            rated_torque_mnm: 47,
-            encoder_resolution: (2000, 1),
-        }; 4];
+        let info = emulated_info();
         let mut p = Cia402::new([5, 6, 7, 8], &info, 0.0234);
         let mut drives = [DriveView::default(); 4];
         let mut stats = BridgeStats::default();
