@@ -78,14 +78,14 @@ fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
     let iface = "vcan5";
     let clean = format!("{out}/drill-clean.mcap");
     let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "5"]);
-    let o = quartet(&run_args(iface, "2", &clean));
+    let o = quartet(&run_args(iface, "1", &clean));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     stop_plant(plant);
     let dirty = format!("{out}/drill-injected.mcap");
     let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "5"]);
     let mut inj = python("inject.py", &[iface, "--per-drive", "6", "--foreign", "5"]);
     assert_eq!(inj.line("its ready line", Duration::from_secs(60)), "ready");
-    let o = quartet(&run_args(iface, "2", &dirty));
+    let o = quartet(&run_args(iface, "1", &dirty));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     inj.signal(libc::SIGTERM);
@@ -148,7 +148,7 @@ fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
         iface,
         &["--mode", "lockstep", "--seed", "5", "--drop-tx", "0.05"],
     );
-    let mut args = run_args(iface, "2", &lossy);
+    let mut args = run_args(iface, "1", &lossy);
     args.extend(["--lockstep-wait-ms", "50"]);
     let o = quartet(&args);
     let err = String::from_utf8_lossy(&o.stderr);
@@ -581,7 +581,7 @@ fn a_third_party_drive_node_written_from_the_dbc_is_controlled() {
     let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "11"]);
     // The node is Python on an emulated CPU: the daemon waits for late answers (5 s) rather
     // than count them missing, so the commands depend on the node's content, not its speed.
-    let mut args = run_args(iface, "2", &reference);
+    let mut args = run_args(iface, "1", &reference);
     args.extend(["--lockstep-wait-ms", "5000"]);
     let o = quartet(&args);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -621,7 +621,7 @@ fn a_third_party_drive_node_written_from_the_dbc_is_controlled() {
     }
     assert_eq!(seen.len(), 4, "heartbeats from {seen:x?}");
     drop(listen);
-    let mut args = run_args(iface, "2", &path);
+    let mut args = run_args(iface, "1", &path);
     args.extend(["--lockstep-wait-ms", "5000"]);
     let o = quartet(&args);
     let err = String::from_utf8_lossy(&o.stderr);
