@@ -671,7 +671,7 @@ impl DriveProfile for Cia402 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use quartet_dbc::transport::embedded::EmbeddedBus;
+    use quartet_dbc::transport::embedded::{EmbeddedBus, EmbeddedNode};
     use quartet_model::Description;
     use quartet_plantsim::cia402::Cia402Plant;
     use quartet_plantsim::{FaultPlan, Mode, PlantConfig, PlantCore, Stop, Timing};
@@ -701,8 +701,15 @@ mod tests {
         }
     }
 
-    /// Emulated CiA 402 drives with `ids` on a fresh bus, in lockstep on their own thread.
-    fn drives(bus: &EmbeddedBus, ids: [u8; 4]) -> (Arc<AtomicBool>, std::thread::JoinHandle<()>) {
+    /// Emulated CiA 402 drives with `ids` on a fresh bus, in lockstep on their own thread
+    /// until told to stop; the thread hands back the drives and their bus node.
+    fn drives(
+        bus: &EmbeddedBus,
+        ids: [u8; 4],
+    ) -> (
+        Arc<AtomicBool>,
+        std::thread::JoinHandle<(Cia402Plant, EmbeddedNode)>,
+    ) {
         let mut node = bus.node("drives");
         let core = PlantCore::new(
             &Description::default_robot(),
@@ -718,15 +725,10 @@ mod tests {
                 flag: &s2,
                 after_s: None,
             };
-            quartet_plantsim::run(
-                &mut plant,
-                &mut node,
-                Mode::Lockstep,
-                stop,
-                None,
-                &mut Timing::new(),
-            )
-            .unwrap();
+            let mode = Mode::Lockstep;
+            quartet_plantsim::run(&mut plant, &mut node, mode, stop, None, &mut Timing::new())
+                .unwrap();
+            (plant, node)
         });
         (stop, h)
     }
@@ -844,27 +846,8 @@ mod tests {
         let ids = [1, 2, 3, 4];
         let bus = EmbeddedBus::new(1 << 14);
         let mut me = bus.node("daemon");
-        let mut node = bus.node("drives");
-        let core = PlantCore::new(
-            &Description::default_robot(),
-            PlantConfig::default(),
-            FaultPlan::default(),
-        )
-        .unwrap();
         // Start-up with the drives on a thread of their own (it waits for their answers).
-        let stop = Arc::new(AtomicBool::new(false));
-        let s2 = stop.clone();
-        let h = std::thread::spawn(move || {
-            let mut plant = Cia402Plant::new(core, ids).unwrap();
-            let stop = Stop {
-                flag: &s2,
-                after_s: None,
-            };
-            let mode = Mode::Lockstep;
-            quartet_plantsim::run(&mut plant, &mut node, mode, stop, None, &mut Timing::new())
-                .unwrap();
-            (plant, node)
-        });
+        let (stop, h) = drives(&bus, ids);
         let (profile, _) = startup(&mut me, &cfg(ids)).unwrap();
         stop.store(true, Ordering::Relaxed);
         let (mut plant, mut node) = h.join().unwrap();
