@@ -123,8 +123,9 @@ impl ReplayReport {
 /// A replay follows the recording's cycle numbers: the cycles' must increase, and every
 /// frame's must be a recorded cycle's, in order. Anything else is not a recording of this
 /// daemon's loop (edited, merged, or damaged in a way the reader could not see), and a
-/// replay of it would compare part of it and call that identical.
-fn check_cycle_numbers(rec: &Recording) -> anyhow::Result<()> {
+/// replay of it would compare part of it and call that identical. Returns the number of
+/// commands (sent frames) of the recorded cycles: what the replay is compared with.
+fn check_cycle_numbers(rec: &Recording) -> anyhow::Result<u64> {
     let path = rec.path.display();
     if let Some(w) = rec.cycles.windows(2).find(|w| w[1].k <= w[0].k) {
         bail!(
@@ -143,7 +144,7 @@ fn check_cycle_numbers(rec: &Recording) -> anyhow::Result<()> {
     // Frames after the last cycle are those of a cycle whose record was cut off (the loop
     // records a cycle after its frames); the replay ends before them.
     let last = rec.cycles.last().map_or(0, |c| c.k);
-    let mut ci = 0;
+    let (mut ci, mut sent) = (0, 0);
     for f in rec.frames.iter().take_while(|f| f.k <= last) {
         while ci < rec.cycles.len() && rec.cycles[ci].k < f.k {
             ci += 1;
@@ -154,8 +155,9 @@ fn check_cycle_numbers(rec: &Recording) -> anyhow::Result<()> {
                 f.k
             );
         }
+        sent += (f.dir == Dir::Tx) as u64;
     }
-    Ok(())
+    Ok(sent)
 }
 
 /// Replays `rec` through a bridge built from `cfg` and `desc`; writes a recording of the
@@ -172,7 +174,7 @@ pub fn replay(
     if rec.frames.iter().all(|f| f.k == 0) && rec.cycles.len() > 1 {
         bail!("{}: the frames carry no cycle numbers (recorded by a quartet before 0.1 replay support)", rec.path.display());
     }
-    check_cycle_numbers(rec)?;
+    let recorded_tx_frames = check_cycle_numbers(rec)?;
     let drives_text = rec.metadata.get("drives").map_or("", |s| s.as_str());
     let profile: Option<Box<dyn crate::drive::DriveProfile>> = match cfg.drives.profile {
         crate::config::Profile::Quartet => None,
@@ -218,11 +220,7 @@ pub fn replay(
     let mut report = ReplayReport {
         cycles: 0,
         recorded_cycles: rec.cycles.len() as u64,
-        recorded_tx_frames: {
-            let last = rec.cycles.last().map_or(0, |c| c.k);
-            let tx = |f: &&quartet_record::read::FrameRow| f.dir == Dir::Tx && f.k <= last;
-            rec.frames.iter().filter(tx).count() as u64
-        },
+        recorded_tx_frames,
         frames_sent: 0,
         frames_equal: 0,
         first_difference: None,

@@ -115,11 +115,7 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
                 out.join(format!("recording{}", i + 1))
             };
             std::fs::create_dir_all(&fig_dir)?;
-            let figs = figures::single(rec, &fig_dir)?;
-            for f in &figs {
-                dir.claim(f)?;
-            }
-            figs
+            dir.claim_all(figures::single(rec, &fig_dir)?)?
         };
         println!(
             "{}: {} — RMS error {:.4} mm (max {:.4}), motor load {:.4} N² m² s, compute p99.9 {:.1} µs, {} overruns, bus {:.2} %",
@@ -148,10 +144,7 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
         all_figures.extend(figs);
     }
     if recs.len() == 2 && !a.no_figures && a.format != "json" {
-        let c = figures::comparison(&recs[0], &recs[1], &out)?;
-        for f in &c {
-            dir.claim(f)?;
-        }
+        let c = dir.claim_all(figures::comparison(&recs[0], &recs[1], &out)?)?;
         reports += "# Comparison\n\n![comparison](comparison.png)\n";
         html_parts
             .push("<h1>Comparison</h1><p><img src=\"comparison.svg\" width=\"800\"></p>".into());

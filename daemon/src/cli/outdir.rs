@@ -60,6 +60,15 @@ impl OutDir {
             .with_context(|| format!("cannot write {}", self.dir.join(MANIFEST).display()))
     }
 
+    /// Lists files already written (figures, which their drawing code names), and hands
+    /// them back.
+    pub fn claim_all(&mut self, files: Vec<PathBuf>) -> Result<Vec<PathBuf>> {
+        for f in &files {
+            self.claim(f)?;
+        }
+        Ok(files)
+    }
+
     /// Writes `text` to `name` in the folder.
     pub fn write(&mut self, name: &str, text: &str) -> Result<()> {
         let p = self.dir.join(name);
