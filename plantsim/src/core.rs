@@ -731,6 +731,26 @@ impl PlantCore {
         }
     }
 
+    /// Whether a frame crossing the bus at `t` is lost to a planned bus silence (counted
+    /// as such if so): for a front-end that sends and hears frames of its own.
+    pub fn silenced(&mut self, t: f64) -> bool {
+        let silent = self.plan.silent(t);
+        self.injected.silenced += silent as u64;
+        silent
+    }
+
+    /// Whether the plan loses any heartbeats.
+    pub fn plan_has_heartbeat_loss(&self) -> bool {
+        !self.plan.heartbeat_loss.is_empty()
+    }
+
+    /// Whether drive `i`'s (0-based) heartbeat at `t` is lost by the plan (counted if so).
+    pub fn heartbeat_lost(&mut self, i: usize, t: f64) -> bool {
+        let lost = self.plan.heartbeat_lost(i, t);
+        self.injected.heartbeats_lost[i] += lost as u64;
+        lost
+    }
+
     /// The earliest due time of a queued frame, if any.
     pub fn next_due(&self) -> Option<f64> {
         self.outbox.iter().map(|o| o.due).min_by(f64::total_cmp)

@@ -24,6 +24,10 @@
 //! [[bus_silence]]           # nothing crosses the bus in [from_s, from_s + duration_s)
 //! from_s = 4.0
 //! duration_s = 0.05
+//! [[heartbeat_loss]]        # drive's heartbeats lost in [from_s, from_s + duration_s),
+//! drive = 2                 # everything else it sends arrives
+//! from_s = 1.0
+//! duration_s = 0.5
 //! ```
 
 use serde::Deserialize;
@@ -92,6 +96,19 @@ pub struct BusSilence {
     pub duration_s: f64,
 }
 
+/// A window in which one drive's heartbeats are lost (its other frames still arrive): a
+/// heartbeat consumer's test.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct HeartbeatLoss {
+    /// Drive 1..4.
+    pub drive: u8,
+    /// Start (s).
+    pub from_s: f64,
+    /// Length (s).
+    pub duration_s: f64,
+}
+
 /// Everything to inject.
 #[derive(Clone, Debug, Default, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -120,6 +137,8 @@ pub struct FaultPlan {
     pub drive_fault: Vec<DriveFault>,
     /// Bus silence windows.
     pub bus_silence: Vec<BusSilence>,
+    /// Heartbeat loss windows.
+    pub heartbeat_loss: Vec<HeartbeatLoss>,
 }
 
 /// A fault plan that cannot be used: the message names the key.
@@ -211,14 +230,21 @@ impl FaultPlan {
                 )));
             }
         }
+        let length = |k: &str, d: f64| {
+            if d.is_finite() && d > 0.0 {
+                Ok(())
+            } else {
+                Err(FaultError(format!("{k} must be positive, got {d}")))
+            }
+        };
         for b in &self.bus_silence {
             time("bus_silence.from_s", b.from_s)?;
-            if !(b.duration_s.is_finite() && b.duration_s > 0.0) {
-                return Err(FaultError(format!(
-                    "bus_silence.duration_s must be positive, got {}",
-                    b.duration_s
-                )));
-            }
+            length("bus_silence.duration_s", b.duration_s)?;
+        }
+        for h in &self.heartbeat_loss {
+            drive("heartbeat_loss", h.drive)?;
+            time("heartbeat_loss.from_s", h.from_s)?;
+            length("heartbeat_loss.duration_s", h.duration_s)?;
         }
         Ok(())
     }
@@ -238,6 +264,13 @@ impl FaultPlan {
         self.bus_silence
             .iter()
             .any(|b| t >= b.from_s && t < b.from_s + b.duration_s)
+    }
+
+    /// Are drive `i`'s (0-based) heartbeats lost at `t`?
+    pub fn heartbeat_lost(&self, i: usize, t: f64) -> bool {
+        self.heartbeat_loss.iter().any(|h| {
+            h.drive as usize == i + 1 && t >= h.from_s && t < h.from_s + h.duration_s
+        })
     }
 
     /// Is drive `i`'s encoder stuck at `t`?
@@ -276,6 +309,8 @@ pub struct Injected {
     pub glitches: u64,
     /// Drive faults raised by the plan.
     pub drive_faults: u64,
+    /// Heartbeats lost (per drive).
+    pub heartbeats_lost: [u64; 4],
 }
 
 #[cfg(test)]
@@ -339,5 +374,23 @@ mod tests {
         }
         let s = FaultPlan::parse("[[bus_silence]]\nfrom_s = 1.0\nduration_s = 0.05").unwrap();
         assert!(s.silent(1.0) && s.silent(1.049) && !s.silent(1.05) && !s.silent(0.99));
+        let h =
+            FaultPlan::parse("[[heartbeat_loss]]\ndrive = 2\nfrom_s = 1.0\nduration_s = 0.5")
+                .unwrap();
+        assert!(h.heartbeat_lost(1, 1.0) && h.heartbeat_lost(1, 1.499));
+        assert!(!h.heartbeat_lost(1, 1.5) && !h.heartbeat_lost(1, 0.99));
+        assert!(!h.heartbeat_lost(0, 1.2), "drive 2 only");
+        assert_eq!(
+            FaultPlan::parse("[[heartbeat_loss]]\ndrive = 2\nfrom_s = 1.0\nduration_s = 0")
+                .unwrap_err()
+                .to_string(),
+            "fault plan: heartbeat_loss.duration_s must be positive, got 0"
+        );
+        assert!(
+            FaultPlan::parse("[[heartbeat_loss]]\ndrive = 0\nfrom_s = 1.0\nduration_s = 1")
+                .unwrap_err()
+                .to_string()
+                .contains("heartbeat_loss.drive must be 1..4")
+        );
     }
 }

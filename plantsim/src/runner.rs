@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use quartet_dbc::transport::{monotonic_ns, Bus, Received, TransportError};
-use quartet_dbc::CanFrame;
+use quartet_dbc::{CanFrame, DriveHeartbeat};
 
 use quartet_rt::Histogram;
 
@@ -61,7 +61,22 @@ impl Emulation for PlantCore {
         PlantCore::advance_to(self, t_end)
     }
     fn take_due(&mut self, t: f64, out: &mut Vec<CanFrame>) {
-        PlantCore::take_due(self, t, out)
+        let from = out.len();
+        PlantCore::take_due(self, t, out);
+        // The plan's heartbeat loss, here and not in the core: behind a front-end (CiA 402)
+        // the native heartbeats are not what goes on the bus.
+        if self.plan_has_heartbeat_loss() {
+            let now = self.time();
+            let mut i = from;
+            while i < out.len() {
+                match DriveHeartbeat::node_of(out[i].id() as u16) {
+                    Some(n) if self.heartbeat_lost(n as usize - 1, now) => {
+                        out.remove(i);
+                    }
+                    _ => i += 1,
+                }
+            }
+        }
     }
     fn next_due(&self) -> Option<f64> {
         PlantCore::next_due(self)

@@ -42,6 +42,9 @@ impl fmt::Display for Summary<'_> {
         row(f, "rejected: stale counter", s.counter_rejected)?;
         row(f, "injected: dropped to drive", inj.dropped_rx)?;
         row(f, "injected: dropped from drive", inj.dropped_tx)?;
+        if inj.heartbeats_lost != [0; 4] {
+            row(f, "injected: heartbeats lost", inj.heartbeats_lost)?;
+        }
         writeln!(
             f,
             "  injected: duplicated {}, corrupted CRC {}, silenced {}, stuck-encoder samples {}, glitches {}, drive faults {}",

@@ -30,6 +30,9 @@ pub enum Action {
     None,
     /// ClearFault, then Enable.
     ClearFaultAndEnable,
+    /// Quick stop, sent as a safe-stop begins (zero current is commanded from that cycle on
+    /// anyway; a CiA 402 drive also leaves Operation enabled by its quick-stop function).
+    QuickStop,
     /// Disable.
     Disable,
 }
@@ -83,6 +86,14 @@ impl Decision {
     fn go(&mut self, to: SafetyState, why: Reason) {
         let slot = self.transitions.iter_mut().find(|t| t.is_none());
         *slot.expect("at most two transitions per decision") = Some((to, why));
+    }
+
+    /// A decision that enters SafeStop from another state asks the drives for a quick stop.
+    fn quick_stop_on_entry(mut self, from: SafetyState) -> Self {
+        if from != SafetyState::SafeStop && self.state_after(from) == SafetyState::SafeStop {
+            self.action = Action::QuickStop;
+        }
+        self
     }
 
     /// The state after the transitions, starting from `from`.
@@ -147,7 +158,7 @@ pub fn before_control(
     if inp.stop_requested && d.state_after(state) == SafetyState::Running {
         d.go(SafetyState::Stopping, Reason::StopRequested);
     }
-    d
+    d.quick_stop_on_entry(state)
 }
 
 /// The decision after the controller's step in Running or Stopping. Pure and real-time
@@ -163,7 +174,7 @@ pub fn after_control(state: SafetyState, outcome: Outcome) -> Decision {
         }
         Outcome::Applied { .. } => {}
     }
-    d
+    d.quick_stop_on_entry(state)
 }
 
 #[cfg(test)]
@@ -222,9 +233,9 @@ mod tests {
                     one(Enabling, Reason::Progress),
                     Action::ClearFaultAndEnable,
                 ),
-                (Enabling, one(SafeStop, why), Action::None),
-                (Running, one(SafeStop, why), Action::None),
-                (Stopping, one(SafeStop, why), Action::None),
+                (Enabling, one(SafeStop, why), Action::QuickStop),
+                (Running, one(SafeStop, why), Action::QuickStop),
+                (Stopping, one(SafeStop, why), Action::QuickStop),
                 // Already stopping at zero current: the hold runs on (10 ≥ 3 cycles).
                 (
                     SafeStop,
@@ -279,6 +290,7 @@ mod tests {
         };
         let d = before_control(Enabling, Reason::Progress, &late, TIMEOUT_S);
         assert_eq!(d.transitions, one(SafeStop, silent));
+        assert_eq!(d.action, Action::QuickStop);
         let d = before_control(
             Enabling,
             Reason::Progress,
@@ -358,14 +370,14 @@ mod tests {
             "the stop keeps its reason"
         );
         assert_eq!(d.action, Action::Disable);
-        // Entered in this very cycle (by a trigger): the hold begins, nothing more.
+        // Entered in this very cycle (by a trigger): the hold begins with a quick stop.
         let trig = Inputs {
             trigger: Some(Reason::Overruns),
             ..quiet(100)
         };
         let d = before_control(Running, Reason::Progress, &trig, TIMEOUT_S);
         assert_eq!(d.transitions, one(SafeStop, Reason::Overruns));
-        assert_eq!(d.action, Action::None);
+        assert_eq!(d.action, Action::QuickStop);
     }
 
     #[test]
@@ -373,8 +385,11 @@ mod tests {
         let failed = Outcome::Failed(Reason::Workspace);
         for state in [Running, Stopping] {
             assert_eq!(
-                after_control(state, failed).transitions,
-                one(SafeStop, Reason::Workspace)
+                after_control(state, failed),
+                Decision {
+                    transitions: one(SafeStop, Reason::Workspace),
+                    action: Action::QuickStop
+                }
             );
             assert_eq!(
                 after_control(state, Outcome::TrackingError).transitions,

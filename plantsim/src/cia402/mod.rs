@@ -362,6 +362,10 @@ impl Emulation for Cia402Plant {
             return Ok(false);
         };
         let d = frame.data();
+        if self.core.silenced(self.core.time()) {
+            // Nobody hears it; a SYNC still ticks lockstep time (else silence never ends).
+            return Ok(id == 0x080);
+        }
         let sync = match id {
             0x000 if d.len() == 2 => {
                 for i in 0..4 {
@@ -399,6 +403,9 @@ impl Emulation for Cia402Plant {
                 let n = &mut self.nodes[i];
                 let (id, state, due) = (n.id, n.nmt as u8, n.next_hb);
                 n.next_hb += n.heartbeat_ms as f64 * 1e-3;
+                if self.core.heartbeat_lost(i, due) {
+                    continue;
+                }
                 self.queue(
                     CanFrame::new(0x700 + id as u32, &[state]).expect("1 byte"),
                     due,
@@ -423,7 +430,11 @@ impl Emulation for Cia402Plant {
                 .then(a.frame.id().cmp(&b.frame.id()))
         });
         let n = self.own.iter().take_while(|o| o.due <= t + 1e-12).count();
-        out.extend(self.own.drain(..n).map(|o| o.frame));
+        for o in self.own.drain(..n) {
+            if !self.core.silenced(o.due) {
+                out.push(o.frame);
+            }
+        }
     }
 
     fn next_due(&self) -> Option<f64> {

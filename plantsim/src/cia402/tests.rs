@@ -10,12 +10,11 @@ use super::*;
 use crate::faults::FaultPlan;
 
 fn plant(ids: [u8; 4]) -> (Cia402Plant, Vec<CanFrame>) {
-    let core = PlantCore::new(
-        &Description::default_robot(),
-        PlantConfig::default(),
-        FaultPlan::default(),
-    )
-    .unwrap();
+    plant_with(ids, FaultPlan::default())
+}
+
+fn plant_with(ids: [u8; 4], plan: FaultPlan) -> (Cia402Plant, Vec<CanFrame>) {
+    let core = PlantCore::new(&Description::default_robot(), PlantConfig::default(), plan).unwrap();
     let mut p = Cia402Plant::new(core, ids).unwrap();
     p.power_up();
     let mut out = vec![];
@@ -394,4 +393,62 @@ fn node_ids_are_checked() {
         Cia402Plant::new(core(), [1, 2, 3, 128]).err().unwrap(),
         "node id 128 of drive 4: must be 1..=127"
     );
+}
+
+#[test]
+fn a_planned_bus_silence_silences_the_nodes_both_ways_and_a_heartbeat_loss_one_drive() {
+    let ids = [1, 2, 3, 4];
+    let plan = FaultPlan::parse(
+        "[[bus_silence]]\nfrom_s = 0.5\nduration_s = 0.05\n\
+         [[heartbeat_loss]]\ndrive = 2\nfrom_s = 0.7\nduration_s = 0.25\n",
+    )
+    .unwrap();
+    let (mut p, _) = plant_with(ids, plan);
+    start(&mut p, ids);
+    for id in ids {
+        write(&mut p, id, 0x1017, 0, Value::u16(20)).unwrap();
+    }
+    let sync = CanFrame::new(0x80, &[]).unwrap();
+    // One SYNC per period up to 1 s: what came from the nodes, and when.
+    let mut seen: Vec<(f64, CanFrame)> = vec![];
+    let mut sdo_in_silence = None;
+    while p.time() < 1.0 {
+        send(&mut p, &torques([0; 4]));
+        let t = p.time();
+        seen.extend(send(&mut p, &sync).into_iter().map(|f| (t, f)));
+        if (0.52..0.521).contains(&t) {
+            // An SDO request in the silence: nobody hears it, nobody answers.
+            let req = Request::Upload { at: at(0x6041, 0) };
+            let f = CanFrame::new(0x601, &req.encode()).unwrap();
+            sdo_in_silence = Some(send(&mut p, &f).len());
+        }
+    }
+    assert_eq!(sdo_in_silence, Some(0), "no answer in the silence");
+    let count = |id: u32, t0: f64, t1: f64| {
+        seen.iter()
+            .filter(|(t, f)| f.id() == id && *t >= t0 && *t < t1)
+            .count()
+    };
+    // Nothing at all in [0.5, 0.55): no TPDO, no heartbeat, no EMCY.
+    assert_eq!(
+        seen.iter().filter(|(t, _)| (0.5..0.55).contains(t)).count(),
+        0
+    );
+    let silenced = p.core().injected().silenced;
+    assert!(silenced >= 2 * 50 + 4 * 2, "{silenced} frames silenced");
+    // The silence outlasted the 20 ms event timers: every drive tripped in it (its EMCY
+    // lost with everything else, as the plant's native frames are) and reports Fault in
+    // its first TPDO after it.
+    assert_eq!(count(0x81, 0.5, 1.0), 0);
+    let (t, tpdo) = seen.iter().find(|(t, f)| *t >= 0.55 && f.id() == 0x181).unwrap();
+    assert!(*t < 0.552, "first TPDO after the silence at {t}");
+    assert_eq!(u16::from_le_bytes([tpdo.data()[0], tpdo.data()[1]]), 0x0208);
+    // Drive u2's heartbeats (every 20 ms) missing in [0.7, 0.95), the others' not.
+    assert_eq!(count(0x702, 0.7, 0.95), 0);
+    assert_eq!(count(0x701, 0.7, 0.95), 12);
+    assert!(count(0x702, 0.95, 1.0) >= 2);
+    // Each one lost is counted: u2 sent exactly that many fewer than u1.
+    let lost = count(0x701, 0.0, 1.0) - count(0x702, 0.0, 1.0);
+    assert!((12..=13).contains(&lost), "{lost}");
+    assert_eq!(p.core().injected().heartbeats_lost, [0, lost as u64, 0, 0]);
 }

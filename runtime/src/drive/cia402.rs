@@ -608,6 +608,14 @@ impl DriveProfile for Cia402 {
                 self.step = [None; 4];
                 return self.enabling();
             }
+            Action::QuickStop => {
+                // Transition 11 (Operation enabled → Quick stop active); from the states
+                // before it, 7 and 10 (→ Switch on disabled). Zero torque is in the RPDO
+                // already; the disable follows after the safe-stop's hold.
+                for i in 0..4 {
+                    out.push(self.controlword_frame(i, Command::QuickStop.controlword()));
+                }
+            }
             Action::Disable => {
                 for i in 0..4 {
                     out.push(self.controlword_frame(i, Command::DisableVoltage.controlword()));
@@ -1055,6 +1063,11 @@ mod tests {
         );
         take(&mut p, tpdo(0x0237, 0), &mut drives); // enabled
         assert!(p.enabling().as_slice().is_empty(), "nothing left to do");
+        // Quick stop: controlword 0x0002 to every drive.
+        assert_eq!(
+            cw(&p.request(Action::QuickStop)),
+            [(0x605, 0x0002), (0x606, 0x0002), (0x607, 0x0002), (0x608, 0x0002)]
+        );
         // Disable: controlword 0 to every drive, then NMT pre-operational to all.
         let d = p.request(Action::Disable);
         let ids: Vec<u32> = d.as_slice().iter().map(|f| f.id()).collect();

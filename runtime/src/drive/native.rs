@@ -164,7 +164,9 @@ impl DriveProfile for Native {
     fn request(&mut self, action: Action) -> Frames {
         let mut out = Frames::new();
         match action {
-            Action::None => {}
+            // The zero current every command carries from the safe-stop on is this drive's
+            // quick stop: nothing else to send.
+            Action::None | Action::QuickStop => {}
             Action::ClearFaultAndEnable => {
                 out.push(self.control_frame(Request::ClearFault));
                 out.push(self.control_frame(Request::Enable));
@@ -238,6 +240,10 @@ mod tests {
             .collect();
         assert_eq!(reqs, [(Request::ClearFault, 0), (Request::Enable, 1)]);
         assert!(p.request(Action::None).as_slice().is_empty());
+        assert!(
+            p.request(Action::QuickStop).as_slice().is_empty(),
+            "zero current is the quick stop"
+        );
         let cmd = |f: &CanFrame| match decode(f.id() as u16, f.data()) {
             Ok(Message::CurrentCommand(c)) => c,
             other => panic!("{other:?}"),
