@@ -268,9 +268,9 @@ impl FaultPlan {
 
     /// Are drive `i`'s (0-based) heartbeats lost at `t`?
     pub fn heartbeat_lost(&self, i: usize, t: f64) -> bool {
-        self.heartbeat_loss.iter().any(|h| {
-            h.drive as usize == i + 1 && t >= h.from_s && t < h.from_s + h.duration_s
-        })
+        self.heartbeat_loss
+            .iter()
+            .any(|h| h.drive as usize == i + 1 && t >= h.from_s && t < h.from_s + h.duration_s)
     }
 
     /// Is drive `i`'s encoder stuck at `t`?
@@ -374,9 +374,8 @@ mod tests {
         }
         let s = FaultPlan::parse("[[bus_silence]]\nfrom_s = 1.0\nduration_s = 0.05").unwrap();
         assert!(s.silent(1.0) && s.silent(1.049) && !s.silent(1.05) && !s.silent(0.99));
-        let h =
-            FaultPlan::parse("[[heartbeat_loss]]\ndrive = 2\nfrom_s = 1.0\nduration_s = 0.5")
-                .unwrap();
+        let h = FaultPlan::parse("[[heartbeat_loss]]\ndrive = 2\nfrom_s = 1.0\nduration_s = 0.5")
+            .unwrap();
         assert!(h.heartbeat_lost(1, 1.0) && h.heartbeat_lost(1, 1.499));
         assert!(!h.heartbeat_lost(1, 1.5) && !h.heartbeat_lost(1, 0.99));
         assert!(!h.heartbeat_lost(0, 1.2), "drive 2 only");

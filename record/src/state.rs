@@ -78,6 +78,15 @@ pub enum Reason {
         /// Its code (NoFault when only the fault bit was seen).
         code: FaultCode,
     },
+    /// A CiA 402 drive sent an emergency message (CiA 301 EMCY) and is in Fault.
+    DriveEmergency {
+        /// Drive 1..4.
+        drive: u8,
+        /// The emergency error code (CiA 301 table 21, CiA 402 section 8).
+        code: u16,
+        /// The error register 0x1001 it sent with it.
+        register: u8,
+    },
     /// A drive's measured current exceeded the limit.
     Overcurrent {
         /// Drive 1..4.
@@ -130,6 +139,14 @@ impl Reason {
             Reason::DriveFault { drive, code } => {
                 format!("drive {drive} reports fault {}", code.label())
             }
+            Reason::DriveEmergency {
+                drive,
+                code,
+                register,
+            } => format!(
+                "drive {drive} emergency {code:#06x} ({}, error register {register:#04x})",
+                quartet_dbc::ds402::emcy_meaning(code)
+            ),
             Reason::Overcurrent { drive } => format!("drive {drive} current beyond the limit"),
             Reason::TrackingError => "tracking error beyond the limit".into(),
             Reason::Workspace => "pose outside the workspace or near a singularity".into(),
@@ -151,5 +168,24 @@ impl Reason {
     /// Is this a fault (non-zero exit), as opposed to a requested stop?
     pub fn is_fault(self) -> bool {
         !matches!(self, Reason::Progress | Reason::StopRequested)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_emergency_names_its_code_its_meaning_and_the_error_register() {
+        let r = Reason::DriveEmergency {
+            drive: 3,
+            code: 0x2310,
+            register: 0x03,
+        };
+        assert_eq!(
+            r.describe(),
+            "drive 3 emergency 0x2310 (continuous overcurrent, error register 0x03)"
+        );
+        assert!(r.is_fault());
     }
 }

@@ -380,7 +380,15 @@ impl Bridge {
                 } else {
                     FaultCode::NoFault
                 };
-                why.get_or_insert(Reason::DriveFault { drive, code });
+                why.get_or_insert(match d.emergency {
+                    // A CiA 402 drive said why: its emergency code and register.
+                    Some((code, register)) => Reason::DriveEmergency {
+                        drive,
+                        code,
+                        register,
+                    },
+                    None => Reason::DriveFault { drive, code },
+                });
             }
             match d.alarm {
                 Some(Alarm::HeartbeatLost { ms }) => {

@@ -92,3 +92,43 @@ pub fn python(script: &str, args: &[&str]) -> Proc {
 pub fn python_output(script: &str, args: &[&str]) -> Output {
     quartet_testkit::run(script, python_command(script, args), RUN_DEADLINE)
 }
+
+/// RMS observed error (mm) from the results table `quartet run` and `quartet demo` print.
+pub fn rms_mm(table: &str) -> f64 {
+    let line = table
+        .lines()
+        .find(|l| l.contains("tracking (observed)"))
+        .unwrap_or_else(|| panic!("no tracking line in {table}"));
+    let after = line.split("RMS").nth(1).unwrap();
+    after.split_whitespace().next().unwrap().parse().unwrap()
+}
+
+/// Where the vcan suite keeps its files (`$QUARTET_VCAN_OUT`).
+pub fn out_dir() -> String {
+    std::env::var("QUARTET_VCAN_OUT").expect("QUARTET_VCAN_OUT")
+}
+
+/// A recording read with its frames.
+pub fn recording(path: &str) -> quartet_record::read::Recording {
+    quartet_record::read::read(
+        std::path::Path::new(path),
+        quartet_record::read::ReadOptions {
+            keep_frames: true,
+            progress: false,
+        },
+    )
+    .unwrap()
+}
+
+/// A row of four numbers from the plant's exit summary.
+pub fn plant_row(summary: &str, name: &str) -> [u64; 4] {
+    let l = summary
+        .lines()
+        .find(|l| l.trim_start().starts_with(name))
+        .unwrap_or_else(|| panic!("{name} in {summary}"));
+    let v: Vec<u64> = l[l.find(name).unwrap() + name.len()..]
+        .split_whitespace()
+        .map(|x| x.parse().unwrap())
+        .collect();
+    [v[0], v[1], v[2], v[3]]
+}

@@ -8,26 +8,11 @@ use std::time::{Duration, Instant};
 use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{decode, CurrentEnable, Message};
-use quartet_record::read::{read, Dir, ReadOptions, Recording, RUNNING};
+use quartet_record::read::{Dir, Recording, RUNNING};
 use quartet_tests::hil::{
-    python, python_output, quartet, spawn_quartet, start_plant, start_plant_with, stop_plant,
-    STOP_DEADLINE,
+    out_dir, plant_row, python, python_output, quartet, recording, spawn_quartet, start_plant,
+    start_plant_with, stop_plant, STOP_DEADLINE,
 };
-
-fn out_dir() -> String {
-    std::env::var("QUARTET_VCAN_OUT").expect("QUARTET_VCAN_OUT")
-}
-
-fn recording(path: &str) -> Recording {
-    read(
-        std::path::Path::new(path),
-        ReadOptions {
-            keep_frames: true,
-            progress: false,
-        },
-    )
-    .unwrap()
-}
 
 /// The current commands a recording sent, as payloads, in order.
 fn commands(rec: &Recording) -> Vec<Vec<u8>> {
@@ -205,19 +190,6 @@ fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
          RMS error {with_loss:.4} mm vs {nominal:.4} mm without loss ({:.2}x)",
         with_loss / nominal
     );
-}
-
-/// A row of four numbers from the plant's exit summary.
-fn plant_row(summary: &str, name: &str) -> [u64; 4] {
-    let l = summary
-        .lines()
-        .find(|l| l.trim_start().starts_with(name))
-        .unwrap_or_else(|| panic!("{name} in {summary}"));
-    let v: Vec<u64> = l[l.find(name).unwrap() + name.len()..]
-        .split_whitespace()
-        .map(|x| x.parse().unwrap())
-        .collect();
-    [v[0], v[1], v[2], v[3]]
 }
 
 /// 50 ms of bus silence while holding at the start: safe-stop on missing feedback; then the

@@ -6,17 +6,7 @@
 //! --lockstep [--profile cia402]`) to the table's last digit.
 #![cfg(feature = "vcan")]
 
-use quartet_tests::hil::{quartet, start_plant, stop_plant};
-
-/// RMS observed error (mm) from the results table `quartet run` prints.
-fn rms_mm(table: &str) -> f64 {
-    let line = table
-        .lines()
-        .find(|l| l.contains("tracking (observed)"))
-        .unwrap_or_else(|| panic!("no tracking line in {table}"));
-    let after = line.split("RMS").nth(1).unwrap();
-    after.split_whitespace().next().unwrap().parse().unwrap()
-}
+use quartet_tests::hil::{quartet, rms_mm, start_plant, stop_plant};
 
 /// Seconds of the Fig. 7 trajectory each HIL run tracks: on the VM's emulated CPU a
 /// simulated second across processes costs 10-17 s, so half the trajectory (the transient

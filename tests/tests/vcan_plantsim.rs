@@ -159,3 +159,96 @@ fn python_canopen_masters_the_emulated_cia402_drives() {
     let line = out.lines().last().unwrap_or_default();
     println!("drill: python canopen as master of the CiA 402 nodes — {line}");
 }
+
+/// The other way round: four `canopen.LocalNode`s built from the same EDS are the drives
+/// (tests/python/canopen_drives.py: canopen's SDO server, NMT slave, heartbeat, EMCY and
+/// PDO mapping, a harness for the CiA 402 state machine and CST on SYNC) on vcan24, with
+/// quartet-plantsim's native drives as their power stages on vcan25; `quartet run` boots,
+/// configures, enables them and tracks the trajectory as it does on the emulated nodes:
+/// the same tracking error as `quartet demo --profile cia402` in one process.
+#[test]
+fn python_canopen_local_nodes_are_the_drives_of_quartet_run() {
+    use quartet_tests::hil::{
+        out_dir, python, quartet, recording, rms_mm, start_plant, stop_plant,
+    };
+    let (iface, sim) = ("vcan24", "vcan25");
+    let out = out_dir();
+    let plant = start_plant(sim, &["--mode", "lockstep", "--seed", "3"]);
+    let mut drives = python("canopen_drives.py", &[iface, sim]);
+    assert_eq!(
+        drives.line("its ready line", Duration::from_secs(60)),
+        "ready"
+    );
+    let cfg = format!("{out}/localnodes.toml");
+    std::fs::write(
+        &cfg,
+        "[drives]\nprofile = \"cia402\"\n[safety]\nenable_timeout_s = 60.0\n",
+    )
+    .unwrap();
+    let path = format!("{out}/localnodes.mcap");
+    let o = quartet(&[
+        "run",
+        "--iface",
+        iface,
+        "--lockstep",
+        "--duration",
+        "0.5",
+        "--config",
+        &cfg,
+        "--record",
+        &path,
+    ]);
+    let table = String::from_utf8_lossy(&o.stderr).into_owned();
+    drives.signal(libc::SIGTERM);
+    let report = drives.line("its summary, after SIGTERM", STOP_DEADLINE);
+    assert!(drives
+        .wait("exit after its summary", STOP_DEADLINE)
+        .success());
+    let summary = stop_plant(plant);
+    assert!(
+        o.status.success(),
+        "quartet run: {table}\nplantsim: {summary}"
+    );
+    assert!(table.contains("CiA 402 drives operational"), "{table}");
+    assert!(
+        table.contains("stopped after 0.500 s running (stop requested)"),
+        "{table}"
+    );
+    let report: serde_json::Value = serde_json::from_str(&report).unwrap();
+    let rec = recording(&path);
+    let running = rec.events.iter().find(|e| e.to == "running").unwrap().k;
+    for n in 1..=4 {
+        let d = &report["drives"][n.to_string()];
+        // The daemon's graceful stop: disable voltage, NMT pre-operational.
+        assert_eq!(d["state"], "switch on disabled", "{report}");
+        assert_eq!(d["nmt"], "PRE-OPERATIONAL", "{report}");
+        assert_eq!(d["resets"], 1, "{report}");
+        let tpdos = d["tpdos"].as_u64().unwrap();
+        assert!(tpdos >= 500 + running, "drive {n}: {tpdos} TPDOs: {report}");
+    }
+    assert_eq!(report["sim_timeouts"], 0, "{report}");
+    // The same run in one process on the emulated nodes (run.sh ran it natively).
+    let reference = std::fs::read_to_string(format!("{out}/demo-cia402-localnodes.txt"))
+        .unwrap_or_else(|_| {
+            let demo = quartet(&[
+                "demo",
+                "--lockstep",
+                "--duration",
+                "0.5",
+                "--profile",
+                "cia402",
+            ]);
+            assert!(demo.status.success());
+            String::from_utf8_lossy(&demo.stderr).into_owned()
+        });
+    let (rms, reference) = (rms_mm(&table), rms_mm(&reference));
+    println!(
+        "drill: python canopen LocalNodes as the drives — booted, configured, enabled, running after {running} cycles; \
+         RMS error {rms:.4} mm vs {reference:.4} mm on the emulated nodes; {} SYNCs",
+        report["syncs"]
+    );
+    assert!(
+        (rms - reference).abs() < 0.5e-4,
+        "{rms} mm through canopen's nodes vs {reference} mm on the emulated ones"
+    );
+}

@@ -43,6 +43,12 @@ for p in quartet cia402; do
       > /dev/null 2> "$out/demo-$p-$c.txt" || { cat "$out/demo-$p-$c.txt" >&2; exit 1; }
   done
 done
+# The CiA 402 run through canopen's LocalNodes (vcan_plantsim.rs) and the 5 % TPDO loss
+# drill's run without loss (vcan_cia402_drills.rs), each in one process.
+"$QUARTET_BIN_DIR/quartet" demo --lockstep --duration 0.5 --profile cia402 \
+  > /dev/null 2> "$out/demo-cia402-localnodes.txt" || { cat "$out/demo-cia402-localnodes.txt" >&2; exit 1; }
+"$QUARTET_BIN_DIR/quartet" demo --lockstep --duration 1 --profile cia402 --seed 20 \
+  > /dev/null 2> "$out/demo-cia402-drill-loss.txt" || { cat "$out/demo-cia402-drill-loss.txt" >&2; exit 1; }
 
 host_has_can() {
   "$QUARTET_PY" -c 'import socket; socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()' 2>/dev/null
@@ -63,7 +69,7 @@ fi
 
 if host_has_can; then
   skip "the kernel has SocketCAN but vcan0 does not exist and we are not root" \
-       "sudo modprobe vcan && for i in \$(seq 0 11); do sudo ip link add vcan\$i type vcan; done && for i in 0 \$(seq 2 11); do sudo ip link set up vcan\$i; done"
+       "sudo modprobe vcan && for i in \$(seq 0 25); do sudo ip link add vcan\$i type vcan; done && for i in 0 \$(seq 2 25); do sudo ip link set up vcan\$i; done"
 fi
 
 echo "== vcan: this kernel has no SocketCAN (AF_CAN): running the suite inside a virtme-ng VM"

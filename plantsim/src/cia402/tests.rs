@@ -440,7 +440,10 @@ fn a_planned_bus_silence_silences_the_nodes_both_ways_and_a_heartbeat_loss_one_d
     // lost with everything else, as the plant's native frames are) and reports Fault in
     // its first TPDO after it.
     assert_eq!(count(0x81, 0.5, 1.0), 0);
-    let (t, tpdo) = seen.iter().find(|(t, f)| *t >= 0.55 && f.id() == 0x181).unwrap();
+    let (t, tpdo) = seen
+        .iter()
+        .find(|(t, f)| *t >= 0.55 && f.id() == 0x181)
+        .unwrap();
     assert!(*t < 0.552, "first TPDO after the silence at {t}");
     assert_eq!(u16::from_le_bytes([tpdo.data()[0], tpdo.data()[1]]), 0x0208);
     // Drive u2's heartbeats (every 20 ms) missing in [0.7, 0.95), the others' not.

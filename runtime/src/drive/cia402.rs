@@ -561,12 +561,14 @@ impl DriveProfile for Cia402 {
                 v.fresh = true;
                 if state == Some(State::OperationEnabled) {
                     v.fault = FaultCode::NoFault;
+                    v.emergency = None;
                 }
                 wire.stats.feedback_ok += 1;
             }
             (0x080, Some(i)) if node != 0 && d.len() == 8 => {
                 let code = u16::from_le_bytes([d[0], d[1]]);
                 drives[i].fault = ds402::fault_of_emcy(code);
+                drives[i].emergency = (code != 0).then_some((code, d[2]));
             }
             // Heartbeat (CiA 301): the NMT state; 0 is a boot-up message, i.e. the node
             // reset since start-up.
@@ -1030,6 +1032,17 @@ mod tests {
             &mut drives,
         );
         assert_eq!(drives[2].fault, FaultCode::CommandWatchdog);
+        assert_eq!(drives[2].emergency, Some((0x8250, 1)));
+        // The error reset (code 0) clears it.
+        take(
+            &mut p,
+            CanFrame::new(0x87, &[0, 0, 0, 0, 0, 0, 0, 0]).unwrap(),
+            &mut drives,
+        );
+        assert_eq!(
+            (drives[2].fault, drives[2].emergency),
+            (FaultCode::NoFault, None)
+        );
         take(&mut p, CanFrame::new(0x123, &[0]).unwrap(), &mut drives);
         // Enabling walks each drive one step per request, as its statusword says.
         take(&mut p, tpdo(0x0240, 0), &mut drives); // u2 switch on disabled
@@ -1066,7 +1079,12 @@ mod tests {
         // Quick stop: controlword 0x0002 to every drive.
         assert_eq!(
             cw(&p.request(Action::QuickStop)),
-            [(0x605, 0x0002), (0x606, 0x0002), (0x607, 0x0002), (0x608, 0x0002)]
+            [
+                (0x605, 0x0002),
+                (0x606, 0x0002),
+                (0x607, 0x0002),
+                (0x608, 0x0002)
+            ]
         );
         // Disable: controlword 0 to every drive, then NMT pre-operational to all.
         let d = p.request(Action::Disable);

@@ -35,6 +35,9 @@ pub struct DriveView {
     pub started: bool,
     /// What the profile's own supervision of the drive saw (CiA 402: its heartbeat).
     pub alarm: Option<Alarm>,
+    /// The last emergency message (CiA 301 EMCY: error code, error register); None until
+    /// one arrives and after an error reset (code 0).
+    pub emergency: Option<(u16, u8)>,
 }
 
 /// A drive's trouble that is neither a fault it reports nor missing feedback.
@@ -62,6 +65,7 @@ impl Default for DriveView {
             fault: FaultCode::NoFault,
             started: false,
             alarm: None,
+            emergency: None,
         }
     }
 }
