@@ -739,6 +739,12 @@ impl PlantCore {
         silent
     }
 
+    /// Drive `i` (0-based) faults with `code` now, as its own supervision would raise it
+    /// (a front-end's: the CiA 402 RPDO deadline).
+    pub fn raise_fault(&mut self, i: usize, code: FaultCode) {
+        self.enter_fault(i, code, false);
+    }
+
     /// Whether the plan loses any heartbeats.
     pub fn plan_has_heartbeat_loss(&self) -> bool {
         !self.plan.heartbeat_loss.is_empty()

@@ -250,7 +250,9 @@ class Drive:
 
     def feedback(self, raw):
         if self.counts is None:
-            self.counts = raw
+            # The first reading is taken as a signed 20-bit count (the mechanism's start
+            # pose may sit below the encoder's zero).
+            self.counts = raw - (1 << 20) if raw >= 1 << 19 else raw
         else:
             d = (raw - self.raw) % (1 << 20)
             self.counts += d - (1 << 20) if d >= 1 << 19 else d

@@ -68,6 +68,9 @@ pub struct Cia402Plant {
     counts: [i64; 4],
     stats: Cia402Stats,
     bus_free_at: f64,
+    /// When each node last received its RPDO while operational (s): the RPDO event
+    /// timer's deadline monitoring runs from there (CiA 301 7.2.2.2.4), armed by the first.
+    rpdo_at: [Option<f64>; 4],
 }
 
 pub use quartet_dbc::cia402::check_node_ids;
@@ -84,6 +87,7 @@ impl Cia402Plant {
             native: Vec::with_capacity(64),
             cmd_counter: AliveCounter::default(),
             ctl_counter: AliveCounter::default(),
+            rpdo_at: [None; 4],
             unwrap: [Unwrapper::signed(crate::core::ENCODER_BITS); 4],
             counts: [0; 4],
             stats: Cia402Stats::default(),
@@ -306,13 +310,34 @@ impl Cia402Plant {
     }
 
     fn rpdo(&mut self, id: u16, data: &[u8]) {
-        for n in &mut self.nodes {
+        let t = self.core.time();
+        for (n, at) in self.nodes.iter_mut().zip(&mut self.rpdo_at) {
             if n.nmt == Nmt::Operational
                 && n.rpdo_valid()
                 && n.rpdo_cob() == id
                 && n.take_rpdo(data)
             {
                 self.stats.rpdos += 1;
+                *at = Some(t);
+            }
+        }
+    }
+
+    /// The RPDO deadline: an enabled node whose RPDO has not come for its event time faults
+    /// (EMCY 0x8250), whether or not SYNC still comes. (Without SYNC the plant's command
+    /// watchdog, set to the same time, trips it too.)
+    fn monitor_rpdo_deadline(&mut self) {
+        let t = self.core.time();
+        for i in 0..4 {
+            let n = &self.nodes[i];
+            if n.nmt != Nmt::Operational || n.rpdo.event_timer_ms == 0 {
+                self.rpdo_at[i] = None; // disarmed until the next RPDO
+                continue;
+            }
+            if let Some(at) = self.rpdo_at[i] {
+                if n.state == State::OperationEnabled && t - at > n.watchdog_s() + 1e-9 {
+                    self.core.raise_fault(i, quartet_dbc::FaultCode::CommandWatchdog);
+                }
             }
         }
     }
@@ -397,6 +422,7 @@ impl Emulation for Cia402Plant {
 
     fn advance_to(&mut self, t_end: f64) -> Result<(), PlantError> {
         self.core.advance_to(t_end)?;
+        self.monitor_rpdo_deadline();
         self.follow_plant_faults();
         for i in 0..4 {
             while self.nodes[i].heartbeat_ms > 0 && self.nodes[i].next_hb <= t_end + 1e-12 {

@@ -455,3 +455,31 @@ fn a_planned_bus_silence_silences_the_nodes_both_ways_and_a_heartbeat_loss_one_d
     assert!((12..=13).contains(&lost), "{lost}");
     assert_eq!(p.core().injected().heartbeats_lost, [0, lost as u64, 0, 0]);
 }
+
+#[test]
+fn the_rpdo_deadline_trips_while_sync_goes_on() {
+    let ids = [1, 2, 3, 4];
+    let (mut p, _) = plant(ids);
+    start(&mut p, ids);
+    let sync = CanFrame::new(0x80, &[]).unwrap();
+    for _ in 0..10 {
+        send(&mut p, &torques([100; 4]));
+        send(&mut p, &sync);
+    }
+    let last_rpdo = p.time() - p.config().period_s;
+    // SYNC every period, no RPDO: the 20 ms event timer runs out while SYNC still comes.
+    let mut emcy_at = None;
+    for _ in 0..40 {
+        let out = send(&mut p, &sync);
+        if emcy_at.is_none()
+            && out
+                .iter()
+                .any(|f| f.id() == 0x81 && f.data()[..2] == 0x8250u16.to_le_bytes())
+        {
+            emcy_at = Some(p.time());
+        }
+    }
+    let after_ms = (emcy_at.expect("an RPDO-timeout EMCY") - last_rpdo) * 1e3;
+    assert!((20.0..=22.0).contains(&after_ms), "{after_ms} ms after the last RPDO");
+    assert_eq!(read(&mut p, 2, 0x6041, 0).unwrap().as_u32(), 0x0208, "fault");
+}
