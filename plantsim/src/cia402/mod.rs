@@ -336,7 +336,8 @@ impl Cia402Plant {
             }
             if let Some(at) = self.rpdo_at[i] {
                 if n.state == State::OperationEnabled && t - at > n.watchdog_s() + 1e-9 {
-                    self.core.raise_fault(i, quartet_dbc::FaultCode::CommandWatchdog);
+                    self.core
+                        .raise_fault(i, quartet_dbc::FaultCode::CommandWatchdog);
                 }
             }
         }

@@ -480,6 +480,13 @@ fn the_rpdo_deadline_trips_while_sync_goes_on() {
         }
     }
     let after_ms = (emcy_at.expect("an RPDO-timeout EMCY") - last_rpdo) * 1e3;
-    assert!((20.0..=22.0).contains(&after_ms), "{after_ms} ms after the last RPDO");
-    assert_eq!(read(&mut p, 2, 0x6041, 0).unwrap().as_u32(), 0x0208, "fault");
+    assert!(
+        (20.0..=22.0).contains(&after_ms),
+        "{after_ms} ms after the last RPDO"
+    );
+    assert_eq!(
+        read(&mut p, 2, 0x6041, 0).unwrap().as_u32(),
+        0x0208,
+        "fault"
+    );
 }
