@@ -28,10 +28,13 @@ enum Command {
     /// Run the bridge against real or emulated drives on SocketCAN.
     Run(cli::daemon::RunArgs),
     /// The daemon and the emulated drives in one process on the embedded bus: the Fig. 7
-    /// trajectory, a progress line, a results table.
+    /// trajectory (or --trajectory FILE), a progress line, a results table.
     Demo(cli::daemon::DemoArgs),
     /// Validate a configuration file and print the effective configuration.
     CheckConfig(cli::daemon::CheckConfigArgs),
+    /// Check a trajectory file against the robot before anything moves: reachable at every
+    /// 1 ms sample, away from singularities, within the drives' current and voltage.
+    CheckTrajectory(cli::trajectory::CheckTrajectoryArgs),
     /// Check this host (and a CAN interface) before a run: kernel, isolation, scheduling,
     /// a cyclictest-style timer measurement at the configured period; ends with a verdict.
     Doctor(cli::doctor::DoctorArgs),
@@ -49,6 +52,7 @@ fn main() -> ExitCode {
         Command::Run(args) => cli::daemon::run(args),
         Command::Demo(args) => cli::daemon::demo(args),
         Command::CheckConfig(args) => cli::daemon::check_config(args),
+        Command::CheckTrajectory(args) => cli::trajectory::check_trajectory(args),
         Command::Doctor(args) => cli::doctor::doctor(args),
         Command::Analyze(args) => cli::analyze::analyze(args),
         Command::Replay(args) => cli::analyze::replay(args),

@@ -117,6 +117,23 @@ pub enum Reason {
         /// Drive 1..4.
         drive: u8,
     },
+    /// Running begins with a move from the pose held to the trajectory's first point.
+    Approach {
+        /// Its length (µm).
+        um: u32,
+        /// Its rotation (millidegrees).
+        mdeg: u32,
+        /// Its duration (ms).
+        ms: u32,
+    },
+    /// The trajectory does not start where the robot stands, and `approach.mode` is
+    /// `refuse`.
+    ApproachRefused {
+        /// The distance (µm).
+        um: u32,
+        /// The rotation (millidegrees).
+        mdeg: u32,
+    },
     /// Not every drive reported Enabled in time.
     EnableTimeout,
     /// The controller failed.
@@ -158,6 +175,17 @@ impl Reason {
             Reason::DriveRebooted { drive } => {
                 format!("drive {drive} rebooted during the run (boot-up message)")
             }
+            Reason::Approach { um, mdeg, ms } => format!(
+                "approach of {:.1} mm and {:.1}° to the trajectory's start over {:.3} s",
+                um as f64 * 1e-3,
+                mdeg as f64 * 1e-3,
+                ms as f64 * 1e-3
+            ),
+            Reason::ApproachRefused { um, mdeg } => format!(
+                "the trajectory starts {:.1} mm and {:.1}° from the pose held (approach.mode = \"refuse\")",
+                um as f64 * 1e-3,
+                mdeg as f64 * 1e-3
+            ),
             Reason::EnableTimeout => "not every drive enabled in time".into(),
             Reason::ControllerError => "controller failed".into(),
             Reason::BusOff => "the CAN controller is bus-off".into(),
@@ -167,7 +195,10 @@ impl Reason {
 
     /// Is this a fault (non-zero exit), as opposed to a requested stop?
     pub fn is_fault(self) -> bool {
-        !matches!(self, Reason::Progress | Reason::StopRequested)
+        !matches!(
+            self,
+            Reason::Progress | Reason::StopRequested | Reason::Approach { .. }
+        )
     }
 }
 

@@ -59,6 +59,9 @@ pub struct RunInfo<'a> {
     /// What the drives reported at start-up (CiA 402: device type, identity, rated torque
     /// per drive, as TOML); empty for the native profile, which reports nothing.
     pub drives: &'a str,
+    /// The trajectory file the run followed, as (format `toml` | `csv`, text); `None`: the
+    /// built-in Fig. 7 trajectory.
+    pub trajectory: Option<(&'a str, &'a str)>,
 }
 
 /// The writer.
@@ -191,6 +194,10 @@ impl Recorder {
         );
         if cia402 {
             meta.insert("drives".to_string(), run.drives.to_string());
+        }
+        if let Some((format, text)) = run.trajectory {
+            meta.insert("trajectory_format".to_string(), format.to_string());
+            meta.insert("trajectory".to_string(), text.to_string());
         }
         w.write_metadata(&Metadata {
             name: "quartet".into(),

@@ -12,7 +12,7 @@ use quartet_model::kinematics::{condition_number, Pose};
 use quartet_model::trajectory::Trajectory;
 use quartet_model::Robot;
 
-use super::config::DaemonConfig;
+use super::config::{ApproachMode, DaemonConfig};
 pub use super::drive::DriveView;
 use super::drive::{native::Native, Alarm, DriveProfile, Frames, Wire};
 use super::safety::{BurstDetector, Reason, SafetyState};
@@ -192,8 +192,54 @@ impl Bridge {
             self.send_all(bus, &frames, now_ns, sink);
         }
         for (to, why) in d.transitions.into_iter().flatten() {
-            self.transition(to, why, now_ns, sink);
+            if to != SafetyState::Running {
+                self.transition(to, why, now_ns, sink);
+                continue;
+            }
+            match self.plan_approach() {
+                Ok(approach) => self.transition(to, approach.unwrap_or(why), now_ns, sink),
+                Err(refused) => {
+                    let frames = self.profile.request(Action::QuickStop);
+                    self.send_all(bus, &frames, now_ns, sink);
+                    self.transition(SafetyState::SafeStop, refused, now_ns, sink);
+                    break;
+                }
+            }
         }
+    }
+
+    /// As Running begins: a move from the pose held to the trajectory's first point when
+    /// they are further apart than `[approach]`'s tolerance (Ok(Some): its reason for the
+    /// event), or a refusal (`approach.mode = "refuse"`). Real-time safe.
+    fn plan_approach(&mut self) -> Result<Option<Reason>, Reason> {
+        let a = &self.cfg.approach;
+        let (from, to) = (self.est.pose(), self.traj.start());
+        let d = to - from;
+        let (dist_m, turn_rad) = (d.fixed_rows::<2>(0).norm(), d.z.abs());
+        if dist_m * 1e3 <= a.tolerance_mm && turn_rad.to_degrees() <= a.tolerance_deg {
+            return Ok(None);
+        }
+        let (um, mdeg) = (
+            (dist_m * 1e6).round() as u32,
+            (turn_rad.to_degrees() * 1e3).round() as u32,
+        );
+        if a.mode == ApproachMode::Refuse {
+            return Err(Reason::ApproachRefused { um, mdeg });
+        }
+        let dur = Trajectory::approach_duration(
+            dist_m,
+            turn_rad,
+            a.speed_mm_s * 1e-3,
+            a.turn_deg_s.to_radians(),
+        );
+        // Whole periods, so that the motion's own time starts on a cycle.
+        let dur = (dur / self.period).ceil() * self.period;
+        self.traj.set_approach(from, dur);
+        Ok(Some(Reason::Approach {
+            um,
+            mdeg,
+            ms: (dur * 1e3).round() as u32,
+        }))
     }
 
     fn send(

@@ -4,6 +4,7 @@
 //! ```toml
 //! controller = "gpc"            # psd | psd-projection | gpc | gpc-incremental
 //! robot = "robot.toml"          # optional; default: the built-in robot
+//! trajectory = "motion.toml"    # optional (.toml waypoints or .csv samples); default: Fig. 7
 //! [loop]
 //! period_us = 1000
 //! rt_priority = 80              # SCHED_FIFO priority when permitted
@@ -90,6 +91,10 @@ pub struct SafetyConfig {
     pub max_tracking_error_mm: f64,
     /// Safe-stop when cond(A) of the estimated pose exceeds this (singularity), (1, 1e6].
     pub max_condition: f64,
+    /// A trajectory is refused before it runs where the unit-consistent condition number
+    /// cond(D A), D = diag(1, 1, 1/platform radius), exceeds this, (1, 1e6]: about 1.5 on
+    /// Fig. 7, 10 a few millimetres before a leg stretches out.
+    pub max_scaled_condition: f64,
     /// Time to get all drives Enabled (s), (0, 600].
     pub enable_timeout_s: f64,
     /// Graceful stop: currents ramp to zero over this time (s), [0, 10]: every stop ends
@@ -109,6 +114,7 @@ impl Default for SafetyConfig {
             current_limit_a: 6.0,
             max_tracking_error_mm: 10.0,
             max_condition: 200.0,
+            max_scaled_condition: 10.0,
             enable_timeout_s: 0.5,
             ramp_down_s: 0.1,
         }
@@ -132,6 +138,47 @@ impl Profile {
         match self {
             Profile::Quartet => "quartet",
             Profile::Cia402 => "cia402",
+        }
+    }
+}
+
+/// What to do when the trajectory does not start where the robot stands.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ApproachMode {
+    /// Move there first, within the speeds of `[approach]`.
+    #[default]
+    Plan,
+    /// Refuse: safe-stop as Running would begin, naming the distance.
+    Refuse,
+}
+
+/// `[approach]`: the move from the pose the robot holds after enabling to the trajectory's
+/// first point, planned as Running begins (rest to rest, by the waypoints' motion law).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ApproachConfig {
+    /// `plan` | `refuse`.
+    pub mode: ApproachMode,
+    /// Peak translation speed (mm/s), (0, 500].
+    pub speed_mm_s: f64,
+    /// Peak rotation speed (deg/s), (0, 360].
+    pub turn_deg_s: f64,
+    /// Closer than this (mm) and `tolerance_deg` there is no approach: the controller takes
+    /// the offset as an initial error, [0, 10].
+    pub tolerance_mm: f64,
+    /// See `tolerance_mm` (deg), [0, 10].
+    pub tolerance_deg: f64,
+}
+
+impl Default for ApproachConfig {
+    fn default() -> Self {
+        ApproachConfig {
+            mode: ApproachMode::Plan,
+            speed_mm_s: 20.0,
+            turn_deg_s: 20.0,
+            tolerance_mm: 1.0,
+            tolerance_deg: 0.5,
         }
     }
 }
@@ -175,6 +222,8 @@ pub struct DaemonConfig {
     pub controller: ControllerKind,
     /// Robot description file; `None` for the built-in robot.
     pub robot: Option<String>,
+    /// Trajectory file (`.toml` waypoints or `.csv` samples); `None` for Fig. 7.
+    pub trajectory: Option<String>,
     /// `[loop]`
     #[serde(rename = "loop")]
     pub loop_: LoopConfig,
@@ -188,6 +237,8 @@ pub struct DaemonConfig {
     pub estimator: EstimatorConfig,
     /// `[drives]`
     pub drives: DrivesConfig,
+    /// `[approach]`
+    pub approach: ApproachConfig,
 }
 
 impl Default for DaemonConfig {
@@ -195,12 +246,14 @@ impl Default for DaemonConfig {
         DaemonConfig {
             controller: ControllerKind::Gpc,
             robot: None,
+            trajectory: None,
             loop_: LoopConfig::default(),
             safety: SafetyConfig::default(),
             psd: PsdConfig::default(),
             gpc: GpcConfig::default(),
             estimator: EstimatorConfig::default(),
             drives: DrivesConfig::default(),
+            approach: ApproachConfig::default(),
         }
     }
 }
@@ -241,6 +294,29 @@ impl DaemonConfig {
 
     /// Checks every value, naming the key of the first that cannot work.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        let a = &self.approach;
+        for (key, v, hi, why) in [
+            (
+                "approach.speed_mm_s",
+                a.speed_mm_s,
+                500.0,
+                "must be in (0, 500] mm/s",
+            ),
+            (
+                "approach.turn_deg_s",
+                a.turn_deg_s,
+                360.0,
+                "must be in (0, 360] deg/s",
+            ),
+        ] {
+            check(v > 0.0 && v <= hi, key, why, v)?;
+        }
+        for (key, v) in [
+            ("approach.tolerance_mm", a.tolerance_mm),
+            ("approach.tolerance_deg", a.tolerance_deg),
+        ] {
+            check((0.0..=10.0).contains(&v), key, "must be in [0, 10]", v)?;
+        }
         let d = &self.drives;
         check(
             quartet_dbc::cia402::check_node_ids(&d.node_ids).is_ok(),
@@ -348,6 +424,12 @@ impl DaemonConfig {
             s.max_condition,
         )?;
         check(
+            s.max_scaled_condition > 1.0 && s.max_scaled_condition <= 1e6,
+            "safety.max_scaled_condition",
+            "must be in (1, 1e6]",
+            s.max_scaled_condition,
+        )?;
+        check(
             pos(s.enable_timeout_s) && s.enable_timeout_s <= 600.0,
             "safety.enable_timeout_s",
             "must be in (0, 600] s",
@@ -452,6 +534,12 @@ mod tests {
                 "safety.max_tracking_error_mm",
             ),
             ("[safety]\nmax_condition = inf", "safety.max_condition"),
+            (
+                "[safety]\nmax_scaled_condition = 1.0",
+                "safety.max_scaled_condition",
+            ),
+            ("[approach]\nspeed_mm_s = 0", "approach.speed_mm_s"),
+            ("[approach]\ntolerance_deg = 11", "approach.tolerance_deg"),
         ] {
             assert!(e(text).starts_with(key), "{text}: {}", e(text));
         }

@@ -11,6 +11,7 @@ use anyhow::{bail, Context};
 use quartet_dbc::transport::TransportError;
 use quartet_dbc::transport::{Bus, Filter, Received, RxFrame, Timestamp, TimestampSource};
 use quartet_dbc::CanFrame;
+use quartet_model::trajectory::file::Format;
 use quartet_model::trajectory::Trajectory;
 use quartet_model::{Description, Robot};
 
@@ -195,6 +196,24 @@ pub fn replay(
             ))
         }
     };
+    // The trajectory the run followed: recorded with it when it came from a file.
+    let path = rec.path.display();
+    let recorded = match (
+        rec.metadata.get("trajectory_format"),
+        rec.metadata.get("trajectory"),
+    ) {
+        (Some(f), Some(text)) => {
+            let format = Format::named(f)
+                .ok_or_else(|| anyhow::anyhow!("{path}: unknown trajectory format \"{f}\""))?;
+            let traj = quartet_model::trajectory::file::parse(format, text)
+                .map_err(|e| anyhow::anyhow!("{path}: its recorded trajectory: {e}"))?;
+            Some((format, text.as_str(), traj))
+        }
+        _ => None,
+    };
+    let traj = recorded
+        .as_ref()
+        .map_or_else(Trajectory::fig7, |r| r.2.clone());
     let mut recorder = match out {
         Some(p) => Some(Recorder::create(
             p,
@@ -204,13 +223,14 @@ pub fn replay(
                 effective_config: &cfg.to_toml(),
                 robot_text: rec.metadata.get("robot").map_or("", |s| s.as_str()),
                 drives: drives_text,
+                trajectory: recorded.as_ref().map(|r| (r.0.name(), r.1)),
             },
         )?),
         None => None,
     };
     let mut bridge = match profile {
-        Some(p) => Bridge::with_profile(cfg, Robot::nominal(desc), Trajectory::fig7(), p),
-        None => Bridge::new(cfg, Robot::nominal(desc), Trajectory::fig7()),
+        Some(p) => Bridge::with_profile(cfg, Robot::nominal(desc), traj, p),
+        None => Bridge::new(cfg, Robot::nominal(desc), traj),
     };
     let mut bus = ReplayBus {
         rx: Vec::with_capacity(64),

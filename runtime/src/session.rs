@@ -9,6 +9,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use quartet_dbc::transport::Bus;
+use quartet_model::trajectory::file::Format;
 use quartet_model::trajectory::Trajectory;
 use quartet_model::{Description, Robot};
 
@@ -39,6 +40,11 @@ pub struct SessionOptions {
     pub profile: Option<Box<dyn crate::drive::DriveProfile>>,
     /// What the drives reported at start-up (TOML), for the recording's metadata.
     pub drives_info: String,
+    /// The reference to follow.
+    pub trajectory: Trajectory,
+    /// The file it came from (format, text), for the recording's metadata; `None`: the
+    /// built-in Fig. 7.
+    pub trajectory_file: Option<(Format, String)>,
 }
 
 /// What a run produced.
@@ -85,8 +91,8 @@ pub fn run_session(
     }
     let nominal = Robot::nominal(desc);
     let mut bridge = match opts.profile {
-        Some(p) => Bridge::with_profile(cfg, nominal, Trajectory::fig7(), p),
-        None => Bridge::new(cfg, nominal, Trajectory::fig7()),
+        Some(p) => Bridge::with_profile(cfg, nominal, opts.trajectory.clone(), p),
+        None => Bridge::new(cfg, nominal, opts.trajectory.clone()),
     };
     let (mut producer, mut consumer) = spsc::channel::<Record>(1 << 15);
     let progress = Arc::new(Progress::default());
@@ -99,6 +105,10 @@ pub fn run_session(
                 effective_config: &cfg.to_toml(),
                 robot_text: &opts.robot_text,
                 drives: &opts.drives_info,
+                trajectory: opts
+                    .trajectory_file
+                    .as_ref()
+                    .map(|(f, text)| (f.name(), text.as_str())),
             },
         )?),
         None => None,

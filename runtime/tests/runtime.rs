@@ -31,16 +31,20 @@ struct Rig {
 
 impl Rig {
     fn new(kind: ControllerKind, plan: FaultPlan) -> Self {
-        let desc = Description::default_robot();
         let cfg = DaemonConfig {
             controller: kind,
             ..DaemonConfig::default()
         };
+        Self::with(cfg, plan, Trajectory::fig7())
+    }
+
+    fn with(cfg: DaemonConfig, plan: FaultPlan, traj: Trajectory) -> Self {
+        let desc = Description::default_robot();
         let bus = EmbeddedBus::new(1 << 14);
         let mut plant = PlantCore::new(&desc, PlantConfig::default(), plan).unwrap();
         plant.power_up();
         Rig {
-            bridge: Bridge::new(&cfg, Robot::nominal(&desc), Trajectory::fig7()),
+            bridge: Bridge::new(&cfg, Robot::nominal(&desc), traj),
             daemon: bus.node("daemon"),
             drives: bus.node("drives"),
             plant,
@@ -534,4 +538,72 @@ fn a_genuinely_lost_frame_is_still_bridged_by_the_next() {
         missing <= lost && missing + 20 >= lost,
         "{missing} missing cycles for {lost} lost frames"
     );
+}
+
+#[test]
+fn a_trajectory_elsewhere_is_approached_within_the_speed_bound_or_refused() {
+    use quartet_model::kinematics::Pose;
+    use quartet_runtime::config::ApproachMode;
+    // The robot stands at Fig. 7's start, (200, 200) mm and 80°; this motion starts at
+    // (230, 230) mm and 90°.
+    let p = |x: f64, y: f64, psi: f64| Pose::new(x, y, psi.to_radians());
+    let traj =
+        Trajectory::new(vec![(0.2, p(0.23, 0.23, 90.0)), (1.0, p(0.27, 0.23, 90.0))]).unwrap();
+    let mut rig = Rig::with(DaemonConfig::default(), FaultPlan::default(), traj.clone());
+    rig.run_until(300, |r| r.bridge.state() == SafetyState::Running);
+    let (k_run, _, why) = *rig.events.last().unwrap();
+    let Reason::Approach { um, mdeg, ms } = why else {
+        panic!("{why:?}")
+    };
+    // 42.4 mm and 10°: at a peak of 20 mm/s the distance decides, 1.875 × 42.4 / 20 s.
+    assert!(
+        (42_000..43_000).contains(&um) && (9_800..10_200).contains(&mdeg),
+        "{why:?}"
+    );
+    let want_ms = 1.875 * um as f64 * 1e-3 / 20.0 * 1e3;
+    assert!((ms as f64 - want_ms).abs() <= 1.0, "{ms} ms for {want_ms}");
+    assert_eq!(
+        why.describe(),
+        format!(
+            "approach of {:.1} mm and {:.1}° to the trajectory's start over {:.3} s",
+            um as f64 * 1e-3,
+            mdeg as f64 * 1e-3,
+            ms as f64 * 1e-3
+        )
+    );
+    // Through the approach and the motion: the reference starts where the robot stood
+    // (no jump), the error stays small, the motion's end is reached and held.
+    let first = rig.bridge.last().x_ref;
+    let held = rig.bridge.last().x_est;
+    let jump = ((first[0] - held[0]).powi(2) + (first[1] - held[1]).powi(2)).sqrt();
+    assert!(jump < 1e-4, "reference {jump} m from the pose held");
+    let mut worst: f64 = 0.0;
+    for _ in 0..ms + 1500 {
+        rig.cycle();
+        let r = rig.bridge.last();
+        worst = worst
+            .max(((r.x_ref[0] - r.x_est[0]).powi(2) + (r.x_ref[1] - r.x_est[1]).powi(2)).sqrt());
+    }
+    assert_eq!(rig.bridge.state(), SafetyState::Running, "{:?}", rig.events);
+    assert!(worst < 1e-3, "tracking error up to {worst} m");
+    let end = rig.bridge.last().x_ref;
+    assert!((end[0] - 0.27).abs() < 1e-12 && (end[1] - 0.23).abs() < 1e-12);
+    assert!(k_run > 0);
+    // approach.mode = "refuse": safe-stop as Running would begin, naming the distance.
+    let mut cfg = DaemonConfig::default();
+    cfg.approach.mode = ApproachMode::Refuse;
+    let mut rig = Rig::with(cfg, FaultPlan::default(), traj);
+    rig.run_until(300, |r| r.bridge.state() == SafetyState::SafeStop);
+    let refused = rig.bridge.reason();
+    assert_eq!(refused, Reason::ApproachRefused { um, mdeg });
+    assert!(
+        refused.describe().starts_with("the trajectory starts 42."),
+        "{}",
+        refused.describe()
+    );
+    assert!(rig.events.iter().all(|e| e.1 != SafetyState::Running));
+    // Fig. 7 starts where the robot stands: no approach, Running by plain progress.
+    let mut rig = Rig::new(ControllerKind::Gpc, FaultPlan::default());
+    rig.run_until(300, |r| r.bridge.state() == SafetyState::Running);
+    assert_eq!(rig.events.last().unwrap().2, Reason::Progress);
 }

@@ -24,6 +24,8 @@ use quartet_runtime::drive::DriveProfile;
 use quartet_runtime::rt::Pacing;
 use quartet_runtime::session::{run_session, SessionOptions, SessionResult};
 
+use super::trajectory;
+
 /// SIGINT/SIGTERM/SIGHUP ask for a graceful stop (this flag); a second one while the first is
 /// being honoured ends the process at once with exit 1 (the recording keeps every closed
 /// chunk), so that a stop never holds the terminal.
@@ -80,11 +82,13 @@ pub(crate) fn load_config(path: Option<&PathBuf>) -> Result<(DaemonConfig, Strin
             let text = quartet_model::description::read_text(p.as_ref())
                 .with_context(|| format!("cannot read configuration {}", p.display()))?;
             let mut cfg = DaemonConfig::parse(&text).with_context(|| p.display().to_string())?;
-            // `robot = "robot.toml"` is the file beside the configuration, wherever quartet
-            // was started.
-            if let (Some(r), Some(dir)) = (&cfg.robot, p.parent()) {
-                if std::path::Path::new(r).is_relative() {
-                    cfg.robot = Some(dir.join(r).display().to_string());
+            // `robot = "robot.toml"` (and `trajectory = …`) is the file beside the
+            // configuration, wherever quartet was started.
+            if let Some(dir) = p.parent() {
+                for file in [&mut cfg.robot, &mut cfg.trajectory].into_iter().flatten() {
+                    if std::path::Path::new(file.as_str()).is_relative() {
+                        *file = dir.join(&*file).display().to_string();
+                    }
                 }
             }
             Ok((cfg, text))
@@ -239,6 +243,11 @@ pub struct RunArgs {
     /// missing (ms).
     #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..=60_000))]
     lockstep_wait_ms: u64,
+    /// The trajectory to follow (.toml waypoints or .csv samples, see `quartet
+    /// check-trajectory`) [default: the configuration's `trajectory`, else Fig. 7]; checked
+    /// against the robot before anything moves.
+    #[arg(long)]
+    trajectory: Option<PathBuf>,
 }
 
 pub fn run(a: RunArgs) -> Result<ExitCode> {
@@ -246,6 +255,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     check_record_path(a.record.as_deref(), a.force, &[])?;
     let (cfg, text) = load_config(a.config.as_ref())?;
     let (desc, robot_text) = load_robot(&cfg)?;
+    let traj = match trajectory::load_checked(&cfg, &desc, a.trajectory.as_deref()) {
+        Ok((t, _)) => t,
+        Err(code) => return Ok(code),
+    };
     let mut bus = SocketCanBus::open(&a.iface)?;
     let stop = stop_on_signals()?;
     let pacing = pacing_for(a.lockstep, a.lockstep_wait_ms);
@@ -262,6 +275,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         robot_text,
         profile,
         drives_info,
+        trajectory: traj.traj,
+        trajectory_file: traj.file,
     };
     let result = run_session(&cfg, &desc, Box::new(bus), opts, stop)?;
     finish(result, cfg.controller, a.record.as_ref())
@@ -300,6 +315,10 @@ pub struct DemoArgs {
     /// emulated drives stop sleeping and poll the bus (µs, 0..=1000; 0: they always sleep).
     #[arg(long, default_value_t = 300.0)]
     drives_spin_us: f64,
+    /// The trajectory to follow (.toml waypoints or .csv samples) [default: the
+    /// configuration's `trajectory`, else Fig. 7]; checked before anything moves.
+    #[arg(long)]
+    trajectory: Option<PathBuf>,
 }
 
 pub fn demo(a: DemoArgs) -> Result<ExitCode> {
@@ -323,6 +342,10 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         };
     }
     let (desc, robot_text) = load_robot(&cfg)?;
+    let traj = match trajectory::load_checked(&cfg, &desc, a.trajectory.as_deref()) {
+        Ok((t, _)) => t,
+        Err(code) => return Ok(code),
+    };
     let stop = stop_on_signals()?;
     let bus = EmbeddedBus::new(1 << 14);
     let mut daemon_node = bus.node("daemon");
@@ -404,14 +427,15 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     }
     let _ = writeln!(
         std::io::stderr(),
-        "quartet demo: {} on the emulated drives ({}), {:.1} s",
+        "quartet demo: {} on the emulated drives ({}), {:.1} s of trajectory {}",
         cfg.controller.name(),
         if a.lockstep {
             "lockstep"
         } else {
             "1 kHz real time"
         },
-        a.duration
+        a.duration,
+        traj.name
     );
     let pacing = pacing_for(a.lockstep, 500);
     let (profile, drives_info) = match drive_profile(&cfg, &desc, &mut daemon_node) {
@@ -431,6 +455,8 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         robot_text,
         profile,
         drives_info,
+        trajectory: traj.traj,
+        trajectory_file: traj.file,
     };
     let t0 = std::time::Instant::now();
     let result = run_session(&cfg, &desc, Box::new(daemon_node), opts, stop);
@@ -470,7 +496,10 @@ pub struct CheckConfigArgs {
 
 pub fn check_config(a: CheckConfigArgs) -> Result<ExitCode> {
     let (cfg, _) = load_config(Some(&a.file))?;
-    load_robot(&cfg)?;
+    let (desc, _) = load_robot(&cfg)?;
+    if let Err(code) = trajectory::load_checked(&cfg, &desc, None) {
+        return Ok(code);
+    }
     // A failing stdout (`> /dev/full`) is an error with its cause, not a panic.
     write!(std::io::stdout(), "{}", cfg.to_toml())
         .and_then(|()| std::io::stdout().flush())

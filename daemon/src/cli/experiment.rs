@@ -181,6 +181,7 @@ fn record(
             effective_config: &cfg.to_toml(),
             robot_text: &robot_text,
             drives: "",
+            trajectory: None,
         },
     )?;
     let kt = quartet_model::Robot::nominal(desc).drive.torque_per_amp();

@@ -5,3 +5,4 @@ pub mod doctor;
 pub mod experiment;
 mod floor;
 mod outdir;
+pub mod trajectory;

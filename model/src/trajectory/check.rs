@@ -1,0 +1,339 @@
+//! Validates a trajectory against the robot before anything moves: at every sample (1 ms)
+//! the pose must be reachable (closed-form IK), away from singularities, and the nominal
+//! inverse dynamics must ask for currents and voltages the drives have.
+//!
+//! At each sample, from the reference pose x, velocity ẋ and acceleration ẍ:
+//! - the generalized forces of eq. (2), h = Rᵀ M R ẍ + Rᵀ M Ṙ ẋ − Rᵀ g, and the drive
+//!   torques of the minimum-norm DEMUX, u = Aᵀ (A Aᵀ)⁻¹ h (eq. 6), i.e. motor currents
+//!   i = u / (Kt · ratio · efficiency), each within the current limit;
+//! - the voltage the winding needs, R |i| + Kt |ω| with ω = ratio · q̇1 the motor speed
+//!   (q̇1 = ∂q1/∂x ẋ), within the supply voltage (the back-EMF limit on speed);
+//! - cond(A), within the daemon's safety limit, and the **unit-consistent** condition
+//!   number cond(D A) with D = diag(1, 1, 1/L): the moment row divided by a length L (the
+//!   platform radius), so that all three rows are forces in N and the measure does not
+//!   change with the units of ψ. Raw cond(A) mixes N and N m.
+//!
+//! The first sample that breaks a limit is reported with its time, pose and the limit.
+
+use nalgebra::{Matrix3, Vector3, Vector4};
+
+use super::Trajectory;
+use crate::kinematics::{condition_number, Pose};
+use crate::Robot;
+
+/// What a trajectory is checked against.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limits {
+    /// Motor current limit (A), as the daemon enforces it.
+    pub current_a: f64,
+    /// cond(A) the daemon's safety check allows.
+    pub max_condition: f64,
+    /// The largest unit-consistent condition number cond(D A) allowed.
+    pub max_scaled_condition: f64,
+    /// L of D = diag(1, 1, 1/L) (m).
+    pub length_m: f64,
+    /// Sample spacing (s).
+    pub dt: f64,
+}
+
+/// Which limit a sample breaks.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Exceeded {
+    /// No inverse kinematics (outside the workspace) or no Jacobian.
+    Unreachable(String),
+    /// cond(A) beyond the safety limit.
+    Condition {
+        /// cond(A).
+        value: f64,
+        /// The limit.
+        limit: f64,
+    },
+    /// cond(D A) beyond its limit.
+    ScaledCondition {
+        /// cond(D A).
+        value: f64,
+        /// The limit.
+        limit: f64,
+    },
+    /// A drive's current beyond the limit.
+    Current {
+        /// Drive 1..4.
+        drive: usize,
+        /// Needed (A).
+        amps: f64,
+        /// The limit (A).
+        limit: f64,
+    },
+    /// A drive's winding needs more than the supply.
+    Voltage {
+        /// Drive 1..4.
+        drive: usize,
+        /// Needed (V).
+        volts: f64,
+        /// Supply (V).
+        supply: f64,
+        /// Its motor speed (rpm).
+        rpm: f64,
+    },
+}
+
+impl std::fmt::Display for Exceeded {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Exceeded::Unreachable(why) => write!(f, "unreachable: {why}"),
+            Exceeded::Condition { value, limit } => write!(
+                f,
+                "too close to a singularity: cond(A) = {value:.1} beyond the safety limit {limit:.1} (safety.max_condition)"
+            ),
+            Exceeded::ScaledCondition { value, limit } => write!(
+                f,
+                "too close to a singularity: unit-consistent cond(D A) = {value:.1} beyond {limit:.1}"
+            ),
+            Exceeded::Current { drive, amps, limit } => write!(
+                f,
+                "drive {drive} needs {amps:.2} A, beyond the current limit {limit:.2} A (nominal inverse dynamics)"
+            ),
+            Exceeded::Voltage {
+                drive,
+                volts,
+                supply,
+                rpm,
+            } => write!(
+                f,
+                "drive {drive} needs {volts:.1} V at {rpm:.0} rpm, beyond the supply {supply:.1} V (too fast for its current)"
+            ),
+        }
+    }
+}
+
+/// The first sample that breaks a limit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Violation {
+    /// Its time (s).
+    pub t_s: f64,
+    /// Its pose.
+    pub pose: Pose,
+    /// What it breaks.
+    pub exceeded: Exceeded,
+}
+
+impl std::fmt::Display for Violation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "at t = {:.3} s, pose (x {:.1} mm, y {:.1} mm, ψ {:.2}°): {}",
+            self.t_s,
+            self.pose.x * 1e3,
+            self.pose.y * 1e3,
+            self.pose.z.to_degrees(),
+            self.exceeded
+        )
+    }
+}
+
+/// The largest value of a quantity over the trajectory, and where.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Peak {
+    /// The value.
+    pub value: f64,
+    /// When (s).
+    pub t_s: f64,
+}
+
+impl Peak {
+    fn see(&mut self, value: f64, t_s: f64) {
+        if value > self.value {
+            *self = Peak { value, t_s };
+        }
+    }
+}
+
+/// What a trajectory that passed asks of the robot.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Report {
+    /// Samples checked.
+    pub samples: usize,
+    /// Up to (s).
+    pub duration_s: f64,
+    /// Largest |current| per drive (A).
+    pub current_a: [Peak; 4],
+    /// Largest needed voltage per drive (V).
+    pub voltage_v: [Peak; 4],
+    /// Largest motor speed per drive (rpm).
+    pub speed_rpm: [Peak; 4],
+    /// Largest cond(A).
+    pub condition: Peak,
+    /// Largest cond(D A).
+    pub scaled_condition: Peak,
+}
+
+/// cond(D A), D = diag(1, 1, 1/L): the moment row in N.
+pub fn scaled_condition(a: &nalgebra::Matrix3x4<f64>, length_m: f64) -> f64 {
+    condition_number(&(Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / length_m)) * a))
+}
+
+/// Checks every sample from t = 0 to the trajectory's end.
+pub fn check(robot: &Robot, traj: &Trajectory, limits: &Limits) -> Result<Report, Violation> {
+    let d = &robot.drive;
+    let n = (traj.end_time() / limits.dt).ceil() as usize;
+    let mut report = Report {
+        duration_s: traj.end_time(),
+        ..Report::default()
+    };
+    for k in 0..=n {
+        let t = (k as f64 * limits.dt).min(traj.end_time());
+        let s = traj.sample(t);
+        let fail = |exceeded| Violation {
+            t_s: t,
+            pose: s.x,
+            exceeded,
+        };
+        let red = robot
+            .reduced(&s.x, &s.xdot)
+            .map_err(|e| fail(Exceeded::Unreachable(e.to_string())))?;
+        let a = red.input;
+        let cond = condition_number(&a);
+        if !(cond <= limits.max_condition) {
+            return Err(fail(Exceeded::Condition {
+                value: cond,
+                limit: limits.max_condition,
+            }));
+        }
+        let scaled = scaled_condition(&a, limits.length_m);
+        if !(scaled <= limits.max_scaled_condition) {
+            return Err(fail(Exceeded::ScaledCondition {
+                value: scaled,
+                limit: limits.max_scaled_condition,
+            }));
+        }
+        report.condition.see(cond, t);
+        report.scaled_condition.see(scaled, t);
+        let h = red.mass * s.xddot + red.bias - red.force;
+        let aat = (a * a.transpose()).cholesky().ok_or_else(|| {
+            fail(Exceeded::Condition {
+                value: f64::INFINITY,
+                limit: limits.max_condition,
+            })
+        })?;
+        let u: Vector4<f64> = a.transpose() * aat.solve(&h);
+        let qdot: Vector4<f64> = red.jacobian.dq1 * s.xdot;
+        for i in 0..4 {
+            let amps = u[i] / d.torque_per_amp();
+            let omega = d.gear_ratio * qdot[i];
+            let rpm = omega.abs() * 60.0 / (2.0 * std::f64::consts::PI);
+            if amps.abs() > limits.current_a {
+                return Err(fail(Exceeded::Current {
+                    drive: i + 1,
+                    amps: amps.abs(),
+                    limit: limits.current_a,
+                }));
+            }
+            let volts = d.resistance * amps.abs() + d.torque_constant * omega.abs();
+            if volts > d.supply_voltage {
+                return Err(fail(Exceeded::Voltage {
+                    drive: i + 1,
+                    volts,
+                    supply: d.supply_voltage,
+                    rpm,
+                }));
+            }
+            report.current_a[i].see(amps.abs(), t);
+            report.voltage_v[i].see(volts, t);
+            report.speed_rpm[i].see(rpm, t);
+        }
+        report.samples += 1;
+    }
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Description;
+
+    fn limits() -> Limits {
+        Limits {
+            current_a: 6.0,
+            max_condition: 200.0,
+            max_scaled_condition: 10.0,
+            length_m: 0.05,
+            dt: 1e-3,
+        }
+    }
+
+    #[test]
+    fn the_fig7_trajectory_passes_with_what_it_asks_of_the_drives() {
+        let robot = Robot::nominal(&Description::default_robot());
+        let r = check(&robot, &Trajectory::fig7(), &limits()).unwrap();
+        assert_eq!(r.samples, 4501);
+        let peak = r.current_a.iter().map(|p| p.value).fold(0.0, f64::max);
+        assert!(peak > 0.05 && peak < 3.0, "{r:?}");
+        assert!(
+            r.condition.value < 200.0 && r.scaled_condition.value < 10.0,
+            "{r:?}"
+        );
+        // cond(D A) does not depend on the unit of ψ; cond(A) does: with ψ in degrees the
+        // moment row of A shrinks by π/180, and L in m per degree compensates exactly.
+        let a = robot
+            .reduced(&Trajectory::fig7().sample(2.0).x, &Vector3::zeros())
+            .unwrap()
+            .input;
+        let deg = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, std::f64::consts::PI / 180.0)) * a;
+        let l_deg = 0.05 * std::f64::consts::PI / 180.0;
+        assert!((scaled_condition(&deg, l_deg) - scaled_condition(&a, 0.05)).abs() < 1e-9);
+        assert!((condition_number(&deg) - condition_number(&a)).abs() > 1.0);
+    }
+
+    #[test]
+    fn the_first_sample_beyond_a_limit_is_named_with_its_time_and_pose() {
+        let robot = Robot::nominal(&Description::default_robot());
+        let p = |x: f64, y: f64, psi: f64| Pose::new(x, y, psi.to_radians());
+        // Slowly out of the workspace towards (0.6 m, 0.25 m): the drives' conditioning
+        // fails on the way, before the pose becomes unreachable.
+        let far =
+            Trajectory::new(vec![(0.0, p(0.25, 0.25, 90.0)), (20.0, p(0.6, 0.25, 90.0))]).unwrap();
+        let v = check(&robot, &far, &limits()).unwrap_err();
+        assert!(
+            matches!(
+                v.exceeded,
+                Exceeded::ScaledCondition { .. } | Exceeded::Condition { .. }
+            ),
+            "{v}"
+        );
+        assert!(v.pose.x > 0.3 && v.pose.x < 0.5, "{v}");
+        // Straight to a pose outside: unreachable from its first sample.
+        let out = Trajectory::new(vec![(0.0, p(0.9, 0.25, 90.0))]).unwrap();
+        let v = check(&robot, &out, &limits()).unwrap_err();
+        assert!(matches!(v.exceeded, Exceeded::Unreachable(_)), "{v}");
+        assert_eq!(v.t_s, 0.0);
+        // Too fast: 100 mm in 50 ms needs more than 6 A.
+        let fast = Trajectory::new(vec![
+            (0.0, p(0.25, 0.25, 90.0)),
+            (0.05, p(0.35, 0.25, 90.0)),
+        ])
+        .unwrap();
+        let v = check(&robot, &fast, &limits()).unwrap_err();
+        let Exceeded::Current { amps, limit, .. } = v.exceeded else {
+            panic!("{v}")
+        };
+        assert!(amps > limit && limit == 6.0);
+        assert!(v.t_s < 0.01, "the first sample beyond: {v}");
+        // The same at 0.5 s passes.
+        let slow =
+            Trajectory::new(vec![(0.0, p(0.25, 0.25, 90.0)), (0.5, p(0.35, 0.25, 90.0))]).unwrap();
+        assert!(check(&robot, &slow, &limits()).is_ok());
+        assert_eq!(
+            Violation {
+                t_s: 0.0123,
+                pose: p(0.3, 0.21, 95.0),
+                exceeded: Exceeded::Current {
+                    drive: 2,
+                    amps: 7.1234,
+                    limit: 6.0
+                }
+            }
+            .to_string(),
+            "at t = 0.012 s, pose (x 300.0 mm, y 210.0 mm, ψ 95.00°): drive 2 needs 7.12 A, beyond the current limit 6.00 A (nominal inverse dynamics)"
+        );
+    }
+}
