@@ -193,14 +193,15 @@ pub fn check(robot: &Robot, traj: &Trajectory, limits: &Limits) -> Result<Report
             .map_err(|e| fail(Exceeded::Unreachable(e.to_string())))?;
         let a = red.input;
         let cond = condition_number(&a);
-        if !(cond <= limits.max_condition) {
+        // NaN (a degenerate A) counts as beyond.
+        if cond.is_nan() || cond > limits.max_condition {
             return Err(fail(Exceeded::Condition {
                 value: cond,
                 limit: limits.max_condition,
             }));
         }
         let scaled = scaled_condition(&a, limits.length_m);
-        if !(scaled <= limits.max_scaled_condition) {
+        if scaled.is_nan() || scaled > limits.max_scaled_condition {
             return Err(fail(Exceeded::ScaledCondition {
                 value: scaled,
                 limit: limits.max_scaled_condition,
