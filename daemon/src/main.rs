@@ -27,6 +27,9 @@ enum Command {
     Experiment(cli::experiment::ExperimentArgs),
     /// Run the bridge against real or emulated drives on SocketCAN.
     Run(cli::daemon::RunArgs),
+    /// Ask a running daemon over its operator socket: status, move FILE, hold, stop,
+    /// safe-stop.
+    Ctl(cli::ctl::CtlArgs),
     /// The daemon and the emulated drives in one process on the embedded bus: the Fig. 7
     /// trajectory (or --trajectory FILE), a progress line, a results table.
     Demo(cli::daemon::DemoArgs),
@@ -50,6 +53,7 @@ fn main() -> ExitCode {
         Command::Dbc(cmd) => cli::dbc::run(cmd),
         Command::Experiment(args) => cli::experiment::run(args),
         Command::Run(args) => cli::daemon::run(args),
+        Command::Ctl(args) => cli::ctl::ctl(args),
         Command::Demo(args) => cli::daemon::demo(args),
         Command::CheckConfig(args) => cli::daemon::check_config(args),
         Command::CheckTrajectory(args) => cli::trajectory::check_trajectory(args),

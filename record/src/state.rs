@@ -134,6 +134,8 @@ pub enum Reason {
         /// The rotation (millidegrees).
         mdeg: u32,
     },
+    /// The operator asked for a safe-stop (`quartet ctl safe-stop`).
+    OperatorSafeStop,
     /// Not every drive reported Enabled in time.
     EnableTimeout,
     /// The controller failed.
@@ -186,6 +188,7 @@ impl Reason {
                 um as f64 * 1e-3,
                 mdeg as f64 * 1e-3
             ),
+            Reason::OperatorSafeStop => "safe-stop requested by the operator".into(),
             Reason::EnableTimeout => "not every drive enabled in time".into(),
             Reason::ControllerError => "controller failed".into(),
             Reason::BusOff => "the CAN controller is bus-off".into(),

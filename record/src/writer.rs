@@ -312,6 +312,15 @@ impl Recorder {
         self.put(self.ch.timing, c.t_ns, &v)
     }
 
+    /// A note on `/events` that is no transition (no `from`/`to`): an operator's request
+    /// and its outcome, in cycle `k`.
+    pub fn note(&mut self, t_ns: u64, k: u64, name: &str, text: &str) -> anyhow::Result<()> {
+        let t = (t_ns as i128 + self.epoch_offset_ns).max(0) as u64;
+        let v = json!({"timestamp": {"sec": t / 1_000_000_000, "nsec": t % 1_000_000_000}, "level": 2,
+            "message": text, "name": name, "file": "", "line": 0, "k": k, "fault": false});
+        self.put(self.ch.events, t_ns, &v)
+    }
+
     /// Closes the current chunk when 250 ms have passed since the last: a SIGKILL loses at
     /// most that much.
     pub fn tick(&mut self) -> anyhow::Result<()> {

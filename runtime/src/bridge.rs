@@ -15,6 +15,7 @@ use quartet_model::Robot;
 use super::config::{ApproachMode, DaemonConfig};
 pub use super::drive::DriveView;
 use super::drive::{native::Native, Alarm, DriveProfile, Frames, Wire};
+use super::operator::command::Command;
 use super::safety::{BurstDetector, Reason, SafetyState};
 use super::supervisor::{self, Action, Decision, Inputs, Outcome};
 use quartet_control::estimator::Estimator;
@@ -40,6 +41,10 @@ pub struct Bridge {
     k_state: u64,
     t_state_ns: u64,
     k_run0: u64,
+    /// The cycle the current trajectory's time began in (Running's first, or a swap's).
+    k_traj0: u64,
+    /// The reference of the last cycle (where a hold or a new motion starts from).
+    x_ref_last: Pose,
     out: ControlOutput,
     u: Vector4<f64>,
     period: f64,
@@ -51,6 +56,7 @@ pub struct Bridge {
     pending_overrun: bool,
     pending_stall: Option<u32>,
     pending_bus_off: bool,
+    pending_operator_stop: bool,
     /// When the last command left (CLOCK_MONOTONIC ns, from the loop; 0: not told).
     cmd_sent_ns: u64,
     /// Totals.
@@ -84,7 +90,20 @@ impl Bridge {
         let period = cfg.period_s();
         let ctl = Controller::new(cfg.controller, &cfg.control(), &nominal, period);
         let preview = vec![Pose::zeros(); ctl.preview_len()];
-        let start = traj.sample(0.0).x;
+        // The first guess of the pose estimate: where the motion starts, or for a hold
+        // wherever the robot stands the middle of the base joints, ψ = 90° (the forward
+        // kinematics converge from there over the workspace).
+        let start = if traj.is_here() {
+            let c = nominal
+                .legs
+                .iter()
+                .map(|l| l.base)
+                .sum::<nalgebra::Vector2<f64>>()
+                / 4.0;
+            Pose::new(c.x, c.y, std::f64::consts::FRAC_PI_2)
+        } else {
+            traj.sample(0.0).x
+        };
         let view = DriveView::default();
         let s = &cfg.safety;
         Bridge {
@@ -113,6 +132,9 @@ impl Bridge {
             pending_overrun: false,
             pending_stall: None,
             pending_bus_off: false,
+            pending_operator_stop: false,
+            k_traj0: 0,
+            x_ref_last: Pose::zeros(),
             cmd_sent_ns: 0,
             stats: BridgeStats::default(),
             err_sq_sum: 0.0,
@@ -175,6 +197,7 @@ impl Bridge {
         self.t_state_ns = now_ns;
         if to == SafetyState::Running {
             self.k_run0 = self.k;
+            self.k_traj0 = self.k;
         }
     }
 
@@ -208,12 +231,67 @@ impl Bridge {
         }
     }
 
+    /// Time in the current trajectory (s).
+    pub fn traj_time(&self) -> f64 {
+        self.k.saturating_sub(self.k_traj0) as f64 * self.period
+    }
+
+    /// The current trajectory.
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.traj
+    }
+
+    /// Takes an operator's request at the start of a cycle. A move or a hold swaps the
+    /// reference (the one replaced is left in `cmd`, to be freed outside the loop): in
+    /// Running it starts from the last reference, a move by an approach to its start, a
+    /// hold right there; before Running it replaces what Running will begin with. Returns
+    /// false (nothing done) once stopping. Real-time safe: no allocation, no free.
+    pub fn operate(&mut self, cmd: &mut Command) -> bool {
+        let t = match cmd {
+            Command::SafeStop => {
+                self.pending_operator_stop = true;
+                return true;
+            }
+            Command::Move(t) | Command::Hold(t) => t,
+        };
+        match self.state {
+            SafetyState::Init | SafetyState::Enabling => {
+                std::mem::swap(&mut self.traj, &mut **t);
+                true
+            }
+            SafetyState::Running => {
+                std::mem::swap(&mut self.traj, &mut **t);
+                self.k_traj0 = self.k;
+                let from = self.x_ref_last;
+                if self.traj.is_here() {
+                    self.traj.place_here(from);
+                } else {
+                    let _ = self.approach_from(from, false);
+                }
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// As Running begins: a move from the pose held to the trajectory's first point when
     /// they are further apart than `[approach]`'s tolerance (Ok(Some): its reason for the
     /// event), or a refusal (`approach.mode = "refuse"`). Real-time safe.
     fn plan_approach(&mut self) -> Result<Option<Reason>, Reason> {
+        let held = self.est.pose();
+        self.x_ref_last = held;
+        if self.traj.is_here() {
+            self.traj.place_here(held);
+            return Ok(None);
+        }
+        self.approach_from(held, true)
+    }
+
+    /// An approach from `from` to the trajectory's start (none within the tolerance);
+    /// `refusable`: `approach.mode = "refuse"` applies.
+    fn approach_from(&mut self, from: Pose, refusable: bool) -> Result<Option<Reason>, Reason> {
         let a = &self.cfg.approach;
-        let (from, to) = (self.est.pose(), self.traj.start());
+        let to = self.traj.start();
         let d = to - from;
         let (dist_m, turn_rad) = (d.fixed_rows::<2>(0).norm(), d.z.abs());
         if dist_m * 1e3 <= a.tolerance_mm && turn_rad.to_degrees() <= a.tolerance_deg {
@@ -223,7 +301,7 @@ impl Bridge {
             (dist_m * 1e6).round() as u32,
             (turn_rad.to_degrees() * 1e3).round() as u32,
         );
-        if a.mode == ApproachMode::Refuse {
+        if refusable && a.mode == ApproachMode::Refuse {
             return Err(Reason::ApproachRefused { um, mdeg });
         }
         let dur = Trajectory::approach_duration(
@@ -478,6 +556,9 @@ impl Bridge {
         if std::mem::take(&mut self.pending_bus_off) {
             trigger.get_or_insert(Reason::BusOff);
         }
+        if std::mem::take(&mut self.pending_operator_stop) {
+            trigger.get_or_insert(Reason::OperatorSafeStop);
+        }
         let all_started = self.drives.iter().all(|d| d.started);
         let q1_meas =
             Vector4::from_fn(|i, _| (self.drives[i].counts as f64 + 0.5) * self.rad_per_count);
@@ -496,7 +577,7 @@ impl Bridge {
             .traj
             .sample(
                 if matches!(self.state, SafetyState::Running | SafetyState::Stopping) {
-                    t_run
+                    self.traj_time()
                 } else {
                     0.0
                 },
@@ -536,10 +617,12 @@ impl Bridge {
         let mut apply = false;
         if matches!(self.state, SafetyState::Running | SafetyState::Stopping) {
             let t_run = (self.k - self.k_run0) as f64 * self.period;
-            let x_ref = self.traj.sample(t_run).x;
+            let t_traj = self.traj_time();
+            let x_ref = self.traj.sample(t_traj).x;
+            self.x_ref_last = x_ref;
             rec.x_ref = x_ref.into();
             rec.t_run_s = t_run;
-            let outcome = match self.control_step(t_run, &q1_meas, &mut rec) {
+            let outcome = match self.control_step(t_traj, &q1_meas, &mut rec) {
                 Ok(()) => {
                     let scale = if self.state == SafetyState::Stopping {
                         let r = self.cfg.safety.ramp_down_s;

@@ -5,6 +5,8 @@
 //! controller = "gpc"            # psd | psd-projection | gpc | gpc-incremental
 //! robot = "robot.toml"          # optional; default: the built-in robot
 //! trajectory = "motion.toml"    # optional (.toml waypoints or .csv samples); default: Fig. 7
+//! [operator]
+//! socket = "/run/quartet/ctl.sock"   # optional: quartet ctl's socket
 //! [loop]
 //! period_us = 1000
 //! rt_priority = 80              # SCHED_FIFO priority when permitted
@@ -239,6 +241,16 @@ pub struct DaemonConfig {
     pub drives: DrivesConfig,
     /// `[approach]`
     pub approach: ApproachConfig,
+    /// `[operator]`
+    pub operator: OperatorConfig,
+}
+
+/// `[operator]`: the operator socket of `quartet ctl`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OperatorConfig {
+    /// Unix socket path (mode 0660: the daemon's owner and group); `--socket` overrides it.
+    pub socket: Option<String>,
 }
 
 impl Default for DaemonConfig {
@@ -254,6 +266,7 @@ impl Default for DaemonConfig {
             estimator: EstimatorConfig::default(),
             drives: DrivesConfig::default(),
             approach: ApproachConfig::default(),
+            operator: OperatorConfig::default(),
         }
     }
 }
@@ -442,6 +455,22 @@ impl DaemonConfig {
             s.ramp_down_s,
         )?;
         self.control().validate()
+    }
+
+    /// The limits a trajectory is checked against before it runs: this configuration's
+    /// safety limits, the robot's platform radius as the length of cond(D A), one sample per
+    /// period.
+    pub fn trajectory_limits(
+        &self,
+        desc: &quartet_model::Description,
+    ) -> quartet_model::trajectory::check::Limits {
+        quartet_model::trajectory::check::Limits {
+            current_a: self.safety.current_limit_a,
+            max_condition: self.safety.max_condition,
+            max_scaled_condition: self.safety.max_scaled_condition,
+            length_m: desc.geometry.platform_radius_m,
+            dt: self.period_s(),
+        }
     }
 
     /// The effective configuration as TOML.

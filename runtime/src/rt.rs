@@ -12,6 +12,7 @@ use quartet_rt::{sleep_until, Histogram};
 
 use super::bridge::Bridge;
 use super::config::LoopConfig;
+use super::operator::command::LoopEnd;
 use super::safety::SafetyState;
 use super::spsc::Producer;
 use quartet_record::{Record, SummaryRecord};
@@ -85,6 +86,20 @@ pub struct Progress {
     pub error_um: AtomicU64,
     /// Overruns so far.
     pub overruns: AtomicU64,
+    /// Time in the current trajectory (µs) …
+    pub traj_time_us: AtomicU64,
+    /// … and its end, approach included (µs): moving while below it.
+    pub traj_end_us: AtomicU64,
+    /// The last reference pose (x m, y m, ψ rad as f64 bits): where a new motion starts.
+    pub x_ref: [AtomicU64; 3],
+}
+
+impl Progress {
+    /// The last reference pose.
+    pub fn x_ref(&self) -> quartet_model::kinematics::Pose {
+        let v = |i: usize| f64::from_bits(self.x_ref[i].load(Ordering::Relaxed));
+        quartet_model::kinematics::Pose::new(v(0), v(1), v(2))
+    }
 }
 
 fn state_index(s: SafetyState) -> u64 {
@@ -115,6 +130,7 @@ pub fn run_loop(
     records: &mut Producer<Record>,
     stats: &mut LoopStats,
     progress: &Progress,
+    mut operator: Option<&mut LoopEnd>,
 ) {
     let period = cfg.period_us * 1000;
     let late = cfg.late_wakeup_us * 1000;
@@ -170,6 +186,16 @@ pub fn run_loop(
         if stop.load(Ordering::Relaxed) || duration_s.is_some_and(|d| bridge.run_time() >= d) {
             bridge.request_stop();
         }
+        // One operator request per cycle at most (wait-free pops and pushes); what it
+        // replaced goes back to be freed outside the loop.
+        if let Some(op) = operator.as_deref_mut() {
+            if let Ok(mut cmd) = op.commands.pop() {
+                bridge.operate(&mut cmd);
+                if let Err(rtrb::PushError::Full(cmd)) = op.retired.push(cmd) {
+                    std::mem::forget(cmd); // never freed here; the ring is sized not to fill
+                }
+            }
+        }
         let mut rec = bridge.cycle(wake, bus, wait, &mut |r| {
             records.push(r);
         });
@@ -205,6 +231,16 @@ pub fn run_loop(
             ((rec.x_ref[0] - rec.x_est[0]).powi(2) + (rec.x_ref[1] - rec.x_est[1]).powi(2)).sqrt();
         progress.error_um.store((e * 1e6) as u64, Ordering::Relaxed);
         progress.overruns.store(stats.overruns, Ordering::Relaxed);
+        progress
+            .traj_time_us
+            .store((bridge.traj_time() * 1e6) as u64, Ordering::Relaxed);
+        progress.traj_end_us.store(
+            (bridge.trajectory().end_time() * 1e6) as u64,
+            Ordering::Relaxed,
+        );
+        for (a, v) in progress.x_ref.iter().zip(rec.x_ref) {
+            a.store(v.to_bits(), Ordering::Relaxed);
+        }
         if bridge.state() == SafetyState::Stopped {
             break;
         }

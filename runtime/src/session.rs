@@ -45,6 +45,10 @@ pub struct SessionOptions {
     /// The file it came from (format, text), for the recording's metadata; `None`: the
     /// built-in Fig. 7.
     pub trajectory_file: Option<(Format, String)>,
+    /// The trajectory's name (the operator's status says it).
+    pub trajectory_name: String,
+    /// Serve the operator socket here (`quartet ctl`).
+    pub socket: Option<PathBuf>,
 }
 
 /// What a run produced.
@@ -96,6 +100,31 @@ pub fn run_session(
     };
     let (mut producer, mut consumer) = spsc::channel::<Record>(1 << 15);
     let progress = Arc::new(Progress::default());
+    // The operator socket, bound before anything moves (a socket in use is an error now,
+    // not after start-up); its requests reach the loop through lock-free rings only.
+    let (mut loop_end, server, notes) = match &opts.socket {
+        None => (None, None, None),
+        Some(path) => {
+            let (loop_end, op_end) = crate::operator::command::rings();
+            let (notes_tx, notes_rx) = std::sync::mpsc::sync_channel(crate::operator::NOTES);
+            let server = crate::operator::start(
+                path,
+                cfg,
+                desc,
+                &opts.trajectory_name,
+                op_end,
+                progress.clone(),
+                stop,
+                notes_tx,
+            )?;
+            say!(
+                "quartet: operator socket {} (quartet ctl --socket {} status)",
+                path.display(),
+                path.display()
+            );
+            (Some(loop_end), Some(server), Some(notes_rx))
+        }
+    };
     let recorder = match &opts.record {
         Some(p) => Some(Recorder::create(
             p,
@@ -130,6 +159,15 @@ pub fn run_session(
                 let finished = rec_done.load(Ordering::Acquire);
                 let mut n = 0;
                 let mut error = None;
+                // The operator's requests and their outcomes: said, and noted on /events.
+                for note in notes.iter().flat_map(|rx| rx.try_iter()) {
+                    say!("\rquartet: {:<72}", note.text);
+                    if let (Some(w), None) = (rec.as_mut(), &error) {
+                        error = w
+                            .note(note.t_ns, note.k, "quartet.operator", &note.text)
+                            .err();
+                    }
+                }
                 while let Some(r) = consumer.pop() {
                     warnings.observe(&r);
                     n += 1;
@@ -208,6 +246,7 @@ pub fn run_session(
                 &mut producer,
                 &mut stats,
                 &prog,
+                loop_end.as_mut(),
             );
             (bridge, stats, warnings)
         })?;
@@ -233,6 +272,9 @@ pub fn run_session(
     let (bridge, loop_stats, warnings) = ctl_thread
         .join()
         .map_err(|_| anyhow::anyhow!("the control thread panicked"))?;
+    if let Some(s) = server {
+        s.stop();
+    }
     done.store(true, Ordering::Release);
     let recorder = rec_thread
         .join()

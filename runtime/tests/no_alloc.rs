@@ -19,6 +19,7 @@ thread_local! {
     // Per thread: the test harness runs tests (and allocates) on other threads.
     static COUNTING: Cell<bool> = const { Cell::new(false) };
     static ALLOCS: Cell<usize> = const { Cell::new(0) };
+    static FREES: Cell<usize> = const { Cell::new(0) };
 }
 
 fn count_one() {
@@ -44,6 +45,9 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        if COUNTING.with(|c| c.get()) {
+            FREES.with(|f| f.set(f.get() + 1));
+        }
         // SAFETY: same contract as ours.
         unsafe { System.dealloc(ptr, layout) }
     }
@@ -66,6 +70,13 @@ fn allocations(f: impl FnOnce()) -> usize {
     f();
     COUNTING.with(|c| c.set(false));
     ALLOCS.with(Cell::get) - before
+}
+
+/// Allocations and frees made by `f` on this thread.
+fn allocations_and_frees(f: impl FnOnce()) -> (usize, usize) {
+    let frees = FREES.with(Cell::get);
+    let allocs = allocations(f);
+    (allocs, FREES.with(Cell::get) - frees)
 }
 
 #[test]
@@ -180,4 +191,139 @@ fn bridge_cycles_do_not_allocate() {
             kind.name()
         );
     }
+}
+
+/// The loop's side of the operator socket, with a real server and a client sending
+/// requests all along: taking requests (status, move, hold, garbage) and swapping
+/// trajectories neither allocates nor frees on the loop's thread.
+#[test]
+fn operator_requests_in_the_loop_neither_allocate_nor_free() {
+    use std::io::{BufRead, BufReader, Write};
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+
+    use quartet_dbc::transport::embedded::EmbeddedBus;
+    use quartet_dbc::transport::{Bus, Received};
+    use quartet_plantsim::{FaultPlan, PlantConfig, PlantCore};
+    use quartet_record::Record;
+    use quartet_runtime::bridge::Bridge;
+    use quartet_runtime::config::DaemonConfig;
+    use quartet_runtime::operator::{self, command};
+    use quartet_runtime::rt::Progress;
+    use quartet_runtime::safety::{Reason, SafetyState};
+    use quartet_runtime::spsc;
+
+    let desc = Description::default_robot();
+    let cfg = DaemonConfig::default();
+    let mut bridge = Bridge::new(&cfg, Robot::nominal(&desc), Trajectory::hold_here());
+    let dir = std::env::temp_dir().join(format!("quartet-noalloc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let square = dir.join("square.toml");
+    std::fs::write(
+        &square,
+        "[[waypoint]]\nt_s = 0.1\nx_mm = 210\ny_mm = 210\npsi_deg = 80\n\
+         [[waypoint]]\nt_s = 0.4\nx_mm = 220\ny_mm = 210\npsi_deg = 80\n",
+    )
+    .unwrap();
+    let (mut loop_end, op_end) = command::rings();
+    let (notes_tx, _notes_rx) = std::sync::mpsc::sync_channel(operator::NOTES);
+    static STOP: AtomicBool = AtomicBool::new(false);
+    let progress = Arc::new(Progress::default());
+    let sock = dir.join("ctl.sock");
+    let server = operator::start(
+        &sock,
+        &cfg,
+        &desc,
+        "hold",
+        op_end,
+        progress.clone(),
+        &STOP,
+        notes_tx,
+    )
+    .unwrap();
+    // The client: requests all along, each answered.
+    let client = {
+        let (sock, square) = (sock.clone(), square.clone());
+        std::thread::spawn(move || {
+            let mut s = std::os::unix::net::UnixStream::connect(&sock).unwrap();
+            s.set_read_timeout(Some(std::time::Duration::from_secs(5)))
+                .unwrap();
+            let mut r = BufReader::new(s.try_clone().unwrap());
+            let mut ok = 0;
+            for i in 0..60 {
+                let req = match i % 4 {
+                    0 => "{\"cmd\":\"status\"}".to_string(),
+                    1 => format!(
+                        "{{\"cmd\":\"move\",\"file\":\"{}\",\"replace\":true}}",
+                        square.display()
+                    ),
+                    2 => "{\"cmd\":\"hold\"}".to_string(),
+                    _ => "not json at all".to_string(),
+                };
+                s.write_all(format!("{req}\n").as_bytes()).unwrap();
+                let mut line = String::new();
+                r.read_line(&mut line).unwrap();
+                ok += line.contains("\"ok\":true") as usize;
+                std::thread::sleep(std::time::Duration::from_millis(2));
+            }
+            ok
+        })
+    };
+    let bus = EmbeddedBus::new(1 << 14);
+    let (mut daemon, mut drives) = (bus.node("daemon"), bus.node("drives"));
+    let mut plant = PlantCore::new(&desc, PlantConfig::default(), FaultPlan::default()).unwrap();
+    plant.power_up();
+    let (mut producer, mut consumer) = spsc::channel::<Record>(1 << 12);
+    let mut out = Vec::with_capacity(64);
+    let (mut allocs, mut frees, mut taken) = (0, 0, 0);
+    let mut k = 0u64;
+    while !client.is_finished() || k < 300 {
+        let (a, f) = allocations_and_frees(|| {
+            if let Ok(mut cmd) = loop_end.commands.pop() {
+                taken += bridge.operate(&mut cmd) as usize;
+                assert!(loop_end.retired.push(cmd).is_ok());
+            }
+            bridge.cycle(1_000_000_000 + k * 1_000_000, &mut daemon, None, &mut |r| {
+                producer.push(r);
+            });
+        });
+        (allocs, frees) = (allocs + a, frees + f);
+        progress
+            .state
+            .store(bridge.state() as u64, std::sync::atomic::Ordering::Relaxed);
+        while consumer.pop().is_some() {}
+        while let Some(Received::Frame(rx)) = drives.recv(std::time::Duration::ZERO).unwrap() {
+            if plant.handle(&rx.frame).unwrap() {
+                plant.take_due(f64::INFINITY, &mut out);
+                plant.advance_to(plant.time() + 1e-3).unwrap();
+            }
+            plant.take_due(f64::INFINITY, &mut out);
+        }
+        for f in out.drain(..) {
+            drives.send(&f).unwrap();
+        }
+        // The loop's pace: the server sees the state and the client its replies.
+        std::thread::sleep(std::time::Duration::from_micros(200));
+        k += 1;
+        assert!(k < 200_000, "the client did not finish");
+    }
+    let accepted = client.join().unwrap();
+    server.stop();
+    assert_eq!(
+        bridge.state(),
+        SafetyState::Running,
+        "{:?}",
+        bridge.reason()
+    );
+    assert_eq!(bridge.reason(), Reason::Progress);
+    assert!(
+        accepted >= 40 && taken >= 25,
+        "{accepted} accepted, {taken} taken by the loop"
+    );
+    assert_eq!(
+        (allocs, frees),
+        (0, 0),
+        "allocations and frees on the loop's thread in {k} cycles with {taken} requests"
+    );
+    let _ = std::fs::remove_dir_all(dir);
 }

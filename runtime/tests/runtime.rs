@@ -607,3 +607,93 @@ fn a_trajectory_elsewhere_is_approached_within_the_speed_bound_or_refused() {
     rig.run_until(300, |r| r.bridge.state() == SafetyState::Running);
     assert_eq!(rig.events.last().unwrap().2, Reason::Progress);
 }
+
+#[test]
+fn a_held_daemon_follows_moves_holds_where_told_and_safe_stops_on_request() {
+    use quartet_model::kinematics::Pose;
+    use quartet_runtime::operator::command::Command;
+    let p = |x: f64, y: f64, psi: f64| Pose::new(x, y, psi.to_radians());
+    let mut rig = Rig::with(
+        DaemonConfig::default(),
+        FaultPlan::default(),
+        Trajectory::hold_here(),
+    );
+    rig.run_until(300, |r| r.bridge.state() == SafetyState::Running);
+    assert_eq!(
+        rig.events.last().unwrap().2,
+        Reason::Progress,
+        "no approach to a hold"
+    );
+    // Holding where it stood: the reference does not move.
+    let held = rig.bridge.last().x_est;
+    for _ in 0..200 {
+        rig.cycle();
+    }
+    let r = rig.bridge.last().x_ref;
+    assert!(
+        (0..3).all(|i| (r[i] - held[i]).abs() < 1e-4),
+        "{r:?} vs {held:?}"
+    );
+    // A move: the replaced trajectory comes back in the command; an approach, then the motion.
+    let square =
+        Trajectory::new(vec![(0.1, p(0.21, 0.2, 80.0)), (0.5, p(0.23, 0.2, 80.0))]).unwrap();
+    let mut cmd = Command::Move(Box::new(square));
+    assert!(rig.bridge.operate(&mut cmd));
+    let Command::Move(old) = cmd else {
+        unreachable!()
+    };
+    assert!(
+        old.is_here(),
+        "the hold came back to be freed outside the loop"
+    );
+    let end = rig.bridge.trajectory().end_time();
+    let approach = rig.bridge.trajectory().approach_s();
+    assert!(
+        approach > 0.5 && approach < 1.0,
+        "{approach} s to cover 10 mm at 20 mm/s peak"
+    );
+    for _ in 0..(end * 1000.0) as u64 + 100 {
+        rig.cycle();
+    }
+    let r = rig.bridge.last().x_ref;
+    assert!(
+        (r[0] - 0.23).abs() < 1e-12 && (r[1] - 0.2).abs() < 1e-12,
+        "{r:?}"
+    );
+    let worst = rig.bridge.err_max;
+    assert!(worst < 1e-3, "{worst} m");
+    // Hold mid-motion: from that cycle the reference stays where it was.
+    let back = Trajectory::new(vec![(0.0, p(0.23, 0.2, 80.0)), (1.0, p(0.2, 0.2, 80.0))]).unwrap();
+    assert!(rig.bridge.operate(&mut Command::Move(Box::new(back))));
+    for _ in 0..500 {
+        rig.cycle();
+    }
+    let mid = rig.bridge.last().x_ref;
+    assert!(mid[0] > 0.2 && mid[0] < 0.23, "moving back: {mid:?}");
+    assert!(rig
+        .bridge
+        .operate(&mut Command::Hold(Box::new(Trajectory::hold_here()))));
+    rig.cycle();
+    let at = rig.bridge.last().x_ref;
+    for _ in 0..300 {
+        rig.cycle();
+    }
+    assert_eq!(rig.bridge.last().x_ref, at, "held");
+    assert!(
+        (at[0] - mid[0]).abs() < 1e-4,
+        "held where it was: {at:?} vs {mid:?}"
+    );
+    // Safe-stop on request: in the next cycle, named.
+    assert!(rig.bridge.operate(&mut Command::SafeStop));
+    rig.cycle();
+    assert_eq!(rig.bridge.state(), SafetyState::SafeStop);
+    assert_eq!(rig.bridge.reason(), Reason::OperatorSafeStop);
+    assert_eq!(
+        Reason::OperatorSafeStop.describe(),
+        "safe-stop requested by the operator"
+    );
+    // Once stopping, requests are not taken.
+    assert!(!rig
+        .bridge
+        .operate(&mut Command::Hold(Box::new(Trajectory::hold_here()))));
+}

@@ -248,6 +248,11 @@ pub struct RunArgs {
     /// against the robot before anything moves.
     #[arg(long)]
     trajectory: Option<PathBuf>,
+    /// Serve the operator socket here (`quartet ctl`) [default: the configuration's
+    /// operator.socket]. With a socket and no trajectory the daemon holds the pose it finds
+    /// and waits for `quartet ctl move FILE`.
+    #[arg(long)]
+    socket: Option<PathBuf>,
 }
 
 pub fn run(a: RunArgs) -> Result<ExitCode> {
@@ -255,8 +260,13 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     check_record_path(a.record.as_deref(), a.force, &[])?;
     let (cfg, text) = load_config(a.config.as_ref())?;
     let (desc, robot_text) = load_robot(&cfg)?;
-    let traj = match trajectory::load_checked(&cfg, &desc, a.trajectory.as_deref()) {
-        Ok((t, _)) => t,
+    let socket = a
+        .socket
+        .clone()
+        .or(cfg.operator.socket.clone().map(PathBuf::from));
+    let traj = match trajectory::for_session(&cfg, &desc, a.trajectory.as_deref(), socket.is_some())
+    {
+        Ok(t) => t,
         Err(code) => return Ok(code),
     };
     let mut bus = SocketCanBus::open(&a.iface)?;
@@ -277,6 +287,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         drives_info,
         trajectory: traj.traj,
         trajectory_file: traj.file,
+        trajectory_name: traj.name,
+        socket,
     };
     let result = run_session(&cfg, &desc, Box::new(bus), opts, stop)?;
     finish(result, cfg.controller, a.record.as_ref())
@@ -288,9 +300,10 @@ pub struct DemoArgs {
     /// The controller [default: the configuration file's, else gpc].
     #[arg(long, value_parser = ["psd", "psd-projection", "gpc", "gpc-incremental"])]
     controller: Option<String>,
-    /// Time in Running (s).
-    #[arg(long, default_value_t = 6.0)]
-    duration: f64,
+    /// Time in Running (s) [default: 6; with --socket, until `quartet ctl stop` or a
+    /// signal].
+    #[arg(long)]
+    duration: Option<f64>,
     /// Run plant and controller in lockstep, as fast as they go, instead of at 1 kHz on the
     /// wall clock.
     #[arg(long)]
@@ -319,10 +332,14 @@ pub struct DemoArgs {
     /// configuration's `trajectory`, else Fig. 7]; checked before anything moves.
     #[arg(long)]
     trajectory: Option<PathBuf>,
+    /// Serve the operator socket here (`quartet ctl`) [default: the configuration's
+    /// operator.socket]; without a trajectory the daemon then holds and waits for moves.
+    #[arg(long)]
+    socket: Option<PathBuf>,
 }
 
 pub fn demo(a: DemoArgs) -> Result<ExitCode> {
-    positive("--duration", Some(a.duration))?;
+    positive("--duration", a.duration)?;
     if !(a.drives_spin_us.is_finite() && (0.0..=1000.0).contains(&a.drives_spin_us)) {
         bail!(
             "--drives-spin-us must be in 0..=1000, got {}",
@@ -342,9 +359,20 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         };
     }
     let (desc, robot_text) = load_robot(&cfg)?;
-    let traj = match trajectory::load_checked(&cfg, &desc, a.trajectory.as_deref()) {
-        Ok((t, _)) => t,
+    let socket = a
+        .socket
+        .clone()
+        .or(cfg.operator.socket.clone().map(PathBuf::from));
+    let traj = match trajectory::for_session(&cfg, &desc, a.trajectory.as_deref(), socket.is_some())
+    {
+        Ok(t) => t,
         Err(code) => return Ok(code),
+    };
+    // A daemon with a socket runs until told to stop; a one-shot demo for its 6 s.
+    let duration = match (a.duration, &socket) {
+        (Some(d), _) => Some(d),
+        (None, Some(_)) => None,
+        (None, None) => Some(6.0),
     };
     let stop = stop_on_signals()?;
     let bus = EmbeddedBus::new(1 << 14);
@@ -427,14 +455,14 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     }
     let _ = writeln!(
         std::io::stderr(),
-        "quartet demo: {} on the emulated drives ({}), {:.1} s of trajectory {}",
+        "quartet demo: {} on the emulated drives ({}), {} of trajectory {}",
         cfg.controller.name(),
         if a.lockstep {
             "lockstep"
         } else {
             "1 kHz real time"
         },
-        a.duration,
+        duration.map_or("until stopped".to_string(), |d| format!("{d:.1} s")),
         traj.name
     );
     let pacing = pacing_for(a.lockstep, 500);
@@ -448,7 +476,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     };
     let opts = SessionOptions {
         pacing,
-        duration_s: Some(a.duration),
+        duration_s: duration,
         record: a.record.clone(),
         progress: true,
         config_text: text,
@@ -457,6 +485,8 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         drives_info,
         trajectory: traj.traj,
         trajectory_file: traj.file,
+        trajectory_name: traj.name,
+        socket,
     };
     let t0 = std::time::Instant::now();
     let result = run_session(&cfg, &desc, Box::new(daemon_node), opts, stop);

@@ -1,4 +1,5 @@
 pub mod analyze;
+pub mod ctl;
 pub mod daemon;
 pub mod dbc;
 pub mod doctor;

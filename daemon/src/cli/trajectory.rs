@@ -54,13 +54,7 @@ pub fn load(cfg: &DaemonConfig, arg: Option<&Path>) -> std::result::Result<Loade
 
 /// The limits of the configuration and the robot.
 pub fn limits(cfg: &DaemonConfig, desc: &Description) -> Limits {
-    Limits {
-        current_a: cfg.safety.current_limit_a,
-        max_condition: cfg.safety.max_condition,
-        max_scaled_condition: cfg.safety.max_scaled_condition,
-        length_m: desc.geometry.platform_radius_m,
-        dt: cfg.period_s(),
-    }
+    cfg.trajectory_limits(desc)
 }
 
 /// Loads and checks the run's trajectory; `Err(code)` after saying why on stderr.
@@ -77,6 +71,25 @@ pub fn load_checked(
     let report = check(&Robot::nominal(desc), &loaded.traj, &limits(cfg, desc))
         .map_err(|v| refuse(format!("{}: {v}", loaded.name)))?;
     Ok((loaded, report))
+}
+
+/// The trajectory a session begins with: the given one, checked; else, with an operator
+/// socket, a hold wherever the robot stands (`quartet ctl move` gives the motions); else
+/// Fig. 7.
+pub fn for_session(
+    cfg: &DaemonConfig,
+    desc: &Description,
+    arg: Option<&Path>,
+    operated: bool,
+) -> std::result::Result<Loaded, ExitCode> {
+    if operated && arg.is_none() && cfg.trajectory.is_none() {
+        return Ok(Loaded {
+            traj: Trajectory::hold_here(),
+            file: None,
+            name: "hold".into(),
+        });
+    }
+    load_checked(cfg, desc, arg).map(|(l, _)| l)
 }
 
 /// `quartet check-trajectory`.

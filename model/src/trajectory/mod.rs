@@ -39,6 +39,8 @@ pub struct Trajectory {
 enum Law {
     /// Rest to rest at every waypoint by s(τ).
     RestToRest,
+    /// Hold wherever the robot stands (one point, placed by [`Trajectory::place_here`]).
+    Here,
     /// Through every sample by a cubic Hermite curve with these velocities at the samples:
     /// the three-point derivative inside, zero at both ends.
     Hermite(Vec<Vector3<f64>>),
@@ -178,6 +180,28 @@ impl Trajectory {
         .expect("fixed waypoints")
     }
 
+    /// A hold wherever the robot stands when it begins: one point, which
+    /// [`Self::place_here`] puts at the pose held (zero reference velocity).
+    pub fn hold_here() -> Self {
+        Trajectory {
+            waypoints: vec![(0.0, Pose::zeros())],
+            law: Law::Here,
+            approach: None,
+        }
+    }
+
+    /// Is this a hold wherever the robot stands?
+    pub fn is_here(&self) -> bool {
+        self.law == Law::Here
+    }
+
+    /// Puts a [`Self::hold_here`] at `x`; nothing for another trajectory. Real-time safe.
+    pub fn place_here(&mut self, x: Pose) {
+        if self.law == Law::Here {
+            self.waypoints[0].1 = x;
+        }
+    }
+
     /// The waypoints.
     pub fn waypoints(&self) -> &[(f64, Pose)] {
         &self.waypoints
@@ -252,7 +276,7 @@ impl Trajectory {
         let dur = t1 - t0;
         let tau = (t - t0) / dur;
         match &self.law {
-            Law::RestToRest => {
+            Law::RestToRest | Law::Here => {
                 let (s, sd, sdd) = law(tau);
                 let d = x1 - x0;
                 Sample {

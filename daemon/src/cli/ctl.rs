@@ -1,0 +1,131 @@
+//! `quartet ctl`: the operator socket's client. One request, one reply, within
+//! [`TIMEOUT`]; exit 0 when the daemon accepted it, 1 when it refused (the reason printed),
+//! 2 when there is no daemon to ask.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::net::UnixStream;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use serde_json::{json, Value};
+
+use super::daemon::load_config;
+
+/// How long a request waits for its reply.
+pub const TIMEOUT: Duration = Duration::from_secs(5);
+
+/// `quartet ctl`.
+#[derive(Args)]
+pub struct CtlArgs {
+    /// The daemon's operator socket [default: the configuration's operator.socket].
+    #[arg(long)]
+    socket: Option<PathBuf>,
+    /// Configuration naming the socket.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[command(subcommand)]
+    request: Request,
+}
+
+#[derive(Subcommand)]
+enum Request {
+    /// State, times, tracking error, the motion and whether it still moves.
+    Status,
+    /// Follow a trajectory file (checked like `check-trajectory`; an approach move from the
+    /// pose held to its start).
+    Move {
+        /// The .toml or .csv trajectory.
+        file: PathBuf,
+        /// Replace the motion that is running instead of being refused.
+        #[arg(long)]
+        replace: bool,
+    },
+    /// Hold where the reference is now.
+    Hold,
+    /// Stop gracefully: ramp down, disable, close the recording, exit.
+    Stop,
+    /// Safe-stop at once.
+    SafeStop,
+}
+
+pub fn ctl(a: CtlArgs) -> Result<ExitCode> {
+    let socket = match (&a.socket, a.config.as_ref()) {
+        (Some(s), _) => s.clone(),
+        (None, Some(_)) => {
+            let (cfg, _) = load_config(a.config.as_ref())?;
+            match cfg.operator.socket {
+                Some(s) => PathBuf::from(s),
+                None => bail!("the configuration names no operator.socket: give --socket PATH"),
+            }
+        }
+        (None, None) => {
+            bail!("which daemon? give --socket PATH (or --config naming operator.socket)")
+        }
+    };
+    let req = match &a.request {
+        Request::Status => json!({"cmd": "status"}),
+        Request::Move { file, replace } => {
+            // The daemon reads the file from its own directory: say where it is.
+            let file = std::path::absolute(file).unwrap_or_else(|_| file.clone());
+            json!({"cmd": "move", "file": file.display().to_string(), "replace": replace})
+        }
+        Request::Hold => json!({"cmd": "hold"}),
+        Request::Stop => json!({"cmd": "stop"}),
+        Request::SafeStop => json!({"cmd": "safe-stop"}),
+    };
+    let reply = ask(&socket, &req)?;
+    let mut out = std::io::stdout();
+    if reply["ok"] != true {
+        let why = reply["error"]
+            .as_str()
+            .unwrap_or("refused without a reason");
+        let _ = writeln!(std::io::stderr(), "refused: {why}");
+        return Ok(ExitCode::from(1));
+    }
+    let text = match &a.request {
+        Request::Status => format!(
+            "state {}  running {:.3} s  cycles {}  error {:.3} mm  overruns {}\nmotion {}  {:.3} of {:.3} s{}\n",
+            reply["state"].as_str().unwrap_or("?"),
+            reply["run_time_s"].as_f64().unwrap_or(0.0),
+            reply["cycles"],
+            reply["error_mm"].as_f64().unwrap_or(0.0),
+            reply["overruns"],
+            reply["motion"].as_str().unwrap_or("?"),
+            reply["motion_time_s"].as_f64().unwrap_or(0.0),
+            reply["motion_end_s"].as_f64().unwrap_or(0.0),
+            if reply["moving"] == true { "  (moving)" } else { "  (holding)" }
+        ),
+        Request::Move { .. } => format!(
+            "accepted: {} (approach {:.1} mm, {:.1}°)\n",
+            reply["motion"].as_str().unwrap_or("?"),
+            reply["approach_mm"].as_f64().unwrap_or(0.0),
+            reply["approach_deg"].as_f64().unwrap_or(0.0)
+        ),
+        _ => "accepted\n".into(),
+    };
+    out.write_all(text.as_bytes())
+        .and_then(|()| out.flush())
+        .context("writing standard output")?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// One request and its reply over the socket, within [`TIMEOUT`].
+fn ask(socket: &std::path::Path, req: &Value) -> Result<Value> {
+    let name = socket.display();
+    let mut s = UnixStream::connect(socket).with_context(|| {
+        format!("no daemon answers on {name} (is quartet run/demo --socket running?)")
+    })?;
+    s.set_read_timeout(Some(TIMEOUT))?;
+    s.set_write_timeout(Some(TIMEOUT))?;
+    s.write_all(format!("{req}\n").as_bytes())
+        .with_context(|| format!("sending to {name}"))?;
+    let mut line = String::new();
+    BufReader::new(&s)
+        .take(1 << 20)
+        .read_line(&mut line)
+        .with_context(|| format!("no reply from {name} within {} s", TIMEOUT.as_secs()))?;
+    serde_json::from_str(&line).with_context(|| format!("{name} replied {line:?}, not JSON"))
+}
