@@ -113,9 +113,11 @@ pub fn run_session(
                 desc,
                 &opts.trajectory_name,
                 op_end,
-                progress.clone(),
-                stop,
-                notes_tx,
+                crate::operator::Link {
+                    progress: progress.clone(),
+                    stop,
+                    notes: notes_tx,
+                },
             )?;
             say!(
                 "quartet: operator socket {} (quartet ctl --socket {} status)",

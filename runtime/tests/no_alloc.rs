@@ -236,9 +236,11 @@ fn operator_requests_in_the_loop_neither_allocate_nor_free() {
         &desc,
         "hold",
         op_end,
-        progress.clone(),
-        &STOP,
-        notes_tx,
+        operator::Link {
+            progress: progress.clone(),
+            stop: &STOP,
+            notes: notes_tx,
+        },
     )
     .unwrap();
     // The client: requests all along, each answered.

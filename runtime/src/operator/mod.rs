@@ -116,18 +116,33 @@ struct State {
     clients: usize,
 }
 
+/// What the server shares with the session: the loop's progress (for `status`), the
+/// graceful-stop flag (`stop`), the recorder's notes.
+pub struct Link {
+    /// The loop's progress.
+    pub progress: Arc<Progress>,
+    /// Set to stop gracefully.
+    pub stop: &'static AtomicBool,
+    /// Notes for `/events`.
+    pub notes: SyncSender<Note>,
+}
+
 /// Binds `path` (a stale socket left by a dead daemon is replaced; a live one or another
-/// file is refused) and serves it on a thread of its own.
+/// file is refused) and serves it on a thread of its own; `motion` names the trajectory
+/// the run begins with.
 pub fn start(
     path: &Path,
     cfg: &DaemonConfig,
     desc: &Description,
     motion: &str,
     end: OperatorEnd,
-    progress: Arc<Progress>,
-    stop: &'static AtomicBool,
-    notes: SyncSender<Note>,
+    link: Link,
 ) -> Result<Server, OperatorError> {
+    let Link {
+        progress,
+        stop,
+        notes,
+    } = link;
     let name = path.display().to_string();
     let io = |source| OperatorError::Io {
         path: name.clone(),
