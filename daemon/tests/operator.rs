@@ -83,7 +83,7 @@ fn a_demo_with_a_socket_holds_takes_moves_and_stops_when_told() {
         "--record",
         s(&rec),
     ]);
-    let mut demo = Proc::spawn("quartet demo --socket", cmd);
+    let demo = Proc::spawn("quartet demo --socket", cmd);
     // It holds where the robot stands, with no motion, until told.
     let st = wait_for(&sock, "running", |st| st.starts_with("state running"));
     assert!(
