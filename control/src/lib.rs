@@ -109,6 +109,15 @@ impl Controller {
         }
     }
 
+    /// Takes over from the controller whose last output was `prev` (see
+    /// [`psd::Psd::start_from`], [`gpc::Gpc::start_from`]).
+    pub fn start_from(&mut self, prev: &ControlOutput) {
+        match self {
+            Controller::Psd(p) => p.start_from(&prev.u),
+            Controller::Gpc(g) => g.start_from(&prev.h),
+        }
+    }
+
     /// Switches the PSD projection (no effect on GPC).
     pub fn set_projection(&mut self, on: bool) {
         if let Controller::Psd(p) = self {

@@ -26,6 +26,8 @@ pub struct Psd {
     sum: Vector4<f64>,
     deriv: Vector4<f64>,
     last_error: Option<Vector4<f64>>,
+    /// A bumpless start: the drive torques the controller before this one commanded.
+    take_over: Option<Vector4<f64>>,
 }
 
 impl Psd {
@@ -39,12 +41,21 @@ impl Psd {
             sum: Vector4::zeros(),
             deriv: Vector4::zeros(),
             last_error: None,
+            take_over: None,
         }
     }
 
     /// Switches the reductive projection on or off (at run time: the Fig. 8 experiment).
     pub fn set_projection(&mut self, on: bool) {
         self.projection = on;
+    }
+
+    /// Takes over from another controller without a bump: at the next step the sum
+    /// channels start at `u` (the torques it commanded, N m) less that step's proportional
+    /// and derivative parts, so that u continues; the step adds only its own integration,
+    /// Ki·T·e.
+    pub fn start_from(&mut self, u: &Vector4<f64>) {
+        self.take_over = Some(*u);
     }
 
     /// Is the projection on?
@@ -70,6 +81,10 @@ impl Psd {
         let tf = self.cfg.derivative_filter_s;
         self.deriv = self.deriv * (tf / (tf + t)) + de * (self.cfg.kd_nm_s_per_rad / (tf + t));
         let p = projection(&inp.a).ok_or(ControlError::Singular)?;
+        if let Some(u) = self.take_over.take() {
+            let l = self.torque_limit;
+            self.sum = (u - e * self.cfg.kp_nm_per_rad - self.deriv).map(|s| s.clamp(-l, l));
+        }
         let unproductive_before = (Matrix4::identity() - p) * self.sum;
 
         // Sum channel input with conditional integration: a channel that is saturated and

@@ -144,6 +144,25 @@ fn a_demo_with_a_socket_holds_takes_moves_and_stops_when_told() {
     let st = wait_for(&sock, "the motion's end", |st| st.contains("(holding)"));
     assert!(st.contains(&format!("motion {}", square.display())), "{st}");
     assert!(ctl(&sock, &["hold"]).status.success());
+    // The controller and the projection, switched while holding.
+    let o = ctl(&sock, &["projection", "on"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr),
+        "refused: the projection belongs to the PSD; the controller is gpc\n"
+    );
+    let o = ctl(&sock, &["controller", "psd"]);
+    assert_eq!(
+        String::from_utf8_lossy(&o.stdout),
+        "accepted: controller psd\n"
+    );
+    let o = ctl(&sock, &["projection", "on"]);
+    assert_eq!(
+        String::from_utf8_lossy(&o.stdout),
+        "accepted: controller psd-projection\n"
+    );
+    let st = status(&sock);
+    assert!(st.contains("controller psd-projection"), "{st}");
     assert!(ctl(&sock, &["stop"]).status.success());
     let o = demo.finish("its exit after ctl stop", Duration::from_secs(60));
     let err = String::from_utf8_lossy(&o.stderr);
@@ -176,6 +195,10 @@ fn a_demo_with_a_socket_holds_takes_moves_and_stops_when_told() {
         assert!(n.starts_with(want.as_str()), "{n} vs {want}: {notes:?}");
     }
     assert!(notes.contains(&"operator: hold: accepted"), "{notes:?}");
+    assert!(
+        notes.contains(&"operator: controller: accepted"),
+        "{notes:?}"
+    );
     assert_eq!(notes.last(), Some(&"operator: stop: accepted"), "{notes:?}");
     // The state transitions are still all there, untouched by the notes.
     let to: Vec<&str> = r

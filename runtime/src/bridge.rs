@@ -89,7 +89,8 @@ impl Bridge {
     ) -> Self {
         let period = cfg.period_s();
         let ctl = Controller::new(cfg.controller, &cfg.control(), &nominal, period);
-        let preview = vec![Pose::zeros(); ctl.preview_len()];
+        // Room for a GPC's horizon whatever runs first: the operator may switch to one.
+        let preview = vec![Pose::zeros(); ctl.preview_len().max(cfg.gpc.horizon)];
         // The first guess of the pose estimate: where the motion starts, or for a hold
         // wherever the robot stands the middle of the base joints, ψ = 90° (the forward
         // kinematics converge from there over the workspace).
@@ -250,6 +251,22 @@ impl Bridge {
         let t = match cmd {
             Command::SafeStop => {
                 self.pending_operator_stop = true;
+                return true;
+            }
+            Command::Projection(on) => {
+                self.ctl.set_projection(*on);
+                return true;
+            }
+            Command::Controller(c) => {
+                if matches!(
+                    self.state,
+                    SafetyState::Stopping | SafetyState::SafeStop | SafetyState::Stopped
+                ) {
+                    return false;
+                }
+                // Bumpless: the new controller starts from what the old one commanded.
+                std::mem::swap(&mut self.ctl, &mut **c);
+                self.ctl.start_from(&self.out);
                 return true;
             }
             Command::Move(t) | Command::Hold(t) => t,
@@ -708,14 +725,16 @@ impl Bridge {
             .nominal
             .drive_angles(&x_ref)
             .map_err(|_| Reason::Workspace)?;
-        self.traj.preview(t_run, self.period, &mut self.preview);
+        let n = self.ctl.preview_len();
+        self.traj
+            .preview(t_run, self.period, &mut self.preview[..n]);
         let inp = ControlInput {
             q1_meas: *q1_meas,
             q1_ref,
             x_est,
             xdot_est: self.est.velocity(),
             a,
-            preview: &self.preview,
+            preview: &self.preview[..n],
         };
         self.ctl
             .step(&inp, &mut self.out)

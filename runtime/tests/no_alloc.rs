@@ -194,8 +194,9 @@ fn bridge_cycles_do_not_allocate() {
 }
 
 /// The loop's side of the operator socket, with a real server and a client sending
-/// requests all along: taking requests (status, move, hold, garbage) and swapping
-/// trajectories neither allocates nor frees on the loop's thread.
+/// requests all along: taking requests (status, move, hold, controller switches, garbage)
+/// and swapping trajectories and controllers neither allocates nor frees on the loop's
+/// thread.
 #[test]
 fn operator_requests_in_the_loop_neither_allocate_nor_free() {
     use std::io::{BufRead, BufReader, Write};
@@ -253,7 +254,9 @@ fn operator_requests_in_the_loop_neither_allocate_nor_free() {
             let mut r = BufReader::new(s.try_clone().unwrap());
             let mut ok = 0;
             for i in 0..60 {
-                let req = match i % 4 {
+                let req = match i % 6 {
+                    4 => "{\"cmd\":\"controller\",\"name\":\"psd-projection\"}".to_string(),
+                    5 => "{\"cmd\":\"controller\",\"name\":\"gpc\"}".to_string(),
                     0 => "{\"cmd\":\"status\"}".to_string(),
                     1 => format!(
                         "{{\"cmd\":\"move\",\"file\":\"{}\",\"replace\":true}}",

@@ -697,3 +697,72 @@ fn a_held_daemon_follows_moves_holds_where_told_and_safe_stops_on_request() {
         .bridge
         .operate(&mut Command::Hold(Box::new(Trajectory::hold_here()))));
 }
+
+/// Switching the controller while holding (what `quartet ctl controller NAME` and
+/// `projection on|off` hand the loop): the torque step at the switch, against the
+/// cycle-to-cycle variation of the torques before it.
+#[test]
+fn switching_the_controller_while_holding_steps_the_torques_by_a_bounded_amount() {
+    use nalgebra::{Vector3, Vector4};
+    use quartet_control::Controller;
+    use quartet_runtime::operator::command::Command;
+    let desc = Description::default_robot();
+    let cfg = DaemonConfig::default();
+    let nominal = Robot::nominal(&desc);
+    let mut rig = Rig::with(cfg.clone(), FaultPlan::default(), Trajectory::hold_here());
+    rig.run_until(300, |r| r.bridge.state() == SafetyState::Running);
+    let u = |rig: &Rig| Vector4::from(rig.bridge.last().u);
+    let step_max = |a: Vector4<f64>, b: Vector4<f64>| (a - b).amax();
+    for _ in 0..500 {
+        rig.cycle();
+    }
+    let mut report = vec![];
+    // Measured (and bounded here at about 1.5×): into a PSD or the absolute GPC the drive
+    // torques continue (PSD: its sum channels take them over; absolute GPC: from a GPC the
+    // two laws agree); into the incremental GPC from a PSD they step by 0.17 N m: its DEMUX
+    // is minimum-norm, so the PSD's internal preload (I − P) u, which moves nothing, goes at
+    // once, and its first increment answers the PSD's noisy h (0.25 N from cycle to cycle).
+    for (kind, bound) in [
+        (ControllerKind::Psd, 0.002f64),
+        (ControllerKind::GpcIncremental, 0.25),
+        (ControllerKind::Gpc, 0.005),
+        (ControllerKind::PsdProjection, 0.002),
+    ] {
+        // The noise floor: the largest change from one cycle to the next while holding.
+        let mut floor: f64 = 0.0;
+        for _ in 0..200 {
+            let before = u(&rig);
+            rig.cycle();
+            floor = floor.max(step_max(u(&rig), before));
+        }
+        let before = u(&rig);
+        let c = Controller::new(kind, &cfg.control(), &nominal, cfg.period_s());
+        let mut cmd = Command::Controller(Box::new(c));
+        assert!(rig.bridge.operate(&mut cmd));
+        rig.cycle();
+        let step = step_max(u(&rig), before);
+        report.push(format!("{}: {step:.4} N m (floor {floor:.4})", kind.name()));
+        assert!(
+            step <= bound,
+            "to {}: u steps by {step} N m (floor {floor})",
+            kind.name()
+        );
+        // It holds on: the error stays small.
+        for _ in 0..500 {
+            rig.cycle();
+            let r = rig.bridge.last();
+            let e = ((r.x_ref[0] - r.x_est[0]).powi(2) + (r.x_ref[1] - r.x_est[1]).powi(2)).sqrt();
+            assert!(e < 2e-4, "{}: error {e} m", kind.name());
+        }
+    }
+    println!("torque steps at the switch: {}", report.join(", "));
+    // The projection on a PSD (Fig. 8): A P = A, the generalized forces do not change.
+    let h0 = Vector3::from(rig.bridge.last().h);
+    assert!(rig.bridge.operate(&mut Command::Projection(false)));
+    rig.cycle();
+    assert!(rig.bridge.operate(&mut Command::Projection(true)));
+    rig.cycle();
+    let h1 = Vector3::from(rig.bridge.last().h);
+    assert!((h1 - h0).amax() < 0.05, "{h0:?} → {h1:?}");
+    assert_eq!(rig.bridge.state(), SafetyState::Running);
+}

@@ -132,3 +132,34 @@ pub fn plant_row(summary: &str, name: &str) -> [u64; 4] {
         .collect();
     [v[0], v[1], v[2], v[3]]
 }
+
+/// From the plant's ground truth `truth` (CSV): every drive's command watchdog tripped
+/// (Enabled → Fault) 20 ± 2 ms after its last command, and its current reached zero within
+/// 5 ms. Returns the earliest and latest trip (ms after the last command) and the slowest
+/// current decay (ms).
+pub fn assert_every_watchdog_tripped_in_20_ms(truth: &str) -> (f64, f64, f64) {
+    let t = quartet_analysis::truth::summarise(std::path::Path::new(truth)).unwrap();
+    let trips: Vec<_> = t
+        .transitions
+        .iter()
+        .filter(|tr| tr.from == "Enabled" && tr.to == "Fault")
+        .collect();
+    assert_eq!(trips.len(), 4, "{:?}", t.transitions);
+    let (mut lo, mut hi, mut zero_max) = (f64::INFINITY, 0.0f64, 0.0f64);
+    for tr in &trips {
+        let since = tr.since_last_command_ms.unwrap();
+        let zero = tr.current_zero_after_ms.expect("current reaches zero");
+        assert!(
+            (18.0..=22.0).contains(&since),
+            "drive {}: tripped {since} ms after its last command",
+            tr.drive
+        );
+        assert!(
+            zero <= 5.0,
+            "drive {}: current zero {zero} ms after the trip",
+            tr.drive
+        );
+        (lo, hi, zero_max) = (lo.min(since), hi.max(since), zero_max.max(zero));
+    }
+    (lo, hi, zero_max)
+}

@@ -13,8 +13,8 @@ use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_dbc::transport::{Bus, Received};
 use quartet_record::read::{Dir, Recording};
 use quartet_tests::hil::{
-    out_dir, plant_row, quartet, recording, rms_mm, spawn_quartet, start_plant, stop_plant,
-    STOP_DEADLINE,
+    assert_every_watchdog_tripped_in_20_ms, out_dir, plant_row, quartet, recording, rms_mm,
+    spawn_quartet, start_plant, stop_plant, STOP_DEADLINE,
 };
 
 /// The shared RPDO with the four target torques (‰ of rated torque, int16 LE each).
@@ -219,29 +219,9 @@ fn cia402_killing_the_daemon_trips_every_event_timer_in_20_ms() {
     let running = restart(iface, &cfg, "cia402-kill-daemon", "0.5");
     let summary = stop_plant(plant);
     assert!(summary.contains("CommandWatchdog"), "{summary}");
+    // The event timer is the plant's command watchdog: the same 20 ms.
+    let (lo, hi, zero_max) = assert_every_watchdog_tripped_in_20_ms(&truth);
     let t = quartet_analysis::truth::summarise(std::path::Path::new(&truth)).unwrap();
-    let trips: Vec<_> = t
-        .transitions
-        .iter()
-        .filter(|tr| tr.from == "Enabled" && tr.to == "Fault")
-        .collect();
-    assert_eq!(trips.len(), 4, "{:?}", t.transitions);
-    let (mut lo, mut hi, mut zero_max) = (f64::INFINITY, 0.0f64, 0.0f64);
-    for tr in &trips {
-        let since = tr.since_last_command_ms.unwrap();
-        let zero = tr.current_zero_after_ms.expect("current reaches zero");
-        assert!(
-            (18.0..=22.0).contains(&since),
-            "drive {}: tripped {since} ms after its last RPDO",
-            tr.drive
-        );
-        assert!(
-            zero <= 5.0,
-            "drive {}: current zero {zero} ms after",
-            tr.drive
-        );
-        (lo, hi, zero_max) = (lo.min(since), hi.max(since), zero_max.max(zero));
-    }
     // Each fault was cleared by the restart: Fault → Disabled, then Enabled again.
     for d in 1..=4 {
         let after: Vec<_> = t

@@ -10,8 +10,8 @@ use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{decode, CurrentEnable, Message};
 use quartet_record::read::{Dir, Recording, RUNNING};
 use quartet_tests::hil::{
-    out_dir, plant_row, python, python_output, quartet, recording, spawn_quartet, start_plant,
-    start_plant_with, stop_plant, STOP_DEADLINE,
+    assert_every_watchdog_tripped_in_20_ms, out_dir, plant_row, python, python_output, quartet,
+    recording, spawn_quartet, start_plant, start_plant_with, stop_plant, STOP_DEADLINE,
 };
 
 /// The current commands a recording sent, as payloads, in order.
@@ -439,29 +439,7 @@ fn killing_the_daemon_trips_every_watchdog_in_20_ms() {
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let after = counter.join().unwrap();
     stop_plant(plant);
-    let t = quartet_analysis::truth::summarise(std::path::Path::new(&truth)).unwrap();
-    let trips: Vec<_> = t
-        .transitions
-        .iter()
-        .filter(|tr| tr.from == "Enabled" && tr.to == "Fault")
-        .collect();
-    assert_eq!(trips.len(), 4, "{:?}", t.transitions);
-    let (mut lo, mut hi, mut zero_max) = (f64::INFINITY, 0.0f64, 0.0f64);
-    for tr in &trips {
-        let since = tr.since_last_command_ms.unwrap();
-        let zero = tr.current_zero_after_ms.expect("current reaches zero");
-        assert!(
-            (18.0..=22.0).contains(&since),
-            "drive {}: tripped {since} ms after its last command",
-            tr.drive
-        );
-        assert!(
-            zero <= 5.0,
-            "drive {}: current zero {zero} ms after the trip",
-            tr.drive
-        );
-        (lo, hi, zero_max) = (lo.min(since), hi.max(since), zero_max.max(zero));
-    }
+    let (lo, hi, zero_max) = assert_every_watchdog_tripped_in_20_ms(&truth);
     // The killed daemon's recording: readable up to about its last second.
     let rec = recording(&path);
     assert!(!rec.recovery.complete);

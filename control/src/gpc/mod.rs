@@ -58,6 +58,14 @@ impl Gpc {
         self.cfg.horizon
     }
 
+    /// Takes over from another controller: the incremental form continues from the
+    /// generalized forces `h` it commanded (its Δh starts there, no bump); the absolute form
+    /// has no state to carry, so its first move is its own law's (the step is the difference
+    /// of the two laws).
+    pub fn start_from(&mut self, h: &Vector3<f64>) {
+        self.h_prev = *h;
+    }
+
     /// The estimated constant disturbance (generalized forces, N and N m).
     pub fn disturbance(&self) -> Vector3<f64> {
         self.disturbance

@@ -45,6 +45,18 @@ enum Request {
     },
     /// Hold where the reference is now.
     Hold,
+    /// Switch the controller, bumpless (psd, psd-projection, gpc, gpc-incremental).
+    Controller {
+        /// The controller.
+        #[arg(value_parser = ["psd", "psd-projection", "gpc", "gpc-incremental"])]
+        name: String,
+    },
+    /// The PSD's reductive projection on or off (the paper's Fig. 8 switches it on at 15.8 s).
+    Projection {
+        /// on or off.
+        #[arg(value_parser = ["on", "off"])]
+        state: String,
+    },
     /// Stop gracefully: ramp down, disable, close the recording, exit.
     Stop,
     /// Safe-stop at once.
@@ -73,6 +85,8 @@ pub fn ctl(a: CtlArgs) -> Result<ExitCode> {
             json!({"cmd": "move", "file": file.display().to_string(), "replace": replace})
         }
         Request::Hold => json!({"cmd": "hold"}),
+        Request::Controller { name } => json!({"cmd": "controller", "name": name}),
+        Request::Projection { state } => json!({"cmd": "projection", "on": state == "on"}),
         Request::Stop => json!({"cmd": "stop"}),
         Request::SafeStop => json!({"cmd": "safe-stop"}),
     };
@@ -87,8 +101,9 @@ pub fn ctl(a: CtlArgs) -> Result<ExitCode> {
     }
     let text = match &a.request {
         Request::Status => format!(
-            "state {}  running {:.3} s  cycles {}  error {:.3} mm  overruns {}\nmotion {}  {:.3} of {:.3} s{}\n",
+            "state {}  controller {}  running {:.3} s  cycles {}  error {:.3} mm  overruns {}\nmotion {}  {:.3} of {:.3} s{}\n",
             reply["state"].as_str().unwrap_or("?"),
+            reply["controller"].as_str().unwrap_or("?"),
             reply["run_time_s"].as_f64().unwrap_or(0.0),
             reply["cycles"],
             reply["error_mm"].as_f64().unwrap_or(0.0),
@@ -103,6 +118,10 @@ pub fn ctl(a: CtlArgs) -> Result<ExitCode> {
             reply["motion"].as_str().unwrap_or("?"),
             reply["approach_mm"].as_f64().unwrap_or(0.0),
             reply["approach_deg"].as_f64().unwrap_or(0.0)
+        ),
+        Request::Controller { .. } | Request::Projection { .. } => format!(
+            "accepted: controller {}\n",
+            reply["controller"].as_str().unwrap_or("?")
         ),
         _ => "accepted\n".into(),
     };

@@ -260,13 +260,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     check_record_path(a.record.as_deref(), a.force, &[])?;
     let (cfg, text) = load_config(a.config.as_ref())?;
     let (desc, robot_text) = load_robot(&cfg)?;
-    let socket = a
-        .socket
-        .clone()
-        .or(cfg.operator.socket.clone().map(PathBuf::from));
-    let traj = match trajectory::for_session(&cfg, &desc, a.trajectory.as_deref(), socket.is_some())
-    {
-        Ok(t) => t,
+    let (socket, traj) = match trajectory::for_session(&cfg, &desc, &a.trajectory, &a.socket) {
+        Ok(x) => x,
         Err(code) => return Ok(code),
     };
     let mut bus = SocketCanBus::open(&a.iface)?;
@@ -359,13 +354,8 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         };
     }
     let (desc, robot_text) = load_robot(&cfg)?;
-    let socket = a
-        .socket
-        .clone()
-        .or(cfg.operator.socket.clone().map(PathBuf::from));
-    let traj = match trajectory::for_session(&cfg, &desc, a.trajectory.as_deref(), socket.is_some())
-    {
-        Ok(t) => t,
+    let (socket, traj) = match trajectory::for_session(&cfg, &desc, &a.trajectory, &a.socket) {
+        Ok(x) => x,
         Err(code) => return Ok(code),
     };
     // A daemon with a socket runs until told to stop; a one-shot demo for its 6 s.

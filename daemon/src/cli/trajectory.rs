@@ -73,23 +73,27 @@ pub fn load_checked(
     Ok((loaded, report))
 }
 
-/// The trajectory a session begins with: the given one, checked; else, with an operator
-/// socket, a hold wherever the robot stands (`quartet ctl move` gives the motions); else
-/// Fig. 7.
+/// The operator socket of a session (`--socket`, else the configuration's) and the
+/// trajectory it begins with: the given one, checked; else, with a socket, a hold wherever
+/// the robot stands (`quartet ctl move` gives the motions); else Fig. 7.
 pub fn for_session(
     cfg: &DaemonConfig,
     desc: &Description,
-    arg: Option<&Path>,
-    operated: bool,
-) -> std::result::Result<Loaded, ExitCode> {
-    if operated && arg.is_none() && cfg.trajectory.is_none() {
-        return Ok(Loaded {
+    traj_arg: &Option<PathBuf>,
+    socket_arg: &Option<PathBuf>,
+) -> std::result::Result<(Option<PathBuf>, Loaded), ExitCode> {
+    let socket = socket_arg
+        .clone()
+        .or_else(|| cfg.operator.socket.clone().map(PathBuf::from));
+    if socket.is_some() && traj_arg.is_none() && cfg.trajectory.is_none() {
+        let hold = Loaded {
             traj: Trajectory::hold_here(),
             file: None,
             name: "hold".into(),
-        });
+        };
+        return Ok((socket, hold));
     }
-    load_checked(cfg, desc, arg).map(|(l, _)| l)
+    load_checked(cfg, desc, traj_arg.as_deref()).map(|(l, _)| (socket, l))
 }
 
 /// `quartet check-trajectory`.

@@ -335,7 +335,7 @@ impl Cia402Plant {
                 continue;
             }
             if let Some(at) = self.rpdo_at[i] {
-                if n.state == State::OperationEnabled && t - at > n.watchdog_s() + 1e-9 {
+                if n.state == State::OperationEnabled && t - at >= n.watchdog_s() - 1e-9 {
                     self.core
                         .raise_fault(i, quartet_dbc::FaultCode::CommandWatchdog);
                 }

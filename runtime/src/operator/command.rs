@@ -3,6 +3,7 @@
 //! back through a second ring to be freed outside the loop: the loop neither allocates nor
 //! frees.
 
+use quartet_control::Controller;
 use quartet_model::trajectory::Trajectory;
 
 /// One request for the loop.
@@ -13,6 +14,11 @@ pub enum Command {
     Move(Box<Trajectory>),
     /// Hold where the reference is now ([`Trajectory::hold_here`], placed by the loop).
     Hold(Box<Trajectory>),
+    /// Hand the loop to this controller (built here, outside the loop), bumpless: it starts
+    /// from what the one before commanded (the ring gives back the one replaced).
+    Controller(Box<Controller>),
+    /// The PSD's reductive projection on or off (bumpless by its construction, A P = A).
+    Projection(bool),
     /// Safe-stop at once.
     SafeStop,
 }

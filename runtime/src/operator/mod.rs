@@ -7,6 +7,8 @@
 //! {"cmd": "move", "file": "square.toml"} → checked like `check-trajectory`, then followed
 //!                                          ("replace": true while another motion moves)
 //! {"cmd": "hold"}                        → hold where the reference is
+//! {"cmd": "controller", "name": "gpc"}   → switch the controller, bumpless
+//! {"cmd": "projection", "on": true}      → the PSD's reductive projection on or off
 //! {"cmd": "stop"}                        → graceful stop (ramp-down, disable, exit)
 //! {"cmd": "safe-stop"}                   → safe-stop at once
 //! ```
@@ -30,6 +32,7 @@ use std::sync::mpsc::SyncSender;
 use std::sync::Arc;
 use std::time::Duration;
 
+use quartet_control::{Controller, ControllerKind};
 use quartet_model::trajectory::check::check;
 use quartet_model::trajectory::file;
 use quartet_model::trajectory::Trajectory;
@@ -113,6 +116,8 @@ struct State {
     notes: SyncSender<Note>,
     /// The motion the loop follows now, by name.
     motion: String,
+    /// The controller it runs now.
+    controller: ControllerKind,
     clients: usize,
 }
 
@@ -171,6 +176,7 @@ pub fn start(
         stop,
         notes,
         motion: motion.to_string(),
+        controller: cfg.controller,
         clients: 0,
     };
     let sd = shutdown.clone();
@@ -295,7 +301,7 @@ fn handle(line: &[u8], s: &mut State) -> Value {
         Ok(req) => match req.get("cmd").and_then(Value::as_str) {
             None => (
                 "(no cmd)".to_string(),
-                error("a request is an object with \"cmd\": status, move, hold, stop or safe-stop"),
+                error("a request is an object with \"cmd\": status, move, hold, controller, projection, stop or safe-stop"),
             ),
             Some(cmd) => (cmd.to_string(), request(cmd, &req, s)),
         },
@@ -336,6 +342,7 @@ fn request(cmd: &str, req: &Value, s: &mut State) -> Value {
             "motion_time_s": t,
             "motion_end_s": end,
             "moving": moving,
+            "controller": s.controller.name(),
         });
     }
     if matches!(
@@ -404,8 +411,52 @@ fn request(cmd: &str, req: &Value, s: &mut State) -> Value {
                 Err(e) => e,
             }
         }
+        "controller" => {
+            let Some(kind) = req
+                .get("name")
+                .and_then(Value::as_str)
+                .and_then(ControllerKind::parse)
+            else {
+                return error("controller needs \"name\": psd, psd-projection, gpc or gpc-incremental");
+            };
+            let c = Controller::new(
+                kind,
+                &s.cfg.control(),
+                &Robot::nominal(&s.desc),
+                s.cfg.period_s(),
+            );
+            match send(s, Command::Controller(Box::new(c))) {
+                Ok(()) => {
+                    s.controller = kind;
+                    json!({"ok": true, "controller": kind.name()})
+                }
+                Err(e) => e,
+            }
+        }
+        "projection" => {
+            let Some(on) = req.get("on").and_then(Value::as_bool) else {
+                return error("projection needs \"on\": true or false");
+            };
+            if !matches!(s.controller, ControllerKind::Psd | ControllerKind::PsdProjection) {
+                return error(&format!(
+                    "the projection belongs to the PSD; the controller is {}",
+                    s.controller.name()
+                ));
+            }
+            match send(s, Command::Projection(on)) {
+                Ok(()) => {
+                    s.controller = if on {
+                        ControllerKind::PsdProjection
+                    } else {
+                        ControllerKind::Psd
+                    };
+                    json!({"ok": true, "controller": s.controller.name()})
+                }
+                Err(e) => e,
+            }
+        }
         other => error(&format!(
-            "unknown request \"{other}\": status, move, hold, stop or safe-stop"
+            "unknown request \"{other}\": status, move, hold, controller, projection, stop or safe-stop"
         )),
     }
 }
