@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # A 3 s lockstep demo recording, checked by tools nobody here wrote: the Python mcap reader
 # (check_mcap.py), pymcap-cli doctor; then `quartet analyze` of it, every metric recomputed
-# in Python (check_analysis.py), and the README's pandas example against analyze's RMS.
+# in Python (check_analysis.py), and the README's pandas example against analyze's RMS;
+# then the live view of a demo, by a websockets client of the Foxglove protocol (check_live.py).
 # Usage: scripts/check-demo-recording.sh QUARTET_BINARY   (files in target/test-logs/)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -21,3 +22,4 @@ line=$("$QUARTET_PY" docs/examples/read_recording.py "$rec")
 want=$("$QUARTET_PY" -c 'import json,sys; print("%.4f" % json.load(open(sys.argv[1]))["tracking"]["position_mm"]["rms"])' "$out/metrics.json")
 echo "pandas example: $line"
 [[ "$line" == *"RMS error $want mm"* ]] || { echo "pandas example: expected RMS error $want mm"; exit 1; }
+"$QUARTET_PY" tests/python/check_live.py "$quartet" target/test-logs/live

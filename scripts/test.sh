@@ -123,6 +123,7 @@ echo "  cargo tests:           $cargo_counts"
 echo "  cantools checks:       $cantools_counts (assertions)"
 count mcap.log 'mcap check: [0-9]+ messages; [0-9]+ passed, [0-9]+ failed'; echo "  mcap checks:           $counted (assertions)"
 count mcap.log 'analysis check: .*[0-9]+ passed, [0-9]+ failed'; echo "  analysis checks:       $counted (assertions, Python vs quartet analyze)"
+count mcap.log 'live check: .*[0-9]+ passed, [0-9]+ failed'; echo "  live view checks:      $counted (assertions, a websockets client of the Foxglove protocol)"
 echo "  vcan tests:            $vcan_summary"
 [ -n "$vcan_checks" ] && printf '%s' "$vcan_checks" | sed 's/^/  /'
 [ $quick = 1 ] || grep -h '^  drill:' "$log/vcan.log" | sed 's/^  /  /' || true

@@ -8,6 +8,7 @@
 #![deny(missing_docs)]
 
 mod bounds;
+pub mod messages;
 pub mod read;
 pub mod state;
 pub mod types;

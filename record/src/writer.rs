@@ -17,10 +17,10 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{WriteOptions, Writer};
-use serde_json::{json, Value};
+use serde_json::Value;
 
-use crate::state::SafetyState;
-use crate::types::{CycleRecord, Dir, Record};
+use crate::messages::{self, Topic};
+use crate::types::Record;
 
 /// How much was written.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -34,14 +34,16 @@ pub struct RecorderStats {
     pub failure: Option<String>,
 }
 
-struct Channels {
-    rx: u16,
-    tx: u16,
-    feedback: u16,
-    state: u16,
-    timing: u16,
-    events: u16,
-    summary: u16,
+/// The channel id of each topic, in `Topic::ALL` order.
+struct Channels([u16; 7]);
+
+impl Channels {
+    fn of(&self, t: Topic) -> u16 {
+        self.0[Topic::ALL
+            .iter()
+            .position(|x| *x == t)
+            .expect("every topic")]
+    }
 }
 
 /// What the metadata record of a recording says about the run.
@@ -77,22 +79,6 @@ pub struct Recorder {
     messages: u64,
 }
 
-fn schema(props: Value) -> Vec<u8> {
-    serde_json::to_vec(&json!({"type": "object", "properties": props})).expect("static schema")
-}
-
-fn num() -> Value {
-    json!({"type": "number"})
-}
-
-fn nums(n: usize) -> Value {
-    json!({"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n})
-}
-
-fn pose() -> Value {
-    json!({"type": "object", "properties": {"x": num(), "y": num(), "psi": num()}})
-}
-
 impl Recorder {
     /// Creates the file and registers schemas, channels and the metadata record. An existing
     /// file at `path` (the caller's choice to replace it) stays untouched until the new
@@ -113,58 +99,24 @@ impl Recorder {
             .chunk_size(Some(256 * 1024))
             .profile("");
         let mut w = opts.create(BufWriter::new(f))?;
-        let frame = w.add_schema(
-            "quartet.CanFrame",
-            "jsonschema",
-            &schema(json!({"k": num(), "t_ns": num(), "id": num(), "extended": {"type": "boolean"}, "dlc": num(), "data": {"type": "string", "description": "payload, hex"}})),
-        )?;
-        let fb = w.add_schema(
-            "quartet.DriveFeedback",
-            "jsonschema",
-            &schema(json!({"k": num(), "drives": {"type": "array", "items": {"type": "object", "properties": {
-                "node": num(), "counts": num(), "counts_raw": num(), "current_a": num(), "enabled": {"type": "boolean"},
-                "watchdog": {"type": "boolean"}, "overcurrent": {"type": "boolean"}, "fault": {"type": "boolean"},
-                "fresh": {"type": "boolean"}, "age_us": num()}}}})),
-        )?;
-        let st = w.add_schema(
-            "quartet.ControlState",
-            "jsonschema",
-            &schema(json!({"k": num(), "t_run_s": num(), "state": {"type": "string"}, "reference": pose(), "estimate": pose(),
-                "velocity": pose(), "error": pose(), "error_mm": num(), "q1_error_rad": nums(4), "u_nm": nums(4), "i_cmd_a": nums(4),
-                "h": nums(3), "sum_nm": nums(4), "unproductive_nm": nums(4), "unproductive_norm_nm": num(), "gpc_cost": num()})),
-        )?;
-        let tm = w.add_schema(
-            "quartet.LoopTiming",
-            "jsonschema",
-            &schema(json!({"k": num(), "lateness_us": num(), "compute_us": num(), "overrun": {"type": "boolean"}, "feedback_age_us": nums(4)})),
-        )?;
-        let log = w.add_schema(
-            "foxglove.Log",
-            "jsonschema",
-            &schema(json!({"timestamp": {"type": "object", "properties": {"sec": num(), "nsec": num()}}, "level": num(),
-                "message": {"type": "string"}, "name": {"type": "string"}, "file": {"type": "string"}, "line": num(),
-                "k": num(), "from": {"type": "string"}, "to": {"type": "string"}, "fault": {"type": "boolean"}})),
-        )?;
-        let sm = w.add_schema(
-            "quartet.SessionSummary",
-            "jsonschema",
-            &schema(json!({"state": {"type": "string"}, "reason": {"type": "string"}, "fault": {"type": "boolean"},
-                "cycles": num(), "feedback_ok": num(), "feedback_missing": nums(4),
-                "feedback_missing_after_stall": nums(4), "crc_errors": nums(4),
-                "counter_errors": nums(4), "foreign": num(), "bus_events": num(), "tx_dropped": num(),
-                "stalls": num(), "longest_stall_us": num(),
-                "late_wakeups": num(), "overruns": num(), "skipped_periods": num(), "records_dropped": num()})),
-        )?;
+        // The topics and their schemas as `messages` lays them out (channel ids 1..=7 in
+        // `Topic::ALL` order; the two frame topics share a schema).
         let none = BTreeMap::new();
-        let ch = Channels {
-            rx: w.add_channel(frame, "/can/rx", "json", &none)?,
-            tx: w.add_channel(frame, "/can/tx", "json", &none)?,
-            feedback: w.add_channel(fb, "/drive/feedback", "json", &none)?,
-            state: w.add_channel(st, "/control/state", "json", &none)?,
-            timing: w.add_channel(tm, "/loop/timing", "json", &none)?,
-            events: w.add_channel(log, "/events", "json", &none)?,
-            summary: w.add_channel(sm, "/session/summary", "json", &none)?,
-        };
+        let mut schema_ids: BTreeMap<&str, u16> = BTreeMap::new();
+        let mut ids = [0u16; 7];
+        for (slot, topic) in ids.iter_mut().zip(Topic::ALL) {
+            let (name, schema) = topic.schema();
+            let sid = match schema_ids.get(name) {
+                Some(id) => *id,
+                None => {
+                    let id = w.add_schema(name, "jsonschema", &schema)?;
+                    schema_ids.insert(name, id);
+                    id
+                }
+            };
+            *slot = w.add_channel(sid, topic.name(), "json", &none)?;
+        }
+        let ch = Channels(ids);
         let mut meta = BTreeMap::new();
         meta.insert("version".to_string(), env!("CARGO_PKG_VERSION").to_string());
         meta.insert("controller".to_string(), run.controller.to_string());
@@ -236,89 +188,21 @@ impl Recorder {
 
     /// Writes one record.
     pub fn write(&mut self, r: &Record) -> anyhow::Result<()> {
-        match r {
-            Record::Frame(f) => {
-                let hex: String = f.frame.data().iter().map(|b| format!("{b:02X}")).collect();
-                let v = json!({"k": f.k, "t_ns": f.t_ns, "id": f.frame.id(), "extended": f.frame.is_extended(), "dlc": f.frame.len(), "data": hex});
-                let ch = if f.dir == Dir::Rx {
-                    self.ch.rx
-                } else {
-                    self.ch.tx
-                };
-                self.put(ch, f.t_ns, &v)
+        let mut result = Ok(());
+        let epoch = self.epoch_offset_ns;
+        messages::messages(r, epoch, &mut |topic, t_ns, v| {
+            if result.is_ok() {
+                result = self.put(self.ch.of(topic), t_ns, &v);
             }
-            Record::Event(e) => {
-                let t = (e.t_ns as i128 + self.epoch_offset_ns).max(0) as u64;
-                let level = if e.to == SafetyState::SafeStop { 4 } else { 2 };
-                let v = json!({"timestamp": {"sec": t / 1_000_000_000, "nsec": t % 1_000_000_000}, "level": level,
-                    "message": format!("{} -> {}: {}", e.from.name(), e.to.name(), e.reason.describe()),
-                    "name": "quartet.safety", "file": "", "line": 0, "k": e.k, "from": e.from.name(), "to": e.to.name(),
-                    "fault": e.reason.is_fault()});
-                self.put(self.ch.events, e.t_ns, &v)
-            }
-            Record::Cycle(c) => self.cycle(c),
-            Record::Summary(m) => {
-                let b = &m.bridge;
-                let v = json!({"state": m.state.name(), "reason": m.reason.describe(), "fault": m.reason.is_fault(),
-                    "cycles": b.cycles, "feedback_ok": b.feedback_ok, "feedback_missing": b.feedback_missing,
-                    "feedback_missing_after_stall": b.feedback_missing_after_stall,
-                    "crc_errors": b.crc_errors, "counter_errors": b.counter_errors, "foreign": b.foreign,
-                    "bus_events": b.bus_events, "tx_dropped": b.tx_dropped,
-                    "stalls": b.stalls, "longest_stall_us": b.longest_stall_us, "late_wakeups": m.late_wakeups,
-                    "overruns": m.overruns, "skipped_periods": m.skipped_periods, "records_dropped": m.records_dropped});
-                self.put(self.ch.summary, m.t_ns, &v)
-            }
-        }
-    }
-
-    fn cycle(&mut self, c: &CycleRecord) -> anyhow::Result<()> {
-        let drives: Vec<Value> = (0..4)
-            .map(|i| {
-                let s = c.fb_status[i];
-                json!({"node": i + 1, "counts": c.fb_counts[i], "counts_raw": c.fb_counts_raw[i], "current_a": c.fb_current[i],
-                    "enabled": s & 1 != 0, "watchdog": s & 2 != 0, "overcurrent": s & 4 != 0, "fault": s & 8 != 0,
-                    "fresh": c.fb_fresh[i], "age_us": if c.fb_age_ns[i] == u64::MAX { Value::Null } else { json!(c.fb_age_ns[i] as f64 * 1e-3) }})
-            })
-            .collect();
-        self.put(
-            self.ch.feedback,
-            c.t_ns,
-            &json!({"k": c.k, "drives": drives}),
-        )?;
-        let p = |v: &[f64; 3]| json!({"x": v[0], "y": v[1], "psi": v[2]});
-        let err = [
-            c.x_ref[0] - c.x_est[0],
-            c.x_ref[1] - c.x_est[1],
-            c.x_ref[2] - c.x_est[2],
-        ];
-        let un: f64 = c.unproductive.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let v = json!({"k": c.k, "t_run_s": c.t_run_s, "state": c.state.name(), "reference": p(&c.x_ref), "estimate": p(&c.x_est),
-            "velocity": p(&c.xdot_est), "error": p(&err), "error_mm": (err[0] * err[0] + err[1] * err[1]).sqrt() * 1e3,
-            "q1_error_rad": c.q1_err, "u_nm": c.u, "i_cmd_a": c.i_cmd, "h": c.h, "sum_nm": c.sum, "unproductive_nm": c.unproductive,
-            "unproductive_norm_nm": un, "gpc_cost": c.cost});
-        self.put(self.ch.state, c.t_ns, &v)?;
-        let ages: Vec<Value> = c
-            .fb_age_ns
-            .iter()
-            .map(|a| {
-                if *a == u64::MAX {
-                    Value::Null
-                } else {
-                    json!(*a as f64 * 1e-3)
-                }
-            })
-            .collect();
-        let v = json!({"k": c.k, "lateness_us": c.lateness_ns as f64 * 1e-3, "compute_us": c.compute_ns as f64 * 1e-3, "overrun": c.overrun, "feedback_age_us": ages});
-        self.put(self.ch.timing, c.t_ns, &v)
+        });
+        result
     }
 
     /// A note on `/events` that is no transition (no `from`/`to`): an operator's request
     /// and its outcome, in cycle `k`.
     pub fn note(&mut self, t_ns: u64, k: u64, name: &str, text: &str) -> anyhow::Result<()> {
-        let t = (t_ns as i128 + self.epoch_offset_ns).max(0) as u64;
-        let v = json!({"timestamp": {"sec": t / 1_000_000_000, "nsec": t % 1_000_000_000}, "level": 2,
-            "message": text, "name": name, "file": "", "line": 0, "k": k, "fault": false});
-        self.put(self.ch.events, t_ns, &v)
+        let v = messages::note(t_ns, k, name, text, self.epoch_offset_ns);
+        self.put(self.ch.of(Topic::Events), t_ns, &v)
     }
 
     /// Closes the current chunk when 250 ms have passed since the last: a SIGKILL loses at

@@ -9,6 +9,7 @@
 pub mod bridge;
 pub mod config;
 pub mod drive;
+pub mod live;
 pub mod operator;
 pub mod replay;
 pub mod rt;

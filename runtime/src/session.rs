@@ -49,6 +49,8 @@ pub struct SessionOptions {
     pub trajectory_name: String,
     /// Serve the operator socket here (`quartet ctl`).
     pub socket: Option<PathBuf>,
+    /// Serve the live view (Foxglove WebSocket protocol): address, remote allowed, rate (Hz).
+    pub live: Option<(std::net::SocketAddr, bool, f64)>,
 }
 
 /// What a run produced.
@@ -144,6 +146,19 @@ pub fn run_session(
         )?),
         None => None,
     };
+    // The live view, fed by the recorder thread (never by the loop).
+    let mut live = match opts.live {
+        None => None,
+        Some((addr, remote, rate)) => {
+            let l = crate::live::LiveView::start(addr, remote, rate, cfg.period_s())?;
+            say!(
+                "quartet: live view on ws://{}:{} ({rate} Hz; Foxglove: Open connection)",
+                addr.ip(),
+                l.port()
+            );
+            Some(l)
+        }
+    };
     let done = Arc::new(AtomicBool::new(false));
     // The recorder thread: pops records, writes MCAP; never blocks the control thread.
     let rec_done = done.clone();
@@ -172,6 +187,9 @@ pub fn run_session(
                 }
                 while let Some(r) = consumer.pop() {
                     warnings.observe(&r);
+                    if let Some(l) = live.as_mut() {
+                        l.observe(&r);
+                    }
                     n += 1;
                     if let (Some(w), None) = (rec.as_mut(), &error) {
                         match w.write(&r) {
@@ -207,6 +225,9 @@ pub fn run_session(
                 }
             }
             warnings.flush(true);
+            if let Some(l) = live.take() {
+                l.stop();
+            }
             let dropped = consumer.dropped();
             match rec.map(|w| w.finish(dropped)) {
                 Some(Ok(s)) => messages = s.messages,

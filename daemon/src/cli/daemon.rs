@@ -253,6 +253,16 @@ pub struct RunArgs {
     /// and waits for `quartet ctl move FILE`.
     #[arg(long)]
     socket: Option<PathBuf>,
+    /// Serve the live view on this address (Foxglove WebSocket protocol, e.g.
+    /// 127.0.0.1:8765): the recording's topics, decimated; view only.
+    #[arg(long)]
+    live: Option<std::net::SocketAddr>,
+    /// Allow --live on an address that is not loopback.
+    #[arg(long, requires = "live")]
+    live_allow_remote: bool,
+    /// The live view's rate for the per-cycle topics (Hz).
+    #[arg(long, default_value_t = 100.0, requires = "live")]
+    live_rate_hz: f64,
 }
 
 pub fn run(a: RunArgs) -> Result<ExitCode> {
@@ -284,6 +294,9 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         trajectory_file: traj.file,
         trajectory_name: traj.name,
         socket,
+        live: a
+            .live
+            .map(|addr| (addr, a.live_allow_remote, a.live_rate_hz)),
     };
     let result = run_session(&cfg, &desc, Box::new(bus), opts, stop)?;
     finish(result, cfg.controller, a.record.as_ref())
@@ -331,6 +344,16 @@ pub struct DemoArgs {
     /// operator.socket]; without a trajectory the daemon then holds and waits for moves.
     #[arg(long)]
     socket: Option<PathBuf>,
+    /// Serve the live view on this address (Foxglove WebSocket protocol, e.g.
+    /// 127.0.0.1:8765): the recording's topics, decimated; view only.
+    #[arg(long)]
+    live: Option<std::net::SocketAddr>,
+    /// Allow --live on an address that is not loopback.
+    #[arg(long, requires = "live")]
+    live_allow_remote: bool,
+    /// The live view's rate for the per-cycle topics (Hz).
+    #[arg(long, default_value_t = 100.0, requires = "live")]
+    live_rate_hz: f64,
 }
 
 pub fn demo(a: DemoArgs) -> Result<ExitCode> {
@@ -477,6 +500,9 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         trajectory_file: traj.file,
         trajectory_name: traj.name,
         socket,
+        live: a
+            .live
+            .map(|addr| (addr, a.live_allow_remote, a.live_rate_hz)),
     };
     let t0 = std::time::Instant::now();
     let result = run_session(&cfg, &desc, Box::new(daemon_node), opts, stop);

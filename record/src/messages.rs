@@ -1,0 +1,210 @@
+//! What a record becomes on the topics of a recording — and of the live view, which serves
+//! the same topics with the same schemas: the topic list with its JSON schemas, and the
+//! messages of one record. Written once, here, for both.
+
+use serde_json::{json, Value};
+
+use crate::state::SafetyState;
+use crate::types::{CycleRecord, Dir, Record};
+
+/// The topics, in the order a recording registers them (its channel ids 1..=7).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Topic {
+    /// `/can/rx`: every frame received.
+    Rx,
+    /// `/can/tx`: every frame sent.
+    Tx,
+    /// `/drive/feedback`: the four drives, per cycle.
+    Feedback,
+    /// `/control/state`: reference, estimate, errors, u, h, sum channels, GPC cost.
+    State,
+    /// `/loop/timing`: lateness, compute time, feedback ages.
+    Timing,
+    /// `/events`: transitions and notes (`foxglove.Log`).
+    Events,
+    /// `/session/summary`: the daemon's totals, once at the end.
+    Summary,
+}
+
+impl Topic {
+    /// Every topic, in registration order.
+    pub const ALL: [Topic; 7] = [
+        Topic::Rx,
+        Topic::Tx,
+        Topic::Feedback,
+        Topic::State,
+        Topic::Timing,
+        Topic::Events,
+        Topic::Summary,
+    ];
+
+    /// The topic's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Topic::Rx => "/can/rx",
+            Topic::Tx => "/can/tx",
+            Topic::Feedback => "/drive/feedback",
+            Topic::State => "/control/state",
+            Topic::Timing => "/loop/timing",
+            Topic::Events => "/events",
+            Topic::Summary => "/session/summary",
+        }
+    }
+
+    /// Its schema: (name, JSON schema); `/can/rx` and `/can/tx` share one.
+    pub fn schema(self) -> (&'static str, Vec<u8>) {
+        match self {
+            Topic::Rx | Topic::Tx => (
+                "quartet.CanFrame",
+                schema(
+                    json!({"k": num(), "t_ns": num(), "id": num(), "extended": {"type": "boolean"}, "dlc": num(), "data": {"type": "string", "description": "payload, hex"}}),
+                ),
+            ),
+            Topic::Feedback => (
+                "quartet.DriveFeedback",
+                schema(
+                    json!({"k": num(), "drives": {"type": "array", "items": {"type": "object", "properties": {
+                "node": num(), "counts": num(), "counts_raw": num(), "current_a": num(), "enabled": {"type": "boolean"},
+                "watchdog": {"type": "boolean"}, "overcurrent": {"type": "boolean"}, "fault": {"type": "boolean"},
+                "fresh": {"type": "boolean"}, "age_us": num()}}}}),
+                ),
+            ),
+            Topic::State => (
+                "quartet.ControlState",
+                schema(
+                    json!({"k": num(), "t_run_s": num(), "state": {"type": "string"}, "reference": pose(), "estimate": pose(),
+                "velocity": pose(), "error": pose(), "error_mm": num(), "q1_error_rad": nums(4), "u_nm": nums(4), "i_cmd_a": nums(4),
+                "h": nums(3), "sum_nm": nums(4), "unproductive_nm": nums(4), "unproductive_norm_nm": num(), "gpc_cost": num()}),
+                ),
+            ),
+            Topic::Timing => (
+                "quartet.LoopTiming",
+                schema(
+                    json!({"k": num(), "lateness_us": num(), "compute_us": num(), "overrun": {"type": "boolean"}, "feedback_age_us": nums(4)}),
+                ),
+            ),
+            Topic::Events => (
+                "foxglove.Log",
+                schema(
+                    json!({"timestamp": {"type": "object", "properties": {"sec": num(), "nsec": num()}}, "level": num(),
+                "message": {"type": "string"}, "name": {"type": "string"}, "file": {"type": "string"}, "line": num(),
+                "k": num(), "from": {"type": "string"}, "to": {"type": "string"}, "fault": {"type": "boolean"}}),
+                ),
+            ),
+            Topic::Summary => (
+                "quartet.SessionSummary",
+                schema(
+                    json!({"state": {"type": "string"}, "reason": {"type": "string"}, "fault": {"type": "boolean"},
+                "cycles": num(), "feedback_ok": num(), "feedback_missing": nums(4),
+                "feedback_missing_after_stall": nums(4), "crc_errors": nums(4),
+                "counter_errors": nums(4), "foreign": num(), "bus_events": num(), "tx_dropped": num(),
+                "stalls": num(), "longest_stall_us": num(),
+                "late_wakeups": num(), "overruns": num(), "skipped_periods": num(), "records_dropped": num()}),
+                ),
+            ),
+        }
+    }
+}
+
+fn schema(props: Value) -> Vec<u8> {
+    serde_json::to_vec(&json!({"type": "object", "properties": props})).expect("static schema")
+}
+
+fn num() -> Value {
+    json!({"type": "number"})
+}
+
+fn nums(n: usize) -> Value {
+    json!({"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n})
+}
+
+fn pose() -> Value {
+    json!({"type": "object", "properties": {"x": num(), "y": num(), "psi": num()}})
+}
+
+/// CLOCK_MONOTONIC ns as wall-clock ns (`epoch_offset_ns` = realtime − monotonic).
+fn wall(t_mono_ns: u64, epoch_offset_ns: i128) -> u64 {
+    (t_mono_ns as i128 + epoch_offset_ns).max(0) as u64
+}
+
+/// The messages of one record: (topic, CLOCK_MONOTONIC ns, message), in order.
+pub fn messages(r: &Record, epoch_offset_ns: i128, out: &mut impl FnMut(Topic, u64, Value)) {
+    match r {
+        Record::Frame(f) => {
+            let hex: String = f.frame.data().iter().map(|b| format!("{b:02X}")).collect();
+            let v = json!({"k": f.k, "t_ns": f.t_ns, "id": f.frame.id(), "extended": f.frame.is_extended(), "dlc": f.frame.len(), "data": hex});
+            let topic = if f.dir == Dir::Rx {
+                Topic::Rx
+            } else {
+                Topic::Tx
+            };
+            out(topic, f.t_ns, v)
+        }
+        Record::Event(e) => {
+            let t = wall(e.t_ns, epoch_offset_ns);
+            let level = if e.to == SafetyState::SafeStop { 4 } else { 2 };
+            let v = json!({"timestamp": {"sec": t / 1_000_000_000, "nsec": t % 1_000_000_000}, "level": level,
+                "message": format!("{} -> {}: {}", e.from.name(), e.to.name(), e.reason.describe()),
+                "name": "quartet.safety", "file": "", "line": 0, "k": e.k, "from": e.from.name(), "to": e.to.name(),
+                "fault": e.reason.is_fault()});
+            out(Topic::Events, e.t_ns, v)
+        }
+        Record::Cycle(c) => cycle(c, out),
+        Record::Summary(m) => {
+            let b = &m.bridge;
+            let v = json!({"state": m.state.name(), "reason": m.reason.describe(), "fault": m.reason.is_fault(),
+                "cycles": b.cycles, "feedback_ok": b.feedback_ok, "feedback_missing": b.feedback_missing,
+                "feedback_missing_after_stall": b.feedback_missing_after_stall,
+                "crc_errors": b.crc_errors, "counter_errors": b.counter_errors, "foreign": b.foreign,
+                "bus_events": b.bus_events, "tx_dropped": b.tx_dropped,
+                "stalls": b.stalls, "longest_stall_us": b.longest_stall_us, "late_wakeups": m.late_wakeups,
+                "overruns": m.overruns, "skipped_periods": m.skipped_periods, "records_dropped": m.records_dropped});
+            out(Topic::Summary, m.t_ns, v)
+        }
+    }
+}
+
+/// A note on `/events` that is no transition (no `from`/`to`): an operator's request and
+/// its outcome, in cycle `k`.
+pub fn note(t_ns: u64, k: u64, name: &str, text: &str, epoch_offset_ns: i128) -> Value {
+    let t = wall(t_ns, epoch_offset_ns);
+    json!({"timestamp": {"sec": t / 1_000_000_000, "nsec": t % 1_000_000_000}, "level": 2,
+        "message": text, "name": name, "file": "", "line": 0, "k": k, "fault": false})
+}
+
+fn cycle(c: &CycleRecord, out: &mut impl FnMut(Topic, u64, Value)) {
+    let drives: Vec<Value> = (0..4)
+        .map(|i| {
+            let s = c.fb_status[i];
+            json!({"node": i + 1, "counts": c.fb_counts[i], "counts_raw": c.fb_counts_raw[i], "current_a": c.fb_current[i],
+                "enabled": s & 1 != 0, "watchdog": s & 2 != 0, "overcurrent": s & 4 != 0, "fault": s & 8 != 0,
+                "fresh": c.fb_fresh[i], "age_us": if c.fb_age_ns[i] == u64::MAX { Value::Null } else { json!(c.fb_age_ns[i] as f64 * 1e-3) }})
+        })
+        .collect();
+    out(Topic::Feedback, c.t_ns, json!({"k": c.k, "drives": drives}));
+    let p = |v: &[f64; 3]| json!({"x": v[0], "y": v[1], "psi": v[2]});
+    let err = [
+        c.x_ref[0] - c.x_est[0],
+        c.x_ref[1] - c.x_est[1],
+        c.x_ref[2] - c.x_est[2],
+    ];
+    let un: f64 = c.unproductive.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let v = json!({"k": c.k, "t_run_s": c.t_run_s, "state": c.state.name(), "reference": p(&c.x_ref), "estimate": p(&c.x_est),
+        "velocity": p(&c.xdot_est), "error": p(&err), "error_mm": (err[0] * err[0] + err[1] * err[1]).sqrt() * 1e3,
+        "q1_error_rad": c.q1_err, "u_nm": c.u, "i_cmd_a": c.i_cmd, "h": c.h, "sum_nm": c.sum, "unproductive_nm": c.unproductive,
+        "unproductive_norm_nm": un, "gpc_cost": c.cost});
+    out(Topic::State, c.t_ns, v);
+    let ages: Vec<Value> = c
+        .fb_age_ns
+        .iter()
+        .map(|a| {
+            if *a == u64::MAX {
+                Value::Null
+            } else {
+                json!(*a as f64 * 1e-3)
+            }
+        })
+        .collect();
+    let v = json!({"k": c.k, "lateness_us": c.lateness_ns as f64 * 1e-3, "compute_us": c.compute_ns as f64 * 1e-3, "overrun": c.overrun, "feedback_age_us": ages});
+    out(Topic::Timing, c.t_ns, v)
+}

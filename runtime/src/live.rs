@@ -1,0 +1,188 @@
+//! The live view: the recording's topics, with the recording's schemas
+//! ([`quartet_record::messages`]), served over the Foxglove WebSocket protocol (the
+//! `foxglove` crate) to the Foxglove app or any client of that protocol. View only: control
+//! stays on the operator socket.
+//!
+//! Fed by the recorder thread, which already takes every record off the loop's ring: the
+//! loop never sees it. The per-cycle topics are decimated to `rate_hz` (every n-th cycle,
+//! its frames with it); events and the summary go out whole. Loopback only unless the
+//! caller allows another address. The server runs on a single-threaded tokio runtime of
+//! its own thread.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
+use quartet_record::messages::{self, Topic};
+use quartet_record::Record;
+
+/// Messages queued per client at most: past it the SDK's lossy send drops messages for a
+/// client that does not keep up; the recorder thread never waits for one.
+pub const BACKLOG: usize = 1024;
+
+/// Why the live view cannot be served.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    /// Not a loopback address, and remote access not allowed.
+    #[error("--live {0}: not a loopback address; serving the robot's data to the network needs --live-allow-remote")]
+    Remote(SocketAddr),
+    /// A rate the loop's period cannot give.
+    #[error("--live-rate-hz {rate}: must be in (0, {max}] (the loop's rate)")]
+    Rate {
+        /// Asked.
+        rate: f64,
+        /// The loop's rate.
+        max: f64,
+    },
+    /// The runtime, the socket, the SDK.
+    #[error("live view on {addr}: {why}")]
+    Server {
+        /// The address.
+        addr: SocketAddr,
+        /// The cause.
+        why: String,
+    },
+}
+
+/// A running live view.
+pub struct LiveView {
+    /// The SDK's context: the server holds it weakly, so it lives here.
+    _ctx: Arc<Context>,
+    server: Option<foxglove::WebSocketServerHandle>,
+    channels: Vec<(Topic, Arc<RawChannel>)>,
+    every: u64,
+    epoch_offset_ns: i128,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    port: u16,
+    sent: u64,
+}
+
+impl LiveView {
+    /// Serves the live view on `addr` at `rate_hz` of a loop of `period_s`.
+    pub fn start(
+        addr: SocketAddr,
+        allow_remote: bool,
+        rate_hz: f64,
+        period_s: f64,
+    ) -> Result<Self, LiveError> {
+        if !addr.ip().is_loopback() && !allow_remote {
+            return Err(LiveError::Remote(addr));
+        }
+        let max = 1.0 / period_s;
+        if !(rate_hz > 0.0 && rate_hz <= max) {
+            return Err(LiveError::Rate { rate: rate_hz, max });
+        }
+        let fail = |why: String| LiveError::Server { addr, why };
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| fail(e.to_string()))?;
+        let handle = rt.handle().clone();
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let thread = std::thread::Builder::new()
+            .name("quartet-live".into())
+            .spawn(move || {
+                let _ = rt.block_on(stopped);
+            })
+            .map_err(|e| fail(e.to_string()))?;
+        let ctx = Context::new();
+        let server = WebSocketServer::new()
+            .name("quartet")
+            .message_backlog_size(BACKLOG)
+            .bind(addr.ip().to_string(), addr.port())
+            .context(&ctx)
+            .tokio_runtime(&handle)
+            .start_blocking()
+            .map_err(|e| fail(e.to_string()))?;
+        let port = server.port();
+        let mut channels = Vec::new();
+        for topic in Topic::ALL {
+            let (name, schema) = topic.schema();
+            let ch = ChannelBuilder::new(topic.name())
+                .message_encoding("json")
+                .schema(Schema::new(name, "jsonschema", schema))
+                .context(&ctx)
+                .build_raw()
+                .map_err(|e| fail(e.to_string()))?;
+            channels.push((topic, ch));
+        }
+        let real = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos()) as i128;
+        let mono = quartet_dbc::transport::monotonic_ns() as i128;
+        Ok(LiveView {
+            _ctx: ctx,
+            server: Some(server),
+            channels,
+            every: ((max / rate_hz).round() as u64).max(1),
+            epoch_offset_ns: real - mono,
+            stop: Some(stop),
+            thread: Some(thread),
+            port,
+            sent: 0,
+        })
+    }
+
+    /// The port it listens on (the one asked, or the one chosen for port 0).
+    pub fn port(&self) -> u16 {
+        self.port
+    }
+
+    /// Messages sent to subscribers so far.
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+
+    /// Publishes what a record shows, decimated: a cycle's topics (and its frames) only
+    /// every n-th cycle.
+    pub fn observe(&mut self, r: &Record) {
+        let k = match r {
+            Record::Cycle(c) => Some(c.k),
+            Record::Frame(f) => Some(f.k),
+            Record::Event(_) | Record::Summary(_) => None,
+        };
+        if k.is_some_and(|k| k % self.every != 0) {
+            return;
+        }
+        let epoch = self.epoch_offset_ns;
+        let channels = &self.channels;
+        let sent = &mut self.sent;
+        messages::messages(r, epoch, &mut |topic, t_ns, v| {
+            if let Some((_, ch)) = channels.iter().find(|(t, _)| *t == topic) {
+                if ch.has_sinks() {
+                    let log_time = (t_ns as i128 + epoch).max(0) as u64;
+                    if let Ok(bytes) = serde_json::to_vec(&v) {
+                        ch.log_with_meta(
+                            &bytes,
+                            PartialMetadata {
+                                log_time: Some(log_time),
+                            },
+                        );
+                        *sent += 1;
+                    }
+                }
+            }
+        });
+    }
+
+    /// Stops the server (within a second) and its thread.
+    pub fn stop(mut self) {
+        if let Some(s) = self.server.take() {
+            let h = s.stop();
+            let (tx, rx) = std::sync::mpsc::channel();
+            std::thread::spawn(move || {
+                h.wait_blocking();
+                let _ = tx.send(());
+            });
+            let _ = rx.recv_timeout(Duration::from_secs(1));
+        }
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}

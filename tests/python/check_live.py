@@ -1,0 +1,113 @@
+#!/usr/bin/env python3
+"""The live view checked with a client nobody here wrote (`websockets`, the Foxglove
+WebSocket protocol spoken from its specification; the SDK's subprotocol foxglove.sdk.v1): `quartet demo --lockstep --socket S
+--live 127.0.0.1:PORT` advertises the recording's seven topics with their JSON schemas; a
+subscription to /control/state gets every 10th cycle (100 Hz of a 1 kHz loop) with the
+recording's fields; a stop over the operator socket shows on /events, and the demo exits 0.
+A non-loopback address without --live-allow-remote is refused.
+
+Usage: check_live.py QUARTET_BINARY WORKDIR"""
+import json
+import os
+import socket
+import struct
+import subprocess
+import sys
+import time
+
+from websockets.sync.client import connect
+
+TOPICS = {"/can/rx": "quartet.CanFrame", "/can/tx": "quartet.CanFrame",
+          "/drive/feedback": "quartet.DriveFeedback", "/control/state": "quartet.ControlState",
+          "/loop/timing": "quartet.LoopTiming", "/events": "foxglove.Log",
+          "/session/summary": "quartet.SessionSummary"}
+
+
+def main():
+    quartet, work = sys.argv[1], sys.argv[2]
+    os.makedirs(work, exist_ok=True)
+    sock = os.path.join(work, "live.sock")
+    port = 20000 + os.getpid() % 20000
+    passed, failed = 0, 0
+
+    def check(ok, what):
+        nonlocal passed, failed
+        if ok:
+            passed += 1
+        else:
+            failed += 1
+            print(f"FAIL: {what}")
+
+    # Refused: another address without --live-allow-remote.
+    r = subprocess.run([quartet, "demo", "--lockstep", "--live", "0.0.0.0:1"],
+                       capture_output=True, text=True, timeout=60)
+    check(r.returncode == 2 and "needs --live-allow-remote" in r.stderr,
+          f"remote refused: {r.returncode} {r.stderr!r}")
+
+    err = open(os.path.join(work, "live-demo.err"), "w")
+    demo = subprocess.Popen([quartet, "demo", "--lockstep", "--socket", sock,
+                             "--live", f"127.0.0.1:{port}"], stderr=err)
+    try:
+        ws = None
+        t0 = time.monotonic()
+        while ws is None and time.monotonic() - t0 < 30:
+            try:
+                ws = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
+                             open_timeout=5)
+            except OSError:
+                time.sleep(0.1)
+        check(ws is not None, "connected within 30 s")
+        channels = {}
+        while set(channels) != set(TOPICS) and time.monotonic() - t0 < 60:
+            m = json.loads(ws.recv(timeout=10))
+            if m.get("op") == "advertise":
+                for c in m["channels"]:
+                    channels[c["topic"]] = c
+        check(set(channels) == set(TOPICS), f"advertised {sorted(channels)}")
+        for topic, schema in TOPICS.items():
+            c = channels.get(topic, {})
+            check(c.get("schemaName") == schema and c.get("encoding") == "json",
+                  f"{topic}: {c.get('schemaName')} {c.get('encoding')}")
+            check("properties" in json.loads(c.get("schema", "{}")), f"{topic}: a JSON schema")
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": 1, "channelId": channels["/control/state"]["id"]},
+            {"id": 2, "channelId": channels["/events"]["id"]}]}))
+        ks, stamps = [], []
+        while len(ks) < 200:
+            m = ws.recv(timeout=10)
+            if isinstance(m, bytes) and m[0] == 1:
+                sub, stamp = struct.unpack_from("<IQ", m, 1)
+                if sub == 1:
+                    v = json.loads(m[13:])
+                    ks.append(v["k"])
+                    stamps.append(stamp)
+                    if len(ks) == 1:
+                        check({"reference", "estimate", "u_nm", "h", "error_mm"} <= set(v),
+                              f"the recording's fields: {sorted(v)}")
+        steps = {b - a for a, b in zip(ks, ks[1:])}
+        check(steps == {10}, f"every 10th cycle (100 Hz): steps {sorted(steps)[:5]}")
+        check(all(b > a for a, b in zip(stamps, stamps[1:])), "timestamps increase")
+        # A stop over the operator socket: on /events, then the demo ends.
+        s = socket.socket(socket.AF_UNIX)
+        s.connect(sock)
+        s.sendall(b'{"cmd":"stop"}\n')
+        check(b'"ok":true' in s.recv(4096), "stop accepted")
+        seen = None
+        while seen is None:
+            m = ws.recv(timeout=10)
+            if isinstance(m, bytes) and m[0] == 1 and struct.unpack_from("<I", m, 1)[0] == 2:
+                e = json.loads(m[13:])
+                if e.get("to") == "stopping":
+                    seen = e["message"]
+        check(seen == "running -> stopping: stop requested", f"/events: {seen}")
+        check(demo.wait(timeout=60) == 0, "the demo exits 0")
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+    print(f"live check: {len(channels)} topics, {len(ks)} /control/state messages; "
+          f"{passed} passed, {failed} failed")
+    sys.exit(1 if failed else 0)
+
+
+if __name__ == "__main__":
+    main()
