@@ -766,3 +766,60 @@ fn switching_the_controller_while_holding_steps_the_torques_by_a_bounded_amount(
     assert!((h1 - h0).amax() < 0.05, "{h0:?} → {h1:?}");
     assert_eq!(rig.bridge.state(), SafetyState::Running);
 }
+
+/// Fig. 8 on the live path: PSD without projection along Fig. 7 and into its hold, the
+/// drives fighting; at 10 s the operator's `projection on` (the command the socket hands the
+/// loop); 2 s later the unproductive torques are gone and the motion did not notice — as the
+/// offline experiment shows it (tests/fixtures/f082af7/fig8.json: 1.79 N m at 10 s, 2.88 at
+/// 15.8 s, 0.00017 two seconds after the switch). Not at 15.8 s as the paper: the emulated
+/// drives model their winding's heating (I²t, 2 A continuous, τ = 10 s), and the fight trips
+/// drive 1's protection at 14.6 s — the offline plant has no thermal model.
+#[test]
+fn projection_on_from_the_operator_reproduces_fig8_on_the_live_path() {
+    use quartet_runtime::operator::command::Command;
+    let cfg = DaemonConfig {
+        controller: ControllerKind::Psd,
+        ..DaemonConfig::default()
+    };
+    let mut rig = Rig::with(cfg, FaultPlan::default(), Trajectory::fig7());
+    rig.run_until(300, |r| r.bridge.state() == SafetyState::Running);
+    let norm = |v: [f64; 4]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    // The mean over the last 100 cycles (encoder quantisation makes single samples noisy).
+    let mean_over = |rig: &mut Rig, n: usize, f: &dyn Fn(&quartet_record::CycleRecord) -> f64| {
+        (0..n)
+            .map(|_| {
+                rig.cycle();
+                f(rig.bridge.last())
+            })
+            .sum::<f64>()
+            / n as f64
+    };
+    for _ in 0..9_899 {
+        rig.cycle();
+    }
+    assert_eq!(rig.bridge.state(), SafetyState::Running, "{:?}", rig.events);
+    let before = mean_over(&mut rig, 100, &|c| norm(c.unproductive));
+    let torque_before = mean_over(&mut rig, 1, &|c| norm(c.u));
+    let at = rig.bridge.last().x_est;
+    assert!(rig.bridge.operate(&mut Command::Projection(true)));
+    let mut bump: f64 = 0.0;
+    for _ in 0..1_900 {
+        rig.cycle();
+        let x = rig.bridge.last().x_est;
+        bump = bump.max(((x[0] - at[0]).powi(2) + (x[1] - at[1]).powi(2)).sqrt());
+    }
+    let after = mean_over(&mut rig, 100, &|c| norm(c.unproductive));
+    let torque_after = mean_over(&mut rig, 100, &|c| norm(c.u));
+    println!(
+        "unproductive {before:.4} -> {after:.6} N m, torque {torque_before:.3} -> {torque_after:.3} N m, bump {:.4} mm",
+        bump * 1e3
+    );
+    assert!(before > 1.0, "the drives fight before: {before} N m");
+    assert!(after < 1e-3 * before, "{before} -> {after} N m");
+    assert!(
+        torque_after < 0.2 * torque_before,
+        "{torque_before} -> {torque_after}"
+    );
+    assert!(bump < 1e-4, "the motion noticed: {bump} m");
+    assert_eq!(rig.bridge.state(), SafetyState::Running);
+}
