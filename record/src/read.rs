@@ -14,6 +14,8 @@ use mcap::records::Record as McapRecord;
 use quartet_dbc::{busload::frame_bits_exact, decode, CanFrame, DecodeError};
 use serde::Deserialize;
 
+use crate::messages::Topic;
+
 use crate::state::SafetyState;
 pub use crate::types::Dir;
 
@@ -254,29 +256,10 @@ pub struct ReadOptions {
     pub progress: bool,
 }
 
-#[derive(Clone, Copy)]
-enum Topic {
-    Rx,
-    Tx,
-    Feedback,
-    State,
-    Timing,
-    Events,
-    Summary,
-    Other,
-}
-
-fn topic_of(name: &str) -> Topic {
-    match name {
-        "/can/rx" => Topic::Rx,
-        "/can/tx" => Topic::Tx,
-        "/drive/feedback" => Topic::Feedback,
-        "/control/state" => Topic::State,
-        "/loop/timing" => Topic::Timing,
-        "/events" => Topic::Events,
-        "/session/summary" => Topic::Summary,
-        _ => Topic::Other,
-    }
+/// The topic a channel's name is, if it is one of ours (the names are the writer's,
+/// [`crate::messages::Topic`]).
+fn topic_of(name: &str) -> Option<Topic> {
+    Topic::ALL.into_iter().find(|t| t.name() == name)
 }
 
 #[derive(Deserialize)]
@@ -377,7 +360,9 @@ impl Partial {
         keep_frames: bool,
     ) -> anyhow::Result<()> {
         self.messages += 1;
-        let topic = topics.get(&channel).copied().unwrap_or(Topic::Other);
+        let Some(topic) = topics.get(&channel).copied() else {
+            return Ok(()); // not a topic of ours
+        };
         match topic {
             Topic::State => {
                 let m: StateMsg = serde_json::from_slice(data)?;
@@ -454,7 +439,6 @@ impl Partial {
             }
             Topic::Events => self.events.push(serde_json::from_slice(data)?),
             Topic::Summary => self.summary = Some(serde_json::from_slice(data)?),
-            Topic::Other => {}
         }
         Ok(())
     }
@@ -601,13 +585,15 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<
     let mut topics: BTreeMap<u16, Topic> = head
         .channels
         .iter()
-        .map(|(id, t)| (*id, topic_of(t)))
+        .filter_map(|(id, t)| Some((*id, topic_of(t)?)))
         .collect();
     let mut first = Partial::default();
     if let Some((h, d)) = chunks.first() {
         first.chunk(h.clone(), d, &topics, opts.keep_frames);
         for (id, t) in &first.channels {
-            topics.insert(*id, topic_of(t));
+            if let Some(topic) = topic_of(t) {
+                topics.insert(*id, topic);
+            }
         }
         if !first.channels.is_empty() {
             // Parse the first chunk again now that its own channels are known.

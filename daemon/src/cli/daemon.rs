@@ -217,6 +217,39 @@ fn drive_profile(
     }
 }
 
+/// What `run` and `demo` take alike: the motion, the operator socket, the live view.
+#[derive(Args)]
+struct SessionArgs {
+    /// The trajectory to follow (.toml waypoints or .csv samples, see `quartet
+    /// check-trajectory`) [default: the configuration's `trajectory`, else Fig. 7]; checked
+    /// against the robot before anything moves.
+    #[arg(long)]
+    trajectory: Option<PathBuf>,
+    /// Serve the operator socket here (`quartet ctl`) [default: the configuration's
+    /// operator.socket]. With a socket and no trajectory the daemon holds the pose it finds
+    /// and waits for `quartet ctl move FILE`.
+    #[arg(long)]
+    socket: Option<PathBuf>,
+    /// Serve the live view on this address (Foxglove WebSocket protocol, e.g.
+    /// 127.0.0.1:8765): the recording's topics, decimated; view only.
+    #[arg(long)]
+    live: Option<std::net::SocketAddr>,
+    /// Allow --live on an address that is not loopback.
+    #[arg(long, requires = "live")]
+    live_allow_remote: bool,
+    /// The live view's rate for the per-cycle topics (Hz).
+    #[arg(long, default_value_t = 100.0, requires = "live")]
+    live_rate_hz: f64,
+}
+
+impl SessionArgs {
+    /// The live view's (address, remote allowed, rate) if asked for.
+    fn live(&self) -> Option<(std::net::SocketAddr, bool, f64)> {
+        self.live
+            .map(|addr| (addr, self.live_allow_remote, self.live_rate_hz))
+    }
+}
+
 /// `quartet run`.
 #[derive(Args)]
 pub struct RunArgs {
@@ -243,26 +276,8 @@ pub struct RunArgs {
     /// missing (ms).
     #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..=60_000))]
     lockstep_wait_ms: u64,
-    /// The trajectory to follow (.toml waypoints or .csv samples, see `quartet
-    /// check-trajectory`) [default: the configuration's `trajectory`, else Fig. 7]; checked
-    /// against the robot before anything moves.
-    #[arg(long)]
-    trajectory: Option<PathBuf>,
-    /// Serve the operator socket here (`quartet ctl`) [default: the configuration's
-    /// operator.socket]. With a socket and no trajectory the daemon holds the pose it finds
-    /// and waits for `quartet ctl move FILE`.
-    #[arg(long)]
-    socket: Option<PathBuf>,
-    /// Serve the live view on this address (Foxglove WebSocket protocol, e.g.
-    /// 127.0.0.1:8765): the recording's topics, decimated; view only.
-    #[arg(long)]
-    live: Option<std::net::SocketAddr>,
-    /// Allow --live on an address that is not loopback.
-    #[arg(long, requires = "live")]
-    live_allow_remote: bool,
-    /// The live view's rate for the per-cycle topics (Hz).
-    #[arg(long, default_value_t = 100.0, requires = "live")]
-    live_rate_hz: f64,
+    #[command(flatten)]
+    session: SessionArgs,
 }
 
 pub fn run(a: RunArgs) -> Result<ExitCode> {
@@ -270,10 +285,11 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     check_record_path(a.record.as_deref(), a.force, &[])?;
     let (cfg, text) = load_config(a.config.as_ref())?;
     let (desc, robot_text) = load_robot(&cfg)?;
-    let (socket, traj) = match trajectory::for_session(&cfg, &desc, &a.trajectory, &a.socket) {
-        Ok(x) => x,
-        Err(code) => return Ok(code),
-    };
+    let (socket, traj) =
+        match trajectory::for_session(&cfg, &desc, &a.session.trajectory, &a.session.socket) {
+            Ok(x) => x,
+            Err(code) => return Ok(code),
+        };
     let mut bus = SocketCanBus::open(&a.iface)?;
     let stop = stop_on_signals()?;
     let pacing = pacing_for(a.lockstep, a.lockstep_wait_ms);
@@ -294,9 +310,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         trajectory_file: traj.file,
         trajectory_name: traj.name,
         socket,
-        live: a
-            .live
-            .map(|addr| (addr, a.live_allow_remote, a.live_rate_hz)),
+        live: a.session.live(),
     };
     let result = run_session(&cfg, &desc, Box::new(bus), opts, stop)?;
     finish(result, cfg.controller, a.record.as_ref())
@@ -336,24 +350,8 @@ pub struct DemoArgs {
     /// emulated drives stop sleeping and poll the bus (µs, 0..=1000; 0: they always sleep).
     #[arg(long, default_value_t = 300.0)]
     drives_spin_us: f64,
-    /// The trajectory to follow (.toml waypoints or .csv samples) [default: the
-    /// configuration's `trajectory`, else Fig. 7]; checked before anything moves.
-    #[arg(long)]
-    trajectory: Option<PathBuf>,
-    /// Serve the operator socket here (`quartet ctl`) [default: the configuration's
-    /// operator.socket]; without a trajectory the daemon then holds and waits for moves.
-    #[arg(long)]
-    socket: Option<PathBuf>,
-    /// Serve the live view on this address (Foxglove WebSocket protocol, e.g.
-    /// 127.0.0.1:8765): the recording's topics, decimated; view only.
-    #[arg(long)]
-    live: Option<std::net::SocketAddr>,
-    /// Allow --live on an address that is not loopback.
-    #[arg(long, requires = "live")]
-    live_allow_remote: bool,
-    /// The live view's rate for the per-cycle topics (Hz).
-    #[arg(long, default_value_t = 100.0, requires = "live")]
-    live_rate_hz: f64,
+    #[command(flatten)]
+    session: SessionArgs,
 }
 
 pub fn demo(a: DemoArgs) -> Result<ExitCode> {
@@ -377,10 +375,11 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         };
     }
     let (desc, robot_text) = load_robot(&cfg)?;
-    let (socket, traj) = match trajectory::for_session(&cfg, &desc, &a.trajectory, &a.socket) {
-        Ok(x) => x,
-        Err(code) => return Ok(code),
-    };
+    let (socket, traj) =
+        match trajectory::for_session(&cfg, &desc, &a.session.trajectory, &a.session.socket) {
+            Ok(x) => x,
+            Err(code) => return Ok(code),
+        };
     // A daemon with a socket runs until told to stop; a one-shot demo for its 6 s.
     let duration = match (a.duration, &socket) {
         (Some(d), _) => Some(d),
@@ -500,9 +499,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         trajectory_file: traj.file,
         trajectory_name: traj.name,
         socket,
-        live: a
-            .live
-            .map(|addr| (addr, a.live_allow_remote, a.live_rate_hz)),
+        live: a.session.live(),
     };
     let t0 = std::time::Instant::now();
     let result = run_session(&cfg, &desc, Box::new(daemon_node), opts, stop);
