@@ -363,9 +363,9 @@ pub fn compute(rec: &Recording, period_s: f64, truth: Option<TruthSummary>) -> M
         let name = if extended {
             ""
         } else {
-            quartet_dbc::MESSAGES
-                .iter()
-                .find(|m| m.id as u32 == id)
+            // Named by the wire the run spoke (quartet.dbc or cia402.dbc).
+            quartet_record::read::wire_of(&rec.metadata)
+                .by_id(id as u16)
                 .map_or("", |m| m.name)
         };
         bus.ids.push(IdRow {

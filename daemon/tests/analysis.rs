@@ -619,3 +619,53 @@ fn analyze_out_replaces_what_an_earlier_analysis_wrote_and_nothing_else() {
     );
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// A CiA 402 recording's frames are counted and named against cia402.dbc: its TPDOs carry
+/// the native feedback frames' identifiers (0x181..0x184) but no CRC, and were counted as
+/// CRC errors against quartet.dbc before.
+#[test]
+fn a_cia402_recording_is_analysed_against_its_own_wire() {
+    let dir = tmp("cia402");
+    let rec = dir.join("cia402.mcap");
+    let o = quartet(&[
+        "demo",
+        "--lockstep",
+        "--profile",
+        "cia402",
+        "--duration",
+        "0.5",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.join("out");
+    let o = quartet(&[
+        "analyze",
+        rec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bus = &metrics(&out)["bus"];
+    assert_eq!(bus["rx_crc_errors"], 0, "{bus}");
+    assert_eq!(bus["rx_foreign"], 0, "{bus}");
+    let names: Vec<(&str, u64)> = bus["ids"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| (r["name"].as_str().unwrap(), r["id"].as_u64().unwrap()))
+        .collect();
+    for (name, id) in [
+        ("DriveTpdo1", 0x181),
+        ("TargetTorques", 0x200),
+        ("Sync", 0x80),
+    ] {
+        assert!(names.contains(&(name, id)), "{name}: {names:?}");
+    }
+    // A native recording still reads against quartet.dbc.
+    let (native, _) = demo(&dir, "gpc", "0.2");
+    let r = read(&native, ReadOptions::default()).unwrap();
+    let fb = r.ids.get(&(Dir::Rx, 0x181)).unwrap();
+    assert_eq!((fb.crc_errors, fb.foreign), (0, 0));
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -11,7 +11,7 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 use mcap::read::parse_record;
 use mcap::records::Record as McapRecord;
-use quartet_dbc::{busload::frame_bits_exact, decode, CanFrame, DecodeError};
+use quartet_dbc::{busload::frame_bits_exact, CanFrame, DecodeError, Protocol};
 use serde::Deserialize;
 
 use crate::messages::Topic;
@@ -322,8 +322,9 @@ struct FrameMsg<'a> {
 }
 
 /// What one chunk yields.
-#[derive(Default)]
 struct Partial {
+    /// The wire the run spoke (its frames' decoding).
+    wire: &'static Protocol,
     state: Vec<(u64, u64, Cycle)>,
     feedback: Vec<(u64, [f64; 4], [bool; 4])>,
     timing: Vec<(u64, f64, f64, bool, [f64; 4])>,
@@ -336,6 +337,36 @@ struct Partial {
     error: Option<String>,
     skipped: u64,
     skip_error: Option<String>,
+}
+
+impl Partial {
+    fn new(wire: &'static Protocol) -> Self {
+        Partial {
+            wire,
+            state: Vec::new(),
+            feedback: Vec::new(),
+            timing: Vec::new(),
+            ids: BTreeMap::new(),
+            frames: Vec::new(),
+            events: Vec::new(),
+            summary: None,
+            messages: 0,
+            channels: Vec::new(),
+            error: None,
+            skipped: 0,
+            skip_error: None,
+        }
+    }
+}
+
+/// The wire a recording's frames were spoken in: CiA 402 when the drives reported at
+/// start-up (metadata `drives`, which only that profile writes), else quartet.dbc.
+pub fn wire_of(metadata: &BTreeMap<String, String>) -> &'static Protocol {
+    if metadata.contains_key("drives") {
+        &quartet_dbc::cia402::PROTOCOL
+    } else {
+        &quartet_dbc::QUARTET
+    }
 }
 
 fn hex_bytes(s: &str, out: &mut [u8; 8]) -> Option<usize> {
@@ -423,8 +454,14 @@ impl Partial {
                 let s = self.ids.entry(key).or_default();
                 s.count += 1;
                 s.bits += frame_bits_exact(&frame) as u64;
-                match frame.std_id().map(|id| decode(id, frame.data())) {
-                    Some(Ok(_)) => {}
+                // Against the wire the run spoke: a CiA 402 TPDO has a native feedback
+                // frame's identifier, and no CRC.
+                let known = frame
+                    .std_id()
+                    .and_then(|id| self.wire.by_id(id))
+                    .filter(|def| def.dlc == frame.len());
+                match known.map(|def| def.validate(frame.data())) {
+                    Some(Ok(())) => {}
                     Some(Err(DecodeError::BadCrc { .. })) => s.crc_errors += 1,
                     _ => s.foreign += 1,
                 }
@@ -540,7 +577,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<
     let complete = buf.len() >= 16 && &buf[buf.len() - 8..] == b"\x89MCAP0\r\n";
     // Pass 1: the top-level records; chunks stay compressed (borrowed slices).
     let mut chunks: Vec<(mcap::records::ChunkHeader, &[u8])> = Vec::new();
-    let mut head = Partial::default();
+    let mut head = Partial::new(&quartet_dbc::QUARTET);
     let mut error = None;
     let mut top_damage: Option<String> = None;
     let mut read_to = 8u64;
@@ -587,7 +624,9 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<
         .iter()
         .filter_map(|(id, t)| Some((*id, topic_of(t)?)))
         .collect();
-    let mut first = Partial::default();
+    // The metadata (a top-level record) is known now: the frames' wire.
+    let wire = wire_of(&rec.metadata);
+    let mut first = Partial::new(wire);
     if let Some((h, d)) = chunks.first() {
         first.chunk(h.clone(), d, &topics, opts.keep_frames);
         for (id, t) in &first.channels {
@@ -597,7 +636,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<
         }
         if !first.channels.is_empty() {
             // Parse the first chunk again now that its own channels are known.
-            first = Partial::default();
+            first = Partial::new(wire);
             first.chunk(h.clone(), d, &topics, opts.keep_frames);
         }
     }
@@ -616,7 +655,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<
                     loop {
                         let i = next.fetch_add(1, Ordering::Relaxed);
                         let Some((h, d)) = chunks.get(i) else { break };
-                        let mut p = Partial::default();
+                        let mut p = Partial::new(wire);
                         p.chunk(h.clone(), d, &topics, opts.keep_frames);
                         done_bytes.fetch_add(d.len() as u64, Ordering::Relaxed);
                         out.push((i, p));
