@@ -264,3 +264,51 @@ fn a_socket_in_use_is_refused_a_stale_one_replaced_and_ctl_without_a_daemon_says
     assert_eq!(std::fs::read_to_string(&sock).unwrap(), "precious");
     let _ = std::fs::remove_dir_all(d);
 }
+
+/// A move is checked as the loop will follow it, approach included: a fast approach
+/// (`[approach] speed_mm_s = 500`) to a slow motion is refused by its currents.
+#[test]
+fn a_move_whose_approach_breaks_a_limit_is_refused() {
+    let d = dir("approach");
+    let sock = d.join("ctl.sock");
+    let cfg = d.join("fast.toml");
+    std::fs::write(
+        &cfg,
+        "[approach]\nspeed_mm_s = 500\nturn_deg_s = 360\n[safety]\ncurrent_limit_a = 2.0\n",
+    )
+    .unwrap();
+    let square = d.join("square.toml");
+    std::fs::write(&square, SQUARE).unwrap();
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_quartet"));
+    cmd.args([
+        "demo",
+        "--lockstep",
+        "--socket",
+        s(&sock),
+        "--config",
+        s(&cfg),
+    ]);
+    let demo = Proc::spawn("quartet demo --socket", cmd);
+    wait_for(&sock, "running", |st| st.starts_with("state running"));
+    // The motion alone is within the limits.
+    let o = quartet_testkit::run_program(
+        env!("CARGO_BIN_EXE_quartet"),
+        &["check-trajectory", s(&square), "--config", s(&cfg)],
+        Duration::from_secs(30),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = ctl(&sock, &["move", s(&square)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("beyond the current limit 2.00 A")
+            && err.contains("(during the approach from the pose held)"),
+        "{err}"
+    );
+    assert!(ctl(&sock, &["stop"]).status.success());
+    assert!(demo
+        .finish("exit", Duration::from_secs(60))
+        .status
+        .success());
+    let _ = std::fs::remove_dir_all(d);
+}

@@ -12,7 +12,7 @@ use quartet_model::kinematics::{condition_number, Pose};
 use quartet_model::trajectory::Trajectory;
 use quartet_model::Robot;
 
-use super::config::{ApproachMode, DaemonConfig};
+use super::config::{approach_plan, ApproachMode, DaemonConfig};
 pub use super::drive::DriveView;
 use super::drive::{native::Native, Alarm, DriveProfile, Frames, Wire};
 use super::operator::command::Command;
@@ -308,12 +308,11 @@ impl Bridge {
     /// `refusable`: `approach.mode = "refuse"` applies.
     fn approach_from(&mut self, from: Pose, refusable: bool) -> Result<Option<Reason>, Reason> {
         let a = &self.cfg.approach;
-        let to = self.traj.start();
-        let d = to - from;
-        let (dist_m, turn_rad) = (d.fixed_rows::<2>(0).norm(), d.z.abs());
-        if dist_m * 1e3 <= a.tolerance_mm && turn_rad.to_degrees() <= a.tolerance_deg {
+        let Some((dist_m, turn_rad, dur)) =
+            approach_plan(a, &from, &self.traj.start(), self.period)
+        else {
             return Ok(None);
-        }
+        };
         let (um, mdeg) = (
             (dist_m * 1e6).round() as u32,
             (turn_rad.to_degrees() * 1e3).round() as u32,
@@ -321,14 +320,6 @@ impl Bridge {
         if refusable && a.mode == ApproachMode::Refuse {
             return Err(Reason::ApproachRefused { um, mdeg });
         }
-        let dur = Trajectory::approach_duration(
-            dist_m,
-            turn_rad,
-            a.speed_mm_s * 1e-3,
-            a.turn_deg_s.to_radians(),
-        );
-        // Whole periods, so that the motion's own time starts on a cycle.
-        let dur = (dur / self.period).ceil() * self.period;
         self.traj.set_approach(from, dur);
         Ok(Some(Reason::Approach {
             um,

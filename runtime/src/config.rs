@@ -173,6 +173,29 @@ pub struct ApproachConfig {
     pub tolerance_deg: f64,
 }
 
+/// An approach from `from` to `to`: its length (m), rotation (rad) and duration (s, whole
+/// periods of `period_s`, so that the motion's own time starts on a cycle); `None` within
+/// the tolerance (no approach).
+pub fn approach_plan(
+    a: &ApproachConfig,
+    from: &quartet_model::kinematics::Pose,
+    to: &quartet_model::kinematics::Pose,
+    period_s: f64,
+) -> Option<(f64, f64, f64)> {
+    let d = to - from;
+    let (dist_m, turn_rad) = (d.fixed_rows::<2>(0).norm(), d.z.abs());
+    if dist_m * 1e3 <= a.tolerance_mm && turn_rad.to_degrees() <= a.tolerance_deg {
+        return None;
+    }
+    let dur = quartet_model::trajectory::Trajectory::approach_duration(
+        dist_m,
+        turn_rad,
+        a.speed_mm_s * 1e-3,
+        a.turn_deg_s.to_radians(),
+    );
+    Some((dist_m, turn_rad, (dur / period_s).ceil() * period_s))
+}
+
 impl Default for ApproachConfig {
     fn default() -> Self {
         ApproachConfig {

@@ -41,7 +41,7 @@ use serde_json::{json, Value};
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 
 use self::command::{Command, OperatorEnd};
-use crate::config::{ApproachMode, DaemonConfig};
+use crate::config::{approach_plan, ApproachMode, DaemonConfig};
 use crate::rt::{state_of, Progress};
 use crate::safety::SafetyState;
 
@@ -388,17 +388,33 @@ fn request(cmd: &str, req: &Value, s: &mut State) -> Value {
                 Ok((t, _, _)) => t,
                 Err(e) => return error(&e.to_string()),
             };
+            // Checked as the loop will follow it: in Running with the approach from the
+            // reference held (the loop plans the same one from there); before, the pose it
+            // will hold is not known yet (the running safety watches that approach).
+            let from = p.x_ref();
+            let approach = (state == SafetyState::Running)
+                .then(|| approach_plan(&s.cfg.approach, &from, &traj.start(), s.cfg.period_s()))
+                .flatten();
+            let mut planned = traj.clone();
+            if let Some((_, _, dur)) = approach {
+                planned.set_approach(from, dur);
+            }
             if let Err(v) = check(
                 &Robot::nominal(&s.desc),
-                &traj,
+                &planned,
                 &s.cfg.trajectory_limits(&s.desc),
             ) {
-                return error(&format!("{path}: {v}"));
+                let during = if v.t_s < planned.approach_s() {
+                    " (during the approach from the pose held)"
+                } else {
+                    ""
+                };
+                return error(&format!("{path}: {v}{during}"));
             }
             let a = &s.cfg.approach;
-            let d = traj.start() - p.x_ref();
+            let d = traj.start() - from;
             let (mm, deg) = (d.fixed_rows::<2>(0).norm() * 1e3, d.z.abs().to_degrees());
-            if a.mode == ApproachMode::Refuse && (mm > a.tolerance_mm || deg > a.tolerance_deg) {
+            if a.mode == ApproachMode::Refuse && approach.is_some() {
                 return error(&format!(
                     "{path} starts {mm:.1} mm and {deg:.1}° from the pose held (approach.mode = \"refuse\")"
                 ));
