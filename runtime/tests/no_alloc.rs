@@ -63,6 +63,26 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// The emulated drives take what the bridge sent and answer, in lockstep (one period per
+/// command); outside the counted region.
+fn answer(
+    plant: &mut quartet_plantsim::PlantCore,
+    drives: &mut quartet_dbc::transport::embedded::EmbeddedNode,
+    out: &mut Vec<quartet_dbc::CanFrame>,
+) {
+    use quartet_dbc::transport::{Bus, Received};
+    while let Some(Received::Frame(rx)) = drives.recv(std::time::Duration::ZERO).unwrap() {
+        if plant.handle(&rx.frame).unwrap() {
+            plant.take_due(f64::INFINITY, out);
+            plant.advance_to(plant.time() + 1e-3).unwrap();
+        }
+        plant.take_due(f64::INFINITY, out);
+    }
+    for f in out.drain(..) {
+        drives.send(&f).unwrap();
+    }
+}
+
 /// Allocations made by `f` on this thread.
 fn allocations(f: impl FnOnce()) -> usize {
     let before = ALLOCS.with(Cell::get);
@@ -137,7 +157,6 @@ fn controller_steps_estimator_and_plant_do_not_allocate() {
 #[test]
 fn bridge_cycles_do_not_allocate() {
     use quartet_dbc::transport::embedded::EmbeddedBus;
-    use quartet_dbc::transport::{Bus, Received};
     use quartet_plantsim::{FaultPlan, PlantConfig, PlantCore};
     use quartet_record::Record;
     use quartet_runtime::bridge::Bridge;
@@ -166,16 +185,7 @@ fn bridge_cycles_do_not_allocate() {
                 });
             });
             while consumer.pop().is_some() {}
-            while let Some(Received::Frame(rx)) = drives.recv(std::time::Duration::ZERO).unwrap() {
-                if plant.handle(&rx.frame).unwrap() {
-                    plant.take_due(f64::INFINITY, &mut out);
-                    plant.advance_to(plant.time() + 1e-3).unwrap();
-                }
-                plant.take_due(f64::INFINITY, &mut out);
-            }
-            for f in out.drain(..) {
-                drives.send(&f).unwrap();
-            }
+            answer(&mut plant, &mut drives, &mut out);
         }
         assert_eq!(
             bridge.state(),
@@ -204,7 +214,6 @@ fn operator_requests_in_the_loop_neither_allocate_nor_free() {
     use std::sync::Arc;
 
     use quartet_dbc::transport::embedded::EmbeddedBus;
-    use quartet_dbc::transport::{Bus, Received};
     use quartet_plantsim::{FaultPlan, PlantConfig, PlantCore};
     use quartet_record::Record;
     use quartet_runtime::bridge::Bridge;
@@ -297,16 +306,7 @@ fn operator_requests_in_the_loop_neither_allocate_nor_free() {
             .state
             .store(bridge.state() as u64, std::sync::atomic::Ordering::Relaxed);
         while consumer.pop().is_some() {}
-        while let Some(Received::Frame(rx)) = drives.recv(std::time::Duration::ZERO).unwrap() {
-            if plant.handle(&rx.frame).unwrap() {
-                plant.take_due(f64::INFINITY, &mut out);
-                plant.advance_to(plant.time() + 1e-3).unwrap();
-            }
-            plant.take_due(f64::INFINITY, &mut out);
-        }
-        for f in out.drain(..) {
-            drives.send(&f).unwrap();
-        }
+        answer(&mut plant, &mut drives, &mut out);
         // The loop's pace: the server sees the state and the client its replies.
         std::thread::sleep(std::time::Duration::from_micros(200));
         k += 1;
