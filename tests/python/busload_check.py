@@ -28,22 +28,18 @@ def main():
     profile = sys.argv[5] if len(sys.argv) > 5 else "quartet"
     opener = {"quartet": "100#", "cia402": "200#"}[profile]
     frames = candump_log.entries(capture)
-    # The longest stretch of cycles without a pause (one run of the daemon).
-    cycles, cur, last_t = [], [], None
-    best = []
-    for t, f in frames:
-        if last_t is not None and t - last_t > 0.3:
-            best = max(best, cycles, key=len)
-            cycles = []
-        last_t = t
+    # The capture is of one interface that carried one run of the daemon (its counters are
+    # checked contiguous by check_hil_candump.py): every cycle from its first command on.
+    # No split at pauses of the traffic: on the emulated CPU a lockstep run stalls for
+    # 0.3 s and more now and then without a cycle lost (a split there once left 2380).
+    cycles = []
+    for _, f in frames:
         if f.startswith(opener):
-            cur = [f]
-            cycles.append(cur)
+            cycles.append([f])
         elif cycles:
-            cur.append(f)
-    best = max(best, cycles, key=len)
-    assert len(best) >= CYCLES + 200, f"only {len(best)} cycles in one run"
-    body = best[100:100 + CYCLES]
+            cycles[-1].append(f)
+    assert len(cycles) >= CYCLES + 200, f"only {len(cycles)} cycles in the run"
+    body = cycles[100:100 + CYCLES]
     log = out / f"busload-replay-{profile}.log"
     with open(log, "w") as f:
         for k, cyc in enumerate(body):
