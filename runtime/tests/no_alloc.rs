@@ -203,14 +203,90 @@ fn bridge_cycles_do_not_allocate() {
     }
 }
 
+/// A client of the live view, spoken from the Foxglove WebSocket protocol's specification:
+/// subscribes to every advertised channel; then, `reading`, reads all along and counts the
+/// /control/state messages in `seen`; else never reads again (a stalled client). Until `done`.
+fn live_client(
+    port: u16,
+    done: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    seen: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    reading: bool,
+) -> std::thread::JoinHandle<()> {
+    use std::sync::atomic::Ordering::Relaxed;
+    use tungstenite::client::IntoClientRequest;
+    use tungstenite::Message;
+    std::thread::spawn(move || {
+        let tcp = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+        let mut req = format!("ws://127.0.0.1:{port}").into_client_request().unwrap();
+        req.headers_mut()
+            .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+        let (mut ws, _) = tungstenite::client(req, tcp).unwrap();
+        ws.get_ref()
+            .set_read_timeout(Some(std::time::Duration::from_millis(100)))
+            .unwrap();
+        let timed_out = |e: &tungstenite::Error| {
+            matches!(e, tungstenite::Error::Io(e) if matches!(
+                e.kind(),
+                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+            ))
+        };
+        let mut channels: Vec<(u64, String)> = Vec::new();
+        let t0 = std::time::Instant::now();
+        while channels.len() < 7 {
+            assert!(t0.elapsed().as_secs() < 10, "live client: not 7 channels in 10 s");
+            match ws.read() {
+                Ok(Message::Text(t)) => {
+                    let m: serde_json::Value = serde_json::from_str(t.as_str()).unwrap();
+                    for c in m["channels"].as_array().into_iter().flatten() {
+                        let topic = c["topic"].as_str().unwrap().to_string();
+                        channels.push((c["id"].as_u64().unwrap(), topic));
+                    }
+                }
+                Ok(_) => {}
+                Err(e) if timed_out(&e) => {}
+                Err(e) => panic!("live client: {e}"),
+            }
+        }
+        let subs: Vec<_> = channels
+            .iter()
+            .enumerate()
+            .map(|(i, (id, _))| serde_json::json!({"id": i + 1, "channelId": id}))
+            .collect();
+        let sub = serde_json::json!({"op": "subscribe", "subscriptions": subs});
+        ws.send(Message::text(sub.to_string())).unwrap();
+        let state = 1 + channels
+            .iter()
+            .position(|(_, t)| t == "/control/state")
+            .unwrap() as u32;
+        while !done.load(Relaxed) {
+            if !reading {
+                std::thread::sleep(std::time::Duration::from_millis(10));
+                continue;
+            }
+            match ws.read() {
+                // Opcode 1, message data: subscription id (u32 LE), log time, payload.
+                Ok(Message::Binary(b))
+                    if b[0] == 1 && u32::from_le_bytes(b[1..5].try_into().unwrap()) == state =>
+                {
+                    seen.fetch_add(1, Relaxed);
+                }
+                Ok(_) => {}
+                Err(e) if timed_out(&e) => {}
+                Err(e) => panic!("live client: {e}"),
+            }
+        }
+    })
+}
+
 /// The loop's side of the operator socket, with a real server and a client sending
-/// requests all along: taking requests (status, move, hold, controller switches, garbage)
-/// and swapping trajectories and controllers neither allocates nor frees on the loop's
-/// thread.
+/// requests all along, and the live view fed off the loop (as the recorder thread does)
+/// with a client reading every channel and a stalled one attached: taking requests
+/// (status, move, hold, controller switches, garbage) and swapping trajectories and
+/// controllers neither allocates nor frees on the loop's thread.
 #[test]
 fn operator_requests_in_the_loop_neither_allocate_nor_free() {
     use std::io::{BufRead, BufReader, Write};
-    use std::sync::atomic::AtomicBool;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering::Relaxed};
     use std::sync::Arc;
 
     use quartet_dbc::transport::embedded::EmbeddedBus;
@@ -218,6 +294,7 @@ fn operator_requests_in_the_loop_neither_allocate_nor_free() {
     use quartet_record::Record;
     use quartet_runtime::bridge::Bridge;
     use quartet_runtime::config::DaemonConfig;
+    use quartet_runtime::live::LiveView;
     use quartet_runtime::operator::{self, command};
     use quartet_runtime::rt::Progress;
     use quartet_runtime::safety::{Reason, SafetyState};
@@ -288,32 +365,55 @@ fn operator_requests_in_the_loop_neither_allocate_nor_free() {
     let mut plant = PlantCore::new(&desc, PlantConfig::default(), FaultPlan::default()).unwrap();
     plant.power_up();
     let (mut producer, mut consumer) = spsc::channel::<Record>(1 << 12);
+    // The recorder's part: every record off the ring into the live view, on its own thread.
+    let mut live = LiveView::start("127.0.0.1:0".parse().unwrap(), false, 100.0, 1e-3).unwrap();
+    let port = live.port();
+    let done = Arc::new(AtomicBool::new(false));
+    let recorder = {
+        let done = done.clone();
+        std::thread::spawn(move || {
+            while !done.load(Relaxed) {
+                while let Some(r) = consumer.pop() {
+                    live.observe(&r);
+                }
+                std::thread::sleep(std::time::Duration::from_micros(100));
+            }
+            live
+        })
+    };
+    let seen = Arc::new(AtomicUsize::new(0));
+    let viewers = [true, false].map(|reading| live_client(port, done.clone(), seen.clone(), reading));
     let mut out = Vec::with_capacity(64);
     let (mut allocs, mut frees, mut taken) = (0, 0, 0);
     let mut k = 0u64;
-    while !client.is_finished() || k < 300 {
+    while !client.is_finished() || k < 300 || seen.load(Relaxed) < 100 {
         let (a, f) = allocations_and_frees(|| {
             if let Ok(mut cmd) = loop_end.commands.pop() {
                 taken += bridge.operate(&mut cmd) as usize;
                 assert!(loop_end.retired.push(cmd).is_ok());
             }
-            bridge.cycle(1_000_000_000 + k * 1_000_000, &mut daemon, None, &mut |r| {
+            let rec = bridge.cycle(1_000_000_000 + k * 1_000_000, &mut daemon, None, &mut |r| {
                 producer.push(r);
             });
+            producer.push(Record::Cycle(rec)); // as the loop does (rt.rs)
         });
         (allocs, frees) = (allocs + a, frees + f);
-        progress
-            .state
-            .store(bridge.state() as u64, std::sync::atomic::Ordering::Relaxed);
-        while consumer.pop().is_some() {}
+        progress.state.store(bridge.state() as u64, Relaxed);
         answer(&mut plant, &mut drives, &mut out);
         // The loop's pace: the server sees the state and the client its replies.
         std::thread::sleep(std::time::Duration::from_micros(200));
         k += 1;
-        assert!(k < 200_000, "the client did not finish");
+        assert!(k < 200_000, "the client did not finish, or the live client saw {} messages", seen.load(Relaxed));
     }
     let accepted = client.join().unwrap();
     server.stop();
+    done.store(true, Relaxed);
+    let live = recorder.join().unwrap();
+    for v in viewers {
+        v.join().unwrap();
+    }
+    assert!(live.sent() > 0);
+    live.stop();
     assert_eq!(
         bridge.state(),
         SafetyState::Running,
@@ -328,7 +428,9 @@ fn operator_requests_in_the_loop_neither_allocate_nor_free() {
     assert_eq!(
         (allocs, frees),
         (0, 0),
-        "allocations and frees on the loop's thread in {k} cycles with {taken} requests"
+        "allocations and frees on the loop's thread in {k} cycles with {taken} requests \
+         and {} /control/state messages to the live client",
+        seen.load(Relaxed)
     );
     let _ = std::fs::remove_dir_all(dir);
 }
