@@ -1,6 +1,7 @@
 //! Benchmarks of the control path (criterion): the GPC solve, dense vs structured, at
 //! N = 10, 20, 40; the full GPC step (linearise, discretise, solve, DEMUX); one PSD +
-//! projection step; one simulated second of the plant.
+//! projection step; one simulated second of the plant; one cycle's share of the daemon's
+//! check of a start-up approach (8 samples of `check_span`).
 //!
 //! `cargo bench -p quartet-control --bench control`; targets on a 2-core machine: structured solve
 //! at N = 20 ≤ 20 µs and ≥ 10× faster than dense; full GPC step at N = 20 ≤ 100 µs.
@@ -114,12 +115,37 @@ fn plant_second(c: &mut Criterion) {
     });
 }
 
+fn approach_check(c: &mut Criterion) {
+    use quartet_model::trajectory::check::{check_span, Limits, Report};
+    let d = Description::default_robot();
+    let s = setup();
+    let mut tr = Trajectory::fig7();
+    // 42 mm and 10° away, over 4 s: what the daemon checks 8 samples a cycle before moving.
+    tr.set_approach(tr.start() + Vector3::new(0.03, 0.03, 0.17), 4.0);
+    let limits = Limits {
+        current_a: 6.0,
+        max_condition: 200.0,
+        max_scaled_condition: 10.0,
+        length_m: d.geometry.platform_radius_m,
+        dt: 1e-3,
+    };
+    c.bench_function("approach_check/8_samples", |b| {
+        let mut t = 0.0;
+        b.iter(|| {
+            let mut r = Report::default();
+            check_span(&s.nominal, &tr, &limits, t, t + 7e-3, &mut r).unwrap();
+            t = if t > 3.9 { 0.0 } else { t + 8e-3 };
+            r
+        })
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default()
         .warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(2))
         .sample_size(40);
-    targets = gpc_solve, controller_steps, plant_second
+    targets = gpc_solve, controller_steps, plant_second, approach_check
 }
 criterion_main!(benches);

@@ -134,6 +134,16 @@ pub enum Reason {
         /// The rotation (millidegrees).
         mdeg: u32,
     },
+    /// The start-up approach breaks a limit: found by its check, sample by sample, while
+    /// the robot still held the pose it was found in.
+    ApproachUnsafe {
+        /// Where in the approach (ms from its start).
+        ms: u32,
+        /// Which limit.
+        limit: ApproachLimit,
+        /// What it would need (thousandths of the limit's unit: cond, A, V).
+        milli: u32,
+    },
     /// The operator asked for a safe-stop (`quartet ctl safe-stop`).
     OperatorSafeStop,
     /// Not every drive reported Enabled in time.
@@ -144,6 +154,48 @@ pub enum Reason {
     BusOff,
     /// SIGINT/SIGTERM or the end of `--duration`.
     StopRequested,
+}
+
+/// Which limit an approach breaks (`quartet check-trajectory`'s limits).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ApproachLimit {
+    /// No inverse kinematics: outside the workspace.
+    Unreachable,
+    /// cond(A) beyond `safety.max_condition`.
+    Condition,
+    /// The unit-consistent cond(D A) beyond `safety.max_scaled_condition`.
+    ScaledCondition,
+    /// A drive's current beyond `safety.current_limit_a` (nominal inverse dynamics).
+    Current {
+        /// Drive 1..4.
+        drive: u8,
+    },
+    /// A drive's winding voltage beyond the supply.
+    Voltage {
+        /// Drive 1..4.
+        drive: u8,
+    },
+}
+
+impl ApproachLimit {
+    fn describe(self, milli: u32) -> String {
+        let v = milli as f64 * 1e-3;
+        match self {
+            ApproachLimit::Unreachable => "leaves the workspace (no inverse kinematics)".into(),
+            ApproachLimit::Condition => {
+                format!("comes too close to a singularity: cond(A) = {v:.1} beyond safety.max_condition")
+            }
+            ApproachLimit::ScaledCondition => format!(
+                "comes too close to a singularity: cond(D A) = {v:.1} beyond safety.max_scaled_condition"
+            ),
+            ApproachLimit::Current { drive } => {
+                format!("needs {v:.2} A of drive {drive}, beyond safety.current_limit_a")
+            }
+            ApproachLimit::Voltage { drive } => {
+                format!("needs {v:.1} V of drive {drive}, beyond its supply")
+            }
+        }
+    }
 }
 
 impl Reason {
@@ -187,6 +239,11 @@ impl Reason {
                 "the trajectory starts {:.1} mm and {:.1}° from the pose held (approach.mode = \"refuse\")",
                 um as f64 * 1e-3,
                 mdeg as f64 * 1e-3
+            ),
+            Reason::ApproachUnsafe { ms, limit, milli } => format!(
+                "the approach from the pose held {} at {:.3} s of it (checked before it began: nothing moved)",
+                limit.describe(milli),
+                ms as f64 * 1e-3
             ),
             Reason::OperatorSafeStop => "safe-stop requested by the operator".into(),
             Reason::EnableTimeout => "not every drive enabled in time".into(),

@@ -9,6 +9,7 @@ use nalgebra::Vector4;
 use quartet_dbc::transport::{Bus, BusEvent, Received};
 use quartet_dbc::{CanFrame, FaultCode};
 use quartet_model::kinematics::{condition_number, Pose};
+use quartet_model::trajectory::check::{check_span, Exceeded, Limits, Report, Violation};
 use quartet_model::trajectory::Trajectory;
 use quartet_model::Robot;
 
@@ -20,8 +21,13 @@ use super::safety::{BurstDetector, Reason, SafetyState};
 use super::supervisor::{self, Action, Decision, Inputs, Outcome};
 use quartet_control::estimator::Estimator;
 use quartet_control::{ControlInput, ControlOutput, Controller};
+use quartet_record::state::ApproachLimit;
 pub use quartet_record::BridgeStats;
 use quartet_record::{CycleRecord, Dir, EventRecord, FrameRecord, Record};
+
+/// Samples (1 ms apart) of a start-up approach checked per cycle before it begins: 8 ms of
+/// approach per 1 ms cycle, so the robot holds an eighth of the approach's duration first.
+pub const PREFLIGHT_SAMPLES: usize = 8;
 
 /// The bridge.
 pub struct Bridge {
@@ -45,6 +51,11 @@ pub struct Bridge {
     k_traj0: u64,
     /// The reference of the last cycle (where a hold or a new motion starts from).
     x_ref_last: Pose,
+    /// A start-up approach still being checked: the next of its times to check (s). The
+    /// reference holds the pose found until the whole approach has passed.
+    preflight: Option<f64>,
+    /// What trajectories are checked against (`quartet check-trajectory`'s limits).
+    limits: Limits,
     out: ControlOutput,
     u: Vector4<f64>,
     period: f64,
@@ -107,6 +118,9 @@ impl Bridge {
         };
         let view = DriveView::default();
         let s = &cfg.safety;
+        // The attachment points lie on the platform's circle: its radius is the L of the
+        // unit-consistent cond(D A).
+        let limits = cfg.limits_for_platform_radius(nominal.legs[0].attach.norm());
         Bridge {
             est: Estimator::new(cfg.estimator.alpha, period, start),
             torque_per_amp: nominal.drive.torque_per_amp(),
@@ -136,6 +150,8 @@ impl Bridge {
             pending_operator_stop: false,
             k_traj0: 0,
             x_ref_last: Pose::zeros(),
+            preflight: None,
+            limits,
             cmd_sent_ns: 0,
             stats: BridgeStats::default(),
             err_sq_sum: 0.0,
@@ -271,6 +287,8 @@ impl Bridge {
             }
             Command::Move(t) | Command::Hold(t) => t,
         };
+        // Checked with its approach on the socket's side.
+        self.preflight = None;
         match self.state {
             SafetyState::Init | SafetyState::Enabling => {
                 std::mem::swap(&mut self.traj, &mut **t);
@@ -321,6 +339,11 @@ impl Bridge {
             return Err(Reason::ApproachRefused { um, mdeg });
         }
         self.traj.set_approach(from, dur);
+        if refusable {
+            // At start-up: not checked yet (the pose was not known before the drives
+            // answered); checked before it begins (`preflight_step`).
+            self.preflight = Some(0.0);
+        }
         Ok(Some(Reason::Approach {
             um,
             mdeg,
@@ -385,6 +408,26 @@ impl Bridge {
                 e2e_burst: &mut self.pending_e2e,
             },
         );
+    }
+}
+
+/// The recorded reason of an approach's first sample beyond a limit.
+fn approach_unsafe(v: &Violation) -> Reason {
+    let (limit, value) = match v.exceeded {
+        Exceeded::Unreachable(_) => (ApproachLimit::Unreachable, 0.0),
+        Exceeded::Condition { value, .. } => (ApproachLimit::Condition, value),
+        Exceeded::ScaledCondition { value, .. } => (ApproachLimit::ScaledCondition, value),
+        Exceeded::Current { drive, amps, .. } => {
+            (ApproachLimit::Current { drive: drive as u8 }, amps)
+        }
+        Exceeded::Voltage { drive, volts, .. } => {
+            (ApproachLimit::Voltage { drive: drive as u8 }, volts)
+        }
+    };
+    Reason::ApproachUnsafe {
+        ms: (v.t_s * 1e3).round() as u32,
+        limit,
+        milli: (value * 1e3).round() as u32, // saturates (an infinite cond(A))
     }
 }
 
@@ -624,13 +667,15 @@ impl Bridge {
         let mut currents = Vector4::zeros();
         let mut apply = false;
         if matches!(self.state, SafetyState::Running | SafetyState::Stopping) {
+            let preflight = self.preflight_step();
             let t_run = (self.k - self.k_run0) as f64 * self.period;
             let t_traj = self.traj_time();
             let x_ref = self.traj.sample(t_traj).x;
             self.x_ref_last = x_ref;
             rec.x_ref = x_ref.into();
             rec.t_run_s = t_run;
-            let outcome = match self.control_step(t_traj, &q1_meas, &mut rec) {
+            let step = preflight.and_then(|()| self.control_step(t_traj, &q1_meas, &mut rec));
+            let outcome = match step {
                 Ok(()) => {
                     let scale = if self.state == SafetyState::Stopping {
                         let r = self.cfg.safety.ramp_down_s;
@@ -690,6 +735,35 @@ impl Bridge {
         self.k += 1;
         self.last_record = rec;
         rec
+    }
+
+    /// While a start-up approach is being checked: the next `PREFLIGHT_SAMPLES` of its
+    /// 1 ms samples against the limits of `quartet check-trajectory`, the reference held
+    /// at its start (the pose found) meanwhile. Err: the first sample beyond a limit, and
+    /// the approach never begins. Real-time safe (allocation-free, bounded work).
+    fn preflight_step(&mut self) -> Result<(), Reason> {
+        let Some(from) = self.preflight else {
+            return Ok(());
+        };
+        if self.state != SafetyState::Running {
+            self.preflight = None; // stopping: the approach will never begin
+            return Ok(());
+        }
+        self.k_traj0 = self.k;
+        let end = self.traj.approach_s();
+        let to = (from + (PREFLIGHT_SAMPLES - 1) as f64 * self.period).min(end);
+        let mut report = Report::default();
+        check_span(
+            &self.nominal,
+            &self.traj,
+            &self.limits,
+            from,
+            to,
+            &mut report,
+        )
+        .map_err(|v| approach_unsafe(&v))?;
+        self.preflight = (to < end).then_some(to + self.period);
+        Ok(())
     }
 
     fn control_step(

@@ -487,11 +487,19 @@ impl DaemonConfig {
         &self,
         desc: &quartet_model::Description,
     ) -> quartet_model::trajectory::check::Limits {
+        self.limits_for_platform_radius(desc.geometry.platform_radius_m)
+    }
+
+    /// The same, for a platform of radius `length_m` (m): the L of cond(D A).
+    pub fn limits_for_platform_radius(
+        &self,
+        length_m: f64,
+    ) -> quartet_model::trajectory::check::Limits {
         quartet_model::trajectory::check::Limits {
             current_a: self.safety.current_limit_a,
             max_condition: self.safety.max_condition,
             max_scaled_condition: self.safety.max_scaled_condition,
-            length_m: desc.geometry.platform_radius_m,
+            length_m,
             dt: self.period_s(),
         }
     }

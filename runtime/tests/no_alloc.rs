@@ -217,7 +217,9 @@ fn live_client(
     use tungstenite::Message;
     std::thread::spawn(move || {
         let tcp = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
-        let mut req = format!("ws://127.0.0.1:{port}").into_client_request().unwrap();
+        let mut req = format!("ws://127.0.0.1:{port}")
+            .into_client_request()
+            .unwrap();
         req.headers_mut()
             .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
         let (mut ws, _) = tungstenite::client(req, tcp).unwrap();
@@ -233,7 +235,10 @@ fn live_client(
         let mut channels: Vec<(u64, String)> = Vec::new();
         let t0 = std::time::Instant::now();
         while channels.len() < 7 {
-            assert!(t0.elapsed().as_secs() < 10, "live client: not 7 channels in 10 s");
+            assert!(
+                t0.elapsed().as_secs() < 10,
+                "live client: not 7 channels in 10 s"
+            );
             match ws.read() {
                 Ok(Message::Text(t)) => {
                     let m: serde_json::Value = serde_json::from_str(t.as_str()).unwrap();
@@ -382,7 +387,8 @@ fn operator_requests_in_the_loop_neither_allocate_nor_free() {
         })
     };
     let seen = Arc::new(AtomicUsize::new(0));
-    let viewers = [true, false].map(|reading| live_client(port, done.clone(), seen.clone(), reading));
+    let viewers =
+        [true, false].map(|reading| live_client(port, done.clone(), seen.clone(), reading));
     let mut out = Vec::with_capacity(64);
     let (mut allocs, mut frees, mut taken) = (0, 0, 0);
     let mut k = 0u64;
@@ -403,7 +409,11 @@ fn operator_requests_in_the_loop_neither_allocate_nor_free() {
         // The loop's pace: the server sees the state and the client its replies.
         std::thread::sleep(std::time::Duration::from_micros(200));
         k += 1;
-        assert!(k < 200_000, "the client did not finish, or the live client saw {} messages", seen.load(Relaxed));
+        assert!(
+            k < 200_000,
+            "the client did not finish, or the live client saw {} messages",
+            seen.load(Relaxed)
+        );
     }
     let accepted = client.join().unwrap();
     server.stop();

@@ -572,18 +572,29 @@ fn a_trajectory_elsewhere_is_approached_within_the_speed_bound_or_refused() {
         )
     );
     // Through the approach and the motion: the reference starts where the robot stood
-    // (no jump), the error stays small, the motion's end is reached and held.
+    // (no jump) and holds it while the approach's ms + 1 samples are checked, 8 a cycle;
+    // then it moves, the error stays small, the motion's end is reached and held.
     let first = rig.bridge.last().x_ref;
     let held = rig.bridge.last().x_est;
     let jump = ((first[0] - held[0]).powi(2) + (first[1] - held[1]).powi(2)).sqrt();
     assert!(jump < 1e-4, "reference {jump} m from the pose held");
+    let checking = (ms as usize + 1).div_ceil(quartet_runtime::bridge::PREFLIGHT_SAMPLES) as u32;
     let mut worst: f64 = 0.0;
-    for _ in 0..ms + 1500 {
+    let mut moved_after = None;
+    for c in 1..ms + checking + 1500 {
         rig.cycle();
         let r = rig.bridge.last();
+        if moved_after.is_none() && r.x_ref != first {
+            moved_after = Some(c);
+        }
         worst = worst
             .max(((r.x_ref[0] - r.x_est[0]).powi(2) + (r.x_ref[1] - r.x_est[1]).powi(2)).sqrt());
     }
+    assert_eq!(
+        moved_after,
+        Some(checking),
+        "held for the check of the approach"
+    );
     assert_eq!(rig.bridge.state(), SafetyState::Running, "{:?}", rig.events);
     assert!(worst < 1e-3, "tracking error up to {worst} m");
     let end = rig.bridge.last().x_ref;
@@ -606,6 +617,71 @@ fn a_trajectory_elsewhere_is_approached_within_the_speed_bound_or_refused() {
     let mut rig = Rig::new(ControllerKind::Gpc, FaultPlan::default());
     rig.run_until(300, |r| r.bridge.state() == SafetyState::Running);
     assert_eq!(rig.events.last().unwrap().2, Reason::Progress);
+}
+
+#[test]
+fn a_start_up_approach_beyond_a_limit_is_found_before_it_begins() {
+    use quartet_model::kinematics::Pose;
+    use quartet_record::state::ApproachLimit;
+    // The motion of the test above, 42.4 mm from where the robot stands, with an approach
+    // a hundred times faster: the shortest one planned, 0.2 s (peak acceleration 6 m/s²),
+    // against a current limit of 1 A (holding needs a few mA). Checked 8 samples a cycle while the robot holds: safe-stop naming the drive,
+    // the current and the time; the reference never left the pose held.
+    let p = |x: f64, y: f64, psi: f64| Pose::new(x, y, psi.to_radians());
+    let traj =
+        Trajectory::new(vec![(0.2, p(0.23, 0.23, 90.0)), (1.0, p(0.27, 0.23, 90.0))]).unwrap();
+    let mut cfg = DaemonConfig::default();
+    cfg.approach.speed_mm_s = 2000.0;
+    cfg.approach.turn_deg_s = 2000.0;
+    cfg.safety.current_limit_a = 1.0;
+    let limit_a = cfg.safety.current_limit_a;
+    let mut rig = Rig::with(cfg, FaultPlan::default(), traj);
+    rig.run_until(300, |r| r.bridge.state() == SafetyState::Running);
+    let (k_run, _, started) = *rig.events.last().unwrap();
+    let Reason::Approach {
+        ms: approach_ms, ..
+    } = started
+    else {
+        panic!("{:?}", rig.events)
+    };
+    assert_eq!(approach_ms, 200);
+    let held = rig.bridge.last().x_ref;
+    let mut moved = false;
+    for _ in 0..30 {
+        rig.cycle();
+        moved |= rig.bridge.last().x_ref != held;
+        if rig.bridge.state() == SafetyState::SafeStop {
+            break;
+        }
+    }
+    let (k_stop, to, why) = *rig.events.last().unwrap();
+    assert_eq!(to, SafetyState::SafeStop, "{:?}", rig.events);
+    assert!(!moved, "the reference left the pose held");
+    let Reason::ApproachUnsafe {
+        ms,
+        limit: ApproachLimit::Current { drive },
+        milli,
+    } = why
+    else {
+        panic!("{why:?}")
+    };
+    assert!(
+        (1..=4).contains(&drive) && milli as f64 * 1e-3 > limit_a,
+        "{why:?}"
+    );
+    assert!(ms < approach_ms, "{ms} ms into a {approach_ms} ms approach");
+    // Found in the cycle that checked its sample: 8 samples a cycle from Running's first.
+    let cycle_of_sample = k_run + ms as u64 / quartet_runtime::bridge::PREFLIGHT_SAMPLES as u64;
+    assert_eq!(k_stop, cycle_of_sample, "{why:?}");
+    assert!(
+        why.describe().starts_with(&format!(
+            "the approach from the pose held needs {:.2} A of drive {drive}",
+            milli as f64 * 1e-3
+        )),
+        "{}",
+        why.describe()
+    );
+    assert!(commands_are_zero(rig.sent.last().unwrap()));
 }
 
 #[test]

@@ -18,7 +18,7 @@
 use nalgebra::{Matrix3, Vector3, Vector4};
 
 use super::Trajectory;
-use crate::kinematics::{condition_number, Pose};
+use crate::kinematics::{condition_number, KinematicsError, Pose};
 use crate::Robot;
 
 /// What a trajectory is checked against.
@@ -37,10 +37,10 @@ pub struct Limits {
 }
 
 /// Which limit a sample breaks.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Exceeded {
     /// No inverse kinematics (outside the workspace) or no Jacobian.
-    Unreachable(String),
+    Unreachable(KinematicsError),
     /// cond(A) beyond the safety limit.
     Condition {
         /// cond(A).
@@ -107,7 +107,7 @@ impl std::fmt::Display for Exceeded {
 }
 
 /// The first sample that breaks a limit.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Violation {
     /// Its time (s).
     pub t_s: f64,
@@ -174,77 +174,110 @@ pub fn scaled_condition(a: &nalgebra::Matrix3x4<f64>, length_m: f64) -> f64 {
 
 /// Checks every sample from t = 0 to the trajectory's end.
 pub fn check(robot: &Robot, traj: &Trajectory, limits: &Limits) -> Result<Report, Violation> {
-    let d = &robot.drive;
-    let n = (traj.end_time() / limits.dt).ceil() as usize;
     let mut report = Report {
         duration_s: traj.end_time(),
         ..Report::default()
     };
-    for k in 0..=n {
-        let t = (k as f64 * limits.dt).min(traj.end_time());
-        let s = traj.sample(t);
-        let fail = |exceeded| Violation {
-            t_s: t,
-            pose: s.x,
-            exceeded,
-        };
-        let red = robot
-            .reduced(&s.x, &s.xdot)
-            .map_err(|e| fail(Exceeded::Unreachable(e.to_string())))?;
-        let a = red.input;
-        let cond = condition_number(&a);
-        // NaN (a degenerate A) counts as beyond.
-        if cond.is_nan() || cond > limits.max_condition {
-            return Err(fail(Exceeded::Condition {
-                value: cond,
-                limit: limits.max_condition,
-            }));
-        }
-        let scaled = scaled_condition(&a, limits.length_m);
-        if scaled.is_nan() || scaled > limits.max_scaled_condition {
-            return Err(fail(Exceeded::ScaledCondition {
-                value: scaled,
-                limit: limits.max_scaled_condition,
-            }));
-        }
-        report.condition.see(cond, t);
-        report.scaled_condition.see(scaled, t);
-        let h = red.mass * s.xddot + red.bias - red.force;
-        let aat = (a * a.transpose()).cholesky().ok_or_else(|| {
-            fail(Exceeded::Condition {
-                value: f64::INFINITY,
-                limit: limits.max_condition,
-            })
-        })?;
-        let u: Vector4<f64> = a.transpose() * aat.solve(&h);
-        let qdot: Vector4<f64> = red.jacobian.dq1 * s.xdot;
-        for i in 0..4 {
-            let amps = u[i] / d.torque_per_amp();
-            let omega = d.gear_ratio * qdot[i];
-            let rpm = omega.abs() * 60.0 / (2.0 * std::f64::consts::PI);
-            if amps.abs() > limits.current_a {
-                return Err(fail(Exceeded::Current {
-                    drive: i + 1,
-                    amps: amps.abs(),
-                    limit: limits.current_a,
-                }));
-            }
-            let volts = d.resistance * amps.abs() + d.torque_constant * omega.abs();
-            if volts > d.supply_voltage {
-                return Err(fail(Exceeded::Voltage {
-                    drive: i + 1,
-                    volts,
-                    supply: d.supply_voltage,
-                    rpm,
-                }));
-            }
-            report.current_a[i].see(amps.abs(), t);
-            report.voltage_v[i].see(volts, t);
-            report.speed_rpm[i].see(rpm, t);
-        }
-        report.samples += 1;
-    }
+    check_span(robot, traj, limits, 0.0, traj.end_time(), &mut report)?;
     Ok(report)
+}
+
+/// Checks the samples of `[from_s, to_s]` (every `limits.dt` from `from_s`, and `to_s`),
+/// adding what they ask to `report`. Allocation-free: the daemon's loop checks a start-up
+/// approach with it, a few samples per cycle.
+pub fn check_span(
+    robot: &Robot,
+    traj: &Trajectory,
+    limits: &Limits,
+    from_s: f64,
+    to_s: f64,
+    report: &mut Report,
+) -> Result<(), Violation> {
+    let n = ((to_s - from_s) / limits.dt - 1e-9).ceil().max(0.0) as usize;
+    for k in 0..=n {
+        check_at(
+            robot,
+            traj,
+            limits,
+            (from_s + k as f64 * limits.dt).min(to_s),
+            report,
+        )?;
+    }
+    Ok(())
+}
+
+/// One sample at `t` (s): reachable, away from singularities, within the current limit
+/// and the supply by the nominal inverse dynamics and the minimum-norm DEMUX (eq. 2, 6).
+fn check_at(
+    robot: &Robot,
+    traj: &Trajectory,
+    limits: &Limits,
+    t: f64,
+    report: &mut Report,
+) -> Result<(), Violation> {
+    let d = &robot.drive;
+    let s = traj.sample(t);
+    let fail = |exceeded| Violation {
+        t_s: t,
+        pose: s.x,
+        exceeded,
+    };
+    let red = robot
+        .reduced(&s.x, &s.xdot)
+        .map_err(|e| fail(Exceeded::Unreachable(e)))?;
+    let a = red.input;
+    let cond = condition_number(&a);
+    // NaN (a degenerate A) counts as beyond.
+    if cond.is_nan() || cond > limits.max_condition {
+        return Err(fail(Exceeded::Condition {
+            value: cond,
+            limit: limits.max_condition,
+        }));
+    }
+    let scaled = scaled_condition(&a, limits.length_m);
+    if scaled.is_nan() || scaled > limits.max_scaled_condition {
+        return Err(fail(Exceeded::ScaledCondition {
+            value: scaled,
+            limit: limits.max_scaled_condition,
+        }));
+    }
+    report.condition.see(cond, t);
+    report.scaled_condition.see(scaled, t);
+    let h = red.mass * s.xddot + red.bias - red.force;
+    let aat = (a * a.transpose()).cholesky().ok_or_else(|| {
+        fail(Exceeded::Condition {
+            value: f64::INFINITY,
+            limit: limits.max_condition,
+        })
+    })?;
+    let u: Vector4<f64> = a.transpose() * aat.solve(&h);
+    let qdot: Vector4<f64> = red.jacobian.dq1 * s.xdot;
+    for i in 0..4 {
+        let amps = u[i] / d.torque_per_amp();
+        let omega = d.gear_ratio * qdot[i];
+        let rpm = omega.abs() * 60.0 / (2.0 * std::f64::consts::PI);
+        if amps.abs() > limits.current_a {
+            return Err(fail(Exceeded::Current {
+                drive: i + 1,
+                amps: amps.abs(),
+                limit: limits.current_a,
+            }));
+        }
+        let volts = d.resistance * amps.abs() + d.torque_constant * omega.abs();
+        if volts > d.supply_voltage {
+            return Err(fail(Exceeded::Voltage {
+                drive: i + 1,
+                volts,
+                supply: d.supply_voltage,
+                rpm,
+            }));
+        }
+        report.current_a[i].see(amps.abs(), t);
+        report.voltage_v[i].see(volts, t);
+        report.speed_rpm[i].see(rpm, t);
+    }
+    report.samples += 1;
+    Ok(())
 }
 
 #[cfg(test)]
