@@ -164,12 +164,22 @@ fn bridge_cycles_do_not_allocate() {
     use quartet_runtime::spsc;
 
     let desc = Description::default_robot();
-    for kind in ControllerKind::ALL {
+    // Every controller along Fig. 7, and a motion elsewhere: its start-up approach checked
+    // in the loop (≈ 500 cycles of 8 samples), then followed.
+    let p = |x: f64, y: f64, psi: f64| Pose::new(x, y, psi.to_radians());
+    let elsewhere =
+        Trajectory::new(vec![(0.2, p(0.23, 0.23, 90.0)), (1.0, p(0.27, 0.23, 90.0))]).unwrap();
+    let cases = ControllerKind::ALL
+        .map(|kind| (kind, Trajectory::fig7()))
+        .into_iter()
+        .chain([(ControllerKind::Gpc, elsewhere)]);
+    for (kind, traj) in cases {
         let cfg = DaemonConfig {
             controller: kind,
             ..DaemonConfig::default()
         };
-        let mut bridge = Bridge::new(&cfg, Robot::nominal(&desc), Trajectory::fig7());
+        let approach = !traj.is_here() && traj.start() != Trajectory::fig7().start();
+        let mut bridge = Bridge::new(&cfg, Robot::nominal(&desc), traj);
         let bus = EmbeddedBus::new(1 << 14);
         let (mut daemon, mut drives) = (bus.node("daemon"), bus.node("drives"));
         let mut plant =
@@ -194,6 +204,13 @@ fn bridge_cycles_do_not_allocate() {
             kind.name()
         );
         assert!(bridge.running_cycles > 1400);
+        if approach {
+            let checked = bridge.trajectory().approach_s();
+            assert!(
+                checked > 3.9 && bridge.traj_time() > 0.5,
+                "{checked} s approach"
+            );
+        }
         assert_eq!(
             in_cycles,
             0,
