@@ -208,6 +208,18 @@ fn a_demo_with_a_socket_holds_takes_moves_and_stops_when_told() {
         .filter(|t| !t.is_empty())
         .collect();
     assert_eq!(to, ["enabling", "running", "stopping", "stopped"]);
+    // Its replay says what it cannot do (the requests' cycles and trajectories are not
+    // recorded), instead of comparing a run it cannot reproduce.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_quartet"))
+        .args(["replay", s(&rec)])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("an operated run (4 operator requests changed its course, the first \"move {}: accepted\"): replaying operator requests is not implemented", square.display())),
+        "{err}"
+    );
     drop((g, long, mute, after));
     let _ = std::fs::remove_dir_all(d);
 }

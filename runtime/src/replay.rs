@@ -161,6 +161,30 @@ fn check_cycle_numbers(rec: &Recording) -> anyhow::Result<u64> {
     Ok(sent)
 }
 
+/// An operated run (a `quartet ctl` move, hold, controller or projection switch, or
+/// safe-stop accepted during it) cannot be replayed yet: its recording notes each request
+/// and its outcome, but not the trajectory a move loaded nor the cycle the loop took it in,
+/// and a replay without them would follow the start-up trajectory and call the differences
+/// the controller's. A requested stop replays (its cycle is the Stopping event's).
+fn refuse_operated(rec: &Recording) -> anyhow::Result<()> {
+    let changed: Vec<&str> = rec
+        .events
+        .iter()
+        .filter(|e| e.from.is_empty() && e.to.is_empty())
+        .filter_map(|e| e.message.strip_prefix("operator: "))
+        .filter(|m| m.ends_with(": accepted") && !m.starts_with("stop:"))
+        .collect();
+    if let Some(first) = changed.first() {
+        bail!(
+            "{}: an operated run ({} operator request{} changed its course, the first \"{first}\"): replaying operator requests is not implemented",
+            rec.path.display(),
+            changed.len(),
+            if changed.len() == 1 { "" } else { "s" }
+        );
+    }
+    Ok(())
+}
+
 /// Replays `rec` through a bridge built from `cfg` and `desc`; writes a recording of the
 /// replay to `out` when given.
 pub fn replay(
@@ -176,6 +200,7 @@ pub fn replay(
         bail!("{}: the frames carry no cycle numbers (recorded by a quartet before 0.1 replay support)", rec.path.display());
     }
     let recorded_tx_frames = check_cycle_numbers(rec)?;
+    refuse_operated(rec)?;
     let drives_text = rec.metadata.get("drives").map_or("", |s| s.as_str());
     let profile: Option<Box<dyn crate::drive::DriveProfile>> = match cfg.drives.profile {
         crate::config::Profile::Quartet => None,
