@@ -92,17 +92,25 @@ pub struct GpcConfig {
     /// Penalisation λ of the root criterion (34) on h (absolute) or Δh (incremental), in
     /// m per N: the criterion weighs ‖x̂ − w‖² + λ²‖ū‖².
     pub lambda_abs: f64,
-    /// λ for the incremental form.
+    /// λ for the incremental form. Measured on `quartet experiment fig9` (the as-built
+    /// plant, Fig. 7): 1e-5 gave motor load 0.395 N² m² s (2.6× PSD + projection's 0.153)
+    /// and 0.20 N m std of torque ripple above 20 Hz in the hold; 2e-4 (with the
+    /// disturbance time constant 0.1 s) 0.064 and 0.045 N m at RMS 0.0141 mm (0.0150
+    /// before); beyond ≈ 1e-3 the loop is unstable (at 7e-4: ripple 0.023 N m, RMS 0.0157).
     pub lambda_inc: f64,
     /// Length that turns the orientation ψ into a distance for the criterion (m/rad): ψ
     /// errors are weighed as the displacement they cause at this radius, and the moment
     /// h_ψ as the force at this radius. The paper's identity weights are 1 m/rad; the
-    /// default is the platform radius, which balances translation and rotation.
+    /// default is the platform radius, which balances translation and rotation. The lowest
+    /// motor load of Fig. 9 rests on it: with 1 m/rad the absolute GPC's motor load rises
+    /// from 0.051 to 2.33 N² m² s and the incremental one's from 0.064 to 0.62 (fig9, RMS
+    /// 0.035 and 0.014 mm either way).
     pub psi_weight_m_per_rad: f64,
     /// Solver.
     pub solver: GpcSolver,
     /// Time constant of the disturbance estimate of the incremental form (s): the integrated
-    /// disturbance of state-space GPC, estimated from the one-step prediction error.
+    /// disturbance of state-space GPC, estimated from the one-step prediction error. 0.1 s
+    /// with λ_inc = 2e-4 (0.05 s: motor load 0.066, ripple 0.046 N m; 0.2 s: 0.064, 0.044).
     pub disturbance_time_constant_s: f64,
 }
 
@@ -111,10 +119,10 @@ impl Default for GpcConfig {
         GpcConfig {
             horizon: 20,
             lambda_abs: 1e-4,
-            lambda_inc: 1e-5,
+            lambda_inc: 2e-4,
             psi_weight_m_per_rad: 0.05,
             solver: GpcSolver::Structured,
-            disturbance_time_constant_s: 0.05,
+            disturbance_time_constant_s: 0.1,
         }
     }
 }

@@ -52,13 +52,25 @@ fn fig9_gpc_loads_the_motors_less_than_psd_and_tracks_as_well() {
     eprintln!("{s}");
     let psd_load = f(&s, &["psd", "motor_load"]);
     let psd_rms = f(&s, &["psd", "rms_error_mm"]);
+    // Fig. 9's claim for both GPC forms: less motor load than even PSD + projection.
+    let projection_load = f(&s, &["psd-projection", "motor_load"]);
     for gpc in ["gpc", "gpc-incremental"] {
-        assert!(f(&s, &[gpc, "motor_load"]) < psd_load, "{gpc} motor load");
+        assert!(
+            f(&s, &[gpc, "motor_load"]) < 0.5 * projection_load,
+            "{gpc} motor load"
+        );
         assert!(
             f(&s, &[gpc, "rms_error_mm"]) <= 1.5 * psd_rms,
             "{gpc} RMS error"
         );
     }
+    // The incremental form at the tuning of λ_inc = 2e-4: 0.064 N² m² s at 0.0141 mm RMS
+    // (λ_inc = 1e-5 gave 0.395 at 0.0150 mm).
+    let inc = |k| f(&s, &["gpc-incremental", k]);
+    assert!(
+        inc("motor_load") < 0.07 && inc("rms_error_mm") < 0.015,
+        "{s}"
+    );
     // The projection also removes PSD's fighting during the motion.
     assert!(f(&s, &["psd-projection", "motor_load"]) < psd_load);
     for k in ["psd", "psd-projection", "gpc", "gpc-incremental"] {

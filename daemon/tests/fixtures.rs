@@ -1,7 +1,8 @@
 //! Behaviour kept across refactorings, against recordings and results of an earlier main
 //! (tests/fixtures/f082af7/): `quartet replay` reproduces every recorded command of each
 //! controller's recording bit for bit, and `quartet experiment fig8|fig9|offset --json`
-//! prints exactly what it printed then.
+//! prints exactly what it printed then, with the controller tuning of then
+//! (`control.toml`: the incremental GPC has been retuned since).
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -48,8 +49,17 @@ fn replay_of_the_earlier_recordings_is_bit_for_bit() {
 fn experiments_print_what_they_printed_then() {
     // The folder is part of the output (the CSV paths): the one the fixtures were made with.
     let out = PathBuf::from("/tmp/quartet-experiment-fixture");
+    let then_tuning = fixtures().join("control.toml");
     for e in ["fig8", "fig9", "offset"] {
-        let o = quartet(&["experiment", e, "--json", "--out", out.to_str().unwrap()]);
+        let o = quartet(&[
+            "experiment",
+            e,
+            "--json",
+            "--out",
+            out.to_str().unwrap(),
+            "--control",
+            then_tuning.to_str().unwrap(),
+        ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let then = std::fs::read(fixtures().join(format!("{e}.json"))).unwrap();
         assert_eq!(

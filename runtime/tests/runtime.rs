@@ -795,13 +795,13 @@ fn switching_the_controller_while_holding_steps_the_torques_by_a_bounded_amount(
     let mut report = vec![];
     // Measured (and bounded here at about 1.5×): into a PSD or the absolute GPC the drive
     // torques continue (PSD: its sum channels take them over; absolute GPC: from a GPC the
-    // two laws agree); into the incremental GPC from a PSD they step by 0.17 N m: its DEMUX
+    // two laws agree); into the incremental GPC from a PSD they step by 0.14 N m: its DEMUX
     // is minimum-norm, so the PSD's internal preload (I − P) u, which moves nothing, goes at
     // once, and its first increment answers the PSD's noisy h (0.25 N from cycle to cycle).
     for (kind, bound) in [
         (ControllerKind::Psd, 0.002f64),
-        (ControllerKind::GpcIncremental, 0.25),
-        (ControllerKind::Gpc, 0.005),
+        (ControllerKind::GpcIncremental, 0.2),
+        (ControllerKind::Gpc, 0.002),
         (ControllerKind::PsdProjection, 0.002),
     ] {
         // The noise floor: the largest change from one cycle to the next while holding.
