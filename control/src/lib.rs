@@ -118,6 +118,15 @@ impl Controller {
         }
     }
 
+    /// The drives were given `u` (N m) instead of the last output's torques (a limit
+    /// clipped them): the incremental GPC continues from what was applied (anti-windup,
+    /// [`gpc::Gpc::applied`]); no effect on the others. Real-time safe.
+    pub fn applied(&mut self, u: &nalgebra::Vector4<f64>) {
+        if let Controller::Gpc(g) = self {
+            g.applied(u);
+        }
+    }
+
     /// Switches the PSD projection (no effect on GPC).
     pub fn set_projection(&mut self, on: bool) {
         if let Controller::Psd(p) = self {

@@ -687,8 +687,14 @@ impl Bridge {
                     } else {
                         1.0
                     };
-                    currents = (self.out.u / self.torque_per_amp * scale)
-                        .map(|i| i.clamp(-limit_a, limit_a));
+                    let asked = self.out.u / self.torque_per_amp * scale;
+                    currents = asked.map(|i| i.clamp(-limit_a, limit_a));
+                    if currents != asked && scale == 1.0 {
+                        // Anti-windup: the controller continues from what the limit let
+                        // through. A graceful stop's ramp is not a limit: it leaves the
+                        // controller alone (as recordings made before replay it).
+                        self.ctl.applied(&(currents * self.torque_per_amp));
+                    }
                     apply = true;
                     let e = (x_ref - self.est.pose()).fixed_rows::<2>(0).norm();
                     if e > self.cfg.safety.max_tracking_error_mm * 1e-3 {

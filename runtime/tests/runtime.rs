@@ -620,6 +620,39 @@ fn a_trajectory_elsewhere_is_approached_within_the_speed_bound_or_refused() {
 }
 
 #[test]
+fn the_incremental_gpc_rides_through_the_current_limit_without_winding_up() {
+    // Fig. 7 with the daemon's current limit at 0.12 N m of torque (the incremental GPC
+    // asks up to 0.22 N m): the bridge clips the commands through the fast part, tells the
+    // controller what was applied, and the run tracks on. Offline, the same saturation
+    // without anti-windup winds up until the robot leaves its workspace (sim.rs's test).
+    let desc = Description::default_robot();
+    let tpa = Robot::nominal(&desc).drive.torque_per_amp();
+    let mut cfg = DaemonConfig {
+        controller: ControllerKind::GpcIncremental,
+        ..DaemonConfig::default()
+    };
+    cfg.safety.current_limit_a = 0.12 / tpa;
+    let limit = cfg.safety.current_limit_a;
+    let mut rig = Rig::with(cfg, FaultPlan::default(), Trajectory::fig7());
+    rig.run_until(300, |r| r.bridge.state() == SafetyState::Running);
+    let (mut clipped, mut worst) = (0, 0.0f64);
+    for _ in 0..6000 {
+        rig.cycle();
+        let r = rig.bridge.last();
+        clipped += r.i_cmd.iter().any(|i| i.abs() >= limit * (1.0 - 1e-12)) as u32;
+        worst = worst
+            .max(((r.x_ref[0] - r.x_est[0]).powi(2) + (r.x_ref[1] - r.x_est[1]).powi(2)).sqrt());
+    }
+    eprintln!(
+        "{clipped} cycles at the limit, largest error {:.4} mm",
+        worst * 1e3
+    );
+    assert_eq!(rig.bridge.state(), SafetyState::Running, "{:?}", rig.events);
+    assert!(clipped > 100, "{clipped} cycles at the limit");
+    assert!(worst < 1.5e-3, "error up to {worst} m");
+}
+
+#[test]
 fn a_start_up_approach_beyond_a_limit_is_found_before_it_begins() {
     use quartet_model::kinematics::Pose;
     use quartet_record::state::ApproachLimit;

@@ -13,7 +13,7 @@ pub mod dense;
 pub mod model;
 pub mod riccati;
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3x4, Vector3, Vector4};
 use quartet_model::Robot;
 
 use self::dense::DenseSolver;
@@ -32,6 +32,8 @@ pub struct Gpc {
     model: Robot,
     dense: Option<DenseSolver>,
     h_prev: Vector3<f64>,
+    /// A of the last step: what the drives' torques deliver as generalized forces.
+    input: Matrix3x4<f64>,
     disturbance: Vector3<f64>,
     last: Option<(Vec6, Discrete)>,
 }
@@ -48,6 +50,7 @@ impl Gpc {
             model,
             dense: (cfg.solver == GpcSolver::Dense).then(|| DenseSolver::new(cfg.horizon)),
             h_prev: Vector3::zeros(),
+            input: Matrix3x4::zeros(),
             disturbance: Vector3::zeros(),
             last: None,
         }
@@ -64,6 +67,17 @@ impl Gpc {
     /// of the two laws).
     pub fn start_from(&mut self, h: &Vector3<f64>) {
         self.h_prev = *h;
+    }
+
+    /// Anti-windup: the drives were given `u` (N m), not the last step's output (a limit
+    /// clipped it). The incremental form continues from the generalized forces A u they
+    /// deliver, not from those it asked for, and its disturbance estimate predicts with
+    /// them, so a saturation is neither remembered in h nor mistaken for a disturbance. The
+    /// absolute form keeps nothing of its output.
+    pub fn applied(&mut self, u: &Vector4<f64>) {
+        if self.incremental {
+            self.h_prev = self.input * u;
+        }
     }
 
     /// The estimated constant disturbance (generalized forces, N and N m).
@@ -123,6 +137,7 @@ impl Gpc {
             first
         }; // (41)
         self.h_prev = h;
+        self.input = m.input;
         out.h = h;
         out.u = demux(&m.input, &h).ok_or(ControlError::Singular)?;
         out.cost = cost;

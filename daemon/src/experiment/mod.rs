@@ -63,6 +63,7 @@ fn scenario(controller: ControllerKind, duration_s: f64, trajectory: Trajectory)
         substeps: 4,
         trajectory,
         projection_on_at_s: None,
+        anti_windup: true,
     }
 }
 

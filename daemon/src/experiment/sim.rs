@@ -28,6 +28,9 @@ pub struct Scenario {
     pub trajectory: Trajectory,
     /// Switch the PSD projection on at this time (the Fig. 8 experiment).
     pub projection_on_at_s: Option<f64>,
+    /// Tell the controller what the drives' limit let through (anti-windup of the
+    /// incremental GPC); off only to show what it does.
+    pub anti_windup: bool,
 }
 
 /// One control cycle of a simulation.
@@ -133,6 +136,9 @@ pub fn simulate(
         ctl.step(&inp, &mut out)
             .map_err(|err| SimError::Control { t, err })?;
         u = out.u.map(|v| v.clamp(-limit, limit));
+        if sc.anti_windup && u != out.u {
+            ctl.applied(&u);
+        }
         cycles.push(Cycle {
             t,
             x_ref,
@@ -175,4 +181,51 @@ pub fn at(cycles: &[Cycle], t: f64, f: impl Fn(&Cycle) -> f64) -> f64 {
         .find(|c| c.t < t - 1e-9)
         .map(f)
         .unwrap_or(f64::NAN)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use quartet_model::Description;
+
+    /// The incremental GPC along Fig. 7 with the drives' torque limited below what it asks
+    /// (0.215 N m unlimited): RMS and largest error of the observed pose (mm).
+    fn limited(limit_nm: f64, anti_windup: bool) -> Result<(f64, f64), SimError> {
+        let desc = Description::default_robot();
+        let (mut plant, mut nominal) = (Robot::as_built(&desc), Robot::nominal(&desc));
+        for r in [&mut plant, &mut nominal] {
+            r.drive.current_limit = limit_nm / r.drive.torque_per_amp();
+        }
+        let sc = Scenario {
+            controller: ControllerKind::GpcIncremental,
+            duration_s: 6.0,
+            period_s: 1e-3,
+            substeps: 4,
+            trajectory: Trajectory::fig7(),
+            projection_on_at_s: None,
+            anti_windup,
+        };
+        let cycles = simulate(&plant, &nominal, &ControlConfig::default(), &sc)?;
+        let e: Vec<f64> = cycles
+            .iter()
+            .map(|c| (c.x_ref - c.x_est).fixed_rows::<2>(0).norm() * 1e3)
+            .collect();
+        let rms = (e.iter().map(|v| v * v).sum::<f64>() / e.len() as f64).sqrt();
+        Ok((rms, e.iter().cloned().fold(0.0, f64::max)))
+    }
+
+    #[test]
+    fn anti_windup_keeps_the_incremental_gpc_tracking_through_saturation() {
+        // Measured: at 0.14 N m both track (RMS 0.0149 and 0.0145 mm); at 0.12 N m the
+        // limit holds the drives through the fast part of the motion, and the form that
+        // remembers what it asked for winds up until the robot leaves its workspace
+        // (t = 1.77 s), while the one told what was applied tracks on (0.176 mm RMS).
+        let (rms, max) = limited(0.12, true).unwrap();
+        assert!(rms < 0.25 && max < 1.5, "RMS {rms} mm, max {max} mm");
+        let wound_up = limited(0.12, false);
+        assert!(
+            matches!(wound_up, Err(SimError::Kinematics { t, .. }) if t > 1.0 && t < 3.0),
+            "{wound_up:?}"
+        );
+    }
 }
