@@ -7,7 +7,10 @@
 # after), because a VM's timing drifts over minutes. A benchmark, not a test: run it on a
 # quiet machine.
 #
-#   scripts/bench-realtime.sh [--seconds 60] [--controller gpc] [--out DIR]
+#   scripts/bench-realtime.sh [--seconds 60] [--controller gpc] [--spin-us 0] [--out DIR]
+#
+# --spin-us N: both loops wake N µs before each period and busy-wait for it (`[loop]
+# spin_us`).
 #
 # Leaves in DIR (default target/bench-realtime/<time>/): bare-{before,after}.json, demo.mcap,
 # demo.log (the demo's stderr), analysis/metrics.json, table.txt (what is printed).
@@ -16,18 +19,23 @@ cd "$(dirname "$0")/.."
 
 seconds=60
 controller=gpc
+spin=0
 out=""
 while [ $# -gt 0 ]; do
     case "$1" in
         --seconds) seconds="$2"; shift 2 ;;
         --controller) controller="$2"; shift 2 ;;
+        --spin-us) spin="$2"; shift 2 ;;
         --out) out="$2"; shift 2 ;;
-        -h|--help) sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        -h|--help) sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
         *) echo "bench-realtime: unknown argument '$1' (see --help)" >&2; exit 2 ;;
     esac
 done
 case "$seconds" in
     ''|*[!0-9]*) echo "bench-realtime: --seconds must be a whole number of seconds, got '$seconds'" >&2; exit 2 ;;
+esac
+case "$spin" in
+    ''|*[!0-9]*) echo "bench-realtime: --spin-us must be a whole number of µs, got '$spin'" >&2; exit 2 ;;
 esac
 out="${out:-target/bench-realtime/$(date +%Y%m%dT%H%M%S)}"
 if [ -e "$out/demo.mcap" ]; then
@@ -45,7 +53,7 @@ loop_cpu=$((cpus - 1))
 
 half=$(( (seconds + 1) / 2 ))
 # One configuration for both: the doctor's compute floor steps the demo's controller.
-printf 'controller = "%s"\n' "$controller" >"$out/bench.toml"
+printf 'controller = "%s"\n[loop]\nspin_us = %s\n' "$controller" "$spin" >"$out/bench.toml"
 bare() {
     echo "bench-realtime: bare loop on CPU $loop_cpu for ${half} s ($1; quartet doctor)" >&2
     set +e
@@ -68,9 +76,9 @@ bare after
 echo "bench-realtime: analysing the recording" >&2
 $q analyze "$out/demo.mcap" --format json --no-figures --out "$out/analysis" >/dev/null
 
-python3 - "$out" "$demo_rc" "$controller" <<'EOF' | tee "$out/table.txt"
+python3 - "$out" "$demo_rc" "$controller" "$spin" <<'EOF' | tee "$out/table.txt"
 import json, re, sys
-out, demo_rc, controller = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+out, demo_rc, controller, spin = sys.argv[1], int(sys.argv[2]), sys.argv[3], int(sys.argv[4])
 before = json.load(open(f"{out}/bare-before.json"))["timer"]
 after = json.load(open(f"{out}/bare-after.json"))["timer"]
 t = before
@@ -84,7 +92,8 @@ def ratio(a, b):
 
 keys = ["p50_us", "p99_us", "p999_us", "max_us"]
 print(f"timing benchmark: demo {t['seconds'] * 2:.0f} s between two bare loops of {t['seconds']:.0f} s, "
-      f"period {t['period_us']:.0f} µs, SCHED_FIFO {t['priority']}, loop CPU {t['cpu']}")
+      f"period {t['period_us']:.0f} µs, SCHED_FIFO {t['priority']}, loop CPU {t['cpu']}"
+      + (f", both loops spinning the last {spin} µs before each period" if spin else ""))
 print(f"{'µs':<30}{'p50':>9}{'p99':>9}{'p99.9':>9}{'max':>9}")
 floor = [(before[k] + after[k]) / 2 for k in keys]
 rows = [("bare loop before", [before[k] for k in keys]),

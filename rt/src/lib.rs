@@ -10,4 +10,4 @@ pub mod sched;
 pub mod timer;
 
 pub use histogram::Histogram;
-pub use sched::{make_realtime, sleep_until, RtRequest};
+pub use sched::{make_realtime, sleep_until, wait_until, RtRequest};

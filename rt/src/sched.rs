@@ -134,6 +134,19 @@ pub fn sleep_until(t_ns: u64) {
     }
 }
 
+/// Waits for `t_ns` (CLOCK_MONOTONIC): sleeps to `spin_ns` before it, then busy-waits, so
+/// that the CPU does not halt into the deadline (a halted virtual CPU wakes late and cold);
+/// returns when it woke (≥ `t_ns`). With `spin_ns` = 0 it is [`sleep_until`].
+pub fn wait_until(t_ns: u64, spin_ns: u64) -> u64 {
+    sleep_until(t_ns.saturating_sub(spin_ns));
+    let mut now = quartet_dbc::transport::monotonic_ns();
+    while now < t_ns {
+        std::hint::spin_loop();
+        now = quartet_dbc::transport::monotonic_ns();
+    }
+    now
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -147,6 +160,23 @@ mod tests {
             assert!(monotonic_ns() >= target, "woke before the target ({d} ns)");
         }
         sleep_until(0); // the past: returns at once
+    }
+
+    #[test]
+    fn wait_until_never_wakes_early_and_spins_only_the_last_stretch() {
+        for (d, spin) in [
+            (0u64, 0u64),
+            (300_000, 0),
+            (300_000, 200_000),
+            (1_000_000, 2_000_000),
+        ] {
+            let target = monotonic_ns() + d;
+            let woke = wait_until(target, spin);
+            assert!(
+                woke >= target && monotonic_ns() >= woke,
+                "{d} ns, spin {spin} ns"
+            );
+        }
     }
 
     #[test]

@@ -7,7 +7,7 @@
 use quartet_dbc::transport::monotonic_ns;
 
 use crate::histogram::Histogram;
-use crate::sched::{current_policy, make_realtime, sleep_until, RtRequest};
+use crate::sched::{current_policy, make_realtime, wait_until, RtRequest};
 
 /// What to measure.
 #[derive(Clone, Copy, Debug)]
@@ -18,6 +18,9 @@ pub struct TimerConfig {
     pub duration_ns: u64,
     /// The scheduling the loop asks for (the daemon's).
     pub rt: RtRequest,
+    /// Busy-wait this long before each period instead of sleeping into it (ns; the
+    /// daemon's `loop.spin_us`).
+    pub spin_ns: u64,
 }
 
 /// The longest measurement (s): the per-second record is allocated before the loop starts.
@@ -92,8 +95,7 @@ pub fn measure_with(cfg: &TimerConfig, work: Option<Work>) -> std::io::Result<Ti
             let mut k = 0;
             while k < periods {
                 let target = start + k * period;
-                sleep_until(target);
-                let now = monotonic_ns();
+                let now = wait_until(target, cfg.spin_ns);
                 let late = now.saturating_sub(target);
                 lateness.record(late);
                 if let (Some(w), Some(h)) = (work.as_mut(), took.as_mut()) {
@@ -139,6 +141,7 @@ mod tests {
                 cpu: None,
                 lock_memory: false,
             },
+            spin_ns: 0,
         })
         .unwrap();
         // 300 periods: each one woke (once) or was skipped after a late wake-up.
@@ -170,6 +173,7 @@ mod tests {
                 cpu: None,
                 lock_memory: false,
             },
+            spin_ns: 100_000,
         };
         let r = measure_with(&cfg, Some(spin)).unwrap();
         let w = r.work.expect("timed");

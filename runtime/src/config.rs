@@ -38,6 +38,10 @@ pub struct LoopConfig {
     pub lock_memory: bool,
     /// A wake-up later than this counts as late (µs), at most one period.
     pub late_wakeup_us: u64,
+    /// Wake this long before each period and busy-wait for it (µs, at most half a
+    /// period; 0: sleep to the period). The CPU then never idles into the period: no wake-up
+    /// from a halted (virtual) CPU, caches not handed to the host.
+    pub spin_us: u64,
 }
 
 impl Default for LoopConfig {
@@ -48,6 +52,7 @@ impl Default for LoopConfig {
             cpu: None,
             lock_memory: true,
             late_wakeup_us: 200,
+            spin_us: 0,
         }
     }
 }
@@ -398,6 +403,12 @@ impl DaemonConfig {
             l.late_wakeup_us,
         )?;
         check(
+            2 * l.spin_us <= l.period_us,
+            "loop.spin_us",
+            "must be at most half of loop.period_us",
+            l.spin_us,
+        )?;
+        check(
             (1..=99).contains(&l.rt_priority),
             "loop.rt_priority",
             "must be 1..99",
@@ -567,6 +578,7 @@ mod tests {
         for (text, key) in [
             ("[loop]\nperiod_us = 100000", "loop.period_us"),
             ("[loop]\nperiod_us = 200", "loop.period_us"),
+            ("[loop]\nspin_us = 501", "loop.spin_us"),
             (
                 "[loop]\nlate_wakeup_us = 18446744073709551615",
                 "loop.late_wakeup_us",

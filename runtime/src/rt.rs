@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use quartet_dbc::transport::{monotonic_ns, Bus};
-use quartet_rt::{sleep_until, Histogram};
+use quartet_rt::{wait_until, Histogram};
 
 use super::bridge::Bridge;
 use super::config::LoopConfig;
@@ -134,6 +134,7 @@ pub fn run_loop(
 ) {
     let period = cfg.period_us * 1000;
     let late = cfg.late_wakeup_us * 1000;
+    let spin = cfg.spin_us * 1000;
     let t0 = monotonic_ns();
     let start = t0 + period;
     let mut k: u64 = 0;
@@ -141,8 +142,7 @@ pub fn run_loop(
         let target = start + k * period;
         let (wake, lateness) = match pacing {
             Pacing::Realtime => {
-                sleep_until(target);
-                let w = monotonic_ns();
+                let w = wait_until(target, spin);
                 (w, w as i64 - target as i64)
             }
             Pacing::Lockstep { .. } => {

@@ -609,6 +609,7 @@ pub fn doctor(a: DoctorArgs) -> Result<ExitCode> {
                 cpu,
                 lock_memory: false,
             },
+            spin_ns: l.spin_us * 1000,
         },
         work.map(|(w, _)| w),
     )
