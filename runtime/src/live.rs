@@ -8,6 +8,11 @@
 //! its frames with it); events and the summary go out whole. Loopback only unless the
 //! caller allows another address. The server runs on a single-threaded tokio runtime of
 //! its own thread.
+//!
+//! The SDK limits what it queues per client, not how many clients: the address served is a
+//! gate of ours that passes at most [`MAX_CLIENTS`] connections at a time on to the SDK's
+//! server (on an ephemeral loopback port) and closes any further one at once, so that the
+//! live view's memory has a bound: clients × (backlog + the gate's two copy buffers).
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -20,6 +25,9 @@ use quartet_record::Record;
 /// Messages queued per client at most: past it the SDK's lossy send drops messages for a
 /// client that does not keep up; the recorder thread never waits for one.
 pub const BACKLOG: usize = 1024;
+
+/// Clients served at a time at most; one more is accepted and closed at once.
+pub const MAX_CLIENTS: usize = 32;
 
 /// Why the live view cannot be served.
 #[derive(Debug, thiserror::Error)]
@@ -56,7 +64,15 @@ pub struct LiveView {
     stop: Option<tokio::sync::oneshot::Sender<()>>,
     thread: Option<std::thread::JoinHandle<()>>,
     port: u16,
+    gate: Arc<Gate>,
     sent: u64,
+}
+
+/// What the gate counts.
+#[derive(Default)]
+struct Gate {
+    active: std::sync::atomic::AtomicUsize,
+    refused: std::sync::atomic::AtomicU64,
 }
 
 impl LiveView {
@@ -91,12 +107,27 @@ impl LiveView {
         let server = WebSocketServer::new()
             .name("quartet")
             .message_backlog_size(BACKLOG)
-            .bind(addr.ip().to_string(), addr.port())
+            .bind("127.0.0.1", 0)
             .context(&ctx)
             .tokio_runtime(&handle)
             .start_blocking()
             .map_err(|e| fail(e.to_string()))?;
-        let port = server.port();
+        let inner = server.port();
+        // The gate, bound here so that an address in use is an error now.
+        let listener = std::net::TcpListener::bind(addr).map_err(|e| fail(e.to_string()))?;
+        let port = listener
+            .local_addr()
+            .map_err(|e| fail(e.to_string()))?
+            .port();
+        listener
+            .set_nonblocking(true)
+            .map_err(|e| fail(e.to_string()))?;
+        let listener = {
+            let _in_runtime = handle.enter();
+            tokio::net::TcpListener::from_std(listener).map_err(|e| fail(e.to_string()))?
+        };
+        let gate = Arc::new(Gate::default());
+        handle.spawn(serve_gate(listener, inner, gate.clone()));
         let mut channels = Vec::new();
         for topic in Topic::ALL {
             let (name, schema) = topic.schema();
@@ -121,6 +152,7 @@ impl LiveView {
             stop: Some(stop),
             thread: Some(thread),
             port,
+            gate,
             sent: 0,
         })
     }
@@ -128,6 +160,15 @@ impl LiveView {
     /// The port it listens on (the one asked, or the one chosen for port 0).
     pub fn port(&self) -> u16 {
         self.port
+    }
+
+    /// Clients connected now, and connections closed at once for being one too many.
+    pub fn clients(&self) -> (usize, u64) {
+        use std::sync::atomic::Ordering::Relaxed;
+        (
+            self.gate.active.load(Relaxed),
+            self.gate.refused.load(Relaxed),
+        )
     }
 
     /// Messages sent to subscribers so far.
@@ -184,5 +225,33 @@ impl LiveView {
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
+    }
+}
+
+/// Accepts connections on the live view's address and passes each on to the SDK's server
+/// on `inner` (loopback), [`MAX_CLIENTS`] at a time; one more is closed at once. Runs until
+/// the runtime ends.
+async fn serve_gate(listener: tokio::net::TcpListener, inner: u16, gate: Arc<Gate>) {
+    use std::sync::atomic::Ordering::Relaxed;
+    loop {
+        let Ok((mut client, _)) = listener.accept().await else {
+            // Out of descriptors or the like: try again shortly, never spin.
+            tokio::time::sleep(Duration::from_millis(50)).await;
+            continue;
+        };
+        if gate.active.load(Relaxed) >= MAX_CLIENTS {
+            gate.refused.fetch_add(1, Relaxed);
+            continue; // dropped: closed
+        }
+        gate.active.fetch_add(1, Relaxed);
+        let gate = gate.clone();
+        tokio::spawn(async move {
+            if let Ok(mut server) = tokio::net::TcpStream::connect(("127.0.0.1", inner)).await {
+                let _ = client.set_nodelay(true);
+                let _ = server.set_nodelay(true);
+                let _ = tokio::io::copy_bidirectional(&mut client, &mut server).await;
+            }
+            gate.active.fetch_sub(1, Relaxed);
+        });
     }
 }
