@@ -112,6 +112,12 @@ pub struct GpcConfig {
     /// disturbance of state-space GPC, estimated from the one-step prediction error. 0.1 s
     /// with λ_inc = 2e-4 (0.05 s: motor load 0.066, ripple 0.046 N m; 0.2 s: 0.064, 0.044).
     pub disturbance_time_constant_s: f64,
+    /// Estimate that disturbance at all (not in the paper). Off: the paper's pure
+    /// incremental form (41), which shrinks the offset a constant unmodelled force causes
+    /// but does not remove it. `quartet experiment offset` (2° tilt): absolute GPC 0.110 mm;
+    /// the pure form 0.072 mm at λ_inc = 2e-4 (0.022 mm at 1e-5: the smaller λ, the more
+    /// it integrates); with the estimate 0.0002 mm.
+    pub disturbance_estimate: bool,
 }
 
 impl Default for GpcConfig {
@@ -123,6 +129,7 @@ impl Default for GpcConfig {
             psi_weight_m_per_rad: 0.05,
             solver: GpcSolver::Structured,
             disturbance_time_constant_s: 0.1,
+            disturbance_estimate: true,
         }
     }
 }

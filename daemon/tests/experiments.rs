@@ -92,4 +92,11 @@ fn offset_incremental_gpc_is_offset_free_and_absolute_is_not() {
         abs > 10.0 * inc,
         "absolute {abs} mm vs incremental {inc} mm"
     );
+    // The paper's pure incremental form (no disturbance estimate) shrinks the offset but
+    // does not remove it: 0.072 mm at λ_inc = 2e-4.
+    let paper = f(&s, &["gpc-incremental-paper", "steady_error_mm"]);
+    assert!(
+        paper < 0.8 * abs && paper > 10.0 * inc,
+        "paper form {paper} mm, absolute {abs} mm, with the estimate {inc} mm"
+    );
 }

@@ -61,12 +61,26 @@ fn experiments_print_what_they_printed_then() {
             then_tuning.to_str().unwrap(),
         ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let then = std::fs::read(fixtures().join(format!("{e}.json"))).unwrap();
-        assert_eq!(
-            String::from_utf8_lossy(&o.stdout),
-            String::from_utf8_lossy(&then),
-            "quartet experiment {e} --json"
-        );
+        // Every key printed then is printed now with the same value (to the last bit), a
+        // list as the start of today's; runs added since (the offset's pure paper form) are
+        // checked elsewhere.
+        let then: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(fixtures().join(format!("{e}.json"))).unwrap())
+                .unwrap();
+        let now: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        for (k, v) in then.as_object().unwrap() {
+            let same = match (now.get(k), v) {
+                (Some(serde_json::Value::Array(n)), serde_json::Value::Array(t)) => {
+                    n.starts_with(t)
+                }
+                (n, t) => n == Some(t),
+            };
+            assert!(
+                same,
+                "quartet experiment {e} --json: {k}: then {v}, now {:?}",
+                now.get(k)
+            );
+        }
     }
     let _ = std::fs::remove_dir_all(out);
 }

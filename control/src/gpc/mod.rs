@@ -110,7 +110,7 @@ impl Gpc {
         let mut m = discretise(&self.model, &inp.x_est, &inp.xdot_est, self.period)
             .map_err(ControlError::Kinematics)?;
         if self.incremental {
-            if let Some((x_last, m_last)) = &self.last {
+            if let (true, Some((x_last, m_last))) = (self.cfg.disturbance_estimate, &self.last) {
                 let pred =
                     m_last.a * x_last + m_last.b * (self.h_prev + self.disturbance) + m_last.d;
                 let eps = x0 - pred;

@@ -181,7 +181,19 @@ fn offset(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome
     summary.insert("experiment".into(), json!("offset"));
     summary.insert("tilt_deg".into(), json!(OFFSET_TILT_DEG));
     let mut runs = Vec::new();
-    for kind in [ControllerKind::Gpc, ControllerKind::GpcIncremental] {
+    // The incremental form twice: with the integrated-disturbance estimate, and as the
+    // paper has it (41), without.
+    let mut paper = cfg.clone();
+    paper.gpc.disturbance_estimate = false;
+    for (name, kind, cfg) in [
+        ("gpc", ControllerKind::Gpc, cfg),
+        ("gpc-incremental", ControllerKind::GpcIncremental, cfg),
+        (
+            "gpc-incremental-paper",
+            ControllerKind::GpcIncremental,
+            &paper,
+        ),
+    ] {
         let cycles = simulate(
             &tilted,
             nominal,
@@ -198,10 +210,10 @@ fn offset(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome
         let steady = offset_of(&|c| c.x_ref - c.x_est);
         let steady_true = offset_of(&|c| c.x_ref - c.x_true);
         summary.insert(
-            kind.name().into(),
+            name.into(),
             json!({"steady_error_mm": mm(steady), "true_steady_error_mm": mm(steady_true)}),
         );
-        runs.push((kind.name().to_string(), cycles));
+        runs.push((name.to_string(), cycles));
     }
     Ok(Outcome {
         summary: Value::Object(summary),
