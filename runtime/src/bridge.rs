@@ -9,7 +9,9 @@ use nalgebra::Vector4;
 use quartet_dbc::transport::{Bus, BusEvent, Received};
 use quartet_dbc::{CanFrame, FaultCode};
 use quartet_model::kinematics::{condition_number, Pose};
-use quartet_model::trajectory::check::{check_span, Exceeded, Limits, Report, Violation};
+use quartet_model::trajectory::check::{
+    check_span, scaled_condition, Exceeded, Limits, Report, Violation,
+};
 use quartet_model::trajectory::Trajectory;
 use quartet_model::Robot;
 
@@ -788,7 +790,11 @@ impl Bridge {
             .jacobian(&conf)
             .map_err(|_| Reason::Workspace)?
             .input_matrix();
-        if condition_number(&a) > self.cfg.safety.max_condition {
+        // Near a singularity: raw cond(A) (N and N m mixed: its number is the units') and the
+        // unit-consistent cond(D A) of check-trajectory, D = diag(1, 1, 1/platform radius).
+        if condition_number(&a) > self.cfg.safety.max_condition
+            || scaled_condition(&a, self.limits.length_m) > self.limits.max_scaled_condition
+        {
             return Err(Reason::Workspace);
         }
         let x_ref = self.traj.sample(t_run).x;

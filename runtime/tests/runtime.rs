@@ -620,6 +620,43 @@ fn a_trajectory_elsewhere_is_approached_within_the_speed_bound_or_refused() {
 }
 
 #[test]
+fn the_safety_check_watches_the_unit_consistent_condition_number() {
+    use quartet_model::kinematics::{condition_number, Pose};
+    use quartet_model::trajectory::check::scaled_condition;
+    // Slowly out towards (600, 250) mm over 20 s (check-trajectory would refuse it; the
+    // bridge is given it anyway): the unit-consistent cond(D A) passes its limit of 10
+    // before the raw cond(A) passes 200, and the safe-stop comes there.
+    let p = |x: f64, y: f64, psi: f64| Pose::new(x, y, psi.to_radians());
+    let far =
+        Trajectory::new(vec![(0.0, p(0.25, 0.25, 90.0)), (20.0, p(0.6, 0.25, 90.0))]).unwrap();
+    let cfg = DaemonConfig::default();
+    let (raw_limit, scaled_limit) = (cfg.safety.max_condition, cfg.safety.max_scaled_condition);
+    let mut rig = Rig::with(cfg, FaultPlan::default(), far);
+    rig.run_until(30_000, |r| r.bridge.state() == SafetyState::SafeStop);
+    let (_, _, why) = *rig.events.last().unwrap();
+    assert_eq!(why, Reason::Workspace, "{:?}", rig.events);
+    let x = rig.bridge.last().x_est;
+    let nominal = Robot::nominal(&Description::default_robot());
+    let a = nominal
+        .jacobian(
+            &nominal
+                .inverse_kinematics(&Pose::new(x[0], x[1], x[2]))
+                .unwrap(),
+        )
+        .unwrap()
+        .input_matrix();
+    let radius = Description::default_robot().geometry.platform_radius_m;
+    let (raw, scaled) = (condition_number(&a), scaled_condition(&a, radius));
+    // Tripped in the cycle cond(D A) crossed 10 (485.55 mm: 10.003, cond(A) 157); without
+    // this check the loop went on to 485.75 mm (cond(D A) 10.80) before the kinematics gave.
+    assert!(
+        scaled > scaled_limit && scaled < 1.005 * scaled_limit && raw < raw_limit,
+        "stopped at x = {:.2} mm: cond(D A) {scaled:.3}, cond(A) {raw:.2}",
+        x[0] * 1e3
+    );
+}
+
+#[test]
 fn the_incremental_gpc_rides_through_the_current_limit_without_winding_up() {
     // Fig. 7 with the daemon's current limit at 0.12 N m of torque (the incremental GPC
     // asks up to 0.22 N m): the bridge clips the commands through the fast part, tells the
