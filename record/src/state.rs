@@ -94,8 +94,8 @@ pub enum Reason {
     },
     /// The pose estimate is too far from the reference.
     TrackingError,
-    /// The pose left the workspace or approached a singularity.
-    Workspace,
+    /// The pose left the workspace or approached a singularity, and which way.
+    Workspace(WorkspaceCause),
     /// Too many overruns in the window (cycles whose computation outlasted the period).
     Overruns,
     /// The host stalled the loop for longer than `safety.stall_limit_ms`.
@@ -154,6 +154,56 @@ pub enum Reason {
     BusOff,
     /// SIGINT/SIGTERM or the end of `--duration`.
     StopRequested,
+}
+
+/// Why the loop cannot go on controlling the pose (the kinematics' error, kept).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum WorkspaceCause {
+    /// The pose estimate from the encoders failed (forward kinematics).
+    Estimate,
+    /// A leg cannot reach the estimated pose.
+    Unreachable {
+        /// Leg 1..4.
+        leg: u8,
+    },
+    /// A leg's proximal and distal links are aligned.
+    LegSingular {
+        /// Leg 1..4.
+        leg: u8,
+    },
+    /// cond(A) beyond `safety.max_condition`.
+    Condition {
+        /// cond(A), rounded to a tenth (×10).
+        x10: u32,
+    },
+    /// The unit-consistent cond(D A) beyond `safety.max_scaled_condition`.
+    ScaledCondition {
+        /// cond(D A), ×1000.
+        milli: u32,
+    },
+    /// The reference itself has no drive angles (a trajectory nobody checked).
+    Reference,
+}
+
+impl WorkspaceCause {
+    fn describe(self) -> String {
+        match self {
+            WorkspaceCause::Estimate => "the pose estimate from the encoders failed".into(),
+            WorkspaceCause::Unreachable { leg } => format!("leg {leg} cannot reach the pose"),
+            WorkspaceCause::LegSingular { leg } => {
+                format!("leg {leg} is singular (its links aligned)")
+            }
+            WorkspaceCause::Condition { x10 } => format!(
+                "cond(A) = {:.1} beyond safety.max_condition",
+                x10 as f64 * 0.1
+            ),
+            WorkspaceCause::ScaledCondition { milli } => format!(
+                "cond(D A) = {:.3} beyond safety.max_scaled_condition",
+                milli as f64 * 1e-3
+            ),
+            WorkspaceCause::Reference => "the reference is out of reach".into(),
+        }
+    }
 }
 
 /// Which limit an approach breaks (`quartet check-trajectory`'s limits).
@@ -220,7 +270,10 @@ impl Reason {
             ),
             Reason::Overcurrent { drive } => format!("drive {drive} current beyond the limit"),
             Reason::TrackingError => "tracking error beyond the limit".into(),
-            Reason::Workspace => "pose outside the workspace or near a singularity".into(),
+            Reason::Workspace(why) => format!(
+                "pose outside the workspace or near a singularity: {}",
+                why.describe()
+            ),
             Reason::Overruns => "too many overruns".into(),
             Reason::Stall { ms } => format!("the host stalled the loop for {ms} ms"),
             Reason::HeartbeatLost { drive, ms } => {

@@ -8,7 +8,7 @@ use std::time::Duration;
 use nalgebra::Vector4;
 use quartet_dbc::transport::{Bus, BusEvent, Received};
 use quartet_dbc::{CanFrame, FaultCode};
-use quartet_model::kinematics::{condition_number, Pose};
+use quartet_model::kinematics::{condition_number, KinematicsError, Pose};
 use quartet_model::trajectory::check::{
     check_span, scaled_condition, Exceeded, Limits, Report, Violation,
 };
@@ -23,7 +23,7 @@ use super::safety::{BurstDetector, Reason, SafetyState};
 use super::supervisor::{self, Action, Decision, Inputs, Outcome};
 use quartet_control::estimator::Estimator;
 use quartet_control::{ControlInput, ControlOutput, Controller};
-use quartet_record::state::ApproachLimit;
+use quartet_record::state::{ApproachLimit, WorkspaceCause};
 pub use quartet_record::BridgeStats;
 use quartet_record::{CycleRecord, Dir, EventRecord, FrameRecord, Record};
 
@@ -413,6 +413,20 @@ impl Bridge {
     }
 }
 
+/// The recorded reason of a kinematics error at the estimated pose.
+fn workspace(e: KinematicsError) -> Reason {
+    Reason::Workspace(match e {
+        KinematicsError::Unreachable { leg, .. } => WorkspaceCause::Unreachable { leg: leg as u8 },
+        KinematicsError::LegSingular { leg } => WorkspaceCause::LegSingular { leg: leg as u8 },
+        KinematicsError::NearSingular { condition, .. } => WorkspaceCause::Condition {
+            x10: (condition * 10.0).round() as u32,
+        },
+        KinematicsError::NoConvergence { .. } | KinematicsError::NotFinite => {
+            WorkspaceCause::Estimate
+        }
+    })
+}
+
 /// The recorded reason of an approach's first sample beyond a limit.
 fn approach_unsafe(v: &Violation) -> Reason {
     let (limit, value) = match v.exceeded {
@@ -622,7 +636,7 @@ impl Bridge {
                 .update(&self.nominal, &q1_meas, &self.u, &self.out.disturbance)
                 .is_ok();
             if !estimate_ok {
-                trigger.get_or_insert(Reason::Workspace);
+                trigger.get_or_insert(Reason::Workspace(WorkspaceCause::Estimate));
             }
         }
         let t_run = (self.k.saturating_sub(self.k_run0)) as f64 * self.period;
@@ -781,27 +795,31 @@ impl Bridge {
         rec: &mut CycleRecord,
     ) -> Result<(), Reason> {
         let x_est = self.est.pose();
-        let conf = self
-            .nominal
-            .inverse_kinematics(&x_est)
-            .map_err(|_| Reason::Workspace)?;
+        let conf = self.nominal.inverse_kinematics(&x_est).map_err(workspace)?;
         let a = self
             .nominal
             .jacobian(&conf)
-            .map_err(|_| Reason::Workspace)?
+            .map_err(workspace)?
             .input_matrix();
         // Near a singularity: raw cond(A) (N and N m mixed: its number is the units') and the
         // unit-consistent cond(D A) of check-trajectory, D = diag(1, 1, 1/platform radius).
-        if condition_number(&a) > self.cfg.safety.max_condition
-            || scaled_condition(&a, self.limits.length_m) > self.limits.max_scaled_condition
-        {
-            return Err(Reason::Workspace);
+        let cond = condition_number(&a);
+        if cond.is_nan() || cond > self.cfg.safety.max_condition {
+            return Err(Reason::Workspace(WorkspaceCause::Condition {
+                x10: (cond * 10.0).round() as u32, // saturates
+            }));
+        }
+        let scaled = scaled_condition(&a, self.limits.length_m);
+        if scaled.is_nan() || scaled > self.limits.max_scaled_condition {
+            return Err(Reason::Workspace(WorkspaceCause::ScaledCondition {
+                milli: (scaled * 1e3).round() as u32,
+            }));
         }
         let x_ref = self.traj.sample(t_run).x;
         let q1_ref = self
             .nominal
             .drive_angles(&x_ref)
-            .map_err(|_| Reason::Workspace)?;
+            .map_err(|_| Reason::Workspace(WorkspaceCause::Reference))?;
         let n = self.ctl.preview_len();
         self.traj
             .preview(t_run, self.period, &mut self.preview[..n]);

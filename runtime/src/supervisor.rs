@@ -198,7 +198,7 @@ mod tests {
                 code: FaultCode::Overcurrent,
             },
             Reason::Overcurrent { drive: 4 },
-            Reason::Workspace,
+            Reason::Workspace(quartet_record::state::WorkspaceCause::Unreachable { leg: 2 }),
             Reason::Overruns,
             Reason::Stall { ms: 12 },
             Reason::BusOff,
@@ -382,12 +382,13 @@ mod tests {
 
     #[test]
     fn after_the_controller_every_state_under_every_outcome() {
-        let failed = Outcome::Failed(Reason::Workspace);
+        let ws = Reason::Workspace(quartet_record::state::WorkspaceCause::Estimate);
+        let failed = Outcome::Failed(ws);
         for state in [Running, Stopping] {
             assert_eq!(
                 after_control(state, failed),
                 Decision {
-                    transitions: one(SafeStop, Reason::Workspace),
+                    transitions: one(SafeStop, ws),
                     action: Action::QuickStop
                 }
             );

@@ -634,7 +634,17 @@ fn the_safety_check_watches_the_unit_consistent_condition_number() {
     let mut rig = Rig::with(cfg, FaultPlan::default(), far);
     rig.run_until(30_000, |r| r.bridge.state() == SafetyState::SafeStop);
     let (_, _, why) = *rig.events.last().unwrap();
-    assert_eq!(why, Reason::Workspace, "{:?}", rig.events);
+    let Reason::Workspace(quartet_record::state::WorkspaceCause::ScaledCondition { milli }) = why
+    else {
+        panic!("{:?}", rig.events)
+    };
+    assert_eq!(
+        why.describe(),
+        format!(
+            "pose outside the workspace or near a singularity: cond(D A) = {:.3} beyond safety.max_scaled_condition",
+            milli as f64 * 1e-3
+        )
+    );
     let x = rig.bridge.last().x_est;
     let nominal = Robot::nominal(&Description::default_robot());
     let a = nominal
