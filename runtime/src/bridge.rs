@@ -767,11 +767,10 @@ impl Bridge {
         let Some(from) = self.preflight else {
             return Ok(());
         };
-        if self.state != SafetyState::Running {
-            self.preflight = None; // stopping: the approach will never begin
-            return Ok(());
-        }
         self.k_traj0 = self.k;
+        if self.state != SafetyState::Running {
+            return Ok(()); // stopping: the reference holds; the approach never begins
+        }
         let end = self.traj.approach_s();
         let to = (from + (PREFLIGHT_SAMPLES - 1) as f64 * self.period).min(end);
         let mut report = Report::default();

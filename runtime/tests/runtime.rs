@@ -700,6 +700,40 @@ fn the_incremental_gpc_rides_through_the_current_limit_without_winding_up() {
 }
 
 #[test]
+fn a_stop_while_the_approach_is_checked_holds_the_pose_found() {
+    use quartet_model::kinematics::Pose;
+    // The motion 42.4 mm away: Running begins holding while its approach is checked
+    // (≈ 500 cycles); a stop requested meanwhile ramps down with the reference still there,
+    // the unchecked approach never begins.
+    let p = |x: f64, y: f64, psi: f64| Pose::new(x, y, psi.to_radians());
+    let traj =
+        Trajectory::new(vec![(0.2, p(0.23, 0.23, 90.0)), (1.0, p(0.27, 0.23, 90.0))]).unwrap();
+    let mut rig = Rig::with(DaemonConfig::default(), FaultPlan::default(), traj);
+    rig.run_until(300, |r| r.bridge.state() == SafetyState::Running);
+    let held = rig.bridge.last().x_ref;
+    for _ in 0..50 {
+        rig.cycle();
+    }
+    rig.bridge.request_stop();
+    let mut seen_stopping = false;
+    for _ in 0..2000 {
+        rig.cycle();
+        seen_stopping |= rig.bridge.state() == SafetyState::Stopping;
+        assert_eq!(
+            rig.bridge.last().x_ref,
+            held,
+            "the reference left the pose found"
+        );
+        if rig.bridge.state() == SafetyState::Stopped {
+            break;
+        }
+    }
+    assert!(seen_stopping, "{:?}", rig.events);
+    assert_eq!(rig.bridge.state(), SafetyState::Stopped, "{:?}", rig.events);
+    assert_eq!(rig.bridge.reason(), Reason::StopRequested);
+}
+
+#[test]
 fn a_start_up_approach_beyond_a_limit_is_found_before_it_begins() {
     use quartet_model::kinematics::Pose;
     use quartet_record::state::ApproachLimit;
