@@ -8,9 +8,9 @@ use std::time::Duration;
 use nalgebra::Vector4;
 use quartet_dbc::transport::{Bus, BusEvent, Received};
 use quartet_dbc::{CanFrame, FaultCode};
-use quartet_model::kinematics::{condition_number, KinematicsError, Pose};
+use quartet_model::kinematics::{KinematicsError, Pose};
 use quartet_model::trajectory::check::{
-    check_span, scaled_condition, Exceeded, Limits, Report, Violation,
+    check_span, conditioning, Exceeded, Limits, Report, Violation,
 };
 use quartet_model::trajectory::Trajectory;
 use quartet_model::Robot;
@@ -802,18 +802,17 @@ impl Bridge {
             .input_matrix();
         // Near a singularity: raw cond(A) (N and N m mixed: its number is the units') and the
         // unit-consistent cond(D A) of check-trajectory, D = diag(1, 1, 1/platform radius).
-        let cond = condition_number(&a);
-        if cond.is_nan() || cond > self.cfg.safety.max_condition {
-            return Err(Reason::Workspace(WorkspaceCause::Condition {
-                x10: (cond * 10.0).round() as u32, // saturates
-            }));
-        }
-        let scaled = scaled_condition(&a, self.limits.length_m);
-        if scaled.is_nan() || scaled > self.limits.max_scaled_condition {
-            return Err(Reason::Workspace(WorkspaceCause::ScaledCondition {
-                milli: (scaled * 1e3).round() as u32,
-            }));
-        }
+        conditioning(&a, &self.limits).map_err(|e| {
+            Reason::Workspace(match e {
+                Exceeded::ScaledCondition { value, .. } => WorkspaceCause::ScaledCondition {
+                    milli: (value * 1e3).round() as u32,
+                },
+                Exceeded::Condition { value, .. } => WorkspaceCause::Condition {
+                    x10: (value * 10.0).round() as u32, // saturates: an infinite cond(A)
+                },
+                _ => WorkspaceCause::Condition { x10: u32::MAX }, // conditioning gives no other
+            })
+        })?;
         let x_ref = self.traj.sample(t_run).x;
         let q1_ref = self
             .nominal

@@ -15,7 +15,7 @@
 //!
 //! The first sample that breaks a limit is reported with its time, pose and the limit.
 
-use nalgebra::{Matrix3, Vector3, Vector4};
+use nalgebra::{Matrix3, Matrix3x4, Vector3, Vector4};
 
 use super::Trajectory;
 use crate::kinematics::{condition_number, KinematicsError, Pose};
@@ -172,6 +172,28 @@ pub fn scaled_condition(a: &nalgebra::Matrix3x4<f64>, length_m: f64) -> f64 {
     condition_number(&(Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / length_m)) * a))
 }
 
+/// cond(A) within `limits.max_condition` and the unit-consistent cond(D A) within
+/// `limits.max_scaled_condition` (NaN, a degenerate A, counts as beyond): both values, or
+/// the first beyond. What check-trajectory checks at every sample and the daemon's safety
+/// at every cycle. Real-time safe.
+pub fn conditioning(a: &Matrix3x4<f64>, limits: &Limits) -> Result<(f64, f64), Exceeded> {
+    let cond = condition_number(a);
+    if cond.is_nan() || cond > limits.max_condition {
+        return Err(Exceeded::Condition {
+            value: cond,
+            limit: limits.max_condition,
+        });
+    }
+    let scaled = scaled_condition(a, limits.length_m);
+    if scaled.is_nan() || scaled > limits.max_scaled_condition {
+        return Err(Exceeded::ScaledCondition {
+            value: scaled,
+            limit: limits.max_scaled_condition,
+        });
+    }
+    Ok((cond, scaled))
+}
+
 /// Checks every sample from t = 0 to the trajectory's end.
 pub fn check(robot: &Robot, traj: &Trajectory, limits: &Limits) -> Result<Report, Violation> {
     let mut report = Report {
@@ -226,21 +248,7 @@ fn check_at(
         .reduced(&s.x, &s.xdot)
         .map_err(|e| fail(Exceeded::Unreachable(e)))?;
     let a = red.input;
-    let cond = condition_number(&a);
-    // NaN (a degenerate A) counts as beyond.
-    if cond.is_nan() || cond > limits.max_condition {
-        return Err(fail(Exceeded::Condition {
-            value: cond,
-            limit: limits.max_condition,
-        }));
-    }
-    let scaled = scaled_condition(&a, limits.length_m);
-    if scaled.is_nan() || scaled > limits.max_scaled_condition {
-        return Err(fail(Exceeded::ScaledCondition {
-            value: scaled,
-            limit: limits.max_scaled_condition,
-        }));
-    }
+    let (cond, scaled) = conditioning(&a, limits).map_err(fail)?;
     report.condition.see(cond, t);
     report.scaled_condition.see(scaled, t);
     let h = red.mass * s.xddot + red.bias - red.force;
