@@ -638,15 +638,8 @@ fn a_cia402_recording_is_analysed_against_its_own_wire() {
         rec.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let out = dir.join("out");
-    let o = quartet(&[
-        "analyze",
-        rec.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let bus = &metrics(&out)["bus"];
+    let m = analyze_json(&[rec.to_str().unwrap()], &dir.join("out"));
+    let bus = &m["bus"];
     assert_eq!(bus["rx_crc_errors"], 0, "{bus}");
     assert_eq!(bus["rx_foreign"], 0, "{bus}");
     let names: Vec<(&str, u64)> = bus["ids"]
