@@ -13,7 +13,7 @@ pub mod dense;
 pub mod model;
 pub mod riccati;
 
-use nalgebra::{Matrix3x4, Vector3, Vector4};
+use nalgebra::{Vector3, Vector4};
 use quartet_model::Robot;
 
 use self::dense::DenseSolver;
@@ -32,8 +32,6 @@ pub struct Gpc {
     model: Robot,
     dense: Option<DenseSolver>,
     h_prev: Vector3<f64>,
-    /// A of the last step: what the drives' torques deliver as generalized forces.
-    input: Matrix3x4<f64>,
     disturbance: Vector3<f64>,
     last: Option<(Vec6, Discrete)>,
 }
@@ -50,7 +48,6 @@ impl Gpc {
             model,
             dense: (cfg.solver == GpcSolver::Dense).then(|| DenseSolver::new(cfg.horizon)),
             h_prev: Vector3::zeros(),
-            input: Matrix3x4::zeros(),
             disturbance: Vector3::zeros(),
             last: None,
         }
@@ -75,8 +72,9 @@ impl Gpc {
     /// them, so a saturation is neither remembered in h nor mistaken for a disturbance. The
     /// absolute form keeps nothing of its output.
     pub fn applied(&mut self, u: &Vector4<f64>) {
-        if self.incremental {
-            self.h_prev = self.input * u;
+        // The incremental form keeps the last step's model, and with it A.
+        if let (true, Some((_, m))) = (self.incremental, &self.last) {
+            self.h_prev = m.input * u;
         }
     }
 
@@ -137,7 +135,6 @@ impl Gpc {
             first
         }; // (41)
         self.h_prev = h;
-        self.input = m.input;
         out.h = h;
         out.u = demux(&m.input, &h).ok_or(ControlError::Singular)?;
         out.cost = cost;
