@@ -15,11 +15,24 @@ pub enum ControllerKind {
     Gpc,
     /// Square-root GPC, incremental form (25)–(30), (41), with disturbance estimation.
     GpcIncremental,
+    /// Square-root GPC, absolute form, with the drive current limits as constraints on its
+    /// first moves and the allocation into the four drives part of the problem (not in
+    /// the paper; [`crate::gpc::constrained`]).
+    GpcConstrained,
 }
 
 impl ControllerKind {
-    /// Every kind, in the order of the paper.
-    pub const ALL: [ControllerKind; 4] = [
+    /// Every kind: the paper's four, then the constrained GPC.
+    pub const ALL: [ControllerKind; 5] = [
+        ControllerKind::Psd,
+        ControllerKind::PsdProjection,
+        ControllerKind::Gpc,
+        ControllerKind::GpcIncremental,
+        ControllerKind::GpcConstrained,
+    ];
+
+    /// The paper's four, in its order (Fig. 9 compares them).
+    pub const PAPER: [ControllerKind; 4] = [
         ControllerKind::Psd,
         ControllerKind::PsdProjection,
         ControllerKind::Gpc,
@@ -33,6 +46,7 @@ impl ControllerKind {
             ControllerKind::PsdProjection => "psd-projection",
             ControllerKind::Gpc => "gpc",
             ControllerKind::GpcIncremental => "gpc-incremental",
+            ControllerKind::GpcConstrained => "gpc-constrained",
         }
     }
 
@@ -118,6 +132,13 @@ pub struct GpcConfig {
     /// the pure form 0.072 mm at λ_inc = 2e-4 (0.022 mm at 1e-5: the smaller λ, the more
     /// it integrates); with the estimate 0.0002 mm.
     pub disturbance_estimate: bool,
+    /// The constrained GPC: how many of the first moves carry the drive limits (1..=8;
+    /// the later ones are left to the unconstrained recursion).
+    pub constraint_moves: usize,
+    /// The constrained GPC: the weight of the null-space torque z against λ (a small
+    /// one: without limits z = 0, the minimum-norm DEMUX; with them, the least
+    /// fighting that meets them).
+    pub null_space_weight: f64,
 }
 
 impl Default for GpcConfig {
@@ -130,6 +151,8 @@ impl Default for GpcConfig {
             solver: GpcSolver::Structured,
             disturbance_time_constant_s: 0.1,
             disturbance_estimate: true,
+            constraint_moves: 4,
+            null_space_weight: 0.01,
         }
     }
 }
@@ -257,6 +280,19 @@ impl ControlConfig {
             "gpc.disturbance_time_constant_s",
             "must be positive",
             g.disturbance_time_constant_s,
+        )?;
+        check(
+            (1..=crate::gpc::constrained::MAX_MOVES).contains(&g.constraint_moves)
+                && g.constraint_moves < g.horizon,
+            "gpc.constraint_moves",
+            "must be between 1 and 8, and below gpc.horizon",
+            g.constraint_moves,
+        )?;
+        check(
+            pos(g.null_space_weight),
+            "gpc.null_space_weight",
+            "must be positive",
+            g.null_space_weight,
         )?;
         let a = self.estimator.alpha;
         check(

@@ -1,7 +1,8 @@
 //! The controllers of the paper, as plain structs with preallocated state and a `step` that
 //! knows nothing of CAN, clocks or files: decentralized PSD with the reductive projection
 //! ([`psd`], [`projection`]) and centralized square-root GPC in absolute and incremental
-//! form ([`gpc`]), plus the state estimator they share ([`estimator`]).
+//! form ([`gpc`]; the absolute one also with the drive limits as constraints,
+//! [`gpc::constrained`]), plus the state estimator they share ([`estimator`]).
 //!
 //! This crate knows no CAN, clock, thread or file: the runtime (quartet-runtime) hosts the
 //! controllers, the offline experiments run them against the simulated plant.
@@ -11,6 +12,7 @@
 pub mod config;
 pub mod estimator;
 pub mod gpc;
+pub mod ldp;
 pub mod linalg;
 pub mod projection;
 pub mod psd;
@@ -53,6 +55,11 @@ pub struct ControlOutput {
     pub cost: f64,
     /// GPC disturbance estimate (incremental form).
     pub disturbance: Vector3<f64>,
+    /// The generalized forces the unconstrained law asks for (N, N, N m): h itself for
+    /// every controller but the constrained GPC, whose h is what the limits let it plan.
+    pub request: Vector3<f64>,
+    /// Drive limits active in the constrained GPC's plan (0 for the others).
+    pub limits_active: u32,
 }
 
 /// Why a step failed: `Copy`, no allocation.
@@ -98,6 +105,9 @@ impl Controller {
             ControllerKind::GpcIncremental => {
                 Controller::Gpc(Box::new(gpc::Gpc::new(&cfg.gpc, nominal, period, true)))
             }
+            ControllerKind::GpcConstrained => Controller::Gpc(Box::new(gpc::Gpc::constrained(
+                &cfg.gpc, nominal, period, limit,
+            ))),
         }
     }
 

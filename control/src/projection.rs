@@ -6,7 +6,7 @@
 //! other. P is symmetric, idempotent, of rank n, and ‖P u‖ ≤ ‖u‖ (eq. 16). The same
 //! (A Aᵀ)⁻¹ gives the minimum-norm solution u = Aᵀ (A Aᵀ)⁻¹ h of A u = h (the DEMUX).
 
-use nalgebra::{Matrix3, Matrix3x4, Matrix4, Vector3, Vector4};
+use nalgebra::{Matrix3, Matrix3x4, Matrix4, Matrix4x3, Vector3, Vector4};
 
 /// (A Aᵀ)⁻¹, or `None` when A is rank deficient (a singular pose).
 fn gram_inverse(a: &Matrix3x4<f64>) -> Option<Matrix3<f64>> {
@@ -16,6 +16,27 @@ fn gram_inverse(a: &Matrix3x4<f64>) -> Option<Matrix3<f64>> {
 /// P = Aᵀ (A Aᵀ)⁻¹ A, eq. (12). Real-time safe.
 pub fn projection(a: &Matrix3x4<f64>) -> Option<Matrix4<f64>> {
     Some(a.transpose() * gram_inverse(a)? * a)
+}
+
+/// A⁺ = Aᵀ (A Aᵀ)⁻¹ (4 × 3), the DEMUX of eq. (6) as a matrix. Real-time safe.
+pub fn pseudo_inverse(a: &Matrix3x4<f64>) -> Option<Matrix4x3<f64>> {
+    Some(a.transpose() * gram_inverse(a)?)
+}
+
+/// The unit vector ν spanning the null space of A (A ν = 0): the drive torques that only
+/// fight each other. By cofactors, νᵢ = (−1)ⁱ det(A without column i); `None` when A has
+/// lost rank. Real-time safe.
+pub fn null_vector(a: &Matrix3x4<f64>) -> Option<Vector4<f64>> {
+    let minor = |skip: usize| {
+        let mut m = Matrix3::zeros();
+        for (c, k) in (0..4).filter(|&k| k != skip).enumerate() {
+            m.set_column(c, &a.column(k));
+        }
+        m.determinant()
+    };
+    let v = Vector4::new(minor(0), -minor(1), minor(2), -minor(3));
+    let n = v.norm();
+    (n > 0.0 && n.is_finite()).then(|| v / n)
 }
 
 /// The minimum-norm drive torques u with A u = h (DEMUX, eq. 6 by pseudo-inverse).
@@ -65,6 +86,23 @@ mod tests {
             let p = projection(&a).unwrap();
             let n = (Matrix4::identity() - p) * Vector4::from_column_slice(&z);
             prop_assert!((u + n).norm() >= u.norm() - 1e-12);
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(500))]
+
+        /// ν spans the null space: A ν = 0, ‖ν‖ = 1, and ν is what I − P leaves of any u.
+        #[test]
+        fn null_vector_spans_the_null_space(a in a_strategy(), z in proptest::collection::vec(-1.0f64..1.0, 4)) {
+            let nu = null_vector(&a).unwrap();
+            prop_assert!((a * nu).amax() < 1e-12 * (1.0 + a.amax()));
+            prop_assert!((nu.norm() - 1.0).abs() < 1e-14);
+            let z = Vector4::from_column_slice(&z);
+            let unproductive = (Matrix4::identity() - projection(&a).unwrap()) * z;
+            prop_assert!((unproductive - nu * nu.dot(&z)).amax() < 1e-9);
+            let pinv = pseudo_inverse(&a).unwrap();
+            prop_assert!((a * pinv - Matrix3::identity()).amax() < 1e-9);
         }
     }
 

@@ -100,3 +100,30 @@ fn offset_incremental_gpc_is_offset_free_and_absolute_is_not() {
         "paper form {paper} mm, absolute {abs} mm, with the estimate {inc} mm"
     );
 }
+
+#[test]
+fn limits_constrained_gpc_stays_within_them_and_tracks_better_than_clipping() {
+    let s = summary(Experiment::Limits);
+    eprintln!("{s}");
+    let limit = f(&s, &["current_limit_a"]);
+    // The limit is below what the unconstrained GPC asks: the clipped baseline saturates.
+    assert!(f(&s, &["unlimited_peak_current_a"]) > 1.2 * limit, "{s}");
+    assert!(f(&s, &["gpc", "saturated_cycles"]) > 400.0, "{s}");
+    let (clip, con) = (|k| f(&s, &["gpc", k]), |k| f(&s, &["gpc-constrained", k]));
+    // The constrained GPC plans within the limits: never asks beyond them.
+    assert_eq!(con("saturated_cycles"), 0.0, "{s}");
+    assert!(con("max_current_a") <= limit, "{s}");
+    assert!(con("cycles_limits_active") > 300.0, "{s}");
+    // Where the request can be met at all it is delivered along its own direction (the
+    // null space used); clipping each drive turns it by degrees.
+    assert!(con("max_angle_feasible_deg") <= 1.0, "{s}");
+    assert!(clip("max_angle_feasible_deg") > 2.0, "{s}");
+    // Measured 0.155 against 0.178 mm RMS (0.87×), 0.96 against 1.10 mm at most: the
+    // error left is where no allocation delivers what the trajectory needs (220 cycles).
+    assert!(con("rms_error_mm") < 0.9 * clip("rms_error_mm"), "{s}");
+    assert!(con("max_error_mm") < 0.9 * clip("max_error_mm"), "{s}");
+    assert!(
+        con("infeasible_request_cycles") < 0.5 * clip("saturated_cycles"),
+        "{s}"
+    );
+}

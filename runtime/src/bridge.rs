@@ -101,7 +101,7 @@ impl Bridge {
         profile: Box<dyn DriveProfile>,
     ) -> Self {
         let period = cfg.period_s();
-        let ctl = Controller::new(cfg.controller, &cfg.control(), &nominal, period);
+        let ctl = cfg.controller(cfg.controller, &nominal);
         // Room for a GPC's horizon whatever runs first: the operator may switch to one.
         let preview = vec![Pose::zeros(); ctl.preview_len().max(cfg.gpc.horizon)];
         // The first guess of the pose estimate: where the motion starts, or for a hold

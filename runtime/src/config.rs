@@ -21,7 +21,8 @@ use serde::{Deserialize, Serialize};
 use quartet_model::description::toml_error_line;
 
 use quartet_control::config::{check, ConfigError, EstimatorConfig, GpcConfig, PsdConfig};
-use quartet_control::{ControlConfig, ControllerKind};
+use quartet_control::{ControlConfig, Controller, ControllerKind};
+use quartet_model::Robot;
 
 /// `[loop]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -327,6 +328,15 @@ impl DaemonConfig {
             gpc: self.gpc.clone(),
             estimator: self.estimator.clone(),
         }
+    }
+
+    /// The controller `kind` for this configuration on the nominal robot, knowing the
+    /// current limit the loop enforces (`safety.current_limit_a`, if below the drives'
+    /// own): the constrained GPC plans within it, PSD stops integrating at it.
+    pub fn controller(&self, kind: ControllerKind, nominal: &Robot) -> Controller {
+        let mut model = nominal.clone();
+        model.drive.current_limit = model.drive.current_limit.min(self.safety.current_limit_a);
+        Controller::new(kind, &self.control(), &model, self.period_s())
     }
 
     /// Control period (s).

@@ -114,9 +114,20 @@ fn controller_steps_estimator_and_plant_do_not_allocate() {
     for solver in [GpcSolver::Structured, GpcSolver::Dense] {
         let mut cfg = ControlConfig::default();
         cfg.gpc.solver = solver;
-        for kind in ControllerKind::ALL {
+        // Every controller, and the constrained GPC once more with its limits active (its
+        // NNLS running): a 0.2 A limit at the start of the motion.
+        let cases = ControllerKind::ALL
+            .map(|k| (k, None))
+            .into_iter()
+            .chain([(ControllerKind::GpcConstrained, Some(0.2))]);
+        for (kind, limit_a) in cases {
             // Set-up allocates (workspaces sized once); the loop must not.
-            let mut ctl = Controller::new(kind, &cfg, &nominal, period);
+            let mut limited = nominal.clone();
+            if let Some(a) = limit_a {
+                limited.drive.current_limit = a;
+            }
+            let mut ctl = Controller::new(kind, &cfg, &limited, period);
+            let mut active = 0;
             let mut est = Estimator::new(cfg.estimator.alpha, period, tr.sample(0.0).x);
             let mut preview = vec![Pose::zeros(); ctl.preview_len()];
             let mut out = ControlOutput::default();
@@ -139,10 +150,14 @@ fn controller_steps_estimator_and_plant_do_not_allocate() {
                         preview: &preview,
                     };
                     ctl.step(&inp, &mut out).unwrap();
+                    active += (out.limits_active > 0) as usize;
                     u = out.u;
                     mech = advance(&plant, &mech, &u, period, 4).unwrap();
                 }
             });
+            if limit_a.is_some() {
+                assert!(active > 50, "limits active in only {active} of 300 cycles");
+            }
             assert_eq!(
                 n,
                 0,

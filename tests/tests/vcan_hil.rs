@@ -3,7 +3,8 @@
 //! (vcan4, vcan12, vcan13 in the VM, each recorded by candump), and each once more on CiA
 //! 402 drives (vcan14 for GPC, recorded by candump; vcan16, vcan17); both exit 0 and the
 //! tracking error is that of the same daemon and drives in one process (`quartet demo
-//! --lockstep [--profile cia402]`) to the table's last digit.
+//! --lockstep [--profile cia402]`) to the table's last digit. The constrained GPC runs once
+//! with the drives' current limit low enough to act (vcan18).
 #![cfg(feature = "vcan")]
 
 use quartet_tests::hil::{quartet, rms_mm, start_plant, stop_plant};
@@ -17,7 +18,7 @@ const HIL_S: &str = "3";
 /// --profile P`, the same daemon and emulated drives in one process, which run.sh ran
 /// natively into `$QUARTET_VCAN_OUT/demo-P-C.txt` (the VM's CPU is ~10x slower); else run
 /// here.
-fn reference_rms_mm(out: &str, controller: &str, profile: &str) -> f64 {
+fn reference_rms_mm(out: &str, controller: &str, profile: &str, cfg: &str) -> f64 {
     let path = format!("{out}/demo-{profile}-{controller}.txt");
     let table = match std::fs::read_to_string(&path) {
         Ok(t) => t,
@@ -31,6 +32,8 @@ fn reference_rms_mm(out: &str, controller: &str, profile: &str) -> f64 {
                 controller,
                 "--profile",
                 profile,
+                "--config",
+                cfg,
             ];
             let demo = quartet(&args);
             assert!(demo.status.success());
@@ -46,11 +49,15 @@ fn closed_loop_across_processes(controller: &str, iface: &str) {
     closed_loop_on(controller, iface, "quartet");
 }
 
-/// The closed loop with the drives speaking `profile`; the run is recorded as
-/// `hil-{controller}.mcap` (quartet) or `hil-cia402-{controller}.mcap`.
 fn closed_loop_on(controller: &str, iface: &str, profile: &str) {
+    closed_loop_with(controller, iface, profile, "");
+}
+
+/// The closed loop with the drives speaking `profile`, `extra` appended to the
+/// configuration; the run is recorded as `hil-{controller}.mcap` (quartet) or
+/// `hil-cia402-{controller}.mcap`.
+fn closed_loop_with(controller: &str, iface: &str, profile: &str, extra: &str) {
     let out = std::env::var("QUARTET_VCAN_OUT").expect("QUARTET_VCAN_OUT");
-    let reference = reference_rms_mm(&out, controller, profile);
     let name = if profile == "quartet" {
         controller.to_string()
     } else {
@@ -59,9 +66,10 @@ fn closed_loop_on(controller: &str, iface: &str, profile: &str) {
     let cfg = format!("{out}/hil-{name}.toml");
     std::fs::write(
         &cfg,
-        format!("controller = \"{controller}\"\n[drives]\nprofile = \"{profile}\"\n"),
+        format!("controller = \"{controller}\"\n{extra}[drives]\nprofile = \"{profile}\"\n"),
     )
     .unwrap();
+    let reference = reference_rms_mm(&out, controller, profile, &cfg);
     // A CiA 402 node's boot-up message has the heartbeat's COB-ID: the same wait.
     let plant = start_plant(
         iface,
@@ -116,6 +124,42 @@ fn closed_loop_across_processes_gpc() {
 #[test]
 fn closed_loop_across_processes_gpc_incremental() {
     closed_loop_across_processes("gpc-incremental", "vcan13");
+}
+
+/// The drives' current limit of the constrained run (A): Fig. 7's first 3 s pass
+/// check-trajectory at it, and the GPC asks beyond it in about 30 cycles.
+const LIMITED_A: f64 = 0.36;
+
+#[test]
+fn closed_loop_across_processes_gpc_constrained() {
+    // The constrained GPC with the drives limited: it plans within the limit (the loop's
+    // clipping never acts), commands the limit itself where it must, and over the kernel's
+    // CAN computes what it computes in one process.
+    closed_loop_with(
+        "gpc-constrained",
+        "vcan18",
+        "quartet",
+        &format!("[safety]\ncurrent_limit_a = {LIMITED_A}\n"),
+    );
+    let out = std::env::var("QUARTET_VCAN_OUT").unwrap();
+    let rec = quartet_tests::hil::recording(&format!("{out}/hil-gpc-constrained.mcap"));
+    let peak = |c: &quartet_record::read::Cycle| c.i_cmd.iter().fold(0.0f64, |m, i| m.max(i.abs()));
+    let at_limit = rec
+        .cycles
+        .iter()
+        .filter(|c| peak(c) >= 0.999 * LIMITED_A)
+        .count();
+    let beyond = rec.cycles.iter().filter(|c| peak(c) > LIMITED_A).count();
+    eprintln!(
+        "gpc-constrained: {at_limit} of {} cycles at the {LIMITED_A} A limit, {beyond} beyond",
+        rec.cycles.len()
+    );
+    assert!(rec.cycles.len() > 3000, "{} cycles", rec.cycles.len());
+    assert!(
+        at_limit >= 10,
+        "the limit was reached in {at_limit} cycles only"
+    );
+    assert_eq!(beyond, 0);
 }
 
 #[test]

@@ -9,6 +9,7 @@
 //! force δ enters the prediction, X(k+1) = A X + B (h + δ) + d, and is estimated from the
 //! one-step prediction error ε(k) = X(k) − X̂(k|k−1) as δ ← δ + (T/τ) B⁺ ε.
 
+pub mod constrained;
 pub mod dense;
 pub mod model;
 pub mod riccati;
@@ -16,6 +17,7 @@ pub mod riccati;
 use nalgebra::{Vector3, Vector4};
 use quartet_model::Robot;
 
+use self::constrained::ConstrainedSolver;
 use self::dense::DenseSolver;
 use self::model::{discretise, state, Discrete, Vec6, Weights};
 use self::riccati::RiccatiSolver;
@@ -31,6 +33,8 @@ pub struct Gpc {
     period: f64,
     model: Robot,
     dense: Option<DenseSolver>,
+    /// The constrained form's solver and the drives' torque limit (N m).
+    constrained: Option<(ConstrainedSolver, f64)>,
     h_prev: Vector3<f64>,
     disturbance: Vector3<f64>,
     last: Option<(Vec6, Discrete)>,
@@ -47,10 +51,22 @@ impl Gpc {
             period,
             model,
             dense: (cfg.solver == GpcSolver::Dense).then(|| DenseSolver::new(cfg.horizon)),
+            constrained: None,
             h_prev: Vector3::zeros(),
             disturbance: Vector3::zeros(),
             last: None,
         }
+    }
+
+    /// The constrained absolute form ([`constrained`]): the drive torque limit `u_max`
+    /// (N m) on the first `cfg.constraint_moves` moves, the null space part of them.
+    pub fn constrained(cfg: &GpcConfig, nominal: &Robot, period: f64, u_max: f64) -> Self {
+        let mut g = Self::new(cfg, nominal, period, false);
+        g.constrained = Some((
+            ConstrainedSolver::new(cfg.constraint_moves, cfg.null_space_weight),
+            u_max,
+        ));
+        g
     }
 
     /// The horizon N: how many reference samples `step` needs.
@@ -124,6 +140,21 @@ impl Gpc {
         let w = &inp.preview[..n];
         let h_prev = self.incremental.then_some(&self.h_prev);
         let wt = Weights::new(self.lambda(), self.cfg.psi_weight_m_per_rad);
+        if let Some((solver, u_max)) = &mut self.constrained {
+            let c = solver
+                .solve(&m, &x0, w, &wt, *u_max)
+                .ok_or(ControlError::Singular)?;
+            self.h_prev = c.h;
+            out.h = c.h;
+            out.u = c.u;
+            out.cost = c.cost;
+            out.request = c.request;
+            out.limits_active = c.active as u32;
+            out.sum = nalgebra::Vector4::zeros();
+            out.unproductive = nalgebra::Vector4::zeros();
+            out.disturbance = self.disturbance;
+            return Ok(());
+        }
         let (first, cost) = match &mut self.dense {
             Some(d) => d.solve(&m, &x0, w, h_prev, &wt),
             None => RiccatiSolver.solve(&m, &x0, w, h_prev, &wt),
@@ -138,6 +169,8 @@ impl Gpc {
         out.h = h;
         out.u = demux(&m.input, &h).ok_or(ControlError::Singular)?;
         out.cost = cost;
+        out.request = h;
+        out.limits_active = 0;
         out.sum = nalgebra::Vector4::zeros();
         out.unproductive = nalgebra::Vector4::zeros();
         out.disturbance = self.disturbance;

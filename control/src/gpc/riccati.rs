@@ -71,9 +71,47 @@ impl Lq {
     }
 }
 
+/// The cost-to-go from stage j of the root criterion: ‖R_j X_j − z_j‖² + `cost`, R_j the
+/// first `rows` rows of `r` (upper trapezoidal, 6 columns of X).
+#[derive(Clone, Copy, Debug)]
+pub struct CostToGo {
+    /// R_j, row by row.
+    pub r: [[f64; 6]; 6],
+    /// z_j.
+    pub z: [f64; 6],
+    /// Rows of R_j in use.
+    pub rows: usize,
+    /// The part of the criterion no later move can change.
+    pub cost: f64,
+}
+
+/// What the backward recursion ends with (on the stack, so the size of the larger variant
+/// costs nothing).
+#[allow(clippy::large_enum_variant)]
+enum Backward {
+    /// The first move and the criterion value (the recursion ran to stage 0).
+    First(Vector3<f64>, f64),
+    /// The cost-to-go from the stage it stopped at.
+    ToGo(CostToGo),
+}
+
 /// Solves the GPC problem by the backward recursion; returns the first move and the
 /// criterion value. Real-time safe.
 fn solve_lq(lq: &Lq, x0: &[f64; MAX_NX], w: &[Pose], wt: &Weights) -> Option<(Vector3<f64>, f64)> {
+    match backward(lq, x0, w, wt, 0)? {
+        Backward::First(u, cost) => Some((u, cost)),
+        Backward::ToGo(_) => unreachable!("stop = 0 runs to the first move"),
+    }
+}
+
+/// The backward recursion from stage N − 1 down to `stop` (0: through the first move).
+fn backward(
+    lq: &Lq,
+    x0: &[f64; MAX_NX],
+    w: &[Pose],
+    wt: &Weights,
+    stop: usize,
+) -> Option<Backward> {
     let nx = lq.nx;
     let n = w.len();
     if n == 0 {
@@ -169,7 +207,7 @@ fn solve_lq(lq: &Lq, x0: &[f64; MAX_NX], w: &[Pose], wt: &Weights) -> Option<(Ve
                 };
                 cost += (xr - st[at(r, rhs)]).powi(2);
             }
-            return Some((Vector3::new(u[0], u[1], u[2]), cost));
+            return Some(Backward::First(Vector3::new(u[0], u[1], u[2]), cost));
         }
         // New factor: rows NU.. of the X columns (upper trapezoidal), target in the rhs.
         let new_nr = (rows - NU).min(nx);
@@ -183,8 +221,34 @@ fn solve_lq(lq: &Lq, x0: &[f64; MAX_NX], w: &[Pose], wt: &Weights) -> Option<(Ve
             cost += st[at(r, rhs)].powi(2);
         }
         nr = new_nr;
+        if j == stop {
+            let mut to_go = CostToGo {
+                r: [[0.0; 6]; 6],
+                z: [0.0; 6],
+                rows: nr.min(6),
+                cost,
+            };
+            for i in 0..to_go.rows {
+                to_go.r[i].copy_from_slice(&rf[i][..6]);
+                to_go.z[i] = z[i];
+            }
+            return Some(Backward::ToGo(to_go));
+        }
     }
     unreachable!("the loop returns at j = 0")
+}
+
+/// The cost-to-go of the absolute form from stage `stop` (1 ≤ stop < N) on: what the moves
+/// from `stop` on, chosen optimally, add to the criterion as a function of X_stop
+/// (the constrained GPC optimises the moves before it). Real-time safe.
+pub fn cost_to_go(m: &Discrete, w: &[Pose], wt: &Weights, stop: usize) -> Option<CostToGo> {
+    if stop == 0 || stop >= w.len() {
+        return None;
+    }
+    match backward(&Lq::absolute(m), &[0.0; MAX_NX], w, wt, stop)? {
+        Backward::ToGo(c) => Some(c),
+        Backward::First(..) => None,
+    }
 }
 
 /// The structured solver (stateless: everything lives on the stack).

@@ -174,7 +174,7 @@ pub struct ReplayArgs {
     /// The recording.
     recording: PathBuf,
     /// Another controller (a what-if).
-    #[arg(long, value_parser = ["psd", "psd-projection", "gpc", "gpc-incremental"])]
+    #[arg(long, value_parser = ["psd", "psd-projection", "gpc", "gpc-incremental", "gpc-constrained"])]
     controller: Option<String>,
     /// Another configuration (a what-if); default: the recorded one.
     #[arg(long)]

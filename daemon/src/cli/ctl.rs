@@ -48,7 +48,7 @@ enum Request {
     /// Switch the controller, bumpless (psd, psd-projection, gpc, gpc-incremental).
     Controller {
         /// The controller.
-        #[arg(value_parser = ["psd", "psd-projection", "gpc", "gpc-incremental"])]
+        #[arg(value_parser = ["psd", "psd-projection", "gpc", "gpc-incremental", "gpc-constrained"])]
         name: String,
     },
     /// The PSD's reductive projection on or off (the paper's Fig. 8 switches it on at 15.8 s).

@@ -320,7 +320,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
 #[derive(Args)]
 pub struct DemoArgs {
     /// The controller [default: the configuration file's, else gpc].
-    #[arg(long, value_parser = ["psd", "psd-projection", "gpc", "gpc-incremental"])]
+    #[arg(long, value_parser = ["psd", "psd-projection", "gpc", "gpc-incremental", "gpc-constrained"])]
     controller: Option<String>,
     /// Time in Running (s) [default: 6; with --socket, until `quartet ctl stop` or a
     /// signal].

@@ -1,4 +1,5 @@
-//! `quartet experiment fig8|fig9|offset`: the paper's experiments, offline.
+//! `quartet experiment fig8|fig9|offset|limits`: the paper's experiments (and the drive
+//! limits one), offline.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -19,6 +20,8 @@ pub enum Which {
     Fig9,
     /// Steady error of absolute vs incremental GPC under a constant unmodelled force.
     Offset,
+    /// Fig. 7 at 1.5x speed under a drive current limit: GPC with clipping vs constrained GPC.
+    Limits,
 }
 
 #[derive(Args)]
@@ -109,6 +112,7 @@ pub fn run(args: ExperimentArgs) -> Result<ExitCode> {
         Which::Fig8 => Experiment::Fig8,
         Which::Fig9 => Experiment::Fig9,
         Which::Offset => Experiment::Offset,
+        Which::Limits => Experiment::Limits,
     };
     let outcome = experiment::run(which, &desc, &cfg).context("simulation")?;
     std::fs::create_dir_all(&args.out)

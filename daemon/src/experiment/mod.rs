@@ -7,6 +7,10 @@
 //!   tracking errors and motor load ∫Σuᵢ² dt.
 //! - **offset**: a hold under a constant unmodelled force (the plane tilted by 2°):
 //!   steady observed error of absolute vs incremental GPC.
+//! - **limits** (not in the paper): Fig. 7 at 1.5× speed with the drive current limited to
+//!   [`LIMITS_CURRENT_A`], below what the unconstrained GPC asks: GPC with each drive
+//!   clipped after the DEMUX against the constrained GPC, which plans within the limits and
+//!   allocates into the four drives with the null space.
 //!
 //! Errors are reported side by side as *observed* (reference − pose estimated from the
 //! encoders through the nominal model) and *true* (reference − the plant's pose).
@@ -34,6 +38,8 @@ pub enum Experiment {
     Fig9,
     /// Steady error under a constant unmodelled force.
     Offset,
+    /// Drive limits: clipping against constraints.
+    Limits,
 }
 
 /// Time the projection switches on in fig8 (s).
@@ -42,6 +48,14 @@ pub const FIG8_SWITCH_S: f64 = 15.8;
 /// absolute form's offset is then about five encoder counts instead of one: an effect to be
 /// shown must be many counts, not one (one count is about 40 µm at the end of a link).
 pub const OFFSET_TILT_DEG: f64 = 2.0;
+
+/// Speed-up of Fig. 7 in the limits experiment.
+pub const LIMITS_SPEEDUP: f64 = 1.5;
+/// The drives' current limit in the limits experiment (A). At 1.5× speed the unconstrained
+/// GPC asks up to 0.770 A of one drive; at 0.6 A the clipped GPC saturates in 511 of its
+/// 4000 cycles, and in 220 of them no allocation at all delivers what it asks (measured:
+/// 0.7 A saturates 77 cycles, none beyond reach; 0.5 A leaves both 6–8 mm behind).
+pub const LIMITS_CURRENT_A: f64 = 0.6;
 
 /// Result of an experiment: the JSON summary and the time series per run.
 pub struct Outcome {
@@ -79,6 +93,7 @@ pub fn run(
         Experiment::Fig8 => fig8(&plant, &nominal, cfg),
         Experiment::Fig9 => fig9(&plant, &nominal, cfg),
         Experiment::Offset => offset(&plant, &nominal, cfg),
+        Experiment::Limits => limits(&plant, &nominal, cfg),
     }
 }
 
@@ -158,7 +173,7 @@ fn fig9(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome, 
     summary.insert("experiment".into(), json!("fig9"));
     summary.insert("duration_s".into(), json!(duration));
     let mut runs = Vec::new();
-    for kind in ControllerKind::ALL {
+    for kind in ControllerKind::PAPER {
         let cycles = simulate(plant, nominal, cfg, &scenario(kind, duration, tr.clone()))?;
         summary.insert(kind.name().into(), tracking(&cycles, duration));
         runs.push((kind.name().to_string(), cycles));
@@ -215,6 +230,91 @@ fn offset(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome
         );
         runs.push((name.to_string(), cycles));
     }
+    Ok(Outcome {
+        summary: Value::Object(summary),
+        runs,
+    })
+}
+
+/// Fig. 7 at `speedup` × its speed.
+pub fn fig7_faster(speedup: f64) -> Trajectory {
+    let wp = Trajectory::fig7()
+        .waypoints()
+        .iter()
+        .map(|(t, x)| (t / speedup, *x))
+        .collect();
+    Trajectory::new(wp).expect("the Fig. 7 waypoints, rescaled in time")
+}
+
+fn limits(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome, SimError> {
+    use quartet_control::gpc::constrained::{angle, feasible};
+    let tr = fig7_faster(LIMITS_SPEEDUP);
+    let duration = tr.end_time() + 1.0;
+    let mut summary = serde_json::Map::new();
+    summary.insert("experiment".into(), json!("limits"));
+    summary.insert("speedup".into(), json!(LIMITS_SPEEDUP));
+    summary.insert("duration_s".into(), json!(duration));
+    let mut runs = Vec::new();
+    // What the unconstrained GPC asks, no limit in the way.
+    let (mut free_plant, mut free_nominal) = (plant.clone(), nominal.clone());
+    free_plant.drive.current_limit = 1e3;
+    free_nominal.drive.current_limit = 1e3;
+    let free = simulate(
+        &free_plant,
+        &free_nominal,
+        cfg,
+        &scenario(ControllerKind::Gpc, duration, tr.clone()),
+    )?;
+    let peak_nm = free.iter().map(|c| c.u.amax()).fold(0.0, f64::max);
+    summary.insert(
+        "unlimited_peak_current_a".into(),
+        json!(peak_nm / nominal.drive.torque_per_amp()),
+    );
+    let lim_a = LIMITS_CURRENT_A;
+    summary.insert("current_limit_a".into(), json!(lim_a));
+    let (mut plant, mut nominal) = (plant.clone(), nominal.clone());
+    plant.drive.current_limit = lim_a;
+    nominal.drive.current_limit = lim_a;
+    let limit_nm = nominal.drive.torque_limit();
+    // Angles between generalized forces: h_ψ as the force at the criterion's radius.
+    let l = cfg.gpc.psi_weight_m_per_rad;
+    let scaled = |h: &nalgebra::Vector3<f64>| nalgebra::Vector3::new(h.x, h.y, h.z / l);
+    for kind in [ControllerKind::Gpc, ControllerKind::GpcConstrained] {
+        let cycles = simulate(&plant, &nominal, cfg, &scenario(kind, duration, tr.clone()))?;
+        let mut v = tracking(&cycles, duration);
+        let saturated = cycles.iter().filter(|c| c.out.u.amax() > limit_nm).count();
+        let (mut feasible_n, mut worst_deg, mut infeasible_n) = (0, 0.0f64, 0);
+        for c in &cycles {
+            let delivered = c.a * c.u;
+            if feasible(&c.a, &c.out.request, limit_nm) {
+                feasible_n += 1;
+                let deg = angle(&scaled(&c.out.request), &scaled(&delivered)).to_degrees();
+                worst_deg = worst_deg.max(deg);
+            } else {
+                infeasible_n += 1;
+            }
+        }
+        v["max_current_a"] = json!(
+            cycles.iter().map(|c| c.u.amax()).fold(0.0, f64::max) / nominal.drive.torque_per_amp()
+        );
+        v["saturated_cycles"] = json!(saturated);
+        v["cycles_limits_active"] =
+            json!(cycles.iter().filter(|c| c.out.limits_active > 0).count());
+        v["feasible_request_cycles"] = json!(feasible_n);
+        v["infeasible_request_cycles"] = json!(infeasible_n);
+        v["max_angle_feasible_deg"] = json!(worst_deg);
+        summary.insert(kind.name().into(), v);
+        runs.push((kind.name().to_string(), cycles));
+    }
+    let rms = |k: &str| summary[k]["rms_error_mm"].as_f64().unwrap_or(f64::NAN);
+    summary.insert(
+        "rms_ratio_constrained_to_clipped".into(),
+        json!(rms("gpc-constrained") / rms("gpc")),
+    );
+    summary.insert(
+        "units".into(),
+        json!({"motor_load": "N^2 m^2 s", "angle": "between requested and delivered generalized force, h_psi / psi_weight"}),
+    );
     Ok(Outcome {
         summary: Value::Object(summary),
         runs,

@@ -51,6 +51,8 @@ pub struct Cycle {
     pub out: ControlOutput,
     /// PSD projection on in this cycle?
     pub projection: bool,
+    /// The nominal input matrix A at the estimate (what the controller allocated with).
+    pub a: nalgebra::Matrix3x4<f64>,
 }
 
 /// Why a simulation stopped.
@@ -147,6 +149,7 @@ pub fn simulate(
             u,
             out,
             projection,
+            a,
         });
         mech = advance(plant, &mech, &u, sc.period_s, sc.substeps).map_err(kin)?;
     }

@@ -32,7 +32,7 @@ use std::sync::mpsc::SyncSender;
 use std::sync::Arc;
 use std::time::Duration;
 
-use quartet_control::{Controller, ControllerKind};
+use quartet_control::ControllerKind;
 use quartet_model::trajectory::check::check;
 use quartet_model::trajectory::file;
 use quartet_model::trajectory::Trajectory;
@@ -433,14 +433,9 @@ fn request(cmd: &str, req: &Value, s: &mut State) -> Value {
                 .and_then(Value::as_str)
                 .and_then(ControllerKind::parse)
             else {
-                return error("controller needs \"name\": psd, psd-projection, gpc or gpc-incremental");
+                return error("controller needs \"name\": psd, psd-projection, gpc, gpc-incremental or gpc-constrained");
             };
-            let c = Controller::new(
-                kind,
-                &s.cfg.control(),
-                &Robot::nominal(&s.desc),
-                s.cfg.period_s(),
-            );
+            let c = s.cfg.controller(kind, &Robot::nominal(&s.desc));
             match send(s, Command::Controller(Box::new(c))) {
                 Ok(()) => {
                     s.controller = kind;

@@ -1,0 +1,550 @@
+//! Constrained GPC: the absolute form's root criterion with the drives' torque limits
+//! |uᵢ(k+j)| ≤ u_max as constraints on the first M moves, and the allocation of each of
+//! those moves into the four drives part of the problem. A move is (h_j, z_j) with
+//!
+//! ```text
+//!   u_j = A⁺ h_j + ν z_j          (A ν = 0, ‖ν‖ = 1: the fourth drive's null space)
+//! ```
+//!
+//! so that the whole set of forces the drives can deliver, A·box, is open to the optimiser,
+//! not only the part where the minimum-norm DEMUX (eq. 6) alone stays in the box. z_j is
+//! weighed by `null_space_weight` × λ: without limits it is 0 and u_j = A⁺ h_j as before.
+//!
+//! The moves from M on stay unconstrained and are eliminated by the square-root Riccati
+//! recursion ([`super::riccati::cost_to_go`]); the first M are condensed into one
+//! least-squares problem ‖F v − f‖ in v = (h_0, z_0, …, h_{M−1}, z_{M−1}), triangularised
+//! by Householder QR (eq. 38–39) to ‖R v − c‖ + ρ, which with y = R v − c is a
+//! least-distance problem under the limits, solved by NNLS ([`crate::ldp`]). If the
+//! unconstrained optimum v = R⁻¹ c (eq. 40) already meets the limits, no NNLS runs: the
+//! first move then equals the unconstrained GPC's to rounding.
+
+use nalgebra::{Matrix3x4, Matrix4x3, Vector3, Vector4};
+use quartet_model::kinematics::Pose;
+
+use super::model::{Discrete, Vec6, Weights};
+use super::riccati::cost_to_go;
+use crate::ldp::{Ldp, LdpError};
+use crate::linalg::{back_substitute, householder_in_place};
+use crate::projection::{null_vector, pseudo_inverse};
+
+/// Largest number of constrained moves M.
+pub const MAX_MOVES: usize = 8;
+const MAX_V: usize = 4 * MAX_MOVES;
+/// Rows of the condensed problem: W_u h and the null-space weight per move (4 M), the
+/// outputs of X_1 … X_{M−1} (3 (M − 1)), the cost-to-go from X_M (≤ 6).
+const MAX_ROWS: usize = 4 * MAX_MOVES + 3 * (MAX_MOVES - 1) + 6;
+
+/// What a constrained solve gives.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Constrained {
+    /// The first move's drive torques (N m), within ±u_max.
+    pub u: Vector4<f64>,
+    /// The generalized forces they deliver, A u.
+    pub h: Vector3<f64>,
+    /// What the unconstrained criterion asks for the first move (the request).
+    pub request: Vector3<f64>,
+    /// Criterion value.
+    pub cost: f64,
+    /// Limits active in the solution (0: the unconstrained optimum met them).
+    pub active: usize,
+    /// The NNLS could not finish (iteration bound): the request was scaled into A·box along
+    /// its own direction instead ([`allocate`]).
+    pub fallback: bool,
+}
+
+/// Preallocated storage; build once per controller.
+#[derive(Clone, Debug)]
+pub struct ConstrainedSolver {
+    moves: usize,
+    null_weight: f64,
+    f: Vec<f64>,
+    ldp: Ldp,
+    plan: [f64; MAX_V],
+    last_moves: usize,
+}
+
+impl ConstrainedSolver {
+    /// A solver constraining the first `moves` moves (1..=[`MAX_MOVES`]), the null space
+    /// weighed by `null_weight` × λ.
+    pub fn new(moves: usize, null_weight: f64) -> Self {
+        assert!(
+            (1..=MAX_MOVES).contains(&moves),
+            "constrained moves {moves}"
+        );
+        ConstrainedSolver {
+            moves,
+            null_weight,
+            f: vec![0.0; MAX_ROWS * (MAX_V + 1)],
+            ldp: Ldp::default(),
+            plan: [0.0; MAX_V],
+            last_moves: 0,
+        }
+    }
+
+    /// The last plan v = (h_0, z_0, …) and the moves M it spans.
+    pub fn last_plan(&self) -> (&[f64], usize) {
+        (&self.plan[..4 * self.last_moves], self.last_moves)
+    }
+
+    /// Iterations of the last NNLS (0 when the unconstrained optimum was feasible).
+    pub fn iterations(&self) -> usize {
+        self.ldp.iterations
+    }
+
+    /// The first move of the absolute-form criterion over the preview `w` (N > M samples)
+    /// under |u| ≤ `u_max` (N m). `None` if A or the criterion is singular. Real-time safe.
+    pub fn solve(
+        &mut self,
+        m: &Discrete,
+        x0: &Vec6,
+        w: &[Pose],
+        wt: &Weights,
+        u_max: f64,
+    ) -> Option<Constrained> {
+        let Condensed {
+            moves: mv,
+            rows,
+            residual,
+            pinv,
+            nu,
+        } = self.condense(m, x0, w, wt)?;
+        let nv = 4 * mv;
+        let lda = rows;
+        let rhs = nv;
+        let f = &mut self.f[..lda * (nv + 1)];
+        let at = |r: usize, c: usize| r + c * lda;
+        let mut v = [0.0; MAX_V];
+        if !back_substitute(f, lda, nv, rhs, &mut v) {
+            return None;
+        }
+        let request = Vector3::new(v[0], v[1], v[2]);
+        let drive = |v: &[f64], j: usize| -> Vector4<f64> {
+            pinv * Vector3::new(v[4 * j], v[4 * j + 1], v[4 * j + 2]) + nu * v[4 * j + 3]
+        };
+        let within = |v: &[f64]| (0..mv).all(|j| drive(v, j).amax() <= u_max);
+        let (mut cost, mut active, mut fallback) = (residual, 0, false);
+        if !within(&v) {
+            // G v ≤ u_max, one row per move, drive and sign; with v = R⁻¹ (y + c) and
+            // K = G R⁻¹: −K y ≥ K c − u_max.
+            self.ldp.reset(nv, 8 * mv);
+            let mut k = [0.0; MAX_V];
+            let mut g = [0.0; MAX_V];
+            for j in 0..mv {
+                for i in 0..4 {
+                    for (s, sign) in [1.0, -1.0].into_iter().enumerate() {
+                        g[..nv].fill(0.0);
+                        for c in 0..3 {
+                            g[4 * j + c] = sign * pinv[(i, c)];
+                        }
+                        g[4 * j + 3] = sign * nu[i];
+                        // k R = g: forward substitution with Rᵀ.
+                        for a in 0..nv {
+                            let mut acc = g[a];
+                            for b in 0..a {
+                                acc -= f[at(b, a)] * k[b];
+                            }
+                            k[a] = acc / f[at(a, a)];
+                        }
+                        let kc: f64 = (0..nv).map(|a| k[a] * f[at(a, rhs)]).sum();
+                        for x in k[..nv].iter_mut() {
+                            *x = -*x;
+                        }
+                        self.ldp
+                            .set_constraint(8 * j + 2 * i + s, &k[..nv], kc - u_max);
+                    }
+                }
+            }
+            let mut y = [0.0; MAX_V];
+            match self.ldp.solve(&mut y[..nv]) {
+                Ok(()) => {
+                    cost = residual + y[..nv].iter().map(|v| v * v).sum::<f64>();
+                    // R v = y + c.
+                    for a in 0..nv {
+                        f[at(a, rhs)] += y[a];
+                    }
+                    if !back_substitute(f, lda, nv, rhs, &mut v) {
+                        return None;
+                    }
+                    active = (0..mv)
+                        .map(|j| {
+                            let u = drive(&v, j);
+                            u.iter().filter(|x| x.abs() >= u_max * (1.0 - 1e-9)).count()
+                        })
+                        .sum();
+                }
+                Err(LdpError::IterationLimit | LdpError::Infeasible) => fallback = true,
+            }
+        }
+        self.plan = v;
+        self.last_moves = mv;
+        let u = if fallback {
+            allocate(&pinv, &nu, &request, u_max).0
+        } else {
+            // Rounding may leave a limit exceeded by an ulp.
+            drive(&v, 0).map(|x| x.clamp(-u_max, u_max))
+        };
+        Some(Constrained {
+            u,
+            h: m.input * u,
+            request,
+            cost,
+            active,
+            fallback,
+        })
+    }
+
+    /// The quadratic program of the last [`condense`](Self::condense)d step, for
+    /// cross-checks against another solver: minimise ‖R v − c‖² subject to G v ≤ u_max.
+    /// Allocates; not for the loop.
+    pub fn qp(
+        &mut self,
+        m: &Discrete,
+        x0: &Vec6,
+        w: &[Pose],
+        wt: &Weights,
+    ) -> Option<(
+        nalgebra::DMatrix<f64>,
+        nalgebra::DVector<f64>,
+        nalgebra::DMatrix<f64>,
+    )> {
+        let c = self.condense(m, x0, w, wt)?;
+        let nv = 4 * c.moves;
+        let f = &self.f;
+        let at = |r: usize, col: usize| r + col * c.rows;
+        let r = nalgebra::DMatrix::from_fn(nv, nv, |i, j| if i <= j { f[at(i, j)] } else { 0.0 });
+        let rhs = nalgebra::DVector::from_fn(nv, |i, _| f[at(i, nv)]);
+        let g = nalgebra::DMatrix::from_fn(8 * c.moves, nv, |row, col| {
+            let (j, i, sign) = (
+                row / 8,
+                (row % 8) / 2,
+                if row % 2 == 0 { 1.0 } else { -1.0 },
+            );
+            match col.checked_sub(4 * j) {
+                Some(k @ 0..=2) => sign * c.pinv[(i, k)],
+                Some(3) => sign * c.nu[i],
+                _ => 0.0,
+            }
+        });
+        Some((r, rhs, g))
+    }
+
+    /// Builds and triangularises the condensed least-squares problem of the first M moves
+    /// in `self.f`: rows 0..4M of its first 4M columns hold R, its last column c.
+    fn condense(&mut self, m: &Discrete, x0: &Vec6, w: &[Pose], wt: &Weights) -> Option<Condensed> {
+        let mv = self.moves.min(w.len().saturating_sub(1));
+        if mv == 0 {
+            return None;
+        }
+        let to_go = cost_to_go(m, w, wt, mv)?;
+        let pinv = pseudo_inverse(&m.input)?;
+        let nu = null_vector(&m.input)?;
+        let nv = 4 * mv;
+        let rows = 4 * mv + 3 * (mv - 1) + to_go.rows;
+        let lda = rows;
+        let rhs = nv;
+        let f = &mut self.f[..lda * (nv + 1)];
+        f.fill(0.0);
+        let at = |r: usize, c: usize| r + c * lda;
+        // X_j = S_j v + s_j, built forward: S_{j+1} = A S_j + B E_j, s_{j+1} = A s_j + d.
+        let mut sens = [[0.0; MAX_V]; 6];
+        let mut free = [0.0; 6];
+        for i in 0..6 {
+            free[i] = x0[i];
+        }
+        let sqrt_null = self.null_weight * wt.input[0];
+        let mut r = 0;
+        for j in 0..mv {
+            if j >= 1 {
+                // W_y (C X_j − w_{j−1}).
+                for i in 0..3 {
+                    for c in 0..nv {
+                        f[at(r, c)] = wt.output[i] * sens[i][c];
+                    }
+                    f[at(r, rhs)] = wt.output[i] * (w[j - 1][i] - free[i]);
+                    r += 1;
+                }
+            }
+            for i in 0..3 {
+                f[at(r, 4 * j + i)] = wt.input[i];
+                r += 1;
+            }
+            f[at(r, 4 * j + 3)] = sqrt_null;
+            r += 1;
+            let mut next = [[0.0; MAX_V]; 6];
+            let mut next_free = [0.0; 6];
+            for i in 0..6 {
+                for k in 0..6 {
+                    let a = m.a[(i, k)];
+                    for c in 0..nv {
+                        next[i][c] += a * sens[k][c];
+                    }
+                    next_free[i] += a * free[k];
+                }
+                for k in 0..3 {
+                    next[i][4 * j + k] += m.b[(i, k)];
+                }
+                next_free[i] += m.d[i];
+            }
+            sens = next;
+            free = next_free;
+        }
+        // The cost-to-go from X_M: R_M (S_M v + s_M) − z_M.
+        for i in 0..to_go.rows {
+            let ri = &to_go.r[i];
+            for c in 0..nv {
+                f[at(r, c)] = (0..6).map(|k| ri[k] * sens[k][c]).sum();
+            }
+            f[at(r, rhs)] = to_go.z[i] - (0..6).map(|k| ri[k] * free[k]).sum::<f64>();
+            r += 1;
+        }
+        debug_assert_eq!(r, rows);
+        householder_in_place(f, lda, rows, nv + 1, nv);
+        let residual: f64 = (nv..rows).map(|i| f[at(i, rhs)].powi(2)).sum::<f64>() + to_go.cost;
+        Some(Condensed {
+            moves: mv,
+            rows,
+            residual,
+            pinv,
+            nu,
+        })
+    }
+}
+
+/// Drive torques for the generalized force `h` within ±`u_max`: A⁺ h plus the part of
+/// the null space ν that brings it into the box, if any does (the one nearest A⁺ h);
+/// otherwise h scaled down along its own direction as far as the box allows, with the null
+/// space used to go as far as possible. Returns (u, shortfall): shortfall = 1 − the scale
+/// (0: h delivered). Real-time safe.
+pub fn allocate(
+    pinv: &Matrix4x3<f64>,
+    nu: &Vector4<f64>,
+    h: &Vector3<f64>,
+    u_max: f64,
+) -> (Vector4<f64>, f64) {
+    let p = pinv * h;
+    // The z for which |p_i α + ν_i z| ≤ u_max for all i at a given α: an interval.
+    let interval = |alpha: f64| -> Option<(f64, f64)> {
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for i in 0..4 {
+            let (pi, ni) = (p[i] * alpha, nu[i]);
+            if ni.abs() < 1e-15 {
+                if pi.abs() > u_max {
+                    return None;
+                }
+                continue;
+            }
+            let (a, b) = ((-u_max - pi) / ni, (u_max - pi) / ni);
+            lo = lo.max(a.min(b));
+            hi = hi.min(a.max(b));
+        }
+        (lo <= hi).then_some((lo, hi))
+    };
+    let pick = |alpha: f64, (lo, hi): (f64, f64)| -> Vector4<f64> {
+        let z = 0.0f64.clamp(lo, hi);
+        (p * alpha + nu * z).map(|x| x.clamp(-u_max, u_max))
+    };
+    if let Some(iv) = interval(1.0) {
+        return (pick(1.0, iv), 0.0);
+    }
+    // Bisection on the scale: the feasible set of α is an interval containing 0.
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..50 {
+        let mid = 0.5 * (lo + hi);
+        if interval(mid).is_some() {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let iv = interval(lo).unwrap_or((0.0, 0.0));
+    (pick(lo, iv), 1.0 - lo)
+}
+
+/// The angle between two generalized forces (rad), in the units they come in (scale h_ψ
+/// by a length first to compare it with forces); 0 if either is zero.
+pub fn angle(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    // atan2 of |a × b| and a · b: exact near 0, where acos of the cosine loses half the
+    // digits.
+    a.cross(b).norm().atan2(a.dot(b))
+}
+
+/// Whether some drive torques within ±`u_max` deliver `h` exactly (h ∈ A·box).
+pub fn feasible(a: &Matrix3x4<f64>, h: &Vector3<f64>, u_max: f64) -> bool {
+    match (pseudo_inverse(a), null_vector(a)) {
+        (Some(p), Some(nu)) => allocate(&p, &nu, h, u_max).1 == 0.0,
+        _ => false,
+    }
+}
+
+/// What [`ConstrainedSolver::condense`] leaves besides the triangularised problem.
+struct Condensed {
+    moves: usize,
+    rows: usize,
+    residual: f64,
+    pinv: Matrix4x3<f64>,
+    nu: Vector4<f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gpc::model::{discretise, state};
+    use crate::gpc::riccati::RiccatiSolver;
+    use crate::projection::demux;
+    use nalgebra::{DMatrix, DVector};
+    use quartet_model::trajectory::Trajectory;
+    use quartet_model::{Description, Robot};
+
+    struct Case {
+        m: Discrete,
+        x0: Vec6,
+        w: Vec<Pose>,
+        wt: Weights,
+    }
+
+    /// Fig. 7 at t, the estimate off the reference by (dx, dy, dψ) and moving at its speed.
+    fn case(t: f64, off: Vector3<f64>) -> Case {
+        let robot = Robot::nominal(&Description::default_robot());
+        let tr = Trajectory::fig7();
+        let s = tr.sample(t);
+        let x = s.x + off;
+        let mut w = vec![Pose::zeros(); 20];
+        tr.preview(t, 1e-3, &mut w);
+        Case {
+            m: discretise(&robot, &x, &s.xdot, 1e-3).unwrap(),
+            x0: state(&x, &s.xdot),
+            w,
+            wt: Weights::new(1e-4, 0.05),
+        }
+    }
+
+    /// The QP solved by Clarabel: min ‖R v − c‖² s.t. G v ≤ u_max.
+    fn clarabel(r: &DMatrix<f64>, c: &DVector<f64>, g: &DMatrix<f64>, u_max: f64) -> Vec<f64> {
+        use clarabel::algebra::CscMatrix;
+        use clarabel::solver::{
+            DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
+        };
+        let n = r.ncols();
+        let p = 2.0 * r.transpose() * r;
+        let rows: Vec<Vec<f64>> = (0..n)
+            .map(|i| {
+                (0..n)
+                    .map(|j| if i <= j { p[(i, j)] } else { 0.0 })
+                    .collect()
+            })
+            .collect();
+        let pm = CscMatrix::from(rows.iter().map(|r| r.as_slice()));
+        let q: Vec<f64> = (-2.0 * r.transpose() * c).iter().copied().collect();
+        let grows: Vec<Vec<f64>> = (0..g.nrows())
+            .map(|i| g.row(i).iter().copied().collect())
+            .collect();
+        let am = CscMatrix::from(grows.iter().map(|r| r.as_slice()));
+        let b = vec![u_max; g.nrows()];
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .tol_gap_abs(1e-12)
+            .tol_gap_rel(1e-12)
+            .tol_feas(1e-12)
+            .build()
+            .unwrap();
+        let cones = [NonnegativeConeT(g.nrows())];
+        let mut s = DefaultSolver::new(&pm, &q, &am, &b, &cones, settings).unwrap();
+        s.solve();
+        assert!(
+            matches!(
+                s.solution.status,
+                SolverStatus::Solved | SolverStatus::AlmostSolved
+            ),
+            "{:?}",
+            s.solution.status
+        );
+        s.solution.x.clone()
+    }
+
+    #[test]
+    fn without_active_limits_it_is_the_unconstrained_gpc() {
+        for (t, off) in [
+            (1.2, Vector3::new(1e-4, -5e-5, 1e-3)),
+            (0.3, Vector3::new(-2e-4, 1e-4, -2e-3)),
+            (2.5, Vector3::zeros()),
+        ] {
+            let c = case(t, off);
+            let mut s = ConstrainedSolver::new(4, 0.01);
+            let got = s.solve(&c.m, &c.x0, &c.w, &c.wt, 1e6).unwrap();
+            let (h, _) = RiccatiSolver.solve(&c.m, &c.x0, &c.w, None, &c.wt).unwrap();
+            let u = demux(&c.m.input, &h).unwrap();
+            assert_eq!((got.active, got.fallback, s.iterations()), (0, false, 0));
+            assert!((got.h - h).norm() <= 1e-9 * h.norm(), "{} vs {h}", got.h);
+            assert!((got.u - u).norm() <= 1e-9 * u.norm(), "{} vs {u}", got.u);
+            assert!((got.request - h).norm() <= 1e-9 * h.norm());
+        }
+    }
+
+    #[test]
+    fn active_limits_are_met_and_the_optimum_is_clarabels() {
+        for (t, off, frac) in [
+            (1.2, Vector3::new(1e-3, -5e-4, 1e-2), 0.5),
+            (0.3, Vector3::new(-2e-3, 1e-3, -2e-2), 0.3),
+            (2.5, Vector3::new(5e-4, 5e-4, 0.0), 0.7),
+        ] {
+            let c = case(t, off);
+            let mut free = ConstrainedSolver::new(4, 0.01);
+            let unlimited = free.solve(&c.m, &c.x0, &c.w, &c.wt, 1e6).unwrap();
+            let u_max = frac * unlimited.u.amax();
+            let mut s = ConstrainedSolver::new(4, 0.01);
+            let got = s.solve(&c.m, &c.x0, &c.w, &c.wt, u_max).unwrap();
+            assert!(!got.fallback && got.active > 0, "{got:?}");
+            assert!(got.u.amax() <= u_max, "{} beyond {u_max}", got.u.amax());
+            assert!((c.m.input * got.u - got.h).norm() < 1e-12);
+            let (r, rhs, g) = s.qp(&c.m, &c.x0, &c.w, &c.wt).unwrap();
+            let x = clarabel(&r, &rhs, &g, u_max);
+            let (v_ours, _) = s.last_plan();
+            let obj = |v: &[f64]| (&r * DVector::from_column_slice(v) - &rhs).norm_squared();
+            let viol = |v: &[f64]| (&g * DVector::from_column_slice(v)).amax() - u_max;
+            // Ours sits on the limits, Clarabel's interior point ~1e-8 inside them: the
+            // criterion is flat enough there (the null space weighs little) that the
+            // plans differ by 1e-5 u_max in the worst drive at a criterion 1e-7 lower.
+            assert!(viol(v_ours) <= 1e-9 * u_max, "violates by {}", viol(v_ours));
+            assert!(
+                obj(v_ours) <= obj(&x) * (1.0 + 1e-6),
+                "t = {t}: criterion {} above Clarabel's {}",
+                obj(v_ours),
+                obj(&x)
+            );
+            let u_ref = pseudo_inverse(&c.m.input).unwrap() * Vector3::new(x[0], x[1], x[2])
+                + null_vector(&c.m.input).unwrap() * x[3];
+            assert!(
+                (got.u - u_ref).amax() < 1e-4 * u_max,
+                "t = {t}: NNLS {} vs Clarabel {u_ref}",
+                got.u
+            );
+        }
+    }
+
+    #[test]
+    fn allocation_uses_the_null_space_then_keeps_the_direction() {
+        let c = case(1.2, Vector3::zeros());
+        let a = c.m.input;
+        let (pinv, nu) = (pseudo_inverse(&a).unwrap(), null_vector(&a).unwrap());
+        let h = a * Vector4::new(0.3, -0.3, 0.3, -0.3);
+        let u_min = (pinv * h).amax();
+        // Some drive beyond the limit under the minimum-norm DEMUX, yet h within A·box.
+        let mut found = None;
+        for k in 1..200 {
+            let lim = u_min * (1.0 - k as f64 * 0.005);
+            if feasible(&a, &h, lim) {
+                found = Some(lim);
+            }
+        }
+        let lim = found.expect("the null space reaches below the minimum-norm peak");
+        let (u, short) = allocate(&pinv, &nu, &h, lim);
+        assert_eq!(short, 0.0);
+        assert!(u.amax() <= lim && (a * u - h).norm() < 1e-12 * h.norm().max(1.0));
+        // Half of that limit: h is out of reach; the direction is kept, the shortfall told.
+        let (u, short) = allocate(&pinv, &nu, &h, 0.5 * lim);
+        let got = a * u;
+        assert!(short > 0.0 && short < 1.0 && u.amax() <= 0.5 * lim);
+        assert!(angle(&got, &h) < 1e-9, "{}", angle(&got, &h));
+        assert!(((1.0 - short) - got.norm() / h.norm()).abs() < 1e-9);
+    }
+}
