@@ -94,10 +94,13 @@ impl Controller {
     /// The controller `kind` for the nominal robot and sample time `period` (s).
     pub fn new(kind: ControllerKind, cfg: &ControlConfig, nominal: &Robot, period: f64) -> Self {
         let limit = nominal.drive.torque_limit();
+        let inverse = projection::Inverse::new(nominal.platform_radius());
         match kind {
-            ControllerKind::Psd => Controller::Psd(psd::Psd::new(&cfg.psd, period, limit, false)),
+            ControllerKind::Psd => {
+                Controller::Psd(psd::Psd::new(&cfg.psd, period, limit, inverse, false))
+            }
             ControllerKind::PsdProjection => {
-                Controller::Psd(psd::Psd::new(&cfg.psd, period, limit, true))
+                Controller::Psd(psd::Psd::new(&cfg.psd, period, limit, inverse, true))
             }
             ControllerKind::Gpc => {
                 Controller::Gpc(Box::new(gpc::Gpc::new(&cfg.gpc, nominal, period, false)))

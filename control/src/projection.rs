@@ -13,6 +13,75 @@ fn gram_inverse(a: &Matrix3x4<f64>) -> Option<Matrix3<f64>> {
     (a * a.transpose()).cholesky().map(|c| c.inverse())
 }
 
+/// Beyond this unit-consistent condition number cond(D A) the pseudo-inverse is damped:
+/// twice the safety's default `max_scaled_condition` (10), so that inside the envelope the
+/// safety keeps nothing changes, and if its limit is raised the DEMUX and the projection
+/// still do not amplify by more than this.
+pub const DAMPING_ONSET_CONDITION: f64 = 20.0;
+
+/// The (damped) pseudo-inverse of A in unit-consistent form. D = diag(1, 1, 1/L) turns the
+/// moment row of A into forces at the radius L; with S = D A and its singular values
+/// σ₁ ≥ σ₂ ≥ σ₃, cond(D A) = σ₁/σ₃. Up to `onset` the exact A⁺ = Aᵀ (A Aᵀ)⁻¹ (the same
+/// arithmetic as [`demux`], bit for bit); beyond it the damped least-squares inverse
+/// (Nakamura & Hanafusa 1986) A⁺ = Aᵀ D (S Sᵀ + μ² I)⁻¹ D with μ² = σ₀² − σ₃²,
+/// σ₀ = σ₁/onset: the smallest singular value is lifted to σ₀, so no direction is
+/// amplified by more than `onset` times the best one, and μ grows from 0 at the onset
+/// (continuous in the pose).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Inverse {
+    /// L of D (m): the platform radius, as the safety's cond(D A).
+    pub length_m: f64,
+    /// cond(D A) beyond which the inverse is damped.
+    pub onset: f64,
+}
+
+impl Inverse {
+    /// The inverse for a platform of radius `length_m`, damped beyond
+    /// [`DAMPING_ONSET_CONDITION`].
+    pub fn new(length_m: f64) -> Self {
+        Inverse {
+            length_m,
+            onset: DAMPING_ONSET_CONDITION,
+        }
+    }
+
+    /// G with A⁺ = Aᵀ G: (A Aᵀ)⁻¹, or its damped form D (S Sᵀ + μ² I)⁻¹ D; and μ² (0:
+    /// undamped). `None` when A has lost rank. Real-time safe.
+    pub fn gram(&self, a: &Matrix3x4<f64>) -> Option<(Matrix3<f64>, f64)> {
+        let d = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / self.length_m));
+        let s = d * a;
+        let sst = s * s.transpose();
+        let ev = sst.symmetric_eigenvalues();
+        let (hi, lo) = (ev.max(), ev.min().max(0.0));
+        if !(hi > 0.0 && hi.is_finite()) {
+            return None;
+        }
+        // cond(D A)² = σ₁² / σ₃².
+        let sigma0_sq = hi / (self.onset * self.onset);
+        if lo >= sigma0_sq {
+            return Some((gram_inverse(a)?, 0.0));
+        }
+        let mu2 = sigma0_sq - lo;
+        let damped = (sst + Matrix3::identity() * mu2).cholesky()?.inverse();
+        Some((d * damped * d, mu2))
+    }
+
+    /// P = Aᵀ G A, eq. (12) (damped beyond the onset). Real-time safe.
+    pub fn projection(&self, a: &Matrix3x4<f64>) -> Option<Matrix4<f64>> {
+        Some(a.transpose() * self.gram(a)?.0 * a)
+    }
+
+    /// The DEMUX u = Aᵀ G h, eq. (6) (damped beyond the onset). Real-time safe.
+    pub fn demux(&self, a: &Matrix3x4<f64>, h: &Vector3<f64>) -> Option<Vector4<f64>> {
+        Some(a.transpose() * (self.gram(a)?.0 * h))
+    }
+
+    /// A⁺ = Aᵀ G (4 × 3) (damped beyond the onset). Real-time safe.
+    pub fn pinv(&self, a: &Matrix3x4<f64>) -> Option<Matrix4x3<f64>> {
+        Some(a.transpose() * self.gram(a)?.0)
+    }
+}
+
 /// P = Aᵀ (A Aᵀ)⁻¹ A, eq. (12). Real-time safe.
 pub fn projection(a: &Matrix3x4<f64>) -> Option<Matrix4<f64>> {
     Some(a.transpose() * gram_inverse(a)? * a)
@@ -104,6 +173,76 @@ mod tests {
             let pinv = pseudo_inverse(&a).unwrap();
             prop_assert!((a * pinv - Matrix3::identity()).amax() < 1e-9);
         }
+    }
+
+    /// A 3 × 4 input matrix with the unit-consistent singular values `sigma` (L = 0.05 m).
+    fn with_singular_values(sigma: [f64; 3]) -> Matrix3x4<f64> {
+        let u = nalgebra::Rotation3::from_euler_angles(0.3, -0.7, 1.1).into_inner();
+        let q = Matrix4::from_fn(|i, j| ((i * 4 + j) as f64 * 0.7).sin())
+            .qr()
+            .q();
+        let mut s = Matrix3x4::zeros();
+        for i in 0..3 {
+            s[(i, i)] = sigma[i];
+        }
+        let scaled = u * s * q.transpose();
+        Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.05)) * scaled
+    }
+
+    #[test]
+    fn inside_the_onset_the_inverse_is_the_exact_one_bit_for_bit() {
+        let inv = Inverse::new(0.05);
+        let a = with_singular_values([3.0, 1.0, 3.0 / 19.0]); // cond 19
+        let h = Vector3::new(1.0, -2.0, 0.03);
+        assert_eq!(inv.gram(&a).unwrap().1, 0.0);
+        assert_eq!(inv.demux(&a, &h), demux(&a, &h));
+        assert_eq!(inv.projection(&a), projection(&a));
+        assert_eq!(inv.pinv(&a).unwrap(), pseudo_inverse(&a).unwrap());
+    }
+
+    #[test]
+    fn beyond_the_onset_no_direction_is_amplified_more_than_onset_times() {
+        let inv = Inverse::new(0.05);
+        for cond in [25.0, 1e3, 1e6, 1e12] {
+            let a = with_singular_values([3.0, 1.0, 3.0 / cond]);
+            let (g, mu2) = inv.gram(&a).unwrap();
+            assert!(mu2 > 0.0);
+            // The gain of the scaled DEMUX, S⁺ = Sᵀ (S Sᵀ + μ² I)⁻¹, is at most
+            // max σ/(σ² + μ²) ≤ 1/σ₀ = onset/σ₁, where the exact one is cond/σ₁.
+            let d = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / 0.05));
+            let s = d * a;
+            let dinv = d.try_inverse().unwrap();
+            let gain = (a.transpose() * g * dinv)
+                .svd(false, false)
+                .singular_values
+                .max();
+            let exact = s.svd(false, false).singular_values.min().recip();
+            assert!(
+                gain <= 20.0 / 3.0 * (1.0 + 1e-9),
+                "cond {cond}: gain {gain}"
+            );
+            assert!(exact > gain, "cond {cond}: {exact} vs {gain}");
+        }
+        // A has lost rank entirely: the damped DEMUX still answers, bounded.
+        let a = with_singular_values([3.0, 1.0, 0.0]);
+        let u = inv.demux(&a, &Vector3::new(1.0, 1.0, 0.05)).unwrap();
+        assert!(u.norm() < 20.0 / 3.0 * 2.0, "{u}");
+    }
+
+    #[test]
+    fn the_damping_sets_in_continuously_at_the_onset() {
+        let inv = Inverse::new(0.05);
+        let h = Vector3::new(0.4, -0.1, 0.01);
+        let below = inv
+            .demux(&with_singular_values([3.0, 1.0, 3.0 / 19.999]), &h)
+            .unwrap();
+        let above = inv
+            .demux(&with_singular_values([3.0, 1.0, 3.0 / 20.001]), &h)
+            .unwrap();
+        assert!(
+            (below - above).norm() < 1e-3 * below.norm(),
+            "{below} vs {above}"
+        );
     }
 
     #[test]

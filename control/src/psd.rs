@@ -12,7 +12,7 @@
 use nalgebra::{Matrix4, Vector4};
 
 use super::config::PsdConfig;
-use super::projection::projection;
+use super::projection::Inverse;
 use super::{ControlError, ControlInput, ControlOutput};
 use quartet_model::kinematics::wrap_angle;
 
@@ -22,6 +22,7 @@ pub struct Psd {
     cfg: PsdConfig,
     period: f64,
     torque_limit: f64,
+    inverse: Inverse,
     projection: bool,
     sum: Vector4<f64>,
     deriv: Vector4<f64>,
@@ -31,12 +32,20 @@ pub struct Psd {
 }
 
 impl Psd {
-    /// PSD controllers for sample time `period` (s) and drive torque limit (N m).
-    pub fn new(cfg: &PsdConfig, period: f64, torque_limit: f64, projection: bool) -> Self {
+    /// PSD controllers for sample time `period` (s) and drive torque limit (N m), the
+    /// projection formed by `inverse` (damped near singular poses).
+    pub fn new(
+        cfg: &PsdConfig,
+        period: f64,
+        torque_limit: f64,
+        inverse: Inverse,
+        projection: bool,
+    ) -> Self {
         Psd {
             cfg: cfg.clone(),
             period,
             torque_limit,
+            inverse,
             projection,
             sum: Vector4::zeros(),
             deriv: Vector4::zeros(),
@@ -80,7 +89,10 @@ impl Psd {
         self.last_error = Some(e);
         let tf = self.cfg.derivative_filter_s;
         self.deriv = self.deriv * (tf / (tf + t)) + de * (self.cfg.kd_nm_s_per_rad / (tf + t));
-        let p = projection(&inp.a).ok_or(ControlError::Singular)?;
+        let p = self
+            .inverse
+            .projection(&inp.a)
+            .ok_or(ControlError::Singular)?;
         if let Some(u) = self.take_over.take() {
             let l = self.torque_limit;
             self.sum = (u - e * self.cfg.kp_nm_per_rad - self.deriv).map(|s| s.clamp(-l, l));

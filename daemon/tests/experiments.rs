@@ -1,15 +1,21 @@
 //! The paper's experiments reproduced offline: the acceptance conditions of each.
 
-use quartet::experiment::{run, Experiment};
+use quartet::experiment::{run, Actuators, Experiment};
 use quartet_control::ControlConfig;
 use quartet_model::Description;
 use serde_json::Value;
 
+/// The experiment as `quartet experiment` runs it: with the drives as in the HIL loop.
 fn summary(which: Experiment) -> Value {
+    summary_with(which, Actuators::Hil)
+}
+
+fn summary_with(which: Experiment, actuators: Actuators) -> Value {
     run(
         which,
         &Description::default_robot(),
         &ControlConfig::default(),
+        actuators,
     )
     .unwrap()
     .summary
@@ -48,34 +54,46 @@ fn fig8_unproductive_sum_grows_then_the_projection_removes_it_without_a_bump() {
 
 #[test]
 fn fig9_gpc_loads_the_motors_less_than_psd_and_tracks_as_well() {
-    let s = summary(Experiment::Fig9);
+    // Fig. 9's claims hold with the HIL drives (the encoders a period old, the current
+    // loop's lag) as with the ideal ones the tuning was chosen on.
+    for actuators in [Actuators::Hil, Actuators::Ideal] {
+        fig9_claims(&summary_with(Experiment::Fig9, actuators), actuators);
+    }
+}
+
+fn fig9_claims(s: &Value, actuators: Actuators) {
     eprintln!("{s}");
-    let psd_load = f(&s, &["psd", "motor_load"]);
-    let psd_rms = f(&s, &["psd", "rms_error_mm"]);
+    let psd_load = f(s, &["psd", "motor_load"]);
+    let psd_rms = f(s, &["psd", "rms_error_mm"]);
     // Fig. 9's claim for both GPC forms: less motor load than even PSD + projection.
-    let projection_load = f(&s, &["psd-projection", "motor_load"]);
+    let projection_load = f(s, &["psd-projection", "motor_load"]);
     for gpc in ["gpc", "gpc-incremental"] {
         assert!(
-            f(&s, &[gpc, "motor_load"]) < 0.5 * projection_load,
+            f(s, &[gpc, "motor_load"]) < 0.5 * projection_load,
             "{gpc} motor load"
         );
         assert!(
-            f(&s, &[gpc, "rms_error_mm"]) <= 1.5 * psd_rms,
+            f(s, &[gpc, "rms_error_mm"]) <= 1.5 * psd_rms,
             "{gpc} RMS error"
         );
     }
-    // The incremental form at the tuning of λ_inc = 2e-4: 0.064 N² m² s at 0.0141 mm RMS
-    // (λ_inc = 1e-5 gave 0.395 at 0.0150 mm).
-    let inc = |k| f(&s, &["gpc-incremental", k]);
+    // The incremental form at the tuning of λ_inc = 2e-4, ideal drives: 0.064 N² m² s at
+    // 0.0141 mm RMS (λ_inc = 1e-5 gave 0.395 at 0.0150 mm); the HIL drives' period of
+    // delay costs it 0.071 at 0.0170 mm.
+    let inc = |k| f(s, &["gpc-incremental", k]);
+    let (load, rms) = match actuators {
+        Actuators::Ideal => (0.07, 0.015),
+        Actuators::Hil => (0.075, 0.018),
+    };
     assert!(
-        inc("motor_load") < 0.07 && inc("rms_error_mm") < 0.015,
-        "{s}"
+        inc("motor_load") < load && inc("rms_error_mm") < rms,
+        "{actuators:?}: {s}"
     );
     // The projection also removes PSD's fighting during the motion.
-    assert!(f(&s, &["psd-projection", "motor_load"]) < psd_load);
+    assert!(f(s, &["psd-projection", "motor_load"]) < psd_load);
     for k in ["psd", "psd-projection", "gpc", "gpc-incremental"] {
         assert!(
-            f(&s, &[k, "true_rms_error_mm"]) >= f(&s, &[k, "rms_error_mm"]),
+            f(s, &[k, "true_rms_error_mm"]) >= f(s, &[k, "rms_error_mm"]),
             "{k}: the calibration bias is not observable"
         );
     }
@@ -118,8 +136,8 @@ fn limits_constrained_gpc_stays_within_them_and_tracks_better_than_clipping() {
     // null space used); clipping each drive turns it by degrees.
     assert!(con("max_angle_feasible_deg") <= 1.0, "{s}");
     assert!(clip("max_angle_feasible_deg") > 2.0, "{s}");
-    // Measured 0.155 against 0.178 mm RMS (0.87×), 0.96 against 1.10 mm at most: the
-    // error left is where no allocation delivers what the trajectory needs (220 cycles).
+    // Measured 0.154 against 0.178 mm RMS (0.86×), 0.95 against 1.10 mm at most: the
+    // error left is where no allocation delivers what the trajectory needs (224 cycles).
     assert!(con("rms_error_mm") < 0.9 * clip("rms_error_mm"), "{s}");
     assert!(con("max_error_mm") < 0.9 * clip("max_error_mm"), "{s}");
     assert!(

@@ -2,7 +2,8 @@
 //! (tests/fixtures/f082af7/): `quartet replay` reproduces every recorded command of each
 //! controller's recording bit for bit, and `quartet experiment fig8|fig9|offset --json`
 //! prints exactly what it printed then, with the controller tuning of then
-//! (`control.toml`: the incremental GPC has been retuned since).
+//! (`control.toml`: the incremental GPC has been retuned since) and the ideal actuators of
+//! then (`--actuators ideal`: the HIL drives are modelled since).
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -59,6 +60,10 @@ fn experiments_print_what_they_printed_then() {
             out.to_str().unwrap(),
             "--control",
             then_tuning.to_str().unwrap(),
+            // The drives of then: ideal torque sources (the HIL drives' delay and current
+            // loop are modelled since, and are the default).
+            "--actuators",
+            "ideal",
         ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         // Every key printed then is printed now with the same value (to the last bit), a

@@ -108,6 +108,12 @@ pub struct Robot {
 }
 
 impl Robot {
+    /// The platform's radius (m): where the legs attach, the L of the unit-consistent
+    /// cond(D A), D = diag(1, 1, 1/L).
+    pub fn platform_radius(&self) -> f64 {
+        self.legs[0].attach.norm()
+    }
+
     /// The nominal model of a description: what the controller believes.
     pub fn nominal(d: &Description) -> Self {
         let g = &d.geometry;

@@ -122,7 +122,7 @@ impl Bridge {
         let s = &cfg.safety;
         // The attachment points lie on the platform's circle: its radius is the L of the
         // unit-consistent cond(D A).
-        let limits = cfg.limits_for_platform_radius(nominal.legs[0].attach.norm());
+        let limits = cfg.limits_for_platform_radius(nominal.platform_radius());
         Bridge {
             est: Estimator::new(cfg.estimator.alpha, period, start),
             torque_per_amp: nominal.drive.torque_per_amp(),

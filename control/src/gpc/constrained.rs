@@ -25,7 +25,7 @@ use super::model::{Discrete, Vec6, Weights};
 use super::riccati::cost_to_go;
 use crate::ldp::{Ldp, LdpError};
 use crate::linalg::{back_substitute, householder_in_place};
-use crate::projection::{null_vector, pseudo_inverse};
+use crate::projection::{null_vector, Inverse};
 
 /// Largest number of constrained moves M.
 pub const MAX_MOVES: usize = 8;
@@ -56,6 +56,7 @@ pub struct Constrained {
 #[derive(Clone, Debug)]
 pub struct ConstrainedSolver {
     moves: usize,
+    inverse: Inverse,
     null_weight: f64,
     f: Vec<f64>,
     ldp: Ldp,
@@ -73,12 +74,20 @@ impl ConstrainedSolver {
         );
         ConstrainedSolver {
             moves,
+            inverse: Inverse::new(0.05),
             null_weight,
             f: vec![0.0; MAX_ROWS * (MAX_V + 1)],
             ldp: Ldp::default(),
             plan: [0.0; MAX_V],
             last_moves: 0,
         }
+    }
+
+    /// The pseudo-inverse A⁺ of its allocation u = A⁺ h + ν z (default: unit-consistent at
+    /// L = 0.05 m, damped beyond cond(D A) = 20).
+    pub fn with_inverse(mut self, inverse: Inverse) -> Self {
+        self.inverse = inverse;
+        self
     }
 
     /// The last plan v = (h_0, z_0, …) and the moves M it spans.
@@ -236,7 +245,7 @@ impl ConstrainedSolver {
             return None;
         }
         let to_go = cost_to_go(m, w, wt, mv)?;
-        let pinv = pseudo_inverse(&m.input)?;
+        let pinv = self.inverse.pinv(&m.input)?;
         let nu = null_vector(&m.input)?;
         let nv = 4 * mv;
         let rows = 4 * mv + 3 * (mv - 1) + to_go.rows;
@@ -370,7 +379,7 @@ pub fn angle(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
 
 /// Whether some drive torques within ±`u_max` deliver `h` exactly (h ∈ A·box).
 pub fn feasible(a: &Matrix3x4<f64>, h: &Vector3<f64>, u_max: f64) -> bool {
-    match (pseudo_inverse(a), null_vector(a)) {
+    match (crate::projection::pseudo_inverse(a), null_vector(a)) {
         (Some(p), Some(nu)) => allocate(&p, &nu, h, u_max).1 == 0.0,
         _ => false,
     }
@@ -390,7 +399,7 @@ mod tests {
     use super::*;
     use crate::gpc::model::{discretise, state};
     use crate::gpc::riccati::RiccatiSolver;
-    use crate::projection::demux;
+    use crate::projection::{demux, pseudo_inverse};
     use nalgebra::{DMatrix, DVector};
     use quartet_model::trajectory::Trajectory;
     use quartet_model::{Description, Robot};

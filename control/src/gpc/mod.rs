@@ -2,7 +2,8 @@
 //! (20) from the reduced dynamics linearised at the current state, the root criterion
 //! (32)–(36) solved by QR (dense, paper-faithful) or by the square-root Riccati recursion
 //! (structured, same first move), the first move only, (41) for the incremental form, then
-//! the DEMUX h → u by the minimum-norm pseudo-inverse (eq. 6).
+//! the DEMUX h → u by the minimum-norm pseudo-inverse (eq. 6), damped near singular poses
+//! ([`crate::projection::Inverse`]).
 //!
 //! The incremental form is made offset-free under constant unmodelled forces by the
 //! integrated disturbance of state-space GPC (Ordys & Clarke 1993): a constant generalized
@@ -22,7 +23,7 @@ use self::dense::DenseSolver;
 use self::model::{discretise, state, Discrete, Vec6, Weights};
 use self::riccati::RiccatiSolver;
 use super::config::{GpcConfig, GpcSolver};
-use super::projection::demux;
+use super::projection::Inverse;
 use super::{ControlError, ControlInput, ControlOutput};
 
 /// The GPC controller.
@@ -32,6 +33,7 @@ pub struct Gpc {
     incremental: bool,
     period: f64,
     model: Robot,
+    inverse: Inverse,
     dense: Option<DenseSolver>,
     /// The constrained form's solver and the drives' torque limit (N m).
     constrained: Option<(ConstrainedSolver, f64)>,
@@ -49,6 +51,7 @@ impl Gpc {
             cfg: cfg.clone(),
             incremental,
             period,
+            inverse: Inverse::new(nominal.platform_radius()),
             model,
             dense: (cfg.solver == GpcSolver::Dense).then(|| DenseSolver::new(cfg.horizon)),
             constrained: None,
@@ -63,7 +66,8 @@ impl Gpc {
     pub fn constrained(cfg: &GpcConfig, nominal: &Robot, period: f64, u_max: f64) -> Self {
         let mut g = Self::new(cfg, nominal, period, false);
         g.constrained = Some((
-            ConstrainedSolver::new(cfg.constraint_moves, cfg.null_space_weight),
+            ConstrainedSolver::new(cfg.constraint_moves, cfg.null_space_weight)
+                .with_inverse(g.inverse),
             u_max,
         ));
         g
@@ -167,7 +171,10 @@ impl Gpc {
         }; // (41)
         self.h_prev = h;
         out.h = h;
-        out.u = demux(&m.input, &h).ok_or(ControlError::Singular)?;
+        out.u = self
+            .inverse
+            .demux(&m.input, &h)
+            .ok_or(ControlError::Singular)?;
         out.cost = cost;
         out.request = h;
         out.limits_active = 0;

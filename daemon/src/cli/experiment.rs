@@ -43,6 +43,19 @@ pub struct ExperimentArgs {
     /// Also write each run as an MCAP recording (next to its CSV) for `quartet analyze`.
     #[arg(long)]
     record: bool,
+    /// The simulated drives: `hil` as quartet-plantsim's in the lockstep HIL loop (the
+    /// encoders a period old, the current loop's lag), `ideal` torque sources read at the
+    /// sample instant (the paper's simulation; results before issue 16).
+    #[arg(long, value_enum, default_value = "hil")]
+    actuators: ActuatorsArg,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum ActuatorsArg {
+    /// As the HIL drives.
+    Hil,
+    /// Ideal torque sources.
+    Ideal,
 }
 
 pub fn load_robot(path: Option<&PathBuf>) -> Result<Description> {
@@ -114,7 +127,11 @@ pub fn run(args: ExperimentArgs) -> Result<ExitCode> {
         Which::Offset => Experiment::Offset,
         Which::Limits => Experiment::Limits,
     };
-    let outcome = experiment::run(which, &desc, &cfg).context("simulation")?;
+    let actuators = match args.actuators {
+        ActuatorsArg::Hil => experiment::Actuators::Hil,
+        ActuatorsArg::Ideal => experiment::Actuators::Ideal,
+    };
+    let outcome = experiment::run(which, &desc, &cfg, actuators).context("simulation")?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let name = outcome.summary["experiment"]

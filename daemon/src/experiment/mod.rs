@@ -26,7 +26,9 @@ use quartet_model::trajectory::Trajectory;
 use quartet_model::{Description, Robot};
 use serde_json::{json, Value};
 
-use self::sim::{at, mean_over, motor_load, position_error, simulate, Cycle, Scenario, SimError};
+use self::sim::{
+    at, mean_over, motor_load, position_error, simulate, Actuation, Cycle, Scenario, SimError,
+};
 use quartet_control::{ControlConfig, ControllerKind};
 
 /// Which experiment.
@@ -52,9 +54,10 @@ pub const OFFSET_TILT_DEG: f64 = 2.0;
 /// Speed-up of Fig. 7 in the limits experiment.
 pub const LIMITS_SPEEDUP: f64 = 1.5;
 /// The drives' current limit in the limits experiment (A). At 1.5× speed the unconstrained
-/// GPC asks up to 0.770 A of one drive; at 0.6 A the clipped GPC saturates in 511 of its
-/// 4000 cycles, and in 220 of them no allocation at all delivers what it asks (measured:
-/// 0.7 A saturates 77 cycles, none beyond reach; 0.5 A leaves both 6–8 mm behind).
+/// GPC asks up to 0.765 A of one drive (HIL drives); at 0.6 A the clipped GPC saturates in
+/// 527 of its 4000 cycles, and in 224 cycles of the constrained run no allocation at all
+/// delivers what the criterion asks (measured with ideal drives: 0.7 A saturates 77
+/// cycles, none beyond reach; 0.5 A leaves both 6–8 mm behind).
 pub const LIMITS_CURRENT_A: f64 = 0.6;
 
 /// Result of an experiment: the JSON summary and the time series per run.
@@ -69,7 +72,24 @@ fn mm(v: f64) -> f64 {
     v * 1e3
 }
 
-fn scenario(controller: ControllerKind, duration_s: f64, trajectory: Trajectory) -> Scenario {
+/// The drives the experiments simulate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Actuators {
+    /// As the HIL drives in lockstep: a period of measurement delay and the current loop
+    /// ([`Actuation::hil`]). What offline bounds should mean: the same as HIL ones.
+    #[default]
+    Hil,
+    /// Ideal torque sources read at the sample instant (the paper's simulation, and these
+    /// experiments until issue 16: the fixtures of tests/fixtures/f082af7 were made so).
+    Ideal,
+}
+
+fn scenario(
+    actuation: Actuation,
+    controller: ControllerKind,
+    duration_s: f64,
+    trajectory: Trajectory,
+) -> Scenario {
     Scenario {
         controller,
         duration_s,
@@ -78,23 +98,35 @@ fn scenario(controller: ControllerKind, duration_s: f64, trajectory: Trajectory)
         trajectory,
         projection_on_at_s: None,
         anti_windup: true,
+        actuation,
     }
 }
 
-/// Runs an experiment on the robot `desc` with controller settings `cfg`.
+/// Runs an experiment on the robot `desc` with controller settings `cfg` and the drives
+/// `actuators`.
 pub fn run(
     which: Experiment,
     desc: &Description,
     cfg: &ControlConfig,
+    actuators: Actuators,
 ) -> Result<Outcome, SimError> {
+    let actuation = match actuators {
+        Actuators::Hil => Actuation::hil(desc),
+        Actuators::Ideal => Actuation::Ideal,
+    };
     let nominal = Robot::nominal(desc);
     let plant = Robot::as_built(desc);
-    match which {
-        Experiment::Fig8 => fig8(&plant, &nominal, cfg),
-        Experiment::Fig9 => fig9(&plant, &nominal, cfg),
-        Experiment::Offset => offset(&plant, &nominal, cfg),
-        Experiment::Limits => limits(&plant, &nominal, cfg),
-    }
+    let mut outcome = match which {
+        Experiment::Fig8 => fig8(&plant, &nominal, cfg, actuation),
+        Experiment::Fig9 => fig9(&plant, &nominal, cfg, actuation),
+        Experiment::Offset => offset(&plant, &nominal, cfg, actuation),
+        Experiment::Limits => limits(&plant, &nominal, cfg, actuation),
+    }?;
+    outcome.summary["actuators"] = json!(match actuators {
+        Actuators::Hil => "hil",
+        Actuators::Ideal => "ideal",
+    });
+    Ok(outcome)
 }
 
 fn unproductive_norm(c: &Cycle) -> f64 {
@@ -105,8 +137,13 @@ fn torque_norm(c: &Cycle) -> f64 {
     c.u.norm()
 }
 
-fn fig8(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome, SimError> {
-    let mut sc = scenario(ControllerKind::PsdProjection, 20.0, Trajectory::fig7());
+fn fig8(
+    plant: &Robot,
+    nominal: &Robot,
+    cfg: &ControlConfig,
+    act: Actuation,
+) -> Result<Outcome, SimError> {
+    let mut sc = scenario(act, ControllerKind::PsdProjection, 20.0, Trajectory::fig7());
     sc.projection_on_at_s = Some(FIG8_SWITCH_S);
     let cycles = simulate(plant, nominal, cfg, &sc)?;
     let ts = FIG8_SWITCH_S;
@@ -166,7 +203,12 @@ fn tracking(cycles: &[Cycle], t_end: f64) -> Value {
     })
 }
 
-fn fig9(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome, SimError> {
+fn fig9(
+    plant: &Robot,
+    nominal: &Robot,
+    cfg: &ControlConfig,
+    act: Actuation,
+) -> Result<Outcome, SimError> {
     let tr = Trajectory::fig7();
     let duration = tr.end_time() + 1.5;
     let mut summary = serde_json::Map::new();
@@ -174,7 +216,12 @@ fn fig9(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome, 
     summary.insert("duration_s".into(), json!(duration));
     let mut runs = Vec::new();
     for kind in ControllerKind::PAPER {
-        let cycles = simulate(plant, nominal, cfg, &scenario(kind, duration, tr.clone()))?;
+        let cycles = simulate(
+            plant,
+            nominal,
+            cfg,
+            &scenario(act, kind, duration, tr.clone()),
+        )?;
         summary.insert(kind.name().into(), tracking(&cycles, duration));
         runs.push((kind.name().to_string(), cycles));
     }
@@ -185,7 +232,12 @@ fn fig9(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome, 
     })
 }
 
-fn offset(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome, SimError> {
+fn offset(
+    plant: &Robot,
+    nominal: &Robot,
+    cfg: &ControlConfig,
+    act: Actuation,
+) -> Result<Outcome, SimError> {
     let mut tilted = plant.clone();
     // The plane tilted about the x axis: gravity pulls along −y in the plane.
     tilted.gravity = Vector2::new(0.0, -9.81 * OFFSET_TILT_DEG.to_radians().sin());
@@ -213,7 +265,7 @@ fn offset(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome
             &tilted,
             nominal,
             cfg,
-            &scenario(kind, duration, hold.clone()),
+            &scenario(act, kind, duration, hold.clone()),
         )?;
         // The steady error is the offset: the norm of the mean error over the last second
         // (the mean of the norms would measure the encoder quantisation noise instead).
@@ -246,7 +298,12 @@ pub fn fig7_faster(speedup: f64) -> Trajectory {
     Trajectory::new(wp).expect("the Fig. 7 waypoints, rescaled in time")
 }
 
-fn limits(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome, SimError> {
+fn limits(
+    plant: &Robot,
+    nominal: &Robot,
+    cfg: &ControlConfig,
+    act: Actuation,
+) -> Result<Outcome, SimError> {
     use quartet_control::gpc::constrained::{angle, feasible};
     let tr = fig7_faster(LIMITS_SPEEDUP);
     let duration = tr.end_time() + 1.0;
@@ -263,7 +320,7 @@ fn limits(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome
         &free_plant,
         &free_nominal,
         cfg,
-        &scenario(ControllerKind::Gpc, duration, tr.clone()),
+        &scenario(act, ControllerKind::Gpc, duration, tr.clone()),
     )?;
     let peak_nm = free.iter().map(|c| c.u.amax()).fold(0.0, f64::max);
     summary.insert(
@@ -280,7 +337,12 @@ fn limits(plant: &Robot, nominal: &Robot, cfg: &ControlConfig) -> Result<Outcome
     let l = cfg.gpc.psi_weight_m_per_rad;
     let scaled = |h: &nalgebra::Vector3<f64>| nalgebra::Vector3::new(h.x, h.y, h.z / l);
     for kind in [ControllerKind::Gpc, ControllerKind::GpcConstrained] {
-        let cycles = simulate(&plant, &nominal, cfg, &scenario(kind, duration, tr.clone()))?;
+        let cycles = simulate(
+            &plant,
+            &nominal,
+            cfg,
+            &scenario(act, kind, duration, tr.clone()),
+        )?;
         let mut v = tracking(&cycles, duration);
         let saturated = cycles.iter().filter(|c| c.out.u.amax() > limit_nm).count();
         let (mut feasible_n, mut worst_deg, mut infeasible_n) = (0, 0.0f64, 0);

@@ -1,6 +1,7 @@
 //! Closed-loop simulation at the control period: the as-built plant integrated with RK4
-//! sub-steps, ideal torque actuators, drive angles quantised to the encoder resolution (with
-//! the as-built encoder zero errors), the nominal model in estimator and controller.
+//! sub-steps, drive angles quantised to the encoder resolution (with the as-built encoder
+//! zero errors), the nominal model in estimator and controller, and actuators either ideal
+//! (the paper's simulation) or as the HIL drives behave ([`Actuation`]).
 
 use nalgebra::Vector4;
 use quartet_model::integrate::{advance, MechState};
@@ -12,6 +13,73 @@ use quartet_control::estimator::Estimator;
 use quartet_control::{
     ControlConfig, ControlError, ControlInput, ControlOutput, Controller, ControllerKind,
 };
+
+/// How the drives turn the loop's commands into torque.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Actuation {
+    /// u(k) acts over [k T, (k+1) T) at once and the loop reads the encoders at k T: no
+    /// computational delay, no current loop (the offline experiments up to issue 16).
+    Ideal,
+    /// As quartet-plantsim's drives in the HIL loop: a drive latches its encoder when
+    /// command k arrives, `delay_s` after the cycle began, and sends it back, so the loop
+    /// computes command k + 1 from encoders read at k T + `delay_s` (one period old, less
+    /// the delay); from the command's arrival the drive's current loop follows the new
+    /// setpoint as a first-order lag of time constant `current_tau_s` (its bandwidth,
+    /// 1/(2π f)). Lockstep HIL has `delay_s` = 0 (the command arrives as the simulated
+    /// period begins); on the wall clock it is the loop's wake→send time and the bus.
+    Drives {
+        /// From the cycle's start to the command's arrival (s).
+        delay_s: f64,
+        /// The current loop's time constant (s).
+        current_tau_s: f64,
+    },
+}
+
+impl Actuation {
+    /// The HIL drives of the robot `desc` in lockstep: no arrival delay, the current
+    /// loop of its `drives.current_loop_bandwidth_hz`.
+    pub fn hil(desc: &quartet_model::Description) -> Self {
+        Actuation::Drives {
+            delay_s: 0.0,
+            current_tau_s: 1.0
+                / (2.0 * std::f64::consts::PI * desc.drives.current_loop_bandwidth_hz),
+        }
+    }
+}
+
+/// The torque a first-order lag of time constant `tau` delivers on average over `dt`
+/// starting at `from` towards `to`, and where it ends.
+fn lag(from: &Vector4<f64>, to: &Vector4<f64>, tau: f64, dt: f64) -> (Vector4<f64>, Vector4<f64>) {
+    if tau <= 0.0 {
+        return (*to, *to);
+    }
+    let e = (-dt / tau).exp();
+    let end = to + (from - to) * e;
+    let mean = to + (from - to) * (tau / dt * (1.0 - e));
+    (mean, end)
+}
+
+/// Advances the plant over `dt` with the current loop following `setpoint` from `torque`
+/// (the RK4 sub-steps each at the lag's mean torque over them).
+fn advance_lagged(
+    plant: &Robot,
+    mech: &MechState,
+    torque: &mut Vector4<f64>,
+    setpoint: &Vector4<f64>,
+    tau: f64,
+    dt: f64,
+    substeps: usize,
+) -> Result<MechState, KinematicsError> {
+    let n = substeps.max(1);
+    let h = dt / n as f64;
+    let mut m = *mech;
+    for _ in 0..n {
+        let (mean, end) = lag(torque, setpoint, tau, h);
+        m = advance(plant, &m, &mean, h, 1)?;
+        *torque = end;
+    }
+    Ok(m)
+}
 
 /// One closed-loop scenario.
 #[derive(Clone, Debug)]
@@ -31,6 +99,8 @@ pub struct Scenario {
     /// Tell the controller what the drives' limit let through (anti-windup of the
     /// incremental GPC); off only to show what it does.
     pub anti_windup: bool,
+    /// The drives: ideal, or as in the HIL loop.
+    pub actuation: Actuation,
 }
 
 /// One control cycle of a simulation.
@@ -109,13 +179,23 @@ pub fn simulate(
     let limit = plant.drive.torque_limit();
     let mut out = ControlOutput::default();
     let mut u = Vector4::zeros();
+    let encoders = |mech: &MechState| -> Result<Vector4<f64>, KinematicsError> {
+        let truth = plant.inverse_kinematics(&mech.x)?;
+        Ok(Vector4::from_fn(|i, _| {
+            quantise(truth.legs[i].q1 + plant.legs[i].encoder_zero_rad, res)
+        }))
+    };
+    // Drives: the encoders latched with the last command, and the torque their current
+    // loops deliver.
+    let mut latched = encoders(&mech).map_err(|err| SimError::Kinematics { t: 0.0, err })?;
+    let mut torque = Vector4::zeros();
     for k in 0..steps {
         let t = k as f64 * sc.period_s;
         let kin = |err| SimError::Kinematics { t, err };
-        let truth = plant.inverse_kinematics(&mech.x).map_err(kin)?;
-        let q1_meas = Vector4::from_fn(|i, _| {
-            quantise(truth.legs[i].q1 + plant.legs[i].encoder_zero_rad, res)
-        });
+        let q1_meas = match sc.actuation {
+            Actuation::Ideal => encoders(&mech).map_err(kin)?,
+            Actuation::Drives { .. } => latched,
+        };
         est.update(nominal, &q1_meas, &u, &out.disturbance)
             .map_err(kin)?;
         let x_ref = sc.trajectory.sample(t).x;
@@ -151,7 +231,39 @@ pub fn simulate(
             projection,
             a,
         });
-        mech = advance(plant, &mech, &u, sc.period_s, sc.substeps).map_err(kin)?;
+        match sc.actuation {
+            Actuation::Ideal => {
+                mech = advance(plant, &mech, &u, sc.period_s, sc.substeps).map_err(kin)?;
+            }
+            Actuation::Drives {
+                delay_s,
+                current_tau_s,
+            } => {
+                // Until command k arrives the drives follow command k − 1 …
+                let before = delay_s.clamp(0.0, sc.period_s);
+                if before > 0.0 {
+                    let prev = cycles
+                        .len()
+                        .checked_sub(2)
+                        .map_or(Vector4::zeros(), |i| cycles[i].u);
+                    mech =
+                        advance_lagged(plant, &mech, &mut torque, &prev, current_tau_s, before, 1)
+                            .map_err(kin)?;
+                }
+                // … then latch their encoders for the next cycle and follow command k.
+                latched = encoders(&mech).map_err(kin)?;
+                mech = advance_lagged(
+                    plant,
+                    &mech,
+                    &mut torque,
+                    &u,
+                    current_tau_s,
+                    sc.period_s - before,
+                    sc.substeps,
+                )
+                .map_err(kin)?;
+            }
+        }
     }
     Ok(cycles)
 }
@@ -207,6 +319,7 @@ mod tests {
             trajectory: Trajectory::fig7(),
             projection_on_at_s: None,
             anti_windup,
+            actuation: Actuation::Ideal,
         };
         let cycles = simulate(&plant, &nominal, &ControlConfig::default(), &sc)?;
         let e: Vec<f64> = cycles

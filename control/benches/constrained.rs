@@ -1,0 +1,255 @@
+//! The constrained GPC's step, timed one call at a time and printed as percentiles (a
+//! tail, which criterion's mean and median do not show), beside the unconstrained step and
+//! beside Clarabel solving the same quadratic programs.
+//!
+//! `cargo bench -p quartet-control --bench constrained [-- --rounds R]`
+//!
+//! Inputs: 200 states along Fig. 7 at 1.5× speed, the estimate off the reference by up to
+//! 1 mm and 0.6°, the drives limited to half of what the unconstrained GPC asks at each:
+//! the limits are active in every one. Target on a 2-core machine (issue 16): constrained
+//! step p99.9 ≤ 200 µs at N = 20; the unconstrained step unchanged.
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT};
+use nalgebra::{DMatrix, DVector, Vector3};
+use quartet_control::gpc::constrained::ConstrainedSolver;
+use quartet_control::gpc::model::{discretise, state, Discrete, Vec6, Weights};
+use quartet_control::{ControlConfig, ControlInput, ControlOutput, Controller, ControllerKind};
+use quartet_model::kinematics::Pose;
+use quartet_model::trajectory::Trajectory;
+use quartet_model::{Description, Robot};
+
+struct Case {
+    x: Pose,
+    v: Vector3<f64>,
+    preview: Vec<Pose>,
+    m: Discrete,
+    x0: Vec6,
+    limit_a: f64,
+}
+
+fn cases(robot: &Robot, cfg: &ControlConfig) -> Vec<Case> {
+    let wp = Trajectory::fig7()
+        .waypoints()
+        .iter()
+        .map(|(t, x)| (t / 1.5, *x))
+        .collect();
+    let tr = Trajectory::new(wp).unwrap();
+    let n = cfg.gpc.horizon;
+    let mut seed = 11u64;
+    let mut rnd = move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    let wt = Weights::new(cfg.gpc.lambda_abs, cfg.gpc.psi_weight_m_per_rad);
+    (0..200)
+        .map(|i| {
+            let t = 0.3 + 2.7 * i as f64 / 200.0;
+            let s = tr.sample(t);
+            let x = s.x + Vector3::new(1e-3 * rnd(), 1e-3 * rnd(), 1e-2 * rnd());
+            let mut preview = vec![Pose::zeros(); n];
+            tr.preview(t, 1e-3, &mut preview);
+            let m = discretise(robot, &x, &s.xdot, 1e-3).unwrap();
+            let x0 = state(&x, &s.xdot);
+            let free = ConstrainedSolver::new(cfg.gpc.constraint_moves, cfg.gpc.null_space_weight)
+                .solve(&m, &x0, &preview, &wt, 1e9)
+                .unwrap();
+            let limit_a = 0.5 * free.u.amax() / robot.drive.torque_per_amp();
+            Case {
+                x,
+                v: s.xdot,
+                preview,
+                m,
+                x0,
+                limit_a,
+            }
+        })
+        .collect()
+}
+
+fn percentiles(mut ns: Vec<u64>) -> [f64; 4] {
+    ns.sort_unstable();
+    let q = |p: f64| ns[((ns.len() - 1) as f64 * p).round() as usize] as f64 / 1e3;
+    [q(0.5), q(0.99), q(0.999), *ns.last().unwrap() as f64 / 1e3]
+}
+
+fn time_steps(cases: &[Case], rounds: usize, mut f: impl FnMut(&Case)) -> Vec<u64> {
+    for c in cases {
+        f(c); // warm-up
+    }
+    let mut ns = Vec::with_capacity(cases.len() * rounds);
+    for _ in 0..rounds {
+        for c in cases {
+            let t0 = Instant::now();
+            f(c);
+            ns.push(t0.elapsed().as_nanos() as u64);
+        }
+    }
+    ns
+}
+
+/// Clarabel on the same QP: min ‖R v − c‖² s.t. G v ≤ u_max, set up and solved per call
+/// (as a controller would, the data changing every cycle).
+fn clarabel_solve(r: &DMatrix<f64>, c: &DVector<f64>, g: &DMatrix<f64>, u_max: f64) -> f64 {
+    let n = r.ncols();
+    let p = 2.0 * r.transpose() * r;
+    let rows: Vec<Vec<f64>> = (0..n)
+        .map(|i| {
+            (0..n)
+                .map(|j| if i <= j { p[(i, j)] } else { 0.0 })
+                .collect()
+        })
+        .collect();
+    let pm = CscMatrix::from(rows.iter().map(|r| r.as_slice()));
+    let q: Vec<f64> = (-2.0 * r.transpose() * c).iter().copied().collect();
+    let grows: Vec<Vec<f64>> = (0..g.nrows())
+        .map(|i| g.row(i).iter().copied().collect())
+        .collect();
+    let am = CscMatrix::from(grows.iter().map(|r| r.as_slice()));
+    let b = vec![u_max; g.nrows()];
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .build()
+        .unwrap();
+    let cones = [NonnegativeConeT(g.nrows())];
+    let mut s = DefaultSolver::new(&pm, &q, &am, &b, &cones, settings).unwrap();
+    s.solve();
+    s.solution.x[0]
+}
+
+fn main() {
+    let mut rounds = 100;
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        if a == "--rounds" {
+            rounds = args.next().and_then(|v| v.parse().ok()).unwrap_or(rounds);
+        }
+    }
+    let desc = Description::default_robot();
+    let robot = Robot::nominal(&desc);
+    let cfg = ControlConfig::default();
+    let cs = cases(&robot, &cfg);
+    let wt = Weights::new(cfg.gpc.lambda_abs, cfg.gpc.psi_weight_m_per_rad);
+    let inputs: Vec<ControlInput> = cs
+        .iter()
+        .map(|c| {
+            let conf = robot.inverse_kinematics(&c.x).unwrap();
+            ControlInput {
+                q1_meas: conf.q1(),
+                q1_ref: conf.q1(),
+                x_est: c.x,
+                xdot_est: c.v,
+                a: robot.jacobian(&conf).unwrap().input_matrix(),
+                preview: &c.preview,
+            }
+        })
+        .collect();
+    let mut out = ControlOutput::default();
+    let mut rows = Vec::new();
+
+    let mut gpc = Controller::new(ControllerKind::Gpc, &cfg, &robot, 1e-3);
+    let idx = std::cell::Cell::new(0usize);
+    let next = |n: usize| {
+        let i = idx.get();
+        idx.set((i + 1) % n);
+        i
+    };
+    rows.push((
+        "gpc step (unconstrained, clipping after)".to_string(),
+        time_steps(&cs, rounds, |_| {
+            let i = next(inputs.len());
+            gpc.step(black_box(&inputs[i]), &mut out).unwrap();
+        }),
+    ));
+    // One controller per case (its limit), stepped in turn.
+    let mut limited: Vec<Controller> = cs
+        .iter()
+        .map(|c| {
+            let mut r = robot.clone();
+            r.drive.current_limit = c.limit_a;
+            Controller::new(ControllerKind::GpcConstrained, &cfg, &r, 1e-3)
+        })
+        .collect();
+    let mut active = 0usize;
+    rows.push((
+        "gpc-constrained step, limits active".to_string(),
+        time_steps(&cs, rounds, |_| {
+            let i = next(inputs.len());
+            limited[i].step(black_box(&inputs[i]), &mut out).unwrap();
+            active += (out.limits_active > 0) as usize;
+        }),
+    ));
+    let mut free = Controller::new(ControllerKind::GpcConstrained, &cfg, &robot, 1e-3);
+    rows.push((
+        "gpc-constrained step, limits inactive".to_string(),
+        time_steps(&cs, rounds, |_| {
+            let i = next(inputs.len());
+            free.step(black_box(&inputs[i]), &mut out).unwrap();
+        }),
+    ));
+    // The QP alone: our NNLS against Clarabel's interior point on the same problems.
+    let mut solver = ConstrainedSolver::new(cfg.gpc.constraint_moves, cfg.gpc.null_space_weight);
+    let qps: Vec<_> = cs
+        .iter()
+        .map(|c| {
+            let u_max = c.limit_a * robot.drive.torque_per_amp();
+            let (r, rhs, g) = solver.qp(&c.m, &c.x0, &c.preview, &wt).unwrap();
+            (r, rhs, g, u_max)
+        })
+        .collect();
+    let mut iterations = Vec::new();
+    rows.push((
+        "constrained solve alone (condense + NNLS)".to_string(),
+        time_steps(&cs, rounds, |_| {
+            let i = next(cs.len());
+            let c = &cs[i];
+            let u_max = qps[i].3;
+            black_box(solver.solve(&c.m, &c.x0, &c.preview, &wt, u_max));
+            iterations.push(solver.iterations());
+        }),
+    ));
+    let clarabel_rounds = (rounds / 10).max(1);
+    rows.push((
+        "Clarabel on the same QP (setup + solve)".to_string(),
+        time_steps(&cs, clarabel_rounds, |_| {
+            let i = next(cs.len());
+            let (r, rhs, g, u_max) = &qps[i];
+            black_box(clarabel_solve(r, rhs, g, *u_max));
+        }),
+    ));
+    iterations.sort_unstable();
+    println!(
+        "constrained GPC, N = {}, M = {} constrained moves; {} states along Fig. 7 at 1.5x, limits at half the unconstrained peak",
+        cfg.gpc.horizon,
+        cfg.gpc.constraint_moves,
+        cs.len()
+    );
+    println!(
+        "{:<44} {:>9} {:>9} {:>9} {:>9} {:>8}",
+        "µs per call", "p50", "p99", "p99.9", "max", "calls"
+    );
+    let base = percentiles(rows[0].1.clone());
+    for (name, ns) in &rows {
+        let n = ns.len();
+        let p = percentiles(ns.clone());
+        println!(
+            "{name:<44} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {n:>8}",
+            p[0], p[1], p[2], p[3]
+        );
+    }
+    let p = percentiles(rows[1].1.clone());
+    println!(
+        "ratio constrained (active) / unconstrained: p50 {:.2}, p99.9 {:.2}; NNLS iterations p50 {} max {}; limits active in {} of {} steps",
+        p[0] / base[0],
+        p[2] / base[2],
+        iterations[iterations.len() / 2],
+        iterations.last().unwrap(),
+        active,
+        rows[1].1.len() + cs.len()
+    );
+}
