@@ -85,7 +85,7 @@ pub enum ControlError {
 #[derive(Clone, Debug)]
 pub enum Controller {
     /// PSD, with or without projection.
-    Psd(psd::Psd),
+    Psd(Box<psd::Psd>),
     /// GPC, absolute or incremental.
     Gpc(Box<gpc::Gpc>),
 }
@@ -96,12 +96,12 @@ impl Controller {
         let limit = nominal.drive.torque_limit();
         let inverse = projection::Inverse::new(nominal.platform_radius());
         match kind {
-            ControllerKind::Psd => {
-                Controller::Psd(psd::Psd::new(&cfg.psd, period, limit, inverse, false))
-            }
-            ControllerKind::PsdProjection => {
-                Controller::Psd(psd::Psd::new(&cfg.psd, period, limit, inverse, true))
-            }
+            ControllerKind::Psd => Controller::Psd(Box::new(psd::Psd::new(
+                &cfg.psd, period, limit, inverse, false,
+            ))),
+            ControllerKind::PsdProjection => Controller::Psd(Box::new(psd::Psd::new(
+                &cfg.psd, period, limit, inverse, true,
+            ))),
             ControllerKind::Gpc => {
                 Controller::Gpc(Box::new(gpc::Gpc::new(&cfg.gpc, nominal, period, false)))
             }
