@@ -51,6 +51,13 @@ impl Inverse {
         let d = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / self.length_m));
         let s = d * a;
         let sst = s * s.transpose();
+        // Cheap sufficient test first (the common case, a few flops): with t the trace and
+        // δ the determinant of S Sᵀ, λ₁ ≤ t and λ₃ ≥ δ / (λ₁ λ₂) ≥ 4 δ / t², so
+        // cond² ≤ t³ / (4 δ); within onset², the exact inverse.
+        let (t, det) = (sst.trace(), sst.determinant());
+        if det > 0.0 && t * t * t <= 4.0 * det * self.onset * self.onset {
+            return Some((gram_inverse(a)?, 0.0));
+        }
         let ev = sst.symmetric_eigenvalues();
         let (hi, lo) = (ev.max(), ev.min().max(0.0));
         if !(hi > 0.0 && hi.is_finite()) {
