@@ -132,8 +132,8 @@ pub struct GpcConfig {
     /// the pure form 0.072 mm at λ_inc = 2e-4 (0.022 mm at 1e-5: the smaller λ, the more
     /// it integrates); with the estimate 0.0002 mm.
     pub disturbance_estimate: bool,
-    /// The constrained GPC: how many of the first moves carry the drive limits (1..=8;
-    /// the later ones are left to the unconstrained recursion).
+    /// The constrained GPC: how many of the first moves carry the drive limits (1..=8, at
+    /// most N − 1 of them; the later ones are left to the unconstrained recursion).
     pub constraint_moves: usize,
     /// The constrained GPC: the weight of the null-space torque z against λ (a small
     /// one: without limits z = 0, the minimum-norm DEMUX; with them, the least
@@ -282,10 +282,9 @@ impl ControlConfig {
             g.disturbance_time_constant_s,
         )?;
         check(
-            (1..=crate::gpc::constrained::MAX_MOVES).contains(&g.constraint_moves)
-                && g.constraint_moves < g.horizon,
+            (1..=crate::gpc::constrained::MAX_MOVES).contains(&g.constraint_moves),
             "gpc.constraint_moves",
-            "must be between 1 and 8, and below gpc.horizon",
+            "must be between 1 and 8",
             g.constraint_moves,
         )?;
         check(

@@ -2,7 +2,7 @@
 //! defaults for everything, unknown keys rejected, validated with errors naming the key.
 //!
 //! ```toml
-//! controller = "gpc"            # psd | psd-projection | gpc | gpc-incremental
+//! controller = "gpc"            # psd | psd-projection | gpc | gpc-incremental | gpc-constrained
 //! robot = "robot.toml"          # optional; default: the built-in robot
 //! trajectory = "motion.toml"    # optional (.toml waypoints or .csv samples); default: Fig. 7
 //! [operator]
@@ -576,6 +576,10 @@ mod tests {
         assert_eq!(
             e("[gpc]\nhorizon = 0"),
             "gpc.horizon must be between 1 and 200 samples, got 0"
+        );
+        assert_eq!(
+            e("[gpc]\nconstraint_moves = 9"),
+            "gpc.constraint_moves must be between 1 and 8, got 9"
         );
         assert_eq!(
             e("[psd]\nkp_nm_per_rad = -3"),

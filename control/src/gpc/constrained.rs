@@ -100,7 +100,8 @@ impl ConstrainedSolver {
         self.ldp.iterations
     }
 
-    /// The first move of the absolute-form criterion over the preview `w` (N > M samples)
+    /// The first move of the absolute-form criterion over the preview `w` (N samples; the
+    /// first min(M, N) moves constrained)
     /// under |u| ≤ `u_max` (N m). `None` if A or the criterion is singular. Real-time safe.
     pub fn solve(
         &mut self,
@@ -240,7 +241,7 @@ impl ConstrainedSolver {
     /// Builds and triangularises the condensed least-squares problem of the first M moves
     /// in `self.f`: rows 0..4M of its first 4M columns hold R, its last column c.
     fn condense(&mut self, m: &Discrete, x0: &Vec6, w: &[Pose], wt: &Weights) -> Option<Condensed> {
-        let mv = self.moves.min(w.len().saturating_sub(1));
+        let mv = self.moves.min(w.len());
         if mv == 0 {
             return None;
         }
@@ -486,6 +487,25 @@ mod tests {
             assert!((got.h - h).norm() <= 1e-9 * h.norm(), "{} vs {h}", got.h);
             assert!((got.u - u).norm() <= 1e-9 * u.norm(), "{} vs {u}", got.u);
             assert!((got.request - h).norm() <= 1e-9 * h.norm());
+        }
+    }
+
+    #[test]
+    fn a_horizon_shorter_than_the_constrained_moves_constrains_all_of_it() {
+        let c = case(1.2, Vector3::new(1e-3, -5e-4, 1e-2));
+        for n in [1, 2, 4, 5] {
+            let w = &c.w[..n];
+            let mut s = ConstrainedSolver::new(4, 0.01);
+            let free = s.solve(&c.m, &c.x0, w, &c.wt, 1e6).unwrap();
+            let (h, _) = RiccatiSolver.solve(&c.m, &c.x0, w, None, &c.wt).unwrap();
+            assert!(
+                (free.h - h).norm() <= 1e-9 * h.norm(),
+                "N = {n}: {} vs {h}",
+                free.h
+            );
+            let u_max = 0.5 * free.u.amax();
+            let got = s.solve(&c.m, &c.x0, w, &c.wt, u_max).unwrap();
+            assert!(got.active > 0 && got.u.amax() <= u_max, "N = {n}: {got:?}");
         }
     }
 

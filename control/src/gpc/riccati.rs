@@ -238,12 +238,27 @@ fn backward(
     unreachable!("the loop returns at j = 0")
 }
 
-/// The cost-to-go of the absolute form from stage `stop` (1 ≤ stop < N) on: what the moves
+/// The cost-to-go of the absolute form from stage `stop` (1 ≤ stop ≤ N) on: what the moves
 /// from `stop` on, chosen optimally, add to the criterion as a function of X_stop
 /// (the constrained GPC optimises the moves before it). Real-time safe.
 pub fn cost_to_go(m: &Discrete, w: &[Pose], wt: &Weights, stop: usize) -> Option<CostToGo> {
-    if stop == 0 || stop >= w.len() {
+    let n = w.len();
+    if stop == 0 || stop > n {
         return None;
+    }
+    if stop == n {
+        // No move left: the output cost of X_N alone, ‖W_y (C X_N − w_N)‖².
+        let mut to_go = CostToGo {
+            r: [[0.0; 6]; 6],
+            z: [0.0; 6],
+            rows: 3,
+            cost: 0.0,
+        };
+        for i in 0..3 {
+            to_go.r[i][i] = wt.output[i];
+            to_go.z[i] = w[n - 1][i] * wt.output[i];
+        }
+        return Some(to_go);
     }
     match backward(&Lq::absolute(m), &[0.0; MAX_NX], w, wt, stop)? {
         Backward::ToGo(c) => Some(c),
