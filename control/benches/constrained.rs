@@ -5,8 +5,10 @@
 //! `cargo bench -p quartet-control --bench constrained [-- --rounds R]`
 //!
 //! Inputs: 200 states along Fig. 7 at 1.5× speed, the estimate off the reference by up to
-//! 1 mm and 0.6°, the drives limited to half of what the unconstrained GPC asks at each:
-//! the limits are active in every one. Target on a 2-core machine (issue 16): constrained
+//! 1 mm and 0.6°, the drives limited at each to 30 % of the way from the least limit any
+//! allocation meets the request within up to what the minimum-norm DEMUX needs: the NNLS
+//! plans in every one. And the same states at 30 % of that limit: beyond reach, the
+//! request scaled along its direction. Target on a 2-core machine (issue 16): constrained
 //! step p99.9 ≤ 200 µs at N = 20; the unconstrained step unchanged.
 
 use std::hint::black_box;
@@ -15,7 +17,7 @@ use std::time::Instant;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT};
 use nalgebra::{DMatrix, DVector, Vector3};
-use quartet_control::gpc::constrained::ConstrainedSolver;
+use quartet_control::gpc::constrained::{feasible, ConstrainedSolver};
 use quartet_control::gpc::model::{discretise, state, Discrete, Vec6, Weights};
 use quartet_control::{ControlConfig, ControlInput, ControlOutput, Controller, ControllerKind};
 use quartet_model::kinematics::Pose;
@@ -59,7 +61,18 @@ fn cases(robot: &Robot, cfg: &ControlConfig) -> Vec<Case> {
             let free = ConstrainedSolver::new(cfg.gpc.constraint_moves, cfg.gpc.null_space_weight)
                 .solve(&m, &x0, &preview, &wt, 1e9)
                 .unwrap();
-            let limit_a = 0.5 * free.u.amax() / robot.drive.torque_per_amp();
+            // Within reach of the drives (some allocation delivers the request), below what
+            // the minimum-norm DEMUX needs: the NNLS plans around the limits.
+            let (mut lo, mut hi) = (0.0, free.u.amax());
+            for _ in 0..50 {
+                let mid = 0.5 * (lo + hi);
+                if feasible(&m.input, &free.request, mid) {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            let limit_a = (hi + 0.3 * (free.u.amax() - hi)) / robot.drive.torque_per_amp();
             Case {
                 x,
                 v: s.xdot,
@@ -177,11 +190,28 @@ fn main() {
         .collect();
     let mut active = 0usize;
     rows.push((
-        "gpc-constrained step, limits active".to_string(),
+        "gpc-constrained step, limits active (NNLS)".to_string(),
         time_steps(&cs, rounds, |_| {
             let i = next(inputs.len());
             limited[i].step(black_box(&inputs[i]), &mut out).unwrap();
             active += (out.limits_active > 0) as usize;
+        }),
+    ));
+    let mut beyond: Vec<Controller> = cs
+        .iter()
+        .map(|c| {
+            let mut r = robot.clone();
+            r.drive.current_limit = 0.3 * c.limit_a;
+            Controller::new(ControllerKind::GpcConstrained, &cfg, &r, 1e-3)
+        })
+        .collect();
+    let mut short = 0usize;
+    rows.push((
+        "gpc-constrained step, request beyond reach".to_string(),
+        time_steps(&cs, rounds, |_| {
+            let i = next(inputs.len());
+            beyond[i].step(black_box(&inputs[i]), &mut out).unwrap();
+            short += (out.shortfall > 0.0) as usize;
         }),
     ));
     let mut free = Controller::new(ControllerKind::GpcConstrained, &cfg, &robot, 1e-3);
@@ -192,7 +222,8 @@ fn main() {
             free.step(black_box(&inputs[i]), &mut out).unwrap();
         }),
     ));
-    // The QP alone: our NNLS against Clarabel's interior point on the same problems.
+    // The QP alone (within reach): our NNLS against Clarabel's interior point on the same
+    // problems.
     let mut solver = ConstrainedSolver::new(cfg.gpc.constraint_moves, cfg.gpc.null_space_weight);
     let qps: Vec<_> = cs
         .iter()
@@ -224,7 +255,7 @@ fn main() {
     ));
     iterations.sort_unstable();
     println!(
-        "constrained GPC, N = {}, M = {} constrained moves; {} states along Fig. 7 at 1.5x, limits at half the unconstrained peak",
+        "constrained GPC, N = {}, M = {} constrained moves; {} states along Fig. 7 at 1.5x, limits between the least reaching and the minimum-norm DEMUX's peak",
         cfg.gpc.horizon,
         cfg.gpc.constraint_moves,
         cs.len()
@@ -244,12 +275,14 @@ fn main() {
     }
     let p = percentiles(rows[1].1.clone());
     println!(
-        "ratio constrained (active) / unconstrained: p50 {:.2}, p99.9 {:.2}; NNLS iterations p50 {} max {}; limits active in {} of {} steps",
+        "ratio constrained (NNLS) / unconstrained: p50 {:.2}, p99.9 {:.2}; NNLS iterations p50 {} max {}; limits active in {} of {} steps, beyond reach in {} of {}",
         p[0] / base[0],
         p[2] / base[2],
         iterations[iterations.len() / 2],
         iterations.last().unwrap(),
         active,
-        rows[1].1.len() + cs.len()
+        rows[1].1.len() + cs.len(),
+        short,
+        rows[2].1.len() + cs.len()
     );
 }

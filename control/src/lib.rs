@@ -60,6 +60,9 @@ pub struct ControlOutput {
     pub request: Vector3<f64>,
     /// Drive limits active in the constrained GPC's plan (0 for the others).
     pub limits_active: u32,
+    /// The constrained GPC: the part of the request beyond the drives' reach (0..1; the
+    /// force delivered keeps the request's direction); 0 for the others.
+    pub shortfall: f64,
 }
 
 /// Why a step failed: `Copy`, no allocation.

@@ -136,8 +136,17 @@ fn limits_constrained_gpc_stays_within_them_and_tracks_better_than_clipping() {
     // null space used); clipping each drive turns it by degrees.
     assert!(con("max_angle_feasible_deg") <= 1.0, "{s}");
     assert!(clip("max_angle_feasible_deg") > 2.0, "{s}");
-    // Measured 0.154 against 0.178 mm RMS (0.86×), 0.95 against 1.10 mm at most: the
-    // error left is where no allocation delivers what the trajectory needs (224 cycles).
+    // Beyond reach the request keeps its direction too, scaled down, the shortfall told;
+    // clipping turns it by 16°.
+    assert!(con("max_angle_deg") <= 1e-3, "{s}");
+    assert!(clip("max_angle_deg") > 10.0, "{s}");
+    assert!(
+        con("max_shortfall") > 0.1 && con("max_shortfall") < 1.0,
+        "{s}"
+    );
+    assert_eq!(clip("max_shortfall"), 0.0);
+    // Measured 0.156 against 0.178 mm RMS (0.875×), 0.96 against 1.10 mm at most: the
+    // error left is where no allocation delivers what the trajectory needs (230 cycles).
     assert!(con("rms_error_mm") < 0.9 * clip("rms_error_mm"), "{s}");
     assert!(con("max_error_mm") < 0.9 * clip("max_error_mm"), "{s}");
     assert!(

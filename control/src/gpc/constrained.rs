@@ -16,7 +16,9 @@
 //! by Householder QR (eq. 38–39) to ‖R v − c‖ + ρ, which with y = R v − c is a
 //! least-distance problem under the limits, solved by NNLS ([`crate::ldp`]). If the
 //! unconstrained optimum v = R⁻¹ c (eq. 40) already meets the limits, no NNLS runs: the
-//! first move then equals the unconstrained GPC's to rounding.
+//! first move then equals the unconstrained GPC's to rounding. If its first move (the
+//! request) lies beyond A·box, no allocation delivers it: it is scaled down along its own
+//! direction as far as the drives allow and the shortfall reported.
 
 use nalgebra::{Matrix3x4, Matrix4x3, Vector3, Vector4};
 use quartet_model::kinematics::Pose;
@@ -47,8 +49,12 @@ pub struct Constrained {
     pub cost: f64,
     /// Limits active in the solution (0: the unconstrained optimum met them).
     pub active: usize,
-    /// The NNLS could not finish (iteration bound): the request was scaled into A·box along
-    /// its own direction instead ([`allocate`]).
+    /// The part of the request not delivered, 1 − scale, when it lies beyond A·box (then
+    /// h is the request scaled along its own direction); 0 when it can be met.
+    pub shortfall: f64,
+    /// The NNLS could not finish (iteration bound): the request, within reach, was
+    /// allocated with the null space alone ([`allocate`]), the later moves' limits not
+    /// anticipated.
     pub fallback: bool,
 }
 
@@ -133,6 +139,28 @@ impl ConstrainedSolver {
         };
         let within = |v: &[f64]| (0..mv).all(|j| drive(v, j).amax() <= u_max);
         let (mut cost, mut active, mut fallback) = (residual, 0, false);
+        // A request beyond what the drives can deliver at all (h ∉ A·box): its direction
+        // is kept, scaled down as far as needed, and the shortfall reported; no plan can
+        // do better along it.
+        let (u_kept, shortfall) = allocate(&pinv, &nu, &request, u_max);
+        if shortfall > 0.0 {
+            self.ldp.iterations = 0;
+            self.plan = v;
+            self.last_moves = mv;
+            let active = u_kept
+                .iter()
+                .filter(|x| x.abs() >= u_max * (1.0 - 1e-9))
+                .count();
+            return Some(Constrained {
+                u: u_kept,
+                h: m.input * u_kept,
+                request,
+                cost,
+                active,
+                shortfall,
+                fallback,
+            });
+        }
         if !within(&v) {
             // G v ≤ u_max, one row per move, drive and sign; with v = R⁻¹ (y + c) and
             // K = G R⁻¹: −K y ≥ K c − u_max.
@@ -188,7 +216,7 @@ impl ConstrainedSolver {
         self.plan = v;
         self.last_moves = mv;
         let u = if fallback {
-            allocate(&pinv, &nu, &request, u_max).0
+            u_kept
         } else {
             // Rounding may leave a limit exceeded by an ulp.
             drive(&v, 0).map(|x| x.clamp(-u_max, u_max))
@@ -199,6 +227,7 @@ impl ConstrainedSolver {
             request,
             cost,
             active,
+            shortfall,
             fallback,
         })
     }
@@ -401,6 +430,7 @@ mod tests {
     use crate::gpc::model::{discretise, state};
     use crate::gpc::riccati::RiccatiSolver;
     use crate::projection::{demux, pseudo_inverse};
+    use nalgebra::Matrix3x4;
     use nalgebra::{DMatrix, DVector};
     use quartet_model::trajectory::Trajectory;
     use quartet_model::{Description, Robot};
@@ -509,20 +539,42 @@ mod tests {
         }
     }
 
+    /// The smallest limit at which some allocation delivers `h` (bisection on [`feasible`]).
+    fn reach_limit(a: &Matrix3x4<f64>, h: &Vector3<f64>) -> f64 {
+        let (mut lo, mut hi) = (0.0, 10.0 * (pseudo_inverse(a).unwrap() * h).amax());
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if feasible(a, h, mid) {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        hi
+    }
+
     #[test]
     fn active_limits_are_met_and_the_optimum_is_clarabels() {
-        for (t, off, frac) in [
-            (1.2, Vector3::new(1e-3, -5e-4, 1e-2), 0.5),
+        for (t, off, margin) in [
+            (1.2, Vector3::new(1e-3, -5e-4, 1e-2), 0.1),
             (0.3, Vector3::new(-2e-3, 1e-3, -2e-2), 0.3),
-            (2.5, Vector3::new(5e-4, 5e-4, 0.0), 0.7),
+            (3.3, Vector3::new(5e-4, 5e-4, 0.0), 0.5),
         ] {
             let c = case(t, off);
             let mut free = ConstrainedSolver::new(4, 0.01);
             let unlimited = free.solve(&c.m, &c.x0, &c.w, &c.wt, 1e6).unwrap();
-            let u_max = frac * unlimited.u.amax();
+            // Within reach, but below what the minimum-norm DEMUX needs: the NNLS plans.
+            let reach = reach_limit(&c.m.input, &unlimited.request);
+            let peak = unlimited.u.amax();
+            assert!(peak > 1.05 * reach, "t = {t}: reach {reach}, peak {peak}");
+            let u_max = reach + margin * (peak - reach);
             let mut s = ConstrainedSolver::new(4, 0.01);
             let got = s.solve(&c.m, &c.x0, &c.w, &c.wt, u_max).unwrap();
-            assert!(!got.fallback && got.active > 0, "{got:?}");
+            assert!(
+                !got.fallback && got.active > 0 && got.shortfall == 0.0,
+                "{got:?}"
+            );
+            assert!(s.iterations() > 0);
             assert!(got.u.amax() <= u_max, "{} beyond {u_max}", got.u.amax());
             assert!((c.m.input * got.u - got.h).norm() < 1e-12);
             let (r, rhs, g) = s.qp(&c.m, &c.x0, &c.w, &c.wt).unwrap();
@@ -530,9 +582,8 @@ mod tests {
             let (v_ours, _) = s.last_plan();
             let obj = |v: &[f64]| (&r * DVector::from_column_slice(v) - &rhs).norm_squared();
             let viol = |v: &[f64]| (&g * DVector::from_column_slice(v)).amax() - u_max;
-            // Ours sits on the limits, Clarabel's interior point ~1e-8 inside them: the
-            // criterion is flat enough there (the null space weighs little) that the
-            // plans differ by 1e-5 u_max in the worst drive at a criterion 1e-7 lower.
+            // Ours sits on the limits, Clarabel's interior point ~1e-8 inside them; the
+            // criterion is the judge: ours no higher.
             assert!(viol(v_ours) <= 1e-9 * u_max, "violates by {}", viol(v_ours));
             assert!(
                 obj(v_ours) <= obj(&x) * (1.0 + 1e-6),
@@ -540,14 +591,29 @@ mod tests {
                 obj(v_ours),
                 obj(&x)
             );
-            let u_ref = pseudo_inverse(&c.m.input).unwrap() * Vector3::new(x[0], x[1], x[2])
-                + null_vector(&c.m.input).unwrap() * x[3];
+            // The generalized force of the first move is fixed by the criterion's strongly
+            // convex part; its split into the drives only by the small null-space weight,
+            // along which both optima may lie apart at no cost worth the name.
+            let h_ref = Vector3::new(x[0], x[1], x[2]);
             assert!(
-                (got.u - u_ref).amax() < 1e-4 * u_max,
-                "t = {t}: NNLS {} vs Clarabel {u_ref}",
-                got.u
+                (got.h - h_ref).norm() < 1e-4 * h_ref.norm(),
+                "t = {t}: NNLS {} vs Clarabel {h_ref}",
+                got.h
             );
         }
+    }
+
+    #[test]
+    fn a_request_beyond_reach_keeps_its_direction_and_reports_the_shortfall() {
+        let c = case(0.3, Vector3::new(-2e-3, 1e-3, -2e-2));
+        let mut s = ConstrainedSolver::new(4, 0.01);
+        let unlimited = s.solve(&c.m, &c.x0, &c.w, &c.wt, 1e6).unwrap();
+        let reach = reach_limit(&c.m.input, &unlimited.request);
+        let got = s.solve(&c.m, &c.x0, &c.w, &c.wt, 0.5 * reach).unwrap();
+        assert!(got.u.amax() <= 0.5 * reach);
+        assert!((got.shortfall - 0.5).abs() < 1e-6, "{got:?}");
+        assert!(angle(&got.h, &got.request) < 1e-9);
+        assert!((got.h.norm() / got.request.norm() - (1.0 - got.shortfall)).abs() < 1e-9);
     }
 
     #[test]

@@ -154,6 +154,7 @@ impl Gpc {
             out.cost = c.cost;
             out.request = c.request;
             out.limits_active = c.active as u32;
+            out.shortfall = c.shortfall;
             out.sum = nalgebra::Vector4::zeros();
             out.unproductive = nalgebra::Vector4::zeros();
             out.disturbance = self.disturbance;
@@ -178,6 +179,7 @@ impl Gpc {
         out.cost = cost;
         out.request = h;
         out.limits_active = 0;
+        out.shortfall = 0.0;
         out.sum = nalgebra::Vector4::zeros();
         out.unproductive = nalgebra::Vector4::zeros();
         out.disturbance = self.disturbance;

@@ -55,7 +55,7 @@ pub const OFFSET_TILT_DEG: f64 = 2.0;
 pub const LIMITS_SPEEDUP: f64 = 1.5;
 /// The drives' current limit in the limits experiment (A). At 1.5× speed the unconstrained
 /// GPC asks up to 0.765 A of one drive (HIL drives); at 0.6 A the clipped GPC saturates in
-/// 527 of its 4000 cycles, and in 224 cycles of the constrained run no allocation at all
+/// 527 of its 4000 cycles, and in 230 cycles of the constrained run no allocation at all
 /// delivers what the criterion asks (measured with ideal drives: 0.7 A saturates 77
 /// cycles, none beyond reach; 0.5 A leaves both 6–8 mm behind).
 pub const LIMITS_CURRENT_A: f64 = 0.6;
@@ -364,6 +364,13 @@ fn limits(
             json!(cycles.iter().filter(|c| c.out.limits_active > 0).count());
         v["feasible_request_cycles"] = json!(feasible_n);
         v["infeasible_request_cycles"] = json!(infeasible_n);
+        v["max_shortfall"] = json!(cycles.iter().map(|c| c.out.shortfall).fold(0.0, f64::max));
+        // Beyond reach the constrained GPC keeps the request's direction; clipping does not.
+        let worst_any = cycles
+            .iter()
+            .map(|c| angle(&scaled(&c.out.request), &scaled(&(c.a * c.u))).to_degrees())
+            .fold(0.0, f64::max);
+        v["max_angle_deg"] = json!(worst_any);
         v["max_angle_feasible_deg"] = json!(worst_deg);
         summary.insert(kind.name().into(), v);
         runs.push((kind.name().to_string(), cycles));
