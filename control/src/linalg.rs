@@ -49,8 +49,22 @@ pub fn householder_banded(
         // v = x − α e₁ in place of x; vᵀv = norm² − x₀² + (x₀ − α)².
         v[0] = x0 - alpha;
         let vtv = norm2 - x0 * x0 + v[0] * v[0];
-        for col in right.chunks_exact_mut(lda).take(cols - j - 1) {
-            let c = &mut col[j..rows];
+        // Two columns at a time (one pass over v for both), each with exactly the
+        // arithmetic of one column alone: the result is the same to the bit.
+        let mut pairs = right[..(cols - j - 1) * lda].chunks_exact_mut(2 * lda);
+        for pair in &mut pairs {
+            let (c1, c2) = pair.split_at_mut(lda);
+            let (c1, c2) = (&mut c1[j..rows], &mut c2[j..rows]);
+            let (d1, d2) = dot2(v, c1, c2);
+            let (f1, f2) = (2.0 * d1 / vtv, 2.0 * d2 / vtv);
+            for ((a, b), vi) in c1.iter_mut().zip(c2.iter_mut()).zip(v.iter()) {
+                *a -= f1 * vi;
+                *b -= f2 * vi;
+            }
+        }
+        let rest = pairs.into_remainder();
+        if !rest.is_empty() {
+            let c = &mut rest[j..rows];
             let f = 2.0 * dot(v, c) / vtv;
             for (ci, vi) in c.iter_mut().zip(v.iter()) {
                 *ci -= f * vi;
@@ -78,6 +92,30 @@ fn dot(x: &[f64], y: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
+/// (x · y, x · z), each summed exactly as [`dot`] sums it.
+#[inline]
+fn dot2(x: &[f64], y: &[f64], z: &[f64]) -> (f64, f64) {
+    let n = x.len().min(y.len()).min(z.len());
+    let m = n - n % 4;
+    let (mut a, mut b) = ([0.0; 4], [0.0; 4]);
+    for ((xs, ys), zs) in x[..m]
+        .chunks_exact(4)
+        .zip(y[..m].chunks_exact(4))
+        .zip(z[..m].chunks_exact(4))
+    {
+        for l in 0..4 {
+            a[l] += xs[l] * ys[l];
+            b[l] += xs[l] * zs[l];
+        }
+    }
+    let ta: f64 = x[m..n].iter().zip(&y[m..n]).map(|(p, q)| p * q).sum();
+    let tb: f64 = x[m..n].iter().zip(&z[m..n]).map(|(p, q)| p * q).sum();
+    (
+        (a[0] + a[1]) + (a[2] + a[3]) + ta,
+        (b[0] + b[1]) + (b[2] + b[3]) + tb,
+    )
+}
+
 /// Solves R₁ x = c by back substitution, R₁ the upper-triangular `n × n` block of `a` and
 /// c its column `rhs_col`; writes x into `out[..n]`. Returns false if R₁ is singular.
 pub fn back_substitute(a: &[f64], lda: usize, n: usize, rhs_col: usize, out: &mut [f64]) -> bool {
@@ -99,6 +137,52 @@ pub fn back_substitute(a: &[f64], lda: usize, n: usize, rhs_col: usize, out: &mu
 mod tests {
     use super::*;
     use nalgebra::{DMatrix, DVector};
+
+    /// The reflections one column at a time, as before the paired loop.
+    fn householder_one_by_one(a: &mut [f64], lda: usize, rows: usize, cols: usize, k: usize) {
+        for j in 0..k.min(rows) {
+            let (left, right) = a.split_at_mut((j + 1) * lda);
+            let v = &mut left[j * lda + j..j * lda + rows];
+            let norm2 = dot(v, v);
+            if norm2 == 0.0 {
+                continue;
+            }
+            let x0 = v[0];
+            let alpha = if x0 > 0.0 { -norm2.sqrt() } else { norm2.sqrt() };
+            v[0] = x0 - alpha;
+            let vtv = norm2 - x0 * x0 + v[0] * v[0];
+            for col in right.chunks_exact_mut(lda).take(cols - j - 1) {
+                let c = &mut col[j..rows];
+                let f = 2.0 * dot(v, c) / vtv;
+                for (ci, vi) in c.iter_mut().zip(v.iter()) {
+                    *ci -= f * vi;
+                }
+            }
+            v[0] = alpha;
+            v[1..].fill(0.0);
+        }
+    }
+
+    #[test]
+    fn paired_columns_reflect_to_the_bit_as_single_ones() {
+        let mut seed = 3u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for (rows, cols) in [(15, 13), (12, 10), (7, 5), (34, 17), (5, 8), (9, 2)] {
+            let lda = rows + 1;
+            let a: Vec<f64> = (0..lda * cols).map(|_| rnd()).collect();
+            let (mut p, mut q) = (a.clone(), a);
+            let k = cols.min(rows) - 1;
+            householder_in_place(&mut p, lda, rows, cols, k);
+            householder_one_by_one(&mut q, lda, rows, cols, k);
+            assert!(
+                p.iter().zip(&q).all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{rows} × {cols}"
+            );
+        }
+    }
 
     #[test]
     fn least_squares_matches_normal_equations() {
