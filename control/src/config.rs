@@ -108,9 +108,12 @@ pub struct GpcConfig {
     pub lambda_abs: f64,
     /// λ for the incremental form. Measured on `quartet experiment fig9` (the as-built
     /// plant, Fig. 7): 1e-5 gave motor load 0.395 N² m² s (2.6× PSD + projection's 0.153)
-    /// and 0.20 N m std of torque ripple above 20 Hz in the hold; 2e-4 (with the
-    /// disturbance time constant 0.1 s) 0.064 and 0.045 N m at RMS 0.0141 mm (0.0150
-    /// before); beyond ≈ 1e-3 the loop is unstable (at 7e-4: ripple 0.023 N m, RMS 0.0157).
+    /// and 0.20 N m std of torque ripple above 20 Hz in the hold (ideal drives). With the
+    /// HIL drives (a period of measurement delay, the current loop) 2e-4 with τ = 0.1 s
+    /// and estimator α = 0.25 gave 0.071 at 0.0170 mm RMS and 0.056 N m of ripple; 5e-4
+    /// with τ = 1 s and α = 0.16 gives 0.052 at 0.0166 mm and 0.015 N m (grid λ 2e-4…7e-4
+    /// × τ 0.1…2 s × α 0.1…0.25: below α ≈ 0.15 the ripple falls further but the RMS
+    /// rises, 0.024 mm at α = 0.1; beyond λ ≈ 7e-4 the RMS doubles).
     pub lambda_inc: f64,
     /// Length that turns the orientation ψ into a distance for the criterion (m/rad): ψ
     /// errors are weighed as the displacement they cause at this radius, and the moment
@@ -123,14 +126,15 @@ pub struct GpcConfig {
     /// Solver.
     pub solver: GpcSolver,
     /// Time constant of the disturbance estimate of the incremental form (s): the integrated
-    /// disturbance of state-space GPC, estimated from the one-step prediction error. 0.1 s
-    /// with λ_inc = 2e-4 (0.05 s: motor load 0.066, ripple 0.046 N m; 0.2 s: 0.064, 0.044).
+    /// disturbance of state-space GPC, estimated from the one-step prediction error. 1 s
+    /// with λ_inc = 5e-4 (0.3 s: ripple 0.021 N m at λ 3e-4; 2 s: the 2° tilt's offset
+    /// 0.010 mm after 5 s instead of 0.001).
     pub disturbance_time_constant_s: f64,
     /// Estimate that disturbance at all (not in the paper). Off: the paper's pure
     /// incremental form (41), which shrinks the offset a constant unmodelled force causes
-    /// but does not remove it. `quartet experiment offset` (2° tilt): absolute GPC 0.110 mm;
-    /// the pure form 0.072 mm at λ_inc = 2e-4 (0.022 mm at 1e-5: the smaller λ, the more
-    /// it integrates); with the estimate 0.0002 mm.
+    /// but does not remove it. `quartet experiment offset` (2° tilt): absolute GPC 0.141 mm;
+    /// the pure form 0.116 mm at λ_inc = 5e-4 (0.022 mm at 1e-5: the smaller λ, the more
+    /// it integrates); with the estimate 0.001 mm.
     pub disturbance_estimate: bool,
     /// The constrained GPC: how many of the first moves carry the drive limits (1..=8, at
     /// most N − 1 of them; the later ones are left to the unconstrained recursion).
@@ -146,10 +150,10 @@ impl Default for GpcConfig {
         GpcConfig {
             horizon: 20,
             lambda_abs: 1e-4,
-            lambda_inc: 2e-4,
+            lambda_inc: 5e-4,
             psi_weight_m_per_rad: 0.05,
             solver: GpcSolver::Structured,
-            disturbance_time_constant_s: 0.1,
+            disturbance_time_constant_s: 1.0,
             disturbance_estimate: true,
             constraint_moves: 4,
             null_space_weight: 0.01,
@@ -162,13 +166,16 @@ impl Default for GpcConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorConfig {
-    /// α of the α-β filter (0, 1]; β = α² / (2 − α) (critically damped).
+    /// α of the α-β filter (0, 1]; β = α² / (2 − α) (critically damped). 0.16 (0.25
+    /// before): the incremental GPC's hold ripple 0.056 → 0.015 N m with λ_inc; the
+    /// price, the estimate's lag under a constant force: the absolute GPC's offset in the
+    /// 2° tilt 0.110 → 0.141 mm.
     pub alpha: f64,
 }
 
 impl Default for EstimatorConfig {
     fn default() -> Self {
-        EstimatorConfig { alpha: 0.25 }
+        EstimatorConfig { alpha: 0.16 }
     }
 }
 

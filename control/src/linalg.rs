@@ -148,7 +148,11 @@ mod tests {
                 continue;
             }
             let x0 = v[0];
-            let alpha = if x0 > 0.0 { -norm2.sqrt() } else { norm2.sqrt() };
+            let alpha = if x0 > 0.0 {
+                -norm2.sqrt()
+            } else {
+                norm2.sqrt()
+            };
             v[0] = x0 - alpha;
             let vtv = norm2 - x0 * x0 + v[0] * v[0];
             for col in right.chunks_exact_mut(lda).take(cols - j - 1) {
@@ -167,7 +171,9 @@ mod tests {
     fn paired_columns_reflect_to_the_bit_as_single_ones() {
         let mut seed = 3u64;
         let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         };
         for (rows, cols) in [(15, 13), (12, 10), (7, 5), (34, 17), (5, 8), (9, 2)] {

@@ -77,16 +77,18 @@ fn fig9_claims(s: &Value, actuators: Actuators) {
             "{gpc} RMS error"
         );
     }
-    // The incremental form at the tuning of λ_inc = 2e-4, ideal drives: 0.064 N² m² s at
-    // 0.0141 mm RMS (λ_inc = 1e-5 gave 0.395 at 0.0150 mm); the HIL drives' period of
-    // delay costs it 0.071 at 0.0170 mm.
+    // The incremental form at λ_inc = 5e-4, τ = 1 s, α = 0.16. HIL drives (the default):
+    // 0.052 N² m² s at 0.0166 mm RMS, where the tuning before (2e-4, 0.1 s, 0.25) gave
+    // 0.071 at 0.0170 mm; its torque ripple above 20 Hz in the hold 0.015 N m (0.056
+    // before; absolute GPC 0.020, PSD + projection 0.018). Ideal drives: 0.052 at 0.0159
+    // mm (the tuning before: 0.064 at 0.0141), ripple 0.026.
     let inc = |k| f(s, &["gpc-incremental", k]);
-    let (load, rms) = match actuators {
-        Actuators::Ideal => (0.07, 0.015),
-        Actuators::Hil => (0.075, 0.018),
+    let (load, rms, ripple) = match actuators {
+        Actuators::Hil => (0.055, 0.0170, 0.02),
+        Actuators::Ideal => (0.055, 0.0165, 0.03),
     };
     assert!(
-        inc("motor_load") < load && inc("rms_error_mm") < rms,
+        inc("motor_load") < load && inc("rms_error_mm") < rms && inc("hold_ripple_nm") < ripple,
         "{actuators:?}: {s}"
     );
     // The projection also removes PSD's fighting during the motion.
@@ -111,10 +113,12 @@ fn offset_incremental_gpc_is_offset_free_and_absolute_is_not() {
         "absolute {abs} mm vs incremental {inc} mm"
     );
     // The paper's pure incremental form (no disturbance estimate) shrinks the offset but
-    // does not remove it: 0.072 mm at λ_inc = 2e-4.
+    // does not remove it: 0.116 mm at λ_inc = 5e-4 against the absolute form's 0.141
+    // (0.072 against 0.110 at λ_inc = 2e-4, α = 0.25: the smaller λ, the more it
+    // integrates).
     let paper = f(&s, &["gpc-incremental-paper", "steady_error_mm"]);
     assert!(
-        paper < 0.8 * abs && paper > 10.0 * inc,
+        paper < 0.9 * abs && paper > 10.0 * inc,
         "paper form {paper} mm, absolute {abs} mm, with the estimate {inc} mm"
     );
 }

@@ -66,7 +66,8 @@ fn experiments_print_what_they_printed_then() {
             "ideal",
         ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        // Every key printed then is printed now with the same value (to the last bit), a
+        // Every key printed then is printed now with the same value (to the last bit), at
+        // every depth (keys added since, as fig9's hold ripple, are checked elsewhere), a
         // list as the start of today's; runs added since (the offset's pure paper form) are
         // checked elsewhere.
         let then: serde_json::Value =
@@ -74,18 +75,25 @@ fn experiments_print_what_they_printed_then() {
                 .unwrap();
         let now: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         for (k, v) in then.as_object().unwrap() {
-            let same = match (now.get(k), v) {
-                (Some(serde_json::Value::Array(n)), serde_json::Value::Array(t)) => {
-                    n.starts_with(t)
-                }
-                (n, t) => n == Some(t),
-            };
             assert!(
-                same,
+                printed_then(now.get(k), v),
                 "quartet experiment {e} --json: {k}: then {v}, now {:?}",
                 now.get(k)
             );
         }
     }
     let _ = std::fs::remove_dir_all(out);
+}
+
+/// `then` is in `now`: the same number, string or bool to the bit; every key of an object
+/// with what it held then; a list as the start of today's.
+fn printed_then(now: Option<&serde_json::Value>, then: &serde_json::Value) -> bool {
+    use serde_json::Value;
+    match (now, then) {
+        (Some(Value::Object(n)), Value::Object(t)) => {
+            t.iter().all(|(k, v)| printed_then(n.get(k), v))
+        }
+        (Some(Value::Array(n)), Value::Array(t)) => n.starts_with(t),
+        (n, t) => n == Some(t),
+    }
 }

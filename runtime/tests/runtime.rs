@@ -946,14 +946,30 @@ fn switching_the_controller_while_holding_steps_the_torques_by_a_bounded_amount(
         }
     }
     println!("torque steps at the switch: {}", report.join(", "));
-    // The projection on a PSD (Fig. 8): A P = A, the generalized forces do not change.
+    // The projection on a PSD (Fig. 8): A P = A, the generalized forces do not change
+    // beyond their own noise from cycle to cycle (the PSD's h answers quantised encoders:
+    // ~0.1 N), where a projection that moved h would move it by the sum channels' whole
+    // unproductive part (N m of torque through A).
+    let mut h_floor: f64 = 0.0;
+    for _ in 0..200 {
+        let before = Vector3::from(rig.bridge.last().h);
+        rig.cycle();
+        h_floor = h_floor.max((Vector3::from(rig.bridge.last().h) - before).amax());
+    }
     let h0 = Vector3::from(rig.bridge.last().h);
     assert!(rig.bridge.operate(&mut Command::Projection(false)));
     rig.cycle();
     assert!(rig.bridge.operate(&mut Command::Projection(true)));
     rig.cycle();
     let h1 = Vector3::from(rig.bridge.last().h);
-    assert!((h1 - h0).amax() < 0.05, "{h0:?} → {h1:?}");
+    println!(
+        "projection toggled: h steps by {:.4} N (floor {h_floor:.4})",
+        (h1 - h0).amax()
+    );
+    assert!(
+        (h1 - h0).amax() <= 2.0 * h_floor,
+        "{h0:?} → {h1:?} (floor {h_floor})"
+    );
     assert_eq!(rig.bridge.state(), SafetyState::Running);
 }
 

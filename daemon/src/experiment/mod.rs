@@ -203,6 +203,50 @@ fn tracking(cycles: &[Cycle], t_end: f64) -> Value {
     })
 }
 
+/// Where fig9's hold begins for the ripple (s): the trajectory ends at 4.5 s.
+pub const HOLD_FROM_S: f64 = 4.7;
+
+/// The standard deviation of `x` (sampled every `dt` s) above `cut_hz`: its DFT with the
+/// bins up to `cut_hz` (and the mean) removed, by Parseval. A direct DFT: O(n²), offline.
+pub fn ripple_above(x: &[f64], dt: f64, cut_hz: f64) -> f64 {
+    let n = x.len();
+    if n < 2 {
+        return 0.0;
+    }
+    let df = 1.0 / (n as f64 * dt);
+    let mut power = 0.0;
+    for k in 1..=n / 2 {
+        if k as f64 * df <= cut_hz {
+            continue;
+        }
+        let w = -2.0 * std::f64::consts::PI * k as f64 / n as f64;
+        let (mut re, mut im) = (0.0, 0.0);
+        for (i, v) in x.iter().enumerate() {
+            let (s, c) = (w * i as f64).sin_cos();
+            re += v * c;
+            im += v * s;
+        }
+        // Both halves of the spectrum but the Nyquist bin, which is its own mirror.
+        let twice = if 2 * k == n { 1.0 } else { 2.0 };
+        power += twice * (re * re + im * im);
+    }
+    (power / (n as f64 * n as f64)).sqrt()
+}
+
+/// The largest drive's torque ripple above 20 Hz in the hold (N m).
+fn hold_ripple(cycles: &[Cycle]) -> f64 {
+    (0..4)
+        .map(|i| {
+            let u: Vec<f64> = cycles
+                .iter()
+                .filter(|c| c.t > HOLD_FROM_S)
+                .map(|c| c.u[i])
+                .collect();
+            ripple_above(&u, 1e-3, 20.0)
+        })
+        .fold(0.0, f64::max)
+}
+
 fn fig9(
     plant: &Robot,
     nominal: &Robot,
@@ -222,10 +266,15 @@ fn fig9(
             cfg,
             &scenario(act, kind, duration, tr.clone()),
         )?;
-        summary.insert(kind.name().into(), tracking(&cycles, duration));
+        let mut v = tracking(&cycles, duration);
+        v["hold_ripple_nm"] = json!(hold_ripple(&cycles));
+        summary.insert(kind.name().into(), v);
         runs.push((kind.name().to_string(), cycles));
     }
-    summary.insert("units".into(), json!({"motor_load": "N^2 m^2 s"}));
+    summary.insert(
+        "units".into(),
+        json!({"motor_load": "N^2 m^2 s", "hold_ripple_nm": "largest drive's torque std above 20 Hz after 4.7 s"}),
+    );
     Ok(Outcome {
         summary: Value::Object(summary),
         runs,

@@ -332,15 +332,16 @@ mod tests {
 
     #[test]
     fn anti_windup_keeps_the_incremental_gpc_tracking_through_saturation() {
-        // Measured: at 0.14 N m both track (RMS 0.0149 and 0.0145 mm); at 0.12 N m the
-        // limit holds the drives through the fast part of the motion, and the form that
-        // remembers what it asked for winds up until the robot leaves its workspace
-        // (t = 1.77 s), while the one told what was applied tracks on (0.176 mm RMS).
-        let (rms, max) = limited(0.12, true).unwrap();
-        assert!(rms < 0.25 && max < 1.5, "RMS {rms} mm, max {max} mm");
-        let wound_up = limited(0.12, false);
+        // Measured (λ_inc 5e-4, τ 1 s, α 0.16): at 0.12 N m both track (RMS 0.188 and
+        // 0.273 mm); at 0.115 N m the limit holds the drives through the fast part of the
+        // motion, and the form that remembers what it asked for winds up until the robot
+        // leaves its workspace (t = 5.13 s), while the one told what was applied tracks
+        // on (0.324 mm RMS, 1.98 mm at most). Below 0.11 N m neither follows Fig. 7.
+        let (rms, max) = limited(0.115, true).unwrap();
+        assert!(rms < 0.4 && max < 2.5, "RMS {rms} mm, max {max} mm");
+        let wound_up = limited(0.115, false);
         assert!(
-            matches!(wound_up, Err(SimError::Kinematics { t, .. }) if t > 1.0 && t < 3.0),
+            matches!(wound_up, Err(SimError::Kinematics { t, .. }) if t > 1.0 && t < 6.0),
             "{wound_up:?}"
         );
     }
