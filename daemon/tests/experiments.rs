@@ -141,7 +141,7 @@ fn limits_constrained_gpc_stays_within_them_and_tracks_better_than_clipping() {
     assert!(con("max_angle_feasible_deg") <= 1.0, "{s}");
     assert!(clip("max_angle_feasible_deg") > 2.0, "{s}");
     // Beyond reach the request keeps its direction too, scaled down, the shortfall told;
-    // clipping turns it by 16°.
+    // clipping turns it by 15°.
     assert!(con("max_angle_deg") <= 1e-3, "{s}");
     assert!(clip("max_angle_deg") > 10.0, "{s}");
     assert!(
@@ -149,8 +149,8 @@ fn limits_constrained_gpc_stays_within_them_and_tracks_better_than_clipping() {
         "{s}"
     );
     assert_eq!(clip("max_shortfall"), 0.0);
-    // Measured 0.156 against 0.178 mm RMS (0.875×), 0.96 against 1.10 mm at most: the
-    // error left is where no allocation delivers what the trajectory needs (230 cycles).
+    // Measured 0.153 against 0.173 mm RMS (0.885×), 0.94 against 1.06 mm at most: the
+    // error left is where no allocation delivers what the trajectory needs (212 cycles).
     assert!(con("rms_error_mm") < 0.9 * clip("rms_error_mm"), "{s}");
     assert!(con("max_error_mm") < 0.9 * clip("max_error_mm"), "{s}");
     assert!(

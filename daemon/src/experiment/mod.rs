@@ -54,8 +54,8 @@ pub const OFFSET_TILT_DEG: f64 = 2.0;
 /// Speed-up of Fig. 7 in the limits experiment.
 pub const LIMITS_SPEEDUP: f64 = 1.5;
 /// The drives' current limit in the limits experiment (A). At 1.5× speed the unconstrained
-/// GPC asks up to 0.765 A of one drive (HIL drives); at 0.6 A the clipped GPC saturates in
-/// 527 of its 4000 cycles, and in 230 cycles of the constrained run no allocation at all
+/// GPC asks up to 0.753 A of one drive (HIL drives); at 0.6 A the clipped GPC saturates in
+/// 517 of its 4000 cycles, and in 212 cycles of the constrained run no allocation at all
 /// delivers what the criterion asks (measured with ideal drives: 0.7 A saturates 77
 /// cycles, none beyond reach; 0.5 A leaves both 6–8 mm behind).
 pub const LIMITS_CURRENT_A: f64 = 0.6;
