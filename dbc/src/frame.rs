@@ -171,7 +171,7 @@ impl FromStr for CanFrame {
             return Err(malformed("CAN FD frames (ID##...) are not supported"));
         }
         let hex: Vec<u8> = data_txt.bytes().filter(|&b| b != b'.').collect();
-        if hex.len() % 2 != 0 {
+        if !hex.len().is_multiple_of(2) {
             return Err(malformed("odd number of hex digits in the data"));
         }
         if hex.len() > 16 {

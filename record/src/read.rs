@@ -371,7 +371,7 @@ pub fn wire_of(metadata: &BTreeMap<String, String>) -> &'static Protocol {
 
 fn hex_bytes(s: &str, out: &mut [u8; 8]) -> Option<usize> {
     let b = s.as_bytes();
-    if b.len() % 2 != 0 || b.len() > 16 {
+    if !b.len().is_multiple_of(2) || b.len() > 16 {
         return None;
     }
     let nib = |c: u8| (c as char).to_digit(16).map(|v| v as u8);

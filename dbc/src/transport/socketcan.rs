@@ -8,8 +8,9 @@ use std::os::fd::AsRawFd;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use socketcan::{
-    errors::ControllerProblem, CanError, CanFilter, CanFrame as SockFrame, CanSocket,
-    EmbeddedFrame, ExtendedId, Id, Socket, SocketOptions, StandardId,
+    errors::{ControllerProblems, ErrorCause},
+    CanError, CanFilter, CanFrame as SockFrame, CanSocket, EmbeddedFrame, ExtendedId, Id, Socket,
+    SocketOptions, StandardId,
 };
 
 use super::{
@@ -58,6 +59,27 @@ pub enum OpenError {
 pub struct SocketCanBus {
     sock: CanSocket,
     iface: String,
+    /// The causes of the last error frame not yet handed out: one frame can carry several
+    /// (controller warning and error counters, say), each becomes an event of its own.
+    pending: Events,
+}
+
+/// The bus events of one error frame, in the kernel's class-bit order, each once.
+#[derive(Clone, Copy, Debug, Default)]
+struct Events {
+    list: [Option<(BusEvent, Timestamp)>; MAX_EVENTS],
+    next: usize,
+}
+
+/// At most one of each kind an error frame can say.
+const MAX_EVENTS: usize = 12;
+
+impl Events {
+    fn pop(&mut self) -> Option<(BusEvent, Timestamp)> {
+        let e = self.list.get(self.next).copied().flatten()?;
+        self.next += 1;
+        Some(e)
+    }
 }
 
 /// Is AF_CAN available in this kernel?
@@ -188,6 +210,7 @@ impl SocketCanBus {
         sock.set_recv_timestamp(true).map_err(os)?;
         sock.set_error_filter_accept_all().map_err(os)?;
         Ok(SocketCanBus {
+            pending: Events::default(),
             sock,
             iface: iface.to_string(),
         })
@@ -237,29 +260,63 @@ fn to_monotonic(t: SystemTime) -> u64 {
     mono_now.saturating_sub(real_now.saturating_sub(stamp))
 }
 
-fn event_of(err: CanError) -> BusEvent {
-    match err {
-        CanError::TransmitTimeout => BusEvent::TxTimeout,
-        CanError::LostArbitration(_) => BusEvent::LostArbitration,
-        CanError::ControllerProblem(p) => {
-            match p {
-                ControllerProblem::ReceiveBufferOverflow
-                | ControllerProblem::TransmitBufferOverflow => BusEvent::BufferOverflow,
-                ControllerProblem::ReceiveErrorWarning
-                | ControllerProblem::TransmitErrorWarning => BusEvent::ErrorWarning,
-                ControllerProblem::ReceiveErrorPassive
-                | ControllerProblem::TransmitErrorPassive => BusEvent::ErrorPassive,
-                ControllerProblem::Active => BusEvent::ErrorActive,
-                _ => BusEvent::Other,
-            }
+/// The events an error frame's causes stand for, in its class-bit order, each once
+/// (socketcan 4 decodes every class bit of the frame, and every condition of the
+/// controller's bitfield: RX and TX warning together are one warning). The error counters
+/// are no event; an undecodable or unknown cause is `Other`.
+fn events_of(err: &CanError) -> ([Option<BusEvent>; MAX_EVENTS], usize) {
+    let mut out = [None; MAX_EVENTS];
+    let mut n = 0;
+    let mut push = |e: BusEvent| {
+        if n < MAX_EVENTS && !out[..n].contains(&Some(e)) {
+            out[n] = Some(e);
+            n += 1;
         }
-        CanError::ProtocolViolation { .. } | CanError::BusError => BusEvent::ProtocolViolation,
-        CanError::TransceiverError => BusEvent::TransceiverError,
-        CanError::NoAck => BusEvent::NoAck,
-        CanError::BusOff => BusEvent::BusOff,
-        CanError::Restarted => BusEvent::Restarted,
-        _ => BusEvent::Other,
+    };
+    let mut any = false;
+    for cause in err.causes() {
+        match *cause {
+            ErrorCause::TransmitTimeout => push(BusEvent::TxTimeout),
+            ErrorCause::LostArbitration(_) => push(BusEvent::LostArbitration),
+            ErrorCause::Controller(p) => {
+                for (flags, event) in [
+                    (
+                        ControllerProblems::RX_OVERFLOW | ControllerProblems::TX_OVERFLOW,
+                        BusEvent::BufferOverflow,
+                    ),
+                    (
+                        ControllerProblems::RX_WARNING | ControllerProblems::TX_WARNING,
+                        BusEvent::ErrorWarning,
+                    ),
+                    (
+                        ControllerProblems::RX_PASSIVE | ControllerProblems::TX_PASSIVE,
+                        BusEvent::ErrorPassive,
+                    ),
+                    (ControllerProblems::ACTIVE, BusEvent::ErrorActive),
+                ] {
+                    if p.intersects(flags) {
+                        push(event);
+                    }
+                }
+                if p.is_empty() {
+                    push(BusEvent::Other);
+                }
+            }
+            ErrorCause::Protocol { .. } | ErrorCause::BusError => push(BusEvent::ProtocolViolation),
+            ErrorCause::Transceiver { .. } => push(BusEvent::TransceiverError),
+            ErrorCause::NoAck => push(BusEvent::NoAck),
+            ErrorCause::BusOff => push(BusEvent::BusOff),
+            ErrorCause::Restarted => push(BusEvent::Restarted),
+            ErrorCause::Counters { .. } => continue,
+            _ => push(BusEvent::Other),
+        }
+        any = true;
     }
+    if !any {
+        push(BusEvent::Other); // an error frame that says nothing but its counters
+    }
+    let n = out.iter().filter(|e| e.is_some()).count();
+    (out, n)
 }
 
 impl Bus for SocketCanBus {
@@ -283,6 +340,9 @@ impl Bus for SocketCanBus {
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Received>, TransportError> {
+        if let Some((event, ts)) = self.pending.pop() {
+            return Ok(Some(Received::Event(event, ts)));
+        }
         let deadline = monotonic_ns().saturating_add(timeout.as_nanos() as u64);
         loop {
             match self.sock.read_frame_with_timestamp() {
@@ -293,7 +353,15 @@ impl Bus for SocketCanBus {
                     };
                     let frame = match f {
                         SockFrame::Error(e) => {
-                            return Ok(Some(Received::Event(event_of(e.into_error()), ts)))
+                            let (events, _) = events_of(&CanError::from(e));
+                            self.pending = Events {
+                                list: events.map(|e| e.map(|e| (e, ts))),
+                                next: 0,
+                            };
+                            match self.pending.pop() {
+                                Some((event, ts)) => return Ok(Some(Received::Event(event, ts))),
+                                None => continue,
+                            }
                         }
                         SockFrame::Remote(r) => {
                             CanFrame::new_remote(raw_id(r.id()), r.is_extended(), r.dlc() as u8)
@@ -357,38 +425,69 @@ fn raw_id(id: Id) -> u32 {
 mod tests {
     use super::*;
 
+    fn events(causes: &[ErrorCause]) -> Vec<BusEvent> {
+        let err = CanError::from_iter_checked(causes.iter().copied()).unwrap();
+        let (list, n) = events_of(&err);
+        list[..n].iter().map(|e| e.unwrap()).collect()
+    }
+
     #[test]
     fn error_frames_map_to_bus_state_events() {
-        assert_eq!(event_of(CanError::BusOff), BusEvent::BusOff);
-        assert_eq!(event_of(CanError::Restarted), BusEvent::Restarted);
-        assert_eq!(event_of(CanError::NoAck), BusEvent::NoAck);
+        use BusEvent::*;
+        assert_eq!(events(&[ErrorCause::BusOff]), [BusOff]);
+        assert_eq!(events(&[ErrorCause::Restarted]), [Restarted]);
+        assert_eq!(events(&[ErrorCause::NoAck]), [NoAck]);
+        assert_eq!(events(&[ErrorCause::LostArbitration(3)]), [LostArbitration]);
+        let ctrl = |p| ErrorCause::Controller(p);
         assert_eq!(
-            event_of(CanError::LostArbitration(3)),
-            BusEvent::LostArbitration
+            events(&[ctrl(ControllerProblems::TX_PASSIVE)]),
+            [ErrorPassive]
         );
         assert_eq!(
-            event_of(CanError::ControllerProblem(
-                ControllerProblem::TransmitErrorPassive
-            )),
-            BusEvent::ErrorPassive
+            events(&[ctrl(ControllerProblems::RX_WARNING)]),
+            [ErrorWarning]
         );
         assert_eq!(
-            event_of(CanError::ControllerProblem(
-                ControllerProblem::ReceiveErrorWarning
-            )),
-            BusEvent::ErrorWarning
+            events(&[ctrl(ControllerProblems::RX_OVERFLOW)]),
+            [BufferOverflow]
         );
+        assert_eq!(events(&[ctrl(ControllerProblems::ACTIVE)]), [ErrorActive]);
+        assert_eq!(events(&[ErrorCause::Unknown(0x1234)]), [Other]);
+    }
+
+    #[test]
+    fn every_cause_of_an_error_frame_is_an_event_of_its_own() {
+        use BusEvent::*;
+        // What the kernel's can_change_state() sends on a symmetric warning: the controller
+        // class with RX and TX warning ORed, and the error counters: one warning.
+        let warn = ControllerProblems::RX_WARNING | ControllerProblems::TX_WARNING;
         assert_eq!(
-            event_of(CanError::ControllerProblem(
-                ControllerProblem::ReceiveBufferOverflow
-            )),
-            BusEvent::BufferOverflow
+            events(&[
+                ErrorCause::Controller(warn),
+                ErrorCause::Counters { tx: 97, rx: 12 }
+            ]),
+            [ErrorWarning]
         );
+        // An sja1000 going bus-off after a protocol violation: every class, in class-bit
+        // order (socketcan 3 called such a frame Unknown).
         assert_eq!(
-            event_of(CanError::ControllerProblem(ControllerProblem::Active)),
-            BusEvent::ErrorActive
+            events(&[
+                ErrorCause::Controller(ControllerProblems::TX_PASSIVE),
+                ErrorCause::BusError,
+                ErrorCause::BusOff,
+                ErrorCause::Counters { tx: 255, rx: 0 },
+            ]),
+            [ErrorPassive, ProtocolViolation, BusOff]
         );
-        assert_eq!(event_of(CanError::Unknown(0x1234)), BusEvent::Other);
+        // A controller overflowing while passive: both conditions of the one bitfield.
+        assert_eq!(
+            events(&[ErrorCause::Controller(
+                ControllerProblems::RX_OVERFLOW | ControllerProblems::RX_PASSIVE
+            )]),
+            [BufferOverflow, ErrorPassive]
+        );
+        // Counters alone say no event but that something was reported.
+        assert_eq!(events(&[ErrorCause::Counters { tx: 1, rx: 1 }]), [Other]);
     }
 
     #[test]
