@@ -8,7 +8,6 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::Duration;
 
-use anyhow::{bail, Context};
 use mcap::read::parse_record;
 use mcap::records::Record as McapRecord;
 use quartet_dbc::{busload::frame_bits_exact, CanFrame, DecodeError, Protocol};
@@ -389,7 +388,7 @@ impl Partial {
         log_time: u64,
         data: &[u8],
         keep_frames: bool,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), BadMessage> {
         self.messages += 1;
         let Some(topic) = topics.get(&channel).copied() else {
             return Ok(()); // not a topic of ours
@@ -443,13 +442,16 @@ impl Partial {
                 };
                 let mut bytes = [0u8; 8];
                 let n = hex_bytes(m.data, &mut bytes)
-                    .with_context(|| format!("frame payload {:?} is not hex", m.data))?;
+                    .ok_or_else(|| BadMessage::Hex(m.data.to_string()))?;
                 let frame = if m.extended {
                     CanFrame::new_extended(m.id, &bytes[..n])
                 } else {
                     CanFrame::new(m.id, &bytes[..n])
                 }
-                .map_err(|e| anyhow::anyhow!("recorded frame {:#X}: {e}", m.id))?;
+                .map_err(|e| BadMessage::Frame {
+                    id: m.id,
+                    why: e.to_string(),
+                })?;
                 let key = (dir, m.id | (m.extended as u32) << 31);
                 let s = self.ids.entry(key).or_default();
                 s.count += 1;
@@ -485,7 +487,7 @@ impl Partial {
         r: McapRecord,
         topics: &BTreeMap<u16, Topic>,
         keep_frames: bool,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), BadMessage> {
         match r {
             McapRecord::Channel(c) => self.channels.push((c.id, c.topic)),
             McapRecord::Message { header, data } => self.message(
@@ -519,7 +521,7 @@ impl Partial {
                 Ok((r, _)) => {
                     if let Err(e) = self.record(r, topics, keep_frames) {
                         self.skipped += 1;
-                        self.skip_error.get_or_insert_with(|| format!("{e:#}"));
+                        self.skip_error.get_or_insert_with(|| e.to_string());
                     }
                 }
                 Err(e) if e.resumable => {
@@ -537,21 +539,83 @@ impl Partial {
     }
 }
 
+/// Why a recording cannot be read at all (a damaged one that still reads is no error: its
+/// [`Recovery`] says what was lost).
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// The file cannot be opened or read.
+    #[error("cannot read {}: {cause}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        cause: std::io::Error,
+    },
+    /// The file cannot be memory-mapped.
+    #[error("cannot map {}: {cause}", path.display())]
+    Map {
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        cause: std::io::Error,
+    },
+    /// A directory was given.
+    #[error("{} is a directory, not a recording", path.display())]
+    Directory {
+        /// The directory.
+        path: PathBuf,
+    },
+    /// No MCAP magic at the start.
+    #[error("{} is not an MCAP file (no MCAP magic)", path.display())]
+    NotMcap {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The damage is where the metadata record is, so nothing says what the run was.
+    #[error("{} is damaged where its quartet metadata should be: {why}", path.display())]
+    MetadataDamaged {
+        /// The file.
+        path: PathBuf,
+        /// The first damage found.
+        why: String,
+    },
+    /// An MCAP file, but not one of ours.
+    #[error("{} has no quartet metadata record: not a recording of quartet run/demo", path.display())]
+    NotQuartet {
+        /// The file.
+        path: PathBuf,
+    },
+}
+
+/// Why one message was skipped (the chunk reads on; the first is kept in [`Recovery`]).
+#[derive(Debug, thiserror::Error)]
+enum BadMessage {
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+    #[error("frame payload {0:?} is not hex")]
+    Hex(String),
+    #[error("recorded frame {id:#X}: {why}")]
+    Frame { id: u32, why: String },
+}
+
 /// Reads a recording, memory-mapped: the file's pages stay in the page cache instead of a
 /// copy on the heap (an hour at 1 kHz is 2.3 GB).
-pub fn read(path: &Path, opts: ReadOptions) -> anyhow::Result<Recording> {
-    let file =
-        std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let meta = file
-        .metadata()
-        .with_context(|| format!("cannot read {}", path.display()))?;
+pub fn read(path: &Path, opts: ReadOptions) -> Result<Recording, ReadError> {
+    let io = |cause| ReadError::Io {
+        path: path.to_path_buf(),
+        cause,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let meta = file.metadata().map_err(io)?;
     if meta.is_dir() {
-        bail!("{} is a directory, not a recording", path.display());
+        return Err(ReadError::Directory {
+            path: path.to_path_buf(),
+        });
     }
     if !meta.is_file() || meta.len() == 0 {
         // A pipe or device cannot be mapped, nor can an empty file (read_bytes says what is
         // wrong with it).
-        let buf = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let buf = std::fs::read(path).map_err(io)?;
         return read_bytes(path, &buf, opts);
     }
     // SAFETY: the map is read-only and lives for this call. Recordings are never modified
@@ -559,15 +623,19 @@ pub fn read(path: &Path, opts: ReadOptions) -> anyhow::Result<Recording> {
     // still being appended to is read up to the length it had when mapped. Truncating it
     // from another process while it is read would fault this process (SIGBUS), which no
     // quartet tool does.
-    let map = unsafe { memmap2::Mmap::map(&file) }
-        .with_context(|| format!("cannot map {}", path.display()))?;
+    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|cause| ReadError::Map {
+        path: path.to_path_buf(),
+        cause,
+    })?;
     read_bytes(path, &map, opts)
 }
 
 /// Reads a recording from memory.
-pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<Recording> {
+pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recording, ReadError> {
     if buf.len() < 8 || &buf[..8] != b"\x89MCAP0\r\n" {
-        bail!("{} is not an MCAP file (no MCAP magic)", path.display());
+        return Err(ReadError::NotMcap {
+            path: path.to_path_buf(),
+        });
     }
     let mut rec = Recording {
         path: path.to_path_buf(),
@@ -585,9 +653,9 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<
         match r {
             Ok((McapRecord::Chunk { header, data }, end)) => {
                 read_to = end;
-                match data {
-                    std::borrow::Cow::Borrowed(d) => chunks.push((header, d)),
-                    std::borrow::Cow::Owned(_) => bail!("unexpected owned chunk data"),
+                // TopLevel borrows every chunk from `buf`.
+                if let std::borrow::Cow::Borrowed(d) = data {
+                    chunks.push((header, d));
                 }
             }
             Ok((McapRecord::Metadata(m), end)) => {
@@ -717,14 +785,17 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> anyhow::Result<
     rec.recovery.error = error;
     if rec.metadata.is_empty() {
         match top_damage.as_ref().or(rec.recovery.error.as_ref()) {
-            Some(e) if rec.recovery.damaged() => bail!(
-                "{} is damaged where its quartet metadata should be: {e}",
-                path.display()
-            ),
-            _ => bail!(
-                "{} has no quartet metadata record: not a recording of quartet run/demo",
-                path.display()
-            ),
+            Some(e) if rec.recovery.damaged() => {
+                return Err(ReadError::MetadataDamaged {
+                    path: path.to_path_buf(),
+                    why: e.clone(),
+                })
+            }
+            _ => {
+                return Err(ReadError::NotQuartet {
+                    path: path.to_path_buf(),
+                })
+            }
         }
     }
     Ok(rec)

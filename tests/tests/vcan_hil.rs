@@ -127,8 +127,9 @@ fn closed_loop_across_processes_gpc_incremental() {
 }
 
 /// The drives' current limit of the constrained run (A): Fig. 7's first 3 s pass
-/// check-trajectory at it, and the GPC asks beyond it in about 30 cycles.
-const LIMITED_A: f64 = 0.36;
+/// check-trajectory at it, and the constrained GPC commands it in 37 cycles (measured in
+/// one process; 9 at 0.36 A, 20 at 0.35 A).
+const LIMITED_A: f64 = 0.345;
 
 #[test]
 fn closed_loop_across_processes_gpc_constrained() {

@@ -92,8 +92,9 @@ fn print_table(v: &Value) {
     let mut out = std::io::stdout().lock();
     let _ = writeln!(
         out,
-        "experiment {}",
-        v["experiment"].as_str().unwrap_or("?")
+        "experiment {} (drives: {})",
+        v["experiment"].as_str().unwrap_or("?"),
+        v["actuators"].as_str().unwrap_or("?")
     );
     if let Some(obj) = v.as_object() {
         for (k, val) in obj {
@@ -113,7 +114,11 @@ fn print_table(v: &Value) {
     }
 }
 
+/// A count as a count, a measure to six decimals.
 fn fmt(v: &Value) -> String {
+    if let Some(n) = v.as_u64() {
+        return n.to_string();
+    }
     v.as_f64()
         .map_or_else(|| v.to_string(), |f| format!("{f:.6}"))
 }
