@@ -6,7 +6,6 @@
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
-use anyhow::anyhow;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -101,10 +100,26 @@ fn range(series: &[&Series], axis: usize) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-type Res = anyhow::Result<()>;
+/// Why a figure could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum FigureError {
+    /// The plotting library refused (its error, as it prints it).
+    #[error("drawing: {0}")]
+    Draw(String),
+    /// The image file could not be written.
+    #[error("cannot write {}: {cause}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        cause: String,
+    },
+}
 
-fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow!("drawing: {e:?}")
+type Res = Result<(), FigureError>;
+
+fn err<E: std::fmt::Debug>(e: E) -> FigureError {
+    FigureError::Draw(format!("{e:?}"))
 }
 
 fn lines<DB: DrawingBackend>(
@@ -204,16 +219,18 @@ fn histogram<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, v: 
 
 /// Writes an 8-bit RGB image as PNG (plotters draws into the buffer; the `png` crate
 /// encodes it, without the whole `image` crate behind plotters' own encoder).
-fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> anyhow::Result<()> {
-    let file = std::fs::File::create(path)
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> Res {
+    let failed = |cause: String| FigureError::Write {
+        path: path.to_path_buf(),
+        cause,
+    };
+    let file = std::fs::File::create(path).map_err(|e| failed(e.to_string()))?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
-    let mut w = enc.write_header()?;
-    w.write_image_data(rgb)?;
-    w.finish()
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
+    let mut w = enc.write_header().map_err(|e| failed(e.to_string()))?;
+    w.write_image_data(rgb).map_err(|e| failed(e.to_string()))?;
+    w.finish().map_err(|e| failed(e.to_string()))
 }
 
 /// Draws on a PNG and an SVG target with the same code.
@@ -242,7 +259,7 @@ macro_rules! both {
 }
 
 /// Writes the figures of one recording into `dir`; returns the files written.
-pub fn single(rec: &Recording, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+pub fn single(rec: &Recording, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
     font();
     let mut out = Vec::new();
     let u: Vec<Series> = (0..4)
@@ -309,7 +326,7 @@ fn error_series(rec: &Recording, label: &str) -> Series {
 }
 
 /// Two recordings overlaid (Fig. 9 style): tracking error and torque norm over time.
-pub fn comparison(a: &Recording, b: &Recording, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+pub fn comparison(a: &Recording, b: &Recording, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
     font();
     let name = |r: &Recording| {
         r.metadata

@@ -4,7 +4,6 @@
 
 use std::path::Path;
 
-use anyhow::{bail, Context};
 use serde::Serialize;
 
 /// A drive changed state.
@@ -47,22 +46,77 @@ struct Row {
     cmd: [f64; 4],
 }
 
+/// Why a truth log cannot be summarised.
+#[derive(Debug, thiserror::Error)]
+pub enum TruthError {
+    /// The file cannot be read.
+    #[error("cannot read truth log {}: {cause}", path.display())]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What the OS said.
+        cause: std::io::Error,
+    },
+    /// Its text is not a truth log.
+    #[error("truth log {}: {why}", path.display())]
+    Invalid {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong, and where.
+        why: BadTruth,
+    },
+}
+
+/// What is wrong with a truth log's text.
+#[derive(Debug, PartialEq, thiserror::Error)]
+pub enum BadTruth {
+    /// No header line.
+    #[error("empty")]
+    Empty,
+    /// A column the summary needs.
+    #[error("no column {0}")]
+    NoColumn(String),
+    /// A line of the wrong width (not the last, which a kill may cut).
+    #[error("line {line}: {fields} fields, expected {expected}")]
+    Width {
+        /// Line number (1: the header).
+        line: usize,
+        /// Fields found.
+        fields: usize,
+        /// The header's.
+        expected: usize,
+    },
+    /// A field that should be a number.
+    #[error("line {line}: {text:?} is not a number")]
+    NotANumber {
+        /// Line number.
+        line: usize,
+        /// The field.
+        text: String,
+    },
+}
+
 /// Reads and summarises a truth log.
-pub fn summarise(path: &Path) -> anyhow::Result<TruthSummary> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read truth log {}", path.display()))?;
-    summarise_text(&text).with_context(|| format!("truth log {}", path.display()))
+pub fn summarise(path: &Path) -> Result<TruthSummary, TruthError> {
+    let text = std::fs::read_to_string(path).map_err(|cause| TruthError::Io {
+        path: path.to_path_buf(),
+        cause,
+    })?;
+    summarise_text(&text).map_err(|why| TruthError::Invalid {
+        path: path.to_path_buf(),
+        why,
+    })
 }
 
 /// Summarises CSV text.
-pub fn summarise_text(text: &str) -> anyhow::Result<TruthSummary> {
+pub fn summarise_text(text: &str) -> Result<TruthSummary, BadTruth> {
     let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().context("empty")?.split(',').collect();
+    let header: Vec<&str> = lines.next().ok_or(BadTruth::Empty)?.split(',').collect();
     let col = |name: &str| {
         header
             .iter()
             .position(|h| *h == name)
-            .with_context(|| format!("no column {name}"))
+            .ok_or_else(|| BadTruth::NoColumn(name.to_string()))
     };
     let t_col = col("t_s")?;
     let i_cols = [col("i1_a")?, col("i2_a")?, col("i3_a")?, col("i4_a")?];
@@ -81,16 +135,17 @@ pub fn summarise_text(text: &str) -> anyhow::Result<TruthSummary> {
             if n > 0 && line == text.lines().last().unwrap_or("") {
                 break;
             }
-            bail!(
-                "line {}: {} fields, expected {}",
-                n + 2,
-                f.len(),
-                header.len()
-            );
+            return Err(BadTruth::Width {
+                line: n + 2,
+                fields: f.len(),
+                expected: header.len(),
+            });
         }
         let num = |c: usize| {
-            f[c].parse::<f64>()
-                .with_context(|| format!("line {}: {:?} is not a number", n + 2, f[c]))
+            f[c].parse::<f64>().map_err(|_| BadTruth::NotANumber {
+                line: n + 2,
+                text: f[c].to_string(),
+            })
         };
         rows.push(Row {
             t: num(t_col)?,

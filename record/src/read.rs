@@ -666,8 +666,12 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
             }
             Ok((r, end)) => {
                 read_to = end;
+                // Top level: channels (a message outside a chunk is no topic of ours yet).
                 let topics = BTreeMap::new();
-                head.record(r, &topics, false)?;
+                if let Err(e) = head.record(r, &topics, false) {
+                    rec.recovery.skipped_messages += 1;
+                    top_damage.get_or_insert(e.to_string());
+                }
             }
             // A top-level record whose content is bad but whose length is intact: counted,
             // and the file reads on after it.

@@ -14,7 +14,6 @@ use std::io::BufWriter;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{WriteOptions, Writer};
 use serde_json::Value;
@@ -85,15 +84,17 @@ impl Recorder {
     /// recording is finished: it is written to `path.partial` and renamed at [`finish`].
     ///
     /// [`finish`]: Recorder::finish
-    pub fn create(path: &Path, run: &RunInfo) -> anyhow::Result<Self> {
+    pub fn create(path: &Path, run: &RunInfo) -> Result<Self, WriteError> {
         let replace = path.exists().then(|| {
             let mut part = path.as_os_str().to_owned();
             part.push(".partial");
             (std::path::PathBuf::from(part), path.to_path_buf())
         });
         let target = replace.as_ref().map_or(path, |(part, _)| part.as_path());
-        let f = File::create(target)
-            .with_context(|| format!("cannot create recording {}", target.display()))?;
+        let f = File::create(target).map_err(|cause| WriteError::Create {
+            path: target.to_path_buf(),
+            cause,
+        })?;
         let opts = WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(Some(256 * 1024))
@@ -169,7 +170,7 @@ impl Recorder {
         })
     }
 
-    fn put(&mut self, channel: u16, t_mono_ns: u64, v: &Value) -> anyhow::Result<()> {
+    fn put(&mut self, channel: u16, t_mono_ns: u64, v: &Value) -> Result<(), WriteError> {
         let t = (t_mono_ns as i128 + self.epoch_offset_ns).max(0) as u64;
         self.seq = self.seq.wrapping_add(1);
         let data = serde_json::to_vec(v)?;
@@ -187,7 +188,7 @@ impl Recorder {
     }
 
     /// Writes one record.
-    pub fn write(&mut self, r: &Record) -> anyhow::Result<()> {
+    pub fn write(&mut self, r: &Record) -> Result<(), WriteError> {
         let mut result = Ok(());
         let epoch = self.epoch_offset_ns;
         messages::messages(r, epoch, &mut |topic, t_ns, v| {
@@ -200,14 +201,14 @@ impl Recorder {
 
     /// A note on `/events` that is no transition (no `from`/`to`): an operator's request
     /// and its outcome, in cycle `k`.
-    pub fn note(&mut self, t_ns: u64, k: u64, name: &str, text: &str) -> anyhow::Result<()> {
+    pub fn note(&mut self, t_ns: u64, k: u64, name: &str, text: &str) -> Result<(), WriteError> {
         let v = messages::note(t_ns, k, name, text, self.epoch_offset_ns);
         self.put(self.ch.of(Topic::Events), t_ns, &v)
     }
 
     /// Closes the current chunk when 250 ms have passed since the last: a SIGKILL loses at
     /// most that much.
-    pub fn tick(&mut self) -> anyhow::Result<()> {
+    pub fn tick(&mut self) -> Result<(), WriteError> {
         if self.last_flush.elapsed() >= Duration::from_millis(250) {
             self.w.flush()?;
             self.last_flush = Instant::now();
@@ -222,11 +223,13 @@ impl Recorder {
 
     /// Closes the file: the last chunk, the MCAP summary section (indexes, statistics) and
     /// the footer. `dropped` (records the ring dropped) is passed through to the stats.
-    pub fn finish(mut self, dropped: u64) -> anyhow::Result<RecorderStats> {
+    pub fn finish(mut self, dropped: u64) -> Result<RecorderStats, WriteError> {
         self.w.finish()?;
         if let Some((part, path)) = &self.replace {
-            std::fs::rename(part, path).with_context(|| {
-                format!("cannot move {} over {}", part.display(), path.display())
+            std::fs::rename(part, path).map_err(|cause| WriteError::Replace {
+                part: part.clone(),
+                path: path.clone(),
+                cause,
             })?;
         }
         Ok(RecorderStats {
@@ -235,6 +238,61 @@ impl Recorder {
             failure: None,
         })
     }
+}
+
+/// Why a recording could not be written (the cause carried, as the OS or MCAP said it).
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    /// The file cannot be created.
+    #[error("cannot create recording {}: {cause}", path.display())]
+    Create {
+        /// The file (`….partial` when it is to replace one).
+        path: std::path::PathBuf,
+        /// What the OS said.
+        cause: std::io::Error,
+    },
+    /// Writing failed (a full disk, a device gone): the MCAP writer's error and every
+    /// cause under it ("…: File too large"), in the message itself.
+    #[error("{}", chain(.0))]
+    Mcap(mcap::McapError),
+    /// A record could not be serialised.
+    #[error("{0}")]
+    Json(serde_json::Error),
+    /// The finished `.partial` could not take the old recording's place.
+    #[error("cannot move {} over {}: {cause}", part.display(), path.display())]
+    Replace {
+        /// The finished file.
+        part: std::path::PathBuf,
+        /// The recording it replaces.
+        path: std::path::PathBuf,
+        /// What the OS said.
+        cause: std::io::Error,
+    },
+}
+
+impl From<mcap::McapError> for WriteError {
+    fn from(e: mcap::McapError) -> Self {
+        WriteError::Mcap(e)
+    }
+}
+
+impl From<serde_json::Error> for WriteError {
+    fn from(e: serde_json::Error) -> Self {
+        WriteError::Json(e)
+    }
+}
+
+/// An error and its causes, "outer: inner: …" (the causes are in the message, not behind
+/// `source()`, so that a chain printed again does not repeat them).
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        cause = c.source();
+    }
+    s
 }
 
 fn now_ns(clock: libc::clockid_t) -> u64 {

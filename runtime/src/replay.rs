@@ -5,9 +5,8 @@
 //! one, answering the original commands, so it shows what the other controller would have
 //! commanded from the same measurements.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context};
 use quartet_dbc::transport::TransportError;
 use quartet_dbc::transport::{Bus, Filter, Received, RxFrame, Timestamp, TimestampSource};
 use quartet_dbc::CanFrame;
@@ -19,6 +18,7 @@ use crate::bridge::Bridge;
 use crate::config::DaemonConfig;
 use crate::safety::SafetyState;
 use quartet_record::read::{Dir, Recording};
+use quartet_record::writer::WriteError;
 use quartet_record::{Record, Recorder, RunInfo};
 
 /// A bus that hands out one cycle's recorded frames and keeps what is sent.
@@ -121,26 +121,121 @@ impl ReplayReport {
     }
 }
 
+/// Why a recording cannot be replayed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// Nothing to feed the bridge.
+    #[error("{} has no recorded frames to replay", path.display())]
+    NoFrames {
+        /// The recording.
+        path: PathBuf,
+    },
+    /// Recorded before frames carried their cycle.
+    #[error("{}: the frames carry no cycle numbers (recorded by a quartet before 0.1 replay support)", path.display())]
+    NoCycleNumbers {
+        /// The recording.
+        path: PathBuf,
+    },
+    /// Cycle records out of order.
+    #[error("{}: cycle numbers do not increase (cycle {before} is followed by cycle {after}): it cannot be replayed", path.display())]
+    CyclesNotIncreasing {
+        /// The recording.
+        path: PathBuf,
+        /// The earlier record's cycle.
+        before: u64,
+        /// The one after it.
+        after: u64,
+    },
+    /// Frame records out of order.
+    #[error("{}: frame cycle numbers go backwards (a frame of cycle {later} follows one of cycle {earlier}): it cannot be replayed", path.display())]
+    FramesBackwards {
+        /// The recording.
+        path: PathBuf,
+        /// The frame's cycle.
+        later: u64,
+        /// The cycle of the frame before it.
+        earlier: u64,
+    },
+    /// A frame of a cycle that has no record.
+    #[error("{}: a frame of cycle {k} belongs to no recorded cycle: it cannot be replayed", path.display())]
+    OrphanFrame {
+        /// The recording.
+        path: PathBuf,
+        /// The frame's cycle.
+        k: u64,
+    },
+    /// Operator requests changed the run's course ([`ReplayError::is_not_implemented`]).
+    #[error("{}: an operated run ({count} operator request{} changed its course, the first \"{first}\"): replaying operator requests is not implemented", path.display(), if *count == 1 { "" } else { "s" })]
+    Operated {
+        /// The recording.
+        path: PathBuf,
+        /// Requests accepted that changed the course.
+        count: usize,
+        /// The first of them, as noted.
+        first: String,
+    },
+    /// A CiA 402 recording without the drives' start-up report.
+    #[error("{}: a CiA 402 recording needs what the drives reported at start-up (metadata \"drives\"): {why}", path.display())]
+    DriveInfo {
+        /// The recording.
+        path: PathBuf,
+        /// What is wrong with the metadata.
+        why: String,
+    },
+    /// The recorded trajectory's format is unknown.
+    #[error("{}: unknown trajectory format \"{format}\"", path.display())]
+    TrajectoryFormat {
+        /// The recording.
+        path: PathBuf,
+        /// The format named.
+        format: String,
+    },
+    /// The recorded trajectory does not parse.
+    #[error("{}: its recorded trajectory: {why}", path.display())]
+    Trajectory {
+        /// The recording.
+        path: PathBuf,
+        /// The parser's error.
+        why: String,
+    },
+    /// Writing the replay's own recording failed (its cause in the message).
+    #[error("writing the replay recording: {0}")]
+    Write(WriteError),
+}
+
+impl From<WriteError> for ReplayError {
+    fn from(e: WriteError) -> Self {
+        ReplayError::Write(e)
+    }
+}
+
+impl ReplayError {
+    /// A replay this version cannot do yet (exit 2), rather than a bad recording.
+    pub fn is_not_implemented(&self) -> bool {
+        matches!(self, ReplayError::Operated { .. })
+    }
+}
+
 /// A replay follows the recording's cycle numbers: the cycles' must increase, and every
 /// frame's must be a recorded cycle's, in order. Anything else is not a recording of this
 /// daemon's loop (edited, merged, or damaged in a way the reader could not see), and a
 /// replay of it would compare part of it and call that identical. Returns the number of
 /// commands (sent frames) of the recorded cycles: what the replay is compared with.
-fn check_cycle_numbers(rec: &Recording) -> anyhow::Result<u64> {
-    let path = rec.path.display();
+fn check_cycle_numbers(rec: &Recording) -> Result<u64, ReplayError> {
+    let path = rec.path.clone();
     if let Some(w) = rec.cycles.windows(2).find(|w| w[1].k <= w[0].k) {
-        bail!(
-            "{path}: cycle numbers do not increase (cycle {} is followed by cycle {}): it cannot be replayed",
-            w[0].k,
-            w[1].k
-        );
+        return Err(ReplayError::CyclesNotIncreasing {
+            path,
+            before: w[0].k,
+            after: w[1].k,
+        });
     }
     if let Some(w) = rec.frames.windows(2).find(|w| w[1].k < w[0].k) {
-        bail!(
-            "{path}: frame cycle numbers go backwards (a frame of cycle {} follows one of cycle {}): it cannot be replayed",
-            w[1].k,
-            w[0].k
-        );
+        return Err(ReplayError::FramesBackwards {
+            path,
+            later: w[1].k,
+            earlier: w[0].k,
+        });
     }
     // Frames after the last cycle are those of a cycle whose record was cut off (the loop
     // records a cycle after its frames); the replay ends before them.
@@ -151,10 +246,7 @@ fn check_cycle_numbers(rec: &Recording) -> anyhow::Result<u64> {
             ci += 1;
         }
         if rec.cycles.get(ci).is_none_or(|c| c.k != f.k) {
-            bail!(
-                "{path}: a frame of cycle {} belongs to no recorded cycle: it cannot be replayed",
-                f.k
-            );
+            return Err(ReplayError::OrphanFrame { path, k: f.k });
         }
         sent += (f.dir == Dir::Tx) as u64;
     }
@@ -166,7 +258,7 @@ fn check_cycle_numbers(rec: &Recording) -> anyhow::Result<u64> {
 /// and its outcome, but not the trajectory a move loaded nor the cycle the loop took it in,
 /// and a replay without them would follow the start-up trajectory and call the differences
 /// the controller's. A requested stop replays (its cycle is the Stopping event's).
-fn refuse_operated(rec: &Recording) -> anyhow::Result<()> {
+fn refuse_operated(rec: &Recording) -> Result<(), ReplayError> {
     let changed: Vec<&str> = rec
         .events
         .iter()
@@ -175,12 +267,11 @@ fn refuse_operated(rec: &Recording) -> anyhow::Result<()> {
         .filter(|m| m.ends_with(": accepted") && !m.starts_with("stop:"))
         .collect();
     if let Some(first) = changed.first() {
-        bail!(
-            "{}: an operated run ({} operator request{} changed its course, the first \"{first}\"): replaying operator requests is not implemented",
-            rec.path.display(),
-            changed.len(),
-            if changed.len() == 1 { "" } else { "s" }
-        );
+        return Err(ReplayError::Operated {
+            path: rec.path.clone(),
+            count: changed.len(),
+            first: first.to_string(),
+        });
     }
     Ok(())
 }
@@ -192,12 +283,16 @@ pub fn replay(
     cfg: &DaemonConfig,
     desc: &Description,
     out: Option<&Path>,
-) -> anyhow::Result<ReplayReport> {
+) -> Result<ReplayReport, ReplayError> {
     if rec.frames.is_empty() {
-        bail!("{} has no recorded frames to replay", rec.path.display());
+        return Err(ReplayError::NoFrames {
+            path: rec.path.clone(),
+        });
     }
     if rec.frames.iter().all(|f| f.k == 0) && rec.cycles.len() > 1 {
-        bail!("{}: the frames carry no cycle numbers (recorded by a quartet before 0.1 replay support)", rec.path.display());
+        return Err(ReplayError::NoCycleNumbers {
+            path: rec.path.clone(),
+        });
     }
     let recorded_tx_frames = check_cycle_numbers(rec)?;
     refuse_operated(rec)?;
@@ -206,10 +301,10 @@ pub fn replay(
         crate::config::Profile::Quartet => None,
         crate::config::Profile::Cia402 => {
             let info = crate::drive::cia402::parse_drive_info(drives_text).map_err(|e| {
-                anyhow::anyhow!(
-                    "{}: a CiA 402 recording needs what the drives reported at start-up (metadata \"drives\"): {e}",
-                    rec.path.display()
-                )
+                ReplayError::DriveInfo {
+                    path: rec.path.clone(),
+                    why: e.to_string(),
+                }
             })?;
             Some(Box::new(
                 crate::drive::cia402::Cia402::new(
@@ -222,16 +317,21 @@ pub fn replay(
         }
     };
     // The trajectory the run followed: recorded with it when it came from a file.
-    let path = rec.path.display();
     let recorded = match (
         rec.metadata.get("trajectory_format"),
         rec.metadata.get("trajectory"),
     ) {
         (Some(f), Some(text)) => {
-            let format = Format::named(f)
-                .ok_or_else(|| anyhow::anyhow!("{path}: unknown trajectory format \"{f}\""))?;
-            let traj = quartet_model::trajectory::file::parse(format, text)
-                .map_err(|e| anyhow::anyhow!("{path}: its recorded trajectory: {e}"))?;
+            let format = Format::named(f).ok_or_else(|| ReplayError::TrajectoryFormat {
+                path: rec.path.clone(),
+                format: f.clone(),
+            })?;
+            let traj = quartet_model::trajectory::file::parse(format, text).map_err(|e| {
+                ReplayError::Trajectory {
+                    path: rec.path.clone(),
+                    why: e.to_string(),
+                }
+            })?;
             Some((format, text.as_str(), traj))
         }
         _ => None,
@@ -276,7 +376,7 @@ pub fn replay(
     let frames = &rec.frames;
     let mut recorded_tx: Vec<CanFrame> = Vec::with_capacity(8);
     let mut sq = [0.0f64; 4];
-    let mut write_err: Option<anyhow::Error> = None;
+    let mut write_err: Option<WriteError> = None;
     for c in &rec.cycles {
         bus.rx.clear();
         bus.pos = 0;
@@ -323,7 +423,7 @@ pub fn replay(
             w.write(&Record::Cycle(cyc))?;
         }
         if let Some(e) = write_err.take() {
-            return Err(e).context("writing the replay recording");
+            return Err(e.into());
         }
         report.cycles += 1;
         for (i, d) in sq.iter_mut().enumerate() {

@@ -53,6 +53,31 @@ pub struct SessionOptions {
     pub live: Option<(std::net::SocketAddr, bool, f64)>,
 }
 
+/// Why a session could not run, with the cause.
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    /// The operator socket could not be served.
+    #[error(transparent)]
+    Operator(#[from] crate::operator::OperatorError),
+    /// The recording could not be created.
+    #[error(transparent)]
+    Record(#[from] quartet_record::writer::WriteError),
+    /// The live view could not be served.
+    #[error(transparent)]
+    Live(#[from] crate::live::LiveError),
+    /// A thread could not be started.
+    #[error("cannot start the {thread} thread: {cause}")]
+    Spawn {
+        /// Which.
+        thread: &'static str,
+        /// What the OS said.
+        cause: std::io::Error,
+    },
+    /// A thread panicked (a bug: its message went to stderr).
+    #[error("the {0} thread panicked")]
+    Panicked(&'static str),
+}
+
 /// What a run produced.
 pub struct SessionResult {
     /// Deadline statistics.
@@ -86,7 +111,7 @@ pub fn run_session(
     mut bus: Box<dyn Bus>,
     opts: SessionOptions,
     stop: &'static AtomicBool,
-) -> anyhow::Result<SessionResult> {
+) -> Result<SessionResult, SessionError> {
     if let (Pacing::Realtime, Some(cpu)) = (opts.pacing, cfg.loop_.cpu) {
         // This thread and the recorder (spawned below, inheriting it) stay off the loop's
         // CPU: a write in progress there delayed the loop's wake-ups (demo p99 157 µs
@@ -244,6 +269,10 @@ pub fn run_session(
                 dropped,
                 failure,
             })
+        })
+        .map_err(|cause| SessionError::Spawn {
+            thread: "recorder",
+            cause,
         })?;
     // The control thread.
     let loop_cfg = cfg.loop_.clone();
@@ -272,6 +301,10 @@ pub fn run_session(
                 loop_end.as_mut(),
             );
             (bridge, stats, warnings)
+        })
+        .map_err(|cause| SessionError::Spawn {
+            thread: "control",
+            cause,
         })?;
     let mut last_print = std::time::Instant::now();
     while !ctl_thread.is_finished() {
@@ -294,14 +327,14 @@ pub fn run_session(
     }
     let (bridge, loop_stats, warnings) = ctl_thread
         .join()
-        .map_err(|_| anyhow::anyhow!("the control thread panicked"))?;
+        .map_err(|_| SessionError::Panicked("control"))?;
     if let Some(s) = server {
         s.stop();
     }
     done.store(true, Ordering::Release);
     let recorder = rec_thread
         .join()
-        .map_err(|_| anyhow::anyhow!("the recorder thread panicked"))?;
+        .map_err(|_| SessionError::Panicked("recorder"))?;
     let n = bridge.running_cycles.max(1) as f64;
     Ok(SessionResult {
         loop_stats,
