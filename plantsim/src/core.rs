@@ -15,19 +15,20 @@
 #![allow(clippy::needless_range_loop)] // four drives, indexed like the equations
 
 use quartet_dbc::busload::frame_bits_exact;
-use quartet_dbc::e2e::{AliveCounter, CounterChecker};
 use quartet_dbc::unwrap::wrap;
 use quartet_dbc::{
     decode, CanFrame, CurrentEnable, DecodeError, DriveEmergency, DriveFeedback, DriveHeartbeat,
     DriveState, FaultCode, Message, Request, BITRATE,
 };
-use quartet_model::integrate::{advance, MechState};
+use quartet_model::integrate::MechState;
 use quartet_model::kinematics::{KinematicsError, Pose};
 use quartet_model::rng::SplitMix64;
 use quartet_model::{Description, Robot};
 
-use crate::drive::{encoder_counts, CurrentLoop, CurrentSensor, MotorParams, Thermal};
-use crate::faults::{fault_code_named, FaultPlan, Injected};
+use crate::drive::{CurrentSensor, MotorParams};
+use crate::faults::{FaultPlan, Injected, Injector};
+use crate::mechanism::Mechanism;
+use crate::node::Node;
 
 /// Width of the encoder signal in the feedback frame (bits).
 pub const ENCODER_BITS: u32 = 20;
@@ -121,28 +122,6 @@ pub struct TruthSample {
     pub last_cmd: [f64; 4],
 }
 
-struct Drive {
-    node: u8,
-    state: DriveState,
-    fault: FaultCode,
-    watchdog_bit: bool,
-    overcurrent_bit: bool,
-    setpoint: f64,
-    apply: bool,
-    last_valid_cmd: f64,
-    cmd_checker: CounterChecker,
-    ctl_checker: CounterChecker,
-    rx_crc_errors: u64,
-    rx_counter_errors: u64,
-    fb_counter: AliveCounter,
-    hb_counter: AliveCounter,
-    em_counter: AliveCounter,
-    current_loop: CurrentLoop,
-    sensor: CurrentSensor,
-    thermal: Thermal,
-    last_counts: i64,
-}
-
 /// Counters for the exit summary.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Stats {
@@ -165,17 +144,12 @@ pub struct Stats {
 /// The whole emulated plant.
 pub struct PlantCore {
     cfg: PlantConfig,
-    robot: Robot,
+    mech: Mechanism,
     motor: MotorParams,
-    mech: MechState,
     t: f64,
-    pwm_phase: f64,
-    drives: [Drive; 4],
+    drives: [Node; 4],
     rng: SplitMix64,
-    plan: FaultPlan,
-    plan_faults_done: Vec<bool>,
-    glitches_done: Vec<bool>,
-    injected: Injected,
+    faults: Injector,
     outbox: Vec<Outgoing>,
     bus_free_at: f64,
     next_heartbeat: f64,
@@ -212,44 +186,22 @@ impl PlantCore {
         let lsb = quartet_dbc::message_by_id(0x181)
             .and_then(|m| m.signal("MotorCurrent"))
             .map_or(0.005, |s| s.factor);
-        let drives = std::array::from_fn(|i| Drive {
-            node: i as u8 + 1,
-            state: DriveState::Disabled,
-            fault: FaultCode::NoFault,
-            watchdog_bit: false,
-            overcurrent_bit: false,
-            setpoint: 0.0,
-            apply: false,
-            last_valid_cmd: 0.0,
-            cmd_checker: CounterChecker::new(4),
-            ctl_checker: CounterChecker::new(4),
-            rx_crc_errors: 0,
-            rx_counter_errors: 0,
-            fb_counter: AliveCounter::default(),
-            hb_counter: AliveCounter::default(),
-            em_counter: AliveCounter::default(),
-            current_loop: CurrentLoop::new(motor),
-            sensor: CurrentSensor {
+        let drives = std::array::from_fn(|i| {
+            let sensor = CurrentSensor {
                 lsb,
                 offset: rng.normal() * desc.drives.current_sensor_offset_a,
                 noise: motor.sensor_noise,
-            },
-            thermal: Thermal::default(),
-            last_counts: 0,
+            };
+            Node::new(i as u8 + 1, motor, sensor)
         });
         let mut core = PlantCore {
-            plan_faults_done: vec![false; plan.drive_fault.len()],
-            glitches_done: vec![false; plan.encoder_glitch.len()],
             cfg,
-            robot,
+            mech: Mechanism::new(robot, MechState::at_rest(x0)),
             motor,
-            mech: MechState::at_rest(x0),
             t: 0.0,
-            pwm_phase: 0.0,
             drives,
             rng,
-            plan,
-            injected: Injected::default(),
+            faults: Injector::new(plan),
             outbox: Vec::with_capacity(64),
             bus_free_at: 0.0,
             next_heartbeat: 0.0,
@@ -277,12 +229,12 @@ impl PlantCore {
 
     /// The true mechanical state.
     pub fn mechanism(&self) -> &MechState {
-        &self.mech
+        &self.mech.state
     }
 
     /// The as-built robot.
     pub fn robot(&self) -> &Robot {
-        &self.robot
+        &self.mech.robot
     }
 
     /// Drive `node`'s state.
@@ -318,7 +270,7 @@ impl PlantCore {
 
     /// What the fault plan injected so far.
     pub fn injected(&self) -> &Injected {
-        &self.injected
+        &self.faults.injected
     }
 
     /// Keeps a ground-truth sample every period from now on (for a truth log that drains
@@ -341,33 +293,17 @@ impl PlantCore {
     }
 
     fn true_counts(&self, i: usize) -> Result<i64, KinematicsError> {
-        let q = self.robot.measured_drive_angles(&self.mech.x)?[i];
-        Ok(encoder_counts(
-            q * self.motor.gear,
-            self.motor.counts_per_rev,
-        ))
+        self.mech.counts(i, &self.motor)
     }
 
     fn enter_fault(&mut self, i: usize, code: FaultCode, injected: bool) {
         let t = self.t;
         let d = &mut self.drives[i];
-        if d.state == DriveState::Fault {
+        if !d.fault(code) {
             return;
         }
-        d.state = DriveState::Fault;
-        d.fault = code;
-        d.setpoint = 0.0;
-        match code {
-            FaultCode::CommandWatchdog => d.watchdog_bit = true,
-            FaultCode::Overcurrent | FaultCode::I2tOvertemperature => d.overcurrent_bit = true,
-            _ => {}
-        }
         let code_i = d.sensor.sample(d.current_loop.current, &mut self.rng);
-        let mut em = DriveEmergency::new(d.node).expect("nodes 1..4");
-        em.set_fault_code(code).set_drive_state(DriveState::Fault);
-        let _ = em.set_fault_current_a((code_i as f64 * d.sensor.lsb).clamp(-32.768, 32.767));
-        let _ = em.set_uptime_ms(((t * 1000.0) as u64 % (1 << 24)) as u32);
-        let frame = em.seal(d.em_counter.next_value());
+        let frame = d.emergency(code_i, t);
         self.stats.faults.push(FaultEvent {
             t,
             drive: i as u8 + 1,
@@ -387,14 +323,7 @@ impl PlantCore {
     }
 
     fn queue_heartbeat(&mut self, i: usize, t: f64) {
-        let d = &mut self.drives[i];
-        let mut hb = DriveHeartbeat::new(d.node).expect("nodes 1..4");
-        hb.set_drive_state(d.state).set_fault_code(d.fault);
-        let _ = hb.set_i2t_load_pct((d.thermal.load * 100.0).clamp(0.0, 127.5));
-        let _ = hb.set_supply_voltage_v(self.motor.supply_v.clamp(0.0, 51.0));
-        let _ = hb.set_rx_crc_errors((d.rx_crc_errors % 256) as u8);
-        let _ = hb.set_rx_counter_errors((d.rx_counter_errors % 256) as u8);
-        let frame = hb.seal(d.hb_counter.next_value());
+        let frame = self.drives[i].heartbeat(self.motor.supply_v);
         self.queue(frame, t);
     }
 
@@ -412,40 +341,12 @@ impl PlantCore {
     /// Integrates the plant up to simulated time `t_end` and raises the time-driven events
     /// (watchdog, I²t, overcurrent, planned faults, heartbeats, truth samples).
     pub fn advance_to(&mut self, t_end: f64) -> Result<(), PlantError> {
-        let pwm = self.motor.loop_period;
         while self.t < t_end - 1e-12 {
             let h = (t_end - self.t).min(self.cfg.mech_step_s);
-            let kin = |err| PlantError::Kinematics { t: self.t, err };
-            let conf = self.robot.inverse_kinematics(&self.mech.x).map_err(kin)?;
-            let jac = self.robot.jacobian(&conf).map_err(kin)?;
-            let omega = (jac.dq1 * self.mech.xdot) * self.motor.gear;
-            // Current loops tick at their PWM rate through [t, t + h].
-            let mut sum_i = [0.0; 4];
-            let mut ticks = 0;
-            self.pwm_phase += h;
-            while self.pwm_phase >= pwm - 1e-12 {
-                self.pwm_phase -= pwm;
-                ticks += 1;
-                for i in 0..4 {
-                    let d = &mut self.drives[i];
-                    if d.state == DriveState::Enabled {
-                        let sp = if d.apply { d.setpoint } else { 0.0 };
-                        d.current_loop.step(sp, omega[i]);
-                    } else {
-                        d.current_loop.disable();
-                    }
-                    sum_i[i] += d.current_loop.current;
-                }
-            }
-            let currents: [f64; 4] = std::array::from_fn(|i| {
-                if ticks > 0 {
-                    sum_i[i] / ticks as f64
-                } else {
-                    self.drives[i].current_loop.current
-                }
-            });
-            let u = nalgebra::Vector4::from_fn(|i, _| currents[i] * self.motor.torque_per_amp());
-            self.mech = advance(&self.robot, &self.mech, &u, h, 1).map_err(kin)?;
+            let currents = self
+                .mech
+                .step(h, &self.motor, &mut self.drives)
+                .map_err(|err| PlantError::Kinematics { t: self.t, err })?;
             self.t += h;
             self.time_events(&currents, h);
         }
@@ -475,24 +376,10 @@ impl PlantCore {
                 self.enter_fault(i, FaultCode::Overcurrent, false);
             }
         }
-        for k in 0..self.plan.drive_fault.len() {
-            if !self.plan_faults_done[k] && t >= self.plan.drive_fault[k].at_s {
-                self.plan_faults_done[k] = true;
-                let f = &self.plan.drive_fault[k];
-                let (i, code) = (
-                    f.drive as usize - 1,
-                    fault_code_named(&f.code).expect("validated"),
-                );
-                self.injected.drive_faults += 1;
-                self.enter_fault(i, code, true);
-            }
+        while let Some((i, code)) = self.faults.next_due_fault(t) {
+            self.enter_fault(i, code, true);
         }
-        for k in 0..self.plan.encoder_glitch.len() {
-            if !self.glitches_done[k] && t >= self.plan.encoder_glitch[k].at_s {
-                self.glitches_done[k] = true;
-                self.injected.glitches += 1;
-            }
-        }
+        self.faults.count_glitches(t);
         while t >= self.next_heartbeat - 1e-12 {
             let due = self.next_heartbeat;
             for i in 0..4 {
@@ -507,20 +394,17 @@ impl PlantCore {
         if sample && self.keep_truth && self.truth.len() >= TRUTH_LIMIT {
             self.truth_dropped += 1;
         } else if sample && self.keep_truth {
-            let q = self.robot.drive_angles(&self.mech.x).unwrap_or_default();
+            let q = self
+                .mech
+                .robot
+                .drive_angles(&self.mech.state.x)
+                .unwrap_or_default();
             self.truth.push(TruthSample {
                 t,
-                x: self.mech.x,
+                x: self.mech.state.x,
                 q1: std::array::from_fn(|i| q[i]),
                 current: std::array::from_fn(|i| self.drives[i].current_loop.current),
-                setpoint: std::array::from_fn(|i| {
-                    let d = &self.drives[i];
-                    if d.state == DriveState::Enabled && d.apply {
-                        d.setpoint
-                    } else {
-                        0.0
-                    }
-                }),
+                setpoint: std::array::from_fn(|i| self.drives[i].setpoint_in_force()),
                 state: std::array::from_fn(|i| self.drives[i].state),
                 last_cmd: std::array::from_fn(|i| self.drives[i].last_valid_cmd),
             });
@@ -532,8 +416,8 @@ impl PlantCore {
     pub fn handle(&mut self, frame: &CanFrame) -> Result<bool, PlantError> {
         let t = self.t;
         self.stats.frames_rx += 1;
-        if self.plan.silent(t) {
-            self.injected.silenced += 1;
+        if self.faults.plan.silent(t) {
+            self.faults.injected.silenced += 1;
             // Nobody hears it, but the controller's clock ticked: lockstep time goes on
             // through the silence (else it could never end).
             return Ok(frame.std_id() == Some(quartet_dbc::CurrentCommand::ID));
@@ -550,8 +434,8 @@ impl PlantCore {
         };
         let mut latched = [None; 4];
         for i in 0..4 {
-            if self.rng.uniform() < self.plan.drop_rx_of(i) {
-                self.injected.dropped_rx[i] += 1;
+            if self.rng.uniform() < self.faults.plan.drop_rx_of(i) {
+                self.faults.injected.dropped_rx[i] += 1;
                 continue;
             }
             let d = &mut self.drives[i];
@@ -599,14 +483,14 @@ impl PlantCore {
             let Some((current, setpoint, apply)) = latched[i] else {
                 continue;
             };
-            let counts = if self.plan.stuck(i, t) {
-                self.injected.stuck_samples += 1;
+            let counts = if self.faults.plan.stuck(i, t) {
+                self.faults.injected.stuck_samples += 1;
                 self.drives[i].last_counts
             } else {
                 let c = self
                     .true_counts(i)
                     .map_err(|err| PlantError::Kinematics { t, err })?
-                    + self.plan.glitch_offset(i, t);
+                    + self.faults.plan.glitch_offset(i, t);
                 self.drives[i].last_counts = c;
                 c
             };
@@ -628,16 +512,7 @@ impl PlantCore {
                 self.queue(frame, ready);
                 continue;
             }
-            let mut fb = DriveFeedback::new(d.node).expect("nodes 1..4");
-            fb.set_encoder_counts(wrap(counts, ENCODER_BITS) as u32)
-                .expect("20-bit value");
-            fb.set_motor_current_a(code as f64 * d.sensor.lsb)
-                .expect("12-bit code");
-            fb.set_status_enabled(d.state == DriveState::Enabled)
-                .set_status_watchdog(d.watchdog_bit)
-                .set_status_overcurrent(d.overcurrent_bit)
-                .set_status_fault(d.state == DriveState::Fault);
-            let frame = fb.seal(d.fb_counter.next_value());
+            let frame = d.feedback(counts, code);
             d.setpoint = setpoint;
             d.apply = apply;
             self.queue(frame, ready);
@@ -646,35 +521,12 @@ impl PlantCore {
     }
 
     fn latency(&mut self) -> f64 {
-        (self.plan.extra_latency_us + self.plan.jitter_us * self.rng.uniform()) * 1e-6
+        (self.faults.plan.extra_latency_us + self.faults.plan.jitter_us * self.rng.uniform()) * 1e-6
     }
 
     fn request(&mut self, i: usize, r: Request) {
-        let t = self.t;
-        let d = &mut self.drives[i];
-        let before = d.state;
-        match (r, d.state) {
-            (Request::Enable, DriveState::Disabled) => {
-                d.state = DriveState::Enabled;
-                d.last_valid_cmd = t;
-                d.setpoint = 0.0;
-                d.apply = false;
-            }
-            (Request::Disable, DriveState::Enabled) => {
-                d.state = DriveState::Disabled;
-                d.setpoint = 0.0;
-            }
-            (Request::ClearFault, DriveState::Fault) => {
-                d.state = DriveState::Disabled;
-                d.fault = FaultCode::NoFault;
-                d.watchdog_bit = false;
-                d.overcurrent_bit = false;
-                d.thermal.load = d.thermal.load.min(0.9);
-            }
-            _ => {}
-        }
-        if d.state != before {
-            self.queue_heartbeat(i, t);
+        if self.drives[i].request(r, self.t) {
+            self.queue_heartbeat(i, self.t);
         }
     }
 
@@ -687,20 +539,22 @@ impl PlantCore {
             .iter()
             .take_while(|o| o.due <= t + 1e-12)
             .count();
-        for o in self.outbox.drain(..n).collect::<Vec<_>>() {
-            if self.plan.silent(o.due) {
-                self.injected.silenced += 1;
+        // The due frames are the first n; they leave the outbox after (no copy of them).
+        for k in 0..n {
+            let o = self.outbox[k];
+            if self.faults.plan.silent(o.due) {
+                self.faults.injected.silenced += 1;
                 continue;
             }
             let drive = o.frame.id() as usize & 0x7;
             let di = drive.saturating_sub(1).min(3);
-            if self.rng.uniform() < self.plan.drop_tx_of(di) {
-                self.injected.dropped_tx[di] += 1;
+            if self.rng.uniform() < self.faults.plan.drop_tx_of(di) {
+                self.faults.injected.dropped_tx[di] += 1;
                 continue;
             }
             let mut f = o.frame;
-            if self.rng.uniform() < self.plan.corrupt_crc {
-                self.injected.corrupted += 1;
+            if self.rng.uniform() < self.faults.plan.corrupt_crc {
+                self.faults.injected.corrupted += 1;
                 let mut data = [0u8; 8];
                 let n = f.len();
                 data[..n].copy_from_slice(f.data());
@@ -710,7 +564,7 @@ impl PlantCore {
                 }
                 f = CanFrame::new(f.id(), &data[..n]).expect("same frame");
             }
-            let duplicate = self.rng.uniform() < self.plan.duplicate;
+            let duplicate = self.rng.uniform() < self.faults.plan.duplicate;
             if let Some(n) = self.cfg.external_drive {
                 // The external node speaks for that drive; its frames are dropped only
                 // here, after the fault plan's draws, so that the random stream (and so
@@ -724,18 +578,19 @@ impl PlantCore {
             out.push(f);
             self.stats.frames_tx += 1;
             if duplicate {
-                self.injected.duplicated += 1;
+                self.faults.injected.duplicated += 1;
                 out.push(f);
                 self.stats.frames_tx += 1;
             }
         }
+        self.outbox.drain(..n);
     }
 
     /// Whether a frame crossing the bus at `t` is lost to a planned bus silence (counted
     /// as such if so): for a front-end that sends and hears frames of its own.
     pub fn silenced(&mut self, t: f64) -> bool {
-        let silent = self.plan.silent(t);
-        self.injected.silenced += silent as u64;
+        let silent = self.faults.plan.silent(t);
+        self.faults.injected.silenced += silent as u64;
         silent
     }
 
@@ -747,13 +602,13 @@ impl PlantCore {
 
     /// Whether the plan loses any heartbeats.
     pub fn plan_has_heartbeat_loss(&self) -> bool {
-        !self.plan.heartbeat_loss.is_empty()
+        !self.faults.plan.heartbeat_loss.is_empty()
     }
 
     /// Whether drive `i`'s (0-based) heartbeat at `t` is lost by the plan (counted if so).
     pub fn heartbeat_lost(&mut self, i: usize, t: f64) -> bool {
-        let lost = self.plan.heartbeat_lost(i, t);
-        self.injected.heartbeats_lost[i] += lost as u64;
+        let lost = self.faults.plan.heartbeat_lost(i, t);
+        self.faults.injected.heartbeats_lost[i] += lost as u64;
         lost
     }
 

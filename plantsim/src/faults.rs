@@ -313,6 +313,54 @@ pub struct Injected {
     pub heartbeats_lost: [u64; 4],
 }
 
+/// The fault plan in the course of a run: which of its timed faults and glitches have
+/// happened, and the count of everything injected.
+#[derive(Clone, Debug)]
+pub struct Injector {
+    /// The plan.
+    pub plan: FaultPlan,
+    faults_done: Vec<bool>,
+    glitches_done: Vec<bool>,
+    /// What was injected so far.
+    pub injected: Injected,
+}
+
+impl Injector {
+    /// Nothing happened yet.
+    pub fn new(plan: FaultPlan) -> Self {
+        Injector {
+            faults_done: vec![false; plan.drive_fault.len()],
+            glitches_done: vec![false; plan.encoder_glitch.len()],
+            plan,
+            injected: Injected::default(),
+        }
+    }
+
+    /// The next planned drive fault due by `t` that has not happened (each once, in the
+    /// plan's order): (drive index 0..3, code), counted as injected.
+    pub fn next_due_fault(&mut self, t: f64) -> Option<(usize, quartet_dbc::FaultCode)> {
+        let k = (0..self.plan.drive_fault.len())
+            .find(|&k| !self.faults_done[k] && t >= self.plan.drive_fault[k].at_s)?;
+        self.faults_done[k] = true;
+        let f = &self.plan.drive_fault[k];
+        self.injected.drive_faults += 1;
+        Some((
+            f.drive as usize - 1,
+            fault_code_named(&f.code).expect("validated"),
+        ))
+    }
+
+    /// Counts the planned encoder glitches that began by `t` (each once).
+    pub fn count_glitches(&mut self, t: f64) {
+        for k in 0..self.plan.encoder_glitch.len() {
+            if !self.glitches_done[k] && t >= self.plan.encoder_glitch[k].at_s {
+                self.glitches_done[k] = true;
+                self.injected.glitches += 1;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

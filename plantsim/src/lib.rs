@@ -3,8 +3,11 @@
 //! seeded fault injection.
 //!
 //! - [`drive`]: motor, PI current loop, encoder, current sensor, I²t;
-//! - [`core`]: the drives' protocol behaviour and the mechanism in simulated time;
-//! - [`faults`]: the fault plan and what was injected;
+//! - `node`: one drive as a bus node: its state machine, status, E2E checkers and frames;
+//! - `mechanism`: the robot the drives move, with their current loops inside each step;
+//! - [`faults`]: the fault plan, its injector in the course of a run, what was injected;
+//! - [`core`]: the four nodes, the mechanism and the injector in simulated time: frames in,
+//!   physics advanced, frames out in bus order;
 //! - [`runner`]: lockstep and real-time operation on any [`quartet_dbc::transport::Bus`],
 //!   so that the daemon's demo can run the plant in-process on the embedded bus.
 #![deny(missing_docs)]
@@ -13,6 +16,8 @@ pub mod cia402;
 pub mod core;
 pub mod drive;
 pub mod faults;
+mod mechanism;
+mod node;
 pub mod runner;
 pub mod summary;
 
