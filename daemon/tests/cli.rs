@@ -211,6 +211,12 @@ fn bad_input_is_one_line_and_exit_2() {
         &quartet(&["dbc", "busload", "--bitrate", "0"]),
         "--bitrate must be positive",
     );
+    // Emulated drives polling through the whole period would be throttled by the kernel
+    // (measured: silent after 0.86 s, the loop safe-stopped).
+    assert_one_line_error(
+        &quartet(&["demo", "--drives-spin-us", "1000"]),
+        "--drives-spin-us must be in 0..=800 (at most 80 % of the 1000 µs period",
+    );
     // A stream stops at the first malformed line, after what it already decoded.
     let o = quartet_stdin(&["dbc", "decode", "-"], "100#00\nnot a frame\n181#00\n");
     assert_eq!(o.status.code(), Some(2));

@@ -347,7 +347,8 @@ pub struct DemoArgs {
     #[arg(long, value_parser = ["quartet", "cia402"])]
     profile: Option<String>,
     /// On the wall clock, with a CPU of their own: how long before a frame falls due the
-    /// emulated drives stop sleeping and poll the bus (µs, 0..=1000; 0: they always sleep).
+    /// emulated drives stop sleeping and poll the bus (µs, at most 80 % of the period; 0:
+    /// they always sleep).
     #[arg(long, default_value_t = 300.0)]
     drives_spin_us: f64,
     #[command(flatten)]
@@ -356,14 +357,20 @@ pub struct DemoArgs {
 
 pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     positive("--duration", a.duration)?;
-    if !(a.drives_spin_us.is_finite() && (0.0..=1000.0).contains(&a.drives_spin_us)) {
+
+    check_record_path(a.record.as_deref(), a.force, &[])?;
+    let (mut cfg, text) = load_config(a.config.as_ref())?;
+    // The drives' thread is SCHED_FIFO: polling for all of a period it would never sleep,
+    // and the kernel's RT throttling (sched_rt_runtime_us, 95 % by default) would stop it
+    // for 50 ms a second: the drives silent, the loop safe-stopped (measured at 1000 µs).
+    let spin_max = 0.8 * cfg.loop_.period_us as f64;
+    if !(a.drives_spin_us.is_finite() && (0.0..=spin_max).contains(&a.drives_spin_us)) {
         bail!(
-            "--drives-spin-us must be in 0..=1000, got {}",
+            "--drives-spin-us must be in 0..={spin_max} (at most 80 % of the {} µs period: a real-time thread that never sleeps is throttled by the kernel), got {}",
+            cfg.loop_.period_us,
             a.drives_spin_us
         );
     }
-    check_record_path(a.record.as_deref(), a.force, &[])?;
-    let (mut cfg, text) = load_config(a.config.as_ref())?;
     if let Some(c) = &a.controller {
         cfg.controller = ControllerKind::parse(c).context("--controller")?;
     }

@@ -101,7 +101,7 @@ struct Args {
     #[arg(long)]
     cpu: Option<usize>,
     /// Real time: busy-poll the bus for this long before a frame falls due instead of
-    /// sleeping (µs; a woken CPU is late, a drive's processor never sleeps). Use only with
+    /// sleeping (µs, 0..=800; a woken CPU is late, a drive's processor never sleeps). Use only with
     /// --cpu on a CPU the daemon does not use: the poll takes that CPU.
     #[arg(long, default_value_t = 0.0)]
     spin_us: f64,
@@ -259,8 +259,13 @@ fn real_main() -> Result<()> {
         },
         a.seed
     );
-    if !(a.spin_us.is_finite() && (0.0..=1000.0).contains(&a.spin_us)) {
-        bail!("--spin-us must be in 0..=1000, got {}", a.spin_us);
+    // SCHED_FIFO polling through whole periods is throttled by the kernel (RT runtime
+    // 95 %): the drives would fall silent for 50 ms a second.
+    if !(a.spin_us.is_finite() && (0.0..=800.0).contains(&a.spin_us)) {
+        bail!(
+            "--spin-us must be in 0..=800 (a real-time thread that never sleeps is throttled by the kernel), got {}",
+            a.spin_us
+        );
     }
     if a.spin_us > 0.0 && a.cpu.is_none() {
         bail!("--spin-us needs --cpu: a polling thread must have a CPU of its own");
