@@ -208,3 +208,130 @@ fn cycle(c: &CycleRecord, out: &mut impl FnMut(Topic, u64, Value)) {
     let v = json!({"k": c.k, "lateness_us": c.lateness_ns as f64 * 1e-3, "compute_us": c.compute_ns as f64 * 1e-3, "overrun": c.overrun, "feedback_age_us": ages});
     out(Topic::Timing, c.t_ns, v)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::state::Reason;
+    use crate::types::{BridgeStats, EventRecord, FrameRecord, SummaryRecord};
+    use quartet_dbc::CanFrame;
+
+    fn all(r: &Record) -> Vec<(Topic, u64, String)> {
+        let mut v = Vec::new();
+        messages(r, 1_000_000_000_000, &mut |t, ns, m| {
+            v.push((t, ns, serde_json::to_string(&m).unwrap()))
+        });
+        v
+    }
+
+    /// The messages of each record kind, to the byte: what recordings have always held
+    /// (key order and number formatting included), so that readers of old files and of
+    /// new ones see the same thing.
+    #[test]
+    fn messages_are_the_bytes_recordings_hold() {
+        let cyc = CycleRecord {
+            k: 42,
+            t_ns: 5_000_000_123,
+            t_run_s: 0.041,
+            state: SafetyState::Running,
+            x_ref: [0.2, 0.2, 1.3962634015954636],
+            x_est: [0.2000123, 0.1999876, 1.3962],
+            xdot_est: [0.01, -0.02, 0.003],
+            q1_err: [1e-4, -2e-4, 3e-4, -4e-4],
+            u: [0.1, -0.2, 0.3, -0.4],
+            i_cmd: [0.25, -0.5, 0.75, -1.0],
+            h: [1.5, -2.5, 0.0125],
+            sum: [0.01, 0.02, 0.03, 0.04],
+            unproductive: [0.001, -0.001, 0.001, -0.001],
+            cost: 1.25e-7,
+            fb_counts_raw: [1000, 2000, 3000, 1048575],
+            fb_counts: [1000, 2000, 3000, -1],
+            fb_current: [0.25, -0.5, 0.75, -1.0],
+            fb_status: [1, 3, 5, 9],
+            fb_fresh: [true, true, false, true],
+            fb_age_ns: [120_000, 230_500, u64::MAX, 1_000],
+            lateness_ns: 21_500,
+            compute_ns: 61_250,
+            overrun: false,
+        };
+        let got = all(&Record::Cycle(cyc));
+        assert_eq!(got.len(), 3);
+        assert_eq!((got[0].0, got[0].1), (Topic::Feedback, 5_000_000_123));
+        assert_eq!(
+            got[0].2,
+            r#"{"drives":[{"age_us":120.0,"counts":1000,"counts_raw":1000,"current_a":0.25,"enabled":true,"fault":false,"fresh":true,"node":1,"overcurrent":false,"watchdog":false},{"age_us":230.5,"counts":2000,"counts_raw":2000,"current_a":-0.5,"enabled":true,"fault":false,"fresh":true,"node":2,"overcurrent":false,"watchdog":true},{"age_us":null,"counts":3000,"counts_raw":3000,"current_a":0.75,"enabled":true,"fault":false,"fresh":false,"node":3,"overcurrent":true,"watchdog":false},{"age_us":1.0,"counts":-1,"counts_raw":1048575,"current_a":-1.0,"enabled":true,"fault":true,"fresh":true,"node":4,"overcurrent":false,"watchdog":false}],"k":42}"#
+        );
+        assert_eq!(
+            (got[1].0, got[1].2.as_str()),
+            (Topic::State, SNAPSHOT_STATE)
+        );
+
+        assert_eq!(got[2].0, Topic::Timing);
+        assert_eq!(
+            got[2].2,
+            r#"{"compute_us":61.25,"feedback_age_us":[120.0,230.5,null,1.0],"k":42,"lateness_us":21.5,"overrun":false}"#
+        );
+        let frame = Record::Frame(FrameRecord {
+            k: 7,
+            t_ns: 123,
+            dir: Dir::Tx,
+            frame: CanFrame::new(0x10, &[0x30, 0x00, 0xBD]).unwrap(),
+        });
+        assert_eq!(
+            all(&frame),
+            vec![(
+                Topic::Tx,
+                123,
+                r#"{"data":"3000BD","dlc":3,"extended":false,"id":16,"k":7,"t_ns":123}"#
+                    .to_string()
+            )]
+        );
+        let ev = Record::Event(EventRecord {
+            k: 9,
+            t_ns: 2_500_000_000,
+            from: SafetyState::Running,
+            to: SafetyState::SafeStop,
+            reason: Reason::FeedbackMissing {
+                drive: 2,
+                cycles: 4,
+            },
+        });
+        assert_eq!(all(&ev)[0].2, SNAPSHOT_EVENT);
+        let sum = Record::Summary(SummaryRecord {
+            t_ns: 3,
+            bridge: BridgeStats {
+                cycles: 6102,
+                feedback_ok: 24000,
+                feedback_missing: [1, 2, 3, 4],
+                feedback_missing_after_stall: [0, 1, 0, 1],
+                crc_errors: [0, 0, 1, 0],
+                counter_errors: [0, 0, 0, 2],
+                foreign: 5,
+                bus_events: 6,
+                tx_dropped: 7,
+                stalls: 8,
+                longest_stall_us: 1400,
+            },
+            state: SafetyState::Stopped,
+            reason: Reason::StopRequested,
+            late_wakeups: 9,
+            overruns: 10,
+            skipped_periods: 11,
+            records_dropped: 12,
+        });
+        assert_eq!(all(&sum)[0].2, SNAPSHOT_SUMMARY);
+        let n = note(
+            2_500_000_000,
+            9,
+            "operator",
+            "move a.toml: accepted",
+            1_000_000_000_000,
+        );
+        assert_eq!(serde_json::to_string(&n).unwrap(), SNAPSHOT_NOTE);
+    }
+
+    const SNAPSHOT_STATE: &str = r#"{"error":{"psi":0.00006340159546347479,"x":-0.000012299999999992872,"y":0.000012400000000023503},"error_mm":0.01746568063375738,"estimate":{"psi":1.3962,"x":0.2000123,"y":0.1999876},"gpc_cost":1.25e-7,"h":[1.5,-2.5,0.0125],"i_cmd_a":[0.25,-0.5,0.75,-1.0],"k":42,"q1_error_rad":[0.0001,-0.0002,0.0003,-0.0004],"reference":{"psi":1.3962634015954636,"x":0.2,"y":0.2},"state":"running","sum_nm":[0.01,0.02,0.03,0.04],"t_run_s":0.041,"u_nm":[0.1,-0.2,0.3,-0.4],"unproductive_nm":[0.001,-0.001,0.001,-0.001],"unproductive_norm_nm":0.002,"velocity":{"psi":0.003,"x":0.01,"y":-0.02}}"#;
+    const SNAPSHOT_EVENT: &str = r#"{"fault":true,"file":"","from":"running","k":9,"level":4,"line":0,"message":"running -> safe-stop: feedback missing from drive 2 for 4 cycles","name":"quartet.safety","timestamp":{"nsec":500000000,"sec":1002},"to":"safe-stop"}"#;
+    const SNAPSHOT_SUMMARY: &str = r#"{"bus_events":6,"counter_errors":[0,0,0,2],"crc_errors":[0,0,1,0],"cycles":6102,"fault":false,"feedback_missing":[1,2,3,4],"feedback_missing_after_stall":[0,1,0,1],"feedback_ok":24000,"foreign":5,"late_wakeups":9,"longest_stall_us":1400,"overruns":10,"reason":"stop requested","records_dropped":12,"skipped_periods":11,"stalls":8,"state":"stopped","tx_dropped":7}"#;
+    const SNAPSHOT_NOTE: &str = r#"{"fault":false,"file":"","k":9,"level":2,"line":0,"message":"move a.toml: accepted","name":"operator","timestamp":{"nsec":500000000,"sec":1002}}"#;
+}
