@@ -1,8 +1,16 @@
 //! What a record becomes on the topics of a recording — and of the live view, which serves
-//! the same topics with the same schemas: the topic list with its JSON schemas, and the
-//! messages of one record. Written once, here, for both.
+//! the same topics with the same schemas: one serde struct per message kind, written by the
+//! recorder and the live view and read by the reader ([`crate::read`]), the topic list, and
+//! the JSON schemas generated from those structs (`schemars`, their doc comments the fields'
+//! descriptions, as Foxglove shows them). Fields are declared in alphabetical order: the
+//! JSON keys in the order recordings have always had (the snapshot test below holds every
+//! byte). The fields the reader needs are required (a message without them is skipped and
+//! counted); the others read with defaults, as older recordings lack some of them.
 
-use serde_json::{json, Value};
+use std::borrow::Cow;
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 use crate::state::SafetyState;
 use crate::types::{CycleRecord, Dir, Record};
@@ -51,75 +59,281 @@ impl Topic {
         }
     }
 
-    /// Its schema: (name, JSON schema); `/can/rx` and `/can/tx` share one.
+    /// Its schema: (name, JSON schema generated from the message's struct); `/can/rx` and
+    /// `/can/tx` share one.
     pub fn schema(self) -> (&'static str, Vec<u8>) {
         match self {
-            Topic::Rx | Topic::Tx => (
-                "quartet.CanFrame",
-                schema(
-                    json!({"k": num(), "t_ns": num(), "id": num(), "extended": {"type": "boolean"}, "dlc": num(), "data": {"type": "string", "description": "payload, hex"}}),
-                ),
-            ),
-            Topic::Feedback => (
-                "quartet.DriveFeedback",
-                schema(
-                    json!({"k": num(), "drives": {"type": "array", "items": {"type": "object", "properties": {
-                "node": num(), "counts": num(), "counts_raw": num(), "current_a": num(), "enabled": {"type": "boolean"},
-                "watchdog": {"type": "boolean"}, "overcurrent": {"type": "boolean"}, "fault": {"type": "boolean"},
-                "fresh": {"type": "boolean"}, "age_us": num()}}}}),
-                ),
-            ),
-            Topic::State => (
-                "quartet.ControlState",
-                schema(
-                    json!({"k": num(), "t_run_s": num(), "state": {"type": "string"}, "reference": pose(), "estimate": pose(),
-                "velocity": pose(), "error": pose(), "error_mm": num(), "q1_error_rad": nums(4), "u_nm": nums(4), "i_cmd_a": nums(4),
-                "h": nums(3), "sum_nm": nums(4), "unproductive_nm": nums(4), "unproductive_norm_nm": num(), "gpc_cost": num()}),
-                ),
-            ),
-            Topic::Timing => (
-                "quartet.LoopTiming",
-                schema(
-                    json!({"k": num(), "lateness_us": num(), "compute_us": num(), "overrun": {"type": "boolean"}, "feedback_age_us": nums(4)}),
-                ),
-            ),
-            Topic::Events => (
-                "foxglove.Log",
-                schema(
-                    json!({"timestamp": {"type": "object", "properties": {"sec": num(), "nsec": num()}}, "level": num(),
-                "message": {"type": "string"}, "name": {"type": "string"}, "file": {"type": "string"}, "line": num(),
-                "k": num(), "from": {"type": "string"}, "to": {"type": "string"}, "fault": {"type": "boolean"}}),
-                ),
-            ),
-            Topic::Summary => (
-                "quartet.SessionSummary",
-                schema(
-                    json!({"state": {"type": "string"}, "reason": {"type": "string"}, "fault": {"type": "boolean"},
-                "cycles": num(), "feedback_ok": num(), "feedback_missing": nums(4),
-                "feedback_missing_after_stall": nums(4), "crc_errors": nums(4),
-                "counter_errors": nums(4), "foreign": num(), "bus_events": num(), "tx_dropped": num(),
-                "stalls": num(), "longest_stall_us": num(),
-                "late_wakeups": num(), "overruns": num(), "skipped_periods": num(), "records_dropped": num()}),
-                ),
-            ),
+            Topic::Rx | Topic::Tx => ("quartet.CanFrame", schema::<FrameMsg>()),
+            Topic::Feedback => ("quartet.DriveFeedback", schema::<FeedbackMsg>()),
+            Topic::State => ("quartet.ControlState", schema::<StateMsg>()),
+            Topic::Timing => ("quartet.LoopTiming", schema::<TimingMsg>()),
+            Topic::Events => ("foxglove.Log", schema::<LogMsg>()),
+            Topic::Summary => ("quartet.SessionSummary", schema::<SessionSummary>()),
         }
     }
 }
 
-fn schema(props: Value) -> Vec<u8> {
-    serde_json::to_vec(&json!({"type": "object", "properties": props})).expect("static schema")
+/// The JSON schema of `T`, its nested types inlined (one self-contained object schema per
+/// topic, as Foxglove reads them).
+fn schema<T: JsonSchema>() -> Vec<u8> {
+    let gen = schemars::generate::SchemaSettings::draft07()
+        .with(|s| s.inline_subschemas = true)
+        .into_generator();
+    serde_json::to_vec(&gen.into_root_schema_for::<T>()).expect("a generated schema")
 }
 
-fn num() -> Value {
-    json!({"type": "number"})
+/// `/can/rx`, `/can/tx`: one CAN frame.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct FrameMsg<'a> {
+    /// Payload, hex.
+    #[serde(borrow)]
+    pub data: Cow<'a, str>,
+    /// Data length code (bytes).
+    #[serde(default)]
+    pub dlc: u8,
+    /// 29-bit identifier?
+    pub extended: bool,
+    /// Identifier.
+    pub id: u32,
+    /// The control cycle that took or sent it (0 in recordings before replay support).
+    #[serde(default)]
+    pub k: u64,
+    /// CLOCK_MONOTONIC ns: the receive timestamp or the send time.
+    pub t_ns: u64,
 }
 
-fn nums(n: usize) -> Value {
-    json!({"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n})
+/// One drive's feedback in a cycle.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct DriveMsg {
+    /// Age of the feedback when the cycle used it (µs; null: none this cycle).
+    #[serde(default)]
+    pub age_us: Option<f64>,
+    /// Encoder counts, unwrapped.
+    #[serde(default)]
+    pub counts: i64,
+    /// Encoder counts as on the wire (20 bits).
+    #[serde(default)]
+    pub counts_raw: u32,
+    /// Motor current (A).
+    pub current_a: f64,
+    /// Status: enabled.
+    #[serde(default)]
+    pub enabled: bool,
+    /// Status: fault.
+    #[serde(default)]
+    pub fault: bool,
+    /// Feedback arrived this cycle.
+    pub fresh: bool,
+    /// Node 1..4.
+    #[serde(default)]
+    pub node: u8,
+    /// Status: overcurrent.
+    #[serde(default)]
+    pub overcurrent: bool,
+    /// Status: command watchdog tripped.
+    #[serde(default)]
+    pub watchdog: bool,
 }
 
-fn pose() -> Value {
-    json!({"type": "object", "properties": {"x": num(), "y": num(), "psi": num()}})
+/// `/drive/feedback`: the four drives in one cycle.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct FeedbackMsg {
+    /// Drives 1..4.
+    pub drives: [DriveMsg; 4],
+    /// Cycle.
+    pub k: u64,
+}
+
+/// A pose or its rate: x, y (m, m/s), ψ (rad, rad/s).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PoseMsg {
+    /// ψ (rad).
+    pub psi: f64,
+    /// x (m).
+    pub x: f64,
+    /// y (m).
+    pub y: f64,
+}
+
+impl PoseMsg {
+    fn of(v: &[f64; 3]) -> Self {
+        PoseMsg {
+            psi: v[2],
+            x: v[0],
+            y: v[1],
+        }
+    }
+
+    /// [x, y, ψ].
+    pub fn arr(&self) -> [f64; 3] {
+        [self.x, self.y, self.psi]
+    }
+}
+
+/// `/control/state`: one cycle of the controller.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct StateMsg<'a> {
+    /// Reference − estimate.
+    #[serde(default)]
+    pub error: PoseMsg,
+    /// ‖(x, y) of the error‖ (mm).
+    #[serde(default)]
+    pub error_mm: f64,
+    /// The estimated pose.
+    pub estimate: PoseMsg,
+    /// GPC criterion value (0 for PSD).
+    pub gpc_cost: f64,
+    /// Generalized forces h = A u (N, N, N m).
+    #[serde(default)]
+    pub h: [f64; 3],
+    /// Commanded currents (A).
+    pub i_cmd_a: [f64; 4],
+    /// Cycle.
+    pub k: u64,
+    /// Drive-angle errors (rad).
+    #[serde(default)]
+    pub q1_error_rad: [f64; 4],
+    /// The reference pose.
+    pub reference: PoseMsg,
+    /// Safety state (`running`, `safe-stop`, …).
+    #[serde(borrow)]
+    pub state: Cow<'a, str>,
+    /// PSD sum channels (N m).
+    #[serde(default)]
+    pub sum_nm: [f64; 4],
+    /// Time in Running (s).
+    pub t_run_s: f64,
+    /// Drive torques before saturation (N m).
+    pub u_nm: [f64; 4],
+    /// Unproductive part of the sum channels, (I − P) S (N m).
+    #[serde(default)]
+    pub unproductive_nm: [f64; 4],
+    /// Its norm (N m).
+    pub unproductive_norm_nm: f64,
+    /// The estimated velocity.
+    #[serde(default)]
+    pub velocity: PoseMsg,
+}
+
+/// `/loop/timing`: one cycle's deadline figures.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct TimingMsg {
+    /// Wake → send (µs).
+    pub compute_us: f64,
+    /// Per drive: the feedback's age when used (µs; null: none).
+    pub feedback_age_us: [Option<f64>; 4],
+    /// Cycle.
+    pub k: u64,
+    /// Wake-up after the period's start (µs).
+    pub lateness_us: f64,
+    /// The cycle missed its deadline.
+    pub overrun: bool,
+}
+
+/// A `foxglove.Log` time.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LogTime {
+    /// Nanoseconds.
+    pub nsec: u32,
+    /// Seconds since the epoch.
+    pub sec: u64,
+}
+
+/// `/events`: a transition or a note, as `foxglove.Log` (with quartet's fields).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LogMsg<'a> {
+    /// A fault (safe-stop).
+    #[serde(default)]
+    pub fault: bool,
+    /// foxglove.Log: source file (empty).
+    #[serde(default, borrow)]
+    pub file: Cow<'a, str>,
+    /// The state left (transitions only).
+    #[serde(default, borrow, skip_serializing_if = "Option::is_none")]
+    pub from: Option<Cow<'a, str>>,
+    /// Cycle.
+    #[serde(default)]
+    pub k: u64,
+    /// foxglove.Log level: 2 info, 4 error.
+    #[serde(default)]
+    pub level: u8,
+    /// foxglove.Log: source line (0).
+    #[serde(default)]
+    pub line: u32,
+    /// "from -> to: reason", or the note.
+    #[serde(borrow)]
+    pub message: Cow<'a, str>,
+    /// `quartet.safety`, or who noted it (`operator`).
+    #[serde(default, borrow)]
+    pub name: Cow<'a, str>,
+    /// Wall-clock time.
+    #[serde(default)]
+    pub timestamp: LogTime,
+    /// The state entered (transitions only).
+    #[serde(default, borrow, skip_serializing_if = "Option::is_none")]
+    pub to: Option<Cow<'a, str>>,
+}
+
+/// `/session/summary`: the daemon's totals, present in complete recordings.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SessionSummary {
+    /// Bus-state events.
+    pub bus_events: u64,
+    /// Per drive.
+    pub counter_errors: [u64; 4],
+    /// Per drive.
+    pub crc_errors: [u64; 4],
+    /// Cycles.
+    pub cycles: u64,
+    /// The reason is a fault.
+    pub fault: bool,
+    /// Per drive.
+    pub feedback_missing: [u64; 4],
+    /// Per drive: of those, after the loop's own lateness (absent before 2026-12).
+    #[serde(default)]
+    pub feedback_missing_after_stall: [u64; 4],
+    /// Feedback frames accepted.
+    pub feedback_ok: u64,
+    /// Unknown/malformed frames.
+    pub foreign: u64,
+    /// Late wake-ups.
+    pub late_wakeups: u64,
+    /// The longest stall (µs; absent before 2026-12).
+    #[serde(default)]
+    pub longest_stall_us: u64,
+    /// Overruns.
+    pub overruns: u64,
+    /// Why it ended (`Reason::describe`).
+    pub reason: String,
+    /// Records dropped by the ring.
+    pub records_dropped: u64,
+    /// Skipped periods.
+    pub skipped_periods: u64,
+    /// Wake-ups later than a period (absent before 2026-12).
+    #[serde(default)]
+    pub stalls: u64,
+    /// The state the run ended in (`stopped`, or `safe-stop` if cut short).
+    pub state: String,
+    /// Transmit-queue drops.
+    pub tx_dropped: u64,
+}
+
+/// One message of any topic.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Msg<'a> {
+    /// `/can/rx`, `/can/tx`.
+    Frame(FrameMsg<'a>),
+    /// `/drive/feedback`.
+    Feedback(FeedbackMsg),
+    /// `/control/state`.
+    State(StateMsg<'a>),
+    /// `/loop/timing`.
+    Timing(TimingMsg),
+    /// `/events`.
+    Log(LogMsg<'a>),
+    /// `/session/summary`.
+    Summary(SessionSummary),
 }
 
 /// CLOCK_MONOTONIC ns as wall-clock ns (`epoch_offset_ns` = realtime − monotonic).
@@ -127,86 +341,160 @@ fn wall(t_mono_ns: u64, epoch_offset_ns: i128) -> u64 {
     (t_mono_ns as i128 + epoch_offset_ns).max(0) as u64
 }
 
+fn log_time(t_ns: u64, epoch_offset_ns: i128) -> LogTime {
+    let t = wall(t_ns, epoch_offset_ns);
+    LogTime {
+        nsec: (t % 1_000_000_000) as u32,
+        sec: t / 1_000_000_000,
+    }
+}
+
 /// The messages of one record: (topic, CLOCK_MONOTONIC ns, message), in order.
-pub fn messages(r: &Record, epoch_offset_ns: i128, out: &mut impl FnMut(Topic, u64, Value)) {
+pub fn messages(r: &Record, epoch_offset_ns: i128, out: &mut impl FnMut(Topic, u64, Msg<'_>)) {
     match r {
         Record::Frame(f) => {
             let hex: String = f.frame.data().iter().map(|b| format!("{b:02X}")).collect();
-            let v = json!({"k": f.k, "t_ns": f.t_ns, "id": f.frame.id(), "extended": f.frame.is_extended(), "dlc": f.frame.len(), "data": hex});
+            let m = FrameMsg {
+                data: Cow::Owned(hex),
+                dlc: f.frame.len() as u8,
+                extended: f.frame.is_extended(),
+                id: f.frame.id(),
+                k: f.k,
+                t_ns: f.t_ns,
+            };
             let topic = if f.dir == Dir::Rx {
                 Topic::Rx
             } else {
                 Topic::Tx
             };
-            out(topic, f.t_ns, v)
+            out(topic, f.t_ns, Msg::Frame(m))
         }
         Record::Event(e) => {
-            let t = wall(e.t_ns, epoch_offset_ns);
-            let level = if e.to == SafetyState::SafeStop { 4 } else { 2 };
-            let v = json!({"timestamp": {"sec": t / 1_000_000_000, "nsec": t % 1_000_000_000}, "level": level,
-                "message": format!("{} -> {}: {}", e.from.name(), e.to.name(), e.reason.describe()),
-                "name": "quartet.safety", "file": "", "line": 0, "k": e.k, "from": e.from.name(), "to": e.to.name(),
-                "fault": e.reason.is_fault()});
-            out(Topic::Events, e.t_ns, v)
+            let m = LogMsg {
+                fault: e.reason.is_fault(),
+                file: Cow::Borrowed(""),
+                from: Some(Cow::Borrowed(e.from.name())),
+                k: e.k,
+                level: if e.to == SafetyState::SafeStop { 4 } else { 2 },
+                line: 0,
+                message: Cow::Owned(format!(
+                    "{} -> {}: {}",
+                    e.from.name(),
+                    e.to.name(),
+                    e.reason.describe()
+                )),
+                name: Cow::Borrowed("quartet.safety"),
+                timestamp: log_time(e.t_ns, epoch_offset_ns),
+                to: Some(Cow::Borrowed(e.to.name())),
+            };
+            out(Topic::Events, e.t_ns, Msg::Log(m))
         }
         Record::Cycle(c) => cycle(c, out),
         Record::Summary(m) => {
             let b = &m.bridge;
-            let v = json!({"state": m.state.name(), "reason": m.reason.describe(), "fault": m.reason.is_fault(),
-                "cycles": b.cycles, "feedback_ok": b.feedback_ok, "feedback_missing": b.feedback_missing,
-                "feedback_missing_after_stall": b.feedback_missing_after_stall,
-                "crc_errors": b.crc_errors, "counter_errors": b.counter_errors, "foreign": b.foreign,
-                "bus_events": b.bus_events, "tx_dropped": b.tx_dropped,
-                "stalls": b.stalls, "longest_stall_us": b.longest_stall_us, "late_wakeups": m.late_wakeups,
-                "overruns": m.overruns, "skipped_periods": m.skipped_periods, "records_dropped": m.records_dropped});
-            out(Topic::Summary, m.t_ns, v)
+            let v = SessionSummary {
+                bus_events: b.bus_events,
+                counter_errors: b.counter_errors,
+                crc_errors: b.crc_errors,
+                cycles: b.cycles,
+                fault: m.reason.is_fault(),
+                feedback_missing: b.feedback_missing,
+                feedback_missing_after_stall: b.feedback_missing_after_stall,
+                feedback_ok: b.feedback_ok,
+                foreign: b.foreign,
+                late_wakeups: m.late_wakeups,
+                longest_stall_us: b.longest_stall_us,
+                overruns: m.overruns,
+                reason: m.reason.describe(),
+                records_dropped: m.records_dropped,
+                skipped_periods: m.skipped_periods,
+                stalls: b.stalls,
+                state: m.state.name().to_string(),
+                tx_dropped: b.tx_dropped,
+            };
+            out(Topic::Summary, m.t_ns, Msg::Summary(v))
         }
     }
 }
 
 /// A note on `/events` that is no transition (no `from`/`to`): an operator's request and
 /// its outcome, in cycle `k`.
-pub fn note(t_ns: u64, k: u64, name: &str, text: &str, epoch_offset_ns: i128) -> Value {
-    let t = wall(t_ns, epoch_offset_ns);
-    json!({"timestamp": {"sec": t / 1_000_000_000, "nsec": t % 1_000_000_000}, "level": 2,
-        "message": text, "name": name, "file": "", "line": 0, "k": k, "fault": false})
+pub fn note<'a>(
+    t_ns: u64,
+    k: u64,
+    name: &'a str,
+    text: &'a str,
+    epoch_offset_ns: i128,
+) -> LogMsg<'a> {
+    LogMsg {
+        fault: false,
+        file: Cow::Borrowed(""),
+        from: None,
+        k,
+        level: 2,
+        line: 0,
+        message: Cow::Borrowed(text),
+        name: Cow::Borrowed(name),
+        timestamp: log_time(t_ns, epoch_offset_ns),
+        to: None,
+    }
 }
 
-fn cycle(c: &CycleRecord, out: &mut impl FnMut(Topic, u64, Value)) {
-    let drives: Vec<Value> = (0..4)
-        .map(|i| {
-            let s = c.fb_status[i];
-            json!({"node": i + 1, "counts": c.fb_counts[i], "counts_raw": c.fb_counts_raw[i], "current_a": c.fb_current[i],
-                "enabled": s & 1 != 0, "watchdog": s & 2 != 0, "overcurrent": s & 4 != 0, "fault": s & 8 != 0,
-                "fresh": c.fb_fresh[i], "age_us": if c.fb_age_ns[i] == u64::MAX { Value::Null } else { json!(c.fb_age_ns[i] as f64 * 1e-3) }})
-        })
-        .collect();
-    out(Topic::Feedback, c.t_ns, json!({"k": c.k, "drives": drives}));
-    let p = |v: &[f64; 3]| json!({"x": v[0], "y": v[1], "psi": v[2]});
+fn cycle(c: &CycleRecord, out: &mut impl FnMut(Topic, u64, Msg<'_>)) {
+    let age = |a: u64| (a != u64::MAX).then_some(a as f64 * 1e-3);
+    let drives = std::array::from_fn(|i| {
+        let s = c.fb_status[i];
+        DriveMsg {
+            age_us: age(c.fb_age_ns[i]),
+            counts: c.fb_counts[i],
+            counts_raw: c.fb_counts_raw[i],
+            current_a: c.fb_current[i],
+            enabled: s & 1 != 0,
+            fault: s & 8 != 0,
+            fresh: c.fb_fresh[i],
+            node: i as u8 + 1,
+            overcurrent: s & 4 != 0,
+            watchdog: s & 2 != 0,
+        }
+    });
+    out(
+        Topic::Feedback,
+        c.t_ns,
+        Msg::Feedback(FeedbackMsg { drives, k: c.k }),
+    );
     let err = [
         c.x_ref[0] - c.x_est[0],
         c.x_ref[1] - c.x_est[1],
         c.x_ref[2] - c.x_est[2],
     ];
     let un: f64 = c.unproductive.iter().map(|v| v * v).sum::<f64>().sqrt();
-    let v = json!({"k": c.k, "t_run_s": c.t_run_s, "state": c.state.name(), "reference": p(&c.x_ref), "estimate": p(&c.x_est),
-        "velocity": p(&c.xdot_est), "error": p(&err), "error_mm": (err[0] * err[0] + err[1] * err[1]).sqrt() * 1e3,
-        "q1_error_rad": c.q1_err, "u_nm": c.u, "i_cmd_a": c.i_cmd, "h": c.h, "sum_nm": c.sum, "unproductive_nm": c.unproductive,
-        "unproductive_norm_nm": un, "gpc_cost": c.cost});
-    out(Topic::State, c.t_ns, v);
-    let ages: Vec<Value> = c
-        .fb_age_ns
-        .iter()
-        .map(|a| {
-            if *a == u64::MAX {
-                Value::Null
-            } else {
-                json!(*a as f64 * 1e-3)
-            }
-        })
-        .collect();
-    let v = json!({"k": c.k, "lateness_us": c.lateness_ns as f64 * 1e-3, "compute_us": c.compute_ns as f64 * 1e-3, "overrun": c.overrun, "feedback_age_us": ages});
-    out(Topic::Timing, c.t_ns, v)
+    let m = StateMsg {
+        error: PoseMsg::of(&err),
+        error_mm: (err[0] * err[0] + err[1] * err[1]).sqrt() * 1e3,
+        estimate: PoseMsg::of(&c.x_est),
+        gpc_cost: c.cost,
+        h: c.h,
+        i_cmd_a: c.i_cmd,
+        k: c.k,
+        q1_error_rad: c.q1_err,
+        reference: PoseMsg::of(&c.x_ref),
+        state: Cow::Borrowed(c.state.name()),
+        sum_nm: c.sum,
+        t_run_s: c.t_run_s,
+        u_nm: c.u,
+        unproductive_nm: c.unproductive,
+        unproductive_norm_nm: un,
+        velocity: PoseMsg::of(&c.xdot_est),
+    };
+    out(Topic::State, c.t_ns, Msg::State(m));
+    let m = TimingMsg {
+        compute_us: c.compute_ns as f64 * 1e-3,
+        feedback_age_us: c.fb_age_ns.map(age),
+        k: c.k,
+        lateness_us: c.lateness_ns as f64 * 1e-3,
+        overrun: c.overrun,
+    };
+    out(Topic::Timing, c.t_ns, Msg::Timing(m))
 }
 
 #[cfg(test)]
@@ -328,6 +616,37 @@ mod tests {
             1_000_000_000_000,
         );
         assert_eq!(serde_json::to_string(&n).unwrap(), SNAPSHOT_NOTE);
+    }
+
+    /// Each topic's generated schema names exactly the keys its messages carry (at the top
+    /// level), with a description for each: what Foxglove offers to plot.
+    #[test]
+    fn schemas_describe_every_key_of_their_messages() {
+        let keys = |json: &str| -> Vec<String> {
+            let v: serde_json::Value = serde_json::from_str(json).unwrap();
+            v.as_object().unwrap().keys().cloned().collect()
+        };
+        let frame = r#"{"data":"3000BD","dlc":3,"extended":false,"id":16,"k":7,"t_ns":123}"#;
+        for (topic, sample) in [
+            (Topic::Tx, frame),
+            (Topic::State, SNAPSHOT_STATE),
+            (Topic::Events, SNAPSHOT_EVENT),
+            (Topic::Summary, SNAPSHOT_SUMMARY),
+        ] {
+            let (_, schema) = topic.schema();
+            let schema: serde_json::Value = serde_json::from_slice(&schema).unwrap();
+            let props = schema["properties"].as_object().unwrap();
+            let mut names: Vec<String> = props.keys().cloned().collect();
+            names.sort();
+            assert_eq!(names, keys(sample), "{}", topic.name());
+            for (k, p) in props {
+                assert!(
+                    p["description"].is_string(),
+                    "{}.{k} undescribed",
+                    topic.name()
+                );
+            }
+        }
     }
 
     const SNAPSHOT_STATE: &str = r#"{"error":{"psi":0.00006340159546347479,"x":-0.000012299999999992872,"y":0.000012400000000023503},"error_mm":0.01746568063375738,"estimate":{"psi":1.3962,"x":0.2000123,"y":0.1999876},"gpc_cost":1.25e-7,"h":[1.5,-2.5,0.0125],"i_cmd_a":[0.25,-0.5,0.75,-1.0],"k":42,"q1_error_rad":[0.0001,-0.0002,0.0003,-0.0004],"reference":{"psi":1.3962634015954636,"x":0.2,"y":0.2},"state":"running","sum_nm":[0.01,0.02,0.03,0.04],"t_run_s":0.041,"u_nm":[0.1,-0.2,0.3,-0.4],"unproductive_nm":[0.001,-0.001,0.001,-0.001],"unproductive_norm_nm":0.002,"velocity":{"psi":0.003,"x":0.01,"y":-0.02}}"#;

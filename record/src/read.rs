@@ -116,49 +116,7 @@ pub struct Event {
     pub fault: bool,
 }
 
-/// The daemon's totals (`/session/summary`), present in complete recordings.
-#[derive(Clone, Debug, Default, PartialEq, Deserialize, serde::Serialize)]
-pub struct SessionSummary {
-    /// The state the run ended in (`stopped`, or `safe-stop` if cut short).
-    pub state: String,
-    /// Why it ended (`Reason::describe`).
-    pub reason: String,
-    /// The reason is a fault.
-    pub fault: bool,
-    /// Cycles.
-    pub cycles: u64,
-    /// Feedback frames accepted.
-    pub feedback_ok: u64,
-    /// Per drive.
-    pub feedback_missing: [u64; 4],
-    /// Per drive: of those, after the loop's own lateness (absent before 2026-12).
-    #[serde(default)]
-    pub feedback_missing_after_stall: [u64; 4],
-    /// Per drive.
-    pub crc_errors: [u64; 4],
-    /// Per drive.
-    pub counter_errors: [u64; 4],
-    /// Unknown/malformed frames.
-    pub foreign: u64,
-    /// Bus-state events.
-    pub bus_events: u64,
-    /// Transmit-queue drops.
-    pub tx_dropped: u64,
-    /// Wake-ups later than a period (absent before 2026-12).
-    #[serde(default)]
-    pub stalls: u64,
-    /// The longest (µs; absent before 2026-12).
-    #[serde(default)]
-    pub longest_stall_us: u64,
-    /// Late wake-ups.
-    pub late_wakeups: u64,
-    /// Overruns.
-    pub overruns: u64,
-    /// Skipped periods.
-    pub skipped_periods: u64,
-    /// Records dropped by the ring.
-    pub records_dropped: u64,
-}
+pub use crate::messages::SessionSummary;
 
 /// How much of the file could be read.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
@@ -261,64 +219,7 @@ fn topic_of(name: &str) -> Option<Topic> {
     Topic::ALL.into_iter().find(|t| t.name() == name)
 }
 
-#[derive(Deserialize)]
-struct P {
-    x: f64,
-    y: f64,
-    psi: f64,
-}
-
-impl P {
-    fn arr(&self) -> [f64; 3] {
-        [self.x, self.y, self.psi]
-    }
-}
-
-#[derive(Deserialize)]
-struct StateMsg<'a> {
-    k: u64,
-    t_run_s: f64,
-    #[serde(borrow)]
-    state: &'a str,
-    reference: P,
-    estimate: P,
-    u_nm: [f64; 4],
-    i_cmd_a: [f64; 4],
-    unproductive_norm_nm: f64,
-    gpc_cost: f64,
-}
-
-#[derive(Deserialize)]
-struct DriveMsg {
-    current_a: f64,
-    fresh: bool,
-}
-
-#[derive(Deserialize)]
-struct FeedbackMsg {
-    k: u64,
-    drives: [DriveMsg; 4],
-}
-
-#[derive(Deserialize)]
-struct TimingMsg {
-    k: u64,
-    lateness_us: f64,
-    compute_us: f64,
-    overrun: bool,
-    feedback_age_us: [Option<f64>; 4],
-}
-
-#[derive(Deserialize)]
-struct FrameMsg<'a> {
-    #[serde(default)]
-    k: u64,
-    t_ns: u64,
-    id: u32,
-    extended: bool,
-    #[serde(borrow)]
-    data: &'a str,
-}
+use crate::messages::{FeedbackMsg, FrameMsg, LogMsg, StateMsg, TimingMsg};
 
 /// What one chunk yields.
 struct Partial {
@@ -441,7 +342,7 @@ impl Partial {
                     Dir::Tx
                 };
                 let mut bytes = [0u8; 8];
-                let n = hex_bytes(m.data, &mut bytes)
+                let n = hex_bytes(&m.data, &mut bytes)
                     .ok_or_else(|| BadMessage::Hex(m.data.to_string()))?;
                 let frame = if m.extended {
                     CanFrame::new_extended(m.id, &bytes[..n])
@@ -476,7 +377,16 @@ impl Partial {
                     });
                 }
             }
-            Topic::Events => self.events.push(serde_json::from_slice(data)?),
+            Topic::Events => {
+                let m: LogMsg = serde_json::from_slice(data)?;
+                self.events.push(Event {
+                    k: m.k,
+                    from: m.from.map(|s| s.into_owned()).unwrap_or_default(),
+                    to: m.to.map(|s| s.into_owned()).unwrap_or_default(),
+                    message: m.message.into_owned(),
+                    fault: m.fault,
+                });
+            }
             Topic::Summary => self.summary = Some(serde_json::from_slice(data)?),
         }
         Ok(())

@@ -16,7 +16,6 @@ use std::time::{Duration, Instant};
 
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{WriteOptions, Writer};
-use serde_json::Value;
 
 use crate::messages::{self, Topic};
 use crate::types::Record;
@@ -170,7 +169,12 @@ impl Recorder {
         })
     }
 
-    fn put(&mut self, channel: u16, t_mono_ns: u64, v: &Value) -> Result<(), WriteError> {
+    fn put(
+        &mut self,
+        channel: u16,
+        t_mono_ns: u64,
+        v: &impl serde::Serialize,
+    ) -> Result<(), WriteError> {
         let t = (t_mono_ns as i128 + self.epoch_offset_ns).max(0) as u64;
         self.seq = self.seq.wrapping_add(1);
         let data = serde_json::to_vec(v)?;
