@@ -14,8 +14,6 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT};
 use nalgebra::{DMatrix, DVector, Vector3};
 use quartet_control::gpc::constrained::{feasible, ConstrainedSolver};
 use quartet_control::gpc::model::{discretise, state, Discrete, Vec6, Weights};
@@ -106,33 +104,14 @@ fn time_steps(cases: &[Case], rounds: usize, mut f: impl FnMut(&Case)) -> Vec<u6
     ns
 }
 
-/// Clarabel on the same QP: min ‖R v − c‖² s.t. G v ≤ u_max, set up and solved per call
-/// (as a controller would, the data changing every cycle).
+mod common {
+    pub mod clarabel_qp;
+}
+
+/// Clarabel on the same QP, set up and solved per call (as a controller would, the data
+/// changing every cycle), at its default tolerances.
 fn clarabel_solve(r: &DMatrix<f64>, c: &DVector<f64>, g: &DMatrix<f64>, u_max: f64) -> f64 {
-    let n = r.ncols();
-    let p = 2.0 * r.transpose() * r;
-    let rows: Vec<Vec<f64>> = (0..n)
-        .map(|i| {
-            (0..n)
-                .map(|j| if i <= j { p[(i, j)] } else { 0.0 })
-                .collect()
-        })
-        .collect();
-    let pm = CscMatrix::from(rows.iter().map(|r| r.as_slice()));
-    let q: Vec<f64> = (-2.0 * r.transpose() * c).iter().copied().collect();
-    let grows: Vec<Vec<f64>> = (0..g.nrows())
-        .map(|i| g.row(i).iter().copied().collect())
-        .collect();
-    let am = CscMatrix::from(grows.iter().map(|r| r.as_slice()));
-    let b = vec![u_max; g.nrows()];
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .build()
-        .unwrap();
-    let cones = [NonnegativeConeT(g.nrows())];
-    let mut s = DefaultSolver::new(&pm, &q, &am, &b, &cones, settings).unwrap();
-    s.solve();
-    s.solution.x[0]
+    common::clarabel_qp::solve(r, c, g, u_max, false).0[0]
 }
 
 fn main() {

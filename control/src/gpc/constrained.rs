@@ -424,6 +424,11 @@ struct Condensed {
     nu: Vector4<f64>,
 }
 
+/// The cross-check's Clarabel, shared with the benchmark.
+#[cfg(test)]
+#[path = "../../benches/common/clarabel_qp.rs"]
+mod clarabel_qp;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -458,47 +463,13 @@ mod tests {
         }
     }
 
-    /// The QP solved by Clarabel: min ‖R v − c‖² s.t. G v ≤ u_max.
+    use super::clarabel_qp;
+
+    /// The QP solved by Clarabel, tightly: min ‖R v − c‖² s.t. G v ≤ u_max.
     fn clarabel(r: &DMatrix<f64>, c: &DVector<f64>, g: &DMatrix<f64>, u_max: f64) -> Vec<f64> {
-        use clarabel::algebra::CscMatrix;
-        use clarabel::solver::{
-            DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
-        };
-        let n = r.ncols();
-        let p = 2.0 * r.transpose() * r;
-        let rows: Vec<Vec<f64>> = (0..n)
-            .map(|i| {
-                (0..n)
-                    .map(|j| if i <= j { p[(i, j)] } else { 0.0 })
-                    .collect()
-            })
-            .collect();
-        let pm = CscMatrix::from(rows.iter().map(|r| r.as_slice()));
-        let q: Vec<f64> = (-2.0 * r.transpose() * c).iter().copied().collect();
-        let grows: Vec<Vec<f64>> = (0..g.nrows())
-            .map(|i| g.row(i).iter().copied().collect())
-            .collect();
-        let am = CscMatrix::from(grows.iter().map(|r| r.as_slice()));
-        let b = vec![u_max; g.nrows()];
-        let settings = DefaultSettingsBuilder::default()
-            .verbose(false)
-            .tol_gap_abs(1e-12)
-            .tol_gap_rel(1e-12)
-            .tol_feas(1e-12)
-            .build()
-            .unwrap();
-        let cones = [NonnegativeConeT(g.nrows())];
-        let mut s = DefaultSolver::new(&pm, &q, &am, &b, &cones, settings).unwrap();
-        s.solve();
-        assert!(
-            matches!(
-                s.solution.status,
-                SolverStatus::Solved | SolverStatus::AlmostSolved
-            ),
-            "{:?}",
-            s.solution.status
-        );
-        s.solution.x.clone()
+        let (x, solved) = clarabel_qp::solve(r, c, g, u_max, true);
+        assert!(solved, "Clarabel did not solve it");
+        x
     }
 
     #[test]
