@@ -5,21 +5,12 @@ use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
 use quartet_runtime::live::{LiveView, MAX_CLIENTS};
-use tungstenite::client::IntoClientRequest;
 
-/// A Foxglove WebSocket session (the SDK's subprotocol), or why it failed.
+mod common;
+
+/// A Foxglove WebSocket session, or why it failed.
 fn session(port: u16) -> Result<tungstenite::WebSocket<TcpStream>, String> {
-    let tcp = TcpStream::connect(("127.0.0.1", port)).map_err(|e| e.to_string())?;
-    tcp.set_read_timeout(Some(Duration::from_secs(5)))
-        .map_err(|e| e.to_string())?;
-    let mut req = format!("ws://127.0.0.1:{port}")
-        .into_client_request()
-        .unwrap();
-    req.headers_mut()
-        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
-    tungstenite::client(req, tcp)
-        .map(|(ws, _)| ws)
-        .map_err(|e| e.to_string())
+    common::session(port, Duration::from_secs(5))
 }
 
 /// Waits (up to 5 s) until the view counts `active` clients and `refused` refusals.

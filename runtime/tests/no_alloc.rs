@@ -1,6 +1,8 @@
 //! The real-time path does not allocate: a counting global allocator around many steps of
 //! every controller, the estimator, the GPC solvers and the plant integrator.
 
+mod common;
+
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -245,19 +247,9 @@ fn live_client(
     reading: bool,
 ) -> std::thread::JoinHandle<()> {
     use std::sync::atomic::Ordering::Relaxed;
-    use tungstenite::client::IntoClientRequest;
     use tungstenite::Message;
     std::thread::spawn(move || {
-        let tcp = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
-        let mut req = format!("ws://127.0.0.1:{port}")
-            .into_client_request()
-            .unwrap();
-        req.headers_mut()
-            .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
-        let (mut ws, _) = tungstenite::client(req, tcp).unwrap();
-        ws.get_ref()
-            .set_read_timeout(Some(std::time::Duration::from_millis(100)))
-            .unwrap();
+        let mut ws = common::session(port, std::time::Duration::from_millis(100)).unwrap();
         let timed_out = |e: &tungstenite::Error| {
             matches!(e, tungstenite::Error::Io(e) if matches!(
                 e.kind(),
