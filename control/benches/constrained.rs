@@ -17,6 +17,7 @@ use std::time::Instant;
 use nalgebra::{DMatrix, DVector, Vector3};
 use quartet_control::gpc::constrained::{feasible, ConstrainedSolver};
 use quartet_control::gpc::model::{discretise, state, Discrete, Vec6, Weights};
+use quartet_control::projection::Inverse;
 use quartet_control::{ControlConfig, ControlInput, ControlOutput, Controller, ControllerKind};
 use quartet_model::kinematics::Pose;
 use quartet_model::trajectory::Trajectory;
@@ -56,9 +57,13 @@ fn cases(robot: &Robot, cfg: &ControlConfig) -> Vec<Case> {
             tr.preview(t, 1e-3, &mut preview);
             let m = discretise(robot, &x, &s.xdot, 1e-3).unwrap();
             let x0 = state(&x, &s.xdot);
-            let free = ConstrainedSolver::new(cfg.gpc.constraint_moves, cfg.gpc.null_space_weight)
-                .solve(&m, &x0, &preview, &wt, 1e9)
-                .unwrap();
+            let free = ConstrainedSolver::new(
+                cfg.gpc.constraint_moves,
+                cfg.gpc.null_space_weight,
+                Inverse::new(robot.platform_radius()),
+            )
+            .solve(&m, &x0, &preview, &wt, 1e9)
+            .unwrap();
             // Within reach of the drives (some allocation delivers the request), below what
             // the minimum-norm DEMUX needs: the NNLS plans around the limits.
             let (mut lo, mut hi) = (0.0, free.u.amax());
@@ -203,7 +208,11 @@ fn main() {
     ));
     // The QP alone (within reach): our NNLS against Clarabel's interior point on the same
     // problems.
-    let mut solver = ConstrainedSolver::new(cfg.gpc.constraint_moves, cfg.gpc.null_space_weight);
+    let mut solver = ConstrainedSolver::new(
+        cfg.gpc.constraint_moves,
+        cfg.gpc.null_space_weight,
+        Inverse::new(robot.platform_radius()),
+    );
     let qps: Vec<_> = cs
         .iter()
         .map(|c| {

@@ -45,7 +45,7 @@ pub struct Constrained {
     pub h: Vector3<f64>,
     /// What the unconstrained criterion asks for the first move (the request).
     pub request: Vector3<f64>,
-    /// Criterion value.
+    /// Criterion value (of the unconstrained plan when the request was beyond reach).
     pub cost: f64,
     /// Limits active in the solution (0: the unconstrained optimum met them).
     pub active: usize,
@@ -72,28 +72,22 @@ pub struct ConstrainedSolver {
 
 impl ConstrainedSolver {
     /// A solver constraining the first `moves` moves (1..=[`MAX_MOVES`]), the null space
-    /// weighed by `null_weight` × λ.
-    pub fn new(moves: usize, null_weight: f64) -> Self {
+    /// weighed by `null_weight` × λ, allocating with the pseudo-inverse `inverse` (the
+    /// DEMUX's: unit-consistent at the platform's radius, damped near singularity).
+    pub fn new(moves: usize, null_weight: f64, inverse: Inverse) -> Self {
         assert!(
             (1..=MAX_MOVES).contains(&moves),
             "constrained moves {moves}"
         );
         ConstrainedSolver {
             moves,
-            inverse: Inverse::new(0.05),
+            inverse,
             null_weight,
             f: vec![0.0; MAX_ROWS * (MAX_V + 1)],
             ldp: Ldp::default(),
             plan: [0.0; MAX_V],
             last_moves: 0,
         }
-    }
-
-    /// The pseudo-inverse A⁺ of its allocation u = A⁺ h + ν z (default: unit-consistent at
-    /// L = 0.05 m, damped beyond cond(D A) = 20).
-    pub fn with_inverse(mut self, inverse: Inverse) -> Self {
-        self.inverse = inverse;
-        self
     }
 
     /// The last plan v = (h_0, z_0, …) and the moves M it spans.
@@ -147,16 +141,12 @@ impl ConstrainedSolver {
             self.ldp.iterations = 0;
             self.plan = v;
             self.last_moves = mv;
-            let active = u_kept
-                .iter()
-                .filter(|x| x.abs() >= u_max * (1.0 - 1e-9))
-                .count();
             return Some(Constrained {
                 u: u_kept,
                 h: m.input * u_kept,
                 request,
                 cost,
-                active,
+                active: at_limit(&u_kept, u_max),
                 shortfall,
                 fallback,
             });
@@ -170,11 +160,7 @@ impl ConstrainedSolver {
             for j in 0..mv {
                 for i in 0..4 {
                     for (s, sign) in [1.0, -1.0].into_iter().enumerate() {
-                        g[..nv].fill(0.0);
-                        for c in 0..3 {
-                            g[4 * j + c] = sign * pinv[(i, c)];
-                        }
-                        g[4 * j + 3] = sign * nu[i];
+                        constraint_row(&pinv, &nu, j, i, sign, &mut g[..nv]);
                         // k R = g: forward substitution with Rᵀ.
                         for a in 0..nv {
                             let mut acc = g[a];
@@ -203,12 +189,7 @@ impl ConstrainedSolver {
                     if !back_substitute(f, lda, nv, rhs, &mut v) {
                         return None;
                     }
-                    active = (0..mv)
-                        .map(|j| {
-                            let u = drive(&v, j);
-                            u.iter().filter(|x| x.abs() >= u_max * (1.0 - 1e-9)).count()
-                        })
-                        .sum();
+                    active = (0..mv).map(|j| at_limit(&drive(&v, j), u_max)).sum();
                 }
                 Err(LdpError::IterationLimit | LdpError::Infeasible) => fallback = true,
             }
@@ -232,9 +213,9 @@ impl ConstrainedSolver {
         })
     }
 
-    /// The quadratic program of the last [`condense`](Self::condense)d step, for
-    /// cross-checks against another solver: minimise ‖R v − c‖² subject to G v ≤ u_max.
-    /// Allocates; not for the loop.
+    /// The quadratic program [`solve`](Self::solve) would solve for this step, condensed
+    /// anew, for cross-checks against another solver: minimise ‖R v − c‖² subject to
+    /// G v ≤ u_max (returns R, c, G). Allocates; not for the loop.
     pub fn qp(
         &mut self,
         m: &Discrete,
@@ -252,18 +233,15 @@ impl ConstrainedSolver {
         let at = |r: usize, col: usize| r + col * c.rows;
         let r = nalgebra::DMatrix::from_fn(nv, nv, |i, j| if i <= j { f[at(i, j)] } else { 0.0 });
         let rhs = nalgebra::DVector::from_fn(nv, |i, _| f[at(i, nv)]);
-        let g = nalgebra::DMatrix::from_fn(8 * c.moves, nv, |row, col| {
-            let (j, i, sign) = (
-                row / 8,
-                (row % 8) / 2,
-                if row % 2 == 0 { 1.0 } else { -1.0 },
-            );
-            match col.checked_sub(4 * j) {
-                Some(k @ 0..=2) => sign * c.pinv[(i, k)],
-                Some(3) => sign * c.nu[i],
-                _ => 0.0,
+        let mut g = nalgebra::DMatrix::zeros(8 * c.moves, nv);
+        let mut row = [0.0; MAX_V];
+        for l in 0..8 * c.moves {
+            let sign = if l % 2 == 0 { 1.0 } else { -1.0 };
+            constraint_row(&c.pinv, &c.nu, l / 8, (l % 8) / 2, sign, &mut row[..nv]);
+            for (col, x) in row[..nv].iter().enumerate() {
+                g[(l, col)] = *x;
             }
-        });
+        }
         Some((r, rhs, g))
     }
 
@@ -347,6 +325,28 @@ impl ConstrainedSolver {
             nu,
         })
     }
+}
+
+/// Row (move `j`, drive `i`, `sign`) of G: sign · uᵢ(j) = sign · (A⁺ᵢ h_j + νᵢ z_j), the
+/// left side of that limit, over v = (h_0, z_0, …) (`g` of length 4M).
+fn constraint_row(
+    pinv: &Matrix4x3<f64>,
+    nu: &Vector4<f64>,
+    j: usize,
+    i: usize,
+    sign: f64,
+    g: &mut [f64],
+) {
+    g.fill(0.0);
+    for c in 0..3 {
+        g[4 * j + c] = sign * pinv[(i, c)];
+    }
+    g[4 * j + 3] = sign * nu[i];
+}
+
+/// How many of the drives of `u` stand at the limit (to rounding).
+fn at_limit(u: &Vector4<f64>, u_max: f64) -> usize {
+    u.iter().filter(|x| x.abs() >= u_max * (1.0 - 1e-9)).count()
 }
 
 /// Drive torques for the generalized force `h` within ±`u_max`: A⁺ h plus the part of
@@ -480,7 +480,7 @@ mod tests {
             (2.5, Vector3::zeros()),
         ] {
             let c = case(t, off);
-            let mut s = ConstrainedSolver::new(4, 0.01);
+            let mut s = ConstrainedSolver::new(4, 0.01, Inverse::new(0.05));
             let got = s.solve(&c.m, &c.x0, &c.w, &c.wt, 1e6).unwrap();
             let (h, _) = RiccatiSolver.solve(&c.m, &c.x0, &c.w, None, &c.wt).unwrap();
             let u = demux(&c.m.input, &h).unwrap();
@@ -496,7 +496,7 @@ mod tests {
         let c = case(1.2, Vector3::new(1e-3, -5e-4, 1e-2));
         for n in [1, 2, 4, 5] {
             let w = &c.w[..n];
-            let mut s = ConstrainedSolver::new(4, 0.01);
+            let mut s = ConstrainedSolver::new(4, 0.01, Inverse::new(0.05));
             let free = s.solve(&c.m, &c.x0, w, &c.wt, 1e6).unwrap();
             let (h, _) = RiccatiSolver.solve(&c.m, &c.x0, w, None, &c.wt).unwrap();
             assert!(
@@ -532,14 +532,14 @@ mod tests {
             (3.3, Vector3::new(5e-4, 5e-4, 0.0), 0.5),
         ] {
             let c = case(t, off);
-            let mut free = ConstrainedSolver::new(4, 0.01);
+            let mut free = ConstrainedSolver::new(4, 0.01, Inverse::new(0.05));
             let unlimited = free.solve(&c.m, &c.x0, &c.w, &c.wt, 1e6).unwrap();
             // Within reach, but below what the minimum-norm DEMUX needs: the NNLS plans.
             let reach = reach_limit(&c.m.input, &unlimited.request);
             let peak = unlimited.u.amax();
             assert!(peak > 1.05 * reach, "t = {t}: reach {reach}, peak {peak}");
             let u_max = reach + margin * (peak - reach);
-            let mut s = ConstrainedSolver::new(4, 0.01);
+            let mut s = ConstrainedSolver::new(4, 0.01, Inverse::new(0.05));
             let got = s.solve(&c.m, &c.x0, &c.w, &c.wt, u_max).unwrap();
             assert!(
                 !got.fallback && got.active > 0 && got.shortfall == 0.0,
@@ -577,7 +577,7 @@ mod tests {
     #[test]
     fn a_request_beyond_reach_keeps_its_direction_and_reports_the_shortfall() {
         let c = case(0.3, Vector3::new(-2e-3, 1e-3, -2e-2));
-        let mut s = ConstrainedSolver::new(4, 0.01);
+        let mut s = ConstrainedSolver::new(4, 0.01, Inverse::new(0.05));
         let unlimited = s.solve(&c.m, &c.x0, &c.w, &c.wt, 1e6).unwrap();
         let reach = reach_limit(&c.m.input, &unlimited.request);
         let got = s.solve(&c.m, &c.x0, &c.w, &c.wt, 0.5 * reach).unwrap();

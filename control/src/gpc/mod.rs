@@ -66,8 +66,7 @@ impl Gpc {
     pub fn constrained(cfg: &GpcConfig, nominal: &Robot, period: f64, u_max: f64) -> Self {
         let mut g = Self::new(cfg, nominal, period, false);
         g.constrained = Some((
-            ConstrainedSolver::new(cfg.constraint_moves, cfg.null_space_weight)
-                .with_inverse(g.inverse),
+            ConstrainedSolver::new(cfg.constraint_moves, cfg.null_space_weight, g.inverse),
             u_max,
         ));
         g
