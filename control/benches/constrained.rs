@@ -7,7 +7,7 @@
 //! Inputs: 200 states along Fig. 7 at 1.5× speed, the estimate off the reference by up to
 //! 1 mm and 0.6°, the drives limited at each to 30 % of the way from the least limit any
 //! allocation meets the request within up to what the minimum-norm DEMUX needs: the NNLS
-//! plans in every one. And the same states at 30 % of that limit: beyond reach, the
+//! plans in nearly every one (the last line counts them). And the same states at 30 % of that limit: beyond reach, the
 //! request scaled along its direction. Target on a 2-core machine (issue 16): constrained
 //! step p99.9 ≤ 200 µs at N = 20; the unconstrained step unchanged.
 
@@ -40,13 +40,8 @@ fn cases(robot: &Robot, cfg: &ControlConfig) -> Vec<Case> {
         .collect();
     let tr = Trajectory::new(wp).unwrap();
     let n = cfg.gpc.horizon;
-    let mut seed = 11u64;
-    let mut rnd = move || {
-        seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    };
+    let mut rng = quartet_model::rng::SplitMix64::new(11);
+    let mut rnd = move || rng.uniform() * 2.0 - 1.0;
     let wt = Weights::new(cfg.gpc.lambda_abs, cfg.gpc.psi_weight_m_per_rad);
     (0..200)
         .map(|i| {

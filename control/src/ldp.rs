@@ -266,13 +266,8 @@ mod tests {
     fn matches_brute_force_on_random_boxes() {
         // min ‖y − c‖ over a box |y_i| ≤ b_i has the answer clamp(c): as LDP in z = y − c,
         // ±z_i ≥ ∓c_i − b_i. The clamp is exact, so the solver must reach it to rounding.
-        let mut seed = 7u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut rng = quartet_model::rng::SplitMix64::new(7);
+        let mut rnd = || rng.uniform() * 2.0 - 1.0;
         for _ in 0..200 {
             let n = 6;
             let c: Vec<f64> = (0..n).map(|_| 3.0 * rnd()).collect();

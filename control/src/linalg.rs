@@ -169,13 +169,8 @@ mod tests {
 
     #[test]
     fn paired_columns_reflect_to_the_bit_as_single_ones() {
-        let mut seed = 3u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut rng = quartet_model::rng::SplitMix64::new(3);
+        let mut rnd = || rng.uniform() - 0.5;
         for (rows, cols) in [(15, 13), (12, 10), (7, 5), (34, 17), (5, 8), (9, 2)] {
             let lda = rows + 1;
             let a: Vec<f64> = (0..lda * cols).map(|_| rnd()).collect();
