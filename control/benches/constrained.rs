@@ -7,9 +7,10 @@
 //! Inputs: 200 states along Fig. 7 at 1.5× speed, the estimate off the reference by up to
 //! 1 mm and 0.6°, the drives limited at each to 30 % of the way from the least limit any
 //! allocation meets the request within up to what the minimum-norm DEMUX needs: the NNLS
-//! plans in nearly every one (the last line counts them). And the same states at 30 % of that limit: beyond reach, the
-//! request scaled along its direction. Target on a 2-core machine (issue 16): constrained
-//! step p99.9 ≤ 200 µs at N = 20; the unconstrained step unchanged.
+//! plans in nearly every one (the last line counts them). And the same states at 30 % of
+//! that limit: beyond reach, the request scaled along its direction. Target on a 2-core
+//! machine (issue 16): constrained step p99.9 ≤ 200 µs at N = 20; the unconstrained step
+//! unchanged.
 
 use std::hint::black_box;
 use std::time::Instant;
