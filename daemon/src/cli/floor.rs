@@ -7,7 +7,7 @@
 
 use anyhow::{Context, Result};
 use nalgebra::Vector3;
-use quartet_control::{ControlInput, ControlOutput, Controller};
+use quartet_control::{ControlInput, ControlOutput};
 use quartet_model::kinematics::Pose;
 use quartet_model::trajectory::Trajectory;
 use quartet_model::{Description, Robot};
@@ -18,7 +18,6 @@ use quartet_runtime::config::DaemonConfig;
 pub fn controller_step(cfg: &DaemonConfig, desc: &Description) -> Result<(Work, String)> {
     let robot = Robot::nominal(desc);
     let period_s = cfg.period_s();
-    let control = cfg.control();
     let tr = Trajectory::fig7();
     let t = 1.2;
     let s = tr.sample(t);
@@ -34,7 +33,8 @@ pub fn controller_step(cfg: &DaemonConfig, desc: &Description) -> Result<(Work, 
         .jacobian(&conf)
         .context("the compute floor's Jacobian")?
         .input_matrix();
-    let mut ctl = Controller::new(cfg.controller, &control, &robot, period_s);
+    // The daemon's controller as the bridge builds it (knowing the loop's current limit).
+    let mut ctl = cfg.controller(cfg.controller, &robot);
     let mut preview = vec![Pose::zeros(); ctl.preview_len()];
     tr.preview(t, period_s, &mut preview);
     let what = match ctl.preview_len() {
