@@ -156,9 +156,71 @@ impl Controller {
         inp: &ControlInput,
         out: &mut ControlOutput,
     ) -> Result<(), ControlError> {
+        // Each step's output is its own: no field a controller does not set (PSD sets no
+        // disturbance, request or limit figures) outlives a switch from another one.
+        *out = ControlOutput::default();
         match self {
-            Controller::Psd(p) => p.step(inp, out),
+            Controller::Psd(p) => {
+                p.step(inp, out)?;
+                out.request = out.h;
+                Ok(())
+            }
             Controller::Gpc(g) => g.step(inp, out),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use quartet_model::trajectory::Trajectory;
+    use quartet_model::Description;
+
+    /// After the incremental GPC has estimated a disturbance, a switch to PSD leaves none
+    /// behind in the output the loop feeds back to the estimator.
+    #[test]
+    fn no_output_field_outlives_a_controller_switch() {
+        let d = Description::default_robot();
+        let robot = Robot::nominal(&d);
+        let cfg = ControlConfig::default();
+        let tr = Trajectory::fig7();
+        let mut out = ControlOutput::default();
+        let mut gpc = Controller::new(ControllerKind::GpcIncremental, &cfg, &robot, 1e-3);
+        let mut preview = vec![Pose::zeros(); gpc.preview_len()];
+        let s = tr.sample(1.2);
+        let x = s.x + Vector3::new(1e-4, -5e-5, 1e-3);
+        let conf = robot.inverse_kinematics(&x).unwrap();
+        let (q1_meas, q1_ref) = (conf.q1(), robot.drive_angles(&s.x).unwrap());
+        let a = robot.jacobian(&conf).unwrap().input_matrix();
+        for k in 0..5 {
+            tr.preview(1.2 + k as f64 * 1e-3, 1e-3, &mut preview);
+            let inp = ControlInput {
+                q1_meas,
+                q1_ref,
+                x_est: x,
+                xdot_est: s.xdot,
+                a,
+                preview: &preview,
+            };
+            gpc.step(&inp, &mut out).unwrap();
+        }
+        assert!(
+            out.disturbance.norm() > 0.0,
+            "the GPC estimated no disturbance"
+        );
+        let mut psd = Controller::new(ControllerKind::Psd, &cfg, &robot, 1e-3);
+        psd.start_from(&out);
+        let inp = ControlInput {
+            q1_meas,
+            q1_ref,
+            x_est: x,
+            xdot_est: s.xdot,
+            a,
+            preview: &preview,
+        };
+        psd.step(&inp, &mut out).unwrap();
+        assert_eq!(out.disturbance, Vector3::zeros());
+        assert_eq!(out.request, out.h);
+        assert_eq!((out.limits_active, out.shortfall, out.cost), (0, 0.0, 0.0));
     }
 }
