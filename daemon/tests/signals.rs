@@ -5,6 +5,8 @@ use std::process::Command;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use mcap::read::{MessageStream, Options};
+use prost::Message as _;
+use quartet_record::proto::ControlState;
 use quartet_testkit::{wait_until, Proc};
 
 fn demo(rec: &std::path::Path) -> Proc {
@@ -39,8 +41,9 @@ fn states(buf: &[u8], opts: enumset::EnumSet<Options>) -> (Vec<String>, u64, boo
             Ok(m) => {
                 last_time = last_time.max(m.log_time);
                 if m.channel.topic == "/control/state" {
-                    let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-                    states.push(v["state"].as_str().unwrap().to_string());
+                    assert_eq!(m.channel.message_encoding, "protobuf");
+                    let v = ControlState::decode(&m.data[..]).unwrap();
+                    states.push(v.state);
                 }
             }
             Err(_) => {

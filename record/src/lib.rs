@@ -9,6 +9,7 @@
 
 mod bounds;
 pub mod messages;
+pub mod proto;
 pub mod read;
 pub mod state;
 pub mod types;

@@ -517,31 +517,7 @@ mod tests {
     /// new ones see the same thing.
     #[test]
     fn messages_are_the_bytes_recordings_hold() {
-        let cyc = CycleRecord {
-            k: 42,
-            t_ns: 5_000_000_123,
-            t_run_s: 0.041,
-            state: SafetyState::Running,
-            x_ref: [0.2, 0.2, 1.3962634015954636],
-            x_est: [0.2000123, 0.1999876, 1.3962],
-            xdot_est: [0.01, -0.02, 0.003],
-            q1_err: [1e-4, -2e-4, 3e-4, -4e-4],
-            u: [0.1, -0.2, 0.3, -0.4],
-            i_cmd: [0.25, -0.5, 0.75, -1.0],
-            h: [1.5, -2.5, 0.0125],
-            sum: [0.01, 0.02, 0.03, 0.04],
-            unproductive: [0.001, -0.001, 0.001, -0.001],
-            cost: 1.25e-7,
-            fb_counts_raw: [1000, 2000, 3000, 1048575],
-            fb_counts: [1000, 2000, 3000, -1],
-            fb_current: [0.25, -0.5, 0.75, -1.0],
-            fb_status: [1, 3, 5, 9],
-            fb_fresh: [true, true, false, true],
-            fb_age_ns: [120_000, 230_500, u64::MAX, 1_000],
-            lateness_ns: 21_500,
-            compute_ns: 61_250,
-            overrun: false,
-        };
+        let cyc = crate::types::sample_cycle();
         let got = all(&Record::Cycle(cyc));
         assert_eq!(got.len(), 3);
         assert_eq!((got[0].0, got[0].1), (Topic::Feedback, 5_000_000_123));

@@ -213,27 +213,61 @@ pub struct ReadOptions {
     pub progress: bool,
 }
 
-/// The topic a channel's name is, if it is one of ours (the names are the writer's,
-/// [`crate::messages::Topic`]).
-fn topic_of(name: &str) -> Option<Topic> {
-    Topic::ALL.into_iter().find(|t| t.name() == name)
+/// A channel of ours: its topic, and whether its messages are protobuf (recordings since
+/// 2026-12-15, the per-cycle topics) or JSON.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Chan {
+    topic: Topic,
+    protobuf: bool,
+}
+
+/// The channel, if its topic is one of ours (the names are the writer's,
+/// [`crate::messages::Topic`]) in an encoding we read.
+fn chan_of(topic: &str, message_encoding: &str) -> Option<Chan> {
+    let topic = Topic::ALL.into_iter().find(|t| t.name() == topic)?;
+    match message_encoding {
+        "json" => Some(Chan {
+            topic,
+            protobuf: false,
+        }),
+        "protobuf" => Some(Chan {
+            topic,
+            protobuf: true,
+        }),
+        _ => None,
+    }
 }
 
 use crate::messages::{FeedbackMsg, FrameMsg, LogMsg, StateMsg, TimingMsg};
+use crate::proto;
+
+/// The index into [`STATES`] of a recorded state name (255: unknown).
+fn state_index(name: &str) -> u8 {
+    STATES
+        .iter()
+        .position(|s| *s == name)
+        .map_or(255, |i| i as u8)
+}
+
+/// `/drive/feedback` of a cycle: (k, currents, fresh, ages where this topic has them).
+type FeedbackRow = (u64, [f64; 4], [bool; 4], Option<[f64; 4]>);
+/// `/loop/timing` of a cycle: (k, lateness µs, compute µs, overrun, ages where this topic
+/// has them: JSON recordings).
+type TimingRow = (u64, f64, f64, bool, Option<[f64; 4]>);
 
 /// What one chunk yields.
 struct Partial {
     /// The wire the run spoke (its frames' decoding).
     wire: &'static Protocol,
     state: Vec<(u64, u64, Cycle)>,
-    feedback: Vec<(u64, [f64; 4], [bool; 4])>,
-    timing: Vec<(u64, f64, f64, bool, [f64; 4])>,
+    feedback: Vec<FeedbackRow>,
+    timing: Vec<TimingRow>,
     ids: BTreeMap<(Dir, u32), IdStats>,
     frames: Vec<FrameRow>,
     events: Vec<Event>,
     summary: Option<SessionSummary>,
     messages: u64,
-    channels: Vec<(u16, String)>,
+    channels: Vec<(u16, String, String)>,
     error: Option<String>,
     skipped: u64,
     skip_error: Option<String>,
@@ -284,28 +318,27 @@ fn hex_bytes(s: &str, out: &mut [u8; 8]) -> Option<usize> {
 impl Partial {
     fn message(
         &mut self,
-        topics: &BTreeMap<u16, Topic>,
+        topics: &BTreeMap<u16, Chan>,
         channel: u16,
         log_time: u64,
         data: &[u8],
         keep_frames: bool,
     ) -> Result<(), BadMessage> {
         self.messages += 1;
-        let Some(topic) = topics.get(&channel).copied() else {
+        let Some(Chan { topic, protobuf }) = topics.get(&channel).copied() else {
             return Ok(()); // not a topic of ours
         };
+        if protobuf {
+            return self.protobuf(topic, log_time, data, keep_frames);
+        }
         match topic {
             Topic::State => {
                 let m: StateMsg = serde_json::from_slice(data)?;
-                let state = STATES
-                    .iter()
-                    .position(|s| *s == m.state)
-                    .map_or(255, |i| i as u8);
                 let c = Cycle {
                     k: m.k,
                     log_time_ns: log_time,
                     t_run_s: m.t_run_s,
-                    state,
+                    state: state_index(&m.state),
                     x_ref: m.reference.arr(),
                     x_est: m.estimate.arr(),
                     u: m.u_nm,
@@ -322,6 +355,7 @@ impl Partial {
                     m.k,
                     m.drives.each_ref().map(|d| d.current_a),
                     m.drives.each_ref().map(|d| d.fresh),
+                    None,
                 ));
             }
             Topic::Timing => {
@@ -331,51 +365,16 @@ impl Partial {
                     m.lateness_us,
                     m.compute_us,
                     m.overrun,
-                    m.feedback_age_us.map(|a| a.unwrap_or(f64::NAN)),
+                    Some(m.feedback_age_us.map(|a| a.unwrap_or(f64::NAN))),
                 ));
             }
             Topic::Rx | Topic::Tx => {
                 let m: FrameMsg = serde_json::from_slice(data)?;
-                let dir = if matches!(topic, Topic::Rx) {
-                    Dir::Rx
-                } else {
-                    Dir::Tx
-                };
                 let mut bytes = [0u8; 8];
                 let n = hex_bytes(&m.data, &mut bytes)
                     .ok_or_else(|| BadMessage::Hex(m.data.to_string()))?;
-                let frame = if m.extended {
-                    CanFrame::new_extended(m.id, &bytes[..n])
-                } else {
-                    CanFrame::new(m.id, &bytes[..n])
-                }
-                .map_err(|e| BadMessage::Frame {
-                    id: m.id,
-                    why: e.to_string(),
-                })?;
-                let key = (dir, m.id | (m.extended as u32) << 31);
-                let s = self.ids.entry(key).or_default();
-                s.count += 1;
-                s.bits += frame_bits_exact(&frame) as u64;
-                // Against the wire the run spoke: a CiA 402 TPDO has a native feedback
-                // frame's identifier, and no CRC.
-                let known = frame
-                    .std_id()
-                    .and_then(|id| self.wire.by_id(id))
-                    .filter(|def| def.dlc == frame.len());
-                match known.map(|def| def.validate(frame.data())) {
-                    Some(Ok(())) => {}
-                    Some(Err(DecodeError::BadCrc { .. })) => s.crc_errors += 1,
-                    _ => s.foreign += 1,
-                }
-                if keep_frames {
-                    self.frames.push(FrameRow {
-                        k: m.k,
-                        t_ns: m.t_ns,
-                        dir,
-                        frame,
-                    });
-                }
+                let dir = if topic == Topic::Rx { Dir::Rx } else { Dir::Tx };
+                self.frame(dir, m.k, m.t_ns, m.id, m.extended, &bytes[..n], keep_frames)?;
             }
             Topic::Events => {
                 let m: LogMsg = serde_json::from_slice(data)?;
@@ -392,14 +391,128 @@ impl Partial {
         Ok(())
     }
 
+    /// A message of a per-cycle topic as recorded since 2026-12-15 (`proto/quartet.proto`).
+    fn protobuf(
+        &mut self,
+        topic: Topic,
+        log_time: u64,
+        data: &[u8],
+        keep_frames: bool,
+    ) -> Result<(), BadMessage> {
+        use prost::Message as _;
+        match topic {
+            Topic::State => {
+                let m = proto::ControlState::decode(data)?;
+                let pose = |p: Option<proto::Pose>| p.unwrap_or_default().arr();
+                let four = |v: &[f64]| -> [f64; 4] {
+                    std::array::from_fn(|i| v.get(i).copied().unwrap_or(0.0))
+                };
+                let wide: Vec<f64> = m.i_cmd_a.iter().map(|v| *v as f64).collect();
+                let c = Cycle {
+                    k: m.k,
+                    log_time_ns: log_time,
+                    t_run_s: m.t_run_s,
+                    state: state_index(&m.state),
+                    x_ref: pose(m.reference),
+                    x_est: pose(m.estimate),
+                    u: four(&m.u_nm),
+                    i_cmd: four(&wide),
+                    unproductive_norm: m.unproductive_norm_nm as f64,
+                    cost: m.gpc_cost as f64,
+                    ..Cycle::default()
+                };
+                self.state.push((m.k, log_time, c));
+            }
+            Topic::Feedback => {
+                let m = proto::DriveFeedback::decode(data)?;
+                let d = |i: usize| m.drives.get(i).copied().unwrap_or_default();
+                self.feedback.push((
+                    m.k,
+                    std::array::from_fn(|i| d(i).current_a as f64),
+                    std::array::from_fn(|i| d(i).fresh),
+                    Some(std::array::from_fn(|i| {
+                        d(i).age_us.map_or(f64::NAN, |a| a as f64)
+                    })),
+                ));
+            }
+            Topic::Timing => {
+                let m = proto::LoopTiming::decode(data)?;
+                self.timing.push((
+                    m.k,
+                    m.lateness_ns as f64 * 1e-3,
+                    m.compute_ns as f64 * 1e-3,
+                    m.overrun,
+                    None,
+                ));
+            }
+            Topic::Rx | Topic::Tx => {
+                let m = proto::CanFrames::decode(data)?;
+                let dir = if topic == Topic::Rx { Dir::Rx } else { Dir::Tx };
+                for f in &m.frames {
+                    self.frame(dir, f.k, f.t_ns, f.id, f.extended, &f.data, keep_frames)?;
+                }
+            }
+            // Always JSON: the writer records them so.
+            Topic::Events | Topic::Summary => {}
+        }
+        Ok(())
+    }
+
+    /// One recorded frame: counted per identifier and checked against the run's wire.
+    #[allow(clippy::too_many_arguments)]
+    fn frame(
+        &mut self,
+        dir: Dir,
+        k: u64,
+        t_ns: u64,
+        id: u32,
+        extended: bool,
+        data: &[u8],
+        keep_frames: bool,
+    ) -> Result<(), BadMessage> {
+        let frame = if extended {
+            CanFrame::new_extended(id, data)
+        } else {
+            CanFrame::new(id, data)
+        }
+        .map_err(|e| BadMessage::Frame {
+            id,
+            why: e.to_string(),
+        })?;
+        let key = (dir, id | (extended as u32) << 31);
+        let s = self.ids.entry(key).or_default();
+        s.count += 1;
+        s.bits += frame_bits_exact(&frame) as u64;
+        // Against the wire the run spoke: a CiA 402 TPDO has a native feedback frame's
+        // identifier, and no CRC.
+        let known = frame
+            .std_id()
+            .and_then(|id| self.wire.by_id(id))
+            .filter(|def| def.dlc == frame.len());
+        match known.map(|def| def.validate(frame.data())) {
+            Some(Ok(())) => {}
+            Some(Err(DecodeError::BadCrc { .. })) => s.crc_errors += 1,
+            _ => s.foreign += 1,
+        }
+        if keep_frames {
+            self.frames.push(FrameRow {
+                k,
+                t_ns,
+                dir,
+                frame,
+            });
+        }
+        Ok(())
+    }
+
     fn record(
         &mut self,
         r: McapRecord,
-        topics: &BTreeMap<u16, Topic>,
+        topics: &BTreeMap<u16, Chan>,
         keep_frames: bool,
     ) -> Result<(), BadMessage> {
         match r {
-            McapRecord::Channel(c) => self.channels.push((c.id, c.topic)),
+            McapRecord::Channel(c) => self.channels.push((c.id, c.topic, c.message_encoding)),
             McapRecord::Message { header, data } => self.message(
                 topics,
                 header.channel_id,
@@ -416,7 +529,7 @@ impl Partial {
         &mut self,
         header: mcap::records::ChunkHeader,
         data: &[u8],
-        topics: &BTreeMap<u16, Topic>,
+        topics: &BTreeMap<u16, Chan>,
         keep_frames: bool,
     ) {
         let (records, damage) = crate::bounds::decompress(&header, data);
@@ -502,6 +615,8 @@ pub enum ReadError {
 enum BadMessage {
     #[error("{0}")]
     Json(#[from] serde_json::Error),
+    #[error("protobuf: {0}")]
+    Protobuf(#[from] prost::DecodeError),
     #[error("frame payload {0:?} is not hex")]
     Hex(String),
     #[error("recorded frame {id:#X}: {why}")]
@@ -601,19 +716,19 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
     }
     rec.recovery.chunks = chunks.len() as u64;
     // Channels are registered first: they are top-level records or in the first chunk.
-    let mut topics: BTreeMap<u16, Topic> = head
+    let mut topics: BTreeMap<u16, Chan> = head
         .channels
         .iter()
-        .filter_map(|(id, t)| Some((*id, topic_of(t)?)))
+        .filter_map(|(id, t, e)| Some((*id, chan_of(t, e)?)))
         .collect();
     // The metadata (a top-level record) is known now: the frames' wire.
     let wire = wire_of(&rec.metadata);
     let mut first = Partial::new(wire);
     if let Some((h, d)) = chunks.first() {
         first.chunk(h.clone(), d, &topics, opts.keep_frames);
-        for (id, t) in &first.channels {
-            if let Some(topic) = topic_of(t) {
-                topics.insert(*id, topic);
+        for (id, t, e) in &first.channels {
+            if let Some(c) = chan_of(t, e) {
+                topics.insert(*id, c);
             }
         }
         if !first.channels.is_empty() {
@@ -694,6 +809,9 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
     // The file's own end comes first: a truncated tail is the usual story (a crash).
     let error = error.or(damage);
     rec.cycles = join(st, fb, tm);
+    // In cycle order, received before sent within a cycle: the writer batches each
+    // direction's frames apart (a stable sort; older recordings are in this order already).
+    rec.frames.sort_by_key(|f| (f.k, f.dir));
     rec.recovery.bytes_read = read_to.min(buf.len() as u64);
     rec.recovery.complete = complete && error.is_none();
     rec.recovery.error = error;
@@ -784,11 +902,7 @@ impl<'a> Iterator for TopLevel<'a> {
 
 /// Joins the three per-cycle streams by cycle number; a cycle missing a part (the tail of
 /// a truncated file) is dropped.
-fn join(
-    st: Vec<(u64, u64, Cycle)>,
-    fb: Vec<(u64, [f64; 4], [bool; 4])>,
-    tm: Vec<(u64, f64, f64, bool, [f64; 4])>,
-) -> Vec<Cycle> {
+fn join(st: Vec<(u64, u64, Cycle)>, fb: Vec<FeedbackRow>, tm: Vec<TimingRow>) -> Vec<Cycle> {
     let mut out = Vec::with_capacity(st.len());
     let (mut j, mut l) = (0, 0);
     for (k, _, mut c) in st {
@@ -805,7 +919,9 @@ fn join(
             c.lateness_us = t.1;
             c.compute_us = t.2;
             c.overrun = t.3;
-            c.age_us = t.4;
+            // The feedback's ages: on `/drive/feedback` since 2026-12-15, on `/loop/timing`
+            // before.
+            c.age_us = fb[j].3.or(t.4).unwrap_or([f64::NAN; 4]);
             out.push(c);
         }
     }

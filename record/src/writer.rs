@@ -1,12 +1,15 @@
-//! The MCAP recorder, on its own thread: JSON-schema channels plottable in Foxglove,
-//! a metadata record with configuration, robot description and version, zstd chunks closed
-//! at least every 250 ms so that a killed process loses at most that much (the rest stays
-//! readable by a linear reader).
+//! The MCAP recorder, on its own thread: channels plottable in Foxglove, a metadata record
+//! with configuration, robot description and version, zstd chunks closed at least every
+//! 250 ms so that a killed process loses at most that much (the rest stays readable by a
+//! linear reader).
 //!
-//! Topics: `/can/rx`, `/can/tx` (every frame), `/drive/feedback` (per cycle, four drives),
-//! `/control/state` (reference, estimate, errors, u, h, sum channels, GPC cost),
-//! `/loop/timing` (lateness, compute time, feedback ages), `/events` (`foxglove.Log`),
-//! `/session/summary` (the daemon's totals, once at the end of a complete run).
+//! The per-cycle topics are protobuf (`proto/quartet.proto`, its FileDescriptorSet the
+//! schema): `/can/rx`, `/can/tx` (every frame, batched by [`BATCH_CYCLES`] cycles),
+//! `/drive/feedback` (per cycle, four drives), `/control/state` (reference, estimate,
+//! errors, u, h, sum channels, GPC cost), `/loop/timing` (lateness, compute time). The rare
+//! ones are JSON: `/events` (`foxglove.Log`) and `/session/summary` (the daemon's totals,
+//! once at the end of a complete run). Recordings before 2026-12-15 are JSON throughout;
+//! the reader reads both.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -17,8 +20,15 @@ use std::time::{Duration, Instant};
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{WriteOptions, Writer};
 
+use prost::Message as _;
+
 use crate::messages::{self, Topic};
-use crate::types::Record;
+use crate::proto::{self, BATCH_CYCLES};
+use crate::types::{Dir, Record};
+
+/// A frame batch is written at the latest when it holds this many frames (its bound; the
+/// wire's own is ≈ 8 frames a cycle at 1 Mbit/s and 1 kHz).
+const BATCH_FRAMES: usize = 256;
 
 /// How much was written.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -75,6 +85,23 @@ pub struct Recorder {
     epoch_offset_ns: i128,
     last_flush: Instant,
     messages: u64,
+    /// The frames of the batch being gathered, received and sent.
+    batch: [Vec<proto::CanFrame>; 2],
+}
+
+/// How a topic is recorded: (schema name, schema encoding, schema, message encoding).
+fn recorded_as(topic: Topic) -> (&'static str, &'static str, Vec<u8>, &'static str) {
+    let pb = |name| (name, "protobuf", proto::DESCRIPTOR.to_vec(), "protobuf");
+    match topic {
+        Topic::Rx | Topic::Tx => pb("quartet.CanFrames"),
+        Topic::Feedback => pb("quartet.DriveFeedback"),
+        Topic::State => pb("quartet.ControlState"),
+        Topic::Timing => pb("quartet.LoopTiming"),
+        Topic::Events | Topic::Summary => {
+            let (name, schema) = topic.schema();
+            (name, "jsonschema", schema, "json")
+        }
+    }
 }
 
 impl Recorder {
@@ -105,16 +132,16 @@ impl Recorder {
         let mut schema_ids: BTreeMap<&str, u16> = BTreeMap::new();
         let mut ids = [0u16; 7];
         for (slot, topic) in ids.iter_mut().zip(Topic::ALL) {
-            let (name, schema) = topic.schema();
+            let (name, encoding, schema, message_encoding) = recorded_as(topic);
             let sid = match schema_ids.get(name) {
                 Some(id) => *id,
                 None => {
-                    let id = w.add_schema(name, "jsonschema", &schema)?;
+                    let id = w.add_schema(name, encoding, &schema)?;
                     schema_ids.insert(name, id);
                     id
                 }
             };
-            *slot = w.add_channel(sid, topic.name(), "json", &none)?;
+            *slot = w.add_channel(sid, topic.name(), message_encoding, &none)?;
         }
         let ch = Channels(ids);
         let mut meta = BTreeMap::new();
@@ -166,6 +193,7 @@ impl Recorder {
             epoch_offset_ns: real - mono,
             last_flush: Instant::now(),
             messages: 0,
+            batch: [Vec::new(), Vec::new()],
         })
     }
 
@@ -175,9 +203,13 @@ impl Recorder {
         t_mono_ns: u64,
         v: &impl serde::Serialize,
     ) -> Result<(), WriteError> {
+        let data = serde_json::to_vec(v)?;
+        self.put_bytes(channel, t_mono_ns, &data)
+    }
+
+    fn put_bytes(&mut self, channel: u16, t_mono_ns: u64, data: &[u8]) -> Result<(), WriteError> {
         let t = (t_mono_ns as i128 + self.epoch_offset_ns).max(0) as u64;
         self.seq = self.seq.wrapping_add(1);
-        let data = serde_json::to_vec(v)?;
         self.w.write_to_known_channel(
             &MessageHeader {
                 channel_id: channel,
@@ -185,22 +217,71 @@ impl Recorder {
                 log_time: t,
                 publish_time: t,
             },
-            &data,
+            data,
         )?;
         self.messages += 1;
         Ok(())
     }
 
-    /// Writes one record.
+    /// Writes one record (a frame joins its direction's batch, written when the batch
+    /// spans [`BATCH_CYCLES`] cycles, at [`Recorder::tick`]'s chunk close and at the end).
     pub fn write(&mut self, r: &Record) -> Result<(), WriteError> {
-        let mut result = Ok(());
-        let epoch = self.epoch_offset_ns;
-        messages::messages(r, epoch, &mut |topic, t_ns, v| {
-            if result.is_ok() {
-                result = self.put(self.ch.of(topic), t_ns, &v);
+        match r {
+            Record::Frame(f) => {
+                let d = f.dir as usize;
+                let full = self.batch[d].len() >= BATCH_FRAMES
+                    || self.batch[d]
+                        .first()
+                        .is_some_and(|first| f.k >= first.k + BATCH_CYCLES);
+                if full {
+                    self.write_batch(f.dir)?;
+                }
+                self.batch[d].push(proto::CanFrame::from(f));
+                Ok(())
             }
-        });
-        result
+            Record::Cycle(c) => {
+                let (feedback, state, timing) = proto::cycle(c);
+                self.put_bytes(
+                    self.ch.of(Topic::Feedback),
+                    c.t_ns,
+                    &feedback.encode_to_vec(),
+                )?;
+                self.put_bytes(self.ch.of(Topic::State), c.t_ns, &state.encode_to_vec())?;
+                self.put_bytes(self.ch.of(Topic::Timing), c.t_ns, &timing.encode_to_vec())
+            }
+            Record::Event(_) | Record::Summary(_) => {
+                if matches!(r, Record::Summary(_)) {
+                    self.write_batches()?;
+                }
+                let mut result = Ok(());
+                let epoch = self.epoch_offset_ns;
+                messages::messages(r, epoch, &mut |topic, t_ns, v| {
+                    if result.is_ok() {
+                        result = self.put(self.ch.of(topic), t_ns, &v);
+                    }
+                });
+                result
+            }
+        }
+    }
+
+    /// Writes the batch of one direction, if any; its log time is its first frame's.
+    fn write_batch(&mut self, dir: Dir) -> Result<(), WriteError> {
+        let frames = std::mem::take(&mut self.batch[dir as usize]);
+        let Some(t_ns) = frames.first().map(|f| f.t_ns) else {
+            return Ok(());
+        };
+        let topic = match dir {
+            Dir::Rx => Topic::Rx,
+            Dir::Tx => Topic::Tx,
+        };
+        let data = proto::CanFrames { frames }.encode_to_vec();
+        self.put_bytes(self.ch.of(topic), t_ns, &data)
+    }
+
+    fn write_batches(&mut self) -> Result<(), WriteError> {
+        self.write_batch(Dir::Rx)?;
+        self.write_batch(Dir::Tx)
     }
 
     /// A note on `/events` that is no transition (no `from`/`to`): an operator's request
@@ -214,6 +295,7 @@ impl Recorder {
     /// most that much.
     pub fn tick(&mut self) -> Result<(), WriteError> {
         if self.last_flush.elapsed() >= Duration::from_millis(250) {
+            self.write_batches()?;
             self.w.flush()?;
             self.last_flush = Instant::now();
         }
@@ -228,6 +310,7 @@ impl Recorder {
     /// Closes the file: the last chunk, the MCAP summary section (indexes, statistics) and
     /// the footer. `dropped` (records the ring dropped) is passed through to the stats.
     pub fn finish(mut self, dropped: u64) -> Result<RecorderStats, WriteError> {
+        self.write_batches()?;
         self.w.finish()?;
         if let Some((part, path)) = &self.replace {
             std::fs::rename(part, path).map_err(|cause| WriteError::Replace {

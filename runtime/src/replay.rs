@@ -221,7 +221,7 @@ impl ReplayError {
 /// daemon's loop (edited, merged, or damaged in a way the reader could not see), and a
 /// replay of it would compare part of it and call that identical. Returns the number of
 /// commands (sent frames) of the recorded cycles: what the replay is compared with.
-fn check_cycle_numbers(rec: &Recording) -> Result<u64, ReplayError> {
+fn check_cycle_numbers(rec: &Recording, reach: u64) -> Result<u64, ReplayError> {
     let path = rec.path.clone();
     if let Some(w) = rec.cycles.windows(2).find(|w| w[1].k <= w[0].k) {
         return Err(ReplayError::CyclesNotIncreasing {
@@ -237,9 +237,9 @@ fn check_cycle_numbers(rec: &Recording) -> Result<u64, ReplayError> {
             earlier: w[0].k,
         });
     }
-    // Frames after the last cycle are those of a cycle whose record was cut off (the loop
-    // records a cycle after its frames); the replay ends before them.
-    let last = rec.cycles.last().map_or(0, |c| c.k);
+    // Frames after the last cycle are those of a cycle whose record was cut off (JSON
+    // recordings hold a cycle's frames before its record); the replay ends before them.
+    let last = rec.cycles.last().map_or(0, |c| c.k).min(reach);
     let (mut ci, mut sent) = (0, 0);
     for f in rec.frames.iter().take_while(|f| f.k <= last) {
         while ci < rec.cycles.len() && rec.cycles[ci].k < f.k {
@@ -251,6 +251,25 @@ fn check_cycle_numbers(rec: &Recording) -> Result<u64, ReplayError> {
         sent += (f.dir == Dir::Tx) as u64;
     }
     Ok(sent)
+}
+
+/// The last cycle whose frames the recording holds for certain. A recording cut short (a
+/// SIGKILL, a full disk) may have lost, with its last chunk, the frames of its last cycles
+/// while their cycle records were written (the writer batches frames over up to
+/// `BATCH_CYCLES` cycles): it reaches as far as both directions' frames do. A complete one
+/// holds every frame.
+fn frames_reach(rec: &Recording) -> u64 {
+    if rec.recovery.complete {
+        return u64::MAX;
+    }
+    let last = |d: Dir| {
+        rec.frames
+            .iter()
+            .rev()
+            .find(|f| f.dir == d)
+            .map_or(0, |f| f.k)
+    };
+    last(Dir::Rx).min(last(Dir::Tx))
 }
 
 /// An operated run (a `quartet ctl` move, hold, controller or projection switch, or
@@ -294,7 +313,8 @@ pub fn replay(
             path: rec.path.clone(),
         });
     }
-    let recorded_tx_frames = check_cycle_numbers(rec)?;
+    let reach = frames_reach(rec);
+    let recorded_tx_frames = check_cycle_numbers(rec, reach)?;
     refuse_operated(rec)?;
     let drives_text = rec.metadata.get("drives").map_or("", |s| s.as_str());
     let profile: Option<Box<dyn crate::drive::DriveProfile>> = match cfg.drives.profile {
@@ -364,7 +384,7 @@ pub fn replay(
     };
     let mut report = ReplayReport {
         cycles: 0,
-        recorded_cycles: rec.cycles.len() as u64,
+        recorded_cycles: rec.cycles.iter().take_while(|c| c.k <= reach).count() as u64,
         recorded_tx_frames,
         frames_sent: 0,
         frames_equal: 0,
@@ -377,7 +397,7 @@ pub fn replay(
     let mut recorded_tx: Vec<CanFrame> = Vec::with_capacity(8);
     let mut sq = [0.0f64; 4];
     let mut write_err: Option<WriteError> = None;
-    for c in &rec.cycles {
+    for c in rec.cycles.iter().take_while(|c| c.k <= reach) {
         bus.rx.clear();
         bus.pos = 0;
         bus.sent.clear();

@@ -253,10 +253,10 @@ def run(quartet, out, name, lockstep, seconds, loaded, port):
 
 def commands(path):
     """What the daemon sent, cycle by cycle: [(k, id, data)] of the recording's /can/tx."""
-    from mcap.reader import make_reader
+    import recording
     with open(path, "rb") as f:
-        return [(m["k"], m["id"], m["data"]) for m in
-                (json.loads(msg.data) for _, ch, msg in make_reader(f).iter_messages(topics=["/can/tx"]))]
+        return [(m["k"], m["id"], m["data"]) for _, _, _, m in
+                recording.messages(recording.reader(f), topics=["/can/tx"])]
 
 
 def pcts(d):

@@ -14,7 +14,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import cantools
-from mcap.reader import make_reader
+import recording
 
 from e2e_ref import crc_byte_of, frame_crc
 
@@ -89,14 +89,12 @@ def main():
     state, fb, tm = {}, {}, {}
     ids = defaultdict(lambda: {"frames": 0, "bits": 0, "crc_errors": 0, "foreign": 0})
     with open(rec_path, "rb") as f:
-        reader = make_reader(f)
+        reader = recording.reader(f)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}["quartet"]
         period = tomllib.loads(meta["effective_config"])["loop"]["period_us"] * 1e-6
-        for _, channel, message in reader.iter_messages():
+        topics = ["/control/state", "/drive/feedback", "/loop/timing", "/can/rx", "/can/tx"]
+        for _, channel, _, m in recording.messages(reader, topics=topics):
             t = channel.topic
-            if t not in ("/control/state", "/drive/feedback", "/loop/timing", "/can/rx", "/can/tx"):
-                continue
-            m = json.loads(message.data)
             if t == "/control/state":
                 state[m["k"]] = m
             elif t == "/drive/feedback":
@@ -141,7 +139,7 @@ def main():
         }
     want["timing.lateness_us"] = pct([tm[k]["lateness_us"] for k in ks])
     want["timing.compute_us"] = pct([tm[k]["compute_us"] for k in ks])
-    want["timing.feedback_age_us"] = pct([tm[k]["feedback_age_us"][i] for k in ks for i in range(4)
+    want["timing.feedback_age_us"] = pct([fb[k]["drives"][i]["age_us"] for k in ks for i in range(4)
                                           if fb[k]["drives"][i]["fresh"]])
     want["timing.overruns"] = sum(1 for k in ks if tm[k]["overrun"])
     span = len(ks) * period

@@ -11,14 +11,13 @@ the rated torque it read (from the recording's metadata).
 
 Usage: check_cia402_candump.py CAPTURE RUN.mcap
 Prints 'cia402 candump check: N frames (S SDO, T TPDO, R RPDO, Y SYNC); P passed, F failed'."""
-import json
 import re
 import sys
 from collections import defaultdict
 from pathlib import Path
 
 import cantools
-from mcap.reader import make_reader
+import recording
 
 import candump_log
 from tally import Tally
@@ -59,11 +58,10 @@ def main():
     rec = defaultdict(list)
     fb, st, meta = {}, {}, {}
     with open(path, "rb") as f:
-        reader = make_reader(f)
+        reader = recording.reader(f)
         for m in reader.iter_metadata():
             meta.update(m.metadata)
-        for _, ch, m in reader.iter_messages(log_time_order=False):
-            d = json.loads(m.data)
+        for _, ch, _, d in recording.messages(reader, log_time_order=False):
             if ch.topic in ("/can/rx", "/can/tx"):
                 rec[d["id"]].append((d["k"], bytes.fromhex(d["data"])))
             elif ch.topic == "/drive/feedback":

@@ -8,13 +8,12 @@ order, with the decoded currents and encoder counts equal to what the daemon rec
 
 Usage: check_hil_candump.py CANDUMP_LOG:RUN.mcap...   (the capture of each run's interface)
 Prints 'hil candump check: N frames, R runs; P passed, F failed'."""
-import json
 import sys
 from collections import defaultdict
 from pathlib import Path
 
 import cantools
-from mcap.reader import make_reader
+import recording
 
 from tally import Tally
 import candump_log
@@ -58,8 +57,7 @@ def check_run(check, by_id, capture, path):
     rec = defaultdict(list)  # id -> [(k, data)]
     fb, st = {}, {}
     with open(path, "rb") as f:
-        for _, ch, m in make_reader(f).iter_messages(log_time_order=False):
-            d = json.loads(m.data)
+        for _, ch, _, d in recording.messages(recording.reader(f), log_time_order=False):
             if ch.topic in ("/can/rx", "/can/tx"):
                 rec[d["id"]].append((d["k"], bytes.fromhex(d["data"])))
             elif ch.topic == "/drive/feedback":

@@ -6,21 +6,23 @@ same control cycles.
 
 Usage: check_killed_mcap.py KILLED.mcap RECOVERED.mcap
 Prints one line: what each reader saw."""
-import json
 import subprocess
 import sys
 from pathlib import Path
 
-from mcap.reader import NonSeekingReader, make_reader
+from mcap.reader import NonSeekingReader
+
+import recording
 
 
 def cycles(reader):
-    ks, n = set(), 0
+    ks, n, last = set(), 0, None
     try:
-        for _, channel, message in reader.iter_messages(log_time_order=False):
-            n += 1
+        for _, channel, message, d in recording.messages(reader, log_time_order=False):
+            if message is not last:
+                n, last = n + 1, message
             if channel.topic == "/control/state":
-                ks.add(json.loads(message.data)["k"])
+                ks.add(d["k"])
     except Exception as e:  # the truncated tail
         return ks, n, type(e).__name__
     return ks, n, None
@@ -35,7 +37,7 @@ def main():
     r = subprocess.run([str(cli), "recover", killed, recovered], capture_output=True, text=True, timeout=120)
     assert r.returncode in (0, 3), r.stderr + r.stdout  # 3: input truncated, output written
     with open(recovered, "rb") as f:
-        reader = make_reader(f)
+        reader = recording.reader(f)
         summary = reader.get_summary()
         ks2, n2, err2 = cycles(reader)
     assert summary is not None and err2 is None, "the recovered file has a summary and reads cleanly"

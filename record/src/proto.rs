@@ -1,0 +1,178 @@
+//! The per-cycle messages as generated from `proto/quartet.proto` (prost), and the
+//! FileDescriptorSet a recording carries as their schema.
+#![allow(missing_docs)] // documented in the .proto, whose comments prost copies
+
+include!(concat!(env!("OUT_DIR"), "/quartet.rs"));
+
+/// The FileDescriptorSet of `quartet.proto`: every per-cycle channel's schema data.
+pub const DESCRIPTOR: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/quartet_descriptor.bin"));
+
+use crate::types::{CycleRecord, FrameRecord};
+
+/// A frame batch holds the frames of at most this many consecutive cycles.
+pub const BATCH_CYCLES: u64 = 10;
+
+impl From<&FrameRecord> for CanFrame {
+    fn from(f: &FrameRecord) -> Self {
+        CanFrame {
+            t_ns: f.t_ns,
+            k: f.k,
+            id: f.frame.id(),
+            extended: f.frame.is_extended(),
+            data: f.frame.data().to_vec(),
+        }
+    }
+}
+
+impl Pose {
+    fn of(v: &[f64; 3]) -> Self {
+        Pose {
+            x: v[0],
+            y: v[1],
+            psi: v[2],
+        }
+    }
+
+    /// [x, y, ψ].
+    pub fn arr(&self) -> [f64; 3] {
+        [self.x, self.y, self.psi]
+    }
+}
+
+impl PoseF {
+    fn of(v: &[f64; 3]) -> Self {
+        PoseF {
+            x: v[0] as f32,
+            y: v[1] as f32,
+            psi: v[2] as f32,
+        }
+    }
+}
+
+fn floats(v: &[f64]) -> Vec<f32> {
+    v.iter().map(|x| *x as f32).collect()
+}
+
+/// The three per-cycle messages of a cycle record: `/drive/feedback`, `/control/state`,
+/// `/loop/timing`.
+pub fn cycle(c: &CycleRecord) -> (DriveFeedback, ControlState, LoopTiming) {
+    let drives = (0..4)
+        .map(|i| {
+            let s = c.fb_status[i];
+            Drive {
+                node: i as u32 + 1,
+                counts: c.fb_counts[i],
+                current_a: c.fb_current[i] as f32,
+                fresh: c.fb_fresh[i],
+                enabled: s & 1 != 0,
+                watchdog: s & 2 != 0,
+                overcurrent: s & 4 != 0,
+                fault: s & 8 != 0,
+                age_us: (c.fb_age_ns[i] != u64::MAX).then(|| (c.fb_age_ns[i] as f64 * 1e-3) as f32),
+            }
+        })
+        .collect();
+    let err = std::array::from_fn(|i| c.x_ref[i] - c.x_est[i]);
+    let state = ControlState {
+        k: c.k,
+        state: c.state.name().to_string(),
+        t_run_s: c.t_run_s,
+        reference: Some(Pose::of(&c.x_ref)),
+        estimate: Some(Pose::of(&c.x_est)),
+        velocity: Some(PoseF::of(&c.xdot_est)),
+        error: Some(PoseF::of(&err)),
+        error_mm: ((err[0] * err[0] + err[1] * err[1]).sqrt() * 1e3) as f32,
+        u_nm: c.u.to_vec(),
+        i_cmd_a: floats(&c.i_cmd),
+        h: floats(&c.h),
+        sum_nm: floats(&c.sum),
+        unproductive_nm: floats(&c.unproductive),
+        q1_error_rad: floats(&c.q1_err),
+        gpc_cost: c.cost as f32,
+        unproductive_norm_nm: c.unproductive.iter().map(|v| v * v).sum::<f64>().sqrt() as f32,
+    };
+    let timing = LoopTiming {
+        k: c.k,
+        lateness_ns: c.lateness_ns,
+        compute_ns: c.compute_ns,
+        overrun: c.overrun,
+    };
+    (DriveFeedback { k: c.k, drives }, state, timing)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::types::{sample_cycle, Dir};
+    use prost::Message as _;
+
+    fn hex(b: &[u8]) -> String {
+        b.iter().map(|x| format!("{x:02x}")).collect()
+    }
+
+    /// The bytes of each per-cycle message, to the byte: what recordings since 2026-12-15
+    /// hold (a change of the .proto that moves a tag or a type shows here first).
+    #[test]
+    fn messages_are_the_bytes_recordings_hold() {
+        let (feedback, state, timing) = cycle(&sample_cycle());
+        assert_eq!(hex(&feedback.encode_to_vec()), SNAPSHOT_FEEDBACK);
+        assert_eq!(hex(&state.encode_to_vec()), SNAPSHOT_STATE);
+        assert_eq!(hex(&timing.encode_to_vec()), "082a10f8cf0218c2de03");
+        let f = FrameRecord {
+            k: 7,
+            t_ns: 123,
+            dir: Dir::Tx,
+            frame: quartet_dbc::CanFrame::new(0x10, &[0x30, 0x00, 0xBD]).unwrap(),
+        };
+        let batch = CanFrames {
+            frames: vec![CanFrame::from(&f)],
+        };
+        assert_eq!(hex(&batch.encode_to_vec()), "0a0b087b100718102a033000bd");
+    }
+
+    /// What a reader decodes: the doubles as the loop computed them, the floats rounded
+    /// once, the integers exact, an unknown age absent.
+    #[test]
+    fn decoded_values_keep_the_stated_precision() {
+        let c = sample_cycle();
+        let (feedback, state, timing) = cycle(&c);
+        let state = ControlState::decode(&state.encode_to_vec()[..]).unwrap();
+        assert_eq!(state.reference.unwrap().arr(), c.x_ref);
+        assert_eq!(state.estimate.unwrap().arr(), c.x_est);
+        assert_eq!(state.u_nm, c.u);
+        assert_eq!(state.t_run_s, c.t_run_s);
+        assert_eq!(state.i_cmd_a, c.i_cmd.map(|v| v as f32));
+        assert_eq!(state.h, c.h.map(|v| v as f32));
+        let e = state.error.unwrap();
+        assert_eq!(e.x, (c.x_ref[0] - c.x_est[0]) as f32);
+        assert_eq!(state.error_mm, 0.01746568063375738_f64 as f32); // the JSON snapshot's
+        assert_eq!(state.state, "running");
+        let feedback = DriveFeedback::decode(&feedback.encode_to_vec()[..]).unwrap();
+        let ages: Vec<_> = feedback.drives.iter().map(|d| d.age_us).collect();
+        assert_eq!(ages, [Some(120.0), Some(230.5), None, Some(1.0)]);
+        assert_eq!(feedback.drives[3].counts, -1);
+        assert!(feedback.drives[3].fault && !feedback.drives[3].watchdog);
+        assert!(feedback.drives[1].watchdog && feedback.drives[2].overcurrent);
+        let timing = LoopTiming::decode(&timing.encode_to_vec()[..]).unwrap();
+        assert_eq!((timing.lateness_ns, timing.compute_ns), (21_500, 61_250));
+    }
+
+    /// The descriptor every recording carries names the messages the writer encodes.
+    #[test]
+    fn the_descriptor_is_quartet_proto() {
+        let set = prost_types::FileDescriptorSet::decode(DESCRIPTOR).unwrap();
+        let file = &set.file[0];
+        assert_eq!(file.package.as_deref(), Some("quartet"));
+        let names: Vec<_> = file
+            .message_type
+            .iter()
+            .filter_map(|m| m.name.as_deref())
+            .collect();
+        for want in ["CanFrames", "DriveFeedback", "ControlState", "LoopTiming"] {
+            assert!(names.contains(&want), "{want} in {names:?}");
+        }
+    }
+
+    const SNAPSHOT_FEEDBACK: &str = "082a1213080110d00f1d0000803e200128014d0000f0421215080210a01f1d000000bf2001280130014d00806643120e080310f02e1d0000403f280138011214080410011d000080bf2001280140014d0000803f";
+    const SNAPSHOT_STATE: &str = "082a120772756e6e696e6719cba145b6f3fda43f221b099a9999999999c93f119a9999999999c93f198744e74a1857f63f2a1b095f1ca6c7009ac93f11fe81cd943199c93f199fcdaacfd556f63f320f0d0ad7233c150ad7a3bc1da69b443b3a0f0d195c4eb715980950371d79f684384530148f3c4a209a9999999999b93f9a9999999999c9bf333333333333d33f9a9999999999d9bf52100000803e000000bf0000403f000080bf5a0c0000c03f000020c0cdcc4c3c62100ad7233c0ad7a33c8fc2f53c0ad7233d6a106f12833a6f1283ba6f12833a6f1283ba721017b7d13817b751b952499d3917b7d1b97dbd37063485016f12033b";
+}

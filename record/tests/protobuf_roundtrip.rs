@@ -1,0 +1,171 @@
+//! A recording as the writer lays it out since 2026-12-15 (per-cycle topics protobuf, the
+//! frames batched), read back by the reader: every frame, in cycle order, every cycle's
+//! values at the precision `proto/quartet.proto` states, and a file cut off while the
+//! recorder was open still holding the frames of the chunks it had closed.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use quartet_dbc::CanFrame;
+use quartet_record::read::{read, read_bytes, ReadOptions};
+use quartet_record::{CycleRecord, Dir, FrameRecord, Record, Recorder, RunInfo, SafetyState};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("quartet-record-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+const RUN: RunInfo = RunInfo {
+    controller: "gpc",
+    config_text: "",
+    effective_config: "[loop]\nperiod_us = 1000\n",
+    robot_text: "",
+    drives: "",
+    trajectory: None,
+};
+
+/// Cycle k's frames as the loop records them: four answers received, one command sent.
+fn frames(k: u64) -> Vec<FrameRecord> {
+    let t0 = 1_000_000_000 + k * 1_000_000;
+    let mut v: Vec<FrameRecord> = (0..4u8)
+        .map(|i| FrameRecord {
+            k,
+            t_ns: t0 + 40_000 + i as u64 * 130_000,
+            dir: Dir::Rx,
+            frame: CanFrame::new(0x181 + i as u32, &[i, k as u8, (k >> 8) as u8, 7, 0, 0]).unwrap(),
+        })
+        .collect();
+    v.push(FrameRecord {
+        k,
+        t_ns: t0 + 60_000,
+        dir: Dir::Tx,
+        frame: CanFrame::new(0x100, &[k as u8, 1, 2, 3, 4, 5, 6, 7]).unwrap(),
+    });
+    v
+}
+
+fn cycle(k: u64) -> CycleRecord {
+    let s = k as f64 * 1e-3;
+    CycleRecord {
+        k,
+        t_ns: 1_000_000_000 + k * 1_000_000,
+        t_run_s: s,
+        state: SafetyState::Running,
+        x_ref: [0.25 + 1e-5 * s.sin(), 0.3, 1.3962634015954636],
+        x_est: [0.2500123 + s / 7.0, 0.2999876, 1.3962 - s / 3.0],
+        u: [0.1 + s, -0.2, 0.3, -0.4 / 3.0],
+        i_cmd: [0.25 + s, -0.5, 0.75, -1.0 / 3.0],
+        fb_age_ns: [120_000, 230_500, u64::MAX, 1_000],
+        fb_counts: [1000, -2000 - k as i64, 3000, -1],
+        fb_current: [0.25, -0.5, 0.1, -1.0 / 3.0],
+        fb_fresh: [true, true, false, true],
+        fb_status: [1, 3, 5, 9],
+        lateness_ns: -1_500 + k as i64,
+        compute_ns: 61_250 + k,
+        overrun: k == 7,
+        ..CycleRecord::default()
+    }
+}
+
+fn write(rec: &mut Recorder, cycles: std::ops::Range<u64>) {
+    for k in cycles {
+        for f in frames(k) {
+            rec.write(&Record::Frame(f)).unwrap();
+        }
+        rec.write(&Record::Cycle(cycle(k))).unwrap();
+    }
+}
+
+#[test]
+fn every_frame_and_cycle_reads_back_in_cycle_order() {
+    let d = tmp("roundtrip");
+    let path = d.join("run.mcap");
+    let mut rec = Recorder::create(&path, &RUN).unwrap();
+    write(&mut rec, 0..25);
+    // 25 cycles × 3 messages, and the frames of each direction in 3 batches (10, 10, 5).
+    let stats = rec.finish(0).unwrap();
+    assert_eq!(stats.messages, 25 * 3 + 2 * 3);
+    let r = read(
+        &path,
+        ReadOptions {
+            keep_frames: true,
+            progress: false,
+        },
+    )
+    .unwrap();
+    assert!(
+        r.recovery.complete && !r.recovery.damaged(),
+        "{:?}",
+        r.recovery
+    );
+    let want: Vec<FrameRecord> = (0..25).flat_map(frames).collect();
+    assert_eq!(r.frames.len(), want.len());
+    for (got, w) in r.frames.iter().zip(&want) {
+        assert_eq!(
+            (got.k, got.t_ns, got.dir, got.frame),
+            (w.k, w.t_ns, w.dir, w.frame)
+        );
+    }
+    assert_eq!(r.cycles.len(), 25);
+    for c in &r.cycles {
+        let w = cycle(c.k);
+        // Doubles as recorded, bit for bit: what analyze computes its figures from.
+        assert_eq!(
+            (c.x_ref, c.x_est, c.u, c.t_run_s),
+            (w.x_ref, w.x_est, w.u, w.t_run_s)
+        );
+        // Floats: the value rounded once to single precision.
+        assert_eq!(c.i_cmd, w.i_cmd.map(|v| v as f32 as f64));
+        assert_eq!(c.fb_current, w.fb_current.map(|v| v as f32 as f64));
+        assert_eq!(c.fb_fresh, w.fb_fresh);
+        // Integers exact: lateness and compute time in ns.
+        assert_eq!(c.lateness_us, w.lateness_ns as f64 * 1e-3);
+        assert_eq!(c.compute_us, w.compute_ns as f64 * 1e-3);
+        assert_eq!(c.overrun, c.k == 7);
+        // The feedback's age, absent for drive 3 (no feedback yet).
+        assert_eq!(c.age_us[..2], [120.0, 230.5]);
+        assert!(c.age_us[2].is_nan());
+        assert_eq!(c.age_us[3], 1.0);
+    }
+}
+
+#[test]
+fn a_killed_recorder_leaves_the_frames_of_every_closed_chunk() {
+    let d = tmp("killed");
+    let path = d.join("run.mcap");
+    let mut rec = Recorder::create(&path, &RUN).unwrap();
+    write(&mut rec, 0..5);
+    // 250 ms on, the next tick closes the chunk: the half-full batches go with it.
+    std::thread::sleep(Duration::from_millis(260));
+    rec.tick().unwrap();
+    write(&mut rec, 5..8); // in the open chunk only: lost with the process
+    let bytes = std::fs::read(&path).unwrap(); // what a SIGKILL leaves
+    let r = read_bytes(
+        &path,
+        &bytes,
+        ReadOptions {
+            keep_frames: true,
+            progress: false,
+        },
+    )
+    .unwrap();
+    assert!(!r.recovery.complete);
+    assert_eq!(
+        r.cycles.iter().map(|c| c.k).collect::<Vec<_>>(),
+        [0, 1, 2, 3, 4]
+    );
+    let want: Vec<FrameRecord> = (0..5).flat_map(frames).collect();
+    assert_eq!(
+        r.frames.len(),
+        want.len(),
+        "every frame of the closed chunk"
+    );
+    assert!(r
+        .frames
+        .iter()
+        .zip(&want)
+        .all(|(g, w)| g.frame == w.frame && g.k == w.k));
+    drop(rec);
+}
