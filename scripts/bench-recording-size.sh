@@ -31,10 +31,10 @@ mkdir -p "$out"
 fixtures=tests/fixtures/f082af7
 for c in $controllers; do
     rm -f "$out/$c.mcap" "$out/$c-1s.mcap"
-    timeout 600 "$quartet" demo --lockstep --controller "$c" --duration "$seconds" --record "$out/$c.mcap" >/dev/null 2>&1
+    timeout 600 "$quartet" demo --lockstep --controller "$c" --duration "$seconds" --record "$out/$c.mcap" >/dev/null 2>&1 || true  # plain PSD safe-stops at 14.6 s (I²t): measured as far as it ran
     # The fixtures' demo: 1 s with the fixtures' control configuration.
     timeout 120 "$quartet" demo --lockstep --controller "$c" --duration 1 --config "$fixtures/control.toml" \
-        --record "$out/$c-1s.mcap" >/dev/null 2>&1
+        --record "$out/$c-1s.mcap" >/dev/null 2>&1 || true
 done
 "$QUARTET_PY" - "$out" "$seconds" "$fixtures" $controllers <<'PY' | tee "$out/table.txt"
 import os, sys
