@@ -3,8 +3,11 @@
 //! ([`state`]), the MCAP writer with its topics and schemas ([`writer`]), and the tolerant
 //! reader that `quartet analyze`, `quartet replay` and the tests use ([`read`]).
 //!
-//! Topics: `/can/rx`, `/can/tx` (every frame), `/drive/feedback` (per cycle, four drives),
-//! `/control/state`, `/loop/timing`, `/events` (`foxglove.Log`), `/session/summary`.
+//! Topics: `/can/rx`, `/can/tx` (every frame, in batches of up to 10 cycles),
+//! `/drive/feedback` (per cycle, four drives), `/control/state`, `/loop/timing` — protobuf,
+//! `proto/quartet.proto` ([`proto`]) — and `/events` (`foxglove.Log`), `/session/summary` —
+//! JSON ([`messages`]). Recordings before 2026-12-15 are JSON throughout; the reader reads
+//! both.
 #![deny(missing_docs)]
 
 mod bounds;

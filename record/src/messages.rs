@@ -1,11 +1,13 @@
-//! What a record becomes on the topics of a recording — and of the live view, which serves
-//! the same topics with the same schemas: one serde struct per message kind, written by the
-//! recorder and the live view and read by the reader ([`crate::read`]), the topic list, and
-//! the JSON schemas generated from those structs (`schemars`, their doc comments the fields'
-//! descriptions, as Foxglove shows them). Fields are declared in alphabetical order: the
-//! JSON keys in the order recordings have always had (the snapshot test below holds every
-//! byte). The fields the reader needs are required (a message without them is skipped and
-//! counted); the others read with defaults, as older recordings lack some of them.
+//! The topic list, and what a record becomes on the topics in JSON: the live view's
+//! encoding, the recording's for `/events` and `/session/summary`, and every topic's in
+//! recordings before 2026-12-15 (whose per-cycle topics are protobuf since:
+//! [`crate::proto`]). One serde struct per message kind, written by the recorder and the
+//! live view and read by the reader ([`crate::read`]), and the JSON schemas generated from
+//! those structs (`schemars`, their doc comments the fields' descriptions, as Foxglove shows
+//! them). Fields are declared in alphabetical order: the JSON keys in the order recordings
+//! have always had (the snapshot test below holds every byte). The fields the reader needs
+//! are required (a message without them is skipped and counted); the others read with
+//! defaults, as older recordings lack some of them.
 
 use std::borrow::Cow;
 

@@ -7,7 +7,58 @@ include!(concat!(env!("OUT_DIR"), "/quartet.rs"));
 /// The FileDescriptorSet of `quartet.proto`: every per-cycle channel's schema data.
 pub const DESCRIPTOR: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/quartet_descriptor.bin"));
 
+use crate::messages::Topic;
 use crate::types::{CycleRecord, FrameRecord};
+
+/// How a topic is recorded and served live: its schema and its messages' encoding.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ChannelSchema {
+    /// The schema's name (`quartet.ControlState`; `foxglove.Log`).
+    pub name: &'static str,
+    /// `protobuf` (the data a FileDescriptorSet) or `jsonschema`.
+    pub encoding: &'static str,
+    /// The schema itself.
+    pub data: Vec<u8>,
+    /// The messages' encoding: `protobuf` or `json`.
+    pub message_encoding: &'static str,
+}
+
+/// The per-cycle topics in protobuf ([`DESCRIPTOR`]); `/events` and `/session/summary`,
+/// a few messages a run, in JSON (the Log panel's `foxglove.Log`).
+pub fn channel_schema(topic: Topic) -> ChannelSchema {
+    let pb = |name| ChannelSchema {
+        name,
+        encoding: "protobuf",
+        data: DESCRIPTOR.to_vec(),
+        message_encoding: "protobuf",
+    };
+    match topic {
+        Topic::Rx | Topic::Tx => pb("quartet.CanFrames"),
+        Topic::Feedback => pb("quartet.DriveFeedback"),
+        Topic::State => pb("quartet.ControlState"),
+        Topic::Timing => pb("quartet.LoopTiming"),
+        Topic::Events | Topic::Summary => {
+            let (name, data) = topic.schema();
+            ChannelSchema {
+                name,
+                encoding: "jsonschema",
+                data,
+                message_encoding: "json",
+            }
+        }
+    }
+}
+
+/// The three per-cycle messages of a cycle record, encoded, with their topics.
+pub fn encoded_cycle(c: &CycleRecord) -> [(Topic, Vec<u8>); 3] {
+    use prost::Message as _;
+    let (feedback, state, timing) = cycle(c);
+    [
+        (Topic::Feedback, feedback.encode_to_vec()),
+        (Topic::State, state.encode_to_vec()),
+        (Topic::Timing, timing.encode_to_vec()),
+    ]
+}
 
 /// A frame batch holds the frames of at most this many consecutive cycles.
 pub const BATCH_CYCLES: u64 = 10;

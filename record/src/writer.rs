@@ -89,21 +89,6 @@ pub struct Recorder {
     batch: [Vec<proto::CanFrame>; 2],
 }
 
-/// How a topic is recorded: (schema name, schema encoding, schema, message encoding).
-fn recorded_as(topic: Topic) -> (&'static str, &'static str, Vec<u8>, &'static str) {
-    let pb = |name| (name, "protobuf", proto::DESCRIPTOR.to_vec(), "protobuf");
-    match topic {
-        Topic::Rx | Topic::Tx => pb("quartet.CanFrames"),
-        Topic::Feedback => pb("quartet.DriveFeedback"),
-        Topic::State => pb("quartet.ControlState"),
-        Topic::Timing => pb("quartet.LoopTiming"),
-        Topic::Events | Topic::Summary => {
-            let (name, schema) = topic.schema();
-            (name, "jsonschema", schema, "json")
-        }
-    }
-}
-
 impl Recorder {
     /// Creates the file and registers schemas, channels and the metadata record. An existing
     /// file at `path` (the caller's choice to replace it) stays untouched until the new
@@ -132,16 +117,16 @@ impl Recorder {
         let mut schema_ids: BTreeMap<&str, u16> = BTreeMap::new();
         let mut ids = [0u16; 7];
         for (slot, topic) in ids.iter_mut().zip(Topic::ALL) {
-            let (name, encoding, schema, message_encoding) = recorded_as(topic);
-            let sid = match schema_ids.get(name) {
+            let s = proto::channel_schema(topic);
+            let sid = match schema_ids.get(s.name) {
                 Some(id) => *id,
                 None => {
-                    let id = w.add_schema(name, encoding, &schema)?;
-                    schema_ids.insert(name, id);
+                    let id = w.add_schema(s.name, s.encoding, &s.data)?;
+                    schema_ids.insert(s.name, id);
                     id
                 }
             };
-            *slot = w.add_channel(sid, topic.name(), message_encoding, &none)?;
+            *slot = w.add_channel(sid, topic.name(), s.message_encoding, &none)?;
         }
         let ch = Channels(ids);
         let mut meta = BTreeMap::new();
@@ -240,14 +225,10 @@ impl Recorder {
                 Ok(())
             }
             Record::Cycle(c) => {
-                let (feedback, state, timing) = proto::cycle(c);
-                self.put_bytes(
-                    self.ch.of(Topic::Feedback),
-                    c.t_ns,
-                    &feedback.encode_to_vec(),
-                )?;
-                self.put_bytes(self.ch.of(Topic::State), c.t_ns, &state.encode_to_vec())?;
-                self.put_bytes(self.ch.of(Topic::Timing), c.t_ns, &timing.encode_to_vec())
+                for (topic, data) in proto::encoded_cycle(c) {
+                    self.put_bytes(self.ch.of(topic), c.t_ns, &data)?;
+                }
+                Ok(())
             }
             Record::Event(_) | Record::Summary(_) => {
                 if matches!(r, Record::Summary(_)) {

@@ -1,5 +1,5 @@
-//! The live view: the recording's topics, with the recording's schemas
-//! ([`quartet_record::messages`]), served over the Foxglove WebSocket protocol (the
+//! The live view: the recording's topics, with the recording's schemas and encodings
+//! ([`quartet_record::proto::channel_schema`]), served over the Foxglove WebSocket protocol (the
 //! `foxglove` crate) to the Foxglove app or any client of that protocol. View only: control
 //! stays on the operator socket.
 //!
@@ -19,8 +19,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
+use prost::Message as _;
 use quartet_record::messages::{self, Topic};
-use quartet_record::Record;
+use quartet_record::{proto, Dir, Record};
 
 /// Messages queued per client at most: past it the SDK's lossy send drops messages for a
 /// client that does not keep up; the recorder thread never waits for one.
@@ -130,10 +131,10 @@ impl LiveView {
         handle.spawn(serve_gate(listener, inner, gate.clone()));
         let mut channels = Vec::new();
         for topic in Topic::ALL {
-            let (name, schema) = topic.schema();
+            let s = proto::channel_schema(topic);
             let ch = ChannelBuilder::new(topic.name())
-                .message_encoding("json")
-                .schema(Schema::new(name, "jsonschema", schema))
+                .message_encoding(s.message_encoding)
+                .schema(Schema::new(s.name, s.encoding, s.data))
                 .context(&ctx)
                 .build_raw()
                 .map_err(|e| fail(e.to_string()))?;
@@ -190,22 +191,46 @@ impl LiveView {
         let epoch = self.epoch_offset_ns;
         let channels = &self.channels;
         let sent = &mut self.sent;
-        messages::messages(r, epoch, &mut |topic, t_ns, v| {
+        let mut publish = |topic: Topic, t_ns: u64, bytes: &[u8]| {
             if let Some((_, ch)) = channels.iter().find(|(t, _)| *t == topic) {
                 if ch.has_sinks() {
                     let log_time = (t_ns as i128 + epoch).max(0) as u64;
-                    if let Ok(bytes) = serde_json::to_vec(&v) {
-                        ch.log_with_meta(
-                            &bytes,
-                            PartialMetadata {
-                                log_time: Some(log_time),
-                            },
-                        );
-                        *sent += 1;
-                    }
+                    ch.log_with_meta(
+                        bytes,
+                        PartialMetadata {
+                            log_time: Some(log_time),
+                        },
+                    );
+                    *sent += 1;
                 }
             }
-        });
+        };
+        // The recording's encodings: protobuf for the per-cycle topics (a frame as a batch
+        // of one), JSON for the events and the summary.
+        match r {
+            Record::Cycle(c) => {
+                for (topic, data) in proto::encoded_cycle(c) {
+                    publish(topic, c.t_ns, &data);
+                }
+            }
+            Record::Frame(f) => {
+                let topic = match f.dir {
+                    Dir::Rx => Topic::Rx,
+                    Dir::Tx => Topic::Tx,
+                };
+                let batch = proto::CanFrames {
+                    frames: vec![proto::CanFrame::from(f)],
+                };
+                publish(topic, f.t_ns, &batch.encode_to_vec());
+            }
+            Record::Event(_) | Record::Summary(_) => {
+                messages::messages(r, epoch, &mut |topic, t_ns, v| {
+                    if let Ok(bytes) = serde_json::to_vec(&v) {
+                        publish(topic, t_ns, &bytes);
+                    }
+                });
+            }
+        }
     }
 
     /// Stops the server (within a second) and its thread.

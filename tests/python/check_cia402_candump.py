@@ -84,8 +84,9 @@ def main():
             if d is None:
                 continue
             sig = by_id[0x180 + n].decode(data, decode_choices=False)
-            check(sig["PositionActual"] & 0xFFFFFFFF == d["counts_raw"],
-                  f"k={k} drive {n}: position {sig['PositionActual']} vs recorded {d['counts_raw']}")
+            raw = d.get("counts_raw", d["counts"] & 0xFFFFFFFF)  # protobuf: only the unwrapped counts
+            check(sig["PositionActual"] & 0xFFFFFFFF == raw,
+                  f"k={k} drive {n}: position {sig['PositionActual']} vs recorded {raw}")
     rated = [int(v) for v in re.findall(r"rated_torque_mnm = (\d+)", meta.get("drives", ""))]
     check(len(rated) == 4, f"the recording names the four rated torques: {meta.get('drives')}")
     kt = float(re.search(r"torque_constant_nm_per_a\s*=\s*([0-9.eE+-]+)", meta.get("robot", "")).group(1))

@@ -8,19 +8,24 @@ order, with the decoded currents and encoder counts equal to what the daemon rec
 
 Usage: check_hil_candump.py CANDUMP_LOG:RUN.mcap...   (the capture of each run's interface)
 Prints 'hil candump check: N frames, R runs; P passed, F failed'."""
+import struct
 import sys
 from collections import defaultdict
 from pathlib import Path
 
 import cantools
 import recording
-
 from tally import Tally
 import candump_log
 from e2e_ref import crc_byte_of, frame_crc
 
 DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
 RESTART_PAUSE_S = 0.05  # a sender's pause before its counters may start again at 0
+
+
+def f32(v):
+    """v rounded to single precision, as a protobuf float field holds it."""
+    return struct.unpack("<f", struct.pack("<f", v))[0]
 
 
 def check_run(check, by_id, capture, path):
@@ -55,13 +60,14 @@ def check_run(check, by_id, capture, path):
         per_id[fid].append(data)
     # The recording against the capture.
     rec = defaultdict(list)  # id -> [(k, data)]
-    fb, st = {}, {}
+    fb, st, protobuf = {}, {}, False
     with open(path, "rb") as f:
         for _, ch, _, d in recording.messages(recording.reader(f), log_time_order=False):
             if ch.topic in ("/can/rx", "/can/tx"):
                 rec[d["id"]].append((d["k"], bytes.fromhex(d["data"])))
             elif ch.topic == "/drive/feedback":
                 fb[d["k"]] = d["drives"]
+                protobuf = ch.message_encoding == "protobuf"
             elif ch.topic == "/control/state":
                 st[d["k"]] = d
     name = Path(path).name
@@ -77,10 +83,14 @@ def check_run(check, by_id, capture, path):
             d = fb.get(k, [None] * 4)[n - 1]
             if d is None:
                 continue
-            check(abs(sig["MotorCurrent"] - d["current_a"]) < 1e-12,
+            # The recording's precision: a double in JSON, a float in protobuf (rounded once).
+            want = f32(sig["MotorCurrent"]) if protobuf else sig["MotorCurrent"]
+            check(abs(want - d["current_a"]) < 1e-12,
                   f"{name} k={k} drive {n}: current {sig['MotorCurrent']} vs recorded {d['current_a']}")
-            check(sig["EncoderCounts"] == d["counts_raw"],
-                  f"{name} k={k} drive {n}: counts {sig['EncoderCounts']} vs recorded {d['counts_raw']}")
+            # On the wire modulo 2^20; protobuf records only the unwrapped counts.
+            raw = d.get("counts_raw", d["counts"] & 0xFFFFF)
+            check(sig["EncoderCounts"] == raw,
+                  f"{name} k={k} drive {n}: counts {sig['EncoderCounts']} vs recorded {raw}")
     for k, data in rec.get(0x100, []):
         s = st.get(k)
         if s is None:

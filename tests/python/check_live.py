@@ -1,12 +1,14 @@
 #!/usr/bin/env python3
 """The live view checked with a client nobody here wrote (`websockets`, the Foxglove
 WebSocket protocol spoken from its specification; the SDK's subprotocol foxglove.sdk.v1): `quartet demo --lockstep --socket S
---live 127.0.0.1:PORT` advertises the recording's seven topics with their JSON schemas; a
-subscription to /control/state gets every 10th cycle (100 Hz of a 1 kHz loop) with the
-recording's fields; a stop over the operator socket shows on /events, and the demo exits 0.
+--live 127.0.0.1:PORT` advertises the recording's seven topics with the recording's schemas
+(the per-cycle ones protobuf, their FileDescriptorSet decoded by the protobuf package; /events
+and /session/summary JSON); a subscription to /control/state gets every 10th cycle (100 Hz
+of a 1 kHz loop) with the recording's fields; a stop over the operator socket shows on /events, and the demo exits 0.
 A non-loopback address without --live-allow-remote is refused.
 
 Usage: check_live.py QUARTET_BINARY WORKDIR"""
+import base64
 import json
 import os
 import socket
@@ -15,12 +17,26 @@ import subprocess
 import sys
 import time
 
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from websockets.sync.client import connect
 
-TOPICS = {"/can/rx": "quartet.CanFrame", "/can/tx": "quartet.CanFrame",
+import recording
+
+TOPICS = {"/can/rx": "quartet.CanFrames", "/can/tx": "quartet.CanFrames",
           "/drive/feedback": "quartet.DriveFeedback", "/control/state": "quartet.ControlState",
           "/loop/timing": "quartet.LoopTiming", "/events": "foxglove.Log",
           "/session/summary": "quartet.SessionSummary"}
+JSON_TOPICS = {"/events", "/session/summary"}
+
+
+def message_class(channel):
+    """The class of a protobuf channel's messages, from the FileDescriptorSet it advertises
+    (base64, as the protocol sends binary schemas)."""
+    fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel["schema"]))
+    pool = descriptor_pool.DescriptorPool()
+    for f in fds.file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
 
 
 def main():
@@ -66,9 +82,14 @@ def main():
         check(set(channels) == set(TOPICS), f"advertised {sorted(channels)}")
         for topic, schema in TOPICS.items():
             c = channels.get(topic, {})
-            check(c.get("schemaName") == schema and c.get("encoding") == "json",
-                  f"{topic}: {c.get('schemaName')} {c.get('encoding')}")
-            check("properties" in json.loads(c.get("schema", "{}")), f"{topic}: a JSON schema")
+            want = ("json", "jsonschema") if topic in JSON_TOPICS else ("protobuf", "protobuf")
+            got = (c.get("encoding"), c.get("schemaEncoding"))
+            check(c.get("schemaName") == schema and got == want, f"{topic}: {c.get('schemaName')} {got}")
+            if topic in JSON_TOPICS:
+                check("properties" in json.loads(c.get("schema", "{}")), f"{topic}: a JSON schema")
+            else:
+                check(message_class(c).DESCRIPTOR.full_name == schema, f"{topic}: its descriptor")
+        state_class = message_class(channels["/control/state"])
         ws.send(json.dumps({"op": "subscribe", "subscriptions": [
             {"id": 1, "channelId": channels["/control/state"]["id"]},
             {"id": 2, "channelId": channels["/events"]["id"]}]}))
@@ -78,7 +99,7 @@ def main():
             if isinstance(m, bytes) and m[0] == 1:
                 sub, stamp = struct.unpack_from("<IQ", m, 1)
                 if sub == 1:
-                    v = json.loads(m[13:])
+                    v = recording.plain(state_class.FromString(m[13:]))
                     ks.append(v["k"])
                     stamps.append(stamp)
                     if len(ks) == 1:
