@@ -83,7 +83,8 @@ def main():
     with open(path, "rb") as f:
         linear = sum(1 for _ in NonSeekingReader(f).iter_messages())
     check(linear == mcap_messages, f"linear reader saw {linear} of {mcap_messages} messages")
-    check.finish(f"mcap check: {mcap_messages} messages, {counts['/can/rx'] + counts['/can/tx']} frames")
+    print(f"mcap: {counts['/can/rx'] + counts['/can/tx']} frames in the batches of /can/rx and /can/tx")
+    check.finish(f"mcap check: {mcap_messages} messages")
 
 
 if __name__ == "__main__":
