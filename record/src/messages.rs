@@ -15,7 +15,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::state::SafetyState;
-use crate::types::{CycleRecord, Dir, Record};
+use crate::types::Record;
 
 /// The topics, in the order a recording registers them (its channel ids 1..=7).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -61,16 +61,14 @@ impl Topic {
         }
     }
 
-    /// Its schema: (name, JSON schema generated from the message's struct); `/can/rx` and
-    /// `/can/tx` share one.
-    pub fn schema(self) -> (&'static str, Vec<u8>) {
+    /// Its JSON schema, for the topics written in JSON: (name, schema generated from the
+    /// message's struct). `None` for the per-cycle topics, which are protobuf
+    /// ([`crate::proto::channel_schema`]).
+    pub fn json_schema(self) -> Option<(&'static str, Vec<u8>)> {
         match self {
-            Topic::Rx | Topic::Tx => ("quartet.CanFrame", schema::<FrameMsg>()),
-            Topic::Feedback => ("quartet.DriveFeedback", schema::<FeedbackMsg>()),
-            Topic::State => ("quartet.ControlState", schema::<StateMsg>()),
-            Topic::Timing => ("quartet.LoopTiming", schema::<TimingMsg>()),
-            Topic::Events => ("foxglove.Log", schema::<LogMsg>()),
-            Topic::Summary => ("quartet.SessionSummary", schema::<SessionSummary>()),
+            Topic::Events => Some(("foxglove.Log", schema::<LogMsg>())),
+            Topic::Summary => Some(("quartet.SessionSummary", schema::<SessionSummary>())),
+            Topic::Rx | Topic::Tx | Topic::Feedback | Topic::State | Topic::Timing => None,
         }
     }
 }
@@ -85,7 +83,7 @@ fn schema<T: JsonSchema>() -> Vec<u8> {
 }
 
 /// `/can/rx`, `/can/tx`: one CAN frame.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct FrameMsg<'a> {
     /// Payload, hex.
     #[serde(borrow)]
@@ -105,7 +103,7 @@ pub struct FrameMsg<'a> {
 }
 
 /// One drive's feedback in a cycle.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct DriveMsg {
     /// Age of the feedback when the cycle used it (µs; null: none this cycle).
     #[serde(default)]
@@ -138,7 +136,7 @@ pub struct DriveMsg {
 }
 
 /// `/drive/feedback`: the four drives in one cycle.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct FeedbackMsg {
     /// Drives 1..4.
     pub drives: [DriveMsg; 4],
@@ -147,7 +145,7 @@ pub struct FeedbackMsg {
 }
 
 /// A pose or its rate: x, y (m, m/s), ψ (rad, rad/s).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PoseMsg {
     /// ψ (rad).
     pub psi: f64,
@@ -158,14 +156,6 @@ pub struct PoseMsg {
 }
 
 impl PoseMsg {
-    fn of(v: &[f64; 3]) -> Self {
-        PoseMsg {
-            psi: v[2],
-            x: v[0],
-            y: v[1],
-        }
-    }
-
     /// [x, y, ψ].
     pub fn arr(&self) -> [f64; 3] {
         [self.x, self.y, self.psi]
@@ -173,7 +163,7 @@ impl PoseMsg {
 }
 
 /// `/control/state`: one cycle of the controller.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StateMsg<'a> {
     /// Reference − estimate.
     #[serde(default)]
@@ -218,7 +208,7 @@ pub struct StateMsg<'a> {
 }
 
 /// `/loop/timing`: one cycle's deadline figures.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TimingMsg {
     /// Wake → send (µs).
     pub compute_us: f64,
@@ -320,18 +310,10 @@ pub struct SessionSummary {
     pub tx_dropped: u64,
 }
 
-/// One message of any topic.
+/// One message of a topic written in JSON.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum Msg<'a> {
-    /// `/can/rx`, `/can/tx`.
-    Frame(FrameMsg<'a>),
-    /// `/drive/feedback`.
-    Feedback(FeedbackMsg),
-    /// `/control/state`.
-    State(StateMsg<'a>),
-    /// `/loop/timing`.
-    Timing(TimingMsg),
     /// `/events`.
     Log(LogMsg<'a>),
     /// `/session/summary`.
@@ -351,26 +333,12 @@ fn log_time(t_ns: u64, epoch_offset_ns: i128) -> LogTime {
     }
 }
 
-/// The messages of one record: (topic, CLOCK_MONOTONIC ns, message), in order.
+/// The JSON messages of one record: (topic, CLOCK_MONOTONIC ns, message). Events and the
+/// summary; a cycle's and a frame's messages are protobuf ([`crate::proto`]) and yield none
+/// here.
 pub fn messages(r: &Record, epoch_offset_ns: i128, out: &mut impl FnMut(Topic, u64, Msg<'_>)) {
     match r {
-        Record::Frame(f) => {
-            let hex: String = f.frame.data().iter().map(|b| format!("{b:02X}")).collect();
-            let m = FrameMsg {
-                data: Cow::Owned(hex),
-                dlc: f.frame.len() as u8,
-                extended: f.frame.is_extended(),
-                id: f.frame.id(),
-                k: f.k,
-                t_ns: f.t_ns,
-            };
-            let topic = if f.dir == Dir::Rx {
-                Topic::Rx
-            } else {
-                Topic::Tx
-            };
-            out(topic, f.t_ns, Msg::Frame(m))
-        }
+        Record::Frame(_) | Record::Cycle(_) => {}
         Record::Event(e) => {
             let m = LogMsg {
                 fault: e.reason.is_fault(),
@@ -391,7 +359,6 @@ pub fn messages(r: &Record, epoch_offset_ns: i128, out: &mut impl FnMut(Topic, u
             };
             out(Topic::Events, e.t_ns, Msg::Log(m))
         }
-        Record::Cycle(c) => cycle(c, out),
         Record::Summary(m) => {
             let b = &m.bridge;
             let v = SessionSummary {
@@ -442,69 +409,11 @@ pub fn note<'a>(
     }
 }
 
-fn cycle(c: &CycleRecord, out: &mut impl FnMut(Topic, u64, Msg<'_>)) {
-    let age = |a: u64| (a != u64::MAX).then_some(a as f64 * 1e-3);
-    let drives = std::array::from_fn(|i| {
-        let s = c.fb_status[i];
-        DriveMsg {
-            age_us: age(c.fb_age_ns[i]),
-            counts: c.fb_counts[i],
-            counts_raw: c.fb_counts_raw[i],
-            current_a: c.fb_current[i],
-            enabled: s & 1 != 0,
-            fault: s & 8 != 0,
-            fresh: c.fb_fresh[i],
-            node: i as u8 + 1,
-            overcurrent: s & 4 != 0,
-            watchdog: s & 2 != 0,
-        }
-    });
-    out(
-        Topic::Feedback,
-        c.t_ns,
-        Msg::Feedback(FeedbackMsg { drives, k: c.k }),
-    );
-    let err = [
-        c.x_ref[0] - c.x_est[0],
-        c.x_ref[1] - c.x_est[1],
-        c.x_ref[2] - c.x_est[2],
-    ];
-    let un: f64 = c.unproductive.iter().map(|v| v * v).sum::<f64>().sqrt();
-    let m = StateMsg {
-        error: PoseMsg::of(&err),
-        error_mm: (err[0] * err[0] + err[1] * err[1]).sqrt() * 1e3,
-        estimate: PoseMsg::of(&c.x_est),
-        gpc_cost: c.cost,
-        h: c.h,
-        i_cmd_a: c.i_cmd,
-        k: c.k,
-        q1_error_rad: c.q1_err,
-        reference: PoseMsg::of(&c.x_ref),
-        state: Cow::Borrowed(c.state.name()),
-        sum_nm: c.sum,
-        t_run_s: c.t_run_s,
-        u_nm: c.u,
-        unproductive_nm: c.unproductive,
-        unproductive_norm_nm: un,
-        velocity: PoseMsg::of(&c.xdot_est),
-    };
-    out(Topic::State, c.t_ns, Msg::State(m));
-    let m = TimingMsg {
-        compute_us: c.compute_ns as f64 * 1e-3,
-        feedback_age_us: c.fb_age_ns.map(age),
-        k: c.k,
-        lateness_us: c.lateness_ns as f64 * 1e-3,
-        overrun: c.overrun,
-    };
-    out(Topic::Timing, c.t_ns, Msg::Timing(m))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::state::Reason;
-    use crate::types::{BridgeStats, EventRecord, FrameRecord, SummaryRecord};
-    use quartet_dbc::CanFrame;
+    use crate::types::{BridgeStats, EventRecord, SummaryRecord};
 
     fn all(r: &Record) -> Vec<(Topic, u64, String)> {
         let mut v = Vec::new();
@@ -514,44 +423,46 @@ mod tests {
         v
     }
 
-    /// The messages of each record kind, to the byte: what recordings have always held
-    /// (key order and number formatting included), so that readers of old files and of
-    /// new ones see the same thing.
+    /// The JSON messages of events and the summary, to the byte: what recordings have
+    /// always held (key order and number formatting included). The per-cycle messages of
+    /// recordings before 2026-12-15, as they held them: the reader's structs take every
+    /// byte of them and give it back unchanged, with the values the writer put in.
     #[test]
     fn messages_are_the_bytes_recordings_hold() {
-        let cyc = crate::types::sample_cycle();
-        let got = all(&Record::Cycle(cyc));
-        assert_eq!(got.len(), 3);
-        assert_eq!((got[0].0, got[0].1), (Topic::Feedback, 5_000_000_123));
-        assert_eq!(
-            got[0].2,
-            r#"{"drives":[{"age_us":120.0,"counts":1000,"counts_raw":1000,"current_a":0.25,"enabled":true,"fault":false,"fresh":true,"node":1,"overcurrent":false,"watchdog":false},{"age_us":230.5,"counts":2000,"counts_raw":2000,"current_a":-0.5,"enabled":true,"fault":false,"fresh":true,"node":2,"overcurrent":false,"watchdog":true},{"age_us":null,"counts":3000,"counts_raw":3000,"current_a":0.75,"enabled":true,"fault":false,"fresh":false,"node":3,"overcurrent":true,"watchdog":false},{"age_us":1.0,"counts":-1,"counts_raw":1048575,"current_a":-1.0,"enabled":true,"fault":true,"fresh":true,"node":4,"overcurrent":false,"watchdog":false}],"k":42}"#
-        );
-        assert_eq!(
-            (got[1].0, got[1].2.as_str()),
-            (Topic::State, SNAPSHOT_STATE)
-        );
-
-        assert_eq!(got[2].0, Topic::Timing);
-        assert_eq!(
-            got[2].2,
-            r#"{"compute_us":61.25,"feedback_age_us":[120.0,230.5,null,1.0],"k":42,"lateness_us":21.5,"overrun":false}"#
-        );
-        let frame = Record::Frame(FrameRecord {
-            k: 7,
-            t_ns: 123,
-            dir: Dir::Tx,
-            frame: CanFrame::new(0x10, &[0x30, 0x00, 0xBD]).unwrap(),
-        });
-        assert_eq!(
-            all(&frame),
-            vec![(
-                Topic::Tx,
-                123,
-                r#"{"data":"3000BD","dlc":3,"extended":false,"id":16,"k":7,"t_ns":123}"#
-                    .to_string()
-            )]
-        );
+        let roundtrip = |json: &str| -> String {
+            let v: serde_json::Value = serde_json::from_str(json).unwrap();
+            let back = match v.get("drives") {
+                Some(_) => {
+                    serde_json::to_string(&serde_json::from_str::<FeedbackMsg>(json).unwrap())
+                }
+                None if v.get("gpc_cost").is_some() => {
+                    serde_json::to_string(&serde_json::from_str::<StateMsg>(json).unwrap())
+                }
+                None if v.get("compute_us").is_some() => {
+                    serde_json::to_string(&serde_json::from_str::<TimingMsg>(json).unwrap())
+                }
+                None => serde_json::to_string(&serde_json::from_str::<FrameMsg>(json).unwrap()),
+            };
+            back.unwrap()
+        };
+        for old in [
+            SNAPSHOT_FEEDBACK,
+            SNAPSHOT_STATE,
+            SNAPSHOT_TIMING,
+            SNAPSHOT_FRAME,
+        ] {
+            assert_eq!(roundtrip(old), old);
+        }
+        let c = crate::types::sample_cycle();
+        let fb: FeedbackMsg = serde_json::from_str(SNAPSHOT_FEEDBACK).unwrap();
+        assert_eq!(fb.drives.map(|d| d.counts), c.fb_counts);
+        assert_eq!(fb.drives[2].age_us, None);
+        let st: StateMsg = serde_json::from_str(SNAPSHOT_STATE).unwrap();
+        assert_eq!((st.k, st.estimate.arr(), st.u_nm), (c.k, c.x_est, c.u));
+        let tm: TimingMsg = serde_json::from_str(SNAPSHOT_TIMING).unwrap();
+        assert_eq!(tm.compute_us, c.compute_ns as f64 * 1e-3);
+        let fr: FrameMsg = serde_json::from_str(SNAPSHOT_FRAME).unwrap();
+        assert_eq!((fr.id, fr.data.as_ref(), fr.k), (0x10, "3000BD", 7));
         let ev = Record::Event(EventRecord {
             k: 9,
             t_ns: 2_500_000_000,
@@ -596,22 +507,19 @@ mod tests {
         assert_eq!(serde_json::to_string(&n).unwrap(), SNAPSHOT_NOTE);
     }
 
-    /// Each topic's generated schema names exactly the keys its messages carry (at the top
-    /// level), with a description for each: what Foxglove offers to plot.
+    /// Each JSON topic's generated schema names exactly the keys its messages carry (at
+    /// the top level), with a description for each: what Foxglove offers to plot.
     #[test]
     fn schemas_describe_every_key_of_their_messages() {
         let keys = |json: &str| -> Vec<String> {
             let v: serde_json::Value = serde_json::from_str(json).unwrap();
             v.as_object().unwrap().keys().cloned().collect()
         };
-        let frame = r#"{"data":"3000BD","dlc":3,"extended":false,"id":16,"k":7,"t_ns":123}"#;
         for (topic, sample) in [
-            (Topic::Tx, frame),
-            (Topic::State, SNAPSHOT_STATE),
             (Topic::Events, SNAPSHOT_EVENT),
             (Topic::Summary, SNAPSHOT_SUMMARY),
         ] {
-            let (_, schema) = topic.schema();
+            let (_, schema) = topic.json_schema().unwrap();
             let schema: serde_json::Value = serde_json::from_slice(&schema).unwrap();
             let props = schema["properties"].as_object().unwrap();
             let mut names: Vec<String> = props.keys().cloned().collect();
@@ -625,8 +533,21 @@ mod tests {
                 );
             }
         }
+        for topic in [
+            Topic::Rx,
+            Topic::Tx,
+            Topic::Feedback,
+            Topic::State,
+            Topic::Timing,
+        ] {
+            assert!(topic.json_schema().is_none(), "{}: protobuf", topic.name());
+        }
     }
 
+    const SNAPSHOT_FEEDBACK: &str = r#"{"drives":[{"age_us":120.0,"counts":1000,"counts_raw":1000,"current_a":0.25,"enabled":true,"fault":false,"fresh":true,"node":1,"overcurrent":false,"watchdog":false},{"age_us":230.5,"counts":2000,"counts_raw":2000,"current_a":-0.5,"enabled":true,"fault":false,"fresh":true,"node":2,"overcurrent":false,"watchdog":true},{"age_us":null,"counts":3000,"counts_raw":3000,"current_a":0.75,"enabled":true,"fault":false,"fresh":false,"node":3,"overcurrent":true,"watchdog":false},{"age_us":1.0,"counts":-1,"counts_raw":1048575,"current_a":-1.0,"enabled":true,"fault":true,"fresh":true,"node":4,"overcurrent":false,"watchdog":false}],"k":42}"#;
+    const SNAPSHOT_TIMING: &str = r#"{"compute_us":61.25,"feedback_age_us":[120.0,230.5,null,1.0],"k":42,"lateness_us":21.5,"overrun":false}"#;
+    const SNAPSHOT_FRAME: &str =
+        r#"{"data":"3000BD","dlc":3,"extended":false,"id":16,"k":7,"t_ns":123}"#;
     const SNAPSHOT_STATE: &str = r#"{"error":{"psi":0.00006340159546347479,"x":-0.000012299999999992872,"y":0.000012400000000023503},"error_mm":0.01746568063375738,"estimate":{"psi":1.3962,"x":0.2000123,"y":0.1999876},"gpc_cost":1.25e-7,"h":[1.5,-2.5,0.0125],"i_cmd_a":[0.25,-0.5,0.75,-1.0],"k":42,"q1_error_rad":[0.0001,-0.0002,0.0003,-0.0004],"reference":{"psi":1.3962634015954636,"x":0.2,"y":0.2},"state":"running","sum_nm":[0.01,0.02,0.03,0.04],"t_run_s":0.041,"u_nm":[0.1,-0.2,0.3,-0.4],"unproductive_nm":[0.001,-0.001,0.001,-0.001],"unproductive_norm_nm":0.002,"velocity":{"psi":0.003,"x":0.01,"y":-0.02}}"#;
     const SNAPSHOT_EVENT: &str = r#"{"fault":true,"file":"","from":"running","k":9,"level":4,"line":0,"message":"running -> safe-stop: feedback missing from drive 2 for 4 cycles","name":"quartet.safety","timestamp":{"nsec":500000000,"sec":1002},"to":"safe-stop"}"#;
     const SNAPSHOT_SUMMARY: &str = r#"{"bus_events":6,"counter_errors":[0,0,0,2],"crc_errors":[0,0,1,0],"cycles":6102,"fault":false,"feedback_missing":[1,2,3,4],"feedback_missing_after_stall":[0,1,0,1],"feedback_ok":24000,"foreign":5,"late_wakeups":9,"longest_stall_us":1400,"overruns":10,"reason":"stop requested","records_dropped":12,"skipped_periods":11,"stalls":8,"state":"stopped","tx_dropped":7}"#;

@@ -38,7 +38,7 @@ pub fn channel_schema(topic: Topic) -> ChannelSchema {
         Topic::State => pb("quartet.ControlState"),
         Topic::Timing => pb("quartet.LoopTiming"),
         Topic::Events | Topic::Summary => {
-            let (name, data) = topic.schema();
+            let (name, data) = topic.json_schema().expect("a JSON topic");
             ChannelSchema {
                 name,
                 encoding: "jsonschema",
