@@ -192,15 +192,19 @@ mod tests {
         let conf = robot.inverse_kinematics(&x).unwrap();
         let (q1_meas, q1_ref) = (conf.q1(), robot.drive_angles(&s.x).unwrap());
         let a = robot.jacobian(&conf).unwrap().input_matrix();
+        let base = ControlInput {
+            q1_meas,
+            q1_ref,
+            x_est: x,
+            xdot_est: s.xdot,
+            a,
+            preview: &[],
+        };
         for k in 0..5 {
             tr.preview(1.2 + k as f64 * 1e-3, 1e-3, &mut preview);
             let inp = ControlInput {
-                q1_meas,
-                q1_ref,
-                x_est: x,
-                xdot_est: s.xdot,
-                a,
                 preview: &preview,
+                ..base
             };
             gpc.step(&inp, &mut out).unwrap();
         }
@@ -211,12 +215,8 @@ mod tests {
         let mut psd = Controller::new(ControllerKind::Psd, &cfg, &robot, 1e-3);
         psd.start_from(&out);
         let inp = ControlInput {
-            q1_meas,
-            q1_ref,
-            x_est: x,
-            xdot_est: s.xdot,
-            a,
             preview: &preview,
+            ..base
         };
         psd.step(&inp, &mut out).unwrap();
         assert_eq!(out.disturbance, Vector3::zeros());

@@ -15,7 +15,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::state::SafetyState;
-use crate::types::Record;
+use crate::types::{Dir, Record};
 
 /// The topics, in the order a recording registers them (its channel ids 1..=7).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -47,6 +47,23 @@ impl Topic {
         Topic::Events,
         Topic::Summary,
     ];
+
+    /// The topic of the frames of one direction.
+    pub fn of_frames(dir: Dir) -> Topic {
+        match dir {
+            Dir::Rx => Topic::Rx,
+            Dir::Tx => Topic::Tx,
+        }
+    }
+
+    /// The direction of a frame topic's frames (`None`: not a frame topic).
+    pub fn frame_dir(self) -> Option<Dir> {
+        match self {
+            Topic::Rx => Some(Dir::Rx),
+            Topic::Tx => Some(Dir::Tx),
+            _ => None,
+        }
+    }
 
     /// The topic's name.
     pub fn name(self) -> &'static str {

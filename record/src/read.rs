@@ -225,17 +225,12 @@ struct Chan {
 /// [`crate::messages::Topic`]) in an encoding we read.
 fn chan_of(topic: &str, message_encoding: &str) -> Option<Chan> {
     let topic = Topic::ALL.into_iter().find(|t| t.name() == topic)?;
-    match message_encoding {
-        "json" => Some(Chan {
-            topic,
-            protobuf: false,
-        }),
-        "protobuf" => Some(Chan {
-            topic,
-            protobuf: true,
-        }),
-        _ => None,
-    }
+    let protobuf = match message_encoding {
+        "json" => false,
+        "protobuf" => true,
+        _ => return None,
+    };
+    Some(Chan { topic, protobuf })
 }
 
 use crate::messages::{FeedbackMsg, FrameMsg, LogMsg, StateMsg, TimingMsg};
@@ -247,6 +242,11 @@ fn state_index(name: &str) -> u8 {
         .iter()
         .position(|s| *s == name)
         .map_or(255, |i| i as u8)
+}
+
+/// A repeated field of four (one per drive) in double precision; missing entries 0.
+fn four<T: Copy + Into<f64>>(v: &[T]) -> [f64; 4] {
+    std::array::from_fn(|i| v.get(i).map_or(0.0, |x| (*x).into()))
 }
 
 /// `/drive/feedback` of a cycle: (k, currents, fresh, ages where this topic has them).
@@ -373,7 +373,7 @@ impl Partial {
                 let mut bytes = [0u8; 8];
                 let n = hex_bytes(&m.data, &mut bytes)
                     .ok_or_else(|| BadMessage::Hex(m.data.to_string()))?;
-                let dir = if topic == Topic::Rx { Dir::Rx } else { Dir::Tx };
+                let dir = topic.frame_dir().expect("a frame topic");
                 self.frame(dir, m.k, m.t_ns, m.id, m.extended, &bytes[..n], keep_frames)?;
             }
             Topic::Events => {
@@ -404,10 +404,6 @@ impl Partial {
             Topic::State => {
                 let m = proto::ControlState::decode(data)?;
                 let pose = |p: Option<proto::Pose>| p.unwrap_or_default().arr();
-                let four = |v: &[f64]| -> [f64; 4] {
-                    std::array::from_fn(|i| v.get(i).copied().unwrap_or(0.0))
-                };
-                let wide: Vec<f64> = m.i_cmd_a.iter().map(|v| *v as f64).collect();
                 let c = Cycle {
                     k: m.k,
                     log_time_ns: log_time,
@@ -416,7 +412,7 @@ impl Partial {
                     x_ref: pose(m.reference),
                     x_est: pose(m.estimate),
                     u: four(&m.u_nm),
-                    i_cmd: four(&wide),
+                    i_cmd: four(&m.i_cmd_a),
                     unproductive_norm: m.unproductive_norm_nm as f64,
                     cost: m.gpc_cost as f64,
                     ..Cycle::default()
@@ -447,7 +443,7 @@ impl Partial {
             }
             Topic::Rx | Topic::Tx => {
                 let m = proto::CanFrames::decode(data)?;
-                let dir = if topic == Topic::Rx { Dir::Rx } else { Dir::Tx };
+                let dir = topic.frame_dir().expect("a frame topic");
                 for f in &m.frames {
                     self.frame(dir, f.k, f.t_ns, f.id, f.extended, &f.data, keep_frames)?;
                 }

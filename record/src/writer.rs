@@ -230,20 +230,25 @@ impl Recorder {
                 }
                 Ok(())
             }
-            Record::Event(_) | Record::Summary(_) => {
-                if matches!(r, Record::Summary(_)) {
-                    self.write_batches()?;
-                }
-                let mut result = Ok(());
-                let epoch = self.epoch_offset_ns;
-                messages::messages(r, epoch, &mut |topic, t_ns, v| {
-                    if result.is_ok() {
-                        result = self.put(self.ch.of(topic), t_ns, &v);
-                    }
-                });
-                result
+            // The summary ends the run: the last batches before it.
+            Record::Summary(_) => {
+                self.write_batches()?;
+                self.put_json(r)
             }
+            Record::Event(_) => self.put_json(r),
         }
+    }
+
+    /// The JSON messages of a record (events and the summary).
+    fn put_json(&mut self, r: &Record) -> Result<(), WriteError> {
+        let mut result = Ok(());
+        let epoch = self.epoch_offset_ns;
+        messages::messages(r, epoch, &mut |topic, t_ns, v| {
+            if result.is_ok() {
+                result = self.put(self.ch.of(topic), t_ns, &v);
+            }
+        });
+        result
     }
 
     /// Writes the batch of one direction, if any; its log time is its first frame's.
@@ -252,12 +257,8 @@ impl Recorder {
         let Some(t_ns) = frames.first().map(|f| f.t_ns) else {
             return Ok(());
         };
-        let topic = match dir {
-            Dir::Rx => Topic::Rx,
-            Dir::Tx => Topic::Tx,
-        };
         let data = proto::CanFrames { frames }.encode_to_vec();
-        self.put_bytes(self.ch.of(topic), t_ns, &data)
+        self.put_bytes(self.ch.of(Topic::of_frames(dir)), t_ns, &data)
     }
 
     fn write_batches(&mut self) -> Result<(), WriteError> {

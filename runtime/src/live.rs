@@ -21,7 +21,7 @@ use std::time::Duration;
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use prost::Message as _;
 use quartet_record::messages::{self, Topic};
-use quartet_record::{proto, Dir, Record};
+use quartet_record::{proto, Record};
 
 /// Messages queued per client at most: past it the SDK's lossy send drops messages for a
 /// client that does not keep up; the recorder thread never waits for one.
@@ -214,10 +214,7 @@ impl LiveView {
                 }
             }
             Record::Frame(f) => {
-                let topic = match f.dir {
-                    Dir::Rx => Topic::Rx,
-                    Dir::Tx => Topic::Tx,
-                };
+                let topic = Topic::of_frames(f.dir);
                 let batch = proto::CanFrames {
                     frames: vec![proto::CanFrame::from(f)],
                 };
