@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::time_scaling::TimeScalingConfig;
+
 /// Which controller runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -189,6 +191,8 @@ pub struct ControlConfig {
     pub gpc: GpcConfig,
     /// State estimation.
     pub estimator: EstimatorConfig,
+    /// Time scaling of the reference where the drives fall short.
+    pub time_scaling: TimeScalingConfig,
 }
 
 /// A configuration value that cannot work.
@@ -306,6 +310,19 @@ impl ControlConfig {
             "estimator.alpha",
             "must be in (0, 1]",
             a,
+        )?;
+        let t = &self.time_scaling;
+        check(
+            (0.0..1.0).contains(&t.min_rate),
+            "time_scaling.min_rate",
+            "must be in [0, 1)",
+            t.min_rate,
+        )?;
+        check(
+            pos(t.rate_slew_per_s) && t.rate_slew_per_s <= 1000.0,
+            "time_scaling.rate_slew_per_s",
+            "must be in (0, 1000] per second",
+            t.rate_slew_per_s,
         )?;
         Ok(())
     }

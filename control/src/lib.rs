@@ -16,6 +16,7 @@ pub mod ldp;
 pub mod linalg;
 pub mod projection;
 pub mod psd;
+pub mod time_scaling;
 
 use nalgebra::{Matrix3x4, Vector3, Vector4};
 use quartet_model::kinematics::{KinematicsError, Pose};

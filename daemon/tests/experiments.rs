@@ -157,4 +157,23 @@ fn limits_constrained_gpc_stays_within_them_and_tracks_better_than_clipping() {
         con("infeasible_request_cycles") < 0.5 * clip("saturated_cycles"),
         "{s}"
     );
+    // With the reference time-scaled where the drives fall short, the constrained GPC
+    // follows it at less than half the clipped GPC's error (measured 0.071 against 0.173
+    // mm RMS, 0.169 against 1.06 mm at most), within the limit, for 3.6 ms of time given
+    // up; against the reference on the loop's clock it is behind by those ms (0.47 mm RMS).
+    let sc = |k| f(&s, &["gpc-constrained-scaled", k]);
+    assert!(f(&s, &["rms_ratio_scaled_to_clipped"]) <= 0.5, "{s}");
+    assert!(sc("rms_error_mm") <= 0.5 * clip("rms_error_mm"), "{s}");
+    assert!(sc("max_error_mm") <= 0.5 * clip("max_error_mm"), "{s}");
+    assert_eq!(sc("saturated_cycles"), 0.0, "{s}");
+    assert!(sc("max_current_a") <= limit, "{s}");
+    assert!(sc("max_angle_feasible_deg") <= 1.0, "{s}");
+    assert!(sc("path_lag_s") > 1e-3 && sc("path_lag_s") < 0.02, "{s}");
+    assert!(
+        sc("min_path_rate") < 1.0 && sc("min_path_rate") > 0.9,
+        "{s}"
+    );
+    assert!(sc("on_time_rms_error_mm") > sc("rms_error_mm"), "{s}");
+    // Without time scaling the path time is the loop's.
+    assert_eq!((con("path_lag_s"), con("min_path_rate")), (0.0, 1.0), "{s}");
 }

@@ -141,6 +141,7 @@ pub fn cycle(c: &CycleRecord) -> (DriveFeedback, ControlState, LoopTiming) {
         q1_error_rad: floats(&c.q1_err),
         gpc_cost: c.cost as f32,
         unproductive_norm_nm: c.unproductive.iter().map(|v| v * v).sum::<f64>().sqrt() as f32,
+        path_lag_s: c.path_lag_s as f32,
     };
     let timing = LoopTiming {
         k: c.k,
@@ -194,6 +195,7 @@ mod tests {
         assert_eq!(state.t_run_s, c.t_run_s);
         assert_eq!(state.i_cmd_a, c.i_cmd.map(|v| v as f32));
         assert_eq!(state.h, c.h.map(|v| v as f32));
+        assert_eq!(state.path_lag_s, c.path_lag_s as f32);
         let e = state.error.unwrap();
         assert_eq!(e.x, (c.x_ref[0] - c.x_est[0]) as f32);
         assert_eq!(state.error_mm, 0.01746568063375738_f64 as f32); // the JSON snapshot's
@@ -225,5 +227,5 @@ mod tests {
     }
 
     const SNAPSHOT_FEEDBACK: &str = "082a1213080110d00f1d0000803e200128014d0000f0421215080210a01f1d000000bf2001280130014d00806643120e080310f02e1d0000403f280138011214080410011d000080bf2001280140014d0000803f";
-    const SNAPSHOT_STATE: &str = "082a120772756e6e696e6719cba145b6f3fda43f221b099a9999999999c93f119a9999999999c93f198744e74a1857f63f2a1b095f1ca6c7009ac93f11fe81cd943199c93f199fcdaacfd556f63f320f0d0ad7233c150ad7a3bc1da69b443b3a0f0d195c4eb715980950371d79f684384530148f3c4a209a9999999999b93f9a9999999999c9bf333333333333d33f9a9999999999d9bf52100000803e000000bf0000403f000080bf5a0c0000c03f000020c0cdcc4c3c62100ad7233c0ad7a33c8fc2f53c0ad7233d6a106f12833a6f1283ba6f12833a6f1283ba721017b7d13817b751b952499d3917b7d1b97dbd37063485016f12033b";
+    const SNAPSHOT_STATE: &str = "082a120772756e6e696e6719cba145b6f3fda43f221b099a9999999999c93f119a9999999999c93f198744e74a1857f63f2a1b095f1ca6c7009ac93f11fe81cd943199c93f199fcdaacfd556f63f320f0d0ad7233c150ad7a3bc1da69b443b3a0f0d195c4eb715980950371d79f684384530148f3c4a209a9999999999b93f9a9999999999c9bf333333333333d33f9a9999999999d9bf52100000803e000000bf0000403f000080bf5a0c0000c03f000020c0cdcc4c3c62100ad7233c0ad7a33c8fc2f53c0ad7233d6a106f12833a6f1283ba6f12833a6f1283ba721017b7d13817b751b952499d3917b7d1b97dbd37063485016f12033b8d014260653b";
 }

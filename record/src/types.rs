@@ -61,6 +61,9 @@ pub struct CycleRecord {
     pub t_ns: u64,
     /// Time since Running began (s).
     pub t_run_s: f64,
+    /// How far the reference's path time lags its trajectory's own time (s): 0 unless
+    /// `[time_scaling]` slows it where the drives fall short.
+    pub path_lag_s: f64,
     /// The lifecycle state at the end of this cycle.
     pub state: SafetyState,
     /// Reference pose.
@@ -175,6 +178,7 @@ pub(crate) fn sample_cycle() -> CycleRecord {
         k: 42,
         t_ns: 5_000_000_123,
         t_run_s: 0.041,
+        path_lag_s: 0.0035,
         state: SafetyState::Running,
         x_ref: [0.2, 0.2, 1.3962634015954636],
         x_est: [0.2000123, 0.1999876, 1.3962],

@@ -22,6 +22,7 @@ use super::operator::command::Command;
 use super::safety::{BurstDetector, Reason, SafetyState};
 use super::supervisor::{self, Action, Decision, Inputs, Outcome};
 use quartet_control::estimator::Estimator;
+use quartet_control::time_scaling::PathClock;
 use quartet_control::{ControlInput, ControlOutput, Controller};
 use quartet_record::state::{ApproachLimit, WorkspaceCause};
 pub use quartet_record::BridgeStats;
@@ -51,6 +52,8 @@ pub struct Bridge {
     k_run0: u64,
     /// The cycle the current trajectory's time began in (Running's first, or a swap's).
     k_traj0: u64,
+    /// The reference's path time where `[time_scaling]` is on.
+    path: Option<PathClock>,
     /// The reference of the last cycle (where a hold or a new motion starts from).
     x_ref_last: Pose,
     /// A start-up approach still being checked: the next of its times to check (s). The
@@ -151,6 +154,10 @@ impl Bridge {
             pending_bus_off: false,
             pending_operator_stop: false,
             k_traj0: 0,
+            path: cfg
+                .time_scaling
+                .enabled
+                .then(|| PathClock::new(&cfg.time_scaling, period)),
             x_ref_last: Pose::zeros(),
             preflight: None,
             limits,
@@ -216,7 +223,7 @@ impl Bridge {
         self.t_state_ns = now_ns;
         if to == SafetyState::Running {
             self.k_run0 = self.k;
-            self.k_traj0 = self.k;
+            self.restart_trajectory();
         }
     }
 
@@ -250,9 +257,21 @@ impl Bridge {
         }
     }
 
-    /// Time in the current trajectory (s).
+    /// Time in the current trajectory (s): the cycles since it began, or with
+    /// `[time_scaling]` the path time τ, which falls behind where the drives fall short.
     pub fn traj_time(&self) -> f64 {
-        self.k.saturating_sub(self.k_traj0) as f64 * self.period
+        match &self.path {
+            Some(c) => c.tau(),
+            None => self.k.saturating_sub(self.k_traj0) as f64 * self.period,
+        }
+    }
+
+    /// The current trajectory begins (again) at this cycle.
+    fn restart_trajectory(&mut self) {
+        self.k_traj0 = self.k;
+        if let Some(c) = &mut self.path {
+            c.restart();
+        }
     }
 
     /// The current trajectory.
@@ -298,7 +317,7 @@ impl Bridge {
             }
             SafetyState::Running => {
                 std::mem::swap(&mut self.traj, &mut **t);
-                self.k_traj0 = self.k;
+                self.restart_trajectory();
                 let from = self.x_ref_last;
                 if self.traj.is_here() {
                     self.traj.place_here(from);
@@ -691,6 +710,11 @@ impl Bridge {
             rec.x_ref = x_ref.into();
             rec.t_run_s = t_run;
             let step = preflight.and_then(|()| self.control_step(t_traj, &q1_meas, &mut rec));
+            if let Some(c) = &mut self.path {
+                // What the cycles since the trajectory began would have reached, less τ.
+                rec.path_lag_s = (self.k - self.k_traj0) as f64 * self.period - t_traj;
+                c.advance(self.out.shortfall);
+            }
             let outcome = match step {
                 Ok(()) => {
                     let scale = if self.state == SafetyState::Stopping {
@@ -767,7 +791,7 @@ impl Bridge {
         let Some(from) = self.preflight else {
             return Ok(());
         };
-        self.k_traj0 = self.k;
+        self.restart_trajectory();
         if self.state != SafetyState::Running {
             return Ok(()); // stopping: the reference holds; the approach never begins
         }
@@ -819,8 +843,12 @@ impl Bridge {
             .drive_angles(&x_ref)
             .map_err(|_| Reason::Workspace(WorkspaceCause::Reference))?;
         let n = self.ctl.preview_len();
-        self.traj
-            .preview(t_run, self.period, &mut self.preview[..n]);
+        match &self.path {
+            Some(c) => c.preview(&self.traj, &mut self.preview[..n]),
+            None => self
+                .traj
+                .preview(t_run, self.period, &mut self.preview[..n]),
+        }
         let inp = ControlInput {
             q1_meas: *q1_meas,
             q1_ref,

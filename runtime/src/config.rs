@@ -14,13 +14,16 @@
 //! [safety]
 //! feedback_missing_cycles = 3
 //! [psd] / [gpc] / [estimator]   # controller gains, see quartet check-config
+//! [time_scaling]                # enabled = true: the reference slows where the drives fall short
 //! ```
 
 use serde::{Deserialize, Serialize};
 
 use quartet_model::description::toml_error_line;
 
-use quartet_control::config::{check, ConfigError, EstimatorConfig, GpcConfig, PsdConfig};
+use quartet_control::config::{
+    check, ConfigError, EstimatorConfig, GpcConfig, PsdConfig, TimeScalingConfig,
+};
 use quartet_control::{ControlConfig, Controller, ControllerKind};
 use quartet_model::Robot;
 
@@ -267,6 +270,8 @@ pub struct DaemonConfig {
     pub gpc: GpcConfig,
     /// `[estimator]`
     pub estimator: EstimatorConfig,
+    /// `[time_scaling]`
+    pub time_scaling: TimeScalingConfig,
     /// `[drives]`
     pub drives: DrivesConfig,
     /// `[approach]`
@@ -294,6 +299,7 @@ impl Default for DaemonConfig {
             psd: PsdConfig::default(),
             gpc: GpcConfig::default(),
             estimator: EstimatorConfig::default(),
+            time_scaling: TimeScalingConfig::default(),
             drives: DrivesConfig::default(),
             approach: ApproachConfig::default(),
             operator: OperatorConfig::default(),
@@ -327,6 +333,7 @@ impl DaemonConfig {
             psd: self.psd.clone(),
             gpc: self.gpc.clone(),
             estimator: self.estimator.clone(),
+            time_scaling: self.time_scaling,
         }
     }
 
@@ -612,6 +619,16 @@ mod tests {
             ("[safety]\nramp_down_s = 1e9", "safety.ramp_down_s"),
             ("[safety]\nramp_down_s = 1e300", "safety.ramp_down_s"),
             ("[safety]\nramp_down_s = nan", "safety.ramp_down_s"),
+            ("[time_scaling]\nmin_rate = 1", "time_scaling.min_rate"),
+            ("[time_scaling]\nmin_rate = -0.1", "time_scaling.min_rate"),
+            (
+                "[time_scaling]\nrate_slew_per_s = 0",
+                "time_scaling.rate_slew_per_s",
+            ),
+            (
+                "[time_scaling]\nrate_slew_per_s = inf",
+                "time_scaling.rate_slew_per_s",
+            ),
             (
                 "[safety]\nenable_timeout_s = 1e9",
                 "safety.enable_timeout_s",

@@ -186,15 +186,32 @@ fn bridge_cycles_do_not_allocate() {
     let p = |x: f64, y: f64, psi: f64| Pose::new(x, y, psi.to_radians());
     let elsewhere =
         Trajectory::new(vec![(0.2, p(0.23, 0.23, 90.0)), (1.0, p(0.27, 0.23, 90.0))]).unwrap();
+    // And the constrained GPC on Fig. 7 at 1.5× with the current limited to 0.6 A and
+    // [time_scaling] on: the reference slows where the drives fall short.
+    let fast = Trajectory::new(
+        Trajectory::fig7()
+            .waypoints()
+            .iter()
+            .map(|(t, x)| (t / 1.5, *x))
+            .collect(),
+    )
+    .unwrap();
     let cases = ControllerKind::ALL
-        .map(|kind| (kind, Trajectory::fig7()))
+        .map(|kind| (kind, Trajectory::fig7(), false))
         .into_iter()
-        .chain([(ControllerKind::Gpc, elsewhere)]);
-    for (kind, traj) in cases {
-        let cfg = DaemonConfig {
+        .chain([
+            (ControllerKind::Gpc, elsewhere, false),
+            (ControllerKind::GpcConstrained, fast, true),
+        ]);
+    for (kind, traj, scaled) in cases {
+        let mut cfg = DaemonConfig {
             controller: kind,
             ..DaemonConfig::default()
         };
+        if scaled {
+            cfg.safety.current_limit_a = 0.6;
+            cfg.time_scaling.enabled = true;
+        }
         let approach = !traj.is_here() && traj.start() != Trajectory::fig7().start();
         let mut bridge = Bridge::new(&cfg, Robot::nominal(&desc), traj);
         let bus = EmbeddedBus::new(1 << 14);
@@ -205,7 +222,8 @@ fn bridge_cycles_do_not_allocate() {
         let (mut producer, mut consumer) = spsc::channel::<Record>(1 << 12);
         let mut out = Vec::with_capacity(64);
         let mut in_cycles = 0;
-        for k in 0..1500u64 {
+        let mut lagged = false;
+        for k in 0..if scaled { 3500u64 } else { 1500 } {
             in_cycles += allocations(|| {
                 bridge.cycle(1_000_000_000 + k * 1_000_000, &mut daemon, None, &mut |r| {
                     producer.push(r);
@@ -213,7 +231,9 @@ fn bridge_cycles_do_not_allocate() {
             });
             while consumer.pop().is_some() {}
             answer(&mut plant, &mut drives, &mut out);
+            lagged |= bridge.last().path_lag_s > 0.0;
         }
+        assert_eq!(lagged, scaled, "the path clock slowed: {}", kind.name());
         assert_eq!(
             bridge.state(),
             quartet_runtime::safety::SafetyState::Running,

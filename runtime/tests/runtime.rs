@@ -5,6 +5,7 @@ use quartet_control::ControllerKind;
 use quartet_dbc::transport::embedded::{EmbeddedBus, EmbeddedNode};
 use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{decode, CanFrame, CurrentEnable, DriveState, FaultCode, Message, Request};
+use quartet_model::kinematics::Pose;
 use quartet_model::trajectory::Trajectory;
 use quartet_model::{Description, Robot};
 use quartet_plantsim::{FaultPlan, PlantConfig, PlantCore};
@@ -1028,4 +1029,71 @@ fn projection_on_from_the_operator_reproduces_fig8_on_the_live_path() {
     );
     assert!(bump < 1e-4, "the motion noticed: {bump} m");
     assert_eq!(rig.bridge.state(), SafetyState::Running);
+}
+
+/// Fig. 7 at 1.5× its speed with the drives limited to 0.6 A (the limits experiment's
+/// case), constrained GPC, with or without `[time_scaling]`: (RMS and largest error
+/// against the reference followed (m), largest commanded current (A), path lag at the end
+/// (s), the reference's pose at the end).
+fn limited_fast_fig7(time_scaling: bool) -> (f64, f64, f64, f64, Pose) {
+    let mut cfg = DaemonConfig {
+        controller: ControllerKind::GpcConstrained,
+        ..DaemonConfig::default()
+    };
+    cfg.safety.current_limit_a = 0.6;
+    cfg.time_scaling.enabled = time_scaling;
+    let wp = Trajectory::fig7()
+        .waypoints()
+        .iter()
+        .map(|(t, x)| (t / 1.5, *x))
+        .collect();
+    let traj = Trajectory::new(wp).unwrap();
+    let mut rig = Rig::with(cfg, FaultPlan::default(), traj);
+    rig.run_until(300, |r| r.bridge.state() == SafetyState::Running);
+    let (mut sq, mut worst, mut peak, mut n) = (0.0, 0.0f64, 0.0f64, 0);
+    for _ in 0..4000 {
+        rig.cycle();
+        let r = rig.bridge.last();
+        let e = ((r.x_ref[0] - r.x_est[0]).powi(2) + (r.x_ref[1] - r.x_est[1]).powi(2)).sqrt();
+        sq += e * e;
+        n += 1;
+        worst = worst.max(e);
+        peak = peak.max(r.i_cmd.iter().fold(0.0, |m, i| m.max(i.abs())));
+    }
+    assert_eq!(rig.bridge.state(), SafetyState::Running, "{:?}", rig.events);
+    let r = rig.bridge.last();
+    (
+        (sq / n as f64).sqrt(),
+        worst,
+        peak,
+        r.path_lag_s,
+        Pose::new(r.x_ref[0], r.x_ref[1], r.x_ref[2]),
+    )
+}
+
+#[test]
+fn time_scaling_slows_the_reference_where_the_drives_fall_short() {
+    let (rms0, max0, peak0, lag0, _) = limited_fast_fig7(false);
+    let (rms, max, peak, lag, end) = limited_fast_fig7(true);
+    eprintln!(
+        "on time: RMS {:.4} mm, max {:.4} mm; time-scaled: RMS {:.4} mm, max {:.4} mm, lag {:.1} ms",
+        rms0 * 1e3,
+        max0 * 1e3,
+        rms * 1e3,
+        max * 1e3,
+        lag * 1e3
+    );
+    // Within the limit either way; the scaled reference is followed at less than half the
+    // error, a few ms of time given up, and the motion still ends where it should.
+    assert!(peak0 <= 0.6 && peak <= 0.6, "{peak0} {peak} A");
+    assert!(
+        peak > 0.6 - 1e-9,
+        "the limit is reached ({peak} A): the test exercises it"
+    );
+    assert_eq!(lag0, 0.0);
+    assert!(rms < 0.5 * rms0, "RMS {rms} against {rms0} m");
+    assert!(max < 0.5 * max0, "max {max} against {max0} m");
+    assert!(lag > 1e-3 && lag < 0.05, "lag {lag} s");
+    let traj_end = Trajectory::fig7().sample(100.0).x;
+    assert!((end - traj_end).norm() < 1e-12, "{end:?}");
 }

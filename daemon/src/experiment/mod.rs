@@ -10,7 +10,10 @@
 //! - **limits** (not in the paper): Fig. 7 at 1.5× speed with the drive current limited to
 //!   [`LIMITS_CURRENT_A`], below what the unconstrained GPC asks: GPC with each drive
 //!   clipped after the DEMUX against the constrained GPC, which plans within the limits and
-//!   allocates into the four drives with the null space.
+//!   allocates into the four drives with the null space; and the constrained GPC once more
+//!   with the reference time-scaled where it falls short ([`quartet_control::time_scaling`]):
+//!   its errors are against the reference it follows, r(τ), and `on_time_rms_error_mm`
+//!   against r(t), with the time given up (`path_lag_s`).
 //!
 //! Errors are reported side by side as *observed* (reference − pose estimated from the
 //! encoders through the nominal model) and *true* (reference − the plant's pose).
@@ -29,6 +32,7 @@ use serde_json::{json, Value};
 use self::sim::{
     at, mean_over, motor_load, position_error, simulate, Actuation, Cycle, Scenario, SimError,
 };
+use quartet_control::time_scaling::TimeScalingConfig;
 use quartet_control::{ControlConfig, ControllerKind};
 
 /// Which experiment.
@@ -57,7 +61,9 @@ pub const LIMITS_SPEEDUP: f64 = 1.5;
 /// GPC asks up to 0.753 A of one drive (HIL drives); at 0.6 A the clipped GPC saturates in
 /// 517 of its 4000 cycles, and in 212 cycles of the constrained run no allocation at all
 /// delivers what the criterion asks (measured with ideal drives: 0.7 A saturates 77
-/// cycles, none beyond reach; 0.5 A leaves both 6–8 mm behind).
+/// cycles, none beyond reach; 0.5 A leaves both 6–8 mm behind). With the reference
+/// time-scaled ([`quartet_control::time_scaling`]) the constrained GPC follows it to 0.071
+/// mm RMS against the clipped GPC's 0.173, 3.6 ms of time given up.
 pub const LIMITS_CURRENT_A: f64 = 0.6;
 
 /// Result of an experiment: the JSON summary and the time series per run.
@@ -99,6 +105,7 @@ fn scenario(
         projection_on_at_s: None,
         anti_windup: true,
         actuation,
+        time_scaling: None,
     }
 }
 
@@ -174,6 +181,12 @@ fn fig8(
     })
 }
 
+/// √(mean of squares).
+fn rms_of(v: &[f64]) -> f64 {
+    (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+/// Errors against each cycle's reference (r(τ) where the reference is time-scaled).
 fn tracking(cycles: &[Cycle], t_end: f64) -> Value {
     let sel: Vec<&Cycle> = cycles.iter().filter(|c| c.t <= t_end).collect();
     let obs: Vec<f64> = sel
@@ -184,7 +197,6 @@ fn tracking(cycles: &[Cycle], t_end: f64) -> Value {
         .iter()
         .map(|c| position_error(&c.x_ref, &c.x_true))
         .collect();
-    let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt();
     let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
     let psi_rms = (sel
         .iter()
@@ -193,9 +205,9 @@ fn tracking(cycles: &[Cycle], t_end: f64) -> Value {
         / sel.len() as f64)
         .sqrt();
     json!({
-        "rms_error_mm": mm(rms(&obs)),
+        "rms_error_mm": mm(rms_of(&obs)),
         "max_error_mm": mm(max(&obs)),
-        "true_rms_error_mm": mm(rms(&tru)),
+        "true_rms_error_mm": mm(rms_of(&tru)),
         "true_max_error_mm": mm(max(&tru)),
         "psi_rms_error_deg": psi_rms.to_degrees(),
         "motor_load": motor_load(cycles, 1e-3),
@@ -385,13 +397,26 @@ fn limits(
     // Angles between generalized forces: h_ψ as the force at the criterion's radius.
     let l = cfg.gpc.psi_weight_m_per_rad;
     let scaled = |h: &nalgebra::Vector3<f64>| nalgebra::Vector3::new(h.x, h.y, h.z / l);
-    for kind in [ControllerKind::Gpc, ControllerKind::GpcConstrained] {
-        let cycles = simulate(
-            &plant,
-            &nominal,
-            cfg,
-            &scenario(act, kind, duration, tr.clone()),
-        )?;
+    // The third run: the constrained GPC with the reference time-scaled where it falls
+    // short ([time_scaling]'s tuning, switched on here whatever the configuration says).
+    let scaling = TimeScalingConfig {
+        enabled: true,
+        ..cfg.time_scaling
+    };
+    for (name, kind, time_scaling) in [
+        ("gpc", ControllerKind::Gpc, None),
+        ("gpc-constrained", ControllerKind::GpcConstrained, None),
+        (
+            "gpc-constrained-scaled",
+            ControllerKind::GpcConstrained,
+            Some(scaling),
+        ),
+    ] {
+        let sc = Scenario {
+            time_scaling,
+            ..scenario(act, kind, duration, tr.clone())
+        };
+        let cycles = simulate(&plant, &nominal, cfg, &sc)?;
         let mut v = tracking(&cycles, duration);
         let saturated = cycles.iter().filter(|c| c.out.u.amax() > limit_nm).count();
         let (mut feasible_n, mut worst_deg, mut infeasible_n) = (0, 0.0f64, 0);
@@ -421,14 +446,31 @@ fn limits(
             .fold(0.0, f64::max);
         v["max_angle_deg"] = json!(worst_any);
         v["max_angle_feasible_deg"] = json!(worst_deg);
-        summary.insert(kind.name().into(), v);
-        runs.push((kind.name().to_string(), cycles));
+        // Against the trajectory on the loop's clock, r(t): what time scaling gives up.
+        let on_time: Vec<f64> = cycles
+            .iter()
+            .map(|c| position_error(&tr.sample(c.t).x, &c.x_est))
+            .collect();
+        v["on_time_rms_error_mm"] = json!(mm(rms_of(&on_time)));
+        v["min_path_rate"] = json!(cycles.iter().map(|c| c.path_rate).fold(1.0, f64::min));
+        v["path_lag_s"] = json!(cycles.last().map_or(0.0, |c| c.t - c.tau));
+        summary.insert(name.into(), v);
+        runs.push((name.to_string(), cycles));
     }
     let rms = |k: &str| summary[k]["rms_error_mm"].as_f64().unwrap_or(f64::NAN);
-    summary.insert(
-        "rms_ratio_constrained_to_clipped".into(),
-        json!(rms("gpc-constrained") / rms("gpc")),
-    );
+    let ratios = [
+        (
+            "rms_ratio_constrained_to_clipped",
+            rms("gpc-constrained") / rms("gpc"),
+        ),
+        (
+            "rms_ratio_scaled_to_clipped",
+            rms("gpc-constrained-scaled") / rms("gpc"),
+        ),
+    ];
+    for (key, ratio) in ratios {
+        summary.insert(key.into(), json!(ratio));
+    }
     summary.insert(
         "units".into(),
         json!({"motor_load": "N^2 m^2 s", "angle": "between requested and delivered generalized force, h_psi / psi_weight"}),

@@ -10,6 +10,7 @@ use quartet_model::trajectory::Trajectory;
 use quartet_model::Robot;
 
 use quartet_control::estimator::Estimator;
+use quartet_control::time_scaling::{PathClock, TimeScalingConfig};
 use quartet_control::{
     ControlConfig, ControlError, ControlInput, ControlOutput, Controller, ControllerKind,
 };
@@ -101,6 +102,9 @@ pub struct Scenario {
     pub anti_windup: bool,
     /// The drives: ideal, or as in the HIL loop.
     pub actuation: Actuation,
+    /// Slow the reference along its path where the request is beyond reach (the
+    /// constrained GPC's shortfall; [`quartet_control::time_scaling`]).
+    pub time_scaling: Option<TimeScalingConfig>,
 }
 
 /// One control cycle of a simulation.
@@ -108,8 +112,12 @@ pub struct Scenario {
 pub struct Cycle {
     /// Time (s).
     pub t: f64,
-    /// Reference pose.
+    /// Reference pose (at the path time `tau`).
     pub x_ref: Pose,
+    /// Path time (s): `t` unless the reference is time-scaled.
+    pub tau: f64,
+    /// The path time's rate in this cycle (1 unless time-scaled).
+    pub path_rate: f64,
     /// True pose of the plant.
     pub x_true: Pose,
     /// Observed pose: least-squares forward kinematics of the quantised encoders through the
@@ -189,6 +197,7 @@ pub fn simulate(
     // loops deliver.
     let mut latched = encoders(&mech).map_err(|err| SimError::Kinematics { t: 0.0, err })?;
     let mut torque = Vector4::zeros();
+    let mut clock = sc.time_scaling.map(|c| PathClock::new(&c, sc.period_s));
     for k in 0..steps {
         let t = k as f64 * sc.period_s;
         let kin = |err| SimError::Kinematics { t, err };
@@ -198,11 +207,15 @@ pub fn simulate(
         };
         est.update(nominal, &q1_meas, &u, &out.disturbance)
             .map_err(kin)?;
-        let x_ref = sc.trajectory.sample(t).x;
+        let (tau, path_rate) = clock.as_ref().map_or((t, 1.0), |c| (c.tau(), c.rate()));
+        let x_ref = sc.trajectory.sample(tau).x;
         let q1_ref = nominal.drive_angles(&x_ref).map_err(kin)?;
         let conf = nominal.inverse_kinematics(&est.pose()).map_err(kin)?;
         let a = nominal.jacobian(&conf).map_err(kin)?.input_matrix();
-        sc.trajectory.preview(t, sc.period_s, &mut preview);
+        match &clock {
+            Some(c) => c.preview(&sc.trajectory, &mut preview),
+            None => sc.trajectory.preview(t, sc.period_s, &mut preview),
+        }
         let projection = sc.projection_on_at_s.is_some_and(|ts| t >= ts);
         if sc.projection_on_at_s.is_some() {
             ctl.set_projection(projection);
@@ -221,9 +234,14 @@ pub fn simulate(
         if sc.anti_windup && u != out.u {
             ctl.applied(&u);
         }
+        if let Some(c) = &mut clock {
+            c.advance(out.shortfall);
+        }
         cycles.push(Cycle {
             t,
             x_ref,
+            tau,
+            path_rate,
             x_true: mech.x,
             x_est: est.raw_pose(),
             u,
@@ -320,6 +338,7 @@ mod tests {
             projection_on_at_s: None,
             anti_windup,
             actuation: Actuation::Ideal,
+            time_scaling: None,
         };
         let cycles = simulate(&plant, &nominal, &ControlConfig::default(), &sc)?;
         let e: Vec<f64> = cycles
