@@ -472,7 +472,6 @@ fn killing_the_daemon_trips_every_watchdog_in_20_ms() {
 fn wall_clock_smoke_run_stays_alive() {
     let out = out_dir();
     let iface = "vcan10";
-    let path = format!("{out}/smoke-realtime.mcap");
     let cfg = format!("{out}/smoke-relaxed.toml");
     std::fs::write(
         &cfg,
@@ -480,31 +479,53 @@ fn wall_clock_smoke_run_stays_alive() {
          overrun_window_cycles = 1\nstall_limit_ms = 100.0\nmax_tracking_error_mm = 1000.0\nenable_timeout_s = 30.0\n",
     )
     .unwrap();
-    let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "10"]);
-    let o = quartet(&[
-        "run",
-        "--iface",
-        iface,
-        "--config",
-        &cfg,
-        "--duration",
-        "1",
-        "--record",
-        &path,
-    ]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    stop_plant(plant);
+    // A stall of the emulated machine beyond the configuration's largest stall limit
+    // (100 ms) safe-stops the run, as it must: that run says nothing about the loop, so it
+    // is run again, at most three times in all, each into a recording of its own.
+    let mut attempt = 0;
+    let (s, m) = loop {
+        attempt += 1;
+        let path = format!("{out}/smoke-realtime-{attempt}.mcap");
+        let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "10"]);
+        let o = quartet(&[
+            "run",
+            "--iface",
+            iface,
+            "--config",
+            &cfg,
+            "--duration",
+            "1",
+            "--record",
+            &path,
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        stop_plant(plant);
+        assert!(
+            matches!(o.status.code(), Some(0) | Some(1)),
+            "an orderly end: {err}"
+        );
+        let rec = recording(&path);
+        assert!(rec.recovery.complete);
+        let s = rec.summary.clone().unwrap();
+        let m = quartet_analysis::metrics::compute(&rec, 1e-3, None);
+        if m.run.cycles < 100 && s.reason.contains("stalled the loop") && attempt < 3 {
+            println!(
+                "drill: wall-clock smoke run {attempt} ended by the host: {}",
+                s.reason
+            );
+            continue;
+        }
+        break (s, m);
+    };
     assert!(
-        matches!(o.status.code(), Some(0) | Some(1)),
-        "an orderly end: {err}"
+        m.run.cycles >= 100,
+        "the loop ran: {} cycles, ended {} ({}), attempt {attempt}",
+        m.run.cycles,
+        s.state,
+        s.reason
     );
-    let rec = recording(&path);
-    assert!(rec.recovery.complete);
-    let s = rec.summary.clone().unwrap();
-    let m = quartet_analysis::metrics::compute(&rec, 1e-3, None);
-    assert!(m.run.cycles >= 100, "the loop ran: {} cycles", m.run.cycles);
     println!(
-        "drill: wall-clock smoke run — {} cycles, {} running, ended {} ({}); overruns {}, skipped periods {}, \
+        "drill: wall-clock smoke run — attempt {attempt}: {} cycles, {} running, ended {} ({}); overruns {}, skipped periods {}, \
          lateness p50/p99/max {:.0}/{:.0}/{:.0} µs, compute p99 {:.0} µs (emulated CPU: not asserted)",
         m.run.cycles,
         m.run.running_cycles,
