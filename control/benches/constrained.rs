@@ -34,12 +34,7 @@ struct Case {
 }
 
 fn cases(robot: &Robot, cfg: &ControlConfig) -> Vec<Case> {
-    let wp = Trajectory::fig7()
-        .waypoints()
-        .iter()
-        .map(|(t, x)| (t / 1.5, *x))
-        .collect();
-    let tr = Trajectory::new(wp).unwrap();
+    let tr = Trajectory::fig7_faster(1.5);
     let n = cfg.gpc.horizon;
     let mut rng = quartet_model::rng::SplitMix64::new(11);
     let mut rnd = move || rng.uniform() * 2.0 - 1.0;

@@ -188,14 +188,7 @@ fn bridge_cycles_do_not_allocate() {
         Trajectory::new(vec![(0.2, p(0.23, 0.23, 90.0)), (1.0, p(0.27, 0.23, 90.0))]).unwrap();
     // And the constrained GPC on Fig. 7 at 1.5× with the current limited to 0.6 A and
     // [time_scaling] on: the reference slows where the drives fall short.
-    let fast = Trajectory::new(
-        Trajectory::fig7()
-            .waypoints()
-            .iter()
-            .map(|(t, x)| (t / 1.5, *x))
-            .collect(),
-    )
-    .unwrap();
+    let fast = Trajectory::fig7_faster(1.5);
     let cases = ControllerKind::ALL
         .map(|kind| (kind, Trajectory::fig7(), false))
         .into_iter()

@@ -1042,12 +1042,7 @@ fn limited_fast_fig7(time_scaling: bool) -> (f64, f64, f64, f64, Pose) {
     };
     cfg.safety.current_limit_a = 0.6;
     cfg.time_scaling.enabled = time_scaling;
-    let wp = Trajectory::fig7()
-        .waypoints()
-        .iter()
-        .map(|(t, x)| (t / 1.5, *x))
-        .collect();
-    let traj = Trajectory::new(wp).unwrap();
+    let traj = Trajectory::fig7_faster(1.5);
     let mut rig = Rig::with(cfg, FaultPlan::default(), traj);
     rig.run_until(300, |r| r.bridge.state() == SafetyState::Running);
     let (mut sq, mut worst, mut peak, mut n) = (0.0, 0.0f64, 0.0f64, 0);

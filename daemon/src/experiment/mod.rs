@@ -349,16 +349,6 @@ fn offset(
     })
 }
 
-/// Fig. 7 at `speedup` × its speed.
-pub fn fig7_faster(speedup: f64) -> Trajectory {
-    let wp = Trajectory::fig7()
-        .waypoints()
-        .iter()
-        .map(|(t, x)| (t / speedup, *x))
-        .collect();
-    Trajectory::new(wp).expect("the Fig. 7 waypoints, rescaled in time")
-}
-
 fn limits(
     plant: &Robot,
     nominal: &Robot,
@@ -366,7 +356,7 @@ fn limits(
     act: Actuation,
 ) -> Result<Outcome, SimError> {
     use quartet_control::gpc::constrained::{angle, feasible};
-    let tr = fig7_faster(LIMITS_SPEEDUP);
+    let tr = Trajectory::fig7_faster(LIMITS_SPEEDUP);
     let duration = tr.end_time() + 1.0;
     let mut summary = serde_json::Map::new();
     summary.insert("experiment".into(), json!("limits"));

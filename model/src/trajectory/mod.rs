@@ -180,6 +180,17 @@ impl Trajectory {
         .expect("fixed waypoints")
     }
 
+    /// Fig. 7 at `speedup` × its speed (> 0): its waypoints' times divided by it (the
+    /// limits experiment's 1.5×).
+    pub fn fig7_faster(speedup: f64) -> Self {
+        let wp = Self::fig7()
+            .waypoints
+            .iter()
+            .map(|(t, x)| (t / speedup, *x))
+            .collect();
+        Self::new(wp).expect("the Fig. 7 waypoints, rescaled in time")
+    }
+
     /// A hold wherever the robot stands when it begins: one point, which
     /// [`Self::place_here`] puts at the pose held (zero reference velocity).
     pub fn hold_here() -> Self {
