@@ -3,7 +3,8 @@
 //! - *running cycles*: cycles whose recorded state is `running`;
 //! - tracking error e = reference − estimate per axis (x, y in mm; ψ in mrad) and the
 //!   position error ‖(eₓ, e_y)‖ (mm), over running cycles: RMS √(Σe²/n), max |e|, the
-//!   last running cycle's value;
+//!   last running cycle's value; where the reference was time-scaled, the time its path
+//!   fell behind (s), at most and at the end;
 //! - per drive, over running cycles: commanded and measured current (A) and torque (N m):
 //!   mean, RMS, max |·|;
 //! - motor load ∫Σuᵢ² dt = Σ over running cycles of Σuᵢ² · T (N² m² s), T the loop period;
@@ -140,6 +141,11 @@ pub struct Tracking {
     pub psi_mrad: ErrorStats,
     /// ‖(eₓ, e_y)‖ (mm).
     pub position_mm: ErrorStats,
+    /// Where `[time_scaling]` slowed the reference: how far its path time fell behind the
+    /// trajectory's time at most (s), and in the last running cycle (0 without).
+    pub path_lag_max_s: f64,
+    /// The same in the last running cycle (s).
+    pub path_lag_final_s: f64,
 }
 
 /// One drive.
@@ -305,6 +311,8 @@ pub fn compute(rec: &Recording, period_s: f64, truth: Option<TruthSummary>) -> M
         y_mm: ErrorStats::of(&ey),
         psi_mrad: ErrorStats::of(&err(2, 1e3)),
         position_mm: ErrorStats::of(&epos),
+        path_lag_max_s: running.iter().map(|c| c.path_lag_s).fold(0.0, f64::max),
+        path_lag_final_s: running.last().map_or(0.0, |c| c.path_lag_s),
     };
     let drives = (0..4)
         .map(|i| DriveMetrics {

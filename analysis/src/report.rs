@@ -72,6 +72,15 @@ fn tables(m: &Metrics) -> Vec<Table> {
             format!("{:.4} {unit}", s.last),
         ]);
     }
+    if tk.path_lag_max_s > 0.0 {
+        // Errors against the reference followed; the time given up for it.
+        tr.rows.push(vec![
+            "path lag (time scaling)".into(),
+            "".into(),
+            format!("{:.1} ms", tk.path_lag_max_s * 1e3),
+            format!("{:.1} ms", tk.path_lag_final_s * 1e3),
+        ]);
+    }
     out.push(tr);
     let mut dr = t(
         "Drives (running)",

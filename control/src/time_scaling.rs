@@ -54,32 +54,35 @@ impl Default for TimeScalingConfig {
     }
 }
 
-/// The path time and its rate. Real-time safe: no allocation.
+/// The path time's lag behind the trajectory's own time, and its rate. The caller knows
+/// the time t since the trajectory began; the path time is τ = t − lag, the lag growing by
+/// (1 − σ) T a cycle (so it is exactly 0, and τ exactly t, for as long as σ stays 1). Real-time
+/// safe: no allocation.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PathClock {
     min_rate: f64,
     /// σ̇_max T.
     step: f64,
     period: f64,
-    tau: f64,
+    lag: f64,
     rate: f64,
 }
 
 impl PathClock {
-    /// At τ = 0, full rate, for the loop period `period` (s).
+    /// No lag, full rate, for the loop period `period` (s).
     pub fn new(cfg: &TimeScalingConfig, period: f64) -> Self {
         PathClock {
             min_rate: cfg.min_rate,
             step: cfg.rate_slew_per_s * period,
             period,
-            tau: 0.0,
+            lag: 0.0,
             rate: 1.0,
         }
     }
 
-    /// Path time τ (s): where on the trajectory the reference is.
-    pub fn tau(&self) -> f64 {
-        self.tau
+    /// How far the path time is behind the trajectory's time (s).
+    pub fn lag(&self) -> f64 {
+        self.lag
     }
 
     /// Rate σ (1: the trajectory's own speed).
@@ -87,24 +90,24 @@ impl PathClock {
         self.rate
     }
 
-    /// Back to the start of a (new) trajectory, at the rate reached: a new motion does not
-    /// jump to full speed where the last one could not go at it.
+    /// A (new) trajectory begins: no lag, at the rate reached (a new motion does not jump
+    /// to full speed where the last one could not go at it).
     pub fn restart(&mut self) {
-        self.tau = 0.0;
+        self.lag = 0.0;
     }
 
-    /// The reference poses x(k+1) … x(k+n) at the current rate.
-    pub fn preview(&self, traj: &Trajectory, out: &mut [Pose]) {
+    /// The reference poses x(k+1) … x(k+n) from the path time `tau` at the current rate.
+    pub fn preview(&self, traj: &Trajectory, tau: f64, out: &mut [Pose]) {
         let dt = self.rate * self.period;
         for (j, o) in out.iter_mut().enumerate() {
-            *o = traj.sample(self.tau + (j + 1) as f64 * dt).x;
+            *o = traj.sample(tau + (j + 1) as f64 * dt).x;
         }
     }
 
-    /// One cycle on: the path time advances at this cycle's rate, then the rate follows
-    /// this cycle's `shortfall` (0 when the request was within reach).
+    /// One cycle on: the path advances at this cycle's rate, then the rate follows this
+    /// cycle's `shortfall` (0 when the request was within reach).
     pub fn advance(&mut self, shortfall: f64) {
-        self.tau += self.rate * self.period;
+        self.lag += (1.0 - self.rate) * self.period;
         self.rate = if shortfall > 0.0 {
             (self.rate - self.step).max(self.min_rate)
         } else {
@@ -129,19 +132,19 @@ mod tests {
     #[test]
     fn the_rate_slows_at_the_slew_while_short_and_recovers_at_it() {
         let mut c = clock(0.9);
-        assert_eq!((c.tau(), c.rate()), (0.0, 1.0));
+        assert_eq!((c.lag(), c.rate()), (0.0, 1.0));
         c.advance(0.3);
-        // τ advanced at the old rate, then σ fell by 2/s × 1 ms.
-        assert_eq!(c.tau(), 1e-3);
+        // The path advanced at the old rate (no lag), then σ fell by 2/s × 1 ms.
+        assert_eq!(c.lag(), 0.0);
         assert!((c.rate() - 0.998).abs() < 1e-12, "{}", c.rate());
         for _ in 0..99 {
             c.advance(0.01);
         }
         // 100 ms short: 2/s would take it to 0.8; σ_min holds it at 0.9.
         assert_eq!(c.rate(), 0.9);
-        let tau = c.tau();
+        let lag = c.lag();
         c.advance(0.0);
-        assert!((c.tau() - tau - 0.9e-3).abs() < 1e-15);
+        assert!((c.lag() - lag - 0.1e-3).abs() < 1e-15);
         for _ in 0..49 {
             c.advance(0.0);
         }
@@ -149,6 +152,18 @@ mod tests {
         assert!((c.rate() - 1.0).abs() < 1e-12, "{}", c.rate());
         c.advance(0.0);
         assert_eq!(c.rate(), 1.0);
+        let lag = c.lag();
+        c.advance(0.0);
+        assert_eq!(c.lag(), lag, "at full rate the lag stays");
+    }
+
+    #[test]
+    fn at_full_rate_the_path_time_is_the_trajectory_time_exactly() {
+        let mut c = clock(0.0);
+        for _ in 0..10_000 {
+            c.advance(0.0);
+        }
+        assert_eq!((c.lag(), c.rate()), (0.0, 1.0));
     }
 
     #[test]
@@ -158,11 +173,15 @@ mod tests {
             c.advance(1.0);
         }
         assert_eq!(c.rate(), 0.0);
-        let tau = c.tau();
+        // σ fell 1 → 0 in 500 cycles: the path went T Σ (1 − 0.002 j), j = 0 … 499 =
+        // 0.2505 s of the 0.6 s.
+        assert!((0.6 - c.lag() - 0.2505).abs() < 1e-9, "{}", c.lag());
+        let lag = c.lag();
         c.advance(1.0);
-        assert_eq!(c.tau(), tau, "the path time stands while the rate is 0");
-        // σ fell 1 → 0 in 500 cycles: τ = T Σ (1 − 0.002 j), j = 0 … 499 = 0.2505 s.
-        assert!((tau - 0.2505).abs() < 1e-9, "{tau}");
+        assert!(
+            (c.lag() - lag - 1e-3).abs() < 1e-15,
+            "the path stands while σ = 0"
+        );
     }
 
     #[test]
@@ -172,14 +191,15 @@ mod tests {
         for _ in 0..250 {
             c.advance(1.0);
         }
-        let (tau, rate) = (c.tau(), c.rate());
+        let rate = c.rate();
         assert!((rate - 0.5).abs() < 1e-9);
+        let tau = 0.25 - c.lag();
         let mut w = [Pose::zeros(); 3];
-        c.preview(&traj, &mut w);
+        c.preview(&traj, tau, &mut w);
         for (j, p) in w.iter().enumerate() {
             assert_eq!(*p, traj.sample(tau + (j + 1) as f64 * rate * 1e-3).x);
         }
         c.restart();
-        assert_eq!((c.tau(), c.rate()), (0.0, rate));
+        assert_eq!((c.lag(), c.rate()), (0.0, rate));
     }
 }

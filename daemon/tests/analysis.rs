@@ -662,3 +662,96 @@ fn a_cia402_recording_is_analysed_against_its_own_wire() {
     assert_eq!((fb.crc_errors, fb.foreign), (0, 0));
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn a_time_scaled_run_is_analysed_with_the_time_its_path_gave_up() {
+    // Fig. 7 at 1.5× with the drives limited to 0.6 A (the nominal inverse dynamics need
+    // 0.72 A), the constrained GPC: refused on the loop's time; time-scaled, checked with
+    // the need reported, run, and analysed with the time its path gave up.
+    let d = tmp("time-scaling");
+    let traj = d.join("fig7-fast.toml");
+    let mut text = String::new();
+    for (t, x) in quartet_model::trajectory::Trajectory::fig7_faster(1.5).waypoints() {
+        text += &format!(
+            "[[waypoint]]\nt_s = {t}\nx_mm = {}\ny_mm = {}\npsi_deg = {}\n",
+            x.x * 1e3,
+            x.y * 1e3,
+            x.z.to_degrees()
+        );
+    }
+    std::fs::write(&traj, text).unwrap();
+    let config = |scaled: bool| {
+        let cfg = d.join(format!("scaled-{scaled}.toml"));
+        std::fs::write(
+            &cfg,
+            format!(
+                "controller = \"gpc-constrained\"\n[safety]\ncurrent_limit_a = 0.6\n\
+                 [time_scaling]\nenabled = {scaled}\n"
+            ),
+        )
+        .unwrap();
+        cfg
+    };
+    let demo = |scaled: bool| {
+        let rec = d.join(format!("scaled-{scaled}.mcap"));
+        let o = quartet(&[
+            "demo",
+            "--lockstep",
+            "--duration",
+            "4",
+            "--trajectory",
+            traj.to_str().unwrap(),
+            "--config",
+            config(scaled).to_str().unwrap(),
+            "--record",
+            rec.to_str().unwrap(),
+        ]);
+        (o, rec)
+    };
+    let (o, rec) = demo(false);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("beyond the current limit 0.60 A"), "{err}");
+    assert!(!rec.exists(), "refused before anything is recorded");
+    let o = quartet(&[
+        "check-trajectory",
+        traj.to_str().unwrap(),
+        "--config",
+        config(true).to_str().unwrap(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.contains("0.60: beyond it the reference slows"), "{out}");
+    let (o, rec) = demo(true);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = d.join("out");
+    let m = analyze_json(&[rec.to_str().unwrap()], &out);
+    let t = &m["tracking"];
+    let (max, last, rms) = (
+        t["path_lag_max_s"].as_f64().unwrap(),
+        t["path_lag_final_s"].as_f64().unwrap(),
+        t["position_mm"]["rms"].as_f64().unwrap(),
+    );
+    eprintln!("lag {max} s ({last} at the end); RMS {rms} mm");
+    // The lag grows while the rate is below 1 and never shrinks: its end is its largest.
+    assert!(max > 1e-3 && max < 0.05 && last == max, "{max} {last}");
+    // In one process the same motion on the loop's time: 0.152 mm RMS; time-scaled 0.071.
+    assert!(rms < 0.1, "{rms} mm");
+    // Within the limit (the recorded current is a float: 0.6 rounded once).
+    for d in m["drives"].as_array().unwrap() {
+        assert!(
+            d["current_cmd_a"]["max_abs"].as_f64().unwrap() <= f64::from(0.6f32),
+            "{d}"
+        );
+    }
+    let o = quartet(&[
+        "analyze",
+        rec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("path lag (time scaling)"), "{report}");
+    let _ = std::fs::remove_dir_all(&d);
+}

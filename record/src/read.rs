@@ -43,6 +43,9 @@ pub struct Cycle {
     pub log_time_ns: u64,
     /// Time since Running began (s).
     pub t_run_s: f64,
+    /// How far the reference's path time lags its trajectory's time (s; 0 unless
+    /// `[time_scaling]` was on, and in recordings before it).
+    pub path_lag_s: f64,
     /// Index into [`STATES`] (255: unknown).
     pub state: u8,
     /// Reference pose (m, m, rad).
@@ -408,6 +411,7 @@ impl Partial {
                     k: m.k,
                     log_time_ns: log_time,
                     t_run_s: m.t_run_s,
+                    path_lag_s: m.path_lag_s as f64,
                     state: state_index(&m.state),
                     x_ref: pose(m.reference),
                     x_est: pose(m.estimate),

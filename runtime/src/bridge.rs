@@ -257,13 +257,11 @@ impl Bridge {
         }
     }
 
-    /// Time in the current trajectory (s): the cycles since it began, or with
-    /// `[time_scaling]` the path time τ, which falls behind where the drives fall short.
+    /// Time in the current trajectory (s): the cycles since it began, less with
+    /// `[time_scaling]` the lag of its path time where the drives fell short.
     pub fn traj_time(&self) -> f64 {
-        match &self.path {
-            Some(c) => c.tau(),
-            None => self.k.saturating_sub(self.k_traj0) as f64 * self.period,
-        }
+        let t = self.k.saturating_sub(self.k_traj0) as f64 * self.period;
+        self.path.as_ref().map_or(t, |c| t - c.lag())
     }
 
     /// The current trajectory begins (again) at this cycle.
@@ -711,8 +709,7 @@ impl Bridge {
             rec.t_run_s = t_run;
             let step = preflight.and_then(|()| self.control_step(t_traj, &q1_meas, &mut rec));
             if let Some(c) = &mut self.path {
-                // What the cycles since the trajectory began would have reached, less τ.
-                rec.path_lag_s = (self.k - self.k_traj0) as f64 * self.period - t_traj;
+                rec.path_lag_s = c.lag();
                 c.advance(self.out.shortfall);
             }
             let outcome = match step {
@@ -844,7 +841,7 @@ impl Bridge {
             .map_err(|_| Reason::Workspace(WorkspaceCause::Reference))?;
         let n = self.ctl.preview_len();
         match &self.path {
-            Some(c) => c.preview(&self.traj, &mut self.preview[..n]),
+            Some(c) => c.preview(&self.traj, t_run, &mut self.preview[..n]),
             None => self
                 .traj
                 .preview(t_run, self.period, &mut self.preview[..n]),

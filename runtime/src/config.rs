@@ -530,6 +530,8 @@ impl DaemonConfig {
             max_scaled_condition: self.safety.max_scaled_condition,
             length_m,
             dt: self.period_s(),
+            slows_where_short: self.time_scaling.enabled
+                && self.controller == ControllerKind::GpcConstrained,
         }
     }
 

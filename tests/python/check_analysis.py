@@ -124,6 +124,9 @@ def main():
         "tracking.psi_mrad": err_stats(e("psi", 1e3)),
         "tracking.position_mm": err_stats([math.hypot(a, b) for a, b in zip(ex, ey)]),
         "motor_load_n2m2s": sum(sum(u * u for u in c["u_nm"]) * period for c in running),
+        # protobuf's absent float is 0.0 (JSON recordings: none); the recorded float widened.
+        "tracking.path_lag_max_s": max([0.0] + [c.get("path_lag_s", 0.0) for c in running]),
+        "tracking.path_lag_final_s": running[-1].get("path_lag_s", 0.0) if running else 0.0,
     }
     un = stats([c["unproductive_norm_nm"] for c in running])
     want["unproductive"] = {"mean_nm": un["mean"], "rms_nm": un["rms"], "max_nm": un["max_abs"],

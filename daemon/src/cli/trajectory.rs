@@ -133,11 +133,19 @@ pub fn check_trajectory(a: CheckTrajectoryArgs) -> Result<ExitCode> {
         "trajectory {}: {} samples over {:.3} s, every limit held\n  {:<24} {:>8} {:>8} {:>8} {:>8}   limit\n",
         loaded.name, r.samples, r.duration_s, "per drive", 1, 2, 3, 4
     );
+    let beyond = peaks(&r.current_a).iter().any(|&a| a > l.current_a);
     out += &row(
         "peak current (A)",
         peaks(&r.current_a),
         2,
-        format!("{:.2}", l.current_a),
+        if beyond {
+            format!(
+                "{:.2}: beyond it the reference slows ([time_scaling], gpc-constrained)",
+                l.current_a
+            )
+        } else {
+            format!("{:.2}", l.current_a)
+        },
     );
     out += &row(
         "peak voltage (V)",

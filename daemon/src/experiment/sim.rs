@@ -207,13 +207,13 @@ pub fn simulate(
         };
         est.update(nominal, &q1_meas, &u, &out.disturbance)
             .map_err(kin)?;
-        let (tau, path_rate) = clock.as_ref().map_or((t, 1.0), |c| (c.tau(), c.rate()));
+        let (tau, path_rate) = clock.as_ref().map_or((t, 1.0), |c| (t - c.lag(), c.rate()));
         let x_ref = sc.trajectory.sample(tau).x;
         let q1_ref = nominal.drive_angles(&x_ref).map_err(kin)?;
         let conf = nominal.inverse_kinematics(&est.pose()).map_err(kin)?;
         let a = nominal.jacobian(&conf).map_err(kin)?.input_matrix();
         match &clock {
-            Some(c) => c.preview(&sc.trajectory, &mut preview),
+            Some(c) => c.preview(&sc.trajectory, tau, &mut preview),
             None => sc.trajectory.preview(t, sc.period_s, &mut preview),
         }
         let projection = sc.projection_on_at_s.is_some_and(|ts| t >= ts);

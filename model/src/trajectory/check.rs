@@ -34,6 +34,9 @@ pub struct Limits {
     pub length_m: f64,
     /// Sample spacing (s).
     pub dt: f64,
+    /// The reference slows where the drives fall short (the constrained GPC with
+    /// `[time_scaling]`): a current need beyond `current_a` is reported, not refused.
+    pub slows_where_short: bool,
 }
 
 /// Which limit a sample breaks.
@@ -264,7 +267,7 @@ fn check_at(
         let amps = u[i] / d.torque_per_amp();
         let omega = d.gear_ratio * qdot[i];
         let rpm = omega.abs() * 60.0 / (2.0 * std::f64::consts::PI);
-        if amps.abs() > limits.current_a {
+        if amps.abs() > limits.current_a && !limits.slows_where_short {
             return Err(fail(Exceeded::Current {
                 drive: i + 1,
                 amps: amps.abs(),
@@ -298,6 +301,7 @@ mod tests {
             current_a: 6.0,
             max_condition: 200.0,
             max_scaled_condition: 10.0,
+            slows_where_short: false,
             length_m: 0.05,
             dt: 1e-3,
         }
@@ -363,7 +367,36 @@ mod tests {
         // The same at 0.5 s passes.
         let slow =
             Trajectory::new(vec![(0.0, p(0.25, 0.25, 90.0)), (0.5, p(0.35, 0.25, 90.0))]).unwrap();
-        assert!(check(&robot, &slow, &limits()).is_ok());
+        let r = check(&robot, &slow, &limits()).unwrap();
+        let peak = r.current_a.iter().map(|p| p.value).fold(0.0, f64::max);
+        // At half its peak current it is refused; where the reference slows for the drives
+        // (time scaling) the need is reported, not refused. The voltage still counts: the
+        // 50 ms motion needs 49 V of the 24 V supply either way.
+        let half = Limits {
+            current_a: peak / 2.0,
+            ..limits()
+        };
+        let v = check(&robot, &slow, &half).unwrap_err();
+        assert!(matches!(v.exceeded, Exceeded::Current { .. }), "{v}");
+        let scaled = Limits {
+            slows_where_short: true,
+            ..half
+        };
+        let r = check(&robot, &slow, &scaled).unwrap();
+        assert_eq!(
+            r.current_a.iter().map(|p| p.value).fold(0.0, f64::max),
+            peak
+        );
+        let v = check(
+            &robot,
+            &fast,
+            &Limits {
+                slows_where_short: true,
+                ..limits()
+            },
+        )
+        .unwrap_err();
+        assert!(matches!(v.exceeded, Exceeded::Voltage { .. }), "{v}");
         assert_eq!(
             Violation {
                 t_s: 0.0123,
