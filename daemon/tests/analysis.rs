@@ -753,5 +753,12 @@ fn a_time_scaled_run_is_analysed_with_the_time_its_path_gave_up() {
     assert!(o.status.success());
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(report.contains("path lag (time scaling)"), "{report}");
+    // Replay rebuilds the path clock from the recorded configuration: every command again.
+    let o = quartet(&["replay", rec.to_str().unwrap()]);
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && said.contains("reproduced bit for bit"),
+        "{said}"
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
