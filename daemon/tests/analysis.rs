@@ -723,7 +723,8 @@ fn a_time_scaled_run_is_analysed_with_the_time_its_path_gave_up() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.contains("0.60: beyond it the reference slows"), "{out}");
     let (o, rec) = demo(true);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{table}");
     let out = d.join("out");
     let m = analyze_json(&[rec.to_str().unwrap()], &out);
     let t = &m["tracking"];
@@ -735,6 +736,12 @@ fn a_time_scaled_run_is_analysed_with_the_time_its_path_gave_up() {
     eprintln!("lag {max} s ({last} at the end); RMS {rms} mm");
     // The lag grows while the rate is below 1 and never shrinks: its end is its largest.
     assert!(max > 1e-3 && max < 0.05 && last == max, "{max} {last}");
+    // The daemon's own table says the same (in ms, to 0.1).
+    let said = table_value(&table, "time scaling          the reference");
+    assert!(
+        (said - last * 1e3).abs() <= 0.05 + 1e-9,
+        "{said} ms against {last} s"
+    );
     // In one process the same motion on the loop's time: 0.152 mm RMS; time-scaled 0.071.
     assert!(rms < 0.1, "{rms} mm");
     // Within the limit (the recorded current is a float: 0.6 rounded once).

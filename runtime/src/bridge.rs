@@ -264,6 +264,11 @@ impl Bridge {
         self.path.as_ref().map_or(t, |c| t - c.lag())
     }
 
+    /// With `[time_scaling]`: how far the path time is behind the trajectory's time (s).
+    pub fn path_lag(&self) -> Option<f64> {
+        self.path.as_ref().map(PathClock::lag)
+    }
+
     /// The current trajectory begins (again) at this cycle.
     fn restart_trajectory(&mut self) {
         self.k_traj0 = self.k;

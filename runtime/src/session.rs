@@ -94,6 +94,9 @@ pub struct SessionResult {
     pub max_error_m: f64,
     /// ∫Σu² dt (N² m² s).
     pub motor_load: f64,
+    /// How far time scaling left the reference behind its trajectory's time at the end
+    /// (s); `None` without `[time_scaling]`.
+    pub path_lag_s: Option<f64>,
     /// Time in Running (s).
     pub running_s: f64,
     /// Real-time scheduling warnings.
@@ -344,6 +347,7 @@ pub fn run_session(
         rms_error_m: (bridge.err_sq_sum / n).sqrt(),
         max_error_m: bridge.err_max,
         motor_load: bridge.motor_load,
+        path_lag_s: bridge.path_lag(),
         running_s: bridge.running_cycles as f64 * cfg.period_s(),
         warnings,
         recorder,
@@ -445,6 +449,12 @@ impl SessionResult {
             self.max_error_m * 1e3,
             self.motor_load
         );
+        if let Some(lag) = self.path_lag_s {
+            s += &format!(
+                "  time scaling          the reference {:.1} ms behind its trajectory's time\n",
+                lag * 1e3
+            );
+        }
         s += &format!(
             "  {:<22} {:>10} {:>10} {:>10} {:>10}\n",
             "deadline (µs)", "p50", "p99", "p99.9", "max"
