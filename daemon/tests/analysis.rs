@@ -21,10 +21,7 @@ fn quartet(args: &[&str]) -> Output {
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("quartet-analysis-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    quartet_testkit::fresh_dir("analysis", name)
 }
 
 /// A lockstep demo recording; returns its path and the daemon's results table.

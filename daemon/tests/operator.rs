@@ -11,10 +11,7 @@ use std::time::{Duration, Instant};
 use quartet_testkit::Proc;
 
 fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("quartet-op-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    quartet_testkit::fresh_dir("op", name)
 }
 
 fn s(p: &Path) -> &str {

@@ -10,10 +10,7 @@ use std::time::Duration;
 use quartet_testkit::{wait_until, Proc};
 
 fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("quartet-recordings-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    quartet_testkit::fresh_dir("recordings", name)
 }
 
 fn quartet(args: &[&str]) -> std::process::Output {

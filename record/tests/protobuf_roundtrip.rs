@@ -11,10 +11,7 @@ use quartet_record::read::{read, read_bytes, ReadOptions};
 use quartet_record::{CycleRecord, Dir, FrameRecord, Record, Recorder, RunInfo, SafetyState};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("quartet-record-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    quartet_testkit::fresh_dir("record", name)
 }
 
 const RUN: RunInfo = RunInfo {

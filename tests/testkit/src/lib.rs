@@ -261,6 +261,16 @@ pub fn run(name: &str, cmd: Command, timeout: Duration) -> Output {
     Proc::spawn(name, cmd).finish("exit", timeout)
 }
 
+/// An empty directory of this test process under the system's temporary directory:
+/// `quartet-{suite}-{pid}-{name}`, emptied first (a test's leftovers from a crashed run of the
+/// same pid never leak into the next).
+pub fn fresh_dir(suite: &str, name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("quartet-{suite}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap_or_else(|e| panic!("creating {}: {e}", d.display()));
+    d
+}
+
 /// Runs `program ARGS…` to completion within `timeout`, named after the program's file name
 /// and its first argument in failure messages.
 pub fn run_program(program: &str, args: &[&str], timeout: Duration) -> Output {
