@@ -476,7 +476,7 @@ pub fn write_csv(path: &Path, cycles: &[Cycle]) -> std::io::Result<()> {
     let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
     writeln!(
         f,
-        "t_s,x_ref_m,y_ref_m,psi_ref_rad,x_m,y_m,psi_rad,x_est_m,y_est_m,psi_est_rad,u1_nm,u2_nm,u3_nm,u4_nm,h_x_n,h_y_n,h_psi_nm,s1_nm,s2_nm,s3_nm,s4_nm,unprod1_nm,unprod2_nm,unprod3_nm,unprod4_nm,gpc_cost,projection"
+        "t_s,x_ref_m,y_ref_m,psi_ref_rad,x_m,y_m,psi_rad,x_est_m,y_est_m,psi_est_rad,u1_nm,u2_nm,u3_nm,u4_nm,h_x_n,h_y_n,h_psi_nm,s1_nm,s2_nm,s3_nm,s4_nm,unprod1_nm,unprod2_nm,unprod3_nm,unprod4_nm,gpc_cost,projection,tau_s"
     )?;
     for c in cycles {
         let mut row = vec![c.t];
@@ -489,6 +489,7 @@ pub fn write_csv(path: &Path, cycles: &[Cycle]) -> std::io::Result<()> {
         row.extend(c.out.unproductive.iter());
         row.push(c.out.cost);
         row.push(c.projection as u8 as f64);
+        row.push(c.tau); // the path time: t unless the reference is time-scaled
         let txt: Vec<String> = row.iter().map(|v| format!("{v}")).collect();
         writeln!(f, "{}", txt.join(","))?;
     }
