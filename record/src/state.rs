@@ -98,6 +98,12 @@ pub enum Reason {
     Workspace(WorkspaceCause),
     /// Too many overruns in the window (cycles whose computation outlasted the period).
     Overruns,
+    /// Time scaling left the reference further behind its trajectory's time than
+    /// `safety.max_path_lag_s`: the drives cannot follow the motion even slowed.
+    PathLag {
+        /// How far behind (ms, rounded down).
+        ms: u32,
+    },
     /// The host stalled the loop for longer than `safety.stall_limit_ms`.
     Stall {
         /// How long the wake-up came late (ms, rounded down).
@@ -276,6 +282,9 @@ impl Reason {
             ),
             Reason::Overruns => "too many overruns".into(),
             Reason::Stall { ms } => format!("the host stalled the loop for {ms} ms"),
+            Reason::PathLag { ms } => format!(
+                "time scaling left the reference {ms} ms behind its trajectory: the drives cannot follow it"
+            ),
             Reason::HeartbeatLost { drive, ms } => {
                 format!("heartbeat of drive {drive} lost: silent for {ms} ms")
             }

@@ -739,7 +739,16 @@ impl Bridge {
                     }
                     apply = true;
                     let e = (x_ref - self.est.pose()).fixed_rows::<2>(0).norm();
-                    if e > self.cfg.safety.max_tracking_error_mm * 1e-3 {
+                    let lag = self.path.as_ref().map_or(0.0, PathClock::lag);
+                    if lag > self.cfg.safety.max_path_lag_s {
+                        // Time scaling could not bring the drives within reach: the
+                        // motion cannot be followed even slowed (a blocked robot).
+                        currents = Vector4::zeros();
+                        apply = false;
+                        Outcome::Failed(Reason::PathLag {
+                            ms: (lag * 1e3) as u32,
+                        })
+                    } else if e > self.cfg.safety.max_tracking_error_mm * 1e-3 {
                         currents = Vector4::zeros();
                         apply = false;
                         Outcome::TrackingError

@@ -100,6 +100,10 @@ pub struct SafetyConfig {
     /// Safe-stop when the estimated pose is further than this from the reference (mm),
     /// (0, 1000]: the workspace is half a metre across.
     pub max_tracking_error_mm: f64,
+    /// With `[time_scaling]`: safe-stop when the reference has fallen further than this
+    /// behind its trajectory's time (s), (0, 3600]: a motion the drives cannot follow even
+    /// slowed (a blocked robot) ends with its cause instead of waiting.
+    pub max_path_lag_s: f64,
     /// Safe-stop when cond(A) of the estimated pose exceeds this (singularity), (1, 1e6].
     pub max_condition: f64,
     /// A trajectory is refused before it runs, and a running one safe-stops, where the
@@ -125,6 +129,7 @@ impl Default for SafetyConfig {
             stall_limit_ms: 10.0,
             current_limit_a: 6.0,
             max_tracking_error_mm: 10.0,
+            max_path_lag_s: 1.0,
             max_condition: 200.0,
             max_scaled_condition: 10.0,
             enable_timeout_s: 0.5,
@@ -483,6 +488,12 @@ impl DaemonConfig {
             s.max_tracking_error_mm,
         )?;
         check(
+            pos(s.max_path_lag_s) && s.max_path_lag_s <= 3600.0,
+            "safety.max_path_lag_s",
+            "must be in (0, 3600] s",
+            s.max_path_lag_s,
+        )?;
+        check(
             s.max_condition > 1.0 && s.max_condition <= 1e6,
             "safety.max_condition",
             "must be in (1, 1e6]",
@@ -621,6 +632,7 @@ mod tests {
             ("[safety]\nramp_down_s = 1e9", "safety.ramp_down_s"),
             ("[safety]\nramp_down_s = 1e300", "safety.ramp_down_s"),
             ("[safety]\nramp_down_s = nan", "safety.ramp_down_s"),
+            ("[safety]\nmax_path_lag_s = 0", "safety.max_path_lag_s"),
             ("[time_scaling]\nmin_rate = 1", "time_scaling.min_rate"),
             ("[time_scaling]\nmin_rate = -0.1", "time_scaling.min_rate"),
             (

@@ -1092,3 +1092,43 @@ fn time_scaling_slows_the_reference_where_the_drives_fall_short() {
     let traj_end = Trajectory::fig7().sample(100.0).x;
     assert!((end - traj_end).norm() < 1e-12, "{end:?}");
 }
+
+#[test]
+fn a_motion_the_drives_cannot_follow_even_slowed_safe_stops_at_the_path_lag_limit() {
+    // Fig. 7 at 1.5× with the drives limited to 0.3 A (half of what they need): time scaling
+    // slows the reference, which still falls behind; at 20 ms behind (before the tracking
+    // error's 10 mm, reached in cycle 670 with a 0.1 s limit), safe-stop naming it, with
+    // the currents zero from that cycle on.
+    let mut cfg = DaemonConfig {
+        controller: ControllerKind::GpcConstrained,
+        ..DaemonConfig::default()
+    };
+    cfg.safety.current_limit_a = 0.3;
+    cfg.safety.max_path_lag_s = 0.02;
+    cfg.time_scaling.enabled = true;
+    let mut rig = Rig::with(cfg, FaultPlan::default(), Trajectory::fig7_faster(1.5));
+    rig.run_until(300, |r| r.bridge.state() == SafetyState::Running);
+    rig.run_until(4000, |r| r.bridge.state() != SafetyState::Running);
+    let (k, to, why) = *rig.events.last().unwrap();
+    eprintln!("cycle {k}: {to:?} {why:?}");
+    let Reason::PathLag { ms } = rig.bridge.reason() else {
+        panic!("{:?}", rig.events)
+    };
+    assert!((20..=21).contains(&ms), "{ms} ms");
+    assert!(
+        rig.bridge
+            .reason()
+            .describe()
+            .contains(&format!("{ms} ms behind")),
+        "{}",
+        rig.bridge.reason().describe()
+    );
+    let r = rig.bridge.last();
+    assert_eq!(r.i_cmd, [0.0; 4], "zero current in the cycle it stops");
+    // The reference of that cycle was within the limit; the cycle's advance passed it.
+    assert!(
+        r.path_lag_s > 0.019 && r.path_lag_s <= 0.02,
+        "{}",
+        r.path_lag_s
+    );
+}
