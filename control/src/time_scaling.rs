@@ -21,8 +21,6 @@
 //! 1/s that added acceleration is at most the trajectory's speed per second: 0.080 and
 //! 0.071 mm. Knows no clock: the period is given.
 
-use quartet_model::kinematics::Pose;
-use quartet_model::trajectory::Trajectory;
 use serde::{Deserialize, Serialize};
 
 /// `[time_scaling]`: slow the reference along its path where the constrained GPC reports
@@ -96,12 +94,10 @@ impl PathClock {
         self.lag = 0.0;
     }
 
-    /// The reference poses x(k+1) … x(k+n) from the path time `tau` at the current rate.
-    pub fn preview(&self, traj: &Trajectory, tau: f64, out: &mut [Pose]) {
-        let dt = self.rate * self.period;
-        for (j, o) in out.iter_mut().enumerate() {
-            *o = traj.sample(tau + (j + 1) as f64 * dt).x;
-        }
+    /// The path time between this cycle and the next (s), σ T: the spacing of the GPC's
+    /// preview, `Trajectory::preview(τ, step, …)`.
+    pub fn step(&self) -> f64 {
+        self.rate * self.period
     }
 
     /// One cycle on: the path advances at this cycle's rate, then the rate follows this
@@ -119,6 +115,8 @@ impl PathClock {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use quartet_model::kinematics::Pose;
+    use quartet_model::trajectory::Trajectory;
 
     fn clock(min_rate: f64) -> PathClock {
         let cfg = TimeScalingConfig {
@@ -194,8 +192,9 @@ mod tests {
         let rate = c.rate();
         assert!((rate - 0.5).abs() < 1e-9);
         let tau = 0.25 - c.lag();
+        assert_eq!(c.step(), rate * 1e-3);
         let mut w = [Pose::zeros(); 3];
-        c.preview(&traj, tau, &mut w);
+        traj.preview(tau, c.step(), &mut w);
         for (j, p) in w.iter().enumerate() {
             assert_eq!(*p, traj.sample(tau + (j + 1) as f64 * rate * 1e-3).x);
         }

@@ -854,12 +854,8 @@ impl Bridge {
             .drive_angles(&x_ref)
             .map_err(|_| Reason::Workspace(WorkspaceCause::Reference))?;
         let n = self.ctl.preview_len();
-        match &self.path {
-            Some(c) => c.preview(&self.traj, t_run, &mut self.preview[..n]),
-            None => self
-                .traj
-                .preview(t_run, self.period, &mut self.preview[..n]),
-        }
+        let step = self.path.as_ref().map_or(self.period, PathClock::step);
+        self.traj.preview(t_run, step, &mut self.preview[..n]);
         let inp = ControlInput {
             q1_meas: *q1_meas,
             q1_ref,

@@ -212,10 +212,8 @@ pub fn simulate(
         let q1_ref = nominal.drive_angles(&x_ref).map_err(kin)?;
         let conf = nominal.inverse_kinematics(&est.pose()).map_err(kin)?;
         let a = nominal.jacobian(&conf).map_err(kin)?.input_matrix();
-        match &clock {
-            Some(c) => c.preview(&sc.trajectory, tau, &mut preview),
-            None => sc.trajectory.preview(t, sc.period_s, &mut preview),
-        }
+        let step = clock.as_ref().map_or(sc.period_s, PathClock::step);
+        sc.trajectory.preview(tau, step, &mut preview);
         let projection = sc.projection_on_at_s.is_some_and(|ts| t >= ts);
         if sc.projection_on_at_s.is_some() {
             ctl.set_projection(projection);
