@@ -198,18 +198,13 @@ fn tracking(cycles: &[Cycle], t_end: f64) -> Value {
         .map(|c| position_error(&c.x_ref, &c.x_true))
         .collect();
     let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
-    let psi_rms = (sel
-        .iter()
-        .map(|c| (c.x_ref.z - c.x_est.z).powi(2))
-        .sum::<f64>()
-        / sel.len() as f64)
-        .sqrt();
+    let psi: Vec<f64> = sel.iter().map(|c| c.x_ref.z - c.x_est.z).collect();
     json!({
         "rms_error_mm": mm(rms_of(&obs)),
         "max_error_mm": mm(max(&obs)),
         "true_rms_error_mm": mm(rms_of(&tru)),
         "true_max_error_mm": mm(max(&tru)),
-        "psi_rms_error_deg": psi_rms.to_degrees(),
+        "psi_rms_error_deg": rms_of(&psi).to_degrees(),
         "motor_load": motor_load(cycles, 1e-3),
         "max_torque_nm": cycles.iter().map(|c| c.u.amax()).fold(0.0, f64::max),
     })
@@ -448,19 +443,15 @@ fn limits(
         runs.push((name.to_string(), cycles));
     }
     let rms = |k: &str| summary[k]["rms_error_mm"].as_f64().unwrap_or(f64::NAN);
-    let ratios = [
-        (
-            "rms_ratio_constrained_to_clipped",
-            rms("gpc-constrained") / rms("gpc"),
-        ),
-        (
-            "rms_ratio_scaled_to_clipped",
-            rms("gpc-constrained-scaled") / rms("gpc"),
-        ),
-    ];
-    for (key, ratio) in ratios {
-        summary.insert(key.into(), json!(ratio));
-    }
+    let (constrained, scaled) = (
+        rms("gpc-constrained") / rms("gpc"),
+        rms("gpc-constrained-scaled") / rms("gpc"),
+    );
+    summary.insert(
+        "rms_ratio_constrained_to_clipped".into(),
+        json!(constrained),
+    );
+    summary.insert("rms_ratio_scaled_to_clipped".into(), json!(scaled));
     summary.insert(
         "units".into(),
         json!({"motor_load": "N^2 m^2 s", "angle": "between requested and delivered generalized force, h_psi / psi_weight"}),
