@@ -75,6 +75,12 @@ fn write(rec: &mut Recorder, cycles: std::ops::Range<u64>) {
     }
 }
 
+/// How both tests read: frames kept, no progress line.
+const FRAMES_KEPT: ReadOptions = ReadOptions {
+    keep_frames: true,
+    progress: false,
+};
+
 #[test]
 fn every_frame_and_cycle_reads_back_in_cycle_order() {
     let d = tmp("roundtrip");
@@ -84,14 +90,7 @@ fn every_frame_and_cycle_reads_back_in_cycle_order() {
     // 25 cycles × 3 messages, and the frames of each direction in 3 batches (10, 10, 5).
     let stats = rec.finish(0).unwrap();
     assert_eq!(stats.messages, 25 * 3 + 2 * 3);
-    let r = read(
-        &path,
-        ReadOptions {
-            keep_frames: true,
-            progress: false,
-        },
-    )
-    .unwrap();
+    let r = read(&path, FRAMES_KEPT).unwrap();
     assert!(
         r.recovery.complete && !r.recovery.damaged(),
         "{:?}",
@@ -139,15 +138,7 @@ fn a_killed_recorder_leaves_the_frames_of_every_closed_chunk() {
     rec.tick().unwrap();
     write(&mut rec, 5..8); // in the open chunk only: lost with the process
     let bytes = std::fs::read(&path).unwrap(); // what a SIGKILL leaves
-    let r = read_bytes(
-        &path,
-        &bytes,
-        ReadOptions {
-            keep_frames: true,
-            progress: false,
-        },
-    )
-    .unwrap();
+    let r = read_bytes(&path, &bytes, FRAMES_KEPT).unwrap();
     assert!(!r.recovery.complete);
     assert_eq!(
         r.cycles.iter().map(|c| c.k).collect::<Vec<_>>(),
