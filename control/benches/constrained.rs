@@ -123,18 +123,20 @@ fn main() {
     let cfg = ControlConfig::default();
     let cs = cases(&robot, &cfg);
     let wt = Weights::new(cfg.gpc.lambda_abs, cfg.gpc.psi_weight_m_per_rad);
+    let dynamics: Vec<_> = cs
+        .iter()
+        .map(|c| robot.reduced(&c.x, &c.v).unwrap())
+        .collect();
     let inputs: Vec<ControlInput> = cs
         .iter()
-        .map(|c| {
-            let conf = robot.inverse_kinematics(&c.x).unwrap();
-            ControlInput {
-                q1_meas: conf.q1(),
-                q1_ref: conf.q1(),
-                x_est: c.x,
-                xdot_est: c.v,
-                a: robot.jacobian(&conf).unwrap().input_matrix(),
-                preview: &c.preview,
-            }
+        .zip(&dynamics)
+        .map(|(c, d)| ControlInput {
+            q1_meas: d.config.q1(),
+            q1_ref: d.config.q1(),
+            x_est: c.x,
+            xdot_est: c.v,
+            dynamics: d,
+            preview: &c.preview,
         })
         .collect();
     let mut out = ControlOutput::default();

@@ -15,6 +15,7 @@ use quartet_control::gpc::dense::DenseSolver;
 use quartet_control::gpc::model::{discretise, state, Weights};
 use quartet_control::gpc::riccati::RiccatiSolver;
 use quartet_control::{ControlConfig, ControlInput, ControlOutput, Controller, ControllerKind};
+use quartet_model::dynamics::Reduced;
 use quartet_model::integrate::{advance, MechState};
 use quartet_model::kinematics::Pose;
 use quartet_model::trajectory::Trajectory;
@@ -22,6 +23,8 @@ use quartet_model::{Description, Robot};
 
 struct Setup {
     nominal: Robot,
+    /// The nominal reduced dynamics at (x, v), as the estimator hands them over.
+    dynamics: Reduced,
     plant: Robot,
     x: Pose,
     v: Vector3<f64>,
@@ -34,10 +37,13 @@ fn setup() -> Setup {
     let tr = Trajectory::fig7();
     let t = 1.2;
     let s = tr.sample(t);
+    let nominal = Robot::nominal(&d);
+    let x = s.x + Vector3::new(1e-4, -5e-5, 1e-3);
     Setup {
-        nominal: Robot::nominal(&d),
+        dynamics: nominal.reduced(&x, &s.xdot).unwrap(),
+        nominal,
         plant: Robot::as_built(&d),
-        x: s.x + Vector3::new(1e-4, -5e-5, 1e-3),
+        x,
         v: s.xdot,
         tr,
         t,
@@ -72,14 +78,13 @@ fn gpc_solve(c: &mut Criterion) {
     g.finish();
 }
 
-fn input<'a>(s: &Setup, preview: &'a [Pose]) -> ControlInput<'a> {
-    let conf = s.nominal.inverse_kinematics(&s.x).unwrap();
+fn input<'a>(s: &'a Setup, preview: &'a [Pose]) -> ControlInput<'a> {
     ControlInput {
-        q1_meas: conf.q1(),
+        q1_meas: s.dynamics.config.q1(),
         q1_ref: s.nominal.drive_angles(&s.tr.sample(s.t).x).unwrap(),
         x_est: s.x,
         xdot_est: s.v,
-        a: s.nominal.jacobian(&conf).unwrap().input_matrix(),
+        dynamics: &s.dynamics,
         preview,
     }
 }

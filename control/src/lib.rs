@@ -18,7 +18,8 @@ pub mod projection;
 pub mod psd;
 pub mod time_scaling;
 
-use nalgebra::{Matrix3x4, Vector3, Vector4};
+use nalgebra::{Vector3, Vector4};
+use quartet_model::dynamics::Reduced;
 use quartet_model::kinematics::{KinematicsError, Pose};
 use quartet_model::Robot;
 
@@ -35,8 +36,10 @@ pub struct ControlInput<'a> {
     pub x_est: Pose,
     /// Estimated velocity.
     pub xdot_est: Vector3<f64>,
-    /// Input matrix A = Rᵀ T of the nominal model at the estimate.
-    pub a: Matrix3x4<f64>,
+    /// The nominal model's reduced dynamics (17)–(19) at the estimate (x̂, ẋ̂), as the
+    /// estimator found them for its next prediction: their input matrix A = Rᵀ T is the
+    /// DEMUX's and the projection's, the GPC linearises them.
+    pub dynamics: &'a Reduced,
     /// Reference poses x(k+1), …, x(k+N).
     pub preview: &'a [Pose],
 }
@@ -190,15 +193,14 @@ mod tests {
         let mut preview = vec![Pose::zeros(); gpc.preview_len()];
         let s = tr.sample(1.2);
         let x = s.x + Vector3::new(1e-4, -5e-5, 1e-3);
-        let conf = robot.inverse_kinematics(&x).unwrap();
-        let (q1_meas, q1_ref) = (conf.q1(), robot.drive_angles(&s.x).unwrap());
-        let a = robot.jacobian(&conf).unwrap().input_matrix();
+        let dynamics = robot.reduced(&x, &s.xdot).unwrap();
+        let (q1_meas, q1_ref) = (dynamics.config.q1(), robot.drive_angles(&s.x).unwrap());
         let base = ControlInput {
             q1_meas,
             q1_ref,
             x_est: x,
             xdot_est: s.xdot,
-            a,
+            dynamics: &dynamics,
             preview: &[],
         };
         for k in 0..5 {

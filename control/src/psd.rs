@@ -91,7 +91,7 @@ impl Psd {
         self.deriv = self.deriv * (tf / (tf + t)) + de * (self.cfg.kd_nm_s_per_rad / (tf + t));
         let p = self
             .inverse
-            .projection(&inp.a)
+            .projection(&inp.dynamics.input)
             .ok_or(ControlError::Singular)?;
         if let Some(u) = self.take_over.take() {
             let l = self.torque_limit;
@@ -118,7 +118,7 @@ impl Psd {
             .map(|s| s.clamp(-self.torque_limit, self.torque_limit));
 
         out.u = e * self.cfg.kp_nm_per_rad + self.sum + self.deriv;
-        out.h = inp.a * out.u;
+        out.h = inp.dynamics.input * out.u;
         out.sum = self.sum;
         out.unproductive = (Matrix4::identity() - p) * self.sum;
         out.cost = 0.0;

@@ -114,8 +114,7 @@ impl Robot {
         let mass = r.transpose() * mr;
         let bias_s = self.acceleration_bias(&config, &jacobian, xdot);
         let bias = mr.transpose() * bias_s; // Rᵀ M Ṙẋ (M diagonal)
-        let sdot = r * xdot;
-        let force = r.transpose() * self.applied_forces(&config.s(), &sdot);
+        let force = self.reduced_forces(&config, &r, xdot);
         Ok(Reduced {
             config,
             jacobian,
@@ -124,6 +123,27 @@ impl Robot {
             force,
             input: jacobian.input_matrix(),
         })
+    }
+
+    /// Rᵀ g(s, R ẋ): the applied forces of eq. (1) in generalized forces.
+    fn reduced_forces(
+        &self,
+        config: &Configuration,
+        r: &RMat,
+        xdot: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        r.transpose() * self.applied_forces(&config.s(), &(r * xdot))
+    }
+
+    /// The reduced dynamics `red`, found by a robot with this one's geometry and masses at
+    /// (x, `xdot`), with this robot's applied forces (friction, gravity, external wrench)
+    /// in place of that robot's: what `self.reduced(x, xdot)` gives, bit for bit, without
+    /// the kinematics, the mass matrix and the bias again. Real-time safe.
+    pub fn reduced_with_own_forces(&self, red: &Reduced, xdot: &Vector3<f64>) -> Reduced {
+        Reduced {
+            force: self.reduced_forces(&red.config, &red.jacobian.r(), xdot),
+            ..*red
+        }
     }
 
     /// Kinetic energy ½ ṡᵀ M ṡ = ½ ẋᵀ Rᵀ M R ẋ (J).

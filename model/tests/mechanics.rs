@@ -237,3 +237,32 @@ fn the_model_with_generalized_forces_gives_the_dae_acceleration() {
         );
     }
 }
+
+#[test]
+fn the_reduced_dynamics_with_another_models_forces_are_that_models_bit_for_bit() {
+    // The GPC's model: the nominal robot without Coulomb friction; here also tilted and
+    // pushed, so that every applied force differs.
+    let n = nominal();
+    let mut other = n.clone();
+    other.friction.drive_coulomb = 0.0;
+    other.gravity = nalgebra::Vector2::new(0.3, -0.2);
+    other.external_wrench = Vector3::new(1.5, -0.5, 0.02);
+    let v = Vector3::new(0.04, -0.03, 0.2);
+    for x in poses() {
+        let want = other.reduced(&x, &v).unwrap();
+        let from_nominal = n.reduced(&x, &v).unwrap();
+        let got = other.reduced_with_own_forces(&from_nominal, &v);
+        assert_ne!(from_nominal.force, want.force, "the forces differ at {x:?}");
+        assert_eq!(
+            (got.force, got.mass, got.bias, got.input, got.config.s()),
+            (
+                want.force,
+                want.mass,
+                want.bias,
+                want.input,
+                want.config.s()
+            ),
+            "at {x:?}"
+        );
+    }
+}

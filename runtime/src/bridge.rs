@@ -829,12 +829,20 @@ impl Bridge {
         rec: &mut CycleRecord,
     ) -> Result<(), Reason> {
         let x_est = self.est.pose();
-        let conf = self.nominal.inverse_kinematics(&x_est).map_err(workspace)?;
-        let a = self
-            .nominal
-            .jacobian(&conf)
-            .map_err(workspace)?
-            .input_matrix();
+        // The nominal dynamics at the estimate, as the estimator found them (its inverse
+        // kinematics and Jacobian there): Err where the estimate has no kinematic solution.
+        let fallback;
+        let dynamics = match self.est.dynamics() {
+            Some(d) => d.map_err(workspace)?,
+            None => {
+                fallback = self
+                    .nominal
+                    .reduced(&x_est, &self.est.velocity())
+                    .map_err(workspace)?;
+                &fallback
+            }
+        };
+        let a = dynamics.input;
         // Near a singularity: raw cond(A) (N and N m mixed: its number is the units') and the
         // unit-consistent cond(D A) of check-trajectory, D = diag(1, 1, 1/platform radius).
         conditioning(&a, &self.limits).map_err(|e| {
@@ -861,7 +869,7 @@ impl Bridge {
             q1_ref,
             x_est,
             xdot_est: self.est.velocity(),
-            a,
+            dynamics,
             preview: &self.preview[..n],
         };
         self.ctl

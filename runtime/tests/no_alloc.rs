@@ -140,15 +140,13 @@ fn controller_steps_estimator_and_plant_do_not_allocate() {
                     let t = 0.4 + k as f64 * period; // through the start of the motion
                     let q1 = plant.drive_angles(&mech.x).unwrap();
                     est.update(&nominal, &q1, &u, &out.disturbance).unwrap();
-                    let conf = nominal.inverse_kinematics(&est.pose()).unwrap();
-                    let a = nominal.jacobian(&conf).unwrap().input_matrix();
                     tr.preview(t, period, &mut preview);
                     let inp = ControlInput {
                         q1_meas: q1,
                         q1_ref: nominal.drive_angles(&tr.sample(t).x).unwrap(),
                         x_est: est.pose(),
                         xdot_est: est.velocity(),
-                        a,
+                        dynamics: est.dynamics().unwrap().unwrap(),
                         preview: &preview,
                     };
                     ctl.step(&inp, &mut out).unwrap();

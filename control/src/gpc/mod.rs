@@ -20,7 +20,7 @@ use quartet_model::Robot;
 
 use self::constrained::ConstrainedSolver;
 use self::dense::DenseSolver;
-use self::model::{discretise, state, Discrete, Vec6, Weights};
+use self::model::{discretise_reduced, state, Discrete, Vec6, Weights};
 use self::riccati::RiccatiSolver;
 use super::config::{GpcConfig, GpcSolver};
 use super::projection::Inverse;
@@ -124,7 +124,12 @@ impl Gpc {
             });
         }
         let x0 = state(&inp.x_est, &inp.xdot_est);
-        let mut m = discretise(&self.model, &inp.x_est, &inp.xdot_est, self.period)
+        // The nominal dynamics at the estimate with the model's own forces (Coulomb
+        // friction left out): what `self.model.reduced(x̂, ẋ̂)` gives, bit for bit.
+        let red = self
+            .model
+            .reduced_with_own_forces(inp.dynamics, &inp.xdot_est);
+        let mut m = discretise_reduced(&self.model, &red, &inp.xdot_est, self.period)
             .map_err(ControlError::Kinematics)?;
         if self.incremental {
             if let (true, Some((x_last, m_last))) = (self.cfg.disturbance_estimate, &self.last) {

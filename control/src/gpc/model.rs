@@ -9,6 +9,7 @@
 //! the incremental form). Discretisation: exp of the augmented matrix [[A_c, B_c, c], 0] T.
 
 use nalgebra::{Matrix3, Matrix3x4, SMatrix, SVector, Vector3};
+use quartet_model::dynamics::Reduced;
 use quartet_model::kinematics::{KinematicsError, Pose, SVec};
 use quartet_model::Robot;
 
@@ -49,7 +50,17 @@ pub fn discretise(
     xdot: &Vector3<f64>,
     period: f64,
 ) -> Result<Discrete, KinematicsError> {
-    let red = model.reduced(x, xdot)?;
+    discretise_reduced(model, &model.reduced(x, xdot)?, xdot, period)
+}
+
+/// [`discretise`] from `model`'s reduced dynamics `red` at (x, ẋ), already at hand.
+/// Real-time safe.
+pub fn discretise_reduced(
+    model: &Robot,
+    red: &Reduced,
+    xdot: &Vector3<f64>,
+    period: f64,
+) -> Result<Discrete, KinematicsError> {
     let minv = red
         .mass
         .try_inverse()

@@ -22,17 +22,14 @@ pub fn controller_step(cfg: &DaemonConfig, desc: &Description) -> Result<(Work, 
     let t = 1.2;
     let s = tr.sample(t);
     let x_est: Pose = s.x + Vector3::new(1e-4, -5e-5, 1e-3);
-    let conf = robot
-        .inverse_kinematics(&x_est)
+    // The nominal dynamics at the estimate, as the bridge's estimator hands them over.
+    let dynamics = robot
+        .reduced(&x_est, &s.xdot)
         .context("the compute floor's input pose")?;
-    let q1_meas = conf.q1();
+    let q1_meas = dynamics.config.q1();
     let q1_ref = robot
         .drive_angles(&s.x)
         .context("the compute floor's reference pose")?;
-    let a = robot
-        .jacobian(&conf)
-        .context("the compute floor's Jacobian")?
-        .input_matrix();
     // The daemon's controller as the bridge builds it (knowing the loop's current limit).
     let mut ctl = cfg.controller(cfg.controller, &robot);
     let mut preview = vec![Pose::zeros(); ctl.preview_len()];
@@ -48,7 +45,7 @@ pub fn controller_step(cfg: &DaemonConfig, desc: &Description) -> Result<(Work, 
             q1_ref,
             x_est,
             xdot_est: s.xdot,
-            a,
+            dynamics: &dynamics,
             preview: &preview,
         };
         ctl.step(std::hint::black_box(&input), &mut out)

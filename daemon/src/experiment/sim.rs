@@ -210,8 +210,8 @@ pub fn simulate(
         let (tau, path_rate) = clock.as_ref().map_or((t, 1.0), |c| (t - c.lag(), c.rate()));
         let x_ref = sc.trajectory.sample(tau).x;
         let q1_ref = nominal.drive_angles(&x_ref).map_err(kin)?;
-        let conf = nominal.inverse_kinematics(&est.pose()).map_err(kin)?;
-        let a = nominal.jacobian(&conf).map_err(kin)?.input_matrix();
+        let dynamics = est.dynamics().expect("updated above").map_err(kin)?;
+        let a = dynamics.input;
         let step = clock.as_ref().map_or(sc.period_s, PathClock::step);
         sc.trajectory.preview(tau, step, &mut preview);
         let projection = sc.projection_on_at_s.is_some_and(|ts| t >= ts);
@@ -223,7 +223,7 @@ pub fn simulate(
             q1_ref,
             x_est: est.pose(),
             xdot_est: est.velocity(),
-            a,
+            dynamics,
             preview: &preview,
         };
         ctl.step(&inp, &mut out)
