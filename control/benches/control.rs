@@ -1,5 +1,6 @@
 //! Benchmarks of the control path (criterion): the GPC solve, dense vs structured, at
-//! N = 10, 20, 40; the full GPC step (linearise, discretise, solve, DEMUX); one PSD +
+//! N = 10, 20, 40; the full GPC step (linearise the nominal dynamics at the estimate, which
+//! the estimator hands over, discretise, solve, DEMUX); one PSD +
 //! projection step; one simulated second of the plant; one cycle's share of the daemon's
 //! check of a start-up approach (8 samples of `check_span`).
 //!
