@@ -10,7 +10,7 @@ use quartet_dbc::transport::{Bus, BusEvent, Received};
 use quartet_dbc::{CanFrame, FaultCode};
 use quartet_model::kinematics::{KinematicsError, Pose};
 use quartet_model::trajectory::check::{
-    check_span, conditioning, Exceeded, Limits, Report, Violation,
+    check_span, within_conditioning, Exceeded, Limits, Report, Violation,
 };
 use quartet_model::trajectory::Trajectory;
 use quartet_model::Robot;
@@ -845,7 +845,7 @@ impl Bridge {
         let a = dynamics.input;
         // Near a singularity: raw cond(A) (N and N m mixed: its number is the units') and the
         // unit-consistent cond(D A) of check-trajectory, D = diag(1, 1, 1/platform radius).
-        conditioning(&a, &self.limits).map_err(|e| {
+        within_conditioning(&a, &self.limits).map_err(|e| {
             Reason::Workspace(match e {
                 Exceeded::ScaledCondition { value, .. } => WorkspaceCause::ScaledCondition {
                     milli: (value * 1e3).round() as u32,

@@ -197,6 +197,37 @@ pub fn conditioning(a: &Matrix3x4<f64>, limits: &Limits) -> Result<(f64, f64), E
     Ok((cond, scaled))
 }
 
+/// An upper bound on cond(A) from two invariants of the Gram matrix G = A Aᵀ (3 × 3,
+/// symmetric positive definite, eigenvalues λ₁ ≥ λ₂ ≥ λ₃ > 0): λ₃ = det G / (λ₁ λ₂) and
+/// λ₁ + λ₂ < tr G give cond(A)² = λ₁² λ₂ / det G ≤ 4 (tr G)³ / (27 det G), the largest
+/// λ₁² λ₂ under λ₁ + λ₂ ≤ tr G. Twice cond(A) for a perfectly conditioned A, looser
+/// where the two smaller singular values are both small; infinite (or NaN) where det G is
+/// not positive. No eigenvalues: a few products.
+pub fn condition_bound(a: &Matrix3x4<f64>) -> f64 {
+    let g = a * a.transpose();
+    let (t, det) = (g.trace(), g.determinant());
+    if det > 0.0 {
+        (4.0 * t * t * t / (27.0 * det)).sqrt()
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// [`conditioning`]'s decision, with its errors, without its eigenvalues where
+/// [`condition_bound`] already keeps both measures within their limits (with a margin of
+/// 1e-9 for the bound's rounding): the daemon's check at every cycle, which needs no value
+/// unless it fails. Real-time safe.
+pub fn within_conditioning(a: &Matrix3x4<f64>, limits: &Limits) -> Result<(), Exceeded> {
+    let d = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / limits.length_m));
+    let margin = 1.0 - 1e-9;
+    if condition_bound(a) <= limits.max_condition * margin
+        && condition_bound(&(d * a)) <= limits.max_scaled_condition * margin
+    {
+        return Ok(());
+    }
+    conditioning(a, limits).map(|_| ())
+}
+
 /// Checks every sample from t = 0 to the trajectory's end.
 pub fn check(robot: &Robot, traj: &Trajectory, limits: &Limits) -> Result<Report, Violation> {
     let mut report = Report {
@@ -328,6 +359,49 @@ mod tests {
         let l_deg = 0.05 * std::f64::consts::PI / 180.0;
         assert!((scaled_condition(&deg, l_deg) - scaled_condition(&a, 0.05)).abs() < 1e-9);
         assert!((condition_number(&deg) - condition_number(&a)).abs() > 1.0);
+    }
+
+    #[test]
+    fn the_condition_bound_bounds_and_the_quick_check_decides_as_the_exact_one() {
+        use crate::rng::SplitMix64;
+        let mut rng = SplitMix64::new(13);
+        let lim = limits();
+        let (mut fast, mut beyond) = (0, 0);
+        for _ in 0..20_000 {
+            // Rows of widely different sizes: conditions from about 1 to beyond 10⁴.
+            let s = 10f64.powf(-2.5 * rng.uniform());
+            let rows = Vector3::new(1.0, s, s * s);
+            let a = Matrix3x4::from_fn(|i, _| (2.0 * rng.uniform() - 1.0) * rows[i]);
+            let (exact, bound) = (condition_number(&a), condition_bound(&a));
+            assert!(bound >= exact * (1.0 - 1e-12), "{bound} < {exact}");
+            let quick = within_conditioning(&a, &lim);
+            assert_eq!(quick, conditioning(&a, &lim).map(|_| ()));
+            fast += (condition_bound(&a) <= lim.max_condition
+                && condition_bound(
+                    &(Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / lim.length_m)) * a),
+                ) <= lim.max_scaled_condition) as usize;
+            beyond += quick.is_err() as usize;
+        }
+        assert!(
+            fast > 1000 && beyond > 1000,
+            "{fast} decided by the bound, {beyond} beyond"
+        );
+        // Along Fig. 7 the bound alone decides at every 10 ms.
+        let robot = Robot::nominal(&Description::default_robot());
+        let tr = Trajectory::fig7();
+        let d = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / lim.length_m));
+        for k in 0..=450 {
+            let x = tr.sample(k as f64 * 0.01).x;
+            let a = robot
+                .jacobian(&robot.inverse_kinematics(&x).unwrap())
+                .unwrap()
+                .input_matrix();
+            assert!(
+                condition_bound(&a) < lim.max_condition
+                    && condition_bound(&(d * a)) < lim.max_scaled_condition,
+                "at {x:?}"
+            );
+        }
     }
 
     #[test]
