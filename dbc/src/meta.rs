@@ -60,10 +60,14 @@ pub struct MessageDef {
     pub counter: Option<usize>,
 }
 
+/// The payload as a little-endian word (bytes beyond 8 ignored, missing ones zero).
+#[inline]
 fn load(data: &[u8]) -> u64 {
+    if let Some(b) = data.first_chunk::<8>() {
+        return u64::from_le_bytes(*b);
+    }
     let mut b = [0u8; 8];
-    let n = data.len().min(8);
-    b[..n].copy_from_slice(&data[..n]);
+    b[..data.len()].copy_from_slice(data);
     u64::from_le_bytes(b)
 }
 
@@ -102,7 +106,13 @@ impl SignalDef {
     /// The raw value, sign-extended for signed signals.
     #[inline]
     pub fn raw(&self, data: &[u8]) -> i64 {
-        let bits = self.raw_bits(data);
+        self.raw_of_word(load(data))
+    }
+
+    /// [`raw`](Self::raw) from the payload already loaded as a little-endian word.
+    #[inline]
+    fn raw_of_word(&self, word: u64) -> i64 {
+        let bits = (word >> self.start_bit) & self.mask();
         if self.signed && self.size < 64 && bits >> (self.size - 1) & 1 == 1 {
             (bits | !self.mask()) as i64
         } else {
@@ -198,8 +208,9 @@ impl MessageDef {
                 });
             }
         }
+        let word = load(data);
         for s in self.signals {
-            let raw = s.raw(data);
+            let raw = s.raw_of_word(word);
             if !s.raw_in_range(raw) {
                 return Err(DecodeError::OutOfRange {
                     message: self.name,
