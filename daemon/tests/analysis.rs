@@ -24,6 +24,20 @@ fn tmp(name: &str) -> PathBuf {
     quartet_testkit::fresh_dir("analysis", name)
 }
 
+/// `quartet replay` of `rec` (a run of `what`) succeeds and reproduces every recorded
+/// command bit for bit; returns what it printed.
+fn replays_bit_for_bit(rec: &Path, what: &str) -> String {
+    let o = quartet(&["replay", rec.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        o.status.success()
+            && out.contains("identical: the recorded commands are reproduced bit for bit"),
+        "{what}: {out} {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    out
+}
+
 /// A lockstep demo recording; returns its path and the daemon's results table.
 fn demo(dir: &Path, controller: &str, seconds: &str) -> (PathBuf, String) {
     let rec = dir.join(format!("{controller}.mcap"));
@@ -155,17 +169,7 @@ fn replay_reproduces_every_controller_bit_for_bit_and_what_if_differs() {
     let d = tmp("replay");
     for c in ["psd", "psd-projection", "gpc", "gpc-incremental"] {
         let (rec, _) = demo(&d, c, "1");
-        let o = quartet(&["replay", rec.to_str().unwrap()]);
-        let out = String::from_utf8_lossy(&o.stdout);
-        assert!(
-            o.status.success(),
-            "{c}: {out} {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-        assert!(
-            out.contains("identical: the recorded commands are reproduced bit for bit"),
-            "{c}: {out}"
-        );
+        let out = replays_bit_for_bit(&rec, c);
         assert!(out.contains(&format!("with {c}:")), "{out}");
     }
     // What if PSD+projection had run on the GPC's measurements?
@@ -523,12 +527,7 @@ fn on_cia402_drives_every_controller_tracks_as_on_the_native_ones_and_replays_bi
             rms[1],
             rms[0]
         );
-        let o = quartet(&["replay", canopen.to_str().unwrap()]);
-        let out = String::from_utf8_lossy(&o.stdout);
-        assert!(
-            out.contains("identical: the recorded commands are reproduced bit for bit"),
-            "{c}: {out}"
-        );
+        replays_bit_for_bit(&canopen, c);
         // What the drives reported at start-up is in the recording.
         let rec = read(
             &canopen,
@@ -758,11 +757,6 @@ fn a_time_scaled_run_is_analysed_with_the_time_its_path_gave_up() {
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(report.contains("path lag (time scaling)"), "{report}");
     // Replay rebuilds the path clock from the recorded configuration: every command again.
-    let o = quartet(&["replay", rec.to_str().unwrap()]);
-    let said = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success() && said.contains("reproduced bit for bit"),
-        "{said}"
-    );
+    replays_bit_for_bit(&rec, "time-scaled");
     let _ = std::fs::remove_dir_all(&d);
 }
