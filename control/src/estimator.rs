@@ -18,9 +18,8 @@ pub struct Estimator {
     x: Pose,
     v: Vector3<f64>,
     raw: Pose,
-    started: bool,
     /// The nominal reduced dynamics at (x, v), for the next prediction and the controller
-    /// (computed once per update); `None` before the first.
+    /// (computed once per update); `None` before the first update.
     dynamics: Option<Result<Reduced, KinematicsError>>,
 }
 
@@ -35,7 +34,6 @@ impl Estimator {
             x: guess,
             v: Vector3::zeros(),
             raw: guess,
-            started: false,
             dynamics: None,
         }
     }
@@ -53,17 +51,14 @@ impl Estimator {
     ) -> Result<(), KinematicsError> {
         let z = nominal.forward_kinematics(q1_meas, &self.raw)?;
         self.raw = z;
-        if !self.started {
+        let Some(dynamics) = self.dynamics else {
+            // The first measurement: the estimate starts there, at rest.
             self.x = z;
             self.v = Vector3::zeros();
-            self.started = true;
             self.dynamics = Some(nominal.reduced(&self.x, &self.v));
             return Ok(());
-        }
-        let red = match self.dynamics {
-            Some(d) => d?,
-            None => nominal.reduced(&self.x, &self.v)?,
         };
+        let red = dynamics?;
         let acc = red.acceleration_h(&(red.input * u_applied + disturbance));
         let t = self.period;
         let pred = self.x + self.v * t + acc * (0.5 * t * t);

@@ -831,17 +831,12 @@ impl Bridge {
         let x_est = self.est.pose();
         // The nominal dynamics at the estimate, as the estimator found them (its inverse
         // kinematics and Jacobian there): Err where the estimate has no kinematic solution.
-        let fallback;
-        let dynamics = match self.est.dynamics() {
-            Some(d) => d.map_err(workspace)?,
-            None => {
-                fallback = self
-                    .nominal
-                    .reduced(&x_est, &self.est.velocity())
-                    .map_err(workspace)?;
-                &fallback
-            }
-        };
+        // Running needs an estimate, so there is one.
+        let dynamics = self
+            .est
+            .dynamics()
+            .ok_or(Reason::Workspace(WorkspaceCause::Estimate))?
+            .map_err(workspace)?;
         let a = dynamics.input;
         // Near a singularity: raw cond(A) (N and N m mixed: its number is the units') and the
         // unit-consistent cond(D A) of check-trajectory, D = diag(1, 1, 1/platform radius).
