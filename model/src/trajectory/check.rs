@@ -172,7 +172,12 @@ pub struct Report {
 
 /// cond(D A), D = diag(1, 1, 1/L): the moment row in N.
 pub fn scaled_condition(a: &nalgebra::Matrix3x4<f64>, length_m: f64) -> f64 {
-    condition_number(&(Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / length_m)) * a))
+    condition_number(&unit_consistent(a, length_m))
+}
+
+/// D A, D = diag(1, 1, 1/L): the moment row divided by the length L.
+fn unit_consistent(a: &Matrix3x4<f64>, length_m: f64) -> Matrix3x4<f64> {
+    Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / length_m)) * a
 }
 
 /// cond(A) within `limits.max_condition` and the unit-consistent cond(D A) within
@@ -218,10 +223,10 @@ pub fn condition_bound(a: &Matrix3x4<f64>) -> f64 {
 /// 1e-9 for the bound's rounding): the daemon's check at every cycle, which needs no value
 /// unless it fails. Real-time safe.
 pub fn within_conditioning(a: &Matrix3x4<f64>, limits: &Limits) -> Result<(), Exceeded> {
-    let d = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / limits.length_m));
     let margin = 1.0 - 1e-9;
     if condition_bound(a) <= limits.max_condition * margin
-        && condition_bound(&(d * a)) <= limits.max_scaled_condition * margin
+        && condition_bound(&unit_consistent(a, limits.length_m))
+            <= limits.max_scaled_condition * margin
     {
         return Ok(());
     }
@@ -377,9 +382,8 @@ mod tests {
             let quick = within_conditioning(&a, &lim);
             assert_eq!(quick, conditioning(&a, &lim).map(|_| ()));
             fast += (condition_bound(&a) <= lim.max_condition
-                && condition_bound(
-                    &(Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / lim.length_m)) * a),
-                ) <= lim.max_scaled_condition) as usize;
+                && condition_bound(&unit_consistent(&a, lim.length_m)) <= lim.max_scaled_condition)
+                as usize;
             beyond += quick.is_err() as usize;
         }
         assert!(
@@ -389,7 +393,6 @@ mod tests {
         // Along Fig. 7 the bound alone decides at every 10 ms.
         let robot = Robot::nominal(&Description::default_robot());
         let tr = Trajectory::fig7();
-        let d = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / lim.length_m));
         for k in 0..=450 {
             let x = tr.sample(k as f64 * 0.01).x;
             let a = robot
@@ -398,7 +401,8 @@ mod tests {
                 .input_matrix();
             assert!(
                 condition_bound(&a) < lim.max_condition
-                    && condition_bound(&(d * a)) < lim.max_scaled_condition,
+                    && condition_bound(&unit_consistent(&a, lim.length_m))
+                        < lim.max_scaled_condition,
                 "at {x:?}"
             );
         }
