@@ -20,29 +20,72 @@ fn quartet(args: &[&str]) -> std::process::Output {
     )
 }
 
+/// `quartet replay` of `rec` succeeds, reproduces every recorded command bit for bit, and
+/// sends more than 1000 of them.
+fn replays_bit_for_bit(rec: &std::path::Path) {
+    let name = rec.display();
+    let o = quartet(&["replay", rec.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{name}: {out}{err}");
+    assert!(
+        out.contains("identical: the recorded commands are reproduced bit for bit"),
+        "{name}: {out}{err}"
+    );
+    // "replayed K cycles with C: N frames sent, N equal to the recording; …"
+    let (sent, equal) = out
+        .lines()
+        .find_map(|l| {
+            let (_, rest) = l.split_once(": ")?;
+            let (sent, rest) = rest.split_once(" frames sent, ")?;
+            let (equal, _) = rest.split_once(" equal to the recording")?;
+            Some((sent.parse::<u64>().ok()?, equal.parse::<u64>().ok()?))
+        })
+        .unwrap_or_else(|| panic!("{name}: no counts in {out}"));
+    assert!(sent == equal && sent > 1000, "{name}: {out}");
+}
+
 #[test]
 fn replay_of_the_earlier_recordings_is_bit_for_bit() {
     for c in ["psd", "psd-projection", "gpc", "gpc-incremental"] {
-        let rec = fixtures().join(format!("demo-{c}.mcap"));
-        let o = quartet(&["replay", rec.to_str().unwrap()]);
-        let out = String::from_utf8_lossy(&o.stdout);
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(o.status.success(), "{c}: {out}{err}");
+        replays_bit_for_bit(&fixtures().join(format!("demo-{c}.mcap")));
+    }
+}
+
+/// The recordings of the per-topic protobuf layout (2026-12-15 to 2026-12-18,
+/// tests/fixtures/5fb7976/) read as they did: replay is bit for bit, and `quartet analyze`
+/// gives the analysis of then, every figure to the last bit.
+#[test]
+fn the_per_topic_protobuf_recordings_replay_and_analyse_as_then() {
+    let dir = fixtures().join("../5fb7976");
+    for c in ["gpc", "psd-projection", "cia402-gpc"] {
+        let rec = dir.join(format!("demo-{c}.mcap"));
+        replays_bit_for_bit(&rec);
+        let out = std::env::temp_dir().join(format!(
+            "quartet-fixture-analysis-{c}-{}",
+            std::process::id()
+        ));
+        let o = quartet(&[
+            "analyze",
+            rec.to_str().unwrap(),
+            "--format",
+            "json",
+            "--no-figures",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
         assert!(
-            out.contains("identical: the recorded commands are reproduced bit for bit"),
-            "{c}: {out}{err}"
+            o.status.success(),
+            "{c}: {}",
+            String::from_utf8_lossy(&o.stderr)
         );
-        // "replayed K cycles with C: N frames sent, N equal to the recording; …"
-        let (sent, equal) = out
-            .lines()
-            .find_map(|l| {
-                let (_, rest) = l.split_once(": ")?;
-                let (sent, rest) = rest.split_once(" frames sent, ")?;
-                let (equal, _) = rest.split_once(" equal to the recording")?;
-                Some((sent.parse::<u64>().ok()?, equal.parse::<u64>().ok()?))
-            })
-            .unwrap_or_else(|| panic!("{c}: no counts in {out}"));
-        assert!(sent == equal && sent > 1000, "{c}: {out}");
+        let now: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("metrics.json")).unwrap()).unwrap();
+        let then: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join(format!("analysis-{c}.json"))).unwrap())
+                .unwrap();
+        assert_eq!(now, then, "{c}: quartet analyze --format json");
+        let _ = std::fs::remove_dir_all(out);
     }
 }
 
