@@ -8,7 +8,7 @@ include!(concat!(env!("OUT_DIR"), "/quartet.rs"));
 pub const DESCRIPTOR: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/quartet_descriptor.bin"));
 
 use crate::messages::Topic;
-use crate::types::{CycleRecord, FrameRecord};
+use crate::types::{CycleRecord, Dir, FrameRecord};
 
 /// How a topic is recorded and served live: its schema and its messages' encoding.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -23,8 +23,25 @@ pub struct ChannelSchema {
     pub message_encoding: &'static str,
 }
 
-/// The per-cycle topics in protobuf ([`DESCRIPTOR`]); `/events` and `/session/summary`,
-/// a few messages a run, in JSON (the Log panel's `foxglove.Log`).
+/// How a recording writes a topic: `/control/state` as one [`Cycle`] a control cycle, the
+/// rest as the live view serves them ([`channel_schema`]; the frame topics only for frames
+/// no cycle record came to hold).
+pub fn recording_schema(topic: Topic) -> ChannelSchema {
+    match topic {
+        Topic::State => ChannelSchema {
+            name: "quartet.Cycle",
+            encoding: "protobuf",
+            data: DESCRIPTOR.to_vec(),
+            message_encoding: "protobuf",
+        },
+        _ => channel_schema(topic),
+    }
+}
+
+/// How the live view serves a topic, the per-topic layout that recordings had from
+/// 2026-12-15 to 2026-12-18: the per-cycle topics in protobuf ([`DESCRIPTOR`]);
+/// `/events` and `/session/summary`, a few messages a run, in JSON (the Log panel's
+/// `foxglove.Log`).
 pub fn channel_schema(topic: Topic) -> ChannelSchema {
     let pb = |name| ChannelSchema {
         name,
@@ -47,6 +64,87 @@ pub fn channel_schema(topic: Topic) -> ChannelSchema {
             }
         }
     }
+}
+
+/// A recording's message of one cycle: the cycle record and the frames it took and sent
+/// (`frames`, in the order the cycle met them; a frame of an earlier cycle, whose record
+/// was lost, with its `cycles_before`).
+pub fn cycle_message(c: &CycleRecord, frames: &[FrameRecord]) -> Cycle {
+    let drives = (0..4)
+        .map(|i| {
+            let s = c.fb_status[i];
+            CycleDrive {
+                node: i as u32 + 1,
+                counts: c.fb_counts[i],
+                current_ma: (c.fb_current[i] * 1e3).round() as i32,
+                fresh: c.fb_fresh[i],
+                enabled: s & 1 != 0,
+                watchdog: s & 2 != 0,
+                overcurrent: s & 4 != 0,
+                fault: s & 8 != 0,
+                age_us: (c.fb_age_ns[i] != u64::MAX)
+                    .then(|| ((c.fb_age_ns[i] + 500) / 1000).min(u32::MAX as u64) as u32),
+            }
+        })
+        .collect();
+    // The frames' times as differences, each list from the cycle's wake-up.
+    let wake = c.t_ns as i64 + c.lateness_ns;
+    let (mut rx, mut tx) = (Vec::new(), Vec::new());
+    let (mut t_rx, mut t_tx) = (wake, wake);
+    for f in frames {
+        let (list, t) = match f.dir {
+            Dir::Rx => (&mut rx, &mut t_rx),
+            Dir::Tx => (&mut tx, &mut t_tx),
+        };
+        list.push(Frame {
+            dt_ns: f.t_ns as i64 - *t,
+            id: f.frame.id(),
+            extended: f.frame.is_extended(),
+            data: f.frame.data().to_vec(),
+            cycles_before: c.k.saturating_sub(f.k).min(u32::MAX as u64) as u32,
+        });
+        *t = f.t_ns as i64;
+    }
+    let err: [f64; 2] = std::array::from_fn(|i| c.x_ref[i] - c.x_est[i]);
+    Cycle {
+        k: c.k,
+        state: c.state.name().to_string(),
+        t_ns: c.t_ns,
+        t_run_us: (c.t_run_s * 1e6).round().max(0.0) as u64,
+        reference: Some(PoseF::of(&c.x_ref)),
+        estimate: Some(PoseF::of(&c.x_est)),
+        velocity: Some(PoseF::of(&c.xdot_est)),
+        error_mm: error_mm(&err),
+        u_nm: floats(&c.u),
+        h: floats(&c.h),
+        sum_nm: floats(&c.sum),
+        unproductive_norm_nm: norm(&c.unproductive) as f32,
+        gpc_cost: c.cost as f32,
+        path_lag_s: c.path_lag_s as f32,
+        drives,
+        lateness_ns: c.lateness_ns,
+        compute_ns: c.compute_ns,
+        overrun: c.overrun,
+        rx,
+        tx,
+    }
+}
+
+impl Frame {
+    /// The frame's CLOCK_MONOTONIC ns, given the time of the frame before it in its list
+    /// (the first: the cycle's wake-up).
+    pub fn t_ns(&self, before_ns: i64) -> i64 {
+        before_ns + self.dt_ns
+    }
+}
+
+/// ‖(x, y) of the error‖ (mm).
+fn error_mm(err: &[f64]) -> f32 {
+    ((err[0] * err[0] + err[1] * err[1]).sqrt() * 1e3) as f32
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|v| v * v).sum::<f64>().sqrt()
 }
 
 /// The three per-cycle messages of a cycle record, encoded, with their topics.
@@ -132,7 +230,7 @@ pub fn cycle(c: &CycleRecord) -> (DriveFeedback, ControlState, LoopTiming) {
         estimate: Some(Pose::of(&c.x_est)),
         velocity: Some(PoseF::of(&c.xdot_est)),
         error: Some(PoseF::of(&err)),
-        error_mm: ((err[0] * err[0] + err[1] * err[1]).sqrt() * 1e3) as f32,
+        error_mm: error_mm(&err),
         u_nm: c.u.to_vec(),
         i_cmd_a: floats(&c.i_cmd),
         h: floats(&c.h),
@@ -140,7 +238,7 @@ pub fn cycle(c: &CycleRecord) -> (DriveFeedback, ControlState, LoopTiming) {
         unproductive_nm: floats(&c.unproductive),
         q1_error_rad: floats(&c.q1_err),
         gpc_cost: c.cost as f32,
-        unproductive_norm_nm: c.unproductive.iter().map(|v| v * v).sum::<f64>().sqrt() as f32,
+        unproductive_norm_nm: norm(&c.unproductive) as f32,
         path_lag_s: c.path_lag_s as f32,
     };
     let timing = LoopTiming {
@@ -155,7 +253,7 @@ pub fn cycle(c: &CycleRecord) -> (DriveFeedback, ControlState, LoopTiming) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::types::{sample_cycle, Dir};
+    use crate::types::sample_cycle;
     use prost::Message as _;
 
     fn hex(b: &[u8]) -> String {
@@ -210,6 +308,57 @@ mod tests {
         assert_eq!((timing.lateness_ns, timing.compute_ns), (21_500, 61_250));
     }
 
+    /// The bytes of a recording's message of a cycle, to the byte: what recordings since
+    /// 2026-12-18 hold, and what a reader decodes from them: the floats rounded once, the
+    /// currents in mA, the ages in µs, the frames' times back to the ns.
+    #[test]
+    fn a_cycle_is_the_bytes_recordings_hold_and_decodes_at_the_stated_precision() {
+        let c = sample_cycle();
+        let wake = c.t_ns + c.lateness_ns as u64;
+        let frame = |k, t_ns, dir, id, data: &[u8]| FrameRecord {
+            k,
+            t_ns,
+            dir,
+            frame: quartet_dbc::CanFrame::new(id, data).unwrap(),
+        };
+        let frames = [
+            frame(41, wake - 900_000, Dir::Rx, 0x181, &[1, 2, 3, 4, 5, 6]),
+            frame(42, wake - 310_123, Dir::Rx, 0x182, &[7, 8, 9, 10, 11, 12]),
+            frame(
+                42,
+                wake,
+                Dir::Tx,
+                0x100,
+                &[0x30, 0x00, 0xBD, 0, 0, 0, 0, 0x5A],
+            ),
+        ];
+        let bytes = cycle_message(&c, &frames).encode_to_vec();
+        assert_eq!(hex(&bytes), SNAPSHOT_CYCLE);
+        let m = Cycle::decode(&bytes[..]).unwrap();
+        let single = |v: [f64; 3]| v.map(|x| x as f32);
+        let p = m.estimate.unwrap();
+        assert_eq!([p.x, p.y, p.psi], single(c.x_est));
+        assert_eq!(m.u_nm, c.u.map(|v| v as f32));
+        assert_eq!(m.t_run_us, 41_000);
+        let ma: Vec<_> = m.drives.iter().map(|d| d.current_ma).collect();
+        assert_eq!(ma, [250, -500, 750, -1000]);
+        let ages: Vec<_> = m.drives.iter().map(|d| d.age_us).collect();
+        assert_eq!(ages, [Some(120), Some(231), None, Some(1)]);
+        assert_eq!((m.lateness_ns, m.compute_ns), (21_500, 61_250));
+        // The frames' times from the wake-up on, each list on its own; the frame of cycle
+        // 41 (whose record was lost) one cycle before.
+        let mut t = wake as i64;
+        let rx: Vec<_> =
+            m.rx.iter()
+                .map(|f| {
+                    t = f.t_ns(t);
+                    (t as u64, f.cycles_before, f.id)
+                })
+                .collect();
+        assert_eq!(rx, [(wake - 900_000, 1, 0x181), (wake - 310_123, 0, 0x182)]);
+        assert_eq!((m.tx[0].dt_ns, m.tx[0].data.len()), (0, 8));
+    }
+
     /// The descriptor every recording carries names the messages the writer encodes.
     #[test]
     fn the_descriptor_is_quartet_proto() {
@@ -221,11 +370,18 @@ mod tests {
             .iter()
             .filter_map(|m| m.name.as_deref())
             .collect();
-        for want in ["CanFrames", "DriveFeedback", "ControlState", "LoopTiming"] {
+        for want in [
+            "Cycle",
+            "CanFrames",
+            "DriveFeedback",
+            "ControlState",
+            "LoopTiming",
+        ] {
             assert!(names.contains(&want), "{want} in {names:?}");
         }
     }
 
+    const SNAPSHOT_CYCLE: &str = "082a120772756e6e696e6718fbe497d01220a8c0022a0f0dcdcc4c3e15cdcc4c3e1dc2b8b23f320f0d06d04c3e158dc94c3e1daeb6b23f3a0f0d0ad7233c150ad7a3bc1da69b443b4530148f3c4a10cdcccc3dcdcc4cbe9a99993ecdccccbe520c0000c03f000020c0cdcc4c3c5a100ad7233c0ad7a33c8fc2f53c0ad7233d656f12033b6dbd370634754260653b7a0e080110d00f18f4032001280148787a11080210a01f18e70720012801300148e7017a0c080310f02e18dc0b280138017a0f0804100118cf0f20012801400148018001f8cf028801c2de039a011108bfee6d108103220601020304050628019a010f08ea804810820322060708090a0b0ca2010d10800222083000bd000000005a";
     const SNAPSHOT_FEEDBACK: &str = "082a1213080110d00f1d0000803e200128014d0000f0421215080210a01f1d000000bf2001280130014d00806643120e080310f02e1d0000403f280138011214080410011d000080bf2001280140014d0000803f";
     const SNAPSHOT_STATE: &str = "082a120772756e6e696e6719cba145b6f3fda43f221b099a9999999999c93f119a9999999999c93f198744e74a1857f63f2a1b095f1ca6c7009ac93f11fe81cd943199c93f199fcdaacfd556f63f320f0d0ad7233c150ad7a3bc1da69b443b3a0f0d195c4eb715980950371d79f684384530148f3c4a209a9999999999b93f9a9999999999c9bf333333333333d33f9a9999999999d9bf52100000803e000000bf0000403f000080bf5a0c0000c03f000020c0cdcc4c3c62100ad7233c0ad7a33c8fc2f53c0ad7233d6a106f12833a6f1283ba6f12833a6f1283ba721017b7d13817b751b952499d3917b7d1b97dbd37063485016f12033b8d014260653b";
 }

@@ -1,6 +1,8 @@
 //! Reading a recording of `quartet run`/`demo`: one linear pass that tolerates a truncated
 //! tail (a crash or SIGKILL loses the open chunk, not the file), chunks decompressed and
-//! parsed on all cores, the three per-cycle messages joined by cycle number.
+//! parsed on all cores. Every layout reads: one `quartet.Cycle` message a cycle (since
+//! 2026-12-18), and the three per-cycle messages of the layouts before, joined by cycle
+//! number.
 
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
@@ -216,24 +218,49 @@ pub struct ReadOptions {
     pub progress: bool,
 }
 
-/// A channel of ours: its topic, and whether its messages are protobuf (recordings since
-/// 2026-12-15, the per-cycle topics) or JSON.
+/// How a channel of ours is encoded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Encoding {
+    /// JSON: `/events`, `/session/summary`, and every topic before 2026-12-15.
+    Json,
+    /// A per-topic protobuf message (2026-12-15 to 2026-12-18, and frames no cycle held).
+    Protobuf,
+    /// `quartet.Cycle` on `/control/state`: a whole cycle (since 2026-12-18).
+    Cycle,
+}
+
+/// A channel of ours: its topic and encoding.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Chan {
     topic: Topic,
-    protobuf: bool,
+    encoding: Encoding,
 }
 
+/// A channel record as read: id, topic, message encoding, schema id.
+type ChannelRow = (u16, String, String, u16);
+
 /// The channel, if its topic is one of ours (the names are the writer's,
-/// [`crate::messages::Topic`]) in an encoding we read.
-fn chan_of(topic: &str, message_encoding: &str) -> Option<Chan> {
+/// [`crate::messages::Topic`]) in an encoding we read; `schema` is its schema's name.
+fn chan_of(topic: &str, message_encoding: &str, schema: Option<&str>) -> Option<Chan> {
     let topic = Topic::ALL.into_iter().find(|t| t.name() == topic)?;
-    let protobuf = match message_encoding {
-        "json" => false,
-        "protobuf" => true,
+    let encoding = match message_encoding {
+        "json" => Encoding::Json,
+        "protobuf" if topic == Topic::State && schema == Some("quartet.Cycle") => Encoding::Cycle,
+        "protobuf" => Encoding::Protobuf,
         _ => return None,
     };
-    Some(Chan { topic, protobuf })
+    Some(Chan { topic, encoding })
+}
+
+/// The drives' torque constant (N m/A) in the recording's robot description (metadata
+/// `robot`, `[drives] torque_constant_nm_per_a`): what turns the recorded torques back into
+/// the commanded currents. NaN where the description does not say.
+fn torque_constant(metadata: &BTreeMap<String, String>) -> f64 {
+    metadata
+        .get("robot")
+        .and_then(|t| t.parse::<toml::Table>().ok())
+        .and_then(|t| t.get("drives")?.get("torque_constant_nm_per_a")?.as_float())
+        .unwrap_or(f64::NAN)
 }
 
 use crate::messages::{FeedbackMsg, FrameMsg, LogMsg, StateMsg, TimingMsg};
@@ -262,6 +289,10 @@ type TimingRow = (u64, f64, f64, bool, Option<[f64; 4]>);
 struct Partial {
     /// The wire the run spoke (its frames' decoding).
     wire: &'static Protocol,
+    /// The drives' torque constant (N m/A; [`torque_constant`]).
+    kt: f64,
+    /// Whole cycles (`quartet.Cycle`).
+    cycles: Vec<Cycle>,
     state: Vec<(u64, u64, Cycle)>,
     feedback: Vec<FeedbackRow>,
     timing: Vec<TimingRow>,
@@ -270,16 +301,20 @@ struct Partial {
     events: Vec<Event>,
     summary: Option<SessionSummary>,
     messages: u64,
-    channels: Vec<(u16, String, String)>,
+    channels: Vec<ChannelRow>,
+    /// Schema records: id, name.
+    schemas: Vec<(u16, String)>,
     error: Option<String>,
     skipped: u64,
     skip_error: Option<String>,
 }
 
 impl Partial {
-    fn new(wire: &'static Protocol) -> Self {
+    fn new(wire: &'static Protocol, kt: f64) -> Self {
         Partial {
             wire,
+            kt,
+            cycles: Vec::new(),
             state: Vec::new(),
             feedback: Vec::new(),
             timing: Vec::new(),
@@ -289,6 +324,7 @@ impl Partial {
             summary: None,
             messages: 0,
             channels: Vec::new(),
+            schemas: Vec::new(),
             error: None,
             skipped: 0,
             skip_error: None,
@@ -328,11 +364,13 @@ impl Partial {
         keep_frames: bool,
     ) -> Result<(), BadMessage> {
         self.messages += 1;
-        let Some(Chan { topic, protobuf }) = topics.get(&channel).copied() else {
+        let Some(Chan { topic, encoding }) = topics.get(&channel).copied() else {
             return Ok(()); // not a topic of ours
         };
-        if protobuf {
-            return self.protobuf(topic, log_time, data, keep_frames);
+        match encoding {
+            Encoding::Cycle => return self.cycle(log_time, data, keep_frames),
+            Encoding::Protobuf => return self.protobuf(topic, log_time, data, keep_frames),
+            Encoding::Json => {}
         }
         match topic {
             Topic::State => {
@@ -394,7 +432,53 @@ impl Partial {
         Ok(())
     }
 
-    /// A message of a per-cycle topic as recorded since 2026-12-15 (`proto/quartet.proto`).
+    /// A `quartet.Cycle` (since 2026-12-18): the cycle, and its frames.
+    fn cycle(&mut self, log_time: u64, data: &[u8], keep_frames: bool) -> Result<(), BadMessage> {
+        use prost::Message as _;
+        let m = proto::Cycle::decode(data)?;
+        let pose = |p: Option<proto::PoseF>| {
+            let p = p.unwrap_or_default();
+            [p.x as f64, p.y as f64, p.psi as f64]
+        };
+        let d = |i: usize| m.drives.get(i).copied().unwrap_or_default();
+        let u = four(&m.u_nm);
+        self.cycles.push(Cycle {
+            k: m.k,
+            log_time_ns: log_time,
+            t_run_s: m.t_run_us as f64 * 1e-6,
+            path_lag_s: m.path_lag_s as f64,
+            state: state_index(&m.state),
+            x_ref: pose(m.reference),
+            x_est: pose(m.estimate),
+            u,
+            i_cmd: u.map(|u| u / self.kt),
+            unproductive_norm: m.unproductive_norm_nm as f64,
+            cost: m.gpc_cost as f64,
+            fb_current: std::array::from_fn(|i| d(i).current_ma as f64 * 1e-3),
+            fb_fresh: std::array::from_fn(|i| d(i).fresh),
+            lateness_us: m.lateness_ns as f64 * 1e-3,
+            compute_us: m.compute_ns as f64 * 1e-3,
+            overrun: m.overrun,
+            age_us: std::array::from_fn(|i| d(i).age_us.map_or(f64::NAN, |a| a as f64)),
+        });
+        let wake = m.t_ns as i64 + m.lateness_ns;
+        for (dir, list) in [(Dir::Rx, &m.rx), (Dir::Tx, &m.tx)] {
+            let mut t = wake;
+            for f in list {
+                t = f.t_ns(t);
+                let k = m.k.saturating_sub(f.cycles_before as u64);
+                let t_ns = u64::try_from(t).map_err(|_| BadMessage::Frame {
+                    id: f.id,
+                    why: format!("its time {t} ns is before the clock's start"),
+                })?;
+                self.frame(dir, k, t_ns, f.id, f.extended, &f.data, keep_frames)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// A message of a per-cycle topic as recorded from 2026-12-15 to 2026-12-18
+    /// (`proto/quartet.proto`).
     fn protobuf(
         &mut self,
         topic: Topic,
@@ -512,7 +596,11 @@ impl Partial {
         keep_frames: bool,
     ) -> Result<(), BadMessage> {
         match r {
-            McapRecord::Channel(c) => self.channels.push((c.id, c.topic, c.message_encoding)),
+            McapRecord::Channel(c) => {
+                self.channels
+                    .push((c.id, c.topic, c.message_encoding, c.schema_id))
+            }
+            McapRecord::Schema { header, .. } => self.schemas.push((header.id, header.name)),
             McapRecord::Message { header, data } => self.message(
                 topics,
                 header.channel_id,
@@ -670,7 +758,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
     let complete = buf.len() >= 16 && &buf[buf.len() - 8..] == b"\x89MCAP0\r\n";
     // Pass 1: the top-level records; chunks stay compressed (borrowed slices).
     let mut chunks: Vec<(mcap::records::ChunkHeader, &[u8])> = Vec::new();
-    let mut head = Partial::new(&quartet_dbc::QUARTET);
+    let mut head = Partial::new(&quartet_dbc::QUARTET, f64::NAN);
     let mut error = None;
     let mut top_damage: Option<String> = None;
     let mut read_to = 8u64;
@@ -715,25 +803,22 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
         }
     }
     rec.recovery.chunks = chunks.len() as u64;
-    // Channels are registered first: they are top-level records or in the first chunk.
-    let mut topics: BTreeMap<u16, Chan> = head
-        .channels
-        .iter()
-        .filter_map(|(id, t, e)| Some((*id, chan_of(t, e)?)))
-        .collect();
-    // The metadata (a top-level record) is known now: the frames' wire.
+    // Channels are registered first: they are top-level records or in the first chunk
+    // (the writer registers the frame topics later, where a frame needs them: those are
+    // the per-topic protobuf layout's, whatever the chunk).
+    let mut topics = channels(&head.channels, &head.schemas);
+    // The metadata (a top-level record) is known now: the frames' wire, the drives' torque
+    // constant.
     let wire = wire_of(&rec.metadata);
-    let mut first = Partial::new(wire);
+    let kt = torque_constant(&rec.metadata);
+    let mut first = Partial::new(wire, kt);
     if let Some((h, d)) = chunks.first() {
         first.chunk(h.clone(), d, &topics, opts.keep_frames);
-        for (id, t, e) in &first.channels {
-            if let Some(c) = chan_of(t, e) {
-                topics.insert(*id, c);
-            }
-        }
         if !first.channels.is_empty() {
+            let schemas: Vec<_> = head.schemas.iter().chain(&first.schemas).cloned().collect();
+            topics.extend(channels(&first.channels, &schemas));
             // Parse the first chunk again now that its own channels are known.
-            first = Partial::new(wire);
+            first = Partial::new(wire, kt);
             first.chunk(h.clone(), d, &topics, opts.keep_frames);
         }
     }
@@ -752,7 +837,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
                     loop {
                         let i = next.fetch_add(1, Ordering::Relaxed);
                         let Some((h, d)) = chunks.get(i) else { break };
-                        let mut p = Partial::new(wire);
+                        let mut p = Partial::new(wire, kt);
                         p.chunk(h.clone(), d, &topics, opts.keep_frames);
                         done_bytes.fetch_add(d.len() as u64, Ordering::Relaxed);
                         out.push((i, p));
@@ -778,7 +863,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
     parts.sort_by_key(|(i, _)| *i);
     // Merge in file order; a damaged chunk keeps what it held before the damage, and the
     // chunks after it are read on.
-    let (mut st, mut fb, mut tm) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut st, mut fb, mut tm, mut whole) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut damage = top_damage.clone();
     for (i, p) in parts {
         rec.recovery.messages += p.messages;
@@ -786,6 +871,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
         if let Some(e) = &p.skip_error {
             damage.get_or_insert_with(|| format!("chunk {i}: a malformed message skipped: {e}"));
         }
+        whole.extend(p.cycles);
         st.extend(p.state);
         fb.extend(p.feedback);
         tm.extend(p.timing);
@@ -809,6 +895,13 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
     // The file's own end comes first: a truncated tail is the usual story (a crash).
     let error = error.or(damage);
     rec.cycles = join(st, fb, tm);
+    if rec.cycles.is_empty() {
+        rec.cycles = whole;
+    } else {
+        // Not written by quartet (one layout a recording), but read as it comes.
+        rec.cycles.extend(whole);
+        rec.cycles.sort_by_key(|c| c.k);
+    }
     // In cycle order, received before sent within a cycle: the writer batches each
     // direction's frames apart (a stable sort; older recordings are in this order already).
     rec.frames.sort_by_key(|f| (f.k, f.dir));
@@ -831,6 +924,19 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
         }
     }
     Ok(rec)
+}
+
+/// Our channels among `rows`, their schemas' names looked up in `schemas`.
+fn channels(rows: &[ChannelRow], schemas: &[(u16, String)]) -> BTreeMap<u16, Chan> {
+    rows.iter()
+        .filter_map(|(id, topic, encoding, schema)| {
+            let name = schemas
+                .iter()
+                .find(|(sid, _)| sid == schema)
+                .map(|(_, n)| n.as_str());
+            Some((*id, chan_of(topic, encoding, name)?))
+        })
+        .collect()
 }
 
 /// The top-level records of the file with the offset after each, borrowing from it; a

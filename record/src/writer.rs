@@ -3,13 +3,14 @@
 //! 250 ms so that a killed process loses at most that much (the rest stays readable by a
 //! linear reader).
 //!
-//! The per-cycle topics are protobuf (`proto/quartet.proto`, its FileDescriptorSet the
-//! schema): `/can/rx`, `/can/tx` (every frame, batched by [`BATCH_CYCLES`] cycles),
-//! `/drive/feedback` (per cycle, four drives), `/control/state` (reference, estimate,
-//! errors, u, h, sum channels, GPC cost), `/loop/timing` (lateness, compute time). The rare
-//! ones are JSON: `/events` (`foxglove.Log`) and `/session/summary` (the daemon's totals,
-//! once at the end of a complete run). Recordings before 2026-12-15 are JSON throughout;
-//! the reader reads both.
+//! One protobuf message a control cycle on `/control/state` (`quartet.Cycle`,
+//! `proto/quartet.proto`, its FileDescriptorSet the schema): reference, estimate, torques,
+//! h, sum channels, GPC cost, the four drives' feedback, the loop's timing and the frames
+//! the cycle took and sent. The rare ones are JSON: `/events` (`foxglove.Log`) and
+//! `/session/summary` (the daemon's totals, once at the end of a complete run). Frames that
+//! no cycle record comes to hold (the ring dropped it) go to batches on `/can/rx` and
+//! `/can/tx`, empty otherwise. Recordings of 2026-12-15 to 2026-12-18 have a
+//! topic per kind and the frames in batches; before, JSON throughout; the reader reads all.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -23,12 +24,12 @@ use mcap::{WriteOptions, Writer};
 use prost::Message as _;
 
 use crate::messages::{self, Topic};
-use crate::proto::{self, BATCH_CYCLES};
-use crate::types::{Dir, Record};
+use crate::proto;
+use crate::types::{Dir, FrameRecord, Record};
 
-/// A frame batch is written at the latest when it holds this many frames (its bound; the
-/// wire's own is ≈ 8 frames a cycle at 1 Mbit/s and 1 kHz).
-const BATCH_FRAMES: usize = 256;
+/// Frames waiting for their cycle's record: at most this many (the wire's own is ≈ 8 a
+/// cycle at 1 Mbit/s and 1 kHz); beyond, the oldest go to a batch of their own.
+const PENDING_FRAMES: usize = 256;
 
 /// How much was written.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -42,16 +43,14 @@ pub struct RecorderStats {
     pub failure: Option<String>,
 }
 
-/// The channel id of each topic, in `Topic::ALL` order.
-struct Channels([u16; 7]);
+/// The channel id of each topic registered, in `Topic::ALL` order.
+struct Channels([Option<u16>; 7]);
 
-impl Channels {
-    fn of(&self, t: Topic) -> u16 {
-        self.0[Topic::ALL
-            .iter()
-            .position(|x| *x == t)
-            .expect("every topic")]
-    }
+fn slot(t: Topic) -> usize {
+    Topic::ALL
+        .iter()
+        .position(|x| *x == t)
+        .expect("every topic")
 }
 
 /// What the metadata record of a recording says about the run.
@@ -81,12 +80,15 @@ pub struct Recorder {
     /// complete, so that the old recording lives until the new one is whole.
     replace: Option<(std::path::PathBuf, std::path::PathBuf)>,
     ch: Channels,
+    /// Schemas registered, by name.
+    schemas: BTreeMap<&'static str, u16>,
     seq: u32,
     epoch_offset_ns: i128,
     last_flush: Instant,
     messages: u64,
-    /// The frames of the batch being gathered, received and sent.
-    batch: [Vec<proto::CanFrame>; 2],
+    /// The frames of the cycle under way, in the order it met them (bounded by
+    /// [`PENDING_FRAMES`]).
+    pending: Vec<FrameRecord>,
 }
 
 impl Recorder {
@@ -110,25 +112,29 @@ impl Recorder {
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(Some(256 * 1024))
             .profile("");
-        let mut w = opts.create(BufWriter::new(f))?;
-        // The topics and their schemas as `messages` lays them out (channel ids 1..=7 in
-        // `Topic::ALL` order; the two frame topics share a schema).
-        let none = BTreeMap::new();
-        let mut schema_ids: BTreeMap<&str, u16> = BTreeMap::new();
-        let mut ids = [0u16; 7];
-        for (slot, topic) in ids.iter_mut().zip(Topic::ALL) {
-            let s = proto::channel_schema(topic);
-            let sid = match schema_ids.get(s.name) {
-                Some(id) => *id,
-                None => {
-                    let id = w.add_schema(s.name, s.encoding, &s.data)?;
-                    schema_ids.insert(s.name, id);
-                    id
-                }
-            };
-            *slot = w.add_channel(sid, topic.name(), s.message_encoding, &none)?;
+        let w = opts.create(BufWriter::new(f))?;
+        let mut r = Recorder {
+            w,
+            replace,
+            ch: Channels([None; 7]),
+            schemas: BTreeMap::new(),
+            seq: 0,
+            epoch_offset_ns: 0,
+            last_flush: Instant::now(),
+            messages: 0,
+            pending: Vec::with_capacity(PENDING_FRAMES),
+        };
+        // Every channel first (ids 1..=5; a reader of a file cut short knows the channels of
+        // its first chunk): the frame topics stay empty unless a frame found no cycle record.
+        for topic in [
+            Topic::State,
+            Topic::Events,
+            Topic::Summary,
+            Topic::Rx,
+            Topic::Tx,
+        ] {
+            r.channel(topic)?;
         }
-        let ch = Channels(ids);
         let mut meta = BTreeMap::new();
         meta.insert("version".to_string(), env!("CARGO_PKG_VERSION").to_string());
         meta.insert("controller".to_string(), run.controller.to_string());
@@ -163,23 +169,36 @@ impl Recorder {
             meta.insert("trajectory_format".to_string(), format.to_string());
             meta.insert("trajectory".to_string(), text.to_string());
         }
-        w.write_metadata(&Metadata {
+        r.w.write_metadata(&Metadata {
             name: "quartet".into(),
             metadata: meta,
         })?;
-        w.flush()?;
+        r.w.flush()?;
         let real = now_ns(libc::CLOCK_REALTIME) as i128;
         let mono = quartet_dbc::transport::monotonic_ns() as i128;
-        Ok(Recorder {
-            w,
-            replace,
-            ch,
-            seq: 0,
-            epoch_offset_ns: real - mono,
-            last_flush: Instant::now(),
-            messages: 0,
-            batch: [Vec::new(), Vec::new()],
-        })
+        r.epoch_offset_ns = real - mono;
+        Ok(r)
+    }
+
+    /// The channel of `topic`, registered (with its schema) on first use.
+    fn channel(&mut self, topic: Topic) -> Result<u16, WriteError> {
+        if let Some(id) = self.ch.0[slot(topic)] {
+            return Ok(id);
+        }
+        let s = proto::recording_schema(topic);
+        let sid = match self.schemas.get(s.name) {
+            Some(id) => *id,
+            None => {
+                let id = self.w.add_schema(s.name, s.encoding, &s.data)?;
+                self.schemas.insert(s.name, id);
+                id
+            }
+        };
+        let id = self
+            .w
+            .add_channel(sid, topic.name(), s.message_encoding, &BTreeMap::new())?;
+        self.ch.0[slot(topic)] = Some(id);
+        Ok(id)
     }
 
     fn put(
@@ -208,31 +227,28 @@ impl Recorder {
         Ok(())
     }
 
-    /// Writes one record (a frame joins its direction's batch, written when the batch
-    /// spans [`BATCH_CYCLES`] cycles, at [`Recorder::tick`]'s chunk close and at the end).
+    /// Writes one record: a frame waits for its cycle's record, which is written with the
+    /// frames in one message.
     pub fn write(&mut self, r: &Record) -> Result<(), WriteError> {
         match r {
             Record::Frame(f) => {
-                let d = f.dir as usize;
-                let full = self.batch[d].len() >= BATCH_FRAMES
-                    || self.batch[d]
-                        .first()
-                        .is_some_and(|first| f.k >= first.k + BATCH_CYCLES);
-                if full {
-                    self.write_batch(f.dir)?;
+                if self.pending.len() >= PENDING_FRAMES {
+                    self.write_pending()?;
                 }
-                self.batch[d].push(proto::CanFrame::from(f));
+                self.pending.push(*f);
                 Ok(())
             }
             Record::Cycle(c) => {
-                for (topic, data) in proto::encoded_cycle(c) {
-                    self.put_bytes(self.ch.of(topic), c.t_ns, &data)?;
-                }
-                Ok(())
+                // Frames of later cycles (none in the loop's order) wait on.
+                let n = self.pending.partition_point(|f| f.k <= c.k);
+                let data = proto::cycle_message(c, &self.pending[..n]).encode_to_vec();
+                self.pending.drain(..n);
+                let ch = self.channel(Topic::State)?;
+                self.put_bytes(ch, c.t_ns, &data)
             }
-            // The summary ends the run: the last batches before it.
+            // The summary ends the run: frames no cycle came for before it.
             Record::Summary(_) => {
-                self.write_batches()?;
+                self.write_pending()?;
                 self.put_json(r)
             }
             Record::Event(_) => self.put_json(r),
@@ -245,39 +261,46 @@ impl Recorder {
         let epoch = self.epoch_offset_ns;
         messages::messages(r, epoch, &mut |topic, t_ns, v| {
             if result.is_ok() {
-                result = self.put(self.ch.of(topic), t_ns, &v);
+                result = self.channel(topic).and_then(|ch| self.put(ch, t_ns, &v));
             }
         });
         result
     }
 
-    /// Writes the batch of one direction, if any; its log time is its first frame's.
-    fn write_batch(&mut self, dir: Dir) -> Result<(), WriteError> {
-        let frames = std::mem::take(&mut self.batch[dir as usize]);
-        let Some(t_ns) = frames.first().map(|f| f.t_ns) else {
-            return Ok(());
-        };
-        let data = proto::CanFrames { frames }.encode_to_vec();
-        self.put_bytes(self.ch.of(Topic::of_frames(dir)), t_ns, &data)
-    }
-
-    fn write_batches(&mut self) -> Result<(), WriteError> {
-        self.write_batch(Dir::Rx)?;
-        self.write_batch(Dir::Tx)
+    /// Writes the frames waiting for a cycle record as batches on `/can/rx` and `/can/tx`
+    /// (the layout of 2026-12-15; each batch's log time its first frame's).
+    fn write_pending(&mut self) -> Result<(), WriteError> {
+        let frames = std::mem::take(&mut self.pending);
+        for dir in [Dir::Rx, Dir::Tx] {
+            let batch: Vec<proto::CanFrame> = frames
+                .iter()
+                .filter(|f| f.dir == dir)
+                .map(proto::CanFrame::from)
+                .collect();
+            let Some(t_ns) = batch.first().map(|f| f.t_ns) else {
+                continue;
+            };
+            let data = proto::CanFrames { frames: batch }.encode_to_vec();
+            let ch = self.channel(Topic::of_frames(dir))?;
+            self.put_bytes(ch, t_ns, &data)?;
+        }
+        self.pending = frames;
+        self.pending.clear();
+        Ok(())
     }
 
     /// A note on `/events` that is no transition (no `from`/`to`): an operator's request
     /// and its outcome, in cycle `k`.
     pub fn note(&mut self, t_ns: u64, k: u64, name: &str, text: &str) -> Result<(), WriteError> {
         let v = messages::note(t_ns, k, name, text, self.epoch_offset_ns);
-        self.put(self.ch.of(Topic::Events), t_ns, &v)
+        let ch = self.channel(Topic::Events)?;
+        self.put(ch, t_ns, &v)
     }
 
     /// Closes the current chunk when 250 ms have passed since the last: a SIGKILL loses at
     /// most that much.
     pub fn tick(&mut self) -> Result<(), WriteError> {
         if self.last_flush.elapsed() >= Duration::from_millis(250) {
-            self.write_batches()?;
             self.w.flush()?;
             self.last_flush = Instant::now();
         }
@@ -292,7 +315,7 @@ impl Recorder {
     /// Closes the file: the last chunk, the MCAP summary section (indexes, statistics) and
     /// the footer. `dropped` (records the ring dropped) is passed through to the stats.
     pub fn finish(mut self, dropped: u64) -> Result<RecorderStats, WriteError> {
-        self.write_batches()?;
+        self.write_pending()?;
         self.w.finish()?;
         if let Some((part, path)) = &self.replace {
             std::fs::rename(part, path).map_err(|cause| WriteError::Replace {
