@@ -403,20 +403,42 @@ fn experiment_recordings_are_analysed_with_the_experiments_own_figures() {
         let out = d.join(format!("out-{c}"));
         let m = analyze_json(&[rec.to_str().unwrap()], &out);
         assert_eq!(m["run"]["controller"], c);
-        let close = |a: &Value, b: &Value| {
+        // The recording's precision (proto/quartet.proto): each coordinate of a pose and each
+        // torque rounded once to single precision, within 2^-24 of itself. The position
+        // error's components then move by at most 2^-24 (|x_ref| + |x_est|) ≤ 2^-23 m
+        // (|x|, |y| < 1 m in this workspace), the error by √2 times that, and so its RMS
+        // and its largest value (both 1-Lipschitz in the largest difference); the motor
+        // load Σ u² Δt by a relative 2^-23 (twice, for the sum's own rounding).
+        let within = |a: &Value, b: &Value, abs: f64, rel: f64| {
             let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
-            (a - b).abs() <= 1e-9 * a.abs().max(b.abs())
+            let d = (a - b).abs();
+            assert!(
+                d <= abs + rel * a.abs().max(b.abs()),
+                "{c}: {a} vs {b}: {d}"
+            );
+            d
         };
+        let pos_mm = std::f64::consts::SQRT_2 * 2f64.powi(-23) * 1e3;
         let e = &summary[c];
-        assert!(
-            close(&m["tracking"]["position_mm"]["rms"], &e["rms_error_mm"]),
-            "{c}: {m} vs {e}"
+        let d_rms = within(
+            &m["tracking"]["position_mm"]["rms"],
+            &e["rms_error_mm"],
+            pos_mm,
+            0.0,
         );
-        assert!(
-            close(&m["tracking"]["position_mm"]["max_abs"], &e["max_error_mm"]),
-            "{c}"
+        let d_max = within(
+            &m["tracking"]["position_mm"]["max_abs"],
+            &e["max_error_mm"],
+            pos_mm,
+            0.0,
         );
-        assert!(close(&m["motor_load_n2m2s"], &e["motor_load"]), "{c}");
+        let d_load = within(
+            &m["motor_load_n2m2s"],
+            &e["motor_load"],
+            0.0,
+            2.0 * 2f64.powi(-23),
+        );
+        eprintln!("{c}: analysis against the experiment: RMS {d_rms:.2e} mm, max {d_max:.2e} mm, load {d_load:.2e}");
         assert_eq!(m["bus"]["rx_frames"], 0, "an experiment has no bus");
     }
     let o = quartet(&["replay", d.join("fig9-gpc.mcap").to_str().unwrap()]);

@@ -6,7 +6,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use mcap::read::{MessageStream, Options};
 use prost::Message as _;
-use quartet_record::proto::ControlState;
+use quartet_record::proto::Cycle;
 use quartet_testkit::{wait_until, Proc};
 
 fn demo(rec: &std::path::Path) -> Proc {
@@ -42,7 +42,7 @@ fn states(buf: &[u8], opts: enumset::EnumSet<Options>) -> (Vec<String>, u64, boo
                 last_time = last_time.max(m.log_time);
                 if m.channel.topic == "/control/state" {
                     assert_eq!(m.channel.message_encoding, "protobuf");
-                    let v = ControlState::decode(&m.data[..]).unwrap();
+                    let v = Cycle::decode(&m.data[..]).unwrap();
                     states.push(v.state);
                 }
             }

@@ -252,14 +252,13 @@ fn chan_of(topic: &str, message_encoding: &str, schema: Option<&str>) -> Option<
     Some(Chan { topic, encoding })
 }
 
-/// The drives' torque constant (N m/A) in the recording's robot description (metadata
-/// `robot`, `[drives] torque_constant_nm_per_a`): what turns the recorded torques back into
-/// the commanded currents. NaN where the description does not say.
-fn torque_constant(metadata: &BTreeMap<String, String>) -> f64 {
+/// The drives' torque per ampere (N m/A) the recording names (metadata
+/// `torque_per_amp_nm_per_a`, since 2026-12-18): what turns the recorded torques back into
+/// the commanded currents. NaN where it does not say.
+fn torque_per_amp(metadata: &BTreeMap<String, String>) -> f64 {
     metadata
-        .get("robot")
-        .and_then(|t| t.parse::<toml::Table>().ok())
-        .and_then(|t| t.get("drives")?.get("torque_constant_nm_per_a")?.as_float())
+        .get(crate::writer::TORQUE_PER_AMP_KEY)
+        .and_then(|t| t.parse().ok())
         .unwrap_or(f64::NAN)
 }
 
@@ -289,7 +288,7 @@ type TimingRow = (u64, f64, f64, bool, Option<[f64; 4]>);
 struct Partial {
     /// The wire the run spoke (its frames' decoding).
     wire: &'static Protocol,
-    /// The drives' torque constant (N m/A; [`torque_constant`]).
+    /// The drives' torque per ampere (N m/A; [`torque_per_amp`]).
     kt: f64,
     /// Whole cycles (`quartet.Cycle`).
     cycles: Vec<Cycle>,
@@ -808,9 +807,9 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
     // the per-topic protobuf layout's, whatever the chunk).
     let mut topics = channels(&head.channels, &head.schemas);
     // The metadata (a top-level record) is known now: the frames' wire, the drives' torque
-    // constant.
+    // per ampere.
     let wire = wire_of(&rec.metadata);
-    let kt = torque_constant(&rec.metadata);
+    let kt = torque_per_amp(&rec.metadata);
     let mut first = Partial::new(wire, kt);
     if let Some((h, d)) = chunks.first() {
         first.chunk(h.clone(), d, &topics, opts.keep_frames);

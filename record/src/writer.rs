@@ -31,6 +31,9 @@ use crate::types::{Dir, FrameRecord, Record};
 /// cycle at 1 Mbit/s and 1 kHz); beyond, the oldest go to a batch of their own.
 const PENDING_FRAMES: usize = 256;
 
+/// The metadata key of [`RunInfo::torque_per_amp`].
+pub const TORQUE_PER_AMP_KEY: &str = "torque_per_amp_nm_per_a";
+
 /// How much was written.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct RecorderStats {
@@ -65,6 +68,9 @@ pub struct RunInfo<'a> {
     pub effective_config: &'a str,
     /// The robot description's text.
     pub robot_text: &'a str,
+    /// The drives' torque per ampere (N m/A at the joint: torque constant × gear ratio ×
+    /// gear efficiency): what turns the recorded torques back into the commanded currents.
+    pub torque_per_amp: f64,
     /// What the drives reported at start-up (CiA 402: device type, identity, rated torque
     /// per drive, as TOML); empty for the native profile, which reports nothing.
     pub drives: &'a str,
@@ -151,6 +157,11 @@ impl Recorder {
             run.effective_config.to_string(),
         );
         meta.insert("robot".to_string(), run.robot_text.to_string());
+        // Shortest text that parses back to the same double.
+        meta.insert(
+            TORQUE_PER_AMP_KEY.to_string(),
+            run.torque_per_amp.to_string(),
+        );
         // The wire as this run spoke it.
         let cia402 = !run.drives.is_empty();
         meta.insert(

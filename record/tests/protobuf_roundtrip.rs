@@ -19,7 +19,8 @@ const RUN: RunInfo = RunInfo {
     controller: "gpc",
     config_text: "",
     effective_config: "[loop]\nperiod_us = 1000\n",
-    robot_text: "[drives]\ntorque_constant_nm_per_a = 0.4\n",
+    robot_text: "",
+    torque_per_amp: KT,
     drives: "",
     trajectory: None,
 };
@@ -44,7 +45,7 @@ fn frames(k: u64) -> Vec<FrameRecord> {
     v
 }
 
-/// The torque constant of [`RUN`]'s robot description (N m/A).
+/// The drives' torque per ampere of [`RUN`] (N m/A).
 const KT: f64 = 0.4;
 
 /// The commanded currents at time `s` (A).

@@ -124,6 +124,7 @@ pub fn run_session(
         }
     }
     let nominal = Robot::nominal(desc);
+    let torque_per_amp = nominal.drive.torque_per_amp();
     let mut bridge = match opts.profile {
         Some(p) => Bridge::with_profile(cfg, nominal, opts.trajectory.clone(), p),
         None => Bridge::new(cfg, nominal, opts.trajectory.clone()),
@@ -165,6 +166,7 @@ pub fn run_session(
                 config_text: &opts.config_text,
                 effective_config: &cfg.to_toml(),
                 robot_text: &opts.robot_text,
+                torque_per_amp,
                 drives: &opts.drives_info,
                 trajectory: opts
                     .trajectory_file

@@ -93,7 +93,7 @@ def main():
         meta = {m.name: m.metadata for m in reader.iter_metadata()}["quartet"]
         period = tomllib.loads(meta["effective_config"])["loop"]["period_us"] * 1e-6
         topics = ["/control/state", "/drive/feedback", "/loop/timing", "/can/rx", "/can/tx"]
-        for _, channel, _, m in recording.messages(reader, topics=topics):
+        for _, channel, _, m in recording.messages(reader, per_amp=recording.torque_per_amp(reader), topics=topics):
             t = channel.topic
             if t == "/control/state":
                 state[m["k"]] = m

@@ -61,7 +61,7 @@ def main():
         reader = recording.reader(f)
         for m in reader.iter_metadata():
             meta.update(m.metadata)
-        for _, ch, _, d in recording.messages(reader, log_time_order=False):
+        for _, ch, _, d in recording.messages(reader, per_amp=recording.torque_per_amp(reader), log_time_order=False):
             if ch.topic in ("/can/rx", "/can/tx"):
                 rec[d["id"]].append((d["k"], bytes.fromhex(d["data"])))
             elif ch.topic == "/drive/feedback":

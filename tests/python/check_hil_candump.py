@@ -62,7 +62,8 @@ def check_run(check, by_id, capture, path):
     rec = defaultdict(list)  # id -> [(k, data)]
     fb, st, protobuf = {}, {}, False
     with open(path, "rb") as f:
-        for _, ch, _, d in recording.messages(recording.reader(f), log_time_order=False):
+        rd = recording.reader(f)
+        for _, ch, _, d in recording.messages(rd, per_amp=recording.torque_per_amp(rd), log_time_order=False):
             if ch.topic in ("/can/rx", "/can/tx"):
                 rec[d["id"]].append((d["k"], bytes.fromhex(d["data"])))
             elif ch.topic == "/drive/feedback":
@@ -83,10 +84,15 @@ def check_run(check, by_id, capture, path):
             d = fb.get(k, [None] * 4)[n - 1]
             if d is None:
                 continue
-            # The recording's precision: a double in JSON, a float in protobuf (rounded once).
-            want = f32(sig["MotorCurrent"]) if protobuf else sig["MotorCurrent"]
-            check(abs(want - d["current_a"]) < 1e-12,
-                  f"{name} k={k} drive {n}: current {sig['MotorCurrent']} vs recorded {d['current_a']}")
+            # The recording's precision: a double in JSON, a float in protobuf (rounded once),
+            # since 2026-12-18 mA, the wire's 5 mA steps exact.
+            if "current_ma" in d:
+                check(d["current_ma"] == round(sig["MotorCurrent"] * 1000),
+                      f"{name} k={k} drive {n}: current {sig['MotorCurrent']} vs recorded {d['current_ma']} mA")
+            else:
+                want = f32(sig["MotorCurrent"]) if protobuf else sig["MotorCurrent"]
+                check(abs(want - d["current_a"]) < 1e-12,
+                      f"{name} k={k} drive {n}: current {sig['MotorCurrent']} vs recorded {d['current_a']}")
             # On the wire modulo 2^20; protobuf records only the unwrapped counts.
             raw = d.get("counts_raw", d["counts"] & 0xFFFFF)
             check(sig["EncoderCounts"] == raw,

@@ -2,7 +2,8 @@
 """Reads a quartet recording with the Python mcap package (not our code) and checks what a
 post-analysis user relies on: the metadata, the topics and their encodings (the per-cycle
 ones protobuf, decoded by the schema the file carries; /events and /session/summary JSON),
-one record per cycle on each per-cycle topic, every transmitted frame valid against dbc/quartet.dbc (cantools)
+one record per cycle (since 2026-12-18 one quartet.Cycle on /control/state, the frame topics
+empty; read as its parts by recording.py), every transmitted frame valid against dbc/quartet.dbc (cantools)
 with a correct CRC (independent reference), the lifecycle in /events, and that a linear
 (non-seeking) reader sees the same messages.
 
@@ -21,13 +22,28 @@ from tally import Tally
 from e2e_ref import crc_byte_of, frame_crc
 
 DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
+# What a reader sees (a cycle's parts under the per-topic names), and the channels the
+# file registers with their schemas.
 TOPICS = {"/can/rx", "/can/tx", "/drive/feedback", "/control/state", "/loop/timing", "/events",
           "/session/summary"}
 JSON_TOPICS = {"/events", "/session/summary"}
 SCHEMAS = {"/can/rx": "quartet.CanFrames", "/can/tx": "quartet.CanFrames",
-           "/drive/feedback": "quartet.DriveFeedback", "/control/state": "quartet.ControlState",
-           "/loop/timing": "quartet.LoopTiming", "/events": "foxglove.Log",
+           "/control/state": "quartet.Cycle", "/events": "foxglove.Log",
            "/session/summary": "quartet.SessionSummary"}
+CYCLE_FIELDS = ("k", "state", "t_ns", "t_run_us", "reference", "estimate", "velocity", "error_mm", "u_nm",
+                "h", "sum_nm", "unproductive_norm_nm", "gpc_cost", "drives", "lateness_ns", "compute_ns",
+                "rx", "tx")
+
+
+_decoders = {}
+
+
+def DECODE(schema):
+    """The protobuf decoder of a schema (the mcap package's)."""
+    if schema.id not in _decoders:
+        from mcap_protobuf.decoder import DecoderFactory
+        _decoders[schema.id] = DecoderFactory().decoder_for("protobuf", schema)
+    return _decoders[schema.id]
 
 
 def main():
@@ -41,6 +57,14 @@ def main():
         check("quartet" in meta, "metadata record 'quartet'")
         for key in ("version", "config", "robot", "dbc", "controller"):
             check(bool(meta.get("quartet", {}).get(key)), f"metadata has {key}")
+        schemas = reader.get_summary().schemas
+        registered = {c.topic: (schemas[c.schema_id], c.message_encoding)
+                      for c in reader.get_summary().channels.values()}
+        check(set(registered) == set(SCHEMAS), f"channels {sorted(registered)}")
+        for topic, (schema, encoding) in registered.items():
+            want = ("jsonschema", "json") if topic in JSON_TOPICS else ("protobuf", "protobuf")
+            check((schema.encoding, encoding) == want and schema.name == SCHEMAS.get(topic),
+                  f"{topic}: {schema.name} {want}")
         counts, mcap_messages = Counter(), 0
         states, events, bad_tx, summary = [], [], 0, {}
         last = None
@@ -48,9 +72,10 @@ def main():
             counts[channel.topic] += 1
             if message is not last:
                 mcap_messages, last = mcap_messages + 1, message
-                want = ("jsonschema", "json") if channel.topic in JSON_TOPICS else ("protobuf", "protobuf")
-                check((schema.encoding, channel.message_encoding) == want
-                      and schema.name == SCHEMAS.get(channel.topic), f"{channel.topic}: {schema.name} {want}")
+                if schema.name == "quartet.Cycle":
+                    raw = recording.plain(DECODE(schema)(message.data))
+                    missing = [k for k in CYCLE_FIELDS if k not in raw]
+                    check(not missing, f"/control/state lacks {missing}")
             if channel.topic == "/can/tx":
                 fid, payload = data["id"], bytes.fromhex(data["data"])
                 msg = db.get_message_by_frame_id(fid)
@@ -60,11 +85,6 @@ def main():
                     bad_tx += 1
             elif channel.topic == "/control/state":
                 states.append(data["state"])
-                for k in ("reference", "estimate", "error", "error_mm", "u_nm", "i_cmd_a", "h", "sum_nm",
-                          "unproductive_nm", "gpc_cost"):
-                    if k not in data:
-                        check(False, f"/control/state lacks {k}")
-                        break
             elif channel.topic == "/session/summary":
                 summary = data
             elif channel.topic == "/events":
@@ -83,7 +103,7 @@ def main():
     with open(path, "rb") as f:
         linear = sum(1 for _ in NonSeekingReader(f).iter_messages())
     check(linear == mcap_messages, f"linear reader saw {linear} of {mcap_messages} messages")
-    print(f"mcap: {counts['/can/rx'] + counts['/can/tx']} frames in the batches of /can/rx and /can/tx")
+    print(f"mcap: {counts['/can/rx'] + counts['/can/tx']} frames in the cycles' messages")
     check.finish(f"mcap check: {mcap_messages} messages")
 
 

@@ -1,10 +1,13 @@
 """A quartet recording as the Python mcap package and its protobuf decoder read it (not our
-code): each message as a plain dict, in both encodings a recording may hold (the per-cycle
-topics are protobuf since 2026-12-15, decoded by the schema in the file; JSON before, and
-/events, /session/summary always). The frame batches of /can/rx and /can/tx are yielded one
-frame at a time, as the JSON recordings held them: {"id", "data" (hex), "dlc", "extended",
-"k", "t_ns"}."""
+code): each message as a plain dict, in every layout a recording may hold, decoded by the
+schema in the file. Since 2026-12-18 one quartet.Cycle a cycle on /control/state holds the
+state, the drives, the timing and the frames; it is yielded as the per-topic layout of
+2026-12-15 had it (/control/state, /drive/feedback, /loop/timing, then its frames on
+/can/rx and /can/tx), on stand-in channels. JSON before 2026-12-15, and /events,
+/session/summary always. Frames are yielded one at a time, as the JSON recordings held them:
+{"id", "data" (hex), "dlc", "extended", "k", "t_ns"}."""
 import json
+from collections import namedtuple
 
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
@@ -36,16 +39,62 @@ def normalized(topic, d):
     return d
 
 
+# A stand-in for an mcap Channel: the topic a part of a quartet.Cycle had before.
+Part = namedtuple("Part", "id topic message_encoding")
+
+
+def torque_per_amp(rd):
+    """The drives' torque per ampere (N m/A at the joint) the recording names (since
+    2026-12-18; None before, whose recordings hold the commanded currents)."""
+    meta = {m.name: m.metadata for m in rd.iter_metadata()}
+    v = meta["quartet"].get("torque_per_amp_nm_per_a")
+    return None if v is None else float(v)
+
+
+def frame_dict(f, k, t_ns):
+    return {"id": f["id"], "data": f["data"].hex().upper(), "dlc": len(f["data"]),
+            "extended": f["extended"], "k": k, "t_ns": t_ns}
+
+
+def cycle_parts(channel, d, per_amp):
+    """A quartet.Cycle's parts as (channel, dict): the state (with the commanded currents
+    u_nm / per_amp when per_amp is given, the time in Running in s), the feedback (currents
+    in A beside the mA), the timing, and the frames (their times back to the ns)."""
+    state = dict(d)
+    state["t_run_s"] = d["t_run_us"] * 1e-6
+    if per_amp is not None:
+        state["i_cmd_a"] = [u / per_amp for u in d["u_nm"]]
+    yield Part(channel.id, "/control/state", "protobuf"), state
+    drives = [dict(x, current_a=x["current_ma"] * 1e-3) for x in d["drives"]]
+    yield Part(channel.id, "/drive/feedback", "protobuf"), {"k": d["k"], "drives": drives}
+    yield Part(channel.id, "/loop/timing", "protobuf"), {
+        "k": d["k"], "lateness_ns": d["lateness_ns"], "compute_ns": d["compute_ns"],
+        "overrun": d["overrun"], "lateness_us": d["lateness_ns"] * 1e-3,
+        "compute_us": d["compute_ns"] * 1e-3}
+    wake = d["t_ns"] + d["lateness_ns"]
+    for topic, key in (("/can/rx", "rx"), ("/can/tx", "tx")):
+        t = wake
+        for f in d[key]:
+            t += f["dt_ns"]
+            yield Part(channel.id, topic, "protobuf"), frame_dict(f, d["k"] - f["cycles_before"], t)
+
+
 def reader(f):
     """make_reader with the protobuf decoder."""
     return make_reader(f, decoder_factories=[DecoderFactory()])
 
 
-def messages(rd, **kw):
-    """(schema, channel, message, dict) for every message (every frame of a batch) of
-    `rd.iter_messages(**kw)`; `message` is the MCAP message the dict came from."""
+def messages(rd, per_amp=None, **kw):
+    """(schema, channel, message, dict) for every message (every frame of a batch, every
+    part of a cycle) of `rd.iter_messages(**kw)`; `message` is the MCAP message the dict
+    came from. `per_amp`: the torque per ampere, for a cycle's commanded currents."""
     factory = DecoderFactory()
     decoders = {}
+    topics = kw.pop("topics", None)
+    if topics is not None:
+        # A cycle's parts are asked for by their old topics: /control/state holds them all.
+        old = {"/drive/feedback", "/loop/timing", "/can/rx", "/can/tx"}
+        kw["topics"] = sorted(set(topics) | ({"/control/state"} if old & set(topics) else set()))
     for schema, channel, message in rd.iter_messages(**kw):
         if channel.message_encoding == "json":
             d = json.loads(message.data)
@@ -54,10 +103,12 @@ def messages(rd, **kw):
             if dec is None:
                 dec = decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
             d = normalized(channel.topic, plain(dec(message.data)))
-        if channel.topic in FRAME_TOPICS and "frames" in d:
+        if schema is not None and schema.name == "quartet.Cycle":
+            for part, p in cycle_parts(channel, d, per_amp):
+                if topics is None or part.topic in topics:
+                    yield schema, part, message, p
+        elif channel.topic in FRAME_TOPICS and "frames" in d:
             for f in d["frames"]:
-                yield schema, channel, message, {
-                    "id": f["id"], "data": f["data"].hex().upper(), "dlc": len(f["data"]),
-                    "extended": f["extended"], "k": f["k"], "t_ns": f["t_ns"]}
+                yield schema, channel, message, frame_dict(f, f["k"], f["t_ns"])
         else:
             yield schema, channel, message, d

@@ -199,6 +199,7 @@ fn record(
         Some(p) => quartet_model::description::read_text(p.as_ref())?,
         None => quartet_model::description::DEFAULT_TOML.to_string(),
     };
+    let kt = quartet_model::Robot::nominal(desc).drive.torque_per_amp();
     let mut w = Recorder::create(
         path,
         &RunInfo {
@@ -206,11 +207,11 @@ fn record(
             config_text: "",
             effective_config: &cfg.to_toml(),
             robot_text: &robot_text,
+            torque_per_amp: kt,
             drives: "",
             trajectory: None,
         },
     )?;
-    let kt = quartet_model::Robot::nominal(desc).drive.torque_per_amp();
     let t0 = quartet_dbc::transport::monotonic_ns();
     let t_ns = |t: f64| t0 + (t * 1e9) as u64;
     let event = |k: u64, t: f64, from, to, reason| {
