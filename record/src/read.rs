@@ -256,10 +256,15 @@ fn chan_of(topic: &str, message_encoding: &str, schema: Option<&str>) -> Option<
 /// `torque_per_amp_nm_per_a`, since 2026-12-18): what turns the recorded torques back into
 /// the commanded currents. NaN where it does not say.
 fn torque_per_amp(metadata: &BTreeMap<String, String>) -> f64 {
-    metadata
-        .get(crate::writer::TORQUE_PER_AMP_KEY)
-        .and_then(|t| t.parse().ok())
-        .unwrap_or(f64::NAN)
+    metadata_number(metadata, crate::writer::TORQUE_PER_AMP_KEY).unwrap_or(f64::NAN)
+}
+
+/// A number the metadata holds under `key`.
+fn metadata_number<T: std::str::FromStr>(
+    metadata: &BTreeMap<String, String>,
+    key: &str,
+) -> Option<T> {
+    metadata.get(key)?.parse().ok()
 }
 
 use crate::messages::{FeedbackMsg, FrameMsg, LogMsg, StateMsg, TimingMsg};
@@ -290,6 +295,8 @@ struct Partial {
     wire: &'static Protocol,
     /// The drives' torque per ampere (N m/A; [`torque_per_amp`]).
     kt: f64,
+    /// CLOCK_REALTIME − CLOCK_MONOTONIC of the run (ns; metadata `monotonic_offset_ns`).
+    offset_ns: i64,
     /// Whole cycles (`quartet.Cycle`).
     cycles: Vec<Cycle>,
     state: Vec<(u64, u64, Cycle)>,
@@ -309,10 +316,11 @@ struct Partial {
 }
 
 impl Partial {
-    fn new(wire: &'static Protocol, kt: f64) -> Self {
+    fn new(wire: &'static Protocol, kt: f64, offset_ns: i64) -> Self {
         Partial {
             wire,
             kt,
+            offset_ns,
             cycles: Vec::new(),
             state: Vec::new(),
             feedback: Vec::new(),
@@ -460,7 +468,7 @@ impl Partial {
             overrun: m.overrun,
             age_us: std::array::from_fn(|i| d(i).age_us.map_or(f64::NAN, |a| a as f64)),
         });
-        let wake = m.t_ns as i64 + m.lateness_ns;
+        let wake = log_time as i64 - self.offset_ns + m.lateness_ns;
         for (dir, list) in [(Dir::Rx, &m.rx), (Dir::Tx, &m.tx)] {
             let mut t = wake;
             for f in list {
@@ -757,7 +765,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
     let complete = buf.len() >= 16 && &buf[buf.len() - 8..] == b"\x89MCAP0\r\n";
     // Pass 1: the top-level records; chunks stay compressed (borrowed slices).
     let mut chunks: Vec<(mcap::records::ChunkHeader, &[u8])> = Vec::new();
-    let mut head = Partial::new(&quartet_dbc::QUARTET, f64::NAN);
+    let mut head = Partial::new(&quartet_dbc::QUARTET, f64::NAN, 0);
     let mut error = None;
     let mut top_damage: Option<String> = None;
     let mut read_to = 8u64;
@@ -810,14 +818,15 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
     // per ampere.
     let wire = wire_of(&rec.metadata);
     let kt = torque_per_amp(&rec.metadata);
-    let mut first = Partial::new(wire, kt);
+    let offset = metadata_number(&rec.metadata, crate::writer::MONOTONIC_OFFSET_KEY).unwrap_or(0);
+    let mut first = Partial::new(wire, kt, offset);
     if let Some((h, d)) = chunks.first() {
         first.chunk(h.clone(), d, &topics, opts.keep_frames);
         if !first.channels.is_empty() {
             let schemas: Vec<_> = head.schemas.iter().chain(&first.schemas).cloned().collect();
             topics.extend(channels(&first.channels, &schemas));
             // Parse the first chunk again now that its own channels are known.
-            first = Partial::new(wire, kt);
+            first = Partial::new(wire, kt, offset);
             first.chunk(h.clone(), d, &topics, opts.keep_frames);
         }
     }
@@ -836,7 +845,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
                     loop {
                         let i = next.fetch_add(1, Ordering::Relaxed);
                         let Some((h, d)) = chunks.get(i) else { break };
-                        let mut p = Partial::new(wire, kt);
+                        let mut p = Partial::new(wire, kt, offset);
                         p.chunk(h.clone(), d, &topics, opts.keep_frames);
                         done_bytes.fetch_add(d.len() as u64, Ordering::Relaxed);
                         out.push((i, p));

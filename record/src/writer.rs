@@ -31,6 +31,10 @@ use crate::types::{Dir, FrameRecord, Record};
 /// cycle at 1 Mbit/s and 1 kHz); beyond, the oldest go to a batch of their own.
 const PENDING_FRAMES: usize = 256;
 
+/// The metadata key of the offset of the log times (CLOCK_REALTIME ns) from the loop's
+/// CLOCK_MONOTONIC (ns).
+pub const MONOTONIC_OFFSET_KEY: &str = "monotonic_offset_ns";
+
 /// The metadata key of [`RunInfo::torque_per_amp`].
 pub const TORQUE_PER_AMP_KEY: &str = "torque_per_amp_nm_per_a";
 
@@ -157,6 +161,14 @@ impl Recorder {
             run.effective_config.to_string(),
         );
         meta.insert("robot".to_string(), run.robot_text.to_string());
+        // Log times are CLOCK_REALTIME: this much after the loop's CLOCK_MONOTONIC.
+        let real = now_ns(libc::CLOCK_REALTIME) as i128;
+        let mono = quartet_dbc::transport::monotonic_ns() as i128;
+        r.epoch_offset_ns = real - mono;
+        meta.insert(
+            MONOTONIC_OFFSET_KEY.to_string(),
+            r.epoch_offset_ns.to_string(),
+        );
         // Shortest text that parses back to the same double.
         meta.insert(
             TORQUE_PER_AMP_KEY.to_string(),
@@ -185,9 +197,6 @@ impl Recorder {
             metadata: meta,
         })?;
         r.w.flush()?;
-        let real = now_ns(libc::CLOCK_REALTIME) as i128;
-        let mono = quartet_dbc::transport::monotonic_ns() as i128;
-        r.epoch_offset_ns = real - mono;
         Ok(r)
     }
 

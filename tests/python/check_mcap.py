@@ -30,7 +30,7 @@ JSON_TOPICS = {"/events", "/session/summary"}
 SCHEMAS = {"/can/rx": "quartet.CanFrames", "/can/tx": "quartet.CanFrames",
            "/control/state": "quartet.Cycle", "/events": "foxglove.Log",
            "/session/summary": "quartet.SessionSummary"}
-CYCLE_FIELDS = ("k", "state", "t_ns", "t_run_us", "reference", "estimate", "velocity", "error_mm", "u_nm",
+CYCLE_FIELDS = ("k", "state", "t_run_us", "reference", "estimate", "velocity", "error_mm", "u_nm",
                 "h", "sum_nm", "unproductive_norm_nm", "gpc_cost", "drives", "lateness_ns", "compute_ns",
                 "rx", "tx")
 
@@ -55,7 +55,7 @@ def main():
         reader = recording.reader(f)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         check("quartet" in meta, "metadata record 'quartet'")
-        for key in ("version", "config", "robot", "dbc", "controller"):
+        for key in ("version", "config", "robot", "dbc", "controller", "monotonic_offset_ns", "torque_per_amp_nm_per_a"):
             check(bool(meta.get("quartet", {}).get(key)), f"metadata has {key}")
         schemas = reader.get_summary().schemas
         registered = {c.topic: (schemas[c.schema_id], c.message_encoding)

@@ -43,6 +43,14 @@ def normalized(topic, d):
 Part = namedtuple("Part", "id topic message_encoding")
 
 
+def monotonic_offset(rd):
+    """CLOCK_REALTIME - CLOCK_MONOTONIC of the run (ns; since 2026-12-18): a cycle's log time
+    less it is the loop's planned wake-up."""
+    meta = {m.name: m.metadata for m in rd.iter_metadata()}
+    v = meta["quartet"].get("monotonic_offset_ns")
+    return None if v is None else int(v)
+
+
 def torque_per_amp(rd):
     """The drives' torque per ampere (N m/A at the joint) the recording names (since
     2026-12-18; None before, whose recordings hold the commanded currents)."""
@@ -56,10 +64,11 @@ def frame_dict(f, k, t_ns):
             "extended": f["extended"], "k": k, "t_ns": t_ns}
 
 
-def cycle_parts(channel, d, per_amp):
+def cycle_parts(channel, message, d, per_amp, offset):
     """A quartet.Cycle's parts as (channel, dict): the state (with the commanded currents
     u_nm / per_amp when per_amp is given, the time in Running in s), the feedback (currents
-    in A beside the mA), the timing, and the frames (their times back to the ns)."""
+    in A beside the mA), the timing, and the frames (their times back to the ns when the
+    monotonic offset is given, else None)."""
     state = dict(d)
     state["t_run_s"] = d["t_run_us"] * 1e-6
     if per_amp is not None:
@@ -71,11 +80,11 @@ def cycle_parts(channel, d, per_amp):
         "k": d["k"], "lateness_ns": d["lateness_ns"], "compute_ns": d["compute_ns"],
         "overrun": d["overrun"], "lateness_us": d["lateness_ns"] * 1e-3,
         "compute_us": d["compute_ns"] * 1e-3}
-    wake = d["t_ns"] + d["lateness_ns"]
+    wake = None if offset is None else message.log_time - offset + d["lateness_ns"]
     for topic, key in (("/can/rx", "rx"), ("/can/tx", "tx")):
         t = wake
         for f in d[key]:
-            t += f["dt_ns"]
+            t = None if t is None else t + f["dt_ns"]
             yield Part(channel.id, topic, "protobuf"), frame_dict(f, d["k"] - f["cycles_before"], t)
 
 
@@ -84,10 +93,11 @@ def reader(f):
     return make_reader(f, decoder_factories=[DecoderFactory()])
 
 
-def messages(rd, per_amp=None, **kw):
+def messages(rd, per_amp=None, offset=None, **kw):
     """(schema, channel, message, dict) for every message (every frame of a batch, every
     part of a cycle) of `rd.iter_messages(**kw)`; `message` is the MCAP message the dict
-    came from. `per_amp`: the torque per ampere, for a cycle's commanded currents."""
+    came from. `per_amp`: the torque per ampere, for a cycle's commanded currents; `offset`:
+    the monotonic offset, for its frames' times."""
     factory = DecoderFactory()
     decoders = {}
     topics = kw.pop("topics", None)
@@ -104,7 +114,7 @@ def messages(rd, per_amp=None, **kw):
                 dec = decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
             d = normalized(channel.topic, plain(dec(message.data)))
         if schema is not None and schema.name == "quartet.Cycle":
-            for part, p in cycle_parts(channel, d, per_amp):
+            for part, p in cycle_parts(channel, message, d, per_amp, offset):
                 if topics is None or part.topic in topics:
                     yield schema, part, message, p
         elif channel.topic in FRAME_TOPICS and "frames" in d:
