@@ -403,12 +403,13 @@ fn experiment_recordings_are_analysed_with_the_experiments_own_figures() {
         let out = d.join(format!("out-{c}"));
         let m = analyze_json(&[rec.to_str().unwrap()], &out);
         assert_eq!(m["run"]["controller"], c);
-        // The recording's precision (proto/quartet.proto): each coordinate of a pose and each
-        // torque rounded once to single precision, within 2^-24 of itself. The position
-        // error's components then move by at most 2^-24 (|x_ref| + |x_est|) ≤ 2^-23 m
-        // (|x|, |y| < 1 m in this workspace), the error by √2 times that, and so its RMS
-        // and its largest value (both 1-Lipschitz in the largest difference); the motor
-        // load Σ u² Δt by a relative 2^-23 (twice, for the sum's own rounding).
+        // The recording's precision (proto/quartet.proto): each coordinate of a pose rounded
+        // once to single precision, within 2^-24 of itself, each torque to 16 significant
+        // bits, within 2^-16 (+ 2^-24). The position error's components then move by at
+        // most 2^-24 (|x_ref| + |x_est|) ≤ 2^-23 m (|x|, |y| < 1 m in this workspace), the
+        // error by √2 times that, and so its RMS and its largest value (both 1-Lipschitz in
+        // the largest difference); the motor load Σ u² Δt by a relative 2^-15 (+ its
+        // square), bounded by 2^-14.
         let within = |a: &Value, b: &Value, abs: f64, rel: f64| {
             let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
             let d = (a - b).abs();
@@ -436,7 +437,7 @@ fn experiment_recordings_are_analysed_with_the_experiments_own_figures() {
             &m["motor_load_n2m2s"],
             &e["motor_load"],
             0.0,
-            2.0 * 2f64.powi(-23),
+            2f64.powi(-14),
         );
         eprintln!("{c}: analysis against the experiment: RMS {d_rms:.2e} mm, max {d_max:.2e} mm, load {d_load:.2e}");
         assert_eq!(m["bus"]["rx_frames"], 0, "an experiment has no bus");
@@ -762,10 +763,12 @@ fn a_time_scaled_run_is_analysed_with_the_time_its_path_gave_up() {
     );
     // In one process the same motion on the loop's time: 0.152 mm RMS; time-scaled 0.071.
     assert!(rms < 0.1, "{rms} mm");
-    // Within the limit (the recorded current is a float: 0.6 rounded once).
+    // Within the limit (the commanded current is the recorded torque, 16 significant
+    // bits, over the torque per ampere: 0.6 A within 2^-16 + 2^-24 of itself).
+    let limit = 0.6 * (1.0 + 2f64.powi(-16) + 2f64.powi(-23));
     for d in m["drives"].as_array().unwrap() {
         assert!(
-            d["current_cmd_a"]["max_abs"].as_f64().unwrap() <= f64::from(0.6f32),
+            d["current_cmd_a"]["max_abs"].as_f64().unwrap() <= limit,
             "{d}"
         );
     }

@@ -112,13 +112,13 @@ pub fn cycle_message(c: &CycleRecord, frames: &[FrameRecord]) -> Cycle {
         t_run_us: (c.t_run_s * 1e6).round().max(0.0) as u64,
         reference: Some(PoseF::of(&c.x_ref)),
         estimate: Some(PoseF::of(&c.x_est)),
-        velocity: Some(PoseF::of(&c.xdot_est)),
+        velocity: Some(PoseF::of16(&c.xdot_est)),
         error_mm: error_mm(&err),
-        u_nm: floats(&c.u),
-        h: floats(&c.h),
-        sum_nm: floats(&c.sum),
-        unproductive_norm_nm: norm(&c.unproductive) as f32,
-        gpc_cost: c.cost as f32,
+        u_nm: c.u.map(sig16).to_vec(),
+        h: c.h.map(sig16).to_vec(),
+        sum_nm: c.sum.map(sig16).to_vec(),
+        unproductive_norm_nm: sig16(norm(&c.unproductive)),
+        gpc_cost: sig16(c.cost),
         path_lag_s: c.path_lag_s as f32,
         drives,
         lateness_ns: c.lateness_ns,
@@ -194,6 +194,33 @@ impl PoseF {
             y: v[1] as f32,
             psi: v[2] as f32,
         }
+    }
+
+    /// With 16 significant bits ([`sig16`]).
+    fn of16(v: &[f64; 3]) -> Self {
+        PoseF {
+            x: sig16(v[0]),
+            y: sig16(v[1]),
+            psi: sig16(v[2]),
+        }
+    }
+}
+
+/// `x` in single precision, rounded on to 16 significant bits (4.8 decimal digits,
+/// relative step 2⁻¹⁵): a float whose lowest byte is zero, which the chunk compression
+/// stores in a few bits. For the torques, forces, sum channels, velocities and the cost,
+/// whose last digits are below what the rig resolves (a 5 mA current step is 2.1e-3 N m,
+/// 16 bits of 0.6 N m are 9e-6).
+pub fn sig16(x: f64) -> f32 {
+    let f = x as f32;
+    if !f.is_finite() {
+        return f;
+    }
+    let r = f32::from_bits((f.to_bits() + 0x80) & !0xFF);
+    if r.is_finite() {
+        r
+    } else {
+        f
     }
 }
 
@@ -337,7 +364,7 @@ mod tests {
         let single = |v: [f64; 3]| v.map(|x| x as f32);
         let p = m.estimate.unwrap();
         assert_eq!([p.x, p.y, p.psi], single(c.x_est));
-        assert_eq!(m.u_nm, c.u.map(|v| v as f32));
+        assert_eq!(m.u_nm, c.u.map(sig16));
         assert_eq!(m.t_run_us, 41_000);
         let ma: Vec<_> = m.drives.iter().map(|d| d.current_ma).collect();
         assert_eq!(ma, [250, -500, 750, -1000]);
@@ -356,6 +383,34 @@ mod tests {
                 .collect();
         assert_eq!(rx, [(wake - 900_000, 1, 0x181), (wake - 310_123, 0, 0x182)]);
         assert_eq!((m.tx[0].dt_ns, m.tx[0].data.len()), (0, 8));
+    }
+
+    /// 16 significant bits: the lowest byte zero, the value within half a step (2⁻¹⁶ of
+    /// itself) of the single-precision one, rounded to nearest; zero, infinities and NaN
+    /// as they are.
+    #[test]
+    fn sixteen_significant_bits_round_to_nearest_and_zero_the_lowest_byte() {
+        let mut x = 1.0e-6f64;
+        while x < 1.0e6 {
+            for v in [x, -x, x * 1.000_01, x * 0.999_99] {
+                let r = sig16(v);
+                assert_eq!(r.to_bits() & 0xFF, 0, "{v}");
+                let f = v as f32;
+                assert!(
+                    ((r - f) / f).abs() <= 2f32.powi(-16),
+                    "{v}: {r} against {f}"
+                );
+                // No other 16-bit value is nearer.
+                let step = f32::from_bits((r.to_bits() & !0xFF) + 0x100) - r;
+                assert!((r - f).abs() <= step.abs() / 2.0, "{v}: {r} against {f}");
+            }
+            x *= 1.37;
+        }
+        assert_eq!(sig16(0.0), 0.0);
+        assert_eq!(sig16(f64::INFINITY), f32::INFINITY);
+        assert!(sig16(f64::NAN).is_nan());
+        assert_eq!(sig16(1.0), 1.0);
+        assert_eq!(sig16(f64::from(f32::MAX)), f32::MAX); // would round to infinity
     }
 
     /// The descriptor every recording carries names the messages the writer encodes.
@@ -380,7 +435,7 @@ mod tests {
         }
     }
 
-    const SNAPSHOT_CYCLE: &str = "082a120772756e6e696e6720a8c0022a0f0dcdcc4c3e15cdcc4c3e1dc2b8b23f320f0d06d04c3e158dc94c3e1daeb6b23f3a0f0d0ad7233c150ad7a3bc1da69b443b4530148f3c4a10cdcccc3dcdcc4cbe9a99993ecdccccbe520c0000c03f000020c0cdcc4c3c5a100ad7233c0ad7a33c8fc2f53c0ad7233d656f12033b6dbd370634754260653b7a0e080110d00f18f4032001280148787a11080210a01f18e70720012801300148e7017a0c080310f02e18dc0b280138017a0f0804100118cf0f20012801400148018001f8cf028801c2de039a011108bfee6d108103220601020304050628019a010f08ea804810820322060708090a0b0ca2010d10800222083000bd000000005a";
+    const SNAPSHOT_CYCLE: &str = "082a120772756e6e696e6720a8c0022a0f0dcdcc4c3e15cdcc4c3e1dc2b8b23f320f0d06d04c3e158dc94c3e1daeb6b23f3a0f0d00d7233c1500d7a3bc1d009c443b4530148f3c4a1000cdcc3d00cd4cbe009a993e00cdccbe520c0000c03f000020c000cd4c3c5a1000d7233c00d7a33c00c3f53c00d7233d650012033b6d00380634754260653b7a0e080110d00f18f4032001280148787a11080210a01f18e70720012801300148e7017a0c080310f02e18dc0b280138017a0f0804100118cf0f20012801400148018001f8cf028801c2de039a011108bfee6d108103220601020304050628019a010f08ea804810820322060708090a0b0ca2010d10800222083000bd000000005a";
     const SNAPSHOT_FEEDBACK: &str = "082a1213080110d00f1d0000803e200128014d0000f0421215080210a01f1d000000bf2001280130014d00806643120e080310f02e1d0000403f280138011214080410011d000080bf2001280140014d0000803f";
     const SNAPSHOT_STATE: &str = "082a120772756e6e696e6719cba145b6f3fda43f221b099a9999999999c93f119a9999999999c93f198744e74a1857f63f2a1b095f1ca6c7009ac93f11fe81cd943199c93f199fcdaacfd556f63f320f0d0ad7233c150ad7a3bc1da69b443b3a0f0d195c4eb715980950371d79f684384530148f3c4a209a9999999999b93f9a9999999999c9bf333333333333d33f9a9999999999d9bf52100000803e000000bf0000403f000080bf5a0c0000c03f000020c0cdcc4c3c62100ad7233c0ad7a33c8fc2f53c0ad7233d6a106f12833a6f1283ba6f12833a6f1283ba721017b7d13817b751b952499d3917b7d1b97dbd37063485016f12033b8d014260653b";
 }

@@ -116,14 +116,15 @@ fn every_frame_and_cycle_reads_back_in_cycle_order() {
         let w = cycle(c.k);
         // Physical quantities in single precision: the value rounded once.
         assert_eq!((c.x_ref, c.x_est), (single(w.x_ref), single(w.x_est)));
-        assert_eq!(c.u, w.u.map(|v| v as f32 as f64));
+        // Torques with 16 significant bits.
+        assert_eq!(c.u, w.u.map(|v| quartet_record::proto::sig16(v) as f64));
         // The commanded currents: the torques over the robot's torque constant.
         assert_eq!(c.i_cmd, c.u.map(|u| u / KT));
         assert!(c
             .i_cmd
             .iter()
             .zip(w.i_cmd)
-            .all(|(a, b)| (a - b).abs() <= 1e-6 * b.abs()));
+            .all(|(a, b)| (a - b).abs() <= 2f64.powi(-16) * b.abs()));
         // Time in Running, to the µs.
         assert_eq!(c.t_run_s, (c.k * 1000) as f64 * 1e-6);
         // Measured currents in mA, the wire's 5 mA steps exact.

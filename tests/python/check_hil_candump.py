@@ -103,7 +103,9 @@ def check_run(check, by_id, capture, path):
             continue
         sig = by_id[0x100].decode(data, decode_choices=False)
         for n in range(1, 5):
-            check(abs(sig[f"CurrentSetpoint{n}"] - s["i_cmd_a"][n - 1]) <= 0.0025 + 1e-9,
+            # Half the wire's 5 mA step, and since 2026-12-18 the recorded torque's 16
+            # significant bits (2^-16 of the current).
+            check(abs(sig[f"CurrentSetpoint{n}"] - s["i_cmd_a"][n - 1]) <= 0.0025 + 1e-9 + 2**-16 * abs(s["i_cmd_a"][n - 1]),
                   f"{name} k={k}: setpoint {n} {sig[f'CurrentSetpoint{n}']} vs commanded {s['i_cmd_a'][n - 1]}")
     return len(frames), restarts
 
