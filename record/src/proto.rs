@@ -70,11 +70,34 @@ pub fn channel_schema(topic: Topic) -> ChannelSchema {
 /// (`frames`, in the order the cycle met them; a frame of an earlier cycle, whose record
 /// was lost, with its `cycles_before`).
 pub fn cycle_message(c: &CycleRecord, frames: &[FrameRecord]) -> Cycle {
+    // The frames' times from the cycle's planned wake-up.
+    let planned = c.t_ns as i64;
+    let frame = |f: &FrameRecord| Frame {
+        dt_ns: f.t_ns as i64 - planned,
+        id: f.frame.id(),
+        extended: f.frame.is_extended(),
+        data: f.frame.data().to_vec(),
+        cycles_before: c.k.saturating_sub(f.k).min(u32::MAX as u64) as u32,
+    };
+    let rx: Vec<Frame> = frames
+        .iter()
+        .filter(|f| f.dir == Dir::Rx)
+        .map(frame)
+        .collect();
+    let tx: Vec<Frame> = frames
+        .iter()
+        .filter(|f| f.dir == Dir::Tx)
+        .map(frame)
+        .collect();
     let drives = (0..4)
         .map(|i| {
             let s = c.fb_status[i];
+            let node = i as u32 + 1;
+            let age = c.fb_age_ns[i];
+            // An age the frames give (a fresh drive's, from its frame) is left out.
+            let given = c.fb_fresh[i] && age_from_frames(&rx, node) == Some(age as i64);
             CycleDrive {
-                node: i as u32 + 1,
+                node,
                 counts: c.fb_counts[i],
                 current_ma: (c.fb_current[i] * 1e3).round() as i32,
                 fresh: c.fb_fresh[i],
@@ -82,29 +105,11 @@ pub fn cycle_message(c: &CycleRecord, frames: &[FrameRecord]) -> Cycle {
                 watchdog: s & 2 != 0,
                 overcurrent: s & 4 != 0,
                 fault: s & 8 != 0,
-                age_us: (c.fb_age_ns[i] != u64::MAX)
-                    .then(|| ((c.fb_age_ns[i] + 500) / 1000).min(u32::MAX as u64) as u32),
+                age_us: (age != u64::MAX && !given)
+                    .then(|| ((age + 500) / 1000).min(u32::MAX as u64) as u32),
             }
         })
         .collect();
-    // The frames' times as differences, each list from the cycle's wake-up.
-    let wake = c.wake_ns();
-    let (mut rx, mut tx) = (Vec::new(), Vec::new());
-    let (mut t_rx, mut t_tx) = (wake, wake);
-    for f in frames {
-        let (list, t) = match f.dir {
-            Dir::Rx => (&mut rx, &mut t_rx),
-            Dir::Tx => (&mut tx, &mut t_tx),
-        };
-        list.push(Frame {
-            dt_ns: f.t_ns as i64 - *t,
-            id: f.frame.id(),
-            extended: f.frame.is_extended(),
-            data: f.frame.data().to_vec(),
-            cycles_before: c.k.saturating_sub(f.k).min(u32::MAX as u64) as u32,
-        });
-        *t = f.t_ns as i64;
-    }
     let err: [f64; 2] = std::array::from_fn(|i| c.x_ref[i] - c.x_est[i]);
     Cycle {
         k: c.k,
@@ -129,12 +134,20 @@ pub fn cycle_message(c: &CycleRecord, frames: &[FrameRecord]) -> Cycle {
     }
 }
 
-impl Frame {
-    /// The frame's CLOCK_MONOTONIC ns, given the time of the frame before it in its list
-    /// (the first: the cycle's wake-up).
-    pub fn t_ns(&self, before_ns: i64) -> i64 {
-        before_ns + self.dt_ns
-    }
+/// The identifier of node `node`'s feedback: quartet.dbc's DriveFeedback1..4 and CiA 402's
+/// TPDO1 (CiA 301: 0x180 + node-ID) alike.
+pub const fn feedback_id(node: u32) -> u32 {
+    0x180 + node
+}
+
+/// The age a cycle's frames give node `node`'s feedback (ns): the cycle's planned wake-up
+/// less the time of the last frame in `rx` with its feedback identifier (`None`: no such
+/// frame).
+pub fn age_from_frames(rx: &[Frame], node: u32) -> Option<i64> {
+    rx.iter()
+        .rev()
+        .find(|f| f.id == feedback_id(node) && !f.extended && f.cycles_before == 0)
+        .map(|f| -f.dt_ns)
 }
 
 /// ‖(x, y) of the error‖ (mm).
@@ -340,19 +353,27 @@ mod tests {
     #[test]
     fn a_cycle_is_the_bytes_recordings_hold_and_decodes_at_the_stated_precision() {
         let c = sample_cycle();
-        let wake = c.t_ns + c.lateness_ns as u64;
+        let planned = c.t_ns;
         let frame = |k, t_ns, dir, id, data: &[u8]| FrameRecord {
             k,
             t_ns,
             dir,
             frame: quartet_dbc::CanFrame::new(id, data).unwrap(),
         };
+        // Drive 1's frame is of cycle 41 (whose record was lost), drive 2's gives its age
+        // (230.5 µs), the command is sent at the planned wake-up.
         let frames = [
-            frame(41, wake - 900_000, Dir::Rx, 0x181, &[1, 2, 3, 4, 5, 6]),
-            frame(42, wake - 310_123, Dir::Rx, 0x182, &[7, 8, 9, 10, 11, 12]),
+            frame(41, planned - 900_000, Dir::Rx, 0x181, &[1, 2, 3, 4, 5, 6]),
             frame(
                 42,
-                wake,
+                planned - 230_500,
+                Dir::Rx,
+                0x182,
+                &[7, 8, 9, 10, 11, 12],
+            ),
+            frame(
+                42,
+                planned,
                 Dir::Tx,
                 0x100,
                 &[0x30, 0x00, 0xBD, 0, 0, 0, 0, 0x5A],
@@ -368,20 +389,25 @@ mod tests {
         assert_eq!(m.t_run_us, 41_000);
         let ma: Vec<_> = m.drives.iter().map(|d| d.current_ma).collect();
         assert_eq!(ma, [250, -500, 750, -1000]);
+        // Drive 2's age is its frame's; drive 3 has none yet.
         let ages: Vec<_> = m.drives.iter().map(|d| d.age_us).collect();
-        assert_eq!(ages, [Some(120), Some(231), None, Some(1)]);
+        assert_eq!(ages, [Some(120), None, None, Some(1)]);
+        assert_eq!(age_from_frames(&m.rx, 2), Some(230_500));
+        assert_eq!(
+            age_from_frames(&m.rx, 1),
+            None,
+            "a frame of the cycle before"
+        );
         assert_eq!((m.lateness_ns, m.compute_ns), (21_500, 61_250));
-        // The frames' times from the wake-up on, each list on its own; the frame of cycle
-        // 41 (whose record was lost) one cycle before.
-        let mut t = wake as i64;
+        // The frames' times from the planned wake-up.
         let rx: Vec<_> =
             m.rx.iter()
-                .map(|f| {
-                    t = f.t_ns(t);
-                    (t as u64, f.cycles_before, f.id)
-                })
+                .map(|f| ((planned as i64 + f.dt_ns) as u64, f.cycles_before, f.id))
                 .collect();
-        assert_eq!(rx, [(wake - 900_000, 1, 0x181), (wake - 310_123, 0, 0x182)]);
+        assert_eq!(
+            rx,
+            [(planned - 900_000, 1, 0x181), (planned - 230_500, 0, 0x182)]
+        );
         assert_eq!((m.tx[0].dt_ns, m.tx[0].data.len()), (0, 8));
     }
 
@@ -435,7 +461,7 @@ mod tests {
         }
     }
 
-    const SNAPSHOT_CYCLE: &str = "082a120772756e6e696e6720a8c0022a0f0dcdcc4c3e15cdcc4c3e1dc2b8b23f320f0d06d04c3e158dc94c3e1daeb6b23f3a0f0d00d7233c1500d7a3bc1d009c443b4530148f3c4a1000cdcc3d00cd4cbe009a993e00cdccbe520c0000c03f000020c000cd4c3c5a1000d7233c00d7a33c00c3f53c00d7233d650012033b6d00380634754260653b7a0e080110d00f18f4032001280148787a11080210a01f18e70720012801300148e7017a0c080310f02e18dc0b280138017a0f0804100118cf0f20012801400148018001f8cf028801c2de039a011108bfee6d108103220601020304050628019a010f08ea804810820322060708090a0b0ca2010d10800222083000bd000000005a";
+    const SNAPSHOT_CYCLE: &str = "082a120772756e6e696e6720a8c0022a0f0dcdcc4c3e15cdcc4c3e1dc2b8b23f320f0d06d04c3e158dc94c3e1daeb6b23f3a0f0d00d7233c1500d7a3bc1d009c443b4530148f3c4a1000cdcc3d00cd4cbe009a993e00cdccbe520c0000c03f000020c000cd4c3c5a1000d7233c00d7a33c00c3f53c00d7233d650012033b6d00380634754260653b7a0e080110d00f18f4032001280148787a0e080210a01f18e7072001280130017a0c080310f02e18dc0b280138017a0f0804100118cf0f20012801400148018001f8cf028801c2de039a011108bfee6d108103220601020304050628019a010f08c7911c10820322060708090a0b0ca2010d10800222083000bd000000005a";
     const SNAPSHOT_FEEDBACK: &str = "082a1213080110d00f1d0000803e200128014d0000f0421215080210a01f1d000000bf2001280130014d00806643120e080310f02e1d0000403f280138011214080410011d000080bf2001280140014d0000803f";
     const SNAPSHOT_STATE: &str = "082a120772756e6e696e6719cba145b6f3fda43f221b099a9999999999c93f119a9999999999c93f198744e74a1857f63f2a1b095f1ca6c7009ac93f11fe81cd943199c93f199fcdaacfd556f63f320f0d0ad7233c150ad7a3bc1da69b443b3a0f0d195c4eb715980950371d79f684384530148f3c4a209a9999999999b93f9a9999999999c9bf333333333333d33f9a9999999999d9bf52100000803e000000bf0000403f000080bf5a0c0000c03f000020c0cdcc4c3c62100ad7233c0ad7a33c8fc2f53c0ad7233d6a106f12833a6f1283ba6f12833a6f1283ba721017b7d13817b751b952499d3917b7d1b97dbd37063485016f12033b8d014260653b";
 }

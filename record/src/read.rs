@@ -466,13 +466,18 @@ impl Partial {
             lateness_us: m.lateness_ns as f64 * 1e-3,
             compute_us: m.compute_ns as f64 * 1e-3,
             overrun: m.overrun,
-            age_us: std::array::from_fn(|i| d(i).age_us.map_or(f64::NAN, |a| a as f64)),
+            // Where the message has no age, a fresh drive's is its frame's.
+            age_us: std::array::from_fn(|i| match d(i).age_us {
+                Some(a) => a as f64,
+                None if d(i).fresh => proto::age_from_frames(&m.rx, i as u32 + 1)
+                    .map_or(f64::NAN, |ns| ns as f64 * 1e-3),
+                None => f64::NAN,
+            }),
         });
-        let wake = log_time as i64 - self.offset_ns + m.lateness_ns;
+        let planned = log_time as i64 - self.offset_ns;
         for (dir, list) in [(Dir::Rx, &m.rx), (Dir::Tx, &m.tx)] {
-            let mut t = wake;
             for f in list {
-                t = f.t_ns(t);
+                let t = planned + f.dt_ns;
                 let k = m.k.saturating_sub(f.cycles_before as u64);
                 let t_ns = u64::try_from(t).map_err(|_| BadMessage::Frame {
                     id: f.id,

@@ -31,7 +31,13 @@ fn frames(k: u64) -> Vec<FrameRecord> {
     let mut v: Vec<FrameRecord> = (0..4u8)
         .map(|i| FrameRecord {
             k,
-            t_ns: t0 + 40_000 + i as u64 * 130_000,
+            // Drive 1's answer before the wake-up, 120 µs before: the age the cycle
+            // records (the message leaves it to the frame); the others after it.
+            t_ns: if i == 0 {
+                t0 - 120_000
+            } else {
+                t0 + 40_000 + i as u64 * 130_000
+            },
             dir: Dir::Rx,
             frame: CanFrame::new(0x181 + i as u32, &[i, k as u8, (k >> 8) as u8, 7, 0, 0]).unwrap(),
         })
@@ -137,8 +143,8 @@ fn every_frame_and_cycle_reads_back_in_cycle_order() {
         assert_eq!(c.lateness_us, w.lateness_ns as f64 * 1e-3);
         assert_eq!(c.compute_us, w.compute_ns as f64 * 1e-3);
         assert_eq!(c.overrun, c.k == 7);
-        // The feedback's age to the µs (230.5 rounds up), absent for drive 3 (no feedback
-        // yet).
+        // The feedback's age: drive 1's its frame's, the others' to the µs (230.5 rounds
+        // up), absent for drive 3 (no feedback yet).
         assert_eq!(c.age_us[..2], [120.0, 231.0]);
         assert!(c.age_us[2].is_nan());
         assert_eq!(c.age_us[3], 1.0);

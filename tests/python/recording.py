@@ -75,16 +75,22 @@ def cycle_parts(channel, message, d, per_amp, offset):
         state["i_cmd_a"] = [u / per_amp for u in d["u_nm"]]
     yield Part(channel.id, "/control/state", "protobuf"), state
     drives = [dict(x, current_a=x["current_ma"] * 1e-3) for x in d["drives"]]
+    for x in drives:
+        # A fresh drive's age, where the message leaves it out, is its frame's: -dt_ns of
+        # the last frame in rx with its feedback identifier 0x180 + node.
+        if x["age_us"] is None and x["fresh"]:
+            own = [f for f in d["rx"] if f["id"] == 0x180 + x["node"] and not f["extended"]
+                   and f["cycles_before"] == 0]
+            x["age_us"] = -own[-1]["dt_ns"] * 1e-3 if own else None
     yield Part(channel.id, "/drive/feedback", "protobuf"), {"k": d["k"], "drives": drives}
     yield Part(channel.id, "/loop/timing", "protobuf"), {
         "k": d["k"], "lateness_ns": d["lateness_ns"], "compute_ns": d["compute_ns"],
         "overrun": d["overrun"], "lateness_us": d["lateness_ns"] * 1e-3,
         "compute_us": d["compute_ns"] * 1e-3}
-    wake = None if offset is None else message.log_time - offset + d["lateness_ns"]
+    planned = None if offset is None else message.log_time - offset
     for topic, key in (("/can/rx", "rx"), ("/can/tx", "tx")):
-        t = wake
         for f in d[key]:
-            t = None if t is None else t + f["dt_ns"]
+            t = None if planned is None else planned + f["dt_ns"]
             yield Part(channel.id, topic, "protobuf"), frame_dict(f, d["k"] - f["cycles_before"], t)
 
 
