@@ -1,6 +1,7 @@
 """Reads a quartet recording into pandas: the controller state per cycle, and the observed
 tracking error while running. Usage: python read_recording.py run.mcap
-(pip install mcap mcap-protobuf-support pandas; recordings before 2026-12-15 are JSON: json.loads(m.data))"""
+(pip install mcap mcap-protobuf-support pandas; since 2026-12-18 a row also holds the drives, the
+timing and the frames; recordings before 2026-12-15 are JSON: json.loads(m.data))"""
 import sys, pandas as pd
 from google.protobuf.json_format import MessageToDict
 from mcap.reader import make_reader

@@ -3,11 +3,11 @@
 //! ([`state`]), the MCAP writer with its topics and schemas ([`writer`]), and the tolerant
 //! reader that `quartet analyze`, `quartet replay` and the tests use ([`read`]).
 //!
-//! Topics: `/can/rx`, `/can/tx` (every frame, in batches of up to 10 cycles),
-//! `/drive/feedback` (per cycle, four drives), `/control/state`, `/loop/timing` — protobuf,
-//! `proto/quartet.proto` ([`proto`]) — and `/events` (`foxglove.Log`), `/session/summary` —
-//! JSON ([`messages`]). Recordings before 2026-12-15 are JSON throughout; the reader reads
-//! both.
+//! Topics: `/control/state`, one `quartet.Cycle` a cycle with its drives, timing and frames
+//! (protobuf, `proto/quartet.proto`, [`proto`]); `/events` (`foxglove.Log`) and
+//! `/session/summary` (JSON, [`messages`]); `/can/rx`, `/can/tx` for frames no cycle record
+//! came to hold. Recordings of 2026-12-15 to 2026-12-18 have a protobuf topic per kind (the
+//! live view's layout still), those before JSON throughout; the reader reads all three.
 #![deny(missing_docs)]
 
 mod bounds;

@@ -1,5 +1,6 @@
 //! The per-cycle messages as generated from `proto/quartet.proto` (prost), and the
-//! FileDescriptorSet a recording carries as their schema.
+//! FileDescriptorSet a recording carries as their schema: a recording's [`Cycle`]
+//! ([`cycle_message`]), and the per-topic messages of the live view ([`cycle`]).
 #![allow(missing_docs)] // documented in the .proto, whose comments prost copies
 
 include!(concat!(env!("OUT_DIR"), "/quartet.rs"));
@@ -170,9 +171,6 @@ pub fn encoded_cycle(c: &CycleRecord) -> [(Topic, Vec<u8>); 3] {
     ]
 }
 
-/// A frame batch holds the frames of at most this many consecutive cycles.
-pub const BATCH_CYCLES: u64 = 10;
-
 impl From<&FrameRecord> for CanFrame {
     fn from(f: &FrameRecord) -> Self {
         CanFrame {
@@ -299,8 +297,9 @@ mod tests {
         b.iter().map(|x| format!("{x:02x}")).collect()
     }
 
-    /// The bytes of each per-cycle message, to the byte: what recordings since 2026-12-15
-    /// hold (a change of the .proto that moves a tag or a type shows here first).
+    /// The bytes of each per-topic message, to the byte: what the live view serves and
+    /// recordings of 2026-12-15 to 2026-12-18 hold (a change of the .proto that moves a tag
+    /// or a type shows here first).
     #[test]
     fn messages_are_the_bytes_recordings_hold() {
         let (feedback, state, timing) = cycle(&sample_cycle());

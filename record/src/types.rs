@@ -139,9 +139,9 @@ pub struct SummaryRecord {
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Record {
-    /// One control cycle's numbers (`/drive/feedback`, `/control/state`, `/loop/timing`).
+    /// One control cycle's numbers (`/control/state`, with the cycle's frames).
     Cycle(CycleRecord),
-    /// One CAN frame received or sent (`/can/rx`, `/can/tx`).
+    /// One CAN frame received or sent (in its cycle's `/control/state` message).
     Frame(FrameRecord),
     /// A transition.
     Event(EventRecord),

@@ -254,10 +254,11 @@ fn check_cycle_numbers(rec: &Recording, reach: u64) -> Result<u64, ReplayError> 
 }
 
 /// The last cycle whose frames the recording holds for certain. A recording cut short (a
-/// SIGKILL, a full disk) may have lost, with its last chunk, the frames of its last cycles
-/// while their cycle records were written (the writer batches frames over up to
-/// `BATCH_CYCLES` cycles): it reaches as far as both directions' frames do. A complete one
-/// holds every frame.
+/// SIGKILL, a full disk) of the per-topic layout of 2026-12-15 may have lost, with its last
+/// chunk, the frames of its last cycles while their cycle records were written (that writer
+/// batched frames over up to 10 cycles; since 2026-12-18 a cycle's frames are in its own
+/// message): it reaches as far as both directions' frames do. A complete one holds every
+/// frame.
 fn frames_reach(rec: &Recording) -> u64 {
     if rec.recovery.complete {
         return u64::MAX;
