@@ -4,7 +4,10 @@ while quartet-plantsim and quartet run talked over it. Every captured frame must
 cantools against dbc/quartet.dbc; CRCs (independent reference) and alive counters (one step
 per frame and identifier, within a run) must check out (a sender restarted for the next run begins again at 0); and each run's MCAP file (Python
 mcap reader, not our code) must hold exactly the frames the capture shows, in the same
-order, with the decoded currents and encoder counts equal to what the daemon recorded.
+order, with the decoded currents and encoder counts equal to what the daemon recorded, and
+(recordings since 2026-12-18) each frame's recorded time the capture's: a received frame's
+is the kernel's receive timestamp, the one candump prints (to its µs), a sent frame's the
+cycle's planned wake-up, before the capture saw it go out.
 
 Usage: check_hil_candump.py CANDUMP_LOG:RUN.mcap...   (the capture of each run's interface)
 Prints 'hil candump check: N frames, R runs; P passed, F failed'."""
@@ -21,6 +24,8 @@ from e2e_ref import crc_byte_of, frame_crc
 
 DBC = Path(__file__).resolve().parents[2] / "dbc" / "quartet.dbc"
 RESTART_PAUSE_S = 0.05  # a sender's pause before its counters may start again at 0
+RX_TIME_US = 100.0  # a received frame's recorded time against candump's
+times = {"rx": [], "tx": []}  # |recorded - captured| of received frames, captured - planned of sent ones (µs)
 
 
 def f32(v):
@@ -55,17 +60,23 @@ def check_run(check, by_id, capture, path):
             restarts += restart
             check(restart, f"{capture}: counter of {fid:#x}: {last[fid]} -> {c} at {t}")
         last[fid], last_t[fid] = c, t
-    per_id = defaultdict(list)
-    for _, fid, data in frames:
+    per_id, per_id_t = defaultdict(list), defaultdict(list)
+    for t, fid, data in frames:
         per_id[fid].append(data)
+        per_id_t[fid].append(t)
     # The recording against the capture.
     rec = defaultdict(list)  # id -> [(k, data)]
+    rec_t = defaultdict(list)  # id -> [(direction, CLOCK_REALTIME ns)] where the layout gives it
     fb, st, protobuf = {}, {}, False
     with open(path, "rb") as f:
         rd = recording.reader(f)
-        for _, ch, _, d in recording.messages(rd, per_amp=recording.torque_per_amp(rd), log_time_order=False):
+        offset = recording.monotonic_offset(rd)
+        for _, ch, _, d in recording.messages(rd, per_amp=recording.torque_per_amp(rd), offset=offset,
+                                              log_time_order=False):
             if ch.topic in ("/can/rx", "/can/tx"):
                 rec[d["id"]].append((d["k"], bytes.fromhex(d["data"])))
+                if offset is not None:
+                    rec_t[d["id"]].append((ch.topic[-2:], d["t_ns"] + offset))
             elif ch.topic == "/drive/feedback":
                 fb[d["k"]] = d["drives"]
                 protobuf = ch.message_encoding == "protobuf"
@@ -76,8 +87,21 @@ def check_run(check, by_id, capture, path):
         cap = per_id.get(fid, [])
         payloads = [p for _, p in seq]
         starts = [i for i in range(len(cap)) if cap[i] == payloads[0]]
-        ok = any(cap[i:i + len(payloads)] == payloads for i in starts)
-        check(ok, f"{name}: the {len(payloads)} frames of {fid:#x} are a contiguous run of the capture")
+        at = next((i for i in starts if cap[i:i + len(payloads)] == payloads), None)
+        check(at is not None, f"{name}: the {len(payloads)} frames of {fid:#x} are a contiguous run of the capture")
+        if at is None or not rec_t[fid]:
+            continue
+        # The recorded times against the capture's, frame by frame (µs).
+        for (dr, t_rec), t_cap in zip(rec_t[fid], per_id_t[fid][at:]):
+            d_us = t_cap * 1e6 - t_rec * 1e-3
+            if dr == "rx":
+                # The same kernel timestamp: candump's truncated to the µs, ours moved onto
+                # CLOCK_MONOTONIC and back by offsets measured apart.
+                check(abs(d_us) <= RX_TIME_US, f"{name} {fid:#x}: received at {t_cap:.6f}, recorded {d_us:+.1f} µs off")
+                times["rx"].append(abs(d_us))
+            else:
+                check(d_us >= -RX_TIME_US, f"{name} {fid:#x}: sent at {t_cap:.6f}, {-d_us:.1f} µs before its cycle's wake-up")
+                times["tx"].append(d_us)
     for n in range(1, 5):
         for k, data in rec.get(0x180 + n, []):
             sig = by_id[0x180 + n].decode(data, decode_choices=False)
@@ -122,6 +146,12 @@ def main():
         capture, path = pair.split(":", 1)
         n, r = check_run(check, by_id, capture, path)
         total, restarts = total + n, restarts + r
+    if times["rx"]:
+        rx, tx = sorted(times["rx"]), sorted(times["tx"])
+        print(f"frame times against candump: received {len(rx)}, |difference| p50 {rx[len(rx) // 2]:.1f} "
+              f"max {rx[-1]:.1f} µs; sent {len(tx)}, after the planned wake-up p50 {tx[len(tx) // 2]:.0f} "
+              f"max {tx[-1]:.0f} µs")
+    check(bool(times["rx"]), "the recordings' frame times were compared with the capture's")
     check.finish(f"hil candump check: {total} frames, {len(pairs)} runs ({restarts} sender restarts)")
 
 
