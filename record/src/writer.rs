@@ -162,9 +162,7 @@ impl Recorder {
         );
         meta.insert("robot".to_string(), run.robot_text.to_string());
         // Log times are CLOCK_REALTIME: this much after the loop's CLOCK_MONOTONIC.
-        let real = now_ns(libc::CLOCK_REALTIME) as i128;
-        let mono = quartet_dbc::transport::monotonic_ns() as i128;
-        r.epoch_offset_ns = real - mono;
+        r.epoch_offset_ns = realtime_offset_ns();
         meta.insert(
             MONOTONIC_OFFSET_KEY.to_string(),
             r.epoch_offset_ns.to_string(),
@@ -405,6 +403,24 @@ fn chain(e: &dyn std::error::Error) -> String {
         cause = c.source();
     }
     s
+}
+
+/// CLOCK_REALTIME − CLOCK_MONOTONIC (ns): a monotonic reading between two realtime ones,
+/// the tightest bracket of a few (a first reading can take long: a page of the vDSO
+/// faulted in, a preemption; one at its face value was 172 µs off in the VM of the vcan
+/// suite against the kernel's receive timestamps).
+fn realtime_offset_ns() -> i128 {
+    let mut best = (u64::MAX, 0i128);
+    for _ in 0..8 {
+        let r1 = now_ns(libc::CLOCK_REALTIME);
+        let m = quartet_dbc::transport::monotonic_ns();
+        let r2 = now_ns(libc::CLOCK_REALTIME);
+        let width = r2.saturating_sub(r1);
+        if width < best.0 {
+            best = (width, (r1 as i128 + r2 as i128) / 2 - m as i128);
+        }
+    }
+    best.1
 }
 
 fn now_ns(clock: libc::clockid_t) -> u64 {

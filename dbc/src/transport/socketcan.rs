@@ -249,16 +249,35 @@ fn os_error(e: &io::Error) -> TransportError {
 }
 
 /// Kernel stamps are CLOCK_REALTIME; move them onto CLOCK_MONOTONIC with the offset between
-/// the two clocks sampled now.
+/// the two clocks sampled now: a monotonic reading between two realtime ones, read again
+/// (twice at most) while the bracket is wider than [`OFFSET_BRACKET_NS`] (a preemption
+/// between the readings made the stamp that much too late: up to 7.6 ms in the VM of the
+/// vcan suite, against candump's timestamps of the same frames).
 fn to_monotonic(t: SystemTime) -> u64 {
-    let real_now = clock_ns(libc::CLOCK_REALTIME);
-    let mono_now = monotonic_ns();
+    let mut best = (u64::MAX, 0, 0);
+    for _ in 0..3 {
+        let r1 = clock_ns(libc::CLOCK_REALTIME);
+        let m = monotonic_ns();
+        let r2 = clock_ns(libc::CLOCK_REALTIME);
+        let width = r2.saturating_sub(r1);
+        if width < best.0 {
+            best = (width, r1 + width / 2, m);
+        }
+        if width <= OFFSET_BRACKET_NS {
+            break;
+        }
+    }
+    let (_, real_now, mono_now) = best;
     let stamp = t
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_nanos() as u64)
         .unwrap_or(real_now);
     mono_now.saturating_sub(real_now.saturating_sub(stamp))
 }
+
+/// How far apart the two realtime readings around a monotonic one may be for the offset
+/// between the clocks to be taken (ns): a few clock reads, no preemption.
+const OFFSET_BRACKET_NS: u64 = 20_000;
 
 /// The events an error frame's causes stand for, in its class-bit order, each once
 /// (socketcan 4 decodes every class bit of the frame, and every condition of the
