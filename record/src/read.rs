@@ -816,8 +816,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
     }
     rec.recovery.chunks = chunks.len() as u64;
     // Channels are registered first: they are top-level records or in the first chunk
-    // (the writer registers the frame topics later, where a frame needs them: those are
-    // the per-topic protobuf layout's, whatever the chunk).
+    // (the writer registers every channel before the first message).
     let mut topics = channels(&head.channels, &head.schemas);
     // The metadata (a top-level record) is known now: the frames' wire, the drives' torque
     // per ampere.

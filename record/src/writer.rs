@@ -198,7 +198,8 @@ impl Recorder {
         Ok(r)
     }
 
-    /// The channel of `topic`, registered (with its schema) on first use.
+    /// The channel of `topic`, registered (with its schema) on first use: every topic in
+    /// [`Recorder::create`], before the first message.
     fn channel(&mut self, topic: Topic) -> Result<u16, WriteError> {
         if let Some(id) = self.ch.0[slot(topic)] {
             return Ok(id);
