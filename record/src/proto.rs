@@ -410,6 +410,19 @@ mod tests {
         assert_eq!((m.tx[0].dt_ns, m.tx[0].data.len()), (0, 8));
     }
 
+    /// A node's feedback identifier is its feedback message on both wires: quartet.dbc's
+    /// DriveFeedbackN and cia402.dbc's DriveTpdoN (CiA 301's TPDO1 COB-ID).
+    #[test]
+    fn the_feedback_identifier_is_each_wire_s_feedback_message() {
+        for node in 1..=4u32 {
+            let id = feedback_id(node) as u16;
+            let native = quartet_dbc::QUARTET.by_id(id).map(|m| m.name);
+            let cia402 = quartet_dbc::cia402::PROTOCOL.by_id(id).map(|m| m.name);
+            assert_eq!(native, Some(format!("DriveFeedback{node}").as_str()));
+            assert_eq!(cia402, Some(format!("DriveTpdo{node}").as_str()));
+        }
+    }
+
     /// 16 significant bits: the lowest byte zero, the value within half a step (2⁻¹⁶ of
     /// itself) of the single-precision one, rounded to nearest; zero, infinities and NaN
     /// as they are.

@@ -106,13 +106,6 @@ pub struct CycleRecord {
     pub overrun: bool,
 }
 
-impl CycleRecord {
-    /// The wake-up (CLOCK_MONOTONIC ns): the planned one plus the lateness.
-    pub fn wake_ns(&self) -> i64 {
-        self.t_ns as i64 + self.lateness_ns
-    }
-}
-
 /// The daemon's totals at the end of a run (the last record of a complete recording).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SummaryRecord {
