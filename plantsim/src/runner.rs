@@ -102,14 +102,16 @@ pub enum Mode {
         /// a drive's processor is never asleep. Only for a thread with a CPU of its own.
         spin: Duration,
     },
-    /// One period per command frame.
-    Lockstep,
-    /// One period per command frame, and one period per `tick` of wall-clock time without
-    /// any frame: the drives' clock goes on when the controller falls silent (so that their
-    /// watchdogs can trip), slowly enough never to race a live controller.
-    LockstepIdleTick {
-        /// Wall-clock time without a frame that counts as one period.
-        tick: Duration,
+    /// One period per command frame (deterministic: simulated time follows the commands).
+    Lockstep {
+        /// When no frame arrives for this long of wall-clock time, one period passes anyway:
+        /// the drives' clock goes on when the controller falls silent (so that their
+        /// watchdogs can trip), slowly enough never to race a live controller.
+        idle_tick: Option<Duration>,
+        /// Each period's answers go out no sooner than this long (wall clock) after the
+        /// last period's: a lockstep run paced for observers slower than the simulation
+        /// (a python-can node in an emulated VM). Zero: as fast as the commands come.
+        pace: Duration,
     },
 }
 
@@ -236,6 +238,7 @@ pub fn run(
     core.take_due(f64::INFINITY, &mut out);
     send_all(bus, &mut out)?;
     let mut last_log = 0.0;
+    let mut next_step_ns = 0;
     loop {
         if stop.flag.load(Ordering::Relaxed)
             || stop.after_s.is_some_and(|s| core.time() >= s - 1e-12)
@@ -243,14 +246,10 @@ pub fn run(
             break;
         }
         match mode {
-            Mode::Lockstep | Mode::LockstepIdleTick { .. } => {
+            Mode::Lockstep { idle_tick, pace } => {
                 // Nothing happens between command frames; wait for the next one.
-                let tick = match mode {
-                    Mode::LockstepIdleTick { tick } => Some(tick),
-                    _ => None,
-                };
-                let Some(r) = bus.recv(tick.unwrap_or(Duration::from_millis(50)))? else {
-                    if tick.is_some() {
+                let Some(r) = bus.recv(idle_tick.unwrap_or(Duration::from_millis(50)))? else {
+                    if idle_tick.is_some() {
                         advance_one_period(core, bus, &mut out, period)?;
                     }
                     continue;
@@ -260,6 +259,12 @@ pub fn run(
                 core.take_due(f64::INFINITY, &mut out);
                 send_all(bus, &mut out)?;
                 if sync {
+                    if !pace.is_zero() {
+                        // No sooner than `pace` after the last period began (no burst to
+                        // catch up after a late one).
+                        quartet_rt::sleep_until(next_step_ns);
+                        next_step_ns = monotonic_ns() + pace.as_nanos() as u64;
+                    }
                     advance_one_period(core, bus, &mut out, period)?;
                 }
             }

@@ -403,21 +403,65 @@ fn lockstep_session(
     cycles: usize,
     currents: [f64; 4],
 ) -> (Vec<CanFrame>, PlantCore) {
-    let mut bus = OnBus::start(plan, seed, Mode::Lockstep);
+    let (seen, core) = lockstep_session_paced(plan, seed, cycles, currents, Duration::ZERO);
+    (seen.into_iter().map(|(f, _)| f).collect(), core)
+}
+
+/// As `lockstep_session`, the plant pacing its periods at `pace`; every frame with the time
+/// it reached the bus (ns).
+fn lockstep_session_paced(
+    plan: FaultPlan,
+    seed: u64,
+    cycles: usize,
+    currents: [f64; 4],
+    pace: Duration,
+) -> (Vec<(CanFrame, u64)>, PlantCore) {
+    let mode = Mode::Lockstep {
+        idle_tick: None,
+        pace,
+    };
+    let mut bus = OnBus::start(plan, seed, mode);
     let mut node = TestNode::new();
     let mut seen = bus.collect(Duration::from_millis(50));
     seen.extend(bus.send(&node.control(0, Request::Enable), Duration::from_millis(5)));
     for _ in 0..cycles {
-        seen.extend(bus.send(&node.command(currents), Duration::from_millis(2)));
+        seen.extend(bus.send(&node.command(currents), Duration::from_millis(2) + pace));
     }
     seen.extend(bus.collect(Duration::from_millis(50)));
-    let frames = seen.into_iter().map(|(f, _)| f).collect();
     let (core, timing) = bus.finish();
     assert!(
         timing.emit_lateness.is_empty(),
         "lockstep time is simulated: nothing is late"
     );
-    (frames, core)
+    (seen, core)
+}
+
+#[test]
+fn a_paced_lockstep_sends_the_same_frames_no_sooner_than_its_pace() {
+    let pace = Duration::from_millis(3);
+    let (fast, _) = lockstep_session(FaultPlan::default(), 7, 40, [0.2, -0.1, 0.1, 0.0]);
+    let (paced, _) =
+        lockstep_session_paced(FaultPlan::default(), 7, 40, [0.2, -0.1, 0.1, 0.0], pace);
+    let frames: Vec<CanFrame> = paced.iter().map(|(f, _)| *f).collect();
+    assert_eq!(frames, fast, "pacing changes when, never what");
+    // Drive 1's feedback, one a period: each period began ≥ `pace` after the last (the
+    // frame goes out a simulation step later, well under a millisecond).
+    let t: Vec<u64> = paced
+        .iter()
+        .filter(|(f, _)| f.std_id() == Some(0x181))
+        .map(|(_, t)| *t)
+        .collect();
+    assert_eq!(t.len(), 40);
+    let min = t.windows(2).map(|w| w[1] - w[0]).min().unwrap();
+    assert!(
+        min >= 2_000_000,
+        "feedback 0x181 only {min} ns after the last"
+    );
+    let span = t[39] - t[0];
+    assert!(
+        span >= 39 * 3_000_000 - 1_000_000,
+        "40 periods in {span} ns"
+    );
 }
 
 #[test]

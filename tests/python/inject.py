@@ -1,15 +1,24 @@
 #!/usr/bin/env python3
 """A hostile node on the bus (python-can, written from the DBC, not from our code): while a
 HIL run goes on it injects, per drive, copies of feedback frames with a corrupted CRC byte
-and replays of the frame from LAG frames before (LAG = 5; a 4-bit alive counter cannot tell
-a copy that arrives 15 frames late from a fresh frame, so the node injects only while it
-keeps up with the bus), spaced so that no drive sees more than 3 per 100 cycles
-(the daemon's error-burst trigger is 5); and frames no DBC message accepts: unknown IDs,
-wrong lengths, extended IDs, remote frames. It injects only into the first WINDOW feedback
-frames of each drive, so that every injection reaches the daemon before its run ends.
+and replays of the frame LAG frames before (LAG = 1), at least SPACING = 40 frames apart
+so that no drive sees more than 3 per 100 cycles (the daemon's error-burst trigger is 5); and frames no DBC message
+accepts: unknown IDs, wrong lengths, extended IDs, remote frames. It injects only into the
+first WINDOW feedback frames of each drive, so that every injection reaches the daemon
+before its run ends.
+
+A replay is rejected only while the receiver is at most 11 frames past the original (its
+4-bit alive counter accepts steps of 1..4 and cannot tell a copy 16 frames old from a fresh
+frame), so the node injects only at the head of the bus: it reads everything the socket
+holds before it decides, and it decides on the newest frame. An injection due while the
+node lags waits until it has caught up, however slow the machine. The node receives its
+own frames back in bus order and reports, over its replays, the most genuine frames of the
+drive that reached the bus between the newest frame it decided on and its copy
+("replay_lag_max"; the replay is rejected while LAG + that ≤ 11): the drill's
+precondition, measured.
+
 Prints 'ready' once listening and, when told to stop (SIGTERM) or at its deadline, one JSON
-line with what it did inject: a slow run injects fewer frames, and the test checks every
-one of those.
+line with what it did inject.
 
 Usage: inject.py IFACE [--per-drive N] [--foreign N] [--window FRAMES] [--deadline-s S]"""
 import argparse
@@ -17,13 +26,39 @@ import json
 import signal
 import sys
 import time
-from collections import defaultdict, deque
 
 import can
 
 FEEDBACK = range(0x181, 0x185)
-LAG = 5
+LAG = 1
 SPACING = 40  # feedback frames of one drive between two injections
+FOREIGN = {
+    "unknown": can.Message(arbitration_id=0x555, data=bytes(8), is_extended_id=False),
+    "dlc": can.Message(arbitration_id=0x182, data=bytes(3), is_extended_id=False),
+    "extended": can.Message(arbitration_id=0x1ABCDE01, data=bytes(8), is_extended_id=True),
+    "remote": can.Message(arbitration_id=0x183, is_remote_frame=True, dlc=6, is_extended_id=False),
+}
+
+
+class Drive:
+    """What the node knows of one drive's feedback stream."""
+
+    def __init__(self, d):
+        self.d = d
+        self.seen = 0  # genuine feedback frames
+        self.history = []  # the last LAG + 1 genuine payloads, newest last
+        self.ours = {}  # payload of an injected frame -> genuine frames seen when sent
+        self.injected = {"crc": 0, "replay": 0}
+        self.next_at = SPACING - 10 * d  # staggered: the drives' injections do not coincide
+
+    def genuine(self, data):
+        self.seen += 1
+        self.history = (self.history + [data])[-(LAG + 1):]
+
+    def due(self, per_drive):
+        """The next injection is due: at least SPACING frames after the last one."""
+        done = self.injected["crc"] + self.injected["replay"]
+        return done < per_drive and self.seen >= self.next_at and len(self.history) > LAG
 
 
 def main():
@@ -31,17 +66,22 @@ def main():
     ap.add_argument("iface")
     ap.add_argument("--per-drive", type=int, default=6, help="CRC + replay injections per drive")
     ap.add_argument("--foreign", type=int, default=5, help="frames of each foreign kind")
-    ap.add_argument("--window", type=int, default=1500, help="inject among a drive's first FRAMES feedback frames")
+    ap.add_argument("--window", type=int, default=900, help="inject among a drive's first FRAMES feedback frames")
     ap.add_argument("--deadline-s", type=float, default=600.0, help="report and exit after S seconds at the latest")
     a = ap.parse_args()
-    bus = can.interface.Bus(channel=a.iface, interface="socketcan", receive_own_messages=False)
+    # Only the drives' feedback reaches this socket (kernel filters), and its own frames
+    # come back to it in bus order.
+    bus = can.interface.Bus(
+        channel=a.iface,
+        interface="socketcan",
+        receive_own_messages=True,
+        can_filters=[{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in FEEDBACK],
+    )
     done = {"stop": False}
     signal.signal(signal.SIGTERM, lambda *_: done.update(stop=True))
-    history = defaultdict(lambda: deque(maxlen=LAG + 1))
-    seen = defaultdict(int)
-    injected = {"crc": [0, 0, 0, 0], "replay": [0, 0, 0, 0], "foreign": 0}
-    kinds = ["unknown", "dlc", "extended", "remote"]
-    foreign_left = {k: a.foreign for k in kinds}
+    drives = [Drive(d) for d in range(4)]
+    foreign_left = {k: a.foreign for k in FOREIGN}
+    replay_lag_max = 0
     deadline = time.monotonic() + a.deadline_s
     print("ready", flush=True)
 
@@ -52,47 +92,59 @@ def main():
         except can.CanError:
             return False
 
+    def take(m):
+        """One frame off the socket: a genuine frame, or one of ours coming back."""
+        nonlocal replay_lag_max
+        if m.is_remote_frame or m.is_extended_id or m.dlc != 6:
+            return
+        dr = drives[m.arbitration_id - 0x181]
+        data = bytes(m.data)
+        if data in dr.ours:
+            replay_lag_max = max(replay_lag_max, dr.seen - dr.ours.pop(data))
+        else:
+            dr.genuine(data)
+
     while not done["stop"] and time.monotonic() < deadline:
         m = bus.recv(0.2)
-        if m is None or m.is_extended_id or m.arbitration_id not in FEEDBACK or m.is_remote_frame:
+        if m is None:
             continue
-        fid = m.arbitration_id
-        d = fid - 0x181
-        behind = time.time() - m.timestamp > 0.02  # this reader lags the bus: skip
-        seen[fid] += 1
-        history[fid].append(bytes(m.data))
-        n = seen[fid]
-        if n > a.window:
-            continue
-        # Stagger the drives so that their injections do not coincide.
-        if n > 2 * LAG and (n + 10 * d) % SPACING == 0 and not behind:
-            i = (n + 10 * d) // SPACING
-            total = injected["crc"][d] + injected["replay"][d]
-            if total < a.per_drive:
-                if i % 2 == 0:
-                    data = bytearray(m.data)
-                    data[5] ^= 0x5A  # the CRC byte of DriveFeedback
-                    if send(can.Message(arbitration_id=fid, data=data, is_extended_id=False)):
-                        injected["crc"][d] += 1
-                elif len(history[fid]) > LAG:
-                    old = history[fid][-1 - LAG]
-                    if send(can.Message(arbitration_id=fid, data=old, is_extended_id=False)):
-                        injected["replay"][d] += 1
-        # Foreign frames ride on drive 1's feedback, every 7th.
-        if d == 0 and n % 7 == 0:
-            for k in kinds:
+        take(m)
+        # At the head of the bus: nothing more is queued for this socket.
+        while (m := bus.recv(0)) is not None:
+            take(m)
+        for dr in drives:
+            if dr.seen > a.window or not dr.due(a.per_drive):
+                continue
+            i = dr.injected["crc"] + dr.injected["replay"]
+            fid = 0x181 + dr.d
+            if i % 2 == 0:
+                data = bytearray(dr.history[-1])
+                data[5] ^= 0x5A  # the CRC byte of DriveFeedback
+                kind = "crc"
+            else:
+                data = dr.history[-1 - LAG]
+                kind = "replay"
+            dr.ours[bytes(data)] = dr.seen
+            if send(can.Message(arbitration_id=fid, data=data, is_extended_id=False)):
+                dr.injected[kind] += 1
+                dr.next_at = dr.seen + SPACING
+            else:
+                del dr.ours[bytes(data)]
+        # Foreign frames: one per 7 feedback frames of drive 1.
+        sent = sum(a.foreign - n for n in foreign_left.values())
+        if drives[0].seen >= 7 * (sent + 1):
+            for k, msg in FOREIGN.items():
                 if foreign_left[k] > 0:
-                    msg = {
-                        "unknown": can.Message(arbitration_id=0x555, data=bytes(8), is_extended_id=False),
-                        "dlc": can.Message(arbitration_id=0x182, data=bytes(3), is_extended_id=False),
-                        "extended": can.Message(arbitration_id=0x1ABCDE01, data=bytes(8), is_extended_id=True),
-                        "remote": can.Message(arbitration_id=0x183, is_remote_frame=True, dlc=6, is_extended_id=False),
-                    }[k]
                     if send(msg):
                         foreign_left[k] -= 1
-                        injected["foreign"] += 1
                     break
-    print(json.dumps(injected), flush=True)
+    report = {
+        "crc": [dr.injected["crc"] for dr in drives],
+        "replay": [dr.injected["replay"] for dr in drives],
+        "foreign": sum(a.foreign - n for n in foreign_left.values()),
+        "replay_lag_max": replay_lag_max,
+    }
+    print(json.dumps(report), flush=True)
     bus.shutdown()
 
 

@@ -54,9 +54,11 @@ fn run_args<'a>(iface: &'a str, duration: &'a str, record: &'a str) -> Vec<&'a s
 
 /// Corrupted CRCs, replayed frames and frames the DBC does not know, injected by a
 /// python-can node during a run: all rejected and counted exactly, and the motion is the
-/// same bit for bit as a run without them (same seed, lockstep). The node injects only
-/// while it keeps up with the bus (a replay that arrives late could pass as fresh): on a
-/// slow machine it injects fewer frames, and every one it reports is checked.
+/// same bit for bit as a run without them (same seed, lockstep). The node injects only at
+/// the head of the bus (a replay that lands 11 frames late could pass as fresh) and
+/// measures how late its replays landed; the plant paces the lockstep run at 4 ms a period
+/// so that a python-can node in the emulated VM catches up often enough to inject its
+/// whole plan (unpaced it injected 0 of 24 in one CI run, 8 of 24 in another).
 #[test]
 fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
     let out = out_dir();
@@ -67,7 +69,10 @@ fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     stop_plant(plant);
     let dirty = format!("{out}/drill-injected.mcap");
-    let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "5"]);
+    let plant = start_plant(
+        iface,
+        &["--mode", "lockstep", "--seed", "5", "--pace-ms", "4"],
+    );
     let mut inj = python("inject.py", &[iface, "--per-drive", "6", "--foreign", "5"]);
     assert_eq!(inj.line("its ready line", Duration::from_secs(60)), "ready");
     let o = quartet(&run_args(iface, "1", &dirty));
@@ -83,16 +88,16 @@ fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
     let crc: Vec<u64> = serde_json::from_value(injected["crc"].clone()).unwrap();
     let replay: Vec<u64> = serde_json::from_value(injected["replay"].clone()).unwrap();
     let foreign = injected["foreign"].as_u64().unwrap();
-    // At most the plan (6 per drive, 5 of each of 4 foreign kinds); at least one of each
-    // kind, or the drill tested nothing.
-    let (n_crc, n_replay) = (crc.iter().sum::<u64>(), replay.iter().sum::<u64>());
+    // The plan: 6 per drive, CRC and replay alternating; 5 of each of 4 foreign kinds.
+    assert_eq!(crc, [3; 4], "bad CRCs injected: {injected}");
+    assert_eq!(replay, [3; 4], "replays injected: {injected}");
+    assert_eq!(foreign, 20, "foreign frames injected: {injected}");
+    // The precondition of "rejected": a copy of frame n - 1 landing after frame n + j is
+    // stale for the 4-bit counter while 1 + j <= 11.
+    let lag = injected["replay_lag_max"].as_u64().unwrap();
     assert!(
-        n_crc + n_replay <= 24 && foreign <= 20,
-        "more than planned: {injected}"
-    );
-    assert!(
-        n_crc >= 1 && n_replay >= 1 && foreign >= 1,
-        "the injector kept up with the bus too rarely to inject each kind: {injected}"
+        lag <= 10,
+        "a replay landed {lag} frames after its decision: {injected}"
     );
     assert_eq!(
         s.crc_errors.to_vec(),
@@ -114,8 +119,9 @@ fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
     let same = a.iter().zip(&b).filter(|(x, y)| x == y).count();
     assert_eq!(same, a.len(), "the commands equal those of the clean run");
     let injection_line = format!(
-        "drill: injection — {} bad CRC + {} replays (lag 5) + {} foreign frames injected; \
-         rejected and counted: {} + {} + {}; {} of {} commands identical to the clean run",
+        "drill: injection — {} bad CRC + {} replays (lag 1, landed ≤ {lag} frames late) + {} \
+         foreign frames injected; rejected and counted: {} + {} + {}; {} of {} commands \
+         identical to the clean run",
         crc.iter().sum::<u64>(),
         replay.iter().sum::<u64>(),
         foreign,

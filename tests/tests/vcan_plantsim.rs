@@ -182,7 +182,9 @@ fn python_canopen_local_nodes_are_the_drives_of_quartet_run() {
     let cfg = format!("{out}/localnodes.toml");
     std::fs::write(
         &cfg,
-        "[drives]\nprofile = \"cia402\"\n[safety]\nenable_timeout_s = 60.0\n",
+        // canopen's LocalNodes in the emulated VM, beside another test, answered the first
+        // SDO write (0x1017) later than the default 500 ms (CI of d3de0fb, and again).
+        "[drives]\nprofile = \"cia402\"\nsdo_timeout_ms = 5000\n[safety]\nenable_timeout_s = 60.0\n",
     )
     .unwrap();
     let path = format!("{out}/localnodes.mcap");

@@ -63,6 +63,11 @@ struct Args {
     /// period anyway, so that the watchdogs trip after the controller died.
     #[arg(long)]
     idle_tick_ms: Option<f64>,
+    /// Lockstep: answer each command no sooner than this long (ms of wall-clock time) after
+    /// the last answers, so that observers slower than the simulation keep up (a python-can
+    /// node in an emulated VM); simulated time and every frame are unchanged. 0..=1000.
+    #[arg(long)]
+    pace_ms: Option<f64>,
     /// Drive N (1..4) is another node on the bus (e.g. tests/python/drive_node.py): the plant
     /// simulates its motor but sends, instead of its frames, its sensor readings as
     /// SimSensorN (0x7F0 + N: 20-bit encoder counts u32 LE, measured current i16 LE in 5 mA steps).
@@ -238,16 +243,28 @@ fn real_main() -> Result<()> {
         ModeArg::Realtime => Mode::Realtime {
             spin: Duration::from_secs_f64(a.spin_us * 1e-6),
         },
-        ModeArg::Lockstep => match a.idle_tick_ms {
-            Some(ms) if ms.is_finite() && ms > 0.0 => Mode::LockstepIdleTick {
-                tick: Duration::from_secs_f64(ms * 1e-3),
+        ModeArg::Lockstep => Mode::Lockstep {
+            idle_tick: match a.idle_tick_ms {
+                Some(ms) if ms.is_finite() && ms > 0.0 => Some(Duration::from_secs_f64(ms * 1e-3)),
+                Some(ms) => bail!("--idle-tick-ms must be positive, got {ms}"),
+                None => None,
             },
-            Some(ms) => bail!("--idle-tick-ms must be positive, got {ms}"),
-            None => Mode::Lockstep,
+            pace: match a.pace_ms {
+                Some(ms) if ms.is_finite() && (0.0..=1000.0).contains(&ms) => {
+                    Duration::from_secs_f64(ms * 1e-3)
+                }
+                Some(ms) => bail!("--pace-ms must be within 0..=1000, got {ms}"),
+                None => Duration::ZERO,
+            },
         },
     };
-    if a.idle_tick_ms.is_some() && matches!(mode, Mode::Realtime { .. }) {
-        bail!("--idle-tick-ms applies to --mode lockstep only");
+    if matches!(mode, Mode::Realtime { .. }) {
+        if a.idle_tick_ms.is_some() {
+            bail!("--idle-tick-ms applies to --mode lockstep only");
+        }
+        if a.pace_ms.is_some() {
+            bail!("--pace-ms applies to --mode lockstep only");
+        }
     }
     eprintln!(
         "quartet-plantsim: 4 drives on {} ({} mode), seed {}",
