@@ -20,4 +20,4 @@ pub mod writer;
 
 pub use state::{Reason, SafetyState};
 pub use types::{BridgeStats, CycleRecord, Dir, EventRecord, FrameRecord, Record, SummaryRecord};
-pub use writer::{Recorder, RecorderStats, RunInfo};
+pub use writer::{realtime_offset_ns, Recorder, RecorderStats, RunInfo};

@@ -48,6 +48,17 @@ impl Topic {
         Topic::Summary,
     ];
 
+    /// The topics a recording (since 2026-12-18) and the live view carry, in the order
+    /// their channels are registered: one [`Topic::State`] message a cycle holds the
+    /// cycle's frames, so the frame topics stay empty unless a frame found no cycle record.
+    pub const RECORDED: [Topic; 5] = [
+        Topic::State,
+        Topic::Events,
+        Topic::Summary,
+        Topic::Rx,
+        Topic::Tx,
+    ];
+
     /// The topic of the frames of one direction.
     pub fn of_frames(dir: Dir) -> Topic {
         match dir {

@@ -1,6 +1,7 @@
 //! The per-cycle messages as generated from `proto/quartet.proto` (prost), and the
-//! FileDescriptorSet a recording carries as their schema: a recording's [`Cycle`]
-//! ([`cycle_message`]), and the per-topic messages of the live view ([`cycle`]).
+//! FileDescriptorSet a recording carries as their schema: a recording's and the live view's
+//! [`Cycle`] ([`cycle_message`]), and the per-topic messages the recordings of 2026-12-15 to
+//! 2026-12-18 hold (read on).
 #![allow(missing_docs)] // documented in the .proto, whose comments prost copies
 
 include!(concat!(env!("OUT_DIR"), "/quartet.rs"));
@@ -24,9 +25,9 @@ pub struct ChannelSchema {
     pub message_encoding: &'static str,
 }
 
-/// How a recording writes a topic: `/control/state` as one [`Cycle`] a control cycle, the
-/// rest as the live view serves them ([`channel_schema`]; the frame topics only for frames
-/// no cycle record came to hold).
+/// How a recording and the live view write a topic: `/control/state` as one [`Cycle`] a
+/// control cycle, the rest as in the per-topic layout ([`channel_schema`]; the frame topics
+/// only for frames no cycle record came to hold).
 pub fn recording_schema(topic: Topic) -> ChannelSchema {
     match topic {
         Topic::State => ChannelSchema {
@@ -39,8 +40,8 @@ pub fn recording_schema(topic: Topic) -> ChannelSchema {
     }
 }
 
-/// How the live view serves a topic, the per-topic layout that recordings had from
-/// 2026-12-15 to 2026-12-18: the per-cycle topics in protobuf ([`DESCRIPTOR`]);
+/// A topic in the per-topic layout that recordings had from 2026-12-15 to 2026-12-18 (and
+/// the live view until then): the per-cycle topics in protobuf ([`DESCRIPTOR`]);
 /// `/events` and `/session/summary`, a few messages a run, in JSON (the Log panel's
 /// `foxglove.Log`).
 pub fn channel_schema(topic: Topic) -> ChannelSchema {
@@ -160,17 +161,6 @@ fn norm(v: &[f64]) -> f64 {
     v.iter().map(|v| v * v).sum::<f64>().sqrt()
 }
 
-/// The three per-cycle messages of a cycle record, encoded, with their topics.
-pub fn encoded_cycle(c: &CycleRecord) -> [(Topic, Vec<u8>); 3] {
-    use prost::Message as _;
-    let (feedback, state, timing) = cycle(c);
-    [
-        (Topic::Feedback, feedback.encode_to_vec()),
-        (Topic::State, state.encode_to_vec()),
-        (Topic::Timing, timing.encode_to_vec()),
-    ]
-}
-
 impl From<&FrameRecord> for CanFrame {
     fn from(f: &FrameRecord) -> Self {
         CanFrame {
@@ -184,6 +174,7 @@ impl From<&FrameRecord> for CanFrame {
 }
 
 impl Pose {
+    #[cfg(test)] // the per-topic messages' encoder (tests)
     fn of(v: &[f64; 3]) -> Self {
         Pose {
             x: v[0],
@@ -235,56 +226,9 @@ pub fn sig16(x: f64) -> f32 {
     }
 }
 
+#[cfg(test)] // the per-topic messages' encoder (tests)
 fn floats(v: &[f64]) -> Vec<f32> {
     v.iter().map(|x| *x as f32).collect()
-}
-
-/// The three per-cycle messages of a cycle record: `/drive/feedback`, `/control/state`,
-/// `/loop/timing`.
-pub fn cycle(c: &CycleRecord) -> (DriveFeedback, ControlState, LoopTiming) {
-    let drives = (0..4)
-        .map(|i| {
-            let s = c.fb_status[i];
-            Drive {
-                node: i as u32 + 1,
-                counts: c.fb_counts[i],
-                current_a: c.fb_current[i] as f32,
-                fresh: c.fb_fresh[i],
-                enabled: s & 1 != 0,
-                watchdog: s & 2 != 0,
-                overcurrent: s & 4 != 0,
-                fault: s & 8 != 0,
-                age_us: (c.fb_age_ns[i] != u64::MAX).then(|| (c.fb_age_ns[i] as f64 * 1e-3) as f32),
-            }
-        })
-        .collect();
-    let err = std::array::from_fn(|i| c.x_ref[i] - c.x_est[i]);
-    let state = ControlState {
-        k: c.k,
-        state: c.state.name().to_string(),
-        t_run_s: c.t_run_s,
-        reference: Some(Pose::of(&c.x_ref)),
-        estimate: Some(Pose::of(&c.x_est)),
-        velocity: Some(PoseF::of(&c.xdot_est)),
-        error: Some(PoseF::of(&err)),
-        error_mm: error_mm(&err),
-        u_nm: c.u.to_vec(),
-        i_cmd_a: floats(&c.i_cmd),
-        h: floats(&c.h),
-        sum_nm: floats(&c.sum),
-        unproductive_nm: floats(&c.unproductive),
-        q1_error_rad: floats(&c.q1_err),
-        gpc_cost: c.cost as f32,
-        unproductive_norm_nm: norm(&c.unproductive) as f32,
-        path_lag_s: c.path_lag_s as f32,
-    };
-    let timing = LoopTiming {
-        k: c.k,
-        lateness_ns: c.lateness_ns,
-        compute_ns: c.compute_ns,
-        overrun: c.overrun,
-    };
-    (DriveFeedback { k: c.k, drives }, state, timing)
 }
 
 #[cfg(test)]
@@ -292,6 +236,56 @@ mod tests {
     use super::*;
     use crate::types::sample_cycle;
     use prost::Message as _;
+
+    /// The three per-cycle messages of a cycle record as the recordings of 2026-12-15 to
+    /// 2026-12-18 wrote them (`/drive/feedback`, `/control/state`, `/loop/timing`): what the
+    /// snapshots below pin, so that those recordings keep reading.
+    fn cycle(c: &CycleRecord) -> (DriveFeedback, ControlState, LoopTiming) {
+        let drives = (0..4)
+            .map(|i| {
+                let s = c.fb_status[i];
+                Drive {
+                    node: i as u32 + 1,
+                    counts: c.fb_counts[i],
+                    current_a: c.fb_current[i] as f32,
+                    fresh: c.fb_fresh[i],
+                    enabled: s & 1 != 0,
+                    watchdog: s & 2 != 0,
+                    overcurrent: s & 4 != 0,
+                    fault: s & 8 != 0,
+                    age_us: (c.fb_age_ns[i] != u64::MAX)
+                        .then(|| (c.fb_age_ns[i] as f64 * 1e-3) as f32),
+                }
+            })
+            .collect();
+        let err = std::array::from_fn(|i| c.x_ref[i] - c.x_est[i]);
+        let state = ControlState {
+            k: c.k,
+            state: c.state.name().to_string(),
+            t_run_s: c.t_run_s,
+            reference: Some(Pose::of(&c.x_ref)),
+            estimate: Some(Pose::of(&c.x_est)),
+            velocity: Some(PoseF::of(&c.xdot_est)),
+            error: Some(PoseF::of(&err)),
+            error_mm: error_mm(&err),
+            u_nm: c.u.to_vec(),
+            i_cmd_a: floats(&c.i_cmd),
+            h: floats(&c.h),
+            sum_nm: floats(&c.sum),
+            unproductive_nm: floats(&c.unproductive),
+            q1_error_rad: floats(&c.q1_err),
+            gpc_cost: c.cost as f32,
+            unproductive_norm_nm: norm(&c.unproductive) as f32,
+            path_lag_s: c.path_lag_s as f32,
+        };
+        let timing = LoopTiming {
+            k: c.k,
+            lateness_ns: c.lateness_ns,
+            compute_ns: c.compute_ns,
+            overrun: c.overrun,
+        };
+        (DriveFeedback { k: c.k, drives }, state, timing)
+    }
 
     fn hex(b: &[u8]) -> String {
         b.iter().map(|x| format!("{x:02x}")).collect()

@@ -102,6 +102,12 @@ pub struct Recorder {
 }
 
 impl Recorder {
+    /// CLOCK_REALTIME − CLOCK_MONOTONIC of this recording (ns; its metadata
+    /// `monotonic_offset_ns`): what its log times add to the loop's times.
+    pub fn epoch_offset_ns(&self) -> i128 {
+        self.epoch_offset_ns
+    }
+
     /// Creates the file and registers schemas, channels and the metadata record. An existing
     /// file at `path` (the caller's choice to replace it) stays untouched until the new
     /// recording is finished: it is written to `path.partial` and renamed at [`finish`].
@@ -135,14 +141,8 @@ impl Recorder {
             pending: Vec::with_capacity(PENDING_FRAMES),
         };
         // Every channel first (ids 1..=5; a reader of a file cut short knows the channels of
-        // its first chunk): the frame topics stay empty unless a frame found no cycle record.
-        for topic in [
-            Topic::State,
-            Topic::Events,
-            Topic::Summary,
-            Topic::Rx,
-            Topic::Tx,
-        ] {
+        // its first chunk).
+        for topic in Topic::RECORDED {
             r.channel(topic)?;
         }
         let mut meta = BTreeMap::new();
@@ -410,7 +410,7 @@ fn chain(e: &dyn std::error::Error) -> String {
 /// the tightest bracket of a few (a first reading can take long: a page of the vDSO
 /// faulted in, a preemption; one at its face value was 172 µs off in the VM of the vcan
 /// suite against the kernel's receive timestamps).
-fn realtime_offset_ns() -> i128 {
+pub fn realtime_offset_ns() -> i128 {
     let mut best = (u64::MAX, 0i128);
     for _ in 0..8 {
         let r1 = now_ns(libc::CLOCK_REALTIME);

@@ -1,11 +1,13 @@
-//! The live view: the recording's topics, with the recording's schemas and encodings
-//! ([`quartet_record::proto::channel_schema`]), served over the Foxglove WebSocket protocol (the
-//! `foxglove` crate) to the Foxglove app or any client of that protocol. View only: control
-//! stays on the operator socket.
+//! The live view: the recording's topics ([`Topic::RECORDED`]), with the recording's schemas
+//! and encodings ([`quartet_record::proto::recording_schema`]), served over the Foxglove
+//! WebSocket protocol (the `foxglove` crate) to the Foxglove app or any client of that
+//! protocol: a Foxglove layout made on a recording works live. View only: control stays
+//! on the operator socket.
 //!
 //! Fed by the recorder thread, which already takes every record off the loop's ring: the
-//! loop never sees it. The per-cycle topics are decimated to `rate_hz` (every n-th cycle,
-//! its frames with it); events and the summary go out whole. Loopback only unless the
+//! loop never sees it. `/control/state` is decimated to `rate_hz` (every n-th cycle's
+//! `quartet.Cycle`, with the frames that cycle took and sent, as in the file); events and
+//! the summary go out whole. Loopback only unless the
 //! caller allows another address. The server runs on a single-threaded tokio runtime of
 //! its own thread.
 //!
@@ -21,11 +23,15 @@ use std::time::Duration;
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use prost::Message as _;
 use quartet_record::messages::{self, Topic};
-use quartet_record::{proto, Record};
+use quartet_record::{proto, FrameRecord, Record};
 
 /// Messages queued per client at most: past it the SDK's lossy send drops messages for a
 /// client that does not keep up; the recorder thread never waits for one.
 pub const BACKLOG: usize = 1024;
+
+/// Frames held for the cycle record they belong to at most (a cycle takes and sends about
+/// ten); frames beyond it are left out of the live view, never of the recording.
+pub const PENDING_FRAMES: usize = 256;
 
 /// Clients served at a time at most; one more is accepted and closed at once.
 pub const MAX_CLIENTS: usize = 32;
@@ -67,6 +73,8 @@ pub struct LiveView {
     port: u16,
     gate: Arc<Gate>,
     sent: u64,
+    /// The frames of the next cycle to publish, until its record comes.
+    pending: Vec<FrameRecord>,
 }
 
 /// What the gate counts.
@@ -130,8 +138,8 @@ impl LiveView {
         let gate = Arc::new(Gate::default());
         handle.spawn(serve_gate(listener, inner, gate.clone()));
         let mut channels = Vec::new();
-        for topic in Topic::ALL {
-            let s = proto::channel_schema(topic);
+        for topic in Topic::RECORDED {
+            let s = proto::recording_schema(topic);
             let ch = ChannelBuilder::new(topic.name())
                 .message_encoding(s.message_encoding)
                 .schema(Schema::new(s.name, s.encoding, s.data))
@@ -140,22 +148,27 @@ impl LiveView {
                 .map_err(|e| fail(e.to_string()))?;
             channels.push((topic, ch));
         }
-        let real = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos()) as i128;
-        let mono = quartet_dbc::transport::monotonic_ns() as i128;
         Ok(LiveView {
             _ctx: ctx,
             server: Some(server),
             channels,
             every: ((max / rate_hz).round() as u64).max(1),
-            epoch_offset_ns: real - mono,
+            epoch_offset_ns: quartet_record::realtime_offset_ns(),
             stop: Some(stop),
             thread: Some(thread),
             port,
             gate,
             sent: 0,
+            pending: Vec::with_capacity(PENDING_FRAMES),
         })
+    }
+
+    /// Log times from the recording's clock offset ([`Recorder::epoch_offset_ns`]), so that
+    /// a live message and the file's of the same cycle are the same bytes at the same time.
+    ///
+    /// [`Recorder::epoch_offset_ns`]: quartet_record::Recorder::epoch_offset_ns
+    pub fn use_clock_of(&mut self, recording: &quartet_record::Recorder) {
+        self.epoch_offset_ns = recording.epoch_offset_ns();
     }
 
     /// The port it listens on (the one asked, or the one chosen for port 0).
@@ -177,7 +190,7 @@ impl LiveView {
         self.sent
     }
 
-    /// Publishes what a record shows, decimated: a cycle's topics (and its frames) only
+    /// Publishes what a record shows, decimated: a cycle's message (with its frames) only
     /// every n-th cycle.
     pub fn observe(&mut self, r: &Record) {
         let k = match r {
@@ -186,6 +199,13 @@ impl LiveView {
             Record::Event(_) | Record::Summary(_) => None,
         };
         if k.is_some_and(|k| k % self.every != 0) {
+            return;
+        }
+        if let Record::Frame(f) = r {
+            // The loop records a cycle's frames before the cycle: they wait for it.
+            if self.pending.len() < PENDING_FRAMES {
+                self.pending.push(*f);
+            }
             return;
         }
         let epoch = self.epoch_offset_ns;
@@ -205,21 +225,16 @@ impl LiveView {
                 }
             }
         };
-        // The recording's encodings: protobuf for the per-cycle topics (a frame as a batch
-        // of one), JSON for the events and the summary.
+        // The recording's encodings: a cycle as `quartet.Cycle` with its frames (a frame of
+        // an earlier published cycle whose record the ring lost with its `cycles_before`),
+        // JSON for the events and the summary.
         match r {
             Record::Cycle(c) => {
-                for (topic, data) in proto::encoded_cycle(c) {
-                    publish(topic, c.t_ns, &data);
-                }
+                let data = proto::cycle_message(c, &self.pending).encode_to_vec();
+                self.pending.clear();
+                publish(Topic::State, c.t_ns, &data);
             }
-            Record::Frame(f) => {
-                let topic = Topic::of_frames(f.dir);
-                let batch = proto::CanFrames {
-                    frames: vec![proto::CanFrame::from(f)],
-                };
-                publish(topic, f.t_ns, &batch.encode_to_vec());
-            }
+            Record::Frame(_) => {}
             Record::Event(_) | Record::Summary(_) => {
                 messages::messages(r, epoch, &mut |topic, t_ns, v| {
                     if let Ok(bytes) = serde_json::to_vec(&v) {

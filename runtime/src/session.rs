@@ -180,7 +180,10 @@ pub fn run_session(
     let mut live = match opts.live {
         None => None,
         Some((addr, remote, rate)) => {
-            let l = crate::live::LiveView::start(addr, remote, rate, cfg.period_s())?;
+            let mut l = crate::live::LiveView::start(addr, remote, rate, cfg.period_s())?;
+            if let Some(w) = &recorder {
+                l.use_clock_of(w);
+            }
             say!(
                 "quartet: live view on ws://{}:{} ({rate} Hz; Foxglove: Open connection)",
                 addr.ip(),

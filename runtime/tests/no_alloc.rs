@@ -269,10 +269,11 @@ fn live_client(
         };
         let mut channels: Vec<(u64, String)> = Vec::new();
         let t0 = std::time::Instant::now();
-        while channels.len() < 7 {
+        let topics = quartet_record::messages::Topic::RECORDED.len();
+        while channels.len() < topics {
             assert!(
                 t0.elapsed().as_secs() < 10,
-                "live client: not 7 channels in 10 s"
+                "live client: not {topics} channels in 10 s"
             );
             match ws.read() {
                 Ok(Message::Text(t)) => {

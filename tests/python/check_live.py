@@ -1,11 +1,13 @@
 #!/usr/bin/env python3
 """The live view checked with a client nobody here wrote (`websockets`, the Foxglove
 WebSocket protocol spoken from its specification; the SDK's subprotocol foxglove.sdk.v1): `quartet demo --lockstep --socket S
---live 127.0.0.1:PORT` advertises the recording's seven topics with the recording's schemas
-(the per-cycle ones protobuf, their FileDescriptorSet decoded by the protobuf package; /events
-and /session/summary JSON); a subscription to /control/state gets every 10th cycle (100 Hz
-of a 1 kHz loop) with the recording's fields; a stop over the operator socket shows on /events, and the demo exits 0.
-A non-loopback address without --live-allow-remote is refused.
+--live 127.0.0.1:PORT --record F` advertises the recording's five topics with the recording's
+schemas (/control/state and the frame topics protobuf, their FileDescriptorSet decoded by the
+protobuf package; /events and /session/summary JSON); a subscription to /control/state gets
+every 10th cycle (100 Hz of a 1 kHz loop) as `quartet.Cycle` with the cycle's frames, each
+message the very bytes the recording holds for that cycle (read back with the mcap package);
+a stop over the operator socket shows on /events, and the demo exits 0. A non-loopback
+address without --live-allow-remote is refused.
 
 Usage: check_live.py QUARTET_BINARY WORKDIR"""
 import base64
@@ -18,14 +20,14 @@ import sys
 import time
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.reader import make_reader
 from websockets.sync.client import connect
 
 import recording
 
-TOPICS = {"/can/rx": "quartet.CanFrames", "/can/tx": "quartet.CanFrames",
-          "/drive/feedback": "quartet.DriveFeedback", "/control/state": "quartet.ControlState",
-          "/loop/timing": "quartet.LoopTiming", "/events": "foxglove.Log",
-          "/session/summary": "quartet.SessionSummary"}
+TOPICS = {"/control/state": "quartet.Cycle", "/events": "foxglove.Log",
+          "/session/summary": "quartet.SessionSummary",
+          "/can/rx": "quartet.CanFrames", "/can/tx": "quartet.CanFrames"}
 JSON_TOPICS = {"/events", "/session/summary"}
 
 
@@ -61,8 +63,9 @@ def main():
           f"remote refused: {r.returncode} {r.stderr!r}")
 
     err = open(os.path.join(work, "live-demo.err"), "w")
+    rec = os.path.join(work, f"live-{os.getpid()}-{time.time_ns()}.mcap")
     demo = subprocess.Popen([quartet, "demo", "--lockstep", "--socket", sock,
-                             "--live", f"127.0.0.1:{port}"], stderr=err)
+                             "--live", f"127.0.0.1:{port}", "--record", rec], stderr=err)
     try:
         ws = None
         t0 = time.monotonic()
@@ -93,7 +96,7 @@ def main():
         ws.send(json.dumps({"op": "subscribe", "subscriptions": [
             {"id": 1, "channelId": channels["/control/state"]["id"]},
             {"id": 2, "channelId": channels["/events"]["id"]}]}))
-        ks, stamps = [], []
+        ks, stamps, live = [], [], {}
         while len(ks) < 200:
             m = ws.recv(timeout=10)
             if isinstance(m, bytes) and m[0] == 1:
@@ -102,9 +105,10 @@ def main():
                     v = recording.plain(state_class.FromString(m[13:]))
                     ks.append(v["k"])
                     stamps.append(stamp)
+                    live[v["k"]] = (stamp, bytes(m[13:]), v)
                     if len(ks) == 1:
-                        check({"reference", "estimate", "u_nm", "h", "error_mm"} <= set(v),
-                              f"the recording's fields: {sorted(v)}")
+                        check({"reference", "estimate", "u_nm", "drives", "rx", "tx", "error_mm"}
+                              <= set(v), f"the recording's fields: {sorted(v)}")
         steps = {b - a for a, b in zip(ks, ks[1:])}
         check(steps == {10}, f"every 10th cycle (100 Hz): steps {sorted(steps)[:5]}")
         check(all(b > a for a, b in zip(stamps, stamps[1:])), "timestamps increase")
@@ -122,6 +126,21 @@ def main():
                     seen = e["message"]
         check(seen == "running -> stopping: stop requested", f"/events: {seen}")
         check(demo.wait(timeout=60) == 0, "the demo exits 0")
+        # Running cycles carry their frames: the four answers taken, the command sent.
+        running = [v for _, _, v in live.values() if v["state"] == "running"]
+        check(len(running) > 100 and all(
+            {0x181, 0x182, 0x183, 0x184} <= {f["id"] for f in v["rx"]}
+            and 0x100 in {f["id"] for f in v["tx"]} for v in running),
+            f"{len(running)} running cycles, each with the four answers and its command")
+        # The very bytes and log times of the file.
+        with open(rec, "rb") as f:
+            filed = {}
+            for _, ch, msg in make_reader(f).iter_messages(topics=["/control/state"]):
+                k = state_class.FromString(msg.data).k
+                if k in live:
+                    filed[k] = (msg.log_time, msg.data)
+        same = sum(1 for k, (t, b, _) in live.items() if filed.get(k) == (t, b))
+        check(same == len(live), f"{same} of {len(live)} live messages are the recording's bytes and times")
     finally:
         if demo.poll() is None:
             demo.kill()
