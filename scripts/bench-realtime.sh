@@ -135,8 +135,9 @@ bus_ids = {(r["dir"], r["id"]): r["frames"] for r in m["bus"]["ids"]}
 owed = bus_ids.get(("tx", 0x100), bus_ids.get(("tx", 0x80), 0))
 received = [bus_ids.get(("rx", 0x181 + i), 0) for i in range(4)]
 lost = [max(owed - r, 0) for r in received]
-print(f"demo: answers owed per drive {owed}, received {received}: never received {lost}; "
-      "every other missing answer came late, after the loop's next wake-up")
+print(f"demo: answers owed per drive {owed}, received {received}: not received {lost} (the answers "
+      "to the last commands come after the loop's end if the drives were late then); every other "
+      "missing answer came late, after the loop's next wake-up")
 print(f"demo: {summ.get('stalls', 0)} stalls of the host longer than a period "
       f"(longest {summ.get('longest_stall_us', 0) / 1000:.1f} ms)")
 if d:
@@ -150,7 +151,7 @@ verdicts = [
     ("loop lateness p99 within 1.2x of the bare loop's", late["p99"] <= 1.2 * floor[1]),
     ("loop lateness p99.9 within 1.2x of the bare loop's", late["p999"] <= 1.2 * floor[2]),
     ("no answer missing but after a late loop", sum(other) == 0),
-    ("  (no answer lost: every missing one came late)", sum(lost) == 0),
+    ("  (every missing answer came, late)", sum(lost) == 0),
 ]
 verdicts.append(("compute p99.9 within 1.2x of the bare step's", c["p999"] <= 1.2 * step[2]))
 if controller.startswith("gpc"):
