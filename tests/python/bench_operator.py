@@ -68,7 +68,7 @@ def ws_connect(port, deadline, done, max_queue=16, ping_interval=20):
     raise TimeoutError(f"live view on port {port} not up" if not done.is_set() else "the run ended")
 
 
-def advertised(ws, want=7):
+def advertised(ws, want=5):  # the recording's five topics (quartet_record::messages::Topic::RECORDED)
     chans = {}
     while len(chans) < want:
         m = json.loads(ws.recv(timeout=10))
