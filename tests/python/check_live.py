@@ -144,6 +144,8 @@ def main():
     finally:
         if demo.poll() is None:
             demo.kill()
+    if not failed and os.path.exists(rec):
+        os.remove(rec)  # this check's own scratch recording; kept where a check failed
     print(f"live check: {len(channels)} topics, {len(ks)} /control/state messages; "
           f"{passed} passed, {failed} failed")
     sys.exit(1 if failed else 0)
