@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{decode, CurrentEnable, Message};
+use quartet_model::trajectory::Trajectory;
 use quartet_record::read::{Dir, Recording, RUNNING};
 use quartet_tests::hil::{
     assert_every_watchdog_tripped_in_20_ms, out_dir, plant_row, python, python_output, quartet,
@@ -473,7 +474,11 @@ fn killing_the_daemon_trips_every_watchdog_in_20_ms() {
 /// The wall-clock smoke run: `quartet run` paced at 1 kHz on the emulated CPU (which cannot
 /// keep it), safety triggers relaxed (the stall limit too: the emulated CPU stalls the loop
 /// for tens of milliseconds): the loop stays alive for its duration and ends in an orderly
-/// way; its overruns and lateness are reported, not asserted.
+/// way; its overruns and lateness are reported, not asserted. It holds Fig. 7's start pose:
+/// the lockstep plant's mechanism moves one period per command while the reference follows
+/// the wall clock, skipped periods and all, so a motion runs ahead of the mechanism, and the
+/// PSD kicked by the jumps (tracking error relaxed to 1 m) once drove it out of its
+/// workspace (plantsim exit 2, CI of d17c2bb): a run that says nothing about the loop.
 #[test]
 fn wall_clock_smoke_run_stays_alive() {
     let out = out_dir();
@@ -483,6 +488,18 @@ fn wall_clock_smoke_run_stays_alive() {
         &cfg,
         "controller = \"psd-projection\"\n[safety]\nfeedback_missing_cycles = 1000\noverrun_limit = 63\n\
          overrun_window_cycles = 1\nstall_limit_ms = 100.0\nmax_tracking_error_mm = 1000.0\nenable_timeout_s = 30.0\n",
+    )
+    .unwrap();
+    let hold = format!("{out}/smoke-hold.toml");
+    let start = Trajectory::fig7().sample(0.0).x;
+    std::fs::write(
+        &hold,
+        format!(
+            "[[waypoint]]\nt_s = 0.5\nx_mm = {}\ny_mm = {}\npsi_deg = {}\n",
+            start.x * 1e3,
+            start.y * 1e3,
+            start.z.to_degrees()
+        ),
     )
     .unwrap();
     // A stall of the emulated machine beyond the configuration's largest stall limit
@@ -499,6 +516,8 @@ fn wall_clock_smoke_run_stays_alive() {
             iface,
             "--config",
             &cfg,
+            "--trajectory",
+            &hold,
             "--duration",
             "1",
             "--record",
