@@ -689,15 +689,8 @@ fn a_time_scaled_run_is_analysed_with_the_time_its_path_gave_up() {
     // the need reported, run, and analysed with the time its path gave up.
     let d = tmp("time-scaling");
     let traj = d.join("fig7-fast.toml");
-    let mut text = String::new();
-    for (t, x) in quartet_model::trajectory::Trajectory::fig7_faster(1.5).waypoints() {
-        text += &format!(
-            "[[waypoint]]\nt_s = {t}\nx_mm = {}\ny_mm = {}\npsi_deg = {}\n",
-            x.x * 1e3,
-            x.y * 1e3,
-            x.z.to_degrees()
-        );
-    }
+    let fig7 = quartet_model::trajectory::Trajectory::fig7_faster(1.5);
+    let text = quartet_model::trajectory::file::waypoints_toml(fig7.waypoints());
     std::fs::write(&traj, text).unwrap();
     let config = |scaled: bool| {
         let cfg = d.join(format!("scaled-{scaled}.toml"));

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{decode, CurrentEnable, Message};
-use quartet_model::trajectory::Trajectory;
+use quartet_model::trajectory::{file::waypoints_toml, Trajectory};
 use quartet_record::read::{Dir, Recording, RUNNING};
 use quartet_tests::hil::{
     assert_every_watchdog_tripped_in_20_ms, out_dir, plant_row, python, python_output, quartet,
@@ -491,17 +491,8 @@ fn wall_clock_smoke_run_stays_alive() {
     )
     .unwrap();
     let hold = format!("{out}/smoke-hold.toml");
-    let start = Trajectory::fig7().sample(0.0).x;
-    std::fs::write(
-        &hold,
-        format!(
-            "[[waypoint]]\nt_s = 0.5\nx_mm = {}\ny_mm = {}\npsi_deg = {}\n",
-            start.x * 1e3,
-            start.y * 1e3,
-            start.z.to_degrees()
-        ),
-    )
-    .unwrap();
+    let start = Trajectory::fig7().start();
+    std::fs::write(&hold, waypoints_toml(&[(0.5, start)])).unwrap();
     // A stall of the emulated machine beyond the configuration's largest stall limit
     // (100 ms) safe-stops the run, as it must: that run says nothing about the loop, so it
     // is run again, at most three times in all, each into a recording of its own.

@@ -140,6 +140,23 @@ struct Waypoint {
     psi_deg: f64,
 }
 
+/// The text of a waypoint file (`.toml`) through `points` (s, pose in m and rad), in the
+/// file's units; [`parse`] reads it back to the same points within a rounding of the unit
+/// change.
+pub fn waypoints_toml(points: &[(f64, Pose)]) -> String {
+    points
+        .iter()
+        .map(|(t, x)| {
+            format!(
+                "[[waypoint]]\nt_s = {t}\nx_mm = {}\ny_mm = {}\npsi_deg = {}\n",
+                x.x * 1e3,
+                x.y * 1e3,
+                x.z.to_degrees()
+            )
+        })
+        .collect()
+}
+
 fn pose(x_mm: f64, y_mm: f64, psi_deg: f64) -> Pose {
     Pose::new(x_mm * 1e-3, y_mm * 1e-3, psi_deg.to_radians())
 }
@@ -245,6 +262,19 @@ fn parse_samples(text: &str) -> Result<Trajectory, String> {
 mod tests {
     use super::*;
     use nalgebra::Vector3;
+
+    #[test]
+    fn a_waypoint_file_written_reads_back_to_its_points() {
+        let fig7 = Trajectory::fig7_faster(1.5);
+        let text = waypoints_toml(fig7.waypoints());
+        assert_eq!(text.matches("[[waypoint]]").count(), 5);
+        let back = parse(Format::Waypoints, &text).unwrap();
+        assert_eq!(back.waypoints().len(), 5);
+        for ((t, x), (u, y)) in back.waypoints().iter().zip(fig7.waypoints()) {
+            assert_eq!(t, u);
+            assert!((x - y).norm() < 1e-15, "{x} against {y}");
+        }
+    }
 
     #[test]
     fn waypoints_in_mm_and_degrees_make_the_fig7_trajectory() {
