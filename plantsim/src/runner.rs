@@ -115,6 +115,14 @@ pub enum Mode {
     },
 }
 
+impl Mode {
+    /// One period per command frame, nothing else: no idle tick, no pacing.
+    pub const LOCKSTEP: Mode = Mode::Lockstep {
+        idle_tick: None,
+        pace: Duration::ZERO,
+    };
+}
+
 /// Why a run ended badly.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {

@@ -435,10 +435,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         })
     };
     let mode = match &drives_rt {
-        None => Mode::Lockstep {
-            idle_tick: None,
-            pace: Duration::ZERO,
-        },
+        None => Mode::LOCKSTEP,
         Some(rt) => Mode::Realtime {
             spin: if rt.cpu.is_some() {
                 Duration::from_secs_f64(a.drives_spin_us * 1e-6)

@@ -735,10 +735,7 @@ mod tests {
                 flag: &s2,
                 after_s: None,
             };
-            let mode = Mode::Lockstep {
-                idle_tick: None,
-                pace: Duration::ZERO,
-            };
+            let mode = Mode::LOCKSTEP;
             quartet_plantsim::run(&mut plant, &mut node, mode, stop, None, &mut Timing::new())
                 .unwrap();
             (plant, node)
