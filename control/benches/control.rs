@@ -1,5 +1,7 @@
 //! Benchmarks of the control path (criterion): the GPC solve, dense vs structured, at
-//! N = 10, 20, 40; the full GPC step (linearise the nominal dynamics at the estimate, which
+//! N = 10, 20, 40; the pieces of a GPC cycle beside the solve (the reduced dynamics at the
+//! estimate, the discretisation's 10 × 10 matrix exponential, the estimator's update and its
+//! Gauss–Newton forward kinematics); the full GPC step (linearise the nominal dynamics at the estimate, which
 //! the estimator hands over, discretise, solve, DEMUX); one PSD +
 //! projection step; one simulated second of the plant; one cycle's share of the daemon's
 //! check of a start-up approach (8 samples of `check_span`).
@@ -147,12 +149,44 @@ fn approach_check(c: &mut Criterion) {
     });
 }
 
+/// What a GPC cycle computes beside the solve, one piece at a time.
+fn gpc_parts(c: &mut Criterion) {
+    use quartet_control::estimator::Estimator;
+    use quartet_control::gpc::model::discretise_reduced;
+    let s = setup();
+    let mut g = c.benchmark_group("gpc_parts");
+    g.bench_function("reduced_dynamics", |b| {
+        b.iter(|| s.nominal.reduced(black_box(&s.x), black_box(&s.v)))
+    });
+    g.bench_function("discretise_expm", |b| {
+        b.iter(|| discretise_reduced(&s.nominal, black_box(&s.dynamics), &s.v, 1e-3))
+    });
+    let q1 = s.dynamics.config.q1();
+    let mut est = Estimator::new(0.5, 1e-3, s.x);
+    est.update(&s.nominal, &q1, &Vector4::zeros(), &Vector3::zeros())
+        .unwrap();
+    g.bench_function("estimator_update", |b| {
+        b.iter(|| {
+            est.update(
+                &s.nominal,
+                black_box(&q1),
+                &Vector4::zeros(),
+                &Vector3::zeros(),
+            )
+        })
+    });
+    g.bench_function("forward_kinematics", |b| {
+        b.iter(|| s.nominal.forward_kinematics(black_box(&q1), &s.x))
+    });
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default()
         .warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(2))
         .sample_size(40);
-    targets = gpc_solve, controller_steps, plant_second, approach_check
+    targets = gpc_solve, gpc_parts, controller_steps, plant_second, approach_check
 }
 criterion_main!(benches);
