@@ -138,6 +138,67 @@ fn receive_filters_and_frame_kinds() {
     assert_eq!(seen, [frames[1], frames[2], frames[4]]);
 }
 
+/// A reader that does not keep up loses frames in the kernel (its socket's receive queue is
+/// full); SO_RXQ_OVFL makes that a count ([`Bus::rx_dropped`]), exact to the frame: after
+/// each frame read, the frames dropped so far are those sent before it and never read.
+#[test]
+fn frames_dropped_by_a_full_receive_queue_are_counted_to_the_frame() {
+    const SENT: u32 = 5000;
+    let mut tx = open("vcan26");
+    let mut rx = open("vcan26");
+    for n in 0..SENT {
+        let f = CanFrame::new(0x123, &n.to_le_bytes()).unwrap();
+        let t0 = Instant::now();
+        // The sender's own queue may be full for a moment: wait, never skip a number.
+        while let Err(e) = tx.send(&f) {
+            assert!(t0.elapsed() < Duration::from_secs(5), "frame {n}: {e}");
+            std::thread::sleep(Duration::from_micros(100));
+        }
+    }
+    // Read each frame as it comes: after each, the kernel's count covers the frames
+    // dropped before it arrived. A full queue drops the newest arrivals, so the oldest are
+    // read first and the count moves only with the frame that came after the drops: a
+    // marker sent once the queue is drained.
+    let (mut read, mut last, mut marker_sent) = (0u64, None, false);
+    loop {
+        let Some((f, ..)) = recv_frame(&mut rx, Duration::from_millis(200)) else {
+            if marker_sent {
+                break;
+            }
+            tx.send(&CanFrame::new(0x123, &SENT.to_le_bytes()).unwrap())
+                .unwrap();
+            marker_sent = true;
+            continue;
+        };
+        let n = u32::from_le_bytes(f.data()[..4].try_into().unwrap());
+        assert!(
+            last.is_none_or(|l| n > l),
+            "frame {n} after {last:?}: out of order"
+        );
+        assert_eq!(
+            rx.rx_dropped(),
+            u64::from(n) - read,
+            "frame {n}, the {}th read",
+            read + 1
+        );
+        (read, last) = (read + 1, Some(n));
+    }
+    let dropped = rx.rx_dropped();
+    assert_eq!(last, Some(SENT), "the marker came last");
+    assert_eq!(read + dropped, u64::from(SENT) + 1);
+    assert!(
+        dropped > 0,
+        "a queue that held all {SENT} frames proves nothing"
+    );
+    assert_eq!(
+        tx.rx_dropped(),
+        0,
+        "the sender reads nothing and drops nothing"
+    );
+    let read = read - 1; // without the marker
+    eprintln!("vcan26: {SENT} frames sent unread, {read} read, {dropped} dropped by the kernel and counted");
+}
+
 #[test]
 fn missing_and_down_interfaces_are_explained() {
     let e = SocketCanBus::open("vcan42").err().unwrap().to_string();

@@ -26,8 +26,9 @@ modprobe vcan 2>/dev/null || true
 # the HIL runs (candump-checked against their MCAP files); vcan5..vcan11: fault drills and
 # the third-party drive; vcan14, vcan16, vcan17: the HIL runs on CiA 402 drives; vcan15:
 # python canopen as their master; vcan18..vcan23: the fault drills on CiA 402 drives;
-# vcan24, vcan25: python canopen's LocalNodes as the drives, their power stages.
-for i in $(seq 0 25); do
+# vcan24, vcan25: python canopen's LocalNodes as the drives, their power stages; vcan26: a
+# reader flooded past its socket's receive queue.
+for i in $(seq 0 26); do
   ip link show vcan$i >/dev/null 2>&1 || ip link add dev vcan$i type vcan
   if [ $i = 1 ]; then ip link set down vcan1; else ip link set up vcan$i; fi || exit 1
 done

@@ -302,6 +302,10 @@ impl Bus for EmbeddedNode {
     fn name(&self) -> &str {
         &self.name
     }
+
+    fn rx_dropped(&self) -> u64 {
+        self.lost
+    }
 }
 
 fn futex_wait(word: &AtomicU32, expected: u32, timeout_ns: u64) {
@@ -436,6 +440,9 @@ mod tests {
             .collect();
         assert_eq!(b.lost_frames() as usize + seen.len(), 40);
         assert!(b.lost_frames() >= 24, "lost {}", b.lost_frames());
+        // What the Bus trait reports, and nothing for the sender, which fell behind nobody.
+        assert_eq!(b.rx_dropped(), b.lost_frames());
+        assert_eq!(a.rx_dropped(), 0);
         // What is left is the newest frames, in order.
         assert_eq!(*seen.last().unwrap(), 39);
         assert!(seen.windows(2).all(|w| w[1] == w[0] + 1));

@@ -138,6 +138,15 @@ pub trait Bus: Send {
 
     /// A human-readable name (`vcan0`, `embedded:plant`).
     fn name(&self) -> &str;
+
+    /// Frames that reached this end but were dropped unread because its receive queue was
+    /// full, since it was opened: the kernel's socket queue for SocketCAN (`SO_RXQ_OVFL`,
+    /// known when the next frame is read), the lapped ring for the embedded bus. What a
+    /// reader too slow for its bus loses, and would otherwise see only as a gap (a drive's
+    /// missing answer, a command's counter jump). 0 where nothing can be dropped.
+    fn rx_dropped(&self) -> u64 {
+        0
+    }
 }
 
 /// CLOCK_MONOTONIC in nanoseconds. Real-time safe (vDSO, no syscall on Linux x86-64).

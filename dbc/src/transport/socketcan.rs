@@ -1,6 +1,7 @@
 //! SocketCAN transport (`vcan0` in tests, `can0` in the field) on the `socketcan` crate:
 //! classical frames, non-blocking and timeout reads, kernel receive timestamps, receive
-//! filters, error frames reported as [`BusEvent`]s.
+//! filters, error frames reported as [`BusEvent`]s, and the frames the kernel dropped
+//! because the socket's receive queue was full (`SO_RXQ_OVFL`, [`Bus::rx_dropped`]).
 
 use std::ffi::CString;
 use std::io;
@@ -62,6 +63,97 @@ pub struct SocketCanBus {
     /// The causes of the last error frame not yet handed out: one frame can carry several
     /// (controller warning and error counters, say), each becomes an event of its own.
     pending: Events,
+    /// Frames the kernel dropped for a full receive queue, as the last frame read said.
+    dropped: DropCount,
+}
+
+/// The kernel's count of frames dropped at a socket (`SO_RXQ_OVFL`: a u32 that wraps, sent
+/// with a frame whenever it is not zero), followed across wraps.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct DropCount {
+    last: u32,
+    total: u64,
+}
+
+impl DropCount {
+    /// The kernel's count as a frame's control message carried it.
+    fn saw(&mut self, kernel: u32) {
+        self.total += u64::from(kernel.wrapping_sub(self.last));
+        self.last = kernel;
+    }
+}
+
+/// Control-message buffer of one receive: room for `SO_TIMESTAMPNS` (a timespec) and
+/// `SO_RXQ_OVFL` (a u32), and more; aligned as `cmsghdr` must be.
+#[repr(C, align(8))]
+struct Control([u8; 128]);
+
+/// What one `recvmsg` gave: the frame, its kernel timestamp, the socket's drop count.
+struct RawRead {
+    frame: libc::can_frame,
+    stamp: Option<libc::timespec>,
+    drops: Option<u32>,
+}
+
+/// One `recvmsg` of a classical frame on `fd` with its control messages. Real-time safe
+/// (stack buffers only).
+fn read_raw(fd: i32) -> io::Result<RawRead> {
+    // SAFETY: can_frame is plain old data; all zeroes is a valid value.
+    let mut frame: libc::can_frame = unsafe { std::mem::zeroed() };
+    let mut control = Control([0; 128]);
+    let mut iov = libc::iovec {
+        iov_base: (&mut frame as *mut libc::can_frame).cast(),
+        iov_len: std::mem::size_of::<libc::can_frame>(),
+    };
+    // SAFETY: msghdr is plain old data; the pointers set below outlive the call.
+    let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+    msg.msg_iov = &mut iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = control.0.as_mut_ptr().cast();
+    msg.msg_controllen = control.0.len() as _;
+    // SAFETY: `msg` describes one writable iovec of the frame's size and a writable
+    // control buffer, both alive for the call.
+    let n = unsafe { libc::recvmsg(fd, &mut msg, 0) };
+    if n < 0 {
+        return Err(io::Error::last_os_error());
+    }
+    if n as usize != std::mem::size_of::<libc::can_frame>() {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidData,
+            format!("a read of {n} bytes is no classical CAN frame"),
+        ));
+    }
+    let mut read = RawRead {
+        frame,
+        stamp: None,
+        drops: None,
+    };
+    // SAFETY: the CMSG_* macros walk the control buffer the kernel filled, within
+    // msg_controllen; each payload is read unaligned and only when its length covers it.
+    unsafe {
+        let mut c = libc::CMSG_FIRSTHDR(&msg);
+        while !c.is_null() {
+            let len = (*c).cmsg_len as usize;
+            let data = libc::CMSG_DATA(c);
+            match ((*c).cmsg_level, (*c).cmsg_type) {
+                (libc::SOL_SOCKET, libc::SO_TIMESTAMPNS)
+                    if len
+                        >= libc::CMSG_LEN(std::mem::size_of::<libc::timespec>() as u32)
+                            as usize =>
+                {
+                    read.stamp = Some(std::ptr::read_unaligned(data.cast()));
+                }
+                (libc::SOL_SOCKET, libc::SO_RXQ_OVFL)
+                    if len >= libc::CMSG_LEN(std::mem::size_of::<u32>() as u32) as usize =>
+                {
+                    read.drops = Some(std::ptr::read_unaligned(data.cast()));
+                }
+                _ => {}
+            }
+            c = libc::CMSG_NXTHDR(&msg, c);
+        }
+    }
+    Ok(read)
 }
 
 /// The bus events of one error frame, in the kernel's class-bit order, each once.
@@ -209,10 +301,13 @@ impl SocketCanBus {
         sock.set_nonblocking(true).map_err(os)?;
         sock.set_recv_timestamp(true).map_err(os)?;
         sock.set_error_filter_accept_all().map_err(os)?;
+        sock.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RXQ_OVFL, 1)
+            .map_err(os)?;
         Ok(SocketCanBus {
             pending: Events::default(),
             sock,
             iface: iface.to_string(),
+            dropped: DropCount::default(),
         })
     }
 
@@ -364,12 +459,22 @@ impl Bus for SocketCanBus {
         }
         let deadline = monotonic_ns().saturating_add(timeout.as_nanos() as u64);
         loop {
-            match self.sock.read_frame_with_timestamp() {
-                Ok((f, t)) => {
+            match read_raw(self.sock.as_raw_fd()) {
+                Ok(raw) => {
+                    if let Some(kernel) = raw.drops {
+                        self.dropped.saw(kernel);
+                    }
+                    // SO_TIMESTAMPNS is set at open: a frame without its stamp is the
+                    // socket misbehaving, as socketcan's reader treats it.
+                    let Some(t) = raw.stamp else {
+                        return Err(TransportError::Os { errno: libc::EIO });
+                    };
+                    let t = UNIX_EPOCH + Duration::new(t.tv_sec as u64, t.tv_nsec as u32);
                     let ts = Timestamp {
                         monotonic_ns: to_monotonic(t),
                         source: TimestampSource::Kernel,
                     };
+                    let f = SockFrame::from(raw.frame);
                     let frame = match f {
                         SockFrame::Error(e) => {
                             let (events, _) = events_of(&CanError::from(e));
@@ -431,6 +536,10 @@ impl Bus for SocketCanBus {
     fn name(&self) -> &str {
         &self.iface
     }
+
+    fn rx_dropped(&self) -> u64 {
+        self.dropped.total
+    }
 }
 
 fn raw_id(id: Id) -> u32 {
@@ -448,6 +557,22 @@ mod tests {
         let err = CanError::from_iter_checked(causes.iter().copied()).unwrap();
         let (list, n) = events_of(&err);
         list[..n].iter().map(|e| e.unwrap()).collect()
+    }
+
+    #[test]
+    fn the_kernels_drop_count_is_followed_across_its_wrap() {
+        let mut d = DropCount::default();
+        for (kernel, total) in [
+            (3, 3),
+            (3, 3),
+            (10, 10),
+            (u32::MAX - 1, u32::MAX as u64 - 1),
+        ] {
+            d.saw(kernel);
+            assert_eq!(d.total, total, "after {kernel}");
+        }
+        d.saw(5); // across the wrap: u32::MAX − 1 → u32::MAX → 0 → … → 5, 7 more
+        assert_eq!(d.total, u32::MAX as u64 - 1 + 7);
     }
 
     #[test]
