@@ -204,6 +204,13 @@ fn tables(m: &Metrics) -> Vec<Table> {
             ],
             vec!["records dropped".into(), s.records_dropped.to_string()],
         ]);
+        if s.rx_dropped > 0 {
+            // Only where there were any: the reports of earlier recordings read as then.
+            d.rows.push(vec![
+                "frames dropped by the receive queue".into(),
+                s.rx_dropped.to_string(),
+            ]);
+        }
         out.push(d);
     }
     let mut sf = t("Safety-state timeline", &["k", "t (s)", "transition"]);

@@ -189,6 +189,9 @@ pub struct Timing {
     pub emit_lateness: Histogram,
     /// Batches sent more than one control period after falling due.
     pub late_batches: u64,
+    /// Frames the drives' receive queue dropped unread ([`Bus::rx_dropped`]): commands
+    /// lost because the emulation read too late (each shows as a counter jump).
+    pub rx_dropped: u64,
 }
 
 impl Timing {
@@ -197,6 +200,7 @@ impl Timing {
         Timing {
             emit_lateness: Histogram::new(),
             late_batches: 0,
+            rx_dropped: 0,
         }
     }
 }
@@ -248,6 +252,7 @@ pub fn run(
     let mut last_log = 0.0;
     let mut next_step_ns = 0;
     loop {
+        timing.rx_dropped = bus.rx_dropped();
         if stop.flag.load(Ordering::Relaxed)
             || stop.after_s.is_some_and(|s| core.time() >= s - 1e-12)
         {
@@ -317,6 +322,7 @@ pub fn run(
             }
         }
     }
+    timing.rx_dropped = bus.rx_dropped();
     if let Some(l) = log {
         l.flush_from(core)?;
         l.finish()?;

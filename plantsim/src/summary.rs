@@ -37,6 +37,13 @@ impl fmt::Display for Summary<'_> {
                 v[0], v[1], v[2], v[3]
             )
         };
+        if let Some(t) = self.1.filter(|t| t.rx_dropped > 0) {
+            writeln!(
+                f,
+                "  frames dropped unread by the receive queue (the drives read too late) {}",
+                t.rx_dropped
+            )?;
+        }
         row(f, "valid commands", s.commands)?;
         row(f, "rejected: bad CRC", s.crc_rejected)?;
         row(f, "rejected: stale counter", s.counter_rejected)?;

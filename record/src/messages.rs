@@ -294,6 +294,10 @@ pub struct LogMsg<'a> {
     pub to: Option<Cow<'a, str>>,
 }
 
+fn is_zero(v: &u64) -> bool {
+    *v == 0
+}
+
 /// `/session/summary`: the daemon's totals, present in complete recordings.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct SessionSummary {
@@ -327,6 +331,9 @@ pub struct SessionSummary {
     pub reason: String,
     /// Records dropped by the ring.
     pub records_dropped: u64,
+    /// Frames the receive queue dropped unread (absent before 2026-12-18, and when none).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub rx_dropped: u64,
     /// Skipped periods.
     pub skipped_periods: u64,
     /// Wake-ups later than a period (absent before 2026-12).
@@ -404,6 +411,7 @@ pub fn messages(r: &Record, epoch_offset_ns: i128, out: &mut impl FnMut(Topic, u
                 overruns: m.overruns,
                 reason: m.reason.describe(),
                 records_dropped: m.records_dropped,
+                rx_dropped: b.rx_dropped,
                 skipped_periods: m.skipped_periods,
                 stalls: b.stalls,
                 state: m.state.name().to_string(),
@@ -514,6 +522,7 @@ mod tests {
                 foreign: 5,
                 bus_events: 6,
                 tx_dropped: 7,
+                rx_dropped: 13,
                 stalls: 8,
                 longest_stall_us: 1400,
             },
@@ -578,6 +587,6 @@ mod tests {
         r#"{"data":"3000BD","dlc":3,"extended":false,"id":16,"k":7,"t_ns":123}"#;
     const SNAPSHOT_STATE: &str = r#"{"error":{"psi":0.00006340159546347479,"x":-0.000012299999999992872,"y":0.000012400000000023503},"error_mm":0.01746568063375738,"estimate":{"psi":1.3962,"x":0.2000123,"y":0.1999876},"gpc_cost":1.25e-7,"h":[1.5,-2.5,0.0125],"i_cmd_a":[0.25,-0.5,0.75,-1.0],"k":42,"q1_error_rad":[0.0001,-0.0002,0.0003,-0.0004],"reference":{"psi":1.3962634015954636,"x":0.2,"y":0.2},"state":"running","sum_nm":[0.01,0.02,0.03,0.04],"t_run_s":0.041,"u_nm":[0.1,-0.2,0.3,-0.4],"unproductive_nm":[0.001,-0.001,0.001,-0.001],"unproductive_norm_nm":0.002,"velocity":{"psi":0.003,"x":0.01,"y":-0.02}}"#;
     const SNAPSHOT_EVENT: &str = r#"{"fault":true,"file":"","from":"running","k":9,"level":4,"line":0,"message":"running -> safe-stop: feedback missing from drive 2 for 4 cycles","name":"quartet.safety","timestamp":{"nsec":500000000,"sec":1002},"to":"safe-stop"}"#;
-    const SNAPSHOT_SUMMARY: &str = r#"{"bus_events":6,"counter_errors":[0,0,0,2],"crc_errors":[0,0,1,0],"cycles":6102,"fault":false,"feedback_missing":[1,2,3,4],"feedback_missing_after_stall":[0,1,0,1],"feedback_ok":24000,"foreign":5,"late_wakeups":9,"longest_stall_us":1400,"overruns":10,"reason":"stop requested","records_dropped":12,"skipped_periods":11,"stalls":8,"state":"stopped","tx_dropped":7}"#;
+    const SNAPSHOT_SUMMARY: &str = r#"{"bus_events":6,"counter_errors":[0,0,0,2],"crc_errors":[0,0,1,0],"cycles":6102,"fault":false,"feedback_missing":[1,2,3,4],"feedback_missing_after_stall":[0,1,0,1],"feedback_ok":24000,"foreign":5,"late_wakeups":9,"longest_stall_us":1400,"overruns":10,"reason":"stop requested","records_dropped":12,"rx_dropped":13,"skipped_periods":11,"stalls":8,"state":"stopped","tx_dropped":7}"#;
     const SNAPSHOT_NOTE: &str = r#"{"fault":false,"file":"","k":9,"level":2,"line":0,"message":"move a.toml: accepted","name":"operator","timestamp":{"nsec":500000000,"sec":1002}}"#;
 }

@@ -164,6 +164,10 @@ pub struct BridgeStats {
     pub bus_events: u64,
     /// Frames the transmit queue refused.
     pub tx_dropped: u64,
+    /// Frames the receive queue dropped unread (the kernel's socket queue, `SO_RXQ_OVFL`;
+    /// the embedded bus's ring): answers lost because the daemon read too late, not because
+    /// a drive was silent.
+    pub rx_dropped: u64,
     /// Wake-ups later than a whole period: stalls of the host, ridden out up to
     /// `safety.stall_limit_ms`.
     pub stalls: u64,

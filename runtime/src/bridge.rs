@@ -537,6 +537,7 @@ impl Bridge {
                 }
             }
         }
+        self.stats.rx_dropped = bus.rx_dropped();
         self.profile.end_drain(
             &mut self.drives,
             Wire {

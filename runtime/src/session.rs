@@ -483,8 +483,8 @@ impl SessionResult {
             b.cycles, l.late_wakeups, l.overruns, l.skipped_periods, b.stalls, b.longest_stall_us as f64 * 1e-3, l.wall_s
         );
         s += &format!(
-            "  feedback missing {:?} (after a late loop {:?})  CRC errors {:?}  counter errors {:?}  foreign frames {}  tx dropped {}  records dropped {}\n",
-            b.feedback_missing, b.feedback_missing_after_stall, b.crc_errors, b.counter_errors, b.foreign, b.tx_dropped, l.records_dropped
+            "  feedback missing {:?} (after a late loop {:?})  CRC errors {:?}  counter errors {:?}  foreign frames {}  tx dropped {}  rx dropped {}  records dropped {}\n",
+            b.feedback_missing, b.feedback_missing_after_stall, b.crc_errors, b.counter_errors, b.foreign, b.tx_dropped, b.rx_dropped, l.records_dropped
         );
         for w in &self.warnings {
             s += &format!("  warning: {w}\n");

@@ -515,11 +515,22 @@ fn wall_clock_smoke_run_stays_alive() {
             &path,
         ]);
         let err = String::from_utf8_lossy(&o.stderr);
-        stop_plant(plant);
+        let plant_summary = stop_plant(plant);
         assert!(
             matches!(o.status.code(), Some(0) | Some(1)),
             "an orderly end: {err}"
         );
+        // What the lockstep plant rejected and why (not asserted: the emulated CPU decides).
+        for l in plant_summary.lines().filter(|l| {
+            l.contains("stale counter")
+                || l.contains("dropped unread")
+                || l.contains("valid commands")
+        }) {
+            println!(
+                "drill: wall-clock smoke run {attempt}, the plant: {}",
+                l.trim()
+            );
+        }
         let rec = recording(&path);
         assert!(rec.recovery.complete);
         let s = rec.summary.clone().unwrap();
