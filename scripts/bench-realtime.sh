@@ -153,6 +153,9 @@ verdicts = [
     ("no answer missing but after a late loop", sum(other) == 0),
     ("  (every missing answer came, late)", sum(lost) == 0),
 ]
+if d:
+    # The drives' CPU is not the bare loop's: its stalls show in the drives' own lateness.
+    verdicts.append(("  (the drives' CPU never stalled longer than a period)", int(d.group(5)) == 0))
 verdicts.append(("compute p99.9 within 1.2x of the bare step's", c["p999"] <= 1.2 * step[2]))
 if controller.startswith("gpc"):
     verdicts.append(("compute p99.9 <= 100 µs", c["p999"] <= 100.0))
