@@ -118,10 +118,8 @@ fn read_raw(fd: i32) -> io::Result<RawRead> {
         return Err(io::Error::last_os_error());
     }
     if n as usize != std::mem::size_of::<libc::can_frame>() {
-        return Err(io::Error::new(
-            io::ErrorKind::InvalidData,
-            format!("a read of {n} bytes is no classical CAN frame"),
-        ));
+        // No classical frame (and no message: an error here allocates nothing).
+        return Err(io::ErrorKind::InvalidData.into());
     }
     let mut read = RawRead {
         frame,
