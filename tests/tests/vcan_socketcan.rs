@@ -13,7 +13,12 @@ use std::time::{Duration, Instant};
 use quartet_dbc::transport::socketcan::SocketCanBus;
 use quartet_dbc::transport::{monotonic_ns, Bus, Filter, Received, TimestampSource};
 use quartet_dbc::CanFrame;
+use quartet_testkit::alloc::{allocations, Counting};
 use quartet_tests::random_traffic;
+
+// The SocketCAN reads and writes of the loop's thread allocate nothing (counted below).
+#[global_allocator]
+static GLOBAL: Counting = Counting;
 
 fn open(iface: &str) -> SocketCanBus {
     SocketCanBus::open(iface).unwrap_or_else(|e| panic!("{e}"))
@@ -146,22 +151,30 @@ fn frames_dropped_by_a_full_receive_queue_are_counted_to_the_frame() {
     const SENT: u32 = 5000;
     let mut tx = open("vcan26");
     let mut rx = open("vcan26");
+    let mut allocated_tx = 0;
     for n in 0..SENT {
         let f = CanFrame::new(0x123, &n.to_le_bytes()).unwrap();
         let t0 = Instant::now();
         // The sender's own queue may be full for a moment: wait, never skip a number.
-        while let Err(e) = tx.send(&f) {
+        loop {
+            let mut sent = Ok(());
+            allocated_tx += allocations(|| sent = tx.send(&f));
+            let Err(e) = sent else { break };
             assert!(t0.elapsed() < Duration::from_secs(5), "frame {n}: {e}");
             std::thread::sleep(Duration::from_micros(100));
         }
     }
+    assert_eq!(allocated_tx, 0, "allocations in {SENT} SocketCAN sends");
     // Read each frame as it comes: after each, the kernel's count covers the frames
     // dropped before it arrived. A full queue drops the newest arrivals, so the oldest are
     // read first and the count moves only with the frame that came after the drops: a
     // marker sent once the queue is drained.
     let (mut read, mut last, mut marker_sent) = (0u64, None, false);
+    let mut allocated = 0;
     loop {
-        let Some((f, ..)) = recv_frame(&mut rx, Duration::from_millis(200)) else {
+        let mut got = None;
+        allocated += allocations(|| got = recv_frame(&mut rx, Duration::from_millis(200)));
+        let Some((f, ..)) = got else {
             if marker_sent {
                 break;
             }
@@ -194,6 +207,12 @@ fn frames_dropped_by_a_full_receive_queue_are_counted_to_the_frame() {
         tx.rx_dropped(),
         0,
         "the sender reads nothing and drops nothing"
+    );
+    assert_eq!(
+        allocated,
+        0,
+        "allocations in {} reads of SocketCAN",
+        read + 1
     );
     let read = read - 1; // without the marker
     eprintln!("vcan26: {SENT} frames sent unread, {read} read, {dropped} dropped by the kernel and counted");

@@ -7,7 +7,11 @@
 //!
 //! Buffers are bounded: a child's stderr keeps its last [`STDERR_LIMIT`] bytes, its stdout
 //! at most [`STDOUT_LIMIT`] bytes (more fails the test: no test here expects that much).
+//!
+//! [`alloc`]: the counting allocator of the tests that prove a path allocates nothing.
 #![deny(missing_docs)]
+
+pub mod alloc;
 
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Read, Write};
