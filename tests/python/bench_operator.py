@@ -90,6 +90,7 @@ class Load:
         self.port, self.sock, self.lockstep, self.seconds = port, sock, lockstep, seconds
         self.done = threading.Event()
         self.errors = []
+        self.cut_short = set()  # clients whose work the daemon's end cut short
         self.state_times = []  # wall times of /control/state at the live client
         self.sessions = 0
         self.replies = {"ok": 0, "refused": 0, "wrong": 0}
@@ -106,6 +107,8 @@ class Load:
                 # while the daemon still answers on its socket.
                 if not self.done.is_set() and self.daemon_answers():
                     self.errors.append(f"{f.__name__}: {type(e).__name__}: {e}")
+                else:
+                    self.cut_short.add(f.__name__)  # the daemon ended under it
         return run
 
     def daemon_answers(self):
@@ -175,6 +178,7 @@ class Load:
             for k in range(REQUESTS // 10):
                 n = c * (REQUESTS // 10) + k
                 if self.done.is_set():
+                    self.cut_short.add("requests")
                     return
                 bad = n % 10 == 9
                 line = (b"{not json\n" if n % 20 == 9 else b'{"cmd": "launch"}\n') if bad else b'{"cmd": "status"}\n'
@@ -196,7 +200,7 @@ class Load:
         for t in self.threads:
             t.join(timeout=max(0.0, end - time.monotonic()))
         return {"state_times": self.state_times, "sessions": self.sessions, "replies": self.replies,
-                "reply_ms": self.reply_ms, "errors": self.errors}
+                "reply_ms": self.reply_ms, "errors": self.errors, "cut_short": sorted(self.cut_short)}
 
 
 def load_main(port, sock, lockstep, seconds, out_json):
@@ -328,8 +332,16 @@ def main():
               f"{ld['replies']['ok']} answered, {ld['replies']['refused']} bad ones refused, {ld['replies']['wrong']} wrong; "
               f"reply p50/p99/max {p(0.5):.2f}/{p(0.99):.2f}/{rms[-1] if rms else float('nan'):.2f} ms")
         failed += sorted(set(ld["errors"]))
-        if ld['replies']["wrong"] or sum(ld['replies'].values()) < REQUESTS:
-            failed.append(f"{pacing}: {sum(ld['replies'].values())} of {REQUESTS} requests answered, "
+        made = sum(ld['replies'].values())
+        # A lockstep run is over sooner than its simulated seconds: a short one can end before
+        # the last request (each made only once the one before was answered). That is the
+        # run's length, not a failure; on the wall clock the requests end at 80 % of the run.
+        ended_first = lockstep and "requests" in ld.get("cut_short", [])
+        if made < REQUESTS and ended_first and not ld['replies']["wrong"]:
+            print(f"  load: the lockstep run ended when {made} of the {REQUESTS} requests had been "
+                  f"answered, none wrongly (a longer --seconds makes all {REQUESTS})")
+        elif ld['replies']["wrong"] or made < REQUESTS:
+            failed.append(f"{pacing}: {made} of {REQUESTS} requests answered, "
                           f"{ld['replies']['wrong']} wrongly")
     for f in failed:
         print(f"bench-operator: FAILED: {f}")
