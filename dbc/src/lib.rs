@@ -31,6 +31,12 @@ pub mod sdo;
 pub mod transport;
 pub mod unwrap;
 
+// The unit tests count allocations where a path must make none (the SocketCAN transport's
+// decoding of error frames).
+#[cfg(test)]
+#[global_allocator]
+static ALLOC: quartet_testkit::alloc::Counting = quartet_testkit::alloc::Counting;
+
 pub use error::{DecodeError, EncodeError, FrameError};
 pub use frame::CanFrame;
 pub use meta::{message_by_id, message_by_name, MessageDef, Protocol, SignalDef};
