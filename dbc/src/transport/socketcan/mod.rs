@@ -338,16 +338,7 @@ impl Bus for SocketCanBus {
                             None => continue,
                         }
                     }
-                    let frame = match SockFrame::from(raw.frame) {
-                        SockFrame::Error(_) => continue, // taken above
-                        SockFrame::Remote(r) => {
-                            CanFrame::new_remote(raw_id(r.id()), r.is_extended(), r.dlc() as u8)
-                        }
-                        SockFrame::Data(d) if d.is_extended() => {
-                            CanFrame::new_extended(raw_id(d.id()), d.data())
-                        }
-                        SockFrame::Data(d) => CanFrame::new(raw_id(d.id()), d.data()),
-                    };
+                    let frame = frame_of(&raw.frame);
                     match frame {
                         Ok(frame) => {
                             return Ok(Some(Received::Frame(RxFrame {
@@ -395,16 +386,65 @@ impl Bus for SocketCanBus {
     }
 }
 
-fn raw_id(id: Id) -> u32 {
-    match id {
-        Id::Standard(s) => s.as_raw() as u32,
-        Id::Extended(e) => e.as_raw(),
+/// Our frame of a kernel's classical data or remote frame (the caller took error frames):
+/// the identifier without its flag bits, at most 8 bytes as the kernel's length says.
+fn frame_of(f: &libc::can_frame) -> Result<CanFrame, crate::FrameError> {
+    let extended = f.can_id & libc::CAN_EFF_FLAG != 0;
+    let id = f.can_id
+        & if extended {
+            libc::CAN_EFF_MASK
+        } else {
+            libc::CAN_SFF_MASK
+        };
+    let len = f.can_dlc.min(8);
+    if f.can_id & libc::CAN_RTR_FLAG != 0 {
+        CanFrame::new_remote(id, extended, len)
+    } else if extended {
+        CanFrame::new_extended(id, &f.data[..len as usize])
+    } else {
+        CanFrame::new(id, &f.data[..len as usize])
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn kernel_frames_become_ours_without_their_flag_bits() {
+        let raw = |can_id: u32, dlc: u8| {
+            // SAFETY: can_frame is plain old data.
+            let mut f: libc::can_frame = unsafe { std::mem::zeroed() };
+            f.can_id = can_id;
+            f.can_dlc = dlc;
+            f.data = [1, 2, 3, 4, 5, 6, 7, 8];
+            f
+        };
+        let eff = libc::CAN_EFF_FLAG;
+        let rtr = libc::CAN_RTR_FLAG;
+        assert_eq!(
+            frame_of(&raw(0x181, 6)),
+            CanFrame::new(0x181, &[1, 2, 3, 4, 5, 6])
+        );
+        assert_eq!(frame_of(&raw(0x181, 0)), CanFrame::new(0x181, &[]));
+        assert_eq!(
+            frame_of(&raw(eff | 0x1ABC_DEF0, 1)),
+            CanFrame::new_extended(0x1ABC_DEF0, &[1])
+        );
+        assert_eq!(
+            frame_of(&raw(rtr | 0x182, 6)),
+            CanFrame::new_remote(0x182, false, 6)
+        );
+        assert_eq!(
+            frame_of(&raw(eff | rtr | 0x1ABC_DEF0, 2)),
+            CanFrame::new_remote(0x1ABC_DEF0, true, 2)
+        );
+        // A length beyond 8 (the DLC codes 9..15 of classical CAN) is 8 bytes.
+        assert_eq!(
+            frame_of(&raw(0x100, 15)),
+            CanFrame::new(0x100, &[1, 2, 3, 4, 5, 6, 7, 8])
+        );
+    }
 
     #[test]
     fn missing_interface_or_kernel_support_is_explained() {
