@@ -322,7 +322,6 @@ pub fn run(
             }
         }
     }
-    timing.rx_dropped = bus.rx_dropped();
     if let Some(l) = log {
         l.flush_from(core)?;
         l.finish()?;
