@@ -136,6 +136,7 @@ fn approach_check(c: &mut Criterion) {
         max_scaled_condition: 10.0,
         length_m: d.geometry.platform_radius_m,
         dt: 1e-3,
+        max_duration_s: 3600.0,
         slows_where_short: false,
     };
     c.bench_function("approach_check/8_samples", |b| {

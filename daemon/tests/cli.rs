@@ -340,7 +340,7 @@ fn endless_or_binary_input_is_a_bounded_one_line_error() {
     assert_eq!(o.status.code(), Some(2));
     assert_eq!(
         stderr(&o).trim(),
-        "error: cannot read configuration /dev/zero: larger than 1024 KiB: not a text file of this kind"
+        "error: configuration /dev/zero is a character device, not a regular file"
     );
 }
 

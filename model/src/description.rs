@@ -175,21 +175,14 @@ pub const DEFAULT_TOML: &str = include_str!("../robots/default.toml");
 /// a few kilobytes; the limit keeps `/dev/zero` or a wrong file from filling the memory.
 pub const MAX_TEXT_BYTES: u64 = 1 << 20;
 
-/// Reads a text file (robot description, configuration, fault plan) of at most
-/// [`MAX_TEXT_BYTES`], as UTF-8.
-pub fn read_text(path: &std::path::Path) -> std::io::Result<String> {
-    use std::io::Read;
-    let mut text = String::new();
-    std::fs::File::open(path)?
-        .take(MAX_TEXT_BYTES + 1)
-        .read_to_string(&mut text)?;
-    if text.len() as u64 > MAX_TEXT_BYTES {
-        return Err(std::io::Error::other(format!(
-            "larger than {} KiB: not a text file of this kind",
-            MAX_TEXT_BYTES / 1024
-        )));
-    }
-    Ok(text)
+/// Reads a text file (`what`: robot description, configuration, fault plan) of at most
+/// [`MAX_TEXT_BYTES`], as UTF-8: a regular file only (a FIFO, device or directory is refused
+/// by kind, without waiting on it).
+pub fn read_text(
+    path: &std::path::Path,
+    what: &'static str,
+) -> Result<String, quartet_files::FileError> {
+    quartet_files::read_text(path, MAX_TEXT_BYTES, what)
 }
 
 fn positive(key: &str, v: f64) -> Result<(), DescriptionError> {

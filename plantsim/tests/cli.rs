@@ -37,7 +37,7 @@ fn bad_input_is_one_clear_line() {
     );
     assert_error(
         &plantsim(&["--iface", "vcan0", "--faults", "/dev/zero"]),
-        "cannot read fault plan /dev/zero: larger than 1024 KiB",
+        "fault plan /dev/zero is a character device, not a regular file",
     );
     assert_error(
         &plantsim(&["--iface", "vcan0", "--robot", "/no/such/robot.toml"]),

@@ -453,6 +453,11 @@ fn workspace(e: KinematicsError) -> Reason {
 fn approach_unsafe(v: &Violation) -> Reason {
     let (limit, value) = match v.exceeded {
         Exceeded::Unreachable(_) => (ApproachLimit::Unreachable, 0.0),
+        // Not from check_span's samples (only the whole check's look at the trajectory
+        // before sampling gives these); an approach is one segment of at least 0.2 s.
+        Exceeded::TooLong { .. } | Exceeded::ShortSegment { .. } | Exceeded::Turn { .. } => {
+            (ApproachLimit::Unreachable, 0.0)
+        }
         Exceeded::Condition { value, .. } => (ApproachLimit::Condition, value),
         Exceeded::ScaledCondition { value, .. } => (ApproachLimit::ScaledCondition, value),
         Exceeded::Current { drive, amps, .. } => {

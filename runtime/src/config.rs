@@ -116,6 +116,10 @@ pub struct SafetyConfig {
     /// Graceful stop: currents ramp to zero over this time (s), [0, 10]: every stop ends
     /// within a bound.
     pub ramp_down_s: f64,
+    /// The longest trajectory accepted (s), approach included, (0, 86400]: its check before
+    /// it runs takes time in proportion (every period sampled), and a motion of a day is a
+    /// typing mistake (`t_s = 1e12`), not a plan.
+    pub max_trajectory_s: f64,
 }
 
 impl Default for SafetyConfig {
@@ -134,6 +138,7 @@ impl Default for SafetyConfig {
             max_scaled_condition: 10.0,
             enable_timeout_s: 0.5,
             ramp_down_s: 0.1,
+            max_trajectory_s: 3600.0,
         }
     }
 }
@@ -512,6 +517,12 @@ impl DaemonConfig {
             s.enable_timeout_s,
         )?;
         check(
+            pos(s.max_trajectory_s) && s.max_trajectory_s <= 86_400.0,
+            "safety.max_trajectory_s",
+            "must be in (0, 86400] s",
+            s.max_trajectory_s,
+        )?;
+        check(
             (0.0..=10.0).contains(&s.ramp_down_s),
             "safety.ramp_down_s",
             "must be in [0, 10] s (every stop ends within a bound)",
@@ -541,6 +552,7 @@ impl DaemonConfig {
             max_scaled_condition: self.safety.max_scaled_condition,
             length_m,
             dt: self.period_s(),
+            max_duration_s: self.safety.max_trajectory_s,
             slows_where_short: self.time_scaling.enabled
                 && self.controller == ControllerKind::GpcConstrained,
         }

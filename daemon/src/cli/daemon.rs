@@ -79,8 +79,7 @@ pub(crate) fn load_config(path: Option<&PathBuf>) -> Result<(DaemonConfig, Strin
     match path {
         None => Ok((DaemonConfig::default(), String::new())),
         Some(p) => {
-            let text = quartet_model::description::read_text(p.as_ref())
-                .with_context(|| format!("cannot read configuration {}", p.display()))?;
+            let text = quartet_model::description::read_text(p.as_ref(), "configuration")?;
             let mut cfg = DaemonConfig::parse(&text).with_context(|| p.display().to_string())?;
             // `robot = "robot.toml"` (and `trajectory = …`) is the file beside the
             // configuration, wherever quartet was started.
@@ -103,8 +102,7 @@ pub(crate) fn load_robot(cfg: &DaemonConfig) -> Result<(Description, String)> {
             quartet_model::description::DEFAULT_TOML.to_string(),
         )),
         Some(p) => {
-            let text = quartet_model::description::read_text(p.as_ref())
-                .with_context(|| format!("cannot read robot description {p}"))?;
+            let text = quartet_model::description::read_text(p.as_ref(), "robot description")?;
             let desc = Description::parse(&text).with_context(|| p.clone())?;
             quartet_runtime::config::check_robot_fits_wire(&desc).with_context(|| p.clone())?;
             Ok((desc, text))

@@ -62,8 +62,7 @@ pub fn load_robot(path: Option<&PathBuf>) -> Result<Description> {
     match path {
         None => Ok(Description::default_robot()),
         Some(p) => {
-            let text = quartet_model::description::read_text(p.as_ref())
-                .with_context(|| format!("cannot read robot description {}", p.display()))?;
+            let text = quartet_model::description::read_text(p.as_ref(), "robot description")?;
             Description::parse(&text).with_context(|| p.display().to_string())
         }
     }
@@ -73,8 +72,7 @@ pub fn load_control(path: Option<&PathBuf>) -> Result<ControlConfig> {
     let cfg: ControlConfig = match path {
         None => ControlConfig::default(),
         Some(p) => {
-            let text = quartet_model::description::read_text(p.as_ref())
-                .with_context(|| format!("cannot read {}", p.display()))?;
+            let text = quartet_model::description::read_text(p.as_ref(), "configuration")?;
             toml::from_str(&text).map_err(|e| {
                 anyhow::anyhow!(
                     "{}: {}",
@@ -196,7 +194,7 @@ fn record(
         ..DaemonConfig::default()
     };
     let robot_text = match robot {
-        Some(p) => quartet_model::description::read_text(p.as_ref())?,
+        Some(p) => quartet_model::description::read_text(p.as_ref(), "robot description")?,
         None => quartet_model::description::DEFAULT_TOML.to_string(),
     };
     let kt = quartet_model::Robot::nominal(desc).drive.torque_per_amp();

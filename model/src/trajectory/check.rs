@@ -14,8 +14,21 @@
 //!   change with the units of ψ. Raw cond(A) mixes N and N m.
 //!
 //! The first sample that breaks a limit is reported with its time, pose and the limit.
+//!
+//! **The continuous law, not only its samples.** The loop follows the reference at its
+//! period: a segment shorter than a period would be stepped over (the reference jumps from
+//! one rest to the next between two cycles, and the controller answers the jump with every
+//! ampere it has), so such a segment is refused before anything is sampled. A segment a
+//! few periods long is sampled too sparsely for its peaks: in every segment shorter than
+//! [`DENSE_SEGMENT_PERIODS`] periods the law is also checked where its acceleration and
+//! velocity peak (τ = ½ ∓ √3/6 and ½ for the rest-to-rest law; the middle and the end,
+//! approached from inside, for the cubic Hermite curve whose acceleration jumps at its
+//! samples). A trajectory lasts at most [`Limits::max_duration_s`], and its orientation
+//! stays within ±[`MAX_PSI_DEG`]: beyond it the pose is the one a turn away, which the
+//! encoders cannot tell apart.
 
 use nalgebra::{Matrix3, Matrix3x4, Vector3, Vector4};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::Trajectory;
 use crate::kinematics::{condition_number, KinematicsError, Pose};
@@ -32,16 +45,44 @@ pub struct Limits {
     pub max_scaled_condition: f64,
     /// L of D = diag(1, 1, 1/L) (m).
     pub length_m: f64,
-    /// Sample spacing (s).
+    /// Sample spacing (s): the loop's period.
     pub dt: f64,
+    /// The longest trajectory checked (s), approach included (`safety.max_trajectory_s`):
+    /// the check takes time in proportion, and a motion longer than this is a mistake.
+    pub max_duration_s: f64,
     /// The reference slows where the drives fall short (the constrained GPC with
     /// `[time_scaling]`): a current need beyond `current_a` is reported, not refused.
     pub slows_where_short: bool,
 }
 
+/// Segments shorter than this many periods are also checked at their law's peaks.
+pub const DENSE_SEGMENT_PERIODS: f64 = 20.0;
+
+/// The largest |ψ| a trajectory may ask (degrees): half a turn either way.
+pub const MAX_PSI_DEG: f64 = 180.0;
+
 /// Which limit a sample breaks.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Exceeded {
+    /// Longer than [`Limits::max_duration_s`].
+    TooLong {
+        /// Its duration (s).
+        duration_s: f64,
+        /// The limit (s).
+        limit_s: f64,
+    },
+    /// A segment shorter than the loop's period: the loop would step over it.
+    ShortSegment {
+        /// The segment's duration (s).
+        duration_s: f64,
+        /// The loop's period (s).
+        period_s: f64,
+    },
+    /// |ψ| beyond [`MAX_PSI_DEG`].
+    Turn {
+        /// ψ (degrees).
+        psi_deg: f64,
+    },
     /// No inverse kinematics (outside the workspace) or no Jacobian.
     Unreachable(KinematicsError),
     /// cond(A) beyond the safety limit.
@@ -83,6 +124,23 @@ pub enum Exceeded {
 impl std::fmt::Display for Exceeded {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
+            Exceeded::TooLong { duration_s, limit_s } => write!(
+                f,
+                "the trajectory lasts {duration_s:.3} s, longer than safety.max_trajectory_s = {limit_s} s"
+            ),
+            Exceeded::ShortSegment {
+                duration_s,
+                period_s,
+            } => write!(
+                f,
+                "a segment of {:.4} ms, shorter than the loop's period of {:.3} ms: the loop would step over it (the reference would jump)",
+                duration_s * 1e3,
+                period_s * 1e3
+            ),
+            Exceeded::Turn { psi_deg } => write!(
+                f,
+                "ψ = {psi_deg}° is beyond ±{MAX_PSI_DEG}°: the same pose as a turn nearer, which the encoders cannot tell apart"
+            ),
             Exceeded::Unreachable(why) => write!(f, "unreachable: {why}"),
             Exceeded::Condition { value, limit } => write!(
                 f,
@@ -233,15 +291,127 @@ pub fn within_conditioning(a: &Matrix3x4<f64>, limits: &Limits) -> Result<(), Ex
     conditioning(a, limits).map(|_| ())
 }
 
-/// Checks every sample from t = 0 to the trajectory's end.
+/// Checks the whole trajectory from t = 0 to its end: its duration, every segment's length
+/// and orientation, every sample (one per period), and the peaks of short segments.
 pub fn check(robot: &Robot, traj: &Trajectory, limits: &Limits) -> Result<Report, Violation> {
+    match check_cancellable(robot, traj, limits, &AtomicBool::new(false)) {
+        Ok(r) => Ok(r),
+        Err(CheckError::Violation(v)) => Err(v),
+        Err(CheckError::Cancelled { .. }) => Err(Violation {
+            t_s: 0.0,
+            pose: traj.start(),
+            exceeded: Exceeded::TooLong {
+                duration_s: traj.end_time(),
+                limit_s: limits.max_duration_s,
+            },
+        }), // not reached: nobody sets the flag
+    }
+}
+
+/// Why a cancellable check ended without a report.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CheckError {
+    /// A limit broken.
+    Violation(Violation),
+    /// The flag was set (a stop, a shutdown, a deadline) after checking up to `t_s`.
+    Cancelled {
+        /// Checked up to (s).
+        t_s: f64,
+    },
+}
+
+/// [`check`], ending early (within [`CANCEL_EVERY`] samples) once `cancel` is set: the
+/// operator socket checks a motion on a thread of its own and a stop cancels it.
+pub fn check_cancellable(
+    robot: &Robot,
+    traj: &Trajectory,
+    limits: &Limits,
+    cancel: &AtomicBool,
+) -> Result<Report, CheckError> {
+    let end = traj.end_time();
+    let violation = |t_s: f64, exceeded| {
+        CheckError::Violation(Violation {
+            t_s,
+            pose: traj.sample(t_s).x,
+            exceeded,
+        })
+    };
+    if end.is_nan() || end > limits.max_duration_s {
+        return Err(violation(
+            0.0,
+            Exceeded::TooLong {
+                duration_s: end,
+                limit_s: limits.max_duration_s,
+            },
+        ));
+    }
+    for (t, x) in traj.waypoints() {
+        let psi_deg = x.z.to_degrees();
+        if psi_deg.abs() > MAX_PSI_DEG {
+            return Err(violation(
+                *t + traj.approach_s(),
+                Exceeded::Turn { psi_deg },
+            ));
+        }
+    }
+    for (t0, t1, _) in traj.segments() {
+        if t1 - t0 < limits.dt * (1.0 - 1e-9) {
+            return Err(violation(
+                t0,
+                Exceeded::ShortSegment {
+                    duration_s: t1 - t0,
+                    period_s: limits.dt,
+                },
+            ));
+        }
+    }
     let mut report = Report {
-        duration_s: traj.end_time(),
+        duration_s: end,
         ..Report::default()
     };
-    check_span(robot, traj, limits, 0.0, traj.end_time(), &mut report)?;
+    // The samples, a block at a time between looks at the flag.
+    let block = CANCEL_EVERY as f64 * limits.dt;
+    let mut from = 0.0;
+    loop {
+        if cancel.load(Ordering::Relaxed) {
+            return Err(CheckError::Cancelled { t_s: from });
+        }
+        let to = (from + block).min(end);
+        check_span(robot, traj, limits, from, to, &mut report).map_err(CheckError::Violation)?;
+        if to >= end {
+            break;
+        }
+        from = to + limits.dt;
+        if from > end {
+            break;
+        }
+    }
+    // The peaks of the short segments, which the samples may miss.
+    const R2R: [f64; 3] = [
+        0.5 - 0.288_675_134_594_812_9,
+        0.5,
+        0.5 + 0.288_675_134_594_812_9,
+    ];
+    const HERMITE: [f64; 2] = [0.5, 1.0 - 1e-9];
+    for (i, (t0, t1, hermite)) in traj.segments().enumerate() {
+        if i % CANCEL_EVERY == 0 && cancel.load(Ordering::Relaxed) {
+            return Err(CheckError::Cancelled { t_s: t0 });
+        }
+        let d = t1 - t0;
+        if d >= DENSE_SEGMENT_PERIODS * limits.dt {
+            continue;
+        }
+        let taus: &[f64] = if hermite { &HERMITE } else { &R2R };
+        for tau in taus {
+            check_at(robot, traj, limits, t0 + tau * d, &mut report)
+                .map_err(CheckError::Violation)?;
+        }
+    }
     Ok(report)
 }
+
+/// How many samples a cancellable check takes between looks at its flag.
+pub const CANCEL_EVERY: usize = 4096;
 
 /// Checks the samples of `[from_s, to_s]` (every `limits.dt` from `from_s`, and `to_s`),
 /// adding what they ask to `report`. Allocation-free: the daemon's loop checks a start-up
@@ -340,6 +510,7 @@ mod tests {
             slows_where_short: false,
             length_m: 0.05,
             dt: 1e-3,
+            max_duration_s: 3600.0,
         }
     }
 
@@ -488,5 +659,146 @@ mod tests {
             .to_string(),
             "at t = 0.012 s, pose (x 300.0 mm, y 210.0 mm, ψ 95.00°): drive 2 needs 7.12 A, beyond the current limit 6.00 A (nominal inverse dynamics)"
         );
+    }
+
+    fn p(x: f64, y: f64, psi: f64) -> Pose {
+        Pose::new(x, y, psi.to_radians())
+    }
+
+    #[test]
+    fn a_segment_shorter_than_a_period_is_refused_before_any_sample() {
+        let robot = Robot::nominal(&Description::default_robot());
+        // 50 mm in 1e-300 s, and 40 mm in 0.5 ms: both passed the 1 ms samples (at rest
+        // before and after), then the loop saw the jump and commanded 6 A on every drive.
+        for (t0, dt, mm) in [(0.0, 1e-300, 50.0), (0.2, 0.5e-3, 40.0)] {
+            let jump = Trajectory::new(vec![
+                (t0, p(0.25, 0.25, 90.0)),
+                (t0 + dt, p(0.25 + mm * 1e-3, 0.25, 90.0)),
+            ])
+            .unwrap();
+            let v = check(&robot, &jump, &limits()).unwrap_err();
+            let Exceeded::ShortSegment {
+                duration_s,
+                period_s,
+            } = v.exceeded
+            else {
+                panic!("{v}")
+            };
+            assert_eq!((v.t_s, period_s), (t0, 1e-3));
+            assert!((duration_s - dt).abs() < 1e-12, "{duration_s}");
+            assert!(
+                v.to_string()
+                    .contains("shorter than the loop's period of 1.000 ms"),
+                "{v}"
+            );
+        }
+        // A CSV's samples closer than a period likewise.
+        let dense = Trajectory::through_samples(
+            (0..100)
+                .map(|k| (k as f64 * 0.5e-3, p(0.25, 0.25, 90.0)))
+                .collect(),
+        )
+        .unwrap();
+        let v = check(&robot, &dense, &limits()).unwrap_err();
+        assert!(matches!(v.exceeded, Exceeded::ShortSegment { .. }), "{v}");
+        // One period exactly is a segment the loop samples.
+        let one = Trajectory::new(vec![
+            (0.0, p(0.25, 0.25, 90.0)),
+            (1e-3, p(0.25 + 1e-6, 0.25, 90.0)),
+        ])
+        .unwrap();
+        assert!(check(&robot, &one, &limits()).is_ok());
+    }
+
+    #[test]
+    fn a_short_segment_is_checked_at_its_peaks_which_the_samples_miss() {
+        let robot = Robot::nominal(&Description::default_robot());
+        // 2 ms long, starting 0.1 ms after a sample: the samples see τ = 0.45 and 0.95,
+        // not the acceleration's peak at τ = 0.21.
+        let tr = Trajectory::new(vec![
+            (0.0101, p(0.25, 0.25, 90.0)),
+            (0.0121, p(0.25 + 2e-6, 0.25, 90.0)),
+        ])
+        .unwrap();
+        let loose = Limits {
+            current_a: 1e9,
+            ..limits()
+        };
+        let peak = |r: &Report| r.current_a.iter().map(|p| p.value).fold(0.0, f64::max);
+        let full = check(&robot, &tr, &loose).unwrap();
+        let mut grid = Report::default();
+        check_span(&robot, &tr, &loose, 0.0, tr.end_time(), &mut grid).unwrap();
+        assert_eq!(full.samples, grid.samples + 3);
+        assert!(
+            peak(&grid) < 0.5 * peak(&full),
+            "{} {}",
+            peak(&grid),
+            peak(&full)
+        );
+        let between = Limits {
+            current_a: 0.5 * (peak(&grid) + peak(&full)),
+            ..limits()
+        };
+        let v = check(&robot, &tr, &between).unwrap_err();
+        assert!(matches!(v.exceeded, Exceeded::Current { .. }), "{v}");
+        let t_peak = 0.0101 + (0.5 - 0.288_675_134_594_812_9) * 0.002;
+        assert!((v.t_s - t_peak).abs() < 1e-12, "{v}");
+        let mut r = Report::default();
+        assert!(check_span(&robot, &tr, &between, 0.0, tr.end_time(), &mut r).is_ok());
+    }
+
+    #[test]
+    fn a_trajectory_of_a_million_million_seconds_is_refused_at_once() {
+        let robot = Robot::nominal(&Description::default_robot());
+        for end in [1e12, 1e300, f64::MAX] {
+            let long =
+                Trajectory::new(vec![(0.0, p(0.25, 0.25, 90.0)), (end, p(0.26, 0.25, 90.0))])
+                    .unwrap();
+            let t = std::time::Instant::now();
+            let v = check(&robot, &long, &limits()).unwrap_err();
+            assert!(t.elapsed() < std::time::Duration::from_secs(1));
+            assert_eq!(
+                v.exceeded,
+                Exceeded::TooLong {
+                    duration_s: end,
+                    limit_s: 3600.0
+                }
+            );
+        }
+        let hour = Trajectory::new(vec![
+            (0.0, p(0.25, 0.25, 90.0)),
+            (3600.5, p(0.26, 0.25, 90.0)),
+        ])
+        .unwrap();
+        let v = check(&robot, &hour, &limits()).unwrap_err();
+        assert_eq!(
+            v.to_string(),
+            "at t = 0.000 s, pose (x 250.0 mm, y 250.0 mm, ψ 90.00°): the trajectory lasts 3600.500 s, longer than safety.max_trajectory_s = 3600 s"
+        );
+    }
+
+    #[test]
+    fn an_orientation_beyond_half_a_turn_is_refused() {
+        let robot = Robot::nominal(&Description::default_robot());
+        let spun =
+            Trajectory::new(vec![(0.0, p(0.25, 0.25, 90.0)), (1.0, p(0.25, 0.25, 1e6))]).unwrap();
+        let v = check(&robot, &spun, &limits()).unwrap_err();
+        assert_eq!(v.t_s, 1.0);
+        let Exceeded::Turn { psi_deg } = v.exceeded else {
+            panic!("{v}")
+        };
+        assert!((psi_deg - 1e6).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_cancelled_check_ends_within_a_block_of_samples() {
+        let robot = Robot::nominal(&Description::default_robot());
+        let cancel = AtomicBool::new(true);
+        let e = check_cancellable(&robot, &Trajectory::fig7(), &limits(), &cancel).unwrap_err();
+        assert_eq!(e, CheckError::Cancelled { t_s: 0.0 });
+        cancel.store(false, Ordering::Relaxed);
+        let r = check_cancellable(&robot, &Trajectory::fig7(), &limits(), &cancel).unwrap();
+        assert_eq!(r, check(&robot, &Trajectory::fig7(), &limits()).unwrap());
+        assert_eq!(r.samples, 4501);
     }
 }

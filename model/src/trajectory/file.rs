@@ -11,8 +11,10 @@
 //! - **CSV samples** (`.csv`) at any rate, joined by a cubic Hermite curve: a header line
 //!   `t_s,x_mm,y_mm,psi_deg`, then one sample per line; `#` starts a comment line.
 //!
-//! Both hold at the first point before it and at the last after it. A file is at most
-//! [`MAX_FILE_BYTES`] and [`MAX_POINTS`] points; every error names the line or the waypoint.
+//! Both hold at the first point before it and at the last after it. A CSV file is at most
+//! [`MAX_FILE_BYTES`] and [`MAX_POINTS`] points, a waypoint file [`MAX_WAYPOINT_BYTES`]
+//! (parsing TOML takes some forty times its text in memory); only a regular file is read.
+//! Every error names the line or the waypoint.
 
 use std::path::Path;
 
@@ -21,8 +23,11 @@ use serde::Deserialize;
 use super::{Trajectory, TrajectoryError};
 use crate::kinematics::Pose;
 
-/// The largest trajectory file read (bytes).
+/// The largest trajectory file read (bytes): an hour of CSV samples at 1 kHz.
 pub const MAX_FILE_BYTES: u64 = 64 << 20;
+/// The largest waypoint file (bytes): some 15 000 waypoints. Waypoints are sparse by
+/// nature; a dense motion is a CSV.
+pub const MAX_WAYPOINT_BYTES: u64 = 1 << 20;
 /// The most points a trajectory file may hold: an hour of samples at 1 kHz.
 pub const MAX_POINTS: usize = 3_600_000;
 /// The CSV header, naming the columns and their units.
@@ -66,27 +71,14 @@ impl Format {
 /// Why a trajectory file cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum FileError {
-    /// Not readable.
-    #[error("cannot read {path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The cause.
-        source: std::io::Error,
-    },
+    /// Not readable, not a regular file, too large.
+    #[error(transparent)]
+    File(#[from] quartet_files::FileError),
     /// Neither `.toml` nor `.csv`.
     #[error("{path}: a trajectory file is .toml (waypoints) or .csv (samples)")]
     UnknownFormat {
         /// The file.
         path: String,
-    },
-    /// Beyond [`MAX_FILE_BYTES`].
-    #[error("{path}: {bytes} bytes, more than the {MAX_FILE_BYTES} a trajectory file may have")]
-    TooLarge {
-        /// The file.
-        path: String,
-        /// Its size.
-        bytes: u64,
     },
     /// Its content: the message names the line or the waypoint.
     #[error("{path}: {why}")]
@@ -98,26 +90,34 @@ pub enum FileError {
     },
 }
 
+/// The largest file of a format (bytes).
+pub fn max_bytes(format: Format) -> u64 {
+    match format {
+        Format::Waypoints => MAX_WAYPOINT_BYTES,
+        Format::Samples => MAX_FILE_BYTES,
+    }
+}
+
 /// Reads a trajectory file; returns the trajectory, its format and its text (which a
 /// recording keeps, so that a replay follows the same motion).
 pub fn read(path: &Path) -> Result<(Trajectory, Format, String), FileError> {
     let name = path.display().to_string();
     let format = Format::of(path).ok_or_else(|| FileError::UnknownFormat { path: name.clone() })?;
-    let io = |source| FileError::Io {
-        path: name.clone(),
-        source,
-    };
-    let bytes = std::fs::metadata(path).map_err(io)?.len();
-    if bytes > MAX_FILE_BYTES {
-        return Err(FileError::TooLarge { path: name, bytes });
-    }
-    let text = std::fs::read_to_string(path).map_err(io)?;
+    let text = quartet_files::read_text(path, max_bytes(format), "trajectory file")?;
     let traj = parse(format, &text).map_err(|why| FileError::Content { path: name, why })?;
     Ok((traj, format, text))
 }
 
 /// Parses the text of a trajectory file.
 pub fn parse(format: Format, text: &str) -> Result<Trajectory, String> {
+    if text.len() as u64 > max_bytes(format) {
+        return Err(format!(
+            "{} bytes, more than the {} a .{} trajectory may have",
+            text.len(),
+            max_bytes(format),
+            format.name()
+        ));
+    }
     match format {
         Format::Waypoints => parse_waypoints(text),
         Format::Samples => parse_samples(text),
@@ -393,7 +393,7 @@ mod tests {
         let e = read(Path::new("/nonexistent/path.csv")).unwrap_err();
         assert!(
             e.to_string()
-                .starts_with("cannot read /nonexistent/path.csv: "),
+                .starts_with("cannot read trajectory file /nonexistent/path.csv: "),
             "{e}"
         );
         let e = read(Path::new("motion.json")).unwrap_err();

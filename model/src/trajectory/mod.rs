@@ -300,6 +300,23 @@ impl Trajectory {
         }
     }
 
+    /// The segments between consecutive points, in the trajectory's time (after the
+    /// approach, which is one more segment at the front when there is one): (start s,
+    /// end s, joined by the cubic Hermite curve rather than the rest-to-rest law). What
+    /// [`check`] checks between its samples.
+    pub fn segments(&self) -> impl Iterator<Item = (f64, f64, bool)> + '_ {
+        let a = self.approach_s();
+        let hermite = matches!(self.law, Law::Hermite(_));
+        self.approach
+            .map(|(_, d)| (0.0, d, false))
+            .into_iter()
+            .chain(
+                self.waypoints
+                    .windows(2)
+                    .map(move |w| (a + w[0].0, a + w[1].0, hermite)),
+            )
+    }
+
     /// The positions at t + dt, t + 2 dt, … (as many as `out` holds): the reference preview
     /// a predictive controller needs. Real-time safe.
     pub fn preview(&self, t: f64, dt: f64, out: &mut [Pose]) {

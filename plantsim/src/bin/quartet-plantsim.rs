@@ -146,8 +146,7 @@ fn real_main() -> Result<()> {
     let desc = match &a.robot {
         None => Description::default_robot(),
         Some(p) => {
-            let text = quartet_model::description::read_text(p.as_ref())
-                .with_context(|| format!("cannot read robot description {}", p.display()))?;
+            let text = quartet_model::description::read_text(p.as_ref(), "robot description")?;
             Description::parse(&text).with_context(|| p.display().to_string())?
         }
     };
@@ -168,8 +167,7 @@ fn real_main() -> Result<()> {
     let mut plan = match &a.faults {
         None => FaultPlan::default(),
         Some(p) => {
-            let text = quartet_model::description::read_text(p.as_ref())
-                .with_context(|| format!("cannot read fault plan {}", p.display()))?;
+            let text = quartet_model::description::read_text(p.as_ref(), "fault plan")?;
             FaultPlan::parse(&text).with_context(|| p.display().to_string())?
         }
     };
