@@ -126,10 +126,13 @@ fn a_demo_with_a_socket_holds_takes_moves_and_stops_when_told() {
     assert!(b.contains("a request is an object with"), "{b}");
     let mut long = UnixStream::connect(&sock).unwrap();
     long.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    let _ = long.write_all(&vec![b'x'; 70 * 1024]);
+    let _ = long.write_all(&vec![b'x'; 9 << 20]);
     let mut reply = String::new();
     BufReader::new(&long).read_line(&mut reply).unwrap();
-    assert!(reply.contains("request longer than 65536 bytes"), "{reply}");
+    assert!(
+        reply.contains("request longer than 8388608 bytes"),
+        "{reply}"
+    );
     let mut mute = UnixStream::connect(&sock).unwrap();
     for _ in 0..2000 {
         if mute.write_all(b"{\"cmd\":\"status\"}\n").is_err() {
@@ -184,16 +187,20 @@ fn a_demo_with_a_socket_holds_takes_moves_and_stops_when_told() {
     let want_prefixes = [
         format!("operator: move {}: accepted", square.display()),
         "operator: move: refused: a motion is running".to_string(),
-        format!("operator: move: refused: {}: at t = ", fast.display()),
-        "operator: (not JSON): refused: not a JSON request".to_string(),
-        "operator: (no cmd): refused".to_string(),
+        format!(
+            "operator: move {}: refused: {}: at t = ",
+            fast.display(),
+            fast.display()
+        ),
+        "operator: (bad request): refused: not a JSON request".to_string(),
+        "operator: (bad request): refused: a request is an object".to_string(),
     ];
     for (n, want) in notes.iter().zip(&want_prefixes) {
         assert!(n.starts_with(want.as_str()), "{n} vs {want}: {notes:?}");
     }
     assert!(notes.contains(&"operator: hold: accepted"), "{notes:?}");
     assert!(
-        notes.contains(&"operator: controller: accepted"),
+        notes.contains(&"operator: controller psd: accepted"),
         "{notes:?}"
     );
     assert_eq!(notes.last(), Some(&"operator: stop: accepted"), "{notes:?}");

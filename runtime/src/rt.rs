@@ -12,7 +12,7 @@ use quartet_rt::{wait_until, Histogram};
 
 use super::bridge::Bridge;
 use super::config::LoopConfig;
-use super::operator::command::LoopEnd;
+use super::operator::command::{Command, LoopEnd};
 use super::safety::SafetyState;
 use super::spsc::Producer;
 use quartet_record::{Record, SummaryRecord};
@@ -189,6 +189,9 @@ pub fn run_loop(
         // One operator request per cycle at most (wait-free pops and pushes); what it
         // replaced goes back to be freed outside the loop.
         if let Some(op) = operator.as_deref_mut() {
+            if op.safe_stop.swap(false, Ordering::Relaxed) {
+                bridge.operate(&mut Command::SafeStop);
+            }
             if let Ok(mut cmd) = op.commands.pop() {
                 bridge.operate(&mut cmd);
                 if let Err(rtrb::PushError::Full(cmd)) = op.retired.push(cmd) {

@@ -320,10 +320,13 @@ fn operator_requests_in_the_loop_neither_allocate_nor_free() {
                     4 => "{\"cmd\":\"controller\",\"name\":\"psd-projection\"}".to_string(),
                     5 => "{\"cmd\":\"controller\",\"name\":\"gpc\"}".to_string(),
                     0 => "{\"cmd\":\"status\"}".to_string(),
-                    1 => format!(
-                        "{{\"cmd\":\"move\",\"file\":\"{}\",\"replace\":true}}",
-                        square.display()
-                    ),
+                    1 => serde_json::json!({
+                        "cmd": "move",
+                        "name": square.display().to_string(),
+                        "text": std::fs::read_to_string(&square).unwrap(),
+                        "replace": true,
+                    })
+                    .to_string(),
                     2 => "{\"cmd\":\"hold\"}".to_string(),
                     _ => "not json at all".to_string(),
                 };

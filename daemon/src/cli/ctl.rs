@@ -12,10 +12,16 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use serde_json::{json, Value};
 
+use quartet_model::trajectory::file::{self, Format};
+use quartet_runtime::operator::MAX_LINE;
+
 use super::daemon::load_config;
 
 /// How long a request waits for its reply.
 pub const TIMEOUT: Duration = Duration::from_secs(5);
+/// How long a move waits: the daemon checks it first, for up to its check timeout.
+pub const MOVE_TIMEOUT: Duration =
+    Duration::from_secs(quartet_runtime::operator::checker::CHECK_TIMEOUT.as_secs() + 5);
 
 /// `quartet ctl`.
 #[derive(Args)]
@@ -80,9 +86,18 @@ pub fn ctl(a: CtlArgs) -> Result<ExitCode> {
     let req = match &a.request {
         Request::Status => json!({"cmd": "status"}),
         Request::Move { file, replace } => {
-            // The daemon reads the file from its own directory: say where it is.
-            let file = std::path::absolute(file).unwrap_or_else(|_| file.clone());
-            json!({"cmd": "move", "file": file.display().to_string(), "replace": replace})
+            // Read here, as the user: the daemon opens no path a client names. Its name
+            // (absolute, so that the daemon's status says which file) goes with it.
+            let format = Format::of(file).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "{}: a trajectory file is .toml (waypoints) or .csv (samples)",
+                    file.display()
+                )
+            })?;
+            let max = (file::max_bytes(format) as usize).min(MAX_LINE - 4096) as u64;
+            let text = quartet_files::read_text(file, max, "trajectory file")?;
+            let name = std::path::absolute(file).unwrap_or_else(|_| file.clone());
+            json!({"cmd": "move", "name": name.display().to_string(), "text": text, "replace": replace})
         }
         Request::Hold => json!({"cmd": "hold"}),
         Request::Controller { name } => json!({"cmd": "controller", "name": name}),
@@ -90,7 +105,11 @@ pub fn ctl(a: CtlArgs) -> Result<ExitCode> {
         Request::Stop => json!({"cmd": "stop"}),
         Request::SafeStop => json!({"cmd": "safe-stop"}),
     };
-    let reply = ask(&socket, &req)?;
+    let wait = match a.request {
+        Request::Move { .. } => MOVE_TIMEOUT,
+        _ => TIMEOUT,
+    };
+    let reply = ask(&socket, &req, wait)?;
     let mut out = std::io::stdout();
     if reply["ok"] != true {
         let why = reply["error"]
@@ -131,20 +150,29 @@ pub fn ctl(a: CtlArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// One request and its reply over the socket, within [`TIMEOUT`].
-fn ask(socket: &std::path::Path, req: &Value) -> Result<Value> {
+/// One request and its reply over the socket, within `wait`.
+fn ask(socket: &std::path::Path, req: &Value, wait: Duration) -> Result<Value> {
     let name = socket.display();
-    let mut s = UnixStream::connect(socket).with_context(|| {
-        format!("no daemon answers on {name} (is quartet run/demo --socket running?)")
+    let mut s = UnixStream::connect(socket).map_err(|e| match e.kind() {
+        std::io::ErrorKind::PermissionDenied => anyhow::anyhow!(
+            "permission denied on {name}: the socket is for the daemon's user and group (mode 0660); run as a member of its group"
+        ),
+        std::io::ErrorKind::NotFound | std::io::ErrorKind::ConnectionRefused => anyhow::anyhow!(
+            "no daemon answers on {name} (is quartet run/demo --socket running?): {e}"
+        ),
+        _ => anyhow::anyhow!("cannot connect to {name}: {e}"),
     })?;
-    s.set_read_timeout(Some(TIMEOUT))?;
-    s.set_write_timeout(Some(TIMEOUT))?;
+    s.set_read_timeout(Some(wait))?;
+    s.set_write_timeout(Some(wait))?;
     s.write_all(format!("{req}\n").as_bytes())
         .with_context(|| format!("sending to {name}"))?;
     let mut line = String::new();
     BufReader::new(&s)
         .take(1 << 20)
         .read_line(&mut line)
-        .with_context(|| format!("no reply from {name} within {} s", TIMEOUT.as_secs()))?;
+        .with_context(|| format!("no reply from {name} within {} s", wait.as_secs()))?;
+    if line.is_empty() {
+        bail!("{name} closed the connection without a reply");
+    }
     serde_json::from_str(&line).with_context(|| format!("{name} replied {line:?}, not JSON"))
 }

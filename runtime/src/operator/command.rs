@@ -3,6 +3,9 @@
 //! back through a second ring to be freed outside the loop: the loop neither allocates nor
 //! frees.
 
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
 use quartet_control::Controller;
 use quartet_model::trajectory::Trajectory;
 
@@ -32,6 +35,9 @@ pub struct LoopEnd {
     pub commands: rtrb::Consumer<Command>,
     /// What the requests carried out (the replaced trajectories), to be freed outside.
     pub retired: rtrb::Producer<Command>,
+    /// Safe-stop asked: read (and cleared) every cycle, before the ring; a flag, so that a
+    /// full ring never refuses it.
+    pub safe_stop: Arc<AtomicBool>,
 }
 
 /// The operator side's ends.
@@ -40,6 +46,8 @@ pub struct OperatorEnd {
     pub commands: rtrb::Producer<Command>,
     /// Replaced trajectories back.
     pub retired: rtrb::Consumer<Command>,
+    /// Set to safe-stop.
+    pub safe_stop: Arc<AtomicBool>,
 }
 
 /// The two rings, both ends.
@@ -48,14 +56,17 @@ pub fn rings() -> (LoopEnd, OperatorEnd) {
     // Twice as deep: the operator side empties it before each request it sends, so it
     // never fills.
     let (rp, rc) = rtrb::RingBuffer::new(2 * RING);
+    let safe_stop = Arc::new(AtomicBool::new(false));
     (
         LoopEnd {
             commands: cc,
             retired: rp,
+            safe_stop: safe_stop.clone(),
         },
         OperatorEnd {
             commands: cp,
             retired: rc,
+            safe_stop,
         },
     )
 }

@@ -4,53 +4,83 @@
 //!
 //! ```text
 //! {"cmd": "status"}                      → state, times, error, the motion and whether it moves
-//! {"cmd": "move", "file": "square.toml"} → checked like `check-trajectory`, then followed
+//! {"cmd": "move", "name": "square.toml", "text": "[[waypoint]]…"}
+//!                                        → the trajectory's text (the client reads the file:
+//!                                          the daemon opens no path a client names), checked
+//!                                          like `check-trajectory`, then followed
 //!                                          ("replace": true while another motion moves)
 //! {"cmd": "hold"}                        → hold where the reference is
 //! {"cmd": "controller", "name": "gpc"}   → switch the controller, bumpless
 //! {"cmd": "projection", "on": true}      → the PSD's reductive projection on or off
 //! {"cmd": "stop"}                        → graceful stop (ramp-down, disable, exit)
-//! {"cmd": "safe-stop"}                   → safe-stop at once
+//! {"cmd": "safe-stop"}                   → safe-stop at once, also during a graceful stop
 //! ```
 //!
-//! Replies are `{"ok": true, …}` or `{"ok": false, "error": "…"}`. The loop sees only
-//! validated requests, through a lock-free ring ([`command`]), one per cycle; a request
-//! that finds the ring full is refused ("busy"). Nothing a client sends reaches the loop
-//! unchecked or can hold it: lines are at most [`MAX_LINE`] bytes, at most
-//! [`MAX_CLIENTS`] clients at a time, a reply not taken within [`WRITE_TIMEOUT`] closes the
-//! connection. Every request and its outcome is a note on the recording's `/events`.
+//! Replies are `{"ok": true, …}` or `{"ok": false, "error": "…"}`. A request is an object
+//! of known keys, each at most once (a duplicate key is refused, never "the last wins").
+//!
+//! **Stop is always answered.** `stop` and `safe-stop` reach the loop through two flags it
+//! reads every cycle, never through a ring that could be full; the thread that answers them
+//! does no long work (a motion is parsed and checked on the checker's thread,
+//! [`checker`], and a stop cancels that check); and whatever other clients do, a new
+//! connection is served:
+//! - at most [`MAX_CLIENTS`] connections are open (fewer where the process has few file
+//!   descriptors); one more closes the connection that has been quiet longest, after
+//!   [`GRACE`], so a client that connects and asks is never locked out by idle ones;
+//! - a connection that starts no request within [`IDLE_TIMEOUT`], or does not finish a
+//!   request line within [`LINE_TIMEOUT`] of its first byte (slowloris), is closed;
+//! - a line is at most [`MAX_LINE`] bytes; lines longer than [`SMALL_LINE`] (a move's text)
+//!   share [`MAX_BUFFERED`] bytes across all connections, so memory has a bound;
+//! - a reply not taken within [`WRITE_TIMEOUT`] closes the connection;
+//! - out of file descriptors, the accept loop closes the quietest connection and waits
+//!   [`ACCEPT_BACKOFF`] instead of spinning.
+//!
+//! The loop sees only validated requests, through a lock-free ring ([`command`]), one per
+//! cycle; a request that finds the ring full is refused ("busy"). Every request and its
+//! outcome is a note on the recording's `/events`. The socket file is removed at the end
+//! only if it is still the one this server bound (device and inode).
 
+pub mod checker;
 pub mod command;
+mod conn;
+mod request;
 
-use std::cell::RefCell;
 use std::io::Write;
-use std::os::unix::fs::{FileTypeExt, PermissionsExt};
+use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
-use std::rc::Rc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::sync::mpsc::SyncSender;
 use std::sync::Arc;
 use std::time::Duration;
 
-use quartet_control::ControllerKind;
-use quartet_model::trajectory::check::check;
-use quartet_model::trajectory::file;
-use quartet_model::trajectory::Trajectory;
-use quartet_model::{Description, Robot};
-use serde_json::{json, Value};
-use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+use quartet_model::Description;
 
-use self::command::{Command, OperatorEnd};
-use crate::config::{approach_plan, ApproachMode, DaemonConfig};
-use crate::rt::{state_of, Progress};
-use crate::safety::SafetyState;
+use self::command::OperatorEnd;
+use crate::config::DaemonConfig;
+use crate::rt::Progress;
 
-/// The longest request line (bytes).
-pub const MAX_LINE: usize = 64 * 1024;
-/// Clients served at once.
-pub const MAX_CLIENTS: usize = 16;
+/// The longest request line (bytes): a move's trajectory text, some 8 MiB of CSV.
+pub const MAX_LINE: usize = 8 << 20;
+/// Lines up to this long (bytes) are never refused for memory: every request but a move.
+pub const SMALL_LINE: usize = 64 * 1024;
+/// What all connections together may hold of lines longer than [`SMALL_LINE`] (bytes).
+pub const MAX_BUFFERED: usize = 16 << 20;
+/// Connections open at once at most.
+pub const MAX_CLIENTS: usize = 64;
+/// Below this many connections (for want of file descriptors) the socket does not start.
+pub const MIN_CLIENTS: usize = 4;
+/// File descriptors kept for the rest of the daemon (CAN sockets, recording, live view).
+pub const FD_RESERVE: usize = 32;
+/// A connection younger than this is never closed to make room.
+pub const GRACE: Duration = Duration::from_millis(50);
+/// A connection that starts no request for this long is closed.
+pub const IDLE_TIMEOUT: Duration = Duration::from_secs(10);
+/// A request line must be complete this long after its first byte.
+pub const LINE_TIMEOUT: Duration = Duration::from_secs(2);
 /// How long a reply waits for a client that does not read.
 pub const WRITE_TIMEOUT: Duration = Duration::from_secs(1);
+/// How long the accept loop waits after a failed accept (out of descriptors).
+pub const ACCEPT_BACKOFF: Duration = Duration::from_millis(10);
 /// Notes for the recording waiting at most (beyond: dropped, counted in the log).
 pub const NOTES: usize = 1024;
 
@@ -74,6 +104,26 @@ pub enum OperatorError {
     /// Something that is not a socket is in the way.
     #[error("operator socket {0}: the path exists and is not a socket")]
     NotASocket(String),
+    /// Not a path a socket can have.
+    #[error("operator socket {path:?}: {why}")]
+    BadPath {
+        /// The path.
+        path: String,
+        /// Why.
+        why: &'static str,
+    },
+    /// Too few file descriptors to serve it and run.
+    #[error("operator socket {path}: {free} file descriptors free of {limit} (ulimit -n), it needs {need} with the daemon's own; raise ulimit -n")]
+    Descriptors {
+        /// The path.
+        path: String,
+        /// Free now.
+        free: usize,
+        /// RLIMIT_NOFILE.
+        limit: usize,
+        /// Needed.
+        need: usize,
+    },
     /// Binding, permissions, the runtime.
     #[error("operator socket {path}: {source}")]
     Io {
@@ -84,41 +134,55 @@ pub enum OperatorError {
     },
 }
 
-/// The running server; [`Server::stop`] ends it and removes the socket.
+/// The running server; [`Server::stop`] (or dropping it) ends it and removes the socket
+/// if it is still ours.
 pub struct Server {
     shutdown: Arc<tokio::sync::Notify>,
     done: std::sync::mpsc::Receiver<()>,
     path: PathBuf,
+    /// Device and inode of the socket bound.
+    ours: (u64, u64),
     thread: Option<std::thread::JoinHandle<()>>,
+    /// Connections served at once (what the file descriptors allow, at most MAX_CLIENTS).
+    capacity: usize,
 }
 
 impl Server {
     /// Ends the server within a second (a stuck thread is left behind, never waited on)
-    /// and removes the socket file.
+    /// and removes the socket file if it is still the one bound here.
     pub fn stop(mut self) {
+        self.end();
+    }
+
+    /// Connections it serves at once.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    fn end(&mut self) {
+        let Some(t) = self.thread.take() else { return };
         self.shutdown.notify_one();
         if self.done.recv_timeout(Duration::from_secs(1)).is_ok() {
-            if let Some(t) = self.thread.take() {
-                let _ = t.join();
-            }
+            let _ = t.join();
         }
-        let _ = std::fs::remove_file(&self.path);
+        remove_if_ours(&self.path, self.ours);
     }
 }
 
-/// What the requests act on.
-struct State {
-    end: OperatorEnd,
-    cfg: DaemonConfig,
-    desc: Description,
-    progress: Arc<Progress>,
-    stop: &'static AtomicBool,
-    notes: SyncSender<Note>,
-    /// The motion the loop follows now, by name.
-    motion: String,
-    /// The controller it runs now.
-    controller: ControllerKind,
-    clients: usize,
+impl Drop for Server {
+    fn drop(&mut self) {
+        self.end();
+    }
+}
+
+/// Removes the socket at `path` only if it is the one with device and inode `ours`: a file
+/// put there meanwhile, or another daemon's socket bound after ours was unlinked, stays.
+fn remove_if_ours(path: &Path, ours: (u64, u64)) {
+    if let Ok(m) = std::fs::symlink_metadata(path) {
+        if m.file_type().is_socket() && (m.dev(), m.ino()) == ours {
+            let _ = std::fs::remove_file(path);
+        }
+    }
 }
 
 /// What the server shares with the session: the loop's progress (for `status`), the
@@ -132,9 +196,45 @@ pub struct Link {
     pub notes: SyncSender<Note>,
 }
 
+/// Connections this process can serve with its file descriptors: the soft limit raised to
+/// the hard one where it is lower, less those open and [`FD_RESERVE`], at most
+/// [`MAX_CLIENTS`]; `Err((free, limit, need))` below [`MIN_CLIENTS`].
+fn capacity() -> Result<usize, (usize, usize, usize)> {
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the struct it is given.
+    if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) } != 0 {
+        return Ok(MAX_CLIENTS);
+    }
+    let want = (lim.rlim_max).min(4096);
+    if lim.rlim_cur < want {
+        let raised = libc::rlimit {
+            rlim_cur: want,
+            rlim_max: lim.rlim_max,
+        };
+        // SAFETY: setrlimit reads the struct it is given.
+        if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &raised) } == 0 {
+            lim.rlim_cur = want;
+        }
+    }
+    let limit = lim.rlim_cur as usize;
+    let open = std::fs::read_dir("/proc/self/fd").map_or(0, |d| d.count());
+    // The server's own: the listener, the runtime's epoll and its waker.
+    let need = MIN_CLIENTS + FD_RESERVE + 3;
+    let free = limit.saturating_sub(open);
+    if free < need {
+        return Err((free, limit, need));
+    }
+    Ok((free - FD_RESERVE - 3).min(MAX_CLIENTS))
+}
+
 /// Binds `path` (a stale socket left by a dead daemon is replaced; a live one or another
 /// file is refused) and serves it on a thread of its own; `motion` names the trajectory
-/// the run begins with.
+/// the run begins with. Everything the server needs (file descriptors, its runtime, its
+/// threads) is in place when this returns `Ok`: a daemon whose socket cannot be served
+/// never enables its drives.
 pub fn start(
     path: &Path,
     cfg: &DaemonConfig,
@@ -143,16 +243,18 @@ pub fn start(
     end: OperatorEnd,
     link: Link,
 ) -> Result<Server, OperatorError> {
-    let Link {
-        progress,
-        stop,
-        notes,
-    } = link;
     let name = path.display().to_string();
     let io = |source| OperatorError::Io {
         path: name.clone(),
         source,
     };
+    check_path(path)?;
+    let capacity = capacity().map_err(|(free, limit, need)| OperatorError::Descriptors {
+        path: name.clone(),
+        free,
+        limit,
+        need,
+    })?;
     if let Ok(meta) = std::fs::symlink_metadata(path) {
         if !meta.file_type().is_socket() {
             return Err(OperatorError::NotASocket(name));
@@ -163,311 +265,75 @@ pub fn start(
         std::fs::remove_file(path).map_err(io)?;
     }
     let listener = std::os::unix::net::UnixListener::bind(path).map_err(io)?;
+    let meta = std::fs::symlink_metadata(path).map_err(io)?;
+    let ours = (meta.dev(), meta.ino());
+    // From here on a failure removes the socket again.
+    let cleanup = |e: OperatorError| {
+        remove_if_ours(path, ours);
+        e
+    };
     // Owner and group: the operators' group of the deployment.
-    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660)).map_err(io)?;
-    listener.set_nonblocking(true).map_err(io)?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660))
+        .and_then(|()| listener.set_nonblocking(true))
+        .map_err(|e| cleanup(io(e)))?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_io()
+        .enable_time()
+        .build()
+        .map_err(|e| cleanup(io(e)))?;
+    let listener = {
+        let _in_runtime = rt.enter();
+        tokio::net::UnixListener::from_std(listener).map_err(|e| cleanup(io(e)))?
+    };
+    let nominal = quartet_model::Robot::nominal(desc);
+    let checker = checker::Checker::start(
+        nominal.clone(),
+        cfg.trajectory_limits(desc),
+        cfg.approach.clone(),
+        cfg.period_s(),
+    )
+    .map_err(|e| cleanup(io(e)))?;
+    let state = request::State::new(end, cfg, nominal, motion, link, checker);
     let shutdown = Arc::new(tokio::sync::Notify::new());
     let (done_tx, done) = std::sync::mpsc::channel();
-    let state = State {
-        end,
-        cfg: cfg.clone(),
-        desc: desc.clone(),
-        progress,
-        stop,
-        notes,
-        motion: motion.to_string(),
-        controller: cfg.controller,
-        clients: 0,
-    };
     let sd = shutdown.clone();
     let thread = std::thread::Builder::new()
         .name("quartet-operator".into())
         .spawn(move || {
-            let rt = match tokio::runtime::Builder::new_current_thread()
-                .enable_io()
-                .enable_time()
-                .build()
-            {
-                Ok(rt) => rt,
-                Err(e) => {
-                    let _ = writeln!(std::io::stderr(), "quartet: error: operator socket: {e}");
-                    return;
-                }
-            };
             let local = tokio::task::LocalSet::new();
-            local.block_on(&rt, serve(listener, state, sd));
+            local.block_on(&rt, conn::serve(listener, state, capacity, sd));
             let _ = done_tx.send(());
         })
-        .map_err(io)?;
+        .map_err(|e| cleanup(io(e)))?;
     Ok(Server {
         shutdown,
         done,
         path: path.to_path_buf(),
+        ours,
         thread: Some(thread),
+        capacity,
     })
 }
 
-async fn serve(
-    listener: std::os::unix::net::UnixListener,
-    state: State,
-    shutdown: Arc<tokio::sync::Notify>,
-) {
-    let listener = match tokio::net::UnixListener::from_std(listener) {
-        Ok(l) => l,
-        Err(e) => {
-            let _ = writeln!(std::io::stderr(), "quartet: error: operator socket: {e}");
-            return;
-        }
+/// A path a Unix socket can be bound to: not empty, within `sun_path`'s 107 bytes.
+fn check_path(path: &Path) -> Result<(), OperatorError> {
+    let bad = |why| {
+        Err(OperatorError::BadPath {
+            path: path.display().to_string(),
+            why,
+        })
     };
-    let state = Rc::new(RefCell::new(state));
-    loop {
-        tokio::select! {
-            _ = shutdown.notified() => return,
-            accepted = listener.accept() => {
-                let Ok((stream, _)) = accepted else { continue };
-                let st = state.clone();
-                tokio::task::spawn_local(async move { client(stream, st).await });
-            }
-        }
+    let n = path.as_os_str().len();
+    if n == 0 {
+        return bad("empty: give the socket's path");
     }
+    if n > 107 {
+        return bad("longer than the 107 bytes a Unix socket's path may have");
+    }
+    Ok(())
 }
 
-async fn client(stream: tokio::net::UnixStream, state: Rc<RefCell<State>>) {
-    let (r, mut w) = stream.into_split();
-    let full = {
-        let mut s = state.borrow_mut();
-        s.clients += 1;
-        s.clients > MAX_CLIENTS
-    };
-    if full {
-        let _ = reply(
-            &mut w,
-            &error(&format!("{MAX_CLIENTS} clients already: try again")),
-        )
-        .await;
-        state.borrow_mut().clients -= 1;
-        return;
-    }
-    let mut r = BufReader::new(r);
-    loop {
-        let mut line = Vec::new();
-        match (&mut r)
-            .take(MAX_LINE as u64 + 1)
-            .read_until(b'\n', &mut line)
-            .await
-        {
-            Ok(0) | Err(_) => break,
-            Ok(_) => {}
-        }
-        if line.len() > MAX_LINE {
-            let _ = reply(
-                &mut w,
-                &error(&format!("request longer than {MAX_LINE} bytes")),
-            )
-            .await;
-            break;
-        }
-        let answer = handle(&line, &mut state.borrow_mut());
-        if !reply(&mut w, &answer).await {
-            break;
-        }
-    }
-    state.borrow_mut().clients -= 1;
-}
-
-/// Writes one reply line; false when the client does not take it in time.
-async fn reply(w: &mut tokio::net::unix::OwnedWriteHalf, v: &Value) -> bool {
-    let mut line = v.to_string();
-    line.push('\n');
-    matches!(
-        tokio::time::timeout(WRITE_TIMEOUT, w.write_all(line.as_bytes())).await,
-        Ok(Ok(()))
-    )
-}
-
-fn error(why: &str) -> Value {
-    json!({"ok": false, "error": why})
-}
-
-/// One request: its reply; the request and its outcome go to the recording.
-fn handle(line: &[u8], s: &mut State) -> Value {
-    // What the loop handed back is freed here, outside it.
-    while s.end.retired.pop().is_ok() {}
-    let (what, answer) = match serde_json::from_slice::<Value>(line) {
-        Err(e) => (
-            "(not JSON)".to_string(),
-            error(&format!("not a JSON request: {e}")),
-        ),
-        Ok(req) => match req.get("cmd").and_then(Value::as_str) {
-            None => (
-                "(no cmd)".to_string(),
-                error("a request is an object with \"cmd\": status, move, hold, controller, projection, stop or safe-stop"),
-            ),
-            Some(cmd) => (cmd.to_string(), request(cmd, &req, s)),
-        },
-    };
-    let outcome = match answer.get("error").and_then(Value::as_str) {
-        Some(e) => format!("refused: {e}"),
-        None => "accepted".into(),
-    };
-    if what != "status" {
-        let detail = match answer.get("motion").and_then(Value::as_str) {
-            Some(m) if what == "move" => format!(" {m}"),
-            _ => String::new(),
-        };
-        let _ = s.notes.try_send(Note {
-            t_ns: quartet_dbc::transport::monotonic_ns(),
-            k: s.progress.cycles.load(Ordering::Relaxed),
-            text: format!("operator: {what}{detail}: {outcome}"),
-        });
-    }
-    answer
-}
-
-fn request(cmd: &str, req: &Value, s: &mut State) -> Value {
-    let p = &s.progress;
-    let state = state_of(p.state.load(Ordering::Relaxed));
-    let t = p.traj_time_us.load(Ordering::Relaxed) as f64 * 1e-6;
-    let end = p.traj_end_us.load(Ordering::Relaxed) as f64 * 1e-6;
-    let moving = state == SafetyState::Running && t < end && s.motion != "hold";
-    if cmd == "status" {
-        return json!({
-            "ok": true,
-            "state": state.name(),
-            "cycles": p.cycles.load(Ordering::Relaxed),
-            "run_time_s": p.run_time_us.load(Ordering::Relaxed) as f64 * 1e-6,
-            "error_mm": p.error_um.load(Ordering::Relaxed) as f64 * 1e-3,
-            "overruns": p.overruns.load(Ordering::Relaxed),
-            "motion": s.motion,
-            "motion_time_s": t,
-            "motion_end_s": end,
-            "moving": moving,
-            "controller": s.controller.name(),
-        });
-    }
-    if matches!(
-        state,
-        SafetyState::Stopping | SafetyState::SafeStop | SafetyState::Stopped
-    ) {
-        return error(&format!("the loop is {}: nothing more to do", state.name()));
-    }
-    let send = |s: &mut State, c: Command| -> Result<(), Value> {
-        s.end
-            .commands
-            .push(c)
-            .map_err(|_| error("busy: the loop has not taken the last requests yet"))
-    };
-    match cmd {
-        "stop" => {
-            s.stop.store(true, Ordering::Relaxed);
-            json!({"ok": true})
-        }
-        "safe-stop" => match send(s, Command::SafeStop) {
-            Ok(()) => json!({"ok": true}),
-            Err(e) => e,
-        },
-        "hold" => match send(s, Command::Hold(Box::new(Trajectory::hold_here()))) {
-            Ok(()) => {
-                s.motion = "hold".into();
-                json!({"ok": true, "motion": "hold"})
-            }
-            Err(e) => e,
-        },
-        "move" => {
-            let Some(path) = req.get("file").and_then(Value::as_str) else {
-                return error("move needs \"file\": a .toml or .csv trajectory");
-            };
-            let replace = req.get("replace").and_then(Value::as_bool).unwrap_or(false);
-            if moving && !replace {
-                return error(&format!(
-                    "a motion is running ({}, {t:.3} of {end:.3} s): wait for it, or replace it",
-                    s.motion
-                ));
-            }
-            let traj = match file::read(Path::new(path)) {
-                Ok((t, _, _)) => t,
-                Err(e) => return error(&e.to_string()),
-            };
-            // Checked as the loop will follow it: in Running with the approach from the
-            // reference held (the loop plans the same one from there); before, the pose it
-            // will hold is not known yet (the running safety watches that approach).
-            let from = p.x_ref();
-            let approach = (state == SafetyState::Running)
-                .then(|| approach_plan(&s.cfg.approach, &from, &traj.start(), s.cfg.period_s()))
-                .flatten();
-            let mut planned = traj.clone();
-            if let Some((_, _, dur)) = approach {
-                planned.set_approach(from, dur);
-            }
-            if let Err(v) = check(
-                &Robot::nominal(&s.desc),
-                &planned,
-                &s.cfg.trajectory_limits(&s.desc),
-            ) {
-                let during = if v.t_s < planned.approach_s() {
-                    " (during the approach from the pose held)"
-                } else {
-                    ""
-                };
-                return error(&format!("{path}: {v}{during}"));
-            }
-            let a = &s.cfg.approach;
-            let d = traj.start() - from;
-            let (mm, deg) = (d.fixed_rows::<2>(0).norm() * 1e3, d.z.abs().to_degrees());
-            if a.mode == ApproachMode::Refuse && approach.is_some() {
-                return error(&format!(
-                    "{path} starts {mm:.1} mm and {deg:.1}° from the pose held (approach.mode = \"refuse\")"
-                ));
-            }
-            match send(s, Command::Move(Box::new(traj))) {
-                Ok(()) => {
-                    s.motion = path.to_string();
-                    json!({"ok": true, "motion": path, "approach_mm": mm, "approach_deg": deg})
-                }
-                Err(e) => e,
-            }
-        }
-        "controller" => {
-            let Some(kind) = req
-                .get("name")
-                .and_then(Value::as_str)
-                .and_then(ControllerKind::parse)
-            else {
-                return error("controller needs \"name\": psd, psd-projection, gpc, gpc-incremental or gpc-constrained");
-            };
-            let c = s.cfg.controller(kind, &Robot::nominal(&s.desc));
-            match send(s, Command::Controller(Box::new(c))) {
-                Ok(()) => {
-                    s.controller = kind;
-                    json!({"ok": true, "controller": kind.name()})
-                }
-                Err(e) => e,
-            }
-        }
-        "projection" => {
-            let Some(on) = req.get("on").and_then(Value::as_bool) else {
-                return error("projection needs \"on\": true or false");
-            };
-            if !matches!(s.controller, ControllerKind::Psd | ControllerKind::PsdProjection) {
-                return error(&format!(
-                    "the projection belongs to the PSD; the controller is {}",
-                    s.controller.name()
-                ));
-            }
-            match send(s, Command::Projection(on)) {
-                Ok(()) => {
-                    s.controller = if on {
-                        ControllerKind::PsdProjection
-                    } else {
-                        ControllerKind::Psd
-                    };
-                    json!({"ok": true, "controller": s.controller.name()})
-                }
-                Err(e) => e,
-            }
-        }
-        other => error(&format!(
-            "unknown request \"{other}\": status, move, hold, controller, projection, stop or safe-stop"
-        )),
-    }
+/// One line on stderr, never a panic.
+fn say(text: &str) {
+    let _ = writeln!(std::io::stderr(), "quartet: {text}");
 }
