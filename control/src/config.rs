@@ -202,25 +202,49 @@ pub struct ConfigError {
     /// Dotted key, e.g. `gpc.horizon`.
     pub key: &'static str,
     /// What is required.
-    pub why: &'static str,
+    pub why: std::borrow::Cow<'static, str>,
     /// What was given.
     pub value: String,
 }
+
+/// A value as an error message shows it: numbers as written in TOML (`1e308`, not three
+/// hundred digits).
+pub trait Shown {
+    /// The text.
+    fn shown(&self) -> String;
+}
+
+impl Shown for f64 {
+    fn shown(&self) -> String {
+        format!("{self:?}")
+    }
+}
+
+macro_rules! shown_by_display {
+    ($($t:ty),*) => {$(
+        impl Shown for $t {
+            fn shown(&self) -> String {
+                self.to_string()
+            }
+        }
+    )*};
+}
+shown_by_display!(u8, u16, u32, u64, usize, i32, i64, String, &str);
 
 /// `Ok` when `ok`, else the error for `key`.
 pub fn check(
     ok: bool,
     key: &'static str,
-    why: &'static str,
-    value: impl ToString,
+    why: impl Into<std::borrow::Cow<'static, str>>,
+    value: impl Shown,
 ) -> Result<(), ConfigError> {
     if ok {
         Ok(())
     } else {
         Err(ConfigError {
             key,
-            why,
-            value: value.to_string(),
+            why: why.into(),
+            value: value.shown(),
         })
     }
 }
@@ -323,6 +347,195 @@ impl ControlConfig {
             "time_scaling.rate_slew_per_s",
             "must be in (0, 1000] per second",
             t.rate_slew_per_s,
+        )?;
+        Ok(())
+    }
+}
+
+/// The bounds on the gains that keep the loop stable on a robot at a period: what
+/// [`ControlConfig::validate_for`] enforces, derived here once.
+///
+/// **PSD** (eq. 7–16). Near a pose the four drives' PD terms act on the platform as the
+/// stiffness kp·A·J_q and damping kd·A·J_q (A the input matrix, J_q = ∂q/∂x): every mode of
+/// M⁻¹·A·J_q, with eigenvalue μ (1/(kg m²), the inverse of the inertia one drive joint
+/// feels in that mode), is a double integrator under PD. Sampled with a zero-order hold at
+/// period T, with a = kp·T²·μ and b = kd·T·μ, its characteristic polynomial
+/// z² − (2 − a/2 − b) z + (1 − b + a/2) has its roots inside the unit circle iff
+/// 0 < a, a/2 < b and b < 2 (Jury). Halved for the period of delay between a measurement
+/// and the current it sets, and taken at the largest μ: kd ≤ 1/(T·μ_max) and
+/// kp ≤ 2·kd/T (b > a/2: without damping no kp is stable in discrete time, so kd > 0).
+/// The integral channel: s³/μ + kd·s² + kp·s + ki is stable iff ki < kd·kp·μ (Routh),
+/// taken at the smallest μ and halved.
+///
+/// **GPC** (eq. 33–40). The first moves solve min ‖Ψ ū − e‖² + λ²‖ū‖²: ū = (ΨᵀΨ +
+/// λ²I)⁻¹Ψᵀ e, whose gain is at most max σ/(σ² + λ²) = 1/(2λ) over Ψ's singular values σ.
+/// The error stacked over a horizon of N samples of one encoder count δ each (at the end of
+/// a proximal link) is √N·δ, so one count of noise asks at most √N·δ/(2λ) of force: it must
+/// not be more than one drive's current limit gives at the end of its link, F. So
+/// λ ≥ √N·δ/(2F): below it the GPC answers the encoders' quantisation with saturated
+/// currents. The incremental form's λ weighs Δh the same way.
+///
+/// **Disturbance estimate** (incremental GPC). Its update d ← d + (T/τ)·ε, with the
+/// measurement a period late, has the characteristic z² − z + T/τ: stable for T/τ < 1; with
+/// the loop around it a tenth of that: τ ≥ 10·T.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StabilityBounds {
+    /// The largest and smallest μ of M⁻¹·A·J_q over the poses looked at (1/(kg m²)).
+    pub mu_max: f64,
+    /// See `mu_max`.
+    pub mu_min: f64,
+    /// kd ≤ this (N m s/rad).
+    pub kd_max: f64,
+    /// One encoder count at the end of a proximal link (m).
+    pub count_m: f64,
+    /// One drive's current limit as a force at the end of its proximal link (N).
+    pub force_n: f64,
+    /// The period (s).
+    pub period_s: f64,
+}
+
+impl StabilityBounds {
+    /// The bounds on `robot` (the nominal one, its current limit the loop's) at `period_s`,
+    /// μ over a 5 × 5 grid of the central workspace (x, y ∈ [0.2, 0.3] m, ψ = 90°).
+    pub fn new(robot: &quartet_model::Robot, period_s: f64) -> Self {
+        let (mut mu_max, mut mu_min) = (0.0_f64, f64::INFINITY);
+        for i in 0..5 {
+            for j in 0..5 {
+                let x = quartet_model::kinematics::Pose::new(
+                    0.2 + 0.025 * i as f64,
+                    0.2 + 0.025 * j as f64,
+                    std::f64::consts::FRAC_PI_2,
+                );
+                let Ok(red) = robot.reduced(&x, &nalgebra::Vector3::zeros()) else {
+                    continue;
+                };
+                let Some(minv) = red.mass.try_inverse() else {
+                    continue;
+                };
+                let k = minv * (red.input * red.jacobian.dq1);
+                for e in k.complex_eigenvalues().iter() {
+                    mu_max = mu_max.max(e.re);
+                    mu_min = mu_min.min(e.re);
+                }
+            }
+        }
+        let l1 = robot
+            .legs
+            .iter()
+            .map(|l| l.l1)
+            .fold(f64::INFINITY, f64::min);
+        StabilityBounds {
+            mu_max,
+            mu_min,
+            kd_max: 1.0 / (period_s * mu_max),
+            count_m: l1 * robot.drive.rad_per_count(),
+            force_n: robot.drive.torque_limit() / l1,
+            period_s,
+        }
+    }
+
+    /// kp ≤ this for a kd (N m/rad).
+    pub fn kp_max(&self, kd: f64) -> f64 {
+        2.0 * kd / self.period_s
+    }
+
+    /// ki < this for kp and kd (N m/(rad s)).
+    pub fn ki_max(&self, kp: f64, kd: f64) -> f64 {
+        0.5 * kd * kp * self.mu_min
+    }
+
+    /// λ ≥ this for a horizon (m/N).
+    pub fn lambda_min(&self, horizon: usize) -> f64 {
+        (horizon as f64).sqrt() * self.count_m / (2.0 * self.force_n)
+    }
+}
+
+impl ControlConfig {
+    /// [`Self::validate`], then the gains within what keeps the loop stable on `robot` (the
+    /// nominal one, with the loop's current limit) at `period_s` ([`StabilityBounds`]):
+    /// what the daemon checks before anything reaches the drives.
+    pub fn validate_for(
+        &self,
+        robot: &quartet_model::Robot,
+        period_s: f64,
+    ) -> Result<(), ConfigError> {
+        self.validate()?;
+        let b = StabilityBounds::new(robot, period_s);
+        let p = &self.psd;
+        let g = &self.gpc;
+        check(
+            p.kd_nm_s_per_rad > 0.0 && p.kd_nm_s_per_rad <= b.kd_max,
+            "psd.kd_nm_s_per_rad",
+            format!(
+                "must be in (0, {:.3}] N m s/rad: 1/(T μ_max) on this robot at this period (without damping no PD is stable sampled; beyond, the sampled loop oscillates)",
+                b.kd_max
+            ),
+            p.kd_nm_s_per_rad,
+        )?;
+        let kp_max = b.kp_max(p.kd_nm_s_per_rad);
+        check(
+            p.kp_nm_per_rad <= kp_max,
+            "psd.kp_nm_per_rad",
+            format!(
+                "must be at most {kp_max:.1} N m/rad: 2 kd / T for psd.kd_nm_s_per_rad = {} (the sampled PD's stability)",
+                p.kd_nm_s_per_rad
+            ),
+            p.kp_nm_per_rad,
+        )?;
+        let ki_max = b.ki_max(p.kp_nm_per_rad, p.kd_nm_s_per_rad);
+        check(
+            p.ki_nm_per_rad_s < ki_max,
+            "psd.ki_nm_per_rad_s",
+            format!(
+                "must be below {ki_max:.1} N m/(rad s): kd kp μ_min / 2 for these kp and kd (Routh)"
+            ),
+            p.ki_nm_per_rad_s,
+        )?;
+        check(
+            p.derivative_filter_s <= 1.0,
+            "psd.derivative_filter_s",
+            "must be in [0, 1] s",
+            p.derivative_filter_s,
+        )?;
+        check(
+            p.projection_decay_s >= period_s && p.projection_decay_s <= 100.0,
+            "psd.projection_decay_s",
+            "must be in [one period, 100] s (shorter is the jump the decay is there to avoid)",
+            p.projection_decay_s,
+        )?;
+        let lambda_min = b.lambda_min(g.horizon);
+        for (key, v) in [
+            ("gpc.lambda_abs", g.lambda_abs),
+            ("gpc.lambda_inc", g.lambda_inc),
+        ] {
+            check(
+                v >= lambda_min && v <= 1.0,
+                key,
+                format!(
+                    "must be in [{lambda_min:.3e}, 1] m/N: below √N δ/(2F) for gpc.horizon = {} one encoder count of noise asks more than a drive's current limit",
+                    g.horizon
+                ),
+                v,
+            )?;
+        }
+        check(
+            g.disturbance_time_constant_s >= 10.0 * period_s
+                && g.disturbance_time_constant_s <= 1000.0,
+            "gpc.disturbance_time_constant_s",
+            "must be in [10 periods, 1000] s (the estimate's update T/τ at most 0.1)",
+            g.disturbance_time_constant_s,
+        )?;
+        check(
+            g.psi_weight_m_per_rad <= 10.0,
+            "gpc.psi_weight_m_per_rad",
+            "must be in (0, 10] m/rad",
+            g.psi_weight_m_per_rad,
+        )?;
+        check(
+            g.null_space_weight <= 1e3,
+            "gpc.null_space_weight",
+            "must be in (0, 1000]",
+            g.null_space_weight,
         )?;
         Ok(())
     }

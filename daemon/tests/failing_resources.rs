@@ -58,12 +58,18 @@ fn a_closed_stderr_neither_stops_the_run_nor_loses_the_recording() {
     let _ = std::fs::remove_file(rec);
 }
 
-#[test]
-fn a_recording_that_cannot_grow_is_reported_and_the_run_goes_on() {
-    let rec = tmp("full.mcap");
+/// `quartet demo --lockstep --duration 5 --record` with files limited to 300 KB (EFBIG
+/// beyond: what a full disk looks like to the recorder), and `config` if any.
+fn run_with_a_full_disk(
+    rec: &std::path::Path,
+    config: Option<&std::path::Path>,
+) -> std::process::Output {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet"));
     cmd.args(["demo", "--lockstep", "--duration", "5", "--record"])
-        .arg(&rec);
+        .arg(rec);
+    if let Some(c) = config {
+        cmd.arg("--config").arg(c);
+    }
     // SAFETY: between fork and exec only async-signal-safe calls: setrlimit and signal.
     unsafe {
         cmd.pre_exec(|| {
@@ -77,9 +83,11 @@ fn a_recording_that_cannot_grow_is_reported_and_the_run_goes_on() {
             Ok(())
         });
     }
-    let o = quartet_testkit::run("quartet demo", cmd, Duration::from_secs(120));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{err}");
+    quartet_testkit::run("quartet demo", cmd, Duration::from_secs(120))
+}
+
+/// The error line of the recording's failure, and the messages it says the file holds.
+fn failure_line(err: &str, rec: &std::path::Path) -> (String, u64) {
     let line = err
         .lines()
         .find(|l| l.starts_with("error: recording"))
@@ -87,8 +95,57 @@ fn a_recording_that_cannot_grow_is_reported_and_the_run_goes_on() {
     assert!(
         line.contains(&rec.display().to_string())
             && line.contains("failed after cycle")
-            && line.contains("File too large")
-            && line.ends_with("the run goes on unrecorded"),
+            && line.contains("File too large"),
+        "{line}"
+    );
+    let holds = line
+        .split("it holds ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no message count: {line}"));
+    (line.to_string(), holds)
+}
+
+#[test]
+fn a_recording_that_cannot_grow_safe_stops_the_run_by_default() {
+    let rec = tmp("full.mcap");
+    let o = run_with_a_full_disk(&rec, None);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let (line, holds) = failure_line(&err, &rec);
+    assert!(
+        line.ends_with("safe-stop (record.on_failure = \"safe-stop\")"),
+        "{line}"
+    );
+    assert!(
+        err.contains("error: safe-stop: the recording failed (record.on_failure = \"safe-stop\")"),
+        "{err}"
+    );
+    assert!(!err.contains("stopped after 5.000 s running"), "{err}");
+    // What it says the file holds is there, and reads.
+    let r = read(&rec, ReadOptions::default()).unwrap();
+    assert!(!r.recovery.complete);
+    assert!(holds > 100, "{line}");
+    assert!(
+        r.recovery.messages >= holds,
+        "{} read, {holds} said",
+        r.recovery.messages
+    );
+    let _ = std::fs::remove_file(rec);
+}
+
+#[test]
+fn a_recording_that_cannot_grow_is_reported_and_the_run_goes_on_when_asked() {
+    let rec = tmp("full-continue.mcap");
+    let cfg = tmp("continue.toml");
+    std::fs::write(&cfg, "[record]\non_failure = \"continue\"\n").unwrap();
+    let o = run_with_a_full_disk(&rec, Some(&cfg));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let (line, holds) = failure_line(&err, &rec);
+    assert!(
+        line.ends_with("the run goes on unrecorded (record.on_failure = \"continue\")"),
         "{line}"
     );
     // The run itself went on to its end.
@@ -100,5 +157,11 @@ fn a_recording_that_cannot_grow_is_reported_and_the_run_goes_on() {
     let r = read(&rec, ReadOptions::default()).unwrap();
     assert!(!r.recovery.complete);
     assert!(r.cycles.len() > 100, "{} cycles readable", r.cycles.len());
+    assert!(
+        r.recovery.messages >= holds,
+        "{} read, {holds} said",
+        r.recovery.messages
+    );
     let _ = std::fs::remove_file(rec);
+    let _ = std::fs::remove_file(cfg);
 }

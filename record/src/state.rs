@@ -152,6 +152,9 @@ pub enum Reason {
     },
     /// The operator asked for a safe-stop (`quartet ctl safe-stop`).
     OperatorSafeStop,
+    /// The recording failed (a full disk, an I/O error) and `record.on_failure` is
+    /// `safe-stop`: a rig without its record is a rig without its evidence.
+    RecordingFailed,
     /// Not every drive reported Enabled in time.
     EnableTimeout,
     /// The controller failed.
@@ -308,6 +311,9 @@ impl Reason {
                 ms as f64 * 1e-3
             ),
             Reason::OperatorSafeStop => "safe-stop requested by the operator".into(),
+            Reason::RecordingFailed => {
+                "the recording failed (record.on_failure = \"safe-stop\")".into()
+            }
             Reason::EnableTimeout => "not every drive enabled in time".into(),
             Reason::ControllerError => "controller failed".into(),
             Reason::BusOff => "the CAN controller is bus-off".into(),

@@ -83,6 +83,9 @@ pub struct RunInfo<'a> {
     pub trajectory: Option<(&'a str, &'a str)>,
 }
 
+/// A chunk is closed when its messages reach this many uncompressed bytes (or after 250 ms).
+pub const CHUNK_BYTES: u64 = 256 * 1024;
+
 /// The writer.
 pub struct Recorder {
     w: Writer<BufWriter<File>>,
@@ -96,6 +99,10 @@ pub struct Recorder {
     epoch_offset_ns: i128,
     last_flush: Instant,
     messages: u64,
+    /// Messages in the file as of its last flush: what a failure after it leaves there.
+    durable: u64,
+    /// Uncompressed bytes put into the chunk under way.
+    chunk_bytes: u64,
     /// The frames of the cycle under way, in the order it met them (bounded by
     /// [`PENDING_FRAMES`]).
     pending: Vec<FrameRecord>,
@@ -108,25 +115,24 @@ impl Recorder {
         self.epoch_offset_ns
     }
 
-    /// Creates the file and registers schemas, channels and the metadata record. An existing
-    /// file at `path` (the caller's choice to replace it) stays untouched until the new
-    /// recording is finished: it is written to `path.partial` and renamed at [`finish`].
+    /// Creates the file and registers schemas, channels and the metadata record. The file
+    /// is created exclusively (`O_EXCL`): a file or a link already at `path` is refused,
+    /// never overwritten or followed, so two runs given one name cannot both write it.
+    /// With `replace` (the caller's choice to replace an existing recording) the new one is
+    /// written to `path.partial`, itself created exclusively, and renamed over `path` at
+    /// [`finish`]: the old recording lives until the new one is whole.
     ///
     /// [`finish`]: Recorder::finish
-    pub fn create(path: &Path, run: &RunInfo) -> Result<Self, WriteError> {
-        let replace = path.exists().then(|| {
-            let mut part = path.as_os_str().to_owned();
-            part.push(".partial");
-            (std::path::PathBuf::from(part), path.to_path_buf())
-        });
+    pub fn create(path: &Path, run: &RunInfo, replace: bool) -> Result<Self, WriteError> {
+        let replace =
+            replace.then(|| (quartet_files::sibling(path, ".partial"), path.to_path_buf()));
         let target = replace.as_ref().map_or(path, |(part, _)| part.as_path());
-        let f = File::create(target).map_err(|cause| WriteError::Create {
-            path: target.to_path_buf(),
-            cause,
-        })?;
+        let f = quartet_files::create_new(target, "recording").map_err(WriteError::Create)?;
         let opts = WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
-            .chunk_size(Some(256 * 1024))
+            // Chunks closed here (`flush_if_due`), never by the writer on its own: every
+            // message before the last flush is in the file (`durable_messages`).
+            .chunk_size(None)
             .profile("");
         let w = opts.create(BufWriter::new(f))?;
         let mut r = Recorder {
@@ -138,6 +144,8 @@ impl Recorder {
             epoch_offset_ns: 0,
             last_flush: Instant::now(),
             messages: 0,
+            durable: 0,
+            chunk_bytes: 0,
             pending: Vec::with_capacity(PENDING_FRAMES),
         };
         // Every channel first (ids 1..=5; a reader of a file cut short knows the channels of
@@ -243,6 +251,19 @@ impl Recorder {
             data,
         )?;
         self.messages += 1;
+        self.chunk_bytes += data.len() as u64;
+        if self.chunk_bytes >= CHUNK_BYTES {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Closes the chunk under way and writes it to the file.
+    fn flush(&mut self) -> Result<(), WriteError> {
+        self.w.flush()?;
+        self.last_flush = Instant::now();
+        self.chunk_bytes = 0;
+        self.durable = self.messages;
         Ok(())
     }
 
@@ -320,15 +341,20 @@ impl Recorder {
     /// most that much.
     pub fn tick(&mut self) -> Result<(), WriteError> {
         if self.last_flush.elapsed() >= Duration::from_millis(250) {
-            self.w.flush()?;
-            self.last_flush = Instant::now();
+            self.flush()?;
         }
         Ok(())
     }
 
-    /// Messages written so far.
+    /// Messages written so far (some may still be in the chunk under way).
     pub fn messages(&self) -> u64 {
         self.messages
+    }
+
+    /// Messages the file holds for certain: those written by its last flush (a chunk cut
+    /// short by a failure after it is lost, the messages before it read).
+    pub fn durable_messages(&self) -> u64 {
+        self.durable
     }
 
     /// Closes the file: the last chunk, the MCAP summary section (indexes, statistics) and
@@ -354,14 +380,10 @@ impl Recorder {
 /// Why a recording could not be written (the cause carried, as the OS or MCAP said it).
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
-    /// The file cannot be created.
-    #[error("cannot create recording {}: {cause}", path.display())]
-    Create {
-        /// The file (`….partial` when it is to replace one).
-        path: std::path::PathBuf,
-        /// What the OS said.
-        cause: std::io::Error,
-    },
+    /// The file cannot be created (it exists, or the OS refused): the file
+    /// (`….partial` when it is to replace one) and why.
+    #[error(transparent)]
+    Create(quartet_files::FileError),
     /// Writing failed (a full disk, a device gone): the MCAP writer's error and every
     /// cause under it ("…: File too large"), in the message itself.
     #[error("{}", chain(.0))]

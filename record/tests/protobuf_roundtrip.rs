@@ -102,7 +102,7 @@ const FRAMES_KEPT: ReadOptions = ReadOptions {
 fn every_frame_and_cycle_reads_back_in_cycle_order() {
     let d = tmp("roundtrip");
     let path = d.join("run.mcap");
-    let mut rec = Recorder::create(&path, &RUN).unwrap();
+    let mut rec = Recorder::create(&path, &RUN, false).unwrap();
     write(&mut rec, 0..25);
     // 25 cycles × 3 messages, and the frames of each direction in 3 batches (10, 10, 5).
     // One message a cycle, the frames in them; the frame topics empty.
@@ -167,7 +167,7 @@ fn assert_frames(got: &[quartet_record::read::FrameRow], want: &[FrameRecord]) {
 fn frames_whose_cycle_record_was_lost_read_back_with_their_own_cycle() {
     let d = tmp("orphans");
     let path = d.join("run.mcap");
-    let mut rec = Recorder::create(&path, &RUN).unwrap();
+    let mut rec = Recorder::create(&path, &RUN, false).unwrap();
     write(&mut rec, 0..3);
     for f in frames(3) {
         rec.write(&Record::Frame(f)).unwrap(); // cycle 3's record lost
@@ -196,7 +196,7 @@ fn frames_whose_cycle_record_was_lost_read_back_with_their_own_cycle() {
 fn a_killed_recorder_leaves_the_frames_of_every_closed_chunk() {
     let d = tmp("killed");
     let path = d.join("run.mcap");
-    let mut rec = Recorder::create(&path, &RUN).unwrap();
+    let mut rec = Recorder::create(&path, &RUN, false).unwrap();
     write(&mut rec, 0..5);
     // 250 ms on, the next tick closes the chunk: the half-full batches go with it.
     std::thread::sleep(Duration::from_millis(260));

@@ -73,6 +73,7 @@ pub struct Bridge {
     pending_stall: Option<u32>,
     pending_bus_off: bool,
     pending_operator_stop: bool,
+    pending_record_failure: bool,
     /// When the last command left (CLOCK_MONOTONIC ns, from the loop; 0: not told).
     cmd_sent_ns: u64,
     /// Totals.
@@ -153,6 +154,7 @@ impl Bridge {
             pending_stall: None,
             pending_bus_off: false,
             pending_operator_stop: false,
+            pending_record_failure: false,
             k_traj0: 0,
             path: cfg
                 .time_scaling
@@ -490,6 +492,12 @@ impl Bridge {
         }
     }
 
+    /// The recording failed and `record.on_failure` is `safe-stop`: safe-stop this cycle.
+    /// Real-time safe.
+    pub fn note_record_failure(&mut self) {
+        self.pending_record_failure = true;
+    }
+
     /// The runtime reports an overrun (computation beyond the period) in cycle `k`.
     /// Real-time safe.
     pub fn note_overrun(&mut self) {
@@ -653,6 +661,9 @@ impl Bridge {
         }
         if std::mem::take(&mut self.pending_operator_stop) {
             trigger.get_or_insert(Reason::OperatorSafeStop);
+        }
+        if std::mem::take(&mut self.pending_record_failure) {
+            trigger.get_or_insert(Reason::RecordingFailed);
         }
         let all_started = self.drives.iter().all(|d| d.started);
         let q1_meas =

@@ -193,6 +193,29 @@ pub struct ApproachConfig {
     pub tolerance_deg: f64,
 }
 
+/// The CPUs this host has (configured, online or not); 1 when it cannot be told.
+fn configured_cpus() -> usize {
+    // SAFETY: sysconf reads a system value.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_CONF) };
+    if n > 0 {
+        n as usize
+    } else {
+        1
+    }
+}
+
+/// Exactly four node ids: TOML arrays of another length are refused by name (serde would
+/// take the first four of five).
+fn four_node_ids<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[u8; 4], D::Error> {
+    let v = Vec::<u8>::deserialize(d)?;
+    let n = v.len();
+    v.try_into().map_err(|_| {
+        serde::de::Error::custom(format!(
+            "drives.node_ids has {n} entries: one per drive, there are 4"
+        ))
+    })
+}
+
 /// An approach from `from` to `to`: its length (m), rotation (rad) and duration (s, whole
 /// periods of `period_s`, so that the motion's own time starts on a cycle); `None` within
 /// the tolerance (no approach).
@@ -234,7 +257,8 @@ impl Default for ApproachConfig {
 pub struct DrivesConfig {
     /// `profile = "quartet" | "cia402"`.
     pub profile: Profile,
-    /// CiA 402: node ids of drives u1..u4 (1..=127, distinct).
+    /// CiA 402: node ids of drives u1..u4 (1..=127, distinct), exactly four.
+    #[serde(deserialize_with = "four_node_ids")]
     pub node_ids: [u8; 4],
     /// CiA 402: RPDO event timer, the drives' command watchdog (ms), 2..=1000.
     pub event_timer_ms: u16,
@@ -288,6 +312,37 @@ pub struct DaemonConfig {
     pub approach: ApproachConfig,
     /// `[operator]`
     pub operator: OperatorConfig,
+    /// `[record]`
+    pub record: RecordConfig,
+}
+
+/// What a run does when its recording fails (a full disk, an I/O error).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OnRecordFailure {
+    /// Safe-stop: a rig without its record is a rig without its evidence.
+    #[default]
+    SafeStop,
+    /// Go on unrecorded, the failure reported with its cause (a demo, a test rig).
+    Continue,
+}
+
+impl OnRecordFailure {
+    /// As the configuration writes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            OnRecordFailure::SafeStop => "safe-stop",
+            OnRecordFailure::Continue => "continue",
+        }
+    }
+}
+
+/// `[record]`: the recording of a run (`--record`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordConfig {
+    /// `on_failure = "safe-stop" | "continue"`: what a failing recording does to the run.
+    pub on_failure: OnRecordFailure,
 }
 
 /// `[operator]`: the operator socket of `quartet ctl`.
@@ -313,6 +368,7 @@ impl Default for DaemonConfig {
             drives: DrivesConfig::default(),
             approach: ApproachConfig::default(),
             operator: OperatorConfig::default(),
+            record: RecordConfig::default(),
         }
     }
 }
@@ -361,8 +417,27 @@ impl DaemonConfig {
         self.loop_.period_us as f64 * 1e-6
     }
 
+    /// [`Self::validate`], then what depends on the robot: the controller gains within what
+    /// keeps the loop stable on its nominal model with the loop's current limit at this
+    /// period ([`quartet_control::config::StabilityBounds`]). What `run`, `demo` and
+    /// `check-config` check before anything reaches the drives.
+    pub fn validate_for(&self, desc: &quartet_model::Description) -> Result<(), ConfigError> {
+        self.validate()?;
+        let mut model = Robot::nominal(desc);
+        model.drive.current_limit = model.drive.current_limit.min(self.safety.current_limit_a);
+        self.control().validate_for(&model, self.period_s())
+    }
+
     /// Checks every value, naming the key of the first that cannot work.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        if let Some(sock) = &self.operator.socket {
+            check(
+                !sock.is_empty() && sock.len() <= 107,
+                "operator.socket",
+                "must be a path of 1 to 107 bytes (what a Unix socket's address holds)",
+                format!("{sock:?}"),
+            )?;
+        }
         let a = &self.approach;
         for (key, v, hi, why) in [
             (
@@ -436,6 +511,15 @@ impl DaemonConfig {
             "must be at most half of loop.period_us",
             l.spin_us,
         )?;
+        if let Some(cpu) = l.cpu {
+            let cpus = configured_cpus();
+            check(
+                cpu < cpus,
+                "loop.cpu",
+                format!("must be a CPU of this host, 0..={}", cpus.saturating_sub(1)),
+                cpu,
+            )?;
+        }
         check(
             (1..=99).contains(&l.rt_priority),
             "loop.rt_priority",
@@ -600,6 +684,54 @@ mod tests {
         d.validate().unwrap();
         assert_eq!(DaemonConfig::parse(&d.to_toml()).unwrap(), d);
         assert_eq!(DaemonConfig::parse("").unwrap(), d);
+    }
+
+    #[test]
+    fn keys_that_reach_the_drives_are_ranged_by_what_keeps_the_loop_stable() {
+        let robot = quartet_model::Description::default_robot();
+        DaemonConfig::default().validate_for(&robot).unwrap();
+        let e = |t: &str| match DaemonConfig::parse(t) {
+            Err(e) => e.to_string(),
+            Ok(c) => c.validate_for(&robot).unwrap_err().to_string(),
+        };
+        // Each accepted before and reached the drives (issue 29, finding 7).
+        for (text, key) in [
+            ("[gpc]\nlambda_abs = 1e-9", "gpc.lambda_abs"),
+            ("[gpc]\nlambda_abs = 1e-320", "gpc.lambda_abs"),
+            ("[gpc]\nlambda_inc = 1e-9", "gpc.lambda_inc"),
+            (
+                "[gpc]\ndisturbance_time_constant_s = 1e-320",
+                "gpc.disturbance_time_constant_s",
+            ),
+            ("[psd]\nkp_nm_per_rad = 1e308", "psd.kp_nm_per_rad"),
+            ("[psd]\nki_nm_per_rad_s = 1e308", "psd.ki_nm_per_rad_s"),
+            ("[psd]\nkd_nm_s_per_rad = 1e308", "psd.kd_nm_s_per_rad"),
+            ("[psd]\nkd_nm_s_per_rad = 0", "psd.kd_nm_s_per_rad"),
+            ("[drives]\nnode_ids = [1, 2, 3, 4, 5]", "drives.node_ids"),
+            ("[drives]\nnode_ids = [1, 2, 3]", "drives.node_ids"),
+            ("[loop]\ncpu = 100000", "loop.cpu"),
+            ("[operator]\nsocket = \"\"", "operator.socket"),
+            (
+                "[safety]\nmax_trajectory_s = 1e12",
+                "safety.max_trajectory_s",
+            ),
+        ] {
+            assert!(e(text).starts_with(key), "{text}: {}", e(text));
+        }
+        assert_eq!(
+            e("[gpc]\nlambda_abs = 1e-9"),
+            "gpc.lambda_abs must be in [8.687e-6, 1] m/N: below √N δ/(2F) for gpc.horizon = 20 one encoder count of noise asks more than a drive's current limit, got 1e-9"
+        );
+        // The bounds themselves: the default gains well inside them.
+        let mut model = Robot::nominal(&robot);
+        model.drive.current_limit = 6.0;
+        let b = quartet_control::config::StabilityBounds::new(&model, 1e-3);
+        assert!(b.mu_min > 10.0 && b.mu_max < 100.0, "{b:?}");
+        let psd = DaemonConfig::default().psd;
+        assert!(psd.kd_nm_s_per_rad < 0.1 * b.kd_max, "{b:?}");
+        assert!(psd.kp_nm_per_rad < 0.1 * b.kp_max(psd.kd_nm_s_per_rad));
+        assert!(psd.ki_nm_per_rad_s < 0.2 * b.ki_max(psd.kp_nm_per_rad, psd.kd_nm_s_per_rad));
+        assert!(DaemonConfig::default().gpc.lambda_abs > 10.0 * b.lambda_min(20));
     }
 
     #[test]

@@ -302,7 +302,7 @@ pub fn replay(
     rec: &Recording,
     cfg: &DaemonConfig,
     desc: &Description,
-    out: Option<&Path>,
+    out: Option<(&Path, bool)>,
 ) -> Result<ReplayReport, ReplayError> {
     if rec.frames.is_empty() {
         return Err(ReplayError::NoFrames {
@@ -361,7 +361,7 @@ pub fn replay(
         .as_ref()
         .map_or_else(Trajectory::fig7, |r| r.2.clone());
     let mut recorder = match out {
-        Some(p) => Some(Recorder::create(
+        Some((p, replace)) => Some(Recorder::create(
             p,
             &RunInfo {
                 controller: cfg.controller.name(),
@@ -372,6 +372,7 @@ pub fn replay(
                 drives: drives_text,
                 trajectory: recorded.as_ref().map(|r| (r.0.name(), r.1)),
             },
+            replace,
         )?),
         None => None,
     };

@@ -92,6 +92,9 @@ pub struct Progress {
     pub traj_end_us: AtomicU64,
     /// The last reference pose (x m, y m, ψ rad as f64 bits): where a new motion starts.
     pub x_ref: [AtomicU64; 3],
+    /// The recording failed and the run is to safe-stop (`record.on_failure`): set by the
+    /// recorder thread, read by the loop every cycle.
+    pub record_failed: AtomicBool,
 }
 
 impl Progress {
@@ -185,6 +188,9 @@ pub fn run_loop(
         };
         if stop.load(Ordering::Relaxed) || duration_s.is_some_and(|d| bridge.run_time() >= d) {
             bridge.request_stop();
+        }
+        if progress.record_failed.swap(false, Ordering::Relaxed) {
+            bridge.note_record_failure();
         }
         // One operator request per cycle at most (wait-free pops and pushes); what it
         // replaced goes back to be freed outside the loop.

@@ -14,7 +14,7 @@ use quartet_model::trajectory::Trajectory;
 use quartet_model::{Description, Robot};
 
 use super::bridge::{Bridge, BridgeStats};
-use super::config::DaemonConfig;
+use super::config::{DaemonConfig, OnRecordFailure};
 use super::rt::{run_loop, state_of, LoopStats, Pacing, Progress};
 use super::safety::{Reason, SafetyState};
 use super::spsc;
@@ -28,8 +28,10 @@ pub struct SessionOptions {
     pub pacing: Pacing,
     /// Stop gracefully after this long in Running (s).
     pub duration_s: Option<f64>,
-    /// MCAP recording.
+    /// MCAP recording, created exclusively …
     pub record: Option<PathBuf>,
+    /// … or replacing an existing one when it is whole (`--force`).
+    pub record_replace: bool,
     /// Print a progress line to stderr.
     pub progress: bool,
     /// Text of the configuration file, for the recording's metadata.
@@ -173,6 +175,7 @@ pub fn run_session(
                     .as_ref()
                     .map(|(f, text)| (f.name(), text.as_str())),
             },
+            opts.record_replace,
         )?),
         None => None,
     };
@@ -196,6 +199,8 @@ pub fn run_session(
     // The recorder thread: pops records, writes MCAP; never blocks the control thread.
     let rec_done = done.clone();
     let rec_path = opts.record.clone();
+    let on_failure = cfg.record.on_failure;
+    let rec_progress = progress.clone();
     let rec_thread = std::thread::Builder::new()
         .name("quartet-recorder".into())
         .spawn(move || -> Option<RecorderStats> {
@@ -240,11 +245,21 @@ pub fn run_session(
                     error = w.tick().err();
                 }
                 // A failing recording (disk full, I/O error) is an event with its cause, the
-                // file and the last cycle recorded; the ring is drained on, unrecorded.
+                // file and the last cycle recorded; then the run safe-stops or goes on
+                // unrecorded, as `record.on_failure` says (the ring is drained on either way).
                 if let Some(e) = error {
-                    messages = rec.take().map_or(0, |w| w.messages());
+                    messages = rec.take().map_or(0, |w| w.durable_messages());
+                    let then = match on_failure {
+                        OnRecordFailure::SafeStop => {
+                            rec_progress.record_failed.store(true, Ordering::Relaxed);
+                            "safe-stop (record.on_failure = \"safe-stop\")"
+                        }
+                        OnRecordFailure::Continue => {
+                            "the run goes on unrecorded (record.on_failure = \"continue\")"
+                        }
+                    };
                     let msg = format!(
-                        "recording {path} failed after cycle {}: {e:#}; the run goes on unrecorded",
+                        "recording {path} failed after cycle {}: {e:#}; it holds {messages} messages; {then}",
                         written_to.map_or("(none)".to_string(), |k: u64| k.to_string()),
                     );
                     say!("\rquartet: error: {msg}");

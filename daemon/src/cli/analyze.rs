@@ -221,7 +221,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
             );
         }
     }
-    let r = replay::replay(&rec, &cfg, &desc, a.record.as_deref())?;
+    let r = replay::replay(&rec, &cfg, &desc, a.record.as_deref().map(|p| (p, a.force)))?;
     println!(
         "replayed {} cycles with {}: {} frames sent, {} equal to the recording; RMS current difference per drive {:?} A; final state {}",
         r.cycles,

@@ -95,19 +95,41 @@ pub(crate) fn load_config(path: Option<&PathBuf>) -> Result<(DaemonConfig, Strin
     }
 }
 
+/// How messages name a configuration: its file, or the defaults.
+pub(crate) fn config_name(path: Option<&PathBuf>) -> String {
+    path.map_or("the default configuration".into(), |p| {
+        p.display().to_string()
+    })
+}
+
+/// The robot of `cfg`.
 pub(crate) fn load_robot(cfg: &DaemonConfig) -> Result<(Description, String)> {
-    match &cfg.robot {
-        None => Ok((
+    let (desc, text) = match &cfg.robot {
+        None => (
             Description::default_robot(),
             quartet_model::description::DEFAULT_TOML.to_string(),
-        )),
+        ),
         Some(p) => {
             let text = quartet_model::description::read_text(p.as_ref(), "robot description")?;
             let desc = Description::parse(&text).with_context(|| p.clone())?;
             quartet_runtime::config::check_robot_fits_wire(&desc).with_context(|| p.clone())?;
-            Ok((desc, text))
+            (desc, text)
         }
-    }
+    };
+    Ok((desc, text))
+}
+
+/// The robot of `cfg` (the configuration file `cfg_name`, for the messages), and the
+/// configuration's gains checked against it: what keeps the loop stable on that robot,
+/// before anything reaches the drives (`run`, `demo`, `check-config`).
+pub(crate) fn load_robot_for_drives(
+    cfg: &DaemonConfig,
+    cfg_name: &str,
+) -> Result<(Description, String)> {
+    let (desc, text) = load_robot(cfg)?;
+    cfg.validate_for(&desc)
+        .with_context(|| cfg_name.to_string())?;
+    Ok((desc, text))
 }
 
 /// Wall-clock pacing, or lockstep waiting up to `wait_ms` for the drives' answers.
@@ -141,11 +163,20 @@ fn finish(
     if let (Some(p), Some(r)) = (record, &result.recorder) {
         let _ = writeln!(
             err,
-            "  recording {}: {} messages, {} records dropped",
+            "  recording {}: {} messages{}, {} records dropped",
             p.display(),
             r.messages,
+            if r.failure.is_some() {
+                " (cut short)"
+            } else {
+                ""
+            },
             r.dropped
         );
+    }
+    let failure = result.recorder.as_ref().and_then(|r| r.failure.as_ref());
+    if let Some(why) = failure {
+        let _ = writeln!(err, "error: {why}");
     }
     if result.reason.is_fault() {
         let silent: Vec<String> = (0..4)
@@ -164,8 +195,7 @@ fn finish(
         );
         return Ok(ExitCode::from(1));
     }
-    if let Some(why) = result.recorder.as_ref().and_then(|r| r.failure.as_ref()) {
-        let _ = writeln!(err, "error: {why}");
+    if failure.is_some() {
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
@@ -282,7 +312,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     positive("--duration", a.duration)?;
     check_record_path(a.record.as_deref(), a.force, &[])?;
     let (cfg, text) = load_config(a.config.as_ref())?;
-    let (desc, robot_text) = load_robot(&cfg)?;
+    let (desc, robot_text) = load_robot_for_drives(&cfg, &config_name(a.config.as_ref()))?;
     let (socket, traj) =
         match trajectory::for_session(&cfg, &desc, &a.session.trajectory, &a.session.socket) {
             Ok(x) => x,
@@ -299,6 +329,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         pacing,
         duration_s: a.duration,
         record: a.record.clone(),
+        record_replace: a.force,
         progress: false,
         config_text: text,
         robot_text,
@@ -379,7 +410,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
             Profile::Quartet
         };
     }
-    let (desc, robot_text) = load_robot(&cfg)?;
+    let (desc, robot_text) = load_robot_for_drives(&cfg, &config_name(a.config.as_ref()))?;
     let (socket, traj) =
         match trajectory::for_session(&cfg, &desc, &a.session.trajectory, &a.session.socket) {
             Ok(x) => x,
@@ -495,6 +526,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         pacing,
         duration_s: duration,
         record: a.record.clone(),
+        record_replace: a.force,
         progress: true,
         config_text: text,
         robot_text,
@@ -544,7 +576,7 @@ pub struct CheckConfigArgs {
 
 pub fn check_config(a: CheckConfigArgs) -> Result<ExitCode> {
     let (cfg, _) = load_config(Some(&a.file))?;
-    let (desc, _) = load_robot(&cfg)?;
+    let (desc, _) = load_robot_for_drives(&cfg, &config_name(Some(&a.file)))?;
     if let Err(code) = trajectory::load_checked(&cfg, &desc, None) {
         return Ok(code);
     }

@@ -209,6 +209,7 @@ fn record(
             drives: "",
             trajectory: None,
         },
+        false,
     )?;
     let t0 = quartet_dbc::transport::monotonic_ns();
     let t_ns = |t: f64| t0 + (t * 1e9) as u64;

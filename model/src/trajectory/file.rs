@@ -212,14 +212,15 @@ fn parse_samples(text: &str) -> Result<Trajectory, String> {
         .enumerate()
         .map(|(i, l)| (i + 1, l.trim()))
         .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
-    let header: Vec<&str> = match lines.next() {
-        Some((_, l)) => l.split(',').map(str::trim).collect(),
+    // Errors name lines and columns, never quote the text: a file sent over the operator
+    // socket may be anything, and its refusal goes into the recording.
+    let (n, header): (usize, Vec<&str>) = match lines.next() {
+        Some((n, l)) => (n, l.split(',').map(str::trim).collect()),
         None => return Err(format!("empty: the first line is the header {CSV_HEADER}")),
     };
     if header.join(",") != CSV_HEADER {
         return Err(format!(
-            "the header is \"{}\"; it must be {CSV_HEADER} (time in s, positions in mm, ψ in degrees)",
-            header.join(",")
+            "line {n} is not the header; it must be {CSV_HEADER} (time in s, positions in mm, ψ in degrees)"
         ));
     }
     let mut points = Vec::new();
@@ -230,9 +231,17 @@ fn parse_samples(text: &str) -> Result<Trajectory, String> {
         }
         let v: Vec<f64> = l
             .split(',')
-            .map(|f| f.trim().parse::<f64>())
-            .collect::<Result<_, _>>()
-            .map_err(|e| format!("line {n}: {e} in \"{l}\" (expected {CSV_HEADER})"))?;
+            .enumerate()
+            .map(|(c, f)| {
+                f.trim().parse::<f64>().map_err(|e| {
+                    let key = CSV_HEADER.split(',').nth(c).unwrap_or("beyond the header");
+                    format!(
+                        "line {n}, column {} ({key}): {e} (expected {CSV_HEADER})",
+                        c + 1
+                    )
+                })
+            })
+            .collect::<Result<_, _>>()?;
         if v.len() != 4 {
             return Err(format!(
                 "line {n}: {} values, expected 4 ({CSV_HEADER})",
@@ -345,12 +354,12 @@ mod tests {
             (
                 Format::Samples,
                 "t,x,y,psi\n0,1,2,3\n",
-                "the header is \"t,x,y,psi\"; it must be t_s,x_mm,y_mm,psi_deg (time in s, positions in mm, ψ in degrees)",
+                "line 1 is not the header; it must be t_s,x_mm,y_mm,psi_deg (time in s, positions in mm, ψ in degrees)",
             ),
             (
                 Format::Samples,
                 "t_s,x_mm,y_mm,psi_deg\n0,200,200,90\n0.1,200,oops,90\n",
-                "line 3: invalid float literal in \"0.1,200,oops,90\" (expected t_s,x_mm,y_mm,psi_deg)",
+                "line 3, column 3 (y_mm): invalid float literal (expected t_s,x_mm,y_mm,psi_deg)",
             ),
             (
                 Format::Samples,
