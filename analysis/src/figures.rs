@@ -224,13 +224,24 @@ fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> Res {
         path: path.to_path_buf(),
         cause,
     };
-    let file = std::fs::File::create(path).map_err(|e| failed(e.to_string()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut w = enc.write_header().map_err(|e| failed(e.to_string()))?;
-    w.write_image_data(rgb).map_err(|e| failed(e.to_string()))?;
-    w.finish().map_err(|e| failed(e.to_string()))
+    let mut bytes = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut bytes, w, h);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut w = enc.write_header().map_err(|e| failed(e.to_string()))?;
+        w.write_image_data(rgb).map_err(|e| failed(e.to_string()))?;
+        w.finish().map_err(|e| failed(e.to_string()))?;
+    }
+    write_file(path, bytes.as_slice())
+}
+
+/// Writes a figure's file: replaced atomically, a link at its name replaced, never followed.
+fn write_file(path: &Path, bytes: &[u8]) -> Res {
+    quartet_files::replace(path, bytes, "figure").map_err(|e| FigureError::Write {
+        path: path.to_path_buf(),
+        cause: e.to_string(),
+    })
 }
 
 /// Draws on a PNG and an SVG target with the same code.
@@ -249,10 +260,14 @@ macro_rules! both {
         }
         let svg = $dir.join(format!("{}.svg", $name));
         {
-            let $area = SVGBackend::new(&svg, $size).into_drawing_area();
-            $area.fill(&WHITE).map_err(err)?;
-            $body?;
-            $area.present().map_err(err)?;
+            let mut text = String::new();
+            {
+                let $area = SVGBackend::with_string(&mut text, $size).into_drawing_area();
+                $area.fill(&WHITE).map_err(err)?;
+                $body?;
+                $area.present().map_err(err)?;
+            }
+            write_file(&svg, text.as_bytes())?;
         }
         vec![png, svg]
     }};

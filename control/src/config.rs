@@ -216,7 +216,9 @@ pub trait Shown {
 
 impl Shown for f64 {
     fn shown(&self) -> String {
-        format!("{self:?}")
+        // Debug writes 1e-9 and 1e308 as such (Display: every digit); -3, not -3.0.
+        let t = format!("{self:?}");
+        t.strip_suffix(".0").map_or(t.clone(), str::to_string)
     }
 }
 

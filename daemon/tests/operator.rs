@@ -318,7 +318,7 @@ fn a_move_whose_approach_breaks_a_limit_is_refused() {
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(
         err.contains("beyond the current limit 2.00 A")
-            && err.contains("(during the approach from the pose held)"),
+            && err.contains("(during the approach from the pose held; t from its start)"),
         "{err}"
     );
     assert!(ctl(&sock, &["stop"]).status.success());

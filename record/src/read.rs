@@ -682,6 +682,14 @@ pub enum ReadError {
         /// What the OS said.
         cause: std::io::Error,
     },
+    /// A FIFO, a device, a socket.
+    #[error("{} is {kind}, not a recording (a regular file)", path.display())]
+    NotRegular {
+        /// The path.
+        path: PathBuf,
+        /// What it is.
+        kind: &'static str,
+    },
     /// A directory was given.
     #[error("{} is a directory, not a recording", path.display())]
     Directory {
@@ -730,18 +738,30 @@ pub fn read(path: &Path, opts: ReadOptions) -> Result<Recording, ReadError> {
         path: path.to_path_buf(),
         cause,
     };
-    let file = std::fs::File::open(path).map_err(io)?;
-    let meta = file.metadata().map_err(io)?;
-    if meta.is_dir() {
-        return Err(ReadError::Directory {
-            path: path.to_path_buf(),
-        });
-    }
-    if !meta.is_file() || meta.len() == 0 {
-        // A pipe or device cannot be mapped, nor can an empty file (read_bytes says what is
-        // wrong with it).
-        let buf = std::fs::read(path).map_err(io)?;
-        return read_bytes(path, &buf, opts);
+    // Opened without blocking (a FIFO never waits for a writer) and kept only if regular:
+    // a pipe, a device (/dev/zero) or a directory is refused by kind, never read into memory.
+    let (file, len) = match quartet_files::open_regular(path, true, "recording") {
+        Ok(f) => f,
+        Err(quartet_files::FileError::NotRegular {
+            kind: quartet_files::Kind::Directory,
+            ..
+        }) => {
+            return Err(ReadError::Directory {
+                path: path.to_path_buf(),
+            })
+        }
+        Err(quartet_files::FileError::NotRegular { kind, .. }) => {
+            return Err(ReadError::NotRegular {
+                path: path.to_path_buf(),
+                kind: kind.name(),
+            })
+        }
+        Err(quartet_files::FileError::Io { cause, .. }) => return Err(io(cause)),
+        Err(e) => return Err(io(std::io::Error::other(e.to_string()))),
+    };
+    if len == 0 {
+        // An empty file cannot be mapped (read_bytes says what is wrong with it).
+        return read_bytes(path, &[], opts);
     }
     // SAFETY: the map is read-only and lives for this call. Recordings are never modified
     // in place (the recorder only appends, replay and analyze write new files); a file
@@ -997,13 +1017,18 @@ impl<'a> Iterator for TopLevel<'a> {
         if rest.len() as u64 - 9 < len {
             let at = self.pos;
             self.pos = self.buf.len();
-            return cut(
+            let present = rest.len() - 9;
+            // A length beyond the whole file is no record's: the header itself is garbage.
+            let why = if len > self.buf.len() as u64 {
                 format!(
-                    "the file ends inside a record (opcode {op:#04x} at byte {at}, {len} bytes long, {} present)",
-                    rest.len() - 9
-                ),
-                op,
-            );
+                    "the file ends inside a record, or is damaged there (opcode {op:#04x} at byte {at} gives a length beyond the file, {present} bytes present)"
+                )
+            } else {
+                format!(
+                    "the file ends inside a record (opcode {op:#04x} at byte {at}, {len} bytes long, {present} present)"
+                )
+            };
+            return cut(why, op);
         }
         let body = &rest[9..9 + len as usize];
         let at = self.pos;

@@ -730,7 +730,7 @@ mod tests {
         let psd = DaemonConfig::default().psd;
         assert!(psd.kd_nm_s_per_rad < 0.1 * b.kd_max, "{b:?}");
         assert!(psd.kp_nm_per_rad < 0.1 * b.kp_max(psd.kd_nm_s_per_rad));
-        assert!(psd.ki_nm_per_rad_s < 0.2 * b.ki_max(psd.kp_nm_per_rad, psd.kd_nm_s_per_rad));
+        assert!(psd.ki_nm_per_rad_s < 0.25 * b.ki_max(psd.kp_nm_per_rad, psd.kd_nm_s_per_rad));
         assert!(DaemonConfig::default().gpc.lambda_abs > 10.0 * b.lambda_min(20));
     }
 

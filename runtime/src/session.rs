@@ -188,9 +188,8 @@ pub fn run_session(
                 l.use_clock_of(w);
             }
             say!(
-                "quartet: live view on ws://{}:{} ({rate} Hz; Foxglove: Open connection)",
-                addr.ip(),
-                l.port()
+                "quartet: live view on ws://{} ({rate} Hz; Foxglove: Open connection)",
+                std::net::SocketAddr::new(addr.ip(), l.port())
             );
             Some(l)
         }

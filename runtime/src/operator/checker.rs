@@ -157,10 +157,13 @@ impl Context {
         }
         match check_cancellable(&self.robot, &planned, &self.limits, &self.cancel) {
             Ok(_) => {}
-            Err(CheckError::Violation(v)) => {
-                let during = if v.t_s < planned.approach_s() {
-                    " (during the approach from the pose held)"
+            Err(CheckError::Violation(mut v)) => {
+                // Times as the file writes them: the motion's own, or the approach's.
+                let a = planned.approach_s();
+                let during = if v.t_s < a {
+                    " (during the approach from the pose held; t from its start)"
                 } else {
+                    v.t_s -= a;
                     ""
                 };
                 return Err(format!("{name}: {v}{during}"));
