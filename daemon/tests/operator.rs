@@ -10,55 +10,8 @@ use std::time::{Duration, Instant};
 
 use quartet_testkit::Proc;
 
-fn dir(name: &str) -> PathBuf {
-    quartet_testkit::fresh_dir("op", name)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn ctl(sock: &Path, args: &[&str]) -> std::process::Output {
-    let mut all = vec!["ctl", "--socket", s(sock)];
-    all.extend_from_slice(args);
-    quartet_testkit::run_program(env!("CARGO_BIN_EXE_quartet"), &all, Duration::from_secs(30))
-}
-
-fn status(sock: &Path) -> String {
-    let o = ctl(sock, &["status"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-/// The cycles a status reports.
-fn cycles(st: &str) -> u64 {
-    st.split("cycles ")
-        .nth(1)
-        .unwrap()
-        .split_whitespace()
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap()
-}
-
-fn wait_for(sock: &Path, what: &str, f: impl Fn(&str) -> bool) -> String {
-    let t0 = Instant::now();
-    loop {
-        if sock.exists() {
-            let o = ctl(sock, &["status"]);
-            let out = String::from_utf8_lossy(&o.stdout).into_owned();
-            if o.status.success() && f(&out) {
-                return out;
-            }
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "waited 60 s for {what}"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
+mod common;
+use common::{ctl, cycles, dir, s, status, wait_for};
 
 const SQUARE: &str = "\
 [[waypoint]]\nt_s = 0.2\nx_mm = 230\ny_mm = 230\npsi_deg = 90\n\
