@@ -40,7 +40,7 @@ fn safe_stop_is_answered_with_every_place_taken_by_idle_and_half_sent_clients() 
     // Finding 1: 16 idle clients locked everyone out ("16 clients already: try again").
     let d = dir("idle");
     let sock = d.join("ctl.sock");
-    let mut p = demo(&sock, &[]);
+    let p = demo(&sock, &[]);
     let mut held = Vec::new();
     for i in 0..100 {
         let mut c = UnixStream::connect(&sock).unwrap();
@@ -108,7 +108,7 @@ fn a_motion_lasting_a_million_million_seconds_is_refused_and_a_long_check_holds_
     // safe-stop included, got "no reply within 5 s".
     let d = dir("long");
     let sock = d.join("ctl.sock");
-    let mut p = demo(&sock, &[]);
+    let p = demo(&sock, &[]);
     let waypoints = |end: &str| {
         format!(
             "[[waypoint]]\nt_s = 0\nx_mm = 250\ny_mm = 250\npsi_deg = 90\n\
@@ -246,7 +246,7 @@ fn safe_stop_cuts_a_graceful_ramp_short() {
         "--config",
         s(&cfg),
     ]);
-    let mut p = Proc::spawn("quartet demo (wall clock)", cmd);
+    let p = Proc::spawn("quartet demo (wall clock)", cmd);
     wait_for(&sock, "running", |st| st.starts_with("state running"));
     assert!(ctl(&sock, &["stop"]).status.success());
     wait_for(&sock, "stopping", |st| st.starts_with("state stopping"));
@@ -335,7 +335,7 @@ fn too_few_file_descriptors_refuse_the_start_and_a_full_table_never_spins() {
     // Enough to start, few enough that 200 clients exceed them: the quietest are closed to
     // make room, nothing spins, and stop is still answered.
     let sock = d.join("ctl-80.sock");
-    let mut p = Proc::spawn(
+    let p = Proc::spawn(
         "quartet demo with 80 descriptors",
         demo_with_descriptors(&sock, 80),
     );

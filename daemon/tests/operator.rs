@@ -5,8 +5,8 @@
 
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
-use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+
+use std::time::Duration;
 
 use quartet_testkit::Proc;
 
