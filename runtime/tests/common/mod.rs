@@ -11,6 +11,15 @@ pub fn session(
     port: u16,
     read_timeout: Duration,
 ) -> Result<tungstenite::WebSocket<TcpStream>, String> {
+    session_offering(port, "foxglove.sdk.v1", read_timeout)
+}
+
+/// A session offering the subprotocols `offered` (as the header writes them).
+pub fn session_offering(
+    port: u16,
+    offered: &str,
+    read_timeout: Duration,
+) -> Result<tungstenite::WebSocket<TcpStream>, String> {
     let tcp = TcpStream::connect(("127.0.0.1", port)).map_err(|e| e.to_string())?;
     tcp.set_read_timeout(Some(read_timeout))
         .map_err(|e| e.to_string())?;
@@ -18,7 +27,7 @@ pub fn session(
         .into_client_request()
         .map_err(|e| e.to_string())?;
     req.headers_mut()
-        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+        .insert("Sec-WebSocket-Protocol", offered.parse().unwrap());
     tungstenite::client(req, tcp)
         .map(|(ws, _)| ws)
         .map_err(|e| e.to_string())

@@ -1,40 +1,68 @@
 //! The live view: the recording's topics ([`Topic::RECORDED`]), with the recording's schemas
 //! and encodings ([`quartet_record::proto::recording_schema`]), served over the Foxglove
-//! WebSocket protocol (the `foxglove` crate) to the Foxglove app or any client of that
-//! protocol: a Foxglove layout made on a recording works live. View only: control stays
-//! on the operator socket.
+//! WebSocket protocol to the Foxglove app or any client of that protocol: a Foxglove layout
+//! made on a recording works live. View only: control stays on the operator socket.
 //!
 //! Fed by the recorder thread, which already takes every record off the loop's ring: the
 //! loop never sees it. `/control/state` is decimated to `rate_hz` (every n-th cycle's
 //! `quartet.Cycle`, with the frames that cycle took and sent, as in the file); events and
-//! the summary go out whole. Loopback only unless the
-//! caller allows another address. The server runs on a single-threaded tokio runtime of
-//! its own thread.
+//! the summary go out whole. Loopback only unless the caller allows another address.
 //!
-//! The SDK limits what it queues per client, not how many clients: the address served is a
-//! gate of ours that passes at most [`MAX_CLIENTS`] connections at a time on to the SDK's
-//! server (on an ephemeral loopback port) and closes any further one at once, so that the
-//! live view's memory has a bound: clients × (backlog + the gate's two copy buffers).
+//! The server ([`server`]) is ours, on the protocol's published specification (ws-protocol
+//! v1: `serverInfo`, `advertise`, `subscribe`/`unsubscribe`, binary message data), served
+//! under both its names, `foxglove.websocket.v1` and the SDK's `foxglove.sdk.v1`. It
+//! listens on the address asked and nowhere else (no inner port another local user could
+//! reach), and every resource a client can make it hold has a stated bound:
+//! - at most [`MAX_CLIENTS`] connections, handshakes included; one more is closed at once;
+//! - a handshake completes within [`HANDSHAKE_TIMEOUT`] (and its request within the 64 KiB
+//!   tungstenite allows);
+//! - a message from a client is at most [`MAX_CLIENT_MESSAGE`] bytes (a subscription is a
+//!   few hundred): a longer frame is refused by its header, before its payload is read;
+//! - what waits to be sent to a client is at most [`QUEUE_BYTES`]; beyond it messages for
+//!   that client are dropped (counted), never waited for;
+//! - a client that takes nothing for [`WRITE_TIMEOUT`] is closed.
+//!
+//! So the view holds at most MAX_CLIENTS × (QUEUE_BYTES + the socket's buffers) for its
+//! clients ([`MEMORY_BOUND`]), whatever they do.
+
+mod server;
 
 use std::net::SocketAddr;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering::Relaxed};
 use std::sync::Arc;
 use std::time::Duration;
 
-use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use prost::Message as _;
 use quartet_record::messages::{self, Topic};
 use quartet_record::{proto, FrameRecord, Record};
 
-/// Messages queued per client at most: past it the SDK's lossy send drops messages for a
-/// client that does not keep up; the recorder thread never waits for one.
-pub const BACKLOG: usize = 1024;
+/// Connections served at a time at most; one more is accepted and closed at once.
+pub const MAX_CLIENTS: usize = 32;
 
 /// Frames held for the cycle record they belong to at most (a cycle takes and sends about
 /// ten); frames beyond it are left out of the live view, never of the recording.
 pub const PENDING_FRAMES: usize = 256;
 
-/// Clients served at a time at most; one more is accepted and closed at once.
-pub const MAX_CLIENTS: usize = 32;
+/// A WebSocket handshake must be complete this long after the connection.
+pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// The largest message a client may send (bytes).
+pub const MAX_CLIENT_MESSAGE: usize = 64 * 1024;
+
+/// What may wait to be sent to one client (bytes); beyond it, its messages are dropped.
+pub const QUEUE_BYTES: usize = 1 << 20;
+
+/// A client that takes no message for this long is closed.
+pub const WRITE_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// The bound on what the view holds for its clients (bytes): their queues, their read
+/// buffers (16 KiB), their largest message in flight, and the kernel's socket buffers they
+/// fill (at most 4 MiB each way with Linux's default tcp_wmem/tcp_rmem maxima).
+pub const MEMORY_BOUND: usize =
+    MAX_CLIENTS * (QUEUE_BYTES + 16 * 1024 + MAX_CLIENT_MESSAGE + 8 * (1 << 20));
+
+/// The subprotocols served: the specification's name, and the Foxglove SDK's newer one.
+pub const SUBPROTOCOLS: [&str; 2] = ["foxglove.websocket.v1", "foxglove.sdk.v1"];
 
 /// Why the live view cannot be served.
 #[derive(Debug, thiserror::Error)]
@@ -50,7 +78,7 @@ pub enum LiveError {
         /// The loop's rate.
         max: f64,
     },
-    /// The runtime, the socket, the SDK.
+    /// The runtime, the socket.
     #[error("live view on {addr}: {why}")]
     Server {
         /// The address.
@@ -60,28 +88,25 @@ pub enum LiveError {
     },
 }
 
+/// What the server counts.
+#[derive(Default)]
+pub(crate) struct Counts {
+    active: AtomicUsize,
+    refused: AtomicU64,
+    dropped: AtomicU64,
+}
+
 /// A running live view.
 pub struct LiveView {
-    /// The SDK's context: the server holds it weakly, so it lives here.
-    _ctx: Arc<Context>,
-    server: Option<foxglove::WebSocketServerHandle>,
-    channels: Vec<(Topic, Arc<RawChannel>)>,
+    shared: Arc<server::Shared>,
     every: u64,
     epoch_offset_ns: i128,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
     thread: Option<std::thread::JoinHandle<()>>,
     port: u16,
-    gate: Arc<Gate>,
     sent: u64,
     /// The frames of the next cycle to publish, until its record comes.
     pending: Vec<FrameRecord>,
-}
-
-/// What the gate counts.
-#[derive(Default)]
-struct Gate {
-    active: std::sync::atomic::AtomicUsize,
-    refused: std::sync::atomic::AtomicU64,
 }
 
 impl LiveView {
@@ -104,25 +129,6 @@ impl LiveView {
             .enable_all()
             .build()
             .map_err(|e| fail(e.to_string()))?;
-        let handle = rt.handle().clone();
-        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-        let thread = std::thread::Builder::new()
-            .name("quartet-live".into())
-            .spawn(move || {
-                let _ = rt.block_on(stopped);
-            })
-            .map_err(|e| fail(e.to_string()))?;
-        let ctx = Context::new();
-        let server = WebSocketServer::new()
-            .name("quartet")
-            .message_backlog_size(BACKLOG)
-            .bind("127.0.0.1", 0)
-            .context(&ctx)
-            .tokio_runtime(&handle)
-            .start_blocking()
-            .map_err(|e| fail(e.to_string()))?;
-        let inner = server.port();
-        // The gate, bound here so that an address in use is an error now.
         let listener = std::net::TcpListener::bind(addr).map_err(|e| fail(e.to_string()))?;
         let port = listener
             .local_addr()
@@ -132,32 +138,31 @@ impl LiveView {
             .set_nonblocking(true)
             .map_err(|e| fail(e.to_string()))?;
         let listener = {
-            let _in_runtime = handle.enter();
+            let _in_runtime = rt.enter();
             tokio::net::TcpListener::from_std(listener).map_err(|e| fail(e.to_string()))?
         };
-        let gate = Arc::new(Gate::default());
-        handle.spawn(serve_gate(listener, inner, gate.clone()));
-        let mut channels = Vec::new();
-        for topic in Topic::RECORDED {
-            let s = proto::recording_schema(topic);
-            let ch = ChannelBuilder::new(topic.name())
-                .message_encoding(s.message_encoding)
-                .schema(Schema::new(s.name, s.encoding, s.data))
-                .context(&ctx)
-                .build_raw()
-                .map_err(|e| fail(e.to_string()))?;
-            channels.push((topic, ch));
-        }
+        let shared = Arc::new(server::Shared::new(&Topic::RECORDED));
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let sh = shared.clone();
+        let thread = std::thread::Builder::new()
+            .name("quartet-live".into())
+            .spawn(move || {
+                rt.block_on(async move {
+                    tokio::select! {
+                        _ = stopped => {}
+                        _ = server::serve(listener, sh) => {}
+                    }
+                });
+                // Dropping the runtime ends every client's task.
+            })
+            .map_err(|e| fail(e.to_string()))?;
         Ok(LiveView {
-            _ctx: ctx,
-            server: Some(server),
-            channels,
+            shared,
             every: ((max / rate_hz).round() as u64).max(1),
             epoch_offset_ns: quartet_record::realtime_offset_ns(),
             stop: Some(stop),
             thread: Some(thread),
             port,
-            gate,
             sent: 0,
             pending: Vec::with_capacity(PENDING_FRAMES),
         })
@@ -178,14 +183,16 @@ impl LiveView {
 
     /// Clients connected now, and connections closed at once for being one too many.
     pub fn clients(&self) -> (usize, u64) {
-        use std::sync::atomic::Ordering::Relaxed;
-        (
-            self.gate.active.load(Relaxed),
-            self.gate.refused.load(Relaxed),
-        )
+        let c = &self.shared.counts;
+        (c.active.load(Relaxed), c.refused.load(Relaxed))
     }
 
-    /// Messages sent to subscribers so far.
+    /// Messages for clients dropped because their queue was full.
+    pub fn dropped(&self) -> u64 {
+        self.shared.counts.dropped.load(Relaxed)
+    }
+
+    /// Messages sent to subscribers so far (queued for them).
     pub fn sent(&self) -> u64 {
         self.sent
     }
@@ -209,86 +216,45 @@ impl LiveView {
             return;
         }
         let epoch = self.epoch_offset_ns;
-        let channels = &self.channels;
+        let shared = &self.shared;
         let sent = &mut self.sent;
-        let mut publish = |topic: Topic, t_ns: u64, bytes: &[u8]| {
-            if let Some((_, ch)) = channels.iter().find(|(t, _)| *t == topic) {
-                if ch.has_sinks() {
-                    let log_time = (t_ns as i128 + epoch).max(0) as u64;
-                    ch.log_with_meta(
-                        bytes,
-                        PartialMetadata {
-                            log_time: Some(log_time),
-                        },
-                    );
-                    *sent += 1;
-                }
-            }
-        };
+        let log_time = |t_ns: u64| (t_ns as i128 + epoch).max(0) as u64;
         // The recording's encodings: a cycle as `quartet.Cycle` with its frames (a frame of
         // an earlier published cycle whose record the ring lost with its `cycles_before`),
         // JSON for the events and the summary.
         match r {
             Record::Cycle(c) => {
-                let data = proto::cycle_message(c, &self.pending).encode_to_vec();
+                if shared.wanted(Topic::State) {
+                    let data = proto::cycle_message(c, &self.pending).encode_to_vec();
+                    *sent += shared.publish(Topic::State, log_time(c.t_ns), &data);
+                }
                 self.pending.clear();
-                publish(Topic::State, c.t_ns, &data);
             }
             Record::Frame(_) => {}
             Record::Event(_) | Record::Summary(_) => {
                 messages::messages(r, epoch, &mut |topic, t_ns, v| {
-                    if let Ok(bytes) = serde_json::to_vec(&v) {
-                        publish(topic, t_ns, &bytes);
+                    if shared.wanted(topic) {
+                        if let Ok(bytes) = serde_json::to_vec(&v) {
+                            *sent += shared.publish(topic, log_time(t_ns), &bytes);
+                        }
                     }
                 });
             }
         }
     }
 
-    /// Stops the server (within a second) and its thread.
+    /// Stops the server and its thread (within a second; a stuck thread is left behind).
     pub fn stop(mut self) {
-        if let Some(s) = self.server.take() {
-            let h = s.stop();
-            let (tx, rx) = std::sync::mpsc::channel();
-            std::thread::spawn(move || {
-                h.wait_blocking();
-                let _ = tx.send(());
-            });
-            let _ = rx.recv_timeout(Duration::from_secs(1));
-        }
         if let Some(s) = self.stop.take() {
             let _ = s.send(());
         }
         if let Some(t) = self.thread.take() {
-            let _ = t.join();
+            let (tx, rx) = std::sync::mpsc::channel();
+            std::thread::spawn(move || {
+                let _ = t.join();
+                let _ = tx.send(());
+            });
+            let _ = rx.recv_timeout(Duration::from_secs(1));
         }
-    }
-}
-
-/// Accepts connections on the live view's address and passes each on to the SDK's server
-/// on `inner` (loopback), [`MAX_CLIENTS`] at a time; one more is closed at once. Runs until
-/// the runtime ends.
-async fn serve_gate(listener: tokio::net::TcpListener, inner: u16, gate: Arc<Gate>) {
-    use std::sync::atomic::Ordering::Relaxed;
-    loop {
-        let Ok((mut client, _)) = listener.accept().await else {
-            // Out of descriptors or the like: try again shortly, never spin.
-            tokio::time::sleep(Duration::from_millis(50)).await;
-            continue;
-        };
-        if gate.active.load(Relaxed) >= MAX_CLIENTS {
-            gate.refused.fetch_add(1, Relaxed);
-            continue; // dropped: closed
-        }
-        gate.active.fetch_add(1, Relaxed);
-        let gate = gate.clone();
-        tokio::spawn(async move {
-            if let Ok(mut server) = tokio::net::TcpStream::connect(("127.0.0.1", inner)).await {
-                let _ = client.set_nodelay(true);
-                let _ = server.set_nodelay(true);
-                let _ = tokio::io::copy_bidirectional(&mut client, &mut server).await;
-            }
-            gate.active.fetch_sub(1, Relaxed);
-        });
     }
 }
