@@ -5,6 +5,8 @@
 #   robot_description  the robot description (and the as-built robot it makes)
 #   fault_plan         the emulator's fault plan
 #   mcap_reader        the tolerant MCAP reader and analyze's metrics and report
+#   trajectory_file    trajectory files (waypoints, samples) through the whole check
+#   operator_request   operator requests as lines on a real operator socket
 # Each target runs for SECONDS (default 600) with a 2 GB RSS limit, a 1 GB limit on any one
 # allocation and a 10 s limit per input: a crash, a hang or an unbounded allocation fails it.
 # Ends with a table (runs, executions per second, coverage, corpus, result) and a non-zero
@@ -22,7 +24,7 @@ seconds=${1:-600}
 [[ "$seconds" =~ ^[0-9]+$ ]] && [ "$seconds" -gt 0 ] \
   || { echo "error: SECONDS must be a positive whole number, got '$seconds'" >&2; exit 2; }
 shift || true
-all=(dbc_decode daemon_config robot_description fault_plan mcap_reader)
+all=(dbc_decode daemon_config robot_description fault_plan mcap_reader trajectory_file operator_request)
 targets=("${@:-${all[@]}}")
 for t in "${targets[@]}"; do
   [[ " ${all[*]} " == *" $t "* ]] \

@@ -65,7 +65,11 @@ fn a_demo_with_a_socket_holds_takes_moves_and_stops_when_told() {
     std::fs::write(&fast, SQUARE.replace("0.8", "0.26")).unwrap();
     let o = ctl(&sock, &["move", s(&fast), "--replace"]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("beyond the current limit 6.00 A"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("beyond the current limit 6.00 A"), "{err}");
+    // Timed as the file writes it (the motion's own time, as check-trajectory says it),
+    // not from the start of the approach before it.
+    assert!(err.contains(": at t = 0.2"), "{err}");
     // Misbehaving clients: garbage, an endless line, one that never reads. The loop runs on.
     let before = cycles(&status(&sock));
     let mut g = UnixStream::connect(&sock).unwrap();
@@ -145,8 +149,8 @@ fn a_demo_with_a_socket_holds_takes_moves_and_stops_when_told() {
             fast.display(),
             fast.display()
         ),
+        // The second bad request within a second is counted into a later note, not noted.
         "operator: (bad request): refused: not a JSON request".to_string(),
-        "operator: (bad request): refused: a request is an object".to_string(),
     ];
     for (n, want) in notes.iter().zip(&want_prefixes) {
         assert!(n.starts_with(want.as_str()), "{n} vs {want}: {notes:?}");

@@ -94,8 +94,7 @@ pub fn ctl(a: CtlArgs) -> Result<ExitCode> {
                     file.display()
                 )
             })?;
-            let max = (file::max_bytes(format) as usize).min(MAX_LINE - 4096) as u64;
-            let text = quartet_files::read_text(file, max, "trajectory file")?;
+            let text = quartet_files::read_text(file, file::max_bytes(format), "trajectory file")?;
             let name = std::path::absolute(file).unwrap_or_else(|_| file.clone());
             json!({"cmd": "move", "name": name.display().to_string(), "text": text, "replace": replace})
         }
@@ -105,11 +104,19 @@ pub fn ctl(a: CtlArgs) -> Result<ExitCode> {
         Request::Stop => json!({"cmd": "stop"}),
         Request::SafeStop => json!({"cmd": "safe-stop"}),
     };
+    let line = req.to_string();
+    if line.len() >= MAX_LINE {
+        bail!(
+            "the request would be {} bytes, more than the {MAX_LINE} the operator socket takes: \
+             send a motion with fewer samples, or give the daemon the file as its --trajectory",
+            line.len()
+        );
+    }
     let wait = match a.request {
         Request::Move { .. } => MOVE_TIMEOUT,
         _ => TIMEOUT,
     };
-    let reply = ask(&socket, &req, wait)?;
+    let reply = ask(&socket, &line, wait)?;
     let mut out = std::io::stdout();
     if reply["ok"] != true {
         let why = reply["error"]
@@ -151,7 +158,7 @@ pub fn ctl(a: CtlArgs) -> Result<ExitCode> {
 }
 
 /// One request and its reply over the socket, within `wait`.
-fn ask(socket: &std::path::Path, req: &Value, wait: Duration) -> Result<Value> {
+fn ask(socket: &std::path::Path, line: &str, wait: Duration) -> Result<Value> {
     let name = socket.display();
     let mut s = UnixStream::connect(socket).map_err(|e| match e.kind() {
         std::io::ErrorKind::PermissionDenied => anyhow::anyhow!(
@@ -164,15 +171,16 @@ fn ask(socket: &std::path::Path, req: &Value, wait: Duration) -> Result<Value> {
     })?;
     s.set_read_timeout(Some(wait))?;
     s.set_write_timeout(Some(wait))?;
-    s.write_all(format!("{req}\n").as_bytes())
+    s.write_all(line.as_bytes())
+        .and_then(|()| s.write_all(b"\n"))
         .with_context(|| format!("sending to {name}"))?;
-    let mut line = String::new();
+    let mut reply = String::new();
     BufReader::new(&s)
         .take(1 << 20)
-        .read_line(&mut line)
+        .read_line(&mut reply)
         .with_context(|| format!("no reply from {name} within {} s", wait.as_secs()))?;
-    if line.is_empty() {
+    if reply.is_empty() {
         bail!("{name} closed the connection without a reply");
     }
-    serde_json::from_str(&line).with_context(|| format!("{name} replied {line:?}, not JSON"))
+    serde_json::from_str(&reply).with_context(|| format!("{name} replied {reply:?}, not JSON"))
 }

@@ -13,14 +13,13 @@ use tokio::net::{UnixListener, UnixStream};
 
 use super::request::{self, State};
 use super::{
-    ACCEPT_BACKOFF, GRACE, IDLE_TIMEOUT, LINE_TIMEOUT, MAX_BUFFERED, MAX_LINE, SMALL_LINE,
-    WRITE_TIMEOUT,
+    ACCEPT_BACKOFF, BAD_REQUEST_PAUSE, IDLE_TIMEOUT, LINE_TIMEOUT, MAX_BUFFERED, MAX_LINE,
+    SMALL_LINE, WRITE_TIMEOUT,
 };
 
 /// One open connection, as the table sees it.
 struct Slot {
     id: u64,
-    opened: Instant,
     /// Its last request (or its opening).
     active: Rc<Cell<Instant>>,
     /// Waiting for a check: not closed to make room (one at a time).
@@ -38,14 +37,13 @@ struct Table {
 }
 
 impl Table {
-    /// Closes the connection quiet longest (not one younger than GRACE, nor one waiting for
-    /// a check); false when none may be closed.
+    /// Closes the connection quiet longest (its last request, or its opening, the oldest;
+    /// not the one waiting for a check); false when none may be closed.
     fn close_quietest(&mut self) -> bool {
-        let now = Instant::now();
         let victim = self
             .slots
             .iter()
-            .filter(|s| now - s.opened >= GRACE && !s.busy.get())
+            .filter(|s| !s.busy.get())
             .min_by_key(|s| s.active.get());
         match victim {
             Some(s) => {
@@ -99,7 +97,6 @@ pub(super) async fn serve(
         let now = Instant::now();
         let slot = Slot {
             id: t.next,
-            opened: now,
             active: Rc::new(Cell::new(now)),
             busy: Rc::new(Cell::new(false)),
             close: Rc::new(tokio::sync::Notify::new()),
@@ -121,6 +118,10 @@ pub(super) async fn serve(
             }
             tb.borrow_mut().slots.retain(|s| s.id != id);
         });
+        // Let the new connection read what it sent before the next accept: a client that
+        // connects and asks (`quartet ctl safe-stop`) is answered before a flood of further
+        // connections could make it the quietest.
+        tokio::task::yield_now().await;
     }
     state.borrow().shutdown();
 }
@@ -154,8 +155,13 @@ impl Conn {
                 }
             };
             self.active.set(Instant::now());
+            let mut pause = false;
             let answer = match request::handle(&line.bytes, state) {
                 request::Answer::Now(v) => v,
+                request::Answer::Bad(v) => {
+                    pause = true;
+                    v
+                }
                 request::Answer::Later(pending) => {
                     self.busy.set(true);
                     let v = pending.await;
@@ -166,6 +172,14 @@ impl Conn {
             drop(line);
             if !reply(&mut w, &answer).await {
                 return;
+            }
+            // One request, then the others' turn: a client with a buffer full of lines
+            // (already read, so no I/O to make it wait) cannot hold the thread, and one
+            // that sends garbage waits before its next line is read.
+            if pause {
+                tokio::time::sleep(BAD_REQUEST_PAUSE).await;
+            } else {
+                tokio::task::yield_now().await;
             }
         }
     }

@@ -25,13 +25,18 @@
 //! [`checker`], and a stop cancels that check); and whatever other clients do, a new
 //! connection is served:
 //! - at most [`MAX_CLIENTS`] connections are open (fewer where the process has few file
-//!   descriptors); one more closes the connection that has been quiet longest, after
-//!   [`GRACE`], so a client that connects and asks is never locked out by idle ones;
+//!   descriptors); one more closes the connection that has been quiet longest (its last
+//!   request, or its opening, the oldest), and a new connection's request is read before
+//!   the next is accepted, so a client that connects and asks is never locked out by idle,
+//!   slow or reconnecting ones;
 //! - a connection that starts no request within [`IDLE_TIMEOUT`], or does not finish a
 //!   request line within [`LINE_TIMEOUT`] of its first byte (slowloris), is closed;
 //! - a line is at most [`MAX_LINE`] bytes; lines longer than [`SMALL_LINE`] (a move's text)
 //!   share [`MAX_BUFFERED`] bytes across all connections, so memory has a bound;
-//! - a reply not taken within [`WRITE_TIMEOUT`] closes the connection;
+//! - a reply not taken within [`WRITE_TIMEOUT`] closes the connection; after a line that is
+//!   no request (not JSON, unknown or duplicate keys) the connection waits
+//!   [`BAD_REQUEST_PAUSE`] before its next line is read, and every connection has its
+//!   turn after each request;
 //! - out of file descriptors, the accept loop closes the quietest connection and waits
 //!   [`ACCEPT_BACKOFF`] instead of spinning.
 //!
@@ -71,14 +76,15 @@ pub const MAX_CLIENTS: usize = 64;
 pub const MIN_CLIENTS: usize = 4;
 /// File descriptors kept for the rest of the daemon (CAN sockets, recording, live view).
 pub const FD_RESERVE: usize = 32;
-/// A connection younger than this is never closed to make room.
-pub const GRACE: Duration = Duration::from_millis(50);
 /// A connection that starts no request for this long is closed.
 pub const IDLE_TIMEOUT: Duration = Duration::from_secs(10);
 /// A request line must be complete this long after its first byte.
 pub const LINE_TIMEOUT: Duration = Duration::from_secs(2);
 /// How long a reply waits for a client that does not read.
 pub const WRITE_TIMEOUT: Duration = Duration::from_secs(1);
+/// A connection that sent something that is no request waits this long before its next
+/// line is read: a flood of garbage cannot crowd out the requests of others.
+pub const BAD_REQUEST_PAUSE: Duration = Duration::from_millis(10);
 /// How long the accept loop waits after a failed accept (out of descriptors).
 pub const ACCEPT_BACKOFF: Duration = Duration::from_millis(10);
 /// Notes for the recording waiting at most (beyond: dropped, counted in the log).

@@ -41,6 +41,9 @@ pub(super) struct State {
     motion: String,
     /// The controller it runs now.
     controller: ControllerKind,
+    /// Bad requests refused since the last note of them, and when that was: a flood of
+    /// garbage is one note a second, not one per line (in the recording and the log).
+    bad: (u64, Option<std::time::Instant>),
 }
 
 impl State {
@@ -62,6 +65,25 @@ impl State {
             checker,
             motion: motion.to_string(),
             controller: cfg.controller,
+            bad: (0, None),
+        }
+    }
+
+    /// Notes a bad request: the first at once, then at most one note a second with the
+    /// count since.
+    fn note_bad(&mut self, answer: &Value) {
+        self.bad.0 += 1;
+        let due = self
+            .bad
+            .1
+            .is_none_or(|t| t.elapsed() >= std::time::Duration::from_secs(1));
+        if due {
+            let what = match self.bad.0 {
+                1 => "(bad request)".to_string(),
+                n => format!("({n} bad requests, the last)"),
+            };
+            self.note(&what, "", answer);
+            self.bad = (0, Some(std::time::Instant::now()));
         }
     }
 
@@ -104,6 +126,9 @@ struct Request {
 /// A reply now, or once a check is done.
 pub(super) enum Answer {
     Now(Value),
+    /// Not a request at all (not JSON, unknown or duplicate keys): its connection waits
+    /// [`super::BAD_REQUEST_PAUSE`] before its next line is read.
+    Bad(Value),
     Later(Pin<Box<dyn Future<Output = Value>>>),
 }
 
@@ -128,8 +153,8 @@ pub(super) fn handle(line: &[u8], state: &Rc<RefCell<State>>) -> Answer {
                 ),
             };
             let answer = error(&why);
-            s.note("(bad request)", "", &answer);
-            return Answer::Now(answer);
+            s.note_bad(&answer);
+            return Answer::Bad(answer);
         }
     };
     if req.file.is_some() {
