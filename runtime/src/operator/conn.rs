@@ -37,6 +37,29 @@ struct Table {
 }
 
 impl Table {
+    /// A slot for a new connection, the quietest closed to make room at `capacity`: its
+    /// task's ends, its id and its closing signal; `None` when every one is busy.
+    fn admit(&mut self, capacity: usize) -> Option<(Conn, u64, Rc<tokio::sync::Notify>)> {
+        if self.slots.len() >= capacity && !self.close_quietest() {
+            return None;
+        }
+        let slot = Slot {
+            id: self.next,
+            active: Rc::new(Cell::new(Instant::now())),
+            busy: Rc::new(Cell::new(false)),
+            close: Rc::new(tokio::sync::Notify::new()),
+        };
+        self.next += 1;
+        let conn = Conn {
+            active: slot.active.clone(),
+            busy: slot.busy.clone(),
+            buffered: self.buffered.clone(),
+        };
+        let found = (conn, slot.id, slot.close.clone());
+        self.slots.push(slot);
+        Some(found)
+    }
+
     /// Closes the connection quiet longest (its last request, or its opening, the oldest;
     /// not the one waiting for a check); false when none may be closed.
     fn close_quietest(&mut self) -> bool {
@@ -84,32 +107,14 @@ pub(super) async fn serve(
                 continue;
             }
         };
-        let mut t = table.borrow_mut();
-        if t.slots.len() >= capacity && !t.close_quietest() {
-            drop(t);
-            // Every connection is new or busy: this one is told so and closed.
+        let Some((conn, id, close)) = table.borrow_mut().admit(capacity) else {
+            // Every connection is busy: this one is told so and closed.
             tokio::task::spawn_local(async move {
                 let (_, mut w) = stream.into_split();
                 let _ = reply(&mut w, &request::error("the socket is full: try again")).await;
             });
             continue;
-        }
-        let now = Instant::now();
-        let slot = Slot {
-            id: t.next,
-            active: Rc::new(Cell::new(now)),
-            busy: Rc::new(Cell::new(false)),
-            close: Rc::new(tokio::sync::Notify::new()),
         };
-        t.next += 1;
-        let conn = Conn {
-            active: slot.active.clone(),
-            busy: slot.busy.clone(),
-            buffered: t.buffered.clone(),
-        };
-        let (id, close) = (slot.id, slot.close.clone());
-        t.slots.push(slot);
-        drop(t);
         let (st, tb) = (state.clone(), table.clone());
         tokio::task::spawn_local(async move {
             tokio::select! {
