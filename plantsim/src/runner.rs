@@ -129,11 +129,11 @@ pub enum RunError {
     /// The plant failed.
     #[error(transparent)]
     Plant(#[from] PlantError),
-    /// The bus failed.
-    #[error("bus: {0}")]
+    /// The bus failed (its error the source: said once by `{:#}`).
+    #[error("bus")]
     Bus(#[from] TransportError),
     /// Writing the ground-truth log failed.
-    #[error("ground-truth log: {0}")]
+    #[error("ground-truth log")]
     Log(#[from] std::io::Error),
 }
 

@@ -131,12 +131,12 @@ pub enum OperatorError {
         need: usize,
     },
     /// Binding, permissions, the runtime.
-    #[error("operator socket {path}: {source}")]
+    #[error("operator socket {path}: {cause}")]
     Io {
         /// The path.
         path: String,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (in the message, not a `source`: said once).
+        cause: std::io::Error,
     },
 }
 
@@ -250,9 +250,9 @@ pub fn start(
     link: Link,
 ) -> Result<Server, OperatorError> {
     let name = path.display().to_string();
-    let io = |source| OperatorError::Io {
+    let io = |cause| OperatorError::Io {
         path: name.clone(),
-        source,
+        cause,
     };
     check_path(path)?;
     let capacity = capacity().map_err(|(free, limit, need)| OperatorError::Descriptors {
@@ -342,4 +342,34 @@ fn check_path(path: &Path) -> Result<(), OperatorError> {
 /// One line on stderr, never a panic.
 fn say(text: &str) {
     let _ = writeln!(std::io::stderr(), "quartet: {text}");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The message with every cause under it, as `{:#}` prints an error chain.
+    fn chain(e: &dyn std::error::Error) -> String {
+        let mut text = e.to_string();
+        let mut s = e.source();
+        while let Some(c) = s {
+            text += &format!(": {c}");
+            s = c.source();
+        }
+        text
+    }
+
+    #[test]
+    fn a_failing_socket_names_its_cause_once() {
+        // Issue 29, finding 15: "Read-only file system (os error 30): Read-only file
+        // system (os error 30)".
+        let e = OperatorError::Io {
+            path: "/ro/ctl.sock".into(),
+            cause: std::io::Error::from_raw_os_error(libc::EROFS),
+        };
+        assert_eq!(
+            chain(&e),
+            "operator socket /ro/ctl.sock: Read-only file system (os error 30)"
+        );
+    }
 }

@@ -51,12 +51,12 @@ pub enum OpenError {
         iface: String,
     },
     /// Anything else the OS refused.
-    #[error("cannot open CAN interface {iface}: {source}")]
+    #[error("cannot open CAN interface {iface}: {cause}")]
     Os {
         /// The name asked for.
         iface: String,
-        /// The OS error.
-        source: io::Error,
+        /// The OS error (in the message, not a `source`: said once).
+        cause: io::Error,
     },
 }
 
@@ -198,9 +198,9 @@ impl SocketCanBus {
                 iface: iface.to_string(),
             });
         }
-        let os = |source| OpenError::Os {
+        let os = |cause| OpenError::Os {
             iface: iface.to_string(),
-            source,
+            cause,
         };
         let sock = CanSocket::open_iface(index).map_err(os)?;
         if let Some(flags) = interface_flags(sock.as_raw_fd(), iface) {
