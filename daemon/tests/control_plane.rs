@@ -2,7 +2,7 @@
 //! whatever other clients do, a checked motion is a safe motion, and the daemon touches no
 //! file it should not. One test per finding; each failed on 2e70867.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
@@ -29,6 +29,17 @@ fn timed(sock: &Path, args: &[&str]) -> (std::process::Output, Duration) {
     let t = Instant::now();
     let o = ctl(sock, args);
     (o, t.elapsed())
+}
+
+/// `bytes` sent on a connection of its own, and the first line that comes back within
+/// `timeout` (empty if none).
+fn first_line(sock: &Path, bytes: &[u8], timeout: Duration) -> String {
+    let mut c = UnixStream::connect(sock).unwrap();
+    c.set_read_timeout(Some(timeout)).unwrap();
+    let _ = c.write_all(bytes);
+    let mut line = String::new();
+    let _ = BufReader::new(&mut c).read_line(&mut line);
+    line
 }
 
 fn stderr(o: &std::process::Output) -> String {
@@ -94,11 +105,7 @@ fn an_idle_and_a_slow_client_are_closed_with_the_reason() {
     );
     assert!(t.elapsed() < Duration::from_secs(5), "{:?}", t.elapsed());
     // Idle: closed after 10 s with a word.
-    let mut idle = UnixStream::connect(&sock).unwrap();
-    idle.set_read_timeout(Some(Duration::from_secs(20)))
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(&mut idle).read_line(&mut line).unwrap();
+    let line = first_line(&sock, b"", Duration::from_secs(20));
     assert!(line.contains("no request for 10 s: closed"), "{line}");
 }
 
@@ -197,12 +204,11 @@ fn a_fifo_blocks_nothing_and_the_daemon_opens_no_path_a_client_names() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("is a FIFO (named pipe), not a regular file"));
     // A client naming a file: refused without a look at it.
-    let mut c = UnixStream::connect(&sock).unwrap();
-    c.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    c.write_all(b"{\"cmd\": \"move\", \"file\": \"/etc/shadow\"}\n")
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(&mut c).read_line(&mut line).unwrap();
+    let line = first_line(
+        &sock,
+        b"{\"cmd\": \"move\", \"file\": \"/etc/shadow\"}\n",
+        Duration::from_secs(5),
+    );
     assert!(
         line.contains("\\\"file\\\" is not read: the daemon opens no path a client names"),
         "{line}"
@@ -398,16 +404,7 @@ fn bounded_reads_refuse_devices_and_files_beyond_their_kind() {
         assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     }
     // A line beyond the request bound is refused as it arrives, not taken into memory.
-    let mut c = UnixStream::connect(&sock).unwrap();
-    c.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    let chunk = vec![b' '; 1 << 20];
-    for _ in 0..9 {
-        if c.write_all(&chunk).is_err() {
-            break;
-        }
-    }
-    let mut line = String::new();
-    let _ = BufReader::new(&mut c).read_line(&mut line);
+    let line = first_line(&sock, &vec![b' '; 9 << 20], Duration::from_secs(10));
     assert!(line.contains("request longer than 8388608 bytes"), "{line}");
     assert!(status(&sock).starts_with("state running"));
 }
@@ -540,12 +537,11 @@ fn duplicate_keys_are_refused_not_the_last_one_taken() {
     let d = dir("dup");
     let sock = d.join("ctl.sock");
     let _p = demo(&sock, &[]);
-    let mut c = UnixStream::connect(&sock).unwrap();
-    c.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    c.write_all(b"{\"cmd\":\"status\",\"cmd\":\"stop\"}\n")
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(&mut c).read_line(&mut line).unwrap();
+    let line = first_line(
+        &sock,
+        b"{\"cmd\":\"status\",\"cmd\":\"stop\"}\n",
+        Duration::from_secs(5),
+    );
     assert!(line.contains("duplicate field `cmd`"), "{line}");
     std::thread::sleep(Duration::from_millis(300));
     assert!(status(&sock).starts_with("state running"));
@@ -571,6 +567,4 @@ fn duplicate_keys_are_refused_not_the_last_one_taken() {
         "{}",
         stderr(&o)
     );
-    let mut rest = String::new();
-    let _ = c.read_to_string(&mut rest);
 }
