@@ -163,6 +163,13 @@ fn address(d: &[u8]) -> Address {
     }
 }
 
+impl Address {
+    /// The index and sub-index an 8-byte SDO frame names (bytes 1–3), whatever its command.
+    pub fn of(frame: &[u8; 8]) -> Address {
+        address(frame)
+    }
+}
+
 fn frame(cmd: u8, at: Address, data: [u8; 4]) -> [u8; 8] {
     let i = at.index.to_le_bytes();
     [cmd, i[0], i[1], at.sub, data[0], data[1], data[2], data[3]]
@@ -221,6 +228,21 @@ impl Request {
 }
 
 impl Response {
+    /// Is this the answer to `req`? The command specifier must be the one that answers it
+    /// (a download's is "downloaded", an upload's "uploaded"; an abort answers either) and
+    /// the index and sub-index its own. An expedited transfer has no toggle bit (only a
+    /// segmented one does, which this module does not speak): an answer of a transfer
+    /// before, or a frame of another client, does not pass as this one's.
+    pub fn answers(&self, req: &Request) -> bool {
+        match (req, self) {
+            (Request::Download { at, .. }, Response::Downloaded { at: a })
+            | (Request::Upload { at }, Response::Uploaded { at: a, .. })
+            | (Request::Download { at, .. }, Response::Abort { at: a, .. })
+            | (Request::Upload { at }, Response::Abort { at: a, .. }) => a == at,
+            _ => false,
+        }
+    }
+
     /// The 8 data bytes.
     pub fn encode(&self) -> [u8; 8] {
         match *self {
@@ -468,5 +490,52 @@ mod tests {
             "block upload"
         );
         assert_eq!(AbortCode(0x1234).meaning(), "unknown abort code");
+    }
+
+    #[test]
+    fn an_answer_is_matched_to_its_request_by_specifier_index_and_sub_index() {
+        let at = Address {
+            index: 0x6060,
+            sub: 0,
+        };
+        let other = Address {
+            index: 0x6061,
+            sub: 0,
+        };
+        let write = Request::Download {
+            at,
+            value: Value::i8(10),
+        };
+        let read = Request::Upload { at };
+        let abort = |at| Response::Abort {
+            at,
+            code: AbortCode::NO_OBJECT,
+        };
+        assert!(Response::Downloaded { at }.answers(&write));
+        assert!(abort(at).answers(&write) && abort(at).answers(&read));
+        assert!(Response::Uploaded {
+            at,
+            value: Value::i8(10)
+        }
+        .answers(&read));
+        // The right address, the wrong specifier: an upload's answer is not a write's.
+        assert!(!Response::Uploaded {
+            at,
+            value: Value::i8(10)
+        }
+        .answers(&write));
+        assert!(!Response::Downloaded { at }.answers(&read));
+        // The right specifier, another object or sub-index.
+        assert!(!Response::Downloaded { at: other }.answers(&write));
+        assert!(!abort(other).answers(&read));
+        let sub1 = Address {
+            index: 0x6060,
+            sub: 1,
+        };
+        assert!(!Response::Uploaded {
+            at: sub1,
+            value: Value::i8(10)
+        }
+        .answers(&read));
     }
 }

@@ -93,7 +93,7 @@ pub enum StartupError {
         code: AbortCode,
     },
     /// No SDO answer.
-    #[error("drive u{drive} (node {node}) did not answer the SDO {what} of {at} within {ms} ms")]
+    #[error("drive u{drive} (node {node}) did not answer the SDO {what} of {at} within {ms} ms{}", stray_note(*stray))]
     Timeout {
         /// Drive 1..4.
         drive: u8,
@@ -105,6 +105,8 @@ pub enum StartupError {
         at: Address,
         /// The wait (ms).
         ms: u128,
+        /// Frames on its response identifier that answered no request of ours, ignored.
+        stray: u32,
     },
     /// A value read back is not the one written.
     #[error("drive u{drive} (node {node}): {at} reads back {got:#x} after writing {wrote:#x}")]
@@ -135,18 +137,30 @@ pub enum StartupError {
     Bus(String),
 }
 
+/// What a timeout adds about the answers that were not this request's.
+fn stray_note(stray: u32) -> String {
+    match stray {
+        0 => String::new(),
+        n => format!(" ({n} frame(s) on its SDO response identifier answered no request of this start-up and were ignored)"),
+    }
+}
+
 fn send(bus: &mut dyn Bus, id: u16, data: &[u8]) -> Result<(), StartupError> {
     let f = CanFrame::new(id as u32, data).expect("a classical frame");
     bus.send(&f).map_err(|e| StartupError::Bus(e.to_string()))
 }
 
-/// One expedited SDO exchange with node `node` (drive `drive`).
+/// One expedited SDO exchange with node `node` (drive `drive`), within `timeout`: only the
+/// answer to this request counts ([`Response::answers`]: specifier, index, sub-index); any
+/// other frame on the node's response identifier (a late answer to an earlier request, a
+/// foreign client's) is counted in `stray` and ignored.
 fn sdo_exchange(
     bus: &mut dyn Bus,
     drive: u8,
     node: u8,
     req: Request,
     timeout: Duration,
+    stray: &mut u32,
 ) -> Result<Response, StartupError> {
     let (what, at) = match req {
         Request::Download { at, .. } => ("write", at),
@@ -164,11 +178,14 @@ fn sdo_exchange(
                 what,
                 at,
                 ms: timeout.as_millis(),
+                stray: *stray,
             });
         }
         match bus.recv(left) {
             Ok(Some(Received::Frame(rx))) if rx.frame.std_id() == Some(answer) => {
-                match Response::decode(rx.frame.data()) {
+                let data = rx.frame.data();
+                match Response::decode(data) {
+                    Ok(r) if !r.answers(&req) => *stray += 1,
                     Ok(Response::Abort { code, .. }) => {
                         return Err(StartupError::Abort {
                             drive,
@@ -179,13 +196,19 @@ fn sdo_exchange(
                         })
                     }
                     Ok(r) => return Ok(r),
-                    Err(e) => {
+                    // A frame this client cannot read at this request's address (a
+                    // segmented upload of a value over 4 bytes) is an unsuitable answer;
+                    // at another address, someone else's.
+                    Err(e)
+                        if <&[u8; 8]>::try_from(data).is_ok_and(|d| sdo::Address::of(d) == at) =>
+                    {
                         return Err(StartupError::Unsuitable {
                             drive,
                             node,
                             why: format!("{e} (answer to {what} of {at})"),
                         })
                     }
+                    Err(_) => *stray += 1,
                 }
             }
             Ok(_) => {}
@@ -200,6 +223,8 @@ struct Client<'a> {
     drive: u8,
     node: u8,
     timeout: Duration,
+    /// Frames on the node's response identifier that answered no request of ours.
+    stray: u32,
 }
 
 impl Client<'_> {
@@ -211,6 +236,7 @@ impl Client<'_> {
             self.node,
             Request::Upload { at },
             self.timeout,
+            &mut self.stray,
         )? {
             Response::Uploaded { value, .. } => Ok(value),
             other => Err(StartupError::Unsuitable {
@@ -229,6 +255,7 @@ impl Client<'_> {
             self.node,
             Request::Download { at, value },
             self.timeout,
+            &mut self.stray,
         )?;
         Ok(())
     }
@@ -302,6 +329,7 @@ fn startup_inner(
             drive,
             node,
             timeout: cfg.sdo_timeout,
+            stray: 0,
         };
         let device_type = c.read(0x1000, 0)?.as_u32();
         if device_type & 0xFFFF != 402 {
@@ -741,6 +769,75 @@ mod tests {
             (plant, node)
         });
         (stop, h)
+    }
+
+    #[test]
+    fn an_sdo_answer_counts_only_for_its_own_request() {
+        // Issue 30: any frame on 0x580 + id was taken as the answer, a late one to an
+        // earlier request or a foreign client's included.
+        let bus = EmbeddedBus::new(1 << 8);
+        let (mut me, mut node) = (bus.node("daemon"), bus.node("drive"));
+        let at = Address {
+            index: 0x1000,
+            sub: 0,
+        };
+        let queue = |node: &mut EmbeddedNode, r: Response| {
+            let f = CanFrame::new(sdo::RESPONSE_BASE as u32 + 5, &r.encode()).unwrap();
+            node.send(&f).unwrap();
+        };
+        // Waiting already: a late answer to a write, the answer to another object's read,
+        // then this read's own.
+        queue(&mut node, Response::Downloaded { at });
+        queue(
+            &mut node,
+            Response::Uploaded {
+                at: Address {
+                    index: 0x1018,
+                    sub: 1,
+                },
+                value: Value::u32(0xBAD),
+            },
+        );
+        queue(
+            &mut node,
+            Response::Uploaded {
+                at,
+                value: Value::u32(0x2_0192),
+            },
+        );
+        let mut stray = 0;
+        let r = sdo_exchange(
+            &mut me,
+            1,
+            5,
+            Request::Upload { at },
+            Duration::from_secs(1),
+            &mut stray,
+        )
+        .unwrap();
+        assert_eq!(
+            r,
+            Response::Uploaded {
+                at,
+                value: Value::u32(0x2_0192)
+            }
+        );
+        assert_eq!(stray, 2);
+        // Only strays: the timeout says so.
+        queue(&mut node, Response::Downloaded { at });
+        let e = sdo_exchange(
+            &mut me,
+            1,
+            5,
+            Request::Upload { at },
+            Duration::from_millis(50),
+            &mut stray,
+        )
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "drive u1 (node 5) did not answer the SDO read of 0x1000:00 within 50 ms (3 frame(s) on its SDO response identifier answered no request of this start-up and were ignored)"
+        );
     }
 
     #[test]
