@@ -232,6 +232,24 @@ pub fn fault_of_emcy(code: u16) -> crate::FaultCode {
     }
 }
 
+/// The name of a mode of operation (0x6060/0x6061, CiA 402 table 34).
+pub fn mode_name(mode: i8) -> &'static str {
+    match mode {
+        0 => "no mode",
+        1 => "profile position",
+        2 => "velocity",
+        3 => "profile velocity",
+        4 => "profile torque",
+        6 => "homing",
+        7 => "interpolated position",
+        8 => "cyclic synchronous position",
+        9 => "cyclic synchronous velocity",
+        10 => "cyclic synchronous torque",
+        m if m < 0 => "manufacturer-specific",
+        _ => "reserved",
+    }
+}
+
 /// What an EMCY error code means (CiA 301 table 21 classes, the codes quartet's emulated
 /// drives send by name).
 pub fn emcy_meaning(code: u16) -> &'static str {

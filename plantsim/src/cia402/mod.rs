@@ -16,7 +16,7 @@ pub mod od;
 use quartet_dbc::busload::frame_bits_exact;
 use quartet_dbc::ds402::{self, emcy_code, Command, State};
 use quartet_dbc::e2e::AliveCounter;
-use quartet_dbc::sdo::{self, AbortCode, Request, Response};
+use quartet_dbc::sdo::{self, AbortCode, Address, Request, Response};
 use quartet_dbc::unwrap::Unwrapper;
 use quartet_dbc::{
     decode, CanFrame, CurrentCommand, CurrentEnable, DriveControl, DriveState, Message, BITRATE,
@@ -108,6 +108,31 @@ impl Cia402Plant {
     /// Node `i` (drive u(i+1)).
     pub fn node(&self, i: usize) -> &Node {
         &self.nodes[i]
+    }
+
+    /// Fault injection: node `id` answers SDO reads of `at` with `value` (a drive that
+    /// reports another mode in 0x6061 than it was asked for, a Fault in 0x6041, an error
+    /// code in 0x603F); false when no node has that id.
+    pub fn misreport(&mut self, id: u8, at: Address, value: u32) -> bool {
+        match self.nodes.iter_mut().find(|n| n.id == id) {
+            Some(n) => {
+                n.misreports.push((at, value));
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Fault injection: node `id` ignores every controlword (a drive that stays in Switch
+    /// on disabled); false when no node has that id.
+    pub fn ignore_controlwords(&mut self, id: u8) -> bool {
+        match self.nodes.iter_mut().find(|n| n.id == id) {
+            Some(n) => {
+                n.deaf = true;
+                true
+            }
+            None => false,
+        }
     }
 
     fn queue(&mut self, frame: CanFrame, ready: f64) {
@@ -238,7 +263,7 @@ impl Cia402Plant {
             Ok(Request::Download { at, value }) => {
                 match self.nodes[i].write(at, value) {
                     Ok(effect) => {
-                        if let Some(cw) = effect.controlword {
+                        if let Some(cw) = effect.controlword.filter(|_| !self.nodes[i].deaf) {
                             let prev = self.nodes[i].controlword_prev;
                             self.nodes[i].controlword_prev = cw;
                             self.fsa(i, Command::from_controlword(cw, prev))?;

@@ -157,6 +157,7 @@ pub const OBJECTS: &[Entry] = &[
     e(0x1A00, 2, "Mapping entry 2", U32, Rw, No, "0x60640020"),
     e(0x1A00, 3, "Mapping entry 3", U32, Rw, No, "0"),
     e(0x1A00, 4, "Mapping entry 4", U32, Rw, No, "0"),
+    e(0x603F, 0, "Error code", U16, Ro, No, "0"),
     e(0x6040, 0, "Controlword", U16, Rw, No, "0"),
     e(0x6041, 0, "Statusword", U16, Ro, Tx, "0"),
     e(0x6060, 0, "Modes of operation", I8, Rw, No, "0"),
@@ -273,6 +274,10 @@ pub struct Node {
     pub interpolation: (u8, i8),
     /// 0x6076 (mN m).
     pub rated_torque_mnm: u32,
+    /// Fault injection: objects this node answers reads of with another value.
+    pub misreports: Vec<(Address, u32)>,
+    /// Fault injection: the node ignores every controlword.
+    pub deaf: bool,
 }
 
 /// What a write changes beyond the dictionary.
@@ -337,6 +342,8 @@ impl Node {
             syncs: 0,
             interpolation: (1, -3),
             rated_torque_mnm: 0,
+            misreports: Vec::new(),
+            deaf: false,
         };
         n.reset(motor, false);
         n
@@ -471,8 +478,12 @@ impl Node {
         counts: &[i64; 4],
     ) -> Result<Value, AbortCode> {
         let e = entry(at)?;
+        if let Some(&(_, v)) = self.misreports.iter().find(|(a, _)| *a == at) {
+            return Ok(Value::new(v, e.ty.size()));
+        }
         let v: u32 = match (at.index, at.sub) {
             (0x1001, 0) => self.error_register as u32,
+            (0x603F, 0) => self.last_error as u32,
             (0x1017, 0) => self.heartbeat_ms as u32,
             (0x1018, 4) => self.id as u32,
             (0x1400, 1) => self.rpdo.cob,

@@ -135,6 +135,29 @@ pub enum StartupError {
     /// The bus failed.
     #[error("the CAN bus: {0}")]
     Bus(String),
+    /// A drive is in Fault at start-up.
+    #[error("drive u{drive} (node {node}) is in Fault at start-up (statusword {status:#06x}): {}", fault_note(*code))]
+    Fault {
+        /// Drive 1..4.
+        drive: u8,
+        /// Its node id.
+        node: u8,
+        /// Its statusword (0x6041).
+        status: u16,
+        /// Its error code (0x603F), when it has one.
+        code: Option<u16>,
+    },
+}
+
+/// What a drive's error code (0x603F) says.
+fn fault_note(code: Option<u16>) -> String {
+    match code {
+        Some(c) => format!(
+            "error code 0x603F = {c:#06x} ({}); clear its cause (a safe torque off input, a latched fault) before the start-up",
+            ds402::emcy_meaning(c)
+        ),
+        None => "it has no error code 0x603F to say why".into(),
+    }
 }
 
 /// What a timeout adds about the answers that were not this request's.
@@ -354,6 +377,27 @@ fn startup_inner(
             });
         }
         c.set(0x6060, 0, Value::i8(10))?;
+        // The mode it runs in, not the one asked for (CiA 402 6.2.2: 0x6061 follows 0x6060
+        // once the drive has switched; canopen's BaseNode402 waits for it too).
+        let t_mode = Instant::now();
+        loop {
+            let shown = c.read(0x6061, 0)?.as_i32() as i8;
+            if shown == 10 {
+                break;
+            }
+            if t_mode.elapsed() >= cfg.sdo_timeout {
+                return Err(StartupError::Unsuitable {
+                    drive,
+                    node,
+                    why: format!(
+                        "modes of operation display 0x6061 = {shown} ({}) {} ms after 0x6060 = 10 was written: it does not run in cyclic synchronous torque",
+                        ds402::mode_name(shown),
+                        cfg.sdo_timeout.as_millis()
+                    ),
+                });
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
         // The shared RPDO: disable, unmap, map this drive's slot, enable.
         c.write(0x1400, 1, Value::u32(0x8000_0000 | SHARED_RPDO as u32))?;
         c.set(0x1600, 0, Value::u8(0))?;
@@ -404,6 +448,22 @@ fn startup_inner(
                     "position encoder resolution 0x608F is {} increments per {} motor revolution(s); the robot description has {want} counts per revolution (4 × drives.encoder_lines)",
                     resolution.0, resolution.1
                 ),
+            });
+        }
+        // A drive in Fault now (its STO input low, a fault latched before the start-up) is
+        // named with its error code, not left to the enable timeout.
+        let status = c.read(0x6041, 0)?.as_u32() as u16;
+        if ds402::State::from_statusword(status) == Some(ds402::State::Fault) {
+            let code = match c.read(0x603F, 0) {
+                Ok(v) => Some(v.as_u32() as u16),
+                Err(StartupError::Abort { .. }) => None,
+                Err(e) => return Err(e),
+            };
+            return Err(StartupError::Fault {
+                drive,
+                node,
+                status,
+                code,
             });
         }
         info[i] = DriveInfo {
@@ -748,6 +808,18 @@ mod tests {
         Arc<AtomicBool>,
         std::thread::JoinHandle<(Cia402Plant, EmbeddedNode)>,
     ) {
+        drives_faulty(bus, ids, |_| {})
+    }
+
+    /// The same, with faults injected into the nodes by `fault` before they start.
+    fn drives_faulty(
+        bus: &EmbeddedBus,
+        ids: [u8; 4],
+        fault: impl FnOnce(&mut Cia402Plant),
+    ) -> (
+        Arc<AtomicBool>,
+        std::thread::JoinHandle<(Cia402Plant, EmbeddedNode)>,
+    ) {
         let mut node = bus.node("drives");
         let core = PlantCore::new(
             &Description::default_robot(),
@@ -756,6 +828,7 @@ mod tests {
         )
         .unwrap();
         let mut plant = Cia402Plant::new(core, ids).unwrap();
+        fault(&mut plant);
         let stop = Arc::new(AtomicBool::new(false));
         let s2 = stop.clone();
         let h = std::thread::spawn(move || {
@@ -904,6 +977,45 @@ mod tests {
             .collect();
         let info = parse_drive_info(&all).unwrap();
         assert_eq!(info.map(|i| i.encoder_resolution), [(0, 0); 4]);
+    }
+
+    #[test]
+    fn a_drive_that_shows_another_mode_or_is_in_fault_at_start_up_is_named() {
+        // Issue 30, D5: a drive that took 0x6060 = 10 but showed 8 in 0x6061 was enabled
+        // and commanded in torque; a drive in Fault at start-up (a safety input low) met
+        // only "not every drive enabled in time".
+        let ids = [10, 20, 30, 40];
+        let at = |index| Address { index, sub: 0 };
+        let bus = EmbeddedBus::new(1 << 12);
+        let mut me = bus.node("daemon");
+        let (stop, h) = drives_faulty(&bus, ids, |p| {
+            assert!(p.misreport(20, at(0x6061), 8));
+        });
+        let t = Instant::now();
+        let e = startup(&mut me, &cfg(ids)).unwrap_err();
+        stop.store(true, Ordering::Relaxed);
+        h.join().unwrap();
+        assert_eq!(
+            e.to_string(),
+            "drive u2 (node 20): modes of operation display 0x6061 = 8 (cyclic synchronous position) 500 ms after 0x6060 = 10 was written: it does not run in cyclic synchronous torque"
+        );
+        assert!(
+            t.elapsed() >= Duration::from_millis(500),
+            "it waited for the display"
+        );
+        let bus = EmbeddedBus::new(1 << 12);
+        let mut me = bus.node("daemon");
+        let (stop, h) = drives_faulty(&bus, ids, |p| {
+            assert!(p.misreport(30, at(0x6041), 0x0008));
+            assert!(p.misreport(30, at(0x603F), 0x5441));
+        });
+        let e = startup(&mut me, &cfg(ids)).unwrap_err();
+        stop.store(true, Ordering::Relaxed);
+        h.join().unwrap();
+        assert_eq!(
+            e.to_string(),
+            "drive u3 (node 30) is in Fault at start-up (statusword 0x0008): error code 0x603F = 0x5441 (device hardware); clear its cause (a safe torque off input, a latched fault) before the start-up"
+        );
     }
 
     #[test]
