@@ -155,8 +155,14 @@ pub enum Reason {
     /// The recording failed (a full disk, an I/O error) and `record.on_failure` is
     /// `safe-stop`: a rig without its record is a rig without its evidence.
     RecordingFailed,
-    /// Not every drive reported Enabled in time.
-    EnableTimeout,
+    /// Not every drive reported Enabled in time: which ones (bit i for drive i + 1; 0 when
+    /// not known), and each one's last CiA 402 statusword (0x6041) when its profile has one.
+    EnableTimeout {
+        /// Drives not enabled, bit i for drive i + 1.
+        drives: u8,
+        /// Their statuswords (CiA 402), by drive.
+        statuswords: [Option<u16>; 4],
+    },
     /// The controller failed.
     ControllerError,
     /// The CAN controller went bus-off: nothing sent arrives.
@@ -314,7 +320,29 @@ impl Reason {
             Reason::RecordingFailed => {
                 "the recording failed (record.on_failure = \"safe-stop\")".into()
             }
-            Reason::EnableTimeout => "not every drive enabled in time".into(),
+            Reason::EnableTimeout {
+                drives,
+                statuswords,
+            } => {
+                let mut s = String::from("not every drive enabled in time");
+                let named: Vec<String> = (0..4)
+                    .filter(|i| drives & (1 << i) != 0)
+                    .map(|i| match statuswords[i] {
+                        Some(w) => format!(
+                            "drive {} stuck in {} (statusword {w:#06x})",
+                            i + 1,
+                            quartet_dbc::ds402::State::from_statusword(w)
+                                .map_or("a state the statusword does not name", |st| st.name())
+                        ),
+                        None => format!("drive {} not enabled", i + 1),
+                    })
+                    .collect();
+                if !named.is_empty() {
+                    s += ": ";
+                    s += &named.join("; ");
+                }
+                s
+            }
             Reason::ControllerError => "controller failed".into(),
             Reason::BusOff => "the CAN controller is bus-off".into(),
             Reason::StopRequested => "stop requested".into(),

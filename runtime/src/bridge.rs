@@ -697,6 +697,22 @@ impl Bridge {
         rec.x_ref = x_ref.into();
         rec.x_est = self.est.pose().into();
         rec.xdot_est = self.est.velocity().into();
+        // While enabling, the drives not yet enabled and the state each is in: what the
+        // enable timeout names if nothing else explains it.
+        if self.state == SafetyState::Enabling {
+            let not_ready = (0..4)
+                .filter(|&i| {
+                    let d = &self.drives[i];
+                    !(d.fresh && d.status[0] && d.started)
+                })
+                .fold(0u8, |m, i| m | 1 << i);
+            if not_ready != 0 {
+                enabling_trouble.get_or_insert(Reason::EnableTimeout {
+                    drives: not_ready,
+                    statuswords: std::array::from_fn(|i| self.drives[i].statusword),
+                });
+            }
+        }
         // The supervisor's decision before the controller runs.
         let inputs = Inputs {
             trigger,

@@ -143,7 +143,10 @@ pub fn before_control(
             } else if inp.state_age_s > enable_timeout_s {
                 d.go(
                     SafetyState::SafeStop,
-                    inp.enabling_trouble.unwrap_or(Reason::EnableTimeout),
+                    inp.enabling_trouble.unwrap_or(Reason::EnableTimeout {
+                        drives: 0,
+                        statuswords: [None; 4],
+                    }),
                 );
             } else if inp.state_cycles % ENABLE_RETRY_CYCLES == ENABLE_RETRY_CYCLES - 1 {
                 d.action = Action::ClearFaultAndEnable;
@@ -300,7 +303,11 @@ mod tests {
             },
             TIMEOUT_S,
         );
-        assert_eq!(d.transitions, one(SafeStop, Reason::EnableTimeout));
+        let unnamed = Reason::EnableTimeout {
+            drives: 0,
+            statuswords: [None; 4],
+        };
+        assert_eq!(d.transitions, one(SafeStop, unnamed));
         // Exactly at the timeout it still waits.
         let at = Inputs {
             state_age_s: TIMEOUT_S,

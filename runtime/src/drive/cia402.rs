@@ -634,6 +634,7 @@ impl DriveProfile for Cia402 {
                 let state = State::from_statusword(status);
                 self.states[i] = state;
                 let v = &mut drives[i];
+                v.statusword = Some(status);
                 if !v.started {
                     v.counts = pos as i64;
                     v.started = true;
@@ -1055,6 +1056,7 @@ mod tests {
         max: u64,
         reboot: Option<(u64, u8)>,
         keep: impl Fn(u64, &CanFrame) -> bool,
+        after_startup: impl FnOnce(&mut Cia402Plant),
     ) -> (crate::safety::Reason, u64) {
         use crate::bridge::Bridge;
         use crate::config::DaemonConfig;
@@ -1070,6 +1072,7 @@ mod tests {
         let (profile, _) = startup(&mut me, &cfg(ids)).unwrap();
         stop.store(true, Ordering::Relaxed);
         let (mut plant, mut node) = h.join().unwrap();
+        after_startup(&mut plant);
         let cfg_d = DaemonConfig {
             controller: quartet_control::ControllerKind::PsdProjection,
             ..DaemonConfig::default()
@@ -1110,11 +1113,43 @@ mod tests {
     }
 
     #[test]
+    fn a_drive_that_ignores_shutdown_is_named_with_its_state_at_the_enable_timeout() {
+        // Issue 30, D4: a node that ignored Shutdown got 0x06 seven times, then "safe-stop:
+        // not every drive enabled in time", naming nobody.
+        use crate::safety::Reason;
+        let (why, k) = run_until_safe_stop(
+            3000,
+            None,
+            |_, _| true,
+            |p| {
+                assert!(p.ignore_controlwords(4));
+            },
+        );
+        assert_eq!(
+            why,
+            Reason::EnableTimeout {
+                drives: 0b1000,
+                statuswords: [Some(0x0237), Some(0x0237), Some(0x0237), Some(0x0240)],
+            },
+            "at cycle {k}"
+        );
+        assert_eq!(
+            why.describe(),
+            "not every drive enabled in time: drive 4 stuck in switch on disabled (statusword 0x0240)"
+        );
+        assert!(
+            (500..=502).contains(&k),
+            "at the 0.5 s enable timeout: cycle {k}"
+        );
+    }
+
+    #[test]
     fn a_drive_whose_heartbeat_stops_or_that_reboots_means_safe_stop_naming_it() {
         use crate::safety::Reason;
         // Drive u2's heartbeats lost from cycle 1000 on, its TPDOs still arriving: its
         // last heartbeat came at most 100 cycles before; 300 silent cycles are tolerated.
-        let (why, k) = run_until_safe_stop(3000, None, |k, f| !(k >= 1000 && f.id() == 0x702));
+        let (why, k) =
+            run_until_safe_stop(3000, None, |k, f| !(k >= 1000 && f.id() == 0x702), |_| {});
         let Reason::HeartbeatLost { drive: 2, ms } = why else {
             panic!("{why:?} at cycle {k}")
         };
@@ -1126,7 +1161,7 @@ mod tests {
         );
         // Drive u3 resets at cycle 800: its boot-up message stops the run in the cycle it
         // arrives, before its missing TPDOs would.
-        let (why, k) = run_until_safe_stop(3000, Some((800, 3)), |_, _| true);
+        let (why, k) = run_until_safe_stop(3000, Some((800, 3)), |_, _| true, |_| {});
         assert_eq!(why, Reason::DriveRebooted { drive: 3 });
         assert_eq!(k, 801, "the cycle after the reset");
         assert_eq!(

@@ -38,6 +38,8 @@ pub struct DriveView {
     /// The last emergency message (CiA 301 EMCY: error code, error register); None until
     /// one arrives and after an error reset (code 0).
     pub emergency: Option<(u16, u8)>,
+    /// CiA 402: the last statusword (0x6041) its TPDO carried; None for other profiles.
+    pub statusword: Option<u16>,
 }
 
 /// A drive's trouble that is neither a fault it reports nor missing feedback.
@@ -66,6 +68,7 @@ impl Default for DriveView {
             started: false,
             alarm: None,
             emergency: None,
+            statusword: None,
         }
     }
 }
