@@ -128,8 +128,21 @@ pub(super) async fn serve(
         // connections could make it the quietest.
         tokio::task::yield_now().await;
     }
+    // A move being checked is cancelled, and its client told so before the end (at most
+    // END_GRACE): a client that asked is answered, also when the daemon is ending.
     state.borrow().shutdown();
+    let waiting = async {
+        while table.borrow().slots.iter().any(|s| s.busy.get()) {
+            tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+        }
+        // Its reply written.
+        tokio::task::yield_now().await;
+    };
+    let _ = tokio::time::timeout(END_GRACE, waiting).await;
 }
+
+/// How long the end waits for the answer of a move being checked.
+const END_GRACE: std::time::Duration = std::time::Duration::from_millis(500);
 
 /// A connection's task.
 struct Conn {
