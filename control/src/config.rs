@@ -373,9 +373,10 @@ impl ControlConfig {
 /// λ²I)⁻¹Ψᵀ e, whose gain is at most max σ/(σ² + λ²) = 1/(2λ) over Ψ's singular values σ.
 /// The error stacked over a horizon of N samples of one encoder count δ each (at the end of
 /// a proximal link) is √N·δ, so one count of noise asks at most √N·δ/(2λ) of force: it must
-/// not be more than one drive's current limit gives at the end of its link, F. So
-/// λ ≥ √N·δ/(2F): below it the GPC answers the encoders' quantisation with saturated
-/// currents. The incremental form's λ weighs Δh the same way.
+/// not be more than one drive's current limit (the drives' own, the robot description's)
+/// gives at the end of its link, F. So λ ≥ √N·δ/(2F): below it the GPC answers the
+/// encoders' quantisation with more than the drives can give at all. The incremental
+/// form's λ weighs Δh the same way.
 ///
 /// **Disturbance estimate** (incremental GPC). Its update d ← d + (T/τ)·ε, with the
 /// measurement a period late, has the characteristic z² − z + T/τ: stable for T/τ < 1; with
@@ -397,7 +398,7 @@ pub struct StabilityBounds {
 }
 
 impl StabilityBounds {
-    /// The bounds on `robot` (the nominal one, its current limit the loop's) at `period_s`,
+    /// The bounds on `robot` (the nominal one, with the drives' own current limit) at `period_s`,
     /// μ over a 5 × 5 grid of the central workspace (x, y ∈ [0.2, 0.3] m, ψ = 90°).
     pub fn new(robot: &quartet_model::Robot, period_s: f64) -> Self {
         let (mut mu_max, mut mu_min) = (0.0_f64, f64::INFINITY);
@@ -454,7 +455,7 @@ impl StabilityBounds {
 
 impl ControlConfig {
     /// [`Self::validate`], then the gains within what keeps the loop stable on `robot` (the
-    /// nominal one, with the loop's current limit) at `period_s` ([`StabilityBounds`]):
+    /// nominal one) at `period_s` ([`StabilityBounds`]):
     /// what the daemon checks before anything reaches the drives.
     pub fn validate_for(
         &self,

@@ -418,14 +418,15 @@ impl DaemonConfig {
     }
 
     /// [`Self::validate`], then what depends on the robot: the controller gains within what
-    /// keeps the loop stable on its nominal model with the loop's current limit at this
-    /// period ([`quartet_control::config::StabilityBounds`]). What `run`, `demo` and
+    /// keeps the loop stable on its nominal model at this period ([`quartet_control::config::StabilityBounds`]). What `run`, `demo` and
     /// `check-config` check before anything reaches the drives.
     pub fn validate_for(&self, desc: &quartet_model::Description) -> Result<(), ConfigError> {
         self.validate()?;
-        let mut model = Robot::nominal(desc);
-        model.drive.current_limit = model.drive.current_limit.min(self.safety.current_limit_a);
-        self.control().validate_for(&model, self.period_s())
+        // The drives' own current limit (the robot description's), not the loop's
+        // `safety.current_limit_a`: a loop limited below the drives (the constrained GPC's
+        // runs) clips or plans within it, and the bounds are about what the drives can do.
+        self.control()
+            .validate_for(&Robot::nominal(desc), self.period_s())
     }
 
     /// Checks every value, naming the key of the first that cannot work.
@@ -723,9 +724,7 @@ mod tests {
             "gpc.lambda_abs must be in [8.687e-6, 1] m/N: below √N δ/(2F) for gpc.horizon = 20 one encoder count of noise asks more than a drive's current limit, got 1e-9"
         );
         // The bounds themselves: the default gains well inside them.
-        let mut model = Robot::nominal(&robot);
-        model.drive.current_limit = 6.0;
-        let b = quartet_control::config::StabilityBounds::new(&model, 1e-3);
+        let b = quartet_control::config::StabilityBounds::new(&Robot::nominal(&robot), 1e-3);
         assert!(b.mu_min > 10.0 && b.mu_max < 100.0, "{b:?}");
         let psd = DaemonConfig::default().psd;
         assert!(psd.kd_nm_s_per_rad < 0.1 * b.kd_max, "{b:?}");

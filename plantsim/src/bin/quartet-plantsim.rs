@@ -76,7 +76,8 @@ struct Args {
     /// Time from a command's arrival to the feedback being ready (µs).
     #[arg(long, default_value_t = 100.0)]
     processing_delay_us: f64,
-    /// Command watchdog (ms).
+    /// Command watchdog (ms) of the native profile; CiA 402 nodes have their own, each its
+    /// RPDO event timer 0x1400:05 (off while 0).
     #[arg(long, default_value_t = 20.0)]
     watchdog_ms: f64,
     /// Probability that a frame to the drives is lost (overrides the plan).

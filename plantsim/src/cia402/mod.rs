@@ -8,8 +8,9 @@
 //! Inside, the front-end speaks quartet.dbc to the plant: a SYNC becomes the native
 //! `CurrentCommand` (target torque ‰ × rated torque → current), the native feedback becomes
 //! each node's TPDO, state changes of the state machine become `DriveControl` requests, and
-//! the plant's faults become EMCY frames and the Fault state. The RPDO event timer is the
-//! plant's command watchdog.
+//! the plant's faults become EMCY frames and the Fault state. Each node's RPDO event timer
+//! (0x1400:05) is its own deadline, armed by its first RPDO and off while 0 (CiA 301
+//! 7.2.2.2.4): the plant's shared command watchdog of the native profile is off here.
 
 pub mod od;
 
@@ -77,8 +78,10 @@ pub use quartet_dbc::cia402::check_node_ids;
 
 impl Cia402Plant {
     /// Nodes `node_ids` (drive u1..u4, each 1..=127, distinct) in front of `core`.
-    pub fn new(core: PlantCore, node_ids: [u8; 4]) -> Result<Self, String> {
+    pub fn new(mut core: PlantCore, node_ids: [u8; 4]) -> Result<Self, String> {
         check_node_ids(&node_ids)?;
+        // One deadline per node (its 0x1400:05), not the plant's one for all four.
+        core.set_watchdog_s(f64::INFINITY);
         let m = *core.motor();
         Ok(Cia402Plant {
             nodes: std::array::from_fn(|i| Node::new(node_ids[i], i, &m)),
@@ -227,7 +230,7 @@ impl Cia402Plant {
                 let keep_app = cs == 130;
                 self.nodes[i].reset(&m, keep_app);
                 self.boot_up(i, t);
-                self.core.set_watchdog_s(self.nodes[i].watchdog_s());
+                self.rpdo_at[i] = None; // its deadline disarmed until its next RPDO
                 return Ok(());
             }
             _ => return Ok(()),
@@ -267,9 +270,6 @@ impl Cia402Plant {
                             let prev = self.nodes[i].controlword_prev;
                             self.nodes[i].controlword_prev = cw;
                             self.fsa(i, Command::from_controlword(cw, prev))?;
-                        }
-                        if effect.watchdog {
-                            self.core.set_watchdog_s(self.nodes[i].watchdog_s());
                         }
                         if at.index == 0x1017 {
                             // A new heartbeat time counts from now.
@@ -348,9 +348,9 @@ impl Cia402Plant {
         }
     }
 
-    /// The RPDO deadline: an enabled node whose RPDO has not come for its event time faults
-    /// (EMCY 0x8250), whether or not SYNC still comes. (Without SYNC the plant's command
-    /// watchdog, set to the same time, trips it too.)
+    /// The RPDO deadline, node by node: an enabled node whose RPDO has not come for its own
+    /// event time faults (EMCY 0x8250), whether or not SYNC still comes; a node whose timer
+    /// is 0 is not monitored, and none is before its first RPDO.
     fn monitor_rpdo_deadline(&mut self) {
         let t = self.core.time();
         for i in 0..4 {

@@ -285,8 +285,6 @@ pub struct Node {
 pub struct Effect {
     /// A controlword to hand to the state machine.
     pub controlword: Option<u16>,
-    /// The RPDO event timer changed: the plant's watchdog follows.
-    pub watchdog: bool,
 }
 
 fn parse_default(text: &str, id: u8) -> i64 {
@@ -382,10 +380,10 @@ impl Node {
         self.rated_torque_mnm = (motor.kt * motor.continuous_current * 1000.0).round() as u32;
     }
 
-    /// The plant's watchdog for the RPDO event timer (s): off (0) stands for an hour.
+    /// Its RPDO deadline (s): the event timer 0x1400:05; infinite while it is 0 (off).
     pub fn watchdog_s(&self) -> f64 {
         if self.rpdo.event_timer_ms == 0 {
-            3600.0
+            f64::INFINITY
         } else {
             self.rpdo.event_timer_ms as f64 * 1e-3
         }
@@ -526,10 +524,7 @@ impl Node {
             (0x1017, 0) => self.heartbeat_ms = u as u16,
             (0x1400, 1) => self.rpdo.cob = check_cob(self.rpdo.cob, u)?,
             (0x1400, 2) => self.rpdo.ttype = check_ttype(u)?,
-            (0x1400, 5) => {
-                self.rpdo.event_timer_ms = u as u16;
-                effect.watchdog = true;
-            }
+            (0x1400, 5) => self.rpdo.event_timer_ms = u as u16,
             (0x1600, 0) => self.rpdo.n = check_count(&self.rpdo, u)?,
             (0x1600, s) => self.rpdo.map[s as usize - 1] = check_entry(&self.rpdo, u, Map::Rx)?,
             (0x1800, 1) => self.tpdo.cob = check_cob(self.tpdo.cob, u)?,

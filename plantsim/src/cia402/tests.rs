@@ -490,3 +490,67 @@ fn the_rpdo_deadline_trips_while_sync_goes_on() {
         "fault"
     );
 }
+
+/// The nodes that sent an RPDO-timeout EMCY (0x8250) among `out`.
+fn rpdo_timeouts(out: &[CanFrame]) -> Vec<u32> {
+    out.iter()
+        .filter(|f| (0x81..=0xFF).contains(&f.id()) && f.data()[..2] == 0x8250u16.to_le_bytes())
+        .map(|f| f.id() - 0x80)
+        .collect()
+}
+
+#[test]
+fn each_node_keeps_its_own_rpdo_deadline() {
+    // Issue 30, D1: one watchdog for all four, set by whichever node's 0x1400:05 was
+    // written last, and armed at power-up although 0x1400:05 read 0: a node at 1000 ms
+    // tripped at 30 ms because another's 30 ms was written after it, and a node with its
+    // timer off faulted when SYNC stopped.
+    let ids = [1, 2, 3, 4];
+    let (mut p, _) = plant(ids);
+    start(&mut p, ids);
+    write(&mut p, 1, 0x1400, 5, Value::u16(1000)).unwrap();
+    write(&mut p, 2, 0x1400, 5, Value::u16(1000)).unwrap();
+    write(&mut p, 4, 0x1400, 5, Value::u16(0)).unwrap();
+    write(&mut p, 3, 0x1400, 5, Value::u16(30)).unwrap(); // last written
+    assert_eq!(read(&mut p, 4, 0x1400, 5).unwrap().as_u32(), 0);
+    let sync = CanFrame::new(0x80, &[]).unwrap();
+    for _ in 0..10 {
+        send(&mut p, &torques([0; 4])); // the mechanism at rest: node 4 holds it for seconds
+        send(&mut p, &sync);
+    }
+    // The master falls silent: at 100 ms only node 3 (30 ms) has faulted …
+    let mut out = vec![];
+    let t0 = p.time();
+    p.advance_to(t0 + 0.1).unwrap();
+    p.take_due(f64::INFINITY, &mut out);
+    assert_eq!(rpdo_timeouts(&out), [3]);
+    // … at 1.1 s nodes 1 and 2 (1000 ms) too; node 4 (off) never, not after 5 s.
+    out.clear();
+    p.advance_to(t0 + 1.1).unwrap();
+    p.take_due(f64::INFINITY, &mut out);
+    let mut late = rpdo_timeouts(&out);
+    late.sort();
+    assert_eq!(late, [1, 2]);
+    out.clear();
+    p.advance_to(t0 + 5.0).unwrap();
+    p.take_due(f64::INFINITY, &mut out);
+    assert_eq!(rpdo_timeouts(&out), Vec::<u32>::new());
+    assert_eq!(
+        read(&mut p, 4, 0x6041, 0).unwrap().as_u32() & 0x6F,
+        0x27,
+        "node 4 still enabled"
+    );
+}
+
+#[test]
+fn a_node_is_not_monitored_before_its_first_rpdo() {
+    // Powered up and enabled without a single RPDO: nothing trips, whatever the timer.
+    let ids = [1, 2, 3, 4];
+    let (mut p, _) = plant(ids);
+    start(&mut p, ids);
+    let mut out = vec![];
+    let t0 = p.time();
+    p.advance_to(t0 + 1.0).unwrap();
+    p.take_due(f64::INFINITY, &mut out);
+    assert_eq!(rpdo_timeouts(&out), Vec::<u32>::new());
+}
