@@ -523,12 +523,12 @@ impl Node {
         match (at.index, at.sub) {
             (0x1017, 0) => self.heartbeat_ms = u as u16,
             (0x1400, 1) => self.rpdo.cob = check_cob(self.rpdo.cob, u)?,
-            (0x1400, 2) => self.rpdo.ttype = check_ttype(u)?,
+            (0x1400, 2) => self.rpdo.ttype = check_ttype(u, Map::Rx)?,
             (0x1400, 5) => self.rpdo.event_timer_ms = u as u16,
             (0x1600, 0) => self.rpdo.n = check_count(&self.rpdo, u)?,
             (0x1600, s) => self.rpdo.map[s as usize - 1] = check_entry(&self.rpdo, u, Map::Rx)?,
             (0x1800, 1) => self.tpdo.cob = check_cob(self.tpdo.cob, u)?,
-            (0x1800, 2) => self.tpdo.ttype = check_ttype(u)?,
+            (0x1800, 2) => self.tpdo.ttype = check_ttype(u, Map::Tx)?,
             (0x1A00, 0) => self.tpdo.n = check_count(&self.tpdo, u)?,
             (0x1A00, s) => self.tpdo.map[s as usize - 1] = check_entry(&self.tpdo, u, Map::Tx)?,
             (0x6040, 0) => effect.controlword = Some(u as u16),
@@ -555,10 +555,30 @@ impl Node {
 }
 
 /// A COB-ID write: while the PDO is valid only bit 31 may change (CiA 301 §7.5.2.35).
+/// The CAN-IDs CiA 301 (7.3.5, restricted CAN-IDs) keeps from any configurable
+/// communication object: NMT, SYNC/EMCY and TIME neighbours, the SDO and NMT error control
+/// ranges. A PDO there could speak for another node (a boot-up for node 20 from node 30).
+pub fn restricted_can_id(id: u32) -> bool {
+    matches!(
+        id,
+        0x000
+            | 0x001..=0x07F
+            | 0x101..=0x180
+            | 0x581..=0x5FF
+            | 0x601..=0x67F
+            | 0x6E0..=0x6FF
+            | 0x701..=0x77F
+            | 0x780..=0x7FF
+    )
+}
+
 fn check_cob(old: u32, new: u32) -> Result<u32, AbortCode> {
     let valid = old & 0x8000_0000 == 0;
     if new & 0x2000_0000 != 0 || new & 0x1FFF_F800 != 0 {
         return Err(AbortCode::INVALID_VALUE); // extended ids are not supported
+    }
+    if restricted_can_id(new & 0x7FF) {
+        return Err(AbortCode::INVALID_VALUE);
     }
     if valid && new & 0x8000_0000 == 0 && (new & 0x7FF) != (old & 0x7FF) {
         return Err(AbortCode::INVALID_VALUE);
@@ -566,10 +586,15 @@ fn check_cob(old: u32, new: u32) -> Result<u32, AbortCode> {
     Ok(new & 0xC000_07FF)
 }
 
-fn check_ttype(u: u32) -> Result<u8, AbortCode> {
-    match u {
-        1..=240 => Ok(u as u8),
-        _ => Err(AbortCode::INVALID_VALUE), // acyclic and event-driven: not implemented
+/// A transmission type (0x1400:02, 0x1800:02): synchronous, every 1..=240 SYNCs; for the
+/// RPDO also 254 and 255 (event-driven, CiA 301 7.2.2.2.3: its own default), whose target
+/// the node, in cyclic synchronous torque, applies at the next SYNC as every target.
+/// Refused (0x06090030): 0 (acyclic synchronous), 241..=251 (reserved), 252/253 (RTR
+/// only), and an event-driven TPDO (not implemented: the nodes send theirs on SYNC).
+fn check_ttype(u: u32, dir: Map) -> Result<u8, AbortCode> {
+    match (u, dir) {
+        (1..=240, _) | (254 | 255, Map::Rx) => Ok(u as u8),
+        _ => Err(AbortCode::INVALID_VALUE),
     }
 }
 

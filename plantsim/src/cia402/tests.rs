@@ -554,3 +554,88 @@ fn a_node_is_not_monitored_before_its_first_rpdo() {
     p.take_due(f64::INFINITY, &mut out);
     assert_eq!(rpdo_timeouts(&out), Vec::<u32>::new());
 }
+
+#[test]
+fn transmission_types_and_cob_ids_as_cia_301_allows_them() {
+    // Issue 30, D2: 255, the RPDO's own default, was refused on write (only 1..=240), so
+    // canopen's rpdo.read(); rpdo.save() failed with 0x06090030 after disabling the RPDO.
+    // D3: restricted COB-IDs were accepted (node 30 sent a boot-up for node 20).
+    let ids = [10, 20, 30, 40];
+    let (mut p, _) = plant(ids);
+    assert_eq!(read(&mut p, 10, 0x1400, 2).unwrap().as_u32(), 255);
+    for t in [255, 254, 1, 240] {
+        assert_eq!(
+            write(&mut p, 10, 0x1400, 2, Value::u8(t)),
+            Ok(()),
+            "RPDO type {t}"
+        );
+        assert_eq!(read(&mut p, 10, 0x1400, 2).unwrap().as_u32(), t as u32);
+    }
+    for t in [0, 241, 252, 253] {
+        assert_eq!(
+            write(&mut p, 10, 0x1400, 2, Value::u8(t)),
+            Err(AbortCode::INVALID_VALUE),
+            "RPDO type {t}"
+        );
+    }
+    assert_eq!(
+        write(&mut p, 10, 0x1800, 2, Value::u8(255)),
+        Err(AbortCode::INVALID_VALUE),
+        "an event-driven TPDO: not implemented, refused"
+    );
+    // Restricted CAN-IDs, for the RPDO and the TPDO alike (disabled, then enabled).
+    for id in [
+        0x000, 0x001, 0x07F, 0x101, 0x180, 0x581, 0x5FF, 0x601, 0x67F, 0x6E0, 0x6FF, 0x701, 0x714,
+        0x77F, 0x780, 0x7FF,
+    ] {
+        for (index, node) in [(0x1400, 30), (0x1800, 30)] {
+            assert_eq!(
+                write(&mut p, node, index, 1, Value::u32(0x8000_0000 | id)),
+                Err(AbortCode::INVALID_VALUE),
+                "{index:#x} COB-ID {id:#x}"
+            );
+        }
+    }
+    // What is left is allowed: a PDO's own range, moved to another node's free slot.
+    assert_eq!(
+        write(&mut p, 30, 0x1800, 1, Value::u32(0x8000_0000 | 0x281)),
+        Ok(())
+    );
+    assert_eq!(write(&mut p, 30, 0x1800, 1, Value::u32(0x281)), Ok(()));
+    assert_eq!(AbortCode::INVALID_VALUE.0, 0x0609_0030);
+}
+
+#[test]
+fn a_pdo_read_then_saved_back_round_trips_on_every_node() {
+    // What canopen's node.pdo.read(); node.pdo.save() does, on the objects the EDS names:
+    // each parameter and mapping read; then the PDO disabled, the count 0, the entries,
+    // the count, the transmission type, the event timer (RPDO), the COB-ID enabled again.
+    let ids = [127, 1, 64, 2];
+    let (mut p, _) = plant(ids);
+    for &id in &ids {
+        for (param, map) in [(0x1400u16, 0x1600u16), (0x1800, 0x1A00)] {
+            let cob = read(&mut p, id, param, 1).unwrap().as_u32();
+            let ttype = read(&mut p, id, param, 2).unwrap().as_u32() as u8;
+            let n = read(&mut p, id, map, 0).unwrap().as_u32() as u8;
+            let entries: Vec<u32> = (1..=4)
+                .map(|k| read(&mut p, id, map, k).unwrap().as_u32())
+                .collect();
+            let timer = (param == 0x1400).then(|| read(&mut p, id, param, 5).unwrap().as_u32());
+            write(&mut p, id, param, 1, Value::u32(cob | 0x8000_0000)).unwrap();
+            write(&mut p, id, map, 0, Value::u8(0)).unwrap();
+            for (k, e) in entries.iter().enumerate() {
+                write(&mut p, id, map, k as u8 + 1, Value::u32(*e)).unwrap();
+            }
+            write(&mut p, id, map, 0, Value::u8(n)).unwrap();
+            write(&mut p, id, param, 2, Value::u8(ttype))
+                .unwrap_or_else(|c| panic!("node {id} {param:#x}:02 = {ttype}: {c}"));
+            if let Some(t) = timer {
+                write(&mut p, id, param, 5, Value::u16(t as u16)).unwrap();
+            }
+            write(&mut p, id, param, 1, Value::u32(cob)).unwrap();
+            assert_eq!(read(&mut p, id, param, 1).unwrap().as_u32(), cob);
+            assert_eq!(read(&mut p, id, param, 2).unwrap().as_u32(), ttype as u32);
+            assert_eq!(read(&mut p, id, map, 0).unwrap().as_u32(), n as u32);
+        }
+    }
+}
