@@ -53,6 +53,8 @@ pub struct Cia402Stats {
     pub syncs: u64,
     /// RPDOs taken.
     pub rpdos: u64,
+    /// RPDOs not processed: shorter than their mapping.
+    pub short_rpdos: u64,
     /// EMCY frames sent.
     pub emcys: u64,
 }
@@ -75,6 +77,19 @@ pub struct Cia402Plant {
 }
 
 pub use quartet_dbc::cia402::check_node_ids;
+
+/// The error register 0x1001 bits an EMCY error code sets (CiA 301 7.5.2.2): generic
+/// (bit 0) always, and current (1), voltage (2), temperature (3) or communication (4, the
+/// 0x81xx and 0x82xx codes: an RPDO timeout, a heartbeat lost) by the code's class.
+pub fn error_register_bits(code: u16) -> u8 {
+    0x01 | match code >> 12 {
+        0x2 => 0x02,
+        0x3 => 0x04,
+        0x4 => 0x08,
+        0x8 if matches!(code >> 8, 0x81 | 0x82) => 0x10,
+        _ => 0,
+    }
+}
 
 impl Cia402Plant {
     /// Nodes `node_ids` (drive u1..u4, each 1..=127, distinct) in front of `core`.
@@ -158,13 +173,10 @@ impl Cia402Plant {
     /// The state machine of node `i` takes `cmd`; the plant follows (enable, disable, clear).
     fn fsa(&mut self, i: usize, cmd: Option<Command>) -> Result<(), PlantError> {
         let before = self.nodes[i].state;
-        let after = ds402::drive_transition(before, cmd, true);
-        let after = if after == State::QuickStopActive {
-            // The quick stop of a torque drive is immediate: zero torque, then disabled.
-            State::SwitchOnDisabled
-        } else {
-            after
-        };
+        // Quick stop active is a state of its own (zero torque: a torque drive's quick stop
+        // is immediate), left by Enable operation (16) or Disable voltage (12): as with
+        // quick stop option code 6, it stays there until told.
+        let after = ds402::drive_transition(before, cmd, false);
         self.nodes[i].state = after;
         use quartet_dbc::Request as R;
         match (
@@ -193,7 +205,7 @@ impl Cia402Plant {
         self.stats.emcys += 1;
     }
 
-    /// A plant fault puts the node in Fault with an EMCY.
+    /// A plant fault puts the node in Fault with an EMCY (and its error register's bits).
     fn follow_plant_faults(&mut self) {
         for i in 0..4 {
             let native = self.core.drive_state(i as u8 + 1);
@@ -205,7 +217,7 @@ impl Cia402Plant {
             {
                 self.nodes[i].state = State::Fault;
                 let code = emcy_code(self.core.fault_code(i as u8 + 1));
-                self.nodes[i].error_register |= 0x01 | if code >> 12 == 2 { 0x02 } else { 0 };
+                self.nodes[i].error_register |= error_register_bits(code);
                 self.nodes[i].last_error = code;
                 self.emcy(i, code);
             }
@@ -337,13 +349,13 @@ impl Cia402Plant {
     fn rpdo(&mut self, id: u16, data: &[u8]) {
         let t = self.core.time();
         for (n, at) in self.nodes.iter_mut().zip(&mut self.rpdo_at) {
-            if n.nmt == Nmt::Operational
-                && n.rpdo_valid()
-                && n.rpdo_cob() == id
-                && n.take_rpdo(data)
-            {
-                self.stats.rpdos += 1;
-                *at = Some(t);
+            if n.nmt == Nmt::Operational && n.rpdo_valid() && n.rpdo_cob() == id {
+                if n.take_rpdo(data) {
+                    self.stats.rpdos += 1;
+                    *at = Some(t);
+                } else {
+                    self.stats.short_rpdos += 1;
+                }
             }
         }
     }

@@ -391,7 +391,14 @@ impl Node {
 
     /// The statusword: the state's bits, remote, warning at the error register.
     pub fn statusword(&self) -> u16 {
-        self.state.statusword_bits() | sw::REMOTE
+        // Bit 12 in the cyclic synchronous modes: the drive follows the target (CiA 402
+        // 6.3.2, "target torque ignored" when 0).
+        let following = if self.state == State::OperationEnabled && self.mode == 10 {
+            1 << 12
+        } else {
+            0
+        };
+        self.state.statusword_bits() | sw::REMOTE | following
     }
 
     /// The RPDO is valid (COB-ID bit 31 clear).
@@ -421,6 +428,8 @@ impl Node {
     }
 
     /// Applies an RPDO's bytes through the mapping; false when too short.
+    /// An RPDO shorter than its mapping is not processed (false; counted by the caller). No
+    /// EMCY 0x8210 is sent for it (optional in CiA 301): at 1 kHz it would be a flood.
     pub fn take_rpdo(&mut self, data: &[u8]) -> bool {
         let mut bit = 0usize;
         let mut torque = None;

@@ -245,8 +245,8 @@ fn started_drives_follow_the_shared_rpdo_and_answer_every_sync() {
     for id in ids {
         assert_eq!(
             read(&mut p, id, 0x6041, 0).unwrap().as_u32(),
-            0x0237,
-            "operation enabled, remote"
+            0x1237,
+            "operation enabled, remote, following the target (CST)"
         );
     }
     let mut last = vec![];
@@ -261,7 +261,7 @@ fn started_drives_follow_the_shared_rpdo_and_answer_every_sync() {
     assert_eq!(tpdo.len(), 4, "{last:?}");
     for f in &tpdo {
         assert_eq!(f.len(), 6);
-        assert_eq!(u16::from_le_bytes([f.data()[0], f.data()[1]]), 0x0237);
+        assert_eq!(u16::from_le_bytes([f.data()[0], f.data()[1]]), 0x1237);
     }
     // 500 ‰ of the rated torque is half the continuous current (2 A): 1 A in the winding.
     let core = p.core();
@@ -302,16 +302,16 @@ fn a_silent_master_trips_the_event_timer_and_a_fault_reset_clears_it() {
     assert_eq!(
         emcy,
         (1..=4)
-            .map(|n| (0x80 + n, 0x8250, 0x01))
+            .map(|n| (0x80 + n, 0x8250, 0x11))
             .collect::<Vec<_>>(),
-        "RPDO timeout, generic error"
+        "RPDO timeout: error register generic and communication (bits 0, 4)"
     );
     assert_eq!(
         read(&mut p, 3, 0x6041, 0).unwrap().as_u32(),
         0x0208,
         "fault"
     );
-    assert_eq!(read(&mut p, 3, 0x1001, 0).unwrap().as_u32(), 0x01);
+    assert_eq!(read(&mut p, 3, 0x1001, 0).unwrap().as_u32(), 0x11);
     // Fault reset (rising edge of bit 7): switch on disabled, an EMCY "error reset".
     write(&mut p, 3, 0x6040, 0, Value::u16(0x0000)).unwrap();
     let f = CanFrame::new(
@@ -638,4 +638,43 @@ fn a_pdo_read_then_saved_back_round_trips_on_every_node() {
             assert_eq!(read(&mut p, id, map, 0).unwrap().as_u32(), n as u32);
         }
     }
+}
+
+#[test]
+fn quick_stop_active_is_a_state_of_its_own_with_its_ways_out() {
+    // Issue 30, D6: the node went straight to Switch on disabled, so canopen's
+    // BaseNode402 `state = 'QUICK STOP ACTIVE'` timed out.
+    let ids = [1, 2, 3, 4];
+    let (mut p, _) = plant(ids);
+    start(&mut p, ids);
+    let sw = |p: &mut Cia402Plant| read(p, 2, 0x6041, 0).unwrap().as_u32();
+    write(&mut p, 2, 0x6040, 0, Value::u16(0x0002)).unwrap(); // quick stop (11)
+    assert_eq!(
+        sw(&mut p),
+        0x0217,
+        "quick stop active, voltage enabled, remote"
+    );
+    for _ in 0..100 {
+        send(&mut p, &torques([300; 4]));
+        send(&mut p, &CanFrame::new(0x80, &[]).unwrap());
+    }
+    assert_eq!(sw(&mut p), 0x0217, "it stays, at zero torque");
+    assert_eq!(p.core().drive_state(2), quartet_dbc::DriveState::Disabled);
+    write(&mut p, 2, 0x6040, 0, Value::u16(0x000F)).unwrap(); // enable operation (16)
+    assert_eq!(sw(&mut p), 0x1237, "operation enabled again");
+    write(&mut p, 2, 0x6040, 0, Value::u16(0x0002)).unwrap();
+    write(&mut p, 2, 0x6040, 0, Value::u16(0x0000)).unwrap(); // disable voltage (12)
+    assert_eq!(sw(&mut p), 0x0240, "switch on disabled");
+}
+
+#[test]
+fn emcy_error_registers_name_the_class() {
+    use super::error_register_bits as bits;
+    assert_eq!(bits(0x8250), 0x11, "RPDO timeout: generic, communication");
+    assert_eq!(bits(0x8130), 0x11, "heartbeat: generic, communication");
+    assert_eq!(bits(0x2310), 0x03, "current");
+    assert_eq!(bits(0x3220), 0x05, "voltage");
+    assert_eq!(bits(0x4310), 0x09, "temperature");
+    assert_eq!(bits(0x8611), 0x01, "following error: generic only");
+    assert_eq!(bits(0x7305), 0x01);
 }

@@ -1129,7 +1129,7 @@ mod tests {
             why,
             Reason::EnableTimeout {
                 drives: 0b1000,
-                statuswords: [Some(0x0237), Some(0x0237), Some(0x0237), Some(0x0240)],
+                statuswords: [Some(0x1237), Some(0x1237), Some(0x1237), Some(0x0240)],
             },
             "at cycle {k}"
         );
