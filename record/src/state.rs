@@ -329,7 +329,7 @@ impl Reason {
                     .filter(|i| drives & (1 << i) != 0)
                     .map(|i| match statuswords[i] {
                         Some(w) => format!(
-                            "drive {} stuck in {} (statusword {w:#06x})",
+                            "drive {} in {} (statusword {w:#06x})",
                             i + 1,
                             quartet_dbc::ds402::State::from_statusword(w)
                                 .map_or("a state the statusword does not name", |st| st.name())

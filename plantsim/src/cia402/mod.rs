@@ -141,6 +141,17 @@ impl Cia402Plant {
         }
     }
 
+    /// Fault injection ends: node `id` hears controlwords again.
+    pub fn hear_controlwords(&mut self, id: u8) -> bool {
+        match self.nodes.iter_mut().find(|n| n.id == id) {
+            Some(n) => {
+                n.deaf = false;
+                true
+            }
+            None => false,
+        }
+    }
+
     /// Fault injection: node `id` ignores every controlword (a drive that stays in Switch
     /// on disabled); false when no node has that id.
     pub fn ignore_controlwords(&mut self, id: u8) -> bool {

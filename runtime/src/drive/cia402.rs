@@ -722,8 +722,16 @@ impl DriveProfile for Cia402 {
     /// One step of the state machine per drive and statusword: the next controlword is
     /// written once the TPDO shows the previous one took effect (an SDO server takes one
     /// request at a time).
+    ///
+    /// The last step, Enable operation, waits until every drive is Switched on, then goes to
+    /// all four in the same batch: the drives start to follow their targets in the same SYNC
+    /// period, never one axis a period before the others.
     fn enabling(&mut self) -> Frames {
         let mut out = Frames::new();
+        let all_switched_on = self
+            .states
+            .iter()
+            .all(|s| matches!(s, Some(State::SwitchedOn) | Some(State::OperationEnabled)));
         for i in 0..4 {
             let Some(state) = self.states[i] else {
                 continue; // no TPDO yet
@@ -731,6 +739,9 @@ impl DriveProfile for Cia402 {
             let Some(cmd) = ds402::towards_enabled(state) else {
                 continue;
             };
+            if cmd == Command::EnableOperation && !all_switched_on {
+                continue; // the others are not there yet
+            }
             match &mut self.step[i] {
                 Some((sent_in, waited)) if *sent_in == state && *waited < STEP_RETRY_CYCLES => {
                     *waited += 1;
@@ -1058,6 +1069,20 @@ mod tests {
         keep: impl Fn(u64, &CanFrame) -> bool,
         after_startup: impl FnOnce(&mut Cia402Plant),
     ) -> (crate::safety::Reason, u64) {
+        run_with(max, reboot, keep, after_startup, |_, _| {}, |_| false).0
+    }
+
+    /// The loop of [`run_until_safe_stop`] with a hook on the plant before each cycle
+    /// (`each`), every frame the daemon sends seen by `sent` (cycle, frame), until a
+    /// safe-stop or until `done(bridge)`: the reason and cycle of the safe-stop, if any.
+    fn run_with(
+        max: u64,
+        reboot: Option<(u64, u8)>,
+        keep: impl Fn(u64, &CanFrame) -> bool,
+        after_startup: impl FnOnce(&mut Cia402Plant),
+        mut each: impl FnMut(u64, &mut Cia402Plant),
+        done: impl Fn(&crate::bridge::Bridge) -> bool,
+    ) -> ((crate::safety::Reason, u64), Vec<(u64, CanFrame)>) {
         use crate::bridge::Bridge;
         use crate::config::DaemonConfig;
         use crate::safety::SafetyState;
@@ -1082,11 +1107,16 @@ mod tests {
         let mut bridge =
             Bridge::with_profile(&cfg_d, Robot::nominal(&desc), Trajectory::fig7(), profile);
         let mut out = Vec::new();
+        let mut wire = Vec::new();
         for k in 0..max {
+            each(k, &mut plant);
             let now = 1_000_000_000 + k * 1_000_000;
             bridge.cycle(now, &mut me, None, &mut |_| {});
             if bridge.state() == SafetyState::SafeStop {
-                return (bridge.reason(), k);
+                return ((bridge.reason(), k), wire);
+            }
+            if done(&bridge) {
+                return ((bridge.reason(), k), wire);
             }
             if reboot.is_some_and(|(at, _)| at == k) {
                 // The node resets as after a power glitch: boot-up, pre-operational.
@@ -1096,6 +1126,7 @@ mod tests {
                     .unwrap();
             }
             while let Some(Received::Frame(rx)) = node.recv(Duration::ZERO).unwrap() {
+                wire.push((k, rx.frame));
                 let sync = plant.handle(&rx.frame).unwrap();
                 plant.take_due(f64::INFINITY, &mut out);
                 if sync {
@@ -1113,6 +1144,36 @@ mod tests {
     }
 
     #[test]
+    fn all_four_drives_are_enabled_in_the_same_sync_period() {
+        // Issue 30: axes that start one SYNC apart. Drive u2 deaf to controlwords for its
+        // first 40 cycles: the others wait in Switched on, then Enable operation goes to
+        // all four in one cycle's batch.
+        use crate::safety::SafetyState;
+        let ((why, k), wire) = run_with(
+            2000,
+            None,
+            |_, _| true,
+            |p| assert!(p.ignore_controlwords(2)),
+            |k, p| {
+                if k == 40 {
+                    p.hear_controlwords(2);
+                }
+            },
+            |b| b.state() == SafetyState::Running,
+        );
+        assert!(k < 1000, "running at cycle {k} ({why:?})");
+        let enables: Vec<(u64, u32)> = wire
+            .iter()
+            .filter(|(_, f)| (0x601..=0x604).contains(&f.id()))
+            .filter(|(_, f)| f.data()[..4] == [0x2B, 0x40, 0x60, 0x00] && f.data()[4] == 0x0F)
+            .map(|(k, f)| (*k, f.id()))
+            .collect();
+        assert_eq!(enables.len(), 4, "{enables:?}");
+        assert!(enables.iter().all(|e| e.0 == enables[0].0), "{enables:?}");
+        assert!(enables[0].0 > 40, "after drive u2 caught up: {enables:?}");
+    }
+
+    #[test]
     fn a_drive_that_ignores_shutdown_is_named_with_its_state_at_the_enable_timeout() {
         // Issue 30, D4: a node that ignored Shutdown got 0x06 seven times, then "safe-stop:
         // not every drive enabled in time", naming nobody.
@@ -1125,17 +1186,18 @@ mod tests {
                 assert!(p.ignore_controlwords(4));
             },
         );
+        // The others wait for it in Switched on (all four are enabled together).
         assert_eq!(
             why,
             Reason::EnableTimeout {
-                drives: 0b1000,
-                statuswords: [Some(0x1237), Some(0x1237), Some(0x1237), Some(0x0240)],
+                drives: 0b1111,
+                statuswords: [Some(0x0233), Some(0x0233), Some(0x0233), Some(0x0240)],
             },
             "at cycle {k}"
         );
         assert_eq!(
             why.describe(),
-            "not every drive enabled in time: drive 4 stuck in switch on disabled (statusword 0x0240)"
+            "not every drive enabled in time: drive 1 in switched on (statusword 0x0233); drive 2 in switched on (statusword 0x0233); drive 3 in switched on (statusword 0x0233); drive 4 in switch on disabled (statusword 0x0240)"
         );
         assert!(
             (500..=502).contains(&k),
