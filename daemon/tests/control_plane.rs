@@ -463,20 +463,27 @@ fn recordings_are_created_exclusively() {
     // Finding 12: two runs with one --record both said "recording …" and one file existed;
     // --record through a dangling link created its target; --force overwrote X.partial.
     let d = dir("excl");
-    let q = |args: &[&str]| {
-        quartet_testkit::run_program(env!("CARGO_BIN_EXE_quartet"), args, Duration::from_secs(60))
+    // A short lockstep demo recording to `rec`, `more` flags after.
+    let record_to = |rec: &Path, more: &[&str]| {
+        let mut args = vec![
+            "demo",
+            "--lockstep",
+            "--duration",
+            "0.2",
+            "--record",
+            s(rec),
+        ];
+        args.extend_from_slice(more);
+        quartet_testkit::run_program(
+            env!("CARGO_BIN_EXE_quartet"),
+            &args,
+            Duration::from_secs(60),
+        )
     };
     let link = d.join("link.mcap");
     let target = d.join("elsewhere.mcap");
     std::os::unix::fs::symlink(&target, &link).unwrap();
-    let o = q(&[
-        "demo",
-        "--lockstep",
-        "--duration",
-        "0.2",
-        "--record",
-        s(&link),
-    ]);
+    let o = record_to(&link, &[]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("exists: it is never overwritten"),
@@ -488,15 +495,7 @@ fn recordings_are_created_exclusively() {
     std::fs::write(&rec, "an earlier run").unwrap();
     let partial = d.join("run.mcap.partial");
     std::fs::write(&partial, "another run's partial").unwrap();
-    let o = q(&[
-        "demo",
-        "--lockstep",
-        "--duration",
-        "0.2",
-        "--record",
-        s(&rec),
-        "--force",
-    ]);
+    let o = record_to(&rec, &["--force"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert_eq!(
         std::fs::read_to_string(&partial).unwrap(),

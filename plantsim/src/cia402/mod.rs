@@ -132,36 +132,23 @@ impl Cia402Plant {
     /// reports another mode in 0x6061 than it was asked for, a Fault in 0x6041, an error
     /// code in 0x603F); false when no node has that id.
     pub fn misreport(&mut self, id: u8, at: Address, value: u32) -> bool {
-        match self.nodes.iter_mut().find(|n| n.id == id) {
-            Some(n) => {
-                n.misreports.push((at, value));
-                true
-            }
-            None => false,
-        }
+        self.with_node(id, |n| n.misreports.push((at, value)))
     }
 
     /// Fault injection ends: node `id` hears controlwords again.
     pub fn hear_controlwords(&mut self, id: u8) -> bool {
-        match self.nodes.iter_mut().find(|n| n.id == id) {
-            Some(n) => {
-                n.deaf = false;
-                true
-            }
-            None => false,
-        }
+        self.with_node(id, |n| n.deaf = false)
     }
 
     /// Fault injection: node `id` ignores every controlword (a drive that stays in Switch
     /// on disabled); false when no node has that id.
     pub fn ignore_controlwords(&mut self, id: u8) -> bool {
-        match self.nodes.iter_mut().find(|n| n.id == id) {
-            Some(n) => {
-                n.deaf = true;
-                true
-            }
-            None => false,
-        }
+        self.with_node(id, |n| n.deaf = true)
+    }
+
+    /// `f` on node `id`; false when no node has that id.
+    fn with_node(&mut self, id: u8, f: impl FnOnce(&mut Node)) -> bool {
+        self.nodes.iter_mut().find(|n| n.id == id).map(f).is_some()
     }
 
     fn queue(&mut self, frame: CanFrame, ready: f64) {
