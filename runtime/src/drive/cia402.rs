@@ -135,8 +135,8 @@ pub enum StartupError {
     /// The bus failed.
     #[error("the CAN bus: {0}")]
     Bus(String),
-    /// A drive is in Fault at start-up.
-    #[error("drive u{drive} (node {node}) is in Fault at start-up (statusword {status:#06x}): {}", fault_note(*code))]
+    /// A drive is in Fault at start-up, and a fault reset does not clear it.
+    #[error("drive u{drive} (node {node}) is in Fault at start-up and stays there after a fault reset (statusword {status:#06x}): {}", fault_note(*code))]
     Fault {
         /// Drive 1..4.
         drive: u8,
@@ -450,10 +450,22 @@ fn startup_inner(
                 ),
             });
         }
-        // A drive in Fault now (its STO input low, a fault latched before the start-up) is
-        // named with its error code, not left to the enable timeout.
-        let status = c.read(0x6041, 0)?.as_u32() as u16;
-        if ds402::State::from_statusword(status) == Some(ds402::State::Fault) {
+        // A drive in Fault now: a fault latched before (a dead master's RPDO timeout) is
+        // cleared by a fault reset (a rising edge of controlword bit 7); one whose cause is
+        // still there (its safe torque off input low) stays in Fault and is named with its
+        // error code, not left to the enable timeout.
+        let mut status = c.read(0x6041, 0)?.as_u32() as u16;
+        let in_fault = |s: u16| ds402::State::from_statusword(s) == Some(ds402::State::Fault);
+        if in_fault(status) {
+            c.write(0x6040, 0, Value::u16(0x0000))?;
+            c.write(0x6040, 0, Value::u16(0x0080))?;
+            let t_reset = Instant::now();
+            while in_fault(status) && t_reset.elapsed() < cfg.sdo_timeout {
+                std::thread::sleep(Duration::from_millis(10));
+                status = c.read(0x6041, 0)?.as_u32() as u16;
+            }
+        }
+        if in_fault(status) {
             let code = match c.read(0x603F, 0) {
                 Ok(v) => Some(v.as_u32() as u16),
                 Err(StartupError::Abort { .. }) => None,
@@ -1026,7 +1038,7 @@ mod tests {
         h.join().unwrap();
         assert_eq!(
             e.to_string(),
-            "drive u3 (node 30) is in Fault at start-up (statusword 0x0008): error code 0x603F = 0x5441 (device hardware); clear its cause (a safe torque off input, a latched fault) before the start-up"
+            "drive u3 (node 30) is in Fault at start-up and stays there after a fault reset (statusword 0x0008): error code 0x603F = 0x5441 (device hardware); clear its cause (a safe torque off input, a latched fault) before the start-up"
         );
     }
 
