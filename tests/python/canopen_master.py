@@ -6,7 +6,10 @@ value's size per its data type, constants equal to the EDS defaults), remaps TPD
 canopen's own procedure (statusword, torque actual, position actual), sets a heartbeat,
 walks the CiA 402 state machine to Operation enabled, then commands a target torque
 through RPDO1 and sends SYNC: every SYNC answers with the TPDO, the torque actual follows
-the target, and the heartbeats come at their period of the drives' (lockstep) time.
+the target, and the heartbeats come at their period of the drives' (lockstep) time. Then
+quick stop active and back. Before that, canopen's pdo.read(); pdo.save() on every node,
+and a restricted COB-ID refused. (The per-node RPDO deadline is tested in process:
+plantsim/src/cia402/tests.rs; here the lockstep plant's time stands still without SYNC.)
 
 Usage: canopen_master.py IFACE EDS
 Prints 'canopen master check: N objects read, S SYNCs; P passed, F failed'."""
@@ -69,6 +72,29 @@ def main():
         except canopen.SdoAbortedError as e:
             check(e.code == 0x06090030, f"mode 9: abort {e.code:#010x}")
         node.sdo["Modes of operation"].raw = 10
+        # canopen's own read-then-save of every PDO round-trips on every node (issue 30, D2:
+        # the RPDO's transmission type 255, its own default, was refused on write).
+        for nid in (1, 2, 3, 4):
+            other = node
+            if nid != 1:
+                other = canopen.RemoteNode(nid, eds)
+                other.sdo.RESPONSE_TIMEOUT = 5.0
+                net.add_node(other)
+            why = ""
+            try:
+                other.pdo.read()
+                other.pdo.save()
+            except canopen.SdoAbortedError as e:
+                why = f": abort {e.code:#010x}"
+            check(why == "", f"node {nid}: pdo.read(); pdo.save(){why}")
+            ttype = other.sdo[0x1400][2].raw
+            check(ttype == 255, f"node {nid}: RPDO1 transmission type {ttype} after the save")
+        # A COB-ID CiA 301 restricts (node 2's heartbeat, 0x702) is refused (D3).
+        try:
+            node.sdo[0x1800][1].raw = 0x80000000 | 0x702
+            check(False, "a TPDO on 0x702 (node 2's heartbeat) was accepted")
+        except canopen.SdoAbortedError as e:
+            check(e.code == 0x06090030, f"restricted COB-ID: abort {e.code:#010x}")
         # TPDO1 remapped by canopen's own save procedure.
         node.tpdo.read()
         node.rpdo.read()
@@ -110,6 +136,14 @@ def main():
         # In lockstep the drives' time is the SYNCs': 300 ms of it, a heartbeat every 100 ms.
         beats = seen.count(5)
         check(2 <= beats <= 4, f"{beats} heartbeats 'operational' in 300 SYNCs at 100 ms")
+        check(sw & 0x1000, f"statusword bit 12 in cyclic synchronous torque: {sw:#06x}")
+        # Quick stop active, a state of its own, and its way back (D6).
+        node.sdo["Controlword"].raw = 0x02
+        sw = node.sdo["Statusword"].raw
+        check(sw & 0x6F == 0x07, f"quick stop active: statusword {sw:#06x}")
+        node.sdo["Controlword"].raw = 0x0F
+        sw = node.sdo["Statusword"].raw
+        check(sw & 0x6F == 0x27, f"operation enabled again after the quick stop: {sw:#06x}")
         node.sdo["Controlword"].raw = 0x00
         node.nmt.state = "PRE-OPERATIONAL"
         check.finish(f"canopen master check: {n} objects read, {syncs} SYNCs")
