@@ -361,6 +361,22 @@ impl Cia402Plant {
     /// The RPDO deadline, node by node: an enabled node whose RPDO has not come for its own
     /// event time faults (EMCY 0x8250), whether or not SYNC still comes; a node whose timer
     /// is 0 is not monitored, and none is before its first RPDO.
+    /// The earliest deadline of an enabled, monitored node that has not tripped yet (s).
+    fn next_rpdo_deadline(&self) -> Option<f64> {
+        let t = self.core.time();
+        (0..4)
+            .filter_map(|i| {
+                let n = &self.nodes[i];
+                let armed = n.nmt == Nmt::Operational
+                    && n.rpdo.event_timer_ms > 0
+                    && n.state == State::OperationEnabled;
+                let at = self.rpdo_at[i].filter(|_| armed)?;
+                Some(at + n.watchdog_s())
+            })
+            .filter(|d| *d > t + 1e-12)
+            .min_by(f64::total_cmp)
+    }
+
     fn monitor_rpdo_deadline(&mut self) {
         let t = self.core.time();
         for i in 0..4 {
@@ -457,6 +473,13 @@ impl Emulation for Cia402Plant {
     }
 
     fn advance_to(&mut self, t_end: f64) -> Result<(), PlantError> {
+        // To each node's RPDO deadline first, if it falls inside: the fault comes at its
+        // time, not at the end of a longer step (an idle tick of the lockstep runner).
+        while let Some(d) = self.next_rpdo_deadline().filter(|d| *d < t_end) {
+            self.core.advance_to(d)?;
+            self.monitor_rpdo_deadline();
+            self.follow_plant_faults(); // its EMCY at that time too
+        }
         self.core.advance_to(t_end)?;
         self.monitor_rpdo_deadline();
         self.follow_plant_faults();
