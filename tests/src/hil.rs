@@ -149,8 +149,12 @@ pub fn assert_every_watchdog_tripped_in_20_ms(truth: &str) -> (f64, f64, f64) {
     for tr in &trips {
         let since = tr.since_last_command_ms.unwrap();
         let zero = tr.current_zero_after_ms.expect("current reaches zero");
+        // 20 ± 2 ms, the ground truth's times in whole periods summed as floats (22 comes
+        // out as 22.00000000000002). A CiA 402 node's deadline runs from its last RPDO
+        // (CiA 301): when the daemon dies between an RPDO and its SYNC, that RPDO was never
+        // applied, and the trip comes a period after the last command applied: 22.
         assert!(
-            (18.0..=22.0).contains(&since),
+            (18.0 - 1e-9..=22.0 + 1e-9).contains(&since),
             "drive {}: tripped {since} ms after its last command",
             tr.drive
         );
