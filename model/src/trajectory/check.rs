@@ -294,18 +294,10 @@ pub fn within_conditioning(a: &Matrix3x4<f64>, limits: &Limits) -> Result<(), Ex
 /// Checks the whole trajectory from t = 0 to its end: its duration, every segment's length
 /// and orientation, every sample (one per period), and the peaks of short segments.
 pub fn check(robot: &Robot, traj: &Trajectory, limits: &Limits) -> Result<Report, Violation> {
-    match check_cancellable(robot, traj, limits, &AtomicBool::new(false)) {
-        Ok(r) => Ok(r),
-        Err(CheckError::Violation(v)) => Err(v),
-        Err(CheckError::Cancelled { .. }) => Err(Violation {
-            t_s: 0.0,
-            pose: traj.start(),
-            exceeded: Exceeded::TooLong {
-                duration_s: traj.end_time(),
-                limit_s: limits.max_duration_s,
-            },
-        }), // not reached: nobody sets the flag
-    }
+    check_cancellable(robot, traj, limits, &AtomicBool::new(false)).map_err(|e| match e {
+        CheckError::Violation(v) => v,
+        CheckError::Cancelled { .. } => unreachable!("a flag nobody else holds is never set"),
+    })
 }
 
 /// Why a cancellable check ended without a report.
