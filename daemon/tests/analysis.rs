@@ -643,6 +643,69 @@ fn analyze_out_replaces_what_an_earlier_analysis_wrote_and_nothing_else() {
 /// the native feedback frames' identifiers (0x181..0x184) but no CRC, and were counted as
 /// CRC errors against quartet.dbc before.
 #[test]
+fn the_kernels_sync_asked_of_a_bus_without_a_kernel_falls_back_to_the_loops_with_a_warning() {
+    // The embedded bus has no broadcast manager: the run goes on with the loop's SYNC after
+    // every RPDO, as with sync = "loop", and says so at start and in its table.
+    let d = tmp("kernel-sync-fallback");
+    let cfg = d.join("kernel.toml");
+    std::fs::write(&cfg, "[drives]\nprofile = \"cia402\"\nsync = \"kernel\"\n").unwrap();
+    let rec = d.join("fallback.mcap");
+    let o = quartet(&[
+        "demo",
+        "--lockstep",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--duration",
+        "1",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{err}");
+    let warning = "drives.sync = \"kernel\": embedded:daemon has no kernel to send frames on its clock; the loop sends the SYNC";
+    assert_eq!(
+        err.matches(warning).count(),
+        2,
+        "said at start and in the table: {err}"
+    );
+    assert!(err.contains("feedback missing [0, 0, 0, 0]"), "{err}");
+    assert!(!err.contains("phase to kernel SYNC"), "{err}");
+    let r = read(
+        &rec,
+        ReadOptions {
+            keep_frames: true,
+            progress: false,
+        },
+    )
+    .unwrap();
+    // Every cycle sent the RPDO and then the SYNC …
+    let mut per_cycle = std::collections::BTreeMap::<u64, Vec<u32>>::new();
+    for f in r.frames.iter().filter(|f| f.dir == Dir::Tx) {
+        per_cycle.entry(f.k).or_default().push(f.frame.id());
+    }
+    let cyclic: Vec<_> = per_cycle
+        .values()
+        .map(|ids| {
+            ids.iter()
+                .filter(|i| matches!(**i, 0x200 | 0x080))
+                .copied()
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert!(cyclic.len() > 1000, "{}", cyclic.len());
+    let odd: Vec<_> = per_cycle
+        .iter()
+        .zip(&cyclic)
+        .filter(|(_, c)| *c != &[0x200, 0x080])
+        .map(|((k, ids), _)| (*k, ids.clone()))
+        .collect();
+    // … but the last, which disables the drives and ends the PDOs (NMT pre-operational).
+    let last = *per_cycle.keys().last().unwrap();
+    assert_eq!(odd, [(last, vec![0x601, 0x602, 0x603, 0x604, 0x000])]);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
 fn a_cia402_recording_is_analysed_against_its_own_wire() {
     let dir = tmp("cia402");
     let rec = dir.join("cia402.mcap");

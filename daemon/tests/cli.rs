@@ -268,6 +268,11 @@ fn check_config_prints_the_effective_configuration_or_names_the_bad_key() {
             "[psd]\nki_nm_per_rad_s = -1\n",
             "psd.ki_nm_per_rad_s must be zero or positive, got -1",
         ),
+        (
+            "[drives]\nsync = \"kernel\"\n",
+            "drives.sync must be \"loop\" unless drives.profile = \"cia402\" (quartet's own drives have no SYNC), got \"kernel\"",
+        ),
+        ("[drives]\nsync = \"bcm\"\n", "unknown variant `bcm`"),
     ] {
         std::fs::write(&good, text).unwrap();
         assert_one_line_error(&quartet(&["check-config", good.to_str().unwrap()]), needle);

@@ -284,6 +284,30 @@ impl Bridge {
         &self.traj
     }
 
+    /// Hands the profile's cyclic frame (CiA 402: the SYNC) to the kernel of `bus`, every
+    /// period from now (`drives.sync = "kernel"`). `Ok(false)`: the profile has none. On an
+    /// error the loop goes on sending it. Not real-time safe: before the loop.
+    pub fn start_kernel_sync(
+        &mut self,
+        bus: &mut dyn Bus,
+    ) -> Result<bool, quartet_dbc::transport::CyclicError> {
+        let Some(frame) = self.profile.cyclic_frame() else {
+            return Ok(false);
+        };
+        bus.start_cyclic(&frame, Duration::from_secs_f64(self.period))?;
+        self.profile.cyclic_by_kernel();
+        Ok(true)
+    }
+
+    /// Where the loop should wake with the kernel's SYNC: the last SYNC read back (ns,
+    /// CLOCK_MONOTONIC) and the fraction of the period after it (`drives.sync_phase`); None
+    /// while the loop sends the SYNC itself.
+    pub fn sync_grid(&self) -> Option<(u64, f64)> {
+        self.profile
+            .sync_seen_ns()
+            .map(|t| (t, self.cfg.drives.sync_phase))
+    }
+
     /// Takes an operator's request at the start of a cycle. A move or a hold swaps the
     /// reference (the one replaced is left in `cmd`, to be freed outside the loop): in
     /// Running it starts from the last reference, a move by an approach to its start, a

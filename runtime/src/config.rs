@@ -164,6 +164,30 @@ impl Profile {
     }
 }
 
+/// Who sends the CiA 402 drives' SYNC.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SyncSource {
+    /// The control loop, after each cycle's RPDO: the SYNC period carries the loop's wake-up
+    /// jitter.
+    #[default]
+    Loop,
+    /// The kernel (SocketCAN's broadcast manager) on its own timer; the loop re-phases to
+    /// the SYNC it reads back. Where the interface has no broadcast manager, the loop sends
+    /// it, with a warning.
+    Kernel,
+}
+
+impl SyncSource {
+    /// As the configuration writes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            SyncSource::Loop => "loop",
+            SyncSource::Kernel => "kernel",
+        }
+    }
+}
+
 /// What to do when the trajectory does not start where the robot stands.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -268,6 +292,12 @@ pub struct DrivesConfig {
     pub sdo_timeout_ms: u64,
     /// CiA 402: longest wait for the boot-up messages after NMT reset (ms), 1..=60000.
     pub boot_timeout_ms: u64,
+    /// CiA 402: `sync = "loop" | "kernel"`, who sends the SYNC.
+    pub sync: SyncSource,
+    /// CiA 402 with `sync = "kernel"`: where in the SYNC period the loop wakes, as a
+    /// fraction of the period after the SYNC, 0.2..=0.9. The drives' TPDOs have that much of
+    /// the period to arrive, the loop's RPDO the rest to leave before the next SYNC.
+    pub sync_phase: f64,
 }
 
 impl Default for DrivesConfig {
@@ -279,6 +309,8 @@ impl Default for DrivesConfig {
             heartbeat_ms: 100,
             sdo_timeout_ms: 500,
             boot_timeout_ms: 3000,
+            sync: SyncSource::Loop,
+            sync_phase: 0.75,
         }
     }
 }
@@ -492,6 +524,18 @@ impl DaemonConfig {
             "drives.boot_timeout_ms",
             "must be 1..=60000",
             d.boot_timeout_ms,
+        )?;
+        check(
+            d.sync == SyncSource::Loop || d.profile == Profile::Cia402,
+            "drives.sync",
+            "must be \"loop\" unless drives.profile = \"cia402\" (quartet's own drives have no SYNC)",
+            format!("{:?}", d.sync.name()),
+        )?;
+        check(
+            (0.2..=0.9).contains(&d.sync_phase),
+            "drives.sync_phase",
+            "must be 0.2..=0.9 (of the period after the SYNC: the TPDOs' time to arrive, the rest the RPDO's to leave)",
+            d.sync_phase,
         )?;
         let l = &self.loop_;
         check(
@@ -771,6 +815,12 @@ mod tests {
             ("[drives]\nnode_ids = [1, 2, 2, 4]", "drives.node_ids"),
             ("[drives]\nnode_ids = [1, 2, 3, 128]", "drives.node_ids"),
             ("[drives]\nevent_timer_ms = 1", "drives.event_timer_ms"),
+            ("[drives]\nsync = \"kernel\"", "drives.sync"),
+            (
+                "[drives]\nprofile = \"cia402\"\nsync_phase = 0.95",
+                "drives.sync_phase",
+            ),
+            ("[drives]\nsync_phase = nan", "drives.sync_phase"),
             ("[safety]\nstall_limit_ms = 500", "safety.stall_limit_ms"),
             ("[safety]\nramp_down_s = 1e9", "safety.ramp_down_s"),
             ("[safety]\nramp_down_s = 1e300", "safety.ramp_down_s"),
@@ -821,6 +871,7 @@ mod tests {
             "[safety]\nramp_down_s = 10.0",
             "[safety]\nfeedback_missing_cycles = 1000",
             "[safety]\noverrun_limit = 63",
+            "[drives]\nprofile = \"cia402\"\nsync = \"kernel\"\nsync_phase = 0.2",
         ] {
             DaemonConfig::parse(ok).unwrap_or_else(|err| panic!("{ok}: {err}"));
         }

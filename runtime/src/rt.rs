@@ -47,6 +47,9 @@ pub struct LoopStats {
     pub skipped_periods: u64,
     /// Records the recorder ring dropped.
     pub records_dropped: u64,
+    /// With the kernel's SYNC: how far each wake-up's target was from where the SYNC
+    /// read back puts it, before the correction (ns, absolute).
+    pub sync_phase_error: Histogram,
     /// Wall time of the run (s).
     pub wall_s: f64,
 }
@@ -62,6 +65,7 @@ impl LoopStats {
             overruns: 0,
             skipped_periods: 0,
             records_dropped: 0,
+            sync_phase_error: Histogram::new(),
             wall_s: 0.0,
         }
     }
@@ -120,6 +124,28 @@ const LOCKSTEP_RECORD_MARGIN: usize = 1024;
 /// How long a lockstep loop waits for a recorder that makes no progress.
 pub const RECORDER_STALL: Duration = Duration::from_secs(5);
 
+/// The loop's clock follows the kernel's SYNC by at most this much per cycle (a slew, not
+/// a jump: one bad receive stamp moves a wake-up by no more, and the deadline statistics
+/// keep their meaning), as a fraction of the period: from the worst phase (half a period)
+/// to the SYNC's in 8 cycles.
+pub const REPHASE_MAX_STEP: u64 = 16;
+
+/// How far (ns) a wake-up at `next` is from its place `phase_ns` after a SYNC on the grid
+/// `sync_ns + m · period`, wrapped to ± half a period. Positive: the loop is late on the
+/// grid.
+pub fn sync_phase_error(next: u64, sync_ns: u64, phase_ns: u64, period: u64) -> i64 {
+    let p = period.max(1) as i128;
+    let e = (next as i128 - (sync_ns as i128 + phase_ns as i128)).rem_euclid(p);
+    (if e > p / 2 { e - p } else { e }) as i64
+}
+
+/// The step (ns) by which the loop's clock moves towards the SYNC's grid: the phase error,
+/// at most `period / REPHASE_MAX_STEP` either way.
+pub fn rephase_step(error_ns: i64, period: u64) -> i64 {
+    let max = (period / REPHASE_MAX_STEP) as i64;
+    error_ns.clamp(-max, max)
+}
+
 /// Runs cycles until the bridge reaches Stopped. `stop` (a signal) or `duration_s` of
 /// Running ask for a graceful stop. Real-time safe inside the loop.
 #[allow(clippy::too_many_arguments)]
@@ -139,7 +165,7 @@ pub fn run_loop(
     let late = cfg.late_wakeup_us * 1000;
     let spin = cfg.spin_us * 1000;
     let t0 = monotonic_ns();
-    let start = t0 + period;
+    let mut start = t0 + period;
     let mut k: u64 = 0;
     loop {
         let target = start + k * period;
@@ -254,6 +280,14 @@ pub fn run_loop(
             break;
         }
         k += 1;
+        // The kernel's SYNC paces the bus: the next wake-up moves towards its place in the
+        // SYNC period (lockstep cycles are paced by the drives' answers to it already).
+        if let (Pacing::Realtime, Some((sync_ns, phase))) = (pacing, bridge.sync_grid()) {
+            let phase_ns = (phase * period as f64) as u64;
+            let e = sync_phase_error(start + k * period, sync_ns, phase_ns, period);
+            stats.sync_phase_error.record(e.unsigned_abs());
+            start = start.saturating_add_signed(-rephase_step(e, period));
+        }
     }
     stats.records_dropped = records.dropped();
     records.push(Record::Summary(SummaryRecord {
@@ -267,4 +301,59 @@ pub fn run_loop(
         records_dropped: stats.records_dropped,
     }));
     stats.wall_s = (monotonic_ns() - t0) as f64 * 1e-9;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const P: u64 = 1_000_000; // 1 ms
+
+    #[test]
+    fn the_phase_error_is_the_distance_to_the_sync_grid_wrapped_to_half_a_period() {
+        // SYNCs at 10 ms + m ms; the loop wants to wake 750 µs after each.
+        let sync = 10 * P;
+        let phase = 750_000;
+        assert_eq!(sync_phase_error(sync + phase, sync, phase, P), 0);
+        assert_eq!(sync_phase_error(sync + 7 * P + phase, sync, phase, P), 0);
+        // 100 µs late, 100 µs early, on any SYNC of the grid, before or after the one seen.
+        assert_eq!(
+            sync_phase_error(sync + 3 * P + 850_000, sync, phase, P),
+            100_000
+        );
+        assert_eq!(
+            sync_phase_error(sync + 3 * P + 650_000, sync, phase, P),
+            -100_000
+        );
+        assert_eq!(
+            sync_phase_error(sync - 2 * P + 650_000, sync, phase, P),
+            -100_000
+        );
+        // 600 µs late is 400 µs early: the nearer way round.
+        assert_eq!(sync_phase_error(sync + 1_350_000, sync, phase, P), -400_000);
+        assert_eq!(
+            sync_phase_error(sync + phase + P / 2, sync, phase, P),
+            500_000
+        );
+    }
+
+    #[test]
+    fn the_loop_reaches_the_sync_phase_in_eight_cycles_and_holds_it() {
+        let (sync, phase) = (0u64, 750_000u64);
+        // The worst start: half a period off. 62.5 µs per cycle at most.
+        let mut start = 20 * P + phase + P / 2;
+        let mut errors = vec![];
+        for k in 0..12u64 {
+            let e = sync_phase_error(start + k * P, sync, phase, P);
+            errors.push(e);
+            start = start.saturating_add_signed(-rephase_step(e, P));
+        }
+        assert_eq!(errors[0], 500_000);
+        assert_eq!(errors[1], 437_500);
+        assert_eq!(errors[7], 62_500);
+        assert!(errors[8..].iter().all(|e| *e == 0), "{errors:?}");
+        // One stamp 3 ms off (a preempted read) moves the clock by one step only.
+        assert_eq!(rephase_step(3_000_000, P), 62_500);
+        assert_eq!(rephase_step(-3_000_000, P), -62_500);
+    }
 }

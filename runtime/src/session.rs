@@ -14,7 +14,7 @@ use quartet_model::trajectory::Trajectory;
 use quartet_model::{Description, Robot};
 
 use super::bridge::{Bridge, BridgeStats};
-use super::config::{DaemonConfig, OnRecordFailure};
+use super::config::{DaemonConfig, OnRecordFailure, SyncSource};
 use super::rt::{run_loop, state_of, LoopStats, Pacing, Progress};
 use super::safety::{Reason, SafetyState};
 use super::spsc;
@@ -301,14 +301,34 @@ pub fn run_session(
     let prog = progress.clone();
     let pacing = opts.pacing;
     let duration = opts.duration_s;
+    let kernel_sync = cfg.drives.sync == SyncSource::Kernel;
+    let sync_phase = cfg.drives.sync_phase;
     let ctl_thread = std::thread::Builder::new()
         .name("quartet-control".into())
         .spawn(move || {
-            let warnings = if pacing == Pacing::Realtime {
+            let mut warnings = if pacing == Pacing::Realtime {
                 make_realtime(&loop_cfg.rt_request())
             } else {
                 vec![]
             };
+            // The kernel's SYNC starts with the loop and ends with it (and with the process:
+            // the kernel deletes the job when the socket closes).
+            if kernel_sync {
+                match bridge.start_kernel_sync(bus.as_mut()) {
+                    Ok(true) => say!(
+                        "quartet: SYNC from the kernel (SocketCAN broadcast manager) every {} µs on {}; the loop wakes {:.0} % into each period",
+                        loop_cfg.period_us,
+                        bus.name(),
+                        sync_phase * 100.0
+                    ),
+                    Ok(false) => {}
+                    Err(e) => {
+                        let w = format!("drives.sync = \"kernel\": {e}; the loop sends the SYNC");
+                        say!("quartet: warning: {w}");
+                        warnings.push(w);
+                    }
+                }
+            }
             let mut stats = LoopStats::new();
             run_loop(
                 &mut bridge,
@@ -322,6 +342,7 @@ pub fn run_session(
                 &prog,
                 loop_end.as_mut(),
             );
+            bus.stop_cyclic();
             (bridge, stats, warnings)
         })
         .map_err(|cause| SessionError::Spawn {
@@ -500,6 +521,17 @@ impl SessionResult {
             "  feedback missing {:?} (after a late loop {:?})  CRC errors {:?}  counter errors {:?}  foreign frames {}  tx dropped {}  rx dropped {}  records dropped {}\n",
             b.feedback_missing, b.feedback_missing_after_stall, b.crc_errors, b.counter_errors, b.foreign, b.tx_dropped, b.rx_dropped, l.records_dropped
         );
+        if !l.sync_phase_error.is_empty() {
+            let h = &l.sync_phase_error;
+            s += &format!(
+                "  {:<22} {:>10.1} {:>10.1} {:>10.1} {:>10.1}\n",
+                "phase to kernel SYNC",
+                us(h.quantile(0.5)),
+                us(h.quantile(0.99)),
+                us(h.quantile(0.999)),
+                us(h.max())
+            );
+        }
         for w in &self.warnings {
             s += &format!("  warning: {w}\n");
         }

@@ -147,6 +147,44 @@ pub trait Bus: Send {
     fn rx_dropped(&self) -> u64 {
         0
     }
+
+    /// Sends `frame` now and every `period` from the kernel's clock (SocketCAN's broadcast
+    /// manager) until [`Bus::stop_cyclic`] or the bus is dropped; one such frame at a time
+    /// (a second call replaces the first). Not real-time safe: called before a loop starts.
+    fn start_cyclic(&mut self, frame: &CanFrame, period: Duration) -> Result<(), CyclicError> {
+        let _ = (frame, period);
+        Err(CyclicError::NotSupported {
+            bus: self.name().to_string(),
+        })
+    }
+
+    /// Stops what [`Bus::start_cyclic`] started (nothing when nothing runs).
+    fn stop_cyclic(&mut self) {}
+}
+
+/// Why a bus cannot send a frame on the kernel's clock.
+#[derive(Debug, thiserror::Error)]
+pub enum CyclicError {
+    /// The transport has no kernel behind it (the embedded bus, a replay).
+    #[error("{bus} has no kernel to send frames on its clock")]
+    NotSupported {
+        /// The bus's name.
+        bus: String,
+    },
+    /// The kernel has no broadcast manager (module `can-bcm`).
+    #[error("this kernel has no SocketCAN broadcast manager (CAN_BCM: {cause}); load it with: modprobe can-bcm")]
+    NoBroadcastManager {
+        /// The OS error (said once, in the message).
+        cause: std::io::Error,
+    },
+    /// The broadcast manager refused the job.
+    #[error("SocketCAN's broadcast manager refused the cyclic frame on {bus}: {cause}")]
+    Refused {
+        /// The bus's name.
+        bus: String,
+        /// The OS error.
+        cause: std::io::Error,
+    },
 }
 
 /// CLOCK_MONOTONIC in nanoseconds. Real-time safe (vDSO, no syscall on Linux x86-64).

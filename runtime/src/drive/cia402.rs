@@ -572,6 +572,11 @@ pub struct Cia402 {
     period_us: u64,
     /// A boot-up message arrived during the run (latched until the next enable request).
     rebooted: [bool; 4],
+    /// The kernel sends the SYNC (`drives.sync = "kernel"`): the cyclic command is the RPDO
+    /// alone, and the SYNC read back is the loop's clock.
+    kernel_sync: bool,
+    /// Receive time of the last SYNC read back (ns, CLOCK_MONOTONIC).
+    last_sync_ns: Option<u64>,
 }
 
 /// Heartbeat periods of silence after which a drive counts as lost (the consumer time).
@@ -590,6 +595,8 @@ impl Cia402 {
             last_heartbeat_k: [None; 4],
             period_us: 1000,
             rebooted: [false; 4],
+            kernel_sync: false,
+            last_sync_ns: None,
             node_ids,
             // ‰ = I · Kt · 1000 mN m/N m / rated (mN m) · 1000 ‰
             permille_per_amp: std::array::from_fn(|i| kt * 1e6 / info[i].rated_torque_mnm as f64),
@@ -680,6 +687,11 @@ impl DriveProfile for Cia402 {
                 }
             }
             (0x580, Some(_)) => {} // SDO answers to controlword writes
+            // The kernel's SYNC, looped back to this socket. (With the loop's own SYNC a
+            // SYNC read here is another producer's: foreign, and a conflict.)
+            (0x080, None) if node == 0 && d.is_empty() && self.kernel_sync => {
+                self.last_sync_ns = Some(rx_ns);
+            }
             _ => wire.stats.foreign += 1,
         }
     }
@@ -785,9 +797,31 @@ impl DriveProfile for Cia402 {
         }
         let mut out = Frames::new();
         out.push(CanFrame::new(SHARED_RPDO as u32, &data).expect("8 bytes"));
-        out.push(CanFrame::new(SYNC as u32, &[]).expect("0 bytes"));
+        if !self.kernel_sync {
+            out.push(sync_frame());
+        }
         out
     }
+
+    fn sync_seen_ns(&self) -> Option<u64> {
+        self.last_sync_ns
+    }
+
+    fn cyclic_frame(&self) -> Option<CanFrame> {
+        Some(sync_frame())
+    }
+
+    /// The SYNC comes from the kernel's broadcast manager, started on the bus before the
+    /// loop ([`quartet_dbc::transport::Bus::start_cyclic`]): the cyclic command leaves it
+    /// out, and each SYNC read back tells the loop where the bus's period begins.
+    fn cyclic_by_kernel(&mut self) {
+        self.kernel_sync = true;
+    }
+}
+
+/// The SYNC (CiA 301 7.2.5): no data, no counter.
+pub fn sync_frame() -> CanFrame {
+    CanFrame::new(SYNC as u32, &[]).expect("0 bytes")
 }
 
 #[cfg(test)]
@@ -1302,6 +1336,50 @@ mod tests {
         assert_eq!(cycle(&mut q, 0, &[], &mut d), [None; 4]);
         assert_eq!(cycle(&mut q, 100_000, &[], &mut d), [None; 4]);
         assert_eq!(stats.foreign, 0, "heartbeats are the drives' own frames");
+    }
+
+    #[test]
+    fn with_the_kernels_sync_the_command_is_the_rpdo_alone_and_the_sync_read_back_is_the_clock() {
+        let info = emulated_info();
+        let mut p = Cia402::new([5, 6, 7, 8], &info, 0.0234);
+        let mut d = [DriveView::default(); 4];
+        let mut stats = BridgeStats::default();
+        let mut burst = None;
+        let mut take = |p: &mut Cia402, f: CanFrame, rx_ns: u64, stats: &mut BridgeStats| {
+            p.take(
+                &f,
+                rx_ns,
+                &mut d,
+                Wire {
+                    k: 0,
+                    stats,
+                    e2e_burst: &mut burst,
+                },
+            )
+        };
+        let ids = |f: Frames| f.as_slice().iter().map(|f| f.id()).collect::<Vec<_>>();
+        // The loop's SYNC: RPDO then SYNC; a SYNC read back is another producer's.
+        assert_eq!(ids(p.command([0.1; 4], true)), [0x200, 0x080]);
+        assert_eq!(p.cyclic_frame(), Some(sync_frame()));
+        take(&mut p, sync_frame(), 5_000, &mut stats);
+        assert_eq!((p.sync_seen_ns(), stats.foreign), (None, 1));
+        // The kernel's: the RPDO alone, every SYNC read back moves the clock.
+        p.cyclic_by_kernel();
+        assert_eq!(ids(p.command([0.1; 4], true)), [0x200]);
+        assert_eq!(ids(p.command([0.0; 4], false)), [0x200]);
+        take(&mut p, sync_frame(), 7_000, &mut stats);
+        assert_eq!(p.sync_seen_ns(), Some(7_000));
+        take(&mut p, sync_frame(), 1_007_000, &mut stats);
+        assert_eq!((p.sync_seen_ns(), stats.foreign), (Some(1_007_000), 1));
+        // A frame on 0x080 with data is no SYNC (a counter SYNC, CiA 301's optional byte,
+        // is not what the kernel was given): foreign, the clock unmoved.
+        take(
+            &mut p,
+            CanFrame::new(0x080, &[1]).unwrap(),
+            9_000,
+            &mut stats,
+        );
+        assert_eq!((p.sync_seen_ns(), stats.foreign), (Some(1_007_000), 2));
     }
 
     #[test]

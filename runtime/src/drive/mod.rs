@@ -136,4 +136,17 @@ pub trait DriveProfile: Send {
     /// The cyclic command: `currents_a` applied (already saturated) or, without `apply`,
     /// zero current on every drive.
     fn command(&mut self, currents_a: [f64; 4], apply: bool) -> Frames;
+    /// Receive time (ns, CLOCK_MONOTONIC) of the last SYNC that someone else (the kernel)
+    /// sent and this profile read back: the start of the bus's period, to which the loop
+    /// re-phases. None while the loop paces the bus itself.
+    fn sync_seen_ns(&self) -> Option<u64> {
+        None
+    }
+    /// The frame that the bus's kernel could send on its own clock in place of the loop
+    /// (CiA 402: the SYNC), if this protocol has one.
+    fn cyclic_frame(&self) -> Option<CanFrame> {
+        None
+    }
+    /// The kernel sends [`Self::cyclic_frame`] from now on: the cyclic command leaves it out.
+    fn cyclic_by_kernel(&mut self) {}
 }

@@ -13,14 +13,16 @@ use socketcan::{
     SocketOptions, StandardId,
 };
 
+pub mod bcm;
 mod error_frame;
 mod read;
 
+use self::bcm::CyclicTx;
 use self::error_frame::{events_of, MAX_EVENTS};
 use self::read::{read_raw, DropCount};
 use super::{
-    clock_ns, monotonic_ns, Bus, BusEvent, Filter, Received, RxFrame, Timestamp, TimestampSource,
-    TransportError,
+    clock_ns, monotonic_ns, Bus, BusEvent, CyclicError, Filter, Received, RxFrame, Timestamp,
+    TimestampSource, TransportError,
 };
 use crate::frame::CanFrame;
 
@@ -69,6 +71,10 @@ pub struct SocketCanBus {
     pending: Events,
     /// Frames the kernel dropped for a full receive queue, as the last frame read said.
     dropped: DropCount,
+    /// The interface's index.
+    index: u32,
+    /// The frame the kernel sends on its clock ([`Bus::start_cyclic`]), if any.
+    cyclic: Option<CyclicTx>,
 }
 
 /// The bus events of one error frame, in the kernel's class-bit order, each once.
@@ -220,6 +226,8 @@ impl SocketCanBus {
             sock,
             iface: iface.to_string(),
             dropped: DropCount::default(),
+            index,
+            cyclic: None,
         })
     }
 
@@ -383,6 +391,27 @@ impl Bus for SocketCanBus {
 
     fn rx_dropped(&self) -> u64 {
         self.dropped.total
+    }
+
+    fn start_cyclic(&mut self, frame: &CanFrame, period: Duration) -> Result<(), CyclicError> {
+        self.cyclic = None; // one at a time: the old job ends before the new one starts
+        match CyclicTx::start(self.index, frame, period) {
+            Ok(tx) => {
+                self.cyclic = Some(tx);
+                Ok(())
+            }
+            Err(cause) if cause.raw_os_error() == Some(libc::EPROTONOSUPPORT) => {
+                Err(CyclicError::NoBroadcastManager { cause })
+            }
+            Err(cause) => Err(CyclicError::Refused {
+                bus: self.iface.clone(),
+                cause,
+            }),
+        }
+    }
+
+    fn stop_cyclic(&mut self) {
+        self.cyclic = None;
     }
 }
 
