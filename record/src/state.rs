@@ -162,6 +162,9 @@ pub enum Reason {
         drives: u8,
         /// Their statuswords (CiA 402), by drive.
         statuswords: [Option<u16>; 4],
+        /// The error code each one last reported (CiA 402: its EMCY's, which is 0x603F's),
+        /// by drive.
+        errors: [Option<u16>; 4],
     },
     /// The controller failed.
     ControllerError,
@@ -323,18 +326,30 @@ impl Reason {
             Reason::EnableTimeout {
                 drives,
                 statuswords,
+                errors,
             } => {
                 let mut s = String::from("not every drive enabled in time");
                 let named: Vec<String> = (0..4)
                     .filter(|i| drives & (1 << i) != 0)
-                    .map(|i| match statuswords[i] {
-                        Some(w) => format!(
-                            "drive {} in {} (statusword {w:#06x})",
-                            i + 1,
-                            quartet_dbc::ds402::State::from_statusword(w)
-                                .map_or("a state the statusword does not name", |st| st.name())
-                        ),
-                        None => format!("drive {} not enabled", i + 1),
+                    .map(|i| {
+                        let mut d = match statuswords[i] {
+                            Some(w) => format!(
+                                "drive {} in {} (statusword {w:#06x})",
+                                i + 1,
+                                quartet_dbc::ds402::State::from_statusword(w).map_or(
+                                    "a state the statusword does not name",
+                                    |st| st.name()
+                                )
+                            ),
+                            None => format!("drive {} not enabled", i + 1),
+                        };
+                        if let Some(c) = errors[i] {
+                            d += &format!(
+                                ", error code {c:#06x} ({})",
+                                quartet_dbc::ds402::emcy_meaning(c)
+                            );
+                        }
+                        d
                     })
                     .collect();
                 if !named.is_empty() {
@@ -372,6 +387,22 @@ mod tests {
         assert_eq!(
             r.describe(),
             "drive 3 emergency 0x2310 (continuous overcurrent, error register 0x03)"
+        );
+        assert!(r.is_fault());
+    }
+
+    #[test]
+    fn an_enable_timeout_names_each_drive_with_its_state_and_the_error_it_reported() {
+        // A drive whose safe torque off input is low faults while enabling: its EMCY's
+        // code is the 0x603F it would read (CiA 402), and the timeout says it.
+        let r = Reason::EnableTimeout {
+            drives: 0b0101,
+            statuswords: [Some(0x0208), Some(0x0237), Some(0x0240), None],
+            errors: [Some(0x5441), None, None, Some(0x2310)],
+        };
+        assert_eq!(
+            r.describe(),
+            "not every drive enabled in time: drive 1 in fault (statusword 0x0208), error code 0x5441 (device hardware); drive 3 in switch on disabled (statusword 0x0240)"
         );
         assert!(r.is_fault());
     }

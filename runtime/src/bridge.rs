@@ -553,7 +553,13 @@ impl Bridge {
         match wait {
             Some(w) if self.k > 0 => {
                 let deadline = quartet_dbc::transport::monotonic_ns() + w.as_nanos() as u64;
-                while !self.drives.iter().all(|d| d.fresh) {
+                // With the kernel's SYNC the bus paces the cycles: the drives that have not
+                // answered by the second SYNC read in this wait had a whole SYNC period, and
+                // are missing; what follows that SYNC is the next cycle's. (The loop's own
+                // SYNC is never read back: `sync` stays None and nothing changes.)
+                let mut sync = self.profile.sync_seen_ns();
+                let mut syncs = 0;
+                while !self.drives.iter().all(|d| d.fresh) && syncs < 2 {
                     let now = quartet_dbc::transport::monotonic_ns();
                     if now >= deadline {
                         break;
@@ -563,9 +569,20 @@ impl Bridge {
                         Ok(None) => break,
                         Err(_) => break,
                     }
+                    let seen = self.profile.sync_seen_ns();
+                    if seen != sync {
+                        (sync, syncs) = (seen, syncs + 1);
+                    }
                 }
-                while let Ok(Some(r)) = bus.recv(Duration::ZERO) {
+                // The rest of this period: up to and with the next SYNC.
+                while syncs < 2 {
+                    let Ok(Some(r)) = bus.recv(Duration::ZERO) else {
+                        break;
+                    };
                     self.take(r, sink);
+                    if self.profile.sync_seen_ns() != sync {
+                        break;
+                    }
                 }
             }
             _ => {
@@ -734,6 +751,7 @@ impl Bridge {
                 enabling_trouble.get_or_insert(Reason::EnableTimeout {
                     drives: not_ready,
                     statuswords: std::array::from_fn(|i| self.drives[i].statusword),
+                    errors: std::array::from_fn(|i| self.drives[i].emergency.map(|(c, _)| c)),
                 });
             }
         }

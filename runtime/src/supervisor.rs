@@ -146,6 +146,7 @@ pub fn before_control(
                     inp.enabling_trouble.unwrap_or(Reason::EnableTimeout {
                         drives: 0,
                         statuswords: [None; 4],
+                        errors: [None; 4],
                     }),
                 );
             } else if inp.state_cycles % ENABLE_RETRY_CYCLES == ENABLE_RETRY_CYCLES - 1 {
@@ -306,6 +307,7 @@ mod tests {
         let unnamed = Reason::EnableTimeout {
             drives: 0,
             statuswords: [None; 4],
+            errors: [None; 4],
         };
         assert_eq!(d.transitions, one(SafeStop, unnamed));
         // Exactly at the timeout it still waits.

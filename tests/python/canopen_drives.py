@@ -15,9 +15,16 @@ four feedback frames, unwraps their 20-bit counts into the 32-bit position actua
 native drive; a fault reset clears its fault; a native fault puts the node in Fault with an
 EMCY.
 
+Drives that misbehave as field drives do, for the master's start-up checks:
+  --mode-display NODE=MODE  accepts 0x6060 = 10 but shows MODE in 0x6061
+  --deaf NODE               ignores every controlword (stays in Switch on disabled)
+  --sto NODE=CODE           a safe torque off input low: in Fault from boot-up with error
+                            code 0x603F = CODE (and its EMCY), which a fault reset cannot
+                            clear
+
 Prints 'ready' once listening and, on SIGTERM, a JSON summary.
 
-Usage: canopen_drives.py IFACE SIM_IFACE [--node-ids 1,2,3,4]"""
+Usage: canopen_drives.py IFACE SIM_IFACE [--node-ids 1,2,3,4] [misbehaviour ...]"""
 import argparse
 import json
 import signal
@@ -138,6 +145,7 @@ class Drive:
         self.state, self.cw_prev, self.mode = DISABLED, 0, 0
         self.target, self.counts, self.raw = 0, None, None
         self.rpdo_subscribed = None
+        self.mode_display, self.deaf, self.sto = None, False, None  # misbehaviours
         self.stats = {"sdo_writes": 0, "rpdos": 0, "tpdos": 0, "emcys": 0, "resets": 0}
         self.node.add_read_callback(self.on_read)
         self.node.add_write_callback(self.on_write)
@@ -149,6 +157,8 @@ class Drive:
     def boot(self):
         self.node.nmt.send_command(130)  # initialising: the boot-up message
         self.node.nmt.state = "PRE-OPERATIONAL"  # heartbeat from 0x1017 starts here
+        if self.sto is not None:
+            self.fault(self.sto)  # the input is low from power-up on
 
     def go(self, new):
         """A state change and what it does to the power stage."""
@@ -166,6 +176,7 @@ class Drive:
     def fault(self, code):
         if self.state != FAULT:
             self.go(FAULT)
+            self.error_code = code
             self.node.emcy.send(code, 0x01)
             self.stats["emcys"] += 1
 
@@ -173,7 +184,9 @@ class Drive:
         if index == 0x6041:
             return STATUSWORD[self.state] | REMOTE
         if index == 0x6061:
-            return self.mode
+            return self.mode if self.mode_display is None else self.mode_display
+        if index == 0x603F:
+            return getattr(self, "error_code", 0) if self.state == FAULT else 0
         if index == 0x6064:
             return self.position()
         if index == 0x6077:
@@ -190,6 +203,8 @@ class Drive:
         elif index == 0x6040:
             (cw,) = struct.unpack("<H", data)
             cmd, self.cw_prev = command(cw, self.cw_prev), cw
+            if self.deaf or (self.sto is not None and cmd == "fault reset"):
+                return  # written, without effect: the state machine does not move
             new = TRANSITIONS.get((self.state, cmd))
             if new is not None:
                 self.go(new)
@@ -280,6 +295,9 @@ def main():
     ap.add_argument("iface")
     ap.add_argument("sim_iface")
     ap.add_argument("--node-ids", default="1,2,3,4")
+    ap.add_argument("--mode-display", action="append", default=[], metavar="NODE=MODE")
+    ap.add_argument("--deaf", action="append", default=[], type=int, metavar="NODE")
+    ap.add_argument("--sto", action="append", default=[], metavar="NODE=CODE")
     a = ap.parse_args()
     ids = [int(x) for x in a.node_ids.split(",")]
     kt = tomllib.loads(ROBOT.read_text())["drives"]["torque_constant_nm_per_a"]
@@ -287,6 +305,15 @@ def main():
     network = canopen.Network()
     network.connect(channel=a.iface, interface="socketcan")
     drives = [Drive(network, nid, slot, sim, kt) for slot, nid in enumerate(ids)]
+    by_id = {d.id: d for d in drives}
+    for spec in a.mode_display:
+        node, mode = spec.split("=")
+        by_id[int(node)].mode_display = int(mode, 0)
+    for node in a.deaf:
+        by_id[node].deaf = True
+    for spec in a.sto:
+        node, code = spec.split("=")
+        by_id[int(node)].sto = int(code, 0)
     lock = threading.Lock()
     stats = {"syncs": 0, "sim_timeouts": 0}
 

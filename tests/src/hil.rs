@@ -138,6 +138,17 @@ pub fn plant_row(summary: &str, name: &str) -> [u64; 4] {
 /// 5 ms. Returns the earliest and latest trip (ms after the last command) and the slowest
 /// current decay (ms).
 pub fn assert_every_watchdog_tripped_in_20_ms(truth: &str) -> (f64, f64, f64) {
+    assert_every_watchdog_tripped_in(truth, 20.0, 1.0)
+}
+
+/// Like [`assert_every_watchdog_tripped_in_20_ms`] for a watchdog of `deadline_ms` in
+/// periods of `period_ms`: tripped `deadline_ms` ± 2 periods after the last command, the
+/// current zero within 5 ms or a period, whichever is longer.
+pub fn assert_every_watchdog_tripped_in(
+    truth: &str,
+    deadline_ms: f64,
+    period_ms: f64,
+) -> (f64, f64, f64) {
     let t = quartet_analysis::truth::summarise(std::path::Path::new(truth)).unwrap();
     let trips: Vec<_> = t
         .transitions
@@ -153,13 +164,14 @@ pub fn assert_every_watchdog_tripped_in_20_ms(truth: &str) -> (f64, f64, f64) {
         // out as 22.00000000000002). A CiA 402 node's deadline runs from its last RPDO
         // (CiA 301): when the daemon dies between an RPDO and its SYNC, that RPDO was never
         // applied, and the trip comes a period after the last command applied: 22.
+        let (lo_ok, hi_ok) = (deadline_ms - 2.0 * period_ms, deadline_ms + 2.0 * period_ms);
         assert!(
-            (18.0 - 1e-9..=22.0 + 1e-9).contains(&since),
+            (lo_ok - 1e-9..=hi_ok + 1e-9).contains(&since),
             "drive {}: tripped {since} ms after its last command",
             tr.drive
         );
         assert!(
-            zero <= 5.0,
+            zero <= 5.0f64.max(period_ms),
             "drive {}: current zero {zero} ms after the trip",
             tr.drive
         );

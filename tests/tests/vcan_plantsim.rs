@@ -254,3 +254,60 @@ fn python_canopen_local_nodes_are_the_drives_of_quartet_run() {
         "{rms} mm through canopen's nodes vs {reference} mm on the emulated ones"
     );
 }
+
+/// Field drives that fail the master's start-up, as canopen LocalNodes (vcan36, power
+/// stages on vcan37): each refusal names the drive, its node and what it reported, exit 1,
+/// no torque ever commanded (issue 30: D4, D5, and a safe torque off input low at power-up).
+#[test]
+fn python_canopen_local_nodes_that_fail_the_start_up_are_named_with_what_they_report() {
+    use quartet_tests::hil::{out_dir, python, quartet, start_plant, stop_plant};
+    let (iface, sim) = ("vcan36", "vcan37");
+    let out = out_dir();
+    let plant = start_plant(sim, &["--mode", "lockstep", "--seed", "36"]);
+    let cfg = format!("{out}/localnodes-refused.toml");
+    std::fs::write(
+        &cfg,
+        "[drives]\nprofile = \"cia402\"\nsdo_timeout_ms = 5000\n[safety]\nenable_timeout_s = 3.0\n",
+    )
+    .unwrap();
+    let mut lines = vec![];
+    for (misbehaviour, said) in [
+        (
+            ["--mode-display", "2=8"],
+            "drive u2 (node 2): modes of operation display 0x6061 = 8 (cyclic synchronous position)",
+        ),
+        (
+            ["--sto", "3=0x5441"],
+            "drive u3 (node 3) is in Fault at start-up and stays there after a fault reset (statusword 0x0208): error code 0x603F = 0x5441 (device hardware)",
+        ),
+        (
+            ["--deaf", "4"],
+            "safe-stop: not every drive enabled in time: drive 1 in switched on (statusword 0x0233); drive 2 in switched on (statusword 0x0233); drive 3 in switched on (statusword 0x0233); drive 4 in switch on disabled (statusword 0x0240)",
+        ),
+    ] {
+        let mut drives = python("canopen_drives.py", &[&[iface, sim][..], &misbehaviour].concat());
+        assert_eq!(drives.line("its ready line", Duration::from_secs(60)), "ready");
+        let path = format!("{out}/localnodes-refused-{}.mcap", &misbehaviour[0][2..]);
+        let o = quartet(&[
+            "run", "--iface", iface, "--lockstep", "--duration", "0.5", "--config", &cfg,
+            "--record", &path,
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        drives.signal(libc::SIGTERM);
+        let report = drives.line("its summary, after SIGTERM", STOP_DEADLINE);
+        assert!(drives.wait("exit after its summary", STOP_DEADLINE).success());
+        assert_eq!(o.status.code(), Some(1), "{misbehaviour:?}: {err}");
+        assert!(err.contains(said), "{misbehaviour:?}: {err}");
+        let report: serde_json::Value = serde_json::from_str(&report).unwrap();
+        // Nothing reached Operation enabled: no torque was ever applied.
+        for n in 1..=4 {
+            assert_ne!(report["drives"][n.to_string()]["state"], "operation enabled", "{report}");
+        }
+        lines.push(format!("{}: \"{}\"", misbehaviour.join(" "), err.lines().rfind(|l| l.contains(said)).unwrap_or("")));
+    }
+    stop_plant(plant);
+    println!(
+        "drill: python canopen LocalNodes refused at start-up — {}",
+        lines.join("; ")
+    );
+}

@@ -291,3 +291,61 @@ fn doctor_reports_the_interface() {
         .to_string();
     assert!(seen.starts_with("interface vcan42: "), "{seen}");
 }
+
+/// The kernel's broadcast manager sends a frame every period by itself (vcan27): 1 ms SYNCs
+/// whose receive stamps are a millisecond apart, a second `start_cyclic` replacing the first
+/// (5 ms), and nothing after `stop_cyclic`, nor after the bus is dropped.
+#[test]
+fn the_kernel_sends_a_cyclic_frame_every_period_until_it_is_stopped() {
+    let sync = CanFrame::new(0x080, &[]).unwrap();
+    let mut tx = open("vcan27");
+    let mut rx = open("vcan27");
+    let periods = |rx: &mut SocketCanBus, n: usize| -> Vec<f64> {
+        let mut t = vec![];
+        while t.len() < n + 1 {
+            let (f, ts, source) = recv_frame(rx, Duration::from_secs(2)).expect("a cyclic frame");
+            assert_eq!((f, source), (sync, TimestampSource::Kernel));
+            t.push(ts);
+        }
+        let mut d: Vec<f64> = t.windows(2).map(|w| (w[1] - w[0]) as f64 * 1e-3).collect();
+        d.sort_by(f64::total_cmp);
+        d
+    };
+    tx.start_cyclic(&sync, Duration::from_millis(1)).unwrap();
+    let d = periods(&mut rx, 200);
+    let median = d[d.len() / 2];
+    assert!(
+        (950.0..1300.0).contains(&median),
+        "median {median} µs: {d:?}"
+    );
+    // A second job replaces the first: 5 ms now (the first frames after the switch may be
+    // of either, so some are skipped).
+    tx.start_cyclic(&sync, Duration::from_millis(5)).unwrap();
+    let _ = periods(&mut rx, 2);
+    let d = periods(&mut rx, 20);
+    let median = d[d.len() / 2];
+    assert!(
+        (4900.0..5600.0).contains(&median),
+        "median {median} µs: {d:?}"
+    );
+    tx.stop_cyclic();
+    while recv_frame(&mut rx, Duration::from_millis(20)).is_some() {} // in flight
+    assert_eq!(
+        recv_frame(&mut rx, Duration::from_millis(100)),
+        None,
+        "stopped"
+    );
+    // Dropping the bus ends its job too (the kernel deletes it with the socket).
+    tx.start_cyclic(&sync, Duration::from_millis(1)).unwrap();
+    assert!(recv_frame(&mut rx, Duration::from_secs(2)).is_some());
+    drop(tx);
+    while recv_frame(&mut rx, Duration::from_millis(20)).is_some() {}
+    assert_eq!(
+        recv_frame(&mut rx, Duration::from_millis(100)),
+        None,
+        "dropped"
+    );
+    println!(
+        "drill: SocketCAN broadcast manager — cyclic SYNC at 1 ms and 5 ms (median {median:.1} µs), none after stop or drop"
+    );
+}

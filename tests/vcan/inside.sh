@@ -21,14 +21,18 @@ deadline=${QUARTET_VCAN_TEST_TIMEOUT_S:-420}
 only=${QUARTET_VCAN_ONLY:-}
 export PYTHONDONTWRITEBYTECODE=1 QUARTET_VCAN_OUT="$out" QUARTET_PY="$py"
 modprobe vcan 2>/dev/null || true
+modprobe can-bcm 2>/dev/null || true # the kernel's SYNC (loaded on first use anyway)
 # vcan0: SocketCAN round trip (candump-checked), later the bus-load replay; vcan1: down on
 # purpose; vcan2: timeouts; vcan3: filters and the plantsim process; vcan4, vcan12, vcan13:
 # the HIL runs (candump-checked against their MCAP files); vcan5..vcan11: fault drills and
 # the third-party drive; vcan14, vcan16, vcan17: the HIL runs on CiA 402 drives; vcan15:
 # python canopen as their master; vcan18..vcan23: the fault drills on CiA 402 drives;
 # vcan24, vcan25: python canopen's LocalNodes as the drives, their power stages; vcan26: a
-# reader flooded past its socket's receive queue.
-for i in $(seq 0 26); do
+# reader flooded past its socket's receive queue; vcan27: the kernel's cyclic SYNC; vcan28,
+# vcan29: the SYNC measured from the loop and from the kernel; vcan30..vcan35: the fault
+# drills on CiA 402 drives with the kernel's SYNC; vcan36, vcan37: LocalNodes that fail the
+# start-up, their power stages.
+for i in $(seq 0 37); do
   ip link show vcan$i >/dev/null 2>&1 || ip link add dev vcan$i type vcan
   if [ $i = 1 ]; then ip link set down vcan1; else ip link set up vcan$i; fi || exit 1
 done
@@ -52,7 +56,7 @@ sleep 0.5
 all=$(for bin in $(cat "$out/binaries"); do
   "$bin" --list --format terse 2>/dev/null | sed -n 's/: test$//p' | sed "s|^|$bin\t|"
 done)
-slowest_first='injected closed_loop_across_processes_gpc_incremental closed_loop_across_processes_gpc closed_loop_across_processes_cia402 closed_loop third_party cia402_ killing_the_daemon bus_silence drive_fault killing_the_drives wall_clock'
+slowest_first='the_kernels_sync injected closed_loop_across_processes_gpc_incremental closed_loop_across_processes_gpc closed_loop_across_processes_cia402 closed_loop third_party cia402_ killing_the_daemon bus_silence drive_fault killing_the_drives wall_clock'
 : > "$out/plan.tsv"
 for pat in $slowest_first ''; do
   printf '%s\n' "$all" | while IFS=$'\t' read -r bin name; do

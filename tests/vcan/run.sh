@@ -69,7 +69,7 @@ fi
 
 if host_has_can; then
   skip "the kernel has SocketCAN but vcan0 does not exist and we are not root" \
-       "sudo modprobe vcan && for i in \$(seq 0 26); do sudo ip link add vcan\$i type vcan; done && for i in 0 \$(seq 2 26); do sudo ip link set up vcan\$i; done"
+       "sudo modprobe vcan && for i in \$(seq 0 37); do sudo ip link add vcan\$i type vcan; done && for i in 0 \$(seq 2 37); do sudo ip link set up vcan\$i; done"
 fi
 
 echo "== vcan: this kernel has no SocketCAN (AF_CAN): running the suite inside a virtme-ng VM"

@@ -1238,6 +1238,7 @@ mod tests {
             Reason::EnableTimeout {
                 drives: 0b1111,
                 statuswords: [Some(0x0233), Some(0x0233), Some(0x0233), Some(0x0240)],
+                errors: [None; 4],
             },
             "at cycle {k}"
         );
