@@ -575,13 +575,12 @@ impl Bridge {
                     }
                 }
                 // The rest of this period: up to and with the next SYNC.
-                while syncs < 2 {
-                    let Ok(Some(r)) = bus.recv(Duration::ZERO) else {
-                        break;
-                    };
-                    self.take(r, sink);
-                    if self.profile.sync_seen_ns() != sync {
-                        break;
+                if syncs < 2 {
+                    while let Ok(Some(r)) = bus.recv(Duration::ZERO) {
+                        self.take(r, sink);
+                        if self.profile.sync_seen_ns() != sync {
+                            break;
+                        }
                     }
                 }
             }

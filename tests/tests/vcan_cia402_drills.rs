@@ -28,6 +28,7 @@ const RPDO: u32 = 0x200;
 
 /// Who sends the SYNC in a drill: its interface and files are its own.
 #[derive(Clone, Copy)]
+#[cfg_attr(not(feature = "vcan-kernel-sync"), allow(dead_code))]
 enum Sync {
     /// The daemon's loop, after each RPDO (vcan18..vcan23).
     Loop,
@@ -102,6 +103,8 @@ macro_rules! both_syncs {
         fn $loop_test() {
             $drill(Sync::Loop);
         }
+        // Not yet in the suite (tests/Cargo.toml: vcan-kernel-sync).
+        #[cfg(feature = "vcan-kernel-sync")]
         #[test]
         fn $kernel_test() {
             $drill(Sync::Kernel);

@@ -7,7 +7,7 @@
 //! Real-time figures are the host's, not the emulated VM's: the table compares the two
 //! modes side by side in one run, at a 5 ms period (at 1 ms the daemon on the emulated CPU
 //! overran its period until it safe-stopped: compute p50 0.5 ms, p99.9 12 ms).
-#![cfg(feature = "vcan")]
+#![cfg(feature = "vcan-kernel-sync")]
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};

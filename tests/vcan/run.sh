@@ -25,7 +25,7 @@ rm -rf "$out" && mkdir -p "$out"
 echo "== vcan: building the test binaries (--features vcan) and the binaries (debug profile)"
 # The workspace's feature set (as clippy and cargo test build it), so that nothing but
 # quartet-tests is compiled again; the binaries of target/debug are the ones under test.
-bins=$(cargo test -q --workspace --features quartet-tests/vcan --no-run --message-format=json 2>"$out/build.log" \
+bins=$(cargo test -q --workspace --features "${QUARTET_VCAN_FEATURES:-quartet-tests/vcan}" --no-run --message-format=json 2>"$out/build.log" \
   | "$QUARTET_PY" -c '
 import json, sys
 for line in sys.stdin:
