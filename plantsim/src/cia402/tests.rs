@@ -678,3 +678,42 @@ fn emcy_error_registers_name_the_class() {
     assert_eq!(bits(0x8611), 0x01, "following error: generic only");
     assert_eq!(bits(0x7305), 0x01);
 }
+
+#[test]
+fn every_sync_is_answered_whether_or_not_an_rpdo_came_before_it() {
+    // With the kernel's SYNC the master's RPDO may miss a period: the nodes answer every
+    // SYNC all the same (at a 10 ms period, as the vcan drills with the kernel's SYNC run).
+    let ids = [1, 2, 3, 4];
+    let core = PlantCore::new(
+        &Description::default_robot(),
+        PlantConfig {
+            period_s: 0.01,
+            ..PlantConfig::default()
+        },
+        FaultPlan::default(),
+    )
+    .unwrap();
+    let mut p = Cia402Plant::new(core, ids).unwrap();
+    p.power_up();
+    p.take_due(f64::INFINITY, &mut vec![]);
+    start(&mut p, ids);
+    let sync = CanFrame::new(0x80, &[]).unwrap();
+    let mut answered = vec![];
+    for i in 0..20 {
+        if i % 3 != 1 {
+            send(&mut p, &torques([10, 10, 10, 10]));
+        }
+        let out = send(&mut p, &sync);
+        let mut nodes: Vec<u32> = out
+            .iter()
+            .filter(|f| (0x181..=0x184).contains(&f.id()))
+            .map(|f| f.id())
+            .collect();
+        nodes.sort();
+        answered.push(nodes);
+    }
+    assert!(
+        answered.iter().all(|a| a == &[0x181, 0x182, 0x183, 0x184]),
+        "{answered:?}"
+    );
+}
