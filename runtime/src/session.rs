@@ -499,11 +499,17 @@ impl SessionResult {
             "  {:<22} {:>10} {:>10} {:>10} {:>10}\n",
             "deadline (µs)", "p50", "p99", "p99.9", "max"
         );
+        // With the kernel's SYNC, how far the wake-ups were from their phase after it.
+        let phase = (!l.sync_phase_error.is_empty())
+            .then_some(("phase to kernel SYNC", &l.sync_phase_error));
         for (name, h) in [
             ("wake-up lateness", &l.lateness),
             ("compute (wake→send)", &l.compute),
             ("feedback age", &l.feedback_age),
-        ] {
+        ]
+        .into_iter()
+        .chain(phase)
+        {
             s += &format!(
                 "  {:<22} {:>10.1} {:>10.1} {:>10.1} {:>10.1}\n",
                 name,
@@ -521,17 +527,6 @@ impl SessionResult {
             "  feedback missing {:?} (after a late loop {:?})  CRC errors {:?}  counter errors {:?}  foreign frames {}  tx dropped {}  rx dropped {}  records dropped {}\n",
             b.feedback_missing, b.feedback_missing_after_stall, b.crc_errors, b.counter_errors, b.foreign, b.tx_dropped, b.rx_dropped, l.records_dropped
         );
-        if !l.sync_phase_error.is_empty() {
-            let h = &l.sync_phase_error;
-            s += &format!(
-                "  {:<22} {:>10.1} {:>10.1} {:>10.1} {:>10.1}\n",
-                "phase to kernel SYNC",
-                us(h.quantile(0.5)),
-                us(h.quantile(0.99)),
-                us(h.quantile(0.999)),
-                us(h.max())
-            );
-        }
         for w in &self.warnings {
             s += &format!("  warning: {w}\n");
         }
