@@ -30,8 +30,7 @@ use crate::faults::{FaultPlan, Injected, Injector};
 use crate::mechanism::Mechanism;
 use crate::node::Node;
 
-/// Width of the encoder signal in the feedback frame (bits).
-pub const ENCODER_BITS: u32 = 20;
+pub use crate::node::ENCODER_BITS;
 
 /// Identifier base of the sensor frames of an external drive (`SimSensor{n}` = base + n, not
 /// in the DBC: the wire from the emulated motor's encoder and current sensor to a drive

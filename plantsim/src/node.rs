@@ -10,8 +10,10 @@ use quartet_dbc::{
     CanFrame, DriveEmergency, DriveFeedback, DriveHeartbeat, DriveState, FaultCode, Request,
 };
 
-use crate::core::ENCODER_BITS;
 use crate::drive::{CurrentLoop, CurrentSensor, MotorParams, Thermal};
+
+/// Width of the encoder signal in the feedback frame (bits).
+pub const ENCODER_BITS: u32 = 20;
 
 /// A drive node.
 pub(crate) struct Node {

@@ -200,7 +200,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
         );
     }
     let mut cfg = match &a.config {
-        Some(p) => super::daemon::load_config(Some(p))?.0,
+        Some(p) => super::load::load_config(Some(p))?.0,
         None => recorded_config(&rec)?,
     };
     if let Some(c) = &a.controller {

@@ -15,7 +15,7 @@ use serde_json::{json, Value};
 use quartet_model::trajectory::file::{self, Format};
 use quartet_runtime::operator::MAX_LINE;
 
-use super::daemon::load_config;
+use super::load::load_config;
 
 /// How long a request waits for its reply.
 pub const TIMEOUT: Duration = Duration::from_secs(5);

@@ -13,7 +13,7 @@ use quartet_rt::timer::{measure_with, TimerConfig, TimerReport};
 use quartet_rt::{make_realtime, RtRequest};
 use serde::Serialize;
 
-use super::daemon::load_config;
+use super::load::load_config;
 
 /// `quartet doctor`.
 #[derive(Args)]
@@ -594,7 +594,7 @@ pub fn doctor(a: DoctorArgs) -> Result<ExitCode> {
         );
     }
     let work = if a.compute {
-        let (desc, _) = super::daemon::load_robot(&cfg)?;
+        let (desc, _) = super::load::load_robot(&cfg)?;
         Some(super::floor::controller_step(&cfg, &desc)?)
     } else {
         None

@@ -5,5 +5,6 @@ pub mod dbc;
 pub mod doctor;
 pub mod experiment;
 mod floor;
+mod load;
 mod outdir;
 pub mod trajectory;

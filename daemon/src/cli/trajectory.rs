@@ -15,7 +15,7 @@ use quartet_model::trajectory::Trajectory;
 use quartet_model::{Description, Robot};
 use quartet_runtime::config::DaemonConfig;
 
-use super::daemon::{load_config, load_robot};
+use super::load::{load_config, load_robot};
 
 /// The exit code of a refused trajectory (unreadable, malformed or beyond a limit).
 pub const REFUSED: u8 = 2;

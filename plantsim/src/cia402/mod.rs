@@ -106,7 +106,7 @@ impl Cia402Plant {
             cmd_counter: AliveCounter::default(),
             ctl_counter: AliveCounter::default(),
             rpdo_at: [None; 4],
-            unwrap: [Unwrapper::signed(crate::core::ENCODER_BITS); 4],
+            unwrap: [Unwrapper::signed(crate::node::ENCODER_BITS); 4],
             counts: [0; 4],
             stats: Cia402Stats::default(),
             bus_free_at: 0.0,

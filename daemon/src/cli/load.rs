@@ -1,0 +1,65 @@
+//! What a command runs with: the configuration file (paths in it resolved beside it) and
+//! the robot description it names, checked against each other before anything moves.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use quartet_model::Description;
+use quartet_runtime::config::DaemonConfig;
+
+pub(crate) fn load_config(path: Option<&PathBuf>) -> Result<(DaemonConfig, String)> {
+    match path {
+        None => Ok((DaemonConfig::default(), String::new())),
+        Some(p) => {
+            let text = quartet_model::description::read_text(p.as_ref(), "configuration")?;
+            let mut cfg = DaemonConfig::parse(&text).with_context(|| p.display().to_string())?;
+            // `robot = "robot.toml"` (and `trajectory = …`) is the file beside the
+            // configuration, wherever quartet was started.
+            if let Some(dir) = p.parent() {
+                for file in [&mut cfg.robot, &mut cfg.trajectory].into_iter().flatten() {
+                    if std::path::Path::new(file.as_str()).is_relative() {
+                        *file = dir.join(&*file).display().to_string();
+                    }
+                }
+            }
+            Ok((cfg, text))
+        }
+    }
+}
+
+/// How messages name a configuration: its file, or the defaults.
+pub(crate) fn config_name(path: Option<&PathBuf>) -> String {
+    path.map_or("the default configuration".into(), |p| {
+        p.display().to_string()
+    })
+}
+
+/// The robot of `cfg`.
+pub(crate) fn load_robot(cfg: &DaemonConfig) -> Result<(Description, String)> {
+    let (desc, text) = match &cfg.robot {
+        None => (
+            Description::default_robot(),
+            quartet_model::description::DEFAULT_TOML.to_string(),
+        ),
+        Some(p) => {
+            let text = quartet_model::description::read_text(p.as_ref(), "robot description")?;
+            let desc = Description::parse(&text).with_context(|| p.clone())?;
+            quartet_runtime::config::check_robot_fits_wire(&desc).with_context(|| p.clone())?;
+            (desc, text)
+        }
+    };
+    Ok((desc, text))
+}
+
+/// The robot of `cfg` (the configuration file `cfg_name`, for the messages), and the
+/// configuration's gains checked against it: what keeps the loop stable on that robot,
+/// before anything reaches the drives (`run`, `demo`, `check-config`).
+pub(crate) fn load_robot_for_drives(
+    cfg: &DaemonConfig,
+    cfg_name: &str,
+) -> Result<(Description, String)> {
+    let (desc, text) = load_robot(cfg)?;
+    cfg.validate_for(&desc)
+        .with_context(|| cfg_name.to_string())?;
+    Ok((desc, text))
+}
