@@ -18,7 +18,7 @@ drive that reached the bus between the newest frame it decided on and its copy
 precondition, measured.
 
 Prints 'ready' once listening and, when told to stop (SIGTERM) or at its deadline, one JSON
-line with what it did inject.
+line with what it did inject and how many genuine frames of each drive it had read ("seen").
 
 Usage: inject.py IFACE [--per-drive N] [--foreign N] [--window FRAMES] [--deadline-s S]"""
 import argparse
@@ -143,6 +143,7 @@ def main():
         "replay": [dr.injected["replay"] for dr in drives],
         "foreign": sum(a.foreign - n for n in foreign_left.values()),
         "replay_lag_max": replay_lag_max,
+        "seen": [dr.seen for dr in drives],
     }
     print(json.dumps(report), flush=True)
     bus.shutdown()

@@ -57,26 +57,40 @@ fn run_args<'a>(iface: &'a str, duration: &'a str, record: &'a str) -> Vec<&'a s
 /// python-can node during a run: all rejected and counted exactly, and the motion is the
 /// same bit for bit as a run without them (same seed, lockstep). The node injects only at
 /// the head of the bus (a replay that lands 11 frames late could pass as fresh) and
-/// measures how late its replays landed; the plant paces the lockstep run at 4 ms a period
-/// so that a python-can node in the emulated VM catches up often enough to inject its
-/// whole plan (unpaced it injected 0 of 24 in one CI run, 8 of 24 in another).
+/// measures how late its replays landed; the plant paces the lockstep run at 8 ms a period
+/// (2000 periods, 16 s on the wall) so that a python-can node in the emulated VM, beside
+/// another test, catches up with the bus often enough to inject its whole plan (due by a
+/// drive's 240th frame, allowed until its 1800th). Unpaced it
+/// injected 0 of 24 in one CI run and 8 of 24 in another; paced at 4 ms for 1 s, 16 of 24
+/// in a CI run where it had read about 150 frames of drive 1 by the end.
 #[test]
 fn injected_crc_errors_replays_and_foreign_frames_are_all_rejected() {
     let out = out_dir();
     let iface = "vcan5";
     let clean = format!("{out}/drill-clean.mcap");
     let plant = start_plant(iface, &["--mode", "lockstep", "--seed", "5"]);
-    let o = quartet(&run_args(iface, "1", &clean));
+    let o = quartet(&run_args(iface, "2", &clean));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     stop_plant(plant);
     let dirty = format!("{out}/drill-injected.mcap");
     let plant = start_plant(
         iface,
-        &["--mode", "lockstep", "--seed", "5", "--pace-ms", "4"],
+        &["--mode", "lockstep", "--seed", "5", "--pace-ms", "8"],
     );
-    let mut inj = python("inject.py", &[iface, "--per-drive", "6", "--foreign", "5"]);
+    let mut inj = python(
+        "inject.py",
+        &[
+            iface,
+            "--per-drive",
+            "6",
+            "--foreign",
+            "5",
+            "--window",
+            "1800",
+        ],
+    );
     assert_eq!(inj.line("its ready line", Duration::from_secs(60)), "ready");
-    let o = quartet(&run_args(iface, "1", &dirty));
+    let o = quartet(&run_args(iface, "2", &dirty));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     inj.signal(libc::SIGTERM);

@@ -295,6 +295,13 @@ fn doctor_reports_the_interface() {
 /// The kernel's broadcast manager sends a frame every period by itself (vcan27): 1 ms SYNCs
 /// whose receive stamps are a millisecond apart, a second `start_cyclic` replacing the first
 /// (5 ms), and nothing after `stop_cyclic`, nor after the bus is dropped.
+///
+/// The kernel re-arms its timer from the moment the handler runs (`bcm_tx_set_expiry`:
+/// now + ival), so each period is the one set plus the timer's latency: a few µs on a real
+/// CPU, hundreds under the emulated one and more while another test loads it. The bounds are
+/// therefore: never shorter than the period (5 % for stamp jitter), at most 1 ms of latency,
+/// and the 5 ms job's periods more than 2.5 times the 1 ms job's (the second job did replace
+/// the first, whatever the latency).
 #[test]
 fn the_kernel_sends_a_cyclic_frame_every_period_until_it_is_stopped() {
     let sync = CanFrame::new(0x080, &[]).unwrap();
@@ -311,12 +318,15 @@ fn the_kernel_sends_a_cyclic_frame_every_period_until_it_is_stopped() {
         d.sort_by(f64::total_cmp);
         d
     };
+    // Periods in µs: the period set, plus the timer's latency (at most 1 ms here).
+    let within =
+        |median: f64, period_us: f64| (0.95 * period_us..period_us + 1000.0).contains(&median);
     tx.start_cyclic(&sync, Duration::from_millis(1)).unwrap();
     let d = periods(&mut rx, 200);
-    let median = d[d.len() / 2];
+    let median_1ms = d[d.len() / 2];
     assert!(
-        (950.0..1300.0).contains(&median),
-        "median {median} µs: {d:?}"
+        within(median_1ms, 1000.0),
+        "1 ms job: median {median_1ms} µs: {d:?}"
     );
     // A second job replaces the first: 5 ms now (the first frames after the switch may be
     // of either, so some are skipped).
@@ -325,8 +335,12 @@ fn the_kernel_sends_a_cyclic_frame_every_period_until_it_is_stopped() {
     let d = periods(&mut rx, 20);
     let median = d[d.len() / 2];
     assert!(
-        (4900.0..5600.0).contains(&median),
-        "median {median} µs: {d:?}"
+        within(median, 5000.0),
+        "5 ms job: median {median} µs: {d:?}"
+    );
+    assert!(
+        median > 2.5 * median_1ms,
+        "the 5 ms job replaced the 1 ms one: medians {median_1ms} and {median} µs"
     );
     tx.stop_cyclic();
     while recv_frame(&mut rx, Duration::from_millis(20)).is_some() {} // in flight
@@ -346,6 +360,6 @@ fn the_kernel_sends_a_cyclic_frame_every_period_until_it_is_stopped() {
         "dropped"
     );
     println!(
-        "drill: SocketCAN broadcast manager — cyclic SYNC at 1 ms and 5 ms (median {median:.1} µs), none after stop or drop"
+        "drill: SocketCAN broadcast manager — cyclic SYNC at 1 ms and 5 ms (medians {median_1ms:.1} and {median:.1} µs), none after stop or drop"
     );
 }
