@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use nalgebra::Vector4;
 use quartet_dbc::transport::{Bus, BusEvent, Received};
-use quartet_dbc::{CanFrame, FaultCode};
+use quartet_dbc::CanFrame;
 use quartet_model::kinematics::{KinematicsError, Pose};
 use quartet_model::trajectory::check::{
     check_span, within_conditioning, Exceeded, Limits, Report, Violation,
@@ -17,10 +17,11 @@ use quartet_model::Robot;
 
 use super::config::{approach_plan, ApproachMode, DaemonConfig};
 pub use super::drive::DriveView;
-use super::drive::{native::Native, Alarm, DriveProfile, Frames, Wire};
+use super::drive::{native::Native, DriveProfile, Frames, Wire};
 use super::operator::command::Command;
 use super::safety::{BurstDetector, Reason, SafetyState};
 use super::supervisor::{self, Action, Decision, Inputs, Outcome};
+use super::triggers::{self, Found, Notices};
 use quartet_control::estimator::Estimator;
 use quartet_control::time_scaling::PathClock;
 use quartet_control::{ControlInput, ControlOutput, Controller};
@@ -31,6 +32,29 @@ use quartet_record::{CycleRecord, Dir, EventRecord, FrameRecord, Record};
 /// Samples (1 ms apart) of a start-up approach checked per cycle before it begins: 8 ms of
 /// approach per 1 ms cycle, so the robot holds an eighth of the approach's duration first.
 pub const PREFLIGHT_SAMPLES: usize = 8;
+
+/// What a run's Running cycles add up to: the results' tracking error and motor load.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunTotals {
+    /// Running cycles.
+    pub running_cycles: u64,
+    /// Σ|observed position error|² over them (m²), for the RMS.
+    pub err_sq_sum: f64,
+    /// The largest observed position error (m).
+    pub err_max: f64,
+    /// ∫ Σ uᵢ² dt (N² m² s).
+    pub motor_load: f64,
+}
+
+impl RunTotals {
+    /// One Running cycle of period `dt` (s): position error `e` (m), torques `u` (N m).
+    fn add(&mut self, e: f64, u: &Vector4<f64>, dt: f64) {
+        self.running_cycles += 1;
+        self.err_sq_sum += e * e;
+        self.err_max = self.err_max.max(e);
+        self.motor_load += u.norm_squared() * dt;
+    }
+}
 
 /// The bridge.
 pub struct Bridge {
@@ -67,25 +91,15 @@ pub struct Bridge {
     torque_per_amp: f64,
     rad_per_count: f64,
     stop_requested: bool,
-    pending_e2e: Option<u8>,
     overruns: BurstDetector,
-    pending_overrun: bool,
-    pending_stall: Option<u32>,
-    pending_bus_off: bool,
-    pending_operator_stop: bool,
-    pending_record_failure: bool,
+    /// What was noted between two cycles that the next one turns into triggers.
+    notices: Notices,
     /// When the last command left (CLOCK_MONOTONIC ns, from the loop; 0: not told).
     cmd_sent_ns: u64,
     /// Totals.
     pub stats: BridgeStats,
-    /// Σ|observed position error|² over running cycles (m²) and the count, for RMS.
-    pub err_sq_sum: f64,
-    /// Largest observed position error while running (m).
-    pub err_max: f64,
-    /// Running cycles.
-    pub running_cycles: u64,
-    /// ∫ Σ uᵢ² dt while running (N² m² s).
-    pub motor_load: f64,
+    /// What the Running cycles add up to.
+    pub totals: RunTotals,
     last_record: CycleRecord,
 }
 
@@ -148,13 +162,8 @@ impl Bridge {
             u: Vector4::zeros(),
             period,
             stop_requested: false,
-            pending_e2e: None,
             overruns: BurstDetector::new(s.overrun_limit, s.overrun_window_cycles),
-            pending_overrun: false,
-            pending_stall: None,
-            pending_bus_off: false,
-            pending_operator_stop: false,
-            pending_record_failure: false,
+            notices: Notices::default(),
             k_traj0: 0,
             path: cfg
                 .time_scaling
@@ -165,10 +174,7 @@ impl Bridge {
             limits,
             cmd_sent_ns: 0,
             stats: BridgeStats::default(),
-            err_sq_sum: 0.0,
-            err_max: 0.0,
-            running_cycles: 0,
-            motor_load: 0.0,
+            totals: RunTotals::default(),
             last_record: CycleRecord::default(),
         }
     }
@@ -316,7 +322,7 @@ impl Bridge {
     pub fn operate(&mut self, cmd: &mut Command) -> bool {
         let t = match cmd {
             Command::SafeStop => {
-                self.pending_operator_stop = true;
+                self.notices.operator_safe_stop = true;
                 return true;
             }
             Command::Projection(on) => {
@@ -437,7 +443,7 @@ impl Bridge {
             Received::Event(e, _) => {
                 self.stats.bus_events += 1;
                 if e == BusEvent::BusOff {
-                    self.pending_bus_off = true;
+                    self.notices.bus_off = true;
                 }
                 return;
             }
@@ -455,7 +461,7 @@ impl Bridge {
             Wire {
                 k: self.k,
                 stats: &mut self.stats,
-                e2e_burst: &mut self.pending_e2e,
+                e2e_burst: &mut self.notices.e2e_burst,
             },
         );
     }
@@ -500,10 +506,6 @@ fn approach_unsafe(v: &Violation) -> Reason {
     }
 }
 
-fn bits(s: [bool; 4]) -> u8 {
-    s.iter().enumerate().map(|(i, b)| (*b as u8) << i).sum()
-}
-
 impl Bridge {
     /// The runtime reports that this cycle woke `late_ns` late, more than a whole period: a
     /// stall of the host, not of the daemon. Counted; beyond `safety.stall_limit_ms` it
@@ -512,21 +514,21 @@ impl Bridge {
         self.stats.stalls += 1;
         self.stats.longest_stall_us = self.stats.longest_stall_us.max(late_ns / 1000);
         if late_ns as f64 > self.cfg.safety.stall_limit_ms * 1e6 {
-            self.pending_stall = Some((late_ns / 1_000_000) as u32);
+            self.notices.stall_ms = Some((late_ns / 1_000_000) as u32);
         }
     }
 
     /// The recording failed and `record.on_failure` is `safe-stop`: safe-stop this cycle.
     /// Real-time safe.
     pub fn note_record_failure(&mut self) {
-        self.pending_record_failure = true;
+        self.notices.record_failure = true;
     }
 
     /// The runtime reports an overrun (computation beyond the period) in cycle `k`.
     /// Real-time safe.
     pub fn note_overrun(&mut self) {
         if self.overruns.event(self.k) {
-            self.pending_overrun = true;
+            self.notices.overruns = true;
         }
     }
 
@@ -537,9 +539,11 @@ impl Bridge {
         self.cmd_sent_ns = t_ns;
     }
 
-    /// One control cycle at `now_ns` (CLOCK_MONOTONIC). With `wait` (lockstep) it first
-    /// waits up to that long for the answers to the last command; otherwise it drains
-    /// what has arrived. `sink` receives frame and event records. Real-time safe.
+    /// One control cycle at `now_ns` (CLOCK_MONOTONIC), in stages: drain the bus, assess
+    /// the drives, estimate the pose, let the supervisor decide, control (Running and
+    /// Stopping), command, account. With `wait` (lockstep) it first waits up to that long
+    /// for the answers to the last command; otherwise it drains what has arrived. `sink`
+    /// receives frame and event records. Real-time safe.
     pub fn cycle(
         &mut self,
         now_ns: u64,
@@ -547,43 +551,51 @@ impl Bridge {
         wait: Option<Duration>,
         sink: &mut impl FnMut(Record),
     ) -> CycleRecord {
+        self.drain(bus, wait, sink);
+        let mut rec = CycleRecord {
+            k: self.k,
+            t_ns: now_ns,
+            ..CycleRecord::default()
+        };
+        let mut found = self.assess_drives(now_ns, wait.is_none(), &mut rec);
+        self.notices.take_into(&mut found);
+        let q1_meas =
+            Vector4::from_fn(|i, _| (self.drives[i].counts as f64 + 0.5) * self.rad_per_count);
+        let estimate_ok = self.estimate(&q1_meas, &mut found);
+        self.record_estimate(&mut rec);
+        self.decide(found, estimate_ok, now_ns, bus, sink);
+        let (currents, apply) = if self.in_motion() {
+            self.control(&q1_meas, &mut rec, now_ns, bus, sink)
+        } else {
+            (Vector4::zeros(), false)
+        };
+        self.command(currents, apply, now_ns, bus, sink);
+        rec.state = self.state;
+        rec.u = self.u.into();
+        rec.i_cmd = if apply { currents.into() } else { [0.0; 4] };
+        rec.h = self.out.h.into();
+        rec.sum = self.out.sum.into();
+        rec.unproductive = self.out.unproductive.into();
+        rec.cost = self.out.cost;
+        self.stats.cycles += 1;
+        self.k += 1;
+        self.last_record = rec;
+        rec
+    }
+
+    /// Running or Stopping: the states that command currents.
+    fn in_motion(&self) -> bool {
+        matches!(self.state, SafetyState::Running | SafetyState::Stopping)
+    }
+
+    /// The drain: every frame that has arrived (wall clock), or (lockstep) up to `wait` for
+    /// the answers to the last command; then the profile decides what it held back.
+    fn drain(&mut self, bus: &mut dyn Bus, wait: Option<Duration>, sink: &mut impl FnMut(Record)) {
         for d in &mut self.drives {
             d.fresh = false;
         }
         match wait {
-            Some(w) if self.k > 0 => {
-                let deadline = quartet_dbc::transport::monotonic_ns() + w.as_nanos() as u64;
-                // With the kernel's SYNC the bus paces the cycles: the drives that have not
-                // answered by the second SYNC read in this wait had a whole SYNC period, and
-                // are missing; what follows that SYNC is the next cycle's. (The loop's own
-                // SYNC is never read back: `sync` stays None and nothing changes.)
-                let mut sync = self.profile.sync_seen_ns();
-                let mut syncs = 0;
-                while !self.drives.iter().all(|d| d.fresh) && syncs < 2 {
-                    let now = quartet_dbc::transport::monotonic_ns();
-                    if now >= deadline {
-                        break;
-                    }
-                    match bus.recv(Duration::from_nanos(deadline - now)) {
-                        Ok(Some(r)) => self.take(r, sink),
-                        Ok(None) => break,
-                        Err(_) => break,
-                    }
-                    let seen = self.profile.sync_seen_ns();
-                    if seen != sync {
-                        (sync, syncs) = (seen, syncs + 1);
-                    }
-                }
-                // The rest of this period: up to and with the next SYNC.
-                if syncs < 2 {
-                    while let Ok(Some(r)) = bus.recv(Duration::ZERO) {
-                        self.take(r, sink);
-                        if self.profile.sync_seen_ns() != sync {
-                            break;
-                        }
-                    }
-                }
-            }
+            Some(w) if self.k > 0 => self.wait_for_answers(bus, w, sink),
             _ => {
                 while let Ok(Some(r)) = bus.recv(Duration::ZERO) {
                     self.take(r, sink);
@@ -596,30 +608,60 @@ impl Bridge {
             Wire {
                 k: self.k,
                 stats: &mut self.stats,
-                e2e_burst: &mut self.pending_e2e,
+                e2e_burst: &mut self.notices.e2e_burst,
             },
         );
-        let mut rec = CycleRecord {
-            k: self.k,
-            t_ns: now_ns,
-            ..CycleRecord::default()
-        };
-        let limit_a = self.cfg.safety.current_limit_a;
-        let max_missing = self.cfg.safety.feedback_missing_cycles;
-        // Freshness and faults of every drive. While enabling nothing moves (zero current):
-        // silent or faulted drives get ClearFault and Enable again until the enable
-        // timeout, which then names them.
-        let in_motion = matches!(self.state, SafetyState::Running | SafetyState::Stopping);
+    }
+
+    /// Lockstep: reads until every drive answered or `w` has passed. With the kernel's SYNC
+    /// the bus paces the cycles: the drives that have not answered by the second SYNC read
+    /// in this wait had a whole SYNC period, and are missing; what follows that SYNC is the
+    /// next cycle's. (The loop's own SYNC is never read back: `sync` stays None and nothing
+    /// changes.)
+    fn wait_for_answers(&mut self, bus: &mut dyn Bus, w: Duration, sink: &mut impl FnMut(Record)) {
+        let deadline = quartet_dbc::transport::monotonic_ns() + w.as_nanos() as u64;
+        let mut sync = self.profile.sync_seen_ns();
+        let mut syncs = 0;
+        while !self.drives.iter().all(|d| d.fresh) && syncs < 2 {
+            let now = quartet_dbc::transport::monotonic_ns();
+            if now >= deadline {
+                break;
+            }
+            match bus.recv(Duration::from_nanos(deadline - now)) {
+                Ok(Some(r)) => self.take(r, sink),
+                Ok(None) | Err(_) => break,
+            }
+            let seen = self.profile.sync_seen_ns();
+            if seen != sync {
+                (sync, syncs) = (seen, syncs + 1);
+            }
+        }
+        // The rest of this period: up to and with the next SYNC.
+        if syncs < 2 {
+            while let Ok(Some(r)) = bus.recv(Duration::ZERO) {
+                self.take(r, sink);
+                if self.profile.sync_seen_ns() != sync {
+                    break;
+                }
+            }
+        }
+    }
+
+    /// Freshness, faults and alarms of every drive, counted and recorded; what they trigger.
+    /// While enabling nothing moves (zero current): silent or faulted drives get ClearFault
+    /// and Enable again until the enable timeout, which then names them. `paced`: the loop
+    /// runs on the clock (not lockstep).
+    fn assess_drives(&mut self, now_ns: u64, paced: bool, rec: &mut CycleRecord) -> Found {
+        let in_motion = self.in_motion();
         // An answer missing after less than half a period since the command left is the
         // loop's own lateness (a stall of the host), not the drive's silence: counted apart.
-        // The safety rule below counts every missing answer all the same.
-        let no_time_to_answer = wait.is_none()
+        // The safety rule counts every missing answer all the same.
+        let no_time_to_answer = paced
             && self.cmd_sent_ns > 0
             && (now_ns.saturating_sub(self.cmd_sent_ns) as f64) < 0.5 * self.period * 1e9;
-        let mut trigger = None;
-        let mut enabling_trouble = None;
-        for i in 0..4 {
-            let d = &mut self.drives[i];
+        let s = &self.cfg.safety;
+        let mut found = Found::default();
+        for (i, d) in self.drives.iter_mut().enumerate() {
             if d.fresh {
                 d.missing = 0;
             } else if self.k > 0 && self.state != SafetyState::Stopped {
@@ -630,56 +672,17 @@ impl Bridge {
                 }
             }
             let drive = i as u8 + 1;
-            let mut why = None;
-            if d.missing > max_missing {
-                why = Some(Reason::FeedbackMissing {
-                    drive,
-                    cycles: d.missing,
-                });
+            let trouble = triggers::drive_trouble(d, drive, self.state, s.feedback_missing_cycles);
+            if let Some(why) = trouble {
+                found.drive(why, in_motion);
             }
-            if self.state != SafetyState::Init
-                && (d.status[1] || d.status[3] || d.fault != FaultCode::NoFault)
-            {
-                let code = if d.fault != FaultCode::NoFault {
-                    d.fault
-                } else if d.status[1] {
-                    FaultCode::CommandWatchdog
-                } else {
-                    FaultCode::NoFault
-                };
-                why.get_or_insert(match d.emergency {
-                    // A CiA 402 drive said why: its emergency code and register.
-                    Some((code, register)) => Reason::DriveEmergency {
-                        drive,
-                        code,
-                        register,
-                    },
-                    None => Reason::DriveFault { drive, code },
-                });
-            }
-            match d.alarm {
-                Some(Alarm::HeartbeatLost { ms }) => {
-                    why.get_or_insert(Reason::HeartbeatLost { drive, ms });
-                }
-                Some(Alarm::Rebooted) => {
-                    why.get_or_insert(Reason::DriveRebooted { drive });
-                }
-                None => {}
-            }
-            if let Some(w) = why {
-                if in_motion {
-                    trigger.get_or_insert(w);
-                } else {
-                    enabling_trouble.get_or_insert(w);
-                }
-            }
-            if d.current_a.abs() > 1.5 * limit_a {
-                trigger.get_or_insert(Reason::Overcurrent { drive });
+            if let Some(why) = triggers::overcurrent(d, drive, s.current_limit_a) {
+                found.trigger(why);
             }
             rec.fb_counts_raw[i] = d.counts_raw;
             rec.fb_counts[i] = d.counts;
             rec.fb_current[i] = d.current_a;
-            rec.fb_status[i] = bits(d.status);
+            rec.fb_status[i] = d.flags.bits();
             rec.fb_fresh[i] = d.fresh;
             rec.fb_age_ns[i] = if d.rx_ns > 0 {
                 now_ns.saturating_sub(d.rx_ns)
@@ -687,79 +690,63 @@ impl Bridge {
                 u64::MAX
             };
         }
-        if let Some(drive) = self.pending_e2e.take() {
-            trigger.get_or_insert(Reason::E2eErrors { drive });
+        found
+    }
+
+    /// The pose estimate from the drive angles `q1_meas` (rad), once every drive has given
+    /// a first position; a failure is a trigger. True: the estimate is valid.
+    fn estimate(&mut self, q1_meas: &Vector4<f64>, found: &mut Found) -> bool {
+        if !self.drives.iter().all(|d| d.started) {
+            return false;
         }
-        if std::mem::take(&mut self.pending_overrun) {
-            trigger.get_or_insert(Reason::Overruns);
+        let ok = self
+            .est
+            .update(&self.nominal, q1_meas, &self.u, &self.out.disturbance)
+            .is_ok();
+        if !ok {
+            found.trigger(Reason::Workspace(WorkspaceCause::Estimate));
         }
-        if let Some(ms) = self.pending_stall.take() {
-            trigger.get_or_insert(Reason::Stall { ms });
-        }
-        if std::mem::take(&mut self.pending_bus_off) {
-            trigger.get_or_insert(Reason::BusOff);
-        }
-        if std::mem::take(&mut self.pending_operator_stop) {
-            trigger.get_or_insert(Reason::OperatorSafeStop);
-        }
-        if std::mem::take(&mut self.pending_record_failure) {
-            trigger.get_or_insert(Reason::RecordingFailed);
-        }
-        let all_started = self.drives.iter().all(|d| d.started);
-        let q1_meas =
-            Vector4::from_fn(|i, _| (self.drives[i].counts as f64 + 0.5) * self.rad_per_count);
-        let mut estimate_ok = false;
-        if all_started {
-            estimate_ok = self
-                .est
-                .update(&self.nominal, &q1_meas, &self.u, &self.out.disturbance)
-                .is_ok();
-            if !estimate_ok {
-                trigger.get_or_insert(Reason::Workspace(WorkspaceCause::Estimate));
-            }
-        }
-        let t_run = (self.k.saturating_sub(self.k_run0)) as f64 * self.period;
-        let x_ref = self
-            .traj
-            .sample(
-                if matches!(self.state, SafetyState::Running | SafetyState::Stopping) {
-                    self.traj_time()
-                } else {
-                    0.0
-                },
-            )
-            .x;
-        rec.t_run_s = if self.state == SafetyState::Running {
-            t_run
+        ok
+    }
+
+    /// The estimate and the reference as they stand before the controller runs (the
+    /// reference at the trajectory's start outside motion).
+    fn record_estimate(&self, rec: &mut CycleRecord) {
+        let t = if self.in_motion() {
+            self.traj_time()
         } else {
             0.0
         };
-        rec.x_ref = x_ref.into();
+        rec.x_ref = self.traj.sample(t).x.into();
+        rec.t_run_s = if self.state == SafetyState::Running {
+            self.k.saturating_sub(self.k_run0) as f64 * self.period
+        } else {
+            0.0
+        };
         rec.x_est = self.est.pose().into();
         rec.xdot_est = self.est.velocity().into();
-        // While enabling, the drives not yet enabled and the state each is in: what the
-        // enable timeout names if nothing else explains it.
+    }
+
+    /// The supervisor's decision before the controller runs, carried out; while enabling,
+    /// the profile's next frames towards enabled.
+    fn decide(
+        &mut self,
+        mut found: Found,
+        estimate_ok: bool,
+        now_ns: u64,
+        bus: &mut dyn Bus,
+        sink: &mut impl FnMut(Record),
+    ) {
         if self.state == SafetyState::Enabling {
-            let not_ready = (0..4)
-                .filter(|&i| {
-                    let d = &self.drives[i];
-                    !(d.fresh && d.status[0] && d.started)
-                })
-                .fold(0u8, |m, i| m | 1 << i);
-            if not_ready != 0 {
-                enabling_trouble.get_or_insert(Reason::EnableTimeout {
-                    drives: not_ready,
-                    statuswords: std::array::from_fn(|i| self.drives[i].statusword),
-                    errors: std::array::from_fn(|i| self.drives[i].emergency.map(|(c, _)| c)),
-                });
+            if let Some(why) = triggers::enable_timeout(&self.drives) {
+                found.enabling_trouble.get_or_insert(why);
             }
         }
-        // The supervisor's decision before the controller runs.
         let inputs = Inputs {
-            trigger,
-            enabling_trouble,
-            drives_ready: self.drives.iter().all(|d| d.fresh && d.status[0])
-                && all_started
+            trigger: found.trigger,
+            enabling_trouble: found.enabling_trouble,
+            drives_ready: self.drives.iter().all(|d| d.fresh && d.flags.enabled)
+                && self.drives.iter().all(|d| d.started)
                 && estimate_ok,
             stop_requested: self.stop_requested,
             state_age_s: now_ns.saturating_sub(self.t_state_ns) as f64 * 1e-9,
@@ -776,96 +763,105 @@ impl Bridge {
             let frames = self.profile.enabling();
             self.send_all(bus, &frames, now_ns, sink);
         }
-        let mut currents = Vector4::zeros();
-        let mut apply = false;
-        if matches!(self.state, SafetyState::Running | SafetyState::Stopping) {
-            let preflight = self.preflight_step();
-            let t_run = (self.k - self.k_run0) as f64 * self.period;
-            let t_traj = self.traj_time();
-            let x_ref = self.traj.sample(t_traj).x;
-            self.x_ref_last = x_ref;
-            rec.x_ref = x_ref.into();
-            rec.t_run_s = t_run;
-            let step = preflight.and_then(|()| self.control_step(t_traj, &q1_meas, &mut rec));
-            if let Some(c) = &mut self.path {
-                rec.path_lag_s = c.lag();
-                c.advance(self.out.shortfall);
-            }
-            let outcome = match step {
-                Ok(()) => {
-                    let scale = if self.state == SafetyState::Stopping {
-                        let r = self.cfg.safety.ramp_down_s;
-                        if r > 0.0 {
-                            (1.0 - (self.k - self.k_state) as f64 * self.period / r).max(0.0)
-                        } else {
-                            0.0
-                        }
-                    } else {
-                        1.0
-                    };
-                    let asked = self.out.u / self.torque_per_amp * scale;
-                    currents = asked.map(|i| i.clamp(-limit_a, limit_a));
-                    if currents != asked && scale == 1.0 {
-                        // Anti-windup: the controller continues from what the limit let
-                        // through. A graceful stop's ramp is not a limit: it leaves the
-                        // controller alone (as recordings made before replay it).
-                        self.ctl.applied(&(currents * self.torque_per_amp));
-                    }
-                    apply = true;
-                    let e = (x_ref - self.est.pose()).fixed_rows::<2>(0).norm();
-                    let lag = self.path.as_ref().map_or(0.0, PathClock::lag);
-                    if lag > self.cfg.safety.max_path_lag_s {
-                        // Time scaling could not bring the drives within reach: the
-                        // motion cannot be followed even slowed (a blocked robot).
-                        currents = Vector4::zeros();
-                        apply = false;
-                        Outcome::Failed(Reason::PathLag {
-                            ms: (lag * 1e3) as u32,
-                        })
-                    } else if e > self.cfg.safety.max_tracking_error_mm * 1e-3 {
-                        currents = Vector4::zeros();
-                        apply = false;
-                        Outcome::TrackingError
-                    } else {
-                        if self.state == SafetyState::Running {
-                            self.running_cycles += 1;
-                            self.err_sq_sum += e * e;
-                            self.err_max = self.err_max.max(e);
-                            self.motor_load +=
-                                (currents * self.torque_per_amp).norm_squared() * self.period;
-                        }
-                        let ramped_down = self.state == SafetyState::Stopping && scale == 0.0;
-                        apply &= !ramped_down;
-                        Outcome::Applied { ramped_down }
-                    }
-                }
-                Err(why) => Outcome::Failed(why),
-            };
-            let d = supervisor::after_control(self.state, outcome);
-            self.carry_out(&d, bus, now_ns, sink);
+    }
+
+    /// Running or Stopping: the start-up approach's check, the reference, the control step
+    /// and the path clock, the currents within their limit, and the supervisor's decision on
+    /// how it went. Returns the currents (A) and whether to apply them.
+    fn control(
+        &mut self,
+        q1_meas: &Vector4<f64>,
+        rec: &mut CycleRecord,
+        now_ns: u64,
+        bus: &mut dyn Bus,
+        sink: &mut impl FnMut(Record),
+    ) -> (Vector4<f64>, bool) {
+        let preflight = self.preflight_step();
+        let t_traj = self.traj_time();
+        let x_ref = self.traj.sample(t_traj).x;
+        self.x_ref_last = x_ref;
+        rec.x_ref = x_ref.into();
+        rec.t_run_s = (self.k - self.k_run0) as f64 * self.period;
+        let step = preflight.and_then(|()| self.control_step(t_traj, q1_meas, rec));
+        if let Some(c) = &mut self.path {
+            rec.path_lag_s = c.lag();
+            c.advance(self.out.shortfall);
         }
-        // The command frame: never beyond the current limit, zero unless applying.
+        let (outcome, currents, apply) = match step {
+            Ok(()) => self.actuate(&x_ref),
+            Err(why) => (Outcome::Failed(why), Vector4::zeros(), false),
+        };
+        let d = supervisor::after_control(self.state, outcome);
+        self.carry_out(&d, bus, now_ns, sink);
+        (currents, apply)
+    }
+
+    /// The controller's torques as currents (A) within the current limit, scaled by a
+    /// graceful stop's ramp; anti-windup where the limit cut them; then the motion judged
+    /// (path lag, tracking error) and a Running cycle added to the totals.
+    fn actuate(&mut self, x_ref: &Pose) -> (Outcome, Vector4<f64>, bool) {
+        let limit_a = self.cfg.safety.current_limit_a;
+        let scale = if self.state == SafetyState::Stopping {
+            let r = self.cfg.safety.ramp_down_s;
+            if r > 0.0 {
+                (1.0 - (self.k - self.k_state) as f64 * self.period / r).max(0.0)
+            } else {
+                0.0
+            }
+        } else {
+            1.0
+        };
+        let asked = self.out.u / self.torque_per_amp * scale;
+        let currents = asked.map(|i| i.clamp(-limit_a, limit_a));
+        if currents != asked && scale == 1.0 {
+            // Anti-windup: the controller continues from what the limit let through. A
+            // graceful stop's ramp is not a limit: it leaves the controller alone (as
+            // recordings made before replay it).
+            self.ctl.applied(&(currents * self.torque_per_amp));
+        }
+        let e = (x_ref - self.est.pose()).fixed_rows::<2>(0).norm();
+        let lag = self.path.as_ref().map_or(0.0, PathClock::lag);
+        let s = &self.cfg.safety;
+        if lag > s.max_path_lag_s {
+            // Time scaling could not bring the drives within reach: the motion cannot be
+            // followed even slowed (a blocked robot).
+            let why = Reason::PathLag {
+                ms: (lag * 1e3) as u32,
+            };
+            return (Outcome::Failed(why), Vector4::zeros(), false);
+        }
+        if e > s.max_tracking_error_mm * 1e-3 {
+            return (Outcome::TrackingError, Vector4::zeros(), false);
+        }
+        if self.state == SafetyState::Running {
+            self.totals
+                .add(e, &(currents * self.torque_per_amp), self.period);
+        }
+        let ramped_down = self.state == SafetyState::Stopping && scale == 0.0;
+        (Outcome::Applied { ramped_down }, currents, !ramped_down)
+    }
+
+    /// The command frame: never beyond the current limit, zero unless applying; none once
+    /// stopped.
+    fn command(
+        &mut self,
+        currents: Vector4<f64>,
+        apply: bool,
+        now_ns: u64,
+        bus: &mut dyn Bus,
+        sink: &mut impl FnMut(Record),
+    ) {
         self.u = if apply {
             currents * self.torque_per_amp
         } else {
             Vector4::zeros()
         };
         if self.state != SafetyState::Stopped {
+            let limit_a = self.cfg.safety.current_limit_a;
             let i_a = std::array::from_fn(|i| currents[i].clamp(-limit_a, limit_a));
             let frames = self.profile.command(i_a, apply);
             self.send_all(bus, &frames, now_ns, sink);
         }
-        rec.state = self.state;
-        rec.u = self.u.into();
-        rec.i_cmd = if apply { currents.into() } else { [0.0; 4] };
-        rec.h = self.out.h.into();
-        rec.sum = self.out.sum.into();
-        rec.unproductive = self.out.unproductive.into();
-        rec.cost = self.out.cost;
-        self.stats.cycles += 1;
-        self.k += 1;
-        self.last_record = rec;
-        rec
     }
 
     /// While a start-up approach is being checked: the next `PREFLIGHT_SAMPLES` of its

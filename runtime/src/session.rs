@@ -2,9 +2,8 @@
 //! the lock-free ring, and a progress line on the calling thread. `quartet run` gives it a
 //! SocketCAN bus; `quartet demo` the embedded bus with the emulated drives in-process.
 
-use std::io::Write;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -14,8 +13,10 @@ use quartet_model::trajectory::Trajectory;
 use quartet_model::{Description, Robot};
 
 use super::bridge::{Bridge, BridgeStats};
-use super::config::{DaemonConfig, OnRecordFailure, SyncSource};
-use super::rt::{run_loop, state_of, LoopStats, Pacing, Progress};
+use super::config::{DaemonConfig, SyncSource};
+use super::live::LiveView;
+use super::recorder::{Feed, RecorderThread};
+use super::rt::{run_loop, LoopStats, Pacing, Progress};
 use super::safety::{Reason, SafetyState};
 use super::spsc;
 use quartet_record::Record;
@@ -32,8 +33,8 @@ pub struct SessionOptions {
     pub record: Option<PathBuf>,
     /// … or replacing an existing one when it is whole (`--force`).
     pub record_replace: bool,
-    /// Print a progress line to stderr.
-    pub progress: bool,
+    /// Shown by the calling thread while the loop runs (the command line's progress line).
+    pub progress: Option<Box<dyn ShowProgress>>,
     /// Text of the configuration file, for the recording's metadata.
     pub config_text: String,
     /// Text of the robot description, for the recording's metadata.
@@ -53,6 +54,14 @@ pub struct SessionOptions {
     pub socket: Option<PathBuf>,
     /// Serve the live view (Foxglove WebSocket protocol): address, remote allowed, rate (Hz).
     pub live: Option<(std::net::SocketAddr, bool, f64)>,
+}
+
+/// Where the calling thread shows the run's progress while the loop runs.
+pub trait ShowProgress {
+    /// Every 500 ms: the loop's progress counters.
+    fn show(&mut self, p: &Progress);
+    /// Once, when the loop has ended (before the recorder's last lines).
+    fn end(&mut self);
 }
 
 /// Why a session could not run, with the cause.
@@ -109,12 +118,15 @@ pub struct SessionResult {
     pub silent: [bool; 4],
 }
 
-/// Runs the bridge on `bus` until it stops (or `stop` is set: graceful stop).
+/// Runs the bridge on `bus` until it stops (or `stop` is set: graceful stop): the operator
+/// socket, the recording and the live view opened first (an error there is an error before
+/// anything moves), then the recorder thread and the control thread; this thread shows
+/// `opts.progress` every 500 ms until the control thread ends.
 pub fn run_session(
     cfg: &DaemonConfig,
     desc: &Description,
-    mut bus: Box<dyn Bus>,
-    opts: SessionOptions,
+    bus: Box<dyn Bus>,
+    mut opts: SessionOptions,
     stop: &'static AtomicBool,
 ) -> Result<SessionResult, SessionError> {
     if let (Pacing::Realtime, Some(cpu)) = (opts.pacing, cfg.loop_.cpu) {
@@ -127,345 +139,260 @@ pub fn run_session(
     }
     let nominal = Robot::nominal(desc);
     let torque_per_amp = nominal.drive.torque_per_amp();
-    let mut bridge = match opts.profile {
+    let bridge = match opts.profile.take() {
         Some(p) => Bridge::with_profile(cfg, nominal, opts.trajectory.clone(), p),
         None => Bridge::new(cfg, nominal, opts.trajectory.clone()),
     };
-    let (mut producer, mut consumer) = spsc::channel::<Record>(1 << 15);
+    let (producer, consumer) = spsc::channel::<Record>(RING);
     let progress = Arc::new(Progress::default());
-    // The operator socket, bound before anything moves (a socket in use is an error now,
-    // not after start-up); its requests reach the loop through lock-free rings only.
-    let (mut loop_end, server, notes) = match &opts.socket {
-        None => (None, None, None),
-        Some(path) => {
-            let (loop_end, op_end) = crate::operator::command::rings();
-            let (notes_tx, notes_rx) = std::sync::mpsc::sync_channel(crate::operator::NOTES);
-            let server = crate::operator::start(
-                path,
-                cfg,
-                desc,
-                &opts.trajectory_name,
-                op_end,
-                crate::operator::Link {
-                    progress: progress.clone(),
-                    stop,
-                    notes: notes_tx,
-                },
-            )?;
-            say!(
-                "quartet: operator socket {} (quartet ctl --socket {} status)",
-                path.display(),
-                path.display()
-            );
-            (Some(loop_end), Some(server), Some(notes_rx))
-        }
+    let operator = Operator::start(cfg, desc, &opts, &progress, stop)?;
+    let recorder = recording(cfg, &opts, torque_per_amp)?;
+    let live = live_view(cfg, &opts, recorder.as_ref())?;
+    let feed = Feed {
+        records: consumer,
+        notes: operator.notes,
+        live,
     };
-    let recorder = match &opts.record {
-        Some(p) => Some(Recorder::create(
-            p,
-            &RunInfo {
-                controller: cfg.controller.name(),
-                config_text: &opts.config_text,
-                effective_config: &cfg.to_toml(),
-                robot_text: &opts.robot_text,
-                torque_per_amp,
-                drives: &opts.drives_info,
-                trajectory: opts
-                    .trajectory_file
-                    .as_ref()
-                    .map(|(f, text)| (f.name(), text.as_str())),
-            },
-            opts.record_replace,
-        )?),
-        None => None,
+    let rec_thread = RecorderThread::spawn(
+        recorder,
+        opts.record.as_deref(),
+        feed,
+        cfg.record.on_failure,
+        progress.clone(),
+    )
+    .map_err(|cause| SessionError::Spawn {
+        thread: "recorder",
+        cause,
+    })?;
+    let control = Control {
+        bridge,
+        bus,
+        producer,
+        loop_end: operator.loop_end,
+        progress: progress.clone(),
     };
-    // The live view, fed by the recorder thread (never by the loop).
-    let mut live = match opts.live {
-        None => None,
-        Some((addr, remote, rate)) => {
-            let mut l = crate::live::LiveView::start(addr, remote, rate, cfg.period_s())?;
-            if let Some(w) = &recorder {
-                l.use_clock_of(w);
-            }
-            say!(
-                "quartet: live view on ws://{} ({rate} Hz; Foxglove: Open connection)",
-                std::net::SocketAddr::new(addr.ip(), l.port())
-            );
-            Some(l)
-        }
-    };
-    let done = Arc::new(AtomicBool::new(false));
-    // The recorder thread: pops records, writes MCAP; never blocks the control thread.
-    let rec_done = done.clone();
-    let rec_path = opts.record.clone();
-    let on_failure = cfg.record.on_failure;
-    let rec_progress = progress.clone();
-    let rec_thread = std::thread::Builder::new()
-        .name("quartet-recorder".into())
-        .spawn(move || -> Option<RecorderStats> {
-            let mut rec = recorder;
-            let mut warnings = Warnings::default();
-            let path = rec_path.map_or(String::new(), |p| p.display().to_string());
-            let mut written_to = None; // the last cycle written
-            let mut messages = 0; // written before a failure
-            let mut failure: Option<String> = None;
-            loop {
-                let finished = rec_done.load(Ordering::Acquire);
-                let mut n = 0;
-                let mut error = None;
-                // The operator's requests and their outcomes: said, and noted on /events.
-                for note in notes.iter().flat_map(|rx| rx.try_iter()) {
-                    say!("\rquartet: {:<72}", note.text);
-                    if let (Some(w), None) = (rec.as_mut(), &error) {
-                        error = w
-                            .note(note.t_ns, note.k, "quartet.operator", &note.text)
-                            .err();
-                    }
-                }
-                while let Some(r) = consumer.pop() {
-                    warnings.observe(&r);
-                    if let Some(l) = live.as_mut() {
-                        l.observe(&r);
-                    }
-                    n += 1;
-                    if let (Some(w), None) = (rec.as_mut(), &error) {
-                        match w.write(&r) {
-                            Ok(()) => {
-                                if let Record::Cycle(c) = r {
-                                    written_to = Some(c.k);
-                                }
-                            }
-                            Err(e) => error = Some(e),
-                        }
-                    }
-                }
-                warnings.flush(false);
-                if let (Some(w), None) = (rec.as_mut(), &error) {
-                    error = w.tick().err();
-                }
-                // A failing recording (disk full, I/O error) is an event with its cause, the
-                // file and the last cycle recorded; then the run safe-stops or goes on
-                // unrecorded, as `record.on_failure` says (the ring is drained on either way).
-                if let Some(e) = error {
-                    messages = rec.take().map_or(0, |w| w.durable_messages());
-                    let then = match on_failure {
-                        OnRecordFailure::SafeStop => {
-                            rec_progress.record_failed.store(true, Ordering::Relaxed);
-                            "safe-stop (record.on_failure = \"safe-stop\")"
-                        }
-                        OnRecordFailure::Continue => {
-                            "the run goes on unrecorded (record.on_failure = \"continue\")"
-                        }
-                    };
-                    let msg = format!(
-                        "recording {path} failed after cycle {}: {e:#}; it holds {messages} messages; {then}",
-                        written_to.map_or("(none)".to_string(), |k: u64| k.to_string()),
-                    );
-                    say!("\rquartet: error: {msg}");
-                    failure = Some(msg);
-                }
-                if finished && n == 0 {
-                    break;
-                }
-                if n == 0 {
-                    std::thread::sleep(Duration::from_millis(2));
-                }
-            }
-            warnings.flush(true);
-            if let Some(l) = live.take() {
-                l.stop();
-            }
-            let dropped = consumer.dropped();
-            match rec.map(|w| w.finish(dropped)) {
-                Some(Ok(s)) => messages = s.messages,
-                Some(Err(e)) => {
-                    let msg = format!("recording {path} could not be closed: {e:#}");
-                    say!("\rquartet: error: {msg}");
-                    failure = Some(msg);
-                }
-                None if failure.is_none() => return None, // nothing was to be recorded
-                None => {}
-            }
-            Some(RecorderStats {
-                messages,
-                dropped,
-                failure,
-            })
-        })
-        .map_err(|cause| SessionError::Spawn {
-            thread: "recorder",
-            cause,
-        })?;
-    // The control thread.
-    let loop_cfg = cfg.loop_.clone();
-    let prog = progress.clone();
-    let pacing = opts.pacing;
-    let duration = opts.duration_s;
-    let kernel_sync = cfg.drives.sync == SyncSource::Kernel;
-    let sync_phase = cfg.drives.sync_phase;
-    let ctl_thread = std::thread::Builder::new()
-        .name("quartet-control".into())
-        .spawn(move || {
-            let mut warnings = if pacing == Pacing::Realtime {
-                make_realtime(&loop_cfg.rt_request())
-            } else {
-                vec![]
-            };
-            // The kernel's SYNC starts with the loop and ends with it (and with the process:
-            // the kernel deletes the job when the socket closes).
-            if kernel_sync {
-                match bridge.start_kernel_sync(bus.as_mut()) {
-                    Ok(true) => say!(
-                        "quartet: SYNC from the kernel (SocketCAN broadcast manager) every {} µs on {}; the loop wakes {:.0} % into each period",
-                        loop_cfg.period_us,
-                        bus.name(),
-                        sync_phase * 100.0
-                    ),
-                    Ok(false) => {}
-                    Err(e) => {
-                        let w = format!("drives.sync = \"kernel\": {e}; the loop sends the SYNC");
-                        say!("quartet: warning: {w}");
-                        warnings.push(w);
-                    }
-                }
-            }
-            let mut stats = LoopStats::new();
-            run_loop(
-                &mut bridge,
-                bus.as_mut(),
-                pacing,
-                &loop_cfg,
-                stop,
-                duration,
-                &mut producer,
-                &mut stats,
-                &prog,
-                loop_end.as_mut(),
-            );
-            bus.stop_cyclic();
-            (bridge, stats, warnings)
-        })
-        .map_err(|cause| SessionError::Spawn {
-            thread: "control",
-            cause,
-        })?;
-    let mut last_print = std::time::Instant::now();
+    let ctl_thread = control.spawn(cfg, opts.pacing, opts.duration_s, stop)?;
+    let mut last_shown = std::time::Instant::now();
     while !ctl_thread.is_finished() {
         std::thread::sleep(Duration::from_millis(50));
-        if opts.progress && last_print.elapsed() >= Duration::from_millis(500) {
-            last_print = std::time::Instant::now();
-            let _ = write!(
-                std::io::stderr(),
-                "\r{:<9} t = {:6.2} s  cycles {:>7}  error {:7.3} mm  overruns {}   ",
-                state_of(progress.state.load(Ordering::Relaxed)).name(),
-                progress.run_time_us.load(Ordering::Relaxed) as f64 * 1e-6,
-                progress.cycles.load(Ordering::Relaxed),
-                progress.error_um.load(Ordering::Relaxed) as f64 * 1e-3,
-                progress.overruns.load(Ordering::Relaxed),
-            );
+        if let Some(p) = opts.progress.as_mut() {
+            if last_shown.elapsed() >= Duration::from_millis(500) {
+                last_shown = std::time::Instant::now();
+                p.show(&progress);
+            }
         }
     }
-    if opts.progress {
-        let _ = writeln!(std::io::stderr());
+    if let Some(p) = opts.progress.as_mut() {
+        p.end();
     }
     let (bridge, loop_stats, warnings) = ctl_thread
         .join()
         .map_err(|_| SessionError::Panicked("control"))?;
-    if let Some(s) = server {
+    if let Some(s) = operator.server {
         s.stop();
     }
-    done.store(true, Ordering::Release);
     let recorder = rec_thread
-        .join()
+        .finish()
         .map_err(|_| SessionError::Panicked("recorder"))?;
-    let n = bridge.running_cycles.max(1) as f64;
+    let t = bridge.totals;
+    let n = t.running_cycles.max(1) as f64;
     Ok(SessionResult {
         loop_stats,
         bridge: bridge.stats,
         state: bridge.state(),
         reason: bridge.reason(),
-        rms_error_m: (bridge.err_sq_sum / n).sqrt(),
-        max_error_m: bridge.err_max,
-        motor_load: bridge.motor_load,
+        rms_error_m: (t.err_sq_sum / n).sqrt(),
+        max_error_m: t.err_max,
+        motor_load: t.motor_load,
         path_lag_s: bridge.path_lag(),
-        running_s: bridge.running_cycles as f64 * cfg.period_s(),
+        running_s: t.running_cycles as f64 * cfg.period_s(),
         warnings,
         recorder,
         silent: std::array::from_fn(|i| bridge.drives[i].missing > 0),
     })
 }
 
-/// Logging off the control thread: every state transition with its reason, and warnings
-/// about missing feedback and overruns at most once per second, with totals (no spam).
-#[derive(Default)]
-struct Warnings {
-    missing: [u64; 4],
-    missing_reported: [u64; 4],
-    overruns: u64,
-    overruns_reported: u64,
-    last: Option<std::time::Instant>,
+/// The records that the ring from the control thread to the recorder thread holds; beyond
+/// them a record is dropped and counted (the summary's `records dropped`), never waited for.
+pub const RING: usize = 1 << 15;
+
+/// The operator socket's ends (all None without `--socket`).
+struct Operator {
+    loop_end: Option<crate::operator::command::LoopEnd>,
+    server: Option<crate::operator::Server>,
+    notes: Option<std::sync::mpsc::Receiver<crate::operator::Note>>,
 }
 
-impl Warnings {
-    fn observe(&mut self, r: &Record) {
-        match r {
-            Record::Event(e) => say!(
-                "\rquartet: {} -> {}: {}",
-                e.from.name(),
-                e.to.name(),
-                e.reason.describe()
-            ),
-            Record::Cycle(c) => {
-                if c.state == SafetyState::Running {
-                    for i in 0..4 {
-                        self.missing[i] += !c.fb_fresh[i] as u64;
-                    }
+impl Operator {
+    /// Bound before anything moves (a socket in use is an error now, not after start-up);
+    /// its requests reach the loop through lock-free rings only.
+    fn start(
+        cfg: &DaemonConfig,
+        desc: &Description,
+        opts: &SessionOptions,
+        progress: &Arc<Progress>,
+        stop: &'static AtomicBool,
+    ) -> Result<Self, SessionError> {
+        let Some(path) = &opts.socket else {
+            return Ok(Operator {
+                loop_end: None,
+                server: None,
+                notes: None,
+            });
+        };
+        let (loop_end, op_end) = crate::operator::command::rings();
+        let (notes_tx, notes_rx) = std::sync::mpsc::sync_channel(crate::operator::NOTES);
+        let server = crate::operator::start(
+            path,
+            cfg,
+            desc,
+            &opts.trajectory_name,
+            op_end,
+            crate::operator::Link {
+                progress: progress.clone(),
+                stop,
+                notes: notes_tx,
+            },
+        )?;
+        say!(
+            "quartet: operator socket {} (quartet ctl --socket {} status)",
+            path.display(),
+            path.display()
+        );
+        Ok(Operator {
+            loop_end: Some(loop_end),
+            server: Some(server),
+            notes: Some(notes_rx),
+        })
+    }
+}
+
+/// The recording of `--record`, created with the run's metadata.
+fn recording(
+    cfg: &DaemonConfig,
+    opts: &SessionOptions,
+    torque_per_amp: f64,
+) -> Result<Option<Recorder>, SessionError> {
+    let Some(p) = &opts.record else {
+        return Ok(None);
+    };
+    let info = RunInfo {
+        controller: cfg.controller.name(),
+        config_text: &opts.config_text,
+        effective_config: &cfg.to_toml(),
+        robot_text: &opts.robot_text,
+        torque_per_amp,
+        drives: &opts.drives_info,
+        trajectory: opts
+            .trajectory_file
+            .as_ref()
+            .map(|(f, text)| (f.name(), text.as_str())),
+    };
+    Ok(Some(Recorder::create(p, &info, opts.record_replace)?))
+}
+
+/// The live view of `--live`, fed by the recorder thread (never by the loop), on the
+/// recording's clock where there is one.
+fn live_view(
+    cfg: &DaemonConfig,
+    opts: &SessionOptions,
+    recorder: Option<&Recorder>,
+) -> Result<Option<LiveView>, SessionError> {
+    let Some((addr, remote, rate)) = opts.live else {
+        return Ok(None);
+    };
+    let mut l = LiveView::start(addr, remote, rate, cfg.period_s())?;
+    if let Some(w) = recorder {
+        l.use_clock_of(w);
+    }
+    say!(
+        "quartet: live view on ws://{} ({rate} Hz; Foxglove: Open connection)",
+        std::net::SocketAddr::new(addr.ip(), l.port())
+    );
+    Ok(Some(l))
+}
+
+/// What the control thread owns.
+struct Control {
+    bridge: Bridge,
+    bus: Box<dyn Bus>,
+    producer: spsc::Producer<Record>,
+    loop_end: Option<crate::operator::command::LoopEnd>,
+    progress: Arc<Progress>,
+}
+
+/// What the control thread returns: the bridge, the loop's statistics, its warnings.
+type ControlEnd = (Bridge, LoopStats, Vec<String>);
+
+impl Control {
+    /// The control thread: real-time scheduling (on the wall clock), the kernel's SYNC
+    /// where configured, the loop until it ends.
+    fn spawn(
+        mut self,
+        cfg: &DaemonConfig,
+        pacing: Pacing,
+        duration: Option<f64>,
+        stop: &'static AtomicBool,
+    ) -> Result<std::thread::JoinHandle<ControlEnd>, SessionError> {
+        let loop_cfg = cfg.loop_.clone();
+        let kernel_sync = cfg.drives.sync == SyncSource::Kernel;
+        let sync_phase = cfg.drives.sync_phase;
+        std::thread::Builder::new()
+            .name("quartet-control".into())
+            .spawn(move || {
+                let mut warnings = if pacing == Pacing::Realtime {
+                    make_realtime(&loop_cfg.rt_request())
+                } else {
+                    vec![]
+                };
+                if kernel_sync {
+                    warnings.extend(self.start_kernel_sync(loop_cfg.period_us, sync_phase));
                 }
-                self.overruns += c.overrun as u64;
-            }
-            Record::Frame(_) | Record::Summary(_) => {}
-        }
-    }
-
-    fn flush(&mut self, force: bool) {
-        if !force
-            && self
-                .last
-                .is_some_and(|t| t.elapsed() < Duration::from_secs(1))
-        {
-            return;
-        }
-        for i in 0..4 {
-            if self.missing[i] > self.missing_reported[i] {
-                say!(
-                    "\rquartet: warning: feedback missing from drive {} in {} more cycles ({} in all)",
-                    i + 1,
-                    self.missing[i] - self.missing_reported[i],
-                    self.missing[i]
+                let mut stats = LoopStats::new();
+                run_loop(
+                    &mut self.bridge,
+                    self.bus.as_mut(),
+                    pacing,
+                    &loop_cfg,
+                    stop,
+                    duration,
+                    &mut self.producer,
+                    &mut stats,
+                    &self.progress,
+                    self.loop_end.as_mut(),
                 );
-                self.missing_reported[i] = self.missing[i];
+                self.bus.stop_cyclic();
+                (self.bridge, stats, warnings)
+            })
+            .map_err(|cause| SessionError::Spawn {
+                thread: "control",
+                cause,
+            })
+    }
+
+    /// The kernel's SYNC starts with the loop and ends with it (and with the process: the
+    /// kernel deletes the job when the socket closes). A warning where it cannot: the loop
+    /// then sends the SYNC.
+    fn start_kernel_sync(&mut self, period_us: u64, sync_phase: f64) -> Option<String> {
+        match self.bridge.start_kernel_sync(self.bus.as_mut()) {
+            Ok(true) => {
+                say!(
+                    "quartet: SYNC from the kernel (SocketCAN broadcast manager) every {} µs on {}; the loop wakes {:.0} % into each period",
+                    period_us,
+                    self.bus.name(),
+                    sync_phase * 100.0
+                );
+                None
+            }
+            Ok(false) => None,
+            Err(e) => {
+                let w = format!("drives.sync = \"kernel\": {e}; the loop sends the SYNC");
+                say!("quartet: warning: {w}");
+                Some(w)
             }
         }
-        if self.overruns > self.overruns_reported {
-            say!(
-                "\rquartet: warning: {} more overruns ({} in all)",
-                self.overruns - self.overruns_reported,
-                self.overruns
-            );
-            self.overruns_reported = self.overruns;
-        }
-        self.last = Some(std::time::Instant::now());
     }
 }
-
-/// One line on stderr, never a panic: a closed stderr (`quartet demo 2>&1 | head -1`) must not
-/// take the recorder thread, and with it the recording, down.
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        let _ = writeln!(std::io::stderr(), $($arg)*);
-    }};
-}
-pub(crate) use say;
 
 fn us(ns: u64) -> f64 {
     ns as f64 * 1e-3

@@ -166,7 +166,7 @@ fn bridge_cycles_do_not_allocate() {
             "{}",
             kind.name()
         );
-        assert!(bridge.running_cycles > 1400);
+        assert!(bridge.totals.running_cycles > 1400);
         if approach {
             let checked = bridge.trajectory().approach_s();
             assert!(

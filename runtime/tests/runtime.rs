@@ -145,11 +145,11 @@ fn enables_tracks_the_trajectory_and_stops_gracefully() {
     assert!(enabled_at <= 5, "enabled after {enabled_at} cycles");
     rig.run_until(6000, |r| r.bridge.run_time() >= 5.5);
     assert!(
-        rig.bridge.err_max < 0.2e-3,
+        rig.bridge.totals.err_max < 0.2e-3,
         "max observed error {} m",
-        rig.bridge.err_max
+        rig.bridge.totals.err_max
     );
-    let rms = (rig.bridge.err_sq_sum / rig.bridge.running_cycles as f64).sqrt();
+    let rms = (rig.bridge.totals.err_sq_sum / rig.bridge.totals.running_cycles as f64).sqrt();
     assert!(rms < 0.06e-3, "RMS {rms} m");
     assert_eq!(rig.bridge.stats.feedback_missing, [0; 4]);
     rig.bridge.request_stop();
@@ -851,7 +851,7 @@ fn a_held_daemon_follows_moves_holds_where_told_and_safe_stops_on_request() {
         (r[0] - 0.23).abs() < 1e-12 && (r[1] - 0.2).abs() < 1e-12,
         "{r:?}"
     );
-    let worst = rig.bridge.err_max;
+    let worst = rig.bridge.totals.err_max;
     assert!(worst < 1e-3, "{worst} m");
     // Hold mid-motion: from that cycle the reference stays where it was.
     let back = Trajectory::new(vec![(0.0, p(0.23, 0.2, 80.0)), (1.0, p(0.2, 0.2, 80.0))]).unwrap();

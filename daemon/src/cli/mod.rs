@@ -7,4 +7,5 @@ pub mod experiment;
 mod floor;
 mod load;
 mod outdir;
+mod progress;
 pub mod trajectory;

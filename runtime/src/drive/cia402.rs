@@ -21,7 +21,7 @@ use quartet_dbc::sdo::{self, AbortCode, Address, Request, Response, Value};
 use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{CanFrame, FaultCode};
 
-use super::{Alarm, DriveProfile, DriveView, Frames, Wire};
+use super::{Alarm, DriveFlags, DriveProfile, DriveView, Frames, Wire};
 use crate::supervisor::Action;
 
 /// COB-ID of the RPDO all four drives share.
@@ -664,7 +664,11 @@ impl DriveProfile for Cia402 {
                 v.counts_raw = pos as u32;
                 v.current_a = 0.0; // not in the TPDO: the drive guards its own current
                 let fault = matches!(state, Some(State::Fault | State::FaultReactionActive));
-                v.status = [state == Some(State::OperationEnabled), false, false, fault];
+                v.flags = DriveFlags {
+                    enabled: state == Some(State::OperationEnabled),
+                    fault,
+                    ..DriveFlags::default()
+                };
                 v.rx_ns = rx_ns;
                 v.fresh = true;
                 if state == Some(State::OperationEnabled) {
@@ -1410,14 +1414,11 @@ mod tests {
         };
         take(&mut p, tpdo(0x0240, -5), &mut drives);
         assert_eq!(
-            (drives[1].fresh, drives[1].counts, drives[1].status[0]),
+            (drives[1].fresh, drives[1].counts, drives[1].flags.enabled),
             (true, -5, false)
         );
         take(&mut p, tpdo(0x0237, 3), &mut drives);
-        assert_eq!(
-            (drives[1].counts, drives[1].status),
-            (3, [true, false, false, false])
-        );
+        assert_eq!((drives[1].counts, drives[1].flags.bits()), (3, 0b0001));
         // Across the 32-bit wrap the counts go on.
         take(&mut p, tpdo(0x0237, i32::MAX), &mut drives);
         take(&mut p, tpdo(0x0237, i32::MIN), &mut drives);

@@ -25,8 +25,8 @@ pub struct DriveView {
     pub counts_raw: u32,
     /// Measured current (A).
     pub current_a: f64,
-    /// Status bits: enabled, watchdog, overcurrent, fault.
-    pub status: [bool; 4],
+    /// What its last feedback said of itself.
+    pub flags: DriveFlags,
     /// Receive time of the last feedback (ns, CLOCK_MONOTONIC).
     pub rx_ns: u64,
     /// Fault code from the last heartbeat or emergency.
@@ -40,6 +40,36 @@ pub struct DriveView {
     pub emergency: Option<(u16, u8)>,
     /// CiA 402: the last statusword (0x6041) its TPDO carried; None for other profiles.
     pub statusword: Option<u16>,
+}
+
+/// The status bits of a drive's feedback (quartet.dbc `DriveFeedback`; CiA 402: read from
+/// its statusword).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DriveFlags {
+    /// It applies its setpoint (CiA 402: Operation enabled).
+    pub enabled: bool,
+    /// Its command watchdog expired: commands stopped arriving in time.
+    pub watchdog: bool,
+    /// Its current exceeded its own limit.
+    pub overcurrent: bool,
+    /// It is in fault.
+    pub fault: bool,
+}
+
+impl DriveFlags {
+    /// As recorded (`fb_status`) and on the wire: enabled bit 0, watchdog 1, overcurrent 2,
+    /// fault 3.
+    pub fn bits(self) -> u8 {
+        self.enabled as u8
+            | (self.watchdog as u8) << 1
+            | (self.overcurrent as u8) << 2
+            | (self.fault as u8) << 3
+    }
+
+    /// Watchdog or fault: a drive that will not follow its commands.
+    pub fn in_trouble(self) -> bool {
+        self.watchdog || self.fault
+    }
 }
 
 /// A drive's trouble that is neither a fault it reports nor missing feedback.
@@ -62,7 +92,7 @@ impl Default for DriveView {
             counts: 0,
             counts_raw: 0,
             current_a: 0.0,
-            status: [false; 4],
+            flags: DriveFlags::default(),
             rx_ns: 0,
             fault: FaultCode::NoFault,
             started: false,

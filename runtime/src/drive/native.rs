@@ -10,7 +10,7 @@ use quartet_dbc::{
     DriveState, FaultCode, Message, Request,
 };
 
-use super::{DriveProfile, DriveView, Frames, Wire};
+use super::{DriveFlags, DriveProfile, DriveView, Frames, Wire};
 use crate::safety::BurstDetector;
 use crate::supervisor::Action;
 
@@ -63,15 +63,15 @@ impl Native {
         d.started = true;
         d.counts_raw = raw;
         d.current_a = fb.motor_current_a();
-        d.status = [
-            fb.status_enabled(),
-            fb.status_watchdog(),
-            fb.status_overcurrent(),
-            fb.status_fault(),
-        ];
+        d.flags = DriveFlags {
+            enabled: fb.status_enabled(),
+            watchdog: fb.status_watchdog(),
+            overcurrent: fb.status_overcurrent(),
+            fault: fb.status_fault(),
+        };
         d.rx_ns = rx_ns;
         d.fresh = true;
-        if d.status[0] && !d.status[1] && !d.status[3] {
+        if d.flags.enabled && !d.flags.in_trouble() {
             // Enabled without a fault: whatever was reported before is cleared.
             d.fault = FaultCode::NoFault;
         }
