@@ -2,7 +2,9 @@
 //! knows nothing of CAN, clocks or files: decentralized PSD with the reductive projection
 //! ([`psd`], [`projection`]) and centralized square-root GPC in absolute and incremental
 //! form ([`gpc`]; the absolute one also with the drive limits as constraints,
-//! [`gpc::constrained`]), plus the state estimator they share ([`estimator`]).
+//! [`gpc::constrained`]), plus the state estimator they share ([`estimator`]) and the one
+//! control step around them that the runtime and the offline experiments both take
+//! ([`step`]).
 //!
 //! This crate knows no CAN, clock, thread or file: the runtime (quartet-runtime) hosts the
 //! controllers, the offline experiments run them against the simulated plant.
@@ -16,6 +18,7 @@ pub mod ldp;
 pub mod linalg;
 pub mod projection;
 pub mod psd;
+pub mod step;
 pub mod time_scaling;
 
 use nalgebra::{Vector3, Vector4};

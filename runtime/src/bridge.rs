@@ -23,8 +23,8 @@ use super::safety::{BurstDetector, Reason, SafetyState};
 use super::supervisor::{self, Action, Decision, Inputs, Outcome};
 use super::triggers::{self, Found, Notices};
 use quartet_control::estimator::Estimator;
+use quartet_control::step::{ControlStep, StepError};
 use quartet_control::time_scaling::PathClock;
-use quartet_control::{ControlInput, ControlOutput, Controller};
 use quartet_record::state::{ApproachLimit, WorkspaceCause};
 pub use quartet_record::BridgeStats;
 use quartet_record::{CycleRecord, Dir, EventRecord, FrameRecord, Record};
@@ -60,10 +60,9 @@ impl RunTotals {
 pub struct Bridge {
     cfg: DaemonConfig,
     nominal: Robot,
-    ctl: Controller,
-    est: Estimator,
+    /// Estimate, reference, controller, limit, path clock (quartet-control's one step).
+    control: ControlStep,
     traj: Trajectory,
-    preview: Vec<Pose>,
     /// The drives' wire protocol.
     profile: Box<dyn DriveProfile>,
     /// Drive views.
@@ -76,8 +75,6 @@ pub struct Bridge {
     k_run0: u64,
     /// The cycle the current trajectory's time began in (Running's first, or a swap's).
     k_traj0: u64,
-    /// The reference's path time where `[time_scaling]` is on.
-    path: Option<PathClock>,
     /// The reference of the last cycle (where a hold or a new motion starts from).
     x_ref_last: Pose,
     /// A start-up approach still being checked: the next of its times to check (s). The
@@ -85,7 +82,6 @@ pub struct Bridge {
     preflight: Option<f64>,
     /// What trajectories are checked against (`quartet check-trajectory`'s limits).
     limits: Limits,
-    out: ControlOutput,
     u: Vector4<f64>,
     period: f64,
     torque_per_amp: f64,
@@ -120,8 +116,6 @@ impl Bridge {
     ) -> Self {
         let period = cfg.period_s();
         let ctl = cfg.controller(cfg.controller, &nominal);
-        // Room for a GPC's horizon whatever runs first: the operator may switch to one.
-        let preview = vec![Pose::zeros(); ctl.preview_len().max(cfg.gpc.horizon)];
         // The first guess of the pose estimate: where the motion starts, or for a hold
         // wherever the robot stands the middle of the base joints, ψ = 90° (the forward
         // kinematics converge from there over the workspace).
@@ -141,15 +135,20 @@ impl Bridge {
         // The attachment points lie on the platform's circle: its radius is the L of the
         // unit-consistent cond(D A).
         let limits = cfg.limits_for_platform_radius(nominal.platform_radius());
+        let est = Estimator::new(cfg.estimator.alpha, period, start);
+        let path = cfg
+            .time_scaling
+            .enabled
+            .then(|| PathClock::new(&cfg.time_scaling, period));
+        // Room for a GPC's horizon whatever runs first: the operator may switch to one.
+        let control = ControlStep::new(ctl, est, path, period, cfg.gpc.horizon);
         Bridge {
-            est: Estimator::new(cfg.estimator.alpha, period, start),
+            control,
             torque_per_amp: nominal.drive.torque_per_amp(),
             rad_per_count: nominal.drive.rad_per_count(),
             cfg: cfg.clone(),
             nominal,
-            ctl,
             traj,
-            preview,
             profile,
             drives: [view; 4],
             state: SafetyState::Init,
@@ -158,17 +157,12 @@ impl Bridge {
             k_state: 0,
             t_state_ns: 0,
             k_run0: 0,
-            out: ControlOutput::default(),
             u: Vector4::zeros(),
             period,
             stop_requested: false,
             overruns: BurstDetector::new(s.overrun_limit, s.overrun_window_cycles),
             notices: Notices::default(),
             k_traj0: 0,
-            path: cfg
-                .time_scaling
-                .enabled
-                .then(|| PathClock::new(&cfg.time_scaling, period)),
             x_ref_last: Pose::zeros(),
             preflight: None,
             limits,
@@ -268,19 +262,19 @@ impl Bridge {
     /// Time in the current trajectory (s): the cycles since it began, less with
     /// `[time_scaling]` the lag of its path time where the drives fell short.
     pub fn traj_time(&self) -> f64 {
-        let t = self.k.saturating_sub(self.k_traj0) as f64 * self.period;
-        self.path.as_ref().map_or(t, |c| t - c.lag())
+        self.control
+            .path_time(self.k.saturating_sub(self.k_traj0) as f64 * self.period)
     }
 
     /// With `[time_scaling]`: how far the path time is behind the trajectory's time (s).
     pub fn path_lag(&self) -> Option<f64> {
-        self.path.as_ref().map(PathClock::lag)
+        self.control.path.as_ref().map(PathClock::lag)
     }
 
     /// The current trajectory begins (again) at this cycle.
     fn restart_trajectory(&mut self) {
         self.k_traj0 = self.k;
-        if let Some(c) = &mut self.path {
+        if let Some(c) = &mut self.control.path {
             c.restart();
         }
     }
@@ -326,7 +320,7 @@ impl Bridge {
                 return true;
             }
             Command::Projection(on) => {
-                self.ctl.set_projection(*on);
+                self.control.ctl.set_projection(*on);
                 return true;
             }
             Command::Controller(c) => {
@@ -337,8 +331,8 @@ impl Bridge {
                     return false;
                 }
                 // Bumpless: the new controller starts from what the old one commanded.
-                std::mem::swap(&mut self.ctl, &mut **c);
-                self.ctl.start_from(&self.out);
+                std::mem::swap(&mut self.control.ctl, &mut **c);
+                self.control.ctl.start_from(&self.control.out);
                 return true;
             }
             Command::Move(t) | Command::Hold(t) => t,
@@ -369,7 +363,7 @@ impl Bridge {
     /// they are further apart than `[approach]`'s tolerance (Ok(Some): its reason for the
     /// event), or a refusal (`approach.mode = "refuse"`). Real-time safe.
     fn plan_approach(&mut self) -> Result<Option<Reason>, Reason> {
-        let held = self.est.pose();
+        let held = self.control.est.pose();
         self.x_ref_last = held;
         if self.traj.is_here() {
             self.traj.place_here(held);
@@ -573,10 +567,10 @@ impl Bridge {
         rec.state = self.state;
         rec.u = self.u.into();
         rec.i_cmd = if apply { currents.into() } else { [0.0; 4] };
-        rec.h = self.out.h.into();
-        rec.sum = self.out.sum.into();
-        rec.unproductive = self.out.unproductive.into();
-        rec.cost = self.out.cost;
+        rec.h = self.control.out.h.into();
+        rec.sum = self.control.out.sum.into();
+        rec.unproductive = self.control.out.unproductive.into();
+        rec.cost = self.control.out.cost;
         self.stats.cycles += 1;
         self.k += 1;
         self.last_record = rec;
@@ -700,8 +694,8 @@ impl Bridge {
             return false;
         }
         let ok = self
-            .est
-            .update(&self.nominal, q1_meas, &self.u, &self.out.disturbance)
+            .control
+            .estimate(&self.nominal, q1_meas, &self.u)
             .is_ok();
         if !ok {
             found.trigger(Reason::Workspace(WorkspaceCause::Estimate));
@@ -723,8 +717,8 @@ impl Bridge {
         } else {
             0.0
         };
-        rec.x_est = self.est.pose().into();
-        rec.xdot_est = self.est.velocity().into();
+        rec.x_est = self.control.est.pose().into();
+        rec.xdot_est = self.control.est.velocity().into();
     }
 
     /// The supervisor's decision before the controller runs, carried out; while enabling,
@@ -783,10 +777,7 @@ impl Bridge {
         rec.x_ref = x_ref.into();
         rec.t_run_s = (self.k - self.k_run0) as f64 * self.period;
         let step = preflight.and_then(|()| self.control_step(t_traj, q1_meas, rec));
-        if let Some(c) = &mut self.path {
-            rec.path_lag_s = c.lag();
-            c.advance(self.out.shortfall);
-        }
+        rec.path_lag_s = self.control.advance_path();
         let (outcome, currents, apply) = match step {
             Ok(()) => self.actuate(&x_ref),
             Err(why) => (Outcome::Failed(why), Vector4::zeros(), false),
@@ -811,16 +802,14 @@ impl Bridge {
         } else {
             1.0
         };
-        let asked = self.out.u / self.torque_per_amp * scale;
-        let currents = asked.map(|i| i.clamp(-limit_a, limit_a));
-        if currents != asked && scale == 1.0 {
-            // Anti-windup: the controller continues from what the limit let through. A
-            // graceful stop's ramp is not a limit: it leaves the controller alone (as
-            // recordings made before replay it).
-            self.ctl.applied(&(currents * self.torque_per_amp));
-        }
-        let e = (x_ref - self.est.pose()).fixed_rows::<2>(0).norm();
-        let lag = self.path.as_ref().map_or(0.0, PathClock::lag);
+        let asked = self.control.out.u / self.torque_per_amp * scale;
+        // Anti-windup where the limit cut them. A graceful stop's ramp is not a limit: it
+        // leaves the controller alone (as recordings made before replay it).
+        let currents = self
+            .control
+            .limit(&asked, limit_a, self.torque_per_amp, scale == 1.0);
+        let e = (x_ref - self.control.est.pose()).fixed_rows::<2>(0).norm();
+        let lag = self.control.path.as_ref().map_or(0.0, PathClock::lag);
         let s = &self.cfg.safety;
         if lag > s.max_path_lag_s {
             // Time scaling could not bring the drives within reach: the motion cannot be
@@ -892,56 +881,44 @@ impl Bridge {
         Ok(())
     }
 
+    /// The control step at path time `t_traj` (s): Err with the recorded reason where the
+    /// estimate has no kinematic solution or is too near a singularity, the reference has
+    /// no drive angles, or the controller fails.
     fn control_step(
         &mut self,
-        t_run: f64,
+        t_traj: f64,
         q1_meas: &Vector4<f64>,
         rec: &mut CycleRecord,
     ) -> Result<(), Reason> {
-        let x_est = self.est.pose();
-        // The nominal dynamics at the estimate, as the estimator found them (its inverse
-        // kinematics and Jacobian there): Err where the estimate has no kinematic solution.
-        // Running needs an estimate, so there is one.
-        let dynamics = self
-            .est
-            .dynamics()
-            .ok_or(Reason::Workspace(WorkspaceCause::Estimate))?
-            .map_err(workspace)?;
-        let a = dynamics.input;
+        let limits = &self.limits;
         // Near a singularity: raw cond(A) (N and N m mixed: its number is the units') and the
         // unit-consistent cond(D A) of check-trajectory, D = diag(1, 1, 1/platform radius).
-        within_conditioning(&a, &self.limits).map_err(|e| {
-            Reason::Workspace(match e {
-                Exceeded::ScaledCondition { value, .. } => WorkspaceCause::ScaledCondition {
-                    milli: (value * 1e3).round() as u32,
-                },
-                Exceeded::Condition { value, .. } => WorkspaceCause::Condition {
-                    x10: (value * 10.0).round() as u32, // saturates: an infinite cond(A)
-                },
-                _ => WorkspaceCause::Condition { x10: u32::MAX }, // conditioning gives no other
-            })
-        })?;
-        let x_ref = self.traj.sample(t_run).x;
-        let q1_ref = self
-            .nominal
-            .drive_angles(&x_ref)
-            .map_err(|_| Reason::Workspace(WorkspaceCause::Reference))?;
-        let n = self.ctl.preview_len();
-        let step = self.path.as_ref().map_or(self.period, PathClock::step);
-        self.traj.preview(t_run, step, &mut self.preview[..n]);
-        let inp = ControlInput {
-            q1_meas: *q1_meas,
-            q1_ref,
-            x_est,
-            xdot_est: self.est.velocity(),
-            dynamics,
-            preview: &self.preview[..n],
-        };
-        self.ctl
-            .step(&inp, &mut self.out)
-            .map_err(|_| Reason::ControllerError)?;
-        let err = q1_ref - q1_meas;
-        rec.q1_err = err.into();
+        let admit = |a: &nalgebra::Matrix3x4<f64>| within_conditioning(a, limits);
+        let followed = self
+            .control
+            .step(&self.nominal, &self.traj, t_traj, q1_meas, admit)
+            .map_err(|e| match e {
+                // Running needs an estimate, so there is one.
+                StepError::NoEstimate => Reason::Workspace(WorkspaceCause::Estimate),
+                StepError::Estimate(e) => workspace(e),
+                StepError::Refused(e) => conditioning(e),
+                StepError::Reference(_) => Reason::Workspace(WorkspaceCause::Reference),
+                StepError::Control(_) => Reason::ControllerError,
+            })?;
+        rec.q1_err = (followed.q1_ref - q1_meas).into();
         Ok(())
     }
+}
+
+/// The recorded reason of an input matrix beyond the conditioning bounds.
+fn conditioning(e: Exceeded) -> Reason {
+    Reason::Workspace(match e {
+        Exceeded::ScaledCondition { value, .. } => WorkspaceCause::ScaledCondition {
+            milli: (value * 1e3).round() as u32,
+        },
+        Exceeded::Condition { value, .. } => WorkspaceCause::Condition {
+            x10: (value * 10.0).round() as u32, // saturates: an infinite cond(A)
+        },
+        _ => WorkspaceCause::Condition { x10: u32::MAX }, // conditioning gives no other
+    })
 }

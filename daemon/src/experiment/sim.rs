@@ -3,6 +3,8 @@
 //! zero errors), the nominal model in estimator and controller, and actuators either ideal
 //! (the paper's simulation) or as the HIL drives behave ([`Actuation`]).
 
+use std::convert::Infallible;
+
 use nalgebra::Vector4;
 use quartet_model::integrate::{advance, MechState};
 use quartet_model::kinematics::{KinematicsError, Pose};
@@ -10,10 +12,9 @@ use quartet_model::trajectory::Trajectory;
 use quartet_model::Robot;
 
 use quartet_control::estimator::Estimator;
+use quartet_control::step::{ControlStep, StepError};
 use quartet_control::time_scaling::{PathClock, TimeScalingConfig};
-use quartet_control::{
-    ControlConfig, ControlError, ControlInput, ControlOutput, Controller, ControllerKind,
-};
+use quartet_control::{ControlConfig, ControlError, ControlOutput, Controller, ControllerKind};
 
 /// How the drives turn the loop's commands into torque.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -181,11 +182,11 @@ pub fn simulate(
     if sc.projection_on_at_s.is_some() {
         ctl.set_projection(false);
     }
-    let mut est = Estimator::new(cfg.estimator.alpha, sc.period_s, start);
-    let mut preview = vec![Pose::zeros(); ctl.preview_len()];
+    let est = Estimator::new(cfg.estimator.alpha, sc.period_s, start);
+    let clock = sc.time_scaling.map(|c| PathClock::new(&c, sc.period_s));
+    let mut cs = ControlStep::new(ctl, est, clock, sc.period_s, 0);
     let res = plant.drive.rad_per_count();
     let limit = plant.drive.torque_limit();
-    let mut out = ControlOutput::default();
     let mut u = Vector4::zeros();
     let encoders = |mech: &MechState| -> Result<Vector4<f64>, KinematicsError> {
         let truth = plant.inverse_kinematics(&mech.x)?;
@@ -197,7 +198,6 @@ pub fn simulate(
     // loops deliver.
     let mut latched = encoders(&mech).map_err(|err| SimError::Kinematics { t: 0.0, err })?;
     let mut torque = Vector4::zeros();
-    let mut clock = sc.time_scaling.map(|c| PathClock::new(&c, sc.period_s));
     for k in 0..steps {
         let t = k as f64 * sc.period_s;
         let kin = |err| SimError::Kinematics { t, err };
@@ -205,47 +205,32 @@ pub fn simulate(
             Actuation::Ideal => encoders(&mech).map_err(kin)?,
             Actuation::Drives { .. } => latched,
         };
-        est.update(nominal, &q1_meas, &u, &out.disturbance)
-            .map_err(kin)?;
-        let (tau, path_rate) = clock.as_ref().map_or((t, 1.0), |c| (t - c.lag(), c.rate()));
-        let x_ref = sc.trajectory.sample(tau).x;
-        let q1_ref = nominal.drive_angles(&x_ref).map_err(kin)?;
-        let dynamics = est.dynamics().expect("updated above").map_err(kin)?;
-        let a = dynamics.input;
-        let step = clock.as_ref().map_or(sc.period_s, PathClock::step);
-        sc.trajectory.preview(tau, step, &mut preview);
+        cs.estimate(nominal, &q1_meas, &u).map_err(kin)?;
+        let tau = cs.path_time(t);
+        let path_rate = cs.path.as_ref().map_or(1.0, PathClock::rate);
         let projection = sc.projection_on_at_s.is_some_and(|ts| t >= ts);
         if sc.projection_on_at_s.is_some() {
-            ctl.set_projection(projection);
+            cs.ctl.set_projection(projection);
         }
-        let inp = ControlInput {
-            q1_meas,
-            q1_ref,
-            x_est: est.pose(),
-            xdot_est: est.velocity(),
-            dynamics,
-            preview: &preview,
-        };
-        ctl.step(&inp, &mut out)
-            .map_err(|err| SimError::Control { t, err })?;
-        u = out.u.map(|v| v.clamp(-limit, limit));
-        if sc.anti_windup && u != out.u {
-            ctl.applied(&u);
-        }
-        if let Some(c) = &mut clock {
-            c.advance(out.shortfall);
-        }
+        let followed = cs
+            .step(nominal, &sc.trajectory, tau, &q1_meas, |_| {
+                Ok::<(), Infallible>(())
+            })
+            .map_err(|e| step_error(t, e))?;
+        let asked = cs.out.u;
+        u = cs.limit(&asked, limit, 1.0, sc.anti_windup);
+        cs.advance_path();
         cycles.push(Cycle {
             t,
-            x_ref,
+            x_ref: followed.x_ref,
             tau,
             path_rate,
             x_true: mech.x,
-            x_est: est.raw_pose(),
+            x_est: cs.est.raw_pose(),
             u,
-            out,
+            out: cs.out,
             projection,
-            a,
+            a: followed.a,
         });
         match sc.actuation {
             Actuation::Ideal => {
@@ -282,6 +267,20 @@ pub fn simulate(
         }
     }
     Ok(cycles)
+}
+
+/// A failed step as the simulation's error at time `t`.
+fn step_error(t: f64, e: StepError<Infallible>) -> SimError {
+    match e {
+        StepError::Estimate(err) | StepError::Reference(err) => SimError::Kinematics { t, err },
+        StepError::Control(err) => SimError::Control { t, err },
+        // Every cycle estimates before it steps.
+        StepError::NoEstimate => SimError::Kinematics {
+            t,
+            err: KinematicsError::NotFinite,
+        },
+        StepError::Refused(never) => match never {},
+    }
 }
 
 /// Position error norm (m) of the x, y part.
