@@ -7,8 +7,8 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use quartet::experiment::{self, Experiment};
 use quartet_control::ControlConfig;
+use quartet_experiments::{self as experiment, Experiment};
 use quartet_model::Description;
 use serde_json::Value;
 
@@ -177,7 +177,7 @@ pub fn run(args: ExperimentArgs) -> Result<ExitCode> {
 fn record(
     path: &std::path::Path,
     run: &str,
-    cycles: &[quartet::experiment::sim::Cycle],
+    cycles: &[quartet_experiments::sim::Cycle],
     desc: &Description,
     control: &ControlConfig,
     robot: Option<&PathBuf>,

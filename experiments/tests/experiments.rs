@@ -1,7 +1,7 @@
 //! The paper's experiments reproduced offline: the acceptance conditions of each.
 
-use quartet::experiment::{run, Actuators, Experiment};
 use quartet_control::ControlConfig;
+use quartet_experiments::{run, Actuators, Experiment};
 use quartet_model::Description;
 use serde_json::Value;
 

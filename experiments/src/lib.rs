@@ -18,6 +18,8 @@
 //! Errors are reported side by side as *observed* (reference − pose estimated from the
 //! encoders through the nominal model) and *true* (reference − the plant's pose).
 
+#![deny(missing_docs)]
+
 pub mod sim;
 
 use std::io::Write;
