@@ -58,13 +58,7 @@ fn main() {
         t_read.push(t.elapsed().as_secs_f64());
         cycles = r.cycles.len();
         let t = Instant::now();
-        let m = metrics::compute(
-            &r,
-            quartet_runtime::config::recorded_config(&r)
-                .unwrap()
-                .period_s(),
-            None,
-        );
+        let m = metrics::compute(&r, r.period_s().unwrap(), None);
         t_metrics.push(t.elapsed().as_secs_f64());
         assert!(m.run.running_cycles > 0);
         let t = Instant::now();

@@ -92,6 +92,9 @@ pub enum Actuators {
     Ideal,
 }
 
+/// The control period of every experiment (s), the loop's default.
+pub const PERIOD_S: f64 = 1e-3;
+
 fn scenario(
     actuation: Actuation,
     controller: ControllerKind,
@@ -101,7 +104,7 @@ fn scenario(
     Scenario {
         controller,
         duration_s,
-        period_s: 1e-3,
+        period_s: PERIOD_S,
         substeps: 4,
         trajectory,
         projection_on_at_s: None,
@@ -207,7 +210,7 @@ fn tracking(cycles: &[Cycle], t_end: f64) -> Value {
         "true_rms_error_mm": mm(rms_of(&tru)),
         "true_max_error_mm": mm(max(&tru)),
         "psi_rms_error_deg": rms_of(&psi).to_degrees(),
-        "motor_load": motor_load(cycles, 1e-3),
+        "motor_load": motor_load(cycles, PERIOD_S),
         "max_torque_nm": cycles.iter().map(|c| c.u.amax()).fold(0.0, f64::max),
     })
 }
@@ -251,7 +254,7 @@ fn hold_ripple(cycles: &[Cycle]) -> f64 {
                 .filter(|c| c.t > HOLD_FROM_S)
                 .map(|c| c.u[i])
                 .collect();
-            ripple_above(&u, 1e-3, 20.0)
+            ripple_above(&u, PERIOD_S, 20.0)
         })
         .fold(0.0, f64::max)
 }

@@ -209,6 +209,30 @@ pub struct Recording {
     pub recovery: Recovery,
 }
 
+impl Recording {
+    /// The control loop's period (s): metadata `loop_period_s` (since 2026-12-22); in older
+    /// recordings the `[loop] period_us` of the configuration they hold (its effective
+    /// configuration, else the file's text; 1000 µs where it names none, the default).
+    /// None: the metadata holds neither a period nor a configuration that reads as TOML.
+    pub fn period_s(&self) -> Option<f64> {
+        if let Some(text) = self.metadata.get(crate::writer::PERIOD_KEY) {
+            let p: f64 = text.parse().ok()?;
+            return (p.is_finite() && p > 0.0).then_some(p);
+        }
+        let text = self
+            .metadata
+            .get("effective_config")
+            .or_else(|| self.metadata.get("config"))
+            .map_or("", |s| s.as_str());
+        let table: toml::Table = text.parse().ok()?;
+        let us = match table.get("loop").and_then(|l| l.get("period_us")) {
+            None => 1000,
+            Some(v) => v.as_integer().filter(|&us| us > 0)?,
+        };
+        Some(us as f64 * 1e-6)
+    }
+}
+
 /// Reading options.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ReadOptions {

@@ -38,6 +38,9 @@ pub const MONOTONIC_OFFSET_KEY: &str = "monotonic_offset_ns";
 /// The metadata key of [`RunInfo::torque_per_amp`].
 pub const TORQUE_PER_AMP_KEY: &str = "torque_per_amp_nm_per_a";
 
+/// The metadata key of [`RunInfo::period_s`].
+pub const PERIOD_KEY: &str = "loop_period_s";
+
 /// How much was written.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct RecorderStats {
@@ -75,6 +78,8 @@ pub struct RunInfo<'a> {
     /// The drives' torque per ampere (N m/A at the joint: torque constant × gear ratio ×
     /// gear efficiency): what turns the recorded torques back into the commanded currents.
     pub torque_per_amp: f64,
+    /// The control loop's period (s): what the recorded cycles are apart in the run's time.
+    pub period_s: f64,
     /// What the drives reported at start-up (CiA 402: device type, identity, rated torque
     /// per drive, as TOML); empty for the native profile, which reports nothing.
     pub drives: &'a str,
@@ -180,6 +185,7 @@ impl Recorder {
             TORQUE_PER_AMP_KEY.to_string(),
             run.torque_per_amp.to_string(),
         );
+        meta.insert(PERIOD_KEY.to_string(), run.period_s.to_string());
         // The wire as this run spoke it.
         let cia402 = !run.drives.is_empty();
         meta.insert(

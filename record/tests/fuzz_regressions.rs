@@ -43,6 +43,7 @@ fn a_record_length_beyond_the_file_is_named_as_damage_not_as_a_length() {
             effective_config: "",
             robot_text: "",
             torque_per_amp: 0.4212,
+            period_s: 1e-3,
             drives: "",
             trajectory: None,
         },

@@ -21,6 +21,7 @@ const RUN: RunInfo = RunInfo {
     effective_config: "[loop]\nperiod_us = 1000\n",
     robot_text: "",
     torque_per_amp: KT,
+    period_s: 1e-3,
     drives: "",
     trajectory: None,
 };

@@ -369,6 +369,7 @@ pub fn replay(
                 effective_config: &cfg.to_toml(),
                 robot_text: rec.metadata.get("robot").map_or("", |s| s.as_str()),
                 torque_per_amp: Robot::nominal(desc).drive.torque_per_amp(),
+                period_s: cfg.period_s(),
                 drives: drives_text,
                 trajectory: recorded.as_ref().map(|r| (r.0.name(), r.1)),
             },

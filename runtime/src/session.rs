@@ -282,6 +282,7 @@ fn recording(
         effective_config: &cfg.to_toml(),
         robot_text: &opts.robot_text,
         torque_per_amp,
+        period_s: cfg.period_s(),
         drives: &opts.drives_info,
         trajectory: opts
             .trajectory_file

@@ -10,6 +10,7 @@ with a correct CRC (independent reference), the lifecycle in /events, and that a
 Usage: check_mcap.py RECORDING.mcap
 Prints 'mcap check: N passed, M failed'."""
 import sys
+import tomllib
 from collections import Counter
 from pathlib import Path
 
@@ -57,6 +58,11 @@ def main():
         check("quartet" in meta, "metadata record 'quartet'")
         for key in ("version", "config", "robot", "dbc", "controller", "monotonic_offset_ns", "torque_per_amp_nm_per_a"):
             check(bool(meta.get("quartet", {}).get(key)), f"metadata has {key}")
+        # The loop's period: the effective configuration's [loop] period_us, in seconds.
+        q = meta.get("quartet", {})
+        period_us = tomllib.loads(q.get("effective_config", "")).get("loop", {}).get("period_us", 1000)
+        check(float(q.get("loop_period_s", "nan")) == period_us * 1e-6,
+              f"metadata loop_period_s {q.get('loop_period_s')} = [loop] period_us {period_us} µs")
         schemas = reader.get_summary().schemas
         registered = {c.topic: (schemas[c.schema_id], c.message_encoding)
                       for c in reader.get_summary().channels.values()}

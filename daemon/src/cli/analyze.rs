@@ -79,7 +79,10 @@ fn load(path: &Path, keep_frames: bool) -> Result<Recording> {
 
 fn metrics_of(rec: &Recording, truth: Option<&PathBuf>) -> Result<Metrics> {
     let t = truth.map(|p| truth::summarise(p)).transpose()?;
-    Ok(compute(rec, recorded_config(rec)?.period_s(), t))
+    let period = rec
+        .period_s()
+        .context("the recording says no loop period (nor holds a configuration that does)")?;
+    Ok(compute(rec, period, t))
 }
 
 pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {

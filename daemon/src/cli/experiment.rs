@@ -206,6 +206,7 @@ fn record(
             effective_config: &cfg.to_toml(),
             robot_text: &robot_text,
             torque_per_amp: kt,
+            period_s: quartet_experiments::PERIOD_S,
             drives: "",
             trajectory: None,
         },
