@@ -6,8 +6,9 @@ use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use quartet_dbc::transport::{monotonic_ns, Bus, Received, TransportError};
+use quartet_dbc::transport::{Bus, Received, TransportError};
 use quartet_dbc::{CanFrame, DriveHeartbeat};
+use quartet_rt::clock::monotonic_ns;
 
 use quartet_rt::Histogram;
 

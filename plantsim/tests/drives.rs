@@ -641,7 +641,7 @@ fn realtime_replies(spin: Duration) {
     bus.send(&node.control(0, Request::Enable), Duration::from_millis(5));
     let mut delays = vec![];
     for _ in 0..50 {
-        let t_send = quartet_dbc::transport::monotonic_ns();
+        let t_send = quartet_rt::clock::monotonic_ns();
         let got = bus.send(&node.command([0.0; 4]), Duration::from_millis(3));
         let fb: Vec<_> = got
             .iter()

@@ -442,7 +442,7 @@ pub fn realtime_offset_ns() -> i128 {
     let mut best = (u64::MAX, 0i128);
     for _ in 0..8 {
         let r1 = now_ns(libc::CLOCK_REALTIME);
-        let m = quartet_dbc::transport::monotonic_ns();
+        let m = quartet_rt::clock::monotonic_ns();
         let r2 = now_ns(libc::CLOCK_REALTIME);
         let width = r2.saturating_sub(r1);
         if width < best.0 {

@@ -139,10 +139,10 @@ pub fn sleep_until(t_ns: u64) {
 /// returns when it woke (≥ `t_ns`). With `spin_ns` = 0 it is [`sleep_until`].
 pub fn wait_until(t_ns: u64, spin_ns: u64) -> u64 {
     sleep_until(t_ns.saturating_sub(spin_ns));
-    let mut now = quartet_dbc::transport::monotonic_ns();
+    let mut now = crate::clock::monotonic_ns();
     while now < t_ns {
         std::hint::spin_loop();
-        now = quartet_dbc::transport::monotonic_ns();
+        now = crate::clock::monotonic_ns();
     }
     now
 }
@@ -150,7 +150,7 @@ pub fn wait_until(t_ns: u64, spin_ns: u64) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use quartet_dbc::transport::monotonic_ns;
+    use crate::clock::monotonic_ns;
 
     #[test]
     fn sleep_until_never_wakes_early() {

@@ -4,7 +4,7 @@
 //! this, so its figures are reported as ratios to this loop's, measured in the same
 //! invocation.
 
-use quartet_dbc::transport::monotonic_ns;
+use crate::clock::monotonic_ns;
 
 use crate::histogram::Histogram;
 use crate::sched::{current_policy, make_realtime, wait_until, RtRequest};

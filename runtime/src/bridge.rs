@@ -613,11 +613,11 @@ impl Bridge {
     /// next cycle's. (The loop's own SYNC is never read back: `sync` stays None and nothing
     /// changes.)
     fn wait_for_answers(&mut self, bus: &mut dyn Bus, w: Duration, sink: &mut impl FnMut(Record)) {
-        let deadline = quartet_dbc::transport::monotonic_ns() + w.as_nanos() as u64;
+        let deadline = quartet_rt::clock::monotonic_ns() + w.as_nanos() as u64;
         let mut sync = self.profile.sync_seen_ns();
         let mut syncs = 0;
         while !self.drives.iter().all(|d| d.fresh) && syncs < 2 {
-            let now = quartet_dbc::transport::monotonic_ns();
+            let now = quartet_rt::clock::monotonic_ns();
             if now >= deadline {
                 break;
             }

@@ -7,7 +7,8 @@
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
-use quartet_dbc::transport::{monotonic_ns, Bus};
+use quartet_dbc::transport::Bus;
+use quartet_rt::clock::monotonic_ns;
 use quartet_rt::{wait_until, Histogram};
 
 use super::bridge::Bridge;

@@ -11,8 +11,9 @@ use std::io::Write;
 use std::time::{Duration, Instant};
 
 use quartet_dbc::transport::socketcan::SocketCanBus;
-use quartet_dbc::transport::{monotonic_ns, Bus, Filter, Received, TimestampSource};
+use quartet_dbc::transport::{Bus, Filter, Received, TimestampSource};
 use quartet_dbc::CanFrame;
+use quartet_rt::clock::monotonic_ns;
 use quartet_testkit::alloc::{allocations, Counting};
 use quartet_tests::random_traffic;
 

@@ -212,7 +212,7 @@ fn record(
         },
         false,
     )?;
-    let t0 = quartet_dbc::transport::monotonic_ns();
+    let t0 = quartet_rt::clock::monotonic_ns();
     let t_ns = |t: f64| t0 + (t * 1e9) as u64;
     let event = |k: u64, t: f64, from, to, reason| {
         Record::Event(EventRecord {

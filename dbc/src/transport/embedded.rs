@@ -12,10 +12,9 @@ use std::sync::atomic::{fence, AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::{
-    monotonic_ns, Bus, BusEvent, Filter, Received, RxFrame, Timestamp, TimestampSource,
-    TransportError,
-};
+use quartet_rt::clock::monotonic_ns;
+
+use super::{Bus, BusEvent, Filter, Received, RxFrame, Timestamp, TimestampSource, TransportError};
 use crate::frame::CanFrame;
 
 const FLAG_EXTENDED: u64 = 1;

@@ -101,7 +101,7 @@ impl State {
             None => "accepted".into(),
         };
         let _ = self.notes.try_send(Note {
-            t_ns: quartet_dbc::transport::monotonic_ns(),
+            t_ns: quartet_rt::clock::monotonic_ns(),
             k: self.progress.cycles.load(Ordering::Relaxed),
             text: format!("operator: {what}{detail}: {outcome}"),
         });

@@ -20,9 +20,11 @@ mod read;
 use self::bcm::CyclicTx;
 use self::error_frame::{events_of, MAX_EVENTS};
 use self::read::{read_raw, DropCount};
+use quartet_rt::clock::{clock_ns, monotonic_ns};
+
 use super::{
-    clock_ns, monotonic_ns, Bus, BusEvent, CyclicError, Filter, Received, RxFrame, Timestamp,
-    TimestampSource, TransportError,
+    Bus, BusEvent, CyclicError, Filter, Received, RxFrame, Timestamp, TimestampSource,
+    TransportError,
 };
 use crate::frame::CanFrame;
 
