@@ -17,7 +17,7 @@ use quartet_model::{Description, Robot};
 use crate::bridge::Bridge;
 use crate::config::DaemonConfig;
 use crate::safety::SafetyState;
-use quartet_record::read::{Dir, Recording};
+use quartet_record::read::{Dir, FrameRow, Recording};
 use quartet_record::writer::WriteError;
 use quartet_record::{Record, Recorder, RunInfo};
 
@@ -317,46 +317,8 @@ pub fn replay(
     let reach = frames_reach(rec);
     let recorded_tx_frames = check_cycle_numbers(rec, reach)?;
     refuse_operated(rec)?;
-    let drives_text = rec.metadata.get("drives").map_or("", |s| s.as_str());
-    let profile: Option<Box<dyn crate::drive::DriveProfile>> = match cfg.drives.profile {
-        crate::config::Profile::Quartet => None,
-        crate::config::Profile::Cia402 => {
-            let info = crate::drive::cia402::parse_drive_info(drives_text).map_err(|e| {
-                ReplayError::DriveInfo {
-                    path: rec.path.clone(),
-                    why: e.to_string(),
-                }
-            })?;
-            Some(Box::new(
-                crate::drive::cia402::Cia402::new(
-                    cfg.drives.node_ids,
-                    &info,
-                    Robot::nominal(desc).drive.torque_constant,
-                )
-                .supervise_heartbeat(cfg.drives.heartbeat_ms, cfg.loop_.period_us),
-            ))
-        }
-    };
-    // The trajectory the run followed: recorded with it when it came from a file.
-    let recorded = match (
-        rec.metadata.get("trajectory_format"),
-        rec.metadata.get("trajectory"),
-    ) {
-        (Some(f), Some(text)) => {
-            let format = Format::named(f).ok_or_else(|| ReplayError::TrajectoryFormat {
-                path: rec.path.clone(),
-                format: f.clone(),
-            })?;
-            let traj = quartet_model::trajectory::file::parse(format, text).map_err(|e| {
-                ReplayError::Trajectory {
-                    path: rec.path.clone(),
-                    why: e.to_string(),
-                }
-            })?;
-            Some((format, text.as_str(), traj))
-        }
-        _ => None,
-    };
+    let profile = recorded_profile(rec, cfg, desc)?;
+    let recorded = recorded_trajectory(rec)?;
     let traj = recorded
         .as_ref()
         .map_or_else(Trajectory::fig7, |r| r.2.clone());
@@ -370,7 +332,7 @@ pub fn replay(
                 robot_text: rec.metadata.get("robot").map_or("", |s| s.as_str()),
                 torque_per_amp: Robot::nominal(desc).drive.torque_per_amp(),
                 period_s: cfg.period_s(),
-                drives: drives_text,
+                drives: rec.metadata.get("drives").map_or("", |s| s.as_str()),
                 trajectory: recorded.as_ref().map(|r| (r.0.name(), r.1)),
             },
             replace,
@@ -397,39 +359,15 @@ pub fn replay(
         final_state: SafetyState::Init,
     };
     let mut fi = 0usize;
-    let frames = &rec.frames;
     let mut recorded_tx: Vec<CanFrame> = Vec::with_capacity(8);
     let mut sq = [0.0f64; 4];
     let mut write_err: Option<WriteError> = None;
     for c in rec.cycles.iter().take_while(|c| c.k <= reach) {
-        bus.rx.clear();
-        bus.pos = 0;
-        bus.sent.clear();
-        recorded_tx.clear();
-        let mut now_ns = None;
-        while fi < frames.len() && frames[fi].k <= c.k {
-            let f = &frames[fi];
-            if f.k == c.k {
-                match f.dir {
-                    Dir::Rx => bus.rx.push(Received::Frame(RxFrame {
-                        frame: f.frame,
-                        timestamp: Timestamp {
-                            monotonic_ns: f.t_ns,
-                            source: TimestampSource::Kernel,
-                        },
-                    })),
-                    Dir::Tx => {
-                        now_ns.get_or_insert(f.t_ns);
-                        recorded_tx.push(f.frame);
-                    }
-                }
-            }
-            fi += 1;
-        }
+        let sent_at = load_cycle(&rec.frames, &mut fi, c.k, &mut bus, &mut recorded_tx);
         if rec.events.iter().any(|e| e.k == c.k && e.to == "stopping") {
             bridge.request_stop();
         }
-        let now_ns = now_ns.unwrap_or(c.log_time_ns);
+        let now_ns = sent_at.unwrap_or(c.log_time_ns);
         let mut cyc = bridge.cycle(now_ns, &mut bus, None, &mut |r| {
             if let (Some(w), None) = (recorder.as_mut(), &write_err) {
                 if let Err(e) = w.write(&r) {
@@ -453,22 +391,7 @@ pub fn replay(
         for (i, d) in sq.iter_mut().enumerate() {
             *d += (cyc.i_cmd[i] - c.i_cmd[i]).powi(2);
         }
-        for i in 0..bus.sent.len().max(recorded_tx.len()) {
-            let (a, b) = (recorded_tx.get(i).copied(), bus.sent.get(i).copied());
-            if b.is_some() {
-                report.frames_sent += 1;
-            }
-            if a.is_some() && a == b {
-                report.frames_equal += 1;
-            } else if report.first_difference.is_none() {
-                report.first_difference = Some(Difference {
-                    k: c.k,
-                    index: i,
-                    recorded: a,
-                    replayed: b,
-                });
-            }
-        }
+        report.compare(c.k, &recorded_tx, &bus.sent);
         if bridge.state() == SafetyState::Stopped {
             break;
         }
@@ -480,6 +403,117 @@ pub fn replay(
         w.finish(0)?;
     }
     Ok(report)
+}
+
+/// The drives' profile the run spoke, from the configuration and (CiA 402) what the drives
+/// reported at start-up as the recording holds it; None: the native profile.
+fn recorded_profile(
+    rec: &Recording,
+    cfg: &DaemonConfig,
+    desc: &Description,
+) -> Result<Option<Box<dyn crate::drive::DriveProfile>>, ReplayError> {
+    match cfg.drives.profile {
+        crate::config::Profile::Quartet => Ok(None),
+        crate::config::Profile::Cia402 => {
+            let text = rec.metadata.get("drives").map_or("", |s| s.as_str());
+            let info = crate::drive::cia402::parse_drive_info(text).map_err(|e| {
+                ReplayError::DriveInfo {
+                    path: rec.path.clone(),
+                    why: e.to_string(),
+                }
+            })?;
+            Ok(Some(Box::new(
+                crate::drive::cia402::Cia402::new(
+                    cfg.drives.node_ids,
+                    &info,
+                    Robot::nominal(desc).drive.torque_constant,
+                )
+                .supervise_heartbeat(cfg.drives.heartbeat_ms, cfg.loop_.period_us),
+            )))
+        }
+    }
+}
+
+/// The trajectory the run followed, recorded with it when it came from a file: its format,
+/// text and the trajectory; None: the built-in Fig. 7.
+fn recorded_trajectory(rec: &Recording) -> Result<Option<(Format, &str, Trajectory)>, ReplayError> {
+    let (Some(f), Some(text)) = (
+        rec.metadata.get("trajectory_format"),
+        rec.metadata.get("trajectory"),
+    ) else {
+        return Ok(None);
+    };
+    let format = Format::named(f).ok_or_else(|| ReplayError::TrajectoryFormat {
+        path: rec.path.clone(),
+        format: f.clone(),
+    })?;
+    let traj = quartet_model::trajectory::file::parse(format, text).map_err(|e| {
+        ReplayError::Trajectory {
+            path: rec.path.clone(),
+            why: e.to_string(),
+        }
+    })?;
+    Ok(Some((format, text.as_str(), traj)))
+}
+
+/// Cycle `k`'s recorded frames from `frames` (from index `fi` on, which moves past them):
+/// what was received onto the replay bus, what was sent into `recorded_tx`. Returns when
+/// the cycle's first frame was sent (its time in the run), if it sent any.
+fn load_cycle(
+    frames: &[FrameRow],
+    fi: &mut usize,
+    k: u64,
+    bus: &mut ReplayBus,
+    recorded_tx: &mut Vec<CanFrame>,
+) -> Option<u64> {
+    bus.rx.clear();
+    bus.pos = 0;
+    bus.sent.clear();
+    recorded_tx.clear();
+    let mut sent_at = None;
+    while *fi < frames.len() && frames[*fi].k <= k {
+        let f = &frames[*fi];
+        if f.k == k {
+            match f.dir {
+                Dir::Rx => bus.rx.push(Received::Frame(RxFrame {
+                    frame: f.frame,
+                    timestamp: Timestamp {
+                        monotonic_ns: f.t_ns,
+                        source: TimestampSource::Kernel,
+                    },
+                })),
+                Dir::Tx => {
+                    sent_at.get_or_insert(f.t_ns);
+                    recorded_tx.push(f.frame);
+                }
+            }
+        }
+        *fi += 1;
+    }
+    sent_at
+}
+
+impl ReplayReport {
+    /// Cycle `k`'s frames as sent then (`recorded`) and now (`replayed`), one by one: counted,
+    /// and the first that differs kept.
+    fn compare(&mut self, k: u64, recorded: &[CanFrame], replayed: &[CanFrame]) {
+        for i in 0..replayed.len().max(recorded.len()) {
+            let (a, b) = (recorded.get(i).copied(), replayed.get(i).copied());
+            if b.is_some() {
+                self.frames_sent += 1;
+            }
+            if a.is_some() && a == b {
+                self.frames_equal += 1;
+            } else if self.first_difference.is_none() {
+                self.first_difference = Some(Difference {
+                    k,
+                    index: i,
+                    recorded: a,
+                    replayed: b,
+                });
+            }
+        }
+    }
 }
 
 #[cfg(test)]

@@ -56,6 +56,17 @@ pub struct LoopStats {
 }
 
 impl LoopStats {
+    /// A cycle's lateness, compute time and the feedback ages of the drives that answered.
+    fn account(&mut self, rec: &quartet_record::CycleRecord) {
+        self.lateness.record(rec.lateness_ns.max(0) as u64);
+        self.compute.record(rec.compute_ns);
+        for (age, fresh) in rec.fb_age_ns.iter().zip(&rec.fb_fresh) {
+            if *fresh {
+                self.feedback_age.record(*age);
+            }
+        }
+    }
+
     /// Empty statistics (allocates the histograms once).
     pub fn new() -> Self {
         LoopStats {
@@ -103,6 +114,29 @@ pub struct Progress {
 }
 
 impl Progress {
+    /// What cycle `k` leaves for the other threads: its count, state, times, the observed
+    /// position error of its record `rec`, the overruns so far, the reference.
+    fn publish(&self, k: u64, bridge: &Bridge, rec: &quartet_record::CycleRecord, overruns: u64) {
+        self.cycles.store(k + 1, Ordering::Relaxed);
+        self.state
+            .store(state_index(bridge.state()), Ordering::Relaxed);
+        self.run_time_us
+            .store((bridge.run_time() * 1e6) as u64, Ordering::Relaxed);
+        let e =
+            ((rec.x_ref[0] - rec.x_est[0]).powi(2) + (rec.x_ref[1] - rec.x_est[1]).powi(2)).sqrt();
+        self.error_um.store((e * 1e6) as u64, Ordering::Relaxed);
+        self.overruns.store(overruns, Ordering::Relaxed);
+        self.traj_time_us
+            .store((bridge.traj_time() * 1e6) as u64, Ordering::Relaxed);
+        self.traj_end_us.store(
+            (bridge.trajectory().end_time() * 1e6) as u64,
+            Ordering::Relaxed,
+        );
+        for (a, v) in self.x_ref.iter().zip(rec.x_ref) {
+            a.store(v.to_bits(), Ordering::Relaxed);
+        }
+    }
+
     /// The last reference pose.
     pub fn x_ref(&self) -> quartet_model::kinematics::Pose {
         let v = |i: usize| f64::from_bits(self.x_ref[i].load(Ordering::Relaxed));
@@ -176,22 +210,7 @@ pub fn run_loop(
                 (w, w as i64 - target as i64)
             }
             Pacing::Lockstep { .. } => {
-                // Nothing is real-time here: let the recorder catch up rather than drop
-                // records (a long lockstep run must stay replayable), but never wait on a
-                // recorder that is gone or makes no progress for RECORDER_STALL: then the
-                // records drop, counted.
-                let mut free = records.free();
-                let mut since = std::time::Instant::now();
-                while free < LOCKSTEP_RECORD_MARGIN
-                    && !records.is_abandoned()
-                    && since.elapsed() < RECORDER_STALL
-                {
-                    std::thread::sleep(Duration::from_micros(200));
-                    let now_free = records.free();
-                    if now_free != free {
-                        (free, since) = (now_free, std::time::Instant::now());
-                    }
-                }
+                wait_for_recorder(records);
                 (monotonic_ns(), 0)
             }
         };
@@ -213,25 +232,7 @@ pub fn run_loop(
             Pacing::Lockstep { wait } => Some(wait),
             Pacing::Realtime => None,
         };
-        if stop.load(Ordering::Relaxed) || duration_s.is_some_and(|d| bridge.run_time() >= d) {
-            bridge.request_stop();
-        }
-        if progress.record_failed.swap(false, Ordering::Relaxed) {
-            bridge.note_record_failure();
-        }
-        // One operator request per cycle at most (wait-free pops and pushes); what it
-        // replaced goes back to be freed outside the loop.
-        if let Some(op) = operator.as_deref_mut() {
-            if op.safe_stop.swap(false, Ordering::Relaxed) {
-                bridge.operate(&mut Command::SafeStop);
-            }
-            if let Ok(mut cmd) = op.commands.pop() {
-                bridge.operate(&mut cmd);
-                if let Err(rtrb::PushError::Full(cmd)) = op.retired.push(cmd) {
-                    std::mem::forget(cmd); // never freed here; the ring is sized not to fill
-                }
-            }
-        }
+        take_requests(bridge, stop, duration_s, progress, operator.as_deref_mut());
         let mut rec = bridge.cycle(wake, bus, wait, &mut |r| {
             records.push(r);
         });
@@ -248,35 +249,9 @@ pub fn run_loop(
         rec.lateness_ns = lateness;
         rec.compute_ns = compute;
         rec.overrun = overrun;
-        stats.lateness.record(lateness.max(0) as u64);
-        stats.compute.record(compute);
-        for (age, fresh) in rec.fb_age_ns.iter().zip(&rec.fb_fresh) {
-            if *fresh {
-                stats.feedback_age.record(*age);
-            }
-        }
+        stats.account(&rec);
         records.push(Record::Cycle(rec));
-        progress.cycles.store(k + 1, Ordering::Relaxed);
-        progress
-            .state
-            .store(state_index(bridge.state()), Ordering::Relaxed);
-        progress
-            .run_time_us
-            .store((bridge.run_time() * 1e6) as u64, Ordering::Relaxed);
-        let e =
-            ((rec.x_ref[0] - rec.x_est[0]).powi(2) + (rec.x_ref[1] - rec.x_est[1]).powi(2)).sqrt();
-        progress.error_um.store((e * 1e6) as u64, Ordering::Relaxed);
-        progress.overruns.store(stats.overruns, Ordering::Relaxed);
-        progress
-            .traj_time_us
-            .store((bridge.traj_time() * 1e6) as u64, Ordering::Relaxed);
-        progress.traj_end_us.store(
-            (bridge.trajectory().end_time() * 1e6) as u64,
-            Ordering::Relaxed,
-        );
-        for (a, v) in progress.x_ref.iter().zip(rec.x_ref) {
-            a.store(v.to_bits(), Ordering::Relaxed);
-        }
+        progress.publish(k, bridge, &rec, stats.overruns);
         if bridge.state() == SafetyState::Stopped {
             break;
         }
@@ -302,6 +277,53 @@ pub fn run_loop(
         records_dropped: stats.records_dropped,
     }));
     stats.wall_s = (monotonic_ns() - t0) as f64 * 1e-9;
+}
+
+/// Lockstep: nothing is real-time here, so the loop lets the recorder catch up rather than
+/// drop records (a long lockstep run must stay replayable), but never waits on a recorder
+/// that is gone or makes no progress for [`RECORDER_STALL`]: then the records drop, counted.
+fn wait_for_recorder(records: &Producer<Record>) {
+    let mut free = records.free();
+    let mut since = std::time::Instant::now();
+    while free < LOCKSTEP_RECORD_MARGIN
+        && !records.is_abandoned()
+        && since.elapsed() < RECORDER_STALL
+    {
+        std::thread::sleep(Duration::from_micros(200));
+        let now_free = records.free();
+        if now_free != free {
+            (free, since) = (now_free, std::time::Instant::now());
+        }
+    }
+}
+
+/// What reaches the bridge from outside before a cycle: a stop (signal or `duration_s` of
+/// Running), a failed recording, and at most one operator request (wait-free pops and
+/// pushes; what it replaced goes back to be freed outside the loop).
+fn take_requests(
+    bridge: &mut Bridge,
+    stop: &AtomicBool,
+    duration_s: Option<f64>,
+    progress: &Progress,
+    operator: Option<&mut LoopEnd>,
+) {
+    if stop.load(Ordering::Relaxed) || duration_s.is_some_and(|d| bridge.run_time() >= d) {
+        bridge.request_stop();
+    }
+    if progress.record_failed.swap(false, Ordering::Relaxed) {
+        bridge.note_record_failure();
+    }
+    if let Some(op) = operator {
+        if op.safe_stop.swap(false, Ordering::Relaxed) {
+            bridge.operate(&mut Command::SafeStop);
+        }
+        if let Ok(mut cmd) = op.commands.pop() {
+            bridge.operate(&mut cmd);
+            if let Err(rtrb::PushError::Full(cmd)) = op.retired.push(cmd) {
+                std::mem::forget(cmd); // never freed here; the ring is sized not to fill
+            }
+        }
+    }
 }
 
 #[cfg(test)]

@@ -32,7 +32,7 @@ pub struct ExperimentArgs {
     #[arg(long)]
     json: bool,
     /// Folder for the time series (CSV, one file per run).
-    #[arg(long, default_value = "experiments")]
+    #[arg(long, default_value = "out/experiments")]
     out: PathBuf,
     /// Robot description (TOML); default: the built-in robot of model/robots/default.toml.
     #[arg(long)]
