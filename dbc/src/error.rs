@@ -77,30 +77,3 @@ pub enum EncodeError {
         signal: &'static str,
     },
 }
-
-/// Why a frame could not be built or parsed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
-pub enum FrameError {
-    /// More than 8 data bytes for a classical CAN frame.
-    #[error("{len} data bytes: a classical CAN frame carries at most 8")]
-    TooLong {
-        /// Bytes given.
-        len: usize,
-    },
-    /// Identifier beyond 11 (standard) or 29 (extended) bits.
-    #[error("CAN ID {id:#x} does not fit in {bits} bits")]
-    IdTooLarge {
-        /// Identifier given.
-        id: u32,
-        /// 11 or 29.
-        bits: u8,
-    },
-    /// Text that is not candump's `ID#HEX` notation.
-    #[error(
-        "malformed frame: {why} (expected candump notation ID#HEX, e.g. 100#0011223344556677)"
-    )]
-    Malformed {
-        /// What is wrong.
-        why: &'static str,
-    },
-}

@@ -3,8 +3,8 @@
 //! `quartet.dbc` is the single source of truth; `build.rs` turns it into the typed codec in
 //! this crate ([`CurrentCommand`], [`DriveFeedback`], [`DriveHeartbeat`], [`DriveEmergency`],
 //! [`DriveControl`], [`decode`]) and the metadata table [`MESSAGES`]. Around it: end-to-end
-//! protection ([`e2e`]), bus-load arithmetic ([`busload`]), encoder-count unwrapping
-//! ([`unwrap`]) and the CAN transports ([`transport`]). The CiA 402 profile's frames are
+//! protection ([`e2e`]), bus-load arithmetic ([`busload`]) and encoder-count unwrapping
+//! ([`unwrap`]); the frames and their transports are quartet-can's. The CiA 402 profile's frames are
 //! generated from `cia402.dbc` into [`cia402`]; CANopen's SDO ([`sdo`]) and drive state
 //! machine ([`ds402`]) are written by hand.
 //!
@@ -25,21 +25,14 @@ pub mod busload;
 pub mod ds402;
 pub mod e2e;
 mod error;
-mod frame;
 pub mod meta;
 pub mod sdo;
-pub mod transport;
 pub mod unwrap;
 
-// The unit tests count allocations where a path must make none (the SocketCAN transport's
-// decoding of error frames).
-#[cfg(test)]
-#[global_allocator]
-static ALLOC: quartet_testkit::alloc::Counting = quartet_testkit::alloc::Counting;
-
-pub use error::{DecodeError, EncodeError, FrameError};
-pub use frame::CanFrame;
+pub use error::{DecodeError, EncodeError};
 pub use meta::{message_by_id, message_by_name, MessageDef, Protocol, SignalDef};
+/// The frame the codecs read and write (quartet-can's).
+pub use quartet_can::{CanFrame, FrameError};
 
 /// The native protocol, quartet.dbc.
 pub const QUARTET: Protocol = Protocol {

@@ -6,7 +6,7 @@
 //! layouts, so this is the whole of the bit arithmetic.
 
 use crate::error::{DecodeError, EncodeError};
-use crate::frame::CanFrame;
+use crate::CanFrame;
 
 /// One signal of a message, as written in the DBC.
 #[derive(Debug, PartialEq)]

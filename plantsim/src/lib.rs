@@ -8,7 +8,7 @@
 //! - [`faults`]: the fault plan, its injector in the course of a run, what was injected;
 //! - [`core`]: the four nodes, the mechanism and the injector in simulated time: frames in,
 //!   physics advanced, frames out in bus order;
-//! - [`runner`]: lockstep and real-time operation on any [`quartet_dbc::transport::Bus`],
+//! - [`runner`]: lockstep and real-time operation on any [`quartet_can::transport::Bus`],
 //!   so that the daemon's demo can run the plant in-process on the embedded bus.
 #![deny(missing_docs)]
 

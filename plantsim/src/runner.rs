@@ -6,7 +6,7 @@ use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use quartet_dbc::transport::{Bus, Received, TransportError};
+use quartet_can::transport::{Bus, Received, TransportError};
 use quartet_dbc::{CanFrame, DriveHeartbeat};
 use quartet_rt::clock::monotonic_ns;
 
@@ -17,8 +17,13 @@ use crate::core::{PlantConfig, PlantCore, PlantError, TruthSample};
 /// What a runner puts on the bus: the plant behind one drive profile's protocol (the
 /// native [`PlantCore`], or [`crate::cia402::Cia402Plant`] in front of it).
 pub trait Emulation: Send {
-    /// For the exit summary: the concrete plant.
-    fn as_any(&self) -> &dyn std::any::Any;
+    /// The plant behind the protocol (drives and mechanism: the exit summary's).
+    fn core(&self) -> &PlantCore;
+    /// What the protocol itself did, as one line for the exit summary (CiA 402: SYNCs,
+    /// PDOs, SDO requests, NMT commands, EMCYs); None where it has nothing of its own.
+    fn protocol_summary(&self) -> Option<String> {
+        None
+    }
     /// The emulation settings.
     fn config(&self) -> &PlantConfig;
     /// Simulated time (s).
@@ -43,7 +48,7 @@ pub trait Emulation: Send {
 }
 
 impl Emulation for PlantCore {
-    fn as_any(&self) -> &dyn std::any::Any {
+    fn core(&self) -> &PlantCore {
         self
     }
     fn config(&self) -> &PlantConfig {

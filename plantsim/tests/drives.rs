@@ -6,9 +6,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use nalgebra::Vector4;
+use quartet_can::transport::embedded::{EmbeddedBus, EmbeddedNode};
+use quartet_can::transport::{Bus, Received};
 use quartet_dbc::e2e::AliveCounter;
-use quartet_dbc::transport::embedded::{EmbeddedBus, EmbeddedNode};
-use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{
     decode, CanFrame, CurrentCommand, CurrentEnable, DriveControl, DriveState, FaultCode, Message,
     Request,

@@ -1,5 +1,5 @@
 //! Host real time, shared by the daemon's loop, the emulated drives and `quartet doctor`:
-//! the clock every time is taken on ([`clock`]), real-time scheduling when permitted ([`sched`]), absolute-time sleeps on CLOCK_MONOTONIC,
+//! the clock every time is taken on ([`clock`]), SIGINT/SIGTERM as a stop ([`signal`]), real-time scheduling when permitted ([`sched`]), absolute-time sleeps on CLOCK_MONOTONIC,
 //! an allocation-free latency histogram ([`histogram`]), and the bare SCHED_FIFO timer loop
 //! that measures what a host can hold at all ([`timer`]) — the floor every real-time figure
 //! of quartet is reported against.
@@ -8,6 +8,7 @@
 pub mod clock;
 pub mod histogram;
 pub mod sched;
+pub mod signal;
 pub mod timer;
 
 pub use histogram::Histogram;

@@ -11,9 +11,9 @@
 use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use quartet_can::transport::embedded::{EmbeddedBus, EmbeddedNode};
+use quartet_can::transport::{Bus, Received};
 use quartet_control::ControllerKind;
-use quartet_dbc::transport::embedded::{EmbeddedBus, EmbeddedNode};
-use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::CanFrame;
 use quartet_model::trajectory::Trajectory;
 use quartet_model::{Description, Robot};

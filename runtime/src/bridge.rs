@@ -6,7 +6,7 @@
 use std::time::Duration;
 
 use nalgebra::Vector4;
-use quartet_dbc::transport::{Bus, BusEvent, Received};
+use quartet_can::transport::{Bus, BusEvent, Received};
 use quartet_dbc::CanFrame;
 use quartet_model::kinematics::{KinematicsError, Pose};
 use quartet_model::trajectory::check::{
@@ -290,7 +290,7 @@ impl Bridge {
     pub fn start_kernel_sync(
         &mut self,
         bus: &mut dyn Bus,
-    ) -> Result<bool, quartet_dbc::transport::CyclicError> {
+    ) -> Result<bool, quartet_can::transport::CyclicError> {
         let Some(frame) = self.profile.cyclic_frame() else {
             return Ok(false);
         };

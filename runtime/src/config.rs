@@ -463,6 +463,17 @@ impl DaemonConfig {
 
     /// Checks every value, naming the key of the first that cannot work.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.validate_operator()?;
+        self.validate_approach()?;
+        self.validate_drives()?;
+        self.validate_loop()?;
+        self.validate_safety_counts()?;
+        self.validate_safety_bounds()?;
+        self.control().validate()
+    }
+
+    /// `[operator]`: the socket's path fits a Unix socket's address.
+    fn validate_operator(&self) -> Result<(), ConfigError> {
         if let Some(sock) = &self.operator.socket {
             check(
                 !sock.is_empty() && sock.len() <= 107,
@@ -471,6 +482,11 @@ impl DaemonConfig {
                 format!("{sock:?}"),
             )?;
         }
+        Ok(())
+    }
+
+    /// `[approach]`: speeds and tolerances.
+    fn validate_approach(&self) -> Result<(), ConfigError> {
         let a = &self.approach;
         for (key, v, hi, why) in [
             (
@@ -494,6 +510,11 @@ impl DaemonConfig {
         ] {
             check((0.0..=10.0).contains(&v), key, "must be in [0, 10]", v)?;
         }
+        Ok(())
+    }
+
+    /// `[drives]`: node ids, timers, timeouts, the SYNC's source and phase.
+    fn validate_drives(&self) -> Result<(), ConfigError> {
         let d = &self.drives;
         check(
             quartet_dbc::cia402::check_node_ids(&d.node_ids).is_ok(),
@@ -537,6 +558,11 @@ impl DaemonConfig {
             "must be 0.2..=0.9 (of the period after the SYNC: the TPDOs' time to arrive, the rest the RPDO's to leave)",
             d.sync_phase,
         )?;
+        Ok(())
+    }
+
+    /// `[loop]`: the period, the lateness threshold, the spin, the CPU and priority.
+    fn validate_loop(&self) -> Result<(), ConfigError> {
         let l = &self.loop_;
         check(
             (700..=10_000).contains(&l.period_us),
@@ -571,6 +597,11 @@ impl DaemonConfig {
             "must be 1..99",
             l.rt_priority,
         )?;
+        Ok(())
+    }
+
+    /// `[safety]`: the cycle counts and burst detectors.
+    fn validate_safety_counts(&self) -> Result<(), ConfigError> {
         let s = &self.safety;
         check(
             (1..=1000).contains(&s.feedback_missing_cycles),
@@ -602,6 +633,12 @@ impl DaemonConfig {
             "must be at least 1",
             s.overrun_window_cycles,
         )?;
+        Ok(())
+    }
+
+    /// `[safety]`: the time, current, error and conditioning bounds.
+    fn validate_safety_bounds(&self) -> Result<(), ConfigError> {
+        let s = &self.safety;
         let pos = |v: f64| v.is_finite() && v > 0.0;
         check(
             pos(s.stall_limit_ms) && s.stall_limit_ms <= 100.0,
@@ -657,7 +694,7 @@ impl DaemonConfig {
             "must be in [0, 10] s (every stop ends within a bound)",
             s.ramp_down_s,
         )?;
-        self.control().validate()
+        Ok(())
     }
 
     /// The limits a trajectory is checked against before it runs: this configuration's

@@ -7,8 +7,8 @@
 
 use std::path::{Path, PathBuf};
 
-use quartet_dbc::transport::TransportError;
-use quartet_dbc::transport::{Bus, Filter, Received, RxFrame, Timestamp, TimestampSource};
+use quartet_can::transport::TransportError;
+use quartet_can::transport::{Bus, Filter, Received, RxFrame, Timestamp, TimestampSource};
 use quartet_dbc::CanFrame;
 use quartet_model::trajectory::file::Format;
 use quartet_model::trajectory::Trajectory;
@@ -304,39 +304,15 @@ pub fn replay(
     desc: &Description,
     out: Option<(&Path, bool)>,
 ) -> Result<ReplayReport, ReplayError> {
-    if rec.frames.is_empty() {
-        return Err(ReplayError::NoFrames {
-            path: rec.path.clone(),
-        });
-    }
-    if rec.frames.iter().all(|f| f.k == 0) && rec.cycles.len() > 1 {
-        return Err(ReplayError::NoCycleNumbers {
-            path: rec.path.clone(),
-        });
-    }
-    let reach = frames_reach(rec);
-    let recorded_tx_frames = check_cycle_numbers(rec, reach)?;
-    refuse_operated(rec)?;
+    let (reach, recorded_tx_frames) = replayable(rec)?;
     let profile = recorded_profile(rec, cfg, desc)?;
     let recorded = recorded_trajectory(rec)?;
     let traj = recorded
         .as_ref()
         .map_or_else(Trajectory::fig7, |r| r.2.clone());
+    let trajectory = recorded.as_ref().map(|r| (r.0.name(), r.1));
     let mut recorder = match out {
-        Some((p, replace)) => Some(Recorder::create(
-            p,
-            &RunInfo {
-                controller: cfg.controller.name(),
-                config_text: "",
-                effective_config: &cfg.to_toml(),
-                robot_text: rec.metadata.get("robot").map_or("", |s| s.as_str()),
-                torque_per_amp: Robot::nominal(desc).drive.torque_per_amp(),
-                period_s: cfg.period_s(),
-                drives: rec.metadata.get("drives").map_or("", |s| s.as_str()),
-                trajectory: recorded.as_ref().map(|r| (r.0.name(), r.1)),
-            },
-            replace,
-        )?),
+        Some((p, replace)) => Some(replay_recorder(rec, cfg, desc, trajectory, p, replace)?),
         None => None,
     };
     let mut bridge = match profile {
@@ -348,16 +324,8 @@ pub fn replay(
         pos: 0,
         sent: Vec::with_capacity(8),
     };
-    let mut report = ReplayReport {
-        cycles: 0,
-        recorded_cycles: rec.cycles.iter().take_while(|c| c.k <= reach).count() as u64,
-        recorded_tx_frames,
-        frames_sent: 0,
-        frames_equal: 0,
-        first_difference: None,
-        current_rms_diff_a: [0.0; 4],
-        final_state: SafetyState::Init,
-    };
+    let recorded_cycles = rec.cycles.iter().take_while(|c| c.k <= reach).count() as u64;
+    let mut report = ReplayReport::new(recorded_cycles, recorded_tx_frames);
     let mut fi = 0usize;
     let mut recorded_tx: Vec<CanFrame> = Vec::with_capacity(8);
     let mut sq = [0.0f64; 4];
@@ -403,6 +371,48 @@ pub fn replay(
         w.finish(0)?;
     }
     Ok(report)
+}
+
+/// Whether `rec` can be replayed: frames with their cycle numbers, consistent, no operator
+/// request during the run. Ok: the last cycle the frames reach and the frames it sent.
+fn replayable(rec: &Recording) -> Result<(u64, u64), ReplayError> {
+    if rec.frames.is_empty() {
+        return Err(ReplayError::NoFrames {
+            path: rec.path.clone(),
+        });
+    }
+    if rec.frames.iter().all(|f| f.k == 0) && rec.cycles.len() > 1 {
+        return Err(ReplayError::NoCycleNumbers {
+            path: rec.path.clone(),
+        });
+    }
+    let reach = frames_reach(rec);
+    let recorded_tx_frames = check_cycle_numbers(rec, reach)?;
+    refuse_operated(rec)?;
+    Ok((reach, recorded_tx_frames))
+}
+
+/// The recording of a replay at `path` (`replace`: over a whole one): the configuration
+/// replayed, the recording's robot, drives and `trajectory`.
+fn replay_recorder(
+    rec: &Recording,
+    cfg: &DaemonConfig,
+    desc: &Description,
+    trajectory: Option<(&str, &str)>,
+    path: &Path,
+    replace: bool,
+) -> Result<Recorder, ReplayError> {
+    let info = RunInfo {
+        controller: cfg.controller.name(),
+        config_text: "",
+        effective_config: &cfg.to_toml(),
+        robot_text: rec.metadata.get("robot").map_or("", |s| s.as_str()),
+        torque_per_amp: Robot::nominal(desc).drive.torque_per_amp(),
+        period_s: cfg.period_s(),
+        drives: rec.metadata.get("drives").map_or("", |s| s.as_str()),
+        trajectory,
+    };
+    Ok(Recorder::create(path, &info, replace)?)
 }
 
 /// The drives' profile the run spoke, from the configuration and (CiA 402) what the drives
@@ -494,6 +504,20 @@ fn load_cycle(
 }
 
 impl ReplayReport {
+    /// Nothing replayed yet of `recorded_cycles` cycles that sent `recorded_tx_frames`.
+    fn new(recorded_cycles: u64, recorded_tx_frames: u64) -> Self {
+        ReplayReport {
+            cycles: 0,
+            recorded_cycles,
+            recorded_tx_frames,
+            frames_sent: 0,
+            frames_equal: 0,
+            first_difference: None,
+            current_rms_diff_a: [0.0; 4],
+            final_state: SafetyState::Init,
+        }
+    }
+
     /// Cycle `k`'s frames as sent then (`recorded`) and now (`replayed`), one by one: counted,
     /// and the first that differs kept.
     fn compare(&mut self, k: u64, recorded: &[CanFrame], replayed: &[CanFrame]) {

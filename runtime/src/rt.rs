@@ -7,7 +7,7 @@
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
-use quartet_dbc::transport::Bus;
+use quartet_can::transport::Bus;
 use quartet_rt::clock::monotonic_ns;
 use quartet_rt::{wait_until, Histogram};
 
@@ -197,37 +197,17 @@ pub fn run_loop(
     mut operator: Option<&mut LoopEnd>,
 ) {
     let period = cfg.period_us * 1000;
-    let late = cfg.late_wakeup_us * 1000;
-    let spin = cfg.spin_us * 1000;
     let t0 = monotonic_ns();
     let mut start = t0 + period;
     let mut k: u64 = 0;
     loop {
-        let target = start + k * period;
-        let (wake, lateness) = match pacing {
-            Pacing::Realtime => {
-                let w = wait_until(target, spin);
-                (w, w as i64 - target as i64)
-            }
+        let (wake, lateness, mut overrun) = match pacing {
+            Pacing::Realtime => wake_on_time(cfg, start, &mut k, stats, bridge),
             Pacing::Lockstep { .. } => {
                 wait_for_recorder(records);
-                (monotonic_ns(), 0)
+                (monotonic_ns(), 0, false)
             }
         };
-        let mut overrun = false;
-        if pacing == Pacing::Realtime && lateness > period as i64 {
-            // Missed whole periods: skip them, never burst to catch up. A stall of the host
-            // (the bare loop sees them too): counted and bounded by stall_limit_ms, not
-            // charged to the overrun budget, which is the daemon's own computation's.
-            let now_k = (wake - start) / period;
-            stats.skipped_periods += now_k - k;
-            k = now_k;
-            overrun = true;
-            bridge.note_stall(lateness as u64);
-        }
-        if lateness > late as i64 {
-            stats.late_wakeups += 1;
-        }
         let wait = match pacing {
             Pacing::Lockstep { wait } => Some(wait),
             Pacing::Realtime => None,
@@ -277,6 +257,36 @@ pub fn run_loop(
         records_dropped: stats.records_dropped,
     }));
     stats.wall_s = (monotonic_ns() - t0) as f64 * 1e-9;
+}
+
+/// On the wall clock: sleeps until period `k` after `start` (ns); returns the wake-up (ns),
+/// its lateness (ns) and whether whole periods were missed. Those are skipped (`k` moves on),
+/// never burst through to catch up: a stall of the host (the bare loop sees them too),
+/// counted and bounded by `safety.stall_limit_ms`, not charged to the overrun budget, which
+/// is the daemon's own computation's.
+fn wake_on_time(
+    cfg: &LoopConfig,
+    start: u64,
+    k: &mut u64,
+    stats: &mut LoopStats,
+    bridge: &mut Bridge,
+) -> (u64, i64, bool) {
+    let period = cfg.period_us * 1000;
+    let target = start + *k * period;
+    let wake = wait_until(target, cfg.spin_us * 1000);
+    let lateness = wake as i64 - target as i64;
+    let mut missed = false;
+    if lateness > period as i64 {
+        let now_k = (wake - start) / period;
+        stats.skipped_periods += now_k - *k;
+        *k = now_k;
+        missed = true;
+        bridge.note_stall(lateness as u64);
+    }
+    if lateness > (cfg.late_wakeup_us * 1000) as i64 {
+        stats.late_wakeups += 1;
+    }
+    (wake, lateness, missed)
 }
 
 /// Lockstep: nothing is real-time here, so the loop lets the recorder catch up rather than

@@ -7,7 +7,7 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 
-use quartet_dbc::transport::Bus;
+use quartet_can::transport::Bus;
 use quartet_model::trajectory::file::Format;
 use quartet_model::trajectory::Trajectory;
 use quartet_model::{Description, Robot};
@@ -172,19 +172,7 @@ pub fn run_session(
         progress: progress.clone(),
     };
     let ctl_thread = control.spawn(cfg, opts.pacing, opts.duration_s, stop)?;
-    let mut last_shown = std::time::Instant::now();
-    while !ctl_thread.is_finished() {
-        std::thread::sleep(Duration::from_millis(50));
-        if let Some(p) = opts.progress.as_mut() {
-            if last_shown.elapsed() >= Duration::from_millis(500) {
-                last_shown = std::time::Instant::now();
-                p.show(&progress);
-            }
-        }
-    }
-    if let Some(p) = opts.progress.as_mut() {
-        p.end();
-    }
+    watch(&ctl_thread, &progress, opts.progress.as_deref_mut());
     let (bridge, loop_stats, warnings) = ctl_thread
         .join()
         .map_err(|_| SessionError::Panicked("control"))?;
@@ -194,22 +182,62 @@ pub fn run_session(
     let recorder = rec_thread
         .finish()
         .map_err(|_| SessionError::Panicked("recorder"))?;
-    let t = bridge.totals;
-    let n = t.running_cycles.max(1) as f64;
-    Ok(SessionResult {
+    Ok(SessionResult::of(
+        &bridge,
         loop_stats,
-        bridge: bridge.stats,
-        state: bridge.state(),
-        reason: bridge.reason(),
-        rms_error_m: (t.err_sq_sum / n).sqrt(),
-        max_error_m: t.err_max,
-        motor_load: t.motor_load,
-        path_lag_s: bridge.path_lag(),
-        running_s: t.running_cycles as f64 * cfg.period_s(),
         warnings,
         recorder,
-        silent: std::array::from_fn(|i| bridge.drives[i].missing > 0),
-    })
+        cfg.period_s(),
+    ))
+}
+
+/// Until the control thread ends: `show` every 500 ms, then its end.
+fn watch(
+    ctl_thread: &std::thread::JoinHandle<ControlEnd>,
+    progress: &Progress,
+    mut show: Option<&mut (dyn ShowProgress + 'static)>,
+) {
+    let mut last_shown = std::time::Instant::now();
+    while !ctl_thread.is_finished() {
+        std::thread::sleep(Duration::from_millis(50));
+        if let Some(p) = show.as_deref_mut() {
+            if last_shown.elapsed() >= Duration::from_millis(500) {
+                last_shown = std::time::Instant::now();
+                p.show(progress);
+            }
+        }
+    }
+    if let Some(p) = show {
+        p.end();
+    }
+}
+
+impl SessionResult {
+    /// What the run produced, from the bridge at its end (`period_s`: the loop's, s).
+    fn of(
+        bridge: &Bridge,
+        loop_stats: LoopStats,
+        warnings: Vec<String>,
+        recorder: Option<RecorderStats>,
+        period_s: f64,
+    ) -> Self {
+        let t = bridge.totals;
+        let n = t.running_cycles.max(1) as f64;
+        SessionResult {
+            loop_stats,
+            bridge: bridge.stats,
+            state: bridge.state(),
+            reason: bridge.reason(),
+            rms_error_m: (t.err_sq_sum / n).sqrt(),
+            max_error_m: t.err_max,
+            motor_load: t.motor_load,
+            path_lag_s: bridge.path_lag(),
+            running_s: t.running_cycles as f64 * period_s,
+            warnings,
+            recorder,
+            silent: std::array::from_fn(|i| bridge.drives[i].missing > 0),
+        }
+    }
 }
 
 /// The records that the ring from the control thread to the recorder thread holds; beyond

@@ -20,10 +20,10 @@ static GLOBAL: Counting = Counting;
 /// command); outside the counted region.
 fn answer(
     plant: &mut quartet_plantsim::PlantCore,
-    drives: &mut quartet_dbc::transport::embedded::EmbeddedNode,
+    drives: &mut quartet_can::transport::embedded::EmbeddedNode,
     out: &mut Vec<quartet_dbc::CanFrame>,
 ) {
-    use quartet_dbc::transport::{Bus, Received};
+    use quartet_can::transport::{Bus, Received};
     while let Some(Received::Frame(rx)) = drives.recv(std::time::Duration::ZERO).unwrap() {
         if plant.handle(&rx.frame).unwrap() {
             plant.take_due(f64::INFINITY, out);
@@ -106,7 +106,7 @@ fn controller_steps_estimator_and_plant_do_not_allocate() {
 
 #[test]
 fn bridge_cycles_do_not_allocate() {
-    use quartet_dbc::transport::embedded::EmbeddedBus;
+    use quartet_can::transport::embedded::EmbeddedBus;
     use quartet_plantsim::{FaultPlan, PlantConfig, PlantCore};
     use quartet_record::Record;
     use quartet_runtime::bridge::Bridge;
@@ -265,7 +265,7 @@ fn operator_requests_in_the_loop_neither_allocate_nor_free() {
     use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering::Relaxed};
     use std::sync::Arc;
 
-    use quartet_dbc::transport::embedded::EmbeddedBus;
+    use quartet_can::transport::embedded::EmbeddedBus;
     use quartet_plantsim::{FaultPlan, PlantConfig, PlantCore};
     use quartet_record::Record;
     use quartet_runtime::bridge::Bridge;

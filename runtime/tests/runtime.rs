@@ -1,9 +1,9 @@
 //! The bridge's cycle and safety state machine against the emulated drives, in lockstep in
 //! one thread (deterministic): tracking, graceful stop, and the safe-stop triggers.
 
+use quartet_can::transport::embedded::{EmbeddedBus, EmbeddedNode};
+use quartet_can::transport::{Bus, Received};
 use quartet_control::ControllerKind;
-use quartet_dbc::transport::embedded::{EmbeddedBus, EmbeddedNode};
-use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{decode, CanFrame, CurrentEnable, DriveState, FaultCode, Message, Request};
 use quartet_model::kinematics::Pose;
 use quartet_model::trajectory::Trajectory;
@@ -477,7 +477,7 @@ fn bus_off_means_safe_stop() {
     rig.run_until(200, |r| r.bridge.state() == SafetyState::Running);
     rig.run_until(200, |r| r.k > 150);
     rig.drives
-        .send_event(quartet_dbc::transport::BusEvent::BusOff);
+        .send_event(quartet_can::transport::BusEvent::BusOff);
     let k_off = rig.k;
     rig.run_until(10, |r| r.bridge.state() == SafetyState::SafeStop);
     let (k, _, why) = *rig.events.last().unwrap();

@@ -5,8 +5,8 @@
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use quartet_dbc::transport::socketcan::SocketCanBus;
-use quartet_dbc::transport::{Bus, Received};
+use quartet_can::transport::socketcan::SocketCanBus;
+use quartet_can::transport::{Bus, Received};
 pub use quartet_testkit::Proc;
 
 use crate::bin_dir;

@@ -15,8 +15,8 @@
 
 use std::time::{Duration, Instant};
 
-use quartet_dbc::transport::socketcan::SocketCanBus;
-use quartet_dbc::transport::{Bus, Received};
+use quartet_can::transport::socketcan::SocketCanBus;
+use quartet_can::transport::{Bus, Received};
 use quartet_record::read::{Dir, Recording};
 use quartet_tests::hil::{
     assert_every_watchdog_tripped_in, out_dir, plant_row, quartet, recording, rms_mm,

@@ -5,8 +5,8 @@
 
 use std::time::{Duration, Instant};
 
-use quartet_dbc::transport::socketcan::SocketCanBus;
-use quartet_dbc::transport::{Bus, Received};
+use quartet_can::transport::socketcan::SocketCanBus;
+use quartet_can::transport::{Bus, Received};
 use quartet_dbc::{decode, CurrentEnable, Message};
 use quartet_model::trajectory::{file::waypoints_toml, Trajectory};
 use quartet_record::read::{Dir, Recording, RUNNING};

@@ -7,8 +7,8 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use nalgebra::{Vector3, Vector4};
-use quartet_dbc::transport::socketcan::SocketCanBus;
-use quartet_dbc::transport::{Bus, Received};
+use quartet_can::transport::socketcan::SocketCanBus;
+use quartet_can::transport::{Bus, Received};
 use quartet_dbc::{decode, DriveFeedback, DriveState, Message, Request};
 use quartet_model::integrate::{advance, MechState};
 use quartet_model::trajectory::Trajectory;

@@ -10,8 +10,8 @@
 use std::io::Write;
 use std::time::{Duration, Instant};
 
-use quartet_dbc::transport::socketcan::SocketCanBus;
-use quartet_dbc::transport::{Bus, Filter, Received, TimestampSource};
+use quartet_can::transport::socketcan::SocketCanBus;
+use quartet_can::transport::{Bus, Filter, Received, TimestampSource};
 use quartet_dbc::CanFrame;
 use quartet_rt::clock::monotonic_ns;
 use quartet_testkit::alloc::{allocations, Counting};

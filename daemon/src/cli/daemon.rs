@@ -4,15 +4,14 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use quartet_can::transport::embedded::EmbeddedBus;
+use quartet_can::transport::socketcan::SocketCanBus;
+use quartet_can::transport::Bus;
 use quartet_control::ControllerKind;
-use quartet_dbc::transport::embedded::EmbeddedBus;
-use quartet_dbc::transport::socketcan::SocketCanBus;
-use quartet_dbc::transport::Bus;
 use quartet_model::Description;
 use quartet_plantsim::cia402::Cia402Plant;
 use quartet_plantsim::runner::Emulation;
@@ -26,20 +25,6 @@ use quartet_runtime::session::{run_session, SessionOptions, SessionResult};
 
 use super::load::{config_name, load_config, load_robot_for_drives};
 use super::trajectory;
-
-/// SIGINT/SIGTERM/SIGHUP ask for a graceful stop (this flag); a second one while the first is
-/// being honoured ends the process at once with exit 1 (the recording keeps every closed
-/// chunk), so that a stop never holds the terminal.
-fn stop_on_signals() -> Result<&'static AtomicBool> {
-    static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
-    let flag = STOP.get_or_init(Arc::default);
-    for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
-        // The conditional exit first: it sees the flag as the previous signal left it.
-        signal_hook::flag::register_conditional_shutdown(sig, 1, flag.clone())?;
-        signal_hook::flag::register(sig, flag.clone())?;
-    }
-    Ok(flag)
-}
 
 /// Recordings are never overwritten in place and never replace an input: `path` must not
 /// exist (unless `force`, and then it must be a regular file that is none of `inputs`).
@@ -263,7 +248,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             Err(code) => return Ok(code),
         };
     let mut bus = SocketCanBus::open(&a.iface)?;
-    let stop = stop_on_signals()?;
+    let stop = quartet_rt::signal::stop_on_signals()?;
     let pacing = pacing_for(a.lockstep, a.lockstep_wait_ms);
     let (profile, drives_info) = match drive_profile(&cfg, &desc, &mut bus) {
         Ok(p) => p,
@@ -366,7 +351,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         (None, Some(_)) => None,
         (None, None) => Some(6.0),
     };
-    let stop = stop_on_signals()?;
+    let stop = quartet_rt::signal::stop_on_signals()?;
     let bus = EmbeddedBus::new(1 << 14);
     let mut daemon_node = bus.node("daemon");
     let mut plant_node = bus.node("drives");
@@ -491,7 +476,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         .map_err(|_| anyhow::anyhow!("the drives' thread panicked"))?;
     plant_result.context("emulated drives")?;
     let result = result?;
-    let _ = writeln!(std::io::stderr(), "  wall time {wall:.2} s for {:.2} s of simulated running ({:.1}x real time); the drives saw {} valid commands", result.running_s, result.running_s / wall.max(1e-9), plant_core(plant.as_ref()).stats().commands[0]);
+    let _ = writeln!(std::io::stderr(), "  wall time {wall:.2} s for {:.2} s of simulated running ({:.1}x real time); the drives saw {} valid commands", result.running_s, result.running_s / wall.max(1e-9), plant.core().stats().commands[0]);
     if !a.lockstep {
         let _ = writeln!(
             std::io::stderr(),
@@ -501,14 +486,6 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         );
     }
     finish(result, cfg.controller, a.record.as_ref())
-}
-
-/// The plant behind whichever profile the emulated drives speak.
-fn plant_core(p: &dyn Emulation) -> &PlantCore {
-    match p.as_any().downcast_ref::<Cia402Plant>() {
-        Some(c) => c.core(),
-        None => p.as_any().downcast_ref::<PlantCore>().expect("a PlantCore"),
-    }
 }
 
 /// `quartet check-config`.

@@ -338,7 +338,7 @@ pub fn timer(r: &TimerReport, seconds: f64) -> Finding {
 /// The CAN interface's lines.
 pub fn can_interface(
     iface: &str,
-    f: &quartet_dbc::transport::socketcan::InterfaceFacts,
+    f: &quartet_can::transport::socketcan::InterfaceFacts,
 ) -> Vec<Finding> {
     let mut out = vec![];
     let virt = f.bitrate.is_none();
@@ -573,7 +573,7 @@ pub fn doctor(a: DoctorArgs) -> Result<ExitCode> {
         mlockall(l.lock_memory),
     ];
     if let Some(iface) = &a.iface {
-        match quartet_dbc::transport::socketcan::interface_facts(iface) {
+        match quartet_can::transport::socketcan::interface_facts(iface) {
             Ok(f) => findings.extend(can_interface(iface, &f)),
             Err(e) => findings.push(finding(
                 "CAN link",
@@ -834,7 +834,7 @@ mod tests {
 
     #[test]
     fn a_can_interface_is_judged_line_by_line() {
-        use quartet_dbc::transport::socketcan::InterfaceFacts;
+        use quartet_can::transport::socketcan::InterfaceFacts;
         let vcan = InterfaceFacts {
             up: true,
             mtu: Some(16),

@@ -3,13 +3,11 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::AtomicBool;
-use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Parser, ValueEnum};
-use quartet_dbc::transport::socketcan::SocketCanBus;
+use quartet_can::transport::socketcan::SocketCanBus;
 use quartet_model::Description;
 use quartet_plantsim::cia402::Cia402Plant;
 use quartet_plantsim::runner::Emulation;
@@ -119,19 +117,6 @@ struct Args {
     jitter_us: Option<f64>,
 }
 
-/// SIGINT/SIGTERM/SIGHUP end the emulation with its summary (this flag); a second one while the
-/// first is being honoured ends the process at once with exit 1.
-fn stop_on_signals() -> anyhow::Result<&'static AtomicBool> {
-    static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
-    let flag = STOP.get_or_init(Arc::default);
-    for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
-        // The conditional exit first: it sees the flag as the previous signal left it.
-        signal_hook::flag::register_conditional_shutdown(sig, 1, flag.clone())?;
-        signal_hook::flag::register(sig, flag.clone())?;
-    }
-    Ok(flag)
-}
-
 fn main() -> ExitCode {
     match real_main() {
         Ok(()) => ExitCode::SUCCESS,
@@ -237,7 +222,7 @@ fn real_main() -> Result<()> {
     } else {
         Box::new(core)
     };
-    let stop = stop_on_signals()?;
+    let stop = quartet_rt::signal::stop_on_signals()?;
     let mode = match a.mode {
         ModeArg::Realtime => Mode::Realtime {
             spin: Duration::from_secs_f64(a.spin_us * 1e-6),
@@ -311,22 +296,9 @@ fn real_main() -> Result<()> {
         log.as_mut(),
         &mut timing,
     );
-    match plant.as_any().downcast_ref::<Cia402Plant>() {
-        Some(c) => {
-            eprint!("{}", Summary(c.core(), Some(&timing)));
-            let s = c.stats();
-            eprintln!(
-                "  CANopen: SYNC {}, RPDOs {}, SDO requests {} ({} aborted), NMT commands {}, EMCY {}",
-                s.syncs, s.rpdos, s.sdo_requests, s.sdo_aborts, s.nmt_commands, s.emcys
-            );
-        }
-        None => {
-            let core = plant
-                .as_any()
-                .downcast_ref::<PlantCore>()
-                .expect("one of the two");
-            eprint!("{}", Summary(core, Some(&timing)));
-        }
+    eprint!("{}", Summary(plant.core(), Some(&timing)));
+    if let Some(line) = plant.protocol_summary() {
+        eprintln!("  {line}");
     }
     result?;
     Ok(())

@@ -413,8 +413,16 @@ impl Cia402Plant {
 }
 
 impl Emulation for Cia402Plant {
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
+    fn core(&self) -> &PlantCore {
+        &self.core
+    }
+
+    fn protocol_summary(&self) -> Option<String> {
+        let s = self.stats();
+        Some(format!(
+            "CANopen: SYNC {}, RPDOs {}, SDO requests {} ({} aborted), NMT commands {}, EMCY {}",
+            s.syncs, s.rpdos, s.sdo_requests, s.sdo_aborts, s.nmt_commands, s.emcys
+        ))
     }
 
     fn config(&self) -> &PlantConfig {

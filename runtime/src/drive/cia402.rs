@@ -16,9 +16,9 @@
 
 use std::time::{Duration, Instant};
 
+use quartet_can::transport::{Bus, Received};
 use quartet_dbc::ds402::{self, Command, State};
 use quartet_dbc::sdo::{self, AbortCode, Address, Request, Response, Value};
-use quartet_dbc::transport::{Bus, Received};
 use quartet_dbc::{CanFrame, FaultCode};
 
 use super::{Alarm, DriveFlags, DriveProfile, DriveView, Frames, Wire};
@@ -318,7 +318,24 @@ fn startup_inner(
     bus: &mut dyn Bus,
     cfg: &StartupConfig,
 ) -> Result<(Cia402, [DriveInfo; 4]), StartupError> {
-    // NMT reset communication, then every boot-up message.
+    wait_for_boot_ups(bus, cfg)?;
+    let mut info = [DriveInfo::default(); 4];
+    for (i, &node) in cfg.node_ids.iter().enumerate() {
+        let mut c = Client {
+            bus: &mut *bus,
+            drive: i as u8 + 1,
+            node,
+            timeout: cfg.sdo_timeout,
+            stray: 0,
+        };
+        info[i] = c.configure(i, cfg)?;
+    }
+    send(bus, 0x000, &[1, 0])?; // NMT start
+    Ok((Cia402::new(cfg.node_ids, &info, cfg.kt), info))
+}
+
+/// NMT reset communication, then every drive's boot-up message within the boot timeout.
+fn wait_for_boot_ups(bus: &mut dyn Bus, cfg: &StartupConfig) -> Result<(), StartupError> {
     send(bus, 0x000, &[130, 0])?;
     let t0 = Instant::now();
     let mut booted = [false; 4];
@@ -344,92 +361,113 @@ fn startup_inner(
             Err(e) => return Err(StartupError::Bus(e.to_string())),
         }
     }
-    let mut info = [DriveInfo::default(); 4];
-    for (i, &node) in cfg.node_ids.iter().enumerate() {
-        let drive = i as u8 + 1;
-        let mut c = Client {
-            bus: &mut *bus,
-            drive,
-            node,
-            timeout: cfg.sdo_timeout,
-            stray: 0,
-        };
-        let device_type = c.read(0x1000, 0)?.as_u32();
+    Ok(())
+}
+
+impl Client<'_> {
+    /// Drive `i` (0..4) from its device type to its PDOs, heartbeat and interpolation
+    /// period, then a fault from before cleared; what it reported.
+    fn configure(&mut self, i: usize, cfg: &StartupConfig) -> Result<DriveInfo, StartupError> {
+        let device_type = self.read(0x1000, 0)?.as_u32();
         if device_type & 0xFFFF != 402 {
-            return Err(StartupError::Unsuitable {
-                drive,
-                node,
-                why: format!("device type 0x1000 = {device_type:#010x} is not a CiA 402 drive"),
-            });
+            return Err(self.unsuitable(format!(
+                "device type 0x1000 = {device_type:#010x} is not a CiA 402 drive"
+            )));
         }
         let mut identity = [0; 4];
         for (k, v) in identity.iter_mut().enumerate() {
-            *v = c.read(0x1018, k as u8 + 1)?.as_u32();
+            *v = self.read(0x1018, k as u8 + 1)?.as_u32();
         }
-        if let Err(e) = c.write(0x6060, 0, Value::i8(10)) {
+        self.select_cyclic_synchronous_torque(cfg)?;
+        self.map_pdos(i, cfg)?;
+        self.set(0x1017, 0, Value::u16(cfg.heartbeat_ms))?;
+        self.set(0x60C2, 1, Value::u8(1))?;
+        self.set(0x60C2, 2, Value::i8(-3))?;
+        let rated = self.read(0x6076, 0)?.as_u32();
+        if rated == 0 {
+            return Err(self.unsuitable(
+                "motor rated torque 0x6076 is 0: target torques would be meaningless".into(),
+            ));
+        }
+        let resolution = self.encoder_resolution(cfg)?;
+        self.clear_fault(cfg)?;
+        Ok(DriveInfo {
+            device_type,
+            identity,
+            rated_torque_mnm: rated,
+            encoder_resolution: resolution,
+        })
+    }
+
+    /// The start-up refusal of this drive, saying why.
+    fn unsuitable(&self, why: String) -> StartupError {
+        StartupError::Unsuitable {
+            drive: self.drive,
+            node: self.node,
+            why,
+        }
+    }
+
+    /// 0x6060 = 10 (cyclic synchronous torque), then 0x6061 until it shows the mode: the
+    /// mode it runs in, not the one asked for (CiA 402 6.2.2: 0x6061 follows 0x6060 once the
+    /// drive has switched; canopen's BaseNode402 waits for it too).
+    fn select_cyclic_synchronous_torque(
+        &mut self,
+        cfg: &StartupConfig,
+    ) -> Result<(), StartupError> {
+        if let Err(e) = self.write(0x6060, 0, Value::i8(10)) {
             return Err(match e {
-                StartupError::Abort { code, .. } => StartupError::Unsuitable {
-                    drive,
-                    node,
-                    why: format!("refuses cyclic synchronous torque (0x6060 = 10): {code}"),
-                },
+                StartupError::Abort { code, .. } => self.unsuitable(format!(
+                    "refuses cyclic synchronous torque (0x6060 = 10): {code}"
+                )),
                 e => e,
             });
         }
-        c.set(0x6060, 0, Value::i8(10))?;
-        // The mode it runs in, not the one asked for (CiA 402 6.2.2: 0x6061 follows 0x6060
-        // once the drive has switched; canopen's BaseNode402 waits for it too).
+        self.set(0x6060, 0, Value::i8(10))?;
         let t_mode = Instant::now();
         loop {
-            let shown = c.read(0x6061, 0)?.as_i32() as i8;
+            let shown = self.read(0x6061, 0)?.as_i32() as i8;
             if shown == 10 {
-                break;
+                return Ok(());
             }
             if t_mode.elapsed() >= cfg.sdo_timeout {
-                return Err(StartupError::Unsuitable {
-                    drive,
-                    node,
-                    why: format!(
-                        "modes of operation display 0x6061 = {shown} ({}) {} ms after 0x6060 = 10 was written: it does not run in cyclic synchronous torque",
-                        ds402::mode_name(shown),
-                        cfg.sdo_timeout.as_millis()
-                    ),
-                });
+                return Err(self.unsuitable(format!(
+                    "modes of operation display 0x6061 = {shown} ({}) {} ms after 0x6060 = 10 was written: it does not run in cyclic synchronous torque",
+                    ds402::mode_name(shown),
+                    cfg.sdo_timeout.as_millis()
+                )));
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-        // The shared RPDO: disable, unmap, map this drive's slot, enable.
-        c.write(0x1400, 1, Value::u32(0x8000_0000 | SHARED_RPDO as u32))?;
-        c.set(0x1600, 0, Value::u8(0))?;
+    }
+
+    /// Drive `i`'s slot of the shared RPDO (disable, unmap, map, enable; the event timer its
+    /// deadline) and its TPDO: statusword and position actual on every SYNC.
+    fn map_pdos(&mut self, i: usize, cfg: &StartupConfig) -> Result<(), StartupError> {
+        self.write(0x1400, 1, Value::u32(0x8000_0000 | SHARED_RPDO as u32))?;
+        self.set(0x1600, 0, Value::u8(0))?;
         for k in 0..4 {
             let e = if k == i { 0x6071_0010 } else { 0x0003_0010 };
-            c.set(0x1600, k as u8 + 1, Value::u32(e))?;
+            self.set(0x1600, k as u8 + 1, Value::u32(e))?;
         }
-        c.set(0x1600, 0, Value::u8(4))?;
-        c.set(0x1400, 2, Value::u8(1))?;
-        c.set(0x1400, 5, Value::u16(cfg.event_timer_ms))?;
-        c.set(0x1400, 1, Value::u32(SHARED_RPDO as u32))?;
-        // The TPDO: statusword and position actual on every SYNC.
-        let tpdo = 0x180 + node as u32;
-        c.write(0x1800, 1, Value::u32(0x8000_0000 | tpdo))?;
-        c.set(0x1A00, 0, Value::u8(0))?;
-        c.set(0x1A00, 1, Value::u32(0x6041_0010))?;
-        c.set(0x1A00, 2, Value::u32(0x6064_0020))?;
-        c.set(0x1A00, 0, Value::u8(2))?;
-        c.set(0x1800, 2, Value::u8(1))?;
-        c.set(0x1800, 1, Value::u32(tpdo))?;
-        c.set(0x1017, 0, Value::u16(cfg.heartbeat_ms))?;
-        c.set(0x60C2, 1, Value::u8(1))?;
-        c.set(0x60C2, 2, Value::i8(-3))?;
-        let rated = c.read(0x6076, 0)?.as_u32();
-        if rated == 0 {
-            return Err(StartupError::Unsuitable {
-                drive,
-                node,
-                why: "motor rated torque 0x6076 is 0: target torques would be meaningless".into(),
-            });
-        }
-        let resolution = match (c.read(0x608F, 1), c.read(0x608F, 2)) {
+        self.set(0x1600, 0, Value::u8(4))?;
+        self.set(0x1400, 2, Value::u8(1))?;
+        self.set(0x1400, 5, Value::u16(cfg.event_timer_ms))?;
+        self.set(0x1400, 1, Value::u32(SHARED_RPDO as u32))?;
+        let tpdo = 0x180 + self.node as u32;
+        self.write(0x1800, 1, Value::u32(0x8000_0000 | tpdo))?;
+        self.set(0x1A00, 0, Value::u8(0))?;
+        self.set(0x1A00, 1, Value::u32(0x6041_0010))?;
+        self.set(0x1A00, 2, Value::u32(0x6064_0020))?;
+        self.set(0x1A00, 0, Value::u8(2))?;
+        self.set(0x1800, 2, Value::u8(1))?;
+        self.set(0x1800, 1, Value::u32(tpdo))
+    }
+
+    /// 0x608F (increments, motor revolutions), (0, 0) where the drive has no such object;
+    /// refused where it disagrees with the robot description's counts per revolution.
+    fn encoder_resolution(&mut self, cfg: &StartupConfig) -> Result<(u32, u32), StartupError> {
+        let resolution = match (self.read(0x608F, 1), self.read(0x608F, 2)) {
             (Ok(inc), Ok(revs)) => (inc.as_u32(), revs.as_u32()),
             (Err(StartupError::Abort { code, .. }), _)
             | (_, Err(StartupError::Abort { code, .. }))
@@ -441,52 +479,45 @@ fn startup_inner(
         };
         let want = cfg.counts_per_motor_rev as u64;
         if resolution != (0, 0) && resolution.0 as u64 != want * resolution.1 as u64 {
-            return Err(StartupError::Unsuitable {
-                drive,
-                node,
-                why: format!(
-                    "position encoder resolution 0x608F is {} increments per {} motor revolution(s); the robot description has {want} counts per revolution (4 × drives.encoder_lines)",
-                    resolution.0, resolution.1
-                ),
-            });
+            return Err(self.unsuitable(format!(
+                "position encoder resolution 0x608F is {} increments per {} motor revolution(s); the robot description has {want} counts per revolution (4 × drives.encoder_lines)",
+                resolution.0, resolution.1
+            )));
         }
-        // A drive in Fault now: a fault latched before (a dead master's RPDO timeout) is
-        // cleared by a fault reset (a rising edge of controlword bit 7); one whose cause is
-        // still there (its safe torque off input low) stays in Fault and is named with its
-        // error code, not left to the enable timeout.
-        let mut status = c.read(0x6041, 0)?.as_u32() as u16;
+        Ok(resolution)
+    }
+
+    /// A drive in Fault now: a fault latched before (a dead master's RPDO timeout) is
+    /// cleared by a fault reset (a rising edge of controlword bit 7); one whose cause is
+    /// still there (its safe torque off input low) stays in Fault and is named with its
+    /// error code, not left to the enable timeout.
+    fn clear_fault(&mut self, cfg: &StartupConfig) -> Result<(), StartupError> {
+        let mut status = self.read(0x6041, 0)?.as_u32() as u16;
         let in_fault = |s: u16| ds402::State::from_statusword(s) == Some(ds402::State::Fault);
         if in_fault(status) {
-            c.write(0x6040, 0, Value::u16(0x0000))?;
-            c.write(0x6040, 0, Value::u16(0x0080))?;
+            self.write(0x6040, 0, Value::u16(0x0000))?;
+            self.write(0x6040, 0, Value::u16(0x0080))?;
             let t_reset = Instant::now();
             while in_fault(status) && t_reset.elapsed() < cfg.sdo_timeout {
                 std::thread::sleep(Duration::from_millis(10));
-                status = c.read(0x6041, 0)?.as_u32() as u16;
+                status = self.read(0x6041, 0)?.as_u32() as u16;
             }
         }
-        if in_fault(status) {
-            let code = match c.read(0x603F, 0) {
-                Ok(v) => Some(v.as_u32() as u16),
-                Err(StartupError::Abort { .. }) => None,
-                Err(e) => return Err(e),
-            };
-            return Err(StartupError::Fault {
-                drive,
-                node,
-                status,
-                code,
-            });
+        if !in_fault(status) {
+            return Ok(());
         }
-        info[i] = DriveInfo {
-            device_type,
-            identity,
-            rated_torque_mnm: rated,
-            encoder_resolution: resolution,
+        let code = match self.read(0x603F, 0) {
+            Ok(v) => Some(v.as_u32() as u16),
+            Err(StartupError::Abort { .. }) => None,
+            Err(e) => return Err(e),
         };
+        Err(StartupError::Fault {
+            drive: self.drive,
+            node: self.node,
+            status,
+            code,
+        })
     }
-    send(bus, 0x000, &[1, 0])?; // NMT start
-    Ok((Cia402::new(cfg.node_ids, &info, cfg.kt), info))
 }
 
 /// The drives' start-up report as a recording keeps it (`[[drive]]` tables with `u`,
@@ -816,7 +847,7 @@ impl DriveProfile for Cia402 {
     }
 
     /// The SYNC comes from the kernel's broadcast manager, started on the bus before the
-    /// loop ([`quartet_dbc::transport::Bus::start_cyclic`]): the cyclic command leaves it
+    /// loop ([`quartet_can::transport::Bus::start_cyclic`]): the cyclic command leaves it
     /// out, and each SYNC read back tells the loop where the bus's period begins.
     fn cyclic_by_kernel(&mut self) {
         self.kernel_sync = true;
@@ -831,7 +862,7 @@ pub fn sync_frame() -> CanFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use quartet_dbc::transport::embedded::{EmbeddedBus, EmbeddedNode};
+    use quartet_can::transport::embedded::{EmbeddedBus, EmbeddedNode};
     use quartet_model::Description;
     use quartet_plantsim::cia402::Cia402Plant;
     use quartet_plantsim::{FaultPlan, Mode, PlantConfig, PlantCore, Stop, Timing};

@@ -18,7 +18,7 @@ use quartet_model::Robot;
 use serde::Deserialize;
 use serde_json::{json, Value};
 
-use super::checker::{Checker, Job, CHECK_TIMEOUT};
+use super::checker::{Checked, Checker, Job, CHECK_TIMEOUT};
 use super::command::{Command, OperatorEnd};
 use super::{Link, Note};
 use crate::config::{ApproachMode, DaemonConfig};
@@ -198,24 +198,9 @@ fn over(state: SafetyState) -> bool {
 }
 
 fn immediate(req: &Request, s: &mut State) -> Value {
-    let (state, t, end, moving) = where_(s);
-    let p = &s.progress;
+    let (state, ..) = where_(s);
     match req.cmd.as_str() {
-        "status" => {
-            return json!({
-                "ok": true,
-                "state": state.name(),
-                "cycles": p.cycles.load(Ordering::Relaxed),
-                "run_time_s": p.run_time_us.load(Ordering::Relaxed) as f64 * 1e-6,
-                "error_mm": p.error_um.load(Ordering::Relaxed) as f64 * 1e-3,
-                "overruns": p.overruns.load(Ordering::Relaxed),
-                "motion": s.motion,
-                "motion_time_s": t,
-                "motion_end_s": end,
-                "moving": moving,
-                "controller": s.controller.name(),
-            })
-        }
+        "status" => return status(s),
         // Flags the loop reads every cycle: answered in every state, never busy.
         "stop" => {
             s.stop.store(true, Ordering::Relaxed);
@@ -232,12 +217,6 @@ fn immediate(req: &Request, s: &mut State) -> Value {
     if over(state) {
         return error(&format!("the loop is {}: nothing more to do", state.name()));
     }
-    let send = |s: &mut State, c: Command| -> Result<(), Value> {
-        s.end
-            .commands
-            .push(c)
-            .map_err(|_| error("busy: the loop has not taken the last requests yet"))
-    };
     match req.cmd.as_str() {
         "hold" => match send(s, Command::Hold(Box::new(Trajectory::hold_here()))) {
             Ok(()) => {
@@ -246,48 +225,81 @@ fn immediate(req: &Request, s: &mut State) -> Value {
             }
             Err(e) => e,
         },
-        "controller" => {
-            let Some(kind) = req.name.as_deref().and_then(ControllerKind::parse) else {
-                return error("controller needs \"name\": psd, psd-projection, gpc, gpc-incremental or gpc-constrained");
-            };
-            let c = s.cfg.controller(kind, &s.nominal);
-            match send(s, Command::Controller(Box::new(c))) {
-                Ok(()) => {
-                    s.controller = kind;
-                    json!({"ok": true, "controller": kind.name()})
-                }
-                Err(e) => e,
-            }
-        }
-        "projection" => {
-            let Some(on) = req.on else {
-                return error("projection needs \"on\": true or false");
-            };
-            if !matches!(
-                s.controller,
-                ControllerKind::Psd | ControllerKind::PsdProjection
-            ) {
-                return error(&format!(
-                    "the projection belongs to the PSD; the controller is {}",
-                    s.controller.name()
-                ));
-            }
-            match send(s, Command::Projection(on)) {
-                Ok(()) => {
-                    s.controller = if on {
-                        ControllerKind::PsdProjection
-                    } else {
-                        ControllerKind::Psd
-                    };
-                    json!({"ok": true, "controller": s.controller.name(), "projection": on})
-                }
-                Err(e) => e,
-            }
-        }
+        "controller" => controller(req, s),
+        "projection" => projection(req, s),
         other => error(&format!(
             "unknown request \"{}\": {COMMANDS}",
             printable(other, 64)
         )),
+    }
+}
+
+/// `status`: the loop's state, counters and motion as the progress counters have them.
+fn status(s: &State) -> Value {
+    let (state, t, end, moving) = where_(s);
+    let p = &s.progress;
+    json!({
+        "ok": true,
+        "state": state.name(),
+        "cycles": p.cycles.load(Ordering::Relaxed),
+        "run_time_s": p.run_time_us.load(Ordering::Relaxed) as f64 * 1e-6,
+        "error_mm": p.error_um.load(Ordering::Relaxed) as f64 * 1e-3,
+        "overruns": p.overruns.load(Ordering::Relaxed),
+        "motion": s.motion,
+        "motion_time_s": t,
+        "motion_end_s": end,
+        "moving": moving,
+        "controller": s.controller.name(),
+    })
+}
+
+/// A command into the loop's ring (wait-free); busy when the loop has not taken the last.
+fn send(s: &mut State, c: Command) -> Result<(), Value> {
+    s.end
+        .commands
+        .push(c)
+        .map_err(|_| error("busy: the loop has not taken the last requests yet"))
+}
+
+/// `controller`: the named controller, built here (outside the loop), swapped in by it.
+fn controller(req: &Request, s: &mut State) -> Value {
+    let Some(kind) = req.name.as_deref().and_then(ControllerKind::parse) else {
+        return error("controller needs \"name\": psd, psd-projection, gpc, gpc-incremental or gpc-constrained");
+    };
+    let c = s.cfg.controller(kind, &s.nominal);
+    match send(s, Command::Controller(Box::new(c))) {
+        Ok(()) => {
+            s.controller = kind;
+            json!({"ok": true, "controller": kind.name()})
+        }
+        Err(e) => e,
+    }
+}
+
+/// `projection`: the PSD's reductive projection on or off (the PSD only).
+fn projection(req: &Request, s: &mut State) -> Value {
+    let Some(on) = req.on else {
+        return error("projection needs \"on\": true or false");
+    };
+    if !matches!(
+        s.controller,
+        ControllerKind::Psd | ControllerKind::PsdProjection
+    ) {
+        return error(&format!(
+            "the projection belongs to the PSD; the controller is {}",
+            s.controller.name()
+        ));
+    }
+    match send(s, Command::Projection(on)) {
+        Ok(()) => {
+            s.controller = if on {
+                ControllerKind::PsdProjection
+            } else {
+                ControllerKind::Psd
+            };
+            json!({"ok": true, "controller": s.controller.name(), "projection": on})
+        }
+        Err(e) => e,
     }
 }
 
@@ -366,27 +378,31 @@ fn motion(req: Request, state: &Rc<RefCell<State>>) -> Answer {
         };
         let answer = match result {
             Err(why) => error(&why),
-            Ok(c) => {
-                let (st, ..) = where_(&s);
-                if over(st) {
-                    error(&format!("the loop is {}: nothing more to do", st.name()))
-                } else if s.cfg.approach.mode == ApproachMode::Refuse && c.approaches {
-                    error(&format!(
-                        "{name} starts {:.1} mm and {:.1}° from the pose held (approach.mode = \"refuse\")",
-                        c.approach_mm, c.approach_deg
-                    ))
-                } else {
-                    match s.end.commands.push(Command::Move(Box::new(c.traj))) {
-                        Ok(()) => {
-                            s.motion = name.clone();
-                            json!({"ok": true, "motion": name, "approach_mm": c.approach_mm, "approach_deg": c.approach_deg})
-                        }
-                        Err(_) => error("busy: the loop has not taken the last requests yet"),
-                    }
-                }
-            }
+            Ok(c) => hand_over(&mut s, &name, c),
         };
         s.note("move", &format!(" {name}"), &answer);
         answer
     }))
+}
+
+/// A move that passed its check, handed to the loop unless the loop is over or (with
+/// `approach.mode = "refuse"`) it starts away from the pose held.
+fn hand_over(s: &mut State, name: &str, c: Checked) -> Value {
+    let (st, ..) = where_(s);
+    if over(st) {
+        return error(&format!("the loop is {}: nothing more to do", st.name()));
+    }
+    if s.cfg.approach.mode == ApproachMode::Refuse && c.approaches {
+        return error(&format!(
+            "{name} starts {:.1} mm and {:.1}° from the pose held (approach.mode = \"refuse\")",
+            c.approach_mm, c.approach_deg
+        ));
+    }
+    match send(s, Command::Move(Box::new(c.traj))) {
+        Ok(()) => {
+            s.motion = name.to_string();
+            json!({"ok": true, "motion": name, "approach_mm": c.approach_mm, "approach_deg": c.approach_deg})
+        }
+        Err(e) => e,
+    }
 }

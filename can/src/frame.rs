@@ -3,8 +3,6 @@
 use std::fmt;
 use std::str::FromStr;
 
-use crate::error::FrameError;
-
 /// A classical CAN data or remote frame: small, `Copy`, checked at construction.
 #[derive(Clone, Copy, PartialEq, Eq, Hash, Debug, Default)]
 pub struct CanFrame {
@@ -68,9 +66,11 @@ impl CanFrame {
         })
     }
 
-    /// A standard data frame from parts known to be valid (generated code). Panics on an
+    /// A standard data frame from parts known to be valid: for the codecs quartet-dbc
+    /// generates, not for frames from outside ([`CanFrame::new`] checks those). Panics on an
     /// identifier above 0x7FF or more than 8 bytes, which the generator rules out.
-    pub(crate) fn from_std(id: u16, data: &[u8]) -> Self {
+    #[doc(hidden)]
+    pub fn from_std(id: u16, data: &[u8]) -> Self {
         Self::new(id as u32, data).expect("generated messages have 11-bit IDs and <= 8 bytes")
     }
 
@@ -241,4 +241,31 @@ mod tests {
             })
         );
     }
+}
+
+/// Why a frame could not be built or parsed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum FrameError {
+    /// More than 8 data bytes for a classical CAN frame.
+    #[error("{len} data bytes: a classical CAN frame carries at most 8")]
+    TooLong {
+        /// Bytes given.
+        len: usize,
+    },
+    /// Identifier beyond 11 (standard) or 29 (extended) bits.
+    #[error("CAN ID {id:#x} does not fit in {bits} bits")]
+    IdTooLarge {
+        /// Identifier given.
+        id: u32,
+        /// 11 or 29.
+        bits: u8,
+    },
+    /// Text that is not candump's `ID#HEX` notation.
+    #[error(
+        "malformed frame: {why} (expected candump notation ID#HEX, e.g. 100#0011223344556677)"
+    )]
+    Malformed {
+        /// What is wrong.
+        why: &'static str,
+    },
 }
