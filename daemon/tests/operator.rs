@@ -160,6 +160,16 @@ fn a_demo_with_a_socket_holds_takes_moves_and_stops_when_told() {
         notes.contains(&"operator: controller psd: accepted"),
         "{notes:?}"
     );
+    assert!(
+        notes.contains(&"operator: projection on: accepted"),
+        "{notes:?}"
+    );
+    assert!(
+        notes.contains(
+            &"operator: projection on: refused: the projection belongs to the PSD; the controller is gpc"
+        ),
+        "{notes:?}"
+    );
     assert_eq!(notes.last(), Some(&"operator: stop: accepted"), "{notes:?}");
     // The state transitions are still all there, untouched by the notes.
     let to: Vec<&str> = r

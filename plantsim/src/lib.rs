@@ -20,6 +20,7 @@ mod mechanism;
 mod node;
 pub mod runner;
 pub mod summary;
+pub mod thread;
 
 pub use crate::core::{PlantConfig, PlantCore, PlantError};
 pub use faults::FaultPlan;

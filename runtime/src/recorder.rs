@@ -1,5 +1,6 @@
 //! The recorder thread: pops the loop's records off the lock-free ring, writes them to the
-//! MCAP recording with the operator's notes, feeds the live view, and says every state
+//! MCAP recording with the operator's notes, feeds the live view the same (its `/events` the
+//! recording's, message for message), and says every state
 //! transition and (at most once a second) the warnings on stderr. It never blocks the
 //! control thread: the ring drops what does not fit and counts it. A failing recording is
 //! an event with its cause; the run then safe-stops or goes on unrecorded
@@ -110,6 +111,9 @@ impl Writing {
         // The operator's requests and their outcomes: said, and noted on /events.
         for note in self.feed.notes.iter().flat_map(|rx| rx.try_iter()) {
             say!("\rquartet: {:<72}", note.text);
+            if let Some(l) = self.feed.live.as_mut() {
+                l.note(note.t_ns, note.k, "quartet.operator", &note.text);
+            }
             if let (Some(w), None) = (self.rec.as_mut(), &error) {
                 error = w
                     .note(note.t_ns, note.k, "quartet.operator", &note.text)

@@ -7,8 +7,8 @@
 
 use std::path::{Path, PathBuf};
 
-use quartet_can::transport::TransportError;
-use quartet_can::transport::{Bus, Filter, Received, RxFrame, Timestamp, TimestampSource};
+use quartet_can::transport::replay::ReplayBus;
+use quartet_can::transport::{Received, RxFrame, Timestamp, TimestampSource};
 use quartet_dbc::CanFrame;
 use quartet_model::trajectory::file::Format;
 use quartet_model::trajectory::Trajectory;
@@ -20,34 +20,6 @@ use crate::safety::SafetyState;
 use quartet_record::read::{Dir, FrameRow, Recording};
 use quartet_record::writer::WriteError;
 use quartet_record::{Record, Recorder, RunInfo};
-
-/// A bus that hands out one cycle's recorded frames and keeps what is sent.
-struct ReplayBus {
-    rx: Vec<Received>,
-    pos: usize,
-    sent: Vec<CanFrame>,
-}
-
-impl Bus for ReplayBus {
-    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
-        self.sent.push(*frame);
-        Ok(())
-    }
-
-    fn recv(&mut self, _timeout: std::time::Duration) -> Result<Option<Received>, TransportError> {
-        let r = self.rx.get(self.pos).copied();
-        self.pos += r.is_some() as usize;
-        Ok(r)
-    }
-
-    fn set_filters(&mut self, _filters: &[Filter]) -> Result<(), TransportError> {
-        Ok(())
-    }
-
-    fn name(&self) -> &str {
-        "replay"
-    }
-}
 
 /// Where replayed and recorded commands first differ.
 #[derive(Clone, Debug, PartialEq)]
@@ -319,11 +291,7 @@ pub fn replay(
         Some(p) => Bridge::with_profile(cfg, Robot::nominal(desc), traj, p),
         None => Bridge::new(cfg, Robot::nominal(desc), traj),
     };
-    let mut bus = ReplayBus {
-        rx: Vec::with_capacity(64),
-        pos: 0,
-        sent: Vec::with_capacity(8),
-    };
+    let mut bus = ReplayBus::with_capacity(64, 8);
     let recorded_cycles = rec.cycles.iter().take_while(|c| c.k <= reach).count() as u64;
     let mut report = ReplayReport::new(recorded_cycles, recorded_tx_frames);
     let mut fi = 0usize;
@@ -359,7 +327,7 @@ pub fn replay(
         for (i, d) in sq.iter_mut().enumerate() {
             *d += (cyc.i_cmd[i] - c.i_cmd[i]).powi(2);
         }
-        report.compare(c.k, &recorded_tx, &bus.sent);
+        report.compare(c.k, &recorded_tx, bus.sent());
         if bridge.state() == SafetyState::Stopped {
             break;
         }
@@ -476,16 +444,14 @@ fn load_cycle(
     bus: &mut ReplayBus,
     recorded_tx: &mut Vec<CanFrame>,
 ) -> Option<u64> {
-    bus.rx.clear();
-    bus.pos = 0;
-    bus.sent.clear();
+    bus.clear();
     recorded_tx.clear();
     let mut sent_at = None;
     while *fi < frames.len() && frames[*fi].k <= k {
         let f = &frames[*fi];
         if f.k == k {
             match f.dir {
-                Dir::Rx => bus.rx.push(Received::Frame(RxFrame {
+                Dir::Rx => bus.push_received(Received::Frame(RxFrame {
                     frame: f.frame,
                     timestamp: Timestamp {
                         monotonic_ns: f.t_ns,

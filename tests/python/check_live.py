@@ -1,12 +1,14 @@
 #!/usr/bin/env python3
 """The live view checked with a client nobody here wrote (`websockets`, the Foxglove
-WebSocket protocol spoken from its specification; the SDK's subprotocol foxglove.sdk.v1): `quartet demo --lockstep --socket S
---live 127.0.0.1:PORT --record F` advertises the recording's five topics with the recording's
+WebSocket protocol spoken from its specification, offering only its subprotocol
+foxglove.websocket.v1; the SDK's name foxglove.sdk.v1 accepted too, any other refused):
+`quartet demo --lockstep --socket S --live 127.0.0.1:PORT --record F` advertises the recording's five topics with the recording's
 schemas (/control/state and the frame topics protobuf, their FileDescriptorSet decoded by the
 protobuf package; /events and /session/summary JSON); a subscription to /control/state gets
 every 10th cycle (100 Hz of a 1 kHz loop) as `quartet.Cycle` with the cycle's frames, each
 message the very bytes the recording holds for that cycle (read back with the mcap package);
-a stop over the operator socket shows on /events, and the demo exits 0. A non-loopback
+operator requests (controller, projection) and a stop over the operator socket show on
+/events, which is the recording's /events message for message, and the demo exits 0. A non-loopback
 address without --live-allow-remote is refused.
 
 Usage: check_live.py QUARTET_BINARY WORKDIR"""
@@ -71,11 +73,20 @@ def main():
         t0 = time.monotonic()
         while ws is None and time.monotonic() - t0 < 30:
             try:
-                ws = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
+                ws = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.websocket.v1"],
                              open_timeout=5)
             except OSError:
                 time.sleep(0.1)
         check(ws is not None, "connected within 30 s")
+        check(ws.subprotocol == "foxglove.websocket.v1", f"subprotocol {ws.subprotocol}")
+        with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=5) as sdk:
+            check(sdk.subprotocol == "foxglove.sdk.v1", f"the SDK's name: {sdk.subprotocol}")
+        try:
+            connect(f"ws://127.0.0.1:{port}", subprotocols=["rosbridge"], open_timeout=5).close()
+            check(False, "another subprotocol refused")
+        except Exception as e:  # the handshake's HTTP 400, with the names served
+            body = getattr(getattr(e, "response", None), "body", b"") or b""
+            check(b"foxglove.websocket.v1" in body, f"another subprotocol refused, naming the served: {e!r} {body!r}")
         channels = {}
         while set(channels) != set(TOPICS) and time.monotonic() - t0 < 60:
             m = json.loads(ws.recv(timeout=10))
@@ -112,19 +123,28 @@ def main():
         steps = {b - a for a, b in zip(ks, ks[1:])}
         check(steps == {10}, f"every 10th cycle (100 Hz): steps {sorted(steps)[:5]}")
         check(all(b > a for a, b in zip(stamps, stamps[1:])), "timestamps increase")
-        # A stop over the operator socket: on /events, then the demo ends.
-        s = socket.socket(socket.AF_UNIX)
-        s.connect(sock)
-        s.sendall(b'{"cmd":"stop"}\n')
-        check(b'"ok":true' in s.recv(4096), "stop accepted")
-        seen = None
+        # Operator requests and a stop over the operator socket: on /events, then the demo
+        # ends.
+        for req in (b'{"cmd":"controller","name":"psd"}', b'{"cmd":"projection","on":true}',
+                    b'{"cmd":"stop"}'):
+            s = socket.socket(socket.AF_UNIX)
+            s.connect(sock)
+            s.sendall(req + b"\n")
+            check(b'"ok":true' in s.recv(4096), f"{req} accepted")
+            s.close()
+        seen, events = None, []
         while seen is None:
             m = ws.recv(timeout=10)
             if isinstance(m, bytes) and m[0] == 1 and struct.unpack_from("<I", m, 1)[0] == 2:
+                stamp = struct.unpack_from("<Q", m, 5)[0]
+                events.append((stamp, bytes(m[13:])))
                 e = json.loads(m[13:])
                 if e.get("to") == "stopping":
                     seen = e["message"]
         check(seen == "running -> stopping: stop requested", f"/events: {seen}")
+        texts = [json.loads(b)["message"] for _, b in events]
+        for want in ("operator: controller psd: accepted", "operator: projection on: accepted"):
+            check(want in texts, f"live /events has {want!r}: {texts}")
         check(demo.wait(timeout=60) == 0, "the demo exits 0")
         # Running cycles carry their frames: the four answers taken, the command sent.
         running = [v for _, _, v in live.values() if v["state"] == "running"]
@@ -141,6 +161,13 @@ def main():
                     filed[k] = (msg.log_time, msg.data)
         same = sum(1 for k, (t, b, _) in live.items() if filed.get(k) == (t, b))
         check(same == len(live), f"{same} of {len(live)} live messages are the recording's bytes and times")
+        # /events live from the subscription on: the recording's, message for message.
+        with open(rec, "rb") as f:
+            filed_events = [(msg.log_time, bytes(msg.data))
+                            for _, _, msg in make_reader(f).iter_messages(topics=["/events"])]
+        start = filed_events.index(events[0]) if events and events[0] in filed_events else -1
+        check(start >= 0 and filed_events[start:start + len(events)] == events,
+              f"{len(events)} live /events messages are the recording's from the subscription on")
     finally:
         if demo.poll() is None:
             demo.kill()

@@ -1,7 +1,9 @@
-//! CAN transports behind one small trait: SocketCAN ([`socketcan`]) and an embedded
-//! in-process bus ([`embedded`]) on which the whole system runs in one process on any machine.
+//! CAN transports behind one small trait: SocketCAN ([`socketcan`]), an embedded
+//! in-process bus ([`embedded`]) on which the whole system runs in one process on any
+//! machine, and the playback of a recording's frames ([`replay`]).
 
 pub mod embedded;
+pub mod replay;
 pub mod socketcan;
 
 use std::time::Duration;

@@ -15,8 +15,8 @@ use quartet_control::ControllerKind;
 use quartet_model::Description;
 use quartet_plantsim::cia402::Cia402Plant;
 use quartet_plantsim::runner::Emulation;
-use quartet_plantsim::{FaultPlan, Mode, PlantConfig, PlantCore, Stop, Timing};
-use quartet_rt::{make_realtime, RtRequest};
+use quartet_plantsim::thread::Placement;
+use quartet_plantsim::{FaultPlan, PlantConfig, PlantCore};
 use quartet_runtime::config::{DaemonConfig, Profile};
 use quartet_runtime::drive::cia402::{format_drive_info, startup, StartupConfig};
 use quartet_runtime::drive::DriveProfile;
@@ -354,80 +354,32 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     let stop = quartet_rt::signal::stop_on_signals()?;
     let bus = EmbeddedBus::new(1 << 14);
     let mut daemon_node = bus.node("daemon");
-    let mut plant_node = bus.node("drives");
+    let plant_node = bus.node("drives");
     let plant_cfg = PlantConfig {
         seed: a.seed,
         period_s: cfg.period_s(),
         ..PlantConfig::default()
     };
     let core = PlantCore::new(&desc, plant_cfg, FaultPlan::default())?;
-    let mut plant: Box<dyn Emulation> = match cfg.drives.profile {
+    let plant: Box<dyn Emulation> = match cfg.drives.profile {
         Profile::Quartet => Box::new(core),
         Profile::Cia402 => {
             Box::new(Cia402Plant::new(core, cfg.drives.node_ids).map_err(|e| anyhow::anyhow!(e))?)
         }
     };
     static PLANT_STOP: AtomicBool = AtomicBool::new(false);
-    // On the wall clock the emulated drives stand for hardware that never sleeps: their
-    // thread is real-time above the loop's priority, on another CPU than the loop's where
-    // there are two (the scheduler starved them first: 4 answers missing in a row), and
-    // there it busy-polls for the last --drives-spin-us before a frame falls due (a sleeping
-    // vCPU took up to 1.4 ms to wake: answers missed by drive 4, whose frame is the last
-    // of the cycle's, 425 µs before the next wake-up).
-    let drives_rt = if a.lockstep {
-        None
+    let placement = if a.lockstep {
+        Placement::lockstep()
     } else {
         let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let drives_cpu = match (cfg.loop_.cpu, cpus) {
-            (_, 1) => None,
-            (Some(c), n) => Some((c + 1) % n),
-            (None, n) => {
-                cfg.loop_.cpu = Some(n - 1);
-                Some(n - 2)
-            }
-        };
-        Some(RtRequest {
-            priority: (cfg.loop_.rt_priority + 1).min(99),
-            cpu: drives_cpu,
-            lock_memory: false,
-        })
+        let spin = Duration::from_secs_f64(a.drives_spin_us * 1e-6);
+        let (p, loop_cpu) =
+            Placement::beside_loop(cfg.loop_.cpu, cfg.loop_.rt_priority, cpus, spin);
+        cfg.loop_.cpu = loop_cpu;
+        p
     };
-    let mode = match &drives_rt {
-        None => Mode::LOCKSTEP,
-        Some(rt) => Mode::Realtime {
-            spin: if rt.cpu.is_some() {
-                Duration::from_secs_f64(a.drives_spin_us * 1e-6)
-            } else {
-                Duration::ZERO // sharing the loop's CPU: never spin
-            },
-        },
-    };
-    let (warn_tx, warn_rx) = std::sync::mpsc::channel();
-    let plant = std::thread::Builder::new()
-        .name("quartet-drives".into())
-        .spawn(move || {
-            if let Some(rt) = &drives_rt {
-                let _ = warn_tx.send(make_realtime(rt));
-            }
-            drop(warn_tx);
-            let mut timing = Timing::new();
-            let r = quartet_plantsim::run(
-                plant.as_mut(),
-                &mut plant_node,
-                mode,
-                Stop {
-                    flag: &PLANT_STOP,
-                    after_s: None,
-                },
-                None,
-                &mut timing,
-            );
-            (plant, timing, r)
-        })?;
-    for w in warn_rx
-        .recv_timeout(Duration::from_secs(5))
-        .unwrap_or_default()
-    {
+    let plant = quartet_plantsim::thread::spawn(plant, plant_node, placement, &PLANT_STOP)?;
+    for w in &plant.warnings {
         let _ = writeln!(std::io::stderr(), "quartet: warning: emulated drives: {w}");
     }
     let _ = writeln!(

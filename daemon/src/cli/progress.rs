@@ -10,7 +10,7 @@ use quartet_runtime::rt::{state_of, Progress};
 use quartet_runtime::session::ShowProgress;
 
 /// How often the line is written where stderr is not a terminal.
-pub const LOG_EVERY: Duration = Duration::from_secs(5);
+pub const LOG_EVERY: Duration = Duration::from_secs(10);
 
 /// The progress line.
 pub struct ProgressLine {

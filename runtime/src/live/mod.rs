@@ -243,6 +243,19 @@ impl LiveView {
         }
     }
 
+    /// Publishes a note on `/events` as the recording writes it ([`quartet_record::Recorder::note`]):
+    /// `name` its source, `text` the note, at `t_ns` (CLOCK_MONOTONIC) in cycle `k`.
+    pub fn note(&mut self, t_ns: u64, k: u64, name: &str, text: &str) {
+        if !self.shared.wanted(Topic::Events) {
+            return;
+        }
+        let v = messages::note(t_ns, k, name, text, self.epoch_offset_ns);
+        let log_time = (t_ns as i128 + self.epoch_offset_ns).max(0) as u64;
+        if let Ok(bytes) = serde_json::to_vec(&v) {
+            self.sent += self.shared.publish(Topic::Events, log_time, &bytes);
+        }
+    }
+
     /// Stops the server and its thread (within a second; a stuck thread is left behind).
     pub fn stop(mut self) {
         if let Some(s) = self.stop.take() {

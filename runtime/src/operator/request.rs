@@ -169,11 +169,17 @@ pub(super) fn handle(line: &[u8], state: &Rc<RefCell<State>>) -> Answer {
         return motion(req, state);
     }
     let answer = immediate(&req, &mut s);
-    let detail = match (
-        req.cmd.as_str(),
-        answer.get("controller").and_then(Value::as_str),
-    ) {
-        ("controller" | "projection", Some(c)) => format!(" {c}"),
+    // What was asked, accepted or not: "controller psd", "projection on".
+    let detail = match req.cmd.as_str() {
+        "controller" => req
+            .name
+            .as_deref()
+            .map_or(String::new(), |n| format!(" {}", printable(n, MAX_NAME))),
+        "projection" => match req.on {
+            Some(true) => " on".into(),
+            Some(false) => " off".into(),
+            None => String::new(),
+        },
         _ => String::new(),
     };
     s.note(&req.cmd, &detail, &answer);
