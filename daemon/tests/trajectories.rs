@@ -105,6 +105,71 @@ fn check_trajectory_reports_what_a_good_file_asks_and_refuses_a_bad_one_naming_t
     let _ = std::fs::remove_dir_all(d);
 }
 
+/// A user's motion away from where the robot stands runs to its last waypoint with the
+/// defaults: the approach comes first, and the demo's default duration (the trajectory and
+/// a hold) counts from the motion's start, so the run ends in the hold after the square,
+/// not in the approach.
+#[test]
+fn a_motion_away_from_the_start_runs_to_its_end_with_the_defaults() {
+    let d = dir("defaults");
+    let square = d.join("square.toml");
+    std::fs::write(&square, SQUARE).unwrap();
+    let rec = d.join("square.mcap");
+    let o = quartet(&[
+        "demo",
+        "--lockstep",
+        "--trajectory",
+        s(&square),
+        "--record",
+        s(&rec),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains(&format!(
+            "trajectory {}: its 2.0 s and a 1.5 s hold",
+            square.display()
+        )),
+        "{err}"
+    );
+    assert!(err.contains("approach of "), "{err}");
+    assert!(!err.contains("note: the run ended"), "{err}");
+    let r = quartet_record::read::read(
+        &rec,
+        quartet_record::read::ReadOptions {
+            keep_frames: false,
+            progress: false,
+        },
+    )
+    .unwrap();
+    let running: Vec<_> = r
+        .cycles
+        .iter()
+        .filter(|c| c.state == quartet_record::read::RUNNING)
+        .collect();
+    // The last waypoint (230, 270) mm, 85°, held for the hold's last cycles (the recorded
+    // poses are single precision).
+    let last = running.last().unwrap();
+    let want = [0.230, 0.270, 85f64.to_radians()];
+    for (got, want) in last.x_ref.iter().zip(want) {
+        assert!((got - want).abs() < 1e-6, "{:?} vs {want:?}", last.x_ref);
+    }
+    // Running: the approach's check, the approach, the square's 2.0 s, the 1.5 s hold.
+    let approach_s: f64 = err
+        .split("to the trajectory's start over ")
+        .nth(1)
+        .and_then(|t| t.split(" s").next()?.parse().ok())
+        .expect("the approach's duration");
+    let check_s = (approach_s / 8.0 * 1e3).ceil() * 1e-3;
+    let ran = running.len() as f64 * 1e-3;
+    let expected = check_s + approach_s + 2.0 + 1.5;
+    assert!(
+        (ran - expected).abs() <= 2e-3,
+        "{ran} s running, expected {expected} s: {err}"
+    );
+    let _ = std::fs::remove_dir_all(d);
+}
+
 #[test]
 fn demo_follows_a_trajectory_file_and_its_replay_follows_it_too() {
     let d = dir("demo");
@@ -124,7 +189,7 @@ fn demo_follows_a_trajectory_file_and_its_replay_follows_it_too() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(
-        err.contains(&format!("s of trajectory {}", circle.display())),
+        err.contains(&format!("trajectory {}: 2.0 s of it", circle.display())),
         "{err}"
     );
     // Tracked: the circle's points are 20 mm from the centre, the error a fraction of a mm.

@@ -75,6 +75,9 @@ pub struct Bridge {
     k_run0: u64,
     /// The cycle the current trajectory's time began in (Running's first, or a swap's).
     k_traj0: u64,
+    /// The cycle the motion proper began in: the first in Running past the start-up
+    /// approach (and its check); None before.
+    k_motion0: Option<u64>,
     /// The reference of the last cycle (where a hold or a new motion starts from).
     x_ref_last: Pose,
     /// A start-up approach still being checked: the next of its times to check (s). The
@@ -163,6 +166,7 @@ impl Bridge {
             overruns: BurstDetector::new(s.overrun_limit, s.overrun_window_cycles),
             notices: Notices::default(),
             k_traj0: 0,
+            k_motion0: None,
             x_ref_last: Pose::zeros(),
             preflight: None,
             limits,
@@ -197,6 +201,13 @@ impl Bridge {
         }
     }
 
+    /// Time since the motion proper began (s): Running and Stopping past the start-up
+    /// approach and its check; 0 before. What `--duration` counts.
+    pub fn motion_time(&self) -> f64 {
+        self.k_motion0
+            .map_or(0.0, |k0| (self.k - k0) as f64 * self.period)
+    }
+
     /// The last cycle's record.
     pub fn last(&self) -> &CycleRecord {
         &self.last_record
@@ -225,6 +236,7 @@ impl Bridge {
         self.t_state_ns = now_ns;
         if to == SafetyState::Running {
             self.k_run0 = self.k;
+            self.k_motion0 = None;
             self.restart_trajectory();
         }
     }
@@ -772,6 +784,13 @@ impl Bridge {
     ) -> (Vector4<f64>, bool) {
         let preflight = self.preflight_step();
         let t_traj = self.traj_time();
+        if self.k_motion0.is_none()
+            && self.state == SafetyState::Running
+            && self.preflight.is_none()
+            && t_traj >= self.traj.approach_s()
+        {
+            self.k_motion0 = Some(self.k);
+        }
         let x_ref = self.traj.sample(t_traj).x;
         self.x_ref_last = x_ref;
         rec.x_ref = x_ref.into();

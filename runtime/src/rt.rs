@@ -181,8 +181,8 @@ pub fn rephase_step(error_ns: i64, period: u64) -> i64 {
     error_ns.clamp(-max, max)
 }
 
-/// Runs cycles until the bridge reaches Stopped. `stop` (a signal) or `duration_s` of
-/// Running ask for a graceful stop. Real-time safe inside the loop.
+/// Runs cycles until the bridge reaches Stopped. `stop` (a signal) or `duration_s` of the
+/// motion (from its start, past the start-up approach) ask for a graceful stop. Real-time safe inside the loop.
 #[allow(clippy::too_many_arguments)]
 pub fn run_loop(
     bridge: &mut Bridge,
@@ -308,7 +308,7 @@ fn wait_for_recorder(records: &Producer<Record>) {
 }
 
 /// What reaches the bridge from outside before a cycle: a stop (signal or `duration_s` of
-/// Running), a failed recording, and at most one operator request (wait-free pops and
+/// the motion, the start-up approach not counted), a failed recording, and at most one operator request (wait-free pops and
 /// pushes; what it replaced goes back to be freed outside the loop).
 fn take_requests(
     bridge: &mut Bridge,
@@ -317,7 +317,7 @@ fn take_requests(
     progress: &Progress,
     operator: Option<&mut LoopEnd>,
 ) {
-    if stop.load(Ordering::Relaxed) || duration_s.is_some_and(|d| bridge.run_time() >= d) {
+    if stop.load(Ordering::Relaxed) || duration_s.is_some_and(|d| bridge.motion_time() >= d) {
         bridge.request_stop();
     }
     if progress.record_failed.swap(false, Ordering::Relaxed) {

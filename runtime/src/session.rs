@@ -27,7 +27,8 @@ use quartet_rt::make_realtime;
 pub struct SessionOptions {
     /// Pacing of the loop.
     pub pacing: Pacing,
-    /// Stop gracefully after this long in Running (s).
+    /// Stop gracefully after this long of the motion (s, from its start: a start-up
+    /// approach to the trajectory's first point is not counted).
     pub duration_s: Option<f64>,
     /// MCAP recording, created exclusively …
     pub record: Option<PathBuf>,
@@ -110,6 +111,9 @@ pub struct SessionResult {
     pub path_lag_s: Option<f64>,
     /// Time in Running (s).
     pub running_s: f64,
+    /// Time in the motion proper at the end (s): Running and Stopping past the start-up
+    /// approach.
+    pub motion_s: f64,
     /// Real-time scheduling warnings.
     pub warnings: Vec<String>,
     /// Recorder statistics.
@@ -233,6 +237,7 @@ impl SessionResult {
             motor_load: t.motor_load,
             path_lag_s: bridge.path_lag(),
             running_s: t.running_cycles as f64 * period_s,
+            motion_s: bridge.motion_time(),
             warnings,
             recorder,
             silent: std::array::from_fn(|i| bridge.drives[i].missing > 0),

@@ -81,14 +81,28 @@ fn positive(name: &str, v: Option<f64>) -> Result<()> {
     Ok(())
 }
 
+/// How long `quartet demo` holds after the trajectory's end unless `--duration` says
+/// otherwise (s).
+pub const DEMO_HOLD_S: f64 = 1.5;
+
 fn finish(
     result: SessionResult,
     controller: ControllerKind,
     record: Option<&PathBuf>,
+    motion_s: Option<f64>,
 ) -> Result<ExitCode> {
     // Never a panic on a closed stderr (`| head`): the run is over, its exit code stands.
     let mut err = std::io::stderr();
     let _ = write!(err, "{}", result.table(controller.name()));
+    // Without the operator socket the trajectory is the one the run began with.
+    let cut_short = motion_s.filter(|&m| result.motion_s + 1e-9 < m);
+    if let (Some(motion_s), false) = (cut_short, result.reason.is_fault()) {
+        let _ = writeln!(
+            err,
+            "  note: the run ended {:.3} s into the trajectory's {motion_s:.3} s: its motion did not end",
+            result.motion_s
+        );
+    }
     if let (Some(p), Some(r)) = (record, &result.recorder) {
         let _ = writeln!(
             err,
@@ -222,7 +236,8 @@ pub struct RunArgs {
     /// Replace an existing file at --record.
     #[arg(long, requires = "record")]
     force: bool,
-    /// Stop gracefully after this long in Running (s); default: until SIGINT/SIGTERM.
+    /// Stop gracefully after this long of the motion (s), counted from the trajectory's start
+    /// (a start-up approach to its first point comes on top); default: until SIGINT/SIGTERM.
     #[arg(long)]
     duration: Option<f64>,
     /// Do not pace on the clock: run each cycle as soon as the drives answered the last
@@ -247,6 +262,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             Ok(x) => x,
             Err(code) => return Ok(code),
         };
+    let motion_s = socket.is_none().then(|| traj.traj.end_time());
     let mut bus = SocketCanBus::open(&a.iface)?;
     let stop = quartet_rt::signal::stop_on_signals()?;
     let pacing = pacing_for(a.lockstep, a.lockstep_wait_ms);
@@ -271,7 +287,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         live: a.session.live(),
     };
     let result = run_session(&cfg, &desc, Box::new(bus), opts, stop)?;
-    finish(result, cfg.controller, a.record.as_ref())
+    finish(result, cfg.controller, a.record.as_ref(), motion_s)
 }
 
 /// `quartet demo`.
@@ -280,8 +296,9 @@ pub struct DemoArgs {
     /// The controller [default: the configuration file's, else gpc].
     #[arg(long, value_parser = ["psd", "psd-projection", "gpc", "gpc-incremental", "gpc-constrained"])]
     controller: Option<String>,
-    /// Time in Running (s) [default: 6; with --socket, until `quartet ctl stop` or a
-    /// signal].
+    /// Time of the motion (s), counted from the trajectory's start (a start-up approach to
+    /// its first point comes on top) [default: the trajectory's length and a short hold,
+    /// as the banner says; with --socket, until `quartet ctl stop` or a signal].
     #[arg(long)]
     duration: Option<f64>,
     /// Run plant and controller in lockstep, as fast as they go, instead of at 1 kHz on the
@@ -345,12 +362,15 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
             Ok(x) => x,
             Err(code) => return Ok(code),
         };
-    // A daemon with a socket runs until told to stop; a one-shot demo for its 6 s.
+    // A daemon with a socket runs until told to stop; a one-shot demo for its trajectory
+    // and a hold after it.
+    let motion_s = traj.traj.end_time();
     let duration = match (a.duration, &socket) {
         (Some(d), _) => Some(d),
         (None, Some(_)) => None,
-        (None, None) => Some(6.0),
+        (None, None) => Some(motion_s + DEMO_HOLD_S),
     };
+    let initial_motion_s = socket.is_none().then_some(motion_s);
     let stop = quartet_rt::signal::stop_on_signals()?;
     let bus = EmbeddedBus::new(1 << 14);
     let mut daemon_node = bus.node("daemon");
@@ -382,16 +402,20 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     for w in &plant.warnings {
         let _ = writeln!(std::io::stderr(), "quartet: warning: emulated drives: {w}");
     }
+    let how_long = match (a.duration, duration) {
+        (_, None) => "until stopped".to_string(),
+        (None, Some(_)) => format!("its {motion_s:.1} s and a {DEMO_HOLD_S:.1} s hold"),
+        (Some(d), _) => format!("{d:.1} s of it"),
+    };
     let _ = writeln!(
         std::io::stderr(),
-        "quartet demo: {} on the emulated drives ({}), {} of trajectory {}",
+        "quartet demo: {} on the emulated drives ({}), trajectory {}: {how_long} (an approach to its start, where needed, comes first)",
         cfg.controller.name(),
         if a.lockstep {
             "lockstep"
         } else {
             "1 kHz real time"
         },
-        duration.map_or("until stopped".to_string(), |d| format!("{d:.1} s")),
         traj.name
     );
     let pacing = pacing_for(a.lockstep, 500);
@@ -437,7 +461,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
             timing.late_batches
         );
     }
-    finish(result, cfg.controller, a.record.as_ref())
+    finish(result, cfg.controller, a.record.as_ref(), initial_motion_s)
 }
 
 /// `quartet check-config`.
