@@ -5,8 +5,9 @@
 //! [`DriveControl`], [`decode`]) and the metadata table [`MESSAGES`]. Around it: end-to-end
 //! protection ([`e2e`]), bus-load arithmetic ([`busload`]) and encoder-count unwrapping
 //! ([`unwrap`]); the frames and their transports are quartet-can's. The CiA 402 profile's frames are
-//! generated from `cia402.dbc` into [`cia402`]; CANopen's SDO ([`sdo`]) and drive state
-//! machine ([`ds402`]) are written by hand.
+//! generated from `cia402.dbc` into [`cia402`], and quartet's fault codes as CiA 402 emergency
+//! codes ([`emcy`]); CANopen itself (SDO, the drive state machine, the master's start-up) is
+//! quartet-canopen's.
 //!
 //! ```
 //! use quartet_dbc::{decode, CurrentCommand, Message};
@@ -22,11 +23,10 @@
 #![deny(missing_docs)]
 
 pub mod busload;
-pub mod ds402;
 pub mod e2e;
+pub mod emcy;
 mod error;
 pub mod meta;
-pub mod sdo;
 pub mod unwrap;
 
 pub use error::{DecodeError, EncodeError};
@@ -61,9 +61,8 @@ mod generated {
 pub use generated::*;
 
 /// The CiA 402 profile's frames, generated from `cia402.dbc` (NMT, SYNC, the shared RPDO
-/// `TargetTorques`, per drive its TPDO, EMCY, heartbeat and expedited SDO frames), beside
-/// the CANopen pieces written by hand: [`crate::sdo`] and the drive state machine
-/// [`crate::ds402`].
+/// `TargetTorques`, per drive its TPDO, EMCY, heartbeat and expedited SDO frames); the
+/// CANopen protocol written by hand (SDO, the drive state machine) is quartet-canopen's.
 pub mod cia402 {
     /// The text of cia402.dbc this module was generated from.
     pub const DBC_TEXT: &str = include_str!("../cia402.dbc");

@@ -284,7 +284,7 @@ impl Reason {
                 register,
             } => format!(
                 "drive {drive} emergency {code:#06x} ({}, error register {register:#04x})",
-                quartet_dbc::ds402::emcy_meaning(code)
+                quartet_canopen::ds402::emcy_meaning(code)
             ),
             Reason::Overcurrent { drive } => format!("drive {drive} current beyond the limit"),
             Reason::TrackingError => "tracking error beyond the limit".into(),
@@ -336,7 +336,7 @@ impl Reason {
                             Some(w) => format!(
                                 "drive {} in {} (statusword {w:#06x})",
                                 i + 1,
-                                quartet_dbc::ds402::State::from_statusword(w).map_or(
+                                quartet_canopen::ds402::State::from_statusword(w).map_or(
                                     "a state the statusword does not name",
                                     |st| st.name()
                                 )
@@ -346,7 +346,7 @@ impl Reason {
                         if let Some(c) = errors[i] {
                             d += &format!(
                                 ", error code {c:#06x} ({})",
-                                quartet_dbc::ds402::emcy_meaning(c)
+                                quartet_canopen::ds402::emcy_meaning(c)
                             );
                         }
                         d

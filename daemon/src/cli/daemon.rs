@@ -162,7 +162,6 @@ fn drive_profile(
         heartbeat_ms: d.heartbeat_ms,
         sdo_timeout: Duration::from_millis(d.sdo_timeout_ms),
         boot_timeout: Duration::from_millis(d.boot_timeout_ms),
-        kt: quartet_model::Robot::nominal(desc).drive.torque_constant,
         counts_per_motor_rev: desc.drives.encoder_lines.saturating_mul(4),
     };
     let _ = writeln!(
@@ -170,7 +169,8 @@ fn drive_profile(
         "quartet: CiA 402 start-up of nodes {:?} (NMT reset, SDO configuration, NMT start)",
         d.node_ids
     );
-    match startup(bus, &sc) {
+    let kt = quartet_model::Robot::nominal(desc).drive.torque_constant;
+    match startup(bus, &sc, kt) {
         Ok((profile, info)) => {
             let text = format_drive_info(&d.node_ids, &info);
             let rated: Vec<u32> = info.iter().map(|i| i.rated_torque_mnm).collect();

@@ -14,10 +14,11 @@
 
 pub mod od;
 
+use quartet_canopen::ds402::{self, Command, State};
+use quartet_canopen::sdo::{self, AbortCode, Address, Request, Response};
 use quartet_dbc::busload::frame_bits_exact;
-use quartet_dbc::ds402::{self, emcy_code, Command, State};
 use quartet_dbc::e2e::AliveCounter;
-use quartet_dbc::sdo::{self, AbortCode, Address, Request, Response};
+use quartet_dbc::emcy::emcy_code;
 use quartet_dbc::unwrap::Unwrapper;
 use quartet_dbc::{
     decode, CanFrame, CurrentCommand, CurrentEnable, DriveControl, DriveState, Message, BITRATE,

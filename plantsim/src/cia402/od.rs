@@ -2,8 +2,8 @@
 //! server serves and that `plantsim/cia402.eds` is generated from ([`eds`]; a test keeps the
 //! file equal to it), and the state behind it ([`Node`]).
 
-use quartet_dbc::ds402::{sw, State};
-use quartet_dbc::sdo::{AbortCode, Address, Value};
+use quartet_canopen::ds402::{sw, State};
+use quartet_canopen::sdo::{AbortCode, Address, Value};
 use quartet_dbc::CanFrame;
 
 use super::Nmt;

@@ -1,7 +1,7 @@
 //! The CiA 402 nodes driven frame by frame as a master would (lockstep: one period per
 //! SYNC), without a bus.
 
-use quartet_dbc::sdo::{AbortCode, Address, Request, Response, Value};
+use quartet_canopen::sdo::{AbortCode, Address, Request, Response, Value};
 use quartet_dbc::CanFrame;
 use quartet_model::Description;
 
