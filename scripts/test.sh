@@ -28,6 +28,22 @@ passed=0
 failed=0
 not_run=0
 step_limit=1800 # s, the most any one step may take
+# `timeout` runs each step in a process group of its own, which a Ctrl-C at the terminal does
+# not reach: on SIGINT/SIGTERM the running step is stopped here (timeout passes the signal to
+# its whole group), and the suite ends with 130.
+step_pid=""
+step_name=""
+interrupted() {
+  trap - INT TERM
+  if [ -n "$step_pid" ]; then
+    kill -TERM "$step_pid" 2>/dev/null || true
+    wait "$step_pid" 2>/dev/null || true
+  fi
+  echo
+  echo "!! interrupted: stopped the running step (${step_name:-none}); nothing else runs" >&2
+  exit 130
+}
+trap interrupted INT TERM
 step() { # step NAME LOGFILE COMMAND...
   local name=$1 file=$2
   shift 2
@@ -35,8 +51,16 @@ step() { # step NAME LOGFILE COMMAND...
   echo
   echo "=== $name"
   set +e
-  timeout -k 10 "$step_limit" "$@" 2>&1 | tee "$log/$file"
-  local rc=${PIPESTATUS[0]}
+  exec 3> >(tee "$log/$file")
+  local tee_pid=$!
+  step_name=$name
+  timeout -k 10 "$step_limit" "$@" >&3 2>&1 &
+  step_pid=$!
+  exec 3>&-
+  wait "$step_pid"
+  local rc=$?
+  step_pid=""
+  wait "$tee_pid" 2>/dev/null
   set -e
   [ "$rc" = 124 ] && echo "!! $name: timed out after $step_limit s" | tee -a "$log/$file"
   names+=("$name")

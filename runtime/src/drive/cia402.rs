@@ -374,15 +374,15 @@ pub fn sync_frame() -> CanFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use quartet_can::transport::Received;
-    use std::time::{Duration, Instant};
     use quartet_can::transport::embedded::{EmbeddedBus, EmbeddedNode};
+    use quartet_can::transport::Received;
     use quartet_model::Description;
     use quartet_plantsim::cia402::Cia402Plant;
     use quartet_plantsim::{FaultPlan, Mode, PlantConfig, PlantCore, Stop, Timing};
     use quartet_record::BridgeStats;
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
+    use std::time::{Duration, Instant};
 
     /// What the emulated nodes report at start-up.
     fn emulated_info() -> [DriveInfo; 4] {
