@@ -114,6 +114,15 @@ count cantools.log 'cantools cross-check: [0-9]+ passed, [0-9]+ failed'; cantool
 rc=0
 step "demo recording (mcap, analyze)" mcap.log bash scripts/check-demo-recording.sh target/debug/quartet || rc=1
 script_result $rc; [ $rc = 0 ] || status=1
+# The rig's systemd units as systemd reads them: clean means not a line of complaint.
+if command -v systemd-analyze >/dev/null; then
+  rc=0
+  step "systemd units" systemd.log bash -c 'out=$(systemd-analyze verify deploy/quartet.service deploy/quartet-can0.service 2>&1); rc=$?; echo "${out:-systemd-analyze verify: clean}"; [ $rc = 0 ] && [ -z "$out" ]' || rc=1
+  script_result $rc; [ $rc = 0 ] || status=1
+else
+  echo; echo "=== systemd units: not run (no systemd-analyze on this host)"
+  not_run=$((not_run + 1))
+fi
 if [ $quick = 1 ]; then
   echo; echo "=== vcan suite: not run (--quick)"
   vcan_summary="not run (--quick)"
