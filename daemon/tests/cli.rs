@@ -307,6 +307,11 @@ fn lockstep_demo_runs_and_reports() {
         err.contains("deadline (µs)") && err.contains("feedback missing [0, 0, 0, 0]"),
         "{err}"
     );
+    // In lockstep the timing is not the real-time loop's, and the table says so.
+    assert!(
+        err.contains("(lockstep: as fast as the drives answer, not real-time figures)"),
+        "{err}"
+    );
     let size = std::fs::metadata(&rec).unwrap().len();
     assert!(size > 10_000, "recording of {size} bytes");
     let _ = std::fs::remove_file(rec);

@@ -891,7 +891,11 @@ mod tests {
         ] {
             assert!(e(text).starts_with(key), "{text}: {}", e(text));
         }
-        // The robot's encoders must fit the wire (20-bit EncoderCounts).
+    }
+
+    #[test]
+    fn the_robots_encoders_must_fit_the_wire() {
+        // 20-bit EncoderCounts.
         let mut desc = quartet_model::Description::default_robot();
         check_robot_fits_wire(&desc).unwrap();
         desc.drives.encoder_lines = 16_000;
@@ -901,7 +905,11 @@ mod tests {
                 && wire.contains("1280000 counts per revolution; the 20-bit signal holds 1048576"),
             "{wire}"
         );
-        // The edges of the ranges are accepted.
+    }
+
+    #[test]
+    fn the_edges_of_the_ranges_are_accepted_and_a_bad_key_or_type_is_named_on_one_line() {
+        let e = |t: &str| DaemonConfig::parse(t).unwrap_err().to_string();
         for ok in [
             "[loop]\nperiod_us = 700",
             "[loop]\nperiod_us = 10000",

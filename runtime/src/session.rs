@@ -120,6 +120,8 @@ pub struct SessionResult {
     pub recorder: Option<RecorderStats>,
     /// Drives whose feedback was missing at the end (went silent).
     pub silent: [bool; 4],
+    /// The loop ran in lockstep: its timing is not a real-time figure.
+    pub lockstep: bool,
 }
 
 /// Runs the bridge on `bus` until it stops (or `stop` is set: graceful stop): the operator
@@ -186,13 +188,9 @@ pub fn run_session(
     let recorder = rec_thread
         .finish()
         .map_err(|_| SessionError::Panicked("recorder"))?;
-    Ok(SessionResult::of(
-        &bridge,
-        loop_stats,
-        warnings,
-        recorder,
-        cfg.period_s(),
-    ))
+    let mut result = SessionResult::of(&bridge, loop_stats, warnings, recorder, cfg.period_s());
+    result.lockstep = matches!(opts.pacing, Pacing::Lockstep { .. });
+    Ok(result)
 }
 
 /// Until the control thread ends: `show` every 500 ms, then its end.
@@ -241,6 +239,7 @@ impl SessionResult {
             warnings,
             recorder,
             silent: std::array::from_fn(|i| bridge.drives[i].missing > 0),
+            lockstep: false,
         }
     }
 }
@@ -457,8 +456,17 @@ impl SessionResult {
             );
         }
         s += &format!(
-            "  {:<22} {:>10} {:>10} {:>10} {:>10}\n",
-            "deadline (µs)", "p50", "p99", "p99.9", "max"
+            "  {:<22} {:>10} {:>10} {:>10} {:>10}{}\n",
+            "deadline (µs)",
+            "p50",
+            "p99",
+            "p99.9",
+            "max",
+            if self.lockstep {
+                "   (lockstep: as fast as the drives answer, not real-time figures)"
+            } else {
+                ""
+            }
         );
         // With the kernel's SYNC, how far the wake-ups were from their phase after it.
         let phase = (!l.sync_phase_error.is_empty())

@@ -103,6 +103,28 @@ pub fn rms_mm(table: &str) -> f64 {
     after.split_whitespace().next().unwrap().parse().unwrap()
 }
 
+/// Asserts that a run whose stderr is `err` stopped as asked after `seconds` of its motion
+/// (`--duration`), at `period_s`: its time in Running is that, plus an approach to the
+/// trajectory's start where the drives stood away from it (its event says how long) and
+/// the approach's check before it (an eighth of it, in whole periods), within two periods.
+pub fn assert_ran_motion(err: &str, seconds: f64, period_s: f64) {
+    let ran: f64 = err
+        .split("stopped after ")
+        .nth(1)
+        .and_then(|t| t.split(" s running (stop requested)").next()?.parse().ok())
+        .unwrap_or_else(|| panic!("no graceful stop in {err}"));
+    let approach_s: f64 = err
+        .split("to the trajectory's start over ")
+        .nth(1)
+        .map_or(0.0, |t| t.split(" s").next().unwrap().parse().unwrap());
+    let check_s = (approach_s / 8.0 / period_s).ceil() * period_s;
+    let want = check_s + approach_s + seconds;
+    assert!(
+        (ran - want).abs() <= 2.0 * period_s,
+        "{ran} s running, expected {want} s ({check_s} + {approach_s} + {seconds}): {err}"
+    );
+}
+
 /// Where the vcan suite keeps its files (`$QUARTET_VCAN_OUT`).
 pub fn out_dir() -> String {
     std::env::var("QUARTET_VCAN_OUT").expect("QUARTET_VCAN_OUT")

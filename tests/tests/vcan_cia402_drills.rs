@@ -19,8 +19,8 @@ use quartet_can::transport::socketcan::SocketCanBus;
 use quartet_can::transport::{Bus, Received};
 use quartet_record::read::{Dir, Recording};
 use quartet_tests::hil::{
-    assert_every_watchdog_tripped_in, out_dir, plant_row, quartet, recording, rms_mm,
-    spawn_quartet, start_plant, stop_plant, STOP_DEADLINE,
+    assert_every_watchdog_tripped_in, assert_ran_motion, out_dir, plant_row, quartet, recording,
+    rms_mm, spawn_quartet, start_plant, stop_plant, STOP_DEADLINE,
 };
 
 /// The shared RPDO with the four target torques (‰ of rated torque, int16 LE each).
@@ -172,8 +172,11 @@ fn restart(iface: &str, cfg: &str, name: &str, sync: Sync, seconds: &str) -> u64
     assert!(o.status.success(), "restart: {err}");
     sync.assert_said(&err);
     assert!(err.contains("CiA 402 drives operational"), "{err}");
-    let stopped = format!("stopped after {seconds}00 s running (stop requested)");
-    assert!(err.contains(&stopped), "{err}");
+    assert_ran_motion(
+        &err,
+        seconds.parse().unwrap(),
+        sync.period_us() as f64 * 1e-6,
+    );
     let rec = recording(&path);
     rec.events.iter().find(|e| e.to == "running").unwrap().k
 }

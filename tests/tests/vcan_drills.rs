@@ -11,8 +11,9 @@ use quartet_dbc::{decode, CurrentEnable, Message};
 use quartet_model::trajectory::{file::waypoints_toml, Trajectory};
 use quartet_record::read::{Dir, Recording, RUNNING};
 use quartet_tests::hil::{
-    assert_every_watchdog_tripped_in_20_ms, out_dir, plant_row, python, python_output, quartet,
-    recording, spawn_quartet, start_plant, start_plant_with, stop_plant, STOP_DEADLINE,
+    assert_every_watchdog_tripped_in_20_ms, assert_ran_motion, out_dir, plant_row, python,
+    python_output, quartet, recording, spawn_quartet, start_plant, start_plant_with, stop_plant,
+    STOP_DEADLINE,
 };
 
 /// The current commands a recording sent, as payloads, in order.
@@ -262,10 +263,7 @@ fn bus_silence_means_safe_stop_and_a_restart_continues() {
     let o = quartet(&args);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "restart: {err}");
-    assert!(
-        err.contains("stopped after 1.000 s running (stop requested)"),
-        "{err}"
-    );
+    assert_ran_motion(&err, 1.0, 1e-3);
     let summary = stop_plant(plant);
     assert!(
         summary.contains("CommandWatchdog"),

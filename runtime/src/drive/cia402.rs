@@ -862,25 +862,48 @@ mod tests {
         assert_eq!((p.sync_seen_ns(), stats.foreign), (Some(1_007_000), 2));
     }
 
+    /// `f` received by the profile `p` into the views `d`, counted in `stats`.
+    fn feed(p: &mut Cia402, f: CanFrame, d: &mut [DriveView; 4], stats: &mut BridgeStats) {
+        let mut burst = None;
+        p.take(
+            &f,
+            1,
+            d,
+            Wire {
+                k: 0,
+                stats,
+                e2e_burst: &mut burst,
+            },
+        );
+    }
+
     #[test]
-    fn tpdos_emcys_and_requests_on_the_wire() {
+    fn an_emcy_names_the_fault_and_the_error_reset_clears_it() {
+        let mut p = Cia402::new([5, 6, 7, 8], &emulated_info(), 0.0234);
+        let (mut drives, mut stats) = ([DriveView::default(); 4], BridgeStats::default());
+        // EMCY 0x8250 from node 7 (u3): its watchdog fault.
+        let emcy = CanFrame::new(0x87, &[0x50, 0x82, 1, 0, 0, 0, 0, 0]).unwrap();
+        feed(&mut p, emcy, &mut drives, &mut stats);
+        assert_eq!(drives[2].fault, FaultCode::CommandWatchdog);
+        assert_eq!(drives[2].emergency, Some((0x8250, 1)));
+        // The error reset (code 0) clears it.
+        let reset = CanFrame::new(0x87, &[0, 0, 0, 0, 0, 0, 0, 0]).unwrap();
+        feed(&mut p, reset, &mut drives, &mut stats);
+        assert_eq!(
+            (drives[2].fault, drives[2].emergency),
+            (FaultCode::NoFault, None)
+        );
+        assert_eq!((stats.foreign, stats.feedback_ok), (0, 0));
+    }
+
+    #[test]
+    fn tpdos_and_the_enabling_requests_on_the_wire() {
         let info = emulated_info();
         let mut p = Cia402::new([5, 6, 7, 8], &info, 0.0234);
         let mut drives = [DriveView::default(); 4];
         let mut stats = BridgeStats::default();
-        let mut burst = None;
-        let mut take = |p: &mut Cia402, f: CanFrame, d: &mut [DriveView; 4]| {
-            p.take(
-                &f,
-                1,
-                d,
-                Wire {
-                    k: 0,
-                    stats: &mut stats,
-                    e2e_burst: &mut burst,
-                },
-            )
-        };
+        let mut take =
+            |p: &mut Cia402, f: CanFrame, d: &mut [DriveView; 4]| feed(p, f, d, &mut stats);
         // Drive u2 (node 6): switch on disabled at position -5, then enabled at +3.
         let tpdo = |sw: u16, pos: i32| {
             let mut d = sw.to_le_bytes().to_vec();
@@ -898,24 +921,6 @@ mod tests {
         take(&mut p, tpdo(0x0237, i32::MAX), &mut drives);
         take(&mut p, tpdo(0x0237, i32::MIN), &mut drives);
         assert_eq!(drives[1].counts, i32::MAX as i64 + 1);
-        // EMCY 0x8250 from node 7 (u3): its watchdog fault.
-        take(
-            &mut p,
-            CanFrame::new(0x87, &[0x50, 0x82, 1, 0, 0, 0, 0, 0]).unwrap(),
-            &mut drives,
-        );
-        assert_eq!(drives[2].fault, FaultCode::CommandWatchdog);
-        assert_eq!(drives[2].emergency, Some((0x8250, 1)));
-        // The error reset (code 0) clears it.
-        take(
-            &mut p,
-            CanFrame::new(0x87, &[0, 0, 0, 0, 0, 0, 0, 0]).unwrap(),
-            &mut drives,
-        );
-        assert_eq!(
-            (drives[2].fault, drives[2].emergency),
-            (FaultCode::NoFault, None)
-        );
         take(&mut p, CanFrame::new(0x123, &[0]).unwrap(), &mut drives);
         // Enabling walks each drive one step per request, as its statusword says.
         take(&mut p, tpdo(0x0240, 0), &mut drives); // u2 switch on disabled
@@ -949,6 +954,18 @@ mod tests {
         );
         take(&mut p, tpdo(0x0237, 0), &mut drives); // enabled
         assert!(p.enabling().as_slice().is_empty(), "nothing left to do");
+        assert_eq!((stats.foreign, stats.feedback_ok), (1, 8));
+    }
+
+    #[test]
+    fn a_quick_stop_and_a_disable_reach_every_drive() {
+        let mut p = Cia402::new([5, 6, 7, 8], &emulated_info(), 0.0234);
+        let cw = |f: &Frames| -> Vec<(u32, u16)> {
+            f.as_slice()
+                .iter()
+                .map(|f| (f.id(), u16::from_le_bytes([f.data()[4], f.data()[5]])))
+                .collect()
+        };
         // Quick stop: controlword 0x0002 to every drive.
         assert_eq!(
             cw(&p.request(Action::QuickStop)),
@@ -964,7 +981,5 @@ mod tests {
         let ids: Vec<u32> = d.as_slice().iter().map(|f| f.id()).collect();
         assert_eq!(ids, [0x605, 0x606, 0x607, 0x608, 0x000]);
         assert_eq!(d.as_slice()[4].data(), [128, 0]);
-        assert_eq!(stats.foreign, 1);
-        assert_eq!(stats.feedback_ok, 8);
     }
 }
