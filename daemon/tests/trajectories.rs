@@ -69,6 +69,14 @@ fn check_trajectory_reports_what_a_good_file_asks_and_refuses_a_bad_one_naming_t
         out.contains("peak current (A)") && out.contains("6.00"),
         "{out}"
     );
+    // Where it starts, and the approach from where the emulated robot stands (Fig. 7's
+    // start): 42.4 mm and 10° at the approach's default 20 mm/s and 20°/s.
+    assert!(
+        out.contains(
+            "  starts at (230.0 mm, 230.0 mm, 90.0°); from where the emulated robot of quartet demo stands at power-up, (200.0 mm, 200.0 mm, 80.0°), an approach of 42.4 mm and 10.0° over "
+        ),
+        "{out}"
+    );
     let circle = d.join("circle.csv");
     std::fs::write(&circle, circle_csv()).unwrap();
     let o = quartet(&["check-trajectory", s(&circle)]);

@@ -169,9 +169,43 @@ pub fn check_trajectory(a: CheckTrajectoryArgs) -> Result<ExitCode> {
         r.scaled_condition.t_s,
         l.max_scaled_condition
     );
+    out += &start_line(&cfg, &loaded.traj);
     std::io::stdout()
         .write_all(out.as_bytes())
         .and_then(|()| std::io::stdout().flush())
         .context("writing standard output")?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// Where the trajectory starts, and what comes before it from where the emulated drives'
+/// robot stands at power-up (`quartet demo`; real drives: wherever the robot is): the
+/// approach `[approach]` plans, or none within its tolerance.
+fn start_line(cfg: &DaemonConfig, traj: &Trajectory) -> String {
+    let pose = |x: &quartet_model::kinematics::Pose| {
+        format!(
+            "({:.1} mm, {:.1} mm, {:.1}°)",
+            x.x * 1e3,
+            x.y * 1e3,
+            x.z.to_degrees()
+        )
+    };
+    let (start, stands) = (traj.start(), quartet_plantsim::PlantConfig::default().start);
+    let before = match quartet_runtime::config::approach_plan(
+        &cfg.approach,
+        &stands,
+        &start,
+        cfg.period_s(),
+    ) {
+        None => "no approach (within [approach]'s tolerance)".to_string(),
+        Some((dist_m, turn_rad, dur_s)) => format!(
+            "an approach of {:.1} mm and {:.1}° over {dur_s:.3} s comes first",
+            dist_m * 1e3,
+            turn_rad.to_degrees()
+        ),
+    };
+    format!(
+        "  starts at {}; from where the emulated robot of quartet demo stands at power-up, {}, {before}\n",
+        pose(&start),
+        pose(&stands)
+    )
 }
