@@ -125,6 +125,22 @@ fn a_demo_with_a_socket_holds_takes_moves_and_stops_when_told() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("(stop requested)"), "{err}");
+    // The results table names the controllers of the run, with the cycle of each switch.
+    let first = err
+        .lines()
+        .find(|l| l.starts_with("controller "))
+        .unwrap_or_else(|| panic!("no results table: {err}"));
+    let switched = first
+        .strip_prefix("controller gpc, then psd from cycle ")
+        .and_then(|t| {
+            let (k1, t) = t.split_once(", then psd-projection from cycle ")?;
+            let (k2, t) = t.split_once(": ")?;
+            Some((k1.parse::<u64>().ok()?, k2.parse::<u64>().ok()?, t))
+        });
+    assert!(
+        matches!(switched, Some((k1, k2, t)) if k1 < k2 && t.starts_with("stopped after")),
+        "{first}"
+    );
     assert!(!sock.exists(), "the socket is removed at exit");
     // Every request but status, with its outcome, is a note on /events.
     let r = quartet_record::read::read(

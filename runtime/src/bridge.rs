@@ -16,6 +16,7 @@ use quartet_model::trajectory::Trajectory;
 use quartet_model::Robot;
 
 use super::config::{approach_plan, ApproachMode, DaemonConfig};
+use super::controllers::ControllerLog;
 pub use super::drive::DriveView;
 use super::drive::{native::Native, DriveProfile, Frames, Wire};
 use super::operator::command::Command;
@@ -25,6 +26,7 @@ use super::triggers::{self, Found, Notices};
 use quartet_control::estimator::Estimator;
 use quartet_control::step::{ControlStep, StepError};
 use quartet_control::time_scaling::PathClock;
+use quartet_control::ControllerKind;
 use quartet_record::state::{ApproachLimit, WorkspaceCause};
 pub use quartet_record::BridgeStats;
 use quartet_record::{CycleRecord, Dir, EventRecord, FrameRecord, Record};
@@ -99,6 +101,8 @@ pub struct Bridge {
     pub stats: BridgeStats,
     /// What the Running cycles add up to.
     pub totals: RunTotals,
+    /// The controllers of the run, from which cycle.
+    pub controllers: ControllerLog,
     last_record: CycleRecord,
 }
 
@@ -173,6 +177,7 @@ impl Bridge {
             cmd_sent_ns: 0,
             stats: BridgeStats::default(),
             totals: RunTotals::default(),
+            controllers: ControllerLog::new(cfg.controller),
             last_record: CycleRecord::default(),
         }
     }
@@ -333,9 +338,19 @@ impl Bridge {
             }
             Command::Projection(on) => {
                 self.control.ctl.set_projection(*on);
+                if let ControllerKind::Psd | ControllerKind::PsdProjection =
+                    self.controllers.current()
+                {
+                    let kind = if *on {
+                        ControllerKind::PsdProjection
+                    } else {
+                        ControllerKind::Psd
+                    };
+                    self.controllers.switch(self.k, kind);
+                }
                 return true;
             }
-            Command::Controller(c) => {
+            Command::Controller(c, kind) => {
                 if matches!(
                     self.state,
                     SafetyState::Stopping | SafetyState::SafeStop | SafetyState::Stopped
@@ -345,6 +360,7 @@ impl Bridge {
                 // Bumpless: the new controller starts from what the old one commanded.
                 std::mem::swap(&mut self.control.ctl, &mut **c);
                 self.control.ctl.start_from(&self.control.out);
+                self.controllers.switch(self.k, *kind);
                 return true;
             }
             Command::Move(t) | Command::Hold(t) => t,

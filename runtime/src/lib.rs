@@ -17,6 +17,7 @@ macro_rules! say {
 
 pub mod bridge;
 pub mod config;
+pub mod controllers;
 pub mod drive;
 pub mod live;
 pub mod operator;

@@ -122,6 +122,8 @@ pub struct SessionResult {
     pub silent: [bool; 4],
     /// The loop ran in lockstep: its timing is not a real-time figure.
     pub lockstep: bool,
+    /// The controllers of the run, from which cycle.
+    pub controllers: crate::controllers::ControllerLog,
 }
 
 /// Runs the bridge on `bus` until it stops (or `stop` is set: graceful stop): the operator
@@ -240,6 +242,7 @@ impl SessionResult {
             recorder,
             silent: std::array::from_fn(|i| bridge.drives[i].missing > 0),
             lockstep: false,
+            controllers: bridge.controllers,
         }
     }
 }
@@ -432,13 +435,15 @@ fn us(ns: u64) -> f64 {
 }
 
 impl SessionResult {
-    /// The results table printed at exit.
-    pub fn table(&self, controller: &str) -> String {
+    /// The results table printed at exit; its first line names the controllers of the run
+    /// with the cycle of each switch.
+    pub fn table(&self) -> String {
         let mut s = String::new();
         let l = &self.loop_stats;
         let b = &self.bridge;
         s += &format!(
-            "controller {controller}: {} after {:.3} s running ({})\n",
+            "controller {}: {} after {:.3} s running ({})\n",
+            self.controllers.describe(),
             self.state.name(),
             self.running_s,
             self.reason.describe()

@@ -928,7 +928,7 @@ fn switching_the_controller_while_holding_steps_the_torques_by_a_bounded_amount(
         }
         let before = u(&rig);
         let c = Controller::new(kind, &cfg.control(), &nominal, cfg.period_s());
-        let mut cmd = Command::Controller(Box::new(c));
+        let mut cmd = Command::Controller(Box::new(c), kind);
         assert!(rig.bridge.operate(&mut cmd));
         rig.cycle();
         let step = step_max(u(&rig), before);

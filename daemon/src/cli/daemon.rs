@@ -87,13 +87,12 @@ pub const DEMO_HOLD_S: f64 = 1.5;
 
 fn finish(
     result: SessionResult,
-    controller: ControllerKind,
     record: Option<&PathBuf>,
     motion_s: Option<f64>,
 ) -> Result<ExitCode> {
     // Never a panic on a closed stderr (`| head`): the run is over, its exit code stands.
     let mut err = std::io::stderr();
-    let _ = write!(err, "{}", result.table(controller.name()));
+    let _ = write!(err, "{}", result.table());
     // Without the operator socket the trajectory is the one the run began with.
     let cut_short = motion_s.filter(|&m| result.motion_s + 1e-9 < m);
     if let (Some(motion_s), false) = (cut_short, result.reason.is_fault()) {
@@ -287,7 +286,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         live: a.session.live(),
     };
     let result = run_session(&cfg, &desc, Box::new(bus), opts, stop)?;
-    finish(result, cfg.controller, a.record.as_ref(), motion_s)
+    finish(result, a.record.as_ref(), motion_s)
 }
 
 /// `quartet demo`.
@@ -461,7 +460,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
             timing.late_batches
         );
     }
-    finish(result, cfg.controller, a.record.as_ref(), initial_motion_s)
+    finish(result, a.record.as_ref(), initial_motion_s)
 }
 
 /// `quartet check-config`.

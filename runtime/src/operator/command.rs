@@ -6,7 +6,7 @@
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
-use quartet_control::Controller;
+use quartet_control::{Controller, ControllerKind};
 use quartet_model::trajectory::Trajectory;
 
 /// One request for the loop.
@@ -17,9 +17,10 @@ pub enum Command {
     Move(Box<Trajectory>),
     /// Hold where the reference is now ([`Trajectory::hold_here`], placed by the loop).
     Hold(Box<Trajectory>),
-    /// Hand the loop to this controller (built here, outside the loop), bumpless: it starts
-    /// from what the one before commanded (the ring gives back the one replaced).
-    Controller(Box<Controller>),
+    /// Hand the loop to this controller (built here, outside the loop) of this kind,
+    /// bumpless: it starts from what the one before commanded (the ring gives back the one
+    /// replaced).
+    Controller(Box<Controller>, ControllerKind),
     /// The PSD's reductive projection on or off (bumpless by its construction, A P = A).
     Projection(bool),
     /// Safe-stop at once.

@@ -273,7 +273,7 @@ fn controller(req: &Request, s: &mut State) -> Value {
         return error("controller needs \"name\": psd, psd-projection, gpc, gpc-incremental or gpc-constrained");
     };
     let c = s.cfg.controller(kind, &s.nominal);
-    match send(s, Command::Controller(Box::new(c))) {
+    match send(s, Command::Controller(Box::new(c), kind)) {
         Ok(()) => {
             s.controller = kind;
             json!({"ok": true, "controller": kind.name()})
