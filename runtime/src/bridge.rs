@@ -767,9 +767,7 @@ impl Bridge {
         let inputs = Inputs {
             trigger: found.trigger,
             enabling_trouble: found.enabling_trouble,
-            drives_ready: self.drives.iter().all(|d| d.fresh && d.flags.enabled)
-                && self.drives.iter().all(|d| d.started)
-                && estimate_ok,
+            drives_ready: self.drives.iter().all(triggers::ready) && estimate_ok,
             stop_requested: self.stop_requested,
             state_age_s: now_ns.saturating_sub(self.t_state_ns) as f64 * 1e-9,
             state_cycles: self.k - self.k_state,

@@ -190,9 +190,15 @@ pub fn run_session(
     let recorder = rec_thread
         .finish()
         .map_err(|_| SessionError::Panicked("recorder"))?;
-    let mut result = SessionResult::of(&bridge, loop_stats, warnings, recorder, cfg.period_s());
-    result.lockstep = matches!(opts.pacing, Pacing::Lockstep { .. });
-    Ok(result)
+    let lockstep = matches!(opts.pacing, Pacing::Lockstep { .. });
+    Ok(SessionResult::of(
+        &bridge,
+        loop_stats,
+        lockstep,
+        warnings,
+        recorder,
+        cfg.period_s(),
+    ))
 }
 
 /// Until the control thread ends: `show` every 500 ms, then its end.
@@ -217,10 +223,12 @@ fn watch(
 }
 
 impl SessionResult {
-    /// What the run produced, from the bridge at its end (`period_s`: the loop's, s).
+    /// What the run produced, from the bridge at its end and the loop's statistics (and
+    /// whether it ran in lockstep); `period_s`: the loop's period (s).
     fn of(
         bridge: &Bridge,
         loop_stats: LoopStats,
+        lockstep: bool,
         warnings: Vec<String>,
         recorder: Option<RecorderStats>,
         period_s: f64,
@@ -241,7 +249,7 @@ impl SessionResult {
             warnings,
             recorder,
             silent: std::array::from_fn(|i| bridge.drives[i].missing > 0),
-            lockstep: false,
+            lockstep,
             controllers: bridge.controllers,
         }
     }

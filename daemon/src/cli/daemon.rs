@@ -93,9 +93,10 @@ fn finish(
     // Never a panic on a closed stderr (`| head`): the run is over, its exit code stands.
     let mut err = std::io::stderr();
     let _ = write!(err, "{}", result.table());
-    // Without the operator socket the trajectory is the one the run began with.
-    let cut_short = motion_s.filter(|&m| result.motion_s + 1e-9 < m);
-    if let (Some(motion_s), false) = (cut_short, result.reason.is_fault()) {
+    // `motion_s`: the trajectory the run began with (None with the operator socket, whose
+    // moves replace it); a safe-stop says why it ended on its own.
+    let cut_short = motion_s.filter(|&m| result.motion_s + 1e-9 < m && !result.reason.is_fault());
+    if let Some(motion_s) = cut_short {
         let _ = writeln!(
             err,
             "  note: the run ended {:.3} s into the trajectory's {motion_s:.3} s: its motion did not end",

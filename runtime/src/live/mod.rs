@@ -109,6 +109,20 @@ pub struct LiveView {
     pending: Vec<FrameRecord>,
 }
 
+/// A JSON message on `topic` at `log_time` (ns) to the clients that subscribe to it (nothing
+/// is encoded for nobody); what was sent.
+fn publish_json(
+    shared: &server::Shared,
+    topic: Topic,
+    log_time: u64,
+    v: &impl serde::Serialize,
+) -> u64 {
+    if !shared.wanted(topic) {
+        return 0;
+    }
+    serde_json::to_vec(v).map_or(0, |bytes| shared.publish(topic, log_time, &bytes))
+}
+
 impl LiveView {
     /// Serves the live view on `addr` at `rate_hz` of a loop of `period_s`.
     pub fn start(
@@ -233,11 +247,7 @@ impl LiveView {
             Record::Frame(_) => {}
             Record::Event(_) | Record::Summary(_) => {
                 messages::messages(r, epoch, &mut |topic, t_ns, v| {
-                    if shared.wanted(topic) {
-                        if let Ok(bytes) = serde_json::to_vec(&v) {
-                            *sent += shared.publish(topic, log_time(t_ns), &bytes);
-                        }
-                    }
+                    *sent += publish_json(shared, topic, log_time(t_ns), &v);
                 });
             }
         }
@@ -246,14 +256,9 @@ impl LiveView {
     /// Publishes a note on `/events` as the recording writes it ([`quartet_record::Recorder::note`]):
     /// `name` its source, `text` the note, at `t_ns` (CLOCK_MONOTONIC) in cycle `k`.
     pub fn note(&mut self, t_ns: u64, k: u64, name: &str, text: &str) {
-        if !self.shared.wanted(Topic::Events) {
-            return;
-        }
         let v = messages::note(t_ns, k, name, text, self.epoch_offset_ns);
         let log_time = (t_ns as i128 + self.epoch_offset_ns).max(0) as u64;
-        if let Ok(bytes) = serde_json::to_vec(&v) {
-            self.sent += self.shared.publish(Topic::Events, log_time, &bytes);
-        }
+        self.sent += publish_json(&self.shared, Topic::Events, log_time, &v);
     }
 
     /// Stops the server and its thread (within a second; a stuck thread is left behind).
