@@ -99,6 +99,9 @@ check_line() { # check_line LOGFILE PREFIX: one check of the vcan suite, by its 
 status=0
 step "rustfmt" fmt.log cargo fmt --all -- --check || status=1
 step "clippy" clippy.log cargo clippy -q --workspace --all-targets --features quartet-tests/vcan -- -D warnings || status=1
+# The library crates' documentation builds without a broken link (its examples run as
+# doc tests in the next step).
+step "cargo doc" doc.log env RUSTDOCFLAGS="-D warnings" cargo doc -q --no-deps --workspace --exclude quartet --exclude quartet-tests --exclude quartet-testkit || status=1
 step "cargo tests" cargo.log cargo test --workspace || status=1
 count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; cargo_counts=$counted
 # The binaries under test are target/debug's, as the cargo tests built them for their

@@ -2,6 +2,18 @@
 //! statusword 0x6041 shows them, the commands as the controlword 0x6040 carries them, the
 //! drive's transitions (for an emulated drive) and the master's next command on the way to
 //! Operation enabled (for the daemon). Pure functions, real-time safe.
+//!
+//! ```
+//! use quartet_canopen::ds402::{self, Command, State};
+//!
+//! // A statusword of Switch on disabled, and the command that leads on towards Operation
+//! // enabled: Shutdown (controlword 0x0006), which the drive takes to Ready to switch on.
+//! let s = State::from_statusword(0x0240).unwrap();
+//! assert_eq!(s, State::SwitchOnDisabled);
+//! let cmd = ds402::towards_enabled(s).unwrap();
+//! assert_eq!((cmd, cmd.controlword()), (Command::Shutdown, 0x0006));
+//! assert_eq!(ds402::drive_transition(s, Some(cmd), false), State::ReadyToSwitchOn);
+//! ```
 
 /// A state of the power drive system.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

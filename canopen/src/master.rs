@@ -13,7 +13,11 @@ use std::time::{Duration, Instant};
 use quartet_can::transport::{Bus, Received};
 use quartet_can::CanFrame;
 
+mod eds_check;
+pub use eds_check::eds_shortfalls;
+
 use crate::ds402;
+use crate::nmt::{self, Command as NmtCommand};
 use crate::sdo::{self, AbortCode, Address, Request, Response, Value};
 
 /// COB-ID of the RPDO all four drives share.
@@ -157,6 +161,12 @@ fn stray_note(stray: u32) -> String {
     }
 }
 
+/// An NMT command to every node.
+fn nmt_all(bus: &mut dyn Bus, cmd: NmtCommand) -> Result<(), StartupError> {
+    bus.send(&nmt::command_frame(cmd, 0))
+        .map_err(|e| StartupError::Bus(e.to_string()))
+}
+
 fn send(bus: &mut dyn Bus, id: u16, data: &[u8]) -> Result<(), StartupError> {
     let f = CanFrame::new(id as u32, data).expect("a classical frame");
     bus.send(&f).map_err(|e| StartupError::Bus(e.to_string()))
@@ -229,8 +239,9 @@ fn sdo_exchange(
     }
 }
 
-/// The start-up's SDO client for one drive.
-struct Client<'a> {
+/// An expedited SDO client for one drive (the start-up's): each request waits for its own
+/// answer within the timeout, and every refusal names drive, node, object and abort code.
+pub struct SdoClient<'a> {
     bus: &'a mut dyn Bus,
     drive: u8,
     node: u8,
@@ -239,8 +250,27 @@ struct Client<'a> {
     stray: u32,
 }
 
-impl Client<'_> {
-    fn read(&mut self, index: u16, sub: u8) -> Result<Value, StartupError> {
+impl<'a> SdoClient<'a> {
+    /// A client of node `node` (drive u`drive`, for the messages) on `bus`.
+    pub fn new(bus: &'a mut dyn Bus, drive: u8, node: u8, timeout: Duration) -> Self {
+        SdoClient {
+            bus,
+            drive,
+            node,
+            timeout,
+            stray: 0,
+        }
+    }
+
+    /// Frames on the node's response identifier so far that answered no request of ours.
+    pub fn stray(&self) -> u32 {
+        self.stray
+    }
+}
+
+impl SdoClient<'_> {
+    /// Reads the object at `index`:`sub`.
+    pub fn read(&mut self, index: u16, sub: u8) -> Result<Value, StartupError> {
         let at = Address { index, sub };
         match sdo_exchange(
             self.bus,
@@ -259,7 +289,8 @@ impl Client<'_> {
         }
     }
 
-    fn write(&mut self, index: u16, sub: u8, value: Value) -> Result<(), StartupError> {
+    /// Writes `value` to the object at `index`:`sub`.
+    pub fn write(&mut self, index: u16, sub: u8, value: Value) -> Result<(), StartupError> {
         let at = Address { index, sub };
         sdo_exchange(
             self.bus,
@@ -272,8 +303,8 @@ impl Client<'_> {
         Ok(())
     }
 
-    /// Writes, then reads back.
-    fn set(&mut self, index: u16, sub: u8, value: Value) -> Result<(), StartupError> {
+    /// Writes, then reads back: a drive that keeps another value is refused.
+    pub fn set(&mut self, index: u16, sub: u8, value: Value) -> Result<(), StartupError> {
         self.write(index, sub, value)?;
         let got = self.read(index, sub)?;
         if got.as_u32() != value.as_u32() {
@@ -295,7 +326,7 @@ impl Client<'_> {
 pub fn startup(bus: &mut dyn Bus, cfg: &StartupConfig) -> Result<[DriveInfo; 4], StartupError> {
     let r = startup_inner(bus, cfg);
     if r.is_err() {
-        let _ = send(bus, 0x000, &[128, 0]); // everyone to pre-operational
+        let _ = nmt_all(bus, NmtCommand::EnterPreOperational);
     }
     r
 }
@@ -304,22 +335,16 @@ fn startup_inner(bus: &mut dyn Bus, cfg: &StartupConfig) -> Result<[DriveInfo; 4
     wait_for_boot_ups(bus, cfg)?;
     let mut info = [DriveInfo::default(); 4];
     for (i, &node) in cfg.node_ids.iter().enumerate() {
-        let mut c = Client {
-            bus: &mut *bus,
-            drive: i as u8 + 1,
-            node,
-            timeout: cfg.sdo_timeout,
-            stray: 0,
-        };
+        let mut c = SdoClient::new(&mut *bus, i as u8 + 1, node, cfg.sdo_timeout);
         info[i] = c.configure(i, cfg)?;
     }
-    send(bus, 0x000, &[1, 0])?; // NMT start
+    nmt_all(bus, NmtCommand::Start)?;
     Ok(info)
 }
 
 /// NMT reset communication, then every drive's boot-up message within the boot timeout.
 fn wait_for_boot_ups(bus: &mut dyn Bus, cfg: &StartupConfig) -> Result<(), StartupError> {
-    send(bus, 0x000, &[130, 0])?;
+    nmt_all(bus, NmtCommand::ResetCommunication)?;
     let t0 = Instant::now();
     let mut booted = [false; 4];
     while !booted.iter().all(|b| *b) {
@@ -334,8 +359,13 @@ fn wait_for_boot_ups(bus: &mut dyn Bus, cfg: &StartupConfig) -> Result<(), Start
         }
         match bus.recv(left) {
             Ok(Some(Received::Frame(rx))) => {
-                if let (Some(id), [0]) = (rx.frame.std_id(), rx.frame.data()) {
-                    if let Some(i) = cfg.node_ids.iter().position(|n| 0x700 + *n as u16 == id) {
+                let boot_up = rx
+                    .frame
+                    .std_id()
+                    .and_then(|id| nmt::heartbeat_of(id, rx.frame.data()))
+                    .filter(|(_, state)| *state == nmt::State::BootUp);
+                if let Some((node, _)) = boot_up {
+                    if let Some(i) = cfg.node_ids.iter().position(|n| *n == node) {
                         booted[i] = true;
                     }
                 }
@@ -347,7 +377,7 @@ fn wait_for_boot_ups(bus: &mut dyn Bus, cfg: &StartupConfig) -> Result<(), Start
     Ok(())
 }
 
-impl Client<'_> {
+impl SdoClient<'_> {
     /// Drive `i` (0..4) from its device type to its PDOs, heartbeat and interpolation
     /// period, then a fault from before cleared; what it reported.
     fn configure(&mut self, i: usize, cfg: &StartupConfig) -> Result<DriveInfo, StartupError> {

@@ -274,6 +274,44 @@ impl Response {
     }
 }
 
+/// A device's objects as the SDO server ([`serve`]) reaches them: an upload reads one, a
+/// download writes one, each answered with the value or the abort code that says why not.
+pub trait ObjectServer {
+    /// Reads the object at `at`.
+    fn upload(&mut self, at: Address) -> Result<Value, AbortCode>;
+    /// Writes `value` to the object at `at`.
+    fn download(&mut self, at: Address, value: Value) -> Result<(), AbortCode>;
+}
+
+/// The server's side of one SDO request (the data of a frame on [`REQUEST_BASE`] + node):
+/// the response to send on [`RESPONSE_BASE`] + node, or `None` for a client's abort (which
+/// has no answer). A request this module does not speak (a segmented download, an unknown
+/// command, a frame of another length) is aborted with 0x05040001 at the address its bytes
+/// name, as far as it has them.
+pub fn serve(server: &mut (impl ObjectServer + ?Sized), data: &[u8]) -> Option<Response> {
+    Some(match Request::decode(data) {
+        Ok(Request::Upload { at }) => match server.upload(at) {
+            Ok(value) => Response::Uploaded { at, value },
+            Err(code) => Response::Abort { at, code },
+        },
+        Ok(Request::Download { at, value }) => match server.download(at, value) {
+            Ok(()) => Response::Downloaded { at },
+            Err(code) => Response::Abort { at, code },
+        },
+        Ok(Request::Abort { .. }) => return None,
+        Err(_) => {
+            let byte = |i: usize| data.get(i).copied().unwrap_or(0);
+            Response::Abort {
+                at: Address {
+                    index: u16::from_le_bytes([byte(1), byte(2)]),
+                    sub: byte(3),
+                },
+                code: AbortCode::COMMAND,
+            }
+        }
+    })
+}
+
 /// An SDO abort code (CiA 301 table 22).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct AbortCode(pub u32);
@@ -354,6 +392,8 @@ impl AbortCode {
         }
     }
 }
+
+impl std::error::Error for AbortCode {}
 
 impl std::fmt::Display for AbortCode {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -537,5 +577,81 @@ mod tests {
             value: Value::i8(10)
         }
         .answers(&read));
+    }
+
+    /// A one-object server: 0x6060 (INTEGER8, rw) holding what was last written.
+    struct Modes(i8);
+
+    impl ObjectServer for Modes {
+        fn upload(&mut self, at: Address) -> Result<Value, AbortCode> {
+            match at == MODES {
+                true => Ok(Value::i8(self.0)),
+                false => Err(AbortCode::NO_OBJECT),
+            }
+        }
+        fn download(&mut self, at: Address, value: Value) -> Result<(), AbortCode> {
+            if at != MODES {
+                return Err(AbortCode::NO_OBJECT);
+            }
+            self.0 = value.as_i32() as i8;
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn the_server_answers_each_request_with_its_own_response() {
+        let mut s = Modes(0);
+        let w = Request::Download {
+            at: MODES,
+            value: Value::i8(10),
+        };
+        assert_eq!(
+            serve(&mut s, &w.encode()),
+            Some(Response::Downloaded { at: MODES })
+        );
+        assert_eq!(s.0, 10);
+        let r = Request::Upload { at: MODES };
+        assert_eq!(
+            serve(&mut s, &r.encode()),
+            Some(Response::Uploaded {
+                at: MODES,
+                value: Value::i8(10)
+            })
+        );
+        let other = Address {
+            index: 0x6061,
+            sub: 0,
+        };
+        assert_eq!(
+            serve(&mut s, &Request::Upload { at: other }.encode()),
+            Some(Response::Abort {
+                at: other,
+                code: AbortCode::NO_OBJECT
+            })
+        );
+        // A client's abort has no answer; a segmented download and a short frame are
+        // aborted with "command specifier not valid" at the address they name.
+        let abort = Request::Abort {
+            at: MODES,
+            code: AbortCode::GENERAL,
+        };
+        assert_eq!(serve(&mut s, &abort.encode()), None);
+        assert_eq!(
+            serve(&mut s, &[0x21, 0x60, 0x60, 0x00, 8, 0, 0, 0]),
+            Some(Response::Abort {
+                at: MODES,
+                code: AbortCode::COMMAND
+            })
+        );
+        assert_eq!(
+            serve(&mut s, &[0x40, 0x60]),
+            Some(Response::Abort {
+                at: Address {
+                    index: 0x0060,
+                    sub: 0
+                },
+                code: AbortCode::COMMAND
+            })
+        );
     }
 }

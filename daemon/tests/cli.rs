@@ -285,6 +285,53 @@ fn check_config_prints_the_effective_configuration_or_names_the_bad_key() {
 }
 
 #[test]
+fn check_config_refuses_a_drive_eds_without_the_objects_the_start_up_uses() {
+    let dir = std::env::temp_dir().join(format!("quartet-eds-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let repo_eds = concat!(env!("CARGO_MANIFEST_DIR"), "/../plantsim/cia402.eds");
+    let text = std::fs::read_to_string(repo_eds).unwrap();
+    let cfg = dir.join("quartet.toml");
+    // The emulated drive's own EDS, named beside the configuration: accepted.
+    std::fs::copy(repo_eds, dir.join("drive.eds")).unwrap();
+    std::fs::write(
+        &cfg,
+        "[drives]\nprofile = \"cia402\"\nnode_ids = [10, 20, 30, 40]\neds = \"drive.eds\"\n",
+    )
+    .unwrap();
+    let o = quartet(&["check-config", cfg.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // A drive without 0x60C2 and whose 0x6060 is read-only: both named, in one line.
+    let short = text
+        .replace("[60C2]", "[60C2_gone]")
+        .replace("17=0x60C2\n", "")
+        .replace(
+            "[6060]\nParameterName=Modes of operation\nObjectType=0x7\nDataType=0x0002\nAccessType=rw",
+            "[6060]\nParameterName=Modes of operation\nObjectType=0x7\nDataType=0x0002\nAccessType=ro",
+        );
+    assert_ne!(short, text);
+    std::fs::write(dir.join("drive.eds"), &short).unwrap();
+    let o = quartet(&["check-config", cfg.to_str().unwrap()]);
+    assert_one_line_error(&o, "drive.eds: not a drive the CiA 402 start-up can configure: 0x6060:00 (modes of operation) is not read-write, the start-up writes it and reads it back; 0x60C2:01 (interpolation time period value) is not in it; 0x60C2:02 (interpolation time index) is not in it");
+    // Not an EDS at all; a directory; an EDS for quartet's own drives.
+    std::fs::write(dir.join("drive.eds"), "[6060\n").unwrap();
+    assert_one_line_error(
+        &quartet(&["check-config", cfg.to_str().unwrap()]),
+        "EDS line 1: section header \"[6060\" has no closing ]",
+    );
+    std::fs::write(&cfg, "[drives]\nprofile = \"cia402\"\neds = \".\"\n").unwrap();
+    assert_one_line_error(
+        &quartet(&["check-config", cfg.to_str().unwrap()]),
+        "is a directory",
+    );
+    std::fs::write(&cfg, "[drives]\neds = \"drive.eds\"\n").unwrap();
+    assert_one_line_error(
+        &quartet(&["check-config", cfg.to_str().unwrap()]),
+        "drives.eds is the CiA 402 drives' data sheet: only with drives.profile = \"cia402\"",
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
 fn lockstep_demo_runs_and_reports() {
     let rec = std::env::temp_dir().join(format!("quartet-demo-{}.mcap", std::process::id()));
     let o = quartet(&[

@@ -298,6 +298,11 @@ pub struct DrivesConfig {
     /// fraction of the period after the SYNC, 0.2..=0.9. The drives' TPDOs have that much of
     /// the period to arrive, the loop's RPDO the rest to leave before the next SYNC.
     pub sync_phase: f64,
+    /// CiA 402: the drives' electronic data sheet (CiA 306), beside the configuration when
+    /// relative. With it, `run`, `demo` and `check-config` refuse a drive whose EDS lacks an
+    /// object the start-up uses, before the bus is touched; `None`: not checked.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub eds: Option<String>,
 }
 
 impl Default for DrivesConfig {
@@ -311,6 +316,7 @@ impl Default for DrivesConfig {
             boot_timeout_ms: 3000,
             sync: SyncSource::Loop,
             sync_phase: 0.75,
+            eds: None,
         }
     }
 }
@@ -551,6 +557,12 @@ impl DaemonConfig {
             "drives.sync",
             "must be \"loop\" unless drives.profile = \"cia402\" (quartet's own drives have no SYNC)",
             format!("{:?}", d.sync.name()),
+        )?;
+        check(
+            d.eds.is_none() || d.profile == Profile::Cia402,
+            "drives.eds",
+            "is the CiA 402 drives' data sheet: only with drives.profile = \"cia402\"",
+            format!("{:?}", d.eds.as_deref().unwrap_or("")),
         )?;
         check(
             (0.2..=0.9).contains(&d.sync_phase),

@@ -16,7 +16,8 @@ pub(crate) fn load_config(path: Option<&PathBuf>) -> Result<(DaemonConfig, Strin
             // `robot = "robot.toml"` (and `trajectory = …`) is the file beside the
             // configuration, wherever quartet was started.
             if let Some(dir) = p.parent() {
-                for file in [&mut cfg.robot, &mut cfg.trajectory].into_iter().flatten() {
+                let files = [&mut cfg.robot, &mut cfg.trajectory, &mut cfg.drives.eds];
+                for file in files.into_iter().flatten() {
                     if std::path::Path::new(file.as_str()).is_relative() {
                         *file = dir.join(&*file).display().to_string();
                     }
@@ -61,5 +62,27 @@ pub(crate) fn load_robot_for_drives(
     let (desc, text) = load_robot(cfg)?;
     cfg.validate_for(&desc)
         .with_context(|| cfg_name.to_string())?;
+    if let Some(path) = &cfg.drives.eds {
+        check_drive_eds(path.as_ref()).with_context(|| cfg_name.to_string())?;
+    }
     Ok((desc, text))
+}
+
+/// `drives.eds`: the drives' data sheet read (a regular file, bounded) and checked for every
+/// object the CiA 402 start-up uses; every shortfall named in one line.
+fn check_drive_eds(path: &std::path::Path) -> Result<()> {
+    use quartet_canopen::eds;
+    let at = || format!("drives.eds = {}", path.display());
+    let text =
+        quartet_files::read_text(path, eds::MAX_LEN as u64, "drives' EDS").with_context(at)?;
+    let eds = eds::parse(&text).with_context(at)?;
+    let short = quartet_canopen::master::eds_shortfalls(&eds);
+    if !short.is_empty() {
+        anyhow::bail!(
+            "{}: not a drive the CiA 402 start-up can configure: {}",
+            at(),
+            short.join("; ")
+        );
+    }
+    Ok(())
 }

@@ -1,7 +1,7 @@
 //! Trajectory planning after the paper's Fig. 7: waypoints joined by the classical
 //! rest-to-rest motion law s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ (continuous, smooth velocity; continuous,
 //! piecewise-smooth acceleration, zero at every waypoint), then a hold at the last waypoint.
-//! Or samples at any rate (a CSV file, [`file`]) joined by a cubic Hermite curve: continuous
+//! Or samples at any rate (a CSV file, [`mod@file`]) joined by a cubic Hermite curve: continuous
 //! velocity through every sample, at rest at the first and the last.
 //! [`check`] validates one against the robot's limits before anything moves.
 

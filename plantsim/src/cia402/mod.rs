@@ -15,7 +15,9 @@
 pub mod od;
 
 use quartet_canopen::ds402::{self, Command, State};
-use quartet_canopen::sdo::{self, AbortCode, Address, Request, Response};
+use quartet_canopen::emcy::{error_register_bits, Emcy};
+use quartet_canopen::nmt::{self, Command as NmtCommand};
+use quartet_canopen::sdo::{self, AbortCode, Address, ObjectServer, Response, Value};
 use quartet_dbc::busload::frame_bits_exact;
 use quartet_dbc::e2e::AliveCounter;
 use quartet_dbc::emcy::emcy_code;
@@ -28,18 +30,8 @@ use crate::core::{Outgoing, PlantConfig, PlantCore, PlantError, TruthSample};
 use crate::runner::Emulation;
 use od::Node;
 
-/// NMT states as the heartbeat reports them (CiA 301 table 41).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Nmt {
-    /// Boot-up (only in the boot-up message).
-    BootUp = 0,
-    /// Stopped: only NMT and heartbeat.
-    Stopped = 4,
-    /// Operational: PDOs run.
-    Operational = 5,
-    /// Pre-operational: SDO, no PDOs.
-    PreOperational = 127,
-}
+/// NMT states (quartet-canopen's): what each node's heartbeat reports.
+pub use quartet_canopen::nmt::State as Nmt;
 
 /// Counters of the CANopen side for the exit summary.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -78,19 +70,6 @@ pub struct Cia402Plant {
 }
 
 pub use quartet_dbc::cia402::check_node_ids;
-
-/// The error register 0x1001 bits an EMCY error code sets (CiA 301 7.5.2.2): generic
-/// (bit 0) always, and current (1), voltage (2), temperature (3) or communication (4, the
-/// 0x81xx and 0x82xx codes: an RPDO timeout, a heartbeat lost) by the code's class.
-pub fn error_register_bits(code: u16) -> u8 {
-    0x01 | match code >> 12 {
-        0x2 => 0x02,
-        0x3 => 0x04,
-        0x4 => 0x08,
-        0x8 if matches!(code >> 8, 0x81 | 0x82) => 0x10,
-        _ => 0,
-    }
-}
 
 impl Cia402Plant {
     /// Nodes `node_ids` (drive u1..u4, each 1..=127, distinct) in front of `core`.
@@ -196,9 +175,11 @@ impl Cia402Plant {
 
     fn emcy(&mut self, i: usize, code: u16) {
         let n = &self.nodes[i];
-        let c = code.to_le_bytes();
-        let data = [c[0], c[1], n.error_register, 0, 0, 0, 0, 0];
-        let f = CanFrame::new(0x80 + n.id as u32, &data).expect("8 bytes");
+        let f = Emcy {
+            code,
+            register: n.error_register,
+        }
+        .frame(n.id);
         let t = self.core.time();
         self.queue(f, t);
         self.stats.emcys += 1;
@@ -223,28 +204,27 @@ impl Cia402Plant {
         }
     }
 
-    fn nmt(&mut self, i: usize, cs: u8) -> Result<(), PlantError> {
+    fn nmt(&mut self, i: usize, cmd: NmtCommand) -> Result<(), PlantError> {
         self.stats.nmt_commands += 1;
         let t = self.core.time();
         let was_operational = self.nodes[i].nmt == Nmt::Operational;
-        match cs {
-            1 => self.nodes[i].nmt = Nmt::Operational,
-            2 => self.nodes[i].nmt = Nmt::Stopped,
-            128 => self.nodes[i].nmt = Nmt::PreOperational,
-            129 | 130 => {
+        match cmd {
+            NmtCommand::Start => self.nodes[i].nmt = Nmt::Operational,
+            NmtCommand::Stop => self.nodes[i].nmt = Nmt::Stopped,
+            NmtCommand::EnterPreOperational => self.nodes[i].nmt = Nmt::PreOperational,
+            NmtCommand::ResetNode | NmtCommand::ResetCommunication => {
                 // Reset node / communication: back to defaults (node: the whole dictionary),
                 // boot-up, pre-operational; the drive is disabled.
                 if self.nodes[i].state == State::OperationEnabled {
                     self.fsa(i, Some(Command::DisableVoltage))?;
                 }
                 let m = *self.core.motor();
-                let keep_app = cs == 130;
+                let keep_app = cmd == NmtCommand::ResetCommunication;
                 self.nodes[i].reset(&m, keep_app);
                 self.boot_up(i, t);
                 self.rpdo_at[i] = None; // its deadline disarmed until its next RPDO
                 return Ok(());
             }
-            _ => return Ok(()),
         }
         if was_operational
             && self.nodes[i].nmt != Nmt::Operational
@@ -257,8 +237,7 @@ impl Cia402Plant {
     }
 
     fn boot_up(&mut self, i: usize, t: f64) {
-        let id = self.nodes[i].id;
-        self.queue(CanFrame::new(0x700 + id as u32, &[0]).expect("1 byte"), t);
+        self.queue(nmt::heartbeat(self.nodes[i].id, Nmt::BootUp), t);
         self.nodes[i].nmt = Nmt::PreOperational;
         self.nodes[i].next_hb = t + self.nodes[i].heartbeat_ms as f64 * 1e-3;
     }
@@ -269,40 +248,18 @@ impl Cia402Plant {
             return Ok(()); // no SDO in Stopped
         }
         self.stats.sdo_requests += 1;
-        let resp = match Request::decode(data) {
-            Ok(Request::Upload { at }) => match self.nodes[i].read(at, &self.core, &self.counts) {
-                Ok(value) => Response::Uploaded { at, value },
-                Err(code) => Response::Abort { at, code },
-            },
-            Ok(Request::Download { at, value }) => {
-                match self.nodes[i].write(at, value) {
-                    Ok(effect) => {
-                        if let Some(cw) = effect.controlword.filter(|_| !self.nodes[i].deaf) {
-                            let prev = self.nodes[i].controlword_prev;
-                            self.nodes[i].controlword_prev = cw;
-                            self.fsa(i, Command::from_controlword(cw, prev))?;
-                        }
-                        if at.index == 0x1017 {
-                            // A new heartbeat time counts from now.
-                            let n = &mut self.nodes[i];
-                            n.next_hb = t + n.heartbeat_ms as f64 * 1e-3;
-                        }
-                        Response::Downloaded { at }
-                    }
-                    Err(code) => Response::Abort { at, code },
-                }
-            }
-            Ok(Request::Abort { .. }) => return Ok(()),
-            Err(_) => Response::Abort {
-                at: sdo::Address {
-                    index: u16::from_le_bytes([
-                        data.get(1).copied().unwrap_or(0),
-                        data.get(2).copied().unwrap_or(0),
-                    ]),
-                    sub: data.get(3).copied().unwrap_or(0),
-                },
-                code: AbortCode::COMMAND,
-            },
+        let mut server = NodeServer {
+            plant: self,
+            i,
+            t,
+            failed: None,
+        };
+        let resp = sdo::serve(&mut server, data);
+        if let Some(e) = server.failed {
+            return Err(e);
+        }
+        let Some(resp) = resp else {
+            return Ok(()); // the client aborted: no answer
         };
         if matches!(resp, Response::Abort { .. }) {
             self.stats.sdo_aborts += 1;
@@ -348,7 +305,7 @@ impl Cia402Plant {
     fn rpdo(&mut self, id: u16, data: &[u8]) {
         let t = self.core.time();
         for (n, at) in self.nodes.iter_mut().zip(&mut self.rpdo_at) {
-            if n.nmt == Nmt::Operational && n.rpdo_valid() && n.rpdo_cob() == id {
+            if n.nmt == Nmt::Operational && n.rpdo.valid() && n.rpdo.can_id() == id {
                 if n.take_rpdo(data) {
                     self.stats.rpdos += 1;
                     *at = Some(t);
@@ -404,12 +361,47 @@ impl Cia402Plant {
         let i = fb.node() as usize - 1;
         self.counts[i] = self.unwrap[i].update(fb.encoder_counts() as u64);
         let n = &mut self.nodes[i];
-        if n.nmt != Nmt::Operational || !n.tpdo_valid() || !n.tpdo_due() {
+        if n.nmt != Nmt::Operational || !n.tpdo.valid() || !n.tpdo_due() {
             return;
         }
         if let Some(frame) = n.tpdo(self.counts[i], &self.core) {
             out.push(frame);
         }
+    }
+}
+
+/// Node `i`'s dictionary as the SDO server reaches it: an upload reads it, a download
+/// writes it and hands a controlword to the state machine (unless the node is deaf) and
+/// restarts the heartbeat's count. A plant error on the way is kept for the caller.
+struct NodeServer<'a> {
+    plant: &'a mut Cia402Plant,
+    i: usize,
+    t: f64,
+    failed: Option<PlantError>,
+}
+
+impl ObjectServer for NodeServer<'_> {
+    fn upload(&mut self, at: Address) -> Result<Value, AbortCode> {
+        let p = &*self.plant;
+        p.nodes[self.i].read(at, &p.core, &p.counts)
+    }
+
+    fn download(&mut self, at: Address, value: Value) -> Result<(), AbortCode> {
+        let (p, i) = (&mut *self.plant, self.i);
+        let effect = p.nodes[i].write(at, value)?;
+        if let Some(cw) = effect.controlword.filter(|_| !p.nodes[i].deaf) {
+            let prev = p.nodes[i].controlword_prev;
+            p.nodes[i].controlword_prev = cw;
+            if let Err(e) = p.fsa(i, Command::from_controlword(cw, prev)) {
+                self.failed = Some(e);
+            }
+        }
+        if at.index == 0x1017 {
+            // A new heartbeat time counts from now.
+            let n = &mut p.nodes[i];
+            n.next_hb = self.t + n.heartbeat_ms as f64 * 1e-3;
+        }
+        Ok(())
     }
 }
 
@@ -453,10 +445,10 @@ impl Emulation for Cia402Plant {
             return Ok(id == 0x080);
         }
         let sync = match id {
-            0x000 if d.len() == 2 => {
+            nmt::COMMAND_ID => {
                 for i in 0..4 {
-                    if d[1] == 0 || d[1] == self.nodes[i].id {
-                        self.nmt(i, d[0])?;
+                    if let Some(cmd) = nmt::command_for(d, self.nodes[i].id) {
+                        self.nmt(i, cmd)?;
                     }
                 }
                 false
@@ -495,15 +487,12 @@ impl Emulation for Cia402Plant {
         for i in 0..4 {
             while self.nodes[i].heartbeat_ms > 0 && self.nodes[i].next_hb <= t_end + 1e-12 {
                 let n = &mut self.nodes[i];
-                let (id, state, due) = (n.id, n.nmt as u8, n.next_hb);
+                let (id, state, due) = (n.id, n.nmt, n.next_hb);
                 n.next_hb += n.heartbeat_ms as f64 * 1e-3;
                 if self.core.heartbeat_lost(i, due) {
                     continue;
                 }
-                self.queue(
-                    CanFrame::new(0x700 + id as u32, &[state]).expect("1 byte"),
-                    due,
-                );
+                self.queue(nmt::heartbeat(id, state), due);
             }
         }
         Ok(())

@@ -1,8 +1,13 @@
 //! The object dictionary of an emulated CiA 402 node: one table ([`OBJECTS`]) that the SDO
 //! server serves and that `plantsim/cia402.eds` is generated from ([`eds`]; a test keeps the
-//! file equal to it), and the state behind it ([`Node`]).
+//! file equal to it), and the state behind it ([`Node`]). The dictionary's machinery (entry
+//! lookup, access, PDO parameter checks, the EDS) is quartet-canopen's; what is here is this
+//! drive's objects and what they mean.
 
 use quartet_canopen::ds402::{sw, State};
+use quartet_canopen::eds::{self as eds_file, Device};
+use quartet_canopen::od::{self, Access, DataType, Entry, PdoMapping};
+use quartet_canopen::pdo::{self, Direction, Pdo};
 use quartet_canopen::sdo::{AbortCode, Address, Value};
 use quartet_dbc::CanFrame;
 
@@ -10,98 +15,21 @@ use super::Nmt;
 use crate::core::PlantCore;
 use crate::drive::MotorParams;
 
-/// CANopen data types (CiA 301 table 44).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Type {
-    /// INTEGER8.
-    I8 = 0x0002,
-    /// INTEGER16.
-    I16 = 0x0003,
-    /// INTEGER32.
-    I32 = 0x0004,
-    /// UNSIGNED8.
-    U8 = 0x0005,
-    /// UNSIGNED16.
-    U16 = 0x0006,
-    /// UNSIGNED32.
-    U32 = 0x0007,
-}
-
-impl Type {
-    /// Size in bytes.
-    pub fn size(self) -> u8 {
-        match self {
-            Type::I8 | Type::U8 => 1,
-            Type::I16 | Type::U16 => 2,
-            Type::I32 | Type::U32 => 4,
-        }
-    }
-}
-
-/// Access of an entry.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Access {
-    /// Read only (changes: statusword, position).
-    Ro,
-    /// Read and write.
-    Rw,
-    /// Constant.
-    Const,
-}
-
-/// PDO mapping of an entry.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Map {
-    /// Not mappable.
-    No,
-    /// Into an RPDO.
-    Rx,
-    /// Into a TPDO.
-    Tx,
-}
-
-/// One entry of the dictionary.
-#[derive(Clone, Copy, Debug)]
-pub struct Entry {
-    /// Index.
-    pub index: u16,
-    /// Sub-index.
-    pub sub: u8,
-    /// The object's name (for a sub-index of a record, the entry's).
-    pub name: &'static str,
-    /// Data type.
-    pub ty: Type,
-    /// Access.
-    pub access: Access,
-    /// PDO mapping.
-    pub map: Map,
-    /// Default value as the EDS writes it (may use `$NODEID`).
-    pub default: &'static str,
-}
-
 const fn e(
     index: u16,
     sub: u8,
     name: &'static str,
-    ty: Type,
+    ty: DataType,
     access: Access,
-    map: Map,
+    map: PdoMapping,
     default: &'static str,
 ) -> Entry {
-    Entry {
-        index,
-        sub,
-        name,
-        ty,
-        access,
-        map,
-        default,
-    }
+    Entry::new(index, sub, name, ty, access, map, default)
 }
 
 use Access::{Const, Ro, Rw};
-use Map::{No, Rx, Tx};
-use Type::*;
+use DataType::*;
+use PdoMapping::{No, Rx, Tx};
 
 /// Records (objects with sub-indices) and their names.
 pub const RECORDS: [(u16, &str); 7] = [
@@ -196,45 +124,7 @@ pub const OBJECTS: &[Entry] = &[
 
 /// The entry at `at`, or the abort code that says why there is none.
 pub fn entry(at: Address) -> Result<&'static Entry, AbortCode> {
-    let mut object = false;
-    for e in OBJECTS {
-        if e.index == at.index {
-            object = true;
-            if e.sub == at.sub {
-                return Ok(e);
-            }
-        }
-    }
-    Err(if object {
-        AbortCode::NO_SUB
-    } else {
-        AbortCode::NO_OBJECT
-    })
-}
-
-/// Dummy entries a PDO may map (CiA 301 §7.4.7.1: data type indices).
-fn dummy_bits(index: u16) -> Option<u8> {
-    match index {
-        0x0002 | 0x0005 => Some(8),
-        0x0003 | 0x0006 => Some(16),
-        0x0004 | 0x0007 => Some(32),
-        _ => None,
-    }
-}
-
-/// A PDO's parameters.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Pdo {
-    /// COB-ID (bit 31: not valid).
-    pub cob: u32,
-    /// Transmission type.
-    pub ttype: u8,
-    /// RPDO event timer (ms; 0 = off).
-    pub event_timer_ms: u16,
-    /// Mapping entries (index << 16 | sub << 8 | bits).
-    pub map: [u32; 4],
-    /// Entries in use.
-    pub n: u8,
+    od::entry(OBJECTS, at)
 }
 
 /// One node's state and dictionary values.
@@ -287,24 +177,9 @@ pub struct Effect {
     pub controlword: Option<u16>,
 }
 
-fn parse_default(text: &str, id: u8) -> i64 {
-    let (base, plus) = match text.strip_prefix("$NODEID") {
-        Some(rest) => (id as i64, rest.strip_prefix('+').unwrap_or("")),
-        None => (0, text),
-    };
-    if plus.is_empty() {
-        return base;
-    }
-    let v = match plus.strip_prefix("0x") {
-        Some(h) => i64::from_str_radix(h, 16).expect("hex default"),
-        None => plus.parse().expect("decimal default"),
-    };
-    base + v
-}
-
 fn default_of(index: u16, sub: u8, id: u8) -> i64 {
     let e = entry(Address { index, sub }).expect("in the table");
-    parse_default(e.default, id)
+    od::parse_default(e.default, id).expect("the table's defaults are numbers")
 }
 
 impl Node {
@@ -323,20 +198,8 @@ impl Node {
             last_error: 0,
             target_torque: 0,
             max_torque: 3000,
-            rpdo: Pdo {
-                cob: 0,
-                ttype: 0,
-                event_timer_ms: 0,
-                map: [0; 4],
-                n: 0,
-            },
-            tpdo: Pdo {
-                cob: 0,
-                ttype: 0,
-                event_timer_ms: 0,
-                map: [0; 4],
-                n: 0,
-            },
+            rpdo: Pdo::disabled(Direction::Rx),
+            tpdo: Pdo::disabled(Direction::Tx),
             syncs: 0,
             interpolation: (1, -3),
             rated_torque_mnm: 0,
@@ -355,6 +218,7 @@ impl Node {
         self.heartbeat_ms = d(0x1017, 0) as u16;
         self.error_register = 0;
         self.rpdo = Pdo {
+            dir: Direction::Rx,
             cob: d(0x1400, 1) as u32,
             ttype: d(0x1400, 2) as u8,
             event_timer_ms: d(0x1400, 5) as u16,
@@ -362,6 +226,7 @@ impl Node {
             n: d(0x1600, 0) as u8,
         };
         self.tpdo = Pdo {
+            dir: Direction::Tx,
             cob: d(0x1800, 1) as u32,
             ttype: d(0x1800, 2) as u8,
             event_timer_ms: 0,
@@ -401,21 +266,6 @@ impl Node {
         self.state.statusword_bits() | sw::REMOTE | following
     }
 
-    /// The RPDO is valid (COB-ID bit 31 clear).
-    pub fn rpdo_valid(&self) -> bool {
-        self.rpdo.cob & 0x8000_0000 == 0
-    }
-
-    /// The RPDO's COB-ID.
-    pub fn rpdo_cob(&self) -> u16 {
-        (self.rpdo.cob & 0x7FF) as u16
-    }
-
-    /// The TPDO is valid.
-    pub fn tpdo_valid(&self) -> bool {
-        self.tpdo.cob & 0x8000_0000 == 0
-    }
-
     /// Counts a SYNC for the TPDO's transmission type; true when it is due.
     pub fn tpdo_due(&mut self) -> bool {
         self.syncs = self.syncs.saturating_add(1);
@@ -431,35 +281,22 @@ impl Node {
     /// An RPDO shorter than its mapping is not processed (false; counted by the caller). No
     /// EMCY 0x8210 is sent for it (optional in CiA 301): at 1 kHz it would be a flood.
     pub fn take_rpdo(&mut self, data: &[u8]) -> bool {
-        let mut bit = 0usize;
         let mut torque = None;
-        for m in &self.rpdo.map[..self.rpdo.n as usize] {
-            let bits = (m & 0xFF) as usize;
-            if data.len() * 8 < bit + bits {
-                return false;
-            }
+        let taken = self.rpdo.unpack(data, |m, raw| {
             if m >> 16 == 0x6071 {
-                torque = Some(i16::from_le_bytes([data[bit / 8], data[bit / 8 + 1]]));
+                torque = Some(raw as u16 as i16);
             }
-            bit += bits;
-        }
+        });
         if let Some(t) = torque {
             self.target_torque = t;
         }
-        true
+        taken
     }
 
     /// The TPDO frame with the mapped values now.
     pub fn tpdo(&self, counts: i64, core: &PlantCore) -> Option<CanFrame> {
-        let mut data = [0u8; 8];
-        let mut at = 0usize;
-        for m in &self.tpdo.map[..self.tpdo.n as usize] {
-            let v = self.value(m >> 16, core, counts)?;
-            let n = ((m & 0xFF) / 8) as usize;
-            data[at..at + n].copy_from_slice(&v.to_le_bytes()[..n]);
-            at += n;
-        }
-        CanFrame::new(self.tpdo.cob & 0x7FF, &data[..at]).ok()
+        let (data, len) = self.tpdo.pack(|m| self.value(m >> 16, core, counts))?;
+        CanFrame::new(self.tpdo.cob & 0x7FF, &data[..len]).ok()
     }
 
     /// A process value (statusword, position, torque, mode) as raw bits.
@@ -485,6 +322,7 @@ impl Node {
         counts: &[i64; 4],
     ) -> Result<Value, AbortCode> {
         let e = entry(at)?;
+        od::check_upload(e)?;
         if let Some(&(_, v)) = self.misreports.iter().find(|(a, _)| *a == at) {
             return Ok(Value::new(v, e.ty.size()));
         }
@@ -513,33 +351,32 @@ impl Node {
             (0x6041 | 0x6061 | 0x6064 | 0x6077, 0) => self
                 .value(at.index as u32, core, counts[self.drive])
                 .expect("process value"),
-            _ => parse_default(e.default, self.id) as u32,
+            _ => od::parse_default(e.default, self.id).expect("the table's defaults are numbers")
+                as u32,
         };
         Ok(Value::new(v, e.ty.size()))
     }
 
     /// SDO download.
     pub fn write(&mut self, at: Address, v: Value) -> Result<Effect, AbortCode> {
-        let e = entry(at)?;
-        if e.access != Access::Rw {
-            return Err(AbortCode::READ_ONLY);
-        }
-        if v.len() != e.ty.size() {
-            return Err(AbortCode::LENGTH);
-        }
+        od::check_download(entry(at)?, v)?;
         let u = v.as_u32();
         let mut effect = Effect::default();
         match (at.index, at.sub) {
             (0x1017, 0) => self.heartbeat_ms = u as u16,
-            (0x1400, 1) => self.rpdo.cob = check_cob(self.rpdo.cob, u)?,
-            (0x1400, 2) => self.rpdo.ttype = check_ttype(u, Map::Rx)?,
+            (0x1400, 1) => self.rpdo.cob = pdo::check_cob(self.rpdo.cob, u)?,
+            (0x1400, 2) => self.rpdo.ttype = pdo::check_ttype(u, Direction::Rx)?,
             (0x1400, 5) => self.rpdo.event_timer_ms = u as u16,
-            (0x1600, 0) => self.rpdo.n = check_count(&self.rpdo, u)?,
-            (0x1600, s) => self.rpdo.map[s as usize - 1] = check_entry(&self.rpdo, u, Map::Rx)?,
-            (0x1800, 1) => self.tpdo.cob = check_cob(self.tpdo.cob, u)?,
-            (0x1800, 2) => self.tpdo.ttype = check_ttype(u, Map::Tx)?,
-            (0x1A00, 0) => self.tpdo.n = check_count(&self.tpdo, u)?,
-            (0x1A00, s) => self.tpdo.map[s as usize - 1] = check_entry(&self.tpdo, u, Map::Tx)?,
+            (0x1600, 0) => self.rpdo.n = pdo::check_count(&self.rpdo, u)?,
+            (0x1600, s) => {
+                self.rpdo.map[s as usize - 1] = pdo::check_entry(OBJECTS, &self.rpdo, u)?
+            }
+            (0x1800, 1) => self.tpdo.cob = pdo::check_cob(self.tpdo.cob, u)?,
+            (0x1800, 2) => self.tpdo.ttype = pdo::check_ttype(u, Direction::Tx)?,
+            (0x1A00, 0) => self.tpdo.n = pdo::check_count(&self.tpdo, u)?,
+            (0x1A00, s) => {
+                self.tpdo.map[s as usize - 1] = pdo::check_entry(OBJECTS, &self.tpdo, u)?
+            }
             (0x6040, 0) => effect.controlword = Some(u as u16),
             (0x6060, 0) => {
                 // Cyclic synchronous torque only.
@@ -563,158 +400,20 @@ impl Node {
     }
 }
 
-/// A COB-ID write: while the PDO is valid only bit 31 may change (CiA 301 §7.5.2.35).
-/// The CAN-IDs CiA 301 (7.3.5, restricted CAN-IDs) keeps from any configurable
-/// communication object: NMT, SYNC/EMCY and TIME neighbours, the SDO and NMT error control
-/// ranges. A PDO there could speak for another node (a boot-up for node 20 from node 30).
-pub fn restricted_can_id(id: u32) -> bool {
-    matches!(
-        id,
-        0x000
-            | 0x001..=0x07F
-            | 0x101..=0x180
-            | 0x581..=0x5FF
-            | 0x601..=0x67F
-            | 0x6E0..=0x6FF
-            | 0x701..=0x77F
-            | 0x780..=0x7FF
-    )
-}
-
-fn check_cob(old: u32, new: u32) -> Result<u32, AbortCode> {
-    let valid = old & 0x8000_0000 == 0;
-    if new & 0x2000_0000 != 0 || new & 0x1FFF_F800 != 0 {
-        return Err(AbortCode::INVALID_VALUE); // extended ids are not supported
-    }
-    if restricted_can_id(new & 0x7FF) {
-        return Err(AbortCode::INVALID_VALUE);
-    }
-    if valid && new & 0x8000_0000 == 0 && (new & 0x7FF) != (old & 0x7FF) {
-        return Err(AbortCode::INVALID_VALUE);
-    }
-    Ok(new & 0xC000_07FF)
-}
-
-/// A transmission type (0x1400:02, 0x1800:02): synchronous, every 1..=240 SYNCs; for the
-/// RPDO also 254 and 255 (event-driven, CiA 301 7.2.2.2.3: its own default), whose target
-/// the node, in cyclic synchronous torque, applies at the next SYNC as every target.
-/// Refused (0x06090030): 0 (acyclic synchronous), 241..=251 (reserved), 252/253 (RTR
-/// only), and an event-driven TPDO (not implemented: the nodes send theirs on SYNC).
-fn check_ttype(u: u32, dir: Map) -> Result<u8, AbortCode> {
-    match (u, dir) {
-        (1..=240, _) | (254 | 255, Map::Rx) => Ok(u as u8),
-        _ => Err(AbortCode::INVALID_VALUE),
-    }
-}
-
-/// Mapping entries may change only with the count at 0 (CiA 301 §7.5.2.36).
-fn check_entry(pdo: &Pdo, u: u32, dir: Map) -> Result<u32, AbortCode> {
-    if pdo.n != 0 {
-        return Err(AbortCode::DEVICE_STATE);
-    }
-    let (index, sub, bits) = ((u >> 16) as u16, ((u >> 8) & 0xFF) as u8, (u & 0xFF) as u8);
-    if u == 0 {
-        return Ok(0);
-    }
-    if dir == Map::Rx {
-        if let Some(b) = dummy_bits(index) {
-            return if b == bits && sub == 0 {
-                Ok(u)
-            } else {
-                Err(AbortCode::NOT_MAPPABLE)
-            };
-        }
-    }
-    let e = entry(Address { index, sub }).map_err(|_| AbortCode::NOT_MAPPABLE)?;
-    if e.map != dir || e.ty.size() * 8 != bits {
-        return Err(AbortCode::NOT_MAPPABLE);
-    }
-    Ok(u)
-}
-
-/// Setting the count validates the entries it covers and the PDO's length (64 bits).
-fn check_count(pdo: &Pdo, u: u32) -> Result<u8, AbortCode> {
-    if u as usize > pdo.map.len() {
-        return Err(AbortCode::TOO_HIGH);
-    }
-    if pdo.map[..u as usize].contains(&0) {
-        return Err(AbortCode::INCOMPATIBLE);
-    }
-    let bits: u32 = pdo.map[..u as usize].iter().map(|m| m & 0xFF).sum();
-    if bits > 64 {
-        return Err(AbortCode::PDO_TOO_LONG);
-    }
-    Ok(u as u8)
-}
-
 /// The EDS (CiA 306) of the dictionary, as `plantsim/cia402.eds` holds it.
 pub fn eds() -> String {
-    use std::fmt::Write;
-    let mut o = String::new();
-    let _ = write!(
-        o,
-        "; Generated from plantsim/src/cia402/od.rs (a test keeps them equal).\n\
-         [FileInfo]\nFileName=cia402.eds\nFileVersion=1\nFileRevision=0\nEDSVersion=4.0\n\
-         Description=quartet-plantsim: an emulated CiA 402 servo drive (CST)\n\
-         CreatedBy=quartet\n\n\
-         [DeviceInfo]\nVendorName=quartet\nVendorNumber=0\nProductName=quartet-plantsim CiA 402 drive\n\
-         ProductNumber=0x402\nRevisionNumber=0x10000\nOrderCode=\n\
-         BaudRate_10=0\nBaudRate_20=0\nBaudRate_50=0\nBaudRate_125=0\nBaudRate_250=0\n\
-         BaudRate_500=0\nBaudRate_800=0\nBaudRate_1000=1\nSimpleBootUpMaster=0\n\
-         SimpleBootUpSlave=1\nGranularity=8\nDynamicChannelsSupported=0\nGroupMessaging=0\n\
-         NrOfRXPDO=1\nNrOfTXPDO=1\nLSS_Supported=0\n\n\
-         [DummyUsage]\nDummy0001=0\nDummy0002=1\nDummy0003=1\nDummy0004=1\nDummy0005=1\n\
-         Dummy0006=1\nDummy0007=1\n\n"
-    );
-    let mut indices: Vec<u16> = OBJECTS.iter().map(|e| e.index).collect();
-    indices.dedup();
-    let mandatory = [0x1000u16, 0x1001, 0x1018];
-    let optional: Vec<u16> = indices
-        .iter()
-        .copied()
-        .filter(|i| !mandatory.contains(i))
-        .collect();
-    let list = |o: &mut String, name: &str, v: &[u16]| {
-        let _ = writeln!(o, "[{name}]\nSupportedObjects={}", v.len());
-        for (k, i) in v.iter().enumerate() {
-            let _ = writeln!(o, "{}=0x{i:04X}", k + 1);
-        }
-        let _ = writeln!(o);
-    };
-    list(&mut o, "MandatoryObjects", &mandatory);
-    list(&mut o, "OptionalObjects", &optional);
-    list(&mut o, "ManufacturerObjects", &[]);
-    let var = |o: &mut String, section: &str, e: &Entry| {
-        let access = match e.access {
-            Access::Ro => "ro",
-            Access::Rw => "rw",
-            Access::Const => "const",
-        };
-        let _ = writeln!(
-            o,
-            "[{section}]\nParameterName={}\nObjectType=0x7\nDataType=0x{:04X}\nAccessType={access}\n\
-             DefaultValue={}\nPDOMapping={}\n",
-            e.name,
-            e.ty as u16,
-            e.default,
-            (e.map != Map::No) as u8
-        );
-    };
-    for i in indices {
-        let subs: Vec<&Entry> = OBJECTS.iter().filter(|e| e.index == i).collect();
-        match RECORDS.iter().find(|r| r.0 == i) {
-            Some((_, name)) => {
-                let _ = writeln!(
-                    o,
-                    "[{i:04X}]\nParameterName={name}\nObjectType=0x9\nSubNumber={}\n",
-                    subs.len()
-                );
-                for e in subs {
-                    var(&mut o, &format!("{i:04X}sub{:X}", e.sub), e);
-                }
-            }
-            None => var(&mut o, &format!("{i:04X}"), subs[0]),
-        }
-    }
-    o
+    eds_file::write(&Device {
+        comment: "Generated from plantsim/src/cia402/od.rs (a test keeps them equal).",
+        file_name: "cia402.eds",
+        description: "quartet-plantsim: an emulated CiA 402 servo drive (CST)",
+        vendor_name: "quartet",
+        vendor_number: 0,
+        product_name: "quartet-plantsim CiA 402 drive",
+        product_number: 0x402,
+        revision_number: 0x10000,
+        baud_kbit: 1000,
+        pdos: (1, 1),
+        records: &RECORDS,
+        objects: OBJECTS,
+    })
 }

@@ -5,9 +5,10 @@ use quartet_canopen::sdo::{AbortCode, Address, Request, Response, Value};
 use quartet_dbc::CanFrame;
 use quartet_model::Description;
 
-use super::od::{self, Access, OBJECTS};
+use super::od::{self, OBJECTS};
 use super::*;
 use crate::faults::FaultPlan;
+use quartet_canopen::od::Access;
 
 fn plant(ids: [u8; 4]) -> (Cia402Plant, Vec<CanFrame>) {
     plant_with(ids, FaultPlan::default())
@@ -376,6 +377,35 @@ fn the_eds_in_the_repository_is_the_dictionary() {
 }
 
 #[test]
+fn the_eds_reads_back_as_the_dictionary_with_quartet_canopen() {
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("cia402.eds"),
+    )
+    .unwrap();
+    let eds = quartet_canopen::eds::parse(&text).unwrap();
+    assert_eq!(eds.product_name, "quartet-plantsim CiA 402 drive");
+    assert_eq!(eds.entries.len(), OBJECTS.len());
+    for (got, want) in eds.entries.iter().zip(OBJECTS) {
+        assert_eq!(
+            (got.index, got.sub, got.name.as_str(), got.ty, got.access),
+            (want.index, want.sub, want.name, Some(want.ty), want.access)
+        );
+        assert_eq!(got.default, want.default, "{:04X}:{}", want.index, want.sub);
+        assert_eq!(
+            got.pdo_mapping,
+            want.map != quartet_canopen::od::PdoMapping::No
+        );
+    }
+    let records: Vec<u16> = eds.records.iter().map(|r| r.0).collect();
+    assert_eq!(records, od::RECORDS.map(|r| r.0));
+    // And it has every object the daemon's start-up uses, as the start-up uses it.
+    assert_eq!(
+        quartet_canopen::master::eds_shortfalls(&eds),
+        Vec::<String>::new()
+    );
+}
+
+#[test]
 fn node_ids_are_checked() {
     let core = || {
         PlantCore::new(
@@ -665,18 +695,6 @@ fn quick_stop_active_is_a_state_of_its_own_with_its_ways_out() {
     write(&mut p, 2, 0x6040, 0, Value::u16(0x0002)).unwrap();
     write(&mut p, 2, 0x6040, 0, Value::u16(0x0000)).unwrap(); // disable voltage (12)
     assert_eq!(sw(&mut p), 0x0240, "switch on disabled");
-}
-
-#[test]
-fn emcy_error_registers_name_the_class() {
-    use super::error_register_bits as bits;
-    assert_eq!(bits(0x8250), 0x11, "RPDO timeout: generic, communication");
-    assert_eq!(bits(0x8130), 0x11, "heartbeat: generic, communication");
-    assert_eq!(bits(0x2310), 0x03, "current");
-    assert_eq!(bits(0x3220), 0x05, "voltage");
-    assert_eq!(bits(0x4310), 0x09, "temperature");
-    assert_eq!(bits(0x8611), 0x01, "following error: generic only");
-    assert_eq!(bits(0x7305), 0x01);
 }
 
 #[test]

@@ -11,6 +11,7 @@
 
 use quartet_can::transport::Bus;
 use quartet_canopen::ds402::{self, Command, State};
+use quartet_canopen::nmt;
 use quartet_canopen::sdo::{self, Address, Request, Value};
 use quartet_dbc::{CanFrame, FaultCode};
 
@@ -284,7 +285,7 @@ impl DriveProfile for Cia402 {
                 }
                 // NMT pre-operational: the PDOs end; whatever a drive's communication error
                 // reaction (0x6007) is, no torque remains.
-                out.push(CanFrame::new(0x000, &[128, 0]).expect("2 bytes"));
+                out.push(nmt::command_frame(nmt::Command::EnterPreOperational, 0));
             }
         }
         out

@@ -8,7 +8,7 @@
 //! `quartet.Cycle`, with the frames that cycle took and sent, as in the file); events and
 //! the summary go out whole. Loopback only unless the caller allows another address.
 //!
-//! The server ([`server`]) is ours, on the protocol's published specification (ws-protocol
+//! The server (`server`) is ours, on the protocol's published specification (ws-protocol
 //! v1: `serverInfo`, `advertise`, `subscribe`/`unsubscribe`, binary message data), served
 //! under both its names, `foxglove.websocket.v1` and the SDK's `foxglove.sdk.v1`. It
 //! listens on the address asked and nowhere else (no inner port another local user could
