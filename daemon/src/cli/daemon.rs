@@ -62,6 +62,49 @@ pub(crate) fn check_record_path(
 }
 
 /// Wall-clock pacing, or lockstep waiting up to `wait_ms` for the drives' answers.
+/// What `run` and `demo` load for a session before the drives: the configuration's and the
+/// robot's texts, the trajectory, the operator's socket and live view.
+struct Session {
+    config_text: String,
+    robot_text: String,
+    traj: trajectory::Loaded,
+    socket: Option<PathBuf>,
+    live: Option<(std::net::SocketAddr, bool, f64)>,
+}
+
+/// The drives' profile and what they reported at start-up.
+type Drives = (Option<Box<dyn DriveProfile>>, String);
+
+impl Session {
+    /// The session's options (the one place they are built): with its pacing, how long,
+    /// the recording (path, replace), the progress line, and the drives.
+    fn options(
+        self,
+        pacing: Pacing,
+        duration_s: Option<f64>,
+        (record, record_replace): (Option<PathBuf>, bool),
+        progress: Option<Box<dyn quartet_runtime::session::ShowProgress>>,
+        (profile, drives_info): Drives,
+    ) -> SessionOptions {
+        SessionOptions {
+            pacing,
+            duration_s,
+            record,
+            record_replace,
+            progress,
+            config_text: self.config_text,
+            robot_text: self.robot_text,
+            profile,
+            drives_info,
+            trajectory: self.traj.traj,
+            trajectory_file: self.traj.file,
+            trajectory_name: self.traj.name,
+            socket: self.socket,
+            live: self.live,
+        }
+    }
+}
+
 fn pacing_for(lockstep: bool, wait_ms: u64) -> Pacing {
     if lockstep {
         Pacing::Lockstep {
@@ -151,7 +194,7 @@ fn drive_profile(
     cfg: &DaemonConfig,
     desc: &Description,
     bus: &mut dyn Bus,
-) -> std::result::Result<(Option<Box<dyn DriveProfile>>, String), ExitCode> {
+) -> std::result::Result<Drives, ExitCode> {
     if cfg.drives.profile == Profile::Quartet {
         return Ok((None, String::new()));
     }
@@ -270,22 +313,20 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         Ok(p) => p,
         Err(code) => return Ok(code),
     };
-    let opts = SessionOptions {
-        pacing,
-        duration_s: a.duration,
-        record: a.record.clone(),
-        record_replace: a.force,
-        progress: None,
+    let opts = Session {
         config_text: text,
         robot_text,
-        profile,
-        drives_info,
-        trajectory: traj.traj,
-        trajectory_file: traj.file,
-        trajectory_name: traj.name,
+        traj,
         socket,
         live: a.session.live(),
-    };
+    }
+    .options(
+        pacing,
+        a.duration,
+        (a.record.clone(), a.force),
+        None,
+        (profile, drives_info),
+    );
     let result = run_session(&cfg, &desc, Box::new(bus), opts, stop)?;
     finish(result, a.record.as_ref(), motion_s)
 }
@@ -427,22 +468,20 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
             return Ok(code);
         }
     };
-    let opts = SessionOptions {
-        pacing,
-        duration_s: duration,
-        record: a.record.clone(),
-        record_replace: a.force,
-        progress: Some(super::progress::ProgressLine::stderr()),
+    let opts = Session {
         config_text: text,
         robot_text,
-        profile,
-        drives_info,
-        trajectory: traj.traj,
-        trajectory_file: traj.file,
-        trajectory_name: traj.name,
+        traj,
         socket,
         live: a.session.live(),
-    };
+    }
+    .options(
+        pacing,
+        duration,
+        (a.record.clone(), a.force),
+        Some(super::progress::ProgressLine::stderr()),
+        (profile, drives_info),
+    );
     let t0 = std::time::Instant::now();
     let result = run_session(&cfg, &desc, Box::new(daemon_node), opts, stop);
     let wall = t0.elapsed().as_secs_f64();
