@@ -25,6 +25,22 @@ pub const SHARED_RPDO: u16 = 0x200;
 /// COB-ID of SYNC (CiA 301's default).
 pub const SYNC: u16 = 0x080;
 
+/// Four node ids (drives u1..u4), each 1..=127, all different; or what is wrong.
+pub fn check_node_ids(ids: &[u8]) -> Result<[u8; 4], String> {
+    let ids: [u8; 4] = ids
+        .try_into()
+        .map_err(|_| format!("four node ids (drives u1..u4), got {}", ids.len()))?;
+    for (i, id) in ids.iter().enumerate() {
+        if !(1..=127).contains(id) {
+            return Err(format!("node id {id} of drive {}: must be 1..=127", i + 1));
+        }
+        if ids[..i].contains(id) {
+            return Err(format!("node id {id} given twice"));
+        }
+    }
+    Ok(ids)
+}
+
 /// What the start-up needs to know.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StartupConfig {

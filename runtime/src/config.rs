@@ -523,7 +523,7 @@ impl DaemonConfig {
     fn validate_drives(&self) -> Result<(), ConfigError> {
         let d = &self.drives;
         check(
-            quartet_dbc::cia402::check_node_ids(&d.node_ids).is_ok(),
+            quartet_canopen::master::check_node_ids(&d.node_ids).is_ok(),
             "drives.node_ids",
             "must be four different node ids 1..=127",
             format!("{:?}", d.node_ids),

@@ -69,7 +69,7 @@ pub struct Cia402Plant {
     rpdo_at: [Option<f64>; 4],
 }
 
-pub use quartet_dbc::cia402::check_node_ids;
+pub use quartet_canopen::master::check_node_ids;
 
 impl Cia402Plant {
     /// Nodes `node_ids` (drive u1..u4, each 1..=127, distinct) in front of `core`.
