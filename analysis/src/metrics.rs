@@ -128,6 +128,8 @@ pub struct RunInfo {
     pub running_s: f64,
     /// State of the last cycle.
     pub final_state: String,
+    /// Which run it is (recorded, or derived for a recording from before 2026-12-24).
+    pub identity: quartet_record::RunIdentity,
 }
 
 /// Tracking error over running cycles.
@@ -427,6 +429,7 @@ pub fn compute(rec: &Recording, period_s: f64, truth: Option<TruthSummary>) -> M
             running_cycles: running.len() as u64,
             running_s: running.len() as f64 * period_s,
             final_state: last_state.into(),
+            identity: rec.identity.clone(),
         },
         tracking,
         drives,

@@ -45,6 +45,25 @@ fn tables(m: &Metrics) -> Vec<Table> {
         vec!["running time".into(), format!("{:.3} s", m.run.running_s)],
         vec!["final state".into(), m.run.final_state.clone()],
         vec![
+            "run id".into(),
+            match m.run.identity.derived {
+                true => format!(
+                    "{} (derived: the recording has none)",
+                    m.run.identity.run_id
+                ),
+                false => m.run.identity.run_id.clone(),
+            },
+        ],
+        vec![
+            "rig, host, kernel".into(),
+            format!(
+                "{}, {}, {}",
+                m.run.identity.rig, m.run.identity.host, m.run.identity.kernel
+            ),
+        ],
+        vec!["commit".into(), m.run.identity.commit.clone()],
+        vec!["started (UTC)".into(), m.run.identity.start_utc.clone()],
+        vec![
             "file".into(),
             if f.complete {
                 format!("complete, {} bytes, {} chunks", f.bytes, f.chunks)

@@ -8,12 +8,20 @@ use clap::{Parser, Subcommand};
 
 mod cli;
 
+/// `quartet --version`: Cargo's version and the git commit of the build.
+const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (commit ",
+    env!("QUARTET_GIT_COMMIT"),
+    ")"
+);
+
 /// quartet: four drives that cooperate instead of fighting.
 ///
 /// A hardware-in-the-loop bridge for a planar parallel robot with 3 degrees of freedom
 /// driven by 4 DC motors over CAN.
 #[derive(Parser)]
-#[command(name = "quartet", version, about, long_about = None, propagate_version = true)]
+#[command(name = "quartet", version = VERSION, about, long_about = None, propagate_version = true)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -49,6 +57,7 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    quartet_runtime::identity::set_build_commit(env!("QUARTET_GIT_COMMIT"));
     let result = match cli.command {
         Command::Dbc(cmd) => cli::dbc::run(cmd),
         Command::Experiment(args) => cli::experiment::run(args),

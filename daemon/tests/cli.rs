@@ -232,10 +232,20 @@ fn help_explains_the_subcommands() {
     for sub in ["busload", "decode", "encode", "list"] {
         assert!(out.contains(sub), "{out}");
     }
+    // The version and the commit the binary was built from (git's own word for HEAD).
+    let head = std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map_or("unknown".to_string(), |o| {
+            String::from_utf8_lossy(&o.stdout).trim().to_string()
+        });
     let o = quartet(&["--version"]);
     assert_eq!(
         stdout(&o).trim(),
-        format!("quartet {}", env!("CARGO_PKG_VERSION"))
+        format!("quartet {} (commit {head})", env!("CARGO_PKG_VERSION"))
     );
 }
 

@@ -84,7 +84,23 @@ fn the_per_topic_protobuf_recordings_replay_and_analyse_as_then() {
         let then: serde_json::Value =
             serde_json::from_slice(&std::fs::read(dir.join(format!("analysis-{c}.json"))).unwrap())
                 .unwrap();
-        assert_eq!(now, then, "{c}: quartet analyze --format json");
+        // Every figure of then, to the last bit (keys added since: checked below).
+        assert!(
+            printed_then(Some(&now), &then),
+            "{c}: quartet analyze --format json: then {then}, now {now}"
+        );
+        // A recording of before identities has one derived from its content.
+        let id = &now["run"]["identity"];
+        let sha = quartet_record::identity::sha256_hex(&std::fs::read(&rec).unwrap());
+        assert_eq!(id["derived"], true, "{c}: {id}");
+        assert_eq!(id["run_id"].as_str().unwrap()[..8], sha[..8], "{c}: {id}");
+        assert_eq!(id["rig"], "unknown", "{c}: {id}");
+        let profile = if c.starts_with("cia402") {
+            "cia402"
+        } else {
+            "quartet"
+        };
+        assert_eq!(id["profile"], profile, "{c}: {id}");
         let _ = std::fs::remove_dir_all(out);
     }
 }

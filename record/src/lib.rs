@@ -1,7 +1,8 @@
 //! What a quartet recording holds, in one place: the fixed-size records the control thread
 //! hands to the recorder ([`types`]), the lifecycle states and reasons they carry
 //! ([`state`]), the MCAP writer with its topics and schemas ([`writer`]), and the tolerant
-//! reader that `quartet analyze`, `quartet replay` and the tests use ([`read`]).
+//! reader that `quartet analyze`, `quartet replay` and the tests use ([`read`]), and which
+//! run a recording is ([`identity`]).
 //!
 //! Topics: `/control/state`, one `quartet.Cycle` a cycle with its drives, timing and frames
 //! (protobuf, `proto/quartet.proto`, [`proto`]); `/events` (`foxglove.Log`) and
@@ -11,6 +12,7 @@
 #![deny(missing_docs)]
 
 mod bounds;
+pub mod identity;
 pub mod messages;
 pub mod proto;
 pub mod read;
@@ -18,6 +20,7 @@ pub mod state;
 pub mod types;
 pub mod writer;
 
+pub use identity::RunIdentity;
 pub use state::{Reason, SafetyState};
 pub use types::{BridgeStats, CycleRecord, Dir, EventRecord, FrameRecord, Record, SummaryRecord};
 pub use writer::{realtime_offset_ns, Recorder, RecorderStats, RunInfo};

@@ -343,6 +343,9 @@ pub struct SessionSummary {
     pub state: String,
     /// Transmit-queue drops.
     pub tx_dropped: u64,
+    /// Which run this is (absent before 2026-12-24).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub identity: Option<Box<crate::RunIdentity>>,
 }
 
 /// One message of a topic written in JSON.
@@ -416,6 +419,7 @@ pub fn messages(r: &Record, epoch_offset_ns: i128, out: &mut impl FnMut(Topic, u
                 stalls: b.stalls,
                 state: m.state.name().to_string(),
                 tx_dropped: b.tx_dropped,
+                identity: None, // the recorder's to add
             };
             out(Topic::Summary, m.t_ns, Msg::Summary(v))
         }
@@ -561,7 +565,13 @@ mod tests {
             let props = schema["properties"].as_object().unwrap();
             let mut names: Vec<String> = props.keys().cloned().collect();
             names.sort();
-            assert_eq!(names, keys(sample), "{}", topic.name());
+            let mut want = keys(sample);
+            if topic == Topic::Summary {
+                // Added by the recorder, which knows the run (daemon/tests/identity.rs).
+                want.push("identity".into());
+                want.sort();
+            }
+            assert_eq!(names, want, "{}", topic.name());
             for (k, p) in props {
                 assert!(
                     p["description"].is_string(),

@@ -207,6 +207,9 @@ pub struct Recording {
     pub summary: Option<SessionSummary>,
     /// What was recovered.
     pub recovery: Recovery,
+    /// Which run it is: as recorded (since 2026-12-24), else derived from the file's
+    /// content hash and its metadata (`derived`).
+    pub identity: crate::RunIdentity,
 }
 
 impl Recording {
@@ -979,6 +982,10 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
             }
         }
     }
+    rec.identity = crate::RunIdentity::from_metadata(&rec.metadata).unwrap_or_else(|| {
+        let start = rec.cycles.first().map(|c| c.log_time_ns);
+        crate::RunIdentity::derive(&rec.metadata, &crate::identity::sha256_hex(buf), start)
+    });
     Ok(rec)
 }
 

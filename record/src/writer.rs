@@ -23,6 +23,7 @@ use mcap::{WriteOptions, Writer};
 
 use prost::Message as _;
 
+use crate::identity::RunIdentity;
 use crate::messages::{self, Topic};
 use crate::proto;
 use crate::types::{Dir, FrameRecord, Record};
@@ -86,6 +87,8 @@ pub struct RunInfo<'a> {
     /// The trajectory file the run followed, as (format `toml` | `csv`, text); `None`: the
     /// built-in Fig. 7 trajectory.
     pub trajectory: Option<(&'a str, &'a str)>,
+    /// Which run this is (into the metadata and the `/session/summary`).
+    pub identity: &'a RunIdentity,
 }
 
 /// A chunk is closed when its messages reach this many uncompressed bytes (or after 250 ms).
@@ -111,6 +114,8 @@ pub struct Recorder {
     /// The frames of the cycle under way, in the order it met them (bounded by
     /// [`PENDING_FRAMES`]).
     pending: Vec<FrameRecord>,
+    /// Which run this is, for the summary.
+    identity: RunIdentity,
 }
 
 impl Recorder {
@@ -152,6 +157,7 @@ impl Recorder {
             durable: 0,
             chunk_bytes: 0,
             pending: Vec::with_capacity(PENDING_FRAMES),
+            identity: run.identity.clone(),
         };
         // Every channel first (ids 1..=5; a reader of a file cut short knows the channels of
         // its first chunk).
@@ -204,6 +210,7 @@ impl Recorder {
             meta.insert("trajectory_format".to_string(), format.to_string());
             meta.insert("trajectory".to_string(), text.to_string());
         }
+        run.identity.write_metadata(&mut meta);
         r.w.write_metadata(&Metadata {
             name: "quartet".into(),
             metadata: meta,
@@ -305,7 +312,11 @@ impl Recorder {
     fn put_json(&mut self, r: &Record) -> Result<(), WriteError> {
         let mut result = Ok(());
         let epoch = self.epoch_offset_ns;
-        messages::messages(r, epoch, &mut |topic, t_ns, v| {
+        let mut identity = matches!(r, Record::Summary(_)).then(|| Box::new(self.identity.clone()));
+        messages::messages(r, epoch, &mut |topic, t_ns, mut v| {
+            if let messages::Msg::Summary(s) = &mut v {
+                s.identity = identity.take();
+            }
             if result.is_ok() {
                 result = self.channel(topic).and_then(|ch| self.put(ch, t_ns, &v));
             }

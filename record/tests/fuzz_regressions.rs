@@ -46,6 +46,7 @@ fn a_record_length_beyond_the_file_is_named_as_damage_not_as_a_length() {
             period_s: 1e-3,
             drives: "",
             trajectory: None,
+            identity: &quartet_record::RunIdentity::blank(),
         },
         false,
     )

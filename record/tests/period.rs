@@ -32,6 +32,7 @@ fn a_new_recording_says_its_period_exactly() {
         period_s: 0.0025,
         drives: "",
         trajectory: None,
+        identity: &quartet_record::RunIdentity::blank(),
     };
     let w = Recorder::create(&path, &run, false).unwrap();
     w.finish(0).unwrap();

@@ -24,6 +24,7 @@ const RUN: RunInfo = RunInfo {
     period_s: 1e-3,
     drives: "",
     trajectory: None,
+    identity: &quartet_record::RunIdentity::blank(),
 };
 
 /// Cycle k's frames as the loop records them: four answers received, one command sent.

@@ -7,6 +7,7 @@
 
 pub mod clock;
 pub mod histogram;
+pub mod host;
 pub mod sched;
 pub mod signal;
 pub mod timer;

@@ -352,6 +352,24 @@ pub struct DaemonConfig {
     pub operator: OperatorConfig,
     /// `[record]`
     pub record: RecordConfig,
+    /// `[rig]`
+    #[serde(skip_serializing_if = "RigConfig::is_default")]
+    pub rig: RigConfig,
+}
+
+/// `[rig]`: which rig this is, in every recording's identity.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RigConfig {
+    /// The rig's name: 1 to 64 of `A-Z a-z 0-9 . _ -` (it names a dataset's partition);
+    /// `None`: the host name.
+    pub name: Option<String>,
+}
+
+impl RigConfig {
+    fn is_default(&self) -> bool {
+        self.name.is_none()
+    }
 }
 
 /// What a run does when its recording fails (a full disk, an I/O error).
@@ -407,6 +425,7 @@ impl Default for DaemonConfig {
             approach: ApproachConfig::default(),
             operator: OperatorConfig::default(),
             record: RecordConfig::default(),
+            rig: RigConfig::default(),
         }
     }
 }
@@ -470,6 +489,7 @@ impl DaemonConfig {
     /// Checks every value, naming the key of the first that cannot work.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.validate_operator()?;
+        self.validate_rig()?;
         self.validate_approach()?;
         self.validate_drives()?;
         self.validate_loop()?;
@@ -486,6 +506,23 @@ impl DaemonConfig {
                 "operator.socket",
                 "must be a path of 1 to 107 bytes (what a Unix socket's address holds)",
                 format!("{sock:?}"),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// `[rig]`: a name that can stand in a path and a partition (`rig=NAME`).
+    fn validate_rig(&self) -> Result<(), ConfigError> {
+        if let Some(name) = &self.rig.name {
+            check(
+                (1..=64).contains(&name.len())
+                    && name
+                        .bytes()
+                        .all(|b| b.is_ascii_alphanumeric() || b"._-".contains(&b))
+                    && !name.starts_with('.'),
+                "rig.name",
+                "must be 1 to 64 of A-Z a-z 0-9 . _ - (not starting with a dot)",
+                format!("{name:?}"),
             )?;
         }
         Ok(())

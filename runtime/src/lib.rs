@@ -19,6 +19,7 @@ pub mod bridge;
 pub mod config;
 pub mod controllers;
 pub mod drive;
+pub mod identity;
 pub mod live;
 pub mod operator;
 pub mod recorder;

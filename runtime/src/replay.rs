@@ -370,15 +370,28 @@ fn replay_recorder(
     path: &Path,
     replace: bool,
 ) -> Result<Recorder, ReplayError> {
+    let effective = cfg.to_toml();
+    let robot_text = rec.metadata.get("robot").map_or("", |s| s.as_str());
+    let identity = crate::identity::new_identity(
+        cfg,
+        &crate::identity::Inputs {
+            config: &effective,
+            robot: robot_text,
+            trajectory: trajectory.map(|t| t.1),
+            trajectory_name: "fig7",
+        },
+        Some(rec.identity.run_id.clone()),
+    );
     let info = RunInfo {
         controller: cfg.controller.name(),
         config_text: "",
-        effective_config: &cfg.to_toml(),
-        robot_text: rec.metadata.get("robot").map_or("", |s| s.as_str()),
+        effective_config: &effective,
+        robot_text,
         torque_per_amp: Robot::nominal(desc).drive.torque_per_amp(),
         period_s: cfg.period_s(),
         drives: rec.metadata.get("drives").map_or("", |s| s.as_str()),
         trajectory,
+        identity: &identity,
     };
     Ok(Recorder::create(path, &info, replace)?)
 }

@@ -319,18 +319,39 @@ fn recording(
     let Some(p) = &opts.record else {
         return Ok(None);
     };
+    let effective = cfg.to_toml();
+    let recorded_config = match opts.config_text.as_str() {
+        "" => effective.as_str(),
+        text => text,
+    };
+    let trajectory = opts
+        .trajectory_file
+        .as_ref()
+        .map(|(f, text)| (f.name(), text.as_str()));
+    let identity = crate::identity::new_identity(
+        cfg,
+        &crate::identity::Inputs {
+            config: recorded_config,
+            robot: &opts.robot_text,
+            trajectory: trajectory.map(|t| t.1),
+            trajectory_name: if opts.trajectory.is_here() {
+                "hold"
+            } else {
+                "fig7"
+            },
+        },
+        None,
+    );
     let info = RunInfo {
         controller: cfg.controller.name(),
         config_text: &opts.config_text,
-        effective_config: &cfg.to_toml(),
+        effective_config: &effective,
         robot_text: &opts.robot_text,
         torque_per_amp,
         period_s: cfg.period_s(),
         drives: &opts.drives_info,
-        trajectory: opts
-            .trajectory_file
-            .as_ref()
-            .map(|(f, text)| (f.name(), text.as_str())),
+        trajectory,
+        identity: &identity,
     };
     Ok(Some(Recorder::create(p, &info, opts.record_replace)?))
 }

@@ -63,6 +63,20 @@ def main():
         period_us = tomllib.loads(q.get("effective_config", "")).get("loop", {}).get("period_us", 1000)
         check(float(q.get("loop_period_s", "nan")) == period_us * 1e-6,
               f"metadata loop_period_s {q.get('loop_period_s')} = [loop] period_us {period_us} µs")
+        # Which run it is: a UUID v7 run id (its first 48 bits the start in ms), the host,
+        # kernel and hashes of what it ran with, as python's own libraries compute them.
+        import hashlib, os, uuid, datetime
+        run_id = q.get("run_id", "")
+        check(run_id and uuid.UUID(run_id).version == 7, f"metadata run_id {run_id!r} is a UUID v7")
+        start = datetime.datetime.fromisoformat(q.get("start_utc", "1970-01-01T00:00:00Z").replace("Z", "+00:00"))
+        check(run_id and abs(int(run_id.replace("-", "")[:12], 16) - start.timestamp() * 1000) < 1,
+              f"run_id's time = start_utc {q.get('start_utc')}")
+        check(q.get("host") == os.uname().nodename and q.get("kernel") == os.uname().release,
+              f"host {q.get('host')!r}, kernel {q.get('kernel')!r}")
+        check(q.get("robot_sha256") == hashlib.sha256(q.get("robot", "").encode()).hexdigest(), "robot_sha256")
+        check(q.get("config_sha256") == hashlib.sha256(q.get("config", "").encode()).hexdigest(), "config_sha256")
+        for key in ("rig", "commit", "trajectory_sha256", "profile"):
+            check(bool(q.get(key)), f"metadata has {key}")
         schemas = reader.get_summary().schemas
         registered = {c.topic: (schemas[c.schema_id], c.message_encoding)
                       for c in reader.get_summary().channels.values()}
@@ -99,6 +113,7 @@ def main():
     check(set(counts) == TOPICS, f"topics {sorted(counts)}")
     check(counts["/session/summary"] == 1 and summary.get("state") == "stopped"
           and summary.get("cycles") == counts["/control/state"], f"one session summary: {summary}")
+    check(summary.get("identity", {}).get("run_id") == run_id, "the summary's identity is the metadata's")
     n = counts["/control/state"]
     check(n > 100 and counts["/loop/timing"] == n and counts["/drive/feedback"] == n, f"one record per cycle: {dict(counts)}")
     check(counts["/can/tx"] >= n, "a command frame per cycle")

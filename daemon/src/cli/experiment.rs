@@ -198,17 +198,29 @@ fn record(
         None => quartet_model::description::DEFAULT_TOML.to_string(),
     };
     let kt = quartet_model::Robot::nominal(desc).drive.torque_per_amp();
+    let effective = cfg.to_toml();
+    let identity = quartet_runtime::identity::new_identity(
+        &cfg,
+        &quartet_runtime::identity::Inputs {
+            config: &effective,
+            robot: &robot_text,
+            trajectory: None,
+            trajectory_name: "fig7",
+        },
+        None,
+    );
     let mut w = Recorder::create(
         path,
         &RunInfo {
             controller: cfg.controller.name(),
             config_text: "",
-            effective_config: &cfg.to_toml(),
+            effective_config: &effective,
             robot_text: &robot_text,
             torque_per_amp: kt,
             period_s: quartet_experiments::PERIOD_S,
             drives: "",
             trajectory: None,
+            identity: &identity,
         },
         false,
     )?;
