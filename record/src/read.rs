@@ -761,6 +761,13 @@ enum BadMessage {
 /// Reads a recording, memory-mapped: the file's pages stay in the page cache instead of a
 /// copy on the heap (an hour at 1 kHz is 2.3 GB).
 pub fn read(path: &Path, opts: ReadOptions) -> Result<Recording, ReadError> {
+    let map = map(path)?;
+    read_bytes(path, map.as_deref().unwrap_or(&[]), opts)
+}
+
+/// The recording at `path` mapped read-only; `None` for an empty file (which cannot be
+/// mapped; the reader says what is wrong with it).
+fn map(path: &Path) -> Result<Option<memmap2::Mmap>, ReadError> {
     let io = |cause| ReadError::Io {
         path: path.to_path_buf(),
         cause,
@@ -787,23 +794,50 @@ pub fn read(path: &Path, opts: ReadOptions) -> Result<Recording, ReadError> {
         Err(e) => return Err(io(std::io::Error::other(e.to_string()))),
     };
     if len == 0 {
-        // An empty file cannot be mapped (read_bytes says what is wrong with it).
-        return read_bytes(path, &[], opts);
+        return Ok(None);
     }
-    // SAFETY: the map is read-only and lives for this call. Recordings are never modified
-    // in place (the recorder only appends, replay and analyze write new files); a file
-    // still being appended to is read up to the length it had when mapped. Truncating it
-    // from another process while it is read would fault this process (SIGBUS), which no
-    // quartet tool does.
+    // SAFETY: the map is read-only and lives as long as the caller's read. Recordings are
+    // never modified in place (the recorder only appends, replay and analyze write new
+    // files); a file still being appended to is read up to the length it had when mapped.
+    // Truncating it from another process while it is read would fault this process
+    // (SIGBUS), which no quartet tool does.
     let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|cause| ReadError::Map {
         path: path.to_path_buf(),
         cause,
     })?;
-    read_bytes(path, &map, opts)
+    Ok(Some(map))
 }
 
-/// Reads a recording from memory.
-pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recording, ReadError> {
+/// A recording's file after its first pass: the metadata, the channels, the chunks still
+/// compressed (borrowed from the file), and what the top level says of the file's state.
+struct Prepared<'a> {
+    rec: Recording,
+    chunks: Vec<(mcap::records::ChunkHeader, &'a [u8])>,
+    topics: BTreeMap<u16, Chan>,
+    wire: &'static Protocol,
+    kt: f64,
+    offset: i64,
+    /// The first chunk, parsed with its own channels known.
+    first: Option<Partial>,
+    end: FileEnd,
+}
+
+/// What the top level says of the file's state.
+struct FileEnd {
+    /// The first damaged top-level record's cause.
+    top_damage: Option<String>,
+    /// Why the top level ended early, if it did.
+    error: Option<String>,
+    /// Up to where records were read intact.
+    read_to: u64,
+    /// The file ends with its footer and magic.
+    complete: bool,
+}
+
+/// Pass 1: the top-level records; chunks stay compressed (borrowed slices). Channels are
+/// registered first: they are top-level records or in the first chunk (the writer registers
+/// every channel before the first message), which is parsed here.
+fn prepare<'a>(path: &Path, buf: &'a [u8], opts: ReadOptions) -> Result<Prepared<'a>, ReadError> {
     if buf.len() < 8 || &buf[..8] != b"\x89MCAP0\r\n" {
         return Err(ReadError::NotMcap {
             path: path.to_path_buf(),
@@ -815,7 +849,6 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
     };
     rec.recovery.bytes = buf.len() as u64;
     let complete = buf.len() >= 16 && &buf[buf.len() - 8..] == b"\x89MCAP0\r\n";
-    // Pass 1: the top-level records; chunks stay compressed (borrowed slices).
     let mut chunks: Vec<(mcap::records::ChunkHeader, &[u8])> = Vec::new();
     let mut head = Partial::new(&quartet_dbc::QUARTET, f64::NAN, 0);
     let mut error = None;
@@ -862,25 +895,132 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
         }
     }
     rec.recovery.chunks = chunks.len() as u64;
-    // Channels are registered first: they are top-level records or in the first chunk
-    // (the writer registers every channel before the first message).
     let mut topics = channels(&head.channels, &head.schemas);
     // The metadata (a top-level record) is known now: the frames' wire, the drives' torque
     // per ampere.
     let wire = wire_of(&rec.metadata);
     let kt = torque_per_amp(&rec.metadata);
     let offset = metadata_number(&rec.metadata, crate::writer::MONOTONIC_OFFSET_KEY).unwrap_or(0);
-    let mut first = Partial::new(wire, kt, offset);
+    let mut first = None;
     if let Some((h, d)) = chunks.first() {
-        first.chunk(h.clone(), d, &topics, opts.keep_frames);
-        if !first.channels.is_empty() {
-            let schemas: Vec<_> = head.schemas.iter().chain(&first.schemas).cloned().collect();
-            topics.extend(channels(&first.channels, &schemas));
+        let mut p = Partial::new(wire, kt, offset);
+        p.chunk(h.clone(), d, &topics, opts.keep_frames);
+        if !p.channels.is_empty() {
+            let schemas: Vec<_> = head.schemas.iter().chain(&p.schemas).cloned().collect();
+            topics.extend(channels(&p.channels, &schemas));
             // Parse the first chunk again now that its own channels are known.
-            first = Partial::new(wire, kt, offset);
-            first.chunk(h.clone(), d, &topics, opts.keep_frames);
+            p = Partial::new(wire, kt, offset);
+            p.chunk(h.clone(), d, &topics, opts.keep_frames);
+        }
+        first = Some(p);
+    }
+    Ok(Prepared {
+        rec,
+        chunks,
+        topics,
+        wire,
+        kt,
+        offset,
+        first,
+        end: FileEnd {
+            top_damage,
+            error,
+            read_to,
+            complete,
+        },
+    })
+}
+
+/// What the merge of the chunks gathers beside the cycles.
+#[derive(Default)]
+struct Merge {
+    st: Vec<(u64, u64, Cycle)>,
+    fb: Vec<FeedbackRow>,
+    tm: Vec<TimingRow>,
+    damage: Option<String>,
+}
+
+impl Merge {
+    /// Chunk `i`'s counts, identifiers, events, summary and damage into `rec`; its
+    /// per-topic rows (recordings before 2026-12-18) kept for the join; its whole cycles and
+    /// frames left in `p` for the caller.
+    fn take(&mut self, rec: &mut Recording, i: usize, p: &mut Partial) {
+        rec.recovery.messages += p.messages;
+        rec.recovery.skipped_messages += p.skipped;
+        if let Some(e) = &p.skip_error {
+            self.damage
+                .get_or_insert_with(|| format!("chunk {i}: a malformed message skipped: {e}"));
+        }
+        self.st.append(&mut p.state);
+        self.fb.append(&mut p.feedback);
+        self.tm.append(&mut p.timing);
+        for (key, s) in std::mem::take(&mut p.ids) {
+            let e = rec.ids.entry(key).or_default();
+            e.count += s.count;
+            e.bits += s.bits;
+            e.crc_errors += s.crc_errors;
+            e.foreign += s.foreign;
+        }
+        rec.events.append(&mut p.events);
+        if p.summary.is_some() {
+            rec.summary = p.summary.take();
+        }
+        if let Some(e) = p.error.take() {
+            rec.recovery.damaged_chunks += 1;
+            self.damage.get_or_insert_with(|| format!("chunk {i}: {e}"));
         }
     }
+}
+
+/// The end of a read: the file's state, the refusal of a file with no metadata, the
+/// identity (recorded, or derived from `buf`'s hash and the first cycle's time).
+fn finish(
+    path: &Path,
+    buf: &[u8],
+    mut rec: Recording,
+    end: FileEnd,
+    damage: Option<String>,
+    first_log_time_ns: Option<u64>,
+) -> Result<Recording, ReadError> {
+    // The file's own end comes first: a truncated tail is the usual story (a crash).
+    let error = end.error.or(damage);
+    rec.recovery.bytes_read = end.read_to.min(buf.len() as u64);
+    rec.recovery.complete = end.complete && error.is_none();
+    rec.recovery.error = error;
+    if rec.metadata.is_empty() {
+        match end.top_damage.as_ref().or(rec.recovery.error.as_ref()) {
+            Some(e) if rec.recovery.damaged() => {
+                return Err(ReadError::MetadataDamaged {
+                    path: path.to_path_buf(),
+                    why: e.clone(),
+                })
+            }
+            _ => {
+                return Err(ReadError::NotQuartet {
+                    path: path.to_path_buf(),
+                })
+            }
+        }
+    }
+    rec.identity = crate::RunIdentity::from_metadata(&rec.metadata).unwrap_or_else(|| {
+        let sha = crate::identity::sha256_hex(buf);
+        crate::RunIdentity::derive(&rec.metadata, &sha, first_log_time_ns)
+    });
+    Ok(rec)
+}
+
+/// Reads a recording from memory.
+pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recording, ReadError> {
+    let Prepared {
+        mut rec,
+        chunks,
+        topics,
+        wire,
+        kt,
+        offset,
+        first,
+        end,
+    } = prepare(path, buf, opts)?;
     let total: u64 = chunks.iter().map(|(_, d)| d.len() as u64).sum();
     let done_bytes = AtomicU64::new(chunks.first().map_or(0, |c| c.1.len() as u64));
     let next = AtomicUsize::new(1);
@@ -918,42 +1058,21 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
         progress_bar(total, total);
         eprintln!();
     }
-    parts.push((0, first));
+    parts.extend(first.map(|p| (0, p)));
     parts.sort_by_key(|(i, _)| *i);
     // Merge in file order; a damaged chunk keeps what it held before the damage, and the
     // chunks after it are read on.
-    let (mut st, mut fb, mut tm, mut whole) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let mut damage = top_damage.clone();
-    for (i, p) in parts {
-        rec.recovery.messages += p.messages;
-        rec.recovery.skipped_messages += p.skipped;
-        if let Some(e) = &p.skip_error {
-            damage.get_or_insert_with(|| format!("chunk {i}: a malformed message skipped: {e}"));
-        }
-        whole.extend(p.cycles);
-        st.extend(p.state);
-        fb.extend(p.feedback);
-        tm.extend(p.timing);
-        for (key, s) in p.ids {
-            let e = rec.ids.entry(key).or_default();
-            e.count += s.count;
-            e.bits += s.bits;
-            e.crc_errors += s.crc_errors;
-            e.foreign += s.foreign;
-        }
-        rec.frames.extend(p.frames);
-        rec.events.extend(p.events);
-        if p.summary.is_some() {
-            rec.summary = p.summary;
-        }
-        if let Some(e) = p.error {
-            rec.recovery.damaged_chunks += 1;
-            damage.get_or_insert_with(|| format!("chunk {i}: {e}"));
-        }
+    let mut m = Merge {
+        damage: end.top_damage.clone(),
+        ..Merge::default()
+    };
+    let mut whole = Vec::new();
+    for (i, mut p) in parts {
+        m.take(&mut rec, i, &mut p);
+        whole.append(&mut p.cycles);
+        rec.frames.append(&mut p.frames);
     }
-    // The file's own end comes first: a truncated tail is the usual story (a crash).
-    let error = error.or(damage);
-    rec.cycles = join(st, fb, tm);
+    rec.cycles = join(m.st, m.fb, m.tm);
     if rec.cycles.is_empty() {
         rec.cycles = whole;
     } else {
@@ -964,29 +1083,89 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
     // In cycle order, received before sent within a cycle: the writer batches each
     // direction's frames apart (a stable sort; older recordings are in this order already).
     rec.frames.sort_by_key(|f| (f.k, f.dir));
-    rec.recovery.bytes_read = read_to.min(buf.len() as u64);
-    rec.recovery.complete = complete && error.is_none();
-    rec.recovery.error = error;
-    if rec.metadata.is_empty() {
-        match top_damage.as_ref().or(rec.recovery.error.as_ref()) {
-            Some(e) if rec.recovery.damaged() => {
-                return Err(ReadError::MetadataDamaged {
-                    path: path.to_path_buf(),
-                    why: e.clone(),
-                })
-            }
-            _ => {
-                return Err(ReadError::NotQuartet {
-                    path: path.to_path_buf(),
-                })
-            }
-        }
+    let first_time = rec.cycles.first().map(|c| c.log_time_ns);
+    finish(path, buf, rec, end, m.damage, first_time)
+}
+
+/// What [`stream`] hands its caller chunk by chunk, in file order.
+pub struct Batch<'a> {
+    /// The cycles of the chunk, in order.
+    pub cycles: &'a [Cycle],
+    /// Its frames (with `keep_frames`), in cycle order, received before sent.
+    pub frames: &'a [FrameRow],
+}
+
+/// Reads a recording chunk by chunk, memory-mapped, handing each chunk's cycles and frames
+/// to `on` as they are decoded, so that memory stays that of one chunk whatever the
+/// recording's length (a recording of the per-topic layouts of before 2026-12-18 is joined
+/// whole and handed over at the end, as one batch). `on` may stop the read with an error of
+/// its own (`Err(text)`: [`StreamError::Stopped`]). Returns the rest of the recording:
+/// metadata, identity, events, summary, identifiers' statistics, what was recovered; its
+/// `cycles` and `frames` are empty.
+pub fn stream(
+    path: &Path,
+    opts: ReadOptions,
+    on: &mut dyn FnMut(Batch) -> Result<(), String>,
+) -> Result<Recording, StreamError> {
+    let map = map(path)?;
+    let buf: &[u8] = map.as_deref().unwrap_or(&[]);
+    let Prepared {
+        mut rec,
+        chunks,
+        topics,
+        wire,
+        kt,
+        offset,
+        first,
+        end,
+    } = prepare(path, buf, opts)?;
+    let mut m = Merge {
+        damage: end.top_damage.clone(),
+        ..Merge::default()
+    };
+    let mut first_time = None;
+    let mut hand = |mut p: Partial, i: usize, m: &mut Merge, rec: &mut Recording| {
+        m.take(rec, i, &mut p);
+        p.frames.sort_by_key(|f| (f.k, f.dir));
+        first_time = first_time.or(p.cycles.first().map(|c| c.log_time_ns));
+        on(Batch {
+            cycles: &p.cycles,
+            frames: &p.frames,
+        })
+    };
+    if let Some(p) = first {
+        hand(p, 0, &mut m, &mut rec).map_err(StreamError::Stopped)?;
     }
-    rec.identity = crate::RunIdentity::from_metadata(&rec.metadata).unwrap_or_else(|| {
-        let start = rec.cycles.first().map(|c| c.log_time_ns);
-        crate::RunIdentity::derive(&rec.metadata, &crate::identity::sha256_hex(buf), start)
-    });
-    Ok(rec)
+    for (i, (h, d)) in chunks.iter().enumerate().skip(1) {
+        let mut p = Partial::new(wire, kt, offset);
+        p.chunk(h.clone(), d, &topics, opts.keep_frames);
+        hand(p, i, &mut m, &mut rec).map_err(StreamError::Stopped)?;
+    }
+    let old = join(
+        std::mem::take(&mut m.st),
+        std::mem::take(&mut m.fb),
+        std::mem::take(&mut m.tm),
+    );
+    if !old.is_empty() {
+        first_time = first_time.or(old.first().map(|c| c.log_time_ns));
+        on(Batch {
+            cycles: &old,
+            frames: &[],
+        })
+        .map_err(StreamError::Stopped)?;
+    }
+    Ok(finish(path, buf, rec, end, m.damage, first_time)?)
+}
+
+/// Why a [`stream`] ended early.
+#[derive(Debug, thiserror::Error)]
+pub enum StreamError {
+    /// The recording does not read.
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    /// The caller stopped it.
+    #[error("{0}")]
+    Stopped(String),
 }
 
 /// Our channels among `rows`, their schemas' names looked up in `schemas`.
