@@ -2,7 +2,8 @@
 # A 3 s lockstep demo recording, checked by tools nobody here wrote: the Python mcap reader
 # (check_mcap.py), pymcap-cli doctor; then `quartet analyze` of it, every metric recomputed
 # in Python (check_analysis.py), and the README's pandas example against analyze's RMS;
-# then the live view of a demo, by a websockets client of the Foxglove protocol (check_live.py).
+# then its export to the fleet dataset, read by pyarrow (check_dataset.py); then the live
+# view of a demo, by a websockets client of the Foxglove protocol (check_live.py).
 # Usage: scripts/check-demo-recording.sh QUARTET_BINARY   (files in target/test-logs/)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,4 +23,9 @@ line=$("$QUARTET_PY" docs/examples/read_recording.py "$rec")
 want=$("$QUARTET_PY" -c 'import json,sys; print("%.4f" % json.load(open(sys.argv[1]))["tracking"]["position_mm"]["rms"])' "$out/metrics.json")
 echo "pandas example: $line"
 [[ "$line" == *"RMS error $want mm"* ]] || { echo "pandas example: expected RMS error $want mm"; exit 1; }
+# The fleet dataset of it and of an earlier recording, read by pyarrow.
+dataset=target/test-logs/demo.dataset
+rm -rf "$dataset"
+"$quartet" export "$rec" tests/fixtures/f082af7/demo-gpc.mcap --dataset "$dataset" --frames
+"$QUARTET_PY" tests/python/check_dataset.py "$dataset" "$rec" "$out/metrics.json"
 "$QUARTET_PY" tests/python/check_live.py "$quartet" target/test-logs/live

@@ -101,13 +101,13 @@ step "rustfmt" fmt.log cargo fmt --all -- --check || status=1
 step "clippy" clippy.log cargo clippy -q --workspace --all-targets --features quartet-tests/vcan -- -D warnings || status=1
 # The library crates' documentation builds without a broken link (its examples run as
 # doc tests in the next step).
-step "cargo doc" doc.log env RUSTDOCFLAGS="-D warnings" cargo doc -q --no-deps --workspace --exclude quartet --exclude quartet-tests --exclude quartet-testkit || status=1
+step "cargo doc" doc.log env RUSTDOCFLAGS="-D warnings" cargo doc -q --no-deps --workspace --exclude quartet --exclude quartet-fleet --exclude quartet-tests --exclude quartet-testkit || status=1
 step "cargo tests" cargo.log cargo test --workspace || status=1
 count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; cargo_counts=$counted
 # The binaries under test are target/debug's, as the cargo tests built them for their
 # integration tests (a `cargo build --bins` here would build them again with the features of
 # a build without dev-dependencies: 50-75 s for nothing); the suite builds no release tree.
-for b in quartet quartet-plantsim; do
+for b in quartet quartet-plantsim quartet-fleet; do
   [ -x "target/debug/$b" ] || { echo "!! target/debug/$b was not built by the cargo tests"; status=1; }
 done
 rc=0
@@ -159,6 +159,7 @@ echo "  cargo tests:           $cargo_counts"
 echo "  cantools checks:       $cantools_counts (assertions)"
 count mcap.log 'mcap check: [0-9]+ messages; [0-9]+ passed, [0-9]+ failed'; echo "  mcap checks:           $counted (assertions)"
 count mcap.log 'analysis check: .*[0-9]+ passed, [0-9]+ failed'; echo "  analysis checks:       $counted (assertions, Python vs quartet analyze)"
+count mcap.log 'dataset check: .*[0-9]+ passed, [0-9]+ failed'; echo "  dataset checks:        $counted (assertions, pyarrow reading quartet export's Parquet)"
 count mcap.log 'live check: .*[0-9]+ passed, [0-9]+ failed'; echo "  live view checks:      $counted (assertions, a websockets client of the Foxglove protocol)"
 echo "  vcan tests:            $vcan_summary"
 [ -n "$vcan_checks" ] && printf '%s' "$vcan_checks" | sed 's/^/  /'

@@ -53,6 +53,11 @@ enum Command {
     Analyze(cli::analyze::AnalyzeArgs),
     /// Replay a recording's feedback through a controller: bit-for-bit check, or a what-if.
     Replay(cli::analyze::ReplayArgs),
+    /// Export recordings into a Parquet dataset (runs, cycles, events, frames), partitioned
+    /// by rig, date and run: `quartet export RECORDING... --dataset DIR [--frames]` (runs
+    /// quartet-fleet; docs/dataset.md).
+    #[command(disable_help_flag = true)]
+    Export(cli::fleet::FleetArgs),
 }
 
 fn main() -> ExitCode {
@@ -69,6 +74,7 @@ fn main() -> ExitCode {
         Command::Doctor(args) => cli::doctor::doctor(args),
         Command::Analyze(args) => cli::analyze::analyze(args),
         Command::Replay(args) => cli::analyze::replay(args),
+        Command::Export(args) => cli::fleet::run("export", args),
     };
     match result {
         Ok(code) => code,

@@ -12,6 +12,7 @@
 #![deny(missing_docs)]
 
 mod bounds;
+pub mod columns;
 pub mod identity;
 pub mod messages;
 pub mod proto;

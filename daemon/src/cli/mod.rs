@@ -4,6 +4,7 @@ pub mod daemon;
 pub mod dbc;
 pub mod doctor;
 pub mod experiment;
+pub mod fleet;
 mod floor;
 mod load;
 mod outdir;
