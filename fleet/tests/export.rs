@@ -252,7 +252,10 @@ fn a_killed_export_leaves_no_run_half_written() {
             }
         }
     }
-    assert!(interrupted >= 2, "only {interrupted} kills fell inside an export");
+    assert!(
+        interrupted >= 2,
+        "only {interrupted} kills fell inside an export"
+    );
     // The next export cleans up after the killed ones.
     assert!(fleet(&["export", s(&src), "--dataset", s(&ds)])
         .status

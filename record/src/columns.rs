@@ -166,6 +166,34 @@ pub const CYCLES: &[Column<Cycle>] = &[
         |c| c.fb_fresh[3]
     ),
     col!(
+        "counts1",
+        "",
+        "drive 1 encoder counts, unwrapped (4 × lines a motor revolution)",
+        I64,
+        |c| c.fb_counts[0]
+    ),
+    col!(
+        "counts2",
+        "",
+        "drive 2 encoder counts, unwrapped",
+        I64,
+        |c| c.fb_counts[1]
+    ),
+    col!(
+        "counts3",
+        "",
+        "drive 3 encoder counts, unwrapped",
+        I64,
+        |c| c.fb_counts[2]
+    ),
+    col!(
+        "counts4",
+        "",
+        "drive 4 encoder counts, unwrapped",
+        I64,
+        |c| c.fb_counts[3]
+    ),
+    col!(
         "age1_us",
         "µs",
         "age of drive 1's feedback at the wake-up (null before the first)",

@@ -66,6 +66,8 @@ pub struct Cycle {
     pub fb_current: [f64; 4],
     /// Feedback answered the last command.
     pub fb_fresh: [bool; 4],
+    /// Encoder counts, unwrapped (the drives' feedback as the cycle used it).
+    pub fb_counts: [i64; 4],
     /// Wake-up lateness (µs).
     pub lateness_us: f64,
     /// Wake → command sent (µs).
@@ -311,7 +313,7 @@ fn four<T: Copy + Into<f64>>(v: &[T]) -> [f64; 4] {
 }
 
 /// `/drive/feedback` of a cycle: (k, currents, fresh, ages where this topic has them).
-type FeedbackRow = (u64, [f64; 4], [bool; 4], Option<[f64; 4]>);
+type FeedbackRow = (u64, [f64; 4], [bool; 4], Option<[f64; 4]>, [i64; 4]);
 /// `/loop/timing` of a cycle: (k, lateness µs, compute µs, overrun, ages where this topic
 /// has them: JSON recordings).
 type TimingRow = (u64, f64, f64, bool, Option<[f64; 4]>);
@@ -431,6 +433,7 @@ impl Partial {
                     m.drives.each_ref().map(|d| d.current_a),
                     m.drives.each_ref().map(|d| d.fresh),
                     None,
+                    m.drives.each_ref().map(|d| d.counts),
                 ));
             }
             Topic::Timing => {
@@ -490,6 +493,7 @@ impl Partial {
             cost: m.gpc_cost as f64,
             fb_current: std::array::from_fn(|i| d(i).current_ma as f64 * 1e-3),
             fb_fresh: std::array::from_fn(|i| d(i).fresh),
+            fb_counts: std::array::from_fn(|i| d(i).counts),
             lateness_us: m.lateness_ns as f64 * 1e-3,
             compute_us: m.compute_ns as f64 * 1e-3,
             overrun: m.overrun,
@@ -556,6 +560,7 @@ impl Partial {
                     Some(std::array::from_fn(|i| {
                         d(i).age_us.map_or(f64::NAN, |a| a as f64)
                     })),
+                    std::array::from_fn(|i| d(i).counts),
                 ));
             }
             Topic::Timing => {
@@ -1268,6 +1273,7 @@ fn join(st: Vec<(u64, u64, Cycle)>, fb: Vec<FeedbackRow>, tm: Vec<TimingRow>) ->
         if j < fb.len() && fb[j].0 == k && l < tm.len() && tm[l].0 == k {
             c.fb_current = fb[j].1;
             c.fb_fresh = fb[j].2;
+            c.fb_counts = fb[j].4;
             let t = tm[l];
             c.lateness_us = t.1;
             c.compute_us = t.2;

@@ -103,6 +103,10 @@ def main():
     check(ks == [s["k"] for s in states], "cycle numbers in order")
     xr = cyc.column("x_ref_m").to_pylist()
     check(all(abs(a - s["reference"]["x"]) < 1e-7 for a, s in zip(xr, states)), "x_ref_m = the message's reference x")
+    for i in range(4):
+        got = cyc.column(f"counts{i + 1}").to_pylist()
+        want_counts = [int(s["drives"][i].get("counts", 0)) for s in states]
+        check(got == want_counts, f"counts{i + 1} = the message's drive {i + 1} counts")
     state_names = cyc.column("state").to_pylist()
     check(state_names[-1] == "stopped" and "running" in state_names, "states end in stopped")
     # The dataset is no larger than the recording.
