@@ -33,6 +33,8 @@ pub struct Stats {
 }
 
 impl Stats {
+    /// Of a whole series: what [`RunningStats`] must give to the bit (a test).
+    #[cfg(test)]
     fn of(v: impl Iterator<Item = f64>) -> Self {
         let (mut n, mut s, mut s2, mut m) = (0usize, 0.0, 0.0, 0.0f64);
         for x in v {
@@ -63,6 +65,8 @@ pub struct ErrorStats {
 }
 
 impl ErrorStats {
+    /// Of a whole series: what [`RunningStats`] must give to the bit (a test).
+    #[cfg(test)]
     fn of(v: &[f64]) -> Self {
         let s = Stats::of(v.iter().copied());
         ErrorStats {
@@ -298,60 +302,280 @@ pub struct Metrics {
 
 /// Computes the metrics.
 pub fn compute(rec: &Recording, period_s: f64, truth: Option<TruthSummary>) -> Metrics {
-    let running: Vec<_> = rec.cycles.iter().filter(|c| c.state == RUNNING).collect();
-    let err = |axis: usize, scale: f64| -> Vec<f64> {
-        running
-            .iter()
-            .map(|c| (c.x_ref[axis] - c.x_est[axis]) * scale)
-            .collect()
-    };
-    let ex = err(0, 1e3);
-    let ey = err(1, 1e3);
-    let epos: Vec<f64> = ex.iter().zip(&ey).map(|(a, b)| a.hypot(*b)).collect();
-    let tracking = Tracking {
-        x_mm: ErrorStats::of(&ex),
-        y_mm: ErrorStats::of(&ey),
-        psi_mrad: ErrorStats::of(&err(2, 1e3)),
-        position_mm: ErrorStats::of(&epos),
-        path_lag_max_s: running.iter().map(|c| c.path_lag_s).fold(0.0, f64::max),
-        path_lag_final_s: running.last().map_or(0.0, |c| c.path_lag_s),
-    };
-    let drives = (0..4)
-        .map(|i| DriveMetrics {
-            node: i as u8 + 1,
-            current_cmd_a: Stats::of(running.iter().map(|c| c.i_cmd[i])),
-            current_meas_a: Stats::of(running.iter().map(|c| c.fb_current[i])),
-            torque_nm: Stats::of(running.iter().map(|c| c.u[i])),
-            feedback_missing_cycles: rec
-                .cycles
-                .iter()
-                .filter(|c| c.k > 0 && c.state != STOPPED && !c.fb_fresh[i])
-                .count() as u64,
-        })
-        .collect();
-    let motor_load = running
-        .iter()
-        .map(|c| c.u.iter().map(|u| u * u).sum::<f64>() * period_s)
-        .sum();
-    let un = Stats::of(running.iter().map(|c| c.unproductive_norm));
-    let unproductive = Unproductive {
-        mean_nm: un.mean,
-        rms_nm: un.rms,
-        max_nm: un.max_abs,
-        final_nm: running.last().map_or(0.0, |c| c.unproductive_norm),
-    };
-    let ages: Vec<f64> = rec
-        .cycles
-        .iter()
-        .flat_map(|c| (0..4).filter(|i| c.fb_fresh[*i]).map(|i| c.age_us[i]))
-        .collect();
-    let timing = Timing {
-        lateness_us: Percentiles::of(rec.cycles.iter().map(|c| c.lateness_us).collect()),
-        compute_us: Percentiles::of(rec.cycles.iter().map(|c| c.compute_us).collect()),
-        feedback_age_us: Percentiles::of(ages),
-        overruns: rec.cycles.iter().filter(|c| c.overrun).count() as u64,
-    };
-    let span_s = rec.cycles.len() as f64 * period_s;
+    let mut acc = Accumulator::new(period_s);
+    for c in &rec.cycles {
+        acc.push(c);
+    }
+    acc.finish(rec, truth)
+}
+
+/// Stats of a series as it comes: the same sums, in the same order, as `Stats::of` on the
+/// whole series.
+#[derive(Clone, Copy, Debug, Default)]
+struct RunningStats {
+    n: usize,
+    s: f64,
+    s2: f64,
+    m: f64,
+    last: f64,
+}
+
+impl RunningStats {
+    fn push(&mut self, x: f64) {
+        self.n += 1;
+        self.s += x;
+        self.s2 += x * x;
+        self.m = self.m.max(x.abs());
+        self.last = x;
+    }
+
+    fn stats(&self) -> Stats {
+        let n = self.n.max(1) as f64;
+        Stats {
+            mean: self.s / n,
+            rms: (self.s2 / n).sqrt(),
+            max_abs: self.m,
+        }
+    }
+
+    fn error_stats(&self) -> ErrorStats {
+        let s = self.stats();
+        ErrorStats {
+            rms: s.rms,
+            max_abs: s.max_abs,
+            last: if self.n == 0 { 0.0 } else { self.last },
+        }
+    }
+}
+
+/// Exact percentiles of a series as it comes: each finite value with its count, in
+/// [`f64::total_cmp`] order. Memory is that of the distinct values (the recording's times
+/// are whole nanoseconds within a period or so: bounded by their range, not by the
+/// recording's length); the result is [`Percentiles::of`]'s to the bit (the mean summed in
+/// ascending order as there).
+#[derive(Clone, Debug, Default)]
+struct Counts {
+    n: u64,
+    values: std::collections::BTreeMap<i64, u64>,
+}
+
+/// An `f64`'s place in [`f64::total_cmp`]'s order, as an integer.
+fn total_key(x: f64) -> i64 {
+    let b = x.to_bits() as i64;
+    b ^ ((((b >> 63) as u64) >> 1) as i64)
+}
+
+fn of_key(k: i64) -> f64 {
+    f64::from_bits((k ^ ((((k >> 63) as u64) >> 1) as i64)) as u64)
+}
+
+impl Counts {
+    fn push(&mut self, x: f64) {
+        if x.is_finite() {
+            self.n += 1;
+            *self.values.entry(total_key(x)).or_insert(0) += 1;
+        }
+    }
+
+    fn percentiles(&self) -> Percentiles {
+        let n = self.n as usize;
+        if n == 0 {
+            return Percentiles::default();
+        }
+        let rank = |q: f64| ((q * n as f64).ceil() as usize).clamp(1, n) as u64;
+        let wanted = [rank(0.5), rank(0.99), rank(0.999)];
+        let mut found = [0.0; 3];
+        // From -0.0, as `Sum for f64` starts.
+        let (mut seen, mut sum, mut max) = (0u64, -0.0, 0.0);
+        for (&k, &c) in &self.values {
+            let v = of_key(k);
+            for (w, f) in wanted.iter().zip(&mut found) {
+                if seen < *w && *w <= seen + c {
+                    *f = v;
+                }
+            }
+            for _ in 0..c {
+                sum += v;
+            }
+            seen += c;
+            max = v;
+        }
+        Percentiles {
+            n: n as u64,
+            p50: found[0],
+            p99: found[1],
+            p999: found[2],
+            max,
+            mean: sum / n as f64,
+        }
+    }
+}
+
+/// The metrics of a recording gathered cycle by cycle ([`Accumulator::push`]), then
+/// finished with what the recording holds beside its cycles ([`Accumulator::finish`]): what
+/// [`compute`] does with a recording in memory, and a streamed read with one chunk at a time.
+#[derive(Clone, Debug)]
+pub struct Accumulator {
+    period_s: f64,
+    cycles: u64,
+    running: u64,
+    last_state: Option<u8>,
+    /// x, y, ψ (mm, mm, mrad) and the position error (mm), over running cycles.
+    errors: [RunningStats; 4],
+    path_lag_max_s: f64,
+    path_lag_final_s: f64,
+    current_cmd: [RunningStats; 4],
+    current_meas: [RunningStats; 4],
+    torque: [RunningStats; 4],
+    feedback_missing: [u64; 4],
+    motor_load: f64,
+    unproductive: RunningStats,
+    lateness: Counts,
+    compute: Counts,
+    ages: Counts,
+    overruns: u64,
+}
+
+impl Accumulator {
+    /// Nothing gathered yet, for a loop of `period_s`.
+    pub fn new(period_s: f64) -> Self {
+        Accumulator {
+            period_s,
+            cycles: 0,
+            running: 0,
+            last_state: None,
+            errors: Default::default(),
+            path_lag_max_s: 0.0,
+            path_lag_final_s: 0.0,
+            current_cmd: Default::default(),
+            current_meas: Default::default(),
+            torque: Default::default(),
+            feedback_missing: [0; 4],
+            motor_load: 0.0,
+            unproductive: RunningStats::default(),
+            lateness: Counts::default(),
+            compute: Counts::default(),
+            ages: Counts::default(),
+            overruns: 0,
+        }
+    }
+
+    /// The next cycle, in order.
+    pub fn push(&mut self, c: &quartet_record::read::Cycle) {
+        self.cycles += 1;
+        self.last_state = Some(c.state);
+        if c.state == RUNNING {
+            self.running += 1;
+            let e = |axis: usize| (c.x_ref[axis] - c.x_est[axis]) * 1e3;
+            let (ex, ey) = (e(0), e(1));
+            self.errors[0].push(ex);
+            self.errors[1].push(ey);
+            self.errors[2].push(e(2));
+            self.errors[3].push(ex.hypot(ey));
+            self.path_lag_max_s = self.path_lag_max_s.max(c.path_lag_s);
+            self.path_lag_final_s = c.path_lag_s;
+            for i in 0..4 {
+                self.current_cmd[i].push(c.i_cmd[i]);
+                self.current_meas[i].push(c.fb_current[i]);
+                self.torque[i].push(c.u[i]);
+            }
+            self.motor_load += c.u.iter().map(|u| u * u).sum::<f64>() * self.period_s;
+            self.unproductive.push(c.unproductive_norm);
+        }
+        for i in 0..4 {
+            if c.k > 0 && c.state != STOPPED && !c.fb_fresh[i] {
+                self.feedback_missing[i] += 1;
+            }
+            if c.fb_fresh[i] {
+                self.ages.push(c.age_us[i]);
+            }
+        }
+        self.lateness.push(c.lateness_us);
+        self.compute.push(c.compute_us);
+        self.overruns += c.overrun as u64;
+    }
+
+    /// The metrics: the cycles gathered, and from `rec` (whose `cycles` may be empty: a
+    /// streamed read) the metadata, identifiers, events, summary and recovery.
+    pub fn finish(self, rec: &Recording, truth: Option<TruthSummary>) -> Metrics {
+        let period_s = self.period_s;
+        let tracking = Tracking {
+            x_mm: self.errors[0].error_stats(),
+            y_mm: self.errors[1].error_stats(),
+            psi_mrad: self.errors[2].error_stats(),
+            position_mm: self.errors[3].error_stats(),
+            path_lag_max_s: self.path_lag_max_s,
+            path_lag_final_s: self.path_lag_final_s,
+        };
+        let drives = (0..4)
+            .map(|i| DriveMetrics {
+                node: i as u8 + 1,
+                current_cmd_a: self.current_cmd[i].stats(),
+                current_meas_a: self.current_meas[i].stats(),
+                torque_nm: self.torque[i].stats(),
+                feedback_missing_cycles: self.feedback_missing[i],
+            })
+            .collect();
+        let un = self.unproductive.stats();
+        let unproductive = Unproductive {
+            mean_nm: un.mean,
+            rms_nm: un.rms,
+            max_nm: un.max_abs,
+            final_nm: if self.unproductive.n == 0 {
+                0.0
+            } else {
+                self.unproductive.last
+            },
+        };
+        let timing = Timing {
+            lateness_us: self.lateness.percentiles(),
+            compute_us: self.compute.percentiles(),
+            feedback_age_us: self.ages.percentiles(),
+            overruns: self.overruns,
+        };
+        let n_cycles = self.cycles as usize;
+        let running = self.running;
+        let motor_load = self.motor_load;
+        let last_state = self
+            .last_state
+            .and_then(|s| STATES.get(s as usize))
+            .copied()
+            .unwrap_or("");
+        let (bus, safety) = bus_and_safety(rec, n_cycles, period_s);
+        Metrics {
+            schema: 1,
+            file: rec.recovery.clone(),
+            run: RunInfo {
+                controller: rec.metadata.get("controller").cloned().unwrap_or_default(),
+                version: rec.metadata.get("version").cloned().unwrap_or_default(),
+                period_s,
+                cycles: n_cycles as u64,
+                running_cycles: running,
+                running_s: running as f64 * period_s,
+                final_state: last_state.into(),
+                identity: rec.identity.clone(),
+            },
+            tracking,
+            drives,
+            motor_load_n2m2s: motor_load,
+            unproductive,
+            timing,
+            bus,
+            safety,
+            daemon_summary: rec.summary.clone(),
+            truth,
+        }
+    }
+}
+
+/// The bus's figures from the identifiers' statistics over `n_cycles` of `period_s`, and
+/// the safety transitions.
+fn bus_and_safety(
+    rec: &Recording,
+    n_cycles: usize,
+    period_s: f64,
+) -> (BusMetrics, Vec<Transition>) {
+    let span_s = n_cycles as f64 * period_s;
     let bitrate = quartet_dbc::BITRATE;
     let mut bus = BusMetrics {
         bitrate,
@@ -399,7 +623,7 @@ pub fn compute(rec: &Recording, period_s: f64, truth: Option<TruthSummary>) -> M
     } else {
         0.0
     };
-    bus.implausible = implausible_load(bus.load_percent, rec.cycles.len(), period_s);
+    bus.implausible = implausible_load(bus.load_percent, n_cycles, period_s);
     let safety = rec
         .events
         .iter()
@@ -412,40 +636,62 @@ pub fn compute(rec: &Recording, period_s: f64, truth: Option<TruthSummary>) -> M
             fault: e.fault,
         })
         .collect();
-    let last_state = rec
-        .cycles
-        .last()
-        .and_then(|c| STATES.get(c.state as usize))
-        .copied()
-        .unwrap_or("");
-    Metrics {
-        schema: 1,
-        file: rec.recovery.clone(),
-        run: RunInfo {
-            controller: rec.metadata.get("controller").cloned().unwrap_or_default(),
-            version: rec.metadata.get("version").cloned().unwrap_or_default(),
-            period_s,
-            cycles: rec.cycles.len() as u64,
-            running_cycles: running.len() as u64,
-            running_s: running.len() as f64 * period_s,
-            final_state: last_state.into(),
-            identity: rec.identity.clone(),
-        },
-        tracking,
-        drives,
-        motor_load_n2m2s: motor_load,
-        unproductive,
-        timing,
-        bus,
-        safety,
-        daemon_summary: rec.summary.clone(),
-        truth,
-    }
+    (bus, safety)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A series with repeats, negative zeros, NaN and infinities, as times come.
+    fn series(seed: u64, n: usize) -> Vec<f64> {
+        let mut x = seed;
+        (0..n)
+            .map(|i| {
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                match (x >> 60, i % 97) {
+                    (_, 13) => f64::NAN,
+                    (_, 41) => f64::INFINITY,
+                    (_, 77) => -0.0,
+                    (0..=5, _) => ((x >> 20) % 50) as f64 * 1e-3, // many repeats
+                    _ => ((x >> 11) as f64 / (1u64 << 53) as f64 - 0.3) * 1e3,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn streamed_percentiles_and_stats_are_the_whole_series_to_the_bit() {
+        for (seed, n) in [(1, 0), (2, 1), (3, 7), (4, 1000), (5, 100_003)] {
+            let v = series(seed, n);
+            let mut c = Counts::default();
+            let mut r = RunningStats::default();
+            for &x in &v {
+                c.push(x);
+                if x.is_finite() {
+                    r.push(x);
+                }
+            }
+            let whole = Percentiles::of(v.clone());
+            let streamed = c.percentiles();
+            let bits = |p: &Percentiles| [p.p50, p.p99, p.p999, p.max, p.mean].map(f64::to_bits);
+            assert_eq!(streamed.n, whole.n, "seed {seed}");
+            assert_eq!(
+                bits(&streamed),
+                bits(&whole),
+                "seed {seed}: {streamed:?} vs {whole:?}"
+            );
+            let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+            let (a, b) = (r.stats(), Stats::of(finite.iter().copied()));
+            assert_eq!(
+                [a.mean, a.rms, a.max_abs].map(f64::to_bits),
+                [b.mean, b.rms, b.max_abs].map(f64::to_bits)
+            );
+            assert_eq!(r.error_stats(), ErrorStats::of(&finite));
+        }
+    }
     use quartet_record::read::{read, ReadOptions};
 
     fn fixture() -> Recording {

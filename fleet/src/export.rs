@@ -14,8 +14,9 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use quartet_analysis::metrics::Accumulator;
 use quartet_record::columns::{CYCLES, EVENTS, FRAMES};
-use quartet_record::read::{read, stream, ReadOptions, StreamError};
+use quartet_record::read::{period_of, stream, ReadOptions, StreamError};
 use quartet_record::RunIdentity;
 
 use crate::table::{TableError, TableWriter};
@@ -25,6 +26,9 @@ pub const TABLES: [&str; 4] = ["cycles", "events", "frames", "runs"];
 
 /// The longest wait for another export of the same dataset.
 pub const LOCK_WAIT: Duration = Duration::from_secs(60);
+
+/// The stream's stop when the recording says no loop period.
+const NO_PERIOD: &str = "no loop period";
 
 /// What an export asks for.
 #[derive(Clone, Copy, Debug, Default)]
@@ -211,9 +215,19 @@ fn export_staged(
         keep_frames: opts.frames,
         progress: false,
     };
+    // The runs row's metrics gathered in the same pass (quartet analyze's, cycle by cycle).
+    let mut metrics: Option<Accumulator> = None;
     let rest = stream(recording, read_opts, &mut |b| {
+        let acc = match metrics.as_mut() {
+            Some(a) => a,
+            None => {
+                let period = period_of(b.metadata).ok_or_else(|| NO_PERIOD.to_string())?;
+                metrics.insert(Accumulator::new(period))
+            }
+        };
         for c in b.cycles {
             cycles.push(c).map_err(|e| e.to_string())?;
+            acc.push(c);
         }
         if let Some(w) = frames.as_mut() {
             for f in b.frames {
@@ -224,6 +238,9 @@ fn export_staged(
     })
     .map_err(|e| match e {
         StreamError::Read(e) => ExportError::Read(e),
+        StreamError::Stopped(why) if why == NO_PERIOD => ExportError::NoPeriod {
+            path: recording.to_path_buf(),
+        },
         StreamError::Stopped(why) => dataset_err(dataset, why),
     })?;
     let partition = partition(recording, &rest.identity)?;
@@ -234,13 +251,13 @@ fn export_staged(
         events.push(e)?;
     }
     let n_events = events.finish()?;
-    // The runs row: metrics.json's keys, from the whole recording (quartet analyze's).
-    let whole = read(recording, ReadOptions::default())?;
-    let period = whole.period_s().ok_or_else(|| ExportError::NoPeriod {
+    // A recording without a cycle has metrics all the same (of nothing).
+    let period = period_of(&rest.metadata).ok_or_else(|| ExportError::NoPeriod {
         path: recording.to_path_buf(),
     })?;
-    let metrics = quartet_analysis::metrics::compute(&whole, period, None);
-    drop(whole);
+    let metrics = metrics
+        .unwrap_or_else(|| Accumulator::new(period))
+        .finish(&rest, None);
     crate::runs::write(&part("runs"), &rest.identity, &metrics)?;
     let replaced = place(dataset, stage, &partition, opts.frames)?;
     Ok(Exported {

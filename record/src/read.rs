@@ -220,22 +220,26 @@ impl Recording {
     /// configuration, else the file's text; 1000 µs where it names none, the default).
     /// None: the metadata holds neither a period nor a configuration that reads as TOML.
     pub fn period_s(&self) -> Option<f64> {
-        if let Some(text) = self.metadata.get(crate::writer::PERIOD_KEY) {
-            let p: f64 = text.parse().ok()?;
-            return (p.is_finite() && p > 0.0).then_some(p);
-        }
-        let text = self
-            .metadata
-            .get("effective_config")
-            .or_else(|| self.metadata.get("config"))
-            .map_or("", |s| s.as_str());
-        let table: toml::Table = text.parse().ok()?;
-        let us = match table.get("loop").and_then(|l| l.get("period_us")) {
-            None => 1000,
-            Some(v) => v.as_integer().filter(|&us| us > 0)?,
-        };
-        Some(us as f64 * 1e-6)
+        period_of(&self.metadata)
     }
+}
+
+/// The control loop's period (s) a recording's metadata says ([`Recording::period_s`]).
+pub fn period_of(metadata: &BTreeMap<String, String>) -> Option<f64> {
+    if let Some(text) = metadata.get(crate::writer::PERIOD_KEY) {
+        let p: f64 = text.parse().ok()?;
+        return (p.is_finite() && p > 0.0).then_some(p);
+    }
+    let text = metadata
+        .get("effective_config")
+        .or_else(|| metadata.get("config"))
+        .map_or("", |s| s.as_str());
+    let table: toml::Table = text.parse().ok()?;
+    let us = match table.get("loop").and_then(|l| l.get("period_us")) {
+        None => 1000,
+        Some(v) => v.as_integer().filter(|&us| us > 0)?,
+    };
+    Some(us as f64 * 1e-6)
 }
 
 /// Reading options.
@@ -1094,6 +1098,8 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
 
 /// What [`stream`] hands its caller chunk by chunk, in file order.
 pub struct Batch<'a> {
+    /// The recording's metadata (the same in every batch).
+    pub metadata: &'a BTreeMap<String, String>,
     /// The cycles of the chunk, in order.
     pub cycles: &'a [Cycle],
     /// Its frames (with `keep_frames`), in cycle order, received before sent.
@@ -1134,6 +1140,7 @@ pub fn stream(
         p.frames.sort_by_key(|f| (f.k, f.dir));
         first_time = first_time.or(p.cycles.first().map(|c| c.log_time_ns));
         on(Batch {
+            metadata: &rec.metadata,
             cycles: &p.cycles,
             frames: &p.frames,
         })
@@ -1154,6 +1161,7 @@ pub fn stream(
     if !old.is_empty() {
         first_time = first_time.or(old.first().map(|c| c.log_time_ns));
         on(Batch {
+            metadata: &rec.metadata,
             cycles: &old,
             frames: &[],
         })
