@@ -1148,10 +1148,16 @@ pub fn stream(
     if let Some(p) = first {
         hand(p, 0, &mut m, &mut rec).map_err(StreamError::Stopped)?;
     }
+    if let Some(map) = &map {
+        let _ = map.advise(memmap2::Advice::Sequential);
+    }
     for (i, (h, d)) in chunks.iter().enumerate().skip(1) {
         let mut p = Partial::new(wire, kt, offset);
         p.chunk(h.clone(), d, &topics, opts.keep_frames);
         hand(p, i, &mut m, &mut rec).map_err(StreamError::Stopped)?;
+        if let Some(map) = &map {
+            forget_pages(map, buf, d);
+        }
     }
     let old = join(
         std::mem::take(&mut m.st),
@@ -1168,6 +1174,25 @@ pub fn stream(
         .map_err(StreamError::Stopped)?;
     }
     Ok(finish(path, buf, rec, end, m.damage, first_time)?)
+}
+
+/// The whole pages of `chunk` (a slice of `map`, which `buf` is) out of this process's
+/// memory once read: a streamed read's resident memory stays that of a chunk, not of the
+/// file (the pages stay in the page cache, and come back from the file if read again).
+fn forget_pages(map: &memmap2::Mmap, buf: &[u8], chunk: &[u8]) {
+    const PAGE: usize = 4096;
+    let start = chunk.as_ptr() as usize - buf.as_ptr() as usize;
+    let first = start.div_ceil(PAGE) * PAGE;
+    let end = (start + chunk.len()) / PAGE * PAGE;
+    if end > first {
+        // SAFETY: `map` is a read-only shared mapping of a file nobody modifies while it is
+        // read (see `map`): MADV_DONTNEED only drops these pages from this process, and a
+        // later read of them faults the same bytes back in from the file. No other advice
+        // (which could zero a private mapping) is given.
+        let _ = unsafe {
+            map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, first, end - first)
+        };
+    }
 }
 
 /// Why a [`stream`] ended early.
