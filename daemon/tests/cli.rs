@@ -8,6 +8,8 @@ use quartet_testkit::Proc;
 
 const DEADLINE: Duration = Duration::from_secs(60);
 
+mod common;
+
 fn quartet(args: &[&str]) -> Output {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_quartet"));
     cmd.args(args);
@@ -233,15 +235,7 @@ fn help_explains_the_subcommands() {
         assert!(out.contains(sub), "{out}");
     }
     // The version and the commit the binary was built from (git's own word for HEAD).
-    let head = std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map_or("unknown".to_string(), |o| {
-            String::from_utf8_lossy(&o.stdout).trim().to_string()
-        });
+    let head = common::git_head();
     let o = quartet(&["--version"]);
     assert_eq!(
         stdout(&o).trim(),

@@ -3,11 +3,13 @@
 //! trajectory, controller, profile and start time, in the metadata and the
 //! `/session/summary`; a replay's recording names the run it replayed.
 
-use std::path::Path;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use quartet_record::identity::{sha256_hex, utc_rfc3339, KEYS};
 use quartet_record::read::{read, ReadOptions};
+
+mod common;
+use common::s;
 
 fn quartet(args: &[&str]) -> std::process::Output {
     quartet_testkit::run_program(
@@ -15,10 +17,6 @@ fn quartet(args: &[&str]) -> std::process::Output {
         args,
         Duration::from_secs(120),
     )
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 fn now_utc() -> String {
@@ -31,19 +29,6 @@ fn now_utc() -> String {
 
 fn proc(file: &str) -> String {
     std::fs::read_to_string(file).unwrap().trim().to_string()
-}
-
-/// What git says HEAD is, where the tests run; "unknown" outside a checkout.
-fn head() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map_or("unknown".into(), |o| {
-            String::from_utf8_lossy(&o.stdout).trim().to_string()
-        })
 }
 
 #[test]
@@ -77,7 +62,7 @@ fn a_recording_and_its_summary_say_which_run_it_is_and_a_replay_names_its_source
     assert_eq!(id.host, proc("/proc/sys/kernel/hostname"));
     assert_eq!(id.kernel, proc("/proc/sys/kernel/osrelease"));
     assert_eq!(id.version, env!("CARGO_PKG_VERSION"));
-    assert_eq!(id.commit, head());
+    assert_eq!(id.commit, common::git_head());
     assert_eq!(id.config_sha256, sha256_hex(cfg_text.as_bytes()));
     assert_eq!(
         id.robot_sha256,

@@ -251,12 +251,16 @@ fn export_staged(
         events.push(e)?;
     }
     let n_events = events.finish()?;
-    // A recording without a cycle has metrics all the same (of nothing).
-    let period = period_of(&rest.metadata).ok_or_else(|| ExportError::NoPeriod {
-        path: recording.to_path_buf(),
-    })?;
-    let metrics = metrics
-        .unwrap_or_else(|| Accumulator::new(period))
+    // A recording without a chunk has metrics all the same (of nothing).
+    let metrics =
+        match metrics {
+            Some(acc) => acc,
+            None => Accumulator::new(period_of(&rest.metadata).ok_or_else(|| {
+                ExportError::NoPeriod {
+                    path: recording.to_path_buf(),
+                }
+            })?),
+        }
         .finish(&rest, None);
     crate::runs::write(&part("runs"), &rest.identity, &metrics)?;
     let replaced = place(dataset, stage, &partition, opts.frames)?;

@@ -169,25 +169,7 @@ fn a_recording_whose_identity_cannot_name_a_partition_is_refused() {
     // A recording whose metadata says rig "../../etc": written with that identity.
     let d = quartet_testkit::fresh_dir("fleet", "foreign");
     let path = d.join("foreign.mcap");
-    let id = quartet_record::RunIdentity {
-        run_id: quartet_record::identity::new_run_id(1_798_000_000_000),
-        rig: "../../etc".into(),
-        start_utc: "2026-12-24T00:00:00.000Z".into(),
-        ..quartet_record::RunIdentity::default()
-    };
-    let run = quartet_record::RunInfo {
-        controller: "gpc",
-        config_text: "",
-        effective_config: "[loop]\nperiod_us = 1000\n",
-        robot_text: "",
-        torque_per_amp: 0.42,
-        period_s: 1e-3,
-        drives: "",
-        trajectory: None,
-        identity: &id,
-    };
-    let w = quartet_record::Recorder::create(&path, &run, false).unwrap();
-    w.finish(0).unwrap();
+    write_recording(&path, "../../etc", 0);
     let ds = d.join("ds");
     let o = fleet(&["export", s(&path), "--dataset", s(&ds)]);
     let err = String::from_utf8_lossy(&o.stderr);
@@ -208,7 +190,7 @@ fn a_killed_export_leaves_no_run_half_written() {
     let d = quartet_testkit::fresh_dir("fleet", "kill");
     let ds = d.join("ds");
     let src = d.join("long.mcap");
-    long_recording(&src, 120_000);
+    write_recording(&src, "bench-1", 120_000);
     let t0 = std::time::Instant::now();
     let o = fleet(&[
         "export",
@@ -264,12 +246,12 @@ fn a_killed_export_leaves_no_run_half_written() {
     assert!(staging.is_empty(), "{staging:?}");
 }
 
-/// A recording of `n` cycles of running with a frame each way a cycle.
-fn long_recording(path: &Path, n: u64) {
+/// A recording of rig `rig` with `n` cycles of running and a frame each way a cycle.
+fn write_recording(path: &Path, rig: &str, n: u64) {
     use quartet_record::{CycleRecord, Dir, FrameRecord, Record, SafetyState};
     let id = quartet_record::RunIdentity {
         run_id: quartet_record::identity::new_run_id(1_798_000_000_000),
-        rig: "bench-1".into(),
+        rig: rig.into(),
         start_utc: "2026-12-24T00:00:00.000Z".into(),
         ..quartet_record::RunIdentity::default()
     };

@@ -91,6 +91,15 @@ pub struct RunInfo<'a> {
     pub identity: &'a RunIdentity,
 }
 
+/// The configuration as the metadata's `config` holds it: the file's text as given, else
+/// (none given) the effective configuration.
+pub fn recorded_config<'a>(config_text: &'a str, effective_config: &'a str) -> &'a str {
+    match config_text {
+        "" => effective_config,
+        text => text,
+    }
+}
+
 /// A chunk is closed when its messages reach this many uncompressed bytes (or after 250 ms).
 pub const CHUNK_BYTES: u64 = 256 * 1024;
 
@@ -169,11 +178,7 @@ impl Recorder {
         meta.insert("controller".to_string(), run.controller.to_string());
         meta.insert(
             "config".to_string(),
-            if run.config_text.is_empty() {
-                run.effective_config.to_string()
-            } else {
-                run.config_text.to_string()
-            },
+            recorded_config(run.config_text, run.effective_config).to_string(),
         );
         meta.insert(
             "effective_config".to_string(),

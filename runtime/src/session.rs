@@ -320,10 +320,7 @@ fn recording(
         return Ok(None);
     };
     let effective = cfg.to_toml();
-    let recorded_config = match opts.config_text.as_str() {
-        "" => effective.as_str(),
-        text => text,
-    };
+    let recorded_config = quartet_record::writer::recorded_config(&opts.config_text, &effective);
     let trajectory = opts
         .trajectory_file
         .as_ref()

@@ -1,5 +1,5 @@
-//! What the operator-socket tests share: a scratch folder, `quartet ctl` against a socket,
-//! and waiting for a status.
+//! What the daemon's tests share: a scratch folder, `quartet ctl` against a socket,
+//! waiting for a status, and the commit git says the tree is at.
 #![allow(dead_code)] // each test file uses its own part
 
 use std::path::{Path, PathBuf};
@@ -11,6 +11,20 @@ pub fn dir(name: &str) -> PathBuf {
 
 pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
+}
+
+/// What git says HEAD is where the tests run (what the binary's build script recorded);
+/// "unknown" outside a checkout.
+pub fn git_head() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map_or("unknown".into(), |o| {
+            String::from_utf8_lossy(&o.stdout).trim().to_string()
+        })
 }
 
 pub fn ctl(sock: &Path, args: &[&str]) -> std::process::Output {
