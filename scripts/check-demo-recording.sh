@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # A 3 s lockstep demo recording, checked by tools nobody here wrote: the Python mcap reader
 # (check_mcap.py), pymcap-cli doctor; then `quartet analyze` of it, every metric recomputed
-# in Python (check_analysis.py), and the README's pandas example against analyze's RMS;
+# in Python (check_analysis.py), and the recordings page's pandas example (docs/recordings.md) against analyze's RMS;
 # then its export to the fleet dataset, read by pyarrow (check_dataset.py); then the live
 # view of a demo, by a websockets client of the Foxglove protocol (check_live.py).
 # Usage: scripts/check-demo-recording.sh QUARTET_BINARY   (files in target/test-logs/)

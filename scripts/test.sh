@@ -117,6 +117,9 @@ count cantools.log 'cantools cross-check: [0-9]+ passed, [0-9]+ failed'; cantool
 rc=0
 step "demo recording (mcap, analyze)" mcap.log bash scripts/check-demo-recording.sh target/debug/quartet || rc=1
 script_result $rc; [ $rc = 0 ] || status=1
+rc=0
+step "docs (runnable blocks, links)" docs.log bash scripts/check-docs.sh target/debug || rc=1
+script_result $rc; [ $rc = 0 ] || status=1
 # The rig's systemd units as systemd reads them: clean means not a line of complaint.
 if command -v systemd-analyze >/dev/null; then
   rc=0
@@ -161,6 +164,7 @@ count mcap.log 'mcap check: [0-9]+ messages; [0-9]+ passed, [0-9]+ failed'; echo
 count mcap.log 'analysis check: .*[0-9]+ passed, [0-9]+ failed'; echo "  analysis checks:       $counted (assertions, Python vs quartet analyze)"
 count mcap.log 'dataset check: .*[0-9]+ passed, [0-9]+ failed'; echo "  dataset checks:        $counted (assertions, pyarrow reading quartet export's Parquet)"
 count mcap.log 'live check: .*[0-9]+ passed, [0-9]+ failed'; echo "  live view checks:      $counted (assertions, a websockets client of the Foxglove protocol)"
+count docs.log 'docs check: .*[0-9]+ passed, [0-9]+ failed'; echo "  docs checks:           $counted (README and docs/: runnable blocks, quoted outputs, links)"
 echo "  vcan tests:            $vcan_summary"
 [ -n "$vcan_checks" ] && printf '%s' "$vcan_checks" | sed 's/^/  /'
 [ $quick = 1 ] || grep -h '^  drill:' "$log/vcan.log" | sed 's/^  /  /' || true

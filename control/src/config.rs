@@ -5,7 +5,9 @@ use serde::{Deserialize, Serialize};
 pub use crate::time_scaling::TimeScalingConfig;
 
 /// Which controller runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerKind {
     /// Decentralized PSD per drive, no projection.
@@ -60,7 +62,7 @@ impl ControllerKind {
 
 /// `[psd]`: one PSD controller per drive, acting on drive-angle errors (rad) and giving
 /// drive-joint torques (N m).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PsdConfig {
     /// Proportional gain (N m/rad).
@@ -89,7 +91,9 @@ impl Default for PsdConfig {
 }
 
 /// How the GPC solves its least-squares problem.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum GpcSolver {
     /// Square-root Riccati recursion over the horizon: O(N).
@@ -100,7 +104,7 @@ pub enum GpcSolver {
 }
 
 /// `[gpc]`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct GpcConfig {
     /// Prediction horizon N (samples).
@@ -108,35 +112,26 @@ pub struct GpcConfig {
     /// Penalisation λ of the root criterion (34) on h (absolute) or Δh (incremental), in
     /// m per N: the criterion weighs ‖x̂ − w‖² + λ²‖ū‖².
     pub lambda_abs: f64,
-    /// λ for the incremental form. Measured on `quartet experiment fig9` (the as-built
-    /// plant, Fig. 7): 1e-5 gave motor load 0.395 N² m² s (2.6× PSD + projection's 0.153)
-    /// and 0.20 N m std of torque ripple above 20 Hz in the hold (ideal drives). With the
-    /// HIL drives (a period of measurement delay, the current loop) 2e-4 with τ = 0.1 s
-    /// and estimator α = 0.25 gave 0.071 at 0.0170 mm RMS and 0.056 N m of ripple; 5e-4
-    /// with τ = 1 s and α = 0.16 gives 0.052 at 0.0166 mm and 0.015 N m (grid λ 2e-4…7e-4
-    /// × τ 0.1…2 s × α 0.1…0.25: below α ≈ 0.15 the ripple falls further but the RMS
-    /// rises, 0.024 mm at α = 0.1; beyond λ ≈ 7e-4 the RMS doubles).
+    /// λ for the incremental form (m per N), tuned on `quartet experiment fig9` with the HIL
+    /// drives against motor load and hold ripple (how it was tuned: docs/measurements.md,
+    /// "Tuning history").
     pub lambda_inc: f64,
     /// Length that turns the orientation ψ into a distance for the criterion (m/rad): ψ
     /// errors are weighed as the displacement they cause at this radius, and the moment
     /// h_ψ as the force at this radius. The paper's identity weights are 1 m/rad; the
-    /// default is the platform radius, which balances translation and rotation. The lowest
-    /// motor load of Fig. 9 rests on it: with 1 m/rad the absolute GPC's motor load rises
-    /// from 0.051 to 2.33 N² m² s and the incremental one's from 0.064 to 0.62 (fig9, RMS
-    /// 0.035 and 0.014 mm either way).
+    /// default is the platform radius, which balances translation and rotation. Fig. 9's
+    /// ranking of the motor loads depends on it (`quartet experiment fig9`).
     pub psi_weight_m_per_rad: f64,
     /// Solver.
     pub solver: GpcSolver,
     /// Time constant of the disturbance estimate of the incremental form (s): the integrated
-    /// disturbance of state-space GPC, estimated from the one-step prediction error. 1 s
-    /// with λ_inc = 5e-4 (0.3 s: ripple 0.021 N m at λ 3e-4; 2 s: the 2° tilt's offset
-    /// 0.010 mm after 5 s instead of 0.001).
+    /// disturbance of state-space GPC, estimated from the one-step prediction error, tuned
+    /// with `lambda_inc` (shorter: more hold ripple; longer: a constant force's offset
+    /// removed later).
     pub disturbance_time_constant_s: f64,
     /// Estimate that disturbance at all (not in the paper). Off: the paper's pure
     /// incremental form (41), which shrinks the offset a constant unmodelled force causes
-    /// but does not remove it. `quartet experiment offset` (2° tilt): absolute GPC 0.141 mm;
-    /// the pure form 0.116 mm at λ_inc = 5e-4 (0.022 mm at 1e-5: the smaller λ, the more
-    /// it integrates); with the estimate 0.001 mm.
+    /// but does not remove it (`quartet experiment offset` measures both).
     pub disturbance_estimate: bool,
     /// The constrained GPC: how many of the first moves carry the drive limits (1..=8, at
     /// most N − 1 of them; the later ones are left to the unconstrained recursion).
@@ -165,13 +160,12 @@ impl Default for GpcConfig {
 
 /// `[estimator]`: pose from the encoders by least-squares forward kinematics, velocity by an
 /// α-β tracking filter.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorConfig {
-    /// α of the α-β filter (0, 1]; β = α² / (2 − α) (critically damped). 0.16 (0.25
-    /// before): the incremental GPC's hold ripple 0.056 → 0.015 N m with λ_inc; the
-    /// price, the estimate's lag under a constant force: the absolute GPC's offset in the
-    /// 2° tilt 0.110 → 0.141 mm.
+    /// α of the α-β filter (0, 1]; β = α² / (2 − α) (critically damped). Smaller: less
+    /// hold ripple from the encoders' quantisation, more lag of the estimate under a
+    /// constant force.
     pub alpha: f64,
 }
 

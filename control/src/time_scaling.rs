@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 /// `[time_scaling]`: slow the reference along its path where the constrained GPC reports
 /// a shortfall. Only the constrained GPC reports one; with the other controllers the rate
 /// stays 1.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct TimeScalingConfig {
     /// Scale the reference's time at all (off: the reference runs on the loop's time, as
@@ -35,10 +35,9 @@ pub struct TimeScalingConfig {
     /// Lowest rate σ_min in [0, 1): 0 lets the reference wait for the robot.
     pub min_rate: f64,
     /// Largest change of the rate, slowing or recovering (1/s): 1 goes from standstill
-    /// to full speed in one second. `quartet experiment limits` (Fig. 7 at 1.5×,
-    /// 0.6/0.55/0.5 A): 0.5/s gives 0.072/0.120/0.330 mm RMS, 1/s 0.071/0.080/0.177,
-    /// 2/s 0.071/0.103/0.220 (clipped GPC 0.173/0.819/6.22); the time given up at 1/s 4,
-    /// 22, 98 ms.
+    /// to full speed in one second. Slowing is itself an acceleration along the path that
+    /// the drives must deliver: too fast a change tracks worse than clipping
+    /// (`quartet experiment limits`).
     pub rate_slew_per_s: f64,
 }
 

@@ -59,7 +59,7 @@ pub fn dataset_md() -> String {
     );
     let _ = writeln!(
         o,
-        "## `runs`\n\nOne row per recording: its identity (see README, \"Every recording says \
+        "## `runs`\n\nOne row per recording: its identity (see docs/recordings.md, \"Every recording says \
          which run it is\"), then every key of `quartet analyze`'s metrics.json, nested keys \
          joined with `_`, a fixed-size list one column per element (from 1), a list of \
          records as JSON text (`_json`). Units are those of metrics.json's keys (in their \

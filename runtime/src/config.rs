@@ -28,7 +28,7 @@ use quartet_control::{ControlConfig, Controller, ControllerKind};
 use quartet_model::Robot;
 
 /// `[loop]`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct LoopConfig {
     /// Control period (µs), 700..=10000: one cycle's frames take 0.60 ms of the 1 Mbit/s
@@ -73,7 +73,7 @@ impl LoopConfig {
 }
 
 /// `[safety]`: the triggers of safe-stop.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SafetyConfig {
     /// Safe-stop when a drive's feedback is missing for more than this many consecutive
@@ -144,7 +144,9 @@ impl Default for SafetyConfig {
 }
 
 /// The drives' wire protocol.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Profile {
     /// quartet.dbc: drives with quartet's own firmware.
@@ -165,7 +167,9 @@ impl Profile {
 }
 
 /// Who sends the CiA 402 drives' SYNC.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum SyncSource {
     /// The control loop, after each cycle's RPDO: the SYNC period carries the loop's wake-up
@@ -189,7 +193,9 @@ impl SyncSource {
 }
 
 /// What to do when the trajectory does not start where the robot stands.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum ApproachMode {
     /// Move there first, within the speeds of `[approach]`.
@@ -201,7 +207,7 @@ pub enum ApproachMode {
 
 /// `[approach]`: the move from the pose the robot holds after enabling to the trajectory's
 /// first point, planned as Running begins (rest to rest, by the waypoints' motion law).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ApproachConfig {
     /// `plan` | `refuse`.
@@ -276,13 +282,14 @@ impl Default for ApproachConfig {
 }
 
 /// `[drives]`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DrivesConfig {
     /// `profile = "quartet" | "cia402"`.
     pub profile: Profile,
     /// CiA 402: node ids of drives u1..u4 (1..=127, distinct), exactly four.
     #[serde(deserialize_with = "four_node_ids")]
+    #[schemars(with = "[u8; 4]")]
     pub node_ids: [u8; 4],
     /// CiA 402: RPDO event timer, the drives' command watchdog (ms), 2..=1000.
     pub event_timer_ms: u16,
@@ -322,7 +329,7 @@ impl Default for DrivesConfig {
 }
 
 /// The whole file.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DaemonConfig {
     /// The controller.
@@ -358,7 +365,7 @@ pub struct DaemonConfig {
 }
 
 /// `[rig]`: which rig this is, in every recording's identity.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RigConfig {
     /// The rig's name: 1 to 64 of `A-Z a-z 0-9 . _ -` (it names a dataset's partition);
@@ -373,7 +380,9 @@ impl RigConfig {
 }
 
 /// What a run does when its recording fails (a full disk, an I/O error).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum OnRecordFailure {
     /// Safe-stop: a rig without its record is a rig without its evidence.
@@ -394,7 +403,7 @@ impl OnRecordFailure {
 }
 
 /// `[record]`: the recording of a run (`--record`).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RecordConfig {
     /// `on_failure = "safe-stop" | "continue"`: what a failing recording does to the run.
@@ -402,7 +411,7 @@ pub struct RecordConfig {
 }
 
 /// `[operator]`: the operator socket of `quartet ctl`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct OperatorConfig {
     /// Unix socket path (mode 0660: the daemon's owner and group); `--socket` overrides it.

@@ -17,6 +17,7 @@ macro_rules! say {
 
 pub mod bridge;
 pub mod config;
+pub mod config_reference;
 pub mod controllers;
 pub mod drive;
 pub mod identity;

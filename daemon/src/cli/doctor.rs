@@ -328,7 +328,7 @@ pub fn timer(r: &TimerReport, seconds: f64) -> Finding {
             "timer at the period",
             seen,
             Verdict::Warn,
-            "rare stalls longer than a period: the safety policy rides out isolated ones (README, Real time); PREEMPT_RT and isolcpus remove most",
+            "rare stalls longer than a period: the safety policy rides out isolated ones (docs/realtime.md); PREEMPT_RT and isolcpus remove most",
         )
     } else {
         finding("timer at the period", seen, Verdict::Ok, "")
