@@ -134,6 +134,21 @@ pub struct RunInfo {
     pub final_state: String,
     /// Which run it is (recorded, or derived for a recording from before 2026-12-24).
     pub identity: quartet_record::RunIdentity,
+    /// The controllers in the order they ran, each from its first cycle (the summary's;
+    /// without one, the controller the run began with, from cycle 0).
+    pub controllers: Vec<quartet_record::read::ControllerSpan>,
+}
+
+impl RunInfo {
+    /// "gpc", or "gpc, then psd from cycle 3012" (the summary's words, when it has them).
+    pub fn describe_controllers(
+        &self,
+        summary: Option<&quartet_record::read::SessionSummary>,
+    ) -> String {
+        summary
+            .and_then(|s| s.describe_controllers())
+            .unwrap_or_else(|| self.controller.clone())
+    }
 }
 
 /// Tracking error over running cycles.
@@ -554,6 +569,7 @@ impl Accumulator {
                 running_s: running as f64 * period_s,
                 final_state: last_state.into(),
                 identity: rec.identity.clone(),
+                controllers: controllers_of(rec),
             },
             tracking,
             drives,
@@ -565,6 +581,22 @@ impl Accumulator {
             daemon_summary: rec.summary.clone(),
             truth,
         }
+    }
+}
+
+/// The run's controllers: the summary's, or the one it began with.
+fn controllers_of(rec: &Recording) -> Vec<quartet_record::read::ControllerSpan> {
+    match &rec.summary {
+        Some(s) if !s.controllers.is_empty() => s.controllers.clone(),
+        _ => rec
+            .metadata
+            .get("controller")
+            .map(|c| quartet_record::read::ControllerSpan {
+                from_cycle: 0,
+                controller: c.clone(),
+            })
+            .into_iter()
+            .collect(),
     }
 }
 

@@ -36,7 +36,20 @@ fn tables(m: &Metrics) -> Vec<Table> {
     let mut run = t("Run", &["", ""]);
     let f = &m.file;
     run.rows.extend([
-        vec!["controller".into(), m.run.controller.clone()],
+        vec![
+            "controllers".into(),
+            m.run.describe_controllers(m.daemon_summary.as_ref()),
+        ],
+        vec!["trajectory".into(), m.run.identity.trajectory_name.clone()],
+        vec![
+            "timing".into(),
+            match m.run.identity.mode.as_str() {
+                "lockstep" => "lockstep (as fast as the drives answer: no real-time figure)".into(),
+                "wall-clock" => "wall clock (the loop at its period on the host's clock)".into(),
+                other => other.to_string(),
+            },
+        ],
+        vec!["drive profile".into(), m.run.identity.profile.clone()],
         vec!["quartet version".into(), m.run.version.clone()],
         vec![
             "cycles (running)".into(),
@@ -140,7 +153,12 @@ fn tables(m: &Metrics) -> Vec<Table> {
         ],
     ]);
     out.push(ld);
-    let mut tm = t("Deadlines (µs)", &["", "n", "p50", "p99", "p99.9", "max"]);
+    let deadlines = if m.run.identity.mode == "lockstep" {
+        "Deadlines (µs; lockstep: not real-time figures)"
+    } else {
+        "Deadlines (µs)"
+    };
+    let mut tm = t(deadlines, &["", "n", "p50", "p99", "p99.9", "max"]);
     tm.rows
         .push(pct_row("wake-up lateness", &m.timing.lateness_us));
     tm.rows.push(pct_row("compute", &m.timing.compute_us));

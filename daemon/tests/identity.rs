@@ -70,6 +70,10 @@ fn a_recording_and_its_summary_say_which_run_it_is_and_a_replay_names_its_source
     );
     assert_eq!(id.trajectory_sha256, "builtin:fig7");
     assert_eq!(
+        (id.trajectory_name.as_str(), id.mode.as_str()),
+        ("builtin:fig7", "lockstep")
+    );
+    assert_eq!(
         (id.controller.as_str(), id.profile.as_str()),
         ("psd-projection", "quartet")
     );
@@ -95,6 +99,13 @@ fn a_recording_and_its_summary_say_which_run_it_is_and_a_replay_names_its_source
     assert_ne!(rr.identity.run_id, id.run_id);
     assert_eq!(rr.identity.robot_sha256, id.robot_sha256);
     assert_eq!(rr.identity.trajectory_sha256, "builtin:fig7");
+    assert_eq!(
+        (
+            rr.identity.trajectory_name.as_str(),
+            rr.identity.mode.as_str()
+        ),
+        ("builtin:fig7", "replay")
+    );
     assert_eq!(
         rr.identity.rig, "bench-3",
         "the recorded configuration's rig"

@@ -141,6 +141,7 @@ fn a_demo_with_a_socket_holds_takes_moves_and_stops_when_told() {
         matches!(switched, Some((k1, k2, t)) if k1 < k2 && t.starts_with("stopped after")),
         "{first}"
     );
+    let (k1, k2, _) = switched.unwrap();
     assert!(!sock.exists(), "the socket is removed at exit");
     // Every request but status, with its outcome, is a note on /events.
     let r = quartet_record::read::read(
@@ -151,6 +152,50 @@ fn a_demo_with_a_socket_holds_takes_moves_and_stops_when_told() {
         },
     )
     .unwrap();
+    // The recording's summary holds the same switches, and the analysis names them.
+    let spans: Vec<(u64, &str)> = r
+        .summary
+        .as_ref()
+        .expect("a complete run has its summary")
+        .controllers
+        .iter()
+        .map(|c| (c.from_cycle, c.controller.as_str()))
+        .collect();
+    assert_eq!(spans, [(0, "gpc"), (k1, "psd"), (k2, "psd-projection")]);
+    let out = d.join("analysis");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_quartet"))
+        .args(["analyze", s(&rec), "--out", s(&out)])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let described = format!("gpc, then psd from cycle {k1}, then psd-projection from cycle {k2}");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        report.contains(&format!("| controllers | {described} |")),
+        "{report}"
+    );
+    assert!(report.contains("| trajectory | builtin:hold |"), "{report}");
+    assert!(
+        report
+            .contains("| timing | lockstep (as fast as the drives answer: no real-time figure) |"),
+        "{report}"
+    );
+    assert!(
+        report.contains("## Deadlines (µs; lockstep: not real-time figures)"),
+        "{report}"
+    );
+    assert!(String::from_utf8_lossy(&o.stdout).contains(&format!(": {described} — RMS error")));
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(
+        m["run"]["controllers"],
+        serde_json::json!([
+            {"from_cycle": 0, "controller": "gpc"},
+            {"from_cycle": k1, "controller": "psd"},
+            {"from_cycle": k2, "controller": "psd-projection"},
+        ])
+    );
+    assert_eq!(m["run"]["identity"]["mode"], "lockstep");
     let notes: Vec<&str> = r
         .events
         .iter()

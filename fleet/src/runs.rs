@@ -17,7 +17,20 @@ use quartet_record::read::SessionSummary;
 use quartet_record::RunIdentity;
 use serde_json::Value;
 
-use crate::table::{properties, Builder, TableError, SCHEMA_VERSION};
+use crate::table::{Builder, TableError, SCHEMA_VERSION};
+
+/// How a one-row file is written: every column one plain value, so no dictionary, no
+/// statistics (min and max would repeat the value twice) and no compression (a zstd frame per
+/// value is larger than the value): the runs file is mostly its footer.
+fn one_row_properties() -> parquet::file::properties::WriterProperties {
+    use parquet::file::properties::{EnabledStatistics, WriterProperties};
+    WriterProperties::builder()
+        .set_dictionary_enabled(false)
+        .set_statistics_enabled(EnabledStatistics::None)
+        .set_compression(parquet::basic::Compression::UNCOMPRESSED)
+        .set_created_by(format!("quartet-fleet {}", env!("CARGO_PKG_VERSION")))
+        .build()
+}
 
 /// A step of a path into the metrics' JSON.
 #[derive(Clone, Debug, PartialEq)]
@@ -139,7 +152,12 @@ pub fn columns() -> Vec<RunColumn> {
         ..RunIdentity::default()
     };
     let template = Metrics {
-        daemon_summary: Some(SessionSummary::default()),
+        // Every optional key present, so that each has its column (a run without it: null).
+        daemon_summary: Some(SessionSummary {
+            controllers: vec![quartet_record::read::ControllerSpan::default()],
+            controller_switches_not_kept: 1,
+            ..SessionSummary::default()
+        }),
         bus: quartet_analysis::metrics::BusMetrics {
             implausible: Some(String::new()),
             ..Default::default()
@@ -218,8 +236,7 @@ pub fn write(path: &Path, identity: &RunIdentity, metrics: &Metrics) -> Result<(
     let batch = RecordBatch::try_new(schema.clone(), arrays)?;
     let file = quartet_files::create_new(path, "dataset file")
         .map_err(|e| TableError::File(e.to_string()))?;
-    let props = properties(&schema);
-    let mut w = ArrowWriter::try_new(file, schema, Some(props))?;
+    let mut w = ArrowWriter::try_new(file, schema, Some(one_row_properties()))?;
     w.write(&batch)?;
     let file = w.into_inner()?;
     file.sync_all()

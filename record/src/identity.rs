@@ -42,6 +42,15 @@ pub struct RunIdentity {
     pub controller: String,
     /// The drives' profile: `quartet` or `cia402`.
     pub profile: String,
+    /// The trajectory: its file's name as given, or `builtin:NAME` (absent before
+    /// 2026-12-24: "unknown").
+    #[serde(default = "unknown")]
+    pub trajectory_name: String,
+    /// How the loop was timed: `wall-clock` (1 kHz on the host's clock), `lockstep` (as fast
+    /// as the drives answer: no real-time figure), `replay` or `offline` (an experiment's
+    /// plant); absent before 2026-12-24: "unknown".
+    #[serde(default = "unknown")]
+    pub mode: String,
     /// When the run started (RFC 3339, UTC, milliseconds).
     pub start_utc: String,
     /// For a replay: the run id of the recording replayed.
@@ -51,7 +60,7 @@ pub struct RunIdentity {
 
 /// The metadata keys the identity is written under (the controller and version have keys
 /// of their own from before: `controller`, `version`).
-pub const KEYS: [&str; 11] = [
+pub const KEYS: [&str; 13] = [
     "run_id",
     "rig",
     "host",
@@ -61,9 +70,15 @@ pub const KEYS: [&str; 11] = [
     "robot_sha256",
     "trajectory_sha256",
     "profile",
+    "trajectory_name",
+    "mode",
     "start_utc",
     "replay_of",
 ];
+
+fn unknown() -> String {
+    "unknown".into()
+}
 
 /// SHA-256 of `bytes`, lower-case hex.
 pub fn sha256_hex(bytes: &[u8]) -> String {
@@ -135,6 +150,8 @@ impl RunIdentity {
             trajectory_sha256: String::new(),
             controller: String::new(),
             profile: String::new(),
+            trajectory_name: String::new(),
+            mode: String::new(),
             start_utc: String::new(),
             replay_of: None,
         }
@@ -158,6 +175,8 @@ impl RunIdentity {
         put("robot_sha256", &self.robot_sha256);
         put("trajectory_sha256", &self.trajectory_sha256);
         put("profile", &self.profile);
+        put("trajectory_name", &self.trajectory_name);
+        put("mode", &self.mode);
         put("start_utc", &self.start_utc);
         if let Some(r) = &self.replay_of {
             put("replay_of", r);
@@ -181,6 +200,8 @@ impl RunIdentity {
             trajectory_sha256: get("trajectory_sha256"),
             controller: get("controller"),
             profile: get("profile"),
+            trajectory_name: get("trajectory_name"),
+            mode: get("mode"),
             start_utc: get("start_utc"),
             replay_of: meta.get("replay_of").cloned(),
         })
@@ -221,6 +242,12 @@ impl RunIdentity {
                 "quartet"
             }
             .into(),
+            trajectory_name: if meta.contains_key("trajectory") {
+                unknown()
+            } else {
+                "builtin:fig7".into()
+            },
+            mode: unknown(),
             start_utc: start_unix_ns.map_or_else(unknown, utc_rfc3339),
             replay_of: None,
         }
@@ -274,6 +301,8 @@ mod tests {
             trajectory_sha256: trajectory_hash(None, "fig7"),
             controller: "gpc".into(),
             profile: "quartet".into(),
+            trajectory_name: "builtin:fig7".into(),
+            mode: "lockstep".into(),
             start_utc: utc_rfc3339(5_000_000),
             ..RunIdentity::default()
         };

@@ -23,5 +23,7 @@ pub mod writer;
 
 pub use identity::RunIdentity;
 pub use state::{Reason, SafetyState};
-pub use types::{BridgeStats, CycleRecord, Dir, EventRecord, FrameRecord, Record, SummaryRecord};
+pub use types::{
+    BridgeStats, ControllerSpans, CycleRecord, Dir, EventRecord, FrameRecord, Record, SummaryRecord,
+};
 pub use writer::{realtime_offset_ns, Recorder, RecorderStats, RunInfo};

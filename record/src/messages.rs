@@ -303,6 +303,13 @@ fn is_zero(v: &u64) -> bool {
 pub struct SessionSummary {
     /// Bus-state events.
     pub bus_events: u64,
+    /// Controller switches beyond those kept in `controllers`.
+    #[serde(default, skip_serializing_if = "is_zero_u32")]
+    pub controller_switches_not_kept: u32,
+    /// The controllers in the order they ran, each from its first cycle (absent before
+    /// 2026-12-24).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub controllers: Vec<ControllerSpan>,
     /// Per drive.
     pub counter_errors: [u64; 4],
     /// Per drive.
@@ -346,6 +353,35 @@ pub struct SessionSummary {
     /// Which run this is (absent before 2026-12-24).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub identity: Option<Box<crate::RunIdentity>>,
+}
+
+fn is_zero_u32(v: &u32) -> bool {
+    *v == 0
+}
+
+/// A controller of a run, from a cycle on.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ControllerSpan {
+    /// Its name (`gpc`, `psd-projection`, …).
+    pub controller: String,
+    /// The first cycle it computed.
+    pub from_cycle: u64,
+}
+
+impl SessionSummary {
+    /// "gpc", or "gpc, then psd from cycle 3012, then psd-projection from cycle 4100" (and
+    /// how many more switches were not kept); `None` when the summary does not say.
+    pub fn describe_controllers(&self) -> Option<String> {
+        let (first, rest) = self.controllers.split_first()?;
+        let mut s = first.controller.clone();
+        for c in rest {
+            s += &format!(", then {} from cycle {}", c.controller, c.from_cycle);
+        }
+        if self.controller_switches_not_kept > 0 {
+            s += &format!(" (and {} more switches)", self.controller_switches_not_kept);
+        }
+        Some(s)
+    }
 }
 
 /// One message of a topic written in JSON.
@@ -420,10 +456,28 @@ pub fn messages(r: &Record, epoch_offset_ns: i128, out: &mut impl FnMut(Topic, u
                 state: m.state.name().to_string(),
                 tx_dropped: b.tx_dropped,
                 identity: None, // the recorder's to add
+                controllers: controller_spans(&m.controllers),
+                controller_switches_not_kept: m.controllers.more,
             };
             out(Topic::Summary, m.t_ns, Msg::Summary(v))
         }
     }
+}
+
+/// The spans of a summary record's controllers (none when it names no first controller:
+/// a recording of a tool, not a run).
+fn controller_spans(c: &crate::ControllerSpans) -> Vec<ControllerSpan> {
+    if c.first.is_empty() {
+        return Vec::new();
+    }
+    let n = c.n.min(crate::ControllerSpans::CAPACITY);
+    std::iter::once((0, c.first))
+        .chain(c.switches[..n].iter().copied())
+        .map(|(k, name)| ControllerSpan {
+            from_cycle: k,
+            controller: name.to_string(),
+        })
+        .collect()
 }
 
 /// A note on `/events` that is no transition (no `from`/`to`): an operator's request and
@@ -453,7 +507,7 @@ pub fn note<'a>(
 mod tests {
     use super::*;
     use crate::state::Reason;
-    use crate::types::{BridgeStats, EventRecord, SummaryRecord};
+    use crate::types::{BridgeStats, ControllerSpans, EventRecord, SummaryRecord};
 
     fn all(r: &Record) -> Vec<(Topic, u64, String)> {
         let mut v = Vec::new();
@@ -536,6 +590,12 @@ mod tests {
             overruns: 10,
             skipped_periods: 11,
             records_dropped: 12,
+            controllers: ControllerSpans {
+                first: "gpc",
+                switches: [(3012, "psd"); ControllerSpans::CAPACITY],
+                n: 1,
+                more: 2,
+            },
         });
         assert_eq!(all(&sum)[0].2, SNAPSHOT_SUMMARY);
         let n = note(
@@ -597,6 +657,6 @@ mod tests {
         r#"{"data":"3000BD","dlc":3,"extended":false,"id":16,"k":7,"t_ns":123}"#;
     const SNAPSHOT_STATE: &str = r#"{"error":{"psi":0.00006340159546347479,"x":-0.000012299999999992872,"y":0.000012400000000023503},"error_mm":0.01746568063375738,"estimate":{"psi":1.3962,"x":0.2000123,"y":0.1999876},"gpc_cost":1.25e-7,"h":[1.5,-2.5,0.0125],"i_cmd_a":[0.25,-0.5,0.75,-1.0],"k":42,"q1_error_rad":[0.0001,-0.0002,0.0003,-0.0004],"reference":{"psi":1.3962634015954636,"x":0.2,"y":0.2},"state":"running","sum_nm":[0.01,0.02,0.03,0.04],"t_run_s":0.041,"u_nm":[0.1,-0.2,0.3,-0.4],"unproductive_nm":[0.001,-0.001,0.001,-0.001],"unproductive_norm_nm":0.002,"velocity":{"psi":0.003,"x":0.01,"y":-0.02}}"#;
     const SNAPSHOT_EVENT: &str = r#"{"fault":true,"file":"","from":"running","k":9,"level":4,"line":0,"message":"running -> safe-stop: feedback missing from drive 2 for 4 cycles","name":"quartet.safety","timestamp":{"nsec":500000000,"sec":1002},"to":"safe-stop"}"#;
-    const SNAPSHOT_SUMMARY: &str = r#"{"bus_events":6,"counter_errors":[0,0,0,2],"crc_errors":[0,0,1,0],"cycles":6102,"fault":false,"feedback_missing":[1,2,3,4],"feedback_missing_after_stall":[0,1,0,1],"feedback_ok":24000,"foreign":5,"late_wakeups":9,"longest_stall_us":1400,"overruns":10,"reason":"stop requested","records_dropped":12,"rx_dropped":13,"skipped_periods":11,"stalls":8,"state":"stopped","tx_dropped":7}"#;
+    const SNAPSHOT_SUMMARY: &str = r#"{"bus_events":6,"controller_switches_not_kept":2,"controllers":[{"controller":"gpc","from_cycle":0},{"controller":"psd","from_cycle":3012}],"counter_errors":[0,0,0,2],"crc_errors":[0,0,1,0],"cycles":6102,"fault":false,"feedback_missing":[1,2,3,4],"feedback_missing_after_stall":[0,1,0,1],"feedback_ok":24000,"foreign":5,"late_wakeups":9,"longest_stall_us":1400,"overruns":10,"reason":"stop requested","records_dropped":12,"rx_dropped":13,"skipped_periods":11,"stalls":8,"state":"stopped","tx_dropped":7}"#;
     const SNAPSHOT_NOTE: &str = r#"{"fault":false,"file":"","k":9,"level":2,"line":0,"message":"move a.toml: accepted","name":"operator","timestamp":{"nsec":500000000,"sec":1002}}"#;
 }

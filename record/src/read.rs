@@ -123,7 +123,7 @@ pub struct Event {
     pub fault: bool,
 }
 
-pub use crate::messages::SessionSummary;
+pub use crate::messages::{ControllerSpan, SessionSummary};
 
 /// How much of the file could be read.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]

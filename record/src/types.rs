@@ -106,6 +106,26 @@ pub struct CycleRecord {
     pub overrun: bool,
 }
 
+/// The run's controllers: the first, the switches kept (from which cycle, which controller;
+/// fixed storage, so that the loop hands them over without allocating), and how many more
+/// switches there were.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ControllerSpans {
+    /// The controller the run began with.
+    pub first: &'static str,
+    /// (cycle, controller from it on), the first `n` of them.
+    pub switches: [(u64, &'static str); ControllerSpans::CAPACITY],
+    /// Switches kept.
+    pub n: usize,
+    /// Switches beyond the capacity.
+    pub more: u32,
+}
+
+impl ControllerSpans {
+    /// Switches kept.
+    pub const CAPACITY: usize = 8;
+}
+
 /// The daemon's totals at the end of a run (the last record of a complete recording).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SummaryRecord {
@@ -125,6 +145,8 @@ pub struct SummaryRecord {
     pub skipped_periods: u64,
     /// Records the ring dropped before this one.
     pub records_dropped: u64,
+    /// The controllers, in the order they ran.
+    pub controllers: ControllerSpans,
 }
 
 /// What goes through the ring: fixed-size slots, so the cycle record is not boxed (that

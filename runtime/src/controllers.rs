@@ -17,8 +17,8 @@ pub struct ControllerLog {
 }
 
 impl ControllerLog {
-    /// Switches kept.
-    pub const CAPACITY: usize = 8;
+    /// Switches kept: as many as the run's summary holds.
+    pub const CAPACITY: usize = quartet_record::ControllerSpans::CAPACITY;
 
     /// A run that begins with `first`.
     pub fn new(first: ControllerKind) -> Self {
@@ -53,6 +53,20 @@ impl ControllerLog {
     /// The switches kept: (cycle, controller from it on).
     pub fn switches(&self) -> &[(u64, ControllerKind)] {
         &self.switches[..self.n]
+    }
+
+    /// As the run's summary records them (no allocation: names are static).
+    pub fn spans(&self) -> quartet_record::ControllerSpans {
+        let mut out = quartet_record::ControllerSpans {
+            first: self.first.name(),
+            n: self.n,
+            more: self.more,
+            ..Default::default()
+        };
+        for (o, (k, c)) in out.switches.iter_mut().zip(self.switches()) {
+            *o = (*k, c.name());
+        }
+        out
     }
 
     /// "gpc", or "gpc, then psd from cycle 3012, then psd-projection from cycle 4100" (and

@@ -31,6 +31,10 @@ pub struct Inputs<'a> {
     pub trajectory: Option<&'a str>,
     /// … of this name (`fig7`, `hold`): what `trajectory_sha256` says for it.
     pub trajectory_name: &'a str,
+    /// The trajectory file's name as given (with `trajectory`).
+    pub trajectory_file: Option<&'a str>,
+    /// How the loop is timed (`wall-clock`, `lockstep`, `replay`, `offline`).
+    pub mode: &'a str,
 }
 
 /// The identity of a run starting now on this host with `cfg`.
@@ -50,6 +54,12 @@ pub fn new_identity(cfg: &DaemonConfig, inputs: &Inputs, replay_of: Option<Strin
         trajectory_sha256: trajectory_hash(inputs.trajectory, inputs.trajectory_name),
         controller: cfg.controller.name().to_string(),
         profile: cfg.drives.profile.name().to_string(),
+        trajectory_name: match (inputs.trajectory, inputs.trajectory_file) {
+            (Some(_), Some(name)) => name.to_string(),
+            (Some(_), None) => "file".to_string(),
+            (None, _) => format!("builtin:{}", inputs.trajectory_name),
+        },
+        mode: inputs.mode.to_string(),
         start_utc: utc_rfc3339(now_ns),
         replay_of,
     }

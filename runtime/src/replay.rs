@@ -379,6 +379,8 @@ fn replay_recorder(
             robot: robot_text,
             trajectory: trajectory.map(|t| t.1),
             trajectory_name: "fig7",
+            trajectory_file: trajectory.map(|_| rec.identity.trajectory_name.as_str()),
+            mode: "replay",
         },
         Some(rec.identity.run_id.clone()),
     );

@@ -255,6 +255,7 @@ pub fn run_loop(
         overruns: stats.overruns,
         skipped_periods: stats.skipped_periods,
         records_dropped: stats.records_dropped,
+        controllers: bridge.controllers.spans(),
     }));
     stats.wall_s = (monotonic_ns() - t0) as f64 * 1e-9;
 }

@@ -336,6 +336,11 @@ fn recording(
             } else {
                 "fig7"
             },
+            trajectory_file: trajectory.map(|_| opts.trajectory_name.as_str()),
+            mode: match opts.pacing {
+                Pacing::Realtime => "wall-clock",
+                Pacing::Lockstep { .. } => "lockstep",
+            },
         },
         None,
     );

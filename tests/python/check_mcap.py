@@ -77,6 +77,11 @@ def main():
         check(q.get("config_sha256") == hashlib.sha256(q.get("config", "").encode()).hexdigest(), "config_sha256")
         for key in ("rig", "commit", "trajectory_sha256", "profile"):
             check(bool(q.get(key)), f"metadata has {key}")
+        # How the loop was timed, and which trajectory: a built-in one is named by its hash's name.
+        check(q.get("mode") in ("lockstep", "wall-clock", "replay", "offline"), f"metadata mode {q.get('mode')!r}")
+        check(q.get("trajectory_sha256", "").startswith("builtin:") == q.get("trajectory_name", "").startswith("builtin:")
+              and (not q.get("trajectory_name", "").startswith("builtin:") or q["trajectory_name"] == q["trajectory_sha256"]),
+              f"trajectory_name {q.get('trajectory_name')!r} agrees with trajectory_sha256 {q.get('trajectory_sha256')!r}")
         schemas = reader.get_summary().schemas
         registered = {c.topic: (schemas[c.schema_id], c.message_encoding)
                       for c in reader.get_summary().channels.values()}

@@ -123,7 +123,7 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
         println!(
             "{}: {} — RMS error {:.4} mm (max {:.4}), motor load {:.4} N² m² s, compute p99.9 {:.1} µs, {} overruns, bus {:.2} %",
             rec.path.display(),
-            m.run.controller,
+            m.run.describe_controllers(m.daemon_summary.as_ref()),
             m.tracking.position_mm.rms,
             m.tracking.position_mm.max_abs,
             m.motor_load_n2m2s,

@@ -206,6 +206,8 @@ fn record(
             robot: &robot_text,
             trajectory: None,
             trajectory_name: "fig7",
+            trajectory_file: None,
+            mode: "offline",
         },
         None,
     );
