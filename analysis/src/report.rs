@@ -286,6 +286,123 @@ fn tables(m: &Metrics) -> Vec<Table> {
     out
 }
 
+/// Two runs side by side: the comparison's table, and a warning when they followed different
+/// trajectories (an overlay of two different motions compares nothing).
+pub struct Comparison {
+    table: Table,
+    /// Why the comparison may mislead, if it may.
+    pub warning: Option<String>,
+}
+
+/// The comparison of run `a` with run `b`.
+pub fn comparison(a: &Metrics, b: &Metrics) -> Comparison {
+    let mut tb = t("Comparison", &["", "first", "second", "second / first"]);
+    let ratio = |x: f64, y: f64| {
+        if x != 0.0 && x.is_finite() && y.is_finite() {
+            format!("{:.2}", y / x)
+        } else {
+            "—".into()
+        }
+    };
+    let text = |name: &str, f: &dyn Fn(&Metrics) -> String| {
+        vec![name.to_string(), f(a), f(b), String::new()]
+    };
+    let num = |name: &str, unit: &str, digits: usize, f: &dyn Fn(&Metrics) -> f64| {
+        vec![
+            name.to_string(),
+            format!("{:.*} {unit}", digits, f(a)),
+            format!("{:.*} {unit}", digits, f(b)),
+            ratio(f(a), f(b)),
+        ]
+    };
+    tb.rows.extend([
+        text("controllers", &|m| {
+            m.run.describe_controllers(m.daemon_summary.as_ref())
+        }),
+        text("trajectory", &|m| m.run.identity.trajectory_name.clone()),
+        text("timing", &|m| m.run.identity.mode.clone()),
+        num("running time", "s", 3, &|m| m.run.running_s),
+        num("RMS error ‖(x, y)‖", "mm", 4, &|m| {
+            m.tracking.position_mm.rms
+        }),
+        num("max error ‖(x, y)‖", "mm", 4, &|m| {
+            m.tracking.position_mm.max_abs
+        }),
+        num("RMS error ψ", "mrad", 4, &|m| m.tracking.psi_mrad.rms),
+        num("motor load ∫Σu² dt", "N² m² s", 4, &|m| {
+            m.motor_load_n2m2s
+        }),
+        num("unproductive part, mean", "N m", 4, &|m| {
+            m.unproductive.mean_nm
+        }),
+        num("compute p99.9", "µs", 1, &|m| m.timing.compute_us.p999),
+        num("overruns", "", 0, &|m| m.timing.overruns as f64),
+    ]);
+    let (ta, tb_) = (
+        &a.run.identity.trajectory_sha256,
+        &b.run.identity.trajectory_sha256,
+    );
+    let warning = (ta != tb_).then(|| {
+        format!(
+            "the two runs followed different trajectories ({} and {}): the overlay and the \
+             table compare different motions",
+            a.run.identity.trajectory_name, b.run.identity.trajectory_name
+        )
+    });
+    Comparison { table: tb, warning }
+}
+
+impl Comparison {
+    /// Markdown, figure included.
+    pub fn markdown(&self, figure: Option<&str>) -> String {
+        let mut s = "# Comparison\n\n".to_string();
+        if let Some(w) = &self.warning {
+            let _ = writeln!(s, "**Warning:** {w}.\n");
+        }
+        let tb = &self.table;
+        let _ = writeln!(s, "| {} |", tb.head.join(" | "));
+        let _ = writeln!(s, "|{}", "---|".repeat(tb.head.len()));
+        for r in &tb.rows {
+            let _ = writeln!(s, "| {} |", r.join(" | "));
+        }
+        if let Some(f) = figure {
+            let _ = writeln!(s, "\n![comparison]({f})");
+        }
+        s
+    }
+
+    /// HTML, figure included.
+    pub fn html(&self, figure: Option<&str>) -> String {
+        let mut s = "<h1>Comparison</h1>\n".to_string();
+        if let Some(w) = &self.warning {
+            let _ = writeln!(s, "<p><strong>Warning:</strong> {}.</p>", esc(w));
+        }
+        let _ = writeln!(
+            s,
+            "<table>\n<tr>{}</tr>",
+            self.table
+                .head
+                .iter()
+                .map(|h| format!("<th>{}</th>", esc(h)))
+                .collect::<String>()
+        );
+        for r in &self.table.rows {
+            let _ = writeln!(
+                s,
+                "<tr>{}</tr>",
+                r.iter()
+                    .map(|c| format!("<td>{}</td>", esc(c)))
+                    .collect::<String>()
+            );
+        }
+        s += "</table>\n";
+        if let Some(f) = figure {
+            let _ = writeln!(s, "<p><img src=\"{}\" width=\"800\"></p>", esc(f));
+        }
+        s
+    }
+}
+
 fn file_name(p: &std::path::Path) -> String {
     p.file_name()
         .map(|s| s.to_string_lossy().into_owned())

@@ -209,6 +209,63 @@ fn replay_reproduces_every_controller_bit_for_bit_and_what_if_differs() {
             .unwrap();
     assert_eq!(second["run"]["controller"], "psd-projection");
     assert!(std::fs::metadata(cmp.join("comparison.png")).unwrap().len() > 10_000);
+    // The comparison's table: both runs' figures, their ratio; the same motion, no warning.
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("warning"));
+    let report = std::fs::read_to_string(cmp.join("report.md")).unwrap();
+    let rms = |m: &Value| m["tracking"]["position_mm"]["rms"].as_f64().unwrap();
+    let row = format!(
+        "| RMS error ‖(x, y)‖ | {:.4} mm | {:.4} mm | {:.2} |",
+        rms(&metrics(&cmp)),
+        rms(&second),
+        rms(&second) / rms(&metrics(&cmp))
+    );
+    assert!(report.contains(&row), "{row} not in {report}");
+    assert!(
+        report.contains("| controllers | gpc | psd-projection |  |"),
+        "{report}"
+    );
+    assert!(!report.contains("**Warning:**"), "{report}");
+    // Two different motions: said on stderr and in the report.
+    let square = d.join("square.toml");
+    std::fs::write(
+        &square,
+        "[[waypoint]]\nt_s = 0\nx_mm = 250\ny_mm = 250\npsi_deg = 90\n\
+         [[waypoint]]\nt_s = 0.5\nx_mm = 255\ny_mm = 250\npsi_deg = 90\n",
+    )
+    .unwrap();
+    let other = d.join("square.mcap");
+    let o = quartet(&[
+        "demo",
+        "--lockstep",
+        "--trajectory",
+        square.to_str().unwrap(),
+        "--record",
+        other.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cmp2 = d.join("cmp2");
+    let o = quartet(&[
+        "analyze",
+        rec.to_str().unwrap(),
+        other.to_str().unwrap(),
+        "--out",
+        cmp2.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let want = format!(
+        "the two runs followed different trajectories (builtin:fig7 and {}): the overlay and the table compare different motions",
+        square.display()
+    );
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains(&format!("warning: {want}\n")),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let report = std::fs::read_to_string(cmp2.join("report.md")).unwrap();
+    assert!(
+        report.contains(&format!("**Warning:** {want}.")),
+        "{report}"
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
 

@@ -101,6 +101,7 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
     let mut all_figures = Vec::new();
     let mut reports = String::new();
     let mut html_parts = Vec::new();
+    let mut all_metrics = Vec::new();
     for (i, rec) in recs.iter().enumerate() {
         let m = metrics_of(rec, if i == 0 { a.truth.as_ref() } else { None })?;
         let name = if i == 0 {
@@ -145,13 +146,20 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
         reports += &report::markdown(&m, &rel);
         html_parts.push(report::html(&m, &rel));
         all_figures.extend(figs);
+        all_metrics.push(m);
     }
-    if recs.len() == 2 && !a.no_figures && a.format != "json" {
-        let c = dir.claim_all(figures::comparison(&recs[0], &recs[1], &out)?)?;
-        reports += "# Comparison\n\n![comparison](comparison.png)\n";
-        html_parts
-            .push("<h1>Comparison</h1><p><img src=\"comparison.svg\" width=\"800\"></p>".into());
-        all_figures.extend(c);
+    if let [first, second] = &all_metrics[..] {
+        let cmp = report::comparison(first, second);
+        if let Some(w) = &cmp.warning {
+            let _ = writeln!(std::io::stderr(), "warning: {w}");
+        }
+        let figure = !a.no_figures && a.format != "json";
+        if figure {
+            let c = dir.claim_all(figures::comparison(&recs[0], &recs[1], &out)?)?;
+            all_figures.extend(c);
+        }
+        reports += &cmp.markdown(figure.then_some("comparison.png"));
+        html_parts.push(cmp.html(figure.then_some("comparison.svg")));
     }
     match a.format.as_str() {
         "md" => dir.write("report.md", &reports)?,
