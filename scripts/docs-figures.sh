@@ -13,7 +13,11 @@ for c in psd psd-projection gpc gpc-incremental; do
     echo "$c: $(tail -n 1 "$work/$c.log")"
   ./target/release/quartet analyze "$work/$c.mcap" --out "$work/$c" >/dev/null
   mkdir -p "docs/figures/$c"
-  cp "$work/$c"/{torques,unproductive,path,error}.png "docs/figures/$c/"
+  rm -f "docs/figures/$c"/*.png
+  for f in torques currents unproductive path reference error error_axes; do
+    # The unproductive part is drawn for a PSD run only (the GPC's DEMUX has none).
+    [ -f "$work/$c/$f.png" ] && cp "$work/$c/$f.png" "docs/figures/$c/"
+  done
   cp "$work/$c/metrics.json" "docs/figures/$c/metrics.json"
 done
 ./target/release/quartet analyze "$work/psd-projection.mcap" "$work/gpc.mcap" --out "$work/cmp" >/dev/null

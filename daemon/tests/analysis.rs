@@ -140,9 +140,11 @@ fn analyze_agrees_with_the_daemon_and_draws_real_figures() {
     // Figures: PNG with the right size, SVG with the embedded text.
     for (name, w, h) in [
         ("torques", 900, 600),
-        ("unproductive", 900, 600),
+        ("currents", 900, 600),
         ("path", 700, 700),
+        ("reference", 900, 900),
         ("error", 900, 600),
+        ("error_axes", 900, 900),
         ("timing", 900, 400),
     ] {
         let png = std::fs::read(out.join(format!("{name}.png"))).unwrap();
@@ -152,6 +154,8 @@ fn analyze_agrees_with_the_daemon_and_draws_real_figures() {
         let svg = std::fs::read_to_string(out.join(format!("{name}.svg"))).unwrap();
         assert!(svg.starts_with("<svg"), "{name}.svg");
     }
+    // A GPC run has no unproductive part to draw (its DEMUX is minimum-norm).
+    assert!(!out.join("unproductive.png").exists());
     let torques = std::fs::read_to_string(out.join("torques.svg")).unwrap();
     for t in ["drive 4", "drive 3", "drive 1", "drive 2"] {
         assert!(torques.contains(t), "{t}");

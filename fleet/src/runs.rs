@@ -156,6 +156,7 @@ pub fn columns() -> Vec<RunColumn> {
         daemon_summary: Some(SessionSummary {
             controllers: vec![quartet_record::read::ControllerSpan::default()],
             controller_switches_not_kept: 1,
+            motion_from_cycle: Some(0),
             ..SessionSummary::default()
         }),
         bus: quartet_analysis::metrics::BusMetrics {

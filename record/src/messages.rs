@@ -332,6 +332,10 @@ pub struct SessionSummary {
     /// The longest stall (µs; absent before 2026-12).
     #[serde(default)]
     pub longest_stall_us: u64,
+    /// The first cycle of the start-up motion proper, after its approach (absent before
+    /// 2026-12-24, and when it never began).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion_from_cycle: Option<u64>,
     /// Overruns.
     pub overruns: u64,
     /// Why it ended (`Reason::describe`).
@@ -457,6 +461,7 @@ pub fn messages(r: &Record, epoch_offset_ns: i128, out: &mut impl FnMut(Topic, u
                 tx_dropped: b.tx_dropped,
                 identity: None, // the recorder's to add
                 controllers: controller_spans(&m.controllers),
+                motion_from_cycle: m.motion_from_cycle,
                 controller_switches_not_kept: m.controllers.more,
             };
             out(Topic::Summary, m.t_ns, Msg::Summary(v))
@@ -596,6 +601,7 @@ mod tests {
                 n: 1,
                 more: 2,
             },
+            motion_from_cycle: Some(500),
         });
         assert_eq!(all(&sum)[0].2, SNAPSHOT_SUMMARY);
         let n = note(
@@ -657,6 +663,6 @@ mod tests {
         r#"{"data":"3000BD","dlc":3,"extended":false,"id":16,"k":7,"t_ns":123}"#;
     const SNAPSHOT_STATE: &str = r#"{"error":{"psi":0.00006340159546347479,"x":-0.000012299999999992872,"y":0.000012400000000023503},"error_mm":0.01746568063375738,"estimate":{"psi":1.3962,"x":0.2000123,"y":0.1999876},"gpc_cost":1.25e-7,"h":[1.5,-2.5,0.0125],"i_cmd_a":[0.25,-0.5,0.75,-1.0],"k":42,"q1_error_rad":[0.0001,-0.0002,0.0003,-0.0004],"reference":{"psi":1.3962634015954636,"x":0.2,"y":0.2},"state":"running","sum_nm":[0.01,0.02,0.03,0.04],"t_run_s":0.041,"u_nm":[0.1,-0.2,0.3,-0.4],"unproductive_nm":[0.001,-0.001,0.001,-0.001],"unproductive_norm_nm":0.002,"velocity":{"psi":0.003,"x":0.01,"y":-0.02}}"#;
     const SNAPSHOT_EVENT: &str = r#"{"fault":true,"file":"","from":"running","k":9,"level":4,"line":0,"message":"running -> safe-stop: feedback missing from drive 2 for 4 cycles","name":"quartet.safety","timestamp":{"nsec":500000000,"sec":1002},"to":"safe-stop"}"#;
-    const SNAPSHOT_SUMMARY: &str = r#"{"bus_events":6,"controller_switches_not_kept":2,"controllers":[{"controller":"gpc","from_cycle":0},{"controller":"psd","from_cycle":3012}],"counter_errors":[0,0,0,2],"crc_errors":[0,0,1,0],"cycles":6102,"fault":false,"feedback_missing":[1,2,3,4],"feedback_missing_after_stall":[0,1,0,1],"feedback_ok":24000,"foreign":5,"late_wakeups":9,"longest_stall_us":1400,"overruns":10,"reason":"stop requested","records_dropped":12,"rx_dropped":13,"skipped_periods":11,"stalls":8,"state":"stopped","tx_dropped":7}"#;
+    const SNAPSHOT_SUMMARY: &str = r#"{"bus_events":6,"controller_switches_not_kept":2,"controllers":[{"controller":"gpc","from_cycle":0},{"controller":"psd","from_cycle":3012}],"counter_errors":[0,0,0,2],"crc_errors":[0,0,1,0],"cycles":6102,"fault":false,"feedback_missing":[1,2,3,4],"feedback_missing_after_stall":[0,1,0,1],"feedback_ok":24000,"foreign":5,"late_wakeups":9,"longest_stall_us":1400,"motion_from_cycle":500,"overruns":10,"reason":"stop requested","records_dropped":12,"rx_dropped":13,"skipped_periods":11,"stalls":8,"state":"stopped","tx_dropped":7}"#;
     const SNAPSHOT_NOTE: &str = r#"{"fault":false,"file":"","k":9,"level":2,"line":0,"message":"move a.toml: accepted","name":"operator","timestamp":{"nsec":500000000,"sec":1002}}"#;
 }

@@ -224,6 +224,17 @@ impl Recording {
     }
 }
 
+/// The largest motor current the run commanded (A): its configuration's
+/// `safety.current_limit_a`; `None` when the recording holds no configuration that says.
+pub fn current_limit_of(metadata: &BTreeMap<String, String>) -> Option<f64> {
+    let text = metadata.get("effective_config")?;
+    let table: toml::Table = text.parse().ok()?;
+    let a = table.get("safety")?.get("current_limit_a")?;
+    a.as_float()
+        .or_else(|| a.as_integer().map(|i| i as f64))
+        .filter(|a| a.is_finite() && *a > 0.0)
+}
+
 /// The control loop's period (s) a recording's metadata says ([`Recording::period_s`]).
 pub fn period_of(metadata: &BTreeMap<String, String>) -> Option<f64> {
     if let Some(text) = metadata.get(crate::writer::PERIOD_KEY) {

@@ -147,6 +147,9 @@ pub struct SummaryRecord {
     pub records_dropped: u64,
     /// The controllers, in the order they ran.
     pub controllers: ControllerSpans,
+    /// The first cycle of the start-up motion proper (after its approach and the approach's
+    /// check); `None` when it never began.
+    pub motion_from_cycle: Option<u64>,
 }
 
 /// What goes through the ring: fixed-size slots, so the cycle record is not boxed (that

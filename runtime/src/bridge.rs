@@ -213,6 +213,12 @@ impl Bridge {
             .map_or(0.0, |k0| (self.k - k0) as f64 * self.period)
     }
 
+    /// The first cycle of the motion proper (after the start-up approach and its check);
+    /// `None` before it began.
+    pub fn motion_start_cycle(&self) -> Option<u64> {
+        self.k_motion0
+    }
+
     /// The last cycle's record.
     pub fn last(&self) -> &CycleRecord {
         &self.last_record

@@ -256,6 +256,7 @@ pub fn run_loop(
         skipped_periods: stats.skipped_periods,
         records_dropped: stats.records_dropped,
         controllers: bridge.controllers.spans(),
+        motion_from_cycle: bridge.motion_start_cycle(),
     }));
     stats.wall_s = (monotonic_ns() - t0) as f64 * 1e-9;
 }
