@@ -46,6 +46,9 @@ enum Command {
     /// Check a trajectory file against the robot before anything moves: reachable at every
     /// 1 ms sample, away from singularities, within the drives' current and voltage.
     CheckTrajectory(cli::trajectory::CheckTrajectoryArgs),
+    /// Where the platform can stand at an orientation: a map and its extent, within the
+    /// configuration's conditioning limits.
+    Workspace(cli::workspace::WorkspaceArgs),
     /// Check this host (and a CAN interface) before a run: kernel, isolation, scheduling,
     /// a cyclictest-style timer measurement at the configured period; ends with a verdict.
     Doctor(cli::doctor::DoctorArgs),
@@ -71,6 +74,7 @@ fn main() -> ExitCode {
         Command::Demo(args) => cli::daemon::demo(args),
         Command::CheckConfig(args) => cli::daemon::check_config(args),
         Command::CheckTrajectory(args) => cli::trajectory::check_trajectory(args),
+        Command::Workspace(args) => cli::workspace::workspace_cmd(args),
         Command::Doctor(args) => cli::doctor::doctor(args),
         Command::Analyze(args) => cli::analyze::analyze(args),
         Command::Replay(args) => cli::analyze::replay(args),

@@ -289,3 +289,52 @@ fn a_configuration_names_its_trajectory_beside_itself_and_a_bad_one_is_refused_b
     }
     let _ = std::fs::remove_dir_all(d);
 }
+
+#[test]
+fn the_workspace_is_mapped_within_the_limits_and_a_bad_grid_is_refused() {
+    let o = quartet(&["workspace", "--psi-deg", "80"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let map: Vec<&str> = out
+        .lines()
+        .filter(|l| l.chars().all(|c| "#.o".contains(c)))
+        .collect();
+    assert_eq!(map.len(), 51, "{out}");
+    assert!(map.iter().all(|l| l.len() == 51));
+    // The demo's robot stands at (200 mm, 200 mm, 80°): column 20, row 20 from the bottom.
+    assert_eq!(map[50 - 20].chars().nth(20), Some('o'), "{out}");
+    assert!(out.contains("at power-up (o on the map)"), "{out}");
+    // A tighter conditioning limit shrinks it.
+    let d = dir("workspace");
+    let cfg = d.join("tight.toml");
+    std::fs::write(&cfg, "[safety]\nmax_scaled_condition = 2.0\n").unwrap();
+    let tight = quartet(&["workspace", "--no-map", "--config", s(&cfg)]);
+    let count = |o: &std::process::Output| -> usize {
+        let t = String::from_utf8_lossy(&o.stdout).into_owned();
+        t.split(": ")
+            .nth(1)
+            .and_then(|r| r.split(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("{t}"))
+    };
+    let all = quartet(&["workspace", "--no-map"]);
+    assert!(
+        count(&tight) < count(&all),
+        "{} vs {}",
+        count(&tight),
+        count(&all)
+    );
+    for bad in [
+        ["--step-mm", "0"],
+        ["--step-mm", "0.001"],
+        ["--psi-deg", "400"],
+    ] {
+        let o = quartet(&[&["workspace"][..], &bad[..]].concat());
+        assert_eq!(o.status.code(), Some(2), "{bad:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.starts_with("error: --") && err.lines().count() == 1,
+            "{err}"
+        );
+    }
+}

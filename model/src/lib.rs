@@ -16,6 +16,7 @@ pub mod kinematics;
 pub mod rng;
 pub mod robot;
 pub mod trajectory;
+pub mod workspace;
 
 pub use description::{Description, DescriptionError};
 pub use integrate::MechState;

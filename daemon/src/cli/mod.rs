@@ -10,3 +10,4 @@ mod load;
 mod outdir;
 mod progress;
 pub mod trajectory;
+pub mod workspace;
