@@ -15,11 +15,10 @@
 //! The GPC previews w(k+j) = r(τ(k) + j σ(k) T), j = 1 … N: the reference as it will be if
 //! the rate stays. Why the slew bound: slowing is itself an acceleration along the path,
 //! r′(τ) σ̇, which the same drives must deliver. Without it (σ̇_max = 1000/s: the rate
-//! drops within a cycle) the reference brakes harder than the drives can, and along Fig. 7
-//! at 1.5× it tracks worse than clipping: 1.92 against 0.82 mm RMS at 0.55 A, 1.94
-//! against 0.17 at 0.6 A (`quartet experiment limits`, measured 2026-12-15). At σ̇_max =
-//! 1/s that added acceleration is at most the trajectory's speed per second: 0.080 and
-//! 0.071 mm. Knows no clock: the period is given.
+//! drops within a cycle) the reference brakes harder than the drives can and tracks worse
+//! than clipping (docs/measurements.md, "Tuning history"). At σ̇_max = 1/s that added
+//! acceleration is at most the trajectory's speed per second (docs/experiments.md gives
+//! what it tracks to now). Knows no clock: the period is given.
 
 use serde::{Deserialize, Serialize};
 

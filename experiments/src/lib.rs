@@ -20,6 +20,7 @@
 
 #![deny(missing_docs)]
 
+pub mod page;
 pub mod sim;
 
 use std::io::Write;
@@ -59,13 +60,10 @@ pub const OFFSET_TILT_DEG: f64 = 2.0;
 
 /// Speed-up of Fig. 7 in the limits experiment.
 pub const LIMITS_SPEEDUP: f64 = 1.5;
-/// The drives' current limit in the limits experiment (A). At 1.5× speed the unconstrained
-/// GPC asks up to 0.753 A of one drive (HIL drives); at 0.6 A the clipped GPC saturates in
-/// 517 of its 4000 cycles, and in 212 cycles of the constrained run no allocation at all
-/// delivers what the criterion asks (measured with ideal drives: 0.7 A saturates 77
-/// cycles, none beyond reach; 0.5 A leaves both 6–8 mm behind). With the reference
-/// time-scaled ([`quartet_control::time_scaling`]) the constrained GPC follows it to 0.071
-/// mm RMS against the clipped GPC's 0.173, 3.6 ms of time given up.
+/// The drives' current limit in the limits experiment (A): below what the unconstrained GPC
+/// asks at [`LIMITS_SPEEDUP`] (`unlimited_peak_current_a`), so that clipping saturates
+/// and some requests are beyond any allocation's reach (what each run gives now:
+/// docs/experiments.md, generated from this experiment).
 pub const LIMITS_CURRENT_A: f64 = 0.6;
 
 /// Result of an experiment: the JSON summary and the time series per run.
@@ -111,6 +109,7 @@ fn scenario(
         anti_windup: true,
         actuation,
         time_scaling: None,
+        project_output: false,
     }
 }
 
@@ -169,7 +168,26 @@ fn fig8(
         .filter(|c| c.t >= ts)
         .map(|c| (Vector2::new(c.x_true.x, c.x_true.y) - Vector2::new(x_switch, y_switch)).norm())
         .fold(0.0, f64::max);
+    // The projection alone (12), without the added decay of what the sum channels hold.
+    let mut pure = cfg.clone();
+    pure.psd.projection_decay_s = f64::INFINITY;
+    let alone = simulate(plant, nominal, &pure, &sc)?;
+    let avg_alone = |t: f64, f: &dyn Fn(&Cycle) -> f64| mean_over(&alone, t - 0.1, t, f);
+    // How fast the unproductive part grows in the hold before the switch, and after it with
+    // the projection alone (N m/s).
+    let growth_before = (avg(ts, &unproductive_norm) - avg(10.0, &unproductive_norm)) / (ts - 10.0);
+    let growth_alone =
+        (avg_alone(20.0, &unproductive_norm) - avg_alone(ts, &unproductive_norm)) / (20.0 - ts);
     let summary = json!({
+        "projection_alone": {
+            "unproductive_norm_at_15_8s": avg_alone(ts, &unproductive_norm),
+            "unproductive_norm_at_17_8s": avg_alone(17.8, &unproductive_norm),
+            "unproductive_norm_at_20s": avg_alone(20.0, &unproductive_norm),
+            "torque_norm_at_17_8s": avg_alone(17.8, &torque_norm),
+            "unproductive_growth_after_switch_nm_per_s": growth_alone,
+        },
+        "unproductive_growth_before_switch_nm_per_s": growth_before,
+        "projection_decay_s": cfg.psd.projection_decay_s,
         "experiment": "fig8",
         "controller": "psd, projection switched on at 15.8 s",
         "unproductive_norm_at_10s": avg(10.0, &unproductive_norm),
@@ -182,7 +200,7 @@ fn fig8(
     });
     Ok(Outcome {
         summary,
-        runs: vec![("fig8".into(), cycles)],
+        runs: vec![("fig8".into(), cycles), ("projection-alone".into(), alone)],
     })
 }
 
@@ -214,6 +232,10 @@ fn tracking(cycles: &[Cycle], t_end: f64) -> Value {
         "max_torque_nm": cycles.iter().map(|c| c.u.amax()).fold(0.0, f64::max),
     })
 }
+
+/// The ψ weights (m/rad) fig9 runs both GPC forms at besides the configuration's: from the
+/// platform radius (the default) to the paper's identity weights.
+pub const FIG9_PSI_WEIGHTS: [f64; 5] = [0.05, 0.1, 0.2, 0.5, 1.0];
 
 /// Where fig9's hold begins for the ripple (s): the trajectory ends at 4.5 s.
 pub const HOLD_FROM_S: f64 = 4.7;
@@ -283,14 +305,88 @@ fn fig9(
         summary.insert(kind.name().into(), v);
         runs.push((kind.name().to_string(), cycles));
     }
+    // Not in the paper: a PSD whose whole output is projected (the DEMUX's share of the
+    // gap), and the least motor load that tracks this motion on this robot.
+    let full = Scenario {
+        project_output: true,
+        ..scenario(act, ControllerKind::Psd, duration, tr.clone())
+    };
+    let cycles = simulate(plant, nominal, cfg, &full)?;
+    summary.insert("psd-full-projection".into(), tracking(&cycles, duration));
+    runs.push(("psd-full-projection".to_string(), cycles));
+    summary.insert(
+        "floor_motor_load".into(),
+        json!(floor_motor_load(plant, &tr, duration)),
+    );
+    // Both GPC forms over ψ weights up to the paper's identity weights (1 m/rad: ψ weighed
+    // as metres one for one): where the ranking of the motor loads turns.
+    let mut sweep = serde_json::Map::new();
+    for w in FIG9_PSI_WEIGHTS {
+        let mut weighted = cfg.clone();
+        weighted.gpc.psi_weight_m_per_rad = w;
+        let mut at = serde_json::Map::new();
+        for kind in [ControllerKind::Gpc, ControllerKind::GpcIncremental] {
+            let cycles = simulate(
+                plant,
+                nominal,
+                &weighted,
+                &scenario(act, kind, duration, tr.clone()),
+            )?;
+            at.insert(kind.name().into(), tracking(&cycles, duration));
+        }
+        sweep.insert(format!("{w}"), Value::Object(at));
+    }
+    if let Some(identity) = sweep.get("1") {
+        summary.insert("identity_weights".into(), identity.clone());
+    }
+    // The largest weight of the sweep at which the absolute GPC still loads the motors
+    // less than PSD + projection (Fig. 9's claim), none if at none.
+    let psdp = summary["psd-projection"]["motor_load"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
+    let holds_to = FIG9_PSI_WEIGHTS
+        .iter()
+        .take_while(|w| {
+            sweep[&format!("{w}")]["gpc"]["motor_load"]
+                .as_f64()
+                .is_some_and(|l| l < psdp)
+        })
+        .last();
+    summary.insert(
+        "gpc_below_psd_projection_up_to_psi_weight".into(),
+        json!(holds_to),
+    );
+    summary.insert("psi_weight_sweep".into(), Value::Object(sweep));
+    summary.insert(
+        "psi_weight_m_per_rad".into(),
+        json!(cfg.gpc.psi_weight_m_per_rad),
+    );
     summary.insert(
         "units".into(),
-        json!({"motor_load": "N^2 m^2 s", "hold_ripple_nm": "largest drive's torque std above 20 Hz after 4.7 s"}),
+        json!({"motor_load": "N^2 m^2 s", "hold_ripple_nm": "largest drive's torque std above 20 Hz after 4.7 s",
+               "floor_motor_load": "N^2 m^2 s: the minimum-norm torques of the trajectory's inverse dynamics on the as-built robot"}),
     );
     Ok(Outcome {
         summary: Value::Object(summary),
         runs,
     })
+}
+
+/// The least motor load ∫Σuᵢ² dt (N² m² s) that tracks `tr` exactly on `robot` over
+/// `duration` s: at each 1 ms sample the generalized forces of the inverse dynamics (eq. 2)
+/// through the minimum-norm DEMUX (eq. 6), the smallest ‖u‖ with A u = h. No controller
+/// that follows the motion can load the motors less.
+pub fn floor_motor_load(robot: &Robot, tr: &Trajectory, duration: f64) -> f64 {
+    let n = (duration / PERIOD_S).round() as usize;
+    (0..n)
+        .filter_map(|k| {
+            let s = tr.sample(k as f64 * PERIOD_S);
+            let red = robot.reduced(&s.x, &s.xdot).ok()?;
+            let h = red.mass * s.xddot + red.bias - red.force;
+            let u = quartet_control::projection::demux(&red.input, &h)?;
+            Some(u.norm_squared() * PERIOD_S)
+        })
+        .sum()
 }
 
 fn offset(
@@ -393,6 +489,12 @@ fn limits(
         enabled: true,
         ..cfg.time_scaling
     };
+    let path: Vec<Vector2<f64>> = (0..=(tr.end_time() / PERIOD_S).round() as usize)
+        .map(|k| {
+            let x = tr.sample(k as f64 * PERIOD_S).x;
+            Vector2::new(x.x, x.y)
+        })
+        .collect();
     for (name, kind, time_scaling) in [
         ("gpc", ControllerKind::Gpc, None),
         ("gpc-constrained", ControllerKind::GpcConstrained, None),
@@ -442,6 +544,12 @@ fn limits(
             .map(|c| position_error(&tr.sample(c.t).x, &c.x_est))
             .collect();
         v["on_time_rms_error_mm"] = json!(mm(rms_of(&on_time)));
+        // Against the path, time ignored: the distance to the nearest point of it.
+        let to_path: Vec<f64> = cycles
+            .iter()
+            .map(|c| distance_to(&path, &c.x_est))
+            .collect();
+        v["path_rms_error_mm"] = json!(mm(rms_of(&to_path)));
         v["min_path_rate"] = json!(cycles.iter().map(|c| c.path_rate).fold(1.0, f64::min));
         v["path_lag_s"] = json!(cycles.last().map_or(0.0, |c| c.t - c.tau));
         summary.insert(name.into(), v);
@@ -465,6 +573,23 @@ fn limits(
         summary: Value::Object(summary),
         runs,
     })
+}
+
+/// The distance (m) from `x`'s position to the polyline `path`.
+fn distance_to(path: &[Vector2<f64>], x: &Pose) -> f64 {
+    let p = Vector2::new(x.x, x.y);
+    path.windows(2)
+        .map(|w| {
+            let d = w[1] - w[0];
+            let len2 = d.norm_squared();
+            let s = if len2 > 0.0 {
+                ((p - w[0]).dot(&d) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (w[0] + d * s - p).norm()
+        })
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// Writes a run's time series as CSV.

@@ -106,6 +106,10 @@ pub struct Scenario {
     /// Slow the reference along its path where the request is beyond reach (the
     /// constrained GPC's shortfall; [`quartet_control::time_scaling`]).
     pub time_scaling: Option<TimeScalingConfig>,
+    /// Project the controller's whole output, u ← P u (eq. 12 on all of it, not only in the
+    /// sum channels): what a minimum-norm DEMUX does to a PSD's (fig9's
+    /// `psd-full-projection`, not in the paper).
+    pub project_output: bool,
 }
 
 /// One control cycle of a simulation.
@@ -217,7 +221,16 @@ pub fn simulate(
                 Ok::<(), Infallible>(())
             })
             .map_err(|e| step_error(t, e))?;
-        let asked = cs.out.u;
+        let asked = if sc.project_output {
+            quartet_control::projection::projection(&followed.a)
+                .map(|p| p * cs.out.u)
+                .ok_or(SimError::Control {
+                    t,
+                    err: quartet_control::ControlError::Singular,
+                })?
+        } else {
+            cs.out.u
+        };
         u = cs.limit(&asked, limit, 1.0, sc.anti_windup);
         cs.advance_path();
         cycles.push(Cycle {
@@ -333,6 +346,7 @@ mod tests {
             substeps: 4,
             trajectory: Trajectory::fig7(),
             projection_on_at_s: None,
+            project_output: false,
             anti_windup,
             actuation: Actuation::Ideal,
             time_scaling: None,

@@ -95,20 +95,28 @@ fn print_table(v: &Value) {
         v["actuators"].as_str().unwrap_or("?")
     );
     if let Some(obj) = v.as_object() {
-        for (k, val) in obj {
-            match val {
-                Value::Object(inner) if k != "units" => {
-                    let _ = writeln!(out, "  {k}");
-                    for (ik, iv) in inner {
-                        let _ = writeln!(out, "    {ik:<34} {}", fmt(iv));
-                    }
-                }
-                Value::Number(_) => {
-                    let _ = writeln!(out, "  {k:<36} {}", fmt(val));
-                }
-                _ => {}
+        for (k, val) in obj.iter().filter(|(k, _)| *k != "units") {
+            rows(&mut out, 1, k, val);
+        }
+    }
+}
+
+/// `k` and its value at `depth` (two spaces each): a table's keys each on a line of their
+/// own, a number beside its key.
+fn rows(out: &mut impl Write, depth: usize, k: &str, v: &Value) {
+    let pad = "  ".repeat(depth);
+    match v {
+        Value::Object(inner) => {
+            let _ = writeln!(out, "{pad}{k}");
+            for (ik, iv) in inner {
+                rows(out, depth + 1, ik, iv);
             }
         }
+        Value::Number(_) => {
+            let w = 38usize.saturating_sub(2 * depth);
+            let _ = writeln!(out, "{pad}{k:<w$} {}", fmt(v));
+        }
+        _ => {}
     }
 }
 
