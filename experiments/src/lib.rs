@@ -128,7 +128,7 @@ pub fn run(
     let nominal = Robot::nominal(desc);
     let plant = Robot::as_built(desc);
     let mut outcome = match which {
-        Experiment::Fig8 => fig8(&plant, &nominal, cfg, actuation),
+        Experiment::Fig8 => fig8(&plant, &nominal, cfg, actuation, &desc.drives),
         Experiment::Fig9 => fig9(&plant, &nominal, cfg, actuation),
         Experiment::Offset => offset(&plant, &nominal, cfg, actuation),
         Experiment::Limits => limits(&plant, &nominal, cfg, actuation),
@@ -148,11 +148,47 @@ fn torque_norm(c: &Cycle) -> f64 {
     c.u.norm()
 }
 
+/// What the run's currents would do to real drives by their I²t rating (the offline plant
+/// does not trip): the largest thermal load, its drive, when it would have tripped, and the
+/// largest current.
+fn i2t(cycles: &[Cycle], robot: &Robot, drives: &quartet_model::description::Drives) -> Value {
+    let mut th = [quartet_model::thermal::Thermal::default(); 4];
+    let (mut peak, mut drive, mut trip, mut max_a) = (0.0f64, 1usize, None, 0.0f64);
+    for c in cycles {
+        for (i, t) in th.iter_mut().enumerate() {
+            let a = c.u[i].abs() / robot.drive.torque_per_amp();
+            max_a = max_a.max(a);
+            let tripped = t.step(
+                a,
+                drives.continuous_current_a,
+                drives.thermal_time_constant_s,
+                PERIOD_S,
+            );
+            if tripped && trip.is_none() {
+                trip = Some(c.t);
+                drive = i + 1;
+            }
+            if t.load > peak && trip.is_none() {
+                (peak, drive) = (t.load, i + 1);
+            }
+            peak = peak.max(t.load);
+        }
+    }
+    json!({
+        "peak_load": peak,
+        "drive": drive,
+        "trips_at_s": trip,
+        "max_current_a": max_a,
+        "continuous_current_a": drives.continuous_current_a,
+    })
+}
+
 fn fig8(
     plant: &Robot,
     nominal: &Robot,
     cfg: &ControlConfig,
     act: Actuation,
+    drives: &quartet_model::description::Drives,
 ) -> Result<Outcome, SimError> {
     let mut sc = scenario(act, ControllerKind::PsdProjection, 20.0, Trajectory::fig7());
     sc.projection_on_at_s = Some(FIG8_SWITCH_S);
@@ -185,7 +221,9 @@ fn fig8(
             "unproductive_norm_at_20s": avg_alone(20.0, &unproductive_norm),
             "torque_norm_at_17_8s": avg_alone(17.8, &torque_norm),
             "unproductive_growth_after_switch_nm_per_s": growth_alone,
+            "i2t": i2t(&alone, plant, drives),
         },
+        "i2t": i2t(&cycles, plant, drives),
         "unproductive_growth_before_switch_nm_per_s": growth_before,
         "projection_decay_s": cfg.psd.projection_decay_s,
         "experiment": "fig8",

@@ -5,8 +5,8 @@
 //! In the template, `{{PATH|N}}` is the number at PATH of the experiments' JSON (keys joined
 //! by `/`, the experiment first: `fig9/gpc/motor_load`) with N decimals; `{{A ÷ B|N}}` their
 //! ratio; `{{verdict A < B}}` (or `>`) is "holds" when the comparison does, else "does not
-//! hold". Anything else between `{{` and `}}`, or a path the JSON does not have, is an error
-//! naming it.
+//! hold" (B may be a number, a bound the template states). Anything else between `{{` and
+//! `}}`, or a path the JSON does not have, is an error naming it.
 
 use serde_json::Value;
 
@@ -21,6 +21,9 @@ pub struct PageError {
 }
 
 fn number(results: &Value, path: &str) -> Result<f64, String> {
+    if let Ok(literal) = path.trim().parse::<f64>() {
+        return Ok(literal); // a bound written as the template's own: `< 1`
+    }
     let v = path
         .trim()
         .split('/')

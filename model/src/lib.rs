@@ -15,6 +15,7 @@ pub mod integrate;
 pub mod kinematics;
 pub mod rng;
 pub mod robot;
+pub mod thermal;
 pub mod trajectory;
 pub mod workspace;
 

@@ -357,7 +357,7 @@ impl PlantCore {
         for i in 0..4 {
             let (state, last, trip_i2t, over) = {
                 let d = &mut self.drives[i];
-                let trip = d.thermal.step(currents[i], &self.motor, h);
+                let trip = crate::drive::thermal_step(&mut d.thermal, currents[i], &self.motor, h);
                 (
                     d.state,
                     d.last_valid_cmd,

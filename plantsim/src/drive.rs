@@ -160,21 +160,12 @@ impl CurrentSensor {
     }
 }
 
-/// I²t thermal model: θ' = (i²/I_cont² − θ)/τ; the drive trips when θ reaches 1 (100 %).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Thermal {
-    /// Thermal load θ (1 = 100 %).
-    pub load: f64,
-}
+/// The I²t thermal model (quartet_model::thermal), stepped with a drive's parameters.
+pub use quartet_model::thermal::Thermal;
 
-impl Thermal {
-    /// Integrates over `dt` at current `i` (exact for constant i). Returns true at the trip.
-    pub fn step(&mut self, i: f64, p: &MotorParams, dt: f64) -> bool {
-        let target = (i / p.continuous_current).powi(2);
-        let a = (-dt / p.thermal_tau).exp();
-        self.load = target + (self.load - target) * a;
-        self.load >= 1.0
-    }
+/// [`Thermal::step`] with the rating and time constant of `p`. True at the trip.
+pub fn thermal_step(th: &mut Thermal, i: f64, p: &MotorParams, dt: f64) -> bool {
+    th.step(i, p.continuous_current, p.thermal_tau, dt)
 }
 
 #[cfg(test)]
@@ -283,12 +274,17 @@ mod tests {
         let mut th = Thermal::default();
         // At the continuous current it approaches but never reaches 100 %.
         for _ in 0..100_000 {
-            assert!(!th.step(p.continuous_current * 0.99, &p, 1e-3));
+            assert!(!thermal_step(
+                &mut th,
+                p.continuous_current * 0.99,
+                &p,
+                1e-3
+            ));
         }
         // At twice the continuous current: θ = 4(1 − e^(−t/τ)) reaches 1 at t = τ ln(4/3).
         let mut th = Thermal::default();
         let mut t = 0.0;
-        while !th.step(2.0 * p.continuous_current, &p, 1e-3) {
+        while !thermal_step(&mut th, 2.0 * p.continuous_current, &p, 1e-3) {
             t += 1e-3;
         }
         let expect = p.thermal_tau * (4.0f64 / 3.0).ln();
