@@ -8,7 +8,7 @@
 //! Why our own: an active-set method on a problem this small (≤ 33 × 64) that is warm in
 //! cache, allocation-free and bounded in its iterations; Clarabel, the interior-point
 //! solver benchmarked beside it (`benches/constrained.rs`), allocates per solve and takes
-//! 6× longer at the median (docs/experiments.md, "The constrained GPC"; the figures in
+//! longer at the median (docs/experiments.md, "The constrained GPC"; how much: the figures in
 //! docs/measurements.md). Column-major storage as in [`crate::linalg`].
 
 use crate::linalg::{back_substitute, householder_in_place};
