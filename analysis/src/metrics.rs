@@ -92,7 +92,18 @@ pub struct Percentiles {
     pub max: f64,
     /// Mean.
     pub mean: f64,
+    /// The percentiles are the values themselves; false when the series had more distinct
+    /// values than [`EXACT_VALUES`]: each is then the upper end of its bin, at most
+    /// [`BIN_RESOLUTION`] above the value (relative), and the mean is summed in arrival order.
+    pub exact: bool,
 }
+
+/// Distinct values a series keeps exactly before its percentiles are binned (memory: a few
+/// tens of bytes each, per series).
+pub const EXACT_VALUES: usize = 1 << 18;
+
+/// Relative width of a bin once a series is binned: 2⁻¹⁰ (about 0.1 %).
+pub const BIN_RESOLUTION: f64 = 1.0 / 1024.0;
 
 impl Percentiles {
     /// Nearest rank: the ⌈q·n⌉-th smallest value.
@@ -101,7 +112,10 @@ impl Percentiles {
         v.sort_by(f64::total_cmp);
         let n = v.len();
         if n == 0 {
-            return Percentiles::default();
+            return Percentiles {
+                exact: true,
+                ..Percentiles::default()
+            };
         }
         let q = |q: f64| v[((q * n as f64).ceil() as usize).clamp(1, n) - 1];
         Percentiles {
@@ -111,6 +125,7 @@ impl Percentiles {
             p999: q(0.999),
             max: v[n - 1],
             mean: v.iter().sum::<f64>() / n as f64,
+            exact: true,
         }
     }
 }
@@ -363,16 +378,23 @@ impl RunningStats {
     }
 }
 
-/// Exact percentiles of a series as it comes: each finite value with its count, in
-/// [`f64::total_cmp`] order. Memory is that of the distinct values (the recording's times
-/// are whole nanoseconds within a period or so: bounded by their range, not by the
-/// recording's length); the result is [`Percentiles::of`]'s to the bit (the mean summed in
-/// ascending order as there).
+/// Percentiles of a series as it comes: each finite value with its count, in
+/// [`f64::total_cmp`] order, exact ([`Percentiles::of`]'s to the bit, the mean summed in
+/// ascending order as there) for up to [`EXACT_VALUES`] distinct values; beyond, the values
+/// are counted in bins of relative width [`BIN_RESOLUTION`] (the float's 10 leading mantissa
+/// bits), so that memory stays bounded whatever the recording's length.
 #[derive(Clone, Debug, Default)]
 struct Counts {
     n: u64,
     values: std::collections::BTreeMap<i64, u64>,
+    /// Low bits cleared from each key once binned (0: exact).
+    shift: u32,
+    /// The sum in arrival order (the mean once binned).
+    sum: f64,
 }
+
+/// Mantissa bits a bin drops: 52 − 10.
+const BIN_SHIFT: u32 = 42;
 
 /// An `f64`'s place in [`f64::total_cmp`]'s order, as an integer.
 fn total_key(x: f64) -> i64 {
@@ -386,16 +408,52 @@ fn of_key(k: i64) -> f64 {
 
 impl Counts {
     fn push(&mut self, x: f64) {
-        if x.is_finite() {
-            self.n += 1;
-            *self.values.entry(total_key(x)).or_insert(0) += 1;
+        if !x.is_finite() {
+            return;
+        }
+        if self.n == 0 {
+            self.sum = -0.0; // as `Sum for f64` starts
+        }
+        self.n += 1;
+        self.sum += x;
+        *self.values.entry(total_key(x) >> self.shift).or_insert(0) += 1;
+        if self.values.len() > EXACT_VALUES {
+            self.bin();
+        }
+    }
+
+    /// From exact values to bins (or to wider bins, should a series span more of them than
+    /// [`EXACT_VALUES`]).
+    fn bin(&mut self) {
+        let to = if self.shift == 0 {
+            BIN_SHIFT
+        } else {
+            self.shift + 4
+        };
+        let mut binned = std::collections::BTreeMap::new();
+        for (k, c) in std::mem::take(&mut self.values) {
+            *binned.entry((k << self.shift) >> to).or_insert(0) += c;
+        }
+        self.values = binned;
+        self.shift = to;
+    }
+
+    /// The value a key stands for: itself, or its bin's upper end.
+    fn value_of(&self, k: i64) -> f64 {
+        if self.shift == 0 {
+            of_key(k)
+        } else {
+            of_key((k << self.shift) | ((1i64 << self.shift) - 1))
         }
     }
 
     fn percentiles(&self) -> Percentiles {
         let n = self.n as usize;
         if n == 0 {
-            return Percentiles::default();
+            return Percentiles {
+                exact: true,
+                ..Percentiles::default()
+            };
         }
         let rank = |q: f64| ((q * n as f64).ceil() as usize).clamp(1, n) as u64;
         let wanted = [rank(0.5), rank(0.99), rank(0.999)];
@@ -403,14 +461,16 @@ impl Counts {
         // From -0.0, as `Sum for f64` starts.
         let (mut seen, mut sum, mut max) = (0u64, -0.0, 0.0);
         for (&k, &c) in &self.values {
-            let v = of_key(k);
+            let v = self.value_of(k);
             for (w, f) in wanted.iter().zip(&mut found) {
                 if seen < *w && *w <= seen + c {
                     *f = v;
                 }
             }
-            for _ in 0..c {
-                sum += v;
+            if self.shift == 0 {
+                for _ in 0..c {
+                    sum += v;
+                }
             }
             seen += c;
             max = v;
@@ -421,7 +481,8 @@ impl Counts {
             p99: found[1],
             p999: found[2],
             max,
-            mean: sum / n as f64,
+            mean: if self.shift == 0 { sum } else { self.sum } / n as f64,
+            exact: self.shift == 0,
         }
     }
 }
@@ -724,6 +785,51 @@ mod tests {
             assert_eq!(r.error_stats(), ErrorStats::of(&finite));
         }
     }
+    #[test]
+    fn beyond_its_bound_a_series_is_binned_within_the_stated_resolution() {
+        // Whole nanoseconds as µs over four decades, more distinct values than kept exactly.
+        let n = EXACT_VALUES * 3;
+        let v: Vec<f64> = (0..n)
+            .map(|i| {
+                let x = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 24;
+                (1 + x % 20_000_000) as f64 * 1e-3
+            })
+            .collect();
+        let mut c = Counts::default();
+        for &x in &v {
+            c.push(x);
+        }
+        assert!(c.values.len() <= EXACT_VALUES, "{} bins", c.values.len());
+        let (p, whole) = (c.percentiles(), Percentiles::of(v.clone()));
+        assert!(!p.exact && whole.exact);
+        assert_eq!(p.n, whole.n);
+        for (got, want) in [
+            (p.p50, whole.p50),
+            (p.p99, whole.p99),
+            (p.p999, whole.p999),
+            (p.max, whole.max),
+        ] {
+            // The bin's upper end: never below the value, at most the resolution above.
+            assert!(
+                got >= want && got <= want * (1.0 + BIN_RESOLUTION),
+                "{got} vs {want}"
+            );
+        }
+        assert!(
+            (p.mean - whole.mean).abs() <= whole.mean * 1e-12,
+            "{} vs {}",
+            p.mean,
+            whole.mean
+        );
+        // Negative values and zero bin in order too.
+        let mut d = Counts::default();
+        for i in 0..(EXACT_VALUES + 10) {
+            d.push(i as f64 * 1e-3 - 50.0);
+        }
+        let q = d.percentiles();
+        assert!(!q.exact && q.p50 >= (EXACT_VALUES / 2) as f64 * 1e-3 - 50.0 - 1e-3);
+    }
+
     use quartet_record::read::{read, ReadOptions};
 
     fn fixture() -> Recording {
