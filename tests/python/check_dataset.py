@@ -109,13 +109,17 @@ def main():
         check(got == want_counts, f"counts{i + 1} = the message's drive {i + 1} counts")
     state_names = cyc.column("state").to_pylist()
     check(state_names[-1] == "stopped" and "running" in state_names, "states end in stopped")
-    # The dataset is no larger than the recording.
+    # The dataset as `quartet export` makes it by default (runs, cycles, events) is no larger
+    # than the recording; the frames, asked for with --frames, are reported beside it (on a
+    # 3 s demo the tables' fixed costs weigh; scripts/bench-export.sh measures 10 min and 1 h).
     run_files = [p for p in dataset.rglob("*.parquet") if f"run={run_id}" in str(p)]
-    size = sum(p.stat().st_size for p in run_files)
+    size = sum(p.stat().st_size for p in run_files if "/frames/" not in str(p))
+    frames = sum(p.stat().st_size for p in run_files if "/frames/" in str(p))
     mcap = Path(rec_path).stat().st_size
-    check(size <= mcap, f"the run's Parquet files {size} bytes, the MCAP {mcap}")
+    check(size <= mcap, f"the run's Parquet files without frames {size} bytes, the MCAP {mcap}")
     print(f"dataset: {len(runs)} runs, {tables['cycles'].num_rows} cycles, {tables['frames'].num_rows} frames; "
-          f"this run {size} bytes of Parquet for {mcap} of MCAP ({size / mcap:.2f})")
+          f"this run {size} bytes of Parquet (+ {frames} of frames) for {mcap} of MCAP ({size / mcap:.2f}, "
+          f"{(size + frames) / mcap:.2f} with frames)")
     check.finish(f"dataset check: {len(runs)} runs")
 
 
