@@ -854,10 +854,19 @@ struct FileEnd {
     complete: bool,
 }
 
+/// How much a first pass reads before it gives the pages back (bytes).
+const PASS_GIVE_BACK: u64 = 4 << 20;
+
 /// Pass 1: the top-level records; chunks stay compressed (borrowed slices). Channels are
 /// registered first: they are top-level records or in the first chunk (the writer registers
-/// every channel before the first message), which is parsed here.
-fn prepare<'a>(path: &Path, buf: &'a [u8], opts: ReadOptions) -> Result<Prepared<'a>, ReadError> {
+/// every channel before the first message), which is parsed here. `passed` is told of the
+/// bytes the pass has read, a few MiB at a time (a streamed read gives their pages back).
+fn prepare<'a>(
+    path: &Path,
+    buf: &'a [u8],
+    opts: ReadOptions,
+    passed: &mut dyn FnMut(&[u8]),
+) -> Result<Prepared<'a>, ReadError> {
     if buf.len() < 8 || &buf[..8] != b"\x89MCAP0\r\n" {
         return Err(ReadError::NotMcap {
             path: path.to_path_buf(),
@@ -874,7 +883,14 @@ fn prepare<'a>(path: &Path, buf: &'a [u8], opts: ReadOptions) -> Result<Prepared
     let mut error = None;
     let mut top_damage: Option<String> = None;
     let mut read_to = 8u64;
+    let mut given_back = 8u64;
     for r in (TopLevel { buf, pos: 8 }) {
+        // What the pass has read, given back every few MiB (the chunks' records and the
+        // indexes after them: reading a record maps the pages around it too).
+        if read_to - given_back >= PASS_GIVE_BACK {
+            passed(&buf[given_back as usize..read_to as usize]);
+            given_back = read_to;
+        }
         match r {
             Ok((McapRecord::Chunk { header, data }, end)) => {
                 read_to = end;
@@ -1040,7 +1056,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
         offset,
         first,
         end,
-    } = prepare(path, buf, opts)?;
+    } = prepare(path, buf, opts, &mut |_| {})?;
     let total: u64 = chunks.iter().map(|(_, d)| d.len() as u64).sum();
     let done_bytes = AtomicU64::new(chunks.first().map_or(0, |c| c.1.len() as u64));
     let next = AtomicUsize::new(1);
@@ -1140,7 +1156,11 @@ pub fn stream(
         offset,
         first,
         end,
-    } = prepare(path, buf, opts)?;
+    } = prepare(path, buf, opts, &mut |chunk| {
+        if let Some(map) = &map {
+            forget_pages(map, buf, chunk);
+        }
+    })?;
     let mut m = Merge {
         damage: end.top_damage.clone(),
         ..Merge::default()
@@ -1167,7 +1187,13 @@ pub fn stream(
         p.chunk(h.clone(), d, &topics, opts.keep_frames);
         hand(p, i, &mut m, &mut rec).map_err(StreamError::Stopped)?;
         if let Some(map) = &map {
-            forget_pages(map, buf, d);
+            // The chunk and what follows it up to the next one (its message indexes, which
+            // the first pass read).
+            let from = d.as_ptr() as usize - buf.as_ptr() as usize;
+            let to = chunks.get(i + 1).map_or(buf.len(), |(_, n)| {
+                n.as_ptr() as usize - buf.as_ptr() as usize
+            });
+            forget_pages(map, buf, &buf[from..to]);
         }
     }
     let old = join(
