@@ -6,6 +6,7 @@
 pub mod figures;
 pub mod metrics;
 pub mod report;
+pub mod streamed;
 pub mod truth;
 
 pub use quartet_record::read;

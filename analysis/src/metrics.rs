@@ -384,7 +384,7 @@ impl RunningStats {
 /// are counted in bins of relative width [`BIN_RESOLUTION`] (the float's 10 leading mantissa
 /// bits), so that memory stays bounded whatever the recording's length.
 #[derive(Clone, Debug, Default)]
-struct Counts {
+pub(crate) struct Counts {
     n: u64,
     values: std::collections::BTreeMap<i64, u64>,
     /// Low bits cleared from each key once binned (0: exact).
@@ -407,7 +407,28 @@ fn of_key(k: i64) -> f64 {
 }
 
 impl Counts {
-    fn push(&mut self, x: f64) {
+    /// Finite values pushed.
+    pub(crate) fn len(&self) -> u64 {
+        self.n
+    }
+
+    /// The value of rank `r` (1-based, in [`f64::total_cmp`] order; a bin's upper end once
+    /// binned); `None` outside 1..=len.
+    pub(crate) fn at_rank(&self, r: u64) -> Option<f64> {
+        if r == 0 || r > self.n {
+            return None;
+        }
+        let mut seen = 0;
+        for (&k, &c) in &self.values {
+            seen += c;
+            if seen >= r {
+                return Some(self.value_of(k));
+            }
+        }
+        None
+    }
+
+    pub(crate) fn push(&mut self, x: f64) {
         if !x.is_finite() {
             return;
         }

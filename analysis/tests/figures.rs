@@ -157,3 +157,31 @@ fn a_dense_series_is_drawn_without_gaps_and_keeps_its_extremes() {
         assert!(b.min <= b.mean && b.mean <= b.max, "{b:?}");
     }
 }
+
+#[test]
+fn the_streamed_passes_give_what_the_recording_read_whole_gives() {
+    use quartet_analysis::figures::collect::data_of;
+    use quartet_analysis::metrics::compute;
+    use quartet_analysis::streamed::{first_pass, second_pass};
+    for name in [
+        "demo-psd-projection.mcap",
+        "demo-gpc.mcap",
+        "demo-cia402-gpc.mcap",
+    ] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../tests/fixtures/5fb7976")
+            .join(name);
+        let whole = fixture(name);
+        let (rec, m, plan) = first_pass(&path, None).unwrap();
+        let m_whole = compute(&whole, whole.period_s().unwrap(), None);
+        assert_eq!(
+            serde_json::to_value(&m).unwrap(),
+            serde_json::to_value(&m_whole).unwrap(),
+            "{name}: metrics"
+        );
+        assert!(rec.cycles.is_empty(), "{name}: the stream keeps no cycle");
+        let span = Some((plan.t_range.0 - 1.0, plan.t_range.1 + 1.0));
+        let streamed = second_pass(&path, &rec, &plan, span).unwrap();
+        assert_eq!(streamed, data_of(&whole, span), "{name}: the figures' data");
+    }
+}

@@ -42,39 +42,12 @@ pub struct Envelope {
 }
 
 /// Bins `points` (x, y) into `n` columns over `x0..=x1`; non-finite values are left out.
-pub fn envelope(label: &str, points: &[(f64, f64)], (x0, x1): (f64, f64), n: usize) -> Envelope {
-    let n = n.max(1);
-    let w = (x1 - x0).max(f64::MIN_POSITIVE) / n as f64;
-    let mut acc: Vec<Option<(f64, f64, f64, u64)>> = vec![None; n];
+pub fn envelope(label: &str, points: &[(f64, f64)], range: (f64, f64), n: usize) -> Envelope {
+    let mut e = super::collect::EnvelopeBuilder::new(label, range, n);
     for &(x, y) in points {
-        if !(x.is_finite() && y.is_finite()) {
-            continue;
-        }
-        let i = (((x - x0) / w) as usize).min(n - 1);
-        let a = acc[i].get_or_insert((y, y, 0.0, 0));
-        a.0 = a.0.min(y);
-        a.1 = a.1.max(y);
-        a.2 += y;
-        a.3 += 1;
+        e.push(x, y);
     }
-    let bins = acc
-        .iter()
-        .enumerate()
-        .filter_map(|(i, a)| {
-            a.map(|(min, max, sum, n)| Bin {
-                i,
-                x: x0 + (i as f64 + 0.5) * w,
-                min,
-                max,
-                mean: sum / n as f64,
-            })
-        })
-        .collect();
-    Envelope {
-        label: label.into(),
-        range: (x0, x1),
-        bins,
-    }
+    e.finish()
 }
 
 /// Something that happened, drawn as a vertical line at its time.
@@ -395,31 +368,23 @@ pub fn path<DB: DrawingBackend>(
     Ok(())
 }
 
-/// A histogram of `v` (µs) up to its 99.9th percentile; counts are integers. A quantity
-/// that is one value throughout (a lockstep run's lateness) is said in the title instead of
-/// drawn on an axis a millionth of a µs wide.
-pub fn histogram<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, v: &[f64]) -> Res {
-    let mut v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    v.sort_by(f64::total_cmp);
-    let (Some(&first), Some(&last)) = (v.first(), v.last()) else {
+/// A histogram (µs) up to its 99.9th percentile ([`super::collect::Hist`]); counts are
+/// integers. A quantity that is one value throughout (a lockstep run's lateness) is said in
+/// the title instead of drawn on an axis a millionth of a µs wide.
+pub fn histogram<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    title: &str,
+    h: &super::collect::Hist,
+) -> Res {
+    let Some(counts) = &h.counts else {
         return empty(area, &format!("{title}: no cycles"));
     };
-    let hi = v[((v.len() as f64 * 0.999) as usize).min(v.len() - 1)];
-    let (caption, lo, hi) = if last - first < 1e-3 {
-        (
-            format!("{title}: every cycle {first:.1} µs"),
-            first - 0.5,
-            first + 0.5,
-        )
-    } else {
-        (title.to_string(), first, hi.max(first + 1e-3))
+    let caption = match h.single {
+        Some(v) => format!("{title}: every cycle {v:.1} µs"),
+        None => title.to_string(),
     };
-    let bins = 50usize;
-    let w = (hi - lo) / bins as f64;
-    let mut counts = vec![0u64; bins];
-    for x in v.iter().filter(|x| **x <= hi) {
-        counts[(((x - lo) / w) as usize).min(bins - 1)] += 1;
-    }
+    let (lo, hi) = h.range;
+    let w = (hi - lo) / counts.len() as f64;
     let top = counts.iter().copied().max().unwrap_or(1).max(1);
     let mut ch = ChartBuilder::on(area)
         .caption(caption, ("sans-serif", 15))

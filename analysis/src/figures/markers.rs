@@ -2,7 +2,7 @@
 //! end), the operator's requests, the safety transitions, at their cycle's time since
 //! Running began.
 
-use quartet_record::read::{Recording, RUNNING};
+use quartet_record::read::Recording;
 
 use super::draw::{Marker, MarkerKind};
 
@@ -29,22 +29,27 @@ fn short(s: &str) -> String {
 /// Running is in the cycle after it).
 const AFTER_RUNNING: u64 = 3;
 
-/// The time since Running began of cycle `k` (s): a running cycle's own, or for one of the
-/// [`AFTER_RUNNING`] cycles after Running, the last running one's plus the periods since;
-/// `None` otherwise (before Running, or not recorded).
-fn t_of(rec: &Recording, k: u64, period_s: f64) -> Option<f64> {
-    let i = rec.cycles.partition_point(|c| c.k <= k);
-    let last = rec.cycles[..i].iter().rev().find(|c| c.state == RUNNING)?;
-    (k - last.k <= AFTER_RUNNING).then(|| last.t_run_s + (k - last.k) as f64 * period_s)
+/// The cycles whose times the markers of `rec` need: its events' and the motion's start.
+pub fn wanted(rec: &Recording) -> Vec<u64> {
+    rec.events
+        .iter()
+        .map(|e| e.k)
+        .chain(rec.summary.as_ref().and_then(|s| s.motion_from_cycle))
+        .collect()
 }
 
 /// The markers of `rec`, in time order: the motion's start when an approach came before it,
 /// the operator's requests ("controller psd: accepted"), and every transition after Running
-/// began ("safe-stop", "stopping").
-pub fn of(rec: &Recording) -> Vec<Marker> {
+/// began ("safe-stop", "stopping"). `last_running(k)` is the last running cycle at or before
+/// cycle `k` and its time since Running began; a marker stands at that time, or for one of
+/// the [`AFTER_RUNNING`] cycles after Running, that time plus the periods since.
+pub fn of(rec: &Recording, last_running: &dyn Fn(u64) -> Option<(u64, f64)>) -> Vec<Marker> {
     let mut out = Vec::new();
     let period = rec.period_s().unwrap_or(1e-3);
-    let t_of = |k| t_of(rec, k, period);
+    let t_of = |k: u64| {
+        let (k0, t0) = last_running(k)?;
+        (k - k0 <= AFTER_RUNNING).then(|| t0 + (k - k0) as f64 * period)
+    };
     let motion = rec.summary.as_ref().and_then(|s| s.motion_from_cycle);
     let running = rec.events.iter().find(|e| e.to == "running").map(|e| e.k);
     if let (Some(k), Some(k0)) = (motion, running) {

@@ -7,6 +7,7 @@
 //! envelopes with their mean ([`draw`]); the motion's start, the operator's requests and the
 //! safety transitions as markers ([`markers`]).
 
+pub mod collect;
 pub mod draw;
 pub mod markers;
 
@@ -15,14 +16,15 @@ use std::sync::Once;
 
 use plotters::prelude::*;
 
-use quartet_record::read::{Cycle, Recording, RUNNING};
+use quartet_record::read::Recording;
 
-use draw::{chart, envelope, histogram, plot_columns, Chart, Envelope, Marker};
+pub use collect::Data;
+use draw::{chart, histogram, plot_columns, Chart, Envelope, Marker};
 
 static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
 
-const SIZE: (u32, u32) = (900, 600);
+pub(crate) const SIZE: (u32, u32) = (900, 600);
 fn font() {
     REGISTER.call_once(|| {
         // The bytes are a valid TrueType font (checked by the figures test).
@@ -110,51 +112,8 @@ macro_rules! both {
     }};
 }
 
-/// Points kept of the x–y path for drawing (the extremes of each stride, in order).
-pub const MAX_PATH_POINTS: usize = 4000;
-
-fn decimate(points: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
-    let stride = points.len().div_ceil(MAX_PATH_POINTS).max(1);
-    if stride == 1 {
-        return points;
-    }
-    points
-        .chunks(stride)
-        .flat_map(|c| {
-            let by_y =
-                |a: &(usize, &(f64, f64)), b: &(usize, &(f64, f64))| a.1 .1.total_cmp(&b.1 .1);
-            let lo = c.iter().enumerate().min_by(by_y).map_or(0, |(i, _)| i);
-            let hi = c.iter().enumerate().max_by(by_y).map_or(0, |(i, _)| i);
-            [c[lo.min(hi)], c[lo.max(hi)]]
-        })
-        .collect()
-}
-
-/// The cycles drawn: Running's (as the metrics; a stop's cycles compute no reference).
-fn drawn(rec: &Recording) -> impl Iterator<Item = &Cycle> {
-    rec.cycles.iter().filter(|c| c.state == RUNNING)
-}
-
-/// The time range drawn (s since Running began).
-fn t_range(rec: &Recording) -> (f64, f64) {
-    let (lo, hi) = drawn(rec).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), c| {
-        (lo.min(c.t_run_s), hi.max(c.t_run_s))
-    });
-    if lo.is_finite() && hi > lo {
-        (lo, hi)
-    } else {
-        (0.0, 1.0)
-    }
-}
-
-/// A quantity of the drawn cycles over time, binned into `n` columns.
-fn env(rec: &Recording, label: &str, n: usize, f: impl Fn(&Cycle) -> f64) -> Envelope {
-    let pts: Vec<(f64, f64)> = drawn(rec).map(|c| (c.t_run_s, f(c))).collect();
-    envelope(label, &pts, t_range(rec), n)
-}
-
 /// The pixel columns of a panel's plot when a figure `width` px wide is split `cols` ways.
-fn columns_of(width: u32, cols: u32) -> usize {
+pub(crate) fn columns_of(width: u32, cols: u32) -> usize {
     plot_columns(width / cols)
 }
 
@@ -200,28 +159,33 @@ fn per_drive(
     }))
 }
 
-/// Writes the figures of one recording into `dir`; returns the files written.
+/// The name a comparison gives a recording: its controller, else its path.
+pub(crate) fn name_of(r: &Recording) -> String {
+    r.metadata
+        .get("controller")
+        .cloned()
+        .unwrap_or_else(|| r.path.display().to_string())
+}
+
+/// Writes the figures of one recording in memory into `dir`; returns the files written.
 pub fn single(rec: &Recording, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
+    draw_single(&collect::data_of(rec, None), rec, dir)
+}
+
+/// Writes the figures of one recording from what its two passes gathered (`data`; `rec` for
+/// its metadata, events and summary) into `dir`; returns the files written.
+pub fn draw_single(data: &Data, rec: &Recording, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
     font();
-    let marks = markers::of(rec);
-    let mut out = drives(rec, dir, &marks)?;
-    out.extend(tracking(rec, dir, &marks)?);
-    out.extend(timing(rec, dir)?);
+    let mut out = drives(data, rec, dir)?;
+    out.extend(tracking(data, dir)?);
+    out.extend(timing(data, rec, dir)?);
     Ok(out)
 }
 
 /// The drives' torques and currents, and the unproductive part where a PSD ran.
-fn drives(rec: &Recording, dir: &Path, marks: &[Marker]) -> Result<Vec<PathBuf>, FigureError> {
-    let mut out = Vec::new();
-    let half = columns_of(SIZE.0, 2);
-    let full = columns_of(SIZE.0, 1);
-    let u: Vec<Envelope> = (0..4)
-        .map(|i| env(rec, &format!("u{}", i + 1), half, |c| c.u[i]))
-        .collect();
-    out.extend(per_drive(dir, "torques", "u# (N m)", &u, &[], marks)?);
-    let i_meas: Vec<Envelope> = (0..4)
-        .map(|i| env(rec, &format!("i{}", i + 1), half, |c| c.fb_current[i]))
-        .collect();
+fn drives(data: &Data, rec: &Recording, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
+    let marks = &data.markers;
+    let mut out = per_drive(dir, "torques", "u# (N m)", &data.u, &[], marks)?;
     let limit = quartet_record::read::current_limit_of(&rec.metadata);
     let (up, down) = (
         limit.map(|a| format!("+{a} A limit")),
@@ -235,19 +199,18 @@ fn drives(rec: &Recording, dir: &Path, marks: &[Marker]) -> Result<Vec<PathBuf>,
         dir,
         "currents",
         "measured i# (A)",
-        &i_meas,
+        &data.i,
         &hl,
         marks,
     )?);
     if a_psd_ran(rec) {
-        let un = env(rec, "‖(I − P)S‖", full, |c| c.unproductive_norm);
         out.extend(both!(dir, "unproductive", SIZE, |root| chart(
             &root,
             &Chart {
                 title: "Unproductive part of the sum channels",
                 x_label: "t (s)",
                 y_label: "N m",
-                series: &[&un],
+                series: &[&data.unproductive],
                 hlines: &[],
                 markers: marks,
                 non_negative: true,
@@ -257,44 +220,22 @@ fn drives(rec: &Recording, dir: &Path, marks: &[Marker]) -> Result<Vec<PathBuf>,
     Ok(out)
 }
 
+/// An axis of the pose: name, unit.
+const AXES: [(&str, &str); 3] = [("x", "mm"), ("y", "mm"), ("ψ", "deg")];
+
 /// The path, reference against estimate, and the tracking error (norm and per axis).
-fn tracking(rec: &Recording, dir: &Path, marks: &[Marker]) -> Result<Vec<PathBuf>, FigureError> {
-    let mut out = Vec::new();
-    let full = columns_of(SIZE.0, 1);
-    let reference = decimate(
-        drawn(rec)
-            .map(|c| (c.x_ref[0] * 1e3, c.x_ref[1] * 1e3))
-            .collect(),
-    );
-    let actual = decimate(
-        drawn(rec)
-            .map(|c| (c.x_est[0] * 1e3, c.x_est[1] * 1e3))
-            .collect(),
-    );
-    out.extend(both!(dir, "path", (700, 700), |root| draw::path(
+fn tracking(data: &Data, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
+    let marks = &data.markers;
+    let mut out = both!(dir, "path", (700, 700), |root| draw::path(
         &root,
         "Path in the x–y plane",
-        &[("reference", &reference), ("estimate", &actual)]
-    )));
-    let axes: [Axis; 3] = [
-        ("x", "mm", 1e3, 0),
-        ("y", "mm", 1e3, 1),
-        ("ψ", "deg", 180.0 / std::f64::consts::PI, 2),
-    ];
-    let refs: Vec<[Envelope; 2]> = axes
-        .iter()
-        .map(|&(_, _, s, j)| {
-            [
-                env(rec, "reference", full, |c| c.x_ref[j] * s),
-                env(rec, "estimate", full, |c| c.x_est[j] * s),
-            ]
-        })
-        .collect();
+        &[("reference", &data.path[0]), ("estimate", &data.path[1])]
+    ));
     out.extend(both!(dir, "reference", (900, 900), |root| {
         let rows = root.split_evenly((3, 1));
         rows.iter()
-            .zip(&axes)
-            .zip(&refs)
+            .zip(&AXES)
+            .zip(&data.refs)
             .try_for_each(|((row, ax), r)| {
                 chart(
                     row,
@@ -310,50 +251,31 @@ fn tracking(rec: &Recording, dir: &Path, marks: &[Marker]) -> Result<Vec<PathBuf
                 )
             })
     }));
-    out.extend(errors(rec, dir, marks, &axes)?);
+    out.extend(errors(data, dir)?);
     Ok(out)
 }
 
-/// An axis of the pose: name, unit, scale from SI, index.
-type Axis<'a> = (&'a str, &'a str, f64, usize);
-
 /// The tracking error: its norm, and per axis.
-fn errors(
-    rec: &Recording,
-    dir: &Path,
-    marks: &[Marker],
-    axes: &[Axis],
-) -> Result<Vec<PathBuf>, FigureError> {
-    let mut out = Vec::new();
-    let full = columns_of(SIZE.0, 1);
-    let e = error_env(rec, "position error", full);
-    out.extend(both!(dir, "error", SIZE, |root| chart(
+fn errors(data: &Data, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
+    let marks = &data.markers;
+    let mut out = both!(dir, "error", SIZE, |root| chart(
         &root,
         &Chart {
             title: "Tracking error ‖reference − estimate‖ (x, y)",
             x_label: "t (s)",
             y_label: "mm",
-            series: &[&e],
+            series: &[&data.error],
             hlines: &[],
             markers: marks,
             non_negative: true,
         }
-    )));
-    let errs: Vec<Envelope> = axes
-        .iter()
-        .map(|&(a, _, s, j)| {
-            let s = if j == 2 { 1e3 } else { s }; // ψ's error in mrad
-            env(rec, &format!("e{a}"), full, |c| {
-                (c.x_ref[j] - c.x_est[j]) * s
-            })
-        })
-        .collect();
+    ));
     out.extend(both!(dir, "error_axes", (900, 900), |root| {
         let rows = root.split_evenly((3, 1));
         let units = ["mm", "mm", "mrad"];
         rows.iter()
-            .zip(&errs)
-            .zip(units.iter().zip(axes))
+            .zip(&data.errors)
+            .zip(units.iter().zip(&AXES))
             .try_for_each(|((row, e), (u, ax))| {
                 chart(
                     row,
@@ -373,11 +295,8 @@ fn errors(
 }
 
 /// The lateness and compute-time histograms (said to be lockstep's, where they are).
-fn timing(rec: &Recording, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
-    let late: Vec<f64> = rec.cycles.iter().map(|c| c.lateness_us).collect();
-    let comp: Vec<f64> = rec.cycles.iter().map(|c| c.compute_us).collect();
-    let lockstep = rec.identity.mode == "lockstep";
-    let (lt, ct) = if lockstep {
+fn timing(data: &Data, rec: &Recording, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
+    let (lt, ct) = if rec.identity.mode == "lockstep" {
         (
             "Wake-up lateness (lockstep)",
             "Compute time (lockstep: not real time)",
@@ -387,38 +306,30 @@ fn timing(rec: &Recording, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
     };
     Ok(both!(dir, "timing", (900, 400), |root| {
         let (a, b) = root.split_horizontally(450);
-        histogram(&a, lt, &late).and_then(|_| histogram(&b, ct, &comp))
+        histogram(&a, lt, &data.timing[0]).and_then(|_| histogram(&b, ct, &data.timing[1]))
     }))
 }
 
-fn error_env(rec: &Recording, label: &str, n: usize) -> Envelope {
-    env(rec, label, n, |c| {
-        (c.x_ref[0] - c.x_est[0]).hypot(c.x_ref[1] - c.x_est[1]) * 1e3
-    })
+/// Two recordings in memory overlaid (Fig. 9 style): tracking error and torque norm over time.
+pub fn comparison(a: &Recording, b: &Recording, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
+    // Both over the longer run's time, so that one time axis serves both.
+    let (ta, tb) = (collect::t_range_of(a), collect::t_range_of(b));
+    let span = (ta.0.min(tb.0), ta.1.max(tb.1));
+    draw_comparison(
+        &collect::data_of(a, Some(span)),
+        &collect::data_of(b, Some(span)),
+        dir,
+    )
 }
 
-/// Two recordings overlaid (Fig. 9 style): tracking error and torque norm over time.
-pub fn comparison(a: &Recording, b: &Recording, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
+/// Two recordings overlaid from what their second passes gathered over one span.
+pub fn draw_comparison(a: &Data, b: &Data, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
     font();
-    let name = |r: &Recording| {
-        r.metadata
-            .get("controller")
-            .cloned()
-            .unwrap_or_else(|| r.path.display().to_string())
+    let (Some([ea, ua]), Some([eb, ub])) = (&a.compare, &b.compare) else {
+        return Err(FigureError::Draw(
+            "a comparison needs both runs over one span".into(),
+        ));
     };
-    let (na, nb) = (name(a), name(b));
-    let n = columns_of(900, 1);
-    // Both over the longer run's time, so that one time axis serves both.
-    let (ta, tb) = (t_range(a), t_range(b));
-    let span = (ta.0.min(tb.0), ta.1.max(tb.1));
-    let over = |r: &Recording, l: &str, f: &dyn Fn(&Cycle) -> f64| {
-        let pts: Vec<(f64, f64)> = drawn(r).map(|c| (c.t_run_s, f(c))).collect();
-        envelope(l, &pts, span, n)
-    };
-    let err = |c: &Cycle| (c.x_ref[0] - c.x_est[0]).hypot(c.x_ref[1] - c.x_est[1]) * 1e3;
-    let norm = |c: &Cycle| c.u.iter().map(|u| u * u).sum::<f64>().sqrt();
-    let (ea, eb) = (over(a, &na, &err), over(b, &nb, &err));
-    let (ua, ub) = (over(a, &na, &norm), over(b, &nb, &norm));
     Ok(both!(dir, "comparison", (900, 800), |root| {
         let (top, bottom) = root.split_vertically(400);
         chart(
@@ -427,7 +338,7 @@ pub fn comparison(a: &Recording, b: &Recording, dir: &Path) -> Result<Vec<PathBu
                 title: "Tracking error ‖reference − estimate‖ (x, y)",
                 x_label: "t (s)",
                 y_label: "mm",
-                series: &[&ea, &eb],
+                series: &[ea, eb],
                 hlines: &[],
                 markers: &[],
                 non_negative: true,
@@ -440,7 +351,7 @@ pub fn comparison(a: &Recording, b: &Recording, dir: &Path) -> Result<Vec<PathBu
                     title: "Torque norm ‖u‖",
                     x_label: "t (s)",
                     y_label: "N m",
-                    series: &[&ua, &ub],
+                    series: &[ua, ub],
                     hlines: &[],
                     markers: &[],
                     non_negative: true,

@@ -6,8 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use quartet_analysis::metrics::{compute, Metrics};
-use quartet_analysis::{figures, report, truth};
+use quartet_analysis::{figures, report, streamed, truth};
 use quartet_control::ControllerKind;
 use quartet_model::Description;
 use quartet_record::read::{read, ReadOptions, Recording};
@@ -48,6 +47,12 @@ fn load(path: &Path, keep_frames: bool) -> Result<Recording> {
             progress: true,
         },
     )?;
+    warn_recovery(path, &rec, rec.cycles.len());
+    Ok(rec)
+}
+
+/// Says on stderr what of `rec` could not be read (`cycles` of it were).
+fn warn_recovery(path: &Path, rec: &Recording, cycles: usize) {
     let r = &rec.recovery;
     if r.damaged() {
         let _ = writeln!(
@@ -57,7 +62,7 @@ fn load(path: &Path, keep_frames: bool) -> Result<Recording> {
             r.damaged_chunks,
             r.chunks,
             r.skipped_messages,
-            rec.cycles.len(),
+            cycles,
             r.messages,
             r.error.as_ref().map_or(String::new(), |e| format!("; {e}"))
         );
@@ -66,7 +71,7 @@ fn load(path: &Path, keep_frames: bool) -> Result<Recording> {
             std::io::stderr(),
             "warning: {} is truncated: recovered {} cycles, {} messages in {} chunks ({} of {} bytes){}",
             path.display(),
-            rec.cycles.len(),
+            cycles,
             r.messages,
             r.chunks,
             r.bytes_read,
@@ -74,15 +79,6 @@ fn load(path: &Path, keep_frames: bool) -> Result<Recording> {
             r.error.as_ref().map_or(String::new(), |e| format!("; {e}"))
         );
     }
-    Ok(rec)
-}
-
-fn metrics_of(rec: &Recording, truth: Option<&PathBuf>) -> Result<Metrics> {
-    let t = truth.map(|p| truth::summarise(p)).transpose()?;
-    let period = rec
-        .period_s()
-        .context("the recording says no loop period (nor holds a configuration that does)")?;
-    Ok(compute(rec, period, t))
 }
 
 pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
@@ -92,34 +88,51 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
         p.push(".analysis");
         PathBuf::from(p)
     });
-    let recs: Vec<Recording> = a
-        .recordings
-        .iter()
-        .map(|p| load(p, false))
-        .collect::<Result<_>>()?;
+    // Two streamed passes per recording (memory that of a chunk and the figures): the first
+    // gives the metrics and the figures' plans, of every recording before any figure, so that
+    // a comparison bins both over one span.
+    let mut firsts = Vec::new();
+    for (i, p) in a.recordings.iter().enumerate() {
+        let truth = match (i, &a.truth) {
+            (0, Some(t)) => Some(truth::summarise(t)?),
+            _ => None,
+        };
+        let (rec, m, plan) = streamed::first_pass(p, truth)?;
+        warn_recovery(p, &rec, m.run.cycles as usize);
+        firsts.push((rec, m, plan));
+    }
+    let figures = !a.no_figures && a.format != "json";
+    let span = match &firsts[..] {
+        [(_, _, x), (_, _, y)] => {
+            Some((x.t_range.0.min(y.t_range.0), x.t_range.1.max(y.t_range.1)))
+        }
+        _ => None,
+    };
     let mut dir = OutDir::prepare(&out)?;
     let mut all_figures = Vec::new();
     let mut reports = String::new();
     let mut html_parts = Vec::new();
-    let mut all_metrics = Vec::new();
-    for (i, rec) in recs.iter().enumerate() {
-        let m = metrics_of(rec, if i == 0 { a.truth.as_ref() } else { None })?;
+    let mut datas = Vec::new();
+    for (i, (rec, m, plan)) in firsts.iter().enumerate() {
         let name = if i == 0 {
             "metrics.json".to_string()
         } else {
             format!("metrics.{}.json", i + 1)
         };
-        dir.write(&name, &(serde_json::to_string_pretty(&m)? + "\n"))?;
-        let figs = if a.no_figures || a.format == "json" {
-            vec![]
-        } else {
+        dir.write(&name, &(serde_json::to_string_pretty(m)? + "\n"))?;
+        let figs = if figures {
             let fig_dir = if i == 0 {
                 out.clone()
             } else {
                 out.join(format!("recording{}", i + 1))
             };
             std::fs::create_dir_all(&fig_dir)?;
-            dir.claim_all(figures::single(rec, &fig_dir)?)?
+            let data = streamed::second_pass(&rec.path, rec, plan, span)?;
+            let f = dir.claim_all(figures::draw_single(&data, rec, &fig_dir)?)?;
+            datas.push(data);
+            f
+        } else {
+            vec![]
         };
         println!(
             "{}: {} — RMS error {:.4} mm (max {:.4}), motor load {:.4} N² m² s, compute p99.9 {:.1} µs, {} overruns, bus {:.2} %",
@@ -143,23 +156,21 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
             .iter()
             .map(|f| f.strip_prefix(&out).unwrap_or(f).to_path_buf())
             .collect();
-        reports += &report::markdown(&m, &rel);
-        html_parts.push(report::html(&m, &rel));
+        reports += &report::markdown(m, &rel);
+        html_parts.push(report::html(m, &rel));
         all_figures.extend(figs);
-        all_metrics.push(m);
     }
-    if let [first, second] = &all_metrics[..] {
+    if let [(_, first, _), (_, second, _)] = &firsts[..] {
         let cmp = report::comparison(first, second);
         if let Some(w) = &cmp.warning {
             let _ = writeln!(std::io::stderr(), "warning: {w}");
         }
-        let figure = !a.no_figures && a.format != "json";
-        if figure {
-            let c = dir.claim_all(figures::comparison(&recs[0], &recs[1], &out)?)?;
+        if let [x, y] = &datas[..] {
+            let c = dir.claim_all(figures::draw_comparison(x, y, &out)?)?;
             all_figures.extend(c);
         }
-        reports += &cmp.markdown(figure.then_some("comparison.png"));
-        html_parts.push(cmp.html(figure.then_some("comparison.svg")));
+        reports += &cmp.markdown(figures.then_some("comparison.png"));
+        html_parts.push(cmp.html(figures.then_some("comparison.svg")));
     }
     match a.format.as_str() {
         "md" => dir.write("report.md", &reports)?,
@@ -168,7 +179,7 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
     }
     println!("wrote {} ({} figures)", out.display(), all_figures.len());
     // What was analysed is not all the file holds: the report stands, the exit says so.
-    if let Some(r) = recs.iter().find(|r| r.recovery.damaged()) {
+    if let Some((r, _, _)) = firsts.iter().find(|(r, _, _)| r.recovery.damaged()) {
         let _ = writeln!(
             std::io::stderr(),
             "error: {} is damaged: the analysis covers what could be read (see the warning above)",
