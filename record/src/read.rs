@@ -1182,20 +1182,47 @@ pub fn stream(
     if let Some(map) = &map {
         let _ = map.advise(memmap2::Advice::Sequential);
     }
-    for (i, (h, d)) in chunks.iter().enumerate().skip(1) {
-        let mut p = Partial::new(wire, kt, offset);
-        p.chunk(h.clone(), d, &topics, opts.keep_frames);
-        hand(p, i, &mut m, &mut rec).map_err(StreamError::Stopped)?;
-        if let Some(map) = &map {
-            // The chunk and what follows it up to the next one (its message indexes, which
-            // the first pass read).
-            let from = d.as_ptr() as usize - buf.as_ptr() as usize;
-            let to = chunks.get(i + 1).map_or(buf.len(), |(_, n)| {
-                n.as_ptr() as usize - buf.as_ptr() as usize
+    // The chunks decoded by a few threads, chunk i by thread i mod n, each at most one chunk
+    // ahead (a channel of one): memory stays that of a few chunks, and the caller takes them
+    // in order.
+    let workers = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .clamp(1, 4);
+    let stopped = std::thread::scope(|s| -> Result<(), String> {
+        let mut rx = Vec::new();
+        for w in 0..workers {
+            let (tx, r) = std::sync::mpsc::sync_channel::<Partial>(1);
+            rx.push(r);
+            let (chunks, topics) = (&chunks, &topics);
+            s.spawn(move || {
+                for (h, d) in chunks.iter().skip(1 + w).step_by(workers) {
+                    let mut p = Partial::new(wire, kt, offset);
+                    p.chunk(h.clone(), d, topics, opts.keep_frames);
+                    if tx.send(p).is_err() {
+                        return; // the caller stopped
+                    }
+                }
             });
-            forget_pages(map, buf, &buf[from..to]);
         }
-    }
+        for i in 1..chunks.len() {
+            let Ok(p) = rx[(i - 1) % workers].recv() else {
+                break; // a decoding thread ended early: it panicked, which the scope reports
+            };
+            let r = hand(p, i, &mut m, &mut rec);
+            if let Some(map) = &map {
+                // The chunk and what follows it up to the next one (its message indexes,
+                // which the first pass read).
+                let from = chunks[i].1.as_ptr() as usize - buf.as_ptr() as usize;
+                let to = chunks.get(i + 1).map_or(buf.len(), |(_, n)| {
+                    n.as_ptr() as usize - buf.as_ptr() as usize
+                });
+                forget_pages(map, buf, &buf[from..to]);
+            }
+            r?;
+        }
+        Ok(())
+    });
+    stopped.map_err(StreamError::Stopped)?;
     let old = join(
         std::mem::take(&mut m.st),
         std::mem::take(&mut m.fb),
