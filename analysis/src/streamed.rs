@@ -25,10 +25,12 @@ pub enum AnalyseError {
 
 const NO_PERIOD: &str = "no loop period";
 
+/// Frames are not needed (their counts per identifier come with the chunks); a progress
+/// bar where stderr is a terminal and the recording large, once per pass.
 fn read_opts() -> ReadOptions {
     ReadOptions {
         keep_frames: false,
-        progress: false,
+        progress: true,
     }
 }
 

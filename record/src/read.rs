@@ -1188,6 +1188,9 @@ pub fn stream(
     let workers = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .clamp(1, 4);
+    let total: u64 = chunks.iter().map(|(_, d)| d.len() as u64).sum();
+    let show = opts.progress && std::io::stderr().is_terminal() && total > 32 << 20;
+    let mut done = chunks.first().map_or(0, |c| c.1.len() as u64);
     let stopped = std::thread::scope(|s| -> Result<(), String> {
         let mut rx = Vec::new();
         for w in 0..workers {
@@ -1209,6 +1212,10 @@ pub fn stream(
                 break; // a decoding thread ended early: it panicked, which the scope reports
             };
             let r = hand(p, i, &mut m, &mut rec);
+            done += chunks[i].1.len() as u64;
+            if show && i % 16 == 0 {
+                progress_bar(done, total);
+            }
             if let Some(map) = &map {
                 // The chunk and what follows it up to the next one (its message indexes,
                 // which the first pass read).
@@ -1222,6 +1229,10 @@ pub fn stream(
         }
         Ok(())
     });
+    if show {
+        progress_bar(done, total);
+        eprintln!();
+    }
     stopped.map_err(StreamError::Stopped)?;
     let old = join(
         std::mem::take(&mut m.st),
