@@ -8,7 +8,7 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use quartet_record::read::{Cycle, Recording, RUNNING};
 
-use super::draw::{Bin, Envelope, Marker};
+use super::series::{Envelope, EnvelopeBuilder, Hist, Marker};
 use crate::metrics::Counts;
 
 /// Points kept of the x–y path for drawing (the extremes of each stride, in order).
@@ -29,17 +29,6 @@ pub struct HistPlan {
     pub last: f64,
     /// The value of rank ⌊0.999 n⌋ + 1 (1-based).
     pub hi: f64,
-}
-
-/// A histogram, binned.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Hist {
-    /// Every value was this one (µs): said, not drawn on an axis a millionth wide.
-    pub single: Option<f64>,
-    /// The bins' range (µs).
-    pub range: (f64, f64),
-    /// Counts per bin; `None` when there was no value.
-    pub counts: Option<Vec<u64>>,
 }
 
 /// What the first pass finds.
@@ -109,61 +98,6 @@ impl PlanBuilder {
             },
             lateness: hist(&self.late),
             compute: hist(&self.comp),
-        }
-    }
-}
-
-/// An envelope being binned: per column its min, max, sum and count.
-#[derive(Clone, Debug)]
-pub struct EnvelopeBuilder {
-    label: String,
-    range: (f64, f64),
-    acc: Vec<(f64, f64, f64, u64)>,
-}
-
-impl EnvelopeBuilder {
-    /// `n` columns over `range` (s).
-    pub fn new(label: &str, range: (f64, f64), n: usize) -> Self {
-        EnvelopeBuilder {
-            label: label.into(),
-            range,
-            acc: vec![(f64::INFINITY, f64::NEG_INFINITY, 0.0, 0); n.max(1)],
-        }
-    }
-
-    /// A sample (non-finite ones are left out).
-    pub fn push(&mut self, x: f64, y: f64) {
-        if !(x.is_finite() && y.is_finite()) {
-            return;
-        }
-        let n = self.acc.len();
-        let w = (self.range.1 - self.range.0).max(f64::MIN_POSITIVE) / n as f64;
-        let i = (((x - self.range.0) / w) as usize).min(n - 1);
-        let a = &mut self.acc[i];
-        *a = (a.0.min(y), a.1.max(y), a.2 + y, a.3 + 1);
-    }
-
-    /// The envelope: the columns that hold samples.
-    pub fn finish(self) -> Envelope {
-        let n = self.acc.len();
-        let w = (self.range.1 - self.range.0).max(f64::MIN_POSITIVE) / n as f64;
-        let bins = self
-            .acc
-            .iter()
-            .enumerate()
-            .filter(|(_, a)| a.3 > 0)
-            .map(|(i, &(min, max, sum, k))| Bin {
-                i,
-                x: self.range.0 + (i as f64 + 0.5) * w,
-                min,
-                max,
-                mean: sum / k as f64,
-            })
-            .collect();
-        Envelope {
-            label: self.label,
-            range: self.range,
-            bins,
         }
     }
 }

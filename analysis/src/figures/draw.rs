@@ -5,6 +5,7 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+pub use super::series::{envelope, Bin, Envelope, Hist, Marker, MarkerKind};
 use super::{err, FigureError, Res};
 
 /// The series' colours (matplotlib's first four).
@@ -15,70 +16,12 @@ pub const COLORS: [RGBColor; 4] = [
     RGBColor(148, 103, 189),
 ];
 
-/// One pixel column of an envelope: the samples in it.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Bin {
-    /// Column index (0 at the left of the time range).
-    pub i: usize,
-    /// The column's centre (s).
-    pub x: f64,
-    /// Smallest value in it.
-    pub min: f64,
-    /// Largest value in it.
-    pub max: f64,
-    /// Their mean.
-    pub mean: f64,
-}
-
-/// A dense series binned into pixel columns (empty columns: no sample there, a gap).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Envelope {
-    /// Legend.
-    pub label: String,
-    /// The time range binned (s).
-    pub range: (f64, f64),
-    /// The columns that hold samples, left to right.
-    pub bins: Vec<Bin>,
-}
-
-/// Bins `points` (x, y) into `n` columns over `x0..=x1`; non-finite values are left out.
-pub fn envelope(label: &str, points: &[(f64, f64)], range: (f64, f64), n: usize) -> Envelope {
-    let mut e = super::collect::EnvelopeBuilder::new(label, range, n);
-    for &(x, y) in points {
-        e.push(x, y);
-    }
-    e.finish()
-}
-
-/// Something that happened, drawn as a vertical line at its time.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Marker {
-    /// Time since Running began (s).
-    pub t: f64,
-    /// What (short).
-    pub label: String,
-    /// Its kind, which sets the colour.
-    pub kind: MarkerKind,
-}
-
-/// What a marker marks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MarkerKind {
-    /// The motion proper began (the start-up approach ended).
-    Motion,
-    /// An operator's request.
-    Operator,
-    /// A safety transition.
-    Safety,
-}
-
-impl MarkerKind {
-    fn color(self) -> RGBColor {
-        match self {
-            MarkerKind::Motion => RGBColor(0, 128, 0),
-            MarkerKind::Operator => RGBColor(110, 110, 110),
-            MarkerKind::Safety => RGBColor(200, 0, 0),
-        }
+/// The colour of a marker of `kind`.
+fn marker_color(kind: MarkerKind) -> RGBColor {
+    match kind {
+        MarkerKind::Motion => RGBColor(0, 128, 0),
+        MarkerKind::Operator => RGBColor(110, 110, 110),
+        MarkerKind::Safety => RGBColor(200, 0, 0),
     }
 }
 
@@ -245,7 +188,7 @@ fn markers<DB: DrawingBackend>(
         if m.t < x0 || m.t > x1 {
             continue;
         }
-        let col = m.kind.color();
+        let col = marker_color(m.kind);
         ch.draw_series(LineSeries::new([(m.t, y0), (m.t, y1)], col.stroke_width(1)))
             .map_err(err)?;
         // Labels in three rows from the top, so that neighbours do not overprint; right of
@@ -368,14 +311,10 @@ pub fn path<DB: DrawingBackend>(
     Ok(())
 }
 
-/// A histogram (µs) up to its 99.9th percentile ([`super::collect::Hist`]); counts are
+/// A histogram (µs) up to its 99.9th percentile ([`Hist`]); counts are
 /// integers. A quantity that is one value throughout (a lockstep run's lateness) is said in
 /// the title instead of drawn on an axis a millionth of a µs wide.
-pub fn histogram<DB: DrawingBackend>(
-    area: &DrawingArea<DB, Shift>,
-    title: &str,
-    h: &super::collect::Hist,
-) -> Res {
+pub fn histogram<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, h: &Hist) -> Res {
     let Some(counts) = &h.counts else {
         return empty(area, &format!("{title}: no cycles"));
     };

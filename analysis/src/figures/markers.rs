@@ -4,7 +4,7 @@
 
 use quartet_record::read::Recording;
 
-use super::draw::{Marker, MarkerKind};
+use super::series::{Marker, MarkerKind};
 
 /// Longest marker label (characters); longer ones are cut with "…".
 const LABEL_CHARS: usize = 28;

@@ -10,6 +10,7 @@
 pub mod collect;
 pub mod draw;
 pub mod markers;
+pub mod series;
 
 use std::path::{Path, PathBuf};
 use std::sync::Once;
