@@ -31,7 +31,8 @@ fn pct_row(name: &str, p: &Percentiles) -> Vec<String> {
     ]
 }
 
-fn tables(m: &Metrics) -> Vec<Table> {
+/// The run: which, what ran, how it ended, the file.
+fn run_tables(m: &Metrics) -> Vec<Table> {
     let mut out = Vec::new();
     let mut run = t("Run", &["", ""]);
     let f = &m.file;
@@ -89,6 +90,11 @@ fn tables(m: &Metrics) -> Vec<Table> {
         ],
     ]);
     out.push(run);
+    out
+}
+
+/// Tracking, the drives and their load.
+fn tracking_tables(m: &Metrics, out: &mut Vec<Table>) {
     let mut tr = t("Tracking error (running)", &["axis", "RMS", "max", "final"]);
     let tk = &m.tracking;
     for (name, s, unit) in [
@@ -153,6 +159,10 @@ fn tables(m: &Metrics) -> Vec<Table> {
         ],
     ]);
     out.push(ld);
+}
+
+/// The deadlines and the bus.
+fn timing_tables(m: &Metrics, out: &mut Vec<Table>) {
     let deadlines = if m.run.identity.mode == "lockstep" {
         "Deadlines (µs; lockstep: not real-time figures)"
     } else {
@@ -213,6 +223,10 @@ fn tables(m: &Metrics) -> Vec<Table> {
         ]);
     }
     out.push(bus);
+}
+
+/// The daemon's counters, the safety timeline and the drives' ground truth.
+fn outcome_tables(m: &Metrics, out: &mut Vec<Table>) {
     if let Some(s) = &m.daemon_summary {
         let mut d = t("The daemon's counters", &["", ""]);
         let a = |v: [u64; 4]| format!("{v:?}");
@@ -283,6 +297,13 @@ fn tables(m: &Metrics) -> Vec<Table> {
         }
         out.push(x);
     }
+}
+
+fn tables(m: &Metrics) -> Vec<Table> {
+    let mut out = run_tables(m);
+    tracking_tables(m, &mut out);
+    timing_tables(m, &mut out);
+    outcome_tables(m, &mut out);
     out
 }
 
