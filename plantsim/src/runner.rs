@@ -351,6 +351,67 @@ fn spin_recv(
     }
 }
 
+/// The plant stepped by its caller instead of a thread of its own (lockstep, one thread for
+/// the loop and the drives): each [`step`](InLoop::step) takes what the bus brought, answers
+/// it as [`run`]'s lockstep mode does, and lets a period pass at each command frame (the
+/// SYNC). The frames still cross the bus and the codec.
+pub struct InLoop<B: Bus> {
+    plant: Box<dyn Emulation>,
+    bus: B,
+    out: Vec<CanFrame>,
+    period: f64,
+    result: Result<(), RunError>,
+}
+
+impl<B: Bus> InLoop<B> {
+    /// `plant` on `bus`, powered up as [`run`] does it: the first heartbeats go out at once.
+    pub fn new(mut plant: Box<dyn Emulation>, mut bus: B) -> Self {
+        let period = core_period(plant.as_ref());
+        let mut out = Vec::with_capacity(64);
+        plant.keep_truth(false);
+        plant.power_up();
+        plant.take_due(f64::INFINITY, &mut out);
+        let result = send_all(&mut bus, &mut out).map_err(RunError::from);
+        InLoop {
+            plant,
+            bus,
+            out,
+            period,
+            result,
+        }
+    }
+
+    /// Everything on the bus answered; after an error nothing more (the error is kept).
+    pub fn step(&mut self) {
+        if self.result.is_ok() {
+            self.result = self.answer();
+        }
+    }
+
+    fn answer(&mut self) -> Result<(), RunError> {
+        while let Some(r) = self.bus.recv(Duration::ZERO)? {
+            let Received::Frame(rx) = r else { continue };
+            let sync = self.plant.handle(&rx.frame)?;
+            self.plant.take_due(f64::INFINITY, &mut self.out);
+            send_all(&mut self.bus, &mut self.out)?;
+            if sync {
+                advance_one_period(
+                    self.plant.as_mut(),
+                    &mut self.bus,
+                    &mut self.out,
+                    self.period,
+                )?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The plant and how its run went, as a thread of its own would give them back.
+    pub fn finish(self) -> crate::thread::DrivesEnd {
+        (self.plant, Timing::new(), self.result)
+    }
+}
+
 /// Lockstep: one period passes; what fell due goes out.
 fn advance_one_period(
     core: &mut dyn Emulation,

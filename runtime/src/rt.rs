@@ -181,6 +181,16 @@ pub fn rephase_step(error_ns: i64, period: u64) -> i64 {
     error_ns.clamp(-max, max)
 }
 
+/// Drives stepped in the loop's own thread (lockstep only): after each cycle's commands one
+/// call lets them take what the bus brought and answer, so that a lockstep run uses one core,
+/// not two handing each cycle to each other. The frames still cross the bus and its codec.
+pub trait InLoopDrives: Send {
+    /// Take the frames on the bus, answer them, and let a period pass at a SYNC.
+    fn step(&mut self);
+    /// Back to what they are (the caller's type), once the run has ended.
+    fn into_any(self: Box<Self>) -> Box<dyn std::any::Any + Send>;
+}
+
 /// Runs cycles until the bridge reaches Stopped. `stop` (a signal) or `duration_s` of the
 /// motion (from its start, past the start-up approach) ask for a graceful stop. Real-time safe inside the loop.
 #[allow(clippy::too_many_arguments)]
@@ -195,6 +205,7 @@ pub fn run_loop(
     stats: &mut LoopStats,
     progress: &Progress,
     mut operator: Option<&mut LoopEnd>,
+    mut drives: Option<&mut dyn InLoopDrives>,
 ) {
     let period = cfg.period_us * 1000;
     let t0 = monotonic_ns();
@@ -217,6 +228,9 @@ pub fn run_loop(
             records.push(r);
         });
         let done = monotonic_ns();
+        if let (Pacing::Lockstep { .. }, Some(d)) = (pacing, drives.as_deref_mut()) {
+            d.step(); // after the compute is timed: the drives' time is not the loop's
+        }
         bridge.note_sent(done);
         let compute = done - wake;
         if pacing == Pacing::Realtime && compute > period {

@@ -16,7 +16,7 @@ use super::bridge::{Bridge, BridgeStats};
 use super::config::{DaemonConfig, SyncSource};
 use super::live::LiveView;
 use super::recorder::{Feed, RecorderThread};
-use super::rt::{run_loop, LoopStats, Pacing, Progress};
+use super::rt::{run_loop, InLoopDrives, LoopStats, Pacing, Progress};
 use super::safety::{Reason, SafetyState};
 use super::spsc;
 use quartet_record::Record;
@@ -55,6 +55,9 @@ pub struct SessionOptions {
     pub socket: Option<PathBuf>,
     /// Serve the live view (Foxglove WebSocket protocol): address, remote allowed, rate (Hz).
     pub live: Option<(std::net::SocketAddr, bool, f64)>,
+    /// In lockstep, drives the loop steps in its own thread after each cycle (one core for
+    /// the run); `None`: the drives answer from elsewhere (their own thread, a bus).
+    pub in_loop_drives: Option<Box<dyn InLoopDrives>>,
 }
 
 /// Where the calling thread shows the run's progress while the loop runs.
@@ -124,6 +127,8 @@ pub struct SessionResult {
     pub lockstep: bool,
     /// The controllers of the run, from which cycle.
     pub controllers: crate::controllers::ControllerLog,
+    /// The drives the loop stepped in its own thread, given back ([`SessionOptions::in_loop_drives`]).
+    pub in_loop_drives: Option<Box<dyn InLoopDrives>>,
 }
 
 /// Runs the bridge on `bus` until it stops (or `stop` is set: graceful stop): the operator
@@ -178,10 +183,11 @@ pub fn run_session(
         producer,
         loop_end: operator.loop_end,
         progress: progress.clone(),
+        drives: opts.in_loop_drives.take(),
     };
     let ctl_thread = control.spawn(cfg, opts.pacing, opts.duration_s, stop)?;
     watch(&ctl_thread, &progress, opts.progress.as_deref_mut());
-    let (bridge, loop_stats, warnings) = ctl_thread
+    let (bridge, loop_stats, warnings, drives) = ctl_thread
         .join()
         .map_err(|_| SessionError::Panicked("control"))?;
     if let Some(s) = operator.server {
@@ -191,14 +197,16 @@ pub fn run_session(
         .finish()
         .map_err(|_| SessionError::Panicked("recorder"))?;
     let lockstep = matches!(opts.pacing, Pacing::Lockstep { .. });
-    Ok(SessionResult::of(
+    let mut result = SessionResult::of(
         &bridge,
         loop_stats,
         lockstep,
         warnings,
         recorder,
         cfg.period_s(),
-    ))
+    );
+    result.in_loop_drives = drives;
+    Ok(result)
 }
 
 /// Until the control thread ends: `show` every 500 ms, then its end.
@@ -251,6 +259,7 @@ impl SessionResult {
             silent: std::array::from_fn(|i| bridge.drives[i].missing > 0),
             lockstep,
             controllers: bridge.controllers,
+            in_loop_drives: None,
         }
     }
 }
@@ -386,10 +395,17 @@ struct Control {
     producer: spsc::Producer<Record>,
     loop_end: Option<crate::operator::command::LoopEnd>,
     progress: Arc<Progress>,
+    drives: Option<Box<dyn InLoopDrives>>,
 }
 
-/// What the control thread returns: the bridge, the loop's statistics, its warnings.
-type ControlEnd = (Bridge, LoopStats, Vec<String>);
+/// What the control thread returns: the bridge, the loop's statistics, its warnings, the
+/// drives it stepped.
+type ControlEnd = (
+    Bridge,
+    LoopStats,
+    Vec<String>,
+    Option<Box<dyn InLoopDrives>>,
+);
 
 impl Control {
     /// The control thread: real-time scheduling (on the wall clock), the kernel's SYNC
@@ -427,9 +443,12 @@ impl Control {
                     &mut stats,
                     &self.progress,
                     self.loop_end.as_mut(),
+                    self.drives
+                        .as_deref_mut()
+                        .map(|d| d as &mut dyn InLoopDrives),
                 );
                 self.bus.stop_cyclic();
-                (self.bridge, stats, warnings)
+                (self.bridge, stats, warnings, self.drives)
             })
             .map_err(|cause| SessionError::Spawn {
                 thread: "control",

@@ -8,19 +8,19 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use quartet_can::transport::embedded::EmbeddedBus;
+use quartet_can::transport::embedded::{EmbeddedBus, EmbeddedNode};
 use quartet_can::transport::socketcan::SocketCanBus;
 use quartet_can::transport::Bus;
 use quartet_control::ControllerKind;
 use quartet_model::Description;
 use quartet_plantsim::cia402::Cia402Plant;
-use quartet_plantsim::runner::Emulation;
+use quartet_plantsim::runner::{Emulation, InLoop};
 use quartet_plantsim::thread::Placement;
 use quartet_plantsim::{FaultPlan, PlantConfig, PlantCore};
 use quartet_runtime::config::{DaemonConfig, Profile};
 use quartet_runtime::drive::cia402::{format_drive_info, startup, StartupConfig};
 use quartet_runtime::drive::DriveProfile;
-use quartet_runtime::rt::Pacing;
+use quartet_runtime::rt::{InLoopDrives, Pacing};
 use quartet_runtime::session::{run_session, SessionOptions, SessionResult};
 
 use super::load::{config_name, load_config, load_robot_for_drives};
@@ -101,6 +101,7 @@ impl Session {
             trajectory_name: self.traj.name,
             socket: self.socket,
             live: self.live,
+            in_loop_drives: None,
         }
     }
 }
@@ -367,6 +368,11 @@ pub struct DemoArgs {
     /// they always sleep).
     #[arg(long, default_value_t = 300.0)]
     drives_spin_us: f64,
+    /// In lockstep, run the emulated drives on a thread of their own (as before 2026-12-24;
+    /// the same results, two cores busy) instead of in the loop's thread (one core). The
+    /// CiA 402 drives always have their own, which answers the start-up's SDOs.
+    #[arg(long)]
+    drives_thread: bool,
     #[command(flatten)]
     session: SessionArgs,
 }
@@ -439,10 +445,18 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         cfg.loop_.cpu = loop_cpu;
         p
     };
-    let plant = quartet_plantsim::thread::spawn(plant, plant_node, placement, &PLANT_STOP)?;
-    for w in &plant.warnings {
-        let _ = writeln!(std::io::stderr(), "quartet: warning: emulated drives: {w}");
-    }
+    // In lockstep the native drives are stepped in the loop's thread: one core for the run.
+    let in_loop = a.lockstep && cfg.drives.profile == Profile::Quartet && !a.drives_thread;
+    let (plant, stepped) = if in_loop {
+        let d: Box<dyn InLoopDrives> = Box::new(Stepped(InLoop::new(plant, plant_node)));
+        (None, Some(d))
+    } else {
+        let t = quartet_plantsim::thread::spawn(plant, plant_node, placement, &PLANT_STOP)?;
+        for w in &t.warnings {
+            let _ = writeln!(std::io::stderr(), "quartet: warning: emulated drives: {w}");
+        }
+        (Some(t), None)
+    };
     let how_long = match (a.duration, duration) {
         (_, None) => "until stopped".to_string(),
         (None, Some(_)) => format!("its {motion_s:.1} s and a {DEMO_HOLD_S:.1} s hold"),
@@ -464,11 +478,13 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         Ok(p) => p,
         Err(code) => {
             PLANT_STOP.store(true, Ordering::Relaxed);
-            let _ = plant.join();
+            if let Some(t) = plant {
+                let _ = t.join();
+            }
             return Ok(code);
         }
     };
-    let opts = Session {
+    let mut opts = Session {
         config_text: text,
         robot_text,
         traj,
@@ -482,15 +498,24 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         Some(super::progress::ProgressLine::stderr()),
         (profile, drives_info),
     );
+    opts.in_loop_drives = stepped;
     let t0 = std::time::Instant::now();
     let result = run_session(&cfg, &desc, Box::new(daemon_node), opts, stop);
     let wall = t0.elapsed().as_secs_f64();
     PLANT_STOP.store(true, Ordering::Relaxed);
-    let (plant, timing, plant_result) = plant
-        .join()
-        .map_err(|_| anyhow::anyhow!("the drives' thread panicked"))?;
+    let mut result = result?;
+    let (plant, timing, plant_result) = match plant {
+        Some(t) => t
+            .join()
+            .map_err(|_| anyhow::anyhow!("the drives' thread panicked"))?,
+        None => result
+            .in_loop_drives
+            .take()
+            .and_then(|d| d.into_any().downcast::<InLoop<EmbeddedNode>>().ok())
+            .map(|d| d.finish())
+            .context("the drives the loop stepped did not come back")?,
+    };
     plant_result.context("emulated drives")?;
-    let result = result?;
     let _ = writeln!(std::io::stderr(), "  wall time {wall:.2} s for {:.2} s of simulated running ({:.1}x real time); the drives saw {} valid commands", result.running_s, result.running_s / wall.max(1e-9), plant.core().stats().commands[0]);
     if !a.lockstep {
         let _ = writeln!(
@@ -501,6 +526,19 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         );
     }
     finish(result, a.record.as_ref(), initial_motion_s)
+}
+
+/// The emulated drives as the loop's thread steps them.
+struct Stepped(InLoop<EmbeddedNode>);
+
+impl InLoopDrives for Stepped {
+    fn step(&mut self) {
+        self.0.step();
+    }
+
+    fn into_any(self: Box<Self>) -> Box<dyn std::any::Any + Send> {
+        Box::new(self.0)
+    }
 }
 
 /// `quartet check-config`.
