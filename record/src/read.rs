@@ -857,6 +857,11 @@ struct FileEnd {
 /// How much a first pass reads before it gives the pages back (bytes).
 const PASS_GIVE_BACK: u64 = 4 << 20;
 
+/// How far around a read page the kernel maps the file's cached pages too (its
+/// fault-around, 64 KiB by default; bytes): what a streamed read gives back behind each range
+/// besides the range.
+const FAULT_AROUND: u64 = 64 << 10;
+
 /// Pass 1: the top-level records; chunks stay compressed (borrowed slices). Channels are
 /// registered first: they are top-level records or in the first chunk (the writer registers
 /// every channel before the first message), which is parsed here. `passed` is told of the
@@ -888,7 +893,10 @@ fn prepare<'a>(
         // What the pass has read, given back every few MiB (the chunks' records and the
         // indexes after them: reading a record maps the pages around it too).
         if read_to - given_back >= PASS_GIVE_BACK {
-            passed(&buf[given_back as usize..read_to as usize]);
+            // From a little before where the last one ended: reading maps the pages around
+            // a record, behind it too (the kernel's fault-around), which that one gave back.
+            let from = given_back.saturating_sub(FAULT_AROUND) as usize;
+            passed(&buf[from..read_to as usize]);
             given_back = read_to;
         }
         match r {
@@ -1218,8 +1226,10 @@ pub fn stream(
             }
             if let Some(map) = &map {
                 // The chunk and what follows it up to the next one (its message indexes,
-                // which the first pass read).
-                let from = chunks[i].1.as_ptr() as usize - buf.as_ptr() as usize;
+                // which the first pass read), from a little before it: the pages reading it
+                // mapped around its start, behind it too (the kernel's fault-around).
+                let start = chunks[i].1.as_ptr() as usize - buf.as_ptr() as usize;
+                let from = start.saturating_sub(FAULT_AROUND as usize);
                 let to = chunks.get(i + 1).map_or(buf.len(), |(_, n)| {
                     n.as_ptr() as usize - buf.as_ptr() as usize
                 });
