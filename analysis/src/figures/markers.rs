@@ -42,7 +42,7 @@ pub fn wanted(rec: &Recording) -> Vec<u64> {
 /// the operator's requests ("controller psd: accepted"), and every transition after Running
 /// began ("safe-stop", "stopping"). `last_running(k)` is the last running cycle at or before
 /// cycle `k` and its time since Running began; a marker stands at that time, or for one of
-/// the [`AFTER_RUNNING`] cycles after Running, that time plus the periods since.
+/// the few cycles after Running (`AFTER_RUNNING`), that time plus the periods since.
 pub fn of(rec: &Recording, last_running: &dyn Fn(u64) -> Option<(u64, f64)>) -> Vec<Marker> {
     let mut out = Vec::new();
     let period = rec.period_s().unwrap_or(1e-3);
