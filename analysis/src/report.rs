@@ -20,6 +20,31 @@ fn t(title: &str, head: &[&str]) -> Table {
     }
 }
 
+impl Table {
+    /// The table's head and rows as Markdown (no title).
+    fn markdown(&self, s: &mut String) {
+        let _ = writeln!(s, "| {} |", self.head.join(" | "));
+        let _ = writeln!(s, "|{}", "---|".repeat(self.head.len()));
+        for r in &self.rows {
+            let _ = writeln!(s, "| {} |", r.join(" | "));
+        }
+    }
+
+    /// The table's head and rows as an HTML table (no title).
+    fn html(&self, s: &mut String) {
+        let cells = |tag: &str, r: &[String]| -> String {
+            r.iter()
+                .map(|c| format!("<{tag}>{}</{tag}>", esc(c)))
+                .collect()
+        };
+        let _ = writeln!(s, "<table>\n<tr>{}</tr>", cells("th", &self.head));
+        for r in &self.rows {
+            let _ = writeln!(s, "<tr>{}</tr>", cells("td", r));
+        }
+        s.push_str("</table>\n");
+    }
+}
+
 fn pct_row(name: &str, p: &Percentiles) -> Vec<String> {
     vec![
         name.into(),
@@ -380,12 +405,7 @@ impl Comparison {
         if let Some(w) = &self.warning {
             let _ = writeln!(s, "**Warning:** {w}.\n");
         }
-        let tb = &self.table;
-        let _ = writeln!(s, "| {} |", tb.head.join(" | "));
-        let _ = writeln!(s, "|{}", "---|".repeat(tb.head.len()));
-        for r in &tb.rows {
-            let _ = writeln!(s, "| {} |", r.join(" | "));
-        }
+        self.table.markdown(&mut s);
         if let Some(f) = figure {
             let _ = writeln!(s, "\n![comparison]({f})");
         }
@@ -398,25 +418,7 @@ impl Comparison {
         if let Some(w) = &self.warning {
             let _ = writeln!(s, "<p><strong>Warning:</strong> {}.</p>", esc(w));
         }
-        let _ = writeln!(
-            s,
-            "<table>\n<tr>{}</tr>",
-            self.table
-                .head
-                .iter()
-                .map(|h| format!("<th>{}</th>", esc(h)))
-                .collect::<String>()
-        );
-        for r in &self.table.rows {
-            let _ = writeln!(
-                s,
-                "<tr>{}</tr>",
-                r.iter()
-                    .map(|c| format!("<td>{}</td>", esc(c)))
-                    .collect::<String>()
-            );
-        }
-        s += "</table>\n";
+        self.table.html(&mut s);
         if let Some(f) = figure {
             let _ = writeln!(s, "<p><img src=\"{}\" width=\"800\"></p>", esc(f));
         }
@@ -435,11 +437,7 @@ pub fn markdown(m: &Metrics, figures: &[PathBuf]) -> String {
     let mut s = format!("# quartet analysis: {}\n\n", m.run.controller);
     for tb in tables(m) {
         let _ = writeln!(s, "## {}\n", tb.title);
-        let _ = writeln!(s, "| {} |", tb.head.join(" | "));
-        let _ = writeln!(s, "|{}", "---|".repeat(tb.head.len()));
-        for r in &tb.rows {
-            let _ = writeln!(s, "| {} |", r.join(" | "));
-        }
+        tb.markdown(&mut s);
         s.push('\n');
     }
     s += "## Figures\n\n";
@@ -469,25 +467,8 @@ pub fn html(m: &Metrics, figures: &[PathBuf]) -> String {
         esc(&m.run.controller)
     );
     for tb in tables(m) {
-        let _ = writeln!(s, "<h2>{}</h2>\n<table>", esc(&tb.title));
-        let _ = writeln!(
-            s,
-            "<tr>{}</tr>",
-            tb.head
-                .iter()
-                .map(|h| format!("<th>{}</th>", esc(h)))
-                .collect::<String>()
-        );
-        for r in &tb.rows {
-            let _ = writeln!(
-                s,
-                "<tr>{}</tr>",
-                r.iter()
-                    .map(|c| format!("<td>{}</td>", esc(c)))
-                    .collect::<String>()
-            );
-        }
-        s += "</table>\n";
+        let _ = writeln!(s, "<h2>{}</h2>", esc(&tb.title));
+        tb.html(&mut s);
     }
     s += "<h2>Figures</h2>\n";
     for f in figures

@@ -44,6 +44,16 @@ pub struct Plan {
     pub compute: HistPlan,
 }
 
+impl Plan {
+    /// The time range covering this run's and `other`'s: one axis for a comparison.
+    pub fn span_with(&self, other: &Plan) -> (f64, f64) {
+        (
+            self.t_range.0.min(other.t_range.0),
+            self.t_range.1.max(other.t_range.1),
+        )
+    }
+}
+
 /// The first pass.
 #[derive(Default)]
 pub struct PlanBuilder {
@@ -376,19 +386,21 @@ impl Collector {
     }
 }
 
-/// Both passes over a recording in memory.
-pub fn data_of(rec: &Recording, compare: Option<(f64, f64)>) -> Data {
+/// The first pass over a recording in memory.
+pub fn plan_of(rec: &Recording) -> Plan {
     let mut p = PlanBuilder::new();
     rec.cycles.iter().for_each(|c| p.push(c));
-    let plan = p.finish();
-    let mut c = Collector::new(rec, &plan, compare);
+    p.finish()
+}
+
+/// The second pass over a recording in memory, by `plan`.
+pub fn data_with(rec: &Recording, plan: &Plan, compare: Option<(f64, f64)>) -> Data {
+    let mut c = Collector::new(rec, plan, compare);
     rec.cycles.iter().for_each(|cy| c.push(cy));
     c.finish(rec)
 }
 
-/// The time range a recording in memory draws (s since Running began).
-pub fn t_range_of(rec: &Recording) -> (f64, f64) {
-    let mut p = PlanBuilder::new();
-    rec.cycles.iter().for_each(|c| p.push(c));
-    p.finish().t_range
+/// Both passes over a recording in memory.
+pub fn data_of(rec: &Recording, compare: Option<(f64, f64)>) -> Data {
+    data_with(rec, &plan_of(rec), compare)
 }

@@ -120,35 +120,12 @@ pub fn chart<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, c: &Chart) -> Re
         .filter(|t| *t > x1 && *t <= x1 + 0.02 * (x1 - x0))
         .fold(x1, f64::max);
     let (y0, y1) = y_range(c);
-    let mut ch = ChartBuilder::on(area)
-        .caption(c.title, ("sans-serif", 17))
-        .margin(MARGIN as u32)
-        .x_label_area_size(40)
-        .y_label_area_size(LABEL_W as u32)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(err)?;
-    let (xs, ys) = (x1 - x0, y1 - y0);
-    ch.configure_mesh()
-        .light_line_style(WHITE)
-        .x_labels(6)
-        .y_labels(6)
-        .x_label_formatter(&|v| tick(*v, xs))
-        .y_label_formatter(&|v| tick(*v, ys))
-        .x_desc(c.x_label)
-        .y_desc(c.y_label)
-        .label_style(("sans-serif", 13))
-        .draw()
-        .map_err(err)?;
+    let mut ch = axes(area, c.title, (x0, x1), (y0, y1), (c.x_label, c.y_label))?;
     limits(&mut ch, c, (x0, x1))?;
     markers(&mut ch, area, c, (x0, x1), (y0, y1))?;
     bands(&mut ch, c)?;
     if c.series.len() > 1 {
-        ch.configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(err)?;
+        legend(&mut ch)?;
     }
     Ok(())
 }
@@ -276,6 +253,25 @@ pub fn path<DB: DrawingBackend>(
     let s = ((x1 - x0) / w as f64).max((y1 - y0) / h as f64).max(1e-9) * 1.1;
     let (x0, x1) = (cx - s * w as f64 / 2.0, cx + s * w as f64 / 2.0);
     let (y0, y1) = (cy - s * h as f64 / 2.0, cy + s * h as f64 / 2.0);
+    let mut ch = axes(area, title, (x0, x1), (y0, y1), ("x (mm)", "y (mm)"))?;
+    for (k, (label, pts)) in lines.iter().enumerate() {
+        let col = COLORS[k % COLORS.len()];
+        ch.draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2)))
+            .map_err(err)?
+            .label(label.to_string())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+    }
+    legend(&mut ch)
+}
+
+/// A chart's frame on `area`: its caption, the ranges, ticks that fit them, the axes' names.
+fn axes<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    title: &str,
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+    (x_label, y_label): (&str, &str),
+) -> Result<Plot<'a, DB>, FigureError> {
     let mut ch = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 17))
         .margin(MARGIN as u32)
@@ -290,25 +286,22 @@ pub fn path<DB: DrawingBackend>(
         .y_labels(6)
         .x_label_formatter(&|v| tick(*v, xs))
         .y_label_formatter(&|v| tick(*v, ys))
-        .x_desc("x (mm)")
-        .y_desc("y (mm)")
+        .x_desc(x_label)
+        .y_desc(y_label)
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(err)?;
-    for (k, (label, pts)) in lines.iter().enumerate() {
-        let col = COLORS[k % COLORS.len()];
-        ch.draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2)))
-            .map_err(err)?
-            .label(label.to_string())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
-    }
+    Ok(ch)
+}
+
+/// The series' names in a box.
+fn legend<'a, DB: DrawingBackend + 'a>(ch: &mut Plot<'a, DB>) -> Res {
     ch.configure_series_labels()
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font(("sans-serif", 13))
         .draw()
-        .map_err(err)?;
-    Ok(())
+        .map_err(err)
 }
 
 /// A histogram (µs) up to its 99.9th percentile ([`Hist`]); counts are

@@ -314,11 +314,11 @@ fn timing(data: &Data, rec: &Recording, dir: &Path) -> Result<Vec<PathBuf>, Figu
 /// Two recordings in memory overlaid (Fig. 9 style): tracking error and torque norm over time.
 pub fn comparison(a: &Recording, b: &Recording, dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
     // Both over the longer run's time, so that one time axis serves both.
-    let (ta, tb) = (collect::t_range_of(a), collect::t_range_of(b));
-    let span = (ta.0.min(tb.0), ta.1.max(tb.1));
+    let (pa, pb) = (collect::plan_of(a), collect::plan_of(b));
+    let span = pa.span_with(&pb);
     draw_comparison(
-        &collect::data_of(a, Some(span)),
-        &collect::data_of(b, Some(span)),
+        &collect::data_with(a, &pa, Some(span)),
+        &collect::data_with(b, &pb, Some(span)),
         dir,
     )
 }

@@ -103,9 +103,7 @@ pub fn analyze(a: AnalyzeArgs) -> Result<ExitCode> {
     }
     let figures = !a.no_figures && a.format != "json";
     let span = match &firsts[..] {
-        [(_, _, x), (_, _, y)] => {
-            Some((x.t_range.0.min(y.t_range.0), x.t_range.1.max(y.t_range.1)))
-        }
+        [(_, _, x), (_, _, y)] => Some(x.span_with(y)),
         _ => None,
     };
     let mut dir = OutDir::prepare(&out)?;
