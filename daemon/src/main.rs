@@ -61,6 +61,11 @@ enum Command {
     /// quartet-fleet; docs/dataset.md).
     #[command(disable_help_flag = true)]
     Export(cli::fleet::FleetArgs),
+    /// Run a grid of lockstep runs (controller × trajectory × robot seed × configuration
+    /// values), N at a time, each recorded and exported into a dataset; resumable:
+    /// `quartet campaign GRID.toml --dataset DIR [--jobs N]` (runs quartet-fleet).
+    #[command(disable_help_flag = true)]
+    Campaign(cli::fleet::FleetArgs),
 }
 
 fn main() -> ExitCode {
@@ -79,6 +84,7 @@ fn main() -> ExitCode {
         Command::Analyze(args) => cli::analyze::analyze(args),
         Command::Replay(args) => cli::analyze::replay(args),
         Command::Export(args) => cli::fleet::run("export", args),
+        Command::Campaign(args) => cli::fleet::run("campaign", args),
     };
     match result {
         Ok(code) => code,

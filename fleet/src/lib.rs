@@ -6,6 +6,7 @@
 //! ([`quartet_record::columns`]); those of `runs` come from the metrics' type ([`runs`]).
 #![deny(missing_docs)]
 
+pub mod campaign;
 pub mod docs;
 pub mod export;
 pub mod runs;

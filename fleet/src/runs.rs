@@ -149,6 +149,7 @@ pub fn columns() -> Vec<RunColumn> {
     let mut out = Vec::new();
     let identity = RunIdentity {
         replay_of: Some(String::new()),
+        campaign: Some(quartet_record::CampaignTag::default()),
         ..RunIdentity::default()
     };
     let template = Metrics {

@@ -56,11 +56,25 @@ pub struct RunIdentity {
     /// For a replay: the run id of the recording replayed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub replay_of: Option<String>,
+    /// For a run of `quartet campaign`: which campaign and which point of its grid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub campaign: Option<CampaignTag>,
+}
+
+/// Which campaign a run belongs to and which point of its grid it is (`quartet campaign`:
+/// a run of the same point, campaign, version and commit already in a dataset is skipped).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct CampaignTag {
+    /// The campaign's name (its grid file's `name`).
+    pub name: String,
+    /// The point: SHA-256 (hex, 16 digits) of its parameters (the grid's values, the
+    /// campaign's base configuration, robot and duration).
+    pub point: String,
 }
 
 /// The metadata keys the identity is written under (the controller and version have keys
 /// of their own from before: `controller`, `version`).
-pub const KEYS: [&str; 13] = [
+pub const KEYS: [&str; 15] = [
     "run_id",
     "rig",
     "host",
@@ -74,6 +88,8 @@ pub const KEYS: [&str; 13] = [
     "mode",
     "start_utc",
     "replay_of",
+    "campaign",
+    "campaign_point",
 ];
 
 fn unknown() -> String {
@@ -133,6 +149,21 @@ pub fn trajectory_hash(file_text: Option<&str>, builtin_name: &str) -> String {
     }
 }
 
+/// A campaign's name: 1 to 64 of `A-Z a-z 0-9 . _ -` (like a rig's: it is written into
+/// file names and matched in queries).
+pub fn check_campaign_name(name: &str) -> Result<(), String> {
+    let ok = (1..=64).contains(&name.len())
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"._-".contains(&b));
+    match ok {
+        true => Ok(()),
+        false => Err(format!(
+            "a campaign's name is 1 to 64 of A-Z a-z 0-9 . _ -, got {name:?}"
+        )),
+    }
+}
+
 impl RunIdentity {
     /// An identity with every field empty: for tools and tests whose recordings are of no
     /// run (a fuzz regression, a round trip of the codec).
@@ -154,6 +185,7 @@ impl RunIdentity {
             mode: String::new(),
             start_utc: String::new(),
             replay_of: None,
+            campaign: None,
         }
     }
 
@@ -181,6 +213,10 @@ impl RunIdentity {
         if let Some(r) = &self.replay_of {
             put("replay_of", r);
         }
+        if let Some(c) = &self.campaign {
+            put("campaign", &c.name);
+            put("campaign_point", &c.point);
+        }
     }
 
     /// The identity a metadata record holds; `None` when it has no `run_id` (a recording
@@ -204,6 +240,13 @@ impl RunIdentity {
             mode: get("mode"),
             start_utc: get("start_utc"),
             replay_of: meta.get("replay_of").cloned(),
+            campaign: match (meta.get("campaign"), meta.get("campaign_point")) {
+                (Some(name), Some(point)) => Some(CampaignTag {
+                    name: name.clone(),
+                    point: point.clone(),
+                }),
+                _ => None,
+            },
         })
     }
 
@@ -250,6 +293,7 @@ impl RunIdentity {
             mode: unknown(),
             start_utc: start_unix_ns.map_or_else(unknown, utc_rfc3339),
             replay_of: None,
+            campaign: None,
         }
     }
 }
@@ -304,6 +348,10 @@ mod tests {
             trajectory_name: "builtin:fig7".into(),
             mode: "lockstep".into(),
             start_utc: utc_rfc3339(5_000_000),
+            campaign: Some(CampaignTag {
+                name: "nightly".into(),
+                point: "0123456789abcdef".into(),
+            }),
             ..RunIdentity::default()
         };
         let mut meta = BTreeMap::new();

@@ -21,7 +21,7 @@ pub mod state;
 pub mod types;
 pub mod writer;
 
-pub use identity::RunIdentity;
+pub use identity::{CampaignTag, RunIdentity};
 pub use state::{Reason, SafetyState};
 pub use types::{
     BridgeStats, ControllerSpans, CycleRecord, Dir, EventRecord, FrameRecord, Record, SummaryRecord,

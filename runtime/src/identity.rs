@@ -35,6 +35,8 @@ pub struct Inputs<'a> {
     pub trajectory_file: Option<&'a str>,
     /// How the loop is timed (`wall-clock`, `lockstep`, `replay`, `offline`).
     pub mode: &'a str,
+    /// The campaign and grid point of a run `quartet campaign` started.
+    pub campaign: Option<&'a quartet_record::CampaignTag>,
 }
 
 /// The identity of a run starting now on this host with `cfg`.
@@ -62,5 +64,6 @@ pub fn new_identity(cfg: &DaemonConfig, inputs: &Inputs, replay_of: Option<Strin
         mode: inputs.mode.to_string(),
         start_utc: utc_rfc3339(now_ns),
         replay_of,
+        campaign: inputs.campaign.cloned(),
     }
 }

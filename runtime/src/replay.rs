@@ -381,6 +381,7 @@ fn replay_recorder(
             trajectory_name: "fig7",
             trajectory_file: trajectory.map(|_| rec.identity.trajectory_name.as_str()),
             mode: "replay",
+            campaign: None,
         },
         Some(rec.identity.run_id.clone()),
     );

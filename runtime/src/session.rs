@@ -58,6 +58,8 @@ pub struct SessionOptions {
     /// In lockstep, drives the loop steps in its own thread after each cycle (one core for
     /// the run); `None`: the drives answer from elsewhere (their own thread, a bus).
     pub in_loop_drives: Option<Box<dyn InLoopDrives>>,
+    /// The campaign and grid point this run is (`quartet campaign`), for its identity.
+    pub campaign: Option<quartet_record::CampaignTag>,
 }
 
 /// Where the calling thread shows the run's progress while the loop runs.
@@ -350,6 +352,7 @@ fn recording(
                 Pacing::Realtime => "wall-clock",
                 Pacing::Lockstep { .. } => "lockstep",
             },
+            campaign: opts.campaign.as_ref(),
         },
         None,
     );

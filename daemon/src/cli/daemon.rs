@@ -102,6 +102,7 @@ impl Session {
             socket: self.socket,
             live: self.live,
             in_loop_drives: None,
+            campaign: None,
         }
     }
 }
@@ -373,12 +374,27 @@ pub struct DemoArgs {
     /// CiA 402 drives always have their own, which answers the start-up's SDOs.
     #[arg(long)]
     drives_thread: bool,
+    /// The campaign this run belongs to, for its identity (`quartet campaign` sets it).
+    #[arg(long, requires = "campaign_point", requires = "record")]
+    campaign: Option<String>,
+    /// The campaign's grid point this run is (16 hex digits; with --campaign).
+    #[arg(long, requires = "campaign")]
+    campaign_point: Option<String>,
     #[command(flatten)]
     session: SessionArgs,
 }
 
 pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     positive("--duration", a.duration)?;
+    if let Some(p) = &a.campaign_point {
+        if p.len() != 16 || !p.bytes().all(|b| b.is_ascii_hexdigit()) {
+            bail!("--campaign-point must be 16 hex digits, got {p:?}");
+        }
+    }
+    if let Some(n) = &a.campaign {
+        quartet_record::identity::check_campaign_name(n)
+            .map_err(|e| anyhow::anyhow!("--campaign: {e}"))?;
+    }
 
     check_record_path(a.record.as_deref(), a.force, &[])?;
     let (mut cfg, text) = load_config(a.config.as_ref())?;
@@ -499,6 +515,10 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         (profile, drives_info),
     );
     opts.in_loop_drives = stepped;
+    opts.campaign = a
+        .campaign
+        .zip(a.campaign_point)
+        .map(|(name, point)| quartet_record::CampaignTag { name, point });
     let t0 = std::time::Instant::now();
     let result = run_session(&cfg, &desc, Box::new(daemon_node), opts, stop);
     let wall = t0.elapsed().as_secs_f64();

@@ -216,6 +216,7 @@ fn record(
             trajectory_name: "fig7",
             trajectory_file: None,
             mode: "offline",
+            campaign: None,
         },
         None,
     );

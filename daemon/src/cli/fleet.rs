@@ -29,7 +29,9 @@ fn fleet_binary() -> PathBuf {
 /// Runs `quartet-fleet SUBCOMMAND ARGS…` in this process's place.
 pub fn run(subcommand: &str, a: FleetArgs) -> Result<ExitCode> {
     let bin = fleet_binary();
+    // argv[0] "quartet": its usage lines then say `quartet export`, as the user typed.
     let e = std::process::Command::new(&bin)
+        .arg0("quartet")
         .arg(subcommand)
         .args(&a.args)
         .exec();
