@@ -16,6 +16,7 @@
 //!   load = Σ bits / (cycles · T · bit rate), CRC errors and frames the DBC does not
 //!   accept among the received frames.
 
+use quartet_model::thermal::Thermal;
 use serde::Serialize;
 
 use super::truth::TruthSummary;
@@ -197,6 +198,16 @@ pub struct DriveMetrics {
     pub torque_nm: Stats,
     /// Cycles with missing feedback.
     pub feedback_missing_cycles: u64,
+    /// Measured current while the reference stands still (A), over running cycles: a
+    /// hold's current, what keeps the platform where it is (its drift over weeks is wear).
+    pub hold_current_meas_a: Stats,
+    /// Measured minus commanded current, mean over running cycles (A): the current
+    /// loop's offset.
+    pub current_offset_a: f64,
+    /// The highest I²t thermal load of the run (1 = the drive trips;
+    /// [`quartet_model::thermal`]) by the robot description's ratings, from the measured
+    /// current; `None` when the recording has no robot description.
+    pub i2t_peak: Option<f64>,
 }
 
 /// The unproductive part of the sum channels.
@@ -332,7 +343,7 @@ pub struct Metrics {
 
 /// Computes the metrics.
 pub fn compute(rec: &Recording, period_s: f64, truth: Option<TruthSummary>) -> Metrics {
-    let mut acc = Accumulator::new(period_s);
+    let mut acc = Accumulator::new(period_s).rated(rec.metadata.get("robot").map(String::as_str));
     for c in &rec.cycles {
         acc.push(c);
     }
@@ -508,6 +519,17 @@ impl Counts {
     }
 }
 
+/// The drives' I²t loads and their peaks, by a rating.
+#[derive(Clone, Debug)]
+struct DrivesThermal {
+    load: [Thermal; 4],
+    peak: [f64; 4],
+    /// The continuous current rating (A).
+    continuous_a: f64,
+    /// The thermal time constant (s).
+    tau_s: f64,
+}
+
 /// The metrics of a recording gathered cycle by cycle ([`Accumulator::push`]), then
 /// finished with what the recording holds beside its cycles ([`Accumulator::finish`]): what
 /// [`compute`] does with a recording in memory, and a streamed read with one chunk at a time.
@@ -525,6 +547,11 @@ pub struct Accumulator {
     current_meas: [RunningStats; 4],
     torque: [RunningStats; 4],
     feedback_missing: [u64; 4],
+    hold_meas: [RunningStats; 4],
+    offset: [RunningStats; 4],
+    last_ref: Option<[f64; 3]>,
+    /// The drives' I²t, with the robot's ratings.
+    thermal: Option<DrivesThermal>,
     motor_load: f64,
     unproductive: RunningStats,
     lateness: Counts,
@@ -548,6 +575,10 @@ impl Accumulator {
             current_meas: Default::default(),
             torque: Default::default(),
             feedback_missing: [0; 4],
+            hold_meas: Default::default(),
+            offset: Default::default(),
+            last_ref: None,
+            thermal: None,
             motor_load: 0.0,
             unproductive: RunningStats::default(),
             lateness: Counts::default(),
@@ -555,6 +586,26 @@ impl Accumulator {
             ages: Counts::default(),
             overruns: 0,
         }
+    }
+
+    /// For a recording of this metadata: its loop period (`None` when it says none) and its
+    /// robot's drive ratings ([`Accumulator::rated`]).
+    pub fn of_metadata(meta: &std::collections::BTreeMap<String, String>) -> Option<Self> {
+        let period_s = quartet_record::read::period_of(meta)?;
+        Some(Self::new(period_s).rated(meta.get("robot").map(String::as_str)))
+    }
+
+    /// With the drives' I²t by the ratings of the robot description `robot_text` (the
+    /// recording's `robot` metadata); unchanged when it does not parse.
+    pub fn rated(mut self, robot_text: Option<&str>) -> Self {
+        let desc = robot_text.and_then(|t| quartet_model::description::Description::parse(t).ok());
+        self.thermal = desc.map(|d| DrivesThermal {
+            load: [Thermal::default(); 4],
+            peak: [0.0; 4],
+            continuous_a: d.drives.continuous_current_a,
+            tau_s: d.drives.thermal_time_constant_s,
+        });
+        self
     }
 
     /// The next cycle, in order.
@@ -571,13 +622,25 @@ impl Accumulator {
             self.errors[3].push(ex.hypot(ey));
             self.path_lag_max_s = self.path_lag_max_s.max(c.path_lag_s);
             self.path_lag_final_s = c.path_lag_s;
+            let still = self.last_ref == Some(c.x_ref);
             for i in 0..4 {
                 self.current_cmd[i].push(c.i_cmd[i]);
                 self.current_meas[i].push(c.fb_current[i]);
                 self.torque[i].push(c.u[i]);
+                self.offset[i].push(c.fb_current[i] - c.i_cmd[i]);
+                if still {
+                    self.hold_meas[i].push(c.fb_current[i]);
+                }
             }
             self.motor_load += c.u.iter().map(|u| u * u).sum::<f64>() * self.period_s;
             self.unproductive.push(c.unproductive_norm);
+        }
+        self.last_ref = Some(c.x_ref);
+        if let Some(t) = &mut self.thermal {
+            for i in 0..4 {
+                t.load[i].step(c.fb_current[i], t.continuous_a, t.tau_s, self.period_s);
+                t.peak[i] = t.peak[i].max(t.load[i].load);
+            }
         }
         for i in 0..4 {
             if c.k > 0 && c.state != STOPPED && !c.fb_fresh[i] {
@@ -611,6 +674,9 @@ impl Accumulator {
                 current_meas_a: self.current_meas[i].stats(),
                 torque_nm: self.torque[i].stats(),
                 feedback_missing_cycles: self.feedback_missing[i],
+                hold_current_meas_a: self.hold_meas[i].stats(),
+                current_offset_a: self.offset[i].stats().mean,
+                i2t_peak: self.thermal.as_ref().map(|t| t.peak[i]),
             })
             .collect();
         let un = self.unproductive.stats();

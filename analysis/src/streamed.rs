@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use quartet_record::read::{period_of, stream, ReadOptions, Recording, StreamError};
+use quartet_record::read::{stream, ReadOptions, Recording, StreamError};
 
 use crate::figures::collect::{Collector, Data, Plan, PlanBuilder};
 use crate::metrics::{Accumulator, Metrics};
@@ -51,9 +51,8 @@ pub fn first_pass(
     let rec = stream(path, read_opts(), &mut |b| {
         let a = match acc.as_mut() {
             Some(a) => a,
-            None => acc.insert(Accumulator::new(
-                period_of(b.metadata).ok_or_else(|| NO_PERIOD.to_string())?,
-            )),
+            None => acc
+                .insert(Accumulator::of_metadata(b.metadata).ok_or_else(|| NO_PERIOD.to_string())?),
         };
         for c in b.cycles {
             a.push(c);
@@ -65,9 +64,8 @@ pub fn first_pass(
     let acc = match acc {
         Some(a) => a,
         // A recording without a chunk has metrics all the same (of nothing).
-        None => Accumulator::new(
-            period_of(&rec.metadata).ok_or_else(|| AnalyseError::NoPeriod(path.to_path_buf()))?,
-        ),
+        None => Accumulator::of_metadata(&rec.metadata)
+            .ok_or_else(|| AnalyseError::NoPeriod(path.to_path_buf()))?,
     };
     let metrics = acc.finish(&rec, truth);
     Ok((rec, metrics, plan.finish()))

@@ -152,7 +152,9 @@ fn printed_then(now: Option<&serde_json::Value>, then: &serde_json::Value) -> bo
         (Some(Value::Object(n)), Value::Object(t)) => {
             t.iter().all(|(k, v)| printed_then(n.get(k), v))
         }
-        (Some(Value::Array(n)), Value::Array(t)) => n.starts_with(t),
+        (Some(Value::Array(n)), Value::Array(t)) => {
+            n.len() >= t.len() && n.iter().zip(t).all(|(n, t)| printed_then(Some(n), t))
+        }
         (n, t) => n == Some(t),
     }
 }

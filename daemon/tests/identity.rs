@@ -83,7 +83,9 @@ fn a_recording_and_its_summary_say_which_run_it_is_and_a_replay_names_its_source
         id.start_utc
     );
     assert_eq!(id.replay_of, None);
-    for k in KEYS.iter().filter(|k| **k != "replay_of") {
+    // Not a replay, not a campaign's run: those keys absent.
+    let optional = ["replay_of", "campaign", "campaign_point"];
+    for k in KEYS.iter().filter(|k| !optional.contains(k)) {
         assert!(r.metadata.contains_key(*k), "metadata has no {k}");
     }
     // The summary carries the same identity.

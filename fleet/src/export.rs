@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use quartet_analysis::metrics::Accumulator;
 use quartet_record::columns::{CYCLES, EVENTS, FRAMES};
-use quartet_record::read::{period_of, stream, ReadOptions, StreamError};
+use quartet_record::read::{stream, ReadOptions, StreamError};
 use quartet_record::RunIdentity;
 
 use crate::table::{TableError, TableWriter};
@@ -221,8 +221,9 @@ fn export_staged(
         let acc = match metrics.as_mut() {
             Some(a) => a,
             None => {
-                let period = period_of(b.metadata).ok_or_else(|| NO_PERIOD.to_string())?;
-                metrics.insert(Accumulator::new(period))
+                let acc =
+                    Accumulator::of_metadata(b.metadata).ok_or_else(|| NO_PERIOD.to_string())?;
+                metrics.insert(acc)
             }
         };
         for c in b.cycles {
@@ -252,16 +253,13 @@ fn export_staged(
     }
     let n_events = events.finish()?;
     // A recording without a chunk has metrics all the same (of nothing).
-    let metrics =
-        match metrics {
-            Some(acc) => acc,
-            None => Accumulator::new(period_of(&rest.metadata).ok_or_else(|| {
-                ExportError::NoPeriod {
-                    path: recording.to_path_buf(),
-                }
-            })?),
-        }
-        .finish(&rest, None);
+    let metrics = match metrics {
+        Some(acc) => acc,
+        None => Accumulator::of_metadata(&rest.metadata).ok_or_else(|| ExportError::NoPeriod {
+            path: recording.to_path_buf(),
+        })?,
+    }
+    .finish(&rest, None);
     crate::runs::write(&part("runs"), &rest.identity, &metrics)?;
     let replaced = place(dataset, stage, &partition, opts.frames)?;
     Ok(Exported {

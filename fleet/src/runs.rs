@@ -93,6 +93,10 @@ impl RunColumn {
 /// rig (the partition `rig=` says it: a column of the same name would clash with it).
 const LEFT_OUT: [&str; 4] = ["run.identity", "truth", "daemon_summary.identity", "rig"];
 
+/// Lists of records of a fixed length, flattened one column per element and key
+/// (`drives_3_i2t_peak`) rather than held as JSON text: what a query groups by drive.
+const INDEXED: [&str; 1] = ["drives"];
+
 fn leaves(v: &Value, path: &mut Vec<Seg>, out: &mut Vec<(Vec<Seg>, Leaf)>) {
     let dotted = path
         .iter()
@@ -113,7 +117,11 @@ fn leaves(v: &Value, path: &mut Vec<Seg>, out: &mut Vec<(Vec<Seg>, Leaf)>) {
                 path.pop();
             }
         }
-        Value::Array(a) if !a.is_empty() && a.iter().all(|x| !x.is_object() && !x.is_array()) => {
+        Value::Array(a)
+            if !a.is_empty()
+                && (INDEXED.contains(&dotted.as_str())
+                    || a.iter().all(|x| !x.is_object() && !x.is_array())) =>
+        {
             for (i, x) in a.iter().enumerate() {
                 path.push(Seg::Index(i));
                 leaves(x, path, out);
@@ -164,6 +172,13 @@ pub fn columns() -> Vec<RunColumn> {
             implausible: Some(String::new()),
             ..Default::default()
         },
+        drives: vec![
+            quartet_analysis::metrics::DriveMetrics {
+                i2t_peak: Some(0.0),
+                ..Default::default()
+            };
+            4
+        ],
         ..Metrics::default()
     };
     for (v, source) in [
@@ -275,7 +290,17 @@ mod tests {
             get("daemon_summary_crc_errors_4").key(),
             "daemon_summary.crc_errors[3]"
         );
-        assert_eq!(get("drives_json").data_type(), DataType::Utf8);
+        assert_eq!(get("drives_3_i2t_peak").data_type(), DataType::Float64);
+        assert_eq!(get("drives_3_i2t_peak").key(), "drives[2].i2t_peak");
+        assert_eq!(
+            get("drives_4_hold_current_meas_a_rms").key(),
+            "drives[3].hold_current_meas_a.rms"
+        );
+        assert_eq!(
+            get("drives_1_feedback_missing_cycles").data_type(),
+            DataType::UInt64
+        );
+        assert!(!names.contains(&"drives_json"));
         assert_eq!(get("bus_implausible").data_type(), DataType::Utf8);
         for left_out in [
             "run_identity_run_id",

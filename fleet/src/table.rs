@@ -19,7 +19,9 @@ use parquet::schema::types::ColumnPath;
 use quartet_record::columns::{Column, Get};
 
 /// The dataset's layout version, in every table's `schema_version` column.
-pub const SCHEMA_VERSION: u16 = 1;
+/// 1: the first; 2 (2026-12-24): `runs` has the drives one column per drive and key
+/// (`drives_3_i2t_peak`, was the JSON text `drives_json`) and the campaign columns.
+pub const SCHEMA_VERSION: u16 = 2;
 
 /// Rows a batch holds before it goes to the writer.
 pub const BATCH_ROWS: usize = 8192;

@@ -131,6 +131,30 @@ def main():
     un = stats([c["unproductive_norm_nm"] for c in running])
     want["unproductive"] = {"mean_nm": un["mean"], "rms_nm": un["rms"], "max_nm": un["max_abs"],
                             "final_nm": running[-1]["unproductive_norm_nm"] if running else 0.0}
+    # The hold: running cycles whose reference equals the cycle's before (of any state).
+    still, prev = set(), None
+    for k in ks:
+        ref = state[k]["reference"]
+        if state[k]["state"] == "running" and ref == prev:
+            still.add(k)
+        prev = ref
+    # I²t by the robot's ratings (theta' = (i^2/I_cont^2 - theta)/tau, exact per constant step).
+    drives_cfg = tomllib.loads(meta["robot"]).get("drives", {})
+    i_cont = drives_cfg.get("continuous_current_a", 2.0)
+    tau = drives_cfg.get("thermal_time_constant_s", 10.0)
+    decay = math.exp(-period / tau)
+    for i in range(4):
+        load, peak = 0.0, 0.0
+        for k in ks:
+            target = (fb[k]["drives"][i]["current_a"] / i_cont) ** 2
+            load = target + (load - target) * decay
+            peak = max(peak, load)
+        want[f"drives.{i}.i2t_peak"] = peak
+        want[f"drives.{i}.hold_current_meas_a"] = stats(
+            [fb[k]["drives"][i]["current_a"] for k in ks if k in still])
+        want[f"drives.{i}.current_offset_a"] = stats(
+            [fb[k]["drives"][i]["current_a"] - c["i_cmd_a"][i]
+             for k, c in ((k, state[k]) for k in ks) if c["state"] == "running"])["mean"]
     for i in range(4):
         want[f"drives.{i}"] = {
             "node": i + 1,

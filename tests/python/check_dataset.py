@@ -72,7 +72,7 @@ def main():
         if isinstance(v, dict):
             for k, x in v.items():
                 flat(x, f"{prefix}_{k}" if prefix else k, out)
-        elif isinstance(v, list) and v and all(not isinstance(x, (dict, list)) for x in v):
+        elif isinstance(v, list) and v and (prefix == "drives" or all(not isinstance(x, (dict, list)) for x in v)):
             for i, x in enumerate(v):
                 flat(x, f"{prefix}_{i + 1}", out)
         elif isinstance(v, list):
