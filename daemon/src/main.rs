@@ -66,6 +66,11 @@ enum Command {
     /// `quartet campaign GRID.toml --dataset DIR [--jobs N]` (runs quartet-fleet).
     #[command(disable_help_flag = true)]
     Campaign(cli::fleet::FleetArgs),
+    /// Reports over a dataset on an embedded SQL engine (DataFusion): `quartet fleet DIR
+    /// [runs|kpi|trend|regress|lateness|errors]` or `--sql "SELECT …"` (runs quartet-fleet;
+    /// docs/fleet.md).
+    #[command(disable_help_flag = true)]
+    Fleet(cli::fleet::FleetArgs),
 }
 
 fn main() -> ExitCode {
@@ -85,6 +90,7 @@ fn main() -> ExitCode {
         Command::Replay(args) => cli::analyze::replay(args),
         Command::Export(args) => cli::fleet::run("export", args),
         Command::Campaign(args) => cli::fleet::run("campaign", args),
+        Command::Fleet(args) => cli::fleet::run("fleet", args),
     };
     match result {
         Ok(code) => code,

@@ -9,5 +9,6 @@
 pub mod campaign;
 pub mod docs;
 pub mod export;
+pub mod query;
 pub mod runs;
 pub mod table;

@@ -209,6 +209,18 @@ fn bands<DB: DrawingBackend>(ch: &mut Plot<DB>, c: &Chart) -> Res {
             )))
             .map_err(err)?;
         }
+        // A column alone (a day of a fleet's trend, a sample between gaps): its mean as a
+        // dot and its range as a bar, which a band of one column would not show.
+        for run in runs(&s.bins).filter(|r| r.len() == 1) {
+            let b = &run[0];
+            ch.draw_series(std::iter::once(PathElement::new(
+                vec![(b.x, b.min), (b.x, b.max)],
+                col.mix(0.6).stroke_width(3),
+            )))
+            .map_err(err)?;
+            ch.draw_series(std::iter::once(Circle::new((b.x, b.mean), 4, col.filled())))
+                .map_err(err)?;
+        }
         let mut first = true;
         for run in runs(&s.bins) {
             let line = LineSeries::new(run.iter().map(|b| (b.x, b.mean)), col.stroke_width(2));

@@ -160,6 +160,33 @@ fn per_drive(
     }))
 }
 
+/// A figure of a few series over an axis of their own (a fleet's KPI over days: each bin's
+/// band from its median to its p90, the median as its line), as `dir/NAME.png` and `.svg`;
+/// returns the files written.
+pub fn series_figure(
+    dir: &Path,
+    name: &str,
+    (title, x_label, y_label): (&str, &str, &str),
+    series: &[Envelope],
+) -> Result<Vec<PathBuf>, FigureError> {
+    font();
+    let refs: Vec<&Envelope> = series.iter().collect();
+    Ok(both!(dir, name, SIZE, |root| {
+        chart(
+            &root,
+            &Chart {
+                title,
+                x_label,
+                y_label,
+                series: &refs,
+                hlines: &[],
+                markers: &[],
+                non_negative: true,
+            },
+        )
+    }))
+}
+
 /// The name a comparison gives a recording: its controller, else its path.
 pub(crate) fn name_of(r: &Recording) -> String {
     r.metadata

@@ -54,12 +54,97 @@ enum Command {
         #[arg(long)]
         list: bool,
     },
+    /// Reports over a dataset on the embedded engine (DataFusion): runs, kpi, trend,
+    /// regress, lateness, errors; or --sql "SELECT …" over its tables.
+    Fleet(FleetArgs),
     /// The dataset's tables and columns.
     Schema {
         /// As docs/dataset.md holds them.
         #[arg(long)]
         markdown: bool,
     },
+}
+
+/// `quartet fleet DIR [REPORT] [--sql Q] [filters] [--csv|--json]`.
+#[derive(clap::Args)]
+struct FleetArgs {
+    /// The dataset (made by `quartet export` or `quartet campaign`).
+    dataset: PathBuf,
+    #[command(subcommand)]
+    report: Option<ReportCmd>,
+    /// A read-only SQL query over the tables runs, cycles, events, frames and the views
+    /// kpi_runs, drive_runs (docs/fleet.md) instead of a report.
+    #[arg(long)]
+    sql: Option<String>,
+    /// Only this rig's runs.
+    #[arg(long, global = true)]
+    rig: Option<String>,
+    /// Only this controller's runs.
+    #[arg(long, global = true)]
+    controller: Option<String>,
+    /// Only runs started on or after this day (YYYY-MM-DD, UTC).
+    #[arg(long, global = true)]
+    since: Option<String>,
+    /// Only runs of this version, or of a commit starting so.
+    #[arg(long, global = true)]
+    version: Option<String>,
+    /// Only this campaign's runs.
+    #[arg(long, global = true)]
+    campaign: Option<String>,
+    /// Rows as CSV.
+    #[arg(long, global = true, conflicts_with = "json")]
+    csv: bool,
+    /// Rows as JSON, an object a line.
+    #[arg(long, global = true)]
+    json: bool,
+    /// Rows a table shows at most (0: all; CSV and JSON write all).
+    #[arg(long, global = true, default_value_t = 200)]
+    limit: usize,
+    /// The engine's threads [default: the CPUs].
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+}
+
+#[derive(Subcommand)]
+enum ReportCmd {
+    /// The runs, oldest first [the default].
+    Runs,
+    /// Every KPI (tracking RMS and max, motor load, unproductive torque, lateness p99 and
+    /// p99.9, missing answers) by controller × rig × version: n, median, p90.
+    Kpi,
+    /// A KPI by rig and day (median, p90), or with --drives each drive's health (hold
+    /// current, I²t peak, current offset, missing feedback) by rig and day.
+    Trend {
+        /// The KPI.
+        #[arg(long, default_value = "rms_mm")]
+        kpi: String,
+        /// The drives' health instead of a KPI.
+        #[arg(long)]
+        drives: bool,
+        /// Also draw it: FILE.png and FILE.svg.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
+    /// The candidate's KPI against the baseline's per (controller, trajectory): exit 1 when
+    /// a ratio of the medians exceeds --max-ratio.
+    Regress {
+        /// The baseline's runs: a version, a commit's prefix, or a campaign's name.
+        #[arg(long)]
+        baseline: String,
+        /// The candidate's runs, the same way.
+        #[arg(long)]
+        candidate: String,
+        /// The KPI.
+        #[arg(long, default_value = "rms_mm")]
+        kpi: String,
+        /// The largest ratio candidate / baseline of the medians that passes.
+        #[arg(long, default_value_t = 1.1)]
+        max_ratio: f64,
+    },
+    /// Wake-up lateness and compute time of every cycle by host, kernel and timing mode.
+    Lateness,
+    /// Position error of every running cycle by controller and trajectory.
+    Errors,
 }
 
 fn main() -> ExitCode {
@@ -78,6 +163,7 @@ fn main() -> ExitCode {
             quartet,
             list,
         } => run_campaign(&grid, dataset, jobs, frames, quartet, list),
+        Command::Fleet(a) => run_fleet(a),
         Command::Schema { markdown } => {
             let text = match markdown {
                 true => quartet_fleet::docs::dataset_md(),
@@ -235,4 +321,94 @@ fn run_campaign(
     } else {
         ExitCode::SUCCESS
     })
+}
+
+fn run_fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
+    use quartet_fleet::query::{self, output::Format, Report};
+    let report = match (a.sql, a.report) {
+        (Some(_), Some(_)) => anyhow::bail!("--sql: a query or a report, not both"),
+        (Some(q), None) => Report::Sql(q),
+        (None, None | Some(ReportCmd::Runs)) => Report::Runs,
+        (None, Some(ReportCmd::Kpi)) => Report::Kpi,
+        (None, Some(ReportCmd::Trend { kpi, drives, plot })) => Report::Trend { kpi, drives, plot },
+        (
+            None,
+            Some(ReportCmd::Regress {
+                baseline,
+                candidate,
+                kpi,
+                max_ratio,
+            }),
+        ) => {
+            if !(max_ratio.is_finite() && max_ratio > 0.0) {
+                anyhow::bail!("--max-ratio must be a positive number, got {max_ratio}");
+            }
+            Report::Regress {
+                baseline,
+                candidate,
+                kpi,
+                max_ratio,
+            }
+        }
+        (None, Some(ReportCmd::Lateness)) => Report::Lateness,
+        (None, Some(ReportCmd::Errors)) => Report::Errors,
+    };
+    let opts = query::Options {
+        dataset: a.dataset,
+        filter: query::RunsFilter {
+            rig: a.rig,
+            controller: a.controller,
+            since: a.since,
+            version: a.version,
+            campaign: a.campaign,
+        },
+        format: match (a.csv, a.json) {
+            (true, _) => Format::Csv,
+            (_, true) => Format::Json,
+            _ => Format::Table,
+        },
+        limit: a.limit,
+        threads: a
+            .threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+    };
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let outcome = query::run(&report, &opts, &mut out)?;
+    out.flush()?;
+    drop(out);
+    let mut err = std::io::stderr();
+    for f in &outcome.figures {
+        let _ = writeln!(err, "wrote {}", f.display());
+    }
+    if let Report::Regress {
+        kpi,
+        max_ratio,
+        baseline,
+        candidate,
+    } = &report
+    {
+        if outcome.pairs == 0 {
+            let _ = writeln!(err, "regress: no (controller, trajectory) pair has runs of both {baseline} and {candidate}");
+            return Ok(ExitCode::from(2));
+        }
+        if !outcome.regressions.is_empty() {
+            for (c, t, r) in &outcome.regressions {
+                let _ = writeln!(err, "regression: {kpi} of {candidate} is {r:.4} × {baseline}'s for {c} on {t} (bound {max_ratio})");
+            }
+            let _ = writeln!(
+                err,
+                "regress: {} of {} pairs beyond {max_ratio} in {kpi}",
+                outcome.regressions.len(),
+                outcome.pairs
+            );
+            return Ok(ExitCode::from(1));
+        }
+        let _ = writeln!(
+            err,
+            "regress: {} pairs within {max_ratio} in {kpi}",
+            outcome.pairs
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }

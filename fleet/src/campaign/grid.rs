@@ -274,7 +274,9 @@ fn axes(t: Table, base_dir: &Path) -> Result<Vec<(String, Vec<Value>)>, String> 
         if PATH_KEYS.contains(&k.as_str()) {
             for v in &mut vals {
                 if let Value::String(p) = v {
-                    *p = base_dir.join(&*p).to_string_lossy().into_owned();
+                    let abs = std::path::absolute(base_dir.join(&*p))
+                        .map_err(|e| format!("grid.\"{k}\": {p}: {e}"))?;
+                    *p = abs.to_string_lossy().into_owned();
                 }
             }
         }
@@ -283,19 +285,24 @@ fn axes(t: Table, base_dir: &Path) -> Result<Vec<(String, Vec<Value>)>, String> 
     Ok(out)
 }
 
-/// The base configuration's paths made absolute: `robot` and `trajectory` as the daemon
-/// reads them (from the working folder), `drives.eds` beside the configuration.
+/// The base configuration's paths (`robot`, `trajectory`, `drives.eds`: beside the
+/// configuration when relative, as the daemon reads them) made absolute.
 fn absolute_paths(mut t: Table, file: &Path) -> Result<Table, String> {
-    let cwd = std::env::current_dir().map_err(|e| format!("the working folder: {e}"))?;
+    let dir = std::path::absolute(file.parent().unwrap_or(Path::new(".")))
+        .map_err(|e| format!("config: {}: {e}", file.display()))?;
+    let abs = |v: &mut Value| {
+        if let Value::String(p) = v {
+            *p = dir.join(&*p).to_string_lossy().into_owned();
+        }
+    };
     for key in ["robot", "trajectory"] {
-        if let Some(Value::String(p)) = t.get_mut(key) {
-            *p = cwd.join(&*p).to_string_lossy().into_owned();
+        if let Some(v) = t.get_mut(key) {
+            abs(v);
         }
     }
     if let Some(Value::Table(d)) = t.get_mut("drives") {
-        if let Some(Value::String(p)) = d.get_mut("eds") {
-            let dir = file.parent().unwrap_or(Path::new("."));
-            *p = cwd.join(dir).join(&*p).to_string_lossy().into_owned();
+        if let Some(v) = d.get_mut("eds") {
+            abs(v);
         }
     }
     Ok(t)

@@ -335,7 +335,11 @@ fn worker(grid: &Grid, opts: &Options, dir: &Path, shared: &Shared, stop: &Atomi
 
 /// One point: its files written, its run, its export.
 fn run_point(grid: &Grid, p: &Point, opts: &Options, dir: &Path, stop: &AtomicBool) -> Outcome {
-    let robot_file = dir.join(format!("robot-{}.toml", p.key));
+    // Absolute: the daemon reads a configuration's robot beside the configuration.
+    let robot_file = match std::path::absolute(dir.join(format!("robot-{}.toml", p.key))) {
+        Ok(f) => f,
+        Err(e) => return Outcome::Failed(format!("{}: {e}", dir.display())),
+    };
     let config_file = dir.join(format!("{}.toml", p.key));
     let files = (|| {
         if let Some(r) = &p.robot {

@@ -1,0 +1,8 @@
+WITH v AS (
+SELECT r.host AS host, r.kernel AS kernel, r.mode AS mode, 'lateness_us' AS figure, CAST(cycles.lateness_us AS DOUBLE) AS value FROM cycles JOIN (SELECT run, host, kernel, mode FROM runs WHERE ${runs_filter}) r ON cycles.run = r.run
+UNION ALL
+SELECT r.host AS host, r.kernel AS kernel, r.mode AS mode, 'compute_us' AS figure, CAST(cycles.compute_us AS DOUBLE) AS value FROM cycles JOIN (SELECT run, host, kernel, mode FROM runs WHERE ${runs_filter}) r ON cycles.run = r.run),
+r AS (SELECT figure, host, kernel, mode, value, ROW_NUMBER() OVER (PARTITION BY figure, host, kernel, mode ORDER BY value) AS rn, COUNT(*) OVER (PARTITION BY figure, host, kernel, mode ) AS n FROM v WHERE value IS NOT NULL),
+q AS (SELECT figure, host, kernel, mode, value, rn, n, CAST(n - 1 AS DOUBLE) * 500 / 1000 AS i500, CAST(n - 1 AS DOUBLE) * 990 / 1000 AS i990, CAST(n - 1 AS DOUBLE) * 999 / 1000 AS i999 FROM r),
+s AS (SELECT figure, host, kernel, mode, MAX(n) AS n, AVG(value) AS mean, MAX(value) AS max, MAX(CASE WHEN rn = FLOOR(i500) + 1 THEN value END) AS lo500, MAX(CASE WHEN rn = CEIL(i500) + 1 THEN value END) AS hi500, MAX(i500 - FLOOR(i500)) AS f500, MAX(CASE WHEN rn = FLOOR(i990) + 1 THEN value END) AS lo990, MAX(CASE WHEN rn = CEIL(i990) + 1 THEN value END) AS hi990, MAX(i990 - FLOOR(i990)) AS f990, MAX(CASE WHEN rn = FLOOR(i999) + 1 THEN value END) AS lo999, MAX(CASE WHEN rn = CEIL(i999) + 1 THEN value END) AS hi999, MAX(i999 - FLOOR(i999)) AS f999 FROM q GROUP BY figure, host, kernel, mode)
+SELECT figure, host, kernel, mode, n, mean, max, lo500 + (hi500 - lo500) * f500 AS p50, lo990 + (hi990 - lo990) * f990 AS p99, lo999 + (hi999 - lo999) * f999 AS p99_9 FROM s ORDER BY figure, host, kernel, mode

@@ -1,0 +1,1 @@
+SELECT start_utc, run_id, rig, host, version, commit, campaign_name AS campaign, controller, trajectory_name AS trajectory, mode, CAST(run_running_s AS DOUBLE) AS running_s, CAST(tracking_position_mm_rms AS DOUBLE) AS rms_mm, daemon_summary_reason AS reason, daemon_summary_fault AS safe_stop, file_complete AS complete FROM runs WHERE ${runs_filter} ORDER BY start_utc, run_id

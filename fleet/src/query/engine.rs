@@ -1,0 +1,229 @@
+//! The dataset as tables of an embedded DataFusion engine: `runs`, `cycles`, `events` and
+//! (where exported) `frames`, each a listing of its folder's Parquet files with the Hive
+//! partitions `rig`, `date`, `run` as columns, under the schema this build writes (a file of
+//! an older layout reads with nulls for the columns it lacks); the views `kpi_runs` and
+//! `drive_runs` ([`super::sql`]).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use datafusion::arrow::datatypes::{DataType, Field, Schema, SchemaRef};
+use datafusion::arrow::record_batch::RecordBatch;
+use datafusion::datasource::file_format::parquet::ParquetFormat;
+use datafusion::datasource::listing::{
+    ListingOptions, ListingTable, ListingTableConfig, ListingTableUrl,
+};
+use datafusion::execution::SendableRecordBatchStream;
+use datafusion::prelude::{SQLOptions, SessionConfig, SessionContext};
+
+use super::sql;
+
+/// Why a query did not run.
+#[derive(Debug, thiserror::Error)]
+pub enum QueryError {
+    /// The dataset's folder.
+    #[error("{}: {why}", dir.display())]
+    Dataset {
+        /// The dataset.
+        dir: PathBuf,
+        /// What is wrong.
+        why: String,
+    },
+    /// The engine refused or failed the query.
+    #[error("{0}")]
+    Engine(String),
+}
+
+impl From<datafusion::error::DataFusionError> for QueryError {
+    fn from(e: datafusion::error::DataFusionError) -> Self {
+        // DataFusion's messages carry a context chain on several lines: the first says it.
+        let text = e.to_string();
+        QueryError::Engine(text.lines().next().unwrap_or("").to_string())
+    }
+}
+
+/// The tables and the columns of each one's files (the partitions come on top).
+fn tables() -> Vec<(&'static str, SchemaRef)> {
+    use quartet_record::columns::{CYCLES, EVENTS, FRAMES};
+    let runs = crate::runs::schema(&crate::runs::columns());
+    vec![
+        ("runs", runs),
+        ("cycles", crate::table::schema_of(CYCLES)),
+        ("events", crate::table::schema_of(EVENTS)),
+        ("frames", crate::table::schema_of(FRAMES)),
+    ]
+}
+
+/// A dataset opened for queries.
+pub struct Fleet {
+    ctx: SessionContext,
+    /// The tables found (a dataset exported without `--frames` has no `frames`).
+    pub tables: Vec<&'static str>,
+}
+
+impl Fleet {
+    /// Opens the dataset at `dir` (it must have a `runs` table) with `threads` partitions.
+    pub async fn open(dir: &Path, threads: usize) -> Result<Fleet, QueryError> {
+        let not = |why: String| QueryError::Dataset {
+            dir: dir.to_path_buf(),
+            why,
+        };
+        if !dir.join("runs").is_dir() {
+            return Err(not(
+                "not a dataset: no runs/ folder (make one with `quartet export` or `quartet campaign`)".into(),
+            ));
+        }
+        let config = SessionConfig::new()
+            .with_target_partitions(threads.max(1))
+            .with_information_schema(true);
+        let ctx = SessionContext::new_with_config(config);
+        let mut found = Vec::new();
+        for (name, schema) in tables() {
+            let folder = dir.join(name);
+            if !folder.is_dir() {
+                continue;
+            }
+            let abs = std::path::absolute(&folder).map_err(|e| not(e.to_string()))?;
+            let url = ListingTableUrl::parse(format!("{}/", abs.display()))
+                .map_err(|e| not(e.to_string()))?;
+            let partitions = ["rig", "date", "run"]
+                .map(|p| (p.to_string(), DataType::Utf8))
+                .to_vec();
+            let opts = ListingOptions::new(Arc::new(ParquetFormat::default()))
+                .with_file_extension(".parquet")
+                .with_table_partition_cols(partitions);
+            let file_schema = Arc::new(Schema::new(
+                schema
+                    .fields()
+                    .iter()
+                    .map(|f| Field::new(f.name(), f.data_type().clone(), true))
+                    .collect::<Vec<_>>(),
+            ));
+            let cfg = ListingTableConfig::new(url)
+                .with_listing_options(opts)
+                .with_schema(file_schema);
+            let table = ListingTable::try_new(cfg)?;
+            ctx.register_table(name, Arc::new(table))?;
+            found.push(name);
+        }
+        let fleet = Fleet { ctx, tables: found };
+        for (view, text) in [
+            ("kpi_runs", sql::kpi_runs()),
+            ("drive_runs", sql::drive_runs()),
+        ] {
+            let text = sql::substitute(&text, &[("runs_filter", "TRUE")]);
+            fleet
+                .ctx
+                .sql(&format!("CREATE VIEW {view} AS {text}"))
+                .await?
+                .collect()
+                .await?;
+        }
+        Ok(fleet)
+    }
+
+    /// Replaces the views with ones over the runs of `runs_filter` (a condition on `runs`).
+    pub async fn filter_runs(&self, runs_filter: &str) -> Result<(), QueryError> {
+        for (view, text) in [
+            ("kpi_runs", sql::kpi_runs()),
+            ("drive_runs", sql::drive_runs()),
+        ] {
+            let text = sql::substitute(&text, &[("runs_filter", runs_filter)]);
+            self.ctx
+                .sql(&format!("CREATE OR REPLACE VIEW {view} AS {text}"))
+                .await?
+                .collect()
+                .await?;
+        }
+        Ok(())
+    }
+
+    /// Runs a report's SQL (ours) to its rows.
+    pub async fn report(&self, text: &str) -> Result<Vec<RecordBatch>, QueryError> {
+        Ok(self.ctx.sql(text).await?.collect().await?)
+    }
+
+    /// Runs a user's query: a read-only SELECT (no DDL, no DML, no statements: a query
+    /// cannot create a table over another file or write one), its rows streamed.
+    pub async fn query(&self, text: &str) -> Result<SendableRecordBatchStream, QueryError> {
+        let opts = SQLOptions::new()
+            .with_allow_ddl(false)
+            .with_allow_dml(false)
+            .with_allow_statements(false);
+        let df = self.ctx.sql_with_options(text, opts).await?;
+        Ok(df.execute_stream().await?)
+    }
+}
+
+/// A filter value for a runs column: 1 to 64 of `A-Z a-z 0-9 . _ - :` (no quote can reach
+/// the SQL).
+pub fn checked_value<'a>(what: &str, v: &'a str) -> Result<&'a str, QueryError> {
+    let ok = (1..=64).contains(&v.len())
+        && v.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"._-:".contains(&b));
+    match ok {
+        true => Ok(v),
+        false => Err(QueryError::Engine(format!(
+            "{what}: 1 to 64 of A-Z a-z 0-9 . _ - :, got {v:?}"
+        ))),
+    }
+}
+
+/// What the runs of a report are: filters on the runs table.
+#[derive(Clone, Debug, Default)]
+pub struct RunsFilter {
+    /// `rig = …`.
+    pub rig: Option<String>,
+    /// `controller = …`.
+    pub controller: Option<String>,
+    /// Started on or after this day (`YYYY-MM-DD`, UTC).
+    pub since: Option<String>,
+    /// A version, or a commit's prefix.
+    pub version: Option<String>,
+    /// A campaign's name.
+    pub campaign: Option<String>,
+}
+
+impl RunsFilter {
+    /// The condition (`TRUE` for all runs).
+    pub fn sql(&self) -> Result<String, QueryError> {
+        let mut c = Vec::new();
+        if let Some(r) = &self.rig {
+            c.push(format!("rig = '{}'", checked_value("--rig", r)?));
+        }
+        if let Some(x) = &self.controller {
+            c.push(format!(
+                "controller = '{}'",
+                checked_value("--controller", x)?
+            ));
+        }
+        if let Some(d) = &self.since {
+            let b = d.as_bytes();
+            let ok = b.len() == 10
+                && b.iter().enumerate().all(|(i, ch)| match i {
+                    4 | 7 => *ch == b'-',
+                    _ => ch.is_ascii_digit(),
+                });
+            if !ok {
+                return Err(QueryError::Engine(format!(
+                    "--since: a day as YYYY-MM-DD, got {d:?}"
+                )));
+            }
+            c.push(format!("date >= '{d}'"));
+        }
+        if let Some(v) = &self.version {
+            let v = checked_value("--version", v)?;
+            c.push(format!("(version = '{v}' OR commit LIKE '{v}%')"));
+        }
+        if let Some(x) = &self.campaign {
+            c.push(format!(
+                "campaign_name = '{}'",
+                checked_value("--campaign", x)?
+            ));
+        }
+        Ok(match c.is_empty() {
+            true => "TRUE".into(),
+            false => c.join(" AND "),
+        })
+    }
+}
