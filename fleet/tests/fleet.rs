@@ -206,10 +206,9 @@ fn a_planted_regression_exits_1_naming_the_kpi_and_the_pairs() {
     assert_eq!(out.status.code(), Some(1), "{err}");
     for c in ["gpc", "psd-projection"] {
         assert!(
-            err.lines().any(
-                |l| l.starts_with(&format!("regression: rms_mm of worse is "))
-                    && l.contains(&format!("for {c} on builtin:fig7"))
-            ),
+            err.lines()
+                .any(|l| l.starts_with("regression: rms_mm of worse is ")
+                    && l.contains(&format!("for {c} on builtin:fig7"))),
             "{err}"
         );
     }
