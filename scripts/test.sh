@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # The one test command: everything the project tests, on a fresh machine.
 #   formatting and lints, every cargo test (unit, property, integration, doc),
-#   the cantools cross-check of the DBC codec, and the vcan suite on real SocketCAN
-#   (inside a virtme-ng VM where the host kernel has none).
-# Installs what it needs (Python packages into target/pyenv; as root, the VM's Debian
-# packages). Ends with one line 'all: N passed, M failed, K not run'.
+#   the cantools cross-check of the DBC codec, the fleet's reports on Spark against
+#   DataFusion, and the vcan suite on real SocketCAN (inside a virtme-ng VM where the host
+#   kernel has none).
+# Installs what it needs (Python packages into target/pyenv and target/sparkenv; as root,
+# Java 17 and the VM's Debian packages). Ends with one line 'all: N passed, M failed, K not run'.
 #
 # Usage: scripts/test.sh            everything
 #        scripts/test.sh --quick    everything but the vcan suite (for iteration)
@@ -15,7 +16,7 @@ quick=0
 case "${1:-}" in
   --quick) quick=1 ;;
   "") ;;
-  -h | --help) sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+  -h | --help) sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
   *) echo "error: unknown argument '$1' (try --quick or --help)" >&2; exit 2 ;;
 esac
 t_start=$(date +%s)
@@ -118,6 +119,9 @@ rc=0
 step "demo recording (mcap, analyze)" mcap.log bash scripts/check-demo-recording.sh target/debug/quartet || rc=1
 script_result $rc; [ $rc = 0 ] || status=1
 rc=0
+step "spark (reports agree with DataFusion)" spark.log bash scripts/check-spark.sh target/debug || rc=1
+script_result $rc; [ $rc = 0 ] || status=1
+rc=0
 step "docs (runnable blocks, links)" docs.log bash scripts/check-docs.sh target/debug || rc=1
 script_result $rc; [ $rc = 0 ] || status=1
 # The rig's systemd units as systemd reads them: clean means not a line of complaint.
@@ -164,6 +168,7 @@ count mcap.log 'mcap check: [0-9]+ messages; [0-9]+ passed, [0-9]+ failed'; echo
 count mcap.log 'analysis check: .*[0-9]+ passed, [0-9]+ failed'; echo "  analysis checks:       $counted (assertions, Python vs quartet analyze)"
 count mcap.log 'dataset check: .*[0-9]+ passed, [0-9]+ failed'; echo "  dataset checks:        $counted (assertions, pyarrow reading quartet export's Parquet)"
 count mcap.log 'live check: .*[0-9]+ passed, [0-9]+ failed'; echo "  live view checks:      $counted (assertions, a websockets client of the Foxglove protocol)"
+count spark.log 'spark check: .*[0-9]+ passed, [0-9]+ failed'; echo "  spark checks:          $counted (assertions, Spark local mode against DataFusion, every report)"
 count docs.log 'docs check: .*[0-9]+ passed, [0-9]+ failed'; echo "  docs checks:           $counted (README and docs/: runnable blocks, quoted outputs, links)"
 echo "  vcan tests:            $vcan_summary"
 [ -n "$vcan_checks" ] && printf '%s' "$vcan_checks" | sed 's/^/  /'

@@ -1,6 +1,6 @@
 WITH v AS (
-SELECT controller, rig, version, kpi, value FROM kpi_runs),
-r AS (SELECT kpi, controller, rig, version, value, ROW_NUMBER() OVER (PARTITION BY kpi, controller, rig, version ORDER BY value) AS rn, COUNT(*) OVER (PARTITION BY kpi, controller, rig, version ) AS n FROM v WHERE value IS NOT NULL),
-q AS (SELECT kpi, controller, rig, version, value, rn, n, CAST(n - 1 AS DOUBLE) * 500 / 1000 AS i500, CAST(n - 1 AS DOUBLE) * 900 / 1000 AS i900 FROM r),
-s AS (SELECT kpi, controller, rig, version, MAX(n) AS n, AVG(value) AS mean, MAX(value) AS max, MAX(CASE WHEN rn = FLOOR(i500) + 1 THEN value END) AS lo500, MAX(CASE WHEN rn = CEIL(i500) + 1 THEN value END) AS hi500, MAX(i500 - FLOOR(i500)) AS f500, MAX(CASE WHEN rn = FLOOR(i900) + 1 THEN value END) AS lo900, MAX(CASE WHEN rn = CEIL(i900) + 1 THEN value END) AS hi900, MAX(i900 - FLOOR(i900)) AS f900 FROM q GROUP BY kpi, controller, rig, version)
-SELECT kpi, controller, rig, version, n, mean, max, lo500 + (hi500 - lo500) * f500 AS p50, lo900 + (hi900 - lo900) * f900 AS p90 FROM s ORDER BY kpi, controller, rig, version
+SELECT controller, rig, version, commit, kpi, value FROM kpi_runs),
+r AS (SELECT kpi, controller, rig, version, commit, value, ROW_NUMBER() OVER (PARTITION BY kpi, controller, rig, version, commit ORDER BY value) AS rn, COUNT(*) OVER (PARTITION BY kpi, controller, rig, version, commit ) AS n FROM v WHERE value IS NOT NULL),
+q AS (SELECT kpi, controller, rig, version, commit, value, rn, n, CAST(n - 1 AS DOUBLE) * 500 / 1000 AS i500, CAST(n - 1 AS DOUBLE) * 900 / 1000 AS i900 FROM r),
+s AS (SELECT kpi, controller, rig, version, commit, MAX(n) AS n, AVG(value) AS mean, MAX(value) AS max, MAX(CASE WHEN rn = FLOOR(i500) + 1 THEN value END) AS lo500, MAX(CASE WHEN rn = CEIL(i500) + 1 THEN value END) AS hi500, MAX(i500 - FLOOR(i500)) AS f500, MAX(CASE WHEN rn = FLOOR(i900) + 1 THEN value END) AS lo900, MAX(CASE WHEN rn = CEIL(i900) + 1 THEN value END) AS hi900, MAX(i900 - FLOOR(i900)) AS f900 FROM q GROUP BY kpi, controller, rig, version, commit)
+SELECT kpi, controller, rig, version, commit, n, mean, max, lo500 + (hi500 - lo500) * f500 AS p50, lo900 + (hi900 - lo900) * f900 AS p90 FROM s ORDER BY kpi, controller, rig, version, commit

@@ -50,9 +50,13 @@ enum Command {
         /// The quartet binary that runs each point [default: beside this one, else on PATH].
         #[arg(long)]
         quartet: Option<PathBuf>,
-        /// Print the grid's points and exit.
+        /// Print the grid's points (key and values) and exit.
         #[arg(long)]
         list: bool,
+        /// Run only these points (keys as --list prints them, comma-separated): how a
+        /// cluster's job spreads a grid over its executors.
+        #[arg(long, value_delimiter = ',')]
+        points: Vec<String>,
     },
     /// Reports over a dataset on the embedded engine (DataFusion): runs, kpi, trend,
     /// regress, lateness, errors; or --sql "SELECT …" over its tables.
@@ -162,7 +166,8 @@ fn main() -> ExitCode {
             frames,
             quartet,
             list,
-        } => run_campaign(&grid, dataset, jobs, frames, quartet, list),
+            points,
+        } => run_campaign(&grid, dataset, jobs, frames, quartet, (list, points)),
         Command::Fleet(a) => run_fleet(a),
         Command::Schema { markdown } => {
             let text = match markdown {
@@ -267,10 +272,22 @@ fn run_campaign(
     jobs: Option<usize>,
     frames: bool,
     quartet: Option<PathBuf>,
-    list: bool,
+    (list, only): (bool, Vec<String>),
 ) -> anyhow::Result<ExitCode> {
     use quartet_fleet::campaign::{self, Outcome};
-    let grid = campaign::grid::read(grid_file)?;
+    let mut grid = campaign::grid::read(grid_file)?;
+    if !only.is_empty() {
+        if let Some(k) = only
+            .iter()
+            .find(|k| !grid.points.iter().any(|p| &p.key == *k))
+        {
+            anyhow::bail!(
+                "--points: {k} is not a point of {} (see --list)",
+                grid_file.display()
+            );
+        }
+        grid.points.retain(|p| only.contains(&p.key));
+    }
     if list {
         let mut out = std::io::stdout();
         for p in &grid.points {

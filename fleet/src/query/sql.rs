@@ -199,11 +199,12 @@ pub fn quantiles(source: &str, groups: &[&str], permille: &[u32]) -> String {
     o
 }
 
-/// `kpi`: every KPI by controller × rig × version: n, median, p90.
+/// `kpi`: every KPI by controller × rig × software version (its version and commit): n,
+/// median, p90.
 pub fn kpi_report() -> String {
     quantiles(
-        "SELECT controller, rig, version, kpi, value FROM kpi_runs",
-        &["kpi", "controller", "rig", "version"],
+        "SELECT controller, rig, version, commit, kpi, value FROM kpi_runs",
+        &["kpi", "controller", "rig", "version", "commit"],
         &[500, 900],
     )
 }
