@@ -1,6 +1,7 @@
-WITH v AS (
-SELECT controller, rig, version, commit, kpi, value FROM kpi_runs),
-r AS (SELECT kpi, controller, rig, version, commit, value, ROW_NUMBER() OVER (PARTITION BY kpi, controller, rig, version, commit ORDER BY value) AS rn, COUNT(*) OVER (PARTITION BY kpi, controller, rig, version, commit ) AS n FROM v WHERE value IS NOT NULL),
-q AS (SELECT kpi, controller, rig, version, commit, value, rn, n, CAST(n - 1 AS DOUBLE) * 500 / 1000 AS i500, CAST(n - 1 AS DOUBLE) * 900 / 1000 AS i900 FROM r),
-s AS (SELECT kpi, controller, rig, version, commit, MAX(n) AS n, AVG(value) AS mean, MAX(value) AS max, MAX(CASE WHEN rn = FLOOR(i500) + 1 THEN value END) AS lo500, MAX(CASE WHEN rn = CEIL(i500) + 1 THEN value END) AS hi500, MAX(i500 - FLOOR(i500)) AS f500, MAX(CASE WHEN rn = FLOOR(i900) + 1 THEN value END) AS lo900, MAX(CASE WHEN rn = CEIL(i900) + 1 THEN value END) AS hi900, MAX(i900 - FLOOR(i900)) AS f900 FROM q GROUP BY kpi, controller, rig, version, commit)
+WITH d AS (
+SELECT kpi, controller, rig, version, commit, value, COUNT(*) AS c, SUM(value) AS sv FROM (
+SELECT controller, rig, version, commit, kpi, value FROM kpi_runs) v WHERE value IS NOT NULL GROUP BY kpi, controller, rig, version, commit, value),
+r AS (SELECT kpi, controller, rig, version, commit, value, c, sv, SUM(c) OVER (PARTITION BY kpi, controller, rig, version, commit ORDER BY value ROWS BETWEEN UNBOUNDED PRECEDING AND CURRENT ROW) AS cum, SUM(c) OVER (PARTITION BY kpi, controller, rig, version, commit ) AS n FROM d),
+q AS (SELECT kpi, controller, rig, version, commit, value, c, sv, cum, n, CAST(n - 1 AS DOUBLE) * 500 / 1000 AS i500, CAST(n - 1 AS DOUBLE) * 900 / 1000 AS i900 FROM r),
+s AS (SELECT kpi, controller, rig, version, commit, MAX(n) AS n, SUM(sv) / MAX(n) AS mean, MAX(value) AS max, MAX(CASE WHEN cum - c < FLOOR(i500) + 1 AND FLOOR(i500) + 1 <= cum THEN value END) AS lo500, MAX(CASE WHEN cum - c < CEIL(i500) + 1 AND CEIL(i500) + 1 <= cum THEN value END) AS hi500, MAX(i500 - FLOOR(i500)) AS f500, MAX(CASE WHEN cum - c < FLOOR(i900) + 1 AND FLOOR(i900) + 1 <= cum THEN value END) AS lo900, MAX(CASE WHEN cum - c < CEIL(i900) + 1 AND CEIL(i900) + 1 <= cum THEN value END) AS hi900, MAX(i900 - FLOOR(i900)) AS f900 FROM q GROUP BY kpi, controller, rig, version, commit)
 SELECT kpi, controller, rig, version, commit, n, mean, max, lo500 + (hi500 - lo500) * f500 AS p50, lo900 + (hi900 - lo900) * f900 AS p90 FROM s ORDER BY kpi, controller, rig, version, commit

@@ -1,6 +1,7 @@
-WITH v AS (
-SELECT rig, date, value FROM kpi_runs WHERE kpi = '${kpi}'),
-r AS (SELECT rig, date, value, ROW_NUMBER() OVER (PARTITION BY rig, date ORDER BY value) AS rn, COUNT(*) OVER (PARTITION BY rig, date ) AS n FROM v WHERE value IS NOT NULL),
-q AS (SELECT rig, date, value, rn, n, CAST(n - 1 AS DOUBLE) * 500 / 1000 AS i500, CAST(n - 1 AS DOUBLE) * 900 / 1000 AS i900 FROM r),
-s AS (SELECT rig, date, MAX(n) AS n, AVG(value) AS mean, MAX(value) AS max, MAX(CASE WHEN rn = FLOOR(i500) + 1 THEN value END) AS lo500, MAX(CASE WHEN rn = CEIL(i500) + 1 THEN value END) AS hi500, MAX(i500 - FLOOR(i500)) AS f500, MAX(CASE WHEN rn = FLOOR(i900) + 1 THEN value END) AS lo900, MAX(CASE WHEN rn = CEIL(i900) + 1 THEN value END) AS hi900, MAX(i900 - FLOOR(i900)) AS f900 FROM q GROUP BY rig, date)
+WITH d AS (
+SELECT rig, date, value, COUNT(*) AS c, SUM(value) AS sv FROM (
+SELECT rig, date, value FROM kpi_runs WHERE kpi = '${kpi}') v WHERE value IS NOT NULL GROUP BY rig, date, value),
+r AS (SELECT rig, date, value, c, sv, SUM(c) OVER (PARTITION BY rig, date ORDER BY value ROWS BETWEEN UNBOUNDED PRECEDING AND CURRENT ROW) AS cum, SUM(c) OVER (PARTITION BY rig, date ) AS n FROM d),
+q AS (SELECT rig, date, value, c, sv, cum, n, CAST(n - 1 AS DOUBLE) * 500 / 1000 AS i500, CAST(n - 1 AS DOUBLE) * 900 / 1000 AS i900 FROM r),
+s AS (SELECT rig, date, MAX(n) AS n, SUM(sv) / MAX(n) AS mean, MAX(value) AS max, MAX(CASE WHEN cum - c < FLOOR(i500) + 1 AND FLOOR(i500) + 1 <= cum THEN value END) AS lo500, MAX(CASE WHEN cum - c < CEIL(i500) + 1 AND CEIL(i500) + 1 <= cum THEN value END) AS hi500, MAX(i500 - FLOOR(i500)) AS f500, MAX(CASE WHEN cum - c < FLOOR(i900) + 1 AND FLOOR(i900) + 1 <= cum THEN value END) AS lo900, MAX(CASE WHEN cum - c < CEIL(i900) + 1 AND CEIL(i900) + 1 <= cum THEN value END) AS hi900, MAX(i900 - FLOOR(i900)) AS f900 FROM q GROUP BY rig, date)
 SELECT rig, date, n, mean, max, lo500 + (hi500 - lo500) * f500 AS p50, lo900 + (hi900 - lo900) * f900 AS p90 FROM s ORDER BY rig, date

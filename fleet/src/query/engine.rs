@@ -91,7 +91,8 @@ impl Fleet {
                 .to_vec();
             let opts = ListingOptions::new(Arc::new(ParquetFormat::default()))
                 .with_file_extension(".parquet")
-                .with_table_partition_cols(partitions);
+                .with_table_partition_cols(partitions)
+                .with_collect_stat(false);
             let file_schema = Arc::new(Schema::new(
                 schema
                     .fields()

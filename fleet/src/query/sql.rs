@@ -136,19 +136,40 @@ pub fn quantile_name(permille: u32) -> String {
 
 /// Quantiles of `value` in `source` by `groups`: `n`, `mean`, `max`, and a column for each
 /// permille `P` ([`quantile_name`]: `p50`, `p99_9`), ordered by the groups.
+///
+/// The values are counted first (`GROUP BY value`: a cycle's lateness, recorded to the
+/// nanosecond, repeats; 12 M cycles are a few hundred thousand distinct values) and ranked
+/// by a running sum of the counts: the value of rank `r` is the one whose running sum first
+/// reaches `r`, exactly what sorting every row would give, without sorting every row.
 pub fn quantiles(source: &str, groups: &[&str], permille: &[u32]) -> String {
+    let gs = match groups.is_empty() {
+        true => String::new(),
+        false => format!("{}, ", groups.join(", ")),
+    };
+    let counted = format!(
+        "SELECT {gs}value, COUNT(*) AS c, SUM(value) AS sv FROM (\n{source}) v WHERE value IS NOT NULL GROUP BY {gs}value"
+    );
+    quantiles_of_counts(&counted, groups, permille)
+}
+
+/// [`quantiles`] of values already counted: `source` gives the groups, `value`, its count `c`
+/// and their sum `sv`, a row per distinct value of a group.
+pub fn quantiles_of_counts(source: &str, groups: &[&str], permille: &[u32]) -> String {
     let g = groups.join(", ");
-    let part = if groups.is_empty() {
-        String::new()
-    } else {
-        format!("PARTITION BY {g} ")
+    let (gs, part, group_by, order) = match groups.is_empty() {
+        true => (String::new(), String::new(), String::new(), String::new()),
+        false => (
+            format!("{g}, "),
+            format!("PARTITION BY {g} "),
+            format!(" GROUP BY {g}"),
+            format!(" ORDER BY {g}"),
+        ),
     };
     let mut o = String::new();
-    let _ = writeln!(o, "WITH v AS (\n{source}),");
+    let _ = writeln!(o, "WITH d AS (\n{source}),");
     let _ = writeln!(
         o,
-        "r AS (SELECT {g}{sep}value, ROW_NUMBER() OVER ({part}ORDER BY value) AS rn, COUNT(*) OVER ({part}) AS n FROM v WHERE value IS NOT NULL),",
-        sep = if groups.is_empty() { "" } else { ", " }
+        "r AS (SELECT {gs}value, c, sv, SUM(c) OVER ({part}ORDER BY value ROWS BETWEEN UNBOUNDED PRECEDING AND CURRENT ROW) AS cum, SUM(c) OVER ({part}) AS n FROM d),"
     );
     let idx: Vec<String> = permille
         .iter()
@@ -156,45 +177,32 @@ pub fn quantiles(source: &str, groups: &[&str], permille: &[u32]) -> String {
         .collect();
     let _ = writeln!(
         o,
-        "q AS (SELECT {g}{sep}value, rn, n, {} FROM r),",
-        idx.join(", "),
-        sep = if groups.is_empty() { "" } else { ", " }
+        "q AS (SELECT {gs}value, c, sv, cum, n, {} FROM r),",
+        idx.join(", ")
     );
     let mut cols = vec![
         "MAX(n) AS n".to_string(),
-        "AVG(value) AS mean".into(),
+        "SUM(sv) / MAX(n) AS mean".into(),
         "MAX(value) AS max".into(),
     ];
+    // The value of 1-based rank `k`: the one with cum − c < k ≤ cum.
+    let at = |k: String| format!("MAX(CASE WHEN cum - c < {k} AND {k} <= cum THEN value END)");
     for p in permille {
         cols.push(format!(
-            "MAX(CASE WHEN rn = FLOOR(i{p}) + 1 THEN value END) AS lo{p}, MAX(CASE WHEN rn = CEIL(i{p}) + 1 THEN value END) AS hi{p}, MAX(i{p} - FLOOR(i{p})) AS f{p}"
+            "{} AS lo{p}, {} AS hi{p}, MAX(i{p} - FLOOR(i{p})) AS f{p}",
+            at(format!("FLOOR(i{p}) + 1")),
+            at(format!("CEIL(i{p}) + 1"))
         ));
     }
-    let group_by = if groups.is_empty() {
-        String::new()
-    } else {
-        format!(" GROUP BY {g}")
-    };
-    let _ = writeln!(
-        o,
-        "s AS (SELECT {g}{sep}{} FROM q{group_by})",
-        cols.join(", "),
-        sep = if groups.is_empty() { "" } else { ", " }
-    );
+    let _ = writeln!(o, "s AS (SELECT {gs}{} FROM q{group_by})", cols.join(", "));
     let qs: Vec<String> = permille
         .iter()
         .map(|p| format!("lo{p} + (hi{p} - lo{p}) * f{p} AS {}", quantile_name(*p)))
         .collect();
-    let order = if groups.is_empty() {
-        String::new()
-    } else {
-        format!(" ORDER BY {g}")
-    };
     let _ = write!(
         o,
-        "SELECT {g}{sep}n, mean, max, {} FROM s{order}",
-        qs.join(", "),
-        sep = if groups.is_empty() { "" } else { ", " }
+        "SELECT {gs}n, mean, max, {} FROM s{order}",
+        qs.join(", ")
     );
     o
 }
@@ -227,17 +235,29 @@ pub fn drives_report() -> String {
     )
 }
 
+/// The cycles' `column` (a double) counted by run and value, as `figure`: the cycles are
+/// read once and reduced before the join with the runs.
+fn cycle_counts(figure: &str, column: &str, running_only: bool) -> String {
+    format!(
+        "SELECT run, '{figure}' AS figure, {column} AS value, COUNT(*) AS c, SUM({column}) AS sv FROM cycles{} GROUP BY run, {column}",
+        if running_only { " WHERE state = 'running'" } else { "" }
+    )
+}
+
 /// `lateness`: the wake-up lateness and the compute time of every cycle, by host, kernel
 /// and how the loop was timed (`mode`: in lockstep no wake-up is late, the compute is):
 /// n, p50, p99, p99.9, max (the cycles of the runs of `${runs_filter}`).
 pub fn lateness_report() -> String {
-    quantiles(
-        "SELECT r.host AS host, r.kernel AS kernel, r.mode AS mode, 'lateness_us' AS figure, \
-         CAST(cycles.lateness_us AS DOUBLE) AS value FROM cycles JOIN (SELECT run, host, kernel, mode FROM runs WHERE ${runs_filter}) r ON cycles.run = r.run\n\
-         UNION ALL\n\
-         SELECT r.host AS host, r.kernel AS kernel, r.mode AS mode, 'compute_us' AS figure, \
-         CAST(cycles.compute_us AS DOUBLE) AS value FROM cycles JOIN (SELECT run, host, kernel, mode FROM runs WHERE ${runs_filter}) r ON cycles.run = r.run",
-        &["figure", "host", "kernel", "mode"],
+    let groups = ["figure", "host", "kernel", "mode"];
+    quantiles_of_counts(
+        &format!(
+            "SELECT figure, r.host AS host, r.kernel AS kernel, r.mode AS mode, value, SUM(c) AS c, SUM(sv) AS sv FROM (\n{}\nUNION ALL\n{}) k \
+             JOIN (SELECT run, host, kernel, mode FROM runs WHERE ${{runs_filter}}) r ON k.run = r.run \
+             WHERE value IS NOT NULL GROUP BY figure, r.host, r.kernel, r.mode, value",
+            cycle_counts("lateness_us", "lateness_us", false),
+            cycle_counts("compute_us", "compute_us", false)
+        ),
+        &groups,
         &[500, 990, 999],
     )
 }
@@ -245,11 +265,17 @@ pub fn lateness_report() -> String {
 /// `errors`: the position error of every running cycle (mm), by controller and
 /// trajectory: n, p50, p99, p99.9, max, across the runs of `${runs_filter}`.
 pub fn errors_report() -> String {
-    quantiles(
-        "SELECT r.controller AS controller, r.trajectory_name AS trajectory, \
-         SQRT(cycles.e_x_m * cycles.e_x_m + cycles.e_y_m * cycles.e_y_m) * 1000 AS value \
-         FROM cycles JOIN (SELECT run, controller, trajectory_name FROM runs WHERE ${runs_filter}) r ON cycles.run = r.run \
-         WHERE cycles.state = 'running'",
+    quantiles_of_counts(
+        &format!(
+            "SELECT r.controller AS controller, r.trajectory_name AS trajectory, value, SUM(c) AS c, SUM(sv) AS sv FROM (\n{}) k \
+             JOIN (SELECT run, controller, trajectory_name FROM runs WHERE ${{runs_filter}}) r ON k.run = r.run \
+             WHERE value IS NOT NULL GROUP BY r.controller, r.trajectory_name, value",
+            cycle_counts(
+                "position_error_mm",
+                "SQRT(e_x_m * e_x_m + e_y_m * e_y_m) * 1000",
+                true
+            )
+        ),
         &["controller", "trajectory"],
         &[500, 990, 999],
     )

@@ -1,0 +1,105 @@
+#!/usr/bin/env bash
+# The fleet at scale, measured (a benchmark, not a test):
+#  1. campaign throughput: the same grid of --small-runs lockstep runs with --jobs 1 and
+#     --jobs 2 (runs per hour, the ratio, CPU ms per simulated second);
+#  2. a campaign dataset of --runs runs × --seconds s (default 200 × 60 s: 12 M cycles), and
+#     copies of it at 2× and 4× (every run's partitions again under new run ids);
+#  3. every standard report on DataFusion (`quartet fleet`) and DuckDB (the same SQL), the
+#     median of --repeat, at 1×, 2× and 4×: a table of times and ratios.
+# Release binaries (built if absent); DuckDB into target/benchenv. Data in target/bench-fleet
+# (kept: a second invocation reuses the dataset; --fresh makes it again).
+#
+#   scripts/bench-fleet.sh [--runs 200] [--seconds 60] [--small-runs 8] [--repeat 3] [--fresh]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+runs=200
+seconds=60
+small=8
+repeat=3
+fresh=0
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --runs) runs="$2"; shift 2 ;;
+        --seconds) seconds="$2"; shift 2 ;;
+        --small-runs) small="$2"; shift 2 ;;
+        --repeat) repeat="$2"; shift 2 ;;
+        --fresh) fresh=1; shift ;;
+        -h|--help) sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        *) echo "error: unknown argument $1 (see --help)" >&2; exit 2 ;;
+    esac
+done
+cargo build -q --release -p quartet -p quartet-fleet
+bin=target/release
+out=target/bench-fleet
+[ $fresh = 1 ] && rm -rf "$out"
+mkdir -p "$out"
+venv=target/benchenv
+if [ ! -x "$venv/bin/python" ]; then
+    python3 -m venv "$venv"
+    "$venv/bin/python" -m pip install -q --disable-pip-version-check duckdb==1.4.4
+fi
+seeds() { seq -s, 1 "$1"; }
+echo "quartet fleet benchmark, $(date -u +%F), $(nproc) CPUs, $(uname -r)"
+
+# 1. Throughput: jobs 1 against jobs 2, the same grid, one invocation.
+half=$(( (small + 1) / 2 ))
+cat > "$out/small.toml" <<GRID
+name = "throughput"
+duration_s = 20.0
+robot_seed = [$(seeds "$half")]
+[grid]
+controller = ["gpc", "psd-projection"]
+GRID
+printf '%-8s %8s %10s %14s %14s\n' jobs runs "wall s" "runs/hour" "CPU ms/sim s"
+declare -A rate
+for j in 1 2; do
+    rm -rf "$out/small-$j"
+    /usr/bin/time -f '%e %U %S' -o "$out/time-$j" "$bin/quartet-fleet" campaign "$out/small.toml" \
+        --dataset "$out/small-$j" --jobs "$j" 2> "$out/small-$j.log"
+    read -r wall user sys < "$out/time-$j"
+    n=$(grep -c 'lockstep' <(ls "$out/small-$j/_campaign/throughput/"*.log | xargs cat) || true)
+    sim=$(cat "$out/small-$j/_campaign/throughput/"*.log | grep -o 'for [0-9.]* s of simulated running' | awk '{s+=$2} END {print s}')
+    runs_done=$(ls "$out/small-$j/_campaign/throughput/"*.mcap | wc -l)
+    rate[$j]=$(awk -v n="$runs_done" -v w="$wall" 'BEGIN {printf "%.0f", n / w * 3600}')
+    cpu=$(awk -v u="$user" -v s="$sys" -v t="$sim" 'BEGIN {printf "%.1f", (u + s) * 1000 / t}')
+    printf '%-8s %8s %10s %14s %14s\n' "$j" "$runs_done" "$wall" "${rate[$j]}" "$cpu"
+done
+awk -v a="${rate[1]}" -v b="${rate[2]}" 'BEGIN {printf "jobs 2 / jobs 1: %.2f x the runs per hour\n", b / a}'
+
+# 2. The dataset: --runs runs of --seconds, then 2x and 4x copies.
+per=$(( (runs + 7) / 8 ))
+cat > "$out/grid.toml" <<GRID
+name = "bench"
+duration_s = $seconds
+robot_seed = [$(seeds "$per")]
+[grid]
+controller = ["gpc", "psd-projection"]
+"rig.name" = ["rig-a", "rig-b", "rig-c", "rig-d"]
+GRID
+t0=$(date +%s)
+"$bin/quartet-fleet" campaign "$out/grid.toml" --dataset "$out/x1" --jobs "$(nproc)"
+echo "dataset x1: made (or found) in $(( $(date +%s) - t0 )) s"
+copy() { # copy SRC DST: SRC's tables with each run's partitions again under a new run id
+    local src=$1 dst=$2 k=$3
+    [ -d "$dst" ] && return 0
+    mkdir -p "$dst"
+    for t in runs cycles events; do cp -r "$src/$t" "$dst/"; done
+    for i in $(seq 2 "$k"); do
+        for t in runs cycles events; do
+            (cd "$src/$t" && find . -mindepth 3 -maxdepth 3 -type d -name 'run=*') | while read -r d; do
+                nd="${d%run=*}run=${d##*run=}-copy$i"
+                mkdir -p "$dst/$t/$nd"
+                cp "$src/$t/$d/"*.parquet "$dst/$t/$nd/"
+            done
+        done
+    done
+}
+copy "$out/x1" "$out/x2" 2
+copy "$out/x1" "$out/x4" 4
+for d in x1 x2 x4; do
+    echo "dataset $d: $(find "$out/$d/runs" -name '*.parquet' | wc -l) runs, $(du -sh "$out/$d" | cut -f1)"
+done
+
+# 3. The reports, both engines.
+"$venv/bin/python" tests/python/bench_fleet.py "$bin/quartet-fleet" --repeat "$repeat" \
+    "$out/x1" "$out/x2" "$out/x4"
