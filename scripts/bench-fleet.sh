@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The fleet at scale, measured (a benchmark, not a test):
 #  1. campaign throughput: the same grid of --small-runs lockstep runs with --jobs 1 and
-#     --jobs 2 (runs per hour, the ratio, CPU ms per simulated second);
+#     --jobs 2 (runs per hour, the ratio, CPU ms per simulated second), beside what the
+#     machine gives two CPU-bound processes (two `quartet demo --lockstep` unrecorded, one
+#     after the other and both at once): the ceiling of the ratio here;
 #  2. a campaign dataset of --runs runs × --seconds s (default 200 × 60 s: 12 M cycles), and
 #     copies of it at 2× and 4× (every run's partitions again under new run ids);
 #  3. every standard report on DataFusion (`quartet fleet`) and DuckDB (the same SQL), the
@@ -10,6 +12,7 @@
 # (kept: a second invocation reuses the dataset; --fresh makes it again).
 #
 #   scripts/bench-fleet.sh [--runs 200] [--seconds 60] [--small-runs 8] [--repeat 3] [--fresh]
+#                          [--throughput-only]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 runs=200
@@ -17,6 +20,7 @@ seconds=60
 small=8
 repeat=3
 fresh=0
+only=0
 while [ $# -gt 0 ]; do
     case "$1" in
         --runs) runs="$2"; shift 2 ;;
@@ -24,7 +28,8 @@ while [ $# -gt 0 ]; do
         --small-runs) small="$2"; shift 2 ;;
         --repeat) repeat="$2"; shift 2 ;;
         --fresh) fresh=1; shift ;;
-        -h|--help) sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        --throughput-only) only=1; shift ;;
+        -h|--help) sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
         *) echo "error: unknown argument $1 (see --help)" >&2; exit 2 ;;
     esac
 done
@@ -65,6 +70,11 @@ for j in 1 2; do
     printf '%-8s %8s %10s %14s %14s\n' "$j" "$runs_done" "$wall" "${rate[$j]}" "$cpu"
 done
 awk -v a="${rate[1]}" -v b="${rate[2]}" 'BEGIN {printf "jobs 2 / jobs 1: %.2f x the runs per hour\n", b / a}'
+# The machine's own ceiling: two CPU-bound processes, one after the other, then at once.
+one() { "$bin/quartet" demo --lockstep --duration 20 > /dev/null 2>&1; }
+t0=$(date +%s.%N); one; one; t1=$(date +%s.%N); one & one & wait; t2=$(date +%s.%N)
+awk -v a="$t0" -v b="$t1" -v c="$t2" 'BEGIN {printf "the machine: two lockstep demos one after the other %.2f s, at once %.2f s: %.2f x\n", b - a, c - b, (b - a) / (c - b)}'
+[ $only = 1 ] && exit 0
 
 # 2. The dataset: --runs runs of --seconds, then 2x and 4x copies.
 per=$(( (runs + 7) / 8 ))

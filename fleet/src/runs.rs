@@ -253,7 +253,13 @@ pub fn write(path: &Path, identity: &RunIdentity, metrics: &Metrics) -> Result<(
     let batch = RecordBatch::try_new(schema.clone(), arrays)?;
     let file = quartet_files::create_new(path, "dataset file")
         .map_err(|e| TableError::File(e.to_string()))?;
-    let mut w = ArrowWriter::try_new(file, schema, Some(one_row_properties()))?;
+    // Without the Arrow schema in the footer (base64 IPC of every field, half its size):
+    // every reader rebuilds the same types from the Parquet schema, and a fleet's query
+    // reads one footer per run.
+    let opts = parquet::arrow::arrow_writer::ArrowWriterOptions::new()
+        .with_properties(one_row_properties())
+        .with_skip_arrow_metadata(true);
+    let mut w = ArrowWriter::try_new_with_options(file, schema, opts)?;
     w.write(&batch)?;
     let file = w.into_inner()?;
     file.sync_all()
