@@ -62,8 +62,9 @@ pub struct Fleet {
 }
 
 impl Fleet {
-    /// Opens the dataset at `dir` (it must have a `runs` table) with `threads` partitions.
-    pub async fn open(dir: &Path, threads: usize) -> Result<Fleet, QueryError> {
+    /// Opens the dataset at `dir` (it must have a `runs` table) with `threads` partitions,
+    /// its views over the runs of `runs_filter` (a condition on `runs`, `TRUE` for all).
+    pub async fn open(dir: &Path, threads: usize, runs_filter: &str) -> Result<Fleet, QueryError> {
         let not = |why: String| QueryError::Dataset {
             dir: dir.to_path_buf(),
             why,
@@ -108,30 +109,19 @@ impl Fleet {
             found.push(name);
         }
         let fleet = Fleet { ctx, tables: found };
-        for (view, text) in [
-            ("kpi_runs", sql::kpi_runs()),
-            ("drive_runs", sql::drive_runs()),
-        ] {
-            let text = sql::substitute(&text, &[("runs_filter", "TRUE")]);
-            fleet
-                .ctx
-                .sql(&format!("CREATE VIEW {view} AS {text}"))
-                .await?
-                .collect()
-                .await?;
-        }
+        fleet.views(runs_filter).await?;
         Ok(fleet)
     }
 
-    /// Replaces the views with ones over the runs of `runs_filter` (a condition on `runs`).
-    pub async fn filter_runs(&self, runs_filter: &str) -> Result<(), QueryError> {
+    /// The views `kpi_runs` and `drive_runs` over the runs of `runs_filter`.
+    async fn views(&self, runs_filter: &str) -> Result<(), QueryError> {
         for (view, text) in [
             ("kpi_runs", sql::kpi_runs()),
             ("drive_runs", sql::drive_runs()),
         ] {
             let text = sql::substitute(&text, &[("runs_filter", runs_filter)]);
             self.ctx
-                .sql(&format!("CREATE OR REPLACE VIEW {view} AS {text}"))
+                .sql(&format!("CREATE VIEW {view} AS {text}"))
                 .await?
                 .collect()
                 .await?;

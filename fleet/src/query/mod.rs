@@ -147,9 +147,8 @@ async fn run_async(
     out: &mut dyn Write,
 ) -> Result<Outcome, QueryError> {
     let io = |e: std::io::Error| QueryError::Engine(format!("writing the rows: {e}"));
-    let fleet = Fleet::open(&opts.dataset, opts.threads).await?;
     let filter = opts.filter.sql()?;
-    fleet.filter_runs(&filter).await?;
+    let fleet = Fleet::open(&opts.dataset, opts.threads, &filter).await?;
     let text = report_sql(report, &filter)?;
     let mut outcome = Outcome::default();
     if let Report::Sql(_) = report {
