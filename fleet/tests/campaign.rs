@@ -6,24 +6,12 @@
 //! The runs are `quartet demo`s: the test needs the `quartet` binary beside quartet-fleet
 //! (`cargo build -p quartet`, which `cargo nextest run --workspace` does).
 
+mod common;
+use common::{fleet_bin, parquet_files, quartet_bin, text};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
-
-fn fleet_bin() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_quartet-fleet"))
-}
-
-fn quartet_bin() -> PathBuf {
-    let q = fleet_bin().with_file_name("quartet");
-    assert!(
-        q.is_file(),
-        "{} is missing: build it (cargo build -p quartet) before this test",
-        q.display()
-    );
-    q
-}
 
 fn campaign(grid: &Path, ds: &Path, extra: &[&str]) -> std::process::Output {
     let mut cmd = Command::new(fleet_bin());
@@ -37,17 +25,13 @@ fn campaign(grid: &Path, ds: &Path, extra: &[&str]) -> std::process::Output {
     quartet_testkit::run("campaign", cmd, Duration::from_secs(300))
 }
 
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
 /// The runs rows: campaign point → (controller, rig, version, commit).
 fn runs(ds: &Path) -> BTreeMap<String, (String, String)> {
     let rows = quartet_fleet::campaign::run::done_points(ds, "t", "", "");
     assert!(rows.is_ok());
     let mut out = BTreeMap::new();
     let mut files = Vec::new();
-    walk(&ds.join("runs"), &mut files);
+    parquet_files(&ds.join("runs"), &mut files);
     for f in files {
         use arrow_array::{Array, StringArray};
         let r = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(
@@ -84,20 +68,6 @@ fn runs(ds: &Path) -> BTreeMap<String, (String, String)> {
         }
     }
     out
-}
-
-fn walk(d: &Path, out: &mut Vec<PathBuf>) {
-    let Ok(rd) = std::fs::read_dir(d) else {
-        return;
-    };
-    for e in rd.flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            walk(&p, out);
-        } else if p.extension().is_some_and(|x| x == "parquet") {
-            out.push(p);
-        }
-    }
 }
 
 /// The grid's points as `--list` prints them: key → label.
@@ -188,7 +158,7 @@ fn every_point_runs_once_and_a_grown_grid_runs_only_its_new_points() {
 
 fn bytes(ds: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     let mut files = Vec::new();
-    walk(ds, &mut files);
+    parquet_files(ds, &mut files);
     files
         .into_iter()
         .filter(|p| !p.to_string_lossy().contains("/."))

@@ -5,29 +5,13 @@
 //! identical runs exit 0; a query that would write or create is refused; bad input is one
 //! line and exit 2; the SQL Spark runs is the generated one.
 
+mod common;
+use common::{fleet_bin, parquet_files, quartet_bin, text};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 use std::time::Duration;
-
-fn fleet_bin() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_quartet-fleet"))
-}
-
-fn quartet_bin() -> PathBuf {
-    let q = fleet_bin().with_file_name("quartet");
-    assert!(
-        q.is_file(),
-        "{} is missing: cargo build -p quartet",
-        q.display()
-    );
-    q
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
 
 const BASE: &str = r#"
 name = "base"
@@ -90,17 +74,7 @@ fn json_rows(out: &std::process::Output) -> Vec<serde_json::Value> {
 fn runs_rows(ds: &Path) -> Vec<BTreeMap<String, serde_json::Value>> {
     use arrow_array::{Array, BooleanArray, Float64Array, StringArray, UInt64Array};
     let mut files = Vec::new();
-    fn walk(d: &Path, out: &mut Vec<PathBuf>) {
-        for e in std::fs::read_dir(d).unwrap().flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                walk(&p, out);
-            } else if p.extension().is_some_and(|x| x == "parquet") {
-                out.push(p);
-            }
-        }
-    }
-    walk(&ds.join("runs"), &mut files);
+    parquet_files(&ds.join("runs"), &mut files);
     let mut rows = Vec::new();
     for f in files {
         let r = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(
