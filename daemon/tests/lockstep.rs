@@ -1,6 +1,7 @@
 //! A lockstep demo steps the emulated drives in the loop's own thread (one core); the same
 //! run with the drives on a thread of their own (`--drives-thread`, the form before) records
-//! the same cycles and the same frames, bit for bit.
+//! the same cycles and the same frames, bit for bit: quartet's drives, and CiA 402 nodes
+//! (whose start-up is answered on a thread of their own in both forms, then handed over).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -15,8 +16,8 @@ fn quartet(args: &[&str]) -> std::process::Output {
     )
 }
 
-fn dir() -> PathBuf {
-    quartet_testkit::fresh_dir("lockstep", "forms")
+fn dir(name: &str) -> PathBuf {
+    quartet_testkit::fresh_dir("lockstep", name)
 }
 
 fn record(d: &Path, name: &str, extra: &[&str]) -> PathBuf {
@@ -37,18 +38,18 @@ fn record(d: &Path, name: &str, extra: &[&str]) -> PathBuf {
     rec
 }
 
-/// The heartbeats apart from the other frames.
+/// The heartbeats (node ids 1..4, both profiles) apart from the other frames.
 fn split(frames: &[FrameRow]) -> (Vec<&FrameRow>, Vec<&FrameRow>) {
     frames
         .iter()
         .partition(|f| (0x701..=0x704).contains(&f.frame.id()))
 }
 
-#[test]
-fn one_thread_lockstep_records_what_two_threads_record() {
-    let d = dir();
-    let one = record(&d, "one.mcap", &[]);
-    let two = record(&d, "two.mcap", &["--drives-thread"]);
+/// The demo with `profile` in both forms: the same cycles, the same frames.
+fn one_thread_records_what_two_threads_record(profile: &str) {
+    let d = dir(profile);
+    let one = record(&d, "one.mcap", &["--profile", profile]);
+    let two = record(&d, "two.mcap", &["--profile", profile, "--drives-thread"]);
     let opts = ReadOptions {
         keep_frames: true,
         progress: false,
@@ -108,4 +109,14 @@ fn one_thread_lockstep_records_what_two_threads_record() {
         );
     }
     let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn one_thread_lockstep_records_what_two_threads_record() {
+    one_thread_records_what_two_threads_record("quartet");
+}
+
+#[test]
+fn one_thread_lockstep_of_cia402_drives_records_what_two_threads_record() {
+    one_thread_records_what_two_threads_record("cia402");
 }

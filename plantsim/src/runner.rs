@@ -381,6 +381,22 @@ impl<B: Bus> InLoop<B> {
         }
     }
 
+    /// `plant` on `bus` as a thread of its own left them ([`Drives::hand_over`]): powered
+    /// up and answering already (CiA 402 drives after the start-up's SDOs); what is on the
+    /// bus is answered at the first [`step`](InLoop::step).
+    ///
+    /// [`Drives::hand_over`]: crate::thread::Drives::hand_over
+    pub fn resume(plant: Box<dyn Emulation>, bus: B) -> Self {
+        let period = core_period(plant.as_ref());
+        InLoop {
+            plant,
+            bus,
+            out: Vec::with_capacity(64),
+            period,
+            result: Ok(()),
+        }
+    }
+
     /// Everything on the bus answered; after an error nothing more (the error is kept).
     pub fn step(&mut self) {
         if self.result.is_ok() {

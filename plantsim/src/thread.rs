@@ -1,5 +1,8 @@
 //! The emulated drives on a thread of their own beside a control loop in the same process
 //! (`quartet demo`): where that thread runs ([`Placement`]) and starting it ([`spawn`]).
+//! Its end gives the plant back, and with [`Drives::hand_over`] its bus too: a lockstep run
+//! of CiA 402 drives has them answer the start-up's SDOs on their thread and then steps them
+//! in the loop's own ([`InLoop::resume`](crate::runner::InLoop::resume)).
 //!
 //! On the wall clock the emulated drives stand for hardware that never sleeps: their thread
 //! is real-time above the loop's priority, on another CPU than the loop's where there are two
@@ -77,16 +80,22 @@ impl Placement {
 /// answers, and how the run ended.
 pub type DrivesEnd = (Box<dyn Emulation>, Timing, Result<(), RunError>);
 
-/// The running drives' thread.
-pub struct Drives {
-    handle: JoinHandle<DrivesEnd>,
+/// The running drives' thread on a bus `B`.
+pub struct Drives<B> {
+    handle: JoinHandle<(DrivesEnd, B)>,
     /// What real-time scheduling the thread was refused (one line each).
     pub warnings: Vec<String>,
 }
 
-impl Drives {
+impl<B> Drives<B> {
     /// Waits for the thread, which ends once `stop` (given to [`spawn`]) is set.
     pub fn join(self) -> std::thread::Result<DrivesEnd> {
+        self.handle.join().map(|(end, _)| end)
+    }
+
+    /// [`join`](Self::join), and the bus back: what the thread had not read yet is still on
+    /// it (the thread reads a frame and answers it before it looks at `stop` again).
+    pub fn hand_over(self) -> std::thread::Result<(DrivesEnd, B)> {
         self.handle.join()
     }
 }
@@ -98,7 +107,7 @@ pub fn spawn<B: Bus + Send + 'static>(
     mut bus: B,
     placement: Placement,
     stop: &'static AtomicBool,
-) -> std::io::Result<Drives> {
+) -> std::io::Result<Drives<B>> {
     let (warn_tx, warn_rx) = std::sync::mpsc::channel();
     let handle = std::thread::Builder::new()
         .name("quartet-drives".into())
@@ -119,7 +128,7 @@ pub fn spawn<B: Bus + Send + 'static>(
                 None,
                 &mut timing,
             );
-            (plant, timing, r)
+            ((plant, timing, r), bus)
         })?;
     let warnings = warn_rx.recv_timeout(WARNINGS_WITHIN).unwrap_or_default();
     Ok(Drives { handle, warnings })

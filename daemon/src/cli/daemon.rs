@@ -15,7 +15,7 @@ use quartet_control::ControllerKind;
 use quartet_model::Description;
 use quartet_plantsim::cia402::Cia402Plant;
 use quartet_plantsim::runner::{Emulation, InLoop};
-use quartet_plantsim::thread::Placement;
+use quartet_plantsim::thread::{Drives as DrivesThread, Placement};
 use quartet_plantsim::{FaultPlan, PlantConfig, PlantCore};
 use quartet_runtime::config::{DaemonConfig, Profile};
 use quartet_runtime::drive::cia402::{format_drive_info, startup, StartupConfig};
@@ -370,8 +370,9 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 300.0)]
     drives_spin_us: f64,
     /// In lockstep, run the emulated drives on a thread of their own (as before 2026-12-24;
-    /// the same results, two cores busy) instead of in the loop's thread (one core). The
-    /// CiA 402 drives always have their own, which answers the start-up's SDOs.
+    /// the same results, two cores busy) instead of in the loop's thread (one core). CiA 402
+    /// drives answer the start-up's SDOs on a thread of their own either way, then (without
+    /// this flag) the loop's thread steps them.
     #[arg(long)]
     drives_thread: bool,
     /// The campaign this run belongs to, for its identity (`quartet campaign` sets it).
@@ -461,9 +462,11 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         cfg.loop_.cpu = loop_cpu;
         p
     };
-    // In lockstep the native drives are stepped in the loop's thread: one core for the run.
-    let in_loop = a.lockstep && cfg.drives.profile == Profile::Quartet && !a.drives_thread;
-    let (plant, stepped) = if in_loop {
+    // In lockstep the drives are stepped in the loop's thread: one core for the run. The
+    // CiA 402 drives first answer the start-up on a thread of their own (the master waits
+    // for each SDO answer), handed over below.
+    let in_loop = a.lockstep && !a.drives_thread;
+    let (plant, stepped) = if in_loop && cfg.drives.profile == Profile::Quartet {
         let d: Box<dyn InLoopDrives> = Box::new(Stepped(InLoop::new(plant, plant_node)));
         (None, Some(d))
     } else {
@@ -499,6 +502,10 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
             }
             return Ok(code);
         }
+    };
+    let (plant, stepped) = match plant {
+        Some(t) if in_loop => (None, Some(hand_over(t, &PLANT_STOP)?)),
+        plant => (plant, stepped),
     };
     let mut opts = Session {
         config_text: text,
@@ -546,6 +553,17 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         );
     }
     finish(result, a.record.as_ref(), initial_motion_s)
+}
+
+/// The drives' thread stopped after the start-up, its plant and bus stepped by the loop's
+/// thread from here (what the thread had not read yet is answered at the first step).
+fn hand_over(t: DrivesThread<EmbeddedNode>, stop: &AtomicBool) -> Result<Box<dyn InLoopDrives>> {
+    stop.store(true, Ordering::Relaxed);
+    let ((plant, _, result), node) = t
+        .hand_over()
+        .map_err(|_| anyhow::anyhow!("the drives' thread panicked"))?;
+    result.context("emulated drives (start-up)")?;
+    Ok(Box::new(Stepped(InLoop::resume(plant, node))))
 }
 
 /// The emulated drives as the loop's thread steps them.
