@@ -7,9 +7,9 @@
 //! (`cargo build -p quartet`, which `cargo nextest run --workspace` does).
 
 mod common;
-use common::{fleet_bin, parquet_files, quartet_bin, text};
+use common::{dataset_files, fleet_bin, parquet_files, quartet_bin, text};
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
@@ -131,12 +131,12 @@ fn every_point_runs_once_and_a_grown_grid_runs_only_its_new_points() {
     assert_eq!(kept.iter().filter(|n| n.ends_with(".log")).count(), 4);
 
     // Again: every point is there, nothing runs, the dataset is the same bytes.
-    let before = bytes(&ds);
+    let before = dataset_files(&ds);
     let out = campaign(&grid, &ds, &["--jobs", "2"]);
     let err = text(&out.stderr);
     assert_eq!(out.status.code(), Some(0), "{err}");
     assert!(err.contains("4/4 runs (4 skipped,"), "{err}");
-    assert_eq!(bytes(&ds), before);
+    assert_eq!(dataset_files(&ds), before);
 
     // A third controller: two new points, the four old ones skipped.
     std::fs::write(
@@ -154,19 +154,6 @@ fn every_point_runs_once_and_a_grown_grid_runs_only_its_new_points() {
     let got = runs(&ds);
     assert_eq!(got.len(), 6);
     assert_eq!(got.values().filter(|(c, _)| c == "psd").count(), 2);
-}
-
-fn bytes(ds: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut files = Vec::new();
-    parquet_files(ds, &mut files);
-    files
-        .into_iter()
-        .filter(|p| !p.to_string_lossy().contains("/."))
-        .map(|p| {
-            let b = std::fs::read(&p).unwrap();
-            (p, b)
-        })
-        .collect()
 }
 
 #[test]
@@ -229,6 +216,30 @@ fn a_failing_point_is_named_and_the_others_run() {
         err.contains("/nonexistent/quartet") && err.lines().count() == 1,
         "{err}"
     );
+    // A quartet that never answers --version: named within its bound (10 s), exit 2.
+    let hung = d.join("hung-quartet");
+    std::fs::write(&hung, "#!/bin/sh\nexec sleep 600\n").unwrap();
+    std::fs::set_permissions(&hung, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    let t0 = std::time::Instant::now();
+    let out = quartet_testkit::run_program(
+        fleet_bin().to_str().unwrap(),
+        &[
+            "campaign",
+            grid.to_str().unwrap(),
+            "--dataset",
+            "x",
+            "--quartet",
+            hung.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("no answer to --version within 10 s") && err.lines().count() == 1,
+        "{err}"
+    );
+    assert!(t0.elapsed() < Duration::from_secs(20), "{:?}", t0.elapsed());
 }
 
 #[test]

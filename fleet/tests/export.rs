@@ -3,11 +3,13 @@
 //! said so in its runs row, a foreign identity refused, a killed export leaving no run
 //! half-written, and docs/dataset.md the generated one.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use parquet::file::reader::{FileReader, SerializedFileReader};
+
+mod common;
+use common::dataset_files;
 
 fn fixture(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -27,28 +29,6 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// Every Parquet file of the dataset (hidden folders left out) with its bytes.
-fn files(dataset: &Path) -> BTreeMap<String, Vec<u8>> {
-    fn walk(d: &Path, root: &Path, out: &mut BTreeMap<String, Vec<u8>>) {
-        for e in std::fs::read_dir(d).unwrap().flatten() {
-            let p = e.path();
-            let name = e.file_name().to_string_lossy().to_string();
-            if name.starts_with('.') {
-                continue;
-            }
-            if p.is_dir() {
-                walk(&p, root, out);
-            } else if name.ends_with(".parquet") {
-                let rel = p.strip_prefix(root).unwrap().display().to_string();
-                out.insert(rel, std::fs::read(&p).unwrap());
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dataset, dataset, &mut out);
-    out
-}
-
 fn rows(bytes: &[u8]) -> i64 {
     let r = SerializedFileReader::new(bytes::Bytes::copy_from_slice(bytes)).unwrap();
     r.metadata().file_metadata().num_rows()
@@ -62,7 +42,7 @@ fn a_run_exported_again_is_the_same_bytes_and_other_runs_are_untouched() {
     let b = fixture("5fb7976/demo-cia402-gpc.mcap");
     let o = fleet(&["export", s(&a), s(&b), "--dataset", s(&ds), "--frames"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let first = files(&ds);
+    let first = dataset_files(&ds);
     // Four tables of two runs.
     assert_eq!(first.len(), 8, "{:?}", first.keys());
     let of = |table: &str, run_of: &Path| -> i64 {
@@ -95,7 +75,7 @@ fn a_run_exported_again_is_the_same_bytes_and_other_runs_are_untouched() {
         o.status.success() && err.contains("replaced rig=unknown/date="),
         "{err}"
     );
-    let again = files(&ds);
+    let again = dataset_files(&ds);
     let sha_a = quartet_record::identity::sha256_hex(&std::fs::read(&a).unwrap());
     for (k, v) in &first {
         let of_a = k.contains(&format!("run={}", &sha_a[..8]));
@@ -122,7 +102,7 @@ fn a_recording_cut_short_exports_what_reads_and_says_so() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("; cut short or damaged: "), "{err}");
-    let all = files(&ds);
+    let all = dataset_files(&ds);
     let runs = all.iter().find(|(k, _)| k.starts_with("runs/")).unwrap();
     let r = SerializedFileReader::new(bytes::Bytes::copy_from_slice(runs.1)).unwrap();
     let mut it = r.get_row_iter(None).unwrap();
@@ -146,7 +126,7 @@ fn bad_input_is_one_line_and_exit_2_and_the_dataset_keeps_its_runs() {
     assert!(fleet(&["export", s(&good), "--dataset", s(&ds)])
         .status
         .success());
-    let before = files(&ds);
+    let before = dataset_files(&ds);
     for (arg, needle) in [
         ("/no/such.mcap", "cannot read /no/such.mcap"),
         ("/dev/zero", "is a character device, not a recording"),
@@ -161,7 +141,10 @@ fn bad_input_is_one_line_and_exit_2_and_the_dataset_keeps_its_runs() {
             "{arg}: {err}"
         );
     }
-    assert!(files(&ds) == before, "a failed export touched the dataset");
+    assert!(
+        dataset_files(&ds) == before,
+        "a failed export touched the dataset"
+    );
 }
 
 #[test]
@@ -178,7 +161,7 @@ fn a_recording_whose_identity_cannot_name_a_partition_is_refused() {
         err.contains("rig \"../../etc\" cannot name a partition of the dataset"),
         "{err}"
     );
-    assert!(files(&ds).is_empty());
+    assert!(dataset_files(&ds).is_empty());
     assert!(!d.join("etc").exists());
 }
 
@@ -219,7 +202,7 @@ fn a_killed_export_leaves_no_run_half_written() {
         let _ = child.wait();
         let staged = std::fs::read_dir(ds.join(".staging")).map_or(0, |d| d.count());
         interrupted += (staged > 0) as u32;
-        let all = files(&ds);
+        let all = dataset_files(&ds);
         for (k, v) in &all {
             assert!(rows(v) >= 0, "{k} does not read");
         }

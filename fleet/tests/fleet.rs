@@ -368,6 +368,20 @@ fn a_query_that_writes_or_creates_is_refused_and_bad_input_is_one_line() {
         ),
         (vec!["--sql", "SELEC 1"], "SQL"),
         (vec!["--sql", "SELECT * FROM nosuch"], "nosuch"),
+        (
+            vec!["kpi", "--time-limit", "0"],
+            "--time-limit must be in (0, 604800] s",
+        ),
+        // Every triple of cycles (about 10^13 rows): stopped at its limit.
+        (
+            vec![
+                "--sql",
+                "SELECT count(*) FROM cycles a, cycles b, cycles c WHERE a.k + b.k = c.k",
+                "--time-limit",
+                "0.5",
+            ],
+            "no result within --time-limit 0.5 s (stopped)",
+        ),
     ] {
         let out = fleet(&args);
         let err = text(&out.stderr);

@@ -107,6 +107,10 @@ struct FleetArgs {
     /// The engine's threads [default: the CPUs].
     #[arg(long, global = true)]
     threads: Option<usize>,
+    /// The longest a report or query may take (s, at most a week); beyond it, stopped with
+    /// an error.
+    #[arg(long, global = true, default_value_t = 3600.0)]
+    time_limit: f64,
 }
 
 #[derive(Subcommand)]
@@ -370,6 +374,13 @@ fn run_fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         (None, Some(ReportCmd::Lateness)) => Report::Lateness,
         (None, Some(ReportCmd::Errors)) => Report::Errors,
     };
+    if !(a.time_limit > 0.0 && a.time_limit <= query::MAX_TIME_LIMIT_S) {
+        anyhow::bail!(
+            "--time-limit must be in (0, {}] s, got {}",
+            query::MAX_TIME_LIMIT_S,
+            a.time_limit
+        );
+    }
     let opts = query::Options {
         dataset: a.dataset,
         filter: query::RunsFilter {
@@ -388,6 +399,7 @@ fn run_fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         threads: a
             .threads
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        time_limit: std::time::Duration::from_secs_f64(a.time_limit),
     };
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());

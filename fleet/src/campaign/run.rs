@@ -21,6 +21,8 @@ pub const MAX_JOBS: usize = 64;
 const POLL: Duration = Duration::from_millis(20);
 /// How long a child asked to stop (SIGTERM) has before it is killed.
 const TERM_GRACE: Duration = Duration::from_secs(5);
+/// How long `quartet --version` may take to answer.
+const VERSION_WITHIN: Duration = Duration::from_secs(10);
 
 /// How a campaign runs.
 #[derive(Clone, Debug)]
@@ -74,17 +76,36 @@ impl Summary {
 /// `quartet 0.1.0 (commit abc…)`): what a run already in the dataset must match to be
 /// skipped.
 pub fn quartet_version(quartet: &Path) -> Result<(String, String), String> {
-    let out = Command::new(quartet)
+    let mut child = Command::new(quartet)
         .arg("--version")
         .stdin(Stdio::null())
-        .output()
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
         .map_err(|e| {
             format!(
                 "{}: {e} (build it with `cargo build --release -p quartet`, or give --quartet)",
                 quartet.display()
             )
         })?;
-    let text = String::from_utf8_lossy(&out.stdout);
+    let stdout = child.stdout.take();
+    match wait(child, VERSION_WITHIN, &AtomicBool::new(false)) {
+        Waited::Exited(_) => {}
+        Waited::TimedOut | Waited::Stopped => {
+            return Err(format!(
+                "{}: no answer to --version within {} s (killed)",
+                quartet.display(),
+                VERSION_WITHIN.as_secs()
+            ))
+        }
+        Waited::Error(e) => return Err(format!("{}: {e}", quartet.display())),
+    }
+    // A line; what is beyond 4 KiB is not quartet's --version anyway.
+    let mut text = String::new();
+    if let Some(out) = stdout {
+        use std::io::Read;
+        let _ = out.take(4096).read_to_string(&mut text);
+    }
     let line = text.trim();
     let rest = line.strip_prefix("quartet ").unwrap_or("");
     let (version, commit) = rest
@@ -431,7 +452,7 @@ fn wait(mut child: Child, limit: Duration, stop: &AtomicBool) -> Waited {
         match child.try_wait() {
             Ok(Some(s)) => return Waited::Exited(s.code()),
             Ok(None) => {}
-            Err(e) => return Waited::Error(format!("waiting for quartet demo: {e}")),
+            Err(e) => return Waited::Error(format!("waiting for quartet: {e}")),
         }
         let stopping = stop.load(Ordering::Relaxed);
         if stopping || t0.elapsed() > limit {

@@ -32,6 +32,9 @@ pub enum QueryError {
     /// The engine refused or failed the query.
     #[error("{0}")]
     Engine(String),
+    /// The query had not ended within its time limit (s), and was stopped.
+    #[error("no result within --time-limit {0} s (stopped)")]
+    TimeLimit(f64),
 }
 
 impl From<datafusion::error::DataFusionError> for QueryError {

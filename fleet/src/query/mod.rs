@@ -116,7 +116,13 @@ pub struct Options {
     pub limit: usize,
     /// The engine's threads.
     pub threads: usize,
+    /// The longest the report may take: past it, it is stopped with
+    /// [`QueryError::TimeLimit`].
+    pub time_limit: std::time::Duration,
 }
+
+/// The largest `--time-limit` (s): a week.
+pub const MAX_TIME_LIMIT_S: f64 = 7.0 * 86400.0;
 
 /// What a report found: its rows written, and for `regress` the pairs beyond the bound.
 #[derive(Clone, Debug, Default)]
@@ -138,7 +144,15 @@ pub fn run(report: &Report, opts: &Options, out: &mut dyn Write) -> Result<Outco
         .enable_all()
         .build()
         .map_err(|e| QueryError::Engine(format!("the engine's threads: {e}")))?;
-    rt.block_on(run_async(report, opts, out))
+    let limit = opts.time_limit;
+    let r = rt.block_on(async {
+        tokio::time::timeout(limit, run_async(report, opts, out))
+            .await
+            .unwrap_or(Err(QueryError::TimeLimit(limit.as_secs_f64())))
+    });
+    // A query stopped at its limit may leave file reads on the blocking pool: not waited for.
+    rt.shutdown_timeout(std::time::Duration::from_secs(2));
+    r
 }
 
 async fn run_async(

@@ -1,6 +1,7 @@
 //! What the fleet's integration tests share: the binaries and the dataset's files.
 #![allow(dead_code)] // each test file uses its part
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// quartet-fleet, as cargo built it for these tests.
@@ -37,4 +38,19 @@ pub fn parquet_files(d: &Path, out: &mut Vec<PathBuf>) {
             out.push(p);
         }
     }
+}
+
+/// Every Parquet file of the dataset `d` by its path under `d`, with its bytes; hidden
+/// folders (the export's scratch, `_campaign`'s are not) left out.
+pub fn dataset_files(d: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut files = Vec::new();
+    parquet_files(d, &mut files);
+    files
+        .into_iter()
+        .filter_map(|p| {
+            let rel = p.strip_prefix(d).unwrap().display().to_string();
+            let hidden = rel.split('/').any(|c| c.starts_with('.'));
+            (!hidden).then(|| (rel, std::fs::read(&p).unwrap()))
+        })
+        .collect()
 }
