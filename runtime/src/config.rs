@@ -109,7 +109,7 @@ pub struct SafetyConfig {
     /// A trajectory is refused before it runs, and a running one safe-stops, where the
     /// unit-consistent condition number cond(D A), D = diag(1, 1, 1/platform radius),
     /// exceeds this, (1, 1e6]: about 1.5 on Fig. 7, 10 a few millimetres before a leg
-    /// stretches out (out along y = 250 mm: at x = 485.6 mm, where cond(A) is 157).
+    /// stretches out (out along y = 250 mm: at x = 485.5 mm, where cond(A) is 157).
     pub max_scaled_condition: f64,
     /// Time to get all drives Enabled (s), (0, 600].
     pub enable_timeout_s: f64,

@@ -658,13 +658,21 @@ fn the_safety_check_watches_the_unit_consistent_condition_number() {
         .input_matrix();
     let radius = Description::default_robot().geometry.platform_radius_m;
     let (raw, scaled) = (condition_number(&a), scaled_condition(&a, radius));
-    // Tripped in the cycle cond(D A) crossed 10 (485.55 mm: 10.003, cond(A) 157); without
-    // this check the loop went on to 485.75 mm (cond(D A) 10.80) before the kinematics gave.
+    // Tripped in the cycle cond(D A) crossed 10 (printed by the assertion below); without
+    // this check the loop went on further out, until the inverse kinematics gave.
     assert!(
         scaled > scaled_limit && scaled < 1.005 * scaled_limit && raw < raw_limit,
         "stopped at x = {:.2} mm: cond(D A) {scaled:.3}, cond(A) {raw:.2}",
         x[0] * 1e3
     );
+    // The figure the configuration's reference (from `max_scaled_condition`'s doc comment)
+    // and the operating page quote is this run's.
+    let quoted = format!("at x = {:.1} mm, where cond(A) is {raw:.0}", x[0] * 1e3);
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    for page in ["docs/configuration.md", "docs/operating.md"] {
+        let text = std::fs::read_to_string(root.join(page)).unwrap();
+        assert!(text.contains(&quoted), "{page} does not say {quoted:?}");
+    }
 }
 
 #[test]
