@@ -166,8 +166,11 @@ def main():
             filed_events = [(msg.log_time, bytes(msg.data))
                             for _, _, msg in make_reader(f).iter_messages(topics=["/events"])]
         start = filed_events.index(events[0]) if events and events[0] in filed_events else -1
+        def said(evs):
+            return [(t, json.loads(b).get("message")) for t, b in evs]
         check(start >= 0 and filed_events[start:start + len(events)] == events,
-              f"{len(events)} live /events messages are the recording's from the subscription on")
+              f"{len(events)} live /events messages are the recording's from the subscription on"
+              f" (live: {said(events)}; recorded: {said(filed_events)})")
     finally:
         if demo.poll() is None:
             demo.kill()
