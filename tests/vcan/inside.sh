@@ -56,7 +56,8 @@ sleep 0.5
 all=$(for bin in $(cat "$out/binaries"); do
   "$bin" --list --format terse 2>/dev/null | sed -n 's/: test$//p' | sed "s|^|$bin\t|"
 done)
-slowest_first='the_kernels_sync injected closed_loop_across_processes_gpc_incremental closed_loop_across_processes_gpc closed_loop_across_processes_cia402 closed_loop third_party cia402_ killing_the_daemon bus_silence drive_fault killing_the_drives wall_clock'
+# (By their times in a CI run, longest first: two slots then end within a few seconds.)
+slowest_first='the_kernels_sync kernel_sync injected python_canopen_local_nodes_that_fail killing_the_daemon_trips_every_watchdog third_party gpc_constrained python_canopen_local_nodes_are closed_loop_across_processes_gpc_incremental closed_loop_across_processes_cia402_gpc_incremental python_canopen_masters tpdo_loss closed_loop_across_processes_cia402_gpc closed_loop_across_processes_gpc bus_silence drive_fault closed_loop cia402_ killing wall_clock'
 : > "$out/plan.tsv"
 for pat in $slowest_first ''; do
   printf '%s\n' "$all" | while IFS=$'\t' read -r bin name; do
@@ -69,7 +70,7 @@ for pat in $slowest_first ''; do
 done
 : > "$out/results.tsv"
 mkdir -p "$out/running" "$out/tests"
-echo "== vcan: $(wc -l < "$out/plan.tsv") tests, $jobs at a time, each within $deadline s"
+echo "== vcan: $(wc -l < "$out/plan.tsv") tests, $jobs at a time, each within $deadline s (planned at ${SECONDS} s in the VM)"
 
 run_test() { # run_test BINARY NAME
   local bin=$1 name=$2 t0 r status
@@ -102,6 +103,7 @@ while IFS=$'\t' read -r bin name; do
   pids+=($!)
 done < "$out/plan.tsv"
 [ ${#pids[@]} = 0 ] || wait "${pids[@]}"
+echo "== vcan: tests ended at ${SECONDS} s in the VM"
 sleep 0.2
 kill "${dumps[@]}" 2>/dev/null
 wait "${dumps[@]}" 2>/dev/null
@@ -125,5 +127,6 @@ if [ -s "$out/candump-hil-cia402-gpc.log" ]; then
 else
   echo "busload check cia402: not run (no capture of the CiA 402 HIL run)" | tee "$out/busload-cia402-check.log"
 fi
+echo "== vcan: bus-load checks ended at ${SECONDS} s in the VM"
 echo "vcan: kernel $(uname -r)"
 exit 0
