@@ -22,23 +22,7 @@ esac
 t_start=$(date +%s)
 log=target/test-logs
 mkdir -p "$log"
-# The Python environments and Spark's Java are made while cargo compiles (downloads and
-# unpacking beside the compiler), within a deadline; the first step that needs them waits.
-prepare_limit=1200 # s
-timeout -k 10 "$prepare_limit" bash -c 'source scripts/python-env.sh && source scripts/spark-env.sh' \
-  > "$log/prepare.log" 2>&1 &
-prepare_pid=$!
-prepared() { # waits for the preparation once; its output goes into the suite's
-  [ -n "$prepare_pid" ] || return 0
-  local rc=0
-  wait "$prepare_pid" || rc=$?
-  prepare_pid=""
-  echo
-  echo "=== tools (made in the background)"
-  cat "$log/prepare.log"
-  [ "$rc" = 124 ] && echo "!! tools: not ready within $prepare_limit s"
-  source scripts/python-env.sh
-}
+source scripts/python-env.sh
 
 declare -a names results
 passed=0
@@ -52,7 +36,6 @@ step_pid=""
 step_name=""
 interrupted() {
   trap - INT TERM
-  [ -n "$prepare_pid" ] && kill -TERM "$prepare_pid" 2>/dev/null
   if [ -n "$step_pid" ]; then
     kill -TERM "$step_pid" 2>/dev/null || true
     wait "$step_pid" 2>/dev/null || true
@@ -128,7 +111,6 @@ count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; c
 for b in quartet quartet-plantsim quartet-fleet; do
   [ -x "target/debug/$b" ] || { echo "!! target/debug/$b was not built by the cargo tests"; status=1; }
 done
-prepared
 rc=0
 step "cantools cross-check" cantools.log "$QUARTET_PY" tests/python/cantools_crosscheck.py target/debug/quartet || rc=1
 script_result $rc; [ $rc = 0 ] || status=1

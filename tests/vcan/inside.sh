@@ -56,17 +56,20 @@ sleep 0.5
 all=$(for bin in $(cat "$out/binaries"); do
   "$bin" --list --format terse 2>/dev/null | sed -n 's/: test$//p' | sed "s|^|$bin\t|"
 done)
+echo "== vcan: $(printf '%s\n' "$all" | grep -c .) tests listed at ${SECONDS} s in the VM"
 # (By their times in a CI run, longest first: two slots then end within a few seconds.)
 slowest_first='the_kernels_sync kernel_sync injected python_canopen_local_nodes_that_fail killing_the_daemon_trips_every_watchdog third_party gpc_constrained python_canopen_local_nodes_are closed_loop_across_processes_gpc_incremental closed_loop_across_processes_cia402_gpc_incremental python_canopen_masters tpdo_loss closed_loop_across_processes_cia402_gpc closed_loop_across_processes_gpc bus_silence drive_fault closed_loop cia402_ killing wall_clock'
 : > "$out/plan.tsv"
+# In bash alone: a process per test and pattern (cut, grep) is slow on the emulated CPU.
+declare -A planned=()
 for pat in $slowest_first ''; do
-  printf '%s\n' "$all" | while IFS=$'\t' read -r bin name; do
-    [ -n "$name" ] || continue
-    cut -f2 "$out/plan.tsv" | grep -qxF "$name" && continue
+  while IFS=$'\t' read -r bin name; do
+    [ -n "$name" ] && [ -z "${planned[$name]:-}" ] || continue
     [[ -z "$pat" || "$name" == *"$pat"* ]] || continue
     [[ -z "$only" || "$name" =~ $only ]] || continue
+    planned[$name]=1
     printf '%s\t%s\n' "$bin" "$name" >> "$out/plan.tsv"
-  done
+  done <<< "$all"
 done
 : > "$out/results.tsv"
 mkdir -p "$out/running" "$out/tests"
