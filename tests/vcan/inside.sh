@@ -32,10 +32,12 @@ modprobe can-bcm 2>/dev/null || true # the kernel's SYNC (loaded on first use an
 # vcan29: the SYNC measured from the loop and from the kernel; vcan30..vcan35: the fault
 # drills on CiA 402 drives with the kernel's SYNC; vcan36, vcan37: LocalNodes that fail the
 # start-up, their power stages.
+# One `ip` for all of them: a process each is slow on the emulated CPU.
+existing=" $(ip -o link show type vcan 2>/dev/null | sed -n 's/^[0-9]*: \(vcan[0-9]*\)[:@].*/\1/p' | tr '\n' ' ') "
 for i in $(seq 0 37); do
-  ip link show vcan$i >/dev/null 2>&1 || ip link add dev vcan$i type vcan
-  if [ $i = 1 ]; then ip link set down vcan1; else ip link set up vcan$i; fi || exit 1
-done
+  [[ "$existing" == *" vcan$i "* ]] || echo "link add dev vcan$i type vcan"
+  if [ $i = 1 ]; then echo "link set down vcan1"; else echo "link set up vcan$i"; fi
+done | ip -batch - || exit 1
 
 # Big receive buffers: on the emulated CPU candump falls behind the bus now and then.
 sysctl -qw net.core.rmem_max=33554432 2>/dev/null || true
@@ -53,9 +55,7 @@ sleep 0.5
 
 # The plan: every test of every binary, the slowest first (so that two slots finish
 # together), each test once.
-all=$(for bin in $(cat "$out/binaries"); do
-  "$bin" --list --format terse 2>/dev/null | sed -n 's/: test$//p' | sed "s|^|$bin\t|"
-done)
+all=$(cat "$out/tests.tsv") # listed by run.sh outside the VM
 echo "== vcan: $(printf '%s\n' "$all" | grep -c .) tests listed at ${SECONDS} s in the VM"
 # (By their times in a CI run, longest first: two slots then end within a few seconds.)
 slowest_first='the_kernels_sync kernel_sync injected python_canopen_local_nodes_that_fail killing_the_daemon_trips_every_watchdog third_party gpc_constrained python_canopen_local_nodes_are closed_loop_across_processes_gpc_incremental closed_loop_across_processes_cia402_gpc_incremental python_canopen_masters tpdo_loss closed_loop_across_processes_cia402_gpc closed_loop_across_processes_gpc bus_silence drive_fault closed_loop cia402_ killing wall_clock'

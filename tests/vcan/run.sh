@@ -35,6 +35,11 @@ for line in sys.stdin:
 export QUARTET_BIN_DIR="$root/target/debug"
 [ -n "$bins" ] || { cat "$out/build.log" >&2; echo "vcan: no test binaries were built" >&2; exit 1; }
 printf '%s\n' $bins > "$out/binaries"
+# Their tests, listed here: on the VM's emulated CPU starting each binary to list its tests
+# took most of a minute.
+for bin in $bins; do
+  "$bin" --list --format terse 2>/dev/null | sed -n 's/: test$//p' | sed "s|^|$bin\t|"
+done > "$out/tests.tsv"
 # The HIL tests' references, the same runs in one process, computed natively (the VM's
 # CPU is ~10x slower): vcan_hil.rs reads demo-<profile>-<controller>.txt.
 for p in quartet cia402; do
