@@ -14,15 +14,26 @@ use std::process::Command;
 use std::time::Duration;
 
 fn campaign(grid: &Path, ds: &Path, extra: &[&str]) -> std::process::Output {
+    campaign_with(&quartet_bin(), grid, ds, extra, Duration::from_secs(300))
+}
+
+/// `quartet campaign` running its points with `quartet`, waited for at most `limit`.
+fn campaign_with(
+    quartet: &Path,
+    grid: &Path,
+    ds: &Path,
+    extra: &[&str],
+    limit: Duration,
+) -> std::process::Output {
     let mut cmd = Command::new(fleet_bin());
     cmd.arg("campaign")
         .arg(grid)
         .arg("--dataset")
         .arg(ds)
         .arg("--quartet")
-        .arg(quartet_bin())
+        .arg(quartet)
         .args(extra);
-    quartet_testkit::run("campaign", cmd, Duration::from_secs(300))
+    quartet_testkit::run("campaign", cmd, limit)
 }
 
 /// The runs rows: campaign point → (controller, rig, version, commit).
@@ -198,16 +209,12 @@ fn a_failing_point_is_named_and_the_others_run() {
     );
     assert_eq!(runs(&ds).len(), 1);
     // No quartet to run the points: one line, exit 2, before anything runs.
-    let out = quartet_testkit::run_program(
-        fleet_bin().to_str().unwrap(),
-        &[
-            "campaign",
-            grid.to_str().unwrap(),
-            "--dataset",
-            "x",
-            "--quartet",
-            "/nonexistent/quartet",
-        ],
+    let nowhere = Path::new("x");
+    let out = campaign_with(
+        Path::new("/nonexistent/quartet"),
+        &grid,
+        nowhere,
+        &[],
         Duration::from_secs(30),
     );
     let err = text(&out.stderr);
@@ -221,18 +228,7 @@ fn a_failing_point_is_named_and_the_others_run() {
     std::fs::write(&hung, "#!/bin/sh\nexec sleep 600\n").unwrap();
     std::fs::set_permissions(&hung, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
     let t0 = std::time::Instant::now();
-    let out = quartet_testkit::run_program(
-        fleet_bin().to_str().unwrap(),
-        &[
-            "campaign",
-            grid.to_str().unwrap(),
-            "--dataset",
-            "x",
-            "--quartet",
-            hung.to_str().unwrap(),
-        ],
-        Duration::from_secs(60),
-    );
+    let out = campaign_with(&hung, &grid, nowhere, &[], Duration::from_secs(60));
     let err = text(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(

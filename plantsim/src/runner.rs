@@ -365,20 +365,13 @@ pub struct InLoop<B: Bus> {
 
 impl<B: Bus> InLoop<B> {
     /// `plant` on `bus`, powered up as [`run`] does it: the first heartbeats go out at once.
-    pub fn new(mut plant: Box<dyn Emulation>, mut bus: B) -> Self {
-        let period = core_period(plant.as_ref());
-        let mut out = Vec::with_capacity(64);
+    pub fn new(mut plant: Box<dyn Emulation>, bus: B) -> Self {
         plant.keep_truth(false);
         plant.power_up();
-        plant.take_due(f64::INFINITY, &mut out);
-        let result = send_all(&mut bus, &mut out).map_err(RunError::from);
-        InLoop {
-            plant,
-            bus,
-            out,
-            period,
-            result,
-        }
+        let mut s = Self::resume(plant, bus);
+        s.plant.take_due(f64::INFINITY, &mut s.out);
+        s.result = send_all(&mut s.bus, &mut s.out).map_err(RunError::from);
+        s
     }
 
     /// `plant` on `bus` as a thread of its own left them ([`Drives::hand_over`]): powered
