@@ -382,6 +382,21 @@ fn a_query_that_writes_or_creates_is_refused_and_bad_input_is_one_line() {
             ],
             "no result within --time-limit 0.5 s (stopped)",
         ),
+        (
+            vec!["kpi", "--memory-limit", "0"],
+            "--memory-limit must be in [1, 1048576] MiB, got 0",
+        ),
+        // A hash join's build side holds every column of every cycle (tens of MB here):
+        // refused by a pool of 1 MiB.
+        (
+            vec![
+                "--sql",
+                "SELECT a.*, b.* FROM cycles a JOIN cycles b ON a.k = b.k AND a.run = b.run",
+                "--memory-limit",
+                "1",
+            ],
+            "the query needs more than --memory-limit (stopped): Failed to allocate additional",
+        ),
     ] {
         let out = fleet(&args);
         let err = text(&out.stderr);
@@ -400,6 +415,27 @@ fn a_query_that_writes_or_creates_is_refused_and_bad_input_is_one_line() {
         "{}",
         text(&out.stderr)
     );
+}
+
+/// docs/fleet.md states the engine's bounds as the program has them.
+#[test]
+fn the_fleet_page_states_the_engines_limits() {
+    let page =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/fleet.md"))
+            .unwrap();
+    let page = page.split_whitespace().collect::<Vec<_>>().join(" ");
+    for says in [
+        format!(
+            "`--memory-limit` MiB ({} MiB unless told)",
+            quartet_fleet::query::DEFAULT_MEMORY_LIMIT_MIB
+        ),
+        format!(
+            "(`TMPDIR`, at most {} GiB)",
+            quartet_fleet::query::engine::MAX_SPILL_BYTES >> 30
+        ),
+    ] {
+        assert!(page.contains(&says), "docs/fleet.md does not say {says:?}");
+    }
 }
 
 #[test]

@@ -111,6 +111,11 @@ struct FleetArgs {
     /// an error.
     #[arg(long, global = true, default_value_t = 3600.0)]
     time_limit: f64,
+    /// The most memory the engine's operators (hash tables, sorts, aggregates) may hold
+    /// (MiB); sorts and aggregates spill to the temporary folder first (bounded too, see
+    /// docs/fleet.md), a query that still needs more is stopped with an error.
+    #[arg(long, global = true, default_value_t = quartet_fleet::query::DEFAULT_MEMORY_LIMIT_MIB, value_name = "MIB")]
+    memory_limit: usize,
 }
 
 #[derive(Subcommand)]
@@ -381,6 +386,13 @@ fn run_fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
             a.time_limit
         );
     }
+    if !(1..=query::MAX_MEMORY_LIMIT_MIB).contains(&a.memory_limit) {
+        anyhow::bail!(
+            "--memory-limit must be in [1, {}] MiB, got {}",
+            query::MAX_MEMORY_LIMIT_MIB,
+            a.memory_limit
+        );
+    }
     let opts = query::Options {
         dataset: a.dataset,
         filter: query::RunsFilter {
@@ -400,6 +412,7 @@ fn run_fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
             .threads
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
         time_limit: std::time::Duration::from_secs_f64(a.time_limit),
+        memory_limit_mib: a.memory_limit,
     };
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());

@@ -13,6 +13,8 @@ use datafusion::datasource::file_format::parquet::ParquetFormat;
 use datafusion::datasource::listing::{
     ListingOptions, ListingTable, ListingTableConfig, ListingTableUrl,
 };
+use datafusion::execution::memory_pool::GreedyMemoryPool;
+use datafusion::execution::runtime_env::RuntimeEnvBuilder;
 use datafusion::execution::SendableRecordBatchStream;
 use datafusion::prelude::{SQLOptions, SessionConfig, SessionContext};
 
@@ -35,10 +37,23 @@ pub enum QueryError {
     /// The query had not ended within its time limit (s), and was stopped.
     #[error("no result within --time-limit {0} s (stopped)")]
     TimeLimit(f64),
+    /// The query needed more memory than the engine's pool holds (what DataFusion says of
+    /// the allocation that failed).
+    #[error("the query needs more than --memory-limit (stopped): {0}")]
+    Memory(String),
 }
 
 impl From<datafusion::error::DataFusionError> for QueryError {
     fn from(e: datafusion::error::DataFusionError) -> Self {
+        // A full pool, however deep in a stream's chain of errors: the allocation that failed.
+        if let datafusion::error::DataFusionError::ResourcesExhausted(why) = e.find_root() {
+            let last = why
+                .lines()
+                .last()
+                .unwrap_or("")
+                .trim_start_matches("Error: ");
+            return QueryError::Memory(last.to_string());
+        }
         // DataFusion's messages carry a context chain on several lines: the first says it.
         let text = e.to_string();
         QueryError::Engine(text.lines().next().unwrap_or("").to_string())
@@ -64,10 +79,24 @@ pub struct Fleet {
     pub tables: Vec<&'static str>,
 }
 
+/// What the engine may hold and spill.
+#[derive(Clone, Copy, Debug)]
+pub struct Limits {
+    /// Partitions (the engine's threads).
+    pub threads: usize,
+    /// The memory pool (bytes) that the engine's operators (hash tables, sorts, aggregates)
+    /// reserve from: one that cannot have more fails the query with [`QueryError::Memory`];
+    /// sorts and aggregates spill to files first.
+    pub memory_bytes: usize,
+}
+
+/// The most the spill files of a query may take (bytes), in the system's temporary folder.
+pub const MAX_SPILL_BYTES: u64 = 100 << 30;
+
 impl Fleet {
-    /// Opens the dataset at `dir` (it must have a `runs` table) with `threads` partitions,
-    /// its views over the runs of `runs_filter` (a condition on `runs`, `TRUE` for all).
-    pub async fn open(dir: &Path, threads: usize, runs_filter: &str) -> Result<Fleet, QueryError> {
+    /// Opens the dataset at `dir` (it must have a `runs` table) under `limits`, its views
+    /// over the runs of `runs_filter` (a condition on `runs`, `TRUE` for all).
+    pub async fn open(dir: &Path, limits: Limits, runs_filter: &str) -> Result<Fleet, QueryError> {
         let not = |why: String| QueryError::Dataset {
             dir: dir.to_path_buf(),
             why,
@@ -78,9 +107,13 @@ impl Fleet {
             ));
         }
         let config = SessionConfig::new()
-            .with_target_partitions(threads.max(1))
+            .with_target_partitions(limits.threads.max(1))
             .with_information_schema(true);
-        let ctx = SessionContext::new_with_config(config);
+        let runtime = RuntimeEnvBuilder::new()
+            .with_memory_pool(Arc::new(GreedyMemoryPool::new(limits.memory_bytes)))
+            .with_max_temp_directory_size(MAX_SPILL_BYTES)
+            .build_arc()?;
+        let ctx = SessionContext::new_with_config_rt(config, runtime);
         let mut found = Vec::new();
         for (name, schema) in tables() {
             let folder = dir.join(name);

@@ -116,10 +116,19 @@ pub struct Options {
     pub limit: usize,
     /// The engine's threads.
     pub threads: usize,
+    /// The engine's memory pool (MiB).
+    pub memory_limit_mib: usize,
     /// The longest the report may take: past it, it is stopped with
     /// [`QueryError::TimeLimit`].
     pub time_limit: std::time::Duration,
 }
+
+/// `--memory-limit` (MiB) unless told: well above what the standard reports hold over a
+/// campaign of 12 M cycles (docs/measurements.md), well below this machine kind's memory.
+pub const DEFAULT_MEMORY_LIMIT_MIB: usize = 4096;
+
+/// The largest `--memory-limit` (MiB): 1 TiB.
+pub const MAX_MEMORY_LIMIT_MIB: usize = 1 << 20;
 
 /// The largest `--time-limit` (s): a week.
 pub const MAX_TIME_LIMIT_S: f64 = 7.0 * 86400.0;
@@ -162,7 +171,11 @@ async fn run_async(
 ) -> Result<Outcome, QueryError> {
     let io = |e: std::io::Error| QueryError::Engine(format!("writing the rows: {e}"));
     let filter = opts.filter.sql()?;
-    let fleet = Fleet::open(&opts.dataset, opts.threads, &filter).await?;
+    let limits = engine::Limits {
+        threads: opts.threads,
+        memory_bytes: opts.memory_limit_mib << 20,
+    };
+    let fleet = Fleet::open(&opts.dataset, limits, &filter).await?;
     let text = report_sql(report, &filter)?;
     let mut outcome = Outcome::default();
     if let Report::Sql(_) = report {
