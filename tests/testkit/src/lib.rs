@@ -267,12 +267,45 @@ pub fn run(name: &str, cmd: Command, timeout: Duration) -> Output {
 
 /// An empty directory of this test process under the system's temporary directory:
 /// `quartet-{suite}-{pid}-{name}`, emptied first (a test's leftovers from a crashed run of the
-/// same pid never leak into the next).
+/// same pid never leak into the next). The folders of `suite` that processes which have ended
+/// left behind are removed first ([`sweep`]): a test's folder stays for a look after the run,
+/// until the suite's next run, and the temporary directory does not fill run after run.
 pub fn fresh_dir(suite: &str, name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("quartet-{suite}-{}-{name}", std::process::id()));
+    let tmp = std::env::temp_dir();
+    sweep(&tmp, suite);
+    let d = tmp.join(format!("quartet-{suite}-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap_or_else(|e| panic!("creating {}: {e}", d.display()));
     d
+}
+
+/// Removes the folders `quartet-{suite}-{pid}-…` in `tmp` whose process has ended (no
+/// `/proc/{pid}`), and returns how many. Best effort: a folder another sweep removed first, or
+/// that cannot be removed, is left to the next.
+pub fn sweep(tmp: &std::path::Path, suite: &str) -> usize {
+    let prefix = format!("quartet-{suite}-");
+    let me = std::process::id();
+    let Ok(entries) = std::fs::read_dir(tmp) else {
+        return 0;
+    };
+    let mut removed = 0;
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(rest) = name.to_str().and_then(|n| n.strip_prefix(&prefix)) else {
+            continue;
+        };
+        let Some(pid) = rest
+            .split_once('-')
+            .and_then(|(p, _)| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let ended = pid != me && !std::path::Path::new(&format!("/proc/{pid}")).exists();
+        if ended && e.file_type().is_ok_and(|t| t.is_dir()) {
+            removed += usize::from(std::fs::remove_dir_all(e.path()).is_ok());
+        }
+    }
+    removed
 }
 
 /// Runs `program ARGS…` to completion within `timeout`, named after the program's file name
@@ -308,6 +341,38 @@ mod tests {
         let mut c = Command::new("sh");
         c.args(["-c", script]);
         c
+    }
+
+    #[test]
+    fn a_sweep_removes_the_folders_of_ended_processes_of_its_suite_only() {
+        let tmp = fresh_dir("testkit", "sweep");
+        let mut child = sh("exit 0").spawn().unwrap();
+        let dead = child.id();
+        child.wait().unwrap();
+        let me = std::process::id();
+        let made = [
+            format!("quartet-s-{dead}-a"),  // ended: removed
+            format!("quartet-s-{me}-b"),    // this process: kept
+            "quartet-s-1-c".to_string(),    // init, running: kept
+            format!("quartet-sx-{dead}-d"), // another suite: kept
+            "quartet-s-pid-e".to_string(),  // not a pid: kept
+        ];
+        for m in &made {
+            std::fs::create_dir_all(tmp.join(m).join("inner")).unwrap();
+        }
+        // A file of an ended process (not a folder of fresh_dir's): kept.
+        std::fs::write(tmp.join(format!("quartet-s-{dead}-f.mcap")), b"x").unwrap();
+        assert_eq!(sweep(&tmp, "s"), 1);
+        let mut left: Vec<String> = std::fs::read_dir(&tmp)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        left.sort();
+        let mut want: Vec<String> = made[1..].to_vec();
+        want.push(format!("quartet-s-{dead}-f.mcap"));
+        want.sort();
+        assert_eq!(left, want);
+        assert_eq!(sweep(&tmp, "s"), 0);
     }
 
     #[test]
