@@ -58,16 +58,6 @@ pub enum ActuatorsArg {
     Ideal,
 }
 
-pub fn load_robot(path: Option<&PathBuf>) -> Result<Description> {
-    match path {
-        None => Ok(Description::default_robot()),
-        Some(p) => {
-            let text = quartet_model::description::read_text(p.as_ref(), "robot description")?;
-            Description::parse(&text).with_context(|| p.display().to_string())
-        }
-    }
-}
-
 pub fn load_control(path: Option<&PathBuf>) -> Result<ControlConfig> {
     let cfg: ControlConfig = match path {
         None => ControlConfig::default(),
@@ -130,7 +120,7 @@ fn fmt(v: &Value) -> String {
 }
 
 pub fn run(args: ExperimentArgs) -> Result<ExitCode> {
-    let desc = load_robot(args.robot.as_ref())?;
+    let (desc, _) = super::load::robot_file(args.robot.as_deref())?;
     let cfg = load_control(args.control.as_ref())?;
     let which = match args.which {
         Which::Fig8 => Experiment::Fig8,

@@ -35,20 +35,27 @@ pub(crate) fn config_name(path: Option<&PathBuf>) -> String {
     })
 }
 
-/// The robot of `cfg`.
-pub(crate) fn load_robot(cfg: &DaemonConfig) -> Result<(Description, String)> {
-    let (desc, text) = match &cfg.robot {
-        None => (
+/// The robot description in `path` (`None`: the built-in robot), and its text.
+pub(crate) fn robot_file(path: Option<&std::path::Path>) -> Result<(Description, String)> {
+    match path {
+        None => Ok((
             Description::default_robot(),
             quartet_model::description::DEFAULT_TOML.to_string(),
-        ),
+        )),
         Some(p) => {
-            let text = quartet_model::description::read_text(p.as_ref(), "robot description")?;
-            let desc = Description::parse(&text).with_context(|| p.clone())?;
-            quartet_runtime::config::check_robot_fits_wire(&desc).with_context(|| p.clone())?;
-            (desc, text)
+            let text = quartet_model::description::read_text(p, "robot description")?;
+            let desc = Description::parse(&text).with_context(|| p.display().to_string())?;
+            Ok((desc, text))
         }
-    };
+    }
+}
+
+/// The robot of `cfg`, checked to fit the wire's ranges.
+pub(crate) fn load_robot(cfg: &DaemonConfig) -> Result<(Description, String)> {
+    let (desc, text) = robot_file(cfg.robot.as_deref().map(std::path::Path::new))?;
+    if let Some(p) = &cfg.robot {
+        quartet_runtime::config::check_robot_fits_wire(&desc).with_context(|| p.clone())?;
+    }
     Ok((desc, text))
 }
 
