@@ -23,6 +23,7 @@ import time
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
+from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 import recording
@@ -132,19 +133,29 @@ def main():
             s.sendall(req + b"\n")
             check(b'"ok":true' in s.recv(4096), f"{req} accepted")
             s.close()
-        seen, events = None, []
-        while seen is None:
-            m = ws.recv(timeout=10)
+        # The requests' notes come from the operator's thread, the state change from the
+        # loop's: in lockstep (ten times real time) the loop can take the stop before the
+        # note of its request is sent, so they are taken in either order, ordered by time.
+        wanted = ("operator: controller psd: accepted", "operator: projection on: accepted",
+                  "operator: stop: accepted")
+        seen, events, texts = None, [], []
+        deadline = time.monotonic() + 10
+        while (seen is None or not set(wanted) <= set(texts)) and time.monotonic() < deadline:
+            try:
+                m = ws.recv(timeout=max(0.01, deadline - time.monotonic()))
+            except (TimeoutError, ConnectionClosed):
+                break
             if isinstance(m, bytes) and m[0] == 1 and struct.unpack_from("<I", m, 1)[0] == 2:
                 stamp = struct.unpack_from("<Q", m, 5)[0]
                 events.append((stamp, bytes(m[13:])))
                 e = json.loads(m[13:])
+                texts.append(e["message"])
                 if e.get("to") == "stopping":
                     seen = e["message"]
         check(seen == "running -> stopping: stop requested", f"/events: {seen}")
-        texts = [json.loads(b)["message"] for _, b in events]
-        for want in ("operator: controller psd: accepted", "operator: projection on: accepted"):
+        for want in wanted:
             check(want in texts, f"live /events has {want!r}: {texts}")
+        events.sort(key=lambda e: e[0])
         check(demo.wait(timeout=60) == 0, "the demo exits 0")
         # Running cycles carry their frames: the four answers taken, the command sent.
         running = [v for _, _, v in live.values() if v["state"] == "running"]
