@@ -152,6 +152,10 @@ impl Recorder {
             // Chunks closed here (`flush_if_due`), never by the writer on its own: every
             // message before the last flush is in the file (`durable_messages`).
             .chunk_size(None)
+            // Compressed in the recorder's thread: zstd's own workers (one per CPU unless
+            // told) would be threads beside the control loop that nobody placed, for chunks
+            // too small to gain from them.
+            .compression_threads(0)
             .profile("");
         let w = opts.create(BufWriter::new(f))?;
         let mut r = Recorder {
