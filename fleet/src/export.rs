@@ -7,8 +7,9 @@
 //! `events`, `frames`. Exporting a run again replaces that run's folders and nothing else:
 //! its runs row is taken away first and put back last, so that a run whose export was
 //! killed has no runs row and no half-written file (the staging folder, `.staging/`, is
-//! hidden from readers and cleaned by the next export). One export at a time per dataset
-//! (`.lock`, waited for at most [`LOCK_WAIT`]).
+//! hidden from readers and cleaned by the next export). Exports write their staging folders
+//! side by side; one at a time puts its run in place (`.lock`, held for the renames only,
+//! waited for at most [`LOCK_WAIT`]).
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -141,7 +142,7 @@ fn lock(dataset: &Path) -> Result<File, ExportError> {
         match f.try_lock() {
             Ok(()) => return Ok(f),
             Err(std::fs::TryLockError::WouldBlock) if t0.elapsed() < LOCK_WAIT => {
-                std::thread::sleep(Duration::from_millis(50))
+                std::thread::sleep(Duration::from_millis(5))
             }
             Err(std::fs::TryLockError::WouldBlock) => {
                 return Err(dataset_err(
@@ -159,15 +160,30 @@ fn lock(dataset: &Path) -> Result<File, ExportError> {
     }
 }
 
-/// The staging folders of exports that died (their process is gone), removed.
-fn clean_staging(staging: &Path) {
+/// This process's staging folders are `PID-N@HOST`: exports of several machines into one
+/// dataset on shared storage stage side by side, each machine cleaning only its own.
+fn stage_host() -> String {
+    quartet_rt::host::host_name()
+        .chars()
+        .map(|c| match c.is_ascii_alphanumeric() || "._-".contains(c) {
+            true => c,
+            false => '_',
+        })
+        .collect()
+}
+
+/// This machine's staging folders of exports that died (their process is gone), removed;
+/// another machine's are its own to clean (its exports may be under way).
+fn clean_staging(staging: &Path, host: &str) {
     let Ok(entries) = std::fs::read_dir(staging) else {
         return;
     };
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().to_string();
-        let pid = name.split('-').next().unwrap_or("");
-        if !Path::new("/proc").join(pid).exists() {
+        // A folder without "@HOST" is of a build from before hosts were named: this one's.
+        let (local, of) = name.split_once('@').unwrap_or((&name, host));
+        let pid = local.split('-').next().unwrap_or("");
+        if of == host && !Path::new("/proc").join(pid).exists() {
             let _ = std::fs::remove_dir_all(e.path());
         }
     }
@@ -180,10 +196,14 @@ pub fn export(
     opts: ExportOptions,
 ) -> Result<Exported, ExportError> {
     std::fs::create_dir_all(dataset).map_err(|e| dataset_err(dataset, e))?;
-    let _lock = lock(dataset)?;
     let staging_root = dataset.join(".staging");
-    clean_staging(&staging_root);
-    let stage = staging_root.join(format!("{}-{}", std::process::id(), next_stage_number()));
+    let host = stage_host();
+    clean_staging(&staging_root, &host);
+    let stage = staging_root.join(format!(
+        "{}-{}@{host}",
+        std::process::id(),
+        next_stage_number()
+    ));
     for t in TABLES {
         std::fs::create_dir_all(stage.join(t)).map_err(|e| dataset_err(dataset, e))?;
     }
@@ -261,7 +281,10 @@ fn export_staged(
     }
     .finish(&rest, None);
     crate::runs::write(&part("runs"), &rest.identity, &metrics)?;
-    let replaced = place(dataset, stage, &partition, opts.frames)?;
+    let replaced = {
+        let _lock = lock(dataset)?;
+        place(dataset, stage, &partition, opts.frames)?
+    };
     Ok(Exported {
         identity: rest.identity,
         partition,

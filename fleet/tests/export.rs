@@ -1,7 +1,8 @@
 //! `quartet-fleet export`: the tables a recording becomes, exported again without touching
 //! other runs and to the same bytes, a recording cut short exported as far as it reads and
 //! said so in its runs row, a foreign identity refused, a killed export leaving no run
-//! half-written, and docs/dataset.md the generated one.
+//! half-written (and its staging folder to this machine's next export), the lock held only
+//! to put a run in place, and docs/dataset.md the generated one.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -221,12 +222,73 @@ fn a_killed_export_leaves_no_run_half_written() {
         interrupted >= 2,
         "only {interrupted} kills fell inside an export"
     );
-    // The next export cleans up after the killed ones.
+    // The next export cleans up after the killed ones, and after this machine's only: an
+    // export of another machine into a shared dataset may be under way in its folder (no
+    // pid is above 2^22, so neither planted folder's process runs here).
+    let host = quartet_rt::host::host_name();
+    let ours = format!("999999999-0@{host}");
+    let theirs = format!("999999999-0@not-{host}");
+    for f in [&ours, &theirs] {
+        std::fs::create_dir_all(ds.join(".staging").join(f).join("cycles")).unwrap();
+    }
     assert!(fleet(&["export", s(&src), "--dataset", s(&ds)])
         .status
         .success());
-    let staging: Vec<_> = std::fs::read_dir(ds.join(".staging")).unwrap().collect();
-    assert!(staging.is_empty(), "{staging:?}");
+    let staging: Vec<String> = std::fs::read_dir(ds.join(".staging"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert_eq!(staging, [theirs]);
+}
+
+#[test]
+fn an_export_stages_its_run_while_another_holds_the_lock_and_places_it_after() {
+    // The lock is for putting runs in place: with it held (here, by the test), an export
+    // writes its whole staging folder, its runs row last, and waits to place them.
+    let d = quartet_testkit::fresh_dir("fleet", "lock");
+    let ds = d.join("ds");
+    std::fs::create_dir_all(&ds).unwrap();
+    let held = std::fs::File::create(ds.join(".lock")).unwrap();
+    held.lock().unwrap();
+    let rec = fixture("f082af7/demo-gpc.mcap");
+    let (ds2, rec2) = (ds.clone(), rec.clone());
+    let export = std::thread::spawn(move || {
+        quartet_fleet::export::export(&rec2, &ds2, quartet_fleet::export::ExportOptions::default())
+    });
+    let staged_runs_row = || {
+        std::fs::read_dir(ds.join(".staging")).is_ok_and(|stages| {
+            stages
+                .flatten()
+                .any(|st| st.path().join("runs/part-0.parquet").is_file())
+        })
+    };
+    let t0 = std::time::Instant::now();
+    while !staged_runs_row() {
+        assert!(
+            !export.is_finished(),
+            "the export ended while the lock was held"
+        );
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "no staged runs row within 60 s"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    std::thread::sleep(Duration::from_millis(50));
+    assert!(!export.is_finished(), "placed without the lock");
+    assert!(
+        dataset_files(&ds).is_empty(),
+        "a run in place while the lock was held"
+    );
+    held.unlock().unwrap();
+    let done = export
+        .join()
+        .unwrap()
+        .expect("the export, once the lock was free");
+    assert!(!done.replaced);
+    let files = dataset_files(&ds);
+    let tables: Vec<&str> = files.keys().map(|k| k.split('/').next().unwrap()).collect();
+    assert_eq!(tables, ["cycles", "events", "runs"], "{:?}", files.keys());
 }
 
 /// A recording of rig `rig` with `n` cycles of running and a frame each way a cycle.
