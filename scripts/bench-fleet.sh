@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The fleet at scale, measured (a benchmark, not a test):
 #  1. campaign throughput: the same grid of --small-runs lockstep runs with --jobs 1 and
-#     --jobs 2 (runs per hour, the ratio, CPU ms per simulated second), beside what the
-#     machine gives two CPU-bound processes (two `quartet demo --lockstep` unrecorded, one
-#     after the other and both at once): the ceiling of the ratio here;
+#     --jobs 2 (runs per hour, the ratio, CPU ms per simulated second, cores kept busy),
+#     beside what the machine gives two CPU-bound processes (two `quartet demo --lockstep`
+#     unrecorded, one after the other and both at once): the ceiling of the ratio here;
+#     --repeat rounds and their medians;
 #  2. a campaign dataset of --runs runs × --seconds s (default 200 × 60 s: 12 M cycles), and
 #     copies of it at 2× and 4× (every run's partitions again under new run ids);
 #  3. every standard report on DataFusion (`quartet fleet`) and DuckDB (the same SQL), the
@@ -55,25 +56,40 @@ robot_seed = [$(seeds "$half")]
 [grid]
 controller = ["gpc", "psd-projection"]
 GRID
-printf '%-8s %8s %10s %14s %14s\n' jobs runs "wall s" "runs/hour" "CPU ms/sim s"
-declare -A rate
-for j in 1 2; do
-    rm -rf "$out/small-$j"
-    /usr/bin/time -f '%e %U %S' -o "$out/time-$j" "$bin/quartet-fleet" campaign "$out/small.toml" \
-        --dataset "$out/small-$j" --jobs "$j" 2> "$out/small-$j.log"
-    read -r wall user sys < "$out/time-$j"
-    n=$(grep -c 'lockstep' <(ls "$out/small-$j/_campaign/throughput/"*.log | xargs cat) || true)
-    sim=$(cat "$out/small-$j/_campaign/throughput/"*.log | grep -o 'for [0-9.]* s of simulated running' | awk '{s+=$2} END {print s}')
-    runs_done=$(ls "$out/small-$j/_campaign/throughput/"*.mcap | wc -l)
-    rate[$j]=$(awk -v n="$runs_done" -v w="$wall" 'BEGIN {printf "%.0f", n / w * 3600}')
-    cpu=$(awk -v u="$user" -v s="$sys" -v t="$sim" 'BEGIN {printf "%.1f", (u + s) * 1000 / t}')
-    printf '%-8s %8s %10s %14s %14s\n' "$j" "$runs_done" "$wall" "${rate[$j]}" "$cpu"
-done
-awk -v a="${rate[1]}" -v b="${rate[2]}" 'BEGIN {printf "jobs 2 / jobs 1: %.2f x the runs per hour\n", b / a}'
-# The machine's own ceiling: two CPU-bound processes, one after the other, then at once.
+# Each round: the grid with --jobs 1, then --jobs 2, then the machine's own ceiling (two
+# CPU-bound processes, one after the other, then at once); --repeat rounds, their medians.
+# "cores" is CPU time over wall time: what a --jobs 1 campaign already keeps busy bounds its
+# ratio to nproc / cores.
 one() { "$bin/quartet" demo --lockstep --duration 20 > /dev/null 2>&1; }
-t0=$(date +%s.%N); one; one; t1=$(date +%s.%N); one & one & wait; t2=$(date +%s.%N)
-awk -v a="$t0" -v b="$t1" -v c="$t2" 'BEGIN {printf "the machine: two lockstep demos one after the other %.2f s, at once %.2f s: %.2f x\n", b - a, c - b, (b - a) / (c - b)}'
+median() { sort -g | awk '{v[NR] = $1} END {print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2}'; }
+printf '%-6s %-5s %5s %8s %10s %14s %6s\n' round jobs runs "wall s" "runs/hour" "CPU ms/sim s" cores
+ratios=() ceilings=() cores1=()
+for round in $(seq 1 "$repeat"); do
+    declare -A rate
+    for j in 1 2; do
+        rm -rf "$out/small-$j"
+        /usr/bin/time -f '%e %U %S' -o "$out/time-$j" "$bin/quartet-fleet" campaign "$out/small.toml" \
+            --dataset "$out/small-$j" --jobs "$j" 2> "$out/small-$j.log"
+        read -r wall user sys < "$out/time-$j"
+        sim=$(cat "$out/small-$j/_campaign/throughput/"*.log | grep -o 'for [0-9.]* s of simulated running' | awk '{s+=$2} END {print s}')
+        runs_done=$(ls "$out/small-$j/_campaign/throughput/"*.mcap | wc -l)
+        rate[$j]=$(awk -v n="$runs_done" -v w="$wall" 'BEGIN {printf "%.0f", n / w * 3600}')
+        cpu=$(awk -v u="$user" -v s="$sys" -v t="$sim" 'BEGIN {printf "%.1f", (u + s) * 1000 / t}')
+        cores=$(awk -v u="$user" -v s="$sys" -v w="$wall" 'BEGIN {printf "%.2f", (u + s) / w}')
+        [ "$j" = 1 ] && cores1+=("$cores")
+        printf '%-6s %-5s %5s %8s %10s %14s %6s\n' "$round" "$j" "$runs_done" "$wall" "${rate[$j]}" "$cpu" "$cores"
+    done
+    ratio=$(awk -v a="${rate[1]}" -v b="${rate[2]}" 'BEGIN {printf "%.2f", b / a}')
+    t0=$(date +%s.%N); one; one; t1=$(date +%s.%N); one & one & wait; t2=$(date +%s.%N)
+    ceiling=$(awk -v a="$t0" -v b="$t1" -v c="$t2" 'BEGIN {printf "%.2f", (b - a) / (c - b)}')
+    ratios+=("$ratio") ceilings+=("$ceiling")
+    echo "       jobs 2 / jobs 1: $ratio x the runs per hour; the machine (two lockstep demos at once against one after the other): $ceiling x"
+done
+m_ratio=$(printf '%s\n' "${ratios[@]}" | median)
+m_ceiling=$(printf '%s\n' "${ceilings[@]}" | median)
+m_cores=$(printf '%s\n' "${cores1[@]}" | median)
+awk -v r="$m_ratio" -v c="$m_ceiling" -v k="$m_cores" -v n="$(nproc)" -v R="$repeat" 'BEGIN {
+    printf "median of %d: jobs 2 / jobs 1 %.2f x; the machine %.2f x; --jobs 1 keeps %.2f cores busy, so %d cores give it at most %.2f x\n", R, r, c, k, n, n / k }'
 [ $only = 1 ] && exit 0
 
 # 2. The dataset: --runs runs of --seconds, then 2x and 4x copies.
