@@ -26,11 +26,11 @@ pub enum AnalyseError {
 const NO_PERIOD: &str = "no loop period";
 
 /// Frames are not needed (their counts per identifier come with the chunks); a progress
-/// bar where stderr is a terminal and the recording large, once per pass.
-fn read_opts() -> ReadOptions {
+/// bar where stderr is a terminal and the recording large, once per pass, saying which.
+fn read_opts(pass: &'static str) -> ReadOptions {
     ReadOptions {
         keep_frames: false,
-        progress: true,
+        progress: Some(pass),
     }
 }
 
@@ -48,7 +48,7 @@ pub fn first_pass(
 ) -> Result<(Recording, Metrics, Plan), AnalyseError> {
     let mut acc: Option<Accumulator> = None;
     let mut plan = PlanBuilder::new();
-    let rec = stream(path, read_opts(), &mut |b| {
+    let rec = stream(path, read_opts("reading for the metrics"), &mut |b| {
         let a = match acc.as_mut() {
             Some(a) => a,
             None => acc
@@ -80,7 +80,7 @@ pub fn second_pass(
     compare: Option<(f64, f64)>,
 ) -> Result<Data, AnalyseError> {
     let mut c = Collector::new(rec, plan, compare);
-    stream(path, read_opts(), &mut |b| {
+    stream(path, read_opts("reading for the figures"), &mut |b| {
         b.cycles.iter().for_each(|cy| c.push(cy));
         Ok(())
     })

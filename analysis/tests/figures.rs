@@ -19,7 +19,7 @@ fn fixture(name: &str) -> Recording {
         &p,
         ReadOptions {
             keep_frames: false,
-            progress: false,
+            progress: None,
         },
     )
     .unwrap()

@@ -279,7 +279,7 @@ fn replay_names_the_first_cycle_that_differs() {
     let (path, _) = demo(&d, "gpc", "1");
     let opts = ReadOptions {
         keep_frames: true,
-        progress: false,
+        progress: None,
     };
     let rec = read(&path, opts).unwrap();
     let cfg = quartet_runtime::config::recorded_config(&rec).unwrap();
@@ -617,7 +617,7 @@ fn on_cia402_drives_every_controller_tracks_as_on_the_native_ones_and_replays_bi
             &canopen,
             ReadOptions {
                 keep_frames: true,
-                progress: false,
+                progress: None,
             },
         )
         .unwrap();
@@ -735,7 +735,7 @@ fn the_kernels_sync_asked_of_a_bus_without_a_kernel_falls_back_to_the_loops_with
         &rec,
         ReadOptions {
             keep_frames: true,
-            progress: false,
+            progress: None,
         },
     )
     .unwrap();

@@ -52,7 +52,7 @@ fn one_thread_records_what_two_threads_record(profile: &str) {
     let two = record(&d, "two.mcap", &["--profile", profile, "--drives-thread"]);
     let opts = ReadOptions {
         keep_frames: true,
-        progress: false,
+        progress: None,
     };
     let (a, b) = (read(&one, opts).unwrap(), read(&two, opts).unwrap());
     assert_eq!(a.cycles.len(), b.cycles.len());

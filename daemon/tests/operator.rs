@@ -148,7 +148,7 @@ fn a_demo_with_a_socket_holds_takes_moves_and_stops_when_told() {
         &rec,
         quartet_record::read::ReadOptions {
             keep_frames: false,
-            progress: false,
+            progress: None,
         },
     )
     .unwrap();

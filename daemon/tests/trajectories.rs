@@ -146,7 +146,7 @@ fn a_motion_away_from_the_start_runs_to_its_end_with_the_defaults() {
         &rec,
         quartet_record::read::ReadOptions {
             keep_frames: false,
-            progress: false,
+            progress: None,
         },
     )
     .unwrap();

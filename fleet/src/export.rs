@@ -233,7 +233,7 @@ fn export_staged(
     };
     let read_opts = ReadOptions {
         keep_frames: opts.frames,
-        progress: false,
+        progress: None,
     };
     // The runs row's metrics gathered in the same pass (quartet analyze's, cycle by cycle).
     let mut metrics: Option<Accumulator> = None;

@@ -60,7 +60,7 @@ fn a_run_exported_again_is_the_same_bytes_and_other_runs_are_untouched() {
         &a,
         quartet_record::read::ReadOptions {
             keep_frames: true,
-            progress: false,
+            progress: None,
         },
     )
     .unwrap();

@@ -258,8 +258,9 @@ pub fn period_of(metadata: &BTreeMap<String, String>) -> Option<f64> {
 pub struct ReadOptions {
     /// Keep every frame (replay needs them).
     pub keep_frames: bool,
-    /// Draw a progress bar on stderr when it is a terminal.
-    pub progress: bool,
+    /// A progress bar on stderr, when it is a terminal and the recording large, headed by
+    /// this word ("reading"); `None`: none.
+    pub progress: Option<&'static str>,
 }
 
 /// How a channel of ours is encoded.
@@ -1071,7 +1072,8 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
     let workers = std::thread::available_parallelism()
         .map_or(2, |n| n.get())
         .min(8);
-    let show = opts.progress && std::io::stderr().is_terminal() && total > 32 << 20;
+    let show = opts.progress.is_some() && std::io::stderr().is_terminal() && total > 32 << 20;
+    let label = opts.progress.unwrap_or_default();
     let mut parts: Vec<(usize, Partial)> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..workers)
             .map(|_| {
@@ -1090,7 +1092,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
             })
             .collect();
         while show && !handles.iter().all(|h| h.is_finished()) {
-            progress_bar(done_bytes.load(Ordering::Relaxed), total);
+            progress_bar(label, done_bytes.load(Ordering::Relaxed), total);
             std::thread::sleep(Duration::from_millis(100));
         }
         handles
@@ -1099,7 +1101,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
             .collect()
     });
     if show {
-        progress_bar(total, total);
+        progress_bar(label, total, total);
         eprintln!();
     }
     parts.extend(first.map(|p| (0, p)));
@@ -1197,7 +1199,8 @@ pub fn stream(
         .map_or(1, |n| n.get())
         .clamp(1, 4);
     let total: u64 = chunks.iter().map(|(_, d)| d.len() as u64).sum();
-    let show = opts.progress && std::io::stderr().is_terminal() && total > 32 << 20;
+    let show = opts.progress.is_some() && std::io::stderr().is_terminal() && total > 32 << 20;
+    let label = opts.progress.unwrap_or_default();
     let mut done = chunks.first().map_or(0, |c| c.1.len() as u64);
     let stopped = std::thread::scope(|s| -> Result<(), String> {
         let mut rx = Vec::new();
@@ -1222,7 +1225,7 @@ pub fn stream(
             let r = hand(p, i, &mut m, &mut rec);
             done += chunks[i].1.len() as u64;
             if show && i % 16 == 0 {
-                progress_bar(done, total);
+                progress_bar(label, done, total);
             }
             if let Some(map) = &map {
                 // The chunk and what follows it up to the next one (its message indexes,
@@ -1240,7 +1243,7 @@ pub fn stream(
         Ok(())
     });
     if show {
-        progress_bar(done, total);
+        progress_bar(label, done, total);
         eprintln!();
     }
     stopped.map_err(StreamError::Stopped)?;
@@ -1405,7 +1408,7 @@ fn join(st: Vec<(u64, u64, Cycle)>, fb: Vec<FeedbackRow>, tm: Vec<TimingRow>) ->
     out
 }
 
-fn progress_bar(done: u64, total: u64) {
+fn progress_bar(label: &str, done: u64, total: u64) {
     let f = if total == 0 {
         1.0
     } else {
@@ -1414,7 +1417,7 @@ fn progress_bar(done: u64, total: u64) {
     let w = 40;
     let n = (f * w as f64).round() as usize;
     eprint!(
-        "\rreading [{}{}] {:5.1} %  {:.0} of {:.0} MB",
+        "\r{label} [{}{}] {:5.1} %  {:.0} of {:.0} MB",
         "#".repeat(n.min(w)),
         " ".repeat(w - n.min(w)),
         f * 100.0,

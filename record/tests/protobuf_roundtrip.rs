@@ -97,7 +97,7 @@ fn write(rec: &mut Recorder, cycles: std::ops::Range<u64>) {
 /// How both tests read: frames kept, no progress line.
 const FRAMES_KEPT: ReadOptions = ReadOptions {
     keep_frames: true,
-    progress: false,
+    progress: None,
 };
 
 #[test]

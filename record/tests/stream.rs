@@ -16,7 +16,7 @@ fn fixture(rel: &str) -> PathBuf {
 fn same_as_read(path: &Path) -> (usize, usize) {
     let opts = ReadOptions {
         keep_frames: true,
-        progress: false,
+        progress: None,
     };
     let whole = read(path, opts).unwrap();
     let (mut cycles, mut frames, mut batches) = (Vec::new(), Vec::new(), 0);

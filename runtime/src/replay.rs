@@ -535,7 +535,7 @@ mod tests {
         );
         let opts = ReadOptions {
             keep_frames: true,
-            progress: false,
+            progress: None,
         };
         let rec = read(Path::new(path), opts).unwrap();
         let cfg = crate::config::recorded_config(&rec).unwrap();

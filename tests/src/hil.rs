@@ -136,7 +136,7 @@ pub fn recording(path: &str) -> quartet_record::read::Recording {
         std::path::Path::new(path),
         quartet_record::read::ReadOptions {
             keep_frames: true,
-            progress: false,
+            progress: None,
         },
     )
     .unwrap()

@@ -44,7 +44,7 @@ fn load(path: &Path, keep_frames: bool) -> Result<Recording> {
         path,
         ReadOptions {
             keep_frames,
-            progress: true,
+            progress: Some("reading"),
         },
     )?;
     warn_recovery(path, &rec, rec.cycles.len());
