@@ -5,7 +5,8 @@
 //! the same frame.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
-use quartet_dbc::{cia402, ds402, sdo, CanFrame, QUARTET};
+use quartet_canopen::{ds402, sdo};
+use quartet_dbc::{cia402, CanFrame, QUARTET};
 
 fuzz_target!(|input: &[u8]| {
     if input.len() >= 2 {
@@ -18,7 +19,12 @@ fuzz_target!(|input: &[u8]| {
             } else {
                 cia402::decode(id, data).is_ok()
             };
-            assert!(!decoded || known, "{} decoded {id:#x} with {} bytes", p.dbc, data.len());
+            assert!(
+                !decoded || known,
+                "{} decoded {id:#x} with {} bytes",
+                p.dbc,
+                data.len()
+            );
         }
         let _ = sdo::Request::decode(data);
         let _ = sdo::Response::decode(data);

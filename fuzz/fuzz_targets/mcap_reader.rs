@@ -8,10 +8,18 @@ use quartet_record::read::{read_bytes, ReadOptions};
 use std::path::Path;
 
 fuzz_target!(|input: &[u8]| {
-    let opts = ReadOptions { keep_frames: true, progress: None };
+    let opts = ReadOptions {
+        keep_frames: true,
+        progress: None,
+    };
     if let Ok(rec) = read_bytes(Path::new("fuzz.mcap"), input, opts) {
         let r = &rec.recovery;
-        assert!(r.bytes_read <= r.bytes, "read {} of {} bytes", r.bytes_read, r.bytes);
+        assert!(
+            r.bytes_read <= r.bytes,
+            "read {} of {} bytes",
+            r.bytes_read,
+            r.bytes
+        );
         let m = quartet_analysis::metrics::compute(&rec, 1e-3, None);
         let _ = quartet_analysis::report::markdown(&m, &[]);
     }

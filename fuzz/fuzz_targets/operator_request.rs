@@ -19,9 +19,10 @@ use quartet_runtime::rt::Progress;
 
 struct Fixture {
     sock: std::path::PathBuf,
-    _server: operator::Server,
+    // Held for the run, never touched: in a Mutex for the static's Sync.
+    _server: Mutex<operator::Server>,
     loop_end: Mutex<command::LoopEnd>,
-    _notes: std::sync::mpsc::Receiver<operator::Note>,
+    _notes: Mutex<std::sync::mpsc::Receiver<operator::Note>>,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -47,7 +48,12 @@ fn fixture() -> &'static Fixture {
             },
         )
         .expect("the operator socket starts");
-        Fixture { sock, _server: server, loop_end: Mutex::new(loop_end), _notes: rx }
+        Fixture {
+            sock,
+            _server: Mutex::new(server),
+            loop_end: Mutex::new(loop_end),
+            _notes: Mutex::new(rx),
+        }
     })
 }
 

@@ -10,10 +10,20 @@ use quartet_model::trajectory::file::{parse, Format};
 use quartet_model::{Description, Robot};
 
 fuzz_target!(|input: &[u8]| {
-    let Some((&first, rest)) = input.split_first() else { return };
-    let Ok(text) = std::str::from_utf8(rest) else { return };
-    let format = if first & 1 == 0 { Format::Waypoints } else { Format::Samples };
-    let Ok(traj) = parse(format, text) else { return };
+    let Some((&first, rest)) = input.split_first() else {
+        return;
+    };
+    let Ok(text) = std::str::from_utf8(rest) else {
+        return;
+    };
+    let format = if first & 1 == 0 {
+        Format::Waypoints
+    } else {
+        Format::Samples
+    };
+    let Ok(traj) = parse(format, text) else {
+        return;
+    };
     let robot = Robot::nominal(&Description::default_robot());
     // A short bound keeps every input's check within the per-input time limit.
     let limits = Limits {
