@@ -1072,8 +1072,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
     let workers = std::thread::available_parallelism()
         .map_or(2, |n| n.get())
         .min(8);
-    let show = opts.progress.is_some() && std::io::stderr().is_terminal() && total > 32 << 20;
-    let label = opts.progress.unwrap_or_default();
+    let bar = progress_of(opts, total);
     let mut parts: Vec<(usize, Partial)> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..workers)
             .map(|_| {
@@ -1091,7 +1090,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
                 })
             })
             .collect();
-        while show && !handles.iter().all(|h| h.is_finished()) {
+        while let Some(label) = bar.filter(|_| !handles.iter().all(|h| h.is_finished())) {
             progress_bar(label, done_bytes.load(Ordering::Relaxed), total);
             std::thread::sleep(Duration::from_millis(100));
         }
@@ -1100,7 +1099,7 @@ pub fn read_bytes(path: &Path, buf: &[u8], opts: ReadOptions) -> Result<Recordin
             .flat_map(|h| h.join().expect("reader thread"))
             .collect()
     });
-    if show {
+    if let Some(label) = bar {
         progress_bar(label, total, total);
         eprintln!();
     }
@@ -1199,8 +1198,7 @@ pub fn stream(
         .map_or(1, |n| n.get())
         .clamp(1, 4);
     let total: u64 = chunks.iter().map(|(_, d)| d.len() as u64).sum();
-    let show = opts.progress.is_some() && std::io::stderr().is_terminal() && total > 32 << 20;
-    let label = opts.progress.unwrap_or_default();
+    let bar = progress_of(opts, total);
     let mut done = chunks.first().map_or(0, |c| c.1.len() as u64);
     let stopped = std::thread::scope(|s| -> Result<(), String> {
         let mut rx = Vec::new();
@@ -1224,7 +1222,7 @@ pub fn stream(
             };
             let r = hand(p, i, &mut m, &mut rec);
             done += chunks[i].1.len() as u64;
-            if show && i % 16 == 0 {
+            if let Some(label) = bar.filter(|_| i % 16 == 0) {
                 progress_bar(label, done, total);
             }
             if let Some(map) = &map {
@@ -1242,7 +1240,7 @@ pub fn stream(
         }
         Ok(())
     });
-    if show {
+    if let Some(label) = bar {
         progress_bar(label, done, total);
         eprintln!();
     }
@@ -1406,6 +1404,13 @@ fn join(st: Vec<(u64, u64, Cycle)>, fb: Vec<FeedbackRow>, tm: Vec<TimingRow>) ->
         }
     }
     out
+}
+
+/// The progress bar's word, where one is asked for, stderr is a terminal and the recording
+/// (`total` bytes of chunks) large enough to wait for.
+fn progress_of(opts: ReadOptions, total: u64) -> Option<&'static str> {
+    opts.progress
+        .filter(|_| std::io::stderr().is_terminal() && total > 32 << 20)
 }
 
 fn progress_bar(label: &str, done: u64, total: u64) {
