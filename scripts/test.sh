@@ -77,7 +77,7 @@ count() { # count LOGFILE REGEX [tally]: sums 'N passed' / 'M failed' of matchin
     passed=$((passed + p))
     failed=$((failed + f))
   fi
-  counted="$p passed, $f failed"
+  counted="$p passed, $f failed" counted_pass=$p counted_fail=$f
 }
 script_result() { # a Python check script counts as one test on the final line
   if [ "$1" = 0 ]; then passed=$((passed + 1)); else failed=$((failed + 1)); fi
@@ -103,8 +103,25 @@ step "clippy" clippy.log cargo clippy -q --workspace --all-targets --features qu
 # The library crates' documentation builds without a broken link (its examples run as
 # doc tests in the next step).
 step "cargo doc" doc.log env RUSTDOCFLAGS="-D warnings" cargo doc -q --no-deps --workspace --exclude quartet --exclude quartet-fleet --exclude quartet-tests --exclude quartet-testkit || status=1
-step "cargo tests" cargo.log cargo test --workspace || status=1
-count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; cargo_counts=$counted
+# With cargo-nextest (this machine kind has it) the test binaries' tests run two at a time
+# across binaries, each in its own process within .config/nextest.toml's bound, where `cargo
+# test` runs the binaries one after the other (the two timed in docs/measurements.md, "The
+# suite"); the doc tests, which nextest does not run, after them. Without it, `cargo test`
+# runs the same tests.
+if cargo nextest --version >/dev/null 2>&1; then
+  step "cargo tests" cargo.log bash -c 'cargo nextest run --workspace; rc=$?; cargo test --doc --workspace || rc=1; exit $rc' || status=1
+  # nextest's summary: "403 tests run: 401 passed, 2 failed, 0 skipped" (failures, time-outs
+  # and leaks are whatever did not pass).
+  read -r n_run n_pass < <(grep -Eo '[0-9]+ tests? run: [0-9]+ passed' "$log/cargo.log" | tail -n 1 | awk '{print $1, $4}')
+  count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally
+  d_pass=$counted_pass d_fail=$counted_fail
+  passed=$((passed + ${n_pass:-0}))
+  failed=$((failed + ${n_run:-0} - ${n_pass:-0}))
+  cargo_counts="$(( ${n_pass:-0} + d_pass )) passed, $(( ${n_run:-0} - ${n_pass:-0} + d_fail )) failed (${n_run:-no} tests by nextest, $((d_pass + d_fail)) doc tests)"
+else
+  step "cargo tests" cargo.log cargo test --workspace || status=1
+  count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; cargo_counts=$counted
+fi
 # The binaries under test are target/debug's, as the cargo tests built them for their
 # integration tests (a `cargo build --bins` here would build them again with the features of
 # a build without dev-dependencies: 50-75 s for nothing); the suite builds no release tree.
