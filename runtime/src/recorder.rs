@@ -108,20 +108,14 @@ impl Writing {
     /// records popped.
     fn round(&mut self) -> usize {
         let mut error = None;
-        // The operator's requests and their outcomes: said, and noted on /events.
-        for note in self.feed.notes.iter().flat_map(|rx| rx.try_iter()) {
-            say!("\rquartet: {:<72}", note.text);
-            if let Some(l) = self.feed.live.as_mut() {
-                l.note(note.t_ns, note.k, "quartet.operator", &note.text);
-            }
-            if let (Some(w), None) = (self.rec.as_mut(), &error) {
-                error = w
-                    .note(note.t_ns, note.k, "quartet.operator", &note.text)
-                    .err();
-            }
-        }
+        self.notes(&mut error);
         let mut n = 0;
         while let Some(r) = self.feed.records.pop() {
+            // The operator sends a request's note before the request acts, so a note
+            // is in its channel before any record the request caused is in the ring
+            // (the ring's push and pop order them): taken here, before that record, it
+            // comes first in the recording and on /events.
+            self.notes(&mut error);
             self.warnings.observe(&r);
             if let Some(l) = self.feed.live.as_mut() {
                 l.observe(&r);
@@ -146,6 +140,21 @@ impl Writing {
             self.fail(e);
         }
         n
+    }
+
+    /// The operator's requests and their outcomes waiting: said, and noted on /events.
+    fn notes(&mut self, error: &mut Option<quartet_record::writer::WriteError>) {
+        for note in self.feed.notes.iter().flat_map(|rx| rx.try_iter()) {
+            say!("\rquartet: {:<72}", note.text);
+            if let Some(l) = self.feed.live.as_mut() {
+                l.note(note.t_ns, note.k, "quartet.operator", &note.text);
+            }
+            if let (Some(w), None) = (self.rec.as_mut(), &*error) {
+                *error = w
+                    .note(note.t_ns, note.k, "quartet.operator", &note.text)
+                    .err();
+            }
+        }
     }
 
     /// A failing recording (disk full, I/O error): an event with its cause, the file and
@@ -259,5 +268,95 @@ impl Warnings {
             self.overruns_reported = self.overruns;
         }
         self.last = Some(std::time::Instant::now());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::mpsc::sync_channel;
+    use std::time::Instant;
+
+    use quartet_record::{EventRecord, Reason, RunIdentity, RunInfo};
+
+    use super::*;
+
+    const RUN: RunInfo = RunInfo {
+        controller: "gpc",
+        config_text: "",
+        effective_config: "[loop]\nperiod_us = 1000\n",
+        robot_text: "",
+        torque_per_amp: 1.0,
+        period_s: 1e-3,
+        drives: "",
+        trajectory: None,
+        identity: &RunIdentity::blank(),
+    };
+
+    #[test]
+    fn a_note_sent_before_a_record_comes_before_it_in_the_recording() {
+        // What the operator does for a request (its note, then the act the loop turns into
+        // records), 200 times as fast as the ring lets it: each note must come before its
+        // request's record (notes may come before older records still in the ring).
+        let path = quartet_testkit::fresh_dir("runtime", "notes-first").join("notes.mcap");
+        let rec = Recorder::create(&path, &RUN, false).unwrap();
+        let (mut records, consumer) = crate::spsc::channel(4);
+        let (notes, rx) = sync_channel(crate::operator::NOTES);
+        let feed = Feed {
+            records: consumer,
+            notes: Some(rx),
+            live: None,
+        };
+        let progress = Arc::new(Progress::default());
+        let thread = RecorderThread::spawn(
+            Some(rec),
+            Some(&path),
+            feed,
+            OnRecordFailure::Continue,
+            progress,
+        )
+        .unwrap();
+        const N: u64 = 200;
+        for k in 0..N {
+            notes
+                .send(Note {
+                    t_ns: 1_000_000 * k,
+                    k,
+                    text: format!("operator: request {k}: accepted"),
+                })
+                .unwrap();
+            let deadline = Instant::now() + Duration::from_secs(10);
+            while records.free() == 0 {
+                assert!(Instant::now() < deadline, "the recorder took nothing");
+                std::thread::yield_now();
+            }
+            assert!(records.push(Record::Event(EventRecord {
+                k,
+                t_ns: 1_000_000 * k + 1,
+                from: SafetyState::Running,
+                to: SafetyState::Running,
+                reason: Reason::Progress,
+            })));
+        }
+        drop(notes);
+        let stats = thread.finish().unwrap().unwrap();
+        assert_eq!(stats.failure, None);
+        let got = quartet_record::read::read(&path, Default::default()).unwrap();
+        let order: Vec<String> = got
+            .events
+            .iter()
+            .map(|e| match e.message.strip_prefix("operator: request ") {
+                Some(note) => format!("note {}", note.trim_end_matches(": accepted")),
+                None => format!("event {}", e.k),
+            })
+            .collect();
+        let at = |what: &str| order.iter().position(|o| o == what);
+        for k in 0..N {
+            let (note, event) = (at(&format!("note {k}")), at(&format!("event {k}")));
+            assert!(
+                note.is_some() && event.is_some() && note < event,
+                "request {k}: note at {note:?}, its record at {event:?}: {order:?}"
+            );
+        }
+        assert_eq!(order.len(), 2 * N as usize);
     }
 }

@@ -325,7 +325,9 @@ fn wait_for_recorder(records: &Producer<Record>) {
 
 /// What reaches the bridge from outside before a cycle: a stop (signal or `duration_s` of
 /// the motion, the start-up approach not counted), a failed recording, and at most one operator request (wait-free pops and
-/// pushes; what it replaced goes back to be freed outside the loop).
+/// pushes; what it replaced goes back to be freed outside the loop). The flags are read
+/// with acquire: what the operator's thread sent before it set one (the request's note) is
+/// in its channel by then, as the command ring's pop orders a command's.
 fn take_requests(
     bridge: &mut Bridge,
     stop: &AtomicBool,
@@ -333,14 +335,14 @@ fn take_requests(
     progress: &Progress,
     operator: Option<&mut LoopEnd>,
 ) {
-    if stop.load(Ordering::Relaxed) || duration_s.is_some_and(|d| bridge.motion_time() >= d) {
+    if stop.load(Ordering::Acquire) || duration_s.is_some_and(|d| bridge.motion_time() >= d) {
         bridge.request_stop();
     }
     if progress.record_failed.swap(false, Ordering::Relaxed) {
         bridge.note_record_failure();
     }
     if let Some(op) = operator {
-        if op.safe_stop.swap(false, Ordering::Relaxed) {
+        if op.safe_stop.swap(false, Ordering::Acquire) {
             bridge.operate(&mut Command::SafeStop);
         }
         if let Ok(mut cmd) = op.commands.pop() {

@@ -134,8 +134,8 @@ def main():
             check(b'"ok":true' in s.recv(4096), f"{req} accepted")
             s.close()
         # The requests' notes come from the operator's thread, the state change from the
-        # loop's: in lockstep (ten times real time) the loop can take the stop before the
-        # note of its request is sent, so they are taken in either order, ordered by time.
+        # loop's; a note is sent before its request acts, so the stop's note arrives before
+        # the state change it caused (read until both, within 10 s).
         wanted = ("operator: controller psd: accepted", "operator: projection on: accepted",
                   "operator: stop: accepted")
         seen, events, texts = None, [], []
@@ -155,6 +155,9 @@ def main():
         check(seen == "running -> stopping: stop requested", f"/events: {seen}")
         for want in wanted:
             check(want in texts, f"live /events has {want!r}: {texts}")
+        check("operator: stop: accepted" in texts and seen in texts
+              and texts.index("operator: stop: accepted") < texts.index(seen),
+              f"the stop's note before the change it caused: {texts}")
         events.sort(key=lambda e: e[0])
         check(demo.wait(timeout=60) == 0, "the demo exits 0")
         # Running cycles carry their frames: the four answers taken, the command sent.

@@ -1,6 +1,13 @@
 //! The requests: parsed strictly (known keys, each once), answered at once or, for a move,
 //! once the checker has checked it. `stop` and `safe-stop` are flags the loop reads every
 //! cycle: never refused for a full ring, answered in every state.
+//!
+//! A request's note (what was asked and its outcome, for the recording's `/events`) is sent
+//! before the request acts: the loop can only see a flag or a command after its note is in
+//! the recorder's channel, so in the recording and on the live view a note comes before
+//! every record its request caused. Its time is when the request was answered; the records
+//! carry their cycle's wake-up, which precedes it when the request came between the loop's
+//! wake-up and its reading of the requests (µs).
 
 use std::cell::RefCell;
 use std::future::Future;
@@ -168,7 +175,7 @@ pub(super) fn handle(line: &[u8], state: &Rc<RefCell<State>>) -> Answer {
         drop(s);
         return motion(req, state);
     }
-    let answer = immediate(&req, &mut s);
+    let (answer, act) = immediate(&req, &mut s);
     // What was asked, accepted or not: "controller psd", "projection on".
     let detail = match req.cmd.as_str() {
         "controller" => req
@@ -183,7 +190,43 @@ pub(super) fn handle(line: &[u8], state: &Rc<RefCell<State>>) -> Answer {
         _ => String::new(),
     };
     s.note(&req.cmd, &detail, &answer);
+    if let Some(a) = act {
+        s.act(a);
+    }
     Answer::Now(answer)
+}
+
+/// What an accepted request does, once its note is sent.
+enum Act {
+    /// The graceful-stop flag set (and a check under way cancelled).
+    Stop,
+    /// The safe-stop flag set (and a check under way cancelled).
+    SafeStop,
+    /// A command into the loop's ring, for which a slot was free when it was answered.
+    Push(Command),
+}
+
+impl State {
+    /// Does what an accepted request asked. The flags are released: the loop reads them
+    /// with acquire, so what this thread sent before (the note) is visible by then.
+    fn act(&mut self, a: Act) {
+        match a {
+            Act::Stop => {
+                self.stop.store(true, Ordering::Release);
+                self.checker.cancel();
+            }
+            Act::SafeStop => {
+                self.end.safe_stop.store(true, Ordering::Release);
+                self.checker.cancel();
+            }
+            Act::Push(c) => {
+                // Only this thread pushes, and a slot was free when the request was
+                // answered (`room`): the push cannot find the ring full.
+                let pushed = self.end.commands.push(c);
+                debug_assert!(pushed.is_ok(), "the ring filled after it had room");
+            }
+        }
+    }
 }
 
 /// The loop's state, time in its motion, the motion's end, and whether it moves.
@@ -203,40 +246,43 @@ fn over(state: SafetyState) -> bool {
     )
 }
 
-fn immediate(req: &Request, s: &mut State) -> Value {
+/// A request answered now: its answer, and what it does once its note is sent.
+fn immediate(req: &Request, s: &mut State) -> (Value, Option<Act>) {
     let (state, ..) = where_(s);
     match req.cmd.as_str() {
-        "status" => return status(s),
+        "status" => return (status(s), None),
         // Flags the loop reads every cycle: answered in every state, never busy.
-        "stop" => {
-            s.stop.store(true, Ordering::Relaxed);
-            s.checker.cancel();
-            return json!({"ok": true, "state": state.name()});
-        }
+        "stop" => return (json!({"ok": true, "state": state.name()}), Some(Act::Stop)),
         "safe-stop" => {
-            s.end.safe_stop.store(true, Ordering::Relaxed);
-            s.checker.cancel();
-            return json!({"ok": true, "state": state.name()});
+            return (
+                json!({"ok": true, "state": state.name()}),
+                Some(Act::SafeStop),
+            )
         }
         _ => {}
     }
     if over(state) {
-        return error(&format!("the loop is {}: nothing more to do", state.name()));
+        let why = format!("the loop is {}: nothing more to do", state.name());
+        return (error(&why), None);
     }
-    match req.cmd.as_str() {
-        "hold" => match send(s, Command::Hold(Box::new(Trajectory::hold_here()))) {
-            Ok(()) => {
-                s.motion = "hold".into();
-                json!({"ok": true, "motion": "hold"})
-            }
-            Err(e) => e,
-        },
+    let pushed = match req.cmd.as_str() {
+        "hold" => room(s).map(|()| {
+            s.motion = "hold".into();
+            (
+                json!({"ok": true, "motion": "hold"}),
+                Command::Hold(Box::new(Trajectory::hold_here())),
+            )
+        }),
         "controller" => controller(req, s),
         "projection" => projection(req, s),
-        other => error(&format!(
+        other => Err(error(&format!(
             "unknown request \"{}\": {COMMANDS}",
             printable(other, 64)
-        )),
+        ))),
+    };
+    match pushed {
+        Ok((answer, c)) => (answer, Some(Act::Push(c))),
+        Err(answer) => (answer, None),
     }
 }
 
@@ -259,54 +305,53 @@ fn status(s: &State) -> Value {
     })
 }
 
-/// A command into the loop's ring (wait-free); busy when the loop has not taken the last.
-fn send(s: &mut State, c: Command) -> Result<(), Value> {
-    s.end
-        .commands
-        .push(c)
-        .map_err(|_| error("busy: the loop has not taken the last requests yet"))
+/// A slot in the loop's ring for a command (wait-free); busy when the loop has not taken
+/// the last ones.
+fn room(s: &State) -> Result<(), Value> {
+    if s.end.commands.slots() == 0 {
+        return Err(error("busy: the loop has not taken the last requests yet"));
+    }
+    Ok(())
 }
 
 /// `controller`: the named controller, built here (outside the loop), swapped in by it.
-fn controller(req: &Request, s: &mut State) -> Value {
+fn controller(req: &Request, s: &mut State) -> Result<(Value, Command), Value> {
     let Some(kind) = req.name.as_deref().and_then(ControllerKind::parse) else {
-        return error("controller needs \"name\": psd, psd-projection, gpc, gpc-incremental or gpc-constrained");
+        return Err(error("controller needs \"name\": psd, psd-projection, gpc, gpc-incremental or gpc-constrained"));
     };
+    room(s)?;
     let c = s.cfg.controller(kind, &s.nominal);
-    match send(s, Command::Controller(Box::new(c), kind)) {
-        Ok(()) => {
-            s.controller = kind;
-            json!({"ok": true, "controller": kind.name()})
-        }
-        Err(e) => e,
-    }
+    s.controller = kind;
+    Ok((
+        json!({"ok": true, "controller": kind.name()}),
+        Command::Controller(Box::new(c), kind),
+    ))
 }
 
 /// `projection`: the PSD's reductive projection on or off (the PSD only).
-fn projection(req: &Request, s: &mut State) -> Value {
+fn projection(req: &Request, s: &mut State) -> Result<(Value, Command), Value> {
     let Some(on) = req.on else {
-        return error("projection needs \"on\": true or false");
+        return Err(error("projection needs \"on\": true or false"));
     };
     if !matches!(
         s.controller,
         ControllerKind::Psd | ControllerKind::PsdProjection
     ) {
-        return error(&format!(
+        return Err(error(&format!(
             "the projection belongs to the PSD; the controller is {}",
             s.controller.name()
-        ));
+        )));
     }
-    match send(s, Command::Projection(on)) {
-        Ok(()) => {
-            s.controller = if on {
-                ControllerKind::PsdProjection
-            } else {
-                ControllerKind::Psd
-            };
-            json!({"ok": true, "controller": s.controller.name(), "projection": on})
-        }
-        Err(e) => e,
-    }
+    room(s)?;
+    s.controller = if on {
+        ControllerKind::PsdProjection
+    } else {
+        ControllerKind::Psd
+    };
+    Ok((
+        json!({"ok": true, "controller": s.controller.name(), "projection": on}),
+        Command::Projection(on),
+    ))
 }
 
 /// `text` with control characters shown as `?`, at most `max` characters (a name from a
@@ -382,33 +427,195 @@ fn motion(req: Request, state: &Rc<RefCell<State>>) -> Answer {
                 ))
             }
         };
-        let answer = match result {
-            Err(why) => error(&why),
-            Ok(c) => hand_over(&mut s, &name, c),
+        let (answer, act) = match result {
+            Err(why) => (error(&why), None),
+            Ok(c) => match hand_over(&mut s, &name, c) {
+                Ok((answer, c)) => (answer, Some(Act::Push(c))),
+                Err(answer) => (answer, None),
+            },
         };
         s.note("move", &format!(" {name}"), &answer);
+        if let Some(a) = act {
+            s.act(a);
+        }
         answer
     }))
 }
 
 /// A move that passed its check, handed to the loop unless the loop is over or (with
 /// `approach.mode = "refuse"`) it starts away from the pose held.
-fn hand_over(s: &mut State, name: &str, c: Checked) -> Value {
+fn hand_over(s: &mut State, name: &str, c: Checked) -> Result<(Value, Command), Value> {
     let (st, ..) = where_(s);
     if over(st) {
-        return error(&format!("the loop is {}: nothing more to do", st.name()));
+        return Err(error(&format!(
+            "the loop is {}: nothing more to do",
+            st.name()
+        )));
     }
     if s.cfg.approach.mode == ApproachMode::Refuse && c.approaches {
-        return error(&format!(
+        return Err(error(&format!(
             "{name} starts {:.1} mm and {:.1}° from the pose held (approach.mode = \"refuse\")",
             c.approach_mm, c.approach_deg
-        ));
+        )));
     }
-    match send(s, Command::Move(Box::new(c.traj))) {
-        Ok(()) => {
-            s.motion = name.to_string();
-            json!({"ok": true, "motion": name, "approach_mm": c.approach_mm, "approach_deg": c.approach_deg})
+    room(s)?;
+    s.motion = name.to_string();
+    Ok((
+        json!({"ok": true, "motion": name, "approach_mm": c.approach_mm, "approach_deg": c.approach_deg}),
+        Command::Move(Box::new(c.traj)),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::mpsc::{sync_channel, Receiver};
+    use std::time::{Duration, Instant};
+
+    use super::*;
+    use crate::operator::command::{rings, LoopEnd};
+    use crate::operator::NOTES;
+    use crate::rt::Progress;
+
+    /// A server's requests over a loop's end of the rings, the notes' receiver and the
+    /// graceful-stop flag.
+    fn server() -> (
+        Rc<RefCell<State>>,
+        LoopEnd,
+        Receiver<Note>,
+        &'static AtomicBool,
+    ) {
+        let cfg = DaemonConfig::default();
+        let desc = quartet_model::Description::default_robot();
+        let nominal = Robot::nominal(&desc);
+        let checker = Checker::start(
+            nominal.clone(),
+            cfg.trajectory_limits(&desc),
+            cfg.approach.clone(),
+            cfg.period_s(),
+        )
+        .unwrap();
+        let (loop_end, end) = rings();
+        let (notes, rx) = sync_channel(NOTES);
+        let stop: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
+        let link = Link {
+            progress: Arc::new(Progress::default()),
+            stop,
+            notes,
+        };
+        let state = State::new(end, &cfg, nominal, "square.toml", link, checker);
+        (Rc::new(RefCell::new(state)), loop_end, rx, stop)
+    }
+
+    /// Sends `request` while a thread plays the loop: it spins until it sees the request
+    /// act (`acted`), then looks at once for its note. The note that was there then, and
+    /// when the loop saw the request (CLOCK_MONOTONIC ns).
+    fn seen_by_the_loop(
+        request: &str,
+        acted: impl FnMut(&mut LoopEnd, &AtomicBool) -> bool + Send + 'static,
+    ) -> (Option<Note>, u64) {
+        let (state, mut loop_end, rx, stop) = server();
+        let mut acted = acted;
+        let spinning = Arc::new(AtomicBool::new(false));
+        let ready = spinning.clone();
+        let the_loop = std::thread::spawn(move || {
+            let deadline = Instant::now() + Duration::from_secs(10);
+            ready.store(true, Ordering::Release);
+            while !acted(&mut loop_end, stop) {
+                assert!(Instant::now() < deadline, "the request never acted");
+                std::hint::spin_loop();
+            }
+            let seen = quartet_rt::clock::monotonic_ns();
+            (rx.try_recv().ok(), seen)
+        });
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while !spinning.load(Ordering::Acquire) {
+            assert!(Instant::now() < deadline, "the loop's thread never started");
+            std::thread::yield_now();
         }
-        Err(e) => e,
+        let answer = match handle(request.as_bytes(), &state) {
+            Answer::Now(a) => a,
+            _ => panic!("{request} is answered at once"),
+        };
+        assert_eq!(answer["ok"], true, "{answer}");
+        the_loop.join().unwrap()
+    }
+
+    #[test]
+    fn a_requests_note_is_sent_before_the_loop_can_see_it_act() {
+        // Seen live and in recordings (sessions 21–22): "running -> stopping" before the
+        // note of the stop that caused it, and an earlier time.
+        let stopped = |_: &mut LoopEnd, stop: &AtomicBool| stop.load(Ordering::Acquire);
+        let safe_stopped = |l: &mut LoopEnd, _: &AtomicBool| l.safe_stop.load(Ordering::Acquire);
+        let popped = |l: &mut LoopEnd, _: &AtomicBool| l.commands.pop().is_ok();
+        for (request, note, (got, seen)) in [
+            (
+                r#"{"cmd":"stop"}"#,
+                "operator: stop: accepted",
+                seen_by_the_loop(r#"{"cmd":"stop"}"#, stopped),
+            ),
+            (
+                r#"{"cmd":"safe-stop"}"#,
+                "operator: safe-stop: accepted",
+                seen_by_the_loop(r#"{"cmd":"safe-stop"}"#, safe_stopped),
+            ),
+            (
+                r#"{"cmd":"controller","name":"gpc"}"#,
+                "operator: controller gpc: accepted",
+                seen_by_the_loop(r#"{"cmd":"controller","name":"gpc"}"#, popped),
+            ),
+            (
+                r#"{"cmd":"hold"}"#,
+                "operator: hold: accepted",
+                seen_by_the_loop(r#"{"cmd":"hold"}"#, popped),
+            ),
+        ] {
+            let got = got.unwrap_or_else(|| panic!("{request}: no note when the loop saw it"));
+            assert_eq!(got.text, note);
+            assert!(
+                got.t_ns <= seen,
+                "{request}: noted at {} ns, seen at {seen} ns",
+                got.t_ns
+            );
+        }
+    }
+
+    #[test]
+    fn a_full_ring_refuses_before_anything_is_pushed_and_stop_still_acts() {
+        let (state, mut loop_end, rx, stop) = server();
+        let hold = br#"{"cmd":"hold"}"#;
+        for _ in 0..crate::operator::command::RING {
+            let Answer::Now(a) = handle(hold, &state) else {
+                panic!()
+            };
+            assert_eq!(a["ok"], true, "{a}");
+        }
+        let Answer::Now(a) = handle(hold, &state) else {
+            panic!()
+        };
+        assert_eq!(
+            a["error"],
+            "busy: the loop has not taken the last requests yet"
+        );
+        let Answer::Now(a) = handle(br#"{"cmd":"stop"}"#, &state) else {
+            panic!()
+        };
+        assert_eq!(a["ok"], true, "{a}");
+        assert!(stop.load(Ordering::Acquire));
+        let notes: Vec<String> = rx.try_iter().map(|n| n.text).collect();
+        assert_eq!(notes.len(), crate::operator::command::RING + 2);
+        assert_eq!(
+            notes[crate::operator::command::RING],
+            "operator: hold: refused: busy: the loop has not taken the last requests yet"
+        );
+        assert_eq!(notes.last().unwrap(), "operator: stop: accepted");
+        let mut n = 0;
+        while loop_end.commands.pop().is_ok() {
+            n += 1;
+        }
+        assert_eq!(
+            n,
+            crate::operator::command::RING,
+            "only the accepted holds reached the loop"
+        );
     }
 }
