@@ -657,14 +657,18 @@ fn realtime_replies(spin: Duration) {
         std::thread::sleep(Duration::from_millis(1));
     }
     let (core, timing) = bus.finish();
-    // One lateness sample per batch the drives sent on the wall clock.
+    assert!(delays.len() >= 40, "{} complete answers", delays.len());
+    // One lateness sample per batch the drives sent on the wall clock: no more than the
+    // frames, at least one per answered command (the next is sent after its answers came).
+    // Each drive's answer falls due at its own time, but a drives' thread woken late sends
+    // whatever is due in one batch (seen on a loaded machine: 147 batches for 216 frames).
     let batches = timing.emit_lateness.len();
     assert!(
-        batches >= 4 * 40 && batches <= core.stats().frames_tx,
-        "{batches} batches for {} frames",
-        core.stats().frames_tx
+        batches >= delays.len() as u64 && batches <= core.stats().frames_tx,
+        "{batches} batches for {} frames and {} answered commands",
+        core.stats().frames_tx,
+        delays.len()
     );
-    assert!(delays.len() >= 40, "{} complete answers", delays.len());
     delays.sort_by(f64::total_cmp);
     let median = delays[delays.len() / 2];
     // 100 µs processing + 300..400 µs injected latency + one 6-byte frame on the bus.
