@@ -85,6 +85,12 @@ pub struct LegConfig {
     pub attach_rel: Vector2<f64>,
     /// Distal centre of mass.
     pub distal_com: Vector2<f64>,
+    /// e(q1) = (cos q1, sin q1): the proximal link's direction.
+    pub e_q1: Vector2<f64>,
+    /// e(φ): the distal link's direction.
+    pub e_phi: Vector2<f64>,
+    /// sin(φ − q1): zero where the leg is singular (its links aligned).
+    pub sin_phi_q1: f64,
 }
 
 /// The configuration of the whole robot at a pose.
@@ -155,9 +161,10 @@ fn e(a: f64) -> Vector2<f64> {
     Vector2::new(a.cos(), a.sin())
 }
 
-/// e⊥(α) = de/dα = (−sin α, cos α).
-fn e_perp(a: f64) -> Vector2<f64> {
-    Vector2::new(-a.sin(), a.cos())
+/// e⊥(α) = de/dα = (−sin α, cos α), from e(α): the same numbers, without the sine and
+/// cosine again.
+fn perp(e: &Vector2<f64>) -> Vector2<f64> {
+    Vector2::new(-e.y, e.x)
 }
 
 /// Rot(ψ)·v for sin ψ and cos ψ: a platform-frame vector in the world frame.
@@ -201,6 +208,9 @@ impl Robot {
             attach: Vector2::zeros(),
             attach_rel: Vector2::zeros(),
             distal_com: Vector2::zeros(),
+            e_q1: Vector2::zeros(),
+            e_phi: Vector2::zeros(),
+            sin_phi_q1: 0.0,
         }; 4];
         for (i, leg) in self.legs.iter().enumerate() {
             let rel = rotate(s, c, &leg.attach);
@@ -220,16 +230,21 @@ impl Robot {
             let cos_beta =
                 (leg.l1 * leg.l1 + dist * dist - leg.l2 * leg.l2) / (2.0 * leg.l1 * dist);
             let q1 = theta + leg.elbow * cos_beta.clamp(-1.0, 1.0).acos();
-            let elbow = leg.base + leg.l1 * e(q1);
+            let e_q1 = e(q1);
+            let elbow = leg.base + leg.l1 * e_q1;
             let bc = attach - elbow;
             let phi = bc.y.atan2(bc.x);
+            let e_phi = e(phi);
             legs[i] = LegConfig {
                 q1,
                 phi,
                 elbow,
                 attach,
                 attach_rel: rel,
-                distal_com: elbow + leg.c2 * e(phi),
+                distal_com: elbow + leg.c2 * e_phi,
+                e_q1,
+                e_phi,
+                sin_phi_q1: (phi - q1).sin(),
             };
         }
         Ok(Configuration { pose: *x, legs })
@@ -245,16 +260,16 @@ impl Robot {
         for (i, (leg, lc)) in self.legs.iter().zip(&c.legs).enumerate() {
             // Closure A + l1 e(q1) + l2 e(φ) = p + Rot(ψ) a, differentiated:
             // l1 e⊥(q1) q̇1 + l2 e⊥(φ) φ̇ = J_C ẋ with J_C = [I₂ | E Rot(ψ) a].
-            let sin_d = (lc.phi - lc.q1).sin();
+            let sin_d = lc.sin_phi_q1;
             if sin_d.abs() < 1e-9 {
                 return Err(KinematicsError::LegSingular { leg: i + 1 });
             }
             let jc = Matrix2x3::new(1.0, 0.0, -lc.attach_rel.y, 0.0, 1.0, lc.attach_rel.x);
-            let dq1 = e(lc.phi).transpose() * jc / (leg.l1 * sin_d);
-            let dphi = e(lc.q1).transpose() * jc / (-leg.l2 * sin_d);
+            let dq1 = lc.e_phi.transpose() * jc / (leg.l1 * sin_d);
+            let dphi = lc.e_q1.transpose() * jc / (-leg.l2 * sin_d);
             j.dq1.set_row(i, &dq1);
             j.dphi.set_row(i, &dphi);
-            j.dcom[i] = leg.l1 * e_perp(lc.q1) * dq1 + leg.c2 * e_perp(lc.phi) * dphi;
+            j.dcom[i] = leg.l1 * perp(&lc.e_q1) * dq1 + leg.c2 * perp(&lc.e_phi) * dphi;
         }
         Ok(j)
     }
@@ -267,14 +282,14 @@ impl Robot {
             let q1d = j.dq1.row(i).dot(&xdot.transpose());
             let phid = j.dphi.row(i).dot(&xdot.transpose());
             // l1 e⊥(q1) q̈1 + l2 e⊥(φ) φ̈ = C̈ + l1 e(q1) q̇1² + l2 e(φ) φ̇², C̈ bias = −ψ̇² Rot(ψ) a.
+            let (e_q1, e_phi, sin_d) = (lc.e_q1, lc.e_phi, lc.sin_phi_q1);
             let rhs = -psi_dot * psi_dot * lc.attach_rel
-                + leg.l1 * e(lc.q1) * q1d * q1d
-                + leg.l2 * e(lc.phi) * phid * phid;
-            let sin_d = (lc.phi - lc.q1).sin();
-            let q1dd = e(lc.phi).dot(&rhs) / (leg.l1 * sin_d);
-            let phidd = e(lc.q1).dot(&rhs) / (-leg.l2 * sin_d);
-            let comdd = leg.l1 * (e_perp(lc.q1) * q1dd - e(lc.q1) * q1d * q1d)
-                + leg.c2 * (e_perp(lc.phi) * phidd - e(lc.phi) * phid * phid);
+                + leg.l1 * e_q1 * q1d * q1d
+                + leg.l2 * e_phi * phid * phid;
+            let q1dd = e_phi.dot(&rhs) / (leg.l1 * sin_d);
+            let phidd = e_q1.dot(&rhs) / (-leg.l2 * sin_d);
+            let comdd = leg.l1 * (perp(&e_q1) * q1dd - e_q1 * q1d * q1d)
+                + leg.c2 * (perp(&e_phi) * phidd - e_phi * phid * phid);
             let k = leg_index(i);
             b[k] = q1dd;
             b[k + 1] = phidd;
