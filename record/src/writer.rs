@@ -156,8 +156,8 @@ impl Recorder {
             // told) would be threads beside the control loop that nobody placed, for chunks
             // too small to gain from them.
             .compression_threads(0)
-            // zstd's fastest level: a quarter less of the recorder's CPU beside the loop
-            // than its default (3), for files a twentieth larger (docs/measurements.md).
+            // zstd's fastest level: less of the recorder's CPU beside the loop than its
+            // default (3), for slightly larger files (docs/measurements.md).
             .compression_level(1)
             .profile("");
         let w = opts.create(BufWriter::new(f))?;
