@@ -108,19 +108,22 @@ step "cargo doc" doc.log env RUSTDOCFLAGS="-D warnings" cargo doc -q --no-deps -
 # test` runs the binaries one after the other (the two timed in docs/measurements.md, "The
 # suite"); the doc tests, which nextest does not run, after them. Without it, `cargo test`
 # runs the same tests.
+nextest=0
 if cargo nextest --version >/dev/null 2>&1; then
+  nextest=1
   step "cargo tests" cargo.log bash -c 'cargo nextest run --workspace; rc=$?; cargo test --doc --workspace || rc=1; exit $rc' || status=1
+else
+  step "cargo tests" cargo.log cargo test --workspace || status=1
+fi
+# cargo test's result lines (every binary's, or the doc tests' after nextest).
+count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; cargo_counts=$counted
+if [ $nextest = 1 ]; then
   # nextest's summary: "403 tests run: 401 passed, 2 failed, 0 skipped" (failures, time-outs
   # and leaks are whatever did not pass).
   read -r n_run n_pass < <(grep -Eo '[0-9]+ tests? run: [0-9]+ passed' "$log/cargo.log" | tail -n 1 | awk '{print $1, $4}')
-  count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally
-  d_pass=$counted_pass d_fail=$counted_fail
   passed=$((passed + ${n_pass:-0}))
   failed=$((failed + ${n_run:-0} - ${n_pass:-0}))
-  cargo_counts="$(( ${n_pass:-0} + d_pass )) passed, $(( ${n_run:-0} - ${n_pass:-0} + d_fail )) failed (${n_run:-no} tests by nextest, $((d_pass + d_fail)) doc tests)"
-else
-  step "cargo tests" cargo.log cargo test --workspace || status=1
-  count cargo.log 'test result: [a-zA-Z]+\. [0-9]+ passed; [0-9]+ failed' tally; cargo_counts=$counted
+  cargo_counts="$(( ${n_pass:-0} + counted_pass )) passed, $(( ${n_run:-0} - ${n_pass:-0} + counted_fail )) failed (${n_run:-no} tests by nextest, $((counted_pass + counted_fail)) doc tests)"
 fi
 # The binaries under test are target/debug's, as the cargo tests built them for their
 # integration tests (a `cargo build --bins` here would build them again with the features of

@@ -472,7 +472,7 @@ mod tests {
     use std::time::{Duration, Instant};
 
     use super::*;
-    use crate::operator::command::{rings, LoopEnd};
+    use crate::operator::command::{rings, LoopEnd, RING};
     use crate::operator::NOTES;
     use crate::rt::Progress;
 
@@ -583,7 +583,7 @@ mod tests {
     fn a_full_ring_refuses_before_anything_is_pushed_and_stop_still_acts() {
         let (state, mut loop_end, rx, stop) = server();
         let hold = br#"{"cmd":"hold"}"#;
-        for _ in 0..crate::operator::command::RING {
+        for _ in 0..RING {
             let Answer::Now(a) = handle(hold, &state) else {
                 panic!()
             };
@@ -602,9 +602,9 @@ mod tests {
         assert_eq!(a["ok"], true, "{a}");
         assert!(stop.load(Ordering::Acquire));
         let notes: Vec<String> = rx.try_iter().map(|n| n.text).collect();
-        assert_eq!(notes.len(), crate::operator::command::RING + 2);
+        assert_eq!(notes.len(), RING + 2);
         assert_eq!(
-            notes[crate::operator::command::RING],
+            notes[RING],
             "operator: hold: refused: busy: the loop has not taken the last requests yet"
         );
         assert_eq!(notes.last().unwrap(), "operator: stop: accepted");
@@ -612,10 +612,6 @@ mod tests {
         while loop_end.commands.pop().is_ok() {
             n += 1;
         }
-        assert_eq!(
-            n,
-            crate::operator::command::RING,
-            "only the accepted holds reached the loop"
-        );
+        assert_eq!(n, RING, "only the accepted holds reached the loop");
     }
 }
